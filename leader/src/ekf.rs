@@ -1,0 +1,276 @@
+//! One 3-state EKF per follower on s = [rho, psi, beta] (SPEC.md §3).
+//!
+//! The measurement y = [psi, beta] picks rows 2 and 3 of s; innovations are
+//! wrapped; the covariance update is Joseph form, symmetrised and checked
+//! positive definite, with a typed error instead of a panic when it is not.
+
+use formation_robot::{Twist, camera::Polar, wrap};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::model::{self, State};
+
+/// How the filter models the process noise added in one period.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ProcessNoise {
+    /// A fixed diagonal Q per period (the paper's choice).
+    Diagonal { q: [f64; 3] },
+    /// Q = Tc^2 B(s) diag(sigma_v^2, sigma_w^2) B(s)^T: white velocity slip of the
+    /// follower, held over each period, mapped through the model.
+    Slip { sigma_v: f64, sigma_w: f64 },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EkfConfig {
+    pub process: ProcessNoise,
+    /// Measurement variances of psi and beta (rad^2).
+    pub r: [f64; 2],
+    /// The estimate of rho never goes below this (m).
+    pub rho_floor: f64,
+}
+
+#[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
+pub enum EkfError {
+    #[error("covariance is not positive definite after {stage}")]
+    NotPositiveDefinite { stage: &'static str },
+    #[error("non-finite {what} given to the filter")]
+    NonFinite { what: &'static str },
+}
+
+/// The selection of [psi, beta] from s.
+fn measurement_matrix() -> Matrix2x3<f64> {
+    Matrix2x3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+}
+
+#[derive(Clone, Debug)]
+pub struct Ekf {
+    cfg: EkfConfig,
+    x: State,
+    p: Matrix3<f64>,
+}
+
+impl Ekf {
+    pub fn new(cfg: EkfConfig, s0: &Polar, p0_diag: [f64; 3]) -> Ekf {
+        let mut ekf = Ekf {
+            cfg,
+            x: model::to_state(s0),
+            p: Matrix3::from_diagonal(&p0_diag.into()),
+        };
+        ekf.x[0] = ekf.x[0].max(cfg.rho_floor);
+        ekf
+    }
+
+    pub fn estimate(&self) -> Polar {
+        model::to_polar(&self.x)
+    }
+
+    pub fn covariance(&self) -> &Matrix3<f64> {
+        &self.p
+    }
+
+    /// Two standard deviations of rho.
+    pub fn rho_two_sigma(&self) -> f64 {
+        2.0 * self.p[(0, 0)].sqrt()
+    }
+
+    /// Measurement update with y = [psi, beta]. Returns the wrapped innovation.
+    pub fn update(&mut self, psi: f64, beta: f64) -> Result<Vector2<f64>, EkfError> {
+        if !(psi.is_finite() && beta.is_finite()) {
+            return Err(EkfError::NonFinite {
+                what: "measurement",
+            });
+        }
+        let h = measurement_matrix();
+        let r = Matrix2::from_diagonal(&self.cfg.r.into());
+        let nu = Vector2::new(wrap(psi - self.x[1]), wrap(beta - self.x[2]));
+        let s = h * self.p * h.transpose() + r;
+        let s_inv = s.try_inverse().ok_or(EkfError::NotPositiveDefinite {
+            stage: "innovation",
+        })?;
+        let k = self.p * h.transpose() * s_inv;
+        let mut x = self.x + k * nu;
+        x[0] = x[0].max(self.cfg.rho_floor);
+        x[1] = wrap(x[1]);
+        x[2] = wrap(x[2]);
+        let ikh = Matrix3::identity() - k * h;
+        let p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        self.commit(x, p, "update")?;
+        Ok(nu)
+    }
+
+    /// Time update over one period `tc` with the commanded follower velocity
+    /// `uf` and the leader's `ul`, both held.
+    pub fn predict(&mut self, uf: Twist, ul: Twist, d: f64, tc: f64) -> Result<(), EkfError> {
+        if !(uf.is_finite() && ul.is_finite()) {
+            return Err(EkfError::NonFinite { what: "input" });
+        }
+        let q = self.process_noise(d, tc);
+        let (mut x, f) = model::discretise(&self.x, uf, ul, d, tc);
+        x[0] = x[0].max(self.cfg.rho_floor);
+        let p = f * self.p * f.transpose() + q;
+        self.commit(x, p, "predict")
+    }
+
+    fn process_noise(&self, d: f64, tc: f64) -> Matrix3<f64> {
+        match self.cfg.process {
+            ProcessNoise::Diagonal { q } => Matrix3::from_diagonal(&q.into()),
+            ProcessNoise::Slip { sigma_v, sigma_w } => {
+                let b = model::input_matrix(&self.x, d) * tc;
+                let sigma =
+                    Matrix2::from_diagonal(&Vector2::new(sigma_v * sigma_v, sigma_w * sigma_w));
+                b * sigma * b.transpose()
+            }
+        }
+    }
+
+    /// Keeps the old state unless the new one is finite and P positive definite.
+    fn commit(&mut self, x: State, p: Matrix3<f64>, stage: &'static str) -> Result<(), EkfError> {
+        let p = (p + p.transpose()) * 0.5;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(EkfError::NonFinite { what: "state" });
+        }
+        if p.cholesky().is_none() {
+            return Err(EkfError::NotPositiveDefinite { stage });
+        }
+        self.x = x;
+        self.p = p;
+        Ok(())
+    }
+}
+
+/// Normalised estimation error squared e^T P^-1 e of an estimate against the
+/// truth, angle errors wrapped; chi-square with 3 dof for a consistent filter.
+pub fn nees(truth: &Polar, s_hat: &Polar, p: &Matrix3<f64>) -> f64 {
+    let e = nalgebra::Vector3::new(
+        truth.rho - s_hat.rho,
+        wrap(truth.psi - s_hat.psi),
+        wrap(truth.beta - s_hat.beta),
+    );
+    p.cholesky().map_or(f64::INFINITY, |c| e.dot(&c.solve(&e)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::f64::consts::PI;
+
+    const VARRHO: f64 = 0.9187e-4;
+
+    fn paper_cfg() -> EkfConfig {
+        EkfConfig {
+            process: ProcessNoise::Diagonal {
+                q: [3e-5, VARRHO, VARRHO],
+            },
+            r: [VARRHO, VARRHO],
+            rho_floor: 1e-3,
+        }
+    }
+
+    #[test]
+    fn innovation_across_pi_does_not_jump() {
+        // Test 2 of the issue: the estimate sits just below +pi, the measurement
+        // just above -pi: the innovation is small and the estimate stays near pi.
+        let mut ekf = Ekf::new(
+            paper_cfg(),
+            &Polar::new(0.3, PI - 0.01, -PI + 0.01),
+            [1e-2, 1e-2, 1e-2],
+        );
+        let nu = ekf.update(-PI + 0.01, PI - 0.01).unwrap();
+        assert!(
+            (nu[0] - 0.02).abs() < 1e-12 && (nu[1] + 0.02).abs() < 1e-12,
+            "innovation {nu}"
+        );
+        let s = ekf.estimate();
+        assert!(
+            wrap(s.psi - PI).abs() < 0.02 && wrap(s.beta - PI).abs() < 0.02,
+            "{s:?}"
+        );
+        assert!(s.psi > -PI && s.psi <= PI);
+    }
+
+    #[test]
+    fn bearing_sweeping_through_pi_is_tracked() {
+        // A follower whose psi crosses pi while the leader turns: the estimate follows
+        // without a 2 pi jump in any one step.
+        let mut ekf = Ekf::new(paper_cfg(), &Polar::new(0.5, 3.0, 0.0), [1e-2, 1e-2, 1e-2]);
+        let (ul, uf) = (Twist::new(0.0, -0.5), Twist::new(0.0, -0.5));
+        let mut psi = 3.0;
+        let mut prev = ekf.estimate().psi;
+        for _ in 0..200 {
+            ekf.predict(uf, ul, 0.1, 0.01).unwrap();
+            psi = wrap(psi + 0.005);
+            ekf.update(psi, 0.0).unwrap();
+            let now = ekf.estimate().psi;
+            assert!(wrap(now - prev).abs() < 0.05, "jump from {prev} to {now}");
+            prev = now;
+        }
+        assert!(psi < 0.0, "the bearing did cross pi");
+        assert!(wrap(prev - psi).abs() < 0.01);
+    }
+
+    #[test]
+    fn nees_of_a_known_error() {
+        let p = Matrix3::from_diagonal(&nalgebra::Vector3::new(4.0, 1.0, 0.25));
+        let truth = Polar::new(1.0, PI - 0.1, 0.0);
+        let est = Polar::new(3.0, -PI + 0.1, 0.5);
+        // (2^2)/4 + (0.2^2)/1 + (0.5^2)/0.25, the psi error wrapped across pi.
+        assert!((nees(&truth, &est, &p) - (1.0 + 0.04 + 1.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rejects_non_finite_and_keeps_state() {
+        let mut ekf = Ekf::new(paper_cfg(), &Polar::new(0.3, 1.0, 0.5), [1e-2, 1e-2, 1e-2]);
+        let before = ekf.estimate();
+        assert_eq!(
+            ekf.update(f64::NAN, 0.0),
+            Err(EkfError::NonFinite {
+                what: "measurement"
+            })
+        );
+        let bad = Twist::new(f64::INFINITY, 0.0);
+        assert_eq!(
+            ekf.predict(bad, Twist::ZERO, 0.1, 0.01),
+            Err(EkfError::NonFinite { what: "input" })
+        );
+        assert_eq!(ekf.estimate(), before);
+    }
+
+    #[test]
+    fn zero_measurement_noise_with_zero_prior_is_reported_not_panicked() {
+        let cfg = EkfConfig {
+            r: [0.0, 0.0],
+            ..paper_cfg()
+        };
+        let mut ekf = Ekf::new(cfg, &Polar::new(0.3, 1.0, 0.5), [1e-2, 0.0, 0.0]);
+        assert!(matches!(
+            ekf.update(1.0, 0.5),
+            Err(EkfError::NotPositiveDefinite { .. })
+        ));
+    }
+
+    proptest! {
+        #[test]
+        fn covariance_stays_symmetric_positive_definite(
+            steps in proptest::collection::vec(
+                (-3.2f64..3.2, -3.2f64..3.2, -1.0f64..1.0, -10.0f64..10.0, -0.5f64..0.5, -1.0f64..1.0), 1..60),
+            slip in any::<bool>(),
+        ) {
+            let mut cfg = paper_cfg();
+            if slip {
+                cfg.process = ProcessNoise::Slip { sigma_v: 0.05, sigma_w: 0.1 };
+            }
+            let mut ekf = Ekf::new(cfg, &Polar::new(0.4, 2.0, 1.0), [1e-2, 1.1e-2, 1.1e-2]);
+            for (psi, beta, v, w, vl, wl) in steps {
+                ekf.update(psi, beta).unwrap();
+                ekf.predict(Twist::new(v, w), Twist::new(vl, wl), 0.1, 0.01).unwrap();
+                let p = ekf.covariance();
+                prop_assert!((p - p.transpose()).abs().max() <= 1e-15 * p.abs().max());
+                prop_assert!(p.cholesky().is_some());
+                prop_assert!(ekf.estimate().rho >= 1e-3);
+            }
+        }
+    }
+}

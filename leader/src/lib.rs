@@ -1,0 +1,25 @@
+//! The leader side of `formation`: everything the leader computes, as pure,
+//! synchronous state machines with plain inputs and outputs.
+//!
+//! Owns the polar model and its discretisation ([`model`]), the per-follower EKF
+//! ([`ekf`]), the observability index ([`observability`]), the standard and active
+//! control laws ([`control`]), the switching supervisor ([`supervisor`]), the
+//! leader's own velocity profile ([`profile`]) and the leader state machine that
+//! turns the view-angles of tick k into the commands of tick k ([`leader`]).
+//! No IO, no clock, no random numbers.
+
+pub mod control;
+pub mod ekf;
+pub mod leader;
+pub mod model;
+pub mod observability;
+pub mod profile;
+pub mod supervisor;
+
+pub use control::{ActiveSignal, Gains, Shape};
+pub use ekf::{Ekf, EkfConfig, EkfError, ProcessNoise};
+pub use leader::{
+    ControllerKind, FollowerConfig, FollowerReport, Leader, LeaderConfig, LeaderOutput,
+};
+pub use profile::{Profile, Segment};
+pub use supervisor::{Supervisor, SwitchRule};

@@ -1,0 +1,122 @@
+//! The robot state machine: forwards its camera's view-angles, applies the
+//! commands it receives, stops itself when commands time out, and reports the
+//! velocity it applies. It is the same code in the offline runner and on Zenoh.
+
+use crate::kinematics::Twist;
+use crate::msg::{Command, RobotId, Tick, ViewAngles, Wheels};
+
+/// Why a command was not taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CommandRejected {
+    /// Addressed to another robot.
+    WrongRobot,
+    /// Not newer than the last command taken (duplicate or reordered).
+    Stale,
+    NonFinite,
+}
+
+#[derive(Clone, Debug)]
+pub struct Robot {
+    id: RobotId,
+    /// Ticks without a new command after which the robot stops.
+    timeout_ticks: u64,
+    last: Option<(Tick, u64, Twist)>,
+}
+
+impl Robot {
+    pub fn new(id: RobotId, timeout_ticks: u64) -> Robot {
+        Robot {
+            id,
+            timeout_ticks,
+            last: None,
+        }
+    }
+
+    pub fn id(&self) -> RobotId {
+        self.id
+    }
+
+    /// The view-angles to publish for a camera frame. A real robot would extract
+    /// them from an image; here the camera already gives bearings.
+    pub fn view(&self, camera: &ViewAngles) -> ViewAngles {
+        ViewAngles {
+            tick: camera.tick,
+            robot: self.id,
+            sightings: camera.sightings.clone(),
+        }
+    }
+
+    pub fn on_command(&mut self, cmd: &Command) -> Result<(), CommandRejected> {
+        if cmd.robot != self.id {
+            return Err(CommandRejected::WrongRobot);
+        }
+        if !cmd.twist.is_finite() {
+            return Err(CommandRejected::NonFinite);
+        }
+        if self.last.is_some_and(|(_, seq, _)| cmd.seq <= seq) {
+            return Err(CommandRejected::Stale);
+        }
+        self.last = Some((cmd.tick, cmd.seq, cmd.twist));
+        Ok(())
+    }
+
+    /// What the robot applies over tick `tick`: the last command, or a stop if
+    /// none came within the timeout.
+    pub fn wheels(&self, tick: Tick) -> Wheels {
+        let fresh = self
+            .last
+            .filter(|(t, _, _)| tick.saturating_sub(*t) < self.timeout_ticks);
+        Wheels {
+            tick,
+            robot: self.id,
+            twist: fresh.map_or(Twist::ZERO, |(_, _, u)| u),
+            stopped: fresh.is_none(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(tick: Tick, seq: u64) -> Command {
+        Command {
+            tick,
+            seq,
+            robot: 1,
+            twist: Twist::new(0.2, 0.1),
+        }
+    }
+
+    #[test]
+    fn applies_then_times_out() {
+        let mut r = Robot::new(1, 5);
+        assert!(r.wheels(0).stopped);
+        r.on_command(&cmd(0, 1)).unwrap();
+        assert_eq!(r.wheels(0).twist, Twist::new(0.2, 0.1));
+        assert!(!r.wheels(4).stopped);
+        let w = r.wheels(5);
+        assert!(w.stopped && w.twist == Twist::ZERO);
+    }
+
+    #[test]
+    fn rejects_stale_foreign_and_nan() {
+        let mut r = Robot::new(1, 5);
+        r.on_command(&cmd(3, 3)).unwrap();
+        assert_eq!(r.on_command(&cmd(3, 3)), Err(CommandRejected::Stale));
+        assert_eq!(r.on_command(&cmd(2, 2)), Err(CommandRejected::Stale));
+        assert_eq!(
+            r.on_command(&Command {
+                robot: 2,
+                ..cmd(4, 4)
+            }),
+            Err(CommandRejected::WrongRobot)
+        );
+        let nan = Command {
+            twist: Twist::new(f64::NAN, 0.0),
+            ..cmd(4, 4)
+        };
+        assert_eq!(r.on_command(&nan), Err(CommandRejected::NonFinite));
+        assert_eq!(r.wheels(3).twist, Twist::new(0.2, 0.1));
+    }
+}

@@ -1,0 +1,249 @@
+//! The one codec: a version byte, then the bincode 2 (serde, standard config)
+//! encoding of a [`Message`]. Decoding never panics: every failure is a
+//! [`CodecError`] naming what was wrong. bincode stays behind this module.
+
+use thiserror::Error;
+
+use crate::msg::Message;
+
+/// Bumped whenever any wire type changes shape.
+pub const WIRE_VERSION: u8 = 1;
+
+/// Largest payload a decoder will allocate for; a garbage length prefix
+/// must not make an agent reserve gigabytes.
+const MAX_PAYLOAD: usize = 1 << 20;
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_PAYLOAD>()
+}
+
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum CodecError {
+    #[error("empty payload")]
+    Empty,
+    #[error("wire version {got}, expected {WIRE_VERSION}")]
+    Version { got: u8 },
+    #[error("undecodable {ty}: {reason}")]
+    Malformed { ty: &'static str, reason: String },
+    #[error("{ty} has {extra} trailing bytes")]
+    Trailing { ty: &'static str, extra: usize },
+    #[error("{ty}.{field} is not finite")]
+    NonFinite {
+        ty: &'static str,
+        field: &'static str,
+    },
+    #[error("cannot encode {ty}: {reason}")]
+    Encode { ty: &'static str, reason: String },
+}
+
+impl CodecError {
+    /// A short stable label, for counting drops by reason.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            CodecError::Empty => "empty",
+            CodecError::Version { .. } => "version",
+            CodecError::Malformed { .. } => "malformed",
+            CodecError::Trailing { .. } => "trailing",
+            CodecError::NonFinite { .. } => "non_finite",
+            CodecError::Encode { .. } => "encode",
+        }
+    }
+}
+
+/// The encoding name a sample of `T` carries, e.g. `formation/ViewAngles;v1`.
+pub fn encoding_name<T: Message>() -> String {
+    format!("formation/{};v{WIRE_VERSION}", T::NAME)
+}
+
+pub fn encode<T: Message>(msg: &T) -> Result<Vec<u8>, CodecError> {
+    let mut out = vec![WIRE_VERSION];
+    bincode::serde::encode_into_std_write(msg, &mut out, config()).map_err(|e| {
+        CodecError::Encode {
+            ty: T::NAME,
+            reason: e.to_string(),
+        }
+    })?;
+    Ok(out)
+}
+
+pub fn decode<T: Message>(bytes: &[u8]) -> Result<T, CodecError> {
+    let (&version, body) = bytes.split_first().ok_or(CodecError::Empty)?;
+    if version != WIRE_VERSION {
+        return Err(CodecError::Version { got: version });
+    }
+    let (msg, used): (T, usize) =
+        bincode::serde::decode_from_slice(body, config()).map_err(|e| CodecError::Malformed {
+            ty: T::NAME,
+            reason: e.to_string(),
+        })?;
+    if used != body.len() {
+        return Err(CodecError::Trailing {
+            ty: T::NAME,
+            extra: body.len() - used,
+        });
+    }
+    match msg.non_finite() {
+        Some(field) => Err(CodecError::NonFinite { ty: T::NAME, field }),
+        None => Ok(msg),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Polar;
+    use crate::kinematics::{Pose, Twist};
+    use crate::msg::*;
+    use proptest::prelude::*;
+
+    fn round_trip<T: Message + PartialEq + std::fmt::Debug>(m: &T) {
+        let bytes = encode(m).unwrap();
+        assert_eq!(bytes[0], WIRE_VERSION);
+        assert_eq!(&decode::<T>(&bytes).unwrap(), m);
+    }
+
+    fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
+        let view = ViewAngles {
+            tick: 7,
+            robot: 0,
+            sightings: vec![
+                Sighting {
+                    target: 1,
+                    centre: 2.0,
+                    marker: Some(2.1),
+                },
+                Sighting {
+                    target: 2,
+                    centre: -2.0,
+                    marker: None,
+                },
+            ],
+        };
+        let cmd = Command {
+            tick: 7,
+            seq: 8,
+            robot: 1,
+            twist: Twist::new(0.3, -1.0),
+        };
+        let wheels = Wheels {
+            tick: 7,
+            robot: 1,
+            twist: Twist::new(0.3, -1.0),
+            stopped: false,
+        };
+        let est = Estimate {
+            tick: 7,
+            followers: vec![FollowerEstimate {
+                robot: 1,
+                present: true,
+                s_hat: Polar::new(0.3, 2.3, 1.0),
+                p_diag: [1e-2, 1e-3, 1e-3],
+                det_j: 0.5,
+                mode: Mode::Active,
+            }],
+        };
+        let truth = Truth {
+            tick: 7,
+            time: 0.07,
+            poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(-0.2, 0.2, 1.0)],
+            polar: vec![Polar::new(0.3, 2.3, 1.0)],
+        };
+        (
+            view,
+            cmd,
+            wheels,
+            est,
+            truth,
+            Clock {
+                tick: 7,
+                time: 0.07,
+            },
+        )
+    }
+
+    #[test]
+    fn every_message_round_trips() {
+        let (v, c, w, e, t, k) = samples();
+        round_trip(&v);
+        round_trip(&c);
+        round_trip(&w);
+        round_trip(&e);
+        round_trip(&t);
+        round_trip(&k);
+        assert_eq!(encoding_name::<Command>(), "formation/Command;v1");
+    }
+
+    #[test]
+    fn typed_errors() {
+        let (_, c, ..) = samples();
+        let good = encode(&c).unwrap();
+        assert_eq!(decode::<Command>(&[]), Err(CodecError::Empty));
+        let mut wrong = good.clone();
+        wrong[0] = 9;
+        assert_eq!(
+            decode::<Command>(&wrong),
+            Err(CodecError::Version { got: 9 })
+        );
+        assert_eq!(
+            decode::<Command>(&good[..good.len() - 3])
+                .unwrap_err()
+                .reason(),
+            "malformed"
+        );
+        let mut long = good.clone();
+        long.push(0);
+        assert_eq!(
+            decode::<Command>(&long),
+            Err(CodecError::Trailing {
+                ty: "Command",
+                extra: 1
+            })
+        );
+        let nan = Command {
+            twist: Twist::new(f64::NAN, 0.0),
+            ..c
+        };
+        assert_eq!(
+            decode::<Command>(&encode(&nan).unwrap()),
+            Err(CodecError::NonFinite {
+                ty: "Command",
+                field: "v"
+            })
+        );
+    }
+
+    #[test]
+    fn huge_length_prefix_is_refused_without_allocating() {
+        // version, tick 0, robot 0, then a sightings length of u64::MAX.
+        let bytes = [
+            WIRE_VERSION,
+            0,
+            0,
+            253,
+            255,
+            255,
+            255,
+            255,
+            255,
+            255,
+            255,
+            255,
+        ];
+        assert_eq!(
+            decode::<ViewAngles>(&bytes).unwrap_err().reason(),
+            "malformed"
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn garbage_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..64)) {
+            let _ = decode::<ViewAngles>(&bytes);
+            let _ = decode::<Command>(&bytes);
+            let _ = decode::<Wheels>(&bytes);
+            let _ = decode::<Estimate>(&bytes);
+            let _ = decode::<Truth>(&bytes);
+            let _ = decode::<Clock>(&bytes);
+        }
+    }
+}

@@ -1,0 +1,139 @@
+//! Unicycle kinematics, integrated exactly (an arc for w != 0, a line for w == 0),
+//! and the follower's marker P at distance d ahead of its centre.
+
+use serde::{Deserialize, Serialize};
+
+use crate::angle::wrap;
+
+/// A planar pose in the world frame: metres and radians, `th` wrapped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub th: f64,
+}
+
+/// A unicycle velocity: forward speed `v` (m/s) and turn rate `w` (rad/s).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Twist {
+    pub v: f64,
+    pub w: f64,
+}
+
+impl Twist {
+    pub const ZERO: Twist = Twist { v: 0.0, w: 0.0 };
+
+    pub fn new(v: f64, w: f64) -> Self {
+        Twist { v, w }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.v.is_finite() && self.w.is_finite()
+    }
+
+    pub fn scaled(&self, k: f64) -> Twist {
+        Twist::new(k * self.v, k * self.w)
+    }
+}
+
+impl std::ops::Add for Twist {
+    type Output = Twist;
+    fn add(self, o: Twist) -> Twist {
+        Twist::new(self.v + o.v, self.w + o.w)
+    }
+}
+
+/// Below this turn angle over one step the arc formula loses precision to
+/// cancellation; the second-order chord is exact to rounding there.
+const STRAIGHT_TURN: f64 = 1e-9;
+
+impl Pose {
+    pub fn new(x: f64, y: f64, th: f64) -> Self {
+        Pose { x, y, th: wrap(th) }
+    }
+
+    /// The pose after moving with `u` held for `h` seconds, exactly.
+    pub fn step(&self, u: Twist, h: f64) -> Pose {
+        let dth = u.w * h;
+        let (dx, dy) = if dth.abs() < STRAIGHT_TURN {
+            let mid = self.th + 0.5 * dth;
+            (u.v * h * mid.cos(), u.v * h * mid.sin())
+        } else {
+            let r = u.v / u.w;
+            let th1 = self.th + dth;
+            (
+                r * (th1.sin() - self.th.sin()),
+                -r * (th1.cos() - self.th.cos()),
+            )
+        };
+        Pose::new(self.x + dx, self.y + dy, self.th + dth)
+    }
+
+    /// The marker carried `d` metres ahead of the centre along the heading.
+    pub fn marker(&self, d: f64) -> (f64, f64) {
+        (self.x + d * self.th.cos(), self.y + d * self.th.sin())
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.th.is_finite()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn euler(p: Pose, u: Twist, h: f64, n: usize) -> Pose {
+        let dt = h / n as f64;
+        let (mut x, mut y, mut th) = (p.x, p.y, p.th);
+        for _ in 0..n {
+            x += u.v * dt * (th + 0.5 * u.w * dt).cos();
+            y += u.v * dt * (th + 0.5 * u.w * dt).sin();
+            th += u.w * dt;
+        }
+        Pose::new(x, y, th)
+    }
+
+    proptest! {
+        #[test]
+        fn exact_step_matches_fine_integration(
+            x in -5.0f64..5.0, y in -5.0f64..5.0, th in -3.1f64..3.1,
+            v in -1.0f64..1.0, w in -5.0f64..5.0, h in 0.001f64..0.5,
+        ) {
+            let p = Pose::new(x, y, th);
+            let u = Twist::new(v, w);
+            let a = p.step(u, h);
+            let b = euler(p, u, h, 20_000);
+            prop_assert!((a.x - b.x).abs() < 1e-7 && (a.y - b.y).abs() < 1e-7);
+            prop_assert!(wrap(a.th - b.th).abs() < 1e-9);
+        }
+
+        #[test]
+        fn steps_compose(th in -3.1f64..3.1, v in -1.0f64..1.0, w in -5.0f64..5.0, h in 0.001f64..0.2) {
+            // Exact integration: two half steps equal one whole step.
+            let p = Pose::new(0.3, -0.2, th);
+            let u = Twist::new(v, w);
+            let a = p.step(u, h);
+            let b = p.step(u, h / 2.0).step(u, h / 2.0);
+            prop_assert!((a.x - b.x).abs() < 1e-12 && (a.y - b.y).abs() < 1e-12);
+            prop_assert!(wrap(a.th - b.th).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn straight_branch_is_continuous_with_arc() {
+        let p = Pose::new(1.0, 2.0, 0.7);
+        let line = p.step(Twist::new(0.3, 0.0), 0.01);
+        let arc = p.step(Twist::new(0.3, 1e-6), 0.01);
+        assert!((line.x - arc.x).abs() < 1e-9 && (line.y - arc.y).abs() < 1e-9);
+        assert!((line.x - (1.0 + 0.003 * 0.7f64.cos())).abs() < 1e-15);
+    }
+
+    #[test]
+    fn marker_is_ahead() {
+        let p = Pose::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
+        let (mx, my) = p.marker(0.1);
+        assert!((mx - 1.0).abs() < 1e-15 && (my - 1.1).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,287 @@
+//! Reports of a set of runs: the `--json` object of SPEC.md §7 (mean and spread
+//! over seeds when there are several), the readable side-by-side table, and the
+//! per-tick CSV of a trace. Only text is produced here; the caller does the IO.
+
+use std::fmt::Write as _;
+use std::io::{self, Write};
+
+use formation_leader::ControllerKind;
+use formation_leader::ekf::nees;
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+use serde_json::{Map, Value, json};
+
+use crate::metrics::{FollowerMetrics, Pair, RunMetrics};
+use crate::runner::{Trace, run};
+use crate::scenario::Scenario;
+
+/// The metrics of every (controller, seed) of a batch.
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub scenario: String,
+    pub seeds: Vec<u64>,
+    /// Per controller, one entry per seed in `seeds` order.
+    pub controllers: Vec<(ControllerKind, Vec<RunMetrics>)>,
+}
+
+/// Runs every controller on every seed in parallel; `progress` is called once
+/// per finished run. The result does not depend on the order runs finish in.
+pub fn run_batch(
+    s: &Scenario,
+    controllers: &[ControllerKind],
+    seeds: &[u64],
+    mut keep: impl FnMut(&Trace) + Send,
+    progress: &(dyn Fn() + Sync),
+) -> Report {
+    let jobs: Vec<(ControllerKind, u64)> = controllers
+        .iter()
+        .flat_map(|c| seeds.iter().map(move |seed| (*c, *seed)))
+        .collect();
+    let keep = std::sync::Mutex::new(&mut keep);
+    let metrics: Vec<RunMetrics> = jobs
+        .par_iter()
+        .map(|(c, seed)| {
+            let trace = run(s, *c, *seed);
+            let m = RunMetrics::of(&trace);
+            (keep.lock().expect("a trace consumer panicked"))(&trace);
+            progress();
+            m
+        })
+        .collect();
+    let mut it = metrics.into_iter();
+    Report {
+        scenario: s.name.clone(),
+        seeds: seeds.to_vec(),
+        controllers: controllers
+            .iter()
+            .map(|c| (*c, it.by_ref().take(seeds.len()).collect()))
+            .collect(),
+    }
+}
+
+/// Mean and sample standard deviation.
+fn mean_sd(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = if xs.len() > 1 {
+        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var.sqrt())
+}
+
+/// (mean, sd) of every metric of follower `f` over the runs.
+fn follower_stats(runs: &[RunMetrics], f: usize) -> Vec<(Pair, Pair)> {
+    (0..FollowerMetrics::NAMES.len())
+        .map(|m| {
+            let all: Vec<f64> = runs
+                .iter()
+                .map(|r| r.followers[f].values()[m].all)
+                .collect();
+            let straight: Vec<f64> = runs
+                .iter()
+                .map(|r| r.followers[f].values()[m].straight)
+                .collect();
+            let (a, sa) = mean_sd(&all);
+            let (b, sb) = mean_sd(&straight);
+            (
+                Pair {
+                    all: a,
+                    straight: b,
+                },
+                Pair {
+                    all: sa,
+                    straight: sb,
+                },
+            )
+        })
+        .collect()
+}
+
+fn pair_json(p: Pair) -> Value {
+    json!({"all": p.all, "straight": p.straight})
+}
+
+fn counter_stats(runs: &[RunMetrics], get: fn(&RunMetrics) -> u64) -> (f64, f64) {
+    mean_sd(&runs.iter().map(|r| get(r) as f64).collect::<Vec<_>>())
+}
+
+const COUNTERS: [(&str, fn(&RunMetrics) -> u64); 3] = [
+    ("deadline_misses", |r| r.deadline_misses),
+    ("messages_dropped", |r| r.messages_dropped),
+    ("filter_errors", |r| r.filter_errors),
+];
+
+impl Report {
+    fn followers(&self) -> usize {
+        self.controllers
+            .first()
+            .map_or(0, |(_, r)| r.first().map_or(0, |m| m.followers.len()))
+    }
+
+    /// The SPEC.md §7 object. With several seeds, `controllers` holds the means
+    /// and `spread` the standard deviations, in the same shape.
+    pub fn to_json(&self) -> Value {
+        let shape = |pick: fn((Pair, Pair)) -> Pair, counter: fn((f64, f64)) -> f64| {
+            let mut ctrls = Map::new();
+            for (c, runs) in &self.controllers {
+                let followers: Vec<Value> = (0..self.followers())
+                    .map(|f| {
+                        let stats = follower_stats(runs, f);
+                        let obj: Map<String, Value> = FollowerMetrics::NAMES
+                            .iter()
+                            .zip(stats)
+                            .map(|(n, s)| (n.to_string(), pair_json(pick(s))))
+                            .collect();
+                        Value::Object(obj)
+                    })
+                    .collect();
+                let mut obj = Map::new();
+                obj.insert("followers".into(), Value::Array(followers));
+                for (name, get) in COUNTERS {
+                    obj.insert(name.into(), json!(counter(counter_stats(runs, get))));
+                }
+                ctrls.insert(c.as_str().into(), Value::Object(obj));
+            }
+            Value::Object(ctrls)
+        };
+        let mut out = Map::new();
+        out.insert("scenario".into(), json!(self.scenario));
+        out.insert("seed".into(), json!(self.seeds[0]));
+        out.insert("controllers".into(), shape(|s| s.0, |c| c.0));
+        if self.seeds.len() > 1 {
+            out.insert("runs".into(), json!(self.seeds.len()));
+            out.insert("spread".into(), shape(|s| s.1, |c| c.1));
+        }
+        Value::Object(out)
+    }
+
+    /// The side-by-side table: one block per follower, a row per metric, a
+    /// column pair (all, straight) per controller; "mean ± sd" over several seeds.
+    pub fn table(&self) -> String {
+        let many = self.seeds.len() > 1;
+        let width = if many { 21 } else { 11 };
+        let cell = |(m, sd): (f64, f64), unit_scale: f64| {
+            if many {
+                format!(
+                    "{:>w$}",
+                    format!("{:.4} ± {:.4}", m * unit_scale, sd * unit_scale),
+                    w = width
+                )
+            } else {
+                format!("{:>w$.5}", m * unit_scale, w = width)
+            }
+        };
+        let mut t = String::new();
+        let seeds = if many {
+            format!(
+                "seeds {}..={} ({} runs)",
+                self.seeds[0],
+                self.seeds[self.seeds.len() - 1],
+                self.seeds.len()
+            )
+        } else {
+            format!("seed {}", self.seeds[0])
+        };
+        let _ = writeln!(t, "scenario {}, {seeds}", self.scenario);
+        for f in 0..self.followers() {
+            let _ = write!(t, "\nfollower {:<17}", f + 1);
+            for (c, _) in &self.controllers {
+                let _ = write!(t, " {:^w$}", c.as_str(), w = 2 * width + 1);
+            }
+            let _ = write!(t, "\n{:<26}", "");
+            for _ in &self.controllers {
+                let _ = write!(t, " {:>width$} {:>width$}", "all", "straight");
+            }
+            t.push('\n');
+            let stats: Vec<Vec<(Pair, Pair)>> = self
+                .controllers
+                .iter()
+                .map(|(_, r)| follower_stats(r, f))
+                .collect();
+            for (m, name) in FollowerMetrics::NAMES.iter().enumerate() {
+                let _ = write!(t, "{:<26}", label(name));
+                for s in &stats {
+                    let (mean, sd) = s[m];
+                    let _ = write!(
+                        t,
+                        " {} {}",
+                        cell((mean.all, sd.all), 1.0),
+                        cell((mean.straight, sd.straight), 1.0)
+                    );
+                }
+                t.push('\n');
+            }
+        }
+        let _ = write!(t, "\n{:<26}", "runtime");
+        for (c, runs) in &self.controllers {
+            let parts: Vec<String> = COUNTERS
+                .iter()
+                .map(|(name, get)| format!("{}={}", name, counter_stats(runs, *get).0))
+                .collect();
+            let _ = write!(t, " {}: {}", c.as_str(), parts.join(" "));
+        }
+        t.push('\n');
+        t
+    }
+}
+
+fn label(name: &str) -> &'static str {
+    match name {
+        "est_err_rms" => "rho-rho_hat RMS [m]",
+        "est_err_max" => "rho-rho_hat max [m]",
+        "within_2sigma" => "inside 2 sigma [share]",
+        "nees_mean" => "NEES mean (3 dof)",
+        "track_rho_rms" => "rho-rho_des RMS [m]",
+        "track_psi_rms" => "psi-psi_des RMS [rad]",
+        "detj_mean_abs" => "|det J| mean [1/(m s)]",
+        "detj_above" => "|det J|>thr [share]",
+        "switches" => "switches [count]",
+        _ => "?",
+    }
+}
+
+/// The per-tick CSV of follower `f` (0-based) of a trace.
+pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> {
+    writeln!(
+        w,
+        "tick,t,straight,leader_x,leader_y,leader_th,x,y,th,rho,psi,beta,rho_hat,psi_hat,beta_hat,\
+         rho_2sigma,psi_2sigma,beta_2sigma,nees,det_j,det_j_true,nominal_index,mode,v_cmd,w_cmd,c,eps"
+    )?;
+    for (s, l) in trace.followers[f].iter().zip(&trace.leader) {
+        let two_sigma = |i: usize| 2.0 * s.p[i][i].sqrt();
+        writeln!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.tick,
+            s.tick as f64 * trace.tc,
+            u8::from(s.straight),
+            l.x,
+            l.y,
+            l.th,
+            s.pose.x,
+            s.pose.y,
+            s.pose.th,
+            s.truth.rho,
+            s.truth.psi,
+            s.truth.beta,
+            s.s_hat.rho,
+            s.s_hat.psi,
+            s.s_hat.beta,
+            two_sigma(0),
+            two_sigma(1),
+            two_sigma(2),
+            nees(&s.truth, &s.s_hat, &Matrix3::from(s.p)),
+            s.det_j,
+            s.det_j_true,
+            s.nominal_index,
+            s.mode.as_str(),
+            s.command.v,
+            s.command.w,
+            s.c,
+            s.eps
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,457 @@
+//! Scenarios: what a run is made of, as TOML (SPEC.md §6), with the built-ins
+//! `paper` and `paper-text` compiled in from the shipped files, validation that
+//! names the offending field, and the mapping to the leader's configuration.
+
+use std::f64::consts::PI;
+use std::path::Path;
+
+use formation_leader::control::{ActiveSignal, Desired, Gains};
+use formation_leader::ekf::ProcessNoise;
+use formation_leader::{
+    ControllerKind, EkfConfig, FollowerConfig, LeaderConfig, Profile, Segment, SwitchRule,
+};
+use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+const PAPER: &str = include_str!("../../scenarios/paper.toml");
+const PAPER_TEXT: &str = include_str!("../../scenarios/paper-text.toml");
+
+/// The built-in scenarios, by name.
+pub const BUILT_IN: [&str; 2] = ["paper", "paper-text"];
+
+#[derive(Debug, Error)]
+pub enum ScenarioError {
+    #[error("unknown scenario {0:?}: not a built-in (paper, paper-text) and no such file")]
+    Unknown(String),
+    #[error("cannot read scenario file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("scenario {origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("scenario {origin}: field `{field}` {problem}")]
+    Invalid {
+        origin: String,
+        field: String,
+        problem: String,
+    },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeaderSegment {
+    /// End of the segment (s), inclusive.
+    pub until: f64,
+    pub v: f64,
+    pub w: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerSpec {
+    pub rho0: f64,
+    pub psi0: f64,
+    pub beta0: f64,
+    pub rho_des: f64,
+    pub psi_des: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Noise {
+    pub psi_var: f64,
+    pub xi_var: f64,
+    pub eta_var: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Slip {
+    pub sigma_v: f64,
+    pub sigma_w: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Control {
+    pub k1: f64,
+    pub k2: f64,
+    pub rho_min: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EkfSpec {
+    pub rho_scale: f64,
+    pub p0: [f64; 3],
+    pub r: [f64; 2],
+    pub rho_floor: f64,
+    pub process: ProcessNoise,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    pub timeout_ticks: u64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub duration: f64,
+    pub tc: f64,
+    pub substeps: u32,
+    pub d: f64,
+    pub leader: Vec<LeaderSegment>,
+    pub follower: Vec<FollowerSpec>,
+    pub noise: Noise,
+    pub slip: Slip,
+    pub control: Control,
+    pub ekf: EkfSpec,
+    pub active: ActiveSignal,
+    pub switching: SwitchRule,
+    pub robot: RobotSpec,
+}
+
+impl Scenario {
+    /// A built-in by name, or else a TOML file at that path.
+    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        match name_or_path {
+            "paper" => Scenario::parse(PAPER, "paper"),
+            "paper-text" => Scenario::parse(PAPER_TEXT, "paper-text"),
+            other if Path::new(other).is_file() => {
+                let text = std::fs::read_to_string(other).map_err(|source| ScenarioError::Io {
+                    path: other.to_string(),
+                    source,
+                })?;
+                Scenario::parse(&text, other)
+            }
+            other => Err(ScenarioError::Unknown(other.to_string())),
+        }
+    }
+
+    pub fn paper() -> Scenario {
+        Scenario::load("paper").expect("the built-in paper scenario is valid")
+    }
+
+    pub fn paper_text() -> Scenario {
+        Scenario::load("paper-text").expect("the built-in paper-text scenario is valid")
+    }
+
+    /// Parses and validates TOML; `origin` names the source in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        let parse_err = |e: toml::de::Error| ScenarioError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        };
+        // Non-finite numbers are valid TOML (nan, inf): find them with their path first.
+        let table: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        if let Some(field) = non_finite_field(&toml::Value::Table(table), "") {
+            return Err(ScenarioError::Invalid {
+                origin: origin.to_string(),
+                field,
+                problem: "is not a finite number".into(),
+            });
+        }
+        let s: Scenario = toml::from_str(text).map_err(parse_err)?;
+        s.validate()
+            .map_err(|(field, problem)| ScenarioError::Invalid {
+                origin: origin.to_string(),
+                field,
+                problem,
+            })?;
+        Ok(s)
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |field: &str, problem: &str| Err((field.to_string(), problem.to_string()));
+        if self.tc <= 0.0 {
+            return bad("tc", "must be > 0");
+        }
+        if self.d <= 0.0 {
+            return bad("d", "must be > 0");
+        }
+        if self.duration <= 0.0 {
+            return bad("duration", "must be > 0");
+        }
+        if self.duration / self.tc > 1e8 {
+            return bad("duration", "is more than 1e8 periods");
+        }
+        if self.substeps == 0 {
+            return bad("substeps", "must be >= 1");
+        }
+        if self.leader.is_empty() {
+            return bad("leader", "needs at least one segment");
+        }
+        if self.leader.windows(2).any(|w| w[1].until <= w[0].until) {
+            return bad("leader.until", "must increase from segment to segment");
+        }
+        if self.follower.is_empty() {
+            return bad("follower", "needs at least one follower");
+        }
+        if self.follower.len() >= RobotId::MAX as usize {
+            return bad("follower", "has too many followers");
+        }
+        for (i, f) in self.follower.iter().enumerate() {
+            if f.rho0 <= 0.0 {
+                return bad(&format!("follower[{i}].rho0"), "must be > 0");
+            }
+            if f.rho_des <= 0.0 {
+                return bad(&format!("follower[{i}].rho_des"), "must be > 0");
+            }
+        }
+        let n = self.noise;
+        for (f, v) in [
+            ("noise.psi_var", n.psi_var),
+            ("noise.xi_var", n.xi_var),
+            ("noise.eta_var", n.eta_var),
+        ] {
+            if v < 0.0 {
+                return bad(f, "must be >= 0");
+            }
+        }
+        if self.slip.sigma_v < 0.0 || self.slip.sigma_w < 0.0 {
+            return bad("slip", "sigmas must be >= 0");
+        }
+        if self.control.k1 <= 0.0 || self.control.k2 <= 0.0 {
+            return bad("control", "gains k1, k2 must be > 0");
+        }
+        if self.control.rho_min <= 0.0 {
+            return bad("control.rho_min", "must be > 0");
+        }
+        let e = &self.ekf;
+        if e.rho_scale <= 0.0 {
+            return bad("ekf.rho_scale", "must be > 0");
+        }
+        if e.p0.iter().any(|v| *v <= 0.0) {
+            return bad("ekf.p0", "must be > 0");
+        }
+        if e.r.iter().any(|v| *v <= 0.0) {
+            return bad("ekf.r", "must be > 0");
+        }
+        if e.rho_floor <= 0.0 {
+            return bad("ekf.rho_floor", "must be > 0");
+        }
+        match e.process {
+            ProcessNoise::Diagonal { q } if q.iter().any(|v| *v < 0.0) => {
+                return bad("ekf.process.q", "must be >= 0");
+            }
+            ProcessNoise::Slip { sigma_v, sigma_w } if sigma_v < 0.0 || sigma_w < 0.0 => {
+                return bad("ekf.process", "sigmas must be >= 0");
+            }
+            _ => {}
+        }
+        if self.active.period <= 0.0 {
+            return bad("active.period", "must be > 0");
+        }
+        if self.switching.threshold <= 0.0 {
+            return bad("switching.threshold", "must be > 0");
+        }
+        if self.robot.timeout_ticks == 0 {
+            return bad("robot.timeout_ticks", "must be >= 1");
+        }
+        Ok(())
+    }
+
+    /// Replaces the followers by `q` with evenly spaced desired bearings behind the
+    /// leader (psi_des in (pi/2, 3pi/2)), each starting a little off its slot.
+    pub fn with_generated_followers(mut self, q: usize) -> Scenario {
+        let rho_des = self.follower.first().map_or(0.3, |f| f.rho_des);
+        self.follower = (1..=q)
+            .map(|i| {
+                let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+                let psi_des = PI / 2.0 + PI * i as f64 / (q + 1) as f64;
+                FollowerSpec {
+                    rho0: rho_des * (1.0 + 0.15 * side),
+                    psi0: psi_des + 0.2 * side,
+                    beta0: 0.5 + 0.25 * side,
+                    rho_des,
+                    psi_des,
+                }
+            })
+            .collect();
+        self
+    }
+
+    pub fn followers(&self) -> usize {
+        self.follower.len()
+    }
+
+    /// Number of control periods in the run.
+    pub fn ticks(&self) -> Tick {
+        (self.duration / self.tc).round() as Tick
+    }
+
+    fn tick_of(&self, t: f64) -> Tick {
+        (t / self.tc).round() as Tick
+    }
+
+    pub fn profile(&self) -> Profile {
+        let segments = self
+            .leader
+            .iter()
+            .map(|s| Segment {
+                until: self.tick_of(s.until),
+                twist: Twist::new(s.v, s.w),
+            })
+            .collect();
+        Profile::new(segments).expect("validated: segments increase")
+    }
+
+    /// The true initial poses: the leader at the origin heading +x, each follower
+    /// placed by its s(0). Index = robot id.
+    pub fn initial_poses(&self) -> Vec<Pose> {
+        let leader = Pose::new(0.0, 0.0, 0.0);
+        std::iter::once(leader)
+            .chain(
+                self.follower
+                    .iter()
+                    .map(|f| Polar::new(f.rho0, f.psi0, f.beta0).follower_pose(&leader, self.d)),
+            )
+            .collect()
+    }
+
+    pub fn leader_config(&self, controller: ControllerKind) -> LeaderConfig {
+        LeaderConfig {
+            d: self.d,
+            tc: self.tc,
+            gains: Gains {
+                k1: self.control.k1,
+                k2: self.control.k2,
+            },
+            rho_min: self.control.rho_min,
+            ekf: EkfConfig {
+                process: self.ekf.process,
+                r: self.ekf.r,
+                rho_floor: self.ekf.rho_floor,
+            },
+            signal: self.active,
+            switching: self.switching,
+            controller,
+            profile: self.profile(),
+            followers: self
+                .follower
+                .iter()
+                .enumerate()
+                .map(|(i, f)| FollowerConfig {
+                    robot: (i + 1) as RobotId,
+                    desired: Desired {
+                        rho: f.rho_des,
+                        psi: f.psi_des,
+                        rho_rate: 0.0,
+                        psi_rate: 0.0,
+                    },
+                    s0_hat: Polar::new(f.rho0 * self.ekf.rho_scale, f.psi0, f.beta0),
+                    p0: self.ekf.p0,
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The dotted path of the first non-finite float in a TOML value.
+fn non_finite_field(v: &toml::Value, path: &str) -> Option<String> {
+    let join = |k: &str| {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}.{k}")
+        }
+    };
+    match v {
+        toml::Value::Float(f) if !f.is_finite() => Some(path.to_string()),
+        toml::Value::Table(t) => t.iter().find_map(|(k, v)| non_finite_field(v, &join(k))),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| non_finite_field(v, &format!("{path}[{i}]"))),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn built_ins_match_the_paper() {
+        let p = Scenario::paper();
+        assert_eq!(p.ticks(), 4000);
+        let prof = p.profile();
+        assert_eq!(prof.at(600).w, 0.0);
+        assert!((prof.at(601).w - PI / 8.0).abs() < 1e-15);
+        assert_eq!(prof.at(1401).w, 0.0);
+        assert_eq!(p.follower[1].psi0, 4.399);
+        let t = Scenario::paper_text();
+        assert!((t.profile().at(600).w - PI / 8.0).abs() < 1e-15);
+        assert_eq!(
+            t.profile().at(700).w,
+            0.0,
+            "[6,9] s is straight in paper-text"
+        );
+        // Slip as SPEC.md §6 sizes it.
+        assert!((p.slip.sigma_v - 0.1 * 3e-5f64.sqrt() / 0.01).abs() < 1e-12);
+        assert!((p.slip.sigma_w - 0.1 * 0.9187e-4f64.sqrt() / 0.01).abs() < 1e-12);
+        assert_eq!(p.noise.xi_var + p.noise.eta_var, p.ekf.r[1]);
+    }
+
+    #[test]
+    fn initial_poses_reproduce_s0() {
+        let p = Scenario::paper();
+        let poses = p.initial_poses();
+        for (i, f) in p.follower.iter().enumerate() {
+            let s = Polar::of(&poses[0], &poses[i + 1], p.d);
+            assert!((s.rho - f.rho0).abs() < 1e-12);
+            assert!(formation_robot::wrap(s.psi - f.psi0).abs() < 1e-12);
+            assert!(formation_robot::wrap(s.beta - f.beta0).abs() < 1e-12);
+        }
+    }
+
+    fn with(field: &str, value: &str) -> String {
+        PAPER.replacen(
+            &format!("\n{field} = "),
+            &format!("\n{field} = {value} #"),
+            1,
+        )
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let cases = [
+            (with("d", "0.0"), "`d`"),
+            (with("tc", "-0.01"), "`tc`"),
+            (with("rho0", "0.0"), "follower[0].rho0"),
+            (with("sigma_v", "nan"), "slip.sigma_v"),
+            (with("amplitude", "inf"), "active.amplitude"),
+            (
+                PAPER.replace("[slip]\n", "[slip]\nsigma_x = 1.0\n"),
+                "sigma_x",
+            ),
+        ];
+        for (text, field) in cases {
+            let err = Scenario::parse(&text, "test.toml").unwrap_err().to_string();
+            assert!(err.contains(field), "error {err:?} does not name {field}");
+            assert!(err.starts_with("scenario test.toml"), "{err}");
+        }
+        assert!(matches!(
+            Scenario::load("no-such-scenario"),
+            Err(ScenarioError::Unknown(_))
+        ));
+    }
+
+    #[test]
+    fn generated_followers() {
+        let s = Scenario::paper().with_generated_followers(5);
+        assert_eq!(s.followers(), 5);
+        let psi: Vec<f64> = s.follower.iter().map(|f| f.psi_des).collect();
+        for w in psi.windows(2) {
+            assert!((w[1] - w[0] - PI / 6.0).abs() < 1e-12);
+        }
+        assert!(psi.iter().all(|p| *p > PI / 2.0 && *p < 1.5 * PI));
+        s.validate().unwrap();
+    }
+}

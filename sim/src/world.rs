@@ -1,0 +1,249 @@
+//! The world: ground-truth poses of the leader and the followers, camera
+//! synthesis with seeded bearing noise, and wheel slip. It advances one period
+//! at a time in `substeps` exact sub-steps, so that a command can take effect
+//! part-way through a period (the delay studies use this).
+
+use formation_robot::camera::{follower_view, leader_view};
+use formation_robot::msg::{Sighting, Truth, ViewAngles};
+use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::rng::{Source, stream};
+use crate::scenario::{Noise, Scenario, Slip};
+
+/// What a robot applies over one period, and from which sub-step on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Actuation {
+    pub robot: RobotId,
+    pub twist: Twist,
+    /// A robot that stopped itself does not slip.
+    pub stopped: bool,
+    /// The first sub-step at which `twist` is in force; before it the previous
+    /// velocity holds. `substeps` or more: not within this period.
+    pub from_substep: u32,
+}
+
+pub struct World {
+    d: f64,
+    tc: f64,
+    substeps: u32,
+    noise: Noise,
+    slip: Slip,
+    tick: Tick,
+    poses: Vec<Pose>,
+    /// Velocity in force per robot (before slip).
+    applied: Vec<Twist>,
+    cameras: Vec<ChaCha8Rng>,
+    slips: Vec<ChaCha8Rng>,
+}
+
+fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
+    if var == 0.0 {
+        return 0.0;
+    }
+    Normal::new(0.0, var.sqrt())
+        .expect("validated: variance >= 0")
+        .sample(rng)
+}
+
+impl World {
+    pub fn new(s: &Scenario, seed: u64) -> World {
+        let poses = s.initial_poses();
+        let ids = 0..poses.len() as RobotId;
+        World {
+            d: s.d,
+            tc: s.tc,
+            substeps: s.substeps,
+            noise: s.noise,
+            slip: s.slip,
+            tick: 0,
+            applied: vec![Twist::ZERO; poses.len()],
+            cameras: ids
+                .clone()
+                .map(|id| stream(seed, Source::Camera(id)))
+                .collect(),
+            slips: ids.map(|id| stream(seed, Source::Slip(id))).collect(),
+            poses,
+        }
+    }
+
+    pub fn tick(&self) -> Tick {
+        self.tick
+    }
+
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    pub fn polar(&self, follower: usize) -> Polar {
+        Polar::of(&self.poses[0], &self.poses[follower], self.d)
+    }
+
+    pub fn truth(&self) -> Truth {
+        Truth {
+            tick: self.tick,
+            time: self.tick as f64 * self.tc,
+            poses: self.poses.clone(),
+            polar: (1..self.poses.len()).map(|i| self.polar(i)).collect(),
+        }
+    }
+
+    /// The camera frames of this tick, index = robot id: the leader sees every
+    /// follower's marker and centre; each follower sees the leader's centre.
+    pub fn cameras(&mut self, frames: &mut Vec<ViewAngles>) {
+        frames.clear();
+        let leader = self.poses[0];
+        let n = self.noise;
+        let cam = &mut self.cameras[0];
+        let sightings = self.poses[1..]
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let (psi, xi) = leader_view(&leader, f, self.d);
+                Sighting {
+                    target: (i + 1) as RobotId,
+                    marker: Some(formation_robot::wrap(psi + gaussian(cam, n.psi_var))),
+                    centre: formation_robot::wrap(xi + gaussian(cam, n.xi_var)),
+                }
+            })
+            .collect();
+        frames.push(ViewAngles {
+            tick: self.tick,
+            robot: 0,
+            sightings,
+        });
+        for (i, f) in self.poses.iter().enumerate().skip(1) {
+            let eta = follower_view(f, &leader) + gaussian(&mut self.cameras[i], n.eta_var);
+            frames.push(ViewAngles {
+                tick: self.tick,
+                robot: i as RobotId,
+                sightings: vec![Sighting {
+                    target: 0,
+                    centre: formation_robot::wrap(eta),
+                    marker: None,
+                }],
+            });
+        }
+    }
+
+    /// Moves the world over [t_k, t_k + Tc). Robots without an actuation keep
+    /// their velocity. Followers slip by a draw held for the whole period.
+    pub fn advance(&mut self, actuations: &[Actuation]) {
+        let h = self.tc / f64::from(self.substeps);
+        let slip: Vec<Twist> = (0..self.poses.len())
+            .map(|i| {
+                let stopped = actuations
+                    .iter()
+                    .any(|a| a.robot as usize == i && a.stopped);
+                if i == 0 || stopped {
+                    return Twist::ZERO;
+                }
+                let rng = &mut self.slips[i];
+                let dv = gaussian(rng, self.slip.sigma_v * self.slip.sigma_v);
+                Twist::new(dv, gaussian(rng, self.slip.sigma_w * self.slip.sigma_w))
+            })
+            .collect();
+        for j in 0..self.substeps {
+            for a in actuations.iter().filter(|a| a.from_substep == j) {
+                self.applied[a.robot as usize] = a.twist;
+            }
+            for (i, pose) in self.poses.iter_mut().enumerate() {
+                *pose = pose.step(self.applied[i] + slip[i], h);
+            }
+        }
+        for a in actuations
+            .iter()
+            .filter(|a| a.from_substep >= self.substeps)
+        {
+            self.applied[a.robot as usize] = a.twist;
+        }
+        self.tick += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quiet_paper() -> Scenario {
+        let mut s = Scenario::paper();
+        s.slip = Slip {
+            sigma_v: 0.0,
+            sigma_w: 0.0,
+        };
+        s.noise = Noise {
+            psi_var: 0.0,
+            xi_var: 0.0,
+            eta_var: 0.0,
+        };
+        s
+    }
+
+    fn act(robot: RobotId, twist: Twist, from_substep: u32) -> Actuation {
+        Actuation {
+            robot,
+            twist,
+            stopped: false,
+            from_substep,
+        }
+    }
+
+    #[test]
+    fn noiseless_camera_gives_the_polar_state() {
+        let s = quiet_paper();
+        let mut w = World::new(&s, 1);
+        let mut frames = Vec::new();
+        w.cameras(&mut frames);
+        for (i, f) in s.follower.iter().enumerate() {
+            let seen = frames[0].sightings[i];
+            assert!(formation_robot::wrap(seen.marker.unwrap() - f.psi0).abs() < 1e-12);
+            let eta = frames[i + 1].sightings[0].centre;
+            let beta = formation_robot::camera::beta_from_bearings(eta, seen.centre);
+            assert!(formation_robot::wrap(beta - f.beta0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_command_from_a_sub_step_splits_the_period() {
+        let s = quiet_paper();
+        let (old, new) = (Twist::new(0.1, 0.5), Twist::new(0.3, -1.0));
+        let mut w = World::new(&s, 1);
+        w.advance(&[act(0, old, 0)]);
+        let start = w.poses()[0];
+        w.advance(&[act(0, new, 4)]);
+        let h = s.tc / 10.0;
+        let expected = start.step(old, 4.0 * h).step(new, 6.0 * h);
+        let got = w.poses()[0];
+        assert!((got.x - expected.x).abs() < 1e-15 && (got.y - expected.y).abs() < 1e-15);
+        // A command from sub-step `substeps` on is not in force this period, but is the next.
+        let mut late = World::new(&s, 1);
+        late.advance(&[act(0, old, 0)]);
+        late.advance(&[act(0, new, 10)]);
+        let mid = late.poses()[0];
+        let exp_mid = start.step(old, s.tc);
+        assert!((mid.x - exp_mid.x).abs() < 1e-15 && (mid.y - exp_mid.y).abs() < 1e-15);
+        late.advance(&[]);
+        let exp_end = exp_mid.step(new, s.tc);
+        assert!((late.poses()[0].x - exp_end.x).abs() < 1e-14);
+    }
+
+    #[test]
+    fn slip_is_seeded_and_spared_when_stopped() {
+        let s = Scenario::paper();
+        let run = |seed, stopped| {
+            let mut w = World::new(&s, seed);
+            let a = Actuation {
+                robot: 1,
+                twist: Twist::ZERO,
+                stopped,
+                from_substep: 0,
+            };
+            w.advance(&[a]);
+            w.poses()[1]
+        };
+        assert_eq!(run(3, false), run(3, false));
+        assert_ne!(run(3, false), run(4, false));
+        assert_eq!(run(3, true), s.initial_poses()[1]);
+    }
+}
