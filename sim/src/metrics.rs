@@ -1,9 +1,7 @@
 //! The metrics of SPEC.md §7, one definition used by the tests, the CLI and the
 //! studies: per follower, over the whole run and over the straight tracts.
 
-use formation_leader::ekf::nees;
 use formation_robot::wrap;
-use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::runner::{Sample, Trace};
@@ -73,12 +71,12 @@ impl FollowerMetrics {
             straight: f(&straight),
         };
         let (rho_des, psi_des) = desired;
-        let est_err = |s: &Sample| s.truth.rho - s.s_hat.rho;
+        let est_err = Sample::rho_err;
         FollowerMetrics {
             est_err_rms: pair(&|ss| rms(ss, est_err)),
             est_err_max: pair(&|ss| ss.iter().map(|s| est_err(s).abs()).fold(0.0, f64::max)),
-            within_2sigma: pair(&|ss| share(ss, |s| est_err(s).abs() <= 2.0 * s.p[0][0].sqrt())),
-            nees_mean: pair(&|ss| mean(ss, |s| nees(&s.truth, &s.s_hat, &Matrix3::from(s.p)))),
+            within_2sigma: pair(&|ss| share(ss, Sample::inside_2sigma)),
+            nees_mean: pair(&|ss| mean(ss, Sample::nees)),
             track_rho_rms: pair(&|ss| rms(ss, |s| s.truth.rho - rho_des)),
             track_psi_rms: pair(&|ss| rms(ss, |s| wrap(s.truth.psi - psi_des))),
             detj_mean_abs: pair(&|ss| mean(ss, |s| s.det_j.abs())),

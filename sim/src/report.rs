@@ -6,8 +6,6 @@ use std::fmt::Write as _;
 use std::io::{self, Write};
 
 use formation_leader::ControllerKind;
-use formation_leader::ekf::nees;
-use nalgebra::Matrix3;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
@@ -272,7 +270,7 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
             two_sigma(0),
             two_sigma(1),
             two_sigma(2),
-            nees(&s.truth, &s.s_hat, &Matrix3::from(s.p)),
+            s.nees(),
             s.det_j,
             s.det_j_true,
             s.nominal_index,

@@ -92,6 +92,23 @@ pub struct Sample {
     pub eps: f64,
 }
 
+impl Sample {
+    /// rho - rho_hat.
+    pub fn rho_err(&self) -> f64 {
+        self.truth.rho - self.s_hat.rho
+    }
+
+    /// |rho - rho_hat| <= 2 sigma.
+    pub fn inside_2sigma(&self) -> bool {
+        self.rho_err().abs() <= 2.0 * self.p[0][0].sqrt()
+    }
+
+    /// NEES of the 3-state estimate.
+    pub fn nees(&self) -> f64 {
+        formation_leader::ekf::nees(&self.truth, &self.s_hat, &nalgebra::Matrix3::from(self.p))
+    }
+}
+
 /// Everything one run produced.
 #[derive(Clone, Debug)]
 pub struct Trace {

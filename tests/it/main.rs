@@ -1,1 +1,6 @@
+//! The workspace's one integration-test binary (one binary: linking is the slow
+//! part on small machines). Each module is one capability.
 
+mod cli;
+mod common;
+mod method;

@@ -1,0 +1,51 @@
+//! Scenario builders and trace helpers shared by the integration tests.
+
+use formation_leader::ControllerKind;
+use formation_robot::Twist;
+use formation_sim::scenario::LeaderSegment;
+use formation_sim::{Sample, Scenario, Trace, run};
+use rayon::prelude::*;
+
+pub const SEEDS: std::ops::Range<u64> = 1..31;
+
+/// The paper scenario with the leader holding one velocity for `duration` s.
+pub fn constant_leader(u: Twist, duration: f64) -> Scenario {
+    let mut s = Scenario::paper();
+    s.duration = duration;
+    s.leader = vec![LeaderSegment {
+        until: duration,
+        v: u.v,
+        w: u.w,
+    }];
+    s
+}
+
+/// Runs `seeds` in parallel, in seed order.
+pub fn runs(s: &Scenario, c: ControllerKind, seeds: std::ops::Range<u64>) -> Vec<Trace> {
+    seeds
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|seed| run(s, c, seed))
+        .collect()
+}
+
+pub fn after(samples: &[Sample], tc: f64, t0: f64) -> impl Iterator<Item = &Sample> {
+    samples.iter().filter(move |s| s.tick as f64 * tc >= t0)
+}
+
+pub fn mean(xs: impl Iterator<Item = f64>) -> f64 {
+    let (n, sum) = xs.fold((0usize, 0.0), |(n, s), x| (n + 1, s + x));
+    sum / n as f64
+}
+
+/// [first, last] tick of every maximal run of straight ticks.
+pub fn straight_tracts(samples: &[Sample]) -> Vec<(u64, u64)> {
+    let mut tracts: Vec<(u64, u64)> = Vec::new();
+    for s in samples.iter().filter(|s| s.straight) {
+        match tracts.last_mut() {
+            Some((_, end)) if *end + 1 == s.tick => *end = s.tick,
+            _ => tracts.push((s.tick, s.tick)),
+        }
+    }
+    tracts
+}
