@@ -114,9 +114,13 @@ impl ActiveSignal {
     }
 }
 
-/// The active law's state: eps of eq. (14) and when the active mode began.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// The active law: its parameters and its one state, eps of eq. (14), with the
+/// time the active mode began.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActiveLaw {
+    gains: Gains,
+    signal: ActiveSignal,
+    tc: f64,
     eps: f64,
     started: f64,
 }
@@ -130,32 +134,33 @@ pub struct ActiveStep {
 }
 
 impl ActiveLaw {
+    /// The law with gains `gains`, design signal `signal` and period `tc`.
+    pub fn new(gains: Gains, signal: ActiveSignal, tc: f64) -> ActiveLaw {
+        ActiveLaw {
+            gains,
+            signal,
+            tc,
+            eps: 0.0,
+            started: 0.0,
+        }
+    }
+
     /// Enters active mode at time `t`: eps(0) = 0 as in eq. (15).
     pub fn start(&mut self, t: f64) {
-        *self = ActiveLaw {
-            eps: 0.0,
-            started: t,
-        };
+        self.eps = 0.0;
+        self.started = t;
     }
 
     pub fn eps(&self) -> f64 {
         self.eps
     }
 
-    /// p of eq. (12) at time `t`, then eps advanced over one period `tc`.
+    /// p of eq. (12) at time `t`, then eps advanced over one period.
     /// Eq. (12) and eq. (14) use the same psi_hat, so eps cancels in the psi row.
-    pub fn step(
-        &mut self,
-        t: f64,
-        s_hat: &Polar,
-        des: &Desired,
-        ul: Twist,
-        k: Gains,
-        signal: &ActiveSignal,
-        tc: f64,
-    ) -> ActiveStep {
+    pub fn step(&mut self, t: f64, s_hat: &Polar, des: &Desired, ul: Twist) -> ActiveStep {
+        let k = self.gains;
         let e_psi = wrap(s_hat.psi - des.psi);
-        let c = signal.value(t - self.started, e_psi);
+        let c = self.signal.value(t - self.started, e_psi);
         // eps' = -k2 eps - (wL - k2 e_psi + psi_des' - c) = -k2 eps + g
         let g = -(ul.w - k.k2 * e_psi + des.psi_rate - c);
         let eps_rate = -k.k2 * self.eps + g;
@@ -169,7 +174,7 @@ impl ActiveLaw {
             eps: self.eps,
         };
         // Exact over the period with g held.
-        let decay = (-k.k2 * tc).exp();
+        let decay = (-k.k2 * self.tc).exp();
         self.eps = self.eps * decay + g * (1.0 - decay) / k.k2;
         step
     }
@@ -212,13 +217,13 @@ mod tests {
             period: 2.0,
             feedback: 0.0,
         };
-        let mut law = ActiveLaw::default();
+        let mut law = ActiveLaw::new(K, signal, 0.01);
         law.start(1.0);
         let ul = Twist::new(0.3, 0.2);
         for (i, psi) in [2.0, 2.5, 2.2, 2.4, 1.9].into_iter().enumerate() {
             let s = Polar::new(0.3, psi, 0.5);
             let t = 1.0 + 0.37 * i as f64;
-            let step = law.step(t, &s, &des(), ul, K, &signal, 0.01);
+            let step = law.step(t, &s, &des(), ul);
             assert!(
                 (step.p[1] - (step.c - ul.w)).abs() < 1e-12,
                 "psi feedback leaked: {step:?}"

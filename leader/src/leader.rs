@@ -153,7 +153,7 @@ impl Leader {
                 cfg: f.clone(),
                 ekf: Ekf::new(cfg.ekf, &f.s0_hat, f.p0),
                 supervisor: Supervisor::new(cfg.switching),
-                law: ActiveLaw::default(),
+                law: ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc),
                 last: None,
             })
             .collect();
@@ -202,9 +202,7 @@ impl Leader {
             let (p, c, eps) = match mode {
                 Mode::Standard => (standard_p(&s_hat, &des, cfg.gains), 0.0, 0.0),
                 Mode::Active => {
-                    let a = slot
-                        .law
-                        .step(t, &s_hat, &des, ul, cfg.gains, &cfg.signal, cfg.tc);
+                    let a = slot.law.step(t, &s_hat, &des, ul);
                     (a.p, a.c, a.eps)
                 }
             };

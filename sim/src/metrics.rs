@@ -111,6 +111,15 @@ pub struct RunMetrics {
 }
 
 impl RunMetrics {
+    /// The run-wide counters, named as in the JSON report.
+    pub fn counters(&self) -> [(&'static str, u64); 3] {
+        [
+            ("deadline_misses", self.deadline_misses),
+            ("messages_dropped", self.messages_dropped),
+            ("filter_errors", self.filter_errors),
+        ]
+    }
+
     pub fn of(trace: &Trace) -> RunMetrics {
         RunMetrics {
             followers: trace

@@ -101,15 +101,17 @@ fn pair_json(p: Pair) -> Value {
     json!({"all": p.all, "straight": p.straight})
 }
 
-fn counter_stats(runs: &[RunMetrics], get: fn(&RunMetrics) -> u64) -> (f64, f64) {
-    mean_sd(&runs.iter().map(|r| get(r) as f64).collect::<Vec<_>>())
+/// (name, mean, sd) of each counter of [`RunMetrics::counters`] over the runs.
+fn counter_stats(runs: &[RunMetrics]) -> Vec<(&'static str, f64, f64)> {
+    let names = runs[0].counters().map(|(n, _)| n);
+    (0..names.len())
+        .map(|i| {
+            let xs: Vec<f64> = runs.iter().map(|r| r.counters()[i].1 as f64).collect();
+            let (m, sd) = mean_sd(&xs);
+            (names[i], m, sd)
+        })
+        .collect()
 }
-
-const COUNTERS: [(&str, fn(&RunMetrics) -> u64); 3] = [
-    ("deadline_misses", |r| r.deadline_misses),
-    ("messages_dropped", |r| r.messages_dropped),
-    ("filter_errors", |r| r.filter_errors),
-];
 
 impl Report {
     fn followers(&self) -> usize {
@@ -137,8 +139,8 @@ impl Report {
                     .collect();
                 let mut obj = Map::new();
                 obj.insert("followers".into(), Value::Array(followers));
-                for (name, get) in COUNTERS {
-                    obj.insert(name.into(), json!(counter(counter_stats(runs, get))));
+                for (name, m, sd) in counter_stats(runs) {
+                    obj.insert(name.into(), json!(counter((m, sd))));
                 }
                 ctrls.insert(c.as_str().into(), Value::Object(obj));
             }
@@ -214,9 +216,9 @@ impl Report {
         }
         let _ = write!(t, "\n{:<26}", "runtime");
         for (c, runs) in &self.controllers {
-            let parts: Vec<String> = COUNTERS
+            let parts: Vec<String> = counter_stats(runs)
                 .iter()
-                .map(|(name, get)| format!("{}={}", name, counter_stats(runs, *get).0))
+                .map(|(name, m, _)| format!("{name}={m}"))
                 .collect();
             let _ = write!(t, " {}: {}", c.as_str(), parts.join(" "));
         }

@@ -146,7 +146,13 @@ impl Scenario {
     pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         let parse_err = |e: toml::de::Error| ScenarioError::Parse {
             origin: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            message: match e.span() {
+                // A missing field's span is its whole table: the message says enough.
+                Some(span) if !e.message().starts_with("missing field") => {
+                    format!("{}: {}", locate(text, span.start), e.message())
+                }
+                _ => e.message().to_string(),
+            },
         };
         // Non-finite numbers are valid TOML (nan, inf): find them with their path first.
         let table: toml::Table = toml::from_str(text).map_err(parse_err)?;
@@ -350,6 +356,28 @@ impl Scenario {
                 })
                 .collect(),
         }
+    }
+}
+
+/// "field `section.key` (line N)" for a byte offset into a TOML text: the key
+/// of that line under the last table header above it.
+fn locate(text: &str, offset: usize) -> String {
+    let offset = offset.min(text.len());
+    let line_no = text[..offset].matches('\n').count() + 1;
+    let line = text.lines().nth(line_no - 1).unwrap_or("");
+    let key = line.split_once('=').map_or(line, |(k, _)| k).trim();
+    let section = text[..offset]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    if key.is_empty() || key.starts_with('[') {
+        return format!("line {line_no}");
+    }
+    match section {
+        Some(sec) => format!("field `{sec}.{key}` (line {line_no})"),
+        None => format!("field `{key}` (line {line_no})"),
     }
 }
 

@@ -1,1 +1,249 @@
+//! `formation simulate` from the outside: determinism of its output (test 7) and
+//! one clear message with exit code 2 for every class of bad scenario (test 8).
 
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn formation(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(args)
+        .output()
+        .expect("the formation binary runs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8(o.stdout.clone()).expect("utf-8 output")
+}
+
+/// A scratch directory of this test, emptied first and removed at the end.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!("formation-it-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_other_numbers() {
+    let a = formation(&["simulate", "--json", "--seed", "7"]);
+    let b = formation(&["simulate", "--json", "--seed", "7"]);
+    let c = formation(&["simulate", "--json", "--seed", "8"]);
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    assert_eq!(
+        a.stdout, b.stdout,
+        "same (scenario, seed), different output"
+    );
+    assert_ne!(a.stdout, c.stdout, "another seed gave the same numbers");
+    let json: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
+    assert_eq!(json["scenario"], "paper");
+    assert_eq!(json["seed"], 7);
+    let f = &json["controllers"]["switching"]["followers"][0];
+    for name in formation_sim::FollowerMetrics::NAMES {
+        assert!(
+            f[name]["all"].is_number() && f[name]["straight"].is_number(),
+            "{name}: {}",
+            f[name]
+        );
+    }
+    assert!(
+        json["controllers"]["standard"]["followers"][1]["est_err_rms"]["straight"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+}
+
+#[test]
+fn parallel_runs_are_deterministic_and_match_single_runs() {
+    let many = formation(&[
+        "simulate",
+        "--json",
+        "--runs",
+        "4",
+        "--seed",
+        "3",
+        "--controller",
+        "switching",
+    ]);
+    let again = formation(&[
+        "simulate",
+        "--json",
+        "--runs",
+        "4",
+        "--seed",
+        "3",
+        "--controller",
+        "switching",
+    ]);
+    assert!(
+        many.status.success(),
+        "{}",
+        String::from_utf8_lossy(&many.stderr)
+    );
+    assert_eq!(many.stdout, again.stdout);
+    let json: serde_json::Value = serde_json::from_slice(&many.stdout).unwrap();
+    assert_eq!(json["runs"], 4);
+    // The mean over runs is the mean of the single runs.
+    let single: Vec<f64> = (3..7)
+        .map(|seed| {
+            let o = formation(&[
+                "simulate",
+                "--json",
+                "--seed",
+                &seed.to_string(),
+                "--controller",
+                "switching",
+            ]);
+            let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            j["controllers"]["switching"]["followers"][0]["est_err_rms"]["all"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    let mean = json["controllers"]["switching"]["followers"][0]["est_err_rms"]["all"]
+        .as_f64()
+        .unwrap();
+    assert!((mean - single.iter().sum::<f64>() / 4.0).abs() < 1e-12);
+    assert!(
+        json["spread"]["switching"]["followers"][0]["est_err_rms"]["all"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+}
+
+#[test]
+fn table_and_csv_output() {
+    let dir = Scratch::new("csv");
+    let out = dir.0.join("out");
+    let o = formation(&["simulate", "--out", out.to_str().unwrap(), "--seed", "2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = stdout(&o);
+    assert!(
+        table.contains("standard")
+            && table.contains("switching")
+            && table.contains("rho-rho_hat RMS [m]"),
+        "{table}"
+    );
+    for name in [
+        "standard-follower1.csv",
+        "standard-follower2.csv",
+        "switching-follower1.csv",
+        "switching-follower2.csv",
+    ] {
+        let text = std::fs::read_to_string(out.join(name)).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert!(
+            header.contains(&"rho_hat")
+                && header.contains(&"rho_2sigma")
+                && header.contains(&"det_j")
+                && header.contains(&"mode")
+        );
+        let rows: Vec<&str> = lines.collect();
+        assert_eq!(rows.len(), 4000, "{name}");
+        assert!(rows.iter().all(|r| r.split(',').count() == header.len()));
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["seed"], 2);
+}
+
+#[test]
+fn generated_followers_run() {
+    let o = formation(&[
+        "simulate",
+        "--json",
+        "--followers",
+        "5",
+        "--controller",
+        "standard",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        json["controllers"]["standard"]["followers"]
+            .as_array()
+            .unwrap()
+            .len(),
+        5
+    );
+}
+
+/// The shipped paper scenario with the first `key = ` line replaced.
+fn paper_with(key: &str, value: &str) -> String {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
+            .unwrap();
+    let at = format!("\n{key} = ");
+    assert!(text.contains(&at), "no {key} in paper.toml");
+    text.replacen(&at, &format!("\n{key} = {value} # was "), 1)
+}
+
+#[test]
+fn bad_scenarios_exit_2_naming_the_field() {
+    let dir = Scratch::new("bad");
+    let cases = [
+        (
+            "unknown-key",
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
+                .unwrap()
+                .replace("[slip]\n", "[slip]\nsigma_q = 1.0\n"),
+            "sigma_q",
+        ),
+        ("d", paper_with("d", "0.0"), "`d`"),
+        ("tc", paper_with("tc", "-0.01"), "`tc`"),
+        ("rho0", paper_with("rho0", "-0.2"), "follower[0].rho0"),
+        ("nan", paper_with("sigma_w", "nan"), "slip.sigma_w"),
+        ("inf", paper_with("k1", "inf"), "control.k1"),
+        ("type", paper_with("substeps", "\"ten\""), "substeps"),
+        (
+            "missing",
+            paper_with("description", "\"x\"").replace("description = ", "descr = "),
+            "descr",
+        ),
+    ];
+    for (name, text, field) in cases {
+        let path = dir.0.join(format!("{name}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let out = dir.0.join(format!("out-{name}"));
+        let o = formation(&[
+            "simulate",
+            "--scenario",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert!(
+            err.contains(field),
+            "{name}: message {err:?} does not name {field}"
+        );
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(o.stdout.is_empty(), "{name}: partial output {}", stdout(&o));
+        assert!(
+            !out.exists(),
+            "{name}: wrote {} despite the error",
+            out.display()
+        );
+    }
+    let o = formation(&["simulate", "--scenario", "no-such-scenario"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("unknown scenario \"no-such-scenario\""),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "one clear message: {err}");
+}
