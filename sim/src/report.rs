@@ -214,16 +214,20 @@ impl Report {
                 t.push('\n');
             }
         }
-        let _ = write!(t, "\n{:<26}", "runtime");
+        t.push('\n');
         for (c, runs) in &self.controllers {
             let parts: Vec<String> = counter_stats(runs)
                 .iter()
-                .map(|(name, m, _)| format!("{name}={m}"))
+                .map(|(name, m, _)| format!("{name} {m}"))
                 .collect();
-            let _ = write!(t, " {}: {}", c.as_str(), parts.join(" "));
+            let _ = writeln!(
+                t,
+                "{:<26} {}",
+                format!("runtime, {}", c.as_str()),
+                parts.join(", ")
+            );
         }
-        t.push('\n');
-        t
+        t.lines().map(|l| format!("{}\n", l.trim_end())).collect()
     }
 }
 

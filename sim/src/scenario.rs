@@ -428,6 +428,27 @@ mod tests {
     }
 
     #[test]
+    fn paper_text_differs_from_paper_only_in_the_schedule() {
+        let (p, t) = (Scenario::paper(), Scenario::paper_text());
+        for (a, b) in p.leader.iter().zip(&t.leader) {
+            assert_eq!(a.until, b.until);
+            assert_eq!(a.v, b.v);
+            assert!(
+                (a.w + b.w - PI / 8.0).abs() < 1e-15,
+                "{a:?} and {b:?} are not complementary"
+            );
+        }
+        let strip = |s: &Scenario| Scenario {
+            name: String::new(),
+            description: String::new(),
+            leader: vec![],
+            ..s.clone()
+        };
+        assert_eq!(strip(&p), strip(&t));
+        assert_eq!(p.leader.len(), t.leader.len());
+    }
+
+    #[test]
     fn initial_poses_reproduce_s0() {
         let p = Scenario::paper();
         let poses = p.initial_poses();
