@@ -104,6 +104,7 @@ mod tests {
     use super::*;
     use formation_robot::Pose;
     use proptest::prelude::*;
+    use std::f64::consts::PI;
 
     const D: f64 = 0.1;
 
@@ -115,8 +116,8 @@ mod tests {
         // Test 1 of the issue: the geometry, differentiated numerically, obeys eq. (2)-(3).
         #[test]
         fn model_matches_geometry(
-            rho in 0.1f64..3.0, psi in -3.14f64..3.14, beta in -3.14f64..3.14,
-            lth in -3.14f64..3.14,
+            rho in 0.1f64..3.0, psi in -PI..=PI, beta in -PI..=PI,
+            lth in -PI..=PI,
             vl in -1.0f64..1.0, wl in -2.0f64..2.0, vf in -1.0f64..1.0, wf in -5.0f64..5.0,
         ) {
             let l = Pose::new(0.5, -0.3, lth);
