@@ -20,6 +20,7 @@ pub struct Robot {
     id: RobotId,
     /// Ticks without a new command after which the robot stops.
     timeout_ticks: u64,
+    /// (tick it arrived, sequence number, velocity) of the last command taken.
     last: Option<(Tick, u64, Twist)>,
 }
 
@@ -46,7 +47,9 @@ impl Robot {
         }
     }
 
-    pub fn on_command(&mut self, cmd: &Command) -> Result<(), CommandRejected> {
+    /// Takes a command that arrived at tick `now` (the robot's own clock, not the
+    /// command's stamp: a delayed command is still fresh when it arrives).
+    pub fn on_command(&mut self, cmd: &Command, now: Tick) -> Result<(), CommandRejected> {
         if cmd.robot != self.id {
             return Err(CommandRejected::WrongRobot);
         }
@@ -56,7 +59,7 @@ impl Robot {
         if self.last.is_some_and(|(_, seq, _)| cmd.seq <= seq) {
             return Err(CommandRejected::Stale);
         }
-        self.last = Some((cmd.tick, cmd.seq, cmd.twist));
+        self.last = Some((now, cmd.seq, cmd.twist));
         Ok(())
     }
 
@@ -92,7 +95,7 @@ mod tests {
     fn applies_then_times_out() {
         let mut r = Robot::new(1, 5);
         assert!(r.wheels(0).stopped);
-        r.on_command(&cmd(0, 1)).unwrap();
+        r.on_command(&cmd(0, 1), 0).unwrap();
         assert_eq!(r.wheels(0).twist, Twist::new(0.2, 0.1));
         assert!(!r.wheels(4).stopped);
         let w = r.wheels(5);
@@ -100,23 +103,37 @@ mod tests {
     }
 
     #[test]
+    fn a_late_command_is_fresh_when_it_arrives() {
+        let mut r = Robot::new(1, 5);
+        r.on_command(&cmd(0, 1), 8).unwrap();
+        assert!(
+            !r.wheels(12).stopped,
+            "timed out on the command's stamp, not its arrival"
+        );
+        assert!(r.wheels(13).stopped);
+    }
+
+    #[test]
     fn rejects_stale_foreign_and_nan() {
         let mut r = Robot::new(1, 5);
-        r.on_command(&cmd(3, 3)).unwrap();
-        assert_eq!(r.on_command(&cmd(3, 3)), Err(CommandRejected::Stale));
-        assert_eq!(r.on_command(&cmd(2, 2)), Err(CommandRejected::Stale));
+        r.on_command(&cmd(3, 3), 3).unwrap();
+        assert_eq!(r.on_command(&cmd(3, 3), 3), Err(CommandRejected::Stale));
+        assert_eq!(r.on_command(&cmd(2, 2), 3), Err(CommandRejected::Stale));
         assert_eq!(
-            r.on_command(&Command {
-                robot: 2,
-                ..cmd(4, 4)
-            }),
+            r.on_command(
+                &Command {
+                    robot: 2,
+                    ..cmd(4, 4)
+                },
+                4
+            ),
             Err(CommandRejected::WrongRobot)
         );
         let nan = Command {
             twist: Twist::new(f64::NAN, 0.0),
             ..cmd(4, 4)
         };
-        assert_eq!(r.on_command(&nan), Err(CommandRejected::NonFinite));
+        assert_eq!(r.on_command(&nan, 4), Err(CommandRejected::NonFinite));
         assert_eq!(r.wheels(3).twist, Twist::new(0.2, 0.1));
     }
 }

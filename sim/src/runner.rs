@@ -4,7 +4,9 @@
 
 use formation_leader::{ControllerKind, Leader, LeaderOutput};
 use formation_robot::agent::Robot;
-use formation_robot::msg::{Mode, ViewAngles};
+use std::collections::VecDeque;
+
+use formation_robot::msg::{Command, Mode, ViewAngles};
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
 
 use crate::scenario::Scenario;
@@ -13,6 +15,12 @@ use crate::world::{Actuation, World};
 /// The sim, robots and leader of one run, advanced one tick at a time.
 pub struct Lockstep {
     world: World,
+    /// Commands to followers in flight: (tick of arrival, command), FIFO.
+    in_flight: VecDeque<(Tick, Command)>,
+    /// A command's delay as (whole periods, sub-step of arrival within its period).
+    command_delay: (Tick, u32),
+    /// Sub-step at which a command reached each robot this tick.
+    arrived: Vec<Option<u32>>,
     robots: Vec<Robot>,
     leader: Leader,
     frames: Vec<ViewAngles>,
@@ -23,8 +31,13 @@ pub struct Lockstep {
 
 impl Lockstep {
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
+        let lag = s.delay_substeps(s.link.command_delay);
+        let substeps = u64::from(s.substeps);
         Lockstep {
             world: World::new(s, seed),
+            in_flight: VecDeque::new(),
+            command_delay: (lag / substeps, (lag % substeps) as u32),
+            arrived: vec![None; s.followers() + 1],
             robots: (0..=s.followers())
                 .map(|id| Robot::new(id as RobotId, s.robot.timeout_ticks))
                 .collect(),
@@ -50,25 +63,48 @@ impl Lockstep {
         self.views
             .extend(self.frames.iter().zip(&self.robots).map(|(f, r)| r.view(f)));
         self.leader.step(tick, &self.views, &mut self.out);
+        // The leader's own body is local; follower commands travel the link.
+        let (whole, substep) = self.command_delay;
+        self.arrived.fill(None);
         for cmd in &self.out.commands {
-            // The leader addresses only robots of the scenario, with fresh sequence numbers.
-            self.robots[cmd.robot as usize]
-                .on_command(cmd)
-                .expect("lockstep commands are valid");
+            if cmd.robot == 0 {
+                deliver(&mut self.robots, &mut self.arrived, cmd, tick, 0);
+            } else {
+                self.in_flight.push_back((tick + whole, *cmd));
+            }
+        }
+        while self.in_flight.front().is_some_and(|(at, _)| *at == tick) {
+            let (_, cmd) = self.in_flight.pop_front().expect("front exists");
+            deliver(&mut self.robots, &mut self.arrived, &cmd, tick, substep);
         }
         self.actuations.clear();
         self.actuations.extend(self.robots.iter().map(|r| {
             let w = r.wheels(tick);
+            let from_substep = self.arrived[w.robot as usize].unwrap_or(0);
             Actuation {
                 robot: w.robot,
                 twist: w.twist,
                 stopped: w.stopped,
-                from_substep: 0,
+                from_substep,
             }
         }));
         observe(&self.world, &self.out);
         self.world.advance(&self.actuations);
     }
+}
+
+fn deliver(
+    robots: &mut [Robot],
+    arrived: &mut [Option<u32>],
+    cmd: &Command,
+    tick: Tick,
+    substep: u32,
+) {
+    // The leader addresses only robots of the scenario, with fresh sequence numbers.
+    robots[cmd.robot as usize]
+        .on_command(cmd, tick)
+        .expect("lockstep commands are valid");
+    arrived[cmd.robot as usize] = Some(substep);
 }
 
 /// One follower at one tick: truth, belief and what the leader did.

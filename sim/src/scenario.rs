@@ -97,6 +97,19 @@ pub struct RobotSpec {
     pub timeout_ticks: u64,
 }
 
+/// Communication delays, in periods Tc (0.5 = half a period). Optional in a file.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Link {
+    /// Leader -> follower commands: a command of tick k takes effect at
+    /// t_k + command_delay Tc, part-way through a period if fractional.
+    #[serde(default)]
+    pub command_delay: f64,
+    /// Follower -> leader eta: the leader at t_k uses the eta seen at t_k - eta_delay Tc.
+    #[serde(default)]
+    pub eta_delay: f64,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
@@ -115,6 +128,8 @@ pub struct Scenario {
     pub active: ActiveSignal,
     pub switching: SwitchRule,
     pub robot: RobotSpec,
+    #[serde(default)]
+    pub link: Link,
 }
 
 impl Scenario {
@@ -260,6 +275,14 @@ impl Scenario {
         if self.robot.timeout_ticks == 0 {
             return bad("robot.timeout_ticks", "must be >= 1");
         }
+        for (f, v) in [
+            ("link.command_delay", self.link.command_delay),
+            ("link.eta_delay", self.link.eta_delay),
+        ] {
+            if !(0.0..=1000.0).contains(&v) {
+                return bad(f, "must be in [0, 1000] periods");
+            }
+        }
         Ok(())
     }
 
@@ -281,6 +304,11 @@ impl Scenario {
             })
             .collect();
         self
+    }
+
+    /// A delay in periods as whole sub-steps of the world's integration.
+    pub fn delay_substeps(&self, periods: f64) -> u64 {
+        (periods * f64::from(self.substeps)).round() as u64
     }
 
     pub fn followers(&self) -> usize {

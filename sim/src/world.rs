@@ -24,6 +24,45 @@ pub struct Actuation {
     pub from_substep: u32,
 }
 
+/// The poses of the last `lag` sub-steps, for a follower camera whose eta
+/// reaches the leader late. Before t = 0 the robots are taken to be at rest.
+struct PoseHistory {
+    lag: usize,
+    n: usize,
+    slots: Vec<Pose>,
+    head: usize,
+}
+
+impl PoseHistory {
+    fn new(lag: usize, poses: &[Pose]) -> PoseHistory {
+        let slots = poses
+            .iter()
+            .copied()
+            .cycle()
+            .take(poses.len() * (lag + 1))
+            .collect();
+        PoseHistory {
+            lag,
+            n: poses.len(),
+            slots,
+            head: 0,
+        }
+    }
+
+    fn push(&mut self, poses: &[Pose]) {
+        if self.lag > 0 {
+            self.head = (self.head + 1) % (self.lag + 1);
+            self.slots[self.head * self.n..(self.head + 1) * self.n].copy_from_slice(poses);
+        }
+    }
+
+    /// The poses `lag` sub-steps ago (the slot after the newest is the oldest).
+    fn lagged(&self) -> &[Pose] {
+        let slot = (self.head + 1) % (self.lag + 1);
+        &self.slots[slot * self.n..(slot + 1) * self.n]
+    }
+}
+
 pub struct World {
     d: f64,
     tc: f64,
@@ -36,6 +75,8 @@ pub struct World {
     applied: Vec<Twist>,
     cameras: Vec<ChaCha8Rng>,
     slips: Vec<ChaCha8Rng>,
+    /// Poses as the follower cameras saw them `link.eta_delay` ago.
+    eta_history: PoseHistory,
 }
 
 fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
@@ -64,6 +105,7 @@ impl World {
                 .map(|id| stream(seed, Source::Camera(id)))
                 .collect(),
             slips: ids.map(|id| stream(seed, Source::Slip(id))).collect(),
+            eta_history: PoseHistory::new(s.delay_substeps(s.link.eta_delay) as usize, &poses),
             poses,
         }
     }
@@ -90,7 +132,8 @@ impl World {
     }
 
     /// The camera frames of this tick, index = robot id: the leader sees every
-    /// follower's marker and centre; each follower sees the leader's centre.
+    /// follower's marker and centre; each follower sees the leader's centre, as
+    /// it was `link.eta_delay` ago when that eta reaches the leader late.
     pub fn cameras(&mut self, frames: &mut Vec<ViewAngles>) {
         frames.clear();
         let leader = self.poses[0];
@@ -113,8 +156,13 @@ impl World {
             robot: 0,
             sightings,
         });
-        for (i, f) in self.poses.iter().enumerate().skip(1) {
-            let eta = follower_view(f, &leader) + gaussian(&mut self.cameras[i], n.eta_var);
+        let seen = if self.eta_history.lag == 0 {
+            &self.poses
+        } else {
+            self.eta_history.lagged()
+        };
+        for i in 1..seen.len() {
+            let eta = follower_view(&seen[i], &seen[0]) + gaussian(&mut self.cameras[i], n.eta_var);
             frames.push(ViewAngles {
                 tick: self.tick,
                 robot: i as RobotId,
@@ -151,6 +199,7 @@ impl World {
             for (i, pose) in self.poses.iter_mut().enumerate() {
                 *pose = pose.step(self.applied[i] + slip[i], h);
             }
+            self.eta_history.push(&self.poses);
         }
         for a in actuations
             .iter()
@@ -226,6 +275,52 @@ mod tests {
         late.advance(&[]);
         let exp_end = exp_mid.step(new, s.tc);
         assert!((late.poses()[0].x - exp_end.x).abs() < 1e-14);
+    }
+
+    #[test]
+    fn late_eta_is_the_bearing_of_then() {
+        let mut s = quiet_paper();
+        s.link.eta_delay = 1.3;
+        let mut late = World::new(&s, 1);
+        s.link.eta_delay = 0.0;
+        let mut now = World::new(&s, 1);
+        let u = [
+            act(0, Twist::new(0.3, 0.4), 0),
+            act(1, Twist::new(0.2, -0.5), 0),
+            act(2, Twist::new(0.25, 0.1), 0),
+        ];
+        let (mut fl, mut fn_) = (Vec::new(), Vec::new());
+        let mut etas = Vec::new();
+        for _ in 0..5 {
+            late.cameras(&mut fl);
+            now.cameras(&mut fn_);
+            etas.push((fl[1].sightings[0].centre, fn_[1].sightings[0].centre));
+            // The leader's own camera is never late.
+            assert_eq!(fl[0], fn_[0]);
+            late.advance(&u);
+            now.advance(&u);
+        }
+        // 1.3 periods = 13 sub-steps: before t = 1.3 Tc the robots were at rest.
+        assert_eq!(etas[0].0, etas[0].1);
+        assert_eq!(etas[1].0, etas[0].1);
+        assert!(etas[2].0 != etas[1].1 && etas[2].0 != etas[2].1);
+        // At tick 4 the late eta is what was seen at 2.7 Tc.
+        let mut replay = World::new(&s, 1);
+        let mut f = Vec::new();
+        for _ in 0..2 {
+            replay.advance(&u);
+        }
+        let mut p = replay.poses().to_vec();
+        let h = s.tc / 10.0;
+        p[0] = p[0].step(u[0].twist, 7.0 * h);
+        p[1] = p[1].step(u[1].twist, 7.0 * h);
+        replay.cameras(&mut f);
+        let expected = follower_view(&p[1], &p[0]);
+        assert!(
+            (etas[4].0 - expected).abs() < 1e-12,
+            "{} vs {expected}",
+            etas[4].0
+        );
     }
 
     #[test]
