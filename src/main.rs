@@ -1,6 +1,8 @@
 //! `formation`: the one command-line entry point. Subcommands parse arguments,
 //! call the library crates and report; no math lives here.
 
+mod figures;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
@@ -26,6 +28,60 @@ struct Cli {
 enum Command {
     /// Run a scenario offline (one thread per run, deterministic) and print its metrics.
     Simulate(SimulateArgs),
+    /// Monte Carlo studies: the delay study of fig. 11 and ablations past the paper.
+    Study(StudyArgs),
+    /// Draw the paper's figures (4, 6, 7, 8, 9, 11) from the same runs `simulate` makes.
+    Figures(figures::FiguresArgs),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum StudyKind {
+    /// Formation tracking against communication delay (fig. 11).
+    Delay,
+    /// (a) c(t) shapes and amplitude.
+    Signal,
+    /// (b) the restoring term on psi - psi_des in c(t) against the paper's pure law.
+    Feedback,
+    /// (c) the paper's Q against a Q matched to the simulated slip.
+    Noise,
+    /// (d) the schedules `paper` and `paper-text`.
+    Schedule,
+}
+
+#[derive(clap::Args)]
+struct StudyArgs {
+    #[arg(value_enum)]
+    kind: StudyKind,
+    /// A built-in scenario (paper, paper-text) or a TOML file (not used by `schedule`).
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Seeds per (variant, controller).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    runs: u64,
+    /// Seed of the first run; run i uses seed + i.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Delays in periods Tc for `delay`, comma separated; default 0 to 1 in steps of 0.1.
+    #[arg(long, value_delimiter = ',', value_parser = parse_delay)]
+    delays: Option<Vec<f64>>,
+    /// Print the study as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Write study-<kind>.csv and study-<kind>.json here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn parse_delay(s: &str) -> Result<f64, String> {
+    let d: f64 = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("{s:?} is not a number: {e}"))?;
+    if d.is_finite() && (0.0..=1000.0).contains(&d) {
+        Ok(d)
+    } else {
+        Err(format!("delay {d} is outside [0, 1000] periods"))
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -95,6 +151,79 @@ fn write_traces(dir: &Path, trace: &Trace, per_seed: bool) -> Result<()> {
     Ok(())
 }
 
+/// A progress bar on stderr for `n` runs (hidden when stderr is not a terminal).
+fn progress_bar(n: u64) -> ProgressBar {
+    let bar = ProgressBar::new(n);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} {pos}/{len} runs [{elapsed_precise}] {wide_bar} eta {eta}",
+        )
+        .expect("a valid template"),
+    );
+    bar
+}
+
+fn seeds(first: u64, runs: u64) -> Vec<u64> {
+    (0..runs).map(|i| first.wrapping_add(i)).collect()
+}
+
+fn study(args: StudyArgs) -> Result<()> {
+    use formation_sim::study::*;
+    let base = Scenario::load(&args.scenario)?;
+    let (name, variants, controllers) = match args.kind {
+        StudyKind::Delay => {
+            let delays = args.delays.clone().unwrap_or_else(default_delays);
+            (
+                "delay",
+                delay_variants(&base, &delays),
+                vec![ControllerKind::Standard, ControllerKind::Switching],
+            )
+        }
+        StudyKind::Signal => (
+            "signal",
+            signal_variants(&base),
+            vec![ControllerKind::Switching],
+        ),
+        StudyKind::Feedback => (
+            "feedback",
+            feedback_variants(&base),
+            vec![ControllerKind::Switching],
+        ),
+        StudyKind::Noise => (
+            "noise",
+            noise_variants(&base),
+            vec![ControllerKind::Standard, ControllerKind::Switching],
+        ),
+        StudyKind::Schedule => (
+            "schedule",
+            schedule_variants(),
+            vec![ControllerKind::Standard, ControllerKind::Switching],
+        ),
+    };
+    if args.delays.is_some() && args.kind != StudyKind::Delay {
+        anyhow::bail!("--delays applies to `study delay` only");
+    }
+    let seeds = seeds(args.seed, args.runs);
+    let bar = progress_bar((variants.len() * controllers.len() * seeds.len()) as u64);
+    let result = run_study(name, &variants, &controllers, &seeds, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let json = serde_json::to_string_pretty(&result.to_json()).expect("a study serialises");
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (ext, text) in [("csv", result.csv()), ("json", format!("{json}\n"))] {
+            let path = dir.join(format!("study-{name}.{ext}"));
+            std::fs::write(&path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", result.table());
+    }
+    Ok(())
+}
+
 fn simulate(args: SimulateArgs) -> Result<()> {
     let mut scenario = Scenario::load(&args.scenario)?;
     if let Some(q) = args.followers {
@@ -150,6 +279,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate(args),
+        Command::Study(args) => study(args),
+        Command::Figures(args) => figures::figures(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -10,6 +10,7 @@ pub mod report;
 pub mod rng;
 pub mod runner;
 pub mod scenario;
+pub mod study;
 pub mod world;
 
 pub use metrics::{FollowerMetrics, Pair, RunMetrics};

@@ -9,7 +9,7 @@ use formation_leader::ControllerKind;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
-use crate::metrics::{FollowerMetrics, Pair, RunMetrics};
+use crate::metrics::{FollowerMetrics, Pair, RunMetrics, mean_sd};
 use crate::runner::{Trace, run};
 use crate::scenario::Scenario;
 
@@ -55,18 +55,6 @@ pub fn run_batch(
             .map(|c| (*c, it.by_ref().take(seeds.len()).collect()))
             .collect(),
     }
-}
-
-/// Mean and sample standard deviation.
-fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = if xs.len() > 1 {
-        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (mean, var.sqrt())
 }
 
 /// (mean, sd) of every metric of follower `f` over the runs.

@@ -4,4 +4,5 @@
 mod cli;
 mod common;
 mod delay;
+mod figures;
 mod method;

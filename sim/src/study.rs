@@ -1,0 +1,362 @@
+//! Monte Carlo studies: a set of scenario variants, each run with several
+//! controllers over many seeds, summarised per (variant, controller) with the
+//! SPEC.md §7 metrics averaged over the followers. The delay study behind
+//! fig. 11 and the ablations that go past the paper are built here.
+
+use std::fmt::Write as _;
+
+use formation_leader::ControllerKind;
+use formation_leader::control::Shape;
+use formation_leader::ekf::ProcessNoise;
+use rayon::prelude::*;
+use serde_json::{Map, Value, json};
+
+use crate::metrics::{FollowerMetrics, RunMetrics, mean_sd};
+use crate::runner::run;
+use crate::scenario::Scenario;
+
+/// One scenario of a study, with the label and value it is plotted against.
+#[derive(Clone, Debug)]
+pub struct Variant {
+    pub label: String,
+    /// The swept quantity, when it is a number (the delay, a gain).
+    pub value: Option<f64>,
+    pub scenario: Scenario,
+}
+
+/// The runs of one (variant, controller), in seed order.
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub variant: String,
+    pub value: Option<f64>,
+    pub controller: ControllerKind,
+    pub runs: Vec<RunMetrics>,
+}
+
+/// Mean and sample standard deviation over the runs, of the follower average.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stat {
+    pub mean: f64,
+    pub sd: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Study {
+    pub name: String,
+    pub scenario: String,
+    pub seeds: Vec<u64>,
+    pub rows: Vec<Row>,
+}
+
+/// Runs every (variant, controller, seed) in parallel; `progress` once per run.
+pub fn run_study(
+    name: &str,
+    variants: &[Variant],
+    controllers: &[ControllerKind],
+    seeds: &[u64],
+    progress: &(dyn Fn() + Sync),
+) -> Study {
+    let jobs: Vec<(usize, ControllerKind, u64)> = (0..variants.len())
+        .flat_map(|v| {
+            controllers
+                .iter()
+                .flat_map(move |c| seeds.iter().map(move |s| (v, *c, *s)))
+        })
+        .collect();
+    let metrics: Vec<RunMetrics> = jobs
+        .par_iter()
+        .map(|(v, c, seed)| {
+            let m = RunMetrics::of(&run(&variants[*v].scenario, *c, *seed));
+            progress();
+            m
+        })
+        .collect();
+    let mut it = metrics.into_iter();
+    let rows = variants
+        .iter()
+        .flat_map(|v| controllers.iter().map(move |c| (v, *c)))
+        .map(|(v, c)| Row {
+            variant: v.label.clone(),
+            value: v.value,
+            controller: c,
+            runs: it.by_ref().take(seeds.len()).collect(),
+        })
+        .collect();
+    Study {
+        name: name.to_string(),
+        scenario: variants
+            .first()
+            .map_or(String::new(), |v| v.scenario.name.clone()),
+        seeds: seeds.to_vec(),
+        rows,
+    }
+}
+
+fn stat(xs: &[f64]) -> Stat {
+    let (mean, sd) = mean_sd(xs);
+    Stat { mean, sd }
+}
+
+impl Row {
+    /// (all, straight) statistics of metric `m` (index into [`FollowerMetrics::NAMES`]).
+    pub fn stat(&self, m: usize) -> (Stat, Stat) {
+        let avg = |r: &RunMetrics, straight: bool| {
+            let v: f64 = r
+                .followers
+                .iter()
+                .map(|f| {
+                    let p = f.values()[m];
+                    if straight { p.straight } else { p.all }
+                })
+                .sum();
+            v / r.followers.len() as f64
+        };
+        let all: Vec<f64> = self.runs.iter().map(|r| avg(r, false)).collect();
+        let straight: Vec<f64> = self.runs.iter().map(|r| avg(r, true)).collect();
+        (stat(&all), stat(&straight))
+    }
+
+    pub fn metric(&self, name: &str) -> (Stat, Stat) {
+        let m = FollowerMetrics::NAMES
+            .iter()
+            .position(|n| *n == name)
+            .expect("a metric name");
+        self.stat(m)
+    }
+}
+
+/// The columns of the readable table: (metric, over straight tracts only?).
+const TABLE: [(&str, bool, &str); 8] = [
+    ("est_err_rms", true, "rho err RMS str [m]"),
+    ("within_2sigma", true, "in 2sig str"),
+    ("nees_mean", false, "NEES"),
+    ("track_rho_rms", false, "rho trk RMS [m]"),
+    ("track_rho_rms", true, "rho trk RMS str"),
+    ("track_psi_rms", false, "psi trk RMS [rad]"),
+    ("detj_above", true, "detJ>thr str"),
+    ("switches", false, "switches"),
+];
+
+impl Study {
+    pub fn to_json(&self) -> Value {
+        let rows: Vec<Value> = self
+            .rows
+            .iter()
+            .map(|r| {
+                let metrics: Map<String, Value> = FollowerMetrics::NAMES
+                    .iter()
+                    .enumerate()
+                    .map(|(m, name)| {
+                        let (a, s) = r.stat(m);
+                        let st = |x: Stat| json!({"mean": x.mean, "sd": x.sd});
+                        (name.to_string(), json!({"all": st(a), "straight": st(s)}))
+                    })
+                    .collect();
+                json!({
+                    "variant": r.variant,
+                    "value": r.value,
+                    "controller": r.controller.as_str(),
+                    "runs": r.runs.len(),
+                    "metrics": metrics,
+                })
+            })
+            .collect();
+        json!({
+            "study": self.name,
+            "scenario": self.scenario,
+            "seeds": {"first": self.seeds[0], "count": self.seeds.len()},
+            "rows": rows,
+        })
+    }
+
+    /// One line per (variant, controller): the headline metrics, mean ± sd.
+    pub fn table(&self) -> String {
+        let mut t = String::new();
+        let _ = writeln!(
+            t,
+            "study {}, scenario {}, {} seeds from {}; metrics averaged over followers, mean ± sd over seeds",
+            self.name,
+            self.scenario,
+            self.seeds.len(),
+            self.seeds[0]
+        );
+        let _ = write!(t, "{:<16} {:<10}", "variant", "controller");
+        for (_, _, head) in TABLE {
+            let _ = write!(t, " {head:>19}");
+        }
+        t.push('\n');
+        for r in &self.rows {
+            let _ = write!(t, "{:<16} {:<10}", r.variant, r.controller.as_str());
+            for (name, straight, _) in TABLE {
+                let (a, s) = r.metric(name);
+                let x = if straight { s } else { a };
+                let _ = write!(t, " {:>19}", format!("{:.4} ± {:.4}", x.mean, x.sd));
+            }
+            t.push('\n');
+        }
+        t
+    }
+
+    /// Every metric, all and straight, mean and sd: one CSV row per (variant, controller).
+    pub fn csv(&self) -> String {
+        let mut t = String::from("study,scenario,variant,value,controller,runs");
+        for name in FollowerMetrics::NAMES {
+            for part in ["all_mean", "all_sd", "straight_mean", "straight_sd"] {
+                let _ = write!(t, ",{name}_{part}");
+            }
+        }
+        t.push('\n');
+        for r in &self.rows {
+            let value = r.value.map_or(String::new(), |v| v.to_string());
+            let _ = write!(
+                t,
+                "{},{},{},{},{},{}",
+                self.name,
+                self.scenario,
+                r.variant,
+                value,
+                r.controller.as_str(),
+                r.runs.len()
+            );
+            for m in 0..FollowerMetrics::NAMES.len() {
+                let (a, s) = r.stat(m);
+                let _ = write!(t, ",{},{},{},{}", a.mean, a.sd, s.mean, s.sd);
+            }
+            t.push('\n');
+        }
+        t
+    }
+}
+
+/// The delays of fig. 11: 0 to 1 period in steps of 0.1.
+pub fn default_delays() -> Vec<f64> {
+    (0..=10).map(|i| f64::from(i) / 10.0).collect()
+}
+
+/// Fig. 11: the same delay, in periods, on the commands and on eta.
+pub fn delay_variants(base: &Scenario, delays: &[f64]) -> Vec<Variant> {
+    delays
+        .iter()
+        .map(|d| {
+            let mut s = base.clone();
+            s.link.command_delay = *d;
+            s.link.eta_delay = *d;
+            Variant {
+                label: format!("delay {d:.2} Tc"),
+                value: Some(*d),
+                scenario: s,
+            }
+        })
+        .collect()
+}
+
+/// (a) c(t) shapes at the shipped amplitude, and the square wave's amplitude.
+pub fn signal_variants(base: &Scenario) -> Vec<Variant> {
+    let shapes = [Shape::Square, Shape::Sine, Shape::Cosine, Shape::Constant];
+    let by_shape = shapes.into_iter().map(|shape| {
+        let mut s = base.clone();
+        s.active.shape = shape;
+        Variant {
+            label: format!("{shape:?} A={}", s.active.amplitude).to_lowercase(),
+            value: None,
+            scenario: s,
+        }
+    });
+    let by_amplitude = [0.1, 0.2, 0.8].into_iter().map(|a| {
+        let mut s = base.clone();
+        s.active.shape = Shape::Square;
+        s.active.amplitude = a;
+        Variant {
+            label: format!("square A={a}"),
+            value: Some(a),
+            scenario: s,
+        }
+    });
+    by_shape.chain(by_amplitude).collect()
+}
+
+/// (b) the restoring term k_c on psi - psi_des in c(t); 0 is the paper's pure law.
+pub fn feedback_variants(base: &Scenario) -> Vec<Variant> {
+    [0.0, 0.25, 0.5, 1.0, 2.0]
+        .into_iter()
+        .map(|k| {
+            let mut s = base.clone();
+            s.active.feedback = k;
+            Variant {
+                label: format!("k_c={k}"),
+                value: Some(k),
+                scenario: s,
+            }
+        })
+        .collect()
+}
+
+/// (c) the paper's Q against a Q that matches the simulated slip.
+pub fn noise_variants(base: &Scenario) -> Vec<Variant> {
+    let mut matched = base.clone();
+    matched.ekf.process = ProcessNoise::Slip {
+        sigma_v: base.slip.sigma_v,
+        sigma_w: base.slip.sigma_w,
+    };
+    vec![
+        Variant {
+            label: "paper Q".into(),
+            value: None,
+            scenario: base.clone(),
+        },
+        Variant {
+            label: "slip-matched Q".into(),
+            value: None,
+            scenario: matched,
+        },
+    ]
+}
+
+/// (d) the two readings of the leader's schedule.
+pub fn schedule_variants() -> Vec<Variant> {
+    [Scenario::paper(), Scenario::paper_text()]
+        .into_iter()
+        .map(|s| Variant {
+            label: s.name.clone(),
+            value: None,
+            scenario: s,
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_row_per_variant_and_controller_in_order() {
+        let base = Scenario {
+            duration: 1.0,
+            ..Scenario::paper()
+        };
+        let variants = delay_variants(&base, &[0.0, 0.5]);
+        let c = [ControllerKind::Standard, ControllerKind::Switching];
+        let study = run_study("delay", &variants, &c, &[1, 2, 3], &|| {});
+        let labels: Vec<(String, &str, usize)> = study
+            .rows
+            .iter()
+            .map(|r| (r.variant.clone(), r.controller.as_str(), r.runs.len()))
+            .collect();
+        assert_eq!(
+            labels,
+            [
+                ("delay 0.00 Tc".to_string(), "standard", 3),
+                ("delay 0.00 Tc".to_string(), "switching", 3),
+                ("delay 0.50 Tc".to_string(), "standard", 3),
+                ("delay 0.50 Tc".to_string(), "switching", 3),
+            ]
+        );
+        // The row's runs are the single runs of those seeds.
+        let single = RunMetrics::of(&run(&variants[1].scenario, c[1], 2));
+        assert_eq!(study.rows[3].runs[1], single);
+        let (all, _) = study.rows[0].metric("track_rho_rms");
+        assert!(all.mean > 0.0 && all.sd >= 0.0);
+        assert_eq!(study.csv().lines().count(), 5);
+        assert_eq!(study.to_json()["rows"].as_array().unwrap().len(), 4);
+    }
+}
