@@ -716,21 +716,13 @@ fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>) -> Draw
                 .flat_map(|s| s.iter())
                 .fold(0.0f64, |m, v| m.max(*v))
                 .min(0.5);
-            let errs: Vec<&[f64]> = c
-                .names
-                .iter()
-                .filter(|n| n.ends_with("_err"))
-                .map(|n| c.get(n))
-                .collect();
-            let y = span(errs).start.min(-bound)
-                ..span(
-                    c.names
-                        .iter()
-                        .filter(|n| n.ends_with("_err"))
-                        .map(|n| c.get(n)),
-                )
-                .end
-                .max(bound);
+            let errs = span(
+                c.names
+                    .iter()
+                    .filter(|n| n.ends_with("_err"))
+                    .map(|n| c.get(n)),
+            );
+            let y = (errs.start.min(-bound) * 1.05)..(errs.end.max(bound) * 1.05);
             for (i, area) in areas.iter().enumerate() {
                 let (f, k) = (
                     i / CONTROLLERS.len() + 1,

@@ -256,8 +256,9 @@ pub fn signal_variants(base: &Scenario) -> Vec<Variant> {
     let by_shape = shapes.into_iter().map(|shape| {
         let mut s = base.clone();
         s.active.shape = shape;
+        let name = format!("{shape:?}").to_lowercase();
         Variant {
-            label: format!("{shape:?} A={}", s.active.amplitude).to_lowercase(),
+            label: format!("{name} A={}", s.active.amplitude),
             value: None,
             scenario: s,
         }
