@@ -13,7 +13,7 @@ use formation_leader::ControllerKind;
 use formation_robot::msg::Mode;
 use formation_sim::scenario::LeaderSegment;
 use formation_sim::study::{Study, default_delays, delay_variants, run_study};
-use formation_sim::{Scenario, Trace, run};
+use formation_sim::{Sample, Scenario, Trace, run};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
@@ -227,20 +227,20 @@ fn fig4(base: &Scenario, seed: u64) -> Figure {
             })
         })
         .collect();
-    Figure {
-        name: "fig4",
-        size: (1200, 1000),
-        caption: format!(
-            "Fig. 4: straight line, standard law (scenario {}, seed {seed})",
-            base.name
-        ),
-        kind: Kind::Fig4 {
-            followers: t.followers.len(),
-            threshold: thr,
-            drift: intervals(&quiet, s.tc, 0.5),
-        },
-        data: cols,
-    }
+    let kind = Kind::Fig4 {
+        followers: t.followers.len(),
+        threshold: thr,
+        drift: intervals(&quiet, s.tc, 0.5),
+    };
+    of_runs(
+        "fig4",
+        (1200, 1000),
+        "Fig. 4: straight line, standard law",
+        base,
+        seed,
+        kind,
+        cols,
+    )
 }
 
 fn fig6(s: &Scenario, traces: &[Trace]) -> Figure {
@@ -258,25 +258,60 @@ fn fig6(s: &Scenario, traces: &[Trace]) -> Figure {
             );
         }
     }
-    Figure {
-        name: "fig6",
-        size: (1200, 1000),
-        caption: format!(
-            "Fig. 6: trajectories (scenario {}, seed {})",
-            s.name, traces[0].seed
-        ),
-        kind: Kind::Fig6 {
-            followers: s.followers(),
-        },
-        data: cols,
-    }
+    let kind = Kind::Fig6 {
+        followers: s.followers(),
+    };
+    of_runs(
+        "fig6",
+        (1200, 1000),
+        "Fig. 6: trajectories",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
 }
 
 fn straight_mask(t: &Trace) -> Vec<bool> {
     t.followers[0].iter().map(|x| x.straight).collect()
 }
 
-fn fig7(s: &Scenario, traces: &[Trace]) -> Figure {
+/// A figure of single runs; the caption says which scenario and seed.
+fn of_runs(
+    name: &'static str,
+    size: (u32, u32),
+    title: &str,
+    s: &Scenario,
+    seed: u64,
+    kind: Kind,
+    data: Columns,
+) -> Figure {
+    Figure {
+        name,
+        size,
+        caption: format!("{title} (scenario {}, seed {seed})", s.name),
+        kind,
+        data,
+    }
+}
+
+/// One column `<controller>_f<i>_<what>` per run and follower.
+fn per_follower(
+    cols: &mut Columns,
+    traces: &[Trace],
+    what: &str,
+    value: impl Fn(&Sample, &Trace, usize) -> f64,
+) {
+    for t in traces {
+        for (f, samples) in t.followers.iter().enumerate() {
+            let name = format!("{}_f{}_{what}", t.controller.as_str(), f + 1);
+            cols.push(name, samples.iter().map(|x| value(x, t, f)).collect());
+        }
+    }
+}
+
+/// Time and the straight-tract flag of a set of runs (the leader's plan is shared).
+fn time_columns(traces: &[Trace]) -> Columns {
     let mut cols = Columns::default();
     cols.push("t", times(&traces[0]));
     cols.push(
@@ -286,62 +321,50 @@ fn fig7(s: &Scenario, traces: &[Trace]) -> Figure {
             .map(|b| f64::from(u8::from(*b)))
             .collect(),
     );
-    for t in traces {
-        for (f, samples) in t.followers.iter().enumerate() {
-            let c = t.controller.as_str();
-            cols.push(
-                format!("{c}_f{}_err", f + 1),
-                samples.iter().map(|x| x.rho_err()).collect(),
-            );
-            cols.push(
-                format!("{c}_f{}_2sigma", f + 1),
-                samples.iter().map(|x| 2.0 * x.p[0][0].sqrt()).collect(),
-            );
-        }
-    }
-    Figure {
-        name: "fig7",
-        size: (1200, 900),
-        caption: format!(
-            "Fig. 7: distance estimation error (scenario {}, seed {})",
-            s.name, traces[0].seed
-        ),
-        kind: Kind::Fig7 {
-            followers: s.followers(),
-            straight: intervals(&straight_mask(&traces[0]), s.tc, 0.0),
-        },
-        data: cols,
-    }
+    cols
+}
+
+fn fig7(s: &Scenario, traces: &[Trace]) -> Figure {
+    let mut cols = time_columns(traces);
+    per_follower(&mut cols, traces, "err", |x, _, _| x.rho_err());
+    per_follower(&mut cols, traces, "2sigma", |x, _, _| {
+        2.0 * x.p[0][0].sqrt()
+    });
+    let straight = intervals(&straight_mask(&traces[0]), s.tc, 0.0);
+    let kind = Kind::Fig7 {
+        followers: s.followers(),
+        straight,
+    };
+    of_runs(
+        "fig7",
+        (1200, 900),
+        "Fig. 7: distance estimation error",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
 }
 
 fn fig8(s: &Scenario, traces: &[Trace]) -> Figure {
-    let mut cols = Columns::default();
-    cols.push("t", times(&traces[0]));
-    for t in traces {
-        for (f, samples) in t.followers.iter().enumerate() {
-            let rho_des = t.desired[f].0;
-            cols.push(
-                format!("{}_f{}_abs_err", t.controller.as_str(), f + 1),
-                samples
-                    .iter()
-                    .map(|x| (x.truth.rho - rho_des).abs())
-                    .collect(),
-            );
-        }
-    }
-    Figure {
-        name: "fig8",
-        size: (1200, 900),
-        caption: format!(
-            "Fig. 8: formation tracking error (scenario {}, seed {})",
-            s.name, traces[0].seed
-        ),
-        kind: Kind::Fig8 {
-            followers: s.followers(),
-            straight: intervals(&straight_mask(&traces[0]), s.tc, 0.0),
-        },
-        data: cols,
-    }
+    let mut cols = time_columns(traces);
+    per_follower(&mut cols, traces, "abs_err", |x, t, f| {
+        (x.truth.rho - t.desired[f].0).abs()
+    });
+    let straight = intervals(&straight_mask(&traces[0]), s.tc, 0.0);
+    let kind = Kind::Fig8 {
+        followers: s.followers(),
+        straight,
+    };
+    of_runs(
+        "fig8",
+        (1200, 900),
+        "Fig. 8: formation tracking error",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
 }
 
 fn fig9(s: &Scenario, traces: &[Trace]) -> Figure {
@@ -365,19 +388,19 @@ fn fig9(s: &Scenario, traces: &[Trace]) -> Figure {
         "switching_active",
         active.iter().map(|b| f64::from(u8::from(*b))).collect(),
     );
-    Figure {
-        name: "fig9",
-        size: (1200, 700),
-        caption: format!(
-            "Fig. 9: observability index, follower 1 (scenario {}, seed {})",
-            s.name, traces[0].seed
-        ),
-        kind: Kind::Fig9 {
-            threshold: s.switching.threshold,
-            active: intervals(&active, s.tc, 0.0),
-        },
-        data: cols,
-    }
+    let kind = Kind::Fig9 {
+        threshold: s.switching.threshold,
+        active: intervals(&active, s.tc, 0.0),
+    };
+    of_runs(
+        "fig9",
+        (1200, 700),
+        "Fig. 9: observability index, follower 1",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
 }
 
 fn fig11(study: &Study) -> Figure {
@@ -513,33 +536,55 @@ fn line<'a, DB: DrawingBackend + 'a>(
     style: ShapeStyle,
     label: Option<&str>,
 ) -> Drawn<DB> {
+    polyline(chart, x, y, style, false, label)
+}
+
+/// Dashed lines at +-`threshold` across `x`, the upper one labelled.
+fn thresholds<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    threshold: f64,
+    x: &Range<f64>,
+    width: u32,
+    label: &str,
+) -> Drawn<DB> {
+    for thr in [threshold, -threshold] {
+        let label = (thr > 0.0).then_some(label);
+        polyline(
+            chart,
+            &[x.start, x.end],
+            &[thr, thr],
+            BLACK.stroke_width(width),
+            true,
+            label,
+        )?;
+    }
+    Ok(())
+}
+
+/// Draws (x, y) in chunks of [`CHUNK`] points, the first one labelled.
+fn polyline<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    x: &[f64],
+    y: &[f64],
+    style: ShapeStyle,
+    dash: bool,
+    label: Option<&str>,
+) -> Drawn<DB> {
     let points: Vec<(f64, f64)> = x.iter().copied().zip(y.iter().copied()).collect();
     for start in (0..points.len().saturating_sub(1).max(1)).step_by(CHUNK - 1) {
-        let end = (start + CHUNK).min(points.len());
-        let series =
-            chart.draw_series(LineSeries::new(points[start..end].iter().copied(), style))?;
+        let chunk = points[start..(start + CHUNK).min(points.len())]
+            .iter()
+            .copied();
+        let series = if dash {
+            chart.draw_series(DashedLineSeries::new(chunk, 8, 6, style))?
+        } else {
+            chart.draw_series(LineSeries::new(chunk, style))?
+        };
         if let (0, Some(label)) = (start, label) {
             series
                 .label(label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
         }
-    }
-    Ok(())
-}
-
-fn dashed<'a, DB: DrawingBackend + 'a>(
-    chart: &mut Chart<'a, DB>,
-    x: &[f64],
-    y: &[f64],
-    style: ShapeStyle,
-    label: Option<&str>,
-) -> Drawn<DB> {
-    let points: Vec<(f64, f64)> = x.iter().copied().zip(y.iter().copied()).collect();
-    let series = chart.draw_series(DashedLineSeries::new(points, 8, 6, style))?;
-    if let Some(label) = label {
-        series
-            .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
     }
     Ok(())
 }
@@ -603,7 +648,7 @@ fn trajectories<DB: DrawingBackend>(
     for f in 1..=followers {
         let label = (f == 1).then_some("nominal (desired) marker paths");
         let (nx, ny) = path(&format!("f{f}_nominal"));
-        dashed(&mut ch, &nx, &ny, NOMINAL.stroke_width(2), label)?;
+        polyline(&mut ch, &nx, &ny, NOMINAL.stroke_width(2), true, label)?;
         for (p, color, name) in prefixes {
             let label = (f == 1).then_some(*name);
             let (px, py) = path(&format!("{p}f{f}"));
@@ -665,16 +710,13 @@ fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>) -> Draw
                     Some(&format!("follower {f}")),
                 )?;
             }
-            for thr in [*threshold, -threshold] {
-                let label = (thr > 0.0).then_some("switching threshold");
-                dashed(
-                    &mut ch,
-                    &[0.0, t_range.end],
-                    &[thr, thr],
-                    BLACK.stroke_width(1),
-                    label,
-                )?;
-            }
+            thresholds(
+                &mut ch,
+                *threshold,
+                &(0.0..t_range.end),
+                1,
+                "switching threshold",
+            )?;
             legend(&mut ch, SeriesLabelPosition::UpperRight)?;
         }
         Kind::Fig6 { followers } => {
@@ -815,16 +857,7 @@ fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shift>) -> Draw
                     Some(k.as_str()),
                 )?;
             }
-            for thr in [*threshold, -threshold] {
-                let label = (thr > 0.0).then_some("+-switching threshold");
-                dashed(
-                    &mut ch,
-                    &[t_range.start, t_range.end],
-                    &[thr, thr],
-                    BLACK.stroke_width(2),
-                    label,
-                )?;
-            }
+            thresholds(&mut ch, *threshold, &t_range, 2, "+-switching threshold")?;
             legend(&mut ch, SeriesLabelPosition::LowerRight)?;
         }
         Kind::Fig11 { runs } => {

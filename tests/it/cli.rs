@@ -4,6 +4,8 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+use crate::common::metric;
+
 fn formation(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_formation"))
         .args(args)
@@ -56,16 +58,20 @@ fn same_seed_same_bytes_other_seed_other_numbers() {
         );
     }
     assert!(
-        json["controllers"]["standard"]["followers"][1]["est_err_rms"]["straight"]
-            .as_f64()
-            .unwrap()
-            > 0.0
+        metric(
+            &json,
+            "controllers",
+            "standard",
+            1,
+            "est_err_rms",
+            "straight"
+        ) > 0.0
     );
 }
 
 #[test]
 fn parallel_runs_are_deterministic_and_match_single_runs() {
-    let many = formation(&[
+    let args = [
         "simulate",
         "--json",
         "--runs",
@@ -74,17 +80,8 @@ fn parallel_runs_are_deterministic_and_match_single_runs() {
         "3",
         "--controller",
         "switching",
-    ]);
-    let again = formation(&[
-        "simulate",
-        "--json",
-        "--runs",
-        "4",
-        "--seed",
-        "3",
-        "--controller",
-        "switching",
-    ]);
+    ];
+    let (many, again) = (formation(&args), formation(&args));
     assert!(
         many.status.success(),
         "{}",
@@ -105,21 +102,12 @@ fn parallel_runs_are_deterministic_and_match_single_runs() {
                 "switching",
             ]);
             let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-            j["controllers"]["switching"]["followers"][0]["est_err_rms"]["all"]
-                .as_f64()
-                .unwrap()
+            metric(&j, "controllers", "switching", 0, "est_err_rms", "all")
         })
         .collect();
-    let mean = json["controllers"]["switching"]["followers"][0]["est_err_rms"]["all"]
-        .as_f64()
-        .unwrap();
+    let mean = metric(&json, "controllers", "switching", 0, "est_err_rms", "all");
     assert!((mean - single.iter().sum::<f64>() / 4.0).abs() < 1e-12);
-    assert!(
-        json["spread"]["switching"]["followers"][0]["est_err_rms"]["all"]
-            .as_f64()
-            .unwrap()
-            > 0.0
-    );
+    assert!(metric(&json, "spread", "switching", 0, "est_err_rms", "all") > 0.0);
 }
 
 #[test]

@@ -49,3 +49,20 @@ pub fn straight_tracts(samples: &[Sample]) -> Vec<(u64, u64)> {
     }
     tracts
 }
+
+/// A follower's metric in a `simulate --json` object; `section` is
+/// "controllers" (values or means) or "spread" (standard deviations).
+pub fn metric(
+    json: &serde_json::Value,
+    section: &str,
+    controller: &str,
+    follower: usize,
+    name: &str,
+    part: &str,
+) -> f64 {
+    json[section][controller]["followers"][follower][name][part]
+        .as_f64()
+        .unwrap_or_else(|| {
+            panic!("no number at {section}.{controller}.followers[{follower}].{name}.{part}")
+        })
+}

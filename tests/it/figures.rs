@@ -7,6 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 use crate::cli::Scratch;
+use crate::common::metric;
 
 fn formation(args: &[&str]) -> std::process::Output {
     let o = Command::new(env!("CARGO_BIN_EXE_formation"))
@@ -134,9 +135,7 @@ fn figures_are_images_of_the_runs_simulate_makes() {
                 "{c} follower {f} 2 sigma"
             );
             let rms = (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt();
-            let reported = json["controllers"][c]["followers"][f - 1]["est_err_rms"]["all"]
-                .as_f64()
-                .unwrap();
+            let reported = metric(&json, "controllers", c, f - 1, "est_err_rms", "all");
             assert!(
                 (rms - reported).abs() <= 1e-12 * reported,
                 "{c} {f}: fig7 RMS {rms} vs simulate {reported}"
@@ -212,9 +211,9 @@ fn delay_study_has_a_row_per_delay_and_controller_and_is_deterministic() {
     // The zero-delay row is simulate's mean over the same seeds.
     let sim = formation(&["simulate", "--runs", "3", "--seed", "11", "--json"]);
     let sim: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
-    let f = &sim["controllers"]["switching"]["followers"];
-    let avg = (f[0]["track_rho_rms"]["all"].as_f64().unwrap()
-        + f[1]["track_rho_rms"]["all"].as_f64().unwrap())
+    let avg = (0..2)
+        .map(|f| metric(&sim, "controllers", "switching", f, "track_rho_rms", "all"))
+        .sum::<f64>()
         / 2.0;
     let row = rows[1]["metrics"]["track_rho_rms"]["all"]["mean"]
         .as_f64()
