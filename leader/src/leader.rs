@@ -5,12 +5,12 @@
 //! supervisor and active law per follower, so the cost is O(q) per tick.
 
 use formation_robot::Twist;
-use formation_robot::camera::{Polar, beta_from_bearings};
+use formation_robot::camera::{Polar, beta_from_bearings, rho_from_triangle};
 use formation_robot::msg::{Command, Estimate, FollowerEstimate, Mode, RobotId, Tick, ViewAngles};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
-use crate::ekf::{Ekf, EkfConfig, EkfError};
+use crate::ekf::{Ekf, EkfConfig};
 use crate::observability::{det_j, nominal_index};
 use crate::profile::Profile;
 use crate::supervisor::{Supervisor, SwitchRule};
@@ -69,59 +69,22 @@ pub struct LeaderConfig {
     pub followers: Vec<FollowerConfig>,
 }
 
-/// Everything the leader knows about one follower after a tick.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FollowerReport {
-    pub robot: RobotId,
-    /// False when this tick brought no complete measurement of it.
-    pub measured: bool,
-    pub s_hat: Polar,
-    pub p: [[f64; 3]; 3],
-    /// det J at s_hat(k|k) under the commands of tick k-1 (0 at tick 0).
-    pub det_j: f64,
-    pub nominal_index: f64,
-    pub mode: Mode,
-    pub switched: bool,
-    pub command: Twist,
-    /// c(t) and eps of the active law (0 in standard mode).
-    pub c: f64,
-    pub eps: f64,
-    pub filter_error: Option<EkfError>,
-}
-
 /// The result of one tick; reused across ticks so the hot path does not allocate.
 #[derive(Clone, Debug, Default)]
 pub struct LeaderOutput {
-    pub tick: Tick,
     /// Robot 0 first, then each follower in configuration order.
     pub commands: Vec<Command>,
-    pub reports: Vec<FollowerReport>,
-}
-
-impl LeaderOutput {
-    /// The `leader/estimate` message for this tick.
-    pub fn estimate(&self) -> Estimate {
-        Estimate {
-            tick: self.tick,
-            followers: self
-                .reports
-                .iter()
-                .map(|r| FollowerEstimate {
-                    robot: r.robot,
-                    present: r.measured,
-                    s_hat: r.s_hat,
-                    p_diag: [r.p[0][0], r.p[1][1], r.p[2][2]],
-                    det_j: r.det_j,
-                    mode: r.mode,
-                })
-                .collect(),
-        }
-    }
+    /// The `leader/estimate` message of this tick.
+    pub estimate: Estimate,
 }
 
 #[derive(Clone, Debug)]
 struct Slot {
     cfg: FollowerConfig,
+    /// False while the follower's agent is gone: it is neither estimated nor commanded.
+    present: bool,
+    /// Set when the follower comes back: its next complete measurement restarts the filter.
+    restart: bool,
     ekf: Ekf,
     supervisor: Supervisor,
     law: ActiveLaw,
@@ -134,6 +97,26 @@ pub struct Leader {
     cfg: LeaderConfig,
     slots: Vec<Slot>,
     seq: u64,
+}
+
+impl Slot {
+    /// A fresh filter, supervisor and active law for a follower that came back:
+    /// rho from the triangle leader / follower / marker (the desired distance
+    /// where it degenerates), psi and beta as measured, P(0) as configured.
+    fn restart_from(&mut self, psi: f64, xi: f64, eta: f64, cfg: &LeaderConfig) {
+        let rho =
+            rho_from_triangle(cfg.d, psi, xi, eta).filter(|r| r.is_finite() && *r > cfg.rho_min);
+        let s0 = Polar::new(
+            rho.unwrap_or(self.cfg.desired.rho),
+            psi,
+            beta_from_bearings(eta, xi),
+        );
+        self.ekf = Ekf::new(cfg.ekf, &s0, self.cfg.p0);
+        self.supervisor = Supervisor::new(cfg.switching);
+        self.law = ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc);
+        self.last = None;
+        self.restart = false;
+    }
 }
 
 /// (psi, xi) of follower `robot` in the leader's view, and eta in the follower's.
@@ -151,6 +134,8 @@ impl Leader {
             .iter()
             .map(|f| Slot {
                 cfg: f.clone(),
+                present: true,
+                restart: false,
                 ekf: Ekf::new(cfg.ekf, &f.s0_hat, f.p0),
                 supervisor: Supervisor::new(cfg.switching),
                 law: ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc),
@@ -164,6 +149,25 @@ impl Leader {
         &self.cfg
     }
 
+    /// Marks follower `robot` gone (its agent left) or back. A follower that
+    /// comes back gets a fresh filter, initialised from its next measurement.
+    /// Returns false for an unknown robot.
+    pub fn set_present(&mut self, robot: RobotId, present: bool) -> bool {
+        let Some(slot) = self.slots.iter_mut().find(|s| s.cfg.robot == robot) else {
+            return false;
+        };
+        if present && !slot.present {
+            slot.restart = true;
+        }
+        slot.present = present;
+        true
+    }
+
+    /// The followers of the configuration and whether each is present.
+    pub fn presence(&self) -> impl Iterator<Item = (RobotId, bool)> + '_ {
+        self.slots.iter().map(|s| (s.cfg.robot, s.present))
+    }
+
     /// Runs tick `tick` on the view-angles received for it (any order; views of
     /// other ticks are ignored) and writes the commands and reports into `out`.
     pub fn step(&mut self, tick: Tick, views: &[ViewAngles], out: &mut LeaderOutput) {
@@ -171,9 +175,9 @@ impl Leader {
         let t = tick as f64 * cfg.tc;
         let ul = cfg.profile.at(tick);
         self.seq += 1;
-        out.tick = tick;
+        out.estimate.tick = tick;
         out.commands.clear();
-        out.reports.clear();
+        out.estimate.followers.clear();
         out.commands.push(Command {
             tick,
             seq: self.seq,
@@ -183,6 +187,17 @@ impl Leader {
         for slot in &mut self.slots {
             let robot = slot.cfg.robot;
             let bearings = bearings_of(robot, tick, views);
+            if !slot.present {
+                out.estimate.followers.push(FollowerEstimate::absent(
+                    robot,
+                    slot.ekf.estimate(),
+                    (*slot.ekf.covariance()).into(),
+                ));
+                continue;
+            }
+            if let (true, Some((psi, xi, eta))) = (slot.restart, bearings) {
+                slot.restart_from(psi, xi, eta, cfg);
+            }
             let mut filter_error = bearings
                 .and_then(|(psi, xi, eta)| slot.ekf.update(psi, beta_from_bearings(eta, xi)).err());
             let s_hat = slot.ekf.estimate();
@@ -219,8 +234,9 @@ impl Leader {
                 robot,
                 twist: uf,
             });
-            out.reports.push(FollowerReport {
+            out.estimate.followers.push(FollowerEstimate {
                 robot,
+                present: true,
                 measured: bearings.is_some(),
                 s_hat,
                 p: posterior,
@@ -231,8 +247,121 @@ impl Leader {
                 command: uf,
                 c,
                 eps,
-                filter_error,
+                filter_error: filter_error.is_some(),
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{ActiveSignal, Shape};
+    use crate::ekf::ProcessNoise;
+    use crate::profile::Profile;
+    use formation_robot::msg::Sighting;
+
+    fn config() -> LeaderConfig {
+        let f = |robot, psi| FollowerConfig {
+            robot,
+            desired: Desired {
+                rho: 0.3,
+                psi,
+                rho_rate: 0.0,
+                psi_rate: 0.0,
+            },
+            s0_hat: Polar::new(0.4, psi, 0.2),
+            p0: [1e-2, 1e-2, 1e-2],
+        };
+        LeaderConfig {
+            d: 0.1,
+            tc: 0.01,
+            gains: Gains { k1: 5.0, k2: 5.0 },
+            rho_min: 0.05,
+            ekf: EkfConfig {
+                process: ProcessNoise::Diagonal {
+                    q: [1e-5, 1e-5, 1e-5],
+                },
+                r: [1e-4, 1e-4],
+                rho_floor: 1e-3,
+            },
+            signal: ActiveSignal {
+                shape: Shape::Square,
+                amplitude: 0.4,
+                period: 1.0,
+                feedback: 0.5,
+            },
+            switching: SwitchRule {
+                threshold: 0.3,
+                enter_ticks: 20,
+                min_dwell_ticks: 10,
+            },
+            controller: ControllerKind::Switching,
+            profile: Profile::constant(Twist::new(0.3, 0.2)),
+            followers: vec![f(1, 2.3), f(2, -2.3)],
+        }
+    }
+
+    fn views(tick: Tick) -> Vec<ViewAngles> {
+        let leader = ViewAngles {
+            tick,
+            robot: 0,
+            sightings: vec![
+                Sighting {
+                    target: 1,
+                    centre: 2.2,
+                    marker: Some(2.3),
+                },
+                Sighting {
+                    target: 2,
+                    centre: -2.2,
+                    marker: Some(-2.3),
+                },
+            ],
+        };
+        let eta = |robot| ViewAngles {
+            tick,
+            robot,
+            sightings: vec![Sighting {
+                target: 0,
+                centre: -0.9,
+                marker: None,
+            }],
+        };
+        vec![leader, eta(1), eta(2)]
+    }
+
+    #[test]
+    fn an_absent_follower_is_not_commanded_and_restarts_from_its_measurement() {
+        let mut leader = Leader::new(config());
+        let mut out = LeaderOutput::default();
+        leader.step(0, &views(0), &mut out);
+        assert_eq!(
+            out.commands.iter().map(|c| c.robot).collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
+        assert!(leader.set_present(2, false));
+        assert!(!leader.set_present(9, false), "an unknown robot");
+        leader.step(1, &views(1), &mut out);
+        assert_eq!(
+            out.commands.iter().map(|c| c.robot).collect::<Vec<_>>(),
+            [0, 1]
+        );
+        assert!(!out.estimate.followers[1].present && out.estimate.followers[0].present);
+        leader.set_present(2, true);
+        leader.step(2, &views(2), &mut out);
+        assert_eq!(out.commands.len(), 3);
+        let back = out.estimate.followers[1];
+        let tri = rho_from_triangle(0.1, -2.3, -2.2, -0.9).unwrap();
+        // Restarted at the triangle's rho, then updated once by the same measurement.
+        assert!(
+            (back.s_hat.rho - tri).abs() < 1e-9,
+            "rho {} vs triangle {tri}",
+            back.s_hat.rho
+        );
+        assert_eq!(
+            back.det_j, 0.0,
+            "a restarted filter has no previous command"
+        );
     }
 }

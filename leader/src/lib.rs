@@ -18,8 +18,6 @@ pub mod supervisor;
 
 pub use control::{ActiveSignal, Gains, Shape};
 pub use ekf::{Ekf, EkfConfig, EkfError, ProcessNoise};
-pub use leader::{
-    ControllerKind, FollowerConfig, FollowerReport, Leader, LeaderConfig, LeaderOutput,
-};
+pub use leader::{ControllerKind, FollowerConfig, Leader, LeaderConfig, LeaderOutput};
 pub use profile::{Profile, Segment};
 pub use supervisor::{Supervisor, SwitchRule};

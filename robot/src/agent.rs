@@ -15,13 +15,21 @@ pub enum CommandRejected {
     NonFinite,
 }
 
+/// The last command taken: when it arrived (tick, sub-step), its sequence number and velocity.
+#[derive(Clone, Copy, Debug)]
+struct Arrival {
+    tick: Tick,
+    substep: u32,
+    seq: u64,
+    twist: Twist,
+}
+
 #[derive(Clone, Debug)]
 pub struct Robot {
     id: RobotId,
     /// Ticks without a new command after which the robot stops.
     timeout_ticks: u64,
-    /// (tick it arrived, sequence number, velocity) of the last command taken.
-    last: Option<(Tick, u64, Twist)>,
+    last: Option<Arrival>,
 }
 
 impl Robot {
@@ -47,19 +55,30 @@ impl Robot {
         }
     }
 
-    /// Takes a command that arrived at tick `now` (the robot's own clock, not the
-    /// command's stamp: a delayed command is still fresh when it arrives).
-    pub fn on_command(&mut self, cmd: &Command, now: Tick) -> Result<(), CommandRejected> {
+    /// Takes a command that arrived at sub-step `substep` of tick `tick` (the
+    /// robot's own clock, not the command's stamp: a delayed command is still
+    /// fresh when it arrives).
+    pub fn on_command(
+        &mut self,
+        cmd: &Command,
+        tick: Tick,
+        substep: u32,
+    ) -> Result<(), CommandRejected> {
         if cmd.robot != self.id {
             return Err(CommandRejected::WrongRobot);
         }
         if !cmd.twist.is_finite() {
             return Err(CommandRejected::NonFinite);
         }
-        if self.last.is_some_and(|(_, seq, _)| cmd.seq <= seq) {
+        if self.last.is_some_and(|a| cmd.seq <= a.seq) {
             return Err(CommandRejected::Stale);
         }
-        self.last = Some((now, cmd.seq, cmd.twist));
+        self.last = Some(Arrival {
+            tick,
+            substep,
+            seq: cmd.seq,
+            twist: cmd.twist,
+        });
         Ok(())
     }
 
@@ -68,12 +87,13 @@ impl Robot {
     pub fn wheels(&self, tick: Tick) -> Wheels {
         let fresh = self
             .last
-            .filter(|(t, _, _)| tick.saturating_sub(*t) < self.timeout_ticks);
+            .filter(|a| tick.saturating_sub(a.tick) < self.timeout_ticks);
         Wheels {
             tick,
             robot: self.id,
-            twist: fresh.map_or(Twist::ZERO, |(_, _, u)| u),
+            twist: fresh.map_or(Twist::ZERO, |a| a.twist),
             stopped: fresh.is_none(),
+            from_substep: fresh.filter(|a| a.tick == tick).map_or(0, |a| a.substep),
         }
     }
 }
@@ -95,7 +115,7 @@ mod tests {
     fn applies_then_times_out() {
         let mut r = Robot::new(1, 5);
         assert!(r.wheels(0).stopped);
-        r.on_command(&cmd(0, 1), 0).unwrap();
+        r.on_command(&cmd(0, 1), 0, 0).unwrap();
         assert_eq!(r.wheels(0).twist, Twist::new(0.2, 0.1));
         assert!(!r.wheels(4).stopped);
         let w = r.wheels(5);
@@ -105,7 +125,9 @@ mod tests {
     #[test]
     fn a_late_command_is_fresh_when_it_arrives() {
         let mut r = Robot::new(1, 5);
-        r.on_command(&cmd(0, 1), 8).unwrap();
+        r.on_command(&cmd(0, 1), 8, 3).unwrap();
+        assert_eq!(r.wheels(8).from_substep, 3);
+        assert_eq!(r.wheels(9).from_substep, 0);
         assert!(
             !r.wheels(12).stopped,
             "timed out on the command's stamp, not its arrival"
@@ -116,16 +138,17 @@ mod tests {
     #[test]
     fn rejects_stale_foreign_and_nan() {
         let mut r = Robot::new(1, 5);
-        r.on_command(&cmd(3, 3), 3).unwrap();
-        assert_eq!(r.on_command(&cmd(3, 3), 3), Err(CommandRejected::Stale));
-        assert_eq!(r.on_command(&cmd(2, 2), 3), Err(CommandRejected::Stale));
+        r.on_command(&cmd(3, 3), 3, 0).unwrap();
+        assert_eq!(r.on_command(&cmd(3, 3), 3, 0), Err(CommandRejected::Stale));
+        assert_eq!(r.on_command(&cmd(2, 2), 3, 0), Err(CommandRejected::Stale));
         assert_eq!(
             r.on_command(
                 &Command {
                     robot: 2,
                     ..cmd(4, 4)
                 },
-                4
+                4,
+                0
             ),
             Err(CommandRejected::WrongRobot)
         );
@@ -133,7 +156,7 @@ mod tests {
             twist: Twist::new(f64::NAN, 0.0),
             ..cmd(4, 4)
         };
-        assert_eq!(r.on_command(&nan, 4), Err(CommandRejected::NonFinite));
+        assert_eq!(r.on_command(&nan, 4, 0), Err(CommandRejected::NonFinite));
         assert_eq!(r.wheels(3).twist, Twist::new(0.2, 0.1));
     }
 }

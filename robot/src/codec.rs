@@ -1,6 +1,8 @@
-//! The one codec: a version byte, then the bincode 2 (serde, standard config)
-//! encoding of a [`Message`]. Decoding never panics: every failure is a
-//! [`CodecError`] naming what was wrong. bincode stays behind this module.
+//! The one codec. The default wire format is a version byte, then the bincode 2
+//! (serde, standard config) encoding of a [`Message`]; the JSON format is the
+//! plain JSON of the same type, for generic tools, its version carried in the
+//! sample's encoding. Decoding never panics: every failure is a [`CodecError`]
+//! naming what was wrong. bincode and serde_json stay behind this module.
 
 use thiserror::Error;
 
@@ -50,9 +52,52 @@ impl CodecError {
     }
 }
 
-/// The encoding name a sample of `T` carries, e.g. `formation/ViewAngles;v1`.
+/// How a payload is laid out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Format {
+    /// Version byte + bincode 2.
+    #[default]
+    Bincode,
+    /// UTF-8 JSON; the version is in the encoding's schema.
+    Json,
+}
+
+/// The schema a sample of `T` carries in its encoding, e.g. `formation/ViewAngles;v1`.
 pub fn encoding_name<T: Message>() -> String {
     format!("formation/{};v{WIRE_VERSION}", T::NAME)
+}
+
+pub fn encode_as<T: Message>(msg: &T, format: Format) -> Result<Vec<u8>, CodecError> {
+    match format {
+        Format::Bincode => encode(msg),
+        Format::Json => serde_json::to_vec(msg).map_err(|e| CodecError::Encode {
+            ty: T::NAME,
+            reason: e.to_string(),
+        }),
+    }
+}
+
+pub fn decode_as<T: Message>(bytes: &[u8], format: Format) -> Result<T, CodecError> {
+    match format {
+        Format::Bincode => decode(bytes),
+        Format::Json => {
+            if bytes.is_empty() {
+                return Err(CodecError::Empty);
+            }
+            let msg: T = serde_json::from_slice(bytes).map_err(|e| CodecError::Malformed {
+                ty: T::NAME,
+                reason: e.to_string(),
+            })?;
+            checked(msg)
+        }
+    }
+}
+
+fn checked<T: Message>(msg: T) -> Result<T, CodecError> {
+    match msg.non_finite() {
+        Some(field) => Err(CodecError::NonFinite { ty: T::NAME, field }),
+        None => Ok(msg),
+    }
 }
 
 pub fn encode<T: Message>(msg: &T) -> Result<Vec<u8>, CodecError> {
@@ -130,16 +175,24 @@ mod tests {
             robot: 1,
             twist: Twist::new(0.3, -1.0),
             stopped: false,
+            from_substep: 4,
         };
         let est = Estimate {
             tick: 7,
             followers: vec![FollowerEstimate {
                 robot: 1,
                 present: true,
+                measured: true,
                 s_hat: Polar::new(0.3, 2.3, 1.0),
-                p_diag: [1e-2, 1e-3, 1e-3],
+                p: [[1e-2, 1e-4, 0.0], [1e-4, 1e-3, 0.0], [0.0, 0.0, 1e-3]],
                 det_j: 0.5,
+                nominal_index: 0.0,
                 mode: Mode::Active,
+                switched: false,
+                command: Twist::new(0.3, -0.2),
+                c: 0.4,
+                eps: 0.01,
+                filter_error: false,
             }],
         };
         let truth = Truth {
@@ -171,6 +224,44 @@ mod tests {
         round_trip(&t);
         round_trip(&k);
         assert_eq!(encoding_name::<Command>(), "formation/Command;v1");
+    }
+
+    #[test]
+    fn json_round_trips_exactly_and_is_checked() {
+        let (v, c, w, e, t, k) = samples();
+        fn rt<T: Message + PartialEq + std::fmt::Debug>(m: &T) {
+            let bytes = encode_as(m, Format::Json).unwrap();
+            assert!(std::str::from_utf8(&bytes).is_ok());
+            assert_eq!(&decode_as::<T>(&bytes, Format::Json).unwrap(), m);
+        }
+        rt(&v);
+        rt(&c);
+        rt(&w);
+        rt(&e);
+        rt(&t);
+        rt(&k);
+        // Every f64 survives the text form bit for bit.
+        let x = Clock {
+            tick: 1,
+            time: 0.1 + 0.2,
+        };
+        assert_eq!(
+            decode_as::<Clock>(&encode_as(&x, Format::Json).unwrap(), Format::Json)
+                .unwrap()
+                .time
+                .to_bits(),
+            x.time.to_bits()
+        );
+        assert_eq!(
+            decode_as::<Command>(b"{", Format::Json)
+                .unwrap_err()
+                .reason(),
+            "malformed"
+        );
+        assert_eq!(
+            decode_as::<Command>(b"", Format::Json),
+            Err(CodecError::Empty)
+        );
     }
 
     #[test]

@@ -92,6 +92,9 @@ pub struct Wheels {
     pub twist: Twist,
     /// True when the robot stopped itself because its commands timed out.
     pub stopped: bool,
+    /// The sub-step of the period from which `twist` is in force (a command that
+    /// arrived part-way through it); the previous velocity holds before.
+    pub from_substep: u32,
 }
 
 impl Message for Wheels {
@@ -118,21 +121,62 @@ impl Mode {
     }
 }
 
-/// The leader's belief about one follower.
+/// The leader's belief about one follower after tick k's update, and what it
+/// decided from it.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FollowerEstimate {
     pub robot: RobotId,
-    /// False while the leader hears nothing from this follower.
+    /// False while the follower's agent is gone: the leader neither estimates nor commands it.
     pub present: bool,
+    /// False when this tick brought no complete measurement of the follower.
+    pub measured: bool,
+    /// s_hat(k|k).
     pub s_hat: Polar,
-    /// Diagonal of the covariance of [rho, psi, beta].
-    pub p_diag: [f64; 3],
+    /// P(k|k) of [rho, psi, beta] (symmetric).
+    pub p: [[f64; 3]; 3],
+    /// det J at s_hat(k|k) under the commands of tick k-1 (0 at tick 0).
     pub det_j: f64,
+    /// |wL + psi_des'| / rho_hat, what the supervisor switches on.
+    pub nominal_index: f64,
     pub mode: Mode,
+    /// The mode changed at this tick.
+    pub switched: bool,
+    /// The command sent to the follower for tick k.
+    pub command: Twist,
+    /// c(t) and eps of the active law (0 in standard mode).
+    pub c: f64,
+    pub eps: f64,
+    /// The filter refused this tick's update or prediction (it kept its last state).
+    pub filter_error: bool,
+}
+
+impl FollowerEstimate {
+    /// The entry of a follower that is gone: its last belief, no command.
+    pub fn absent(robot: RobotId, s_hat: Polar, p: [[f64; 3]; 3]) -> FollowerEstimate {
+        FollowerEstimate {
+            robot,
+            present: false,
+            measured: false,
+            s_hat,
+            p,
+            det_j: 0.0,
+            nominal_index: 0.0,
+            mode: Mode::Standard,
+            switched: false,
+            command: Twist::ZERO,
+            c: 0.0,
+            eps: 0.0,
+            filter_error: false,
+        }
+    }
+
+    pub fn p_diag(&self) -> [f64; 3] {
+        [self.p[0][0], self.p[1][1], self.p[2][2]]
+    }
 }
 
 /// `<fleet>/leader/estimate`: the leader's belief after tick k's update.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Estimate {
     pub tick: Tick,
     pub followers: Vec<FollowerEstimate>,
@@ -146,8 +190,13 @@ impl Message for Estimate {
                 ("s_hat.rho", f.s_hat.rho),
                 ("s_hat.psi", f.s_hat.psi),
                 ("s_hat.beta", f.s_hat.beta),
-                ("p_diag", f.p_diag.iter().sum()),
+                ("p", f.p.iter().flatten().sum()),
                 ("det_j", f.det_j),
+                ("nominal_index", f.nominal_index),
+                ("command.v", f.command.v),
+                ("command.w", f.command.w),
+                ("c", f.c),
+                ("eps", f.eps),
             ])
         })
     }

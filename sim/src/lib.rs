@@ -5,6 +5,7 @@
 //! robot and leader state machines the agents run ([`runner`]), the metrics of
 //! SPEC.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]).
 
+pub mod link;
 pub mod metrics;
 pub mod report;
 pub mod rng;

@@ -2,25 +2,19 @@
 //! and the leader state machine, wired exactly as the agents wire them over
 //! Zenoh, in one thread. Tick k is processed as a complete set in robot-id order.
 
-use formation_leader::{ControllerKind, Leader, LeaderOutput};
+use formation_leader::{ControllerKind, Leader, LeaderOutput, Profile};
 use formation_robot::agent::Robot;
-use std::collections::VecDeque;
-
-use formation_robot::msg::{Command, Mode, ViewAngles};
+use formation_robot::msg::{Estimate, Mode, Truth, ViewAngles};
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
 
+use crate::link::CommandLink;
 use crate::scenario::Scenario;
 use crate::world::{Actuation, World};
 
 /// The sim, robots and leader of one run, advanced one tick at a time.
 pub struct Lockstep {
     world: World,
-    /// Commands to followers in flight: (tick of arrival, command), FIFO.
-    in_flight: VecDeque<(Tick, Command)>,
-    /// A command's delay as (whole periods, sub-step of arrival within its period).
-    command_delay: (Tick, u32),
-    /// Sub-step at which a command reached each robot this tick.
-    arrived: Vec<Option<u32>>,
+    link: CommandLink,
     robots: Vec<Robot>,
     leader: Leader,
     frames: Vec<ViewAngles>,
@@ -31,13 +25,9 @@ pub struct Lockstep {
 
 impl Lockstep {
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
-        let lag = s.delay_substeps(s.link.command_delay);
-        let substeps = u64::from(s.substeps);
         Lockstep {
             world: World::new(s, seed),
-            in_flight: VecDeque::new(),
-            command_delay: (lag / substeps, (lag % substeps) as u32),
-            arrived: vec![None; s.followers() + 1],
+            link: CommandLink::new(s.delay_substeps(s.link.command_delay), s.substeps),
             robots: (0..=s.followers())
                 .map(|id| Robot::new(id as RobotId, s.robot.timeout_ticks))
                 .collect(),
@@ -53,9 +43,9 @@ impl Lockstep {
         &self.leader
     }
 
-    /// One tick: cameras -> views -> leader -> commands -> wheels -> world.
-    /// `observe` sees the world at t_k and the leader's output for tick k before
-    /// the world moves on.
+    /// One tick: cameras -> views -> leader -> commands (through the link) ->
+    /// wheels -> world. `observe` sees the world at t_k and the leader's output
+    /// for tick k before the world moves on.
     pub fn step(&mut self, mut observe: impl FnMut(&World, &LeaderOutput)) {
         let tick = self.world.tick();
         self.world.cameras(&mut self.frames);
@@ -63,48 +53,21 @@ impl Lockstep {
         self.views
             .extend(self.frames.iter().zip(&self.robots).map(|(f, r)| r.view(f)));
         self.leader.step(tick, &self.views, &mut self.out);
-        // The leader's own body is local; follower commands travel the link.
-        let (whole, substep) = self.command_delay;
-        self.arrived.fill(None);
         for cmd in &self.out.commands {
-            if cmd.robot == 0 {
-                deliver(&mut self.robots, &mut self.arrived, cmd, tick, 0);
-            } else {
-                self.in_flight.push_back((tick + whole, *cmd));
-            }
+            self.link.send(*cmd, tick);
         }
-        while self.in_flight.front().is_some_and(|(at, _)| *at == tick) {
-            let (_, cmd) = self.in_flight.pop_front().expect("front exists");
-            deliver(&mut self.robots, &mut self.arrived, &cmd, tick, substep);
+        while let Some((cmd, substep)) = self.link.arrival(tick) {
+            // The leader addresses only robots of the scenario, with fresh sequence numbers.
+            self.robots[cmd.robot as usize]
+                .on_command(&cmd, tick, substep)
+                .expect("lockstep commands are valid");
         }
         self.actuations.clear();
-        self.actuations.extend(self.robots.iter().map(|r| {
-            let w = r.wheels(tick);
-            let from_substep = self.arrived[w.robot as usize].unwrap_or(0);
-            Actuation {
-                robot: w.robot,
-                twist: w.twist,
-                stopped: w.stopped,
-                from_substep,
-            }
-        }));
+        self.actuations
+            .extend(self.robots.iter().map(|r| Actuation::from(&r.wheels(tick))));
         observe(&self.world, &self.out);
         self.world.advance(&self.actuations);
     }
-}
-
-fn deliver(
-    robots: &mut [Robot],
-    arrived: &mut [Option<u32>],
-    cmd: &Command,
-    tick: Tick,
-    substep: u32,
-) {
-    // The leader addresses only robots of the scenario, with fresh sequence numbers.
-    robots[cmd.robot as usize]
-        .on_command(cmd, tick)
-        .expect("lockstep commands are valid");
-    arrived[cmd.robot as usize] = Some(substep);
 }
 
 /// One follower at one tick: truth, belief and what the leader did.
@@ -152,7 +115,10 @@ pub struct Trace {
     pub controller: ControllerKind,
     pub seed: u64,
     pub tc: f64,
+    pub d: f64,
+    pub rho_min: f64,
     pub threshold: f64,
+    pub profile: Profile,
     pub leader: Vec<Pose>,
     pub desired: Vec<(f64, f64)>,
     /// Index i = follower i + 1.
@@ -161,60 +127,73 @@ pub struct Trace {
     pub filter_errors: u64,
 }
 
+impl Trace {
+    /// An empty trace of `controller` on `s` with `seed`, to be filled tick by tick.
+    pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
+        let ticks = s.ticks() as usize;
+        Trace {
+            scenario: s.name.clone(),
+            controller,
+            seed,
+            tc: s.tc,
+            d: s.d,
+            rho_min: s.control.rho_min,
+            threshold: s.switching.threshold,
+            profile: s.profile(),
+            leader: Vec::with_capacity(ticks),
+            desired: s.follower.iter().map(|f| (f.rho_des, f.psi_des)).collect(),
+            followers: vec![Vec::with_capacity(ticks); s.followers()],
+            filter_errors: 0,
+        }
+    }
+
+    /// Adds tick k from the messages the sim and the leader publish for it:
+    /// the same path offline and over Zenoh, so both give the same numbers.
+    pub fn record(&mut self, truth: &Truth, estimate: &Estimate) {
+        let tick = truth.tick;
+        let ul_prev = self.profile.at(tick.saturating_sub(1));
+        self.leader.push(truth.poses[0]);
+        for (i, e) in estimate.followers.iter().enumerate() {
+            let samples = &mut self.followers[i];
+            let true_index = |uf| {
+                formation_leader::observability::det_j(
+                    &truth.polar[i],
+                    uf,
+                    ul_prev,
+                    self.d,
+                    self.rho_min,
+                )
+            };
+            let det_j_true = samples
+                .last()
+                .map_or(0.0, |prev: &Sample| true_index(prev.command));
+            self.filter_errors += u64::from(e.filter_error);
+            samples.push(Sample {
+                tick,
+                straight: self.profile.is_straight(tick),
+                truth: truth.polar[i],
+                pose: truth.poses[i + 1],
+                s_hat: e.s_hat,
+                p: e.p,
+                det_j: e.det_j,
+                det_j_true,
+                nominal_index: e.nominal_index,
+                mode: e.mode,
+                switched: e.switched,
+                command: e.command,
+                c: e.c,
+                eps: e.eps,
+            });
+        }
+    }
+}
+
 /// Runs a whole scenario offline and records every tick.
 pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-    let ticks = s.ticks() as usize;
     let mut lockstep = Lockstep::new(s, controller, seed);
-    let profile = s.profile();
-    let q = s.followers();
-    let mut trace = Trace {
-        scenario: s.name.clone(),
-        controller,
-        seed,
-        tc: s.tc,
-        threshold: s.switching.threshold,
-        leader: Vec::with_capacity(ticks),
-        desired: s.follower.iter().map(|f| (f.rho_des, f.psi_des)).collect(),
-        followers: vec![Vec::with_capacity(ticks); q],
-        filter_errors: 0,
-    };
-    let mut last: Vec<Option<Twist>> = vec![None; q];
-    for _ in 0..ticks {
-        lockstep.step(|world, out| {
-            let tick = out.tick;
-            let ul_prev = profile.at(tick.saturating_sub(1));
-            trace.leader.push(world.poses()[0]);
-            for (i, r) in out.reports.iter().enumerate() {
-                let truth = world.polar(i + 1);
-                let det_j_true = last[i].map_or(0.0, |uf| {
-                    formation_leader::observability::det_j(
-                        &truth,
-                        uf,
-                        ul_prev,
-                        s.d,
-                        s.control.rho_min,
-                    )
-                });
-                trace.filter_errors += u64::from(r.filter_error.is_some());
-                trace.followers[i].push(Sample {
-                    tick,
-                    straight: profile.is_straight(tick),
-                    truth,
-                    pose: world.poses()[i + 1],
-                    s_hat: r.s_hat,
-                    p: r.p,
-                    det_j: r.det_j,
-                    det_j_true,
-                    nominal_index: r.nominal_index,
-                    mode: r.mode,
-                    switched: r.switched,
-                    command: r.command,
-                    c: r.c,
-                    eps: r.eps,
-                });
-                last[i] = Some(r.command);
-            }
-        });
+    let mut trace = Trace::new(s, controller, seed);
+    for _ in 0..s.ticks() {
+        lockstep.step(|world, out| trace.record(&world.truth(), &out.estimate));
     }
     trace
 }

@@ -4,7 +4,7 @@
 //! part-way through a period (the delay studies use this).
 
 use formation_robot::camera::{follower_view, leader_view};
-use formation_robot::msg::{Sighting, Truth, ViewAngles};
+use formation_robot::msg::{Sighting, Truth, ViewAngles, Wheels};
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -60,6 +60,17 @@ impl PoseHistory {
     fn lagged(&self) -> &[Pose] {
         let slot = (self.head + 1) % (self.lag + 1);
         &self.slots[slot * self.n..(slot + 1) * self.n]
+    }
+}
+
+impl From<&Wheels> for Actuation {
+    fn from(w: &Wheels) -> Actuation {
+        Actuation {
+            robot: w.robot,
+            twist: w.twist,
+            stopped: w.stopped,
+            from_substep: w.from_substep,
+        }
     }
 }
 
