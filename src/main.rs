@@ -1,7 +1,9 @@
 //! `formation`: the one command-line entry point. Subcommands parse arguments,
 //! call the library crates and report; no math lives here.
 
+mod agent;
 mod figures;
+mod run;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -32,6 +34,10 @@ enum Command {
     Study(StudyArgs),
     /// Draw the paper's figures (4, 6, 7, 8, 9, 11) from the same runs `simulate` makes.
     Figures(figures::FiguresArgs),
+    /// Run the scenario over Zenoh: sim, leader and robots as agents, then the metrics.
+    Run(run::RunArgs),
+    /// One agent (sim, leader or a robot) in this process, for several hosts.
+    Agent(run::AgentArgs),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -85,7 +91,7 @@ fn parse_delay(s: &str) -> Result<f64, String> {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum ControllerArg {
+pub(crate) enum ControllerArg {
     Standard,
     Active,
     Switching,
@@ -118,7 +124,7 @@ struct SimulateArgs {
     out: Option<PathBuf>,
 }
 
-fn controllers(arg: Option<ControllerArg>) -> Vec<ControllerKind> {
+pub(crate) fn controllers(arg: Option<ControllerArg>) -> Vec<ControllerKind> {
     match arg {
         None => vec![ControllerKind::Standard, ControllerKind::Switching],
         Some(ControllerArg::Standard) => vec![ControllerKind::Standard],
@@ -128,7 +134,7 @@ fn controllers(arg: Option<ControllerArg>) -> Vec<ControllerKind> {
     }
 }
 
-fn write_traces(dir: &Path, trace: &Trace, per_seed: bool) -> Result<()> {
+pub(crate) fn write_traces(dir: &Path, trace: &Trace, per_seed: bool) -> Result<()> {
     let dir = if per_seed {
         dir.join(format!("seed-{}", trace.seed))
     } else {
@@ -271,6 +277,14 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+fn tokio_main(f: impl std::future::Future<Output = Result<()>>) -> Result<()> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?
+        .block_on(f)
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -281,13 +295,18 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate(args),
         Command::Study(args) => study(args),
         Command::Figures(args) => figures::figures(args),
+        Command::Run(args) => tokio_main(run::run(args)),
+        Command::Agent(args) => tokio_main(run::agent(args)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            // Bad input (a scenario) is a usage error, like clap's own.
-            if e.downcast_ref::<ScenarioError>().is_some() {
+            // Bad input (a scenario, a fleet name) is a usage error, like clap's own.
+            if e.downcast_ref::<ScenarioError>().is_some()
+                || e.downcast_ref::<formation_robot::keys::FleetNameError>()
+                    .is_some()
+            {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE

@@ -1,0 +1,275 @@
+//! The agents' one door to Zenoh: the session configuration (peer mode on
+//! explicit endpoints by default, a JSON5 file and `--connect`/`--listen` on top),
+//! typed publishers that set the sample's encoding, decoding with every bad
+//! sample dropped and counted by reason, and liveliness tokens.
+
+use std::collections::{BTreeMap, HashMap};
+use std::marker::PhantomData;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use clap::ValueEnum;
+use formation_robot::codec::{self, CodecError, Format};
+use formation_robot::keys::{Fleet, Key};
+use formation_robot::msg::Message;
+use zenoh::Session;
+use zenoh::bytes::Encoding;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Sample;
+
+/// The Zenoh options every agent takes, after zenoh's own examples.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct NetArgs {
+    /// A Zenoh JSON5 configuration file; the flags below override it.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Endpoints to connect to, e.g. tcp/192.168.1.2:7447.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Endpoints to listen on (default tcp/127.0.0.1:0, any free port on loopback).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Turn multicast scouting off (it is off unless a config file turns it on).
+    #[arg(long)]
+    pub no_multicast_scouting: bool,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
+pub enum WireFormat {
+    /// Version byte + bincode 2 (compact, the default).
+    #[default]
+    Bincode,
+    /// Plain JSON, readable by generic Zenoh tools.
+    Json,
+}
+
+impl From<WireFormat> for Format {
+    fn from(w: WireFormat) -> Format {
+        match w {
+            WireFormat::Bincode => Format::Bincode,
+            WireFormat::Json => Format::Json,
+        }
+    }
+}
+
+impl NetArgs {
+    pub fn config(&self) -> Result<zenoh::Config> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| anyhow!("cannot read Zenoh config {}: {e}", path.display()))?,
+            None => {
+                let mut c = zenoh::Config::default();
+                set(&mut c, "mode", "\"peer\"")?;
+                set(&mut c, "scouting/multicast/enabled", "false")?;
+                c
+            }
+        };
+        let listen = if self.listen.is_empty() && self.zenoh_config.is_none() {
+            vec!["tcp/127.0.0.1:0".to_string()]
+        } else {
+            self.listen.clone()
+        };
+        if !listen.is_empty() {
+            set(
+                &mut config,
+                "listen/endpoints",
+                &serde_json::to_string(&listen)?,
+            )?;
+        }
+        if !self.connect.is_empty() {
+            set(
+                &mut config,
+                "connect/endpoints",
+                &serde_json::to_string(&self.connect)?,
+            )?;
+        }
+        if self.no_multicast_scouting {
+            set(&mut config, "scouting/multicast/enabled", "false")?;
+        }
+        Ok(config)
+    }
+}
+
+fn set(config: &mut zenoh::Config, key: &str, json5: &str) -> Result<()> {
+    config
+        .insert_json5(key, json5)
+        .map_err(|e| anyhow!("invalid Zenoh setting {key} = {json5}: {e}"))
+}
+
+/// Dropped samples, counted by reason and logged at most once per reason per second.
+#[derive(Debug, Default)]
+pub struct Drops {
+    counts: Mutex<BTreeMap<String, u64>>,
+    logged: Mutex<HashMap<String, Instant>>,
+}
+
+impl Drops {
+    pub fn count(&self, agent: &str, reason: &str, detail: &dyn std::fmt::Display) {
+        *self
+            .counts
+            .lock()
+            .expect("not poisoned")
+            .entry(reason.to_string())
+            .or_default() += 1;
+        let mut logged = self.logged.lock().expect("not poisoned");
+        let now = Instant::now();
+        if logged
+            .get(reason)
+            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1))
+        {
+            logged.insert(reason.to_string(), now);
+            tracing::warn!(agent, reason, "dropped a sample: {detail}");
+        }
+    }
+
+    pub fn snapshot(&self) -> BTreeMap<String, u64> {
+        self.counts.lock().expect("not poisoned").clone()
+    }
+}
+
+/// A session of one agent on one fleet.
+#[derive(Clone)]
+pub struct Bus {
+    pub session: Session,
+    pub fleet: Fleet,
+    pub format: Format,
+    pub drops: Arc<Drops>,
+    pub agent: String,
+}
+
+/// A publisher of one message type on one key.
+pub struct Pub<T> {
+    publisher: Publisher<'static>,
+    format: Format,
+    _type: PhantomData<fn(&T)>,
+}
+
+impl<T: Message> Pub<T> {
+    pub async fn put(&self, msg: &T) -> Result<()> {
+        let bytes = codec::encode_as(msg, self.format)?;
+        self.publisher
+            .put(bytes)
+            .await
+            .map_err(|e| anyhow!("cannot publish on {}: {e}", self.publisher.key_expr()))
+    }
+}
+
+/// The encoding a sample of `T` carries in `format`.
+pub fn encoding<T: Message>(format: Format) -> Encoding {
+    let base = match format {
+        Format::Bincode => Encoding::APPLICATION_OCTET_STREAM,
+        Format::Json => Encoding::APPLICATION_JSON,
+    };
+    base.with_schema(codec::encoding_name::<T>())
+}
+
+impl Bus {
+    pub async fn open(
+        net: &NetArgs,
+        fleet: Fleet,
+        format: Format,
+        agent: impl Into<String>,
+    ) -> Result<Bus> {
+        let session = zenoh::open(net.config()?)
+            .await
+            .map_err(|e| anyhow!("cannot open a Zenoh session: {e}"))?;
+        Ok(Bus {
+            session,
+            fleet,
+            format,
+            drops: Arc::new(Drops::default()),
+            agent: agent.into(),
+        })
+    }
+
+    /// A publisher on `key`. `must_arrive` blocks instead of dropping under
+    /// congestion (commands and the lockstep chain); otherwise samples may drop.
+    pub async fn publisher<T: Message>(&self, key: &Key, must_arrive: bool) -> Result<Pub<T>> {
+        let (congestion, priority) = if must_arrive {
+            (CongestionControl::Block, Priority::RealTime)
+        } else {
+            (CongestionControl::Drop, Priority::DataLow)
+        };
+        let publisher = self
+            .session
+            .declare_publisher(self.fleet.key(key))
+            .encoding(encoding::<T>(self.format))
+            .congestion_control(congestion)
+            .priority(priority)
+            .express(true)
+            .await
+            .map_err(|e| anyhow!("cannot declare a publisher on {}: {e}", self.fleet.key(key)))?;
+        Ok(Pub {
+            publisher,
+            format: self.format,
+            _type: PhantomData,
+        })
+    }
+
+    pub async fn subscribe(
+        &self,
+        key_expr: &str,
+    ) -> Result<Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>> {
+        self.session
+            .declare_subscriber(key_expr.to_string())
+            .await
+            .map_err(|e| anyhow!("cannot subscribe to {key_expr}: {e}"))
+    }
+
+    /// Declares this agent alive under `<fleet>/alive/<role>/<id>` until dropped.
+    pub async fn alive(&self, role: &str, id: u32) -> Result<zenoh::liveliness::LivelinessToken> {
+        let key = self.fleet.key(&Key::Alive {
+            role: role.to_string(),
+            id,
+        });
+        self.session
+            .liveliness()
+            .declare_token(key.clone())
+            .await
+            .map_err(|e| anyhow!("cannot declare {key}: {e}"))
+    }
+
+    /// The sample as a `T`, or `None` after counting why not.
+    pub fn decode<T: Message>(&self, sample: &Sample) -> Option<T> {
+        let enc = sample.encoding().to_string();
+        let format = if enc.starts_with("application/json") {
+            Format::Json
+        } else {
+            Format::Bincode
+        };
+        let schema = codec::encoding_name::<T>();
+        if enc.contains("formation/") && !enc.ends_with(&schema) {
+            self.drop(
+                "schema",
+                &format!("{} carries {enc}, expected {schema}", sample.key_expr()),
+            );
+            return None;
+        }
+        match codec::decode_as::<T>(&sample.payload().to_bytes(), format) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                self.drop_codec(sample, &e);
+                None
+            }
+        }
+    }
+
+    fn drop_codec(&self, sample: &Sample, e: &CodecError) {
+        self.drop(e.reason(), &format!("{}: {e}", sample.key_expr()));
+    }
+
+    pub fn drop(&self, reason: &str, detail: &dyn std::fmt::Display) {
+        self.drops.count(&self.agent, reason, detail);
+    }
+
+    pub async fn close(self) -> Result<()> {
+        self.session
+            .close()
+            .await
+            .map_err(|e| anyhow!("closing the Zenoh session: {e}"))
+            .context("shutdown")
+    }
+}

@@ -1,0 +1,127 @@
+//! The leader agent: gathers the view-angles of tick k from every present
+//! robot, runs the leader state machine on them, and publishes the commands of
+//! tick k and its estimate. It follows the followers' liveliness: a follower
+//! that leaves is no longer waited for nor commanded; one that comes back is
+//! picked up with a fresh filter.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use anyhow::Result;
+use formation_leader::{ControllerKind, Leader, LeaderOutput};
+use formation_robot::keys::Key;
+use formation_robot::msg::{Clock, Command, Estimate, RobotId, Tick, ViewAngles};
+use formation_sim::Scenario;
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+
+use super::bus::{Bus, Pub};
+use super::{ClockMode, Presence};
+
+pub struct LeaderAgent<'a> {
+    pub bus: &'a Bus,
+    pub scenario: &'a Scenario,
+    pub controller: ControllerKind,
+    pub clock: ClockMode,
+    /// How long to wait for the rest of a tick's views after the first one.
+    pub deadline: Duration,
+}
+
+/// The views received for one tick, and when the first came.
+struct Pending {
+    views: Vec<ViewAngles>,
+    first: Instant,
+}
+
+impl LeaderAgent<'_> {
+    pub async fn run(&self) -> Result<()> {
+        let (bus, s) = (self.bus, self.scenario);
+        let robots = s.followers() + 1;
+        let views = bus
+            .subscribe(&format!("{}/robot/*/view", bus.fleet.name()))
+            .await?;
+        let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+        let mut commands: Vec<Pub<Command>> = Vec::with_capacity(robots);
+        for id in 0..robots {
+            commands.push(bus.publisher(&Key::Cmd(id as RobotId), true).await?);
+        }
+        let estimate: Pub<Estimate> = bus
+            .publisher(&Key::Estimate, self.clock == ClockMode::Lockstep)
+            .await?;
+        let (tx, mut changes) = mpsc::unbounded_channel();
+        let presence = Presence::watch(bus, Some(tx)).await?;
+        let _alive = bus.alive("leader", 0).await?;
+
+        let mut leader = Leader::new(s.leader_config(self.controller));
+        let mut out = LeaderOutput::default();
+        let mut pending: BTreeMap<Tick, Pending> = BTreeMap::new();
+        let mut next: Tick = 0;
+        loop {
+            let wake = pending.values().next().map(|p| p.first + self.deadline);
+            tokio::select! {
+                sample = views.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    let Some(v) = bus.decode::<ViewAngles>(&sample) else { continue };
+                    if bus.fleet.parse(sample.key_expr().as_str()) != Some(Key::View(v.robot)) {
+                        bus.drop("key_mismatch", &format!("view of robot {} on {}", v.robot, sample.key_expr()));
+                    } else if v.robot as usize >= robots {
+                        bus.drop("unknown_robot", &format!("view of robot {}", v.robot));
+                    } else if v.tick < next {
+                        bus.drop("stale", &format!("view of robot {} for tick {} after tick {next}", v.robot, v.tick));
+                    } else {
+                        let p = pending.entry(v.tick).or_insert_with(|| Pending { views: Vec::new(), first: Instant::now() });
+                        if p.views.iter().any(|w| w.robot == v.robot) {
+                            bus.drop("duplicate", &format!("second view of robot {} for tick {}", v.robot, v.tick));
+                        } else {
+                            p.views.push(v);
+                        }
+                    }
+                }
+                change = changes.recv() => {
+                    let Some(((role, id), up)) = change else { break };
+                    if role == "robot" && id > 0 && leader.set_present(id as RobotId, up) {
+                        if up {
+                            tracing::info!(follower = id, "follower is back: restarting its filter");
+                        } else {
+                            tracing::warn!(follower = id, "follower is gone: no longer commanding it");
+                        }
+                    }
+                }
+                _ = sleep_until(wake) => {}
+                sample = clock.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= s.ticks()) {
+                        break;
+                    }
+                }
+            }
+            // Run every tick that is complete, overtaken by a later one, or past its deadline.
+            while let Some((&tick, p)) = pending.iter().next() {
+                // Wait only for robots that are alive.
+                let complete = (0..robots).all(|id| {
+                    !presence.is_alive(&super::robot(id as u32))
+                        || p.views.iter().any(|v| v.robot as usize == id)
+                });
+                let overtaken = pending.len() > 1 && self.clock == ClockMode::Realtime;
+                if !(complete || overtaken || Instant::now() >= p.first + self.deadline) {
+                    break;
+                }
+                let p = pending.remove(&tick).expect("the first entry");
+                leader.step(tick, &p.views, &mut out);
+                for c in &out.commands {
+                    commands[c.robot as usize].put(c).await?;
+                }
+                estimate.put(&out.estimate).await?;
+                next = tick + 1;
+            }
+        }
+        Ok(())
+    }
+}
+
+async fn sleep_until(at: Option<Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}

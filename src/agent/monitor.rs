@@ -1,0 +1,117 @@
+//! The monitor of `formation run`: it listens to the ground truth and the
+//! leader's estimates, shows a live status line, and hands the ticks it saw to
+//! the same trace recording and metrics as the offline simulator.
+
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::time::Duration;
+
+use anyhow::Result;
+use formation_leader::ControllerKind;
+use formation_robot::keys::Key;
+use formation_robot::msg::{Clock, Estimate, Tick, Truth};
+use formation_sim::{Scenario, Trace};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+use super::bus::Bus;
+
+pub struct Monitor {
+    truths: BTreeMap<Tick, Truth>,
+    estimates: BTreeMap<Tick, Estimate>,
+}
+
+impl Monitor {
+    /// Collects until the sim's end-of-run clock and every estimate up to it
+    /// have come, or `grace` after that clock, or `stop` fires.
+    pub async fn collect(
+        bus: &Bus,
+        s: &Scenario,
+        grace: Duration,
+        mut stop: watch::Receiver<bool>,
+    ) -> Result<Monitor> {
+        let truth = bus.subscribe(&bus.fleet.key(&Key::Truth)).await?;
+        let estimate = bus.subscribe(&bus.fleet.key(&Key::Estimate)).await?;
+        let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+        let _alive = bus.alive("monitor", 0).await?;
+        let mut m = Monitor {
+            truths: BTreeMap::new(),
+            estimates: BTreeMap::new(),
+        };
+        let ticks = s.ticks();
+        let mut ended: Option<Instant> = None;
+        let status = std::io::stderr().is_terminal();
+        let mut last_status = Instant::now();
+        loop {
+            let wake = ended.map(|t| t + grace);
+            tokio::select! {
+                sample = truth.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    if let Some(t) = bus.decode::<Truth>(&sample) {
+                        m.truths.insert(t.tick, t);
+                    }
+                }
+                sample = estimate.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    if let Some(e) = bus.decode::<Estimate>(&sample) {
+                        if status && last_status.elapsed() > Duration::from_millis(200) {
+                            last_status = Instant::now();
+                            m.status_line(&e, s);
+                        }
+                        m.estimates.insert(e.tick, e);
+                    }
+                }
+                sample = clock.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= ticks) {
+                        ended.get_or_insert_with(Instant::now);
+                    }
+                }
+                _ = async { match wake { Some(w) => tokio::time::sleep_until(w).await, None => std::future::pending().await } } => break,
+                _ = stop.changed() => break,
+            }
+            let complete = m.estimates.len() as u64 >= ticks && m.truths.len() as u64 >= ticks;
+            if ended.is_some() && complete {
+                break;
+            }
+        }
+        if status {
+            eprint!("\r{:100}\r", "");
+        }
+        Ok(m)
+    }
+
+    fn status_line(&self, e: &Estimate, s: &Scenario) {
+        let mut line = format!("t {:6.2} s", e.tick as f64 * s.tc);
+        for f in &e.followers {
+            let err = self
+                .truths
+                .get(&e.tick)
+                .and_then(|t| t.polar.get(f.robot as usize - 1))
+                .map(|p| p.rho - f.s_hat.rho);
+            let err = err.map_or("  ?   ".to_string(), |x| format!("{x:+.3}"));
+            let state = if f.present { f.mode.as_str() } else { "gone" };
+            line += &format!(
+                " | f{} {state:<8} det J {:+6.2} rho err {err} m",
+                f.robot, f.det_j
+            );
+        }
+        eprint!("\r{line}");
+        let _ = std::io::stderr().flush();
+    }
+
+    /// Ticks with both a truth and an estimate, recorded in order.
+    pub fn trace(&self, s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
+        let mut trace = Trace::new(s, controller, seed);
+        for (tick, truth) in &self.truths {
+            if let Some(e) = self.estimates.get(tick) {
+                trace.record(truth, e);
+            }
+        }
+        trace
+    }
+
+    pub fn ticks_seen(&self) -> (usize, usize) {
+        (self.truths.len(), self.estimates.len())
+    }
+}

@@ -1,0 +1,122 @@
+//! A robot agent: forwards its camera's view-angles to the leader, takes the
+//! commands addressed to it, and reports the velocity it applies to the sim.
+//! Robot 0 is the leader's body. A robot that hears no command for its timeout
+//! stops and says so.
+
+use std::time::Duration;
+
+use anyhow::Result;
+use formation_robot::agent::{CommandRejected, Robot};
+use formation_robot::keys::Key;
+use formation_robot::msg::{Clock, Command, RobotId, Tick, ViewAngles, Wheels};
+use formation_sim::Scenario;
+use formation_sim::link::CommandLink;
+
+use super::bus::{Bus, Pub};
+use super::{ClockMode, Presence, leader};
+
+pub struct RobotAgent<'a> {
+    pub bus: &'a Bus,
+    pub scenario: &'a Scenario,
+    pub id: RobotId,
+    pub clock: ClockMode,
+    pub startup: Duration,
+}
+
+impl RobotAgent<'_> {
+    pub async fn run(&self) -> Result<()> {
+        let (bus, s, id) = (self.bus, self.scenario, self.id);
+        let camera = bus.subscribe(&bus.fleet.key(&Key::Camera(id))).await?;
+        let commands = bus.subscribe(&bus.fleet.key(&Key::Cmd(id))).await?;
+        let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+        let view: Pub<ViewAngles> = bus.publisher(&Key::View(id), true).await?;
+        let wheels: Pub<Wheels> = bus.publisher(&Key::Wheels(id), true).await?;
+        let presence = Presence::watch(bus, None).await?;
+        let _alive = bus.alive("robot", u32::from(id)).await?;
+        // The leader's subscription must be known here before the first view goes out.
+        presence.wait_for(&[leader()], self.startup).await?;
+
+        let mut robot = Robot::new(id, s.robot.timeout_ticks);
+        let mut link = CommandLink::new(s.delay_substeps(s.link.command_delay), s.substeps);
+        let mut now: Option<Tick> = None;
+        let mut stopped = true;
+        loop {
+            tokio::select! {
+                sample = camera.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    let Some(frame) = bus.decode::<ViewAngles>(&sample) else { continue };
+                    if frame.robot != id {
+                        bus.drop("key_mismatch", &format!("camera frame of robot {} on robot {id}'s key", frame.robot));
+                        continue;
+                    }
+                    if now.is_some_and(|t| frame.tick <= t) {
+                        bus.drop("stale", &format!("camera frame for tick {} after tick {}", frame.tick, now.unwrap_or(0)));
+                        continue;
+                    }
+                    now = Some(frame.tick);
+                    view.put(&robot.view(&frame)).await?;
+                    if self.clock == ClockMode::Realtime {
+                        // Zero-order hold: report every period, so a timeout's stop reaches the sim.
+                        self.report(&robot, &wheels, frame.tick, &mut stopped).await?;
+                    }
+                }
+                sample = commands.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    let Some(cmd) = bus.decode::<Command>(&sample) else { continue };
+                    let Some(tick) = now else {
+                        bus.drop("early", &format!("command for tick {} before any camera frame", cmd.tick));
+                        continue;
+                    };
+                    if cmd.robot != id {
+                        bus.drop("unknown_robot", &format!("command for robot {} on robot {id}'s key", cmd.robot));
+                        continue;
+                    }
+                    link.send(cmd, tick);
+                    while let Some((c, substep)) = link.arrival(tick) {
+                        if let Err(why) = robot.on_command(&c, tick, substep) {
+                            let reason = match why {
+                                CommandRejected::Stale => "stale",
+                                CommandRejected::WrongRobot => "unknown_robot",
+                                CommandRejected::NonFinite => "non_finite",
+                            };
+                            bus.drop(reason, &format!("command seq {} for tick {}", c.seq, c.tick));
+                        }
+                    }
+                    // Lockstep: the answer to this tick. Realtime: apply at once.
+                    if self.clock == ClockMode::Realtime || cmd.tick == tick {
+                        self.report(&robot, &wheels, tick, &mut stopped).await?;
+                    }
+                }
+                sample = clock.recv_async() => {
+                    let Ok(sample) = sample else { break };
+                    if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= s.ticks()) {
+                        break;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    async fn report(
+        &self,
+        robot: &Robot,
+        wheels: &Pub<Wheels>,
+        tick: Tick,
+        stopped: &mut bool,
+    ) -> Result<()> {
+        let w = robot.wheels(tick);
+        if w.stopped && !*stopped {
+            tracing::warn!(
+                robot = self.id,
+                tick,
+                "no command for {} periods: stopping",
+                self.scenario.robot.timeout_ticks
+            );
+        } else if !w.stopped && *stopped && tick > 0 {
+            tracing::info!(robot = self.id, tick, "commands again: driving");
+        }
+        *stopped = w.stopped;
+        wheels.put(&w).await
+    }
+}

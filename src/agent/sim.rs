@@ -1,0 +1,182 @@
+//! The sim agent: the world. Each tick it publishes the clock, every robot's
+//! camera frame and the ground truth, then moves the world with the velocities
+//! the robots report: in lockstep once all have answered (or the deadline
+//! passed), in realtime at the next wall-clock tick with what arrived.
+
+use std::time::Duration;
+
+use anyhow::Result;
+use formation_robot::RobotId;
+use formation_robot::keys::Key;
+use formation_robot::msg::{Clock, Truth, ViewAngles, Wheels};
+use formation_sim::Scenario;
+use formation_sim::world::{Actuation, World};
+use serde::Serialize;
+use tokio::time::Instant;
+
+use super::bus::{Bus, Pub};
+use super::{ClockMode, Presence, Who, leader, robot};
+
+/// What the sim saw of a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SimOutcome {
+    pub ticks: u64,
+    /// Robot-ticks on which no wheel report came in time (the last velocity held).
+    pub deadline_misses: u64,
+    /// From publishing a tick's camera frames to each wheel report of that tick arriving (us).
+    pub latency_us: Vec<u64>,
+}
+
+pub struct SimAgent<'a> {
+    pub bus: &'a Bus,
+    pub scenario: &'a Scenario,
+    pub seed: u64,
+    pub clock: ClockMode,
+    /// Lockstep: how long to wait for a robot's answer.
+    pub deadline: Duration,
+    /// How long to wait for every agent to come up.
+    pub startup: Duration,
+}
+
+impl SimAgent<'_> {
+    pub async fn run(&self) -> Result<SimOutcome> {
+        let (bus, s) = (self.bus, self.scenario);
+        let robots = s.followers() + 1;
+        let wheels = bus
+            .subscribe(&format!("{}/robot/*/wheels", bus.fleet.name()))
+            .await?;
+        let lockstep = self.clock == ClockMode::Lockstep;
+        let clock: Pub<Clock> = bus.publisher(&Key::Clock, true).await?;
+        // Ground truth must arrive for a lockstep run's metrics; in realtime it may drop.
+        let truth: Pub<Truth> = bus.publisher(&Key::Truth, lockstep).await?;
+        let mut cameras: Vec<Pub<ViewAngles>> = Vec::with_capacity(robots);
+        for id in 0..robots {
+            cameras.push(bus.publisher(&Key::Camera(id as RobotId), true).await?);
+        }
+        let presence = Presence::watch(bus, None).await?;
+        let _alive = bus.alive("sim", 0).await?;
+        let everyone: Vec<Who> = (0..robots as u32).map(robot).chain([leader()]).collect();
+        presence.wait_for(&everyone, self.startup).await?;
+        tracing::info!(
+            robots,
+            ticks = s.ticks(),
+            "sim: every agent is up, starting"
+        );
+
+        let mut world = World::new(s, self.seed);
+        let mut frames = Vec::new();
+        let mut out = SimOutcome::default();
+        let tc = Duration::from_secs_f64(s.tc);
+        let start = Instant::now();
+        for k in 0..s.ticks() {
+            let time = k as f64 * s.tc;
+            let period_start = if lockstep {
+                Instant::now()
+            } else {
+                start + tc * k as u32
+            };
+            if !lockstep {
+                tokio::time::sleep_until(period_start).await;
+            }
+            world.cameras(&mut frames);
+            let published = Instant::now();
+            clock.put(&Clock { tick: k, time }).await?;
+            truth.put(&world.truth()).await?;
+            for f in &frames {
+                cameras[f.robot as usize].put(f).await?;
+            }
+            let mut got: Vec<Option<Actuation>> = vec![None; robots];
+            let close = if lockstep {
+                published + self.deadline
+            } else {
+                period_start + tc
+            };
+            loop {
+                let waiting =
+                    (0..robots).any(|i| got[i].is_none() && presence.is_alive(&robot(i as u32)));
+                if lockstep && !waiting {
+                    break;
+                }
+                let sample = match tokio::time::timeout_at(close, wheels.recv_async()).await {
+                    Ok(Ok(sample)) => sample,
+                    Ok(Err(_)) | Err(_) => break,
+                };
+                let Some(w) = bus.decode::<Wheels>(&sample) else {
+                    continue;
+                };
+                if !self.accept(&w, sample.key_expr().as_str(), k, robots) {
+                    continue;
+                }
+                if lockstep && got[w.robot as usize].is_some() {
+                    bus.drop(
+                        "duplicate",
+                        &format!("second wheel report of robot {} for tick {k}", w.robot),
+                    );
+                    continue;
+                }
+                let arrived = Instant::now();
+                if w.tick == k {
+                    out.latency_us
+                        .push(arrived.duration_since(published).as_micros() as u64);
+                }
+                let mut a = Actuation::from(&w);
+                if !lockstep {
+                    // Applied from when it arrived within the period (zero-order hold before).
+                    let into = arrived
+                        .saturating_duration_since(period_start)
+                        .as_secs_f64()
+                        / s.tc;
+                    a.from_substep = ((into * f64::from(s.substeps)) as u32).min(s.substeps);
+                }
+                got[w.robot as usize] = Some(a);
+            }
+            if lockstep {
+                out.deadline_misses += got.iter().filter(|g| g.is_none()).count() as u64;
+            }
+            let actuations: Vec<Actuation> = got.into_iter().flatten().collect();
+            world.advance(&actuations);
+            out.ticks += 1;
+        }
+        // The end of the run, for every agent to finish on.
+        clock
+            .put(&Clock {
+                tick: s.ticks(),
+                time: s.duration,
+            })
+            .await?;
+        Ok(out)
+    }
+
+    /// Checks a wheel report against its key, the fleet and the tick.
+    fn accept(&self, w: &Wheels, key: &str, tick: u64, robots: usize) -> bool {
+        let bus = self.bus;
+        if bus.fleet.parse(key) != Some(Key::Wheels(w.robot)) {
+            bus.drop(
+                "key_mismatch",
+                &format!("wheels of robot {} on {key}", w.robot),
+            );
+            return false;
+        }
+        if w.robot as usize >= robots {
+            bus.drop("unknown_robot", &format!("wheels of robot {}", w.robot));
+            return false;
+        }
+        let stale = if self.clock == ClockMode::Lockstep {
+            w.tick != tick
+        } else {
+            w.tick > tick
+        };
+        if stale {
+            let reason = if w.tick < tick { "stale" } else { "future" };
+            bus.drop(
+                reason,
+                &format!(
+                    "wheels of robot {} for tick {} at tick {tick}",
+                    w.robot, w.tick
+                ),
+            );
+            return false;
+        }
+        true
+    }
+}

@@ -1,0 +1,516 @@
+//! `formation agent` (one agent per process, for several hosts) and `formation
+//! run` (every agent of a scenario, each with its own Zenoh session, as tasks or
+//! child processes, plus a monitor that ends with the metrics of `simulate`).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Stdio;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::ValueEnum;
+use formation_leader::ControllerKind;
+use formation_robot::RobotId;
+use formation_robot::keys::{DEFAULT_FLEET, Fleet};
+use formation_sim::{Report, RunMetrics, Scenario};
+use serde::{Deserialize, Serialize};
+use tokio::io::AsyncBufReadExt;
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+use crate::agent::ClockMode;
+use crate::agent::bus::{Bus, NetArgs, WireFormat};
+use crate::agent::leader::LeaderAgent;
+use crate::agent::monitor::Monitor;
+use crate::agent::robot::RobotAgent;
+use crate::agent::sim::{SimAgent, SimOutcome};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Role {
+    Sim,
+    Leader,
+    Robot,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Law {
+    Standard,
+    Active,
+    Switching,
+}
+
+impl From<Law> for ControllerKind {
+    fn from(l: Law) -> ControllerKind {
+        match l {
+            Law::Standard => ControllerKind::Standard,
+            Law::Active => ControllerKind::Active,
+            Law::Switching => ControllerKind::Switching,
+        }
+    }
+}
+
+/// What every agent of a fleet must agree on.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FleetArgs {
+    /// A built-in scenario (paper, paper-text) or a TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Replace the scenario's followers by Q generated ones (as `simulate --followers`).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub followers: Option<u64>,
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub clock: ClockMode,
+    /// Payload format of everything this agent publishes.
+    #[arg(long, value_enum, default_value = "bincode")]
+    pub encoding: WireFormat,
+    /// Lockstep: how long the sim waits for a robot, and the leader for a view (ms).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    pub deadline_ms: u64,
+    /// How long to wait for the other agents to come up (s).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    pub startup_s: u64,
+}
+
+impl FleetArgs {
+    pub fn scenario(&self) -> Result<Scenario> {
+        let s = Scenario::load(&self.scenario)?;
+        Ok(match self.followers {
+            Some(q) => s.with_generated_followers(q as usize),
+            None => s,
+        })
+    }
+
+    fn deadline(&self) -> Duration {
+        Duration::from_millis(self.deadline_ms)
+    }
+
+    fn startup(&self) -> Duration {
+        Duration::from_secs(self.startup_s)
+    }
+
+    /// The same settings as arguments, for a child `formation agent`.
+    fn to_args(&self) -> Vec<String> {
+        let mut a = vec![
+            "--scenario".into(),
+            self.scenario.clone(),
+            "--clock".into(),
+            value_name(self.clock),
+            "--encoding".into(),
+            value_name(self.encoding),
+            "--deadline-ms".into(),
+            self.deadline_ms.to_string(),
+            "--startup-s".into(),
+            self.startup_s.to_string(),
+        ];
+        if let Some(q) = self.followers {
+            a.extend(["--followers".into(), q.to_string()]);
+        }
+        a
+    }
+}
+
+fn value_name(v: impl ValueEnum) -> String {
+    v.to_possible_value()
+        .expect("no skipped values")
+        .get_name()
+        .to_string()
+}
+
+#[derive(clap::Args)]
+pub struct AgentArgs {
+    #[arg(value_enum)]
+    role: Role,
+    /// The robot's id: 0 is the leader's body, followers are 1..=q.
+    #[arg(long, default_value_t = 0)]
+    id: RobotId,
+    #[arg(long, default_value = DEFAULT_FLEET)]
+    fleet: String,
+    /// The leader's control law.
+    #[arg(long, value_enum, default_value = "switching")]
+    controller: Law,
+    /// The sim's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print this agent's figures as one JSON line on stdout when it ends.
+    #[arg(long)]
+    report: bool,
+    #[command(flatten)]
+    fleet_args: FleetArgs,
+    #[command(flatten)]
+    net: NetArgs,
+}
+
+/// One agent's figures, as `--report` prints them.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct AgentReport {
+    pub role: String,
+    pub id: RobotId,
+    pub dropped: BTreeMap<String, u64>,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub latency_us: Vec<u64>,
+}
+
+async fn agent_task(
+    role: Role,
+    id: RobotId,
+    fleet: Fleet,
+    controller: ControllerKind,
+    seed: u64,
+    args: FleetArgs,
+    net: NetArgs,
+) -> Result<AgentReport> {
+    let s = args.scenario()?;
+    if role == Role::Robot && id as usize > s.followers() {
+        bail!(
+            "robot {id} is not in the scenario: it has robots 0 to {}",
+            s.followers()
+        );
+    }
+    let name = format!(
+        "{}{}",
+        value_name(role),
+        if role == Role::Robot {
+            id.to_string()
+        } else {
+            String::new()
+        }
+    );
+    let bus = Bus::open(&net, fleet, args.encoding.into(), name).await?;
+    let mut report = AgentReport {
+        role: value_name(role),
+        id,
+        ..AgentReport::default()
+    };
+    let result = match role {
+        Role::Sim => {
+            let agent = SimAgent {
+                bus: &bus,
+                scenario: &s,
+                seed,
+                clock: args.clock,
+                deadline: args.deadline(),
+                startup: args.startup(),
+            };
+            agent.run().await.map(|o: SimOutcome| {
+                report.ticks = o.ticks;
+                report.deadline_misses = o.deadline_misses;
+                report.latency_us = o.latency_us;
+            })
+        }
+        Role::Leader => {
+            LeaderAgent {
+                bus: &bus,
+                scenario: &s,
+                controller,
+                clock: args.clock,
+                deadline: args.deadline(),
+            }
+            .run()
+            .await
+        }
+        Role::Robot => {
+            RobotAgent {
+                bus: &bus,
+                scenario: &s,
+                id,
+                clock: args.clock,
+                startup: args.startup(),
+            }
+            .run()
+            .await
+        }
+    };
+    report.dropped = bus.drops.snapshot();
+    bus.close().await?;
+    result.map(|()| report)
+}
+
+pub async fn agent(args: AgentArgs) -> Result<()> {
+    let fleet = Fleet::new(&args.fleet)?;
+    let report = agent_task(
+        args.role,
+        args.id,
+        fleet,
+        args.controller.into(),
+        args.seed,
+        args.fleet_args,
+        args.net,
+    )
+    .await?;
+    if args.report {
+        println!("{}", serde_json::to_string(&report)?);
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// The controller to run; by default standard and switching, one after the other.
+    #[arg(long, value_enum)]
+    controller: Option<crate::ControllerArg>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the metrics as one JSON object (as `simulate --json`); runtime figures go to stderr.
+    #[arg(long)]
+    json: bool,
+    /// Write per-tick CSV, metrics.json and runtime.json here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Run each agent as a child process instead of a task.
+    #[arg(long)]
+    processes: bool,
+    /// More endpoints for the monitor's session to listen on (outside tools can join).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Endpoints for the monitor's session to connect to.
+    #[arg(long)]
+    connect: Vec<String>,
+    #[command(flatten)]
+    fleet_args: FleetArgs,
+}
+
+/// The runtime's own figures for one controller.
+#[derive(Clone, Debug, Serialize)]
+pub struct RuntimeFigures {
+    pub controller: String,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub dropped: BTreeMap<String, u64>,
+    pub latency_us: Percentiles,
+    pub wall_s: f64,
+    pub ticks_seen_by_monitor: (usize, usize),
+}
+
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Percentiles {
+    pub p50: u64,
+    pub p99: u64,
+    pub max: u64,
+    pub count: usize,
+}
+
+fn percentiles(mut xs: Vec<u64>) -> Percentiles {
+    if xs.is_empty() {
+        return Percentiles::default();
+    }
+    xs.sort_unstable();
+    let at = |q: f64| xs[((xs.len() - 1) as f64 * q).round() as usize];
+    Percentiles {
+        p50: at(0.5),
+        p99: at(0.99),
+        max: *xs.last().expect("not empty"),
+        count: xs.len(),
+    }
+}
+
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// Every agent of the fleet and the monitor; the metrics and the runtime figures.
+async fn run_fleet(
+    args: &RunArgs,
+    s: &Scenario,
+    controller: ControllerKind,
+) -> Result<(formation_sim::Trace, RuntimeFigures)> {
+    let started = Instant::now();
+    let fleet = Fleet::new(&format!("{DEFAULT_FLEET}/{}", controller.as_str()))?;
+    let port = free_port()?;
+    let hub = format!("tcp/127.0.0.1:{port}");
+    let mut monitor_net = NetArgs {
+        listen: vec![hub.clone()],
+        connect: args.connect.clone(),
+        ..NetArgs::default()
+    };
+    monitor_net.listen.extend(args.listen.iter().cloned());
+    let agent_net = NetArgs {
+        connect: vec![hub.clone()],
+        ..NetArgs::default()
+    };
+    let monitor_bus = Bus::open(
+        &monitor_net,
+        fleet.clone(),
+        args.fleet_args.encoding.into(),
+        "monitor",
+    )
+    .await?;
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let collector = {
+        let (bus, s) = (monitor_bus.clone(), s.clone());
+        tokio::spawn(
+            async move { Monitor::collect(&bus, &s, Duration::from_secs(2), stop_rx).await },
+        )
+    };
+    let mut roles: Vec<(Role, RobotId)> = vec![(Role::Leader, 0)];
+    roles.extend((0..=s.followers() as RobotId).map(|id| (Role::Robot, id)));
+    roles.push((Role::Sim, 0));
+    let reports: Vec<AgentReport> = if args.processes {
+        run_processes(args, &fleet, controller, &hub, &roles).await?
+    } else {
+        let tasks: Vec<_> = roles
+            .iter()
+            .map(|(role, id)| {
+                let (fleet, fa, net) = (fleet.clone(), args.fleet_args.clone(), agent_net.clone());
+                let (role, id, seed) = (*role, *id, args.seed);
+                tokio::spawn(
+                    async move { agent_task(role, id, fleet, controller, seed, fa, net).await },
+                )
+            })
+            .collect();
+        let mut reports = Vec::new();
+        for (t, (role, id)) in tasks.into_iter().zip(&roles) {
+            let r = t
+                .await
+                .map_err(|e| anyhow!("agent {role:?} {id} panicked: {e}"))?;
+            reports.push(r.with_context(|| format!("agent {} {id}", value_name(*role)))?);
+        }
+        reports
+    };
+    let monitor = tokio::time::timeout(Duration::from_secs(10), collector)
+        .await
+        .map_err(|_| anyhow!("the monitor did not finish"))?
+        .map_err(|e| anyhow!("the monitor panicked: {e}"))??;
+    let _ = stop_tx.send(true);
+    monitor_bus.close().await?;
+    let sim = reports
+        .iter()
+        .find(|r| r.role == "sim")
+        .cloned()
+        .unwrap_or_default();
+    let mut dropped = BTreeMap::new();
+    for r in &reports {
+        for (k, v) in &r.dropped {
+            *dropped.entry(k.clone()).or_insert(0) += v;
+        }
+    }
+    let trace = monitor.trace(s, controller, args.seed);
+    let figures = RuntimeFigures {
+        controller: controller.as_str().to_string(),
+        ticks: sim.ticks,
+        deadline_misses: sim.deadline_misses,
+        dropped,
+        latency_us: percentiles(sim.latency_us),
+        wall_s: started.elapsed().as_secs_f64(),
+        ticks_seen_by_monitor: monitor.ticks_seen(),
+    };
+    Ok((trace, figures))
+}
+
+async fn run_processes(
+    args: &RunArgs,
+    fleet: &Fleet,
+    controller: ControllerKind,
+    hub: &str,
+    roles: &[(Role, RobotId)],
+) -> Result<Vec<AgentReport>> {
+    let exe = std::env::current_exe().context("cannot find the formation executable")?;
+    let mut children = Vec::new();
+    for (role, id) in roles {
+        let mut cmd = tokio::process::Command::new(&exe);
+        cmd.arg("agent").arg(value_name(*role)).args([
+            "--id",
+            &id.to_string(),
+            "--fleet",
+            fleet.name(),
+        ]);
+        cmd.args([
+            "--controller",
+            controller.as_str(),
+            "--seed",
+            &args.seed.to_string(),
+            "--report",
+            "--connect",
+            hub,
+        ]);
+        cmd.args(args.fleet_args.to_args());
+        cmd.stdout(Stdio::piped())
+            .stdin(Stdio::null())
+            .kill_on_drop(true);
+        children.push((
+            *role,
+            *id,
+            cmd.spawn()
+                .with_context(|| format!("cannot start {}", exe.display()))?,
+        ));
+    }
+    let mut reports = Vec::new();
+    for (role, id, mut child) in children {
+        let stdout = child.stdout.take().expect("piped");
+        let mut lines = tokio::io::BufReader::new(stdout).lines();
+        let mut last = None;
+        while let Some(line) = lines.next_line().await? {
+            last = Some(line);
+        }
+        let status = child.wait().await?;
+        if !status.success() {
+            bail!("agent {} {id} exited with {status}", value_name(role));
+        }
+        let line =
+            last.ok_or_else(|| anyhow!("agent {} {id} printed no report", value_name(role)))?;
+        reports.push(
+            serde_json::from_str(&line)
+                .with_context(|| format!("agent {} {id}'s report", value_name(role)))?,
+        );
+    }
+    Ok(reports)
+}
+
+pub async fn run(args: RunArgs) -> Result<()> {
+    let s = args.fleet_args.scenario()?;
+    let controllers = crate::controllers(args.controller);
+    let mut traces = Vec::new();
+    let mut figures = Vec::new();
+    for c in &controllers {
+        let (trace, fig) = run_fleet(&args, &s, *c).await?;
+        traces.push(trace);
+        figures.push(fig);
+    }
+    let mut report = Report {
+        scenario: s.name.clone(),
+        seeds: vec![args.seed],
+        controllers: traces
+            .iter()
+            .map(|t| (t.controller, vec![RunMetrics::of(t)]))
+            .collect(),
+    };
+    for ((_, runs), fig) in report.controllers.iter_mut().zip(&figures) {
+        runs[0].deadline_misses = fig.deadline_misses;
+        runs[0].messages_dropped = fig.dropped.values().sum();
+    }
+    let json = serde_json::to_string_pretty(&report.to_json()).expect("metrics serialise");
+    let runtime = serde_json::to_string_pretty(&figures).expect("figures serialise");
+    if let Some(dir) = &args.out {
+        for t in &traces {
+            crate::write_traces(dir, t, false)?;
+        }
+        for (name, text) in [("metrics.json", &json), ("runtime.json", &runtime)] {
+            let path = dir.join(name);
+            std::fs::write(&path, format!("{text}\n"))
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    let mut runtime_table = String::from("runtime over Zenoh\n");
+    for f in &figures {
+        runtime_table += &format!(
+            "  {:<10} ticks {} in {:.2} s, deadline misses {}, dropped {:?}, camera-to-wheels latency p50 {} us, p99 {} us, max {} us\n",
+            f.controller,
+            f.ticks,
+            f.wall_s,
+            f.deadline_misses,
+            f.dropped,
+            f.latency_us.p50,
+            f.latency_us.p99,
+            f.latency_us.max
+        );
+    }
+    if args.json {
+        println!("{json}");
+        eprint!("{runtime_table}");
+    } else {
+        print!("{}", report.table());
+        print!("\n{runtime_table}");
+    }
+    Ok(())
+}
