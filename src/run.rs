@@ -64,7 +64,8 @@ pub struct FleetArgs {
     #[arg(long, value_enum, default_value = "bincode")]
     pub encoding: WireFormat,
     /// Lockstep: how long the sim waits for a robot, and the leader for a view (ms).
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    /// Agents that leave are not waited for, so this only bounds a stall.
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     pub deadline_ms: u64,
     /// How long to wait for the other agents to come up (s).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]

@@ -31,10 +31,12 @@ impl RobotAgent<'_> {
         let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
         let view: Pub<ViewAngles> = bus.publisher(&Key::View(id), true).await?;
         let wheels: Pub<Wheels> = bus.publisher(&Key::Wheels(id), true).await?;
+        // Ready only once the leader is seen: its subscription to our views is
+        // then known here, and the sim, which waits for our token, starts no
+        // tick we could not answer.
         let presence = Presence::watch(bus, None).await?;
-        let _alive = bus.alive("robot", u32::from(id)).await?;
-        // The leader's subscription must be known here before the first view goes out.
         presence.wait_for(&[leader()], self.startup).await?;
+        let _alive = bus.alive("robot", u32::from(id)).await?;
 
         let mut robot = Robot::new(id, s.robot.timeout_ticks);
         let mut link = CommandLink::new(s.delay_substeps(s.link.command_delay), s.substeps);

@@ -6,3 +6,4 @@ mod common;
 mod delay;
 mod figures;
 mod method;
+mod zenoh;
