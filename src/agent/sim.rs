@@ -21,7 +21,8 @@ use super::{ClockMode, Presence, Who, leader, robot};
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct SimOutcome {
     pub ticks: u64,
-    /// Robot-ticks on which no wheel report came in time (the last velocity held).
+    /// Robot-ticks on which no wheel report came in time (the last velocity held):
+    /// in lockstep within the deadline, in realtime within the tick's period.
     pub deadline_misses: u64,
     /// From publishing a tick's camera frames to each wheel report of that tick arriving (us).
     pub latency_us: Vec<u64>,
@@ -86,6 +87,8 @@ impl SimAgent<'_> {
                 cameras[f.robot as usize].put(f).await?;
             }
             let mut got: Vec<Option<Actuation>> = vec![None; robots];
+            // Realtime: who answered this very tick within its period.
+            let mut answered = vec![false; robots];
             let close = if lockstep {
                 published + self.deadline
             } else {
@@ -118,6 +121,7 @@ impl SimAgent<'_> {
                 if w.tick == k {
                     out.latency_us
                         .push(arrived.duration_since(published).as_micros() as u64);
+                    answered[w.robot as usize] = true;
                 }
                 let mut a = Actuation::from(&w);
                 if !lockstep {
@@ -130,9 +134,13 @@ impl SimAgent<'_> {
                 }
                 got[w.robot as usize] = Some(a);
             }
-            if lockstep {
-                out.deadline_misses += got.iter().filter(|g| g.is_none()).count() as u64;
-            }
+            out.deadline_misses += if lockstep {
+                got.iter().filter(|g| g.is_none()).count() as u64
+            } else {
+                (0..robots)
+                    .filter(|i| !answered[*i] && presence.is_alive(&robot(*i as u32)))
+                    .count() as u64
+            };
             let actuations: Vec<Actuation> = got.into_iter().flatten().collect();
             world.advance(&actuations);
             out.ticks += 1;

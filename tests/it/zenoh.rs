@@ -99,10 +99,12 @@ fn lockstep_over_zenoh_equals_simulate_for_two_seeds() {
 }
 
 #[test]
-fn lockstep_with_agent_processes_equals_simulate() {
+fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
     let run = formation(&[
         "run",
         "--processes",
+        "--encoding",
+        "json",
         "--seed",
         "5",
         "--json",
