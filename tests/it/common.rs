@@ -66,3 +66,17 @@ pub fn metric(
             panic!("no number at {section}.{controller}.followers[{follower}].{name}.{part}")
         })
 }
+
+/// Runs the `formation` binary and insists that it succeeds.
+pub fn formation_ok(args: &[&str]) -> std::process::Output {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(args)
+        .output()
+        .expect("the formation binary runs");
+    assert!(
+        o.status.success(),
+        "formation {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}

@@ -7,20 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 use crate::cli::Scratch;
-use crate::common::metric;
-
-fn formation(args: &[&str]) -> std::process::Output {
-    let o = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args(args)
-        .output()
-        .expect("the formation binary runs");
-    assert!(
-        o.status.success(),
-        "formation {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
+use crate::common::{formation_ok as formation, metric};
 
 /// A CSV file as columns by header name.
 fn columns(path: &Path) -> HashMap<String, Vec<String>> {

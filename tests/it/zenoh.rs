@@ -1,7 +1,7 @@
 //! The agents over Zenoh (issue 4), on loopback only, each test on its own
 //! ports, every await under a timeout, every child process killed on drop.
 
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use formation_robot::codec::{self, Format};
@@ -9,21 +9,9 @@ use formation_robot::msg::{Command as Cmd, Estimate, Message, Sighting, ViewAngl
 use formation_robot::{Twist, keys::Fleet};
 
 use crate::cli::Scratch;
+use crate::common::formation_ok as formation;
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
-
-fn formation(args: &[&str]) -> Output {
-    let o = Command::new(EXE)
-        .args(args)
-        .output()
-        .expect("the formation binary runs");
-    assert!(
-        o.status.success(),
-        "formation {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
