@@ -260,6 +260,37 @@ fn garbage_for(key: &str) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
     out
 }
 
+/// A well-formed sample of tick 1 for a view or wheels key: stale later in a run.
+fn stale_for(key: &str) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
+    let robot: u16 = key.split('/').rev().nth(1)?.parse().ok()?;
+    let enc = |schema: String| zenoh::bytes::Encoding::APPLICATION_OCTET_STREAM.with_schema(schema);
+    if key.ends_with("/view") {
+        let v = ViewAngles {
+            tick: 1,
+            robot,
+            sightings: vec![],
+        };
+        return Some((
+            codec::encode(&v).unwrap(),
+            enc(codec::encoding_name::<ViewAngles>()),
+        ));
+    }
+    if key.ends_with("/wheels") {
+        let w = Wheels {
+            tick: 1,
+            robot,
+            twist: Twist::new(1.0, 1.0),
+            stopped: false,
+            from_substep: 0,
+        };
+        return Some((
+            codec::encode(&w).unwrap(),
+            enc(codec::encoding_name::<Wheels>()),
+        ));
+    }
+    None
+}
+
 #[test]
 fn garbage_on_every_key_is_counted_and_changes_nothing() {
     let dir = Scratch::new("garbage");
@@ -306,10 +337,24 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
             );
             tokio::time::sleep(Duration::from_millis(20)).await;
         };
+        // Once the run is well past tick 1, valid-looking samples of tick 1 are stale.
+        let progress = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let p = progress.clone();
+        let _estimates = s
+            .declare_subscriber(format!("{}/leader/estimate", fleet.name()))
+            .callback(move |sample| {
+                if let Some(e) = decode::<Estimate>(&sample) {
+                    p.fetch_max(e.tick, std::sync::atomic::Ordering::Relaxed);
+                }
+            })
+            .await
+            .unwrap();
         let mut sent = 0;
         while child.0.try_wait().unwrap().is_none() && start.elapsed() < Duration::from_secs(120) {
+            let late = progress.load(std::sync::atomic::Ordering::Relaxed) > 100;
             for key in &keys {
-                for (payload, enc) in garbage_for(key) {
+                let stale = late.then(|| stale_for(key)).flatten();
+                for (payload, enc) in garbage_for(key).into_iter().chain(stale) {
                     let put = s.put(key.clone(), payload).encoding(enc);
                     tokio::time::timeout(Duration::from_secs(5), put)
                         .await
@@ -340,6 +385,7 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
         "non_finite",
         "schema",
         "future",
+        "stale",
         "key_mismatch",
         "unknown_robot",
     ] {
