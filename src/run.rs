@@ -350,22 +350,36 @@ async fn run_fleet(
     let reports: Vec<AgentReport> = if args.processes {
         run_processes(args, &fleet, controller, &hub, &roles).await?
     } else {
-        let tasks: Vec<_> = roles
-            .iter()
-            .map(|(role, id)| {
-                let (fleet, fa, net) = (fleet.clone(), args.fleet_args.clone(), agent_net.clone());
-                let (role, id, seed) = (*role, *id, args.seed);
-                tokio::spawn(
-                    async move { agent_task(role, id, fleet, controller, seed, fa, net).await },
-                )
-            })
-            .collect();
+        let mut tasks = tokio::task::JoinSet::new();
+        for (role, id) in &roles {
+            let (fleet, fa, net) = (fleet.clone(), args.fleet_args.clone(), agent_net.clone());
+            let (role, id, seed) = (*role, *id, args.seed);
+            tasks.spawn(async move {
+                let r = agent_task(role, id, fleet, controller, seed, fa, net).await;
+                r.with_context(|| format!("agent {} {id}", value_name(role)))
+            });
+        }
+        // The first failure ends the run (dropping the set aborts the other agents);
+        // once the sim is done, the others have a few seconds to see the end clock.
         let mut reports = Vec::new();
-        for (t, (role, id)) in tasks.into_iter().zip(&roles) {
-            let r = t
-                .await
-                .map_err(|e| anyhow!("agent {role:?} {id} panicked: {e}"))?;
-            reports.push(r.with_context(|| format!("agent {} {id}", value_name(*role)))?);
+        let mut sim_done: Option<Instant> = None;
+        while !tasks.is_empty() {
+            let next = match sim_done {
+                Some(at) => {
+                    tokio::time::timeout_at(at + Duration::from_secs(10), tasks.join_next())
+                        .await
+                        .map_err(|_| {
+                            anyhow!("{} agents did not finish after the run ended", tasks.len())
+                        })?
+                }
+                None => tasks.join_next().await,
+            };
+            let Some(joined) = next else { break };
+            let report = joined.map_err(|e| anyhow!("an agent panicked: {e}"))??;
+            if report.role == "sim" {
+                sim_done = Some(Instant::now());
+            }
+            reports.push(report);
         }
         reports
     };
@@ -436,26 +450,39 @@ async fn run_processes(
                 .with_context(|| format!("cannot start {}", exe.display()))?,
         ));
     }
+    // The sim (started last) ends the run: wait for it first, so that a failure
+    // anywhere surfaces as the sim's, and the rest are killed on return.
+    children.reverse();
     let mut reports = Vec::new();
-    for (role, id, mut child) in children {
-        let stdout = child.stdout.take().expect("piped");
-        let mut lines = tokio::io::BufReader::new(stdout).lines();
-        let mut last = None;
-        while let Some(line) = lines.next_line().await? {
-            last = Some(line);
-        }
-        let status = child.wait().await?;
-        if !status.success() {
-            bail!("agent {} {id} exited with {status}", value_name(role));
-        }
-        let line =
-            last.ok_or_else(|| anyhow!("agent {} {id} printed no report", value_name(role)))?;
-        reports.push(
-            serde_json::from_str(&line)
-                .with_context(|| format!("agent {} {id}'s report", value_name(role)))?,
-        );
+    let mut limit = None;
+    for (role, id, child) in children {
+        let name = format!("agent {} {id}", value_name(role));
+        let report = match limit {
+            None => child_report(child, &name).await?,
+            Some(at) => tokio::time::timeout_at(at, child_report(child, &name))
+                .await
+                .map_err(|_| anyhow!("{name} did not finish after the run ended"))??,
+        };
+        limit.get_or_insert(Instant::now() + Duration::from_secs(10));
+        reports.push(report);
     }
     Ok(reports)
+}
+
+/// Reads a child agent's report line and checks how it exited.
+async fn child_report(mut child: tokio::process::Child, name: &str) -> Result<AgentReport> {
+    let stdout = child.stdout.take().expect("piped");
+    let mut lines = tokio::io::BufReader::new(stdout).lines();
+    let mut last = None;
+    while let Some(line) = lines.next_line().await? {
+        last = Some(line);
+    }
+    let status = child.wait().await?;
+    if !status.success() {
+        bail!("{name} exited with {status}");
+    }
+    let line = last.ok_or_else(|| anyhow!("{name} printed no report"))?;
+    serde_json::from_str(&line).with_context(|| format!("{name}'s report"))
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {
