@@ -252,6 +252,10 @@ mod tests {
     }
 
     proptest! {
+        // P stays symmetric positive definite; where a step would break that (wild
+        // bearings can drive rho_hat to its floor, where the model is stiff), the
+        // step is refused with a typed error and the last good state is kept.
+        // Seeds that once failed are kept in proptest-regressions/.
         #[test]
         fn covariance_stays_symmetric_positive_definite(
             steps in proptest::collection::vec(
@@ -264,13 +268,34 @@ mod tests {
             }
             let mut ekf = Ekf::new(cfg, &Polar::new(0.4, 2.0, 1.0), [1e-2, 1.1e-2, 1.1e-2]);
             for (psi, beta, v, w, vl, wl) in steps {
-                ekf.update(psi, beta).unwrap();
-                ekf.predict(Twist::new(v, w), Twist::new(vl, wl), 0.1, 0.01).unwrap();
+                let results = [
+                    step(&mut ekf, |e| e.update(psi, beta).map(|_| ())),
+                    step(&mut ekf, |e| e.predict(Twist::new(v, w), Twist::new(vl, wl), 0.1, 0.01)),
+                ];
+                for r in results {
+                    prop_assert!(r.is_ok(), "{r:?}");
+                }
                 let p = ekf.covariance();
                 prop_assert!((p - p.transpose()).abs().max() <= 1e-15 * p.abs().max());
                 prop_assert!(p.cholesky().is_some());
                 prop_assert!(ekf.estimate().rho >= 1e-3);
             }
+        }
+    }
+
+    /// Runs one filter step; a refused step must leave the state as it was.
+    fn step(ekf: &mut Ekf, f: impl FnOnce(&mut Ekf) -> Result<(), EkfError>) -> Result<(), String> {
+        let (x, p) = (ekf.estimate(), *ekf.covariance());
+        match f(ekf) {
+            Ok(()) => Ok(()),
+            Err(EkfError::NotPositiveDefinite { .. })
+                if ekf.estimate() == x && *ekf.covariance() == p =>
+            {
+                Ok(())
+            }
+            Err(e) => Err(format!(
+                "{e} and the state changed or the error is unexpected"
+            )),
         }
     }
 }
