@@ -169,7 +169,7 @@ impl Leader {
     }
 
     /// Runs tick `tick` on the view-angles received for it (any order; views of
-    /// other ticks are ignored) and writes the commands and reports into `out`.
+    /// other ticks are ignored) and writes the commands and the estimate into `out`.
     pub fn step(&mut self, tick: Tick, views: &[ViewAngles], out: &mut LeaderOutput) {
         let cfg = &self.cfg;
         let t = tick as f64 * cfg.tc;
