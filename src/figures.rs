@@ -940,7 +940,7 @@ pub fn figures(args: FiguresArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let traces: Vec<Trace> = CONTROLLERS.iter().map(|c| run(&s, *c, args.seed)).collect();
-    let seeds: Vec<u64> = (0..args.runs).map(|i| args.seed.wrapping_add(i)).collect();
+    let seeds = crate::seeds(args.seed, args.runs);
     let variants = delay_variants(&s, &default_delays());
     let bar = crate::progress_bar((variants.len() * CONTROLLERS.len() * seeds.len()) as u64);
     bar.set_message("fig. 11 delay study");

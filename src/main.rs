@@ -236,16 +236,9 @@ fn simulate(args: SimulateArgs) -> Result<()> {
         scenario = scenario.with_generated_followers(q as usize);
     }
     let controllers = controllers(args.controller);
-    let seeds: Vec<u64> = (0..args.runs).map(|i| args.seed.wrapping_add(i)).collect();
+    let seeds = seeds(args.seed, args.runs);
     let bar = if seeds.len() > 1 {
-        let bar = ProgressBar::new((seeds.len() * controllers.len()) as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{spinner} {pos}/{len} runs [{elapsed_precise}] {wide_bar} eta {eta}",
-            )
-            .expect("a valid template"),
-        );
-        bar
+        progress_bar((seeds.len() * controllers.len()) as u64)
     } else {
         ProgressBar::hidden()
     };
