@@ -76,6 +76,23 @@ struct StudyArgs {
     /// Write study-<kind>.csv and study-<kind>.json here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// `delay` only: run in-process (offline) or through the live agents over
+    /// Zenoh, with the delay injected on the follower command and view keys.
+    #[arg(long, value_enum, default_value = "offline")]
+    runtime: Runtime,
+    /// `--runtime zenoh`: lockstep (the offline numbers exactly) or realtime
+    /// (wall-clock delay; every run takes the scenario's duration).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: agent::ClockMode,
+    /// `--runtime zenoh`: fleets at once (default 1 in lockstep, 4 in realtime).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
+    jobs: Option<u64>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Runtime {
+    Offline,
+    Zenoh,
 }
 
 fn parse_delay(s: &str) -> Result<f64, String> {
@@ -209,9 +226,26 @@ fn study(args: StudyArgs) -> Result<()> {
     if args.delays.is_some() && args.kind != StudyKind::Delay {
         anyhow::bail!("--delays applies to `study delay` only");
     }
+    if args.runtime == Runtime::Zenoh && args.kind != StudyKind::Delay {
+        anyhow::bail!("--runtime zenoh applies to `study delay` only");
+    }
     let seeds = seeds(args.seed, args.runs);
     let bar = progress_bar((variants.len() * controllers.len() * seeds.len()) as u64);
-    let result = run_study(name, &variants, &controllers, &seeds, &|| bar.inc(1));
+    let result = match args.runtime {
+        Runtime::Offline => run_study(name, &variants, &controllers, &seeds, &|| bar.inc(1)),
+        Runtime::Zenoh => {
+            let z = run::ZenohStudy {
+                scenario: args.scenario.clone(),
+                clock: args.clock,
+                jobs: args.jobs.unwrap_or(match args.clock {
+                    agent::ClockMode::Lockstep => 1,
+                    agent::ClockMode::Realtime => 4,
+                }) as usize,
+            };
+            let delays = args.delays.clone().unwrap_or_else(default_delays);
+            run::delay_study(&z, &delays, &controllers, &seeds, &|| bar.inc(1))?
+        }
+    };
     bar.finish_and_clear();
     let json = serde_json::to_string_pretty(&result.to_json()).expect("a study serialises");
     if let Some(dir) = &args.out {

@@ -22,6 +22,7 @@ use crate::agent::ClockMode;
 use crate::agent::bus::{Bus, NetArgs, WireFormat};
 use crate::agent::leader::LeaderAgent;
 use crate::agent::monitor::Monitor;
+use crate::agent::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::agent::robot::RobotAgent;
 use crate::agent::sim::{SimAgent, SimOutcome};
 
@@ -70,6 +71,12 @@ pub struct FleetArgs {
     /// How long to wait for the other agents to come up (s).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
     pub startup_s: u64,
+    /// Injected network impairments (what every agent receives).
+    #[command(flatten)]
+    pub netem: NetemArgs,
+    /// Rules set by a program (a study) instead of the flags; in-process agents only.
+    #[arg(skip)]
+    pub rules: Option<NetRules>,
 }
 
 impl FleetArgs {
@@ -106,7 +113,18 @@ impl FleetArgs {
         if let Some(q) = self.followers {
             a.extend(["--followers".into(), q.to_string()]);
         }
+        a.extend(NetRules::to_args(&self.netem));
         a
+    }
+
+    /// The impairment rules, checked against the fleet of `s`.
+    pub fn net_rules(&self, s: &Scenario) -> Result<NetRules> {
+        let rules = match &self.rules {
+            Some(rules) => rules.clone(),
+            None => NetRules::from_args(&self.netem)?,
+        };
+        check_matches_something(&rules, s.followers() + 1)?;
+        Ok(rules)
     }
 }
 
@@ -177,7 +195,20 @@ async fn agent_task(
             String::new()
         }
     );
-    let bus = Bus::open(&net, fleet, args.encoding.into(), name).await?;
+    let rules = args.net_rules(&s)?;
+    if role == Role::Sim && args.clock == ClockMode::Lockstep {
+        let unapplied = lockstep_unapplied(&rules, s.followers() + 1);
+        if !unapplied.is_empty() {
+            tracing::warn!(
+                "lockstep applies injected impairments to commands and views only; {} other keys stay unimpaired (use --clock realtime for those), e.g. {}",
+                unapplied.len(),
+                unapplied[0]
+            );
+        }
+    }
+    let bus = Bus::open(&net, fleet, args.encoding.into(), name)
+        .await?
+        .impaired(rules, args.clock == ClockMode::Realtime);
     let mut report = AgentReport {
         role: value_name(role),
         id,
@@ -269,6 +300,9 @@ pub struct RunArgs {
     connect: Vec<String>,
     #[command(flatten)]
     fleet_args: FleetArgs,
+    /// No live status line (several fleets at once).
+    #[arg(skip)]
+    quiet: bool,
 }
 
 /// The runtime's own figures for one controller.
@@ -305,6 +339,30 @@ fn percentiles(mut xs: Vec<u64>) -> Percentiles {
     }
 }
 
+/// The fleet of one controller's run: `formation/default/<controller>[/<tag>]`.
+fn fleet_of(controller: ControllerKind, tag: &str) -> Result<Fleet> {
+    let name = format!("{DEFAULT_FLEET}/{}", controller.as_str());
+    Ok(Fleet::new(&if tag.is_empty() {
+        name
+    } else {
+        format!("{name}/{tag}")
+    })?)
+}
+
+/// The SPEC.md metrics of a run over Zenoh, with the runtime's counters.
+fn run_metrics(trace: &formation_sim::Trace, fig: &RuntimeFigures) -> RunMetrics {
+    let mut m = RunMetrics::of(trace);
+    m.deadline_misses = fig.deadline_misses;
+    // Samples the impairment took on purpose are reported, not counted as drops.
+    m.messages_dropped = fig
+        .dropped
+        .iter()
+        .filter(|(reason, _)| !reason.starts_with("injected_"))
+        .map(|(_, n)| n)
+        .sum();
+    m
+}
+
 fn free_port() -> Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
     Ok(l.local_addr()?.port())
@@ -315,9 +373,9 @@ async fn run_fleet(
     args: &RunArgs,
     s: &Scenario,
     controller: ControllerKind,
+    fleet: Fleet,
 ) -> Result<(formation_sim::Trace, RuntimeFigures)> {
     let started = Instant::now();
-    let fleet = Fleet::new(&format!("{DEFAULT_FLEET}/{}", controller.as_str()))?;
     let port = free_port()?;
     let hub = format!("tcp/127.0.0.1:{port}");
     let mut monitor_net = NetArgs {
@@ -339,10 +397,10 @@ async fn run_fleet(
     .await?;
     let (stop_tx, stop_rx) = watch::channel(false);
     let collector = {
-        let (bus, s) = (monitor_bus.clone(), s.clone());
-        tokio::spawn(
-            async move { Monitor::collect(&bus, &s, Duration::from_secs(2), stop_rx).await },
-        )
+        let (bus, s, status) = (monitor_bus.clone(), s.clone(), !args.quiet);
+        tokio::spawn(async move {
+            Monitor::collect(&bus, &s, Duration::from_secs(2), status, stop_rx).await
+        })
     };
     let mut roles: Vec<(Role, RobotId)> = vec![(Role::Leader, 0)];
     roles.extend((0..=s.followers() as RobotId).map(|id| (Role::Robot, id)));
@@ -491,22 +549,19 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut traces = Vec::new();
     let mut figures = Vec::new();
     for c in &controllers {
-        let (trace, fig) = run_fleet(&args, &s, *c).await?;
+        let (trace, fig) = run_fleet(&args, &s, *c, fleet_of(*c, "")?).await?;
         traces.push(trace);
         figures.push(fig);
     }
-    let mut report = Report {
+    let report = Report {
         scenario: s.name.clone(),
         seeds: vec![args.seed],
         controllers: traces
             .iter()
-            .map(|t| (t.controller, vec![RunMetrics::of(t)]))
+            .zip(&figures)
+            .map(|(t, fig)| (t.controller, vec![run_metrics(t, fig)]))
             .collect(),
     };
-    for ((_, runs), fig) in report.controllers.iter_mut().zip(&figures) {
-        runs[0].deadline_misses = fig.deadline_misses;
-        runs[0].messages_dropped = fig.dropped.values().sum();
-    }
     let json = serde_json::to_string_pretty(&report.to_json()).expect("metrics serialise");
     let runtime = serde_json::to_string_pretty(&figures).expect("figures serialise");
     if let Some(dir) = &args.out {
@@ -541,4 +596,95 @@ pub async fn run(args: RunArgs) -> Result<()> {
         print!("\n{runtime_table}");
     }
     Ok(())
+}
+
+/// How `study delay` runs over Zenoh.
+pub struct ZenohStudy {
+    /// The scenario as the agents load it (a built-in name or a file).
+    pub scenario: String,
+    pub clock: ClockMode,
+    /// Fleets at once, each on its own hub.
+    pub jobs: usize,
+}
+
+/// The delay study through the live agents: each delay, as a fraction of Tc, is
+/// injected on every follower's command and view keys, which in lockstep the
+/// agents apply in simulation time (the offline study's numbers exactly) and in
+/// realtime on the wall clock.
+pub fn delay_study(
+    z: &ZenohStudy,
+    delays: &[f64],
+    controllers: &[ControllerKind],
+    seeds: &[u64],
+    progress: &(dyn Fn() + Sync),
+) -> Result<formation_sim::study::Study> {
+    use formation_sim::study::{Study, delay_variants, jobs};
+    let base = Scenario::load(&z.scenario)?;
+    let variants = delay_variants(&base, delays);
+    let jobs = jobs(&variants, controllers, seeds);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let metrics = runtime.block_on(async {
+        let limit = std::sync::Arc::new(tokio::sync::Semaphore::new(z.jobs.max(1)));
+        let mut set = tokio::task::JoinSet::new();
+        for (i, (v, controller, seed)) in jobs.iter().copied().enumerate() {
+            let mut rules = NetRules::none();
+            for f in 1..=base.followers() as RobotId {
+                let imp = formation_sim::netem::Impairment {
+                    delay: delays[v] * base.tc,
+                    ..Default::default()
+                };
+                rules.push(&formation_robot::keys::Key::Cmd(f).relative(), imp)?;
+                rules.push(&formation_robot::keys::Key::View(f).relative(), imp)?;
+            }
+            let args = RunArgs {
+                controller: None,
+                seed,
+                json: false,
+                out: None,
+                processes: false,
+                listen: Vec::new(),
+                connect: Vec::new(),
+                fleet_args: FleetArgs {
+                    scenario: z.scenario.clone(),
+                    followers: None,
+                    clock: z.clock,
+                    encoding: WireFormat::Bincode,
+                    deadline_ms: 5000,
+                    startup_s: 30,
+                    netem: NetemArgs::default(),
+                    rules: Some(rules),
+                },
+                quiet: true,
+            };
+            let (s, limit) = (base.clone(), limit.clone());
+            set.spawn(async move {
+                let _permit = limit.acquire().await.expect("never closed");
+                let fleet = fleet_of(controller, &format!("study{i}"))?;
+                let (trace, fig) = run_fleet(&args, &s, controller, fleet).await?;
+                anyhow::Ok((i, run_metrics(&trace, &fig)))
+            });
+        }
+        let mut metrics = vec![None; jobs.len()];
+        while let Some(done) = set.join_next().await {
+            let (i, m) = done.map_err(|e| anyhow!("a study run panicked: {e}"))??;
+            metrics[i] = Some(m);
+            progress();
+        }
+        anyhow::Ok(
+            metrics
+                .into_iter()
+                .map(|m| m.expect("every job ran"))
+                .collect(),
+        )
+    })?;
+    Ok(Study::assemble(
+        "delay",
+        &variants,
+        controllers,
+        seeds,
+        metrics,
+    ))
 }

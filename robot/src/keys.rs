@@ -30,6 +30,30 @@ pub enum Key {
     Alive { role: String, id: u32 },
 }
 
+impl Key {
+    /// The key without the fleet prefix, e.g. `robot/2/cmd`.
+    pub fn relative(&self) -> String {
+        match self {
+            Key::Clock => "sim/clock".to_string(),
+            Key::Camera(id) => format!("robot/{id}/camera"),
+            Key::View(id) => format!("robot/{id}/view"),
+            Key::Cmd(id) => format!("robot/{id}/cmd"),
+            Key::Wheels(id) => format!("robot/{id}/wheels"),
+            Key::Estimate => "leader/estimate".to_string(),
+            Key::Truth => "sim/truth".to_string(),
+            Key::Alive { role, id } => format!("alive/{role}/{id}"),
+        }
+    }
+
+    /// The data keys of a fleet of `robots` robots (no liveliness).
+    pub fn data_keys(robots: usize) -> impl Iterator<Item = Key> {
+        [Key::Clock, Key::Truth, Key::Estimate].into_iter().chain(
+            (0..robots as RobotId)
+                .flat_map(|i| [Key::Camera(i), Key::View(i), Key::Cmd(i), Key::Wheels(i)]),
+        )
+    }
+}
+
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
 #[error("invalid fleet name {name:?}: {why}")]
 pub struct FleetNameError {
@@ -71,17 +95,7 @@ impl Fleet {
     }
 
     pub fn key(&self, key: &Key) -> String {
-        let f = &self.0;
-        match key {
-            Key::Clock => format!("{f}/sim/clock"),
-            Key::Camera(id) => format!("{f}/robot/{id}/camera"),
-            Key::View(id) => format!("{f}/robot/{id}/view"),
-            Key::Cmd(id) => format!("{f}/robot/{id}/cmd"),
-            Key::Wheels(id) => format!("{f}/robot/{id}/wheels"),
-            Key::Estimate => format!("{f}/leader/estimate"),
-            Key::Truth => format!("{f}/sim/truth"),
-            Key::Alive { role, id } => format!("{f}/alive/{role}/{id}"),
-        }
+        format!("{}/{}", self.0, key.relative())
     }
 
     /// The inverse of [`Fleet::key`]; `None` for a key outside the fleet or unknown.

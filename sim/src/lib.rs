@@ -7,6 +7,7 @@
 
 pub mod link;
 pub mod metrics;
+pub mod netem;
 pub mod report;
 pub mod rng;
 pub mod runner;

@@ -1,45 +1,55 @@
-//! The simulated leader -> follower link of a lockstep run: a constant delay in
+//! The simulated leader -> follower link of a lockstep run: a delay in
 //! sub-steps, so that a command of tick k arrives at tick k + whole, part-way
-//! through that period. Commands to robot 0 (the leader's own body) are local.
-
-use std::collections::VecDeque;
+//! through that period. The scenario's delay is constant and spares robot 0
+//! (the leader's own body); an injected network delay may differ per command,
+//! so commands can overtake each other.
 
 use formation_robot::Tick;
 use formation_robot::msg::Command;
 
 #[derive(Clone, Debug)]
 pub struct CommandLink {
-    /// (whole periods, sub-step of arrival within the period).
-    delay: (Tick, u32),
-    in_flight: VecDeque<(Tick, Command)>,
+    /// The scenario's delay of follower commands, in sub-steps.
+    delay: u64,
+    substeps: u64,
+    /// (arrival tick, sub-step within it, command), in order of arrival; equal
+    /// arrivals keep the order they were sent in.
+    in_flight: Vec<(Tick, u32, Command)>,
 }
 
 impl CommandLink {
-    /// A link that delays by `delay_substeps` world sub-steps of `substeps` per period.
+    /// A link that delays follower commands by `delay_substeps` world sub-steps
+    /// of `substeps` per period.
     pub fn new(delay_substeps: u64, substeps: u32) -> CommandLink {
-        let per = u64::from(substeps.max(1));
         CommandLink {
-            delay: (delay_substeps / per, (delay_substeps % per) as u32),
-            in_flight: VecDeque::new(),
+            delay: delay_substeps,
+            substeps: u64::from(substeps.max(1)),
+            in_flight: Vec::new(),
         }
     }
 
-    /// Sends `cmd` at tick `now`.
+    /// Sends `cmd` at tick `now`, with the scenario's delay.
     pub fn send(&mut self, cmd: Command, now: Tick) {
-        let at = if cmd.robot == 0 {
-            now
-        } else {
-            now + self.delay.0
-        };
-        self.in_flight.push_back((at, cmd));
+        let delay = if cmd.robot == 0 { 0 } else { self.delay };
+        self.send_after(cmd, now, delay);
+    }
+
+    /// Sends `cmd` at tick `now`, arriving `delay_substeps` later.
+    pub fn send_after(&mut self, cmd: Command, now: Tick, delay_substeps: u64) {
+        let at = now + delay_substeps / self.substeps;
+        let substep = (delay_substeps % self.substeps) as u32;
+        let i = self
+            .in_flight
+            .partition_point(|(t, s, _)| (*t, *s) <= (at, substep));
+        self.in_flight.insert(i, (at, substep, cmd));
     }
 
     /// The next command arriving during tick `now`, with its sub-step.
     pub fn arrival(&mut self, now: Tick) -> Option<(Command, u32)> {
-        let (at, cmd) = *self.in_flight.front()?;
+        let (at, substep, cmd) = *self.in_flight.first()?;
         (at <= now).then(|| {
-            self.in_flight.pop_front();
-            (cmd, if cmd.robot == 0 { 0 } else { self.delay.1 })
+            self.in_flight.remove(0);
+            (cmd, substep)
         })
     }
 }
@@ -72,5 +82,15 @@ mod tests {
         let mut prompt = CommandLink::new(0, 10);
         prompt.send(cmd(2, 5), 5);
         assert_eq!(prompt.arrival(5), Some((cmd(2, 5), 0)));
+    }
+
+    #[test]
+    fn a_faster_command_overtakes() {
+        let mut link = CommandLink::new(0, 10);
+        link.send_after(cmd(1, 0), 0, 25);
+        link.send_after(cmd(1, 1), 1, 4);
+        assert_eq!(link.arrival(1), Some((cmd(1, 1), 4)));
+        assert_eq!(link.arrival(1), None);
+        assert_eq!(link.arrival(2), Some((cmd(1, 0), 5)));
     }
 }

@@ -48,6 +48,21 @@ pub struct Study {
     pub rows: Vec<Row>,
 }
 
+/// Every (variant index, controller, seed) of a study, in the order of its rows.
+pub fn jobs(
+    variants: &[Variant],
+    controllers: &[ControllerKind],
+    seeds: &[u64],
+) -> Vec<(usize, ControllerKind, u64)> {
+    (0..variants.len())
+        .flat_map(|v| {
+            controllers
+                .iter()
+                .flat_map(move |c| seeds.iter().map(move |s| (v, *c, *s)))
+        })
+        .collect()
+}
+
 /// Runs every (variant, controller, seed) in parallel; `progress` once per run.
 pub fn run_study(
     name: &str,
@@ -56,14 +71,7 @@ pub fn run_study(
     seeds: &[u64],
     progress: &(dyn Fn() + Sync),
 ) -> Study {
-    let jobs: Vec<(usize, ControllerKind, u64)> = (0..variants.len())
-        .flat_map(|v| {
-            controllers
-                .iter()
-                .flat_map(move |c| seeds.iter().map(move |s| (v, *c, *s)))
-        })
-        .collect();
-    let metrics: Vec<RunMetrics> = jobs
+    let metrics: Vec<RunMetrics> = jobs(variants, controllers, seeds)
         .par_iter()
         .map(|(v, c, seed)| {
             let m = RunMetrics::of(&run(&variants[*v].scenario, *c, *seed));
@@ -71,24 +79,37 @@ pub fn run_study(
             m
         })
         .collect();
-    let mut it = metrics.into_iter();
-    let rows = variants
-        .iter()
-        .flat_map(|v| controllers.iter().map(move |c| (v, *c)))
-        .map(|(v, c)| Row {
-            variant: v.label.clone(),
-            value: v.value,
-            controller: c,
-            runs: it.by_ref().take(seeds.len()).collect(),
-        })
-        .collect();
-    Study {
-        name: name.to_string(),
-        scenario: variants
-            .first()
-            .map_or(String::new(), |v| v.scenario.name.clone()),
-        seeds: seeds.to_vec(),
-        rows,
+    Study::assemble(name, variants, controllers, seeds, metrics)
+}
+
+impl Study {
+    /// The study from the metrics of its [`jobs`], in their order, however they were run.
+    pub fn assemble(
+        name: &str,
+        variants: &[Variant],
+        controllers: &[ControllerKind],
+        seeds: &[u64],
+        metrics: Vec<RunMetrics>,
+    ) -> Study {
+        let mut it = metrics.into_iter();
+        let rows = variants
+            .iter()
+            .flat_map(|v| controllers.iter().map(move |c| (v, *c)))
+            .map(|(v, c)| Row {
+                variant: v.label.clone(),
+                value: v.value,
+                controller: c,
+                runs: it.by_ref().take(seeds.len()).collect(),
+            })
+            .collect();
+        Study {
+            name: name.to_string(),
+            scenario: variants
+                .first()
+                .map_or(String::new(), |v| v.scenario.name.clone()),
+            seeds: seeds.to_vec(),
+            rows,
+        }
     }
 }
 

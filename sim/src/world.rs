@@ -24,41 +24,42 @@ pub struct Actuation {
     pub from_substep: u32,
 }
 
-/// The poses of the last `lag` sub-steps, for a follower camera whose eta
-/// reaches the leader late. Before t = 0 the robots are taken to be at rest.
+/// The poses of the last `depth` sub-steps, for a camera whose frame reaches the
+/// leader late (eta delay, or an injected network delay on a view in lockstep).
+/// Before t = 0 the robots are taken to be at rest.
+#[derive(Clone, Debug)]
 struct PoseHistory {
-    lag: usize,
+    depth: usize,
     n: usize,
     slots: Vec<Pose>,
     head: usize,
 }
 
 impl PoseHistory {
-    fn new(lag: usize, poses: &[Pose]) -> PoseHistory {
+    fn new(depth: usize, poses: &[Pose]) -> PoseHistory {
         let slots = poses
             .iter()
             .copied()
             .cycle()
-            .take(poses.len() * (lag + 1))
+            .take(poses.len() * (depth + 1))
             .collect();
         PoseHistory {
-            lag,
+            depth,
             n: poses.len(),
             slots,
             head: 0,
         }
     }
 
+    /// Records the newest poses; with depth 0 the one slot is simply the present.
     fn push(&mut self, poses: &[Pose]) {
-        if self.lag > 0 {
-            self.head = (self.head + 1) % (self.lag + 1);
-            self.slots[self.head * self.n..(self.head + 1) * self.n].copy_from_slice(poses);
-        }
+        self.head = (self.head + 1) % (self.depth + 1);
+        self.slots[self.head * self.n..(self.head + 1) * self.n].copy_from_slice(poses);
     }
 
-    /// The poses `lag` sub-steps ago (the slot after the newest is the oldest).
-    fn lagged(&self) -> &[Pose] {
-        let slot = (self.head + 1) % (self.lag + 1);
+    /// The poses `lag` (at most `depth`) sub-steps ago; 0 is the present.
+    fn ago(&self, lag: usize) -> &[Pose] {
+        let slot = (self.head + self.depth + 1 - lag.min(self.depth)) % (self.depth + 1);
         &self.slots[slot * self.n..(slot + 1) * self.n]
     }
 }
@@ -86,8 +87,10 @@ pub struct World {
     applied: Vec<Twist>,
     cameras: Vec<ChaCha8Rng>,
     slips: Vec<ChaCha8Rng>,
-    /// Poses as the follower cameras saw them `link.eta_delay` ago.
-    eta_history: PoseHistory,
+    /// Past poses, for cameras whose frames are late.
+    history: PoseHistory,
+    /// How many sub-steps late each robot's camera frame is.
+    camera_lag: Vec<usize>,
 }
 
 fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
@@ -100,8 +103,19 @@ fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
 }
 
 impl World {
+    /// The world of `s` with seed `seed`; follower frames are `link.eta_delay` late.
     pub fn new(s: &Scenario, seed: u64) -> World {
+        World::with_lag_depth(s, seed, 0)
+    }
+
+    /// As [`World::new`], keeping `depth` sub-steps of past poses (at least the
+    /// eta delay) so that [`World::set_camera_lag`] can make any frame that late.
+    pub fn with_lag_depth(s: &Scenario, seed: u64, depth: usize) -> World {
         let poses = s.initial_poses();
+        let eta_lag = s.delay_substeps(s.link.eta_delay) as usize;
+        let camera_lag = (0..poses.len())
+            .map(|i| if i == 0 { 0 } else { eta_lag })
+            .collect();
         let ids = 0..poses.len() as RobotId;
         World {
             d: s.d,
@@ -116,9 +130,20 @@ impl World {
                 .map(|id| stream(seed, Source::Camera(id)))
                 .collect(),
             slips: ids.map(|id| stream(seed, Source::Slip(id))).collect(),
-            eta_history: PoseHistory::new(s.delay_substeps(s.link.eta_delay) as usize, &poses),
+            history: PoseHistory::new(depth.max(eta_lag), &poses),
+            camera_lag,
             poses,
         }
+    }
+
+    /// From now on, robot `robot`'s camera frames show the world as it was
+    /// `substeps` sub-steps ago (at most the depth the world was made with).
+    pub fn set_camera_lag(&mut self, robot: RobotId, substeps: usize) {
+        self.camera_lag[robot as usize] = substeps.min(self.history.depth);
+    }
+
+    pub fn lag_depth(&self) -> usize {
+        self.history.depth
     }
 
     pub fn tick(&self) -> Tick {
@@ -143,18 +168,19 @@ impl World {
     }
 
     /// The camera frames of this tick, index = robot id: the leader sees every
-    /// follower's marker and centre; each follower sees the leader's centre, as
-    /// it was `link.eta_delay` ago when that eta reaches the leader late.
+    /// follower's marker and centre; each follower sees the leader's centre.
+    /// A frame that is late (eta delay, [`World::set_camera_lag`]) shows the
+    /// world as it was that long ago.
     pub fn cameras(&mut self, frames: &mut Vec<ViewAngles>) {
         frames.clear();
-        let leader = self.poses[0];
         let n = self.noise;
+        let seen = self.history.ago(self.camera_lag[0]);
         let cam = &mut self.cameras[0];
-        let sightings = self.poses[1..]
+        let sightings = seen[1..]
             .iter()
             .enumerate()
             .map(|(i, f)| {
-                let (psi, xi) = leader_view(&leader, f, self.d);
+                let (psi, xi) = leader_view(&seen[0], f, self.d);
                 Sighting {
                     target: (i + 1) as RobotId,
                     marker: Some(formation_robot::wrap(psi + gaussian(cam, n.psi_var))),
@@ -167,12 +193,8 @@ impl World {
             robot: 0,
             sightings,
         });
-        let seen = if self.eta_history.lag == 0 {
-            &self.poses
-        } else {
-            self.eta_history.lagged()
-        };
-        for i in 1..seen.len() {
+        for i in 1..self.poses.len() {
+            let seen = self.history.ago(self.camera_lag[i]);
             let eta = follower_view(&seen[i], &seen[0]) + gaussian(&mut self.cameras[i], n.eta_var);
             frames.push(ViewAngles {
                 tick: self.tick,
@@ -210,7 +232,7 @@ impl World {
             for (i, pose) in self.poses.iter_mut().enumerate() {
                 *pose = pose.step(self.applied[i] + slip[i], h);
             }
-            self.eta_history.push(&self.poses);
+            self.history.push(&self.poses);
         }
         for a in actuations
             .iter()
@@ -332,6 +354,34 @@ mod tests {
             "{} vs {expected}",
             etas[4].0
         );
+    }
+
+    #[test]
+    fn a_set_camera_lag_is_the_eta_delay() {
+        let mut s = Scenario::paper();
+        let mut lagged = World::with_lag_depth(&s, 2, 20);
+        lagged.set_camera_lag(1, 13);
+        lagged.set_camera_lag(2, 13);
+        s.link.eta_delay = 1.3;
+        let mut eta = World::new(&s, 2);
+        let u = [
+            act(0, Twist::new(0.3, 0.4), 0),
+            act(1, Twist::new(0.2, -0.5), 0),
+        ];
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for _ in 0..6 {
+            lagged.cameras(&mut a);
+            eta.cameras(&mut b);
+            assert_eq!(a, b);
+            lagged.advance(&u);
+            eta.advance(&u);
+        }
+        // The leader's own frame can be late too, and a lag is capped at the depth.
+        lagged.set_camera_lag(0, 99);
+        lagged.cameras(&mut a);
+        eta.cameras(&mut b);
+        assert_ne!(a[0], b[0]);
+        assert_eq!(lagged.lag_depth(), 20);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The agents' one door to Zenoh: the session configuration (peer mode on
 //! explicit endpoints by default, a JSON5 file and `--connect`/`--listen` on top),
 //! typed publishers that set the sample's encoding, decoding with every bad
-//! sample dropped and counted by reason, and liveliness tokens.
+//! sample dropped and counted by reason, liveliness tokens, and the inboxes
+//! that hold samples back by the injected network delay in realtime.
 
 use std::collections::{BTreeMap, HashMap};
 use std::marker::PhantomData;
@@ -14,8 +15,11 @@ use clap::ValueEnum;
 use formation_robot::codec::{self, CodecError, Format};
 use formation_robot::keys::{Fleet, Key};
 use formation_robot::msg::Message;
+
+use super::netem::{DelayedInbox, NetRules, delayed_inbox};
 use zenoh::Session;
 use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
@@ -138,6 +142,31 @@ pub struct Bus {
     pub format: Format,
     pub drops: Arc<Drops>,
     pub agent: String,
+    /// The injected impairments this agent applies to what it receives.
+    pub net: Arc<NetRules>,
+    /// Wall-clock impairment (realtime); in lockstep the agents apply `net` in
+    /// simulation time themselves.
+    delay_inbound: bool,
+}
+
+/// The samples of one subscription.
+pub enum Inbox {
+    Direct(Subscriber<FifoChannelHandler<Sample>>),
+    Delayed {
+        inbox: DelayedInbox,
+        /// Kept for as long as the inbox: dropping it undeclares the subscription.
+        _subscriber: Subscriber<()>,
+    },
+}
+
+impl Inbox {
+    /// The next sample; `None` once the session is closed.
+    pub async fn recv(&mut self) -> Option<Sample> {
+        match self {
+            Inbox::Direct(s) => s.recv_async().await.ok(),
+            Inbox::Delayed { inbox, .. } => inbox.recv().await,
+        }
+    }
 }
 
 /// A publisher of one message type on one key.
@@ -182,7 +211,17 @@ impl Bus {
             format,
             drops: Arc::new(Drops::default()),
             agent: agent.into(),
+            net: Arc::new(NetRules::none()),
+            delay_inbound: false,
         })
+    }
+
+    /// Applies `net` to what this agent receives: on the wall clock if
+    /// `realtime`, else left to the agent in simulation time.
+    pub fn impaired(mut self, net: NetRules, realtime: bool) -> Bus {
+        self.delay_inbound = realtime && !net.is_empty();
+        self.net = Arc::new(net);
+        self
     }
 
     /// A publisher on `key`. `must_arrive` blocks instead of dropping under
@@ -209,14 +248,23 @@ impl Bus {
         })
     }
 
-    pub async fn subscribe(
-        &self,
-        key_expr: &str,
-    ) -> Result<Subscriber<zenoh::handlers::FifoChannelHandler<Sample>>> {
-        self.session
-            .declare_subscriber(key_expr.to_string())
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to {key_expr}: {e}"))
+    pub async fn subscribe(&self, key_expr: &str) -> Result<Inbox> {
+        let declare = self.session.declare_subscriber(key_expr.to_string());
+        let failed = |e| anyhow!("cannot subscribe to {key_expr}: {e}");
+        if !self.delay_inbound {
+            return declare.await.map(Inbox::Direct).map_err(failed);
+        }
+        let (handler, inbox) = delayed_inbox(
+            self.net.clone(),
+            self.fleet.clone(),
+            self.drops.clone(),
+            self.agent.clone(),
+        )?;
+        let subscriber = declare.callback(handler).await.map_err(failed)?;
+        Ok(Inbox::Delayed {
+            inbox,
+            _subscriber: subscriber,
+        })
     }
 
     /// Declares this agent alive under `<fleet>/alive/<role>/<id>` until dropped.

@@ -12,6 +12,7 @@ use formation_leader::{ControllerKind, Leader, LeaderOutput};
 use formation_robot::keys::Key;
 use formation_robot::msg::{Clock, Command, Estimate, RobotId, Tick, ViewAngles};
 use formation_sim::Scenario;
+use formation_sim::netem::{Fate, NetChannel};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
@@ -27,20 +28,41 @@ pub struct LeaderAgent<'a> {
     pub deadline: Duration,
 }
 
-/// The views received for one tick, and when the first came.
+/// The views received for one tick, who was heard (a view lost to an
+/// injected impairment is heard but not used), and when the first came.
 struct Pending {
     views: Vec<ViewAngles>,
+    heard: Vec<RobotId>,
     first: Instant,
+}
+
+/// Lockstep: the injected loss and duplication of one robot's views, drawn
+/// once per tick from the stream the sim draws that view's delay from.
+struct ViewLink {
+    channel: NetChannel,
+    next: Tick,
+}
+
+impl ViewLink {
+    fn fate(&mut self, tick: Tick) -> Fate {
+        let mut fate = self.channel.fate();
+        while self.next < tick {
+            fate = self.channel.fate();
+            self.next += 1;
+        }
+        self.next = tick + 1;
+        fate
+    }
 }
 
 impl LeaderAgent<'_> {
     pub async fn run(&self) -> Result<()> {
         let (bus, s) = (self.bus, self.scenario);
         let robots = s.followers() + 1;
-        let views = bus
+        let mut views = bus
             .subscribe(&format!("{}/robot/*/view", bus.fleet.name()))
             .await?;
-        let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+        let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
         let mut commands: Vec<Pub<Command>> = Vec::with_capacity(robots);
         for id in 0..robots {
             commands.push(bus.publisher(&Key::Cmd(id as RobotId), true).await?);
@@ -52,6 +74,13 @@ impl LeaderAgent<'_> {
         let presence = Presence::watch(bus, Some(tx)).await?;
         let _alive = bus.alive("leader", 0).await?;
 
+        let mut links: Vec<Option<ViewLink>> = (0..robots as RobotId)
+            .map(|id| match self.clock {
+                ClockMode::Lockstep => bus.net.channel(&Key::View(id).relative()),
+                ClockMode::Realtime => None,
+            })
+            .map(|c| c.map(|channel| ViewLink { channel, next: 0 }))
+            .collect();
         let mut leader = Leader::new(s.leader_config(self.controller));
         let mut out = LeaderOutput::default();
         let mut pending: BTreeMap<Tick, Pending> = BTreeMap::new();
@@ -59,8 +88,8 @@ impl LeaderAgent<'_> {
         loop {
             let wake = pending.values().next().map(|p| p.first + self.deadline);
             tokio::select! {
-                sample = views.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = views.recv() => {
+                    let Some(sample) = sample else { break };
                     let Some(v) = bus.decode::<ViewAngles>(&sample) else { continue };
                     if bus.fleet.parse(sample.key_expr().as_str()) != Some(Key::View(v.robot)) {
                         bus.drop("key_mismatch", &format!("view of robot {} on {}", v.robot, sample.key_expr()));
@@ -69,11 +98,19 @@ impl LeaderAgent<'_> {
                     } else if v.tick < next {
                         bus.drop("stale", &format!("view of robot {} for tick {} after tick {next}", v.robot, v.tick));
                     } else {
-                        let p = pending.entry(v.tick).or_insert_with(|| Pending { views: Vec::new(), first: Instant::now() });
-                        if p.views.iter().any(|w| w.robot == v.robot) {
+                        let p = pending.entry(v.tick).or_insert_with(|| Pending { views: Vec::new(), heard: Vec::new(), first: Instant::now() });
+                        if p.heard.contains(&v.robot) {
                             bus.drop("duplicate", &format!("second view of robot {} for tick {}", v.robot, v.tick));
-                        } else {
-                            p.views.push(v);
+                            continue;
+                        }
+                        p.heard.push(v.robot);
+                        match links[v.robot as usize].as_mut().map(|l| l.fate(v.tick)) {
+                            Some(Fate::Lost) => bus.drop("injected_loss", &format!("view of robot {} for tick {}", v.robot, v.tick)),
+                            Some(Fate::Twice(..)) => {
+                                bus.drop("injected_duplicate", &format!("view of robot {} for tick {}", v.robot, v.tick));
+                                p.views.push(v);
+                            }
+                            _ => p.views.push(v),
                         }
                     }
                 }
@@ -88,8 +125,8 @@ impl LeaderAgent<'_> {
                     }
                 }
                 _ = sleep_until(wake) => {}
-                sample = clock.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = clock.recv() => {
+                    let Some(sample) = sample else { break };
                     if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= s.ticks()) {
                         break;
                     }
@@ -100,7 +137,7 @@ impl LeaderAgent<'_> {
                 // Wait only for robots that are alive.
                 let complete = (0..robots).all(|id| {
                     !presence.is_alive(&super::robot(id as u32))
-                        || p.views.iter().any(|v| v.robot as usize == id)
+                        || p.heard.contains(&(id as RobotId))
                 });
                 let overtaken = pending.len() > 1 && self.clock == ClockMode::Realtime;
                 if !(complete || overtaken || Instant::now() >= p.first + self.deadline) {

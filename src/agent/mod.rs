@@ -6,6 +6,7 @@
 pub mod bus;
 pub mod leader;
 pub mod monitor;
+pub mod netem;
 pub mod robot;
 pub mod sim;
 

@@ -23,16 +23,18 @@ pub struct Monitor {
 
 impl Monitor {
     /// Collects until the sim's end-of-run clock and every estimate up to it
-    /// have come, or `grace` after that clock, or `stop` fires.
+    /// have come, or `grace` after that clock, or `stop` fires. With `status`,
+    /// a live status line goes to stderr when it is a terminal.
     pub async fn collect(
         bus: &Bus,
         s: &Scenario,
         grace: Duration,
+        status: bool,
         mut stop: watch::Receiver<bool>,
     ) -> Result<Monitor> {
-        let truth = bus.subscribe(&bus.fleet.key(&Key::Truth)).await?;
-        let estimate = bus.subscribe(&bus.fleet.key(&Key::Estimate)).await?;
-        let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+        let mut truth = bus.subscribe(&bus.fleet.key(&Key::Truth)).await?;
+        let mut estimate = bus.subscribe(&bus.fleet.key(&Key::Estimate)).await?;
+        let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
         let _alive = bus.alive("monitor", 0).await?;
         let mut m = Monitor {
             truths: BTreeMap::new(),
@@ -40,19 +42,19 @@ impl Monitor {
         };
         let ticks = s.ticks();
         let mut ended: Option<Instant> = None;
-        let status = std::io::stderr().is_terminal();
+        let status = status && std::io::stderr().is_terminal();
         let mut last_status = Instant::now();
         loop {
             let wake = ended.map(|t| t + grace);
             tokio::select! {
-                sample = truth.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = truth.recv() => {
+                    let Some(sample) = sample else { break };
                     if let Some(t) = bus.decode::<Truth>(&sample) {
                         m.truths.insert(t.tick, t);
                     }
                 }
-                sample = estimate.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = estimate.recv() => {
+                    let Some(sample) = sample else { break };
                     if let Some(e) = bus.decode::<Estimate>(&sample) {
                         if status && last_status.elapsed() > Duration::from_millis(200) {
                             last_status = Instant::now();
@@ -61,8 +63,8 @@ impl Monitor {
                         m.estimates.insert(e.tick, e);
                     }
                 }
-                sample = clock.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = clock.recv() => {
+                    let Some(sample) = sample else { break };
                     if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= ticks) {
                         ended.get_or_insert_with(Instant::now);
                     }

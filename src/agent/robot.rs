@@ -11,6 +11,7 @@ use formation_robot::keys::Key;
 use formation_robot::msg::{Clock, Command, RobotId, Tick, ViewAngles, Wheels};
 use formation_sim::Scenario;
 use formation_sim::link::CommandLink;
+use formation_sim::netem::{Fate, NetChannel};
 
 use super::bus::{Bus, Pub};
 use super::{ClockMode, Presence, leader};
@@ -26,9 +27,9 @@ pub struct RobotAgent<'a> {
 impl RobotAgent<'_> {
     pub async fn run(&self) -> Result<()> {
         let (bus, s, id) = (self.bus, self.scenario, self.id);
-        let camera = bus.subscribe(&bus.fleet.key(&Key::Camera(id))).await?;
-        let commands = bus.subscribe(&bus.fleet.key(&Key::Cmd(id))).await?;
-        let clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+        let mut camera = bus.subscribe(&bus.fleet.key(&Key::Camera(id))).await?;
+        let mut commands = bus.subscribe(&bus.fleet.key(&Key::Cmd(id))).await?;
+        let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
         let view: Pub<ViewAngles> = bus.publisher(&Key::View(id), true).await?;
         let wheels: Pub<Wheels> = bus.publisher(&Key::Wheels(id), true).await?;
         // Ready only once the leader is seen: its subscription to our views is
@@ -40,12 +41,22 @@ impl RobotAgent<'_> {
 
         let mut robot = Robot::new(id, s.robot.timeout_ticks);
         let mut link = CommandLink::new(s.delay_substeps(s.link.command_delay), s.substeps);
+        // Lockstep: an injected delay on our command key, in simulation time.
+        let mut net = match self.clock {
+            ClockMode::Lockstep => bus.net.channel(&Key::Cmd(id).relative()),
+            ClockMode::Realtime => None,
+        };
+        let scenario_delay = if id == 0 {
+            0
+        } else {
+            s.delay_substeps(s.link.command_delay)
+        };
         let mut now: Option<Tick> = None;
         let mut stopped = true;
         loop {
             tokio::select! {
-                sample = camera.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = camera.recv() => {
+                    let Some(sample) = sample else { break };
                     let Some(frame) = bus.decode::<ViewAngles>(&sample) else { continue };
                     if frame.robot != id {
                         bus.drop("key_mismatch", &format!("camera frame of robot {} on robot {id}'s key", frame.robot));
@@ -62,8 +73,8 @@ impl RobotAgent<'_> {
                         self.report(&robot, &wheels, frame.tick, &mut stopped).await?;
                     }
                 }
-                sample = commands.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = commands.recv() => {
+                    let Some(sample) = sample else { break };
                     let Some(cmd) = bus.decode::<Command>(&sample) else { continue };
                     let Some(tick) = now else {
                         bus.drop("early", &format!("command for tick {} before any camera frame", cmd.tick));
@@ -73,7 +84,19 @@ impl RobotAgent<'_> {
                         bus.drop("unknown_robot", &format!("command for robot {} on robot {id}'s key", cmd.robot));
                         continue;
                     }
-                    link.send(cmd, tick);
+                    match net.as_mut().map(NetChannel::fate) {
+                        None => link.send(cmd, tick),
+                        Some(fate) => {
+                            match fate {
+                                Fate::Lost => bus.drop("injected_loss", &format!("command seq {}", cmd.seq)),
+                                Fate::Twice(..) => bus.drop("injected_duplicate", &format!("command seq {}", cmd.seq)),
+                                Fate::Once(_) => {}
+                            }
+                            for delay in fate.delays() {
+                                link.send_after(cmd, tick, scenario_delay + s.delay_substeps(delay / s.tc));
+                            }
+                        }
+                    }
                     while let Some((c, substep)) = link.arrival(tick) {
                         if let Err(why) = robot.on_command(&c, tick, substep) {
                             let reason = match why {
@@ -89,8 +112,8 @@ impl RobotAgent<'_> {
                         self.report(&robot, &wheels, tick, &mut stopped).await?;
                     }
                 }
-                sample = clock.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = clock.recv() => {
+                    let Some(sample) = sample else { break };
                     if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= s.ticks()) {
                         break;
                     }

@@ -10,6 +10,7 @@ use formation_robot::RobotId;
 use formation_robot::keys::Key;
 use formation_robot::msg::{Clock, Truth, ViewAngles, Wheels};
 use formation_sim::Scenario;
+use formation_sim::netem::NetChannel;
 use formation_sim::world::{Actuation, World};
 use serde::Serialize;
 use tokio::time::Instant;
@@ -43,7 +44,7 @@ impl SimAgent<'_> {
     pub async fn run(&self) -> Result<SimOutcome> {
         let (bus, s) = (self.bus, self.scenario);
         let robots = s.followers() + 1;
-        let wheels = bus
+        let mut wheels = bus
             .subscribe(&format!("{}/robot/*/wheels", bus.fleet.name()))
             .await?;
         let lockstep = self.clock == ClockMode::Lockstep;
@@ -64,7 +65,21 @@ impl SimAgent<'_> {
             "sim: every agent is up, starting"
         );
 
-        let mut world = World::new(s, self.seed);
+        // Lockstep: an injected delay on a robot's view is a late camera frame,
+        // drawn per tick from the stream the leader draws that view's loss from.
+        let mut view_links: Vec<Option<NetChannel>> = (0..robots as RobotId)
+            .map(|id| match self.clock {
+                ClockMode::Lockstep => bus.net.channel(&Key::View(id).relative()),
+                ClockMode::Realtime => None,
+            })
+            .collect();
+        let depth = view_links
+            .iter()
+            .flatten()
+            .map(|c| s.delay_substeps(c.impairment().max_delay() / s.tc) as usize)
+            .max()
+            .unwrap_or(0);
+        let mut world = World::with_lag_depth(s, self.seed, depth);
         let mut frames = Vec::new();
         let mut out = SimOutcome::default();
         let tc = Duration::from_secs_f64(s.tc);
@@ -78,6 +93,14 @@ impl SimAgent<'_> {
             };
             if !lockstep {
                 tokio::time::sleep_until(period_start).await;
+            }
+            for (id, link) in view_links.iter_mut().enumerate() {
+                if let Some(delay) = link
+                    .as_mut()
+                    .map(|c| c.fate().delays().next().unwrap_or(0.0))
+                {
+                    world.set_camera_lag(id as RobotId, s.delay_substeps(delay / s.tc) as usize);
+                }
             }
             world.cameras(&mut frames);
             let published = Instant::now();
@@ -100,9 +123,9 @@ impl SimAgent<'_> {
                 if lockstep && !waiting {
                     break;
                 }
-                let sample = match tokio::time::timeout_at(close, wheels.recv_async()).await {
-                    Ok(Ok(sample)) => sample,
-                    Ok(Err(_)) | Err(_) => break,
+                let sample = match tokio::time::timeout_at(close, wheels.recv()).await {
+                    Ok(Some(sample)) => sample,
+                    Ok(None) | Err(_) => break,
                 };
                 let Some(w) = bus.decode::<Wheels>(&sample) else {
                     continue;

@@ -6,4 +6,5 @@ mod common;
 mod delay;
 mod figures;
 mod method;
+mod netem;
 mod zenoh;

@@ -13,7 +13,7 @@ use crate::common::formation_ok as formation;
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 
-fn free_port() -> u16 {
+pub(crate) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -22,10 +22,10 @@ fn free_port() -> u16 {
 }
 
 /// A child process killed when the test ends, however it ends.
-struct Agent(Child);
+pub(crate) struct Agent(Child);
 
 impl Agent {
-    fn start(args: &[String]) -> Agent {
+    pub(crate) fn start(args: &[String]) -> Agent {
         let child = Command::new(EXE)
             .args(args)
             .stdin(Stdio::null())
@@ -45,7 +45,7 @@ impl Drop for Agent {
 }
 
 /// A Zenoh session of the test itself: peer, loopback, no multicast.
-async fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
+pub(crate) async fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").unwrap();
     c.insert_json5("scouting/multicast/enabled", "false")
@@ -65,7 +65,7 @@ async fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
         .expect("a session")
 }
 
-fn runtime() -> tokio::runtime::Runtime {
+pub(crate) fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -113,7 +113,7 @@ fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
     );
 }
 
-fn short_scenario(dir: &Scratch, seconds: f64) -> String {
+pub(crate) fn short_scenario(dir: &Scratch, seconds: f64) -> String {
     let text =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
             .unwrap();

@@ -1,0 +1,178 @@
+//! Injected network impairments, as pure seeded draws: for each sample sent on
+//! a link, whether it is lost and after what delay each copy arrives. The agents
+//! apply the draws in wall-clock time (realtime) or in simulation time, through
+//! the world's sub-steps (lockstep); both draw from the same streams, so a seed
+//! gives the same drops and delays in either.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// What one link does to every sample on it, after `tc netem`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Impairment {
+    /// Constant delay (s).
+    pub delay: f64,
+    /// Each copy's delay is `delay` plus a uniform draw in [-jitter, jitter] (s),
+    /// clipped at zero: samples can overtake each other.
+    pub jitter: f64,
+    /// Probability that a sample is lost.
+    pub loss: f64,
+    /// Probability that a sample that was not lost arrives twice.
+    pub duplicate: f64,
+}
+
+impl Impairment {
+    pub fn is_none(&self) -> bool {
+        *self == Impairment::default()
+    }
+
+    /// The longest delay a copy can have (s).
+    pub fn max_delay(&self) -> f64 {
+        self.delay + self.jitter
+    }
+
+    /// Checks the ranges; the message names the offending field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("delay", self.delay), ("jitter", self.jitter)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be a finite duration >= 0, not {v}"));
+            }
+        }
+        for (name, p) in [("loss", self.loss), ("duplicate", self.duplicate)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{name} must be a probability in [0, 1], not {p}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The fate of one sample: the delay of each copy that arrives (none: lost).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fate {
+    Lost,
+    Once(f64),
+    Twice(f64, f64),
+}
+
+impl Fate {
+    pub fn delays(self) -> impl Iterator<Item = f64> {
+        let (a, b) = match self {
+            Fate::Lost => (None, None),
+            Fate::Once(d) => (Some(d), None),
+            Fate::Twice(d, e) => (Some(d), Some(e)),
+        };
+        a.into_iter().chain(b)
+    }
+}
+
+/// One impaired link with its own seeded stream: the stream depends only on the
+/// seed and the link's name, so links never shift each other's draws.
+#[derive(Clone, Debug)]
+pub struct NetChannel {
+    imp: Impairment,
+    rng: ChaCha8Rng,
+}
+
+impl NetChannel {
+    pub fn new(imp: Impairment, seed: u64, link: &str) -> NetChannel {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(fnv1a(link.as_bytes()));
+        NetChannel { imp, rng }
+    }
+
+    pub fn impairment(&self) -> Impairment {
+        self.imp
+    }
+
+    /// Draws the fate of the next sample. Every sample takes the same number of
+    /// draws, whatever happens to it, so one fate never shifts the next.
+    pub fn fate(&mut self) -> Fate {
+        let lost = self.rng.random::<f64>() < self.imp.loss;
+        let twice = self.rng.random::<f64>() < self.imp.duplicate;
+        let mut delay = || {
+            let u: f64 = self.rng.random_range(-1.0..=1.0);
+            (self.imp.delay + u * self.imp.jitter).max(0.0)
+        };
+        let (d, e) = (delay(), delay());
+        match (lost, twice) {
+            (true, _) => Fate::Lost,
+            (false, false) => Fate::Once(d),
+            (false, true) => Fate::Twice(d, e),
+        }
+    }
+}
+
+/// FNV-1a: a stable hash of a link's name, the same on every build and host.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fates(imp: Impairment, seed: u64, link: &str, n: usize) -> Vec<Fate> {
+        let mut c = NetChannel::new(imp, seed, link);
+        (0..n).map(|_| c.fate()).collect()
+    }
+
+    #[test]
+    fn no_impairment_delivers_everything_at_once() {
+        assert!(
+            fates(Impairment::default(), 1, "robot/1/cmd", 100)
+                .iter()
+                .all(|f| *f == Fate::Once(0.0))
+        );
+    }
+
+    #[test]
+    fn draws_are_seeded_per_link() {
+        let imp = Impairment {
+            delay: 0.05,
+            jitter: 0.02,
+            loss: 0.1,
+            duplicate: 0.1,
+        };
+        let a = fates(imp, 7, "robot/1/cmd", 200);
+        assert_eq!(a, fates(imp, 7, "robot/1/cmd", 200));
+        assert_ne!(a, fates(imp, 8, "robot/1/cmd", 200));
+        assert_ne!(a, fates(imp, 7, "robot/2/cmd", 200));
+    }
+
+    #[test]
+    fn rates_and_bounds_hold() {
+        let imp = Impairment {
+            delay: 0.05,
+            jitter: 0.02,
+            loss: 0.2,
+            duplicate: 0.1,
+        };
+        let f = fates(imp, 3, "x", 20_000);
+        let lost = f.iter().filter(|f| **f == Fate::Lost).count() as f64 / 20_000.0;
+        let twice = f.iter().filter(|f| matches!(f, Fate::Twice(..))).count() as f64 / 16_000.0;
+        assert!((lost - 0.2).abs() < 0.01, "loss {lost}");
+        assert!((twice - 0.1).abs() < 0.01, "duplicate {twice}");
+        let delays: Vec<f64> = f.iter().flat_map(|f| f.delays()).collect();
+        assert!(delays.iter().all(|d| (0.03..=0.07).contains(d)));
+        let mean = delays.iter().sum::<f64>() / delays.len() as f64;
+        assert!((mean - 0.05).abs() < 0.001, "mean delay {mean}");
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let bad = Impairment {
+            loss: 1.5,
+            ..Impairment::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("loss"));
+        let bad = Impairment {
+            jitter: f64::NAN,
+            ..Impairment::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("jitter"));
+    }
+}
