@@ -3,6 +3,7 @@
 
 mod agent;
 mod figures;
+mod router;
 mod run;
 
 use std::path::{Path, PathBuf};
@@ -36,8 +37,10 @@ enum Command {
     Figures(figures::FiguresArgs),
     /// Run the scenario over Zenoh: sim, leader and robots as agents, then the metrics.
     Run(run::RunArgs),
-    /// One agent (sim, leader or a robot) in this process, for several hosts.
+    /// One agent (sim, leader, a robot or the monitor) in this process, for several hosts.
     Agent(run::AgentArgs),
+    /// A Zenoh router for fleets across hosts.
+    Router(router::RouterArgs),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -324,6 +327,7 @@ fn main() -> ExitCode {
         Command::Figures(args) => figures::figures(args),
         Command::Run(args) => tokio_main(run::run(args)),
         Command::Agent(args) => tokio_main(run::agent(args)),
+        Command::Router(args) => tokio_main(router::router(args)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -31,6 +31,8 @@ pub enum Role {
     Sim,
     Leader,
     Robot,
+    /// Collects truth and estimates and prints the run's metrics as `simulate --json`.
+    Monitor,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -153,6 +155,9 @@ pub struct AgentArgs {
     /// Print this agent's figures as one JSON line on stdout when it ends.
     #[arg(long)]
     report: bool,
+    /// The sim waits for a monitor agent too, so that it sees every tick.
+    #[arg(long)]
+    await_monitor: bool,
     #[command(flatten)]
     fleet_args: FleetArgs,
     #[command(flatten)]
@@ -168,17 +173,34 @@ pub struct AgentReport {
     pub ticks: u64,
     pub deadline_misses: u64,
     pub latency_us: Vec<u64>,
+    /// The monitor's: the run's metrics, as `simulate --json`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<serde_json::Value>,
+}
+
+/// Who an agent is and what it runs.
+#[derive(Clone, Copy)]
+struct Part {
+    role: Role,
+    id: RobotId,
+    controller: ControllerKind,
+    seed: u64,
+    await_monitor: bool,
 }
 
 async fn agent_task(
-    role: Role,
-    id: RobotId,
+    part: Part,
     fleet: Fleet,
-    controller: ControllerKind,
-    seed: u64,
     args: FleetArgs,
     net: NetArgs,
 ) -> Result<AgentReport> {
+    let Part {
+        role,
+        id,
+        controller,
+        seed,
+        await_monitor,
+    } = part;
     let s = args.scenario()?;
     if role == Role::Robot && id as usize > s.followers() {
         bail!(
@@ -206,9 +228,16 @@ async fn agent_task(
             );
         }
     }
+    // The monitor observes: it is never impaired.
+    let realtime = args.clock == ClockMode::Realtime;
+    let rules = if role == Role::Monitor {
+        NetRules::none()
+    } else {
+        rules
+    };
     let bus = Bus::open(&net, fleet, args.encoding.into(), name)
         .await?
-        .impaired(rules, args.clock == ClockMode::Realtime);
+        .impaired(rules, realtime);
     let mut report = AgentReport {
         role: value_name(role),
         id,
@@ -223,6 +252,7 @@ async fn agent_task(
                 clock: args.clock,
                 deadline: args.deadline(),
                 startup: args.startup(),
+                await_monitor,
             };
             agent.run().await.map(|o: SimOutcome| {
                 report.ticks = o.ticks;
@@ -252,6 +282,23 @@ async fn agent_task(
             .run()
             .await
         }
+        Role::Monitor => {
+            let (_stop, never) = watch::channel(false);
+            Monitor::collect(&bus, &s, Duration::from_secs(2), false, never)
+                .await
+                .map(|m| {
+                    let trace = m.trace(&s, controller, seed);
+                    report.metrics = Some(
+                        Report {
+                            scenario: s.name.clone(),
+                            seeds: vec![seed],
+                            controllers: vec![(controller, vec![RunMetrics::of(&trace)])],
+                        }
+                        .to_json(),
+                    );
+                    report.ticks = trace.followers.first().map_or(0, |f| f.len() as u64);
+                })
+        }
     };
     report.dropped = bus.drops.snapshot();
     bus.close().await?;
@@ -260,18 +307,18 @@ async fn agent_task(
 
 pub async fn agent(args: AgentArgs) -> Result<()> {
     let fleet = Fleet::new(&args.fleet)?;
-    let report = agent_task(
-        args.role,
-        args.id,
-        fleet,
-        args.controller.into(),
-        args.seed,
-        args.fleet_args,
-        args.net,
-    )
-    .await?;
+    let part = Part {
+        role: args.role,
+        id: args.id,
+        controller: args.controller.into(),
+        seed: args.seed,
+        await_monitor: args.await_monitor,
+    };
+    let report = agent_task(part, fleet, args.fleet_args, args.net).await?;
     if args.report {
         println!("{}", serde_json::to_string(&report)?);
+    } else if let Some(metrics) = &report.metrics {
+        println!("{}", serde_json::to_string_pretty(metrics)?);
     }
     Ok(())
 }
@@ -411,9 +458,16 @@ async fn run_fleet(
         let mut tasks = tokio::task::JoinSet::new();
         for (role, id) in &roles {
             let (fleet, fa, net) = (fleet.clone(), args.fleet_args.clone(), agent_net.clone());
-            let (role, id, seed) = (*role, *id, args.seed);
+            let part = Part {
+                role: *role,
+                id: *id,
+                controller,
+                seed: args.seed,
+                await_monitor: false,
+            };
+            let (role, id) = (*role, *id);
             tasks.spawn(async move {
-                let r = agent_task(role, id, fleet, controller, seed, fa, net).await;
+                let r = agent_task(part, fleet, fa, net).await;
                 r.with_context(|| format!("agent {} {id}", value_name(role)))
             });
         }

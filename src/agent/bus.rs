@@ -30,6 +30,10 @@ pub struct NetArgs {
     /// A Zenoh JSON5 configuration file; the flags below override it.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode: peer (default, no router needed) or client (of a router, for
+    /// fleets across hosts: with --connect tcp/<router>:7447).
+    #[arg(long, value_enum)]
+    pub mode: Option<SessionMode>,
     /// Endpoints to connect to, e.g. tcp/192.168.1.2:7447.
     #[arg(long)]
     pub connect: Vec<String>,
@@ -39,6 +43,23 @@ pub struct NetArgs {
     /// Turn multicast scouting off (it is off unless a config file turns it on).
     #[arg(long)]
     pub no_multicast_scouting: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SessionMode {
+    Peer,
+    Client,
+    Router,
+}
+
+impl SessionMode {
+    fn json5(self) -> &'static str {
+        match self {
+            SessionMode::Peer => "\"peer\"",
+            SessionMode::Client => "\"client\"",
+            SessionMode::Router => "\"router\"",
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
@@ -71,7 +92,14 @@ impl NetArgs {
                 c
             }
         };
-        let listen = if self.listen.is_empty() && self.zenoh_config.is_none() {
+        if let Some(mode) = self.mode {
+            set(&mut config, "mode", mode.json5())?;
+        }
+        // A client listens for no one: it talks to its router only.
+        let listen = if self.listen.is_empty()
+            && self.zenoh_config.is_none()
+            && self.mode != Some(SessionMode::Client)
+        {
             vec!["tcp/127.0.0.1:0".to_string()]
         } else {
             self.listen.clone()

@@ -38,6 +38,8 @@ pub struct SimAgent<'a> {
     pub deadline: Duration,
     /// How long to wait for every agent to come up.
     pub startup: Duration,
+    /// Wait for a monitor agent too (fleets across hosts, where no `run` starts one first).
+    pub await_monitor: bool,
 }
 
 impl SimAgent<'_> {
@@ -57,7 +59,10 @@ impl SimAgent<'_> {
         }
         let presence = Presence::watch(bus, None).await?;
         let _alive = bus.alive("sim", 0).await?;
-        let everyone: Vec<Who> = (0..robots as u32).map(robot).chain([leader()]).collect();
+        let mut everyone: Vec<Who> = (0..robots as u32).map(robot).chain([leader()]).collect();
+        if self.await_monitor {
+            everyone.push(("monitor".to_string(), 0));
+        }
         presence.wait_for(&everyone, self.startup).await?;
         tracing::info!(
             robots,

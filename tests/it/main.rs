@@ -5,6 +5,7 @@ mod cli;
 mod common;
 mod delay;
 mod figures;
+mod hosts;
 mod method;
 mod netem;
 mod zenoh;

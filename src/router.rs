@@ -1,0 +1,55 @@
+//! `formation router`: a Zenoh router (the zenoh crate in router mode) for
+//! fleets that span hosts. Agents join it as clients (or peers) with
+//! `--connect tcp/<host>:7447`; it routes every fleet's keys until Ctrl-C.
+
+use std::path::PathBuf;
+
+use anyhow::{Result, anyhow};
+
+use crate::agent::bus::{NetArgs, SessionMode};
+
+#[derive(clap::Args)]
+pub struct RouterArgs {
+    /// Endpoints to listen on (default tcp/0.0.0.0:7447, as zenohd).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// A Zenoh JSON5 configuration (e.g. deploy/router.json5 or deploy/secure/router.json5);
+    /// --listen overrides its endpoints.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Routers or peers to connect to (a second router, for example).
+    #[arg(long)]
+    connect: Vec<String>,
+}
+
+pub async fn router(args: RouterArgs) -> Result<()> {
+    let listen = if args.listen.is_empty() && args.config.is_none() {
+        vec!["tcp/0.0.0.0:7447".to_string()]
+    } else {
+        args.listen
+    };
+    let shown = if listen.is_empty() {
+        "the endpoints of its config".to_string()
+    } else {
+        listen.join(", ")
+    };
+    let net = NetArgs {
+        zenoh_config: args.config,
+        mode: Some(SessionMode::Router),
+        connect: args.connect,
+        listen,
+        no_multicast_scouting: false,
+    };
+    let session = zenoh::open(net.config()?)
+        .await
+        .map_err(|e| anyhow!("cannot start the router: {e}"))?;
+    // One line on stdout, once listening, for scripts that wait for the router.
+    println!("router {} listening on {shown}", session.zid());
+    tokio::signal::ctrl_c()
+        .await
+        .map_err(|e| anyhow!("cannot wait for Ctrl-C: {e}"))?;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow!("closing the router: {e}"))
+}
