@@ -3,6 +3,7 @@
 
 mod agent;
 mod figures;
+mod record;
 mod router;
 mod run;
 
@@ -41,6 +42,10 @@ enum Command {
     Agent(run::AgentArgs),
     /// A Zenoh router for fleets across hosts.
     Router(router::RouterArgs),
+    /// Record a fleet's traffic to MCAP (raw payloads, decoded JSON, poses for Foxglove).
+    Record(record::RecordArgs),
+    /// Republish a recording with its original timing.
+    Replay(record::ReplayArgs),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -328,6 +333,8 @@ fn main() -> ExitCode {
         Command::Run(args) => tokio_main(run::run(args)),
         Command::Agent(args) => tokio_main(run::agent(args)),
         Command::Router(args) => tokio_main(router::router(args)),
+        Command::Record(args) => tokio_main(record::record(args)),
+        Command::Replay(args) => tokio_main(record::replay(args)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -76,6 +76,10 @@ pub struct FleetArgs {
     /// Injected network impairments (what every agent receives).
     #[command(flatten)]
     pub netem: NetemArgs,
+    /// The sim also waits for these roles (`<fleet>/alive/<role>/0`) before the
+    /// first tick, so that they miss nothing: `monitor`, `recorder`.
+    #[arg(long = "await", value_name = "ROLE")]
+    pub await_roles: Vec<String>,
     /// Rules set by a program (a study) instead of the flags; in-process agents only.
     #[arg(skip)]
     pub rules: Option<NetRules>,
@@ -114,6 +118,9 @@ impl FleetArgs {
         ];
         if let Some(q) = self.followers {
             a.extend(["--followers".into(), q.to_string()]);
+        }
+        for role in &self.await_roles {
+            a.extend(["--await".into(), role.clone()]);
         }
         a.extend(NetRules::to_args(&self.netem));
         a
@@ -155,9 +162,6 @@ pub struct AgentArgs {
     /// Print this agent's figures as one JSON line on stdout when it ends.
     #[arg(long)]
     report: bool,
-    /// The sim waits for a monitor agent too, so that it sees every tick.
-    #[arg(long)]
-    await_monitor: bool,
     #[command(flatten)]
     fleet_args: FleetArgs,
     #[command(flatten)]
@@ -185,7 +189,6 @@ struct Part {
     id: RobotId,
     controller: ControllerKind,
     seed: u64,
-    await_monitor: bool,
 }
 
 async fn agent_task(
@@ -199,7 +202,6 @@ async fn agent_task(
         id,
         controller,
         seed,
-        await_monitor,
     } = part;
     let s = args.scenario()?;
     if role == Role::Robot && id as usize > s.followers() {
@@ -252,7 +254,7 @@ async fn agent_task(
                 clock: args.clock,
                 deadline: args.deadline(),
                 startup: args.startup(),
-                await_monitor,
+                await_roles: args.await_roles.clone(),
             };
             agent.run().await.map(|o: SimOutcome| {
                 report.ticks = o.ticks;
@@ -312,7 +314,6 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
         id: args.id,
         controller: args.controller.into(),
         seed: args.seed,
-        await_monitor: args.await_monitor,
     };
     let report = agent_task(part, fleet, args.fleet_args, args.net).await?;
     if args.report {
@@ -452,18 +453,20 @@ async fn run_fleet(
     let mut roles: Vec<(Role, RobotId)> = vec![(Role::Leader, 0)];
     roles.extend((0..=s.followers() as RobotId).map(|id| (Role::Robot, id)));
     roles.push((Role::Sim, 0));
+    // The sim starts only once the monitor is up too: it then sees every tick.
+    let mut fleet_args = args.fleet_args.clone();
+    fleet_args.await_roles.push("monitor".to_string());
     let reports: Vec<AgentReport> = if args.processes {
-        run_processes(args, &fleet, controller, &hub, &roles).await?
+        run_processes(args, &fleet_args, &fleet, controller, &hub, &roles).await?
     } else {
         let mut tasks = tokio::task::JoinSet::new();
         for (role, id) in &roles {
-            let (fleet, fa, net) = (fleet.clone(), args.fleet_args.clone(), agent_net.clone());
+            let (fleet, fa, net) = (fleet.clone(), fleet_args.clone(), agent_net.clone());
             let part = Part {
                 role: *role,
                 id: *id,
                 controller,
                 seed: args.seed,
-                await_monitor: false,
             };
             let (role, id) = (*role, *id);
             tasks.spawn(async move {
@@ -527,6 +530,7 @@ async fn run_fleet(
 
 async fn run_processes(
     args: &RunArgs,
+    fleet_args: &FleetArgs,
     fleet: &Fleet,
     controller: ControllerKind,
     hub: &str,
@@ -551,7 +555,7 @@ async fn run_processes(
             "--connect",
             hub,
         ]);
-        cmd.args(args.fleet_args.to_args());
+        cmd.args(fleet_args.to_args());
         cmd.stdout(Stdio::piped())
             .stdin(Stdio::null())
             .kill_on_drop(true);
@@ -709,6 +713,7 @@ pub fn delay_study(
                     deadline_ms: 5000,
                     startup_s: 30,
                     netem: NetemArgs::default(),
+                    await_roles: Vec::new(),
                     rules: Some(rules),
                 },
                 quiet: true,

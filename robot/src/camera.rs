@@ -4,6 +4,7 @@
 //! (bearing of the follower's centre); a follower's camera sees eta (bearing of the
 //! leader's centre). All bearings are in the observer's frame and wrapped.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -44,7 +45,7 @@ pub fn rho_from_triangle(d: f64, psi: f64, xi: f64, eta: f64) -> Option<f64> {
 
 /// The polar state of a follower relative to the leader (Fig. 2 of the paper):
 /// rho = |P - L|, psi = bearing of P, beta = th_L - th_F.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Polar {
     pub rho: f64,
     pub psi: f64,

@@ -1,12 +1,13 @@
 //! Unicycle kinematics, integrated exactly (an arc for w != 0, a line for w == 0),
 //! and the follower's marker P at distance d ahead of its centre.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::angle::wrap;
 
 /// A planar pose in the world frame: metres and radians, `th` wrapped.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Pose {
     pub x: f64,
     pub y: f64,
@@ -14,7 +15,7 @@ pub struct Pose {
 }
 
 /// A unicycle velocity: forward speed `v` (m/s) and turn rate `w` (rad/s).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Twist {
     pub v: f64,
     pub w: f64,

@@ -4,6 +4,7 @@
 //! names itself and says which of its numbers must be finite, so that a decoder
 //! can reject a sample before any of it reaches a state machine.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use crate::camera::Polar;
@@ -15,7 +16,7 @@ pub type RobotId = u16;
 pub type Tick = u64;
 
 /// A wire type: its name (for the sample's encoding) and its sanity check.
-pub trait Message: Serialize + DeserializeOwned {
+pub trait Message: Serialize + DeserializeOwned + JsonSchema {
     const NAME: &'static str;
     /// The first field that holds a non-finite number, if any.
     fn non_finite(&self) -> Option<&'static str>;
@@ -26,7 +27,7 @@ fn first_bad(fields: &[(&'static str, f64)]) -> Option<&'static str> {
 }
 
 /// `<fleet>/sim/clock`: the sim announces tick k.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Clock {
     pub tick: Tick,
     pub time: f64,
@@ -41,7 +42,7 @@ impl Message for Clock {
 
 /// One robot seen by a camera: the bearing of its centre and, for a follower
 /// seen by the leader, the bearing of its marker P.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Sighting {
     pub target: RobotId,
     /// xi (leader camera) or eta (follower camera), rad.
@@ -52,7 +53,7 @@ pub struct Sighting {
 
 /// `<fleet>/robot/<id>/camera` (sim -> robot, raw bearings) and
 /// `<fleet>/robot/<id>/view` (robot -> leader, the view-angles it publishes).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ViewAngles {
     pub tick: Tick,
     pub robot: RobotId,
@@ -69,7 +70,7 @@ impl Message for ViewAngles {
 }
 
 /// `<fleet>/robot/<id>/cmd`: the velocity the leader wants robot `robot` to drive.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Command {
     pub tick: Tick,
     pub seq: u64,
@@ -85,7 +86,7 @@ impl Message for Command {
 }
 
 /// `<fleet>/robot/<id>/wheels`: the velocity the robot applies over tick k.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Wheels {
     pub tick: Tick,
     pub robot: RobotId,
@@ -105,7 +106,7 @@ impl Message for Wheels {
 }
 
 /// Which control law drives a follower.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 pub enum Mode {
     #[default]
     Standard,
@@ -123,7 +124,7 @@ impl Mode {
 
 /// The leader's belief about one follower after tick k's update, and what it
 /// decided from it.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FollowerEstimate {
     pub robot: RobotId,
     /// False while the follower's agent is gone: the leader neither estimates nor commands it.
@@ -176,7 +177,7 @@ impl FollowerEstimate {
 }
 
 /// `<fleet>/leader/estimate`: the leader's belief after tick k's update.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Estimate {
     pub tick: Tick,
     pub followers: Vec<FollowerEstimate>,
@@ -203,7 +204,7 @@ impl Message for Estimate {
 }
 
 /// `<fleet>/sim/truth`: ground truth for recorders; the leader never reads it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Truth {
     pub tick: Tick,
     pub time: f64,

@@ -85,9 +85,12 @@ impl LeaderAgent<'_> {
         let mut out = LeaderOutput::default();
         let mut pending: BTreeMap<Tick, Pending> = BTreeMap::new();
         let mut next: Tick = 0;
+        let mut ending: Option<Instant> = None;
         loop {
             let wake = pending.values().next().map(|p| p.first + self.deadline);
             tokio::select! {
+                // Views before the clock: the end clock never cuts off a view in hand.
+                biased;
                 sample = views.recv() => {
                     let Some(sample) = sample else { break };
                     let Some(v) = bus.decode::<ViewAngles>(&sample) else { continue };
@@ -125,12 +128,15 @@ impl LeaderAgent<'_> {
                     }
                 }
                 _ = sleep_until(wake) => {}
-                sample = clock.recv() => {
+                sample = clock.recv(), if ending.is_none() => {
                     let Some(sample) = sample else { break };
                     if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= s.ticks()) {
-                        break;
+                        // The end: finish the ticks still in flight first (a replay's
+                        // end clock can overtake the last views).
+                        ending = Some(Instant::now() + self.deadline);
                     }
                 }
+                _ = sleep_until(ending) => break,
             }
             // Run every tick that is complete, overtaken by a later one, or past its deadline.
             while let Some((&tick, p)) = pending.iter().next() {
@@ -150,6 +156,9 @@ impl LeaderAgent<'_> {
                 }
                 estimate.put(&out.estimate).await?;
                 next = tick + 1;
+            }
+            if ending.is_some() && next >= s.ticks() {
+                break;
             }
         }
         Ok(())

@@ -55,6 +55,8 @@ impl RobotAgent<'_> {
         let mut stopped = true;
         loop {
             tokio::select! {
+                // Frames and commands before the clock: the end clock never cuts one off.
+                biased;
                 sample = camera.recv() => {
                     let Some(sample) = sample else { break };
                     let Some(frame) = bus.decode::<ViewAngles>(&sample) else { continue };

@@ -38,8 +38,8 @@ pub struct SimAgent<'a> {
     pub deadline: Duration,
     /// How long to wait for every agent to come up.
     pub startup: Duration,
-    /// Wait for a monitor agent too (fleets across hosts, where no `run` starts one first).
-    pub await_monitor: bool,
+    /// Roles to wait for too, e.g. a monitor or a recorder on another host.
+    pub await_roles: Vec<String>,
 }
 
 impl SimAgent<'_> {
@@ -60,9 +60,7 @@ impl SimAgent<'_> {
         let presence = Presence::watch(bus, None).await?;
         let _alive = bus.alive("sim", 0).await?;
         let mut everyone: Vec<Who> = (0..robots as u32).map(robot).chain([leader()]).collect();
-        if self.await_monitor {
-            everyone.push(("monitor".to_string(), 0));
-        }
+        everyone.extend(self.await_roles.iter().map(|r| (r.clone(), 0)));
         presence.wait_for(&everyone, self.startup).await?;
         tracing::info!(
             robots,

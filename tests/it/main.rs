@@ -8,4 +8,5 @@ mod figures;
 mod hosts;
 mod method;
 mod netem;
+mod record;
 mod zenoh;

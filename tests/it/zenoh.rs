@@ -22,10 +22,10 @@ pub(crate) fn free_port() -> u16 {
 }
 
 /// A child process killed when the test ends, however it ends.
-pub(crate) struct Agent(Child);
+pub(crate) struct Agent(pub Child);
 
 impl Agent {
-    pub(crate) fn start(args: &[String]) -> Agent {
+    pub(crate) fn start<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Agent {
         let child = Command::new(EXE)
             .args(args)
             .stdin(Stdio::null())

@@ -1,0 +1,292 @@
+//! Recording and replay (issue 5): `formation record` writes MCAP that other
+//! readers open, with raw payloads, decoded JSON with schemas and Foxglove
+//! poses; `formation replay` of the sim's outputs into a fresh leader and fresh
+//! robots gives the recorded estimates and commands byte for byte; a recorder
+//! killed mid-run leaves a file readable up to its last chunk.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::cli::Scratch;
+use crate::common::formation_ok as formation;
+use crate::zenoh::{Agent, free_port};
+
+const EXE: &str = env!("CARGO_BIN_EXE_formation");
+const FLEET: &str = "formation/default/switching";
+
+/// The raw payloads per key, in order, and the decoded channels' (topic, schema name, schema).
+struct Recording {
+    raw: BTreeMap<String, Vec<Vec<u8>>>,
+    json: BTreeMap<String, (String, serde_json::Value, Vec<serde_json::Value>)>,
+    /// Whether the file ended before its summary (a killed recorder).
+    error: Option<String>,
+}
+
+fn read(path: &Path) -> Recording {
+    let bytes = std::fs::read(path).unwrap();
+    let mut r = Recording {
+        raw: BTreeMap::new(),
+        json: BTreeMap::new(),
+        error: None,
+    };
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                r.error = Some(e.to_string());
+                break;
+            }
+        };
+        if let Some(key) = m.channel.metadata.get("zenoh.key") {
+            r.raw.entry(key.clone()).or_default().push(m.data.to_vec());
+        } else {
+            let schema = m
+                .channel
+                .schema
+                .as_ref()
+                .expect("decoded channels have a schema");
+            assert_eq!(schema.encoding, "jsonschema");
+            assert_eq!(m.channel.message_encoding, "json");
+            let entry = r.json.entry(m.channel.topic.clone()).or_insert_with(|| {
+                (
+                    schema.name.clone(),
+                    serde_json::from_slice(&schema.data).unwrap(),
+                    Vec::new(),
+                )
+            });
+            if entry.2.len() < 3 {
+                entry.2.push(serde_json::from_slice(&m.data).unwrap());
+            }
+        }
+    }
+    r
+}
+
+fn wait_for_port(port: u16) {
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "nothing listens on {port}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn interrupt(agent: &mut Agent) {
+    let pid = agent.0.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let start = Instant::now();
+    while agent.0.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the recorder did not stop on SIGINT"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn recorder(out: &Path, endpoint: &str, role: &str) -> Agent {
+    Agent(
+        Command::new(EXE)
+            .args([
+                "record",
+                "--out",
+                out.to_str().unwrap(),
+                "--fleet",
+                FLEET,
+                role,
+                endpoint,
+            ])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+#[test]
+fn a_replayed_recording_gives_the_same_estimates_and_commands() {
+    let dir = Scratch::new("record");
+    let (first, second) = (dir.0.join("run.mcap"), dir.0.join("replay.mcap"));
+
+    // 1. A lockstep run whose sim waits for the recorder.
+    let p = free_port();
+    let run = Agent(
+        Command::new(EXE)
+            .args([
+                "run",
+                "--controller",
+                "switching",
+                "--seed",
+                "3",
+                "--json",
+                "--await",
+                "recorder",
+            ])
+            .args(["--listen", &format!("tcp/127.0.0.1:{p}")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_port(p);
+    let mut rec = recorder(&first, &format!("tcp/127.0.0.1:{p}"), "--connect");
+    let mut run = run;
+    assert!(run.0.wait().unwrap().success(), "the recorded run failed");
+    std::thread::sleep(Duration::from_millis(300));
+    interrupt(&mut rec);
+    let a = read(&first);
+    assert_eq!(a.error, None, "a cleanly stopped recording is complete");
+    assert_eq!(a.raw[&format!("{FLEET}/leader/estimate")].len(), 4000);
+    assert_eq!(a.raw[&format!("{FLEET}/sim/clock")].len(), 4001);
+
+    // Foxglove: every decoded message fits its schema, and the poses use the well-known one.
+    for (topic, (name, schema, msgs)) in &a.json {
+        let props = schema["properties"]
+            .as_object()
+            .unwrap_or_else(|| panic!("{topic}: {schema}"));
+        for m in msgs {
+            for field in m.as_object().unwrap().keys() {
+                assert!(
+                    props.contains_key(field),
+                    "{topic}: {field} not in schema {name}"
+                );
+            }
+        }
+    }
+    let poses = &a.json[&format!("/{FLEET}/poses")];
+    assert_eq!(poses.0, "foxglove.PosesInFrame");
+    assert_eq!(poses.2[0]["poses"].as_array().unwrap().len(), 3);
+    assert_eq!(
+        a.json[&format!("/{FLEET}/leader/estimate")].0,
+        "formation.Estimate"
+    );
+
+    // 2. The sim's outputs replayed into a fresh leader and robots, recorded again.
+    let q = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{q}");
+    let mut rec2 = recorder(&second, &endpoint, "--listen");
+    wait_for_port(q);
+    let common = [
+        "--fleet",
+        FLEET,
+        "--controller",
+        "switching",
+        "--connect",
+        &endpoint,
+    ];
+    let _leader = Agent::start(&[&["agent", "leader"][..], &common].concat());
+    let _robots: Vec<Agent> = (0..3)
+        .map(|i| {
+            let id = i.to_string();
+            Agent::start(&[&["agent", "robot", "--id", &id][..], &common].concat())
+        })
+        .collect();
+    formation(&[
+        "replay",
+        first.to_str().unwrap(),
+        "--keys",
+        &format!("{FLEET}/robot/*/camera"),
+        "--keys",
+        &format!("{FLEET}/sim/clock"),
+        "--fleet",
+        FLEET,
+        "--await",
+        "leader/0",
+        "--await",
+        "robot/0",
+        "--await",
+        "robot/1",
+        "--await",
+        "robot/2",
+        "--connect",
+        &endpoint,
+    ]);
+    std::thread::sleep(Duration::from_millis(1000));
+    interrupt(&mut rec2);
+    let b = read(&second);
+    for leaf in [
+        "leader/estimate",
+        "robot/0/cmd",
+        "robot/1/cmd",
+        "robot/2/cmd",
+        "robot/1/view",
+    ] {
+        let key = format!("{FLEET}/{leaf}");
+        assert_eq!(
+            a.raw[&key].len(),
+            b.raw.get(&key).map_or(0, Vec::len),
+            "{key}"
+        );
+        assert!(a.raw[&key] == b.raw[&key], "{key}: the replay differs");
+    }
+}
+
+#[test]
+fn a_killed_recorder_leaves_a_readable_file_and_replay_says_so() {
+    let dir = Scratch::new("record-crash");
+    let file = dir.0.join("crash.mcap");
+    let p = free_port();
+    let mut run = Agent(
+        Command::new(EXE)
+            .args(["run", "--controller", "switching", "--await", "recorder"])
+            .args(["--listen", &format!("tcp/127.0.0.1:{p}")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_port(p);
+    let mut rec = recorder(&file, &format!("tcp/127.0.0.1:{p}"), "--connect");
+    // Past the first chunks (closed every second), then SIGKILL: no summary is written.
+    let start = Instant::now();
+    while std::fs::metadata(&file).map_or(0, |m| m.len()) < 200_000 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the recording does not grow"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    rec.0.kill().unwrap();
+    rec.0.wait().unwrap();
+    let _ = run.0.wait();
+    let r = read(&file);
+    assert!(r.error.is_some(), "a killed recorder's file has no end");
+    let estimates = r
+        .raw
+        .get(&format!("{FLEET}/leader/estimate"))
+        .map_or(0, Vec::len);
+    assert!(
+        estimates > 100,
+        "only {estimates} estimates survived the crash"
+    );
+    let o = Command::new(EXE)
+        .args(["replay", file.to_str().unwrap(), "--speed", "0"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("ends early"));
+    // Not a recording at all: one clear sentence and a failure.
+    let bogus = dir.0.join("bogus.mcap");
+    std::fs::write(&bogus, b"not an mcap file").unwrap();
+    let o = Command::new(EXE)
+        .args(["replay", bogus.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bogus.mcap") && err.lines().count() == 1,
+        "{err}"
+    );
+}
