@@ -8,5 +8,6 @@ mod figures;
 mod hosts;
 mod method;
 mod netem;
+mod python;
 mod record;
 mod zenoh;
