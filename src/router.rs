@@ -38,7 +38,7 @@ pub async fn router(args: RouterArgs) -> Result<()> {
         mode: Some(SessionMode::Router),
         connect: args.connect,
         listen,
-        no_multicast_scouting: false,
+        ..NetArgs::default()
     };
     let session = zenoh::open(net.config()?)
         .await

@@ -43,6 +43,17 @@ pub struct NetArgs {
     /// Turn multicast scouting off (it is off unless a config file turns it on).
     #[arg(long)]
     pub no_multicast_scouting: bool,
+    /// User name for a router with user/password authentication (deploy/secure/).
+    #[arg(long, requires = "password")]
+    pub user: Option<String>,
+    /// Password of --user (or the environment variable, which `ps` does not show).
+    #[arg(
+        long,
+        env = "FORMATION_ZENOH_PASSWORD",
+        hide_env_values = true,
+        requires = "user"
+    )]
+    pub password: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -116,6 +127,18 @@ impl NetArgs {
                 &mut config,
                 "connect/endpoints",
                 &serde_json::to_string(&self.connect)?,
+            )?;
+        }
+        if let (Some(user), Some(password)) = (&self.user, &self.password) {
+            set(
+                &mut config,
+                "transport/auth/usrpwd/user",
+                &serde_json::to_string(user)?,
+            )?;
+            set(
+                &mut config,
+                "transport/auth/usrpwd/password",
+                &serde_json::to_string(password)?,
             )?;
         }
         if self.no_multicast_scouting {

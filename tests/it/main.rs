@@ -10,4 +10,5 @@ mod method;
 mod netem;
 mod python;
 mod record;
+mod secure;
 mod zenoh;
