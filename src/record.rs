@@ -344,7 +344,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     eprintln!(
         "recorded {} samples on {} keys in {:.1} s: {} ({:.1} MB)",
         sink.samples,
-        sink.decoded.len().max(sink.raw.len()),
+        sink.raw.len(),
         started.elapsed().as_secs_f64(),
         args.out.display(),
         size as f64 / 1e6

@@ -20,6 +20,11 @@ pub struct RouterArgs {
     /// Routers or peers to connect to (a second router, for example).
     #[arg(long)]
     connect: Vec<String>,
+    /// TLS: the router's certificate and key (PEM), to listen on `tls/` endpoints.
+    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
 }
 
 pub async fn router(args: RouterArgs) -> Result<()> {
@@ -38,6 +43,8 @@ pub async fn router(args: RouterArgs) -> Result<()> {
         mode: Some(SessionMode::Router),
         connect: args.connect,
         listen,
+        tls_cert: args.tls_cert,
+        tls_key: args.tls_key,
         ..NetArgs::default()
     };
     let session = zenoh::open(net.config()?)

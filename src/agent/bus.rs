@@ -54,6 +54,16 @@ pub struct NetArgs {
         requires = "user"
     )]
     pub password: Option<String>,
+    /// TLS (`tls/host:port` endpoints): the certificate authority that signed the
+    /// router's certificate (PEM).
+    #[arg(long, value_name = "PEM")]
+    pub tls_ca: Option<PathBuf>,
+    /// TLS: this node's certificate (PEM), to listen on `tls/` endpoints.
+    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: the private key of --tls-cert (PEM).
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -140,6 +150,20 @@ impl NetArgs {
                 "transport/auth/usrpwd/password",
                 &serde_json::to_string(password)?,
             )?;
+        }
+        let tls = [
+            ("root_ca_certificate", &self.tls_ca),
+            ("listen_certificate", &self.tls_cert),
+            ("listen_private_key", &self.tls_key),
+        ];
+        for (name, path) in tls {
+            if let Some(path) = path {
+                if !path.is_file() {
+                    return Err(anyhow!("cannot read the TLS file {}", path.display()));
+                }
+                let value = serde_json::to_string(&path.display().to_string())?;
+                set(&mut config, &format!("transport/link/tls/{name}"), &value)?;
+            }
         }
         if self.no_multicast_scouting {
             set(&mut config, "scouting/multicast/enabled", "false")?;

@@ -91,3 +91,20 @@ fn a_fleet_in_network_namespaces_gives_the_offline_metrics() {
     let addrs = Command::new("ip").args(["-o", "addr"]).output().unwrap();
     assert!(!String::from_utf8_lossy(&addrs.stdout).contains("10.77.0."));
 }
+
+#[test]
+fn every_deploy_config_loads() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy");
+    for name in [
+        "router.json5",
+        "client.json5",
+        "peer.json5",
+        "zenohd.json5",
+        "secure/router.json5",
+    ] {
+        let path = format!("{dir}/{name}");
+        if let Err(e) = zenoh::Config::from_file(&path) {
+            panic!("{name}: {e}");
+        }
+    }
+}

@@ -33,60 +33,114 @@ fn client_config(port: u16, user: &str, password: &str) -> zenoh::Config {
     c
 }
 
-/// The secure fleet's metrics while a client with `rogue`'s credentials sprays
-/// robot 1's command key, and how many clock ticks that client saw.
-fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let _router = Agent(
-        Command::new(EXE)
-            .args(["router", "--config", "router.json5", "--listen", &endpoint])
-            .current_dir(SECURE)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "the router never listened"
+/// The arguments an agent adds for a user: credentials, a CA.
+type AgentExtra = Box<dyn Fn(&str) -> Vec<String>>;
+
+/// A router and the agents of a fleet, as client processes of it.
+struct RouterFleet {
+    _router: Agent,
+    endpoint: String,
+    extra: AgentExtra,
+}
+
+impl RouterFleet {
+    fn start(
+        router: &[&str],
+        cwd: &str,
+        port: u16,
+        endpoint: String,
+        extra: AgentExtra,
+    ) -> RouterFleet {
+        let router = Agent(
+            Command::new(EXE)
+                .arg("router")
+                .args(router)
+                .current_dir(cwd)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap(),
         );
-        std::thread::sleep(Duration::from_millis(20));
+        let start = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "the router never listened"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        RouterFleet {
+            _router: router,
+            endpoint,
+            extra,
+        }
     }
-    let agent = |role: &[&str], user: &str, stdout: Stdio| {
-        let password = format!("{user}-secret");
+
+    fn agent(&self, role: &[&str], user: &str, stdout: Stdio) -> Agent {
         Agent(
             Command::new(EXE)
                 .arg("agent")
                 .args(role)
-                .args([
-                    "--mode",
-                    "client",
-                    "--connect",
-                    &endpoint,
-                    "--controller",
-                    "switching",
-                ])
-                .args(["--seed", "3", "--user", user, "--password", &password])
+                .args(["--mode", "client", "--connect", &self.endpoint])
+                .args(["--controller", "switching", "--seed", "3"])
+                .args((self.extra)(user))
                 .stdin(Stdio::null())
                 .stdout(stdout)
                 .stderr(Stdio::null())
                 .spawn()
                 .unwrap(),
         )
-    };
-    let mut monitor = agent(&["monitor"], "monitor", Stdio::piped());
-    let _leader = agent(&["leader"], "leader", Stdio::null());
-    let _robots: Vec<Agent> = (0..3)
-        .map(|i| {
-            let id = i.to_string();
-            agent(&["robot", "--id", &id], &format!("robot{i}"), Stdio::null())
-        })
-        .collect();
+    }
 
+    /// The monitor, the leader and the robots (the sim is left to the caller).
+    fn monitor_leader_robots(&self) -> (Agent, Vec<Agent>) {
+        let monitor = self.agent(&["monitor"], "monitor", Stdio::piped());
+        let mut others = vec![self.agent(&["leader"], "leader", Stdio::null())];
+        for i in 0..3 {
+            let id = i.to_string();
+            others.push(self.agent(&["robot", "--id", &id], &format!("robot{i}"), Stdio::null()));
+        }
+        (monitor, others)
+    }
+}
+
+/// What the monitor printed once the run ended.
+fn metrics_of(mut monitor: Agent) -> String {
+    let out = monitor.0.stdout.take().unwrap();
+    let start = Instant::now();
+    while monitor.0.try_wait().unwrap().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the monitor did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut json = String::new();
+    std::io::Read::read_to_string(&mut { out }, &mut json).unwrap();
+    json
+}
+
+fn credentials(user: &str) -> Vec<String> {
+    ["--user", user, "--password", &format!("{user}-secret")]
+        .map(String::from)
+        .to_vec()
+}
+
+/// The secure fleet's metrics while a client with `rogue`'s credentials sprays
+/// robot 1's command key, and how many clock ticks that client saw.
+fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let fleet = RouterFleet::start(
+        &["--config", "router.json5", "--listen", &endpoint],
+        SECURE,
+        port,
+        endpoint.clone(),
+        Box::new(credentials),
+    );
+    let (monitor, _others) = fleet.monitor_leader_robots();
+    let start = Instant::now();
     let rt = runtime();
     let seen = rt.block_on(async {
         let s = tokio::time::timeout(
@@ -106,7 +160,7 @@ fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
             .await
             .unwrap();
         // The sim starts once the monitor and the robots are up; spray all along.
-        let _sim = agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+        let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
         let mut seq = 1u64 << 40;
         while start.elapsed() < Duration::from_secs(90) {
             let c = Cmd {
@@ -132,18 +186,7 @@ fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
             .unwrap();
         ticks.load(Ordering::Relaxed)
     });
-    let out = monitor.0.stdout.take().unwrap();
-    let start = Instant::now();
-    while monitor.0.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the monitor did not finish"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let mut json = String::new();
-    std::io::Read::read_to_string(&mut { out }, &mut json).unwrap();
-    (json, seen)
+    (metrics_of(monitor), seen)
 }
 
 #[test]
@@ -193,6 +236,126 @@ fn the_acl_refuses_a_rogue_command_and_lets_the_leader_through() {
         assert!(
             !matches!(result, Ok(Ok(_))),
             "a wrong password opened a session"
+        );
+    });
+}
+
+/// A CA and a certificate for `localhost` signed by it, made with openssl.
+fn certificates(dir: &std::path::Path) -> Result<(), String> {
+    let run = |args: &[&str]| -> Result<(), String> {
+        let o = Command::new("openssl")
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .map_err(|e| format!("no openssl: {e}"))?;
+        if o.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "openssl {args:?}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            ))
+        }
+    };
+    std::fs::write(
+        dir.join("ext.cnf"),
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\n",
+    )
+    .unwrap();
+    run(&[
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca.key",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=formation test CA",
+    ])?;
+    run(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "router.key",
+        "-out",
+        "router.csr",
+        "-subj",
+        "/CN=localhost",
+    ])?;
+    run(&[
+        "x509",
+        "-req",
+        "-in",
+        "router.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "router.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "ext.cnf",
+    ])
+}
+
+#[test]
+fn a_fleet_over_tls_gives_the_offline_metrics() {
+    let dir = crate::cli::Scratch::new("tls");
+    if let Err(why) = certificates(&dir.0) {
+        eprintln!("SKIPPED a_fleet_over_tls_gives_the_offline_metrics: {why}");
+        return;
+    }
+    let file = |name: &str| dir.0.join(name).to_str().unwrap().to_string();
+    let port = free_port();
+    let endpoint = format!("tls/localhost:{port}");
+    let ca = file("ca.pem");
+    let fleet = RouterFleet::start(
+        &[
+            "--listen",
+            &endpoint,
+            "--tls-cert",
+            &file("router.pem"),
+            "--tls-key",
+            &file("router.key"),
+        ],
+        SECURE,
+        port,
+        endpoint.clone(),
+        Box::new(move |_| vec!["--tls-ca".to_string(), ca.clone()]),
+    );
+    let (monitor, _others) = fleet.monitor_leader_robots();
+    let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+    let sim = formation(&[
+        "simulate",
+        "--seed",
+        "3",
+        "--controller",
+        "switching",
+        "--json",
+    ]);
+    assert_eq!(metrics_of(monitor), String::from_utf8_lossy(&sim.stdout));
+    // Without the CA the router's certificate is not trusted: no session.
+    runtime().block_on(async {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"client\"").unwrap();
+        c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+            .unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        let open = tokio::time::timeout(Duration::from_secs(20), zenoh::open(c)).await;
+        assert!(
+            !matches!(open, Ok(Ok(_))),
+            "an untrusted router was accepted"
         );
     });
 }
