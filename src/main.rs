@@ -2,6 +2,7 @@
 //! call the library crates and report; no math lives here.
 
 mod agent;
+mod bench;
 mod figures;
 mod record;
 mod router;
@@ -46,6 +47,8 @@ enum Command {
     Record(record::RecordArgs),
     /// Republish a recording with its original timing.
     Replay(record::ReplayArgs),
+    /// Measure every figure of BENCHMARKS.md against its goal.
+    Bench(bench::BenchArgs),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -335,6 +338,7 @@ fn main() -> ExitCode {
         Command::Router(args) => tokio_main(router::router(args)),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),
+        Command::Bench(args) => bench::bench(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -317,8 +317,10 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         .duration_s
         .map(|s| started + Duration::from_secs_f64(s.max(0.0)));
     let mut flush = tokio::time::interval(Duration::from_secs(1));
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .context("cannot watch SIGTERM")?;
+    // Registered once, before the loop: a signal between two turns is kept, not lost.
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
+    let mut interrupt = signal(SignalKind::interrupt()).context("cannot watch Ctrl-C")?;
     loop {
         tokio::select! {
             r = rx.recv() => match r {
@@ -327,7 +329,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
             },
             // A closed chunk is on disk: a crash loses at most the last second.
             _ = flush.tick() => sink.writer.flush()?,
-            _ = tokio::signal::ctrl_c() => break,
+            _ = interrupt.recv() => break,
             _ = term.recv() => break,
             _ = async { match until { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } } => break,
         }
@@ -349,10 +351,13 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         args.out.display(),
         size as f64 / 1e6
     );
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow!("closing the Zenoh session: {e}"))
+    // The file is complete: a slow goodbye to a fleet that is gone is only a warning.
+    match tokio::time::timeout(Duration::from_secs(5), session.close()).await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::warn!("closing the Zenoh session: {e}"),
+        Err(_) => tracing::warn!("closing the Zenoh session took over 5 s"),
+    }
+    Ok(())
 }
 
 #[derive(clap::Args)]

@@ -19,7 +19,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 
 use crate::agent::ClockMode;
-use crate::agent::bus::{Bus, NetArgs, WireFormat};
+use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
 use crate::agent::leader::LeaderAgent;
 use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
@@ -70,6 +70,9 @@ pub struct FleetArgs {
     /// Agents that leave are not waited for, so this only bounds a stall.
     #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     pub deadline_ms: u64,
+    /// Cut the scenario to this many seconds (its schedule is kept).
+    #[arg(long, value_parser = parse_duration_s)]
+    pub duration: Option<f64>,
     /// How long to wait for the other agents to come up (s).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
     pub startup_s: u64,
@@ -87,7 +90,10 @@ pub struct FleetArgs {
 
 impl FleetArgs {
     pub fn scenario(&self) -> Result<Scenario> {
-        let s = Scenario::load(&self.scenario)?;
+        let mut s = Scenario::load(&self.scenario)?;
+        if let Some(d) = self.duration {
+            s.duration = d;
+        }
         Ok(match self.followers {
             Some(q) => s.with_generated_followers(q as usize),
             None => s,
@@ -119,6 +125,9 @@ impl FleetArgs {
         if let Some(q) = self.followers {
             a.extend(["--followers".into(), q.to_string()]);
         }
+        if let Some(d) = self.duration {
+            a.extend(["--duration".into(), d.to_string()]);
+        }
         for role in &self.await_roles {
             a.extend(["--await".into(), role.clone()]);
         }
@@ -134,6 +143,13 @@ impl FleetArgs {
         };
         check_matches_something(&rules, s.followers() + 1)?;
         Ok(rules)
+    }
+}
+
+fn parse_duration_s(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
+        _ => Err(format!("`{text}` is not a duration in seconds > 0")),
     }
 }
 
@@ -177,6 +193,12 @@ pub struct AgentReport {
     pub ticks: u64,
     pub deadline_misses: u64,
     pub latency_us: Vec<u64>,
+    /// A robot's: from each camera frame's arrival to its tick's command (us).
+    #[serde(default)]
+    pub command_latency_us: Vec<u64>,
+    /// The sim's: wall time of the tick loop (s).
+    #[serde(default)]
+    pub loop_s: f64,
     /// The monitor's: the run's metrics, as `simulate --json`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub metrics: Option<serde_json::Value>,
@@ -260,6 +282,7 @@ async fn agent_task(
                 report.ticks = o.ticks;
                 report.deadline_misses = o.deadline_misses;
                 report.latency_us = o.latency_us;
+                report.loop_s = o.loop_s;
             })
         }
         Role::Leader => {
@@ -273,17 +296,16 @@ async fn agent_task(
             .run()
             .await
         }
-        Role::Robot => {
-            RobotAgent {
-                bus: &bus,
-                scenario: &s,
-                id,
-                clock: args.clock,
-                startup: args.startup(),
-            }
-            .run()
-            .await
+        Role::Robot => RobotAgent {
+            bus: &bus,
+            scenario: &s,
+            id,
+            clock: args.clock,
+            startup: args.startup(),
         }
+        .run()
+        .await
+        .map(|latency| report.command_latency_us = latency),
         Role::Monitor => {
             let (_stop, never) = watch::channel(false);
             Monitor::collect(&bus, &s, Duration::from_secs(2), false, never)
@@ -303,7 +325,10 @@ async fn agent_task(
         }
     };
     report.dropped = bus.drops.snapshot();
-    bus.close().await?;
+    // The run is over: a slow goodbye (many sessions closing at once) is not a failure.
+    if let Err(e) = bus.close().await {
+        tracing::warn!("{e:#}");
+    }
     result.map(|()| report)
 }
 
@@ -348,9 +373,21 @@ pub struct RunArgs {
     connect: Vec<String>,
     #[command(flatten)]
     fleet_args: FleetArgs,
+    /// How the agents' sessions link: mesh (peers, direct links), star (clients
+    /// of the monitor's session as a router), or auto: star above 10 followers
+    /// or when the sim awaits an outside agent (`--await`).
+    #[arg(long, value_enum, default_value = "auto")]
+    topology: Topology,
     /// No live status line (several fleets at once).
     #[arg(skip)]
     quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Topology {
+    Auto,
+    Mesh,
+    Star,
 }
 
 /// The runtime's own figures for one controller.
@@ -361,7 +398,13 @@ pub struct RuntimeFigures {
     pub deadline_misses: u64,
     pub dropped: BTreeMap<String, u64>,
     pub latency_us: Percentiles,
+    /// At the robots: from a camera frame's arrival to the command of its tick.
+    pub command_latency_us: Percentiles,
     pub wall_s: f64,
+    /// The sim's tick loop alone, without start-up (s).
+    pub loop_s: f64,
+    /// Peak resident memory of this process so far (kB), from /proc/self/status.
+    pub peak_rss_kb: Option<u64>,
     pub ticks_seen_by_monitor: (usize, usize),
 }
 
@@ -411,6 +454,13 @@ fn run_metrics(trace: &formation_sim::Trace, fig: &RuntimeFigures) -> RunMetrics
     m
 }
 
+/// VmHWM of /proc/self/status: the peak resident set (Linux only).
+pub fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
 fn free_port() -> Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
     Ok(l.local_addr()?.port())
@@ -426,14 +476,30 @@ async fn run_fleet(
     let started = Instant::now();
     let port = free_port()?;
     let hub = format!("tcp/127.0.0.1:{port}");
+    // Star: the monitor's session routes and every agent is its client, one
+    // link each. Mesh: peers link directly after gossip, one hop less, but the
+    // links grow with the square of the agents, and an outside observer the sim
+    // waits for may not yet be linked to every peer when the first tick goes out.
+    let star = match args.topology {
+        Topology::Auto => s.followers() > 10 || !args.fleet_args.await_roles.is_empty(),
+        Topology::Mesh => false,
+        Topology::Star => true,
+    };
+    let (monitor_mode, agent_mode) = if star {
+        (SessionMode::Router, SessionMode::Client)
+    } else {
+        (SessionMode::Peer, SessionMode::Peer)
+    };
     let mut monitor_net = NetArgs {
         listen: vec![hub.clone()],
         connect: args.connect.clone(),
+        mode: Some(monitor_mode),
         ..NetArgs::default()
     };
     monitor_net.listen.extend(args.listen.iter().cloned());
     let agent_net = NetArgs {
         connect: vec![hub.clone()],
+        mode: Some(agent_mode),
         ..NetArgs::default()
     };
     let monitor_bus = Bus::open(
@@ -457,7 +523,16 @@ async fn run_fleet(
     let mut fleet_args = args.fleet_args.clone();
     fleet_args.await_roles.push("monitor".to_string());
     let reports: Vec<AgentReport> = if args.processes {
-        run_processes(args, &fleet_args, &fleet, controller, &hub, &roles).await?
+        run_processes(
+            args,
+            &fleet_args,
+            &fleet,
+            controller,
+            &hub,
+            agent_mode,
+            &roles,
+        )
+        .await?
     } else {
         let mut tasks = tokio::task::JoinSet::new();
         for (role, id) in &roles {
@@ -522,7 +597,15 @@ async fn run_fleet(
         deadline_misses: sim.deadline_misses,
         dropped,
         latency_us: percentiles(sim.latency_us),
+        command_latency_us: percentiles(
+            reports
+                .iter()
+                .flat_map(|r| r.command_latency_us.iter().copied())
+                .collect(),
+        ),
         wall_s: started.elapsed().as_secs_f64(),
+        loop_s: sim.loop_s,
+        peak_rss_kb: peak_rss_kb(),
         ticks_seen_by_monitor: monitor.ticks_seen(),
     };
     Ok((trace, figures))
@@ -534,6 +617,7 @@ async fn run_processes(
     fleet: &Fleet,
     controller: ControllerKind,
     hub: &str,
+    agent_mode: SessionMode,
     roles: &[(Role, RobotId)],
 ) -> Result<Vec<AgentReport>> {
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
@@ -554,6 +638,8 @@ async fn run_processes(
             "--report",
             "--connect",
             hub,
+            "--mode",
+            &value_name(agent_mode),
         ]);
         cmd.args(fleet_args.to_args());
         cmd.stdout(Stdio::piped())
@@ -603,6 +689,8 @@ async fn child_report(mut child: tokio::process::Child, name: &str) -> Result<Ag
 
 pub async fn run(args: RunArgs) -> Result<()> {
     let s = args.fleet_args.scenario()?;
+    // A bad rules file is one error before any agent starts, not one per agent.
+    args.fleet_args.net_rules(&s)?;
     let controllers = crate::controllers(args.controller);
     let mut traces = Vec::new();
     let mut figures = Vec::new();
@@ -656,6 +744,66 @@ pub async fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// One in-process fleet run, for the studies and benchmarks.
+#[derive(Clone, Debug)]
+pub struct FleetRun {
+    pub scenario: String,
+    pub followers: Option<u64>,
+    pub duration: Option<f64>,
+    pub clock: ClockMode,
+    pub seed: u64,
+    pub rules: NetRules,
+}
+
+impl Default for FleetRun {
+    fn default() -> FleetRun {
+        FleetRun {
+            scenario: "paper".to_string(),
+            followers: None,
+            duration: None,
+            clock: ClockMode::Lockstep,
+            seed: 1,
+            rules: NetRules::none(),
+        }
+    }
+}
+
+impl FleetRun {
+    /// Runs every agent and the monitor on a fleet of its own (`tag` tells it
+    /// from others running at the same time); no status line.
+    pub async fn run(
+        &self,
+        controller: ControllerKind,
+        tag: &str,
+    ) -> Result<(formation_sim::Trace, RuntimeFigures)> {
+        let args = RunArgs {
+            controller: None,
+            seed: self.seed,
+            json: false,
+            out: None,
+            processes: false,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            fleet_args: FleetArgs {
+                scenario: self.scenario.clone(),
+                followers: self.followers,
+                clock: self.clock,
+                encoding: WireFormat::Bincode,
+                deadline_ms: 5000,
+                duration: self.duration,
+                startup_s: 30,
+                netem: NetemArgs::default(),
+                await_roles: Vec::new(),
+                rules: Some(self.rules.clone()),
+            },
+            topology: Topology::Auto,
+            quiet: true,
+        };
+        let s = args.fleet_args.scenario()?;
+        run_fleet(&args, &s, controller, fleet_of(controller, tag)?).await
+    }
+}
+
 /// How `study delay` runs over Zenoh.
 pub struct ZenohStudy {
     /// The scenario as the agents load it (a built-in name or a file).
@@ -697,32 +845,17 @@ pub fn delay_study(
                 rules.push(&formation_robot::keys::Key::Cmd(f).relative(), imp)?;
                 rules.push(&formation_robot::keys::Key::View(f).relative(), imp)?;
             }
-            let args = RunArgs {
-                controller: None,
+            let run = FleetRun {
+                scenario: z.scenario.clone(),
+                clock: z.clock,
                 seed,
-                json: false,
-                out: None,
-                processes: false,
-                listen: Vec::new(),
-                connect: Vec::new(),
-                fleet_args: FleetArgs {
-                    scenario: z.scenario.clone(),
-                    followers: None,
-                    clock: z.clock,
-                    encoding: WireFormat::Bincode,
-                    deadline_ms: 5000,
-                    startup_s: 30,
-                    netem: NetemArgs::default(),
-                    await_roles: Vec::new(),
-                    rules: Some(rules),
-                },
-                quiet: true,
+                rules,
+                ..FleetRun::default()
             };
-            let (s, limit) = (base.clone(), limit.clone());
+            let limit = limit.clone();
             set.spawn(async move {
                 let _permit = limit.acquire().await.expect("never closed");
-                let fleet = fleet_of(controller, &format!("study{i}"))?;
-                let (trace, fig) = run_fleet(&args, &s, controller, fleet).await?;
+                let (trace, fig) = run.run(controller, &format!("study{i}")).await?;
                 anyhow::Ok((i, run_metrics(&trace, &fig)))
             });
         }

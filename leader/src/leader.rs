@@ -97,6 +97,46 @@ pub struct Leader {
     cfg: LeaderConfig,
     slots: Vec<Slot>,
     seq: u64,
+    /// This tick's views, indexed once so that a tick costs O(q), not O(q^2).
+    index: ViewIndex,
+}
+
+/// Where each robot's view of the tick is, and each follower's sighting in
+/// the leader's view (the first of each, as a search would find them).
+#[derive(Clone, Debug, Default)]
+struct ViewIndex {
+    by_robot: Vec<Option<usize>>,
+    by_target: Vec<Option<usize>>,
+}
+
+impl ViewIndex {
+    fn build(&mut self, robots: usize, tick: Tick, views: &[ViewAngles]) {
+        fn first(slots: &mut [Option<usize>], id: usize, at: usize) {
+            if let Some(slot @ None) = slots.get_mut(id) {
+                *slot = Some(at);
+            }
+        }
+        self.by_robot.clear();
+        self.by_robot.resize(robots, None);
+        for (i, v) in views.iter().enumerate().filter(|(_, v)| v.tick == tick) {
+            first(&mut self.by_robot, v.robot as usize, i);
+        }
+        self.by_target.clear();
+        self.by_target.resize(robots, None);
+        if let Some(leader) = self.by_robot[0] {
+            for (j, s) in views[leader].sightings.iter().enumerate() {
+                first(&mut self.by_target, s.target as usize, j);
+            }
+        }
+    }
+
+    /// (psi, xi, eta) of follower `robot`, if this tick brought all three.
+    fn bearings(&self, robot: RobotId, views: &[ViewAngles]) -> Option<(f64, f64, f64)> {
+        let seen = views[self.by_robot[0]?].sightings[(*self.by_target.get(robot as usize)?)?];
+        let own = &views[(*self.by_robot.get(robot as usize)?)?];
+        let eta = own.sightings.iter().find(|s| s.target == 0)?.centre;
+        Some((seen.marker?, seen.centre, eta))
+    }
 }
 
 impl Slot {
@@ -120,13 +160,6 @@ impl Slot {
 }
 
 /// (psi, xi) of follower `robot` in the leader's view, and eta in the follower's.
-fn bearings_of(robot: RobotId, tick: Tick, views: &[ViewAngles]) -> Option<(f64, f64, f64)> {
-    let of = |id: RobotId| views.iter().find(|v| v.robot == id && v.tick == tick);
-    let seen = of(0)?.sightings.iter().find(|s| s.target == robot)?;
-    let eta = of(robot)?.sightings.iter().find(|s| s.target == 0)?.centre;
-    Some((seen.marker?, seen.centre, eta))
-}
-
 impl Leader {
     pub fn new(cfg: LeaderConfig) -> Leader {
         let slots = cfg
@@ -142,7 +175,12 @@ impl Leader {
                 last: None,
             })
             .collect();
-        Leader { cfg, slots, seq: 0 }
+        Leader {
+            cfg,
+            slots,
+            seq: 0,
+            index: ViewIndex::default(),
+        }
     }
 
     pub fn config(&self) -> &LeaderConfig {
@@ -184,9 +222,16 @@ impl Leader {
             robot: 0,
             twist: ul,
         });
+        let robots = self
+            .slots
+            .iter()
+            .map(|s| s.cfg.robot as usize + 1)
+            .max()
+            .unwrap_or(1);
+        self.index.build(robots, tick, views);
         for slot in &mut self.slots {
             let robot = slot.cfg.robot;
-            let bearings = bearings_of(robot, tick, views);
+            let bearings = self.index.bearings(robot, views);
             if !slot.present {
                 out.estimate.followers.push(FollowerEstimate::absent(
                     robot,

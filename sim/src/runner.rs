@@ -46,13 +46,24 @@ impl Lockstep {
     /// One tick: cameras -> views -> leader -> commands (through the link) ->
     /// wheels -> world. `observe` sees the world at t_k and the leader's output
     /// for tick k before the world moves on.
-    pub fn step(&mut self, mut observe: impl FnMut(&World, &LeaderOutput)) {
+    pub fn step(&mut self, observe: impl FnMut(&World, &LeaderOutput)) {
+        self.step_wrapping_leader(observe, |leader_step| leader_step());
+    }
+
+    /// As [`Lockstep::step`], with the leader's step run inside `wrap` (a
+    /// benchmark times it there); `wrap` must call it exactly once.
+    pub fn step_wrapping_leader(
+        &mut self,
+        mut observe: impl FnMut(&World, &LeaderOutput),
+        wrap: impl FnOnce(&mut dyn FnMut()),
+    ) {
         let tick = self.world.tick();
         self.world.cameras(&mut self.frames);
         self.views.clear();
         self.views
             .extend(self.frames.iter().zip(&self.robots).map(|(f, r)| r.view(f)));
-        self.leader.step(tick, &self.views, &mut self.out);
+        let (leader, views, out) = (&mut self.leader, &self.views, &mut self.out);
+        wrap(&mut || leader.step(tick, views, out));
         for cmd in &self.out.commands {
             self.link.send(*cmd, tick);
         }

@@ -91,6 +91,10 @@ pub struct World {
     history: PoseHistory,
     /// How many sub-steps late each robot's camera frame is.
     camera_lag: Vec<usize>,
+    /// Scratch space of `advance`, kept to spare an allocation per tick.
+    slip_now: Vec<Twist>,
+    changes: Vec<(usize, u32, usize)>,
+    substep_poses: Vec<Pose>,
 }
 
 fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
@@ -132,6 +136,9 @@ impl World {
             slips: ids.map(|id| stream(seed, Source::Slip(id))).collect(),
             history: PoseHistory::new(depth.max(eta_lag), &poses),
             camera_lag,
+            slip_now: Vec::new(),
+            changes: Vec::new(),
+            substep_poses: Vec::new(),
             poses,
         }
     }
@@ -211,34 +218,76 @@ impl World {
     /// Moves the world over [t_k, t_k + Tc). Robots without an actuation keep
     /// their velocity. Followers slip by a draw held for the whole period.
     pub fn advance(&mut self, actuations: &[Actuation]) {
+        let n = self.poses.len();
         let h = self.tc / f64::from(self.substeps);
-        let slip: Vec<Twist> = (0..self.poses.len())
-            .map(|i| {
-                let stopped = actuations
-                    .iter()
-                    .any(|a| a.robot as usize == i && a.stopped);
-                if i == 0 || stopped {
-                    return Twist::ZERO;
-                }
+        self.slip_now.clear();
+        for i in 0..n {
+            let stopped = actuations
+                .iter()
+                .any(|a| a.robot as usize == i && a.stopped);
+            self.slip_now.push(if i == 0 || stopped {
+                Twist::ZERO
+            } else {
                 let rng = &mut self.slips[i];
                 let dv = gaussian(rng, self.slip.sigma_v * self.slip.sigma_v);
                 Twist::new(dv, gaussian(rng, self.slip.sigma_w * self.slip.sigma_w))
-            })
-            .collect();
-        for j in 0..self.substeps {
-            for a in actuations.iter().filter(|a| a.from_substep == j) {
-                self.applied[a.robot as usize] = a.twist;
-            }
-            for (i, pose) in self.poses.iter_mut().enumerate() {
-                *pose = pose.step(self.applied[i] + slip[i], h);
-            }
-            self.history.push(&self.poses);
+            });
         }
-        for a in actuations
-            .iter()
-            .filter(|a| a.from_substep >= self.substeps)
-        {
-            self.applied[a.robot as usize] = a.twist;
+        // Each robot moves in one exact arc per stretch of constant velocity: a
+        // new velocity cuts the period at its sub-step. The poses of every
+        // sub-step are kept only when a late camera needs them.
+        self.changes.clear();
+        self.changes.extend(
+            actuations
+                .iter()
+                .enumerate()
+                .map(|(order, a)| (a.robot as usize, a.from_substep.min(self.substeps), order)),
+        );
+        self.changes.sort_unstable();
+        let keep = self.history.depth > 0;
+        if keep {
+            self.substep_poses.clear();
+            self.substep_poses
+                .resize(n * self.substeps as usize, Pose::default());
+        }
+        let mut next = 0;
+        for i in 0..n {
+            let mut start = self.poses[i];
+            let mut begin = 0u32;
+            loop {
+                // The next cut of robot i (or the end of the period).
+                let cut = self
+                    .changes
+                    .get(next)
+                    .filter(|c| c.0 == i)
+                    .map_or(self.substeps, |c| c.1);
+                if cut > begin {
+                    let u = self.applied[i] + self.slip_now[i];
+                    if keep {
+                        for k in begin + 1..=cut {
+                            let at = (k - 1) as usize * n + i;
+                            self.substep_poses[at] = start.step(u, f64::from(k - begin) * h);
+                        }
+                    }
+                    start = start.step(u, f64::from(cut - begin) * h);
+                    begin = cut;
+                }
+                match self.changes.get(next) {
+                    Some(&(robot, _, order)) if robot == i => {
+                        self.applied[i] = actuations[order].twist;
+                        next += 1;
+                    }
+                    _ => break,
+                }
+            }
+            self.poses[i] = start;
+        }
+        if keep {
+            for k in 0..self.substeps as usize {
+                self.history.push(&self.substep_poses[k * n..(k + 1) * n]);
+            }
+        } else {
+            self.history.push(&self.poses);
         }
         self.tick += 1;
     }

@@ -100,23 +100,34 @@ impl Presence {
 
     /// Waits until all of `who` are alive, or fails naming those still missing.
     pub async fn wait_for(&self, who: &[Who], timeout: Duration) -> Result<()> {
+        let missing = self.wait_until(who, true, timeout).await;
+        if missing.is_empty() {
+            return Ok(());
+        }
+        Err(anyhow!(
+            "still missing after {:.1} s: {}",
+            timeout.as_secs_f64(),
+            missing.join(", ")
+        ))
+    }
+
+    /// Waits until none of `who` is alive; those still there after `timeout`.
+    pub async fn wait_gone(&self, who: &[Who], timeout: Duration) -> Vec<String> {
+        self.wait_until(who, false, timeout).await
+    }
+
+    /// Waits until every one of `who` is `alive` (or not); those that are not yet.
+    async fn wait_until(&self, who: &[Who], alive: bool, timeout: Duration) -> Vec<String> {
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
             let notified = self.changed.notified();
-            let missing: Vec<String> = who
+            let pending: Vec<String> = who
                 .iter()
-                .filter(|w| !self.is_alive(w))
+                .filter(|w| self.is_alive(w) != alive)
                 .map(|(r, i)| format!("{r} {i}"))
                 .collect();
-            if missing.is_empty() {
-                return Ok(());
-            }
-            if tokio::time::timeout_at(deadline, notified).await.is_err() {
-                return Err(anyhow!(
-                    "still missing after {:.1} s: {}",
-                    timeout.as_secs_f64(),
-                    missing.join(", ")
-                ));
+            if pending.is_empty() || tokio::time::timeout_at(deadline, notified).await.is_err() {
+                return pending;
             }
         }
     }

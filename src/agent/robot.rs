@@ -25,7 +25,9 @@ pub struct RobotAgent<'a> {
 }
 
 impl RobotAgent<'_> {
-    pub async fn run(&self) -> Result<()> {
+    /// Runs until the end clock; the latency (us) from each camera frame's
+    /// arrival to the arrival of the command of the same tick.
+    pub async fn run(&self) -> Result<Vec<u64>> {
         let (bus, s, id) = (self.bus, self.scenario, self.id);
         let mut camera = bus.subscribe(&bus.fleet.key(&Key::Camera(id))).await?;
         let mut commands = bus.subscribe(&bus.fleet.key(&Key::Cmd(id))).await?;
@@ -52,6 +54,8 @@ impl RobotAgent<'_> {
             s.delay_substeps(s.link.command_delay)
         };
         let mut now: Option<Tick> = None;
+        let mut frame_at = (Tick::MAX, std::time::Instant::now());
+        let mut latency_us = Vec::with_capacity(s.ticks() as usize);
         let mut stopped = true;
         loop {
             tokio::select! {
@@ -69,6 +73,7 @@ impl RobotAgent<'_> {
                         continue;
                     }
                     now = Some(frame.tick);
+                    frame_at = (frame.tick, std::time::Instant::now());
                     view.put(&robot.view(&frame)).await?;
                     if self.clock == ClockMode::Realtime {
                         // Zero-order hold: report every period, so a timeout's stop reaches the sim.
@@ -78,6 +83,9 @@ impl RobotAgent<'_> {
                 sample = commands.recv() => {
                     let Some(sample) = sample else { break };
                     let Some(cmd) = bus.decode::<Command>(&sample) else { continue };
+                    if cmd.tick == frame_at.0 && cmd.robot == id {
+                        latency_us.push(frame_at.1.elapsed().as_micros() as u64);
+                    }
                     let Some(tick) = now else {
                         bus.drop("early", &format!("command for tick {} before any camera frame", cmd.tick));
                         continue;
@@ -122,7 +130,12 @@ impl RobotAgent<'_> {
                 }
             }
         }
-        Ok(())
+        // Leave after the leader: a robot's token going away could overtake its
+        // last view and make the leader step the last tick without it.
+        presence
+            .wait_gone(&[leader()], Duration::from_secs(5))
+            .await;
+        Ok(latency_us)
     }
 
     async fn report(

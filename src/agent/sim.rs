@@ -27,6 +27,8 @@ pub struct SimOutcome {
     pub deadline_misses: u64,
     /// From publishing a tick's camera frames to each wheel report of that tick arriving (us).
     pub latency_us: Vec<u64>,
+    /// Wall time from the first tick to the last (s): the loop, without start-up.
+    pub loop_s: f64,
 }
 
 pub struct SimAgent<'a> {
@@ -171,13 +173,21 @@ impl SimAgent<'_> {
             world.advance(&actuations);
             out.ticks += 1;
         }
-        // The end of the run, for every agent to finish on.
+        // The end of the run, for every agent to finish on. Closing the session
+        // at once could drop it from the send queue: stay until the robots and the
+        // leader have left (or a few seconds passed).
         clock
             .put(&Clock {
                 tick: s.ticks(),
                 time: s.duration,
             })
             .await?;
+        let agents: Vec<Who> = (0..robots as u32).map(robot).chain([leader()]).collect();
+        let stayed = presence.wait_gone(&agents, Duration::from_secs(5)).await;
+        if !stayed.is_empty() {
+            tracing::warn!("still there 5 s after the end clock: {}", stayed.join(", "));
+        }
+        out.loop_s = start.elapsed().as_secs_f64();
         Ok(out)
     }
 

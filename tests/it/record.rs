@@ -185,8 +185,8 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
         "--connect",
         &endpoint,
     ];
-    let _leader = Agent::start(&[&["agent", "leader"][..], &common].concat());
-    let _robots: Vec<Agent> = (0..3)
+    let leader = Agent::start(&[&["agent", "leader"][..], &common].concat());
+    let robots: Vec<Agent> = (0..3)
         .map(|i| {
             let id = i.to_string();
             Agent::start(&[&["agent", "robot", "--id", &id][..], &common].concat())
@@ -212,7 +212,18 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
         "--connect",
         &endpoint,
     ]);
-    std::thread::sleep(Duration::from_millis(1000));
+    // The fresh agents end on the replayed end clock, once their last tick is out.
+    for mut agent in robots.into_iter().chain([leader]) {
+        let start = Instant::now();
+        while agent.0.try_wait().unwrap().is_none() {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "an agent did not end"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    std::thread::sleep(Duration::from_millis(300));
     interrupt(&mut rec2);
     let b = read(&second);
     for leaf in [
@@ -228,7 +239,14 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
             b.raw.get(&key).map_or(0, Vec::len),
             "{key}"
         );
-        assert!(a.raw[&key] == b.raw[&key], "{key}: the replay differs");
+        let first = a.raw[&key]
+            .iter()
+            .zip(&b.raw[&key])
+            .position(|(x, y)| x != y);
+        assert_eq!(
+            first, None,
+            "{key}: the replay differs from sample {first:?} on"
+        );
     }
 }
 
@@ -257,6 +275,8 @@ fn a_killed_recorder_leaves_a_readable_file_and_replay_says_so() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    // Chunks are closed every second: two seconds more make sure some are whole.
+    std::thread::sleep(Duration::from_secs(2));
     rec.0.kill().unwrap();
     rec.0.wait().unwrap();
     let _ = run.0.wait();

@@ -76,22 +76,23 @@ def main():
     with zenoh.open(conf) as session:
         sub = session.declare_subscriber(f"{fleet}/**", on_sample)
         token = session.liveliness().declare_token(f"{fleet}/alive/python/0")
-        alive = []
+        expected = {"alive/leader/0", "alive/sim/0"} | {f"alive/robot/{i}" for i in range(robots)}
+        alive = set()
         deadline = time.time() + 60
-        while not done.is_set() and time.time() < deadline:
+        # Until every key was seen and every agent's token (they come up one by one).
+        while not (done.is_set() and expected <= alive) and time.time() < deadline:
             done.wait(0.2)
-            if not alive:
+            if not expected <= alive:
                 for reply in session.liveliness().get(f"{fleet}/alive/**"):
                     if reply.ok is not None:
-                        alive.append(str(reply.ok.key_expr)[len(fleet) + 1 :])
+                        alive.add(str(reply.ok.key_expr)[len(fleet) + 1 :])
         token.undeclare()
         sub.undeclare()
     missing = sorted(wanted - set(seen))
     if missing:
         problems.append(f"never saw {missing}")
-    for who in ["alive/leader/0", "alive/sim/0"] + [f"alive/robot/{i}" for i in range(robots)]:
-        if who not in alive:
-            problems.append(f"no liveliness token {who} among {sorted(alive)}")
+    for who in sorted(expected - alive):
+        problems.append(f"no liveliness token {who} among {sorted(alive)}")
     print(json.dumps({"keys": seen, "alive": sorted(alive), "problems": problems}, indent=1))
     sys.exit(1 if problems else 0)
 

@@ -1,0 +1,494 @@
+//! `formation bench`: every figure of BENCHMARKS.md, measured here and now,
+//! each with its goal and the ratio to it. Offline figures are medians over
+//! repeated runs in this process; Zenoh figures run live fleets on loopback,
+//! and are given also as multiples of Zenoh's own one-way latency, measured
+//! first with a ping/pong of a camera frame's size on the agents' session config.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use formation_leader::ControllerKind;
+use formation_robot::codec;
+use formation_robot::msg::{Sighting, ViewAngles};
+use formation_sim::{Lockstep, RunMetrics, Scenario, Trace, run, run_batch};
+use serde::Serialize;
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::agent::ClockMode;
+use crate::agent::bus::NetArgs;
+use crate::run::{FleetRun, RuntimeFigures};
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Fewer repetitions and shorter fleets: under a minute, for a smoke test.
+    #[arg(long)]
+    quick: bool,
+    /// Print the figures as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One measured figure: the median and the spread of its repetitions.
+#[derive(Clone, Debug, Serialize)]
+pub struct Figure {
+    pub name: String,
+    pub unit: &'static str,
+    pub median: f64,
+    /// Smallest and largest repetition.
+    pub min: f64,
+    pub max: f64,
+    pub runs: usize,
+    /// The goal (an upper bound), if the figure has one.
+    pub goal: Option<f64>,
+    /// The figure over the goal: at most 1 is met.
+    pub ratio: Option<f64>,
+    /// The figure as a multiple of Zenoh's one-way latency, for runtime figures.
+    pub zenoh_hops: Option<f64>,
+}
+
+impl Figure {
+    fn of(
+        name: impl Into<String>,
+        unit: &'static str,
+        mut xs: Vec<f64>,
+        goal: Option<f64>,
+    ) -> Figure {
+        xs.sort_by(f64::total_cmp);
+        let median = if xs.is_empty() {
+            f64::NAN
+        } else if xs.len() % 2 == 1 {
+            xs[xs.len() / 2]
+        } else {
+            (xs[xs.len() / 2 - 1] + xs[xs.len() / 2]) / 2.0
+        };
+        Figure {
+            name: name.into(),
+            unit,
+            median,
+            min: xs.first().copied().unwrap_or(f64::NAN),
+            max: xs.last().copied().unwrap_or(f64::NAN),
+            runs: xs.len(),
+            goal,
+            ratio: goal.map(|g| median / g),
+            zenoh_hops: None,
+        }
+    }
+
+    fn in_hops(mut self, one_way_us: f64, unit_us: f64) -> Figure {
+        self.zenoh_hops = Some(self.median * unit_us / one_way_us);
+        self
+    }
+}
+
+/// Wall time of `f` in ms, `reps` times.
+fn time_ms(reps: usize, mut f: impl FnMut()) -> Vec<f64> {
+    (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
+}
+
+/// The leader's cost per follower and tick (ns) with q followers, over `ticks` ticks.
+fn leader_cost_ns(q: usize, ticks: u64) -> f64 {
+    let s = Scenario::paper().with_generated_followers(q);
+    let mut lockstep = Lockstep::new(&s, ControllerKind::Switching, 1);
+    let mut spent = Duration::ZERO;
+    for _ in 0..ticks {
+        lockstep.step_wrapping_leader(
+            |_, _| {},
+            |leader_step| {
+                let t = Instant::now();
+                leader_step();
+                spent += t.elapsed();
+            },
+        );
+    }
+    spent.as_secs_f64() * 1e9 / (ticks as f64 * q as f64)
+}
+
+/// A camera frame of the paper scenario, as the sim publishes it to robot 0.
+fn camera_frame() -> Vec<u8> {
+    let frame = ViewAngles {
+        tick: 1234,
+        robot: 0,
+        sightings: (1..=2)
+            .map(|target| Sighting {
+                target,
+                centre: 0.123_456_789,
+                marker: Some(-0.987_654_321),
+            })
+            .collect(),
+    };
+    codec::encode(&frame).expect("a frame encodes")
+}
+
+/// Zenoh's one-way latency (us) on loopback: half the round trip of a
+/// camera-frame-sized sample, with the agents' session config and QoS.
+async fn zenoh_one_way_us(samples: usize) -> Result<Vec<f64>> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let hub = format!("tcp/127.0.0.1:{port}");
+    let open = |net: NetArgs| async move {
+        zenoh::open(net.config()?)
+            .await
+            .map_err(|e| anyhow!("cannot open a Zenoh session: {e}"))
+    };
+    let a = open(NetArgs {
+        listen: vec![hub.clone()],
+        ..NetArgs::default()
+    })
+    .await?;
+    let b = open(NetArgs {
+        connect: vec![hub],
+        ..NetArgs::default()
+    })
+    .await?;
+    let declare = |s: &zenoh::Session, key: &'static str| {
+        s.declare_publisher(key)
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow!("cannot declare {key}: {e}"))
+    };
+    let pong = declare(&b, "formation/bench/pong")?;
+    let _echo = b
+        .declare_subscriber("formation/bench/ping")
+        .callback(move |sample| {
+            let _ = pong.put(sample.payload().clone()).wait();
+        })
+        .await
+        .map_err(|e| anyhow!("cannot subscribe: {e}"))?;
+    let back = a
+        .declare_subscriber("formation/bench/pong")
+        .await
+        .map_err(|e| anyhow!("cannot subscribe: {e}"))?;
+    let ping = declare(&a, "formation/bench/ping")?;
+    let payload = camera_frame();
+    // Until the route is up both ways, then a warm-up, then the samples.
+    let start = Instant::now();
+    loop {
+        ping.put(payload.clone())
+            .await
+            .map_err(|e| anyhow!("ping: {e}"))?;
+        if tokio::time::timeout(Duration::from_millis(100), back.recv_async())
+            .await
+            .is_ok()
+        {
+            break;
+        }
+        if start.elapsed() > Duration::from_secs(10) {
+            return Err(anyhow!("no pong within 10 s"));
+        }
+    }
+    let mut out = Vec::with_capacity(samples);
+    for i in 0..samples + 100 {
+        let t = Instant::now();
+        ping.put(payload.clone())
+            .await
+            .map_err(|e| anyhow!("ping: {e}"))?;
+        tokio::time::timeout(Duration::from_secs(5), back.recv_async())
+            .await
+            .context("no pong within 5 s")?
+            .map_err(|e| anyhow!("pong: {e}"))?;
+        if i >= 100 {
+            out.push(t.elapsed().as_secs_f64() * 1e6 / 2.0);
+        }
+    }
+    drop(ping);
+    a.close().await.map_err(|e| anyhow!("{e}"))?;
+    b.close().await.map_err(|e| anyhow!("{e}"))?;
+    Ok(out)
+}
+
+fn percentile(xs: &[f64], q: f64) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(((v.len().max(1) - 1) as f64 * q).round() as usize)
+        .copied()
+        .unwrap_or(f64::NAN)
+}
+
+async fn fleet(
+    followers: u64,
+    clock: ClockMode,
+    seconds: f64,
+    tag: &str,
+) -> Result<RuntimeFigures> {
+    let run = FleetRun {
+        followers: Some(followers),
+        duration: Some(seconds),
+        clock,
+        ..FleetRun::default()
+    };
+    let (_trace, fig) = run.run(ControllerKind::Switching, tag).await?;
+    Ok(fig)
+}
+
+pub fn bench(args: BenchArgs) -> Result<()> {
+    let quick = args.quick;
+    let paper = Scenario::paper();
+    let progress = |what: &str| {
+        if !args.json {
+            eprintln!("bench: {what}");
+        }
+    };
+    let mut figures = Vec::new();
+
+    progress("offline runs");
+    let reps = if quick { 10 } else { 100 };
+    let single = time_ms(reps, || {
+        let trace: Trace = run(&paper, ControllerKind::Switching, 7);
+        std::hint::black_box(RunMetrics::of(&trace));
+    });
+    let ticks = paper.ticks() as f64;
+    figures.push(Figure::of(
+        "offline: one 40 s run (switching)",
+        "ms",
+        single.clone(),
+        Some(0.8),
+    ));
+    figures.push(Figure::of(
+        "offline: one tick (sim + 3 robots + leader, 2 followers)",
+        "ns",
+        single.iter().map(|ms| ms * 1e6 / ticks).collect(),
+        Some(1000.0),
+    ));
+    let seeds: Vec<u64> = (1..=30).collect();
+    let controllers = [ControllerKind::Standard, ControllerKind::Switching];
+    let batch = time_ms(if quick { 2 } else { 10 }, || {
+        std::hint::black_box(run_batch(&paper, &controllers, &seeds, |_| {}, &|| {}));
+    });
+    figures.push(Figure::of(
+        "offline: simulate --runs 30 (60 runs, 2 controllers, rayon)",
+        "ms",
+        batch,
+        Some(30.0),
+    ));
+
+    progress("leader cost against q");
+    let qs: &[usize] = &[2, 10, 100, 1000];
+    let mut per_follower = Vec::new();
+    for &q in qs {
+        let ticks = (if quick { 20_000 } else { 200_000 } / q).max(20) as u64;
+        let costs: Vec<f64> = (0..if quick { 1 } else { 3 })
+            .map(|_| leader_cost_ns(q, ticks))
+            .collect();
+        let f = Figure::of(
+            format!("leader: cost per follower and tick, q = {q}"),
+            "ns",
+            costs,
+            None,
+        );
+        per_follower.push(f.median);
+        figures.push(f);
+    }
+    figures.push(Figure::of(
+        "leader: per-follower cost at q = 1000 over q = 2 (1 = linear)",
+        "x",
+        vec![per_follower[3] / per_follower[0]],
+        Some(1.5),
+    ));
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    progress("Zenoh ping/pong");
+    let one_way = rt.block_on(zenoh_one_way_us(if quick { 500 } else { 5000 }))?;
+    let (p50, p99) = (percentile(&one_way, 0.5), percentile(&one_way, 0.99));
+    figures.push(Figure::of(
+        "zenoh: one-way latency p50 (ping/pong, loopback)",
+        "us",
+        vec![p50],
+        None,
+    ));
+    figures.push(Figure::of(
+        "zenoh: one-way latency p99",
+        "us",
+        vec![p99],
+        None,
+    ));
+
+    let reps = if quick { 1 } else { 3 };
+    for q in [2u64, 10, 100] {
+        progress(&format!("lockstep fleet, q = {q}"));
+        let seconds = if quick { 1.0 } else { 10.0 };
+        let mut tick_us = Vec::new();
+        let mut rtf = Vec::new();
+        for r in 0..reps {
+            let fig = rt.block_on(fleet(
+                q,
+                ClockMode::Lockstep,
+                seconds,
+                &format!("bench-l{q}-{r}"),
+            ))?;
+            tick_us.push(fig.loop_s * 1e6 / fig.ticks as f64);
+            rtf.push(seconds / fig.loop_s);
+        }
+        // A lockstep tick is a chain of four hops: camera, view, command, wheels.
+        figures.push(
+            Figure::of(
+                format!("lockstep over Zenoh: one tick, q = {q}"),
+                "us",
+                tick_us,
+                (q == 2).then_some(1.5 * 4.0 * p50),
+            )
+            .in_hops(p50, 1.0),
+        );
+        figures.push(Figure::of(
+            format!("lockstep over Zenoh: real-time factor, q = {q}"),
+            "x",
+            rtf,
+            None,
+        ));
+    }
+    for q in [2u64, 10, 100] {
+        progress(&format!("realtime fleet, q = {q}"));
+        let seconds = if quick { 1.0 } else { 5.0 };
+        let (mut p50s, mut p99s, mut maxs, mut misses) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for r in 0..reps {
+            let fig = rt.block_on(fleet(
+                q,
+                ClockMode::Realtime,
+                seconds,
+                &format!("bench-r{q}-{r}"),
+            ))?;
+            let l = fig.command_latency_us;
+            p50s.push(l.p50 as f64);
+            p99s.push(l.p99 as f64);
+            maxs.push(l.max as f64);
+            misses.push(fig.deadline_misses as f64 / (fig.ticks as f64 * (q + 1) as f64));
+        }
+        // Camera frame -> view -> leader -> command: two hops and the leader.
+        let goal = (q == 2).then_some(1.5 * 2.0 * p50);
+        figures.push(
+            Figure::of(
+                format!("realtime Tc = 10 ms: camera-to-command p50, q = {q}"),
+                "us",
+                p50s,
+                goal,
+            )
+            .in_hops(p50, 1.0),
+        );
+        figures.push(
+            Figure::of(
+                format!("realtime Tc = 10 ms: camera-to-command p99, q = {q}"),
+                "us",
+                p99s,
+                Some(10_000.0),
+            )
+            .in_hops(p50, 1.0),
+        );
+        figures.push(Figure::of(
+            format!("realtime Tc = 10 ms: camera-to-command max, q = {q}"),
+            "us",
+            maxs,
+            None,
+        ));
+        figures.push(Figure::of(
+            format!("realtime Tc = 10 ms: deadline misses per robot-tick, q = {q}"),
+            "share",
+            misses,
+            Some(0.001),
+        ));
+    }
+
+    progress("peak memory of formation run");
+    let exe = std::env::current_exe().context("cannot find the formation executable")?;
+    let dir = std::env::temp_dir().join(format!("formation-bench-{}", std::process::id()));
+    let mut rss = Vec::new();
+    for _ in 0..reps {
+        let o = std::process::Command::new(&exe)
+            .args(["run", "--json", "--out"])
+            .arg(&dir)
+            .args(if quick {
+                vec!["--duration", "2"]
+            } else {
+                vec![]
+            })
+            .output()
+            .context("cannot run formation run")?;
+        if !o.status.success() {
+            return Err(anyhow!(
+                "formation run failed: {}",
+                String::from_utf8_lossy(&o.stderr)
+            ));
+        }
+        let runtime: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("runtime.json"))
+                .context("formation run wrote no runtime.json")?,
+        )?;
+        let kb = runtime
+            .as_array()
+            .and_then(|a| {
+                a.iter()
+                    .filter_map(|f| f["peak_rss_kb"].as_f64())
+                    .reduce(f64::max)
+            })
+            .ok_or_else(|| anyhow!("no peak_rss_kb in runtime.json"))?;
+        rss.push(kb / 1024.0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let what = if quick {
+        "formation run --duration 2"
+    } else {
+        "formation run (paper, 2 controllers)"
+    };
+    figures.push(Figure::of(format!("peak RSS of {what}"), "MiB", rss, None));
+
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&figures)?);
+    } else {
+        print!("{}", table(&figures, quick));
+    }
+    Ok(())
+}
+
+fn table(figures: &[Figure], quick: bool) -> String {
+    let mut t = format!(
+        "formation bench{}: median [min, max] over the runs; ratio = median / goal (<= 1 is met); hops = multiples of Zenoh's one-way p50\n",
+        if quick { " --quick" } else { "" }
+    );
+    t += &format!(
+        "{:<72} {:>24} {:>10} {:>7} {:>7}\n",
+        "figure", "value", "goal", "ratio", "hops"
+    );
+    let num = |x: f64| {
+        if x.abs() >= 100.0 {
+            format!("{x:.0}")
+        } else if x.abs() >= 1.0 {
+            format!("{x:.2}")
+        } else {
+            format!("{x:.4}")
+        }
+    };
+    for f in figures {
+        let value = if f.runs > 1 {
+            format!(
+                "{} [{}, {}] {}",
+                num(f.median),
+                num(f.min),
+                num(f.max),
+                f.unit
+            )
+        } else {
+            format!("{} {}", num(f.median), f.unit)
+        };
+        t += &format!(
+            "{:<72} {:>24} {:>10} {:>7} {:>7}\n",
+            f.name,
+            value,
+            f.goal.map_or(String::new(), num),
+            f.ratio.map_or(String::new(), |r| format!("{r:.2}")),
+            f.zenoh_hops.map_or(String::new(), |h| format!("{h:.1}")),
+        );
+    }
+    t
+}
