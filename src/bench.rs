@@ -48,12 +48,9 @@ pub struct Figure {
 }
 
 impl Figure {
-    fn of(
-        name: impl Into<String>,
-        unit: &'static str,
-        mut xs: Vec<f64>,
-        goal: Option<f64>,
-    ) -> Figure {
+    /// The figure of `xs`; a NaN is a repetition that measured nothing and is left out.
+    fn of(name: impl Into<String>, unit: &'static str, xs: Vec<f64>, goal: Option<f64>) -> Figure {
+        let mut xs: Vec<f64> = xs.into_iter().filter(|x| !x.is_nan()).collect();
         xs.sort_by(f64::total_cmp);
         let median = if xs.is_empty() {
             f64::NAN
@@ -316,7 +313,10 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     ));
 
     let reps = if quick { 1 } else { 3 };
-    for q in [2u64, 10, 100] {
+    // --quick leaves out the 100-follower fleets: a smoke test should not load
+    // the machine that much (its other tests share it).
+    let fleet_sizes: &[u64] = if quick { &[2, 10] } else { &[2, 10, 100] };
+    for &q in fleet_sizes {
         progress(&format!("lockstep fleet, q = {q}"));
         let seconds = if quick { 1.0 } else { 10.0 };
         let mut tick_us = Vec::new();
@@ -348,7 +348,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             None,
         ));
     }
-    for q in [2u64, 10, 100] {
+    for &q in fleet_sizes {
         progress(&format!("realtime fleet, q = {q}"));
         let seconds = if quick { 1.0 } else { 5.0 };
         let (mut p50s, mut p99s, mut maxs, mut misses) =
@@ -361,9 +361,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
                 &format!("bench-r{q}-{r}"),
             ))?;
             let l = fig.command_latency_us;
-            p50s.push(l.p50 as f64);
-            p99s.push(l.p99 as f64);
-            maxs.push(l.max as f64);
+            // No command reached its own tick: no latency to speak of (shown as none).
+            let some = |x: u64| if l.count == 0 { f64::NAN } else { x as f64 };
+            p50s.push(some(l.p50));
+            p99s.push(some(l.p99));
+            maxs.push(some(l.max));
             misses.push(fig.deadline_misses as f64 / (fig.ticks as f64 * (q + 1) as f64));
         }
         // Camera frame -> view -> leader -> command: two hops and the leader.
@@ -461,7 +463,9 @@ fn table(figures: &[Figure], quick: bool) -> String {
         "figure", "value", "goal", "ratio", "hops"
     );
     let num = |x: f64| {
-        if x.abs() >= 100.0 {
+        if x.is_nan() {
+            "none".to_string()
+        } else if x.abs() >= 100.0 {
             format!("{x:.0}")
         } else if x.abs() >= 1.0 {
             format!("{x:.2}")

@@ -430,6 +430,11 @@ fn percentiles(mut xs: Vec<u64>) -> Percentiles {
     }
 }
 
+/// How long the agents have to finish once the sim is done: they drain what is
+/// in flight and leave in order (robots after the leader), which an overloaded
+/// realtime fleet (100 followers at Tc = 10 ms) needs several seconds for.
+const AFTER_THE_END: Duration = Duration::from_secs(30);
+
 /// The fleet of one controller's run: `formation/default/<controller>[/<tag>]`.
 fn fleet_of(controller: ControllerKind, tag: &str) -> Result<Fleet> {
     let name = format!("{DEFAULT_FLEET}/{}", controller.as_str());
@@ -555,13 +560,11 @@ async fn run_fleet(
         let mut sim_done: Option<Instant> = None;
         while !tasks.is_empty() {
             let next = match sim_done {
-                Some(at) => {
-                    tokio::time::timeout_at(at + Duration::from_secs(10), tasks.join_next())
-                        .await
-                        .map_err(|_| {
-                            anyhow!("{} agents did not finish after the run ended", tasks.len())
-                        })?
-                }
+                Some(at) => tokio::time::timeout_at(at + AFTER_THE_END, tasks.join_next())
+                    .await
+                    .map_err(|_| {
+                        anyhow!("{} agents did not finish after the run ended", tasks.len())
+                    })?,
                 None => tasks.join_next().await,
             };
             let Some(joined) = next else { break };
@@ -665,7 +668,7 @@ async fn run_processes(
                 .await
                 .map_err(|_| anyhow!("{name} did not finish after the run ended"))??,
         };
-        limit.get_or_insert(Instant::now() + Duration::from_secs(10));
+        limit.get_or_insert(Instant::now() + AFTER_THE_END);
         reports.push(report);
     }
     Ok(reports)

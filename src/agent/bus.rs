@@ -242,6 +242,14 @@ impl Inbox {
             Inbox::Delayed { inbox, .. } => inbox.recv().await,
         }
     }
+
+    /// A sample already waiting, if any (never waits).
+    pub fn try_recv(&mut self) -> Option<Sample> {
+        match self {
+            Inbox::Direct(s) => s.try_recv().ok().flatten(),
+            Inbox::Delayed { inbox, .. } => inbox.try_recv(),
+        }
+    }
 }
 
 /// A publisher of one message type on one key.

@@ -233,6 +233,10 @@ impl DelayedInbox {
     pub async fn recv(&mut self) -> Option<Sample> {
         self.rx.recv().await
     }
+
+    pub fn try_recv(&mut self) -> Option<Sample> {
+        self.rx.try_recv().ok()
+    }
 }
 
 /// The sample handler of an impaired subscription: draws each sample's fate

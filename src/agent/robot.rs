@@ -62,7 +62,14 @@ impl RobotAgent<'_> {
                 // Frames and commands before the clock: the end clock never cuts one off.
                 biased;
                 sample = camera.recv() => {
-                    let Some(sample) = sample else { break };
+                    let Some(mut sample) = sample else { break };
+                    if self.clock == ClockMode::Realtime {
+                        // A robot that fell behind takes its newest image, as a real one would.
+                        while let Some(newer) = camera.try_recv() {
+                            bus.drop("superseded", &format!("camera frame on {}", sample.key_expr()));
+                            sample = newer;
+                        }
+                    }
                     let Some(frame) = bus.decode::<ViewAngles>(&sample) else { continue };
                     if frame.robot != id {
                         bus.drop("key_mismatch", &format!("camera frame of robot {} on robot {id}'s key", frame.robot));

@@ -1,0 +1,53 @@
+//! `formation bench --quick` as a smoke test (issue 6): every figure of
+//! BENCHMARKS.md comes out with its goal and ratio. No timing is asserted:
+//! these machines are shared and noisy.
+
+use crate::common::formation_ok as formation;
+
+#[test]
+fn bench_quick_reports_every_figure() {
+    let o = formation(&["bench", "--quick", "--json"]);
+    let figures: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<&str> = figures
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    for wanted in [
+        "offline: one 40 s run",
+        "offline: simulate --runs 30",
+        "leader: cost per follower and tick, q = 1000",
+        "zenoh: one-way latency p50",
+        "lockstep over Zenoh: one tick, q = 10",
+        "lockstep over Zenoh: real-time factor, q = 10",
+        "realtime Tc = 10 ms: camera-to-command p99, q = 2",
+        "realtime Tc = 10 ms: deadline misses per robot-tick, q = 10",
+        "peak RSS of formation run",
+    ] {
+        assert!(
+            names.iter().any(|n| n.starts_with(wanted)),
+            "no figure {wanted}: {names:?}"
+        );
+    }
+    for f in &figures {
+        // A figure is a number, or null where nothing could be measured (an overloaded fleet).
+        let median = &f["median"];
+        assert!(median.is_null() || f["runs"].as_u64().unwrap() >= 1, "{f}");
+        assert!(
+            median.is_null() || median.as_f64().is_some_and(f64::is_finite),
+            "{f}"
+        );
+        if let (Some(goal), Some(m)) = (f["goal"].as_f64(), median.as_f64()) {
+            let ratio = f["ratio"].as_f64().unwrap();
+            assert!(
+                (ratio - m / goal).abs() <= 1e-9 * ratio.abs().max(1.0),
+                "{f}"
+            );
+        }
+    }
+    // The offline figures always measure something.
+    let single = figures
+        .iter()
+        .find(|f| f["name"].as_str().unwrap().starts_with("offline: one 40 s"))
+        .unwrap();
+    assert!(single["median"].as_f64().unwrap() > 0.0);
+}
