@@ -27,6 +27,10 @@ pub struct BenchArgs {
     /// Print the figures as JSON instead of the table.
     #[arg(long)]
     json: bool,
+    /// Also draw the leader's tick time against q (a PNG), with the line of
+    /// linear growth through the q = 2 cost.
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<std::path::PathBuf>,
 }
 
 /// One measured figure: the median and the spread of its repetitions.
@@ -285,6 +289,9 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         per_follower.push(f.median);
         figures.push(f);
     }
+    if let Some(path) = &args.plot {
+        plot_scaling(path, qs, &per_follower)?;
+    }
     figures.push(Figure::of(
         "leader: per-follower cost at q = 1000 over q = 2 (1 = linear)",
         "x",
@@ -451,6 +458,55 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         print!("{}", table(&figures, quick));
     }
     Ok(())
+}
+
+/// The leader's tick (us) against q, and the line q times the q = 2 per-follower cost.
+fn plot_scaling(path: &std::path::Path, qs: &[usize], per_follower_ns: &[f64]) -> Result<()> {
+    use plotters::prelude::*;
+    crate::figures::register_font()?;
+    let tick_us: Vec<(f64, f64)> = qs
+        .iter()
+        .zip(per_follower_ns)
+        .map(|(q, ns)| (*q as f64, *q as f64 * ns / 1e3))
+        .collect();
+    let q_max = *qs.last().unwrap_or(&1) as f64;
+    let y_max = tick_us.iter().map(|p| p.1).fold(0.0, f64::max) * 1.15;
+    let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
+    let draw = || -> std::result::Result<(), Box<dyn std::error::Error + '_>> {
+        root.fill(&WHITE)?;
+        let mut chart = crate::figures::chart(
+            &root,
+            "leader tick against the number of followers q (one 3-state EKF each)",
+            0.0..q_max * 1.05,
+            0.0..y_max,
+            ("followers q", "leader tick [us]"),
+        )?;
+        let slope = per_follower_ns[0] / 1e3;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 0.0), (q_max, q_max * slope)],
+                BLUE.stroke_width(2),
+            ))?
+            .label(format!(
+                "linear: q x {:.0} ns (the q = 2 cost per follower)",
+                per_follower_ns[0]
+            ))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        chart
+            .draw_series(tick_us.iter().map(|p| Circle::new(*p, 7, RED.filled())))?
+            .label("measured (formation bench)")
+            .legend(|(x, y)| Circle::new((x + 10, y), 6, RED.filled()));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 18))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))
 }
 
 fn table(figures: &[Figure], quick: bool) -> String {

@@ -485,7 +485,7 @@ fn tick_label(v: &f64) -> String {
     format!("{v:.digits$}")
 }
 
-fn chart<'a, DB: DrawingBackend>(
+pub(crate) fn chart<'a, DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
     x: Range<f64>,
@@ -933,10 +933,15 @@ fn render(fig: &Figure, dir: &Path, format: Format) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
+/// The embedded DejaVu Sans as "sans-serif": no system fonts needed.
+pub(crate) fn register_font() -> Result<()> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| anyhow!("the embedded DejaVu Sans font did not load"))
+}
+
 pub fn figures(args: FiguresArgs) -> Result<()> {
     let s = Scenario::load(&args.scenario)?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| anyhow!("the embedded DejaVu Sans font did not load"))?;
+    register_font()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let traces: Vec<Trace> = CONTROLLERS.iter().map(|c| run(&s, *c, args.seed)).collect();

@@ -6,7 +6,20 @@ use crate::common::formation_ok as formation;
 
 #[test]
 fn bench_quick_reports_every_figure() {
-    let o = formation(&["bench", "--quick", "--json"]);
+    let dir = crate::cli::Scratch::new("bench");
+    let png = dir.0.join("scaling.png");
+    let o = formation(&[
+        "bench",
+        "--quick",
+        "--json",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    // The scaling figure: a 1200 x 800 PNG (width and height follow the signature and IHDR).
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    let be = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+    assert_eq!((be(16), be(20)), (1200, 800));
     let figures: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
     let names: Vec<&str> = figures
         .iter()
