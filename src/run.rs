@@ -131,7 +131,7 @@ impl FleetArgs {
         for role in &self.await_roles {
             a.extend(["--await".into(), role.clone()]);
         }
-        a.extend(NetRules::to_args(&self.netem));
+        a.extend(self.netem.to_args());
         a
     }
 

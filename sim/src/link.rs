@@ -30,14 +30,15 @@ impl CommandLink {
 
     /// Sends `cmd` at tick `now`, with the scenario's delay.
     pub fn send(&mut self, cmd: Command, now: Tick) {
-        let delay = if cmd.robot == 0 { 0 } else { self.delay };
-        self.send_after(cmd, now, delay);
+        self.send_after(cmd, now, 0);
     }
 
-    /// Sends `cmd` at tick `now`, arriving `delay_substeps` later.
-    pub fn send_after(&mut self, cmd: Command, now: Tick, delay_substeps: u64) {
-        let at = now + delay_substeps / self.substeps;
-        let substep = (delay_substeps % self.substeps) as u32;
+    /// Sends `cmd` at tick `now`, arriving `extra_substeps` later than the
+    /// scenario's delay would have it (an injected network delay).
+    pub fn send_after(&mut self, cmd: Command, now: Tick, extra_substeps: u64) {
+        let delay = if cmd.robot == 0 { 0 } else { self.delay } + extra_substeps;
+        let at = now + delay / self.substeps;
+        let substep = (delay % self.substeps) as u32;
         let i = self
             .in_flight
             .partition_point(|(t, s, _)| (*t, *s) <= (at, substep));

@@ -83,6 +83,33 @@ pub fn parse_probability(text: &str) -> Result<f64, String> {
     }
 }
 
+impl NetemArgs {
+    /// The same flags as arguments, for a child `formation agent`.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        let secs = |v: f64| format!("{v}s");
+        if let Some(v) = self.net_delay {
+            a.extend(["--net-delay".to_string(), secs(v)]);
+        }
+        if let Some(v) = self.net_jitter {
+            a.extend(["--net-jitter".to_string(), secs(v)]);
+        }
+        if let Some(v) = self.net_loss {
+            a.extend(["--net-loss".to_string(), v.to_string()]);
+        }
+        if let Some(v) = self.net_duplicate {
+            a.extend(["--net-duplicate".to_string(), v.to_string()]);
+        }
+        if let Some(v) = self.net_seed {
+            a.extend(["--net-seed".to_string(), v.to_string()]);
+        }
+        if let Some(p) = &self.net_rules {
+            a.extend(["--net-rules".to_string(), p.display().to_string()]);
+        }
+        a
+    }
+}
+
 /// One rule of a rules file, as written.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -195,32 +222,6 @@ impl NetRules {
     pub fn channel(&self, key: &str) -> Option<NetChannel> {
         self.impairment(key)
             .map(|imp| NetChannel::new(imp, self.seed, key))
-    }
-
-    /// The flags that give these rules to a child agent, with `file` written
-    /// for the per-key rules (when there are any beyond the flags).
-    pub fn to_args(args: &NetemArgs) -> Vec<String> {
-        let mut a = Vec::new();
-        let secs = |v: f64| format!("{v}s");
-        if let Some(v) = args.net_delay {
-            a.extend(["--net-delay".to_string(), secs(v)]);
-        }
-        if let Some(v) = args.net_jitter {
-            a.extend(["--net-jitter".to_string(), secs(v)]);
-        }
-        if let Some(v) = args.net_loss {
-            a.extend(["--net-loss".to_string(), v.to_string()]);
-        }
-        if let Some(v) = args.net_duplicate {
-            a.extend(["--net-duplicate".to_string(), v.to_string()]);
-        }
-        if let Some(v) = args.net_seed {
-            a.extend(["--net-seed".to_string(), v.to_string()]);
-        }
-        if let Some(p) = &args.net_rules {
-            a.extend(["--net-rules".to_string(), p.display().to_string()]);
-        }
-        a
     }
 }
 

@@ -48,11 +48,6 @@ impl RobotAgent<'_> {
             ClockMode::Lockstep => bus.net.channel(&Key::Cmd(id).relative()),
             ClockMode::Realtime => None,
         };
-        let scenario_delay = if id == 0 {
-            0
-        } else {
-            s.delay_substeps(s.link.command_delay)
-        };
         let mut now: Option<Tick> = None;
         let mut frame_at = (Tick::MAX, std::time::Instant::now());
         let mut latency_us = Vec::with_capacity(s.ticks() as usize);
@@ -110,7 +105,7 @@ impl RobotAgent<'_> {
                                 Fate::Once(_) => {}
                             }
                             for delay in fate.delays() {
-                                link.send_after(cmd, tick, scenario_delay + s.delay_substeps(delay / s.tc));
+                                link.send_after(cmd, tick, s.delay_substeps(delay / s.tc));
                             }
                         }
                     }

@@ -4,9 +4,8 @@
 //! a missing client fails the test; elsewhere the test says why it skips.
 
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
-use crate::zenoh::{Agent, free_port};
+use crate::zenoh::{Agent, free_port, wait_for_port};
 
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/subscribe.py");
 /// The zenoh crate's version, which the Python client must match.
@@ -68,14 +67,7 @@ fn the_python_client_decodes_every_documented_key() {
             .spawn()
             .unwrap(),
     );
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "the run never listened"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_port(port);
     let o = Command::new("timeout")
         .args([
             "120",

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;
-use crate::zenoh::{Agent, free_port};
+use crate::zenoh::{Agent, free_port, wait_for_port};
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 const FLEET: &str = "formation/default/switching";
@@ -64,17 +64,6 @@ fn read(path: &Path) -> Recording {
     r
 }
 
-fn wait_for_port(port: u16) {
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "nothing listens on {port}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn interrupt(agent: &mut Agent) {
     let pid = agent.0.id().to_string();
     assert!(
@@ -84,14 +73,7 @@ fn interrupt(agent: &mut Agent) {
             .unwrap()
             .success()
     );
-    let start = Instant::now();
-    while agent.0.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "the recorder did not stop on SIGINT"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    agent.wait_exit(Duration::from_secs(20), "the recorder on SIGINT");
 }
 
 fn recorder(out: &Path, endpoint: &str, role: &str) -> Agent {
@@ -214,14 +196,7 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
     ]);
     // The fresh agents end on the replayed end clock, once their last tick is out.
     for mut agent in robots.into_iter().chain([leader]) {
-        let start = Instant::now();
-        while agent.0.try_wait().unwrap().is_none() {
-            assert!(
-                start.elapsed() < Duration::from_secs(30),
-                "an agent did not end"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        agent.wait_exit(Duration::from_secs(30), "a replayed agent");
     }
     std::thread::sleep(Duration::from_millis(300));
     interrupt(&mut rec2);

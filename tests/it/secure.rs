@@ -14,7 +14,7 @@ use formation_robot::codec;
 use formation_robot::msg::Command as Cmd;
 
 use crate::common::formation_ok as formation;
-use crate::zenoh::{Agent, free_port, runtime};
+use crate::zenoh::{Agent, free_port, runtime, wait_for_port};
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 const SECURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/secure");
@@ -62,14 +62,7 @@ impl RouterFleet {
                 .spawn()
                 .unwrap(),
         );
-        let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(
-                start.elapsed() < Duration::from_secs(30),
-                "the router never listened"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        wait_for_port(port);
         RouterFleet {
             _router: router,
             endpoint,
@@ -108,14 +101,7 @@ impl RouterFleet {
 /// What the monitor printed once the run ended.
 fn metrics_of(mut monitor: Agent) -> String {
     let out = monitor.0.stdout.take().unwrap();
-    let start = Instant::now();
-    while monitor.0.try_wait().unwrap().is_none() {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the monitor did not finish"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    monitor.wait_exit(Duration::from_secs(60), "the monitor");
     let mut json = String::new();
     std::io::Read::read_to_string(&mut { out }, &mut json).unwrap();
     json
@@ -213,24 +199,16 @@ fn the_acl_refuses_a_rogue_command_and_lets_the_leader_through() {
     );
 
     // A wrong password does not even get a session.
-    let rt = runtime();
-    rt.block_on(async {
-        let port = free_port();
-        let _router = Agent(
-            Command::new(EXE)
-                .args(["router", "--config", "router.json5"])
-                .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-                .current_dir(SECURE)
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap(),
-        );
-        let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(start.elapsed() < Duration::from_secs(30));
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let _fleet = RouterFleet::start(
+        &["--config", "router.json5", "--listen", &endpoint],
+        SECURE,
+        port,
+        endpoint.clone(),
+        Box::new(credentials),
+    );
+    runtime().block_on(async {
         let open = zenoh::open(client_config(port, "leader", "wrong"));
         let result = tokio::time::timeout(Duration::from_secs(20), open).await;
         assert!(

@@ -37,6 +37,32 @@ impl Agent {
     }
 }
 
+impl Agent {
+    /// Waits for the child to exit by itself, failing the test after `limit`.
+    pub(crate) fn wait_exit(&mut self, limit: Duration, what: &str) {
+        let start = Instant::now();
+        while self.0.try_wait().unwrap().is_none() {
+            assert!(
+                start.elapsed() < limit,
+                "{what} did not end within {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// Waits until something listens on loopback `port`, failing the test after 30 s.
+pub(crate) fn wait_for_port(port: u16) {
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "nothing listens on {port}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 impl Drop for Agent {
     fn drop(&mut self) {
         let _ = self.0.kill();
