@@ -13,7 +13,7 @@ use formation_leader::{ControllerKind, Leader, LeaderOutput};
 use formation_robot::agent::Robot;
 use formation_robot::codec::{self, Format};
 use formation_robot::msg::{Clock, Estimate, Message, ViewAngles, Wheels};
-use formation_robot::{Polar, RobotId, Twist};
+use formation_robot::{Limits, Polar, RobotId, Twist};
 use formation_sim::Scenario;
 use formation_sim::world::{Actuation, World};
 
@@ -64,7 +64,9 @@ fn method(c: &mut Criterion) {
         let mut world = World::new(&s, 1);
         let mut frames = Vec::new();
         world.cameras(&mut frames);
-        let robots: Vec<Robot> = (0..=q).map(|id| Robot::new(id as RobotId, 5)).collect();
+        let robots: Vec<Robot> = (0..=q)
+            .map(|id| Robot::new(id as RobotId, 5, Limits::NONE))
+            .collect();
         let views: Vec<ViewAngles> = frames.iter().zip(&robots).map(|(f, r)| r.view(f)).collect();
         let mut leader = Leader::new(s.leader_config(ControllerKind::Switching));
         let mut out = LeaderOutput::default();

@@ -3,6 +3,7 @@
 
 mod agent;
 mod bench;
+mod chaos;
 mod figures;
 mod record;
 mod router;
@@ -49,6 +50,8 @@ enum Command {
     Replay(record::ReplayArgs),
     /// Measure every figure of BENCHMARKS.md against its goal.
     Bench(bench::BenchArgs),
+    /// The fault campaign of RELIABILITY.md: loss, delay, duplication, kills, a pause, a router restart.
+    Chaos(chaos::ChaosArgs),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -339,6 +342,7 @@ fn main() -> ExitCode {
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),
         Command::Bench(args) => bench::bench(args),
+        Command::Chaos(args) => chaos::chaos(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -23,7 +23,7 @@ use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
 use crate::agent::leader::LeaderAgent;
 use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
-use crate::agent::robot::RobotAgent;
+use crate::agent::robot::{RobotAgent, StopEvent};
 use crate::agent::sim::{SimAgent, SimOutcome};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -196,9 +196,15 @@ pub struct AgentReport {
     /// A robot's: from each camera frame's arrival to its tick's command (us).
     #[serde(default)]
     pub command_latency_us: Vec<u64>,
+    /// A robot's: each time it stopped for want of commands.
+    #[serde(default)]
+    pub stops: Vec<StopEvent>,
     /// The sim's: wall time of the tick loop (s).
     #[serde(default)]
     pub loop_s: f64,
+    /// The sim's: see [`SimOutcome::stalls`].
+    #[serde(default)]
+    pub stalls: u64,
     /// The monitor's: the run's metrics, as `simulate --json`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub metrics: Option<serde_json::Value>,
@@ -206,11 +212,11 @@ pub struct AgentReport {
 
 /// Who an agent is and what it runs.
 #[derive(Clone, Copy)]
-struct Part {
-    role: Role,
-    id: RobotId,
-    controller: ControllerKind,
-    seed: u64,
+pub struct Part {
+    pub role: Role,
+    pub id: RobotId,
+    pub controller: ControllerKind,
+    pub seed: u64,
 }
 
 async fn agent_task(
@@ -283,6 +289,7 @@ async fn agent_task(
                 report.deadline_misses = o.deadline_misses;
                 report.latency_us = o.latency_us;
                 report.loop_s = o.loop_s;
+                report.stalls = o.stalls;
             })
         }
         Role::Leader => {
@@ -305,7 +312,10 @@ async fn agent_task(
         }
         .run()
         .await
-        .map(|latency| report.command_latency_us = latency),
+        .map(|o| {
+            report.command_latency_us = o.latency_us;
+            report.stops = o.stops;
+        }),
         Role::Monitor => {
             let (_stop, never) = watch::channel(false);
             Monitor::collect(&bus, &s, Duration::from_secs(2), false, never)
@@ -406,6 +416,10 @@ pub struct RuntimeFigures {
     /// Peak resident memory of this process so far (kB), from /proc/self/status.
     pub peak_rss_kb: Option<u64>,
     pub ticks_seen_by_monitor: (usize, usize),
+    /// Realtime: times the sim found itself paused or starved and went on from there.
+    pub stalls: u64,
+    /// Every time a robot stopped itself for want of commands.
+    pub stops: Vec<StopEvent>,
 }
 
 #[derive(Clone, Copy, Debug, Default, Serialize)]
@@ -446,7 +460,7 @@ fn fleet_of(controller: ControllerKind, tag: &str) -> Result<Fleet> {
 }
 
 /// The SPEC.md metrics of a run over Zenoh, with the runtime's counters.
-fn run_metrics(trace: &formation_sim::Trace, fig: &RuntimeFigures) -> RunMetrics {
+pub fn run_metrics(trace: &formation_sim::Trace, fig: &RuntimeFigures) -> RunMetrics {
     let mut m = RunMetrics::of(trace);
     m.deadline_misses = fig.deadline_misses;
     // Samples the impairment took on purpose are reported, not counted as drops.
@@ -466,7 +480,7 @@ pub fn peak_rss_kb() -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-fn free_port() -> Result<u16> {
+pub fn free_port() -> Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
     Ok(l.local_addr()?.port())
 }
@@ -610,6 +624,11 @@ async fn run_fleet(
         loop_s: sim.loop_s,
         peak_rss_kb: peak_rss_kb(),
         ticks_seen_by_monitor: monitor.ticks_seen(),
+        stalls: sim.stalls,
+        stops: reports
+            .iter()
+            .flat_map(|r| r.stops.iter().copied())
+            .collect(),
     };
     Ok((trace, figures))
 }
@@ -626,25 +645,13 @@ async fn run_processes(
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let mut children = Vec::new();
     for (role, id) in roles {
-        let mut cmd = tokio::process::Command::new(&exe);
-        cmd.arg("agent").arg(value_name(*role)).args([
-            "--id",
-            &id.to_string(),
-            "--fleet",
-            fleet.name(),
-        ]);
-        cmd.args([
-            "--controller",
-            controller.as_str(),
-            "--seed",
-            &args.seed.to_string(),
-            "--report",
-            "--connect",
-            hub,
-            "--mode",
-            &value_name(agent_mode),
-        ]);
-        cmd.args(fleet_args.to_args());
+        let part = Part {
+            role: *role,
+            id: *id,
+            controller,
+            seed: args.seed,
+        };
+        let mut cmd = agent_command(&exe, part, fleet, hub, agent_mode, fleet_args);
         cmd.stdout(Stdio::piped())
             .stdin(Stdio::null())
             .kill_on_drop(true);
@@ -674,8 +681,37 @@ async fn run_processes(
     Ok(reports)
 }
 
+/// The command line of one `formation agent` child joining `hub`, with `--report`.
+pub fn agent_command(
+    exe: &std::path::Path,
+    part: Part,
+    fleet: &Fleet,
+    hub: &str,
+    mode: SessionMode,
+    fleet_args: &FleetArgs,
+) -> tokio::process::Command {
+    let mut cmd = tokio::process::Command::new(exe);
+    cmd.arg("agent").arg(value_name(part.role)).args([
+        "--id",
+        &part.id.to_string(),
+        "--fleet",
+        fleet.name(),
+        "--controller",
+        part.controller.as_str(),
+        "--seed",
+        &part.seed.to_string(),
+        "--report",
+        "--connect",
+        hub,
+        "--mode",
+        &value_name(mode),
+    ]);
+    cmd.args(fleet_args.to_args());
+    cmd
+}
+
 /// Reads a child agent's report line and checks how it exited.
-async fn child_report(mut child: tokio::process::Child, name: &str) -> Result<AgentReport> {
+pub async fn child_report(mut child: tokio::process::Child, name: &str) -> Result<AgentReport> {
     let stdout = child.stdout.take().expect("piped");
     let mut lines = tokio::io::BufReader::new(stdout).lines();
     let mut last = None;

@@ -4,9 +4,9 @@
 //! control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
 //! supervisor and active law per follower, so the cost is O(q) per tick.
 
-use formation_robot::Twist;
 use formation_robot::camera::{Polar, beta_from_bearings, rho_from_triangle};
 use formation_robot::msg::{Command, Estimate, FollowerEstimate, Mode, RobotId, Tick, ViewAngles};
+use formation_robot::{Limits, Twist};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
@@ -51,6 +51,9 @@ pub struct FollowerConfig {
     pub s0_hat: Polar,
     /// Diagonal of P(0|-1).
     pub p0: [f64; 3],
+    /// The follower's velocity limits: every command is clipped to them, and
+    /// the filter predicts with the clipped command, which is what the robot does.
+    pub limits: Limits,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -266,7 +269,10 @@ impl Leader {
                     (a.p, a.c, a.eps)
                 }
             };
-            let uf = feedback_linearise(&s_hat, p, ul, cfg.d, cfg.rho_min);
+            let (uf, saturated) =
+                slot.cfg
+                    .limits
+                    .saturate(feedback_linearise(&s_hat, p, ul, cfg.d, cfg.rho_min));
             // P is symmetric, so nalgebra's column-major array is also row-major.
             let posterior: [[f64; 3]; 3] = (*slot.ekf.covariance()).into();
             if let Err(e) = slot.ekf.predict(uf, ul, cfg.d, cfg.tc) {
@@ -290,6 +296,7 @@ impl Leader {
                 mode,
                 switched,
                 command: uf,
+                saturated,
                 c,
                 eps,
                 filter_error: filter_error.is_some(),
@@ -317,6 +324,7 @@ mod tests {
             },
             s0_hat: Polar::new(0.4, psi, 0.2),
             p0: [1e-2, 1e-2, 1e-2],
+            limits: Limits::NONE,
         };
         LeaderConfig {
             d: 0.1,

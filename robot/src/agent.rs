@@ -1,8 +1,8 @@
 //! The robot state machine: forwards its camera's view-angles, applies the
-//! commands it receives, stops itself when commands time out, and reports the
-//! velocity it applies. It is the same code in the offline runner and on Zenoh.
+//! commands it receives within its velocity limits, stops itself when commands
+//! time out, and reports the velocity it applies. It is the same code in the offline runner and on Zenoh.
 
-use crate::kinematics::Twist;
+use crate::kinematics::{Limits, Twist};
 use crate::msg::{Command, RobotId, Tick, ViewAngles, Wheels};
 
 /// Why a command was not taken.
@@ -29,14 +29,17 @@ pub struct Robot {
     id: RobotId,
     /// Ticks without a new command after which the robot stops.
     timeout_ticks: u64,
+    /// What the wheels can do: a command beyond it is applied clipped.
+    limits: Limits,
     last: Option<Arrival>,
 }
 
 impl Robot {
-    pub fn new(id: RobotId, timeout_ticks: u64) -> Robot {
+    pub fn new(id: RobotId, timeout_ticks: u64, limits: Limits) -> Robot {
         Robot {
             id,
             timeout_ticks,
+            limits,
             last: None,
         }
     }
@@ -57,7 +60,8 @@ impl Robot {
 
     /// Takes a command that arrived at sub-step `substep` of tick `tick` (the
     /// robot's own clock, not the command's stamp: a delayed command is still
-    /// fresh when it arrives).
+    /// fresh when it arrives). The velocity is clipped to the robot's limits
+    /// (the leader already clips what it sends: this guards the wheels).
     pub fn on_command(
         &mut self,
         cmd: &Command,
@@ -77,9 +81,15 @@ impl Robot {
             tick,
             substep,
             seq: cmd.seq,
-            twist: cmd.twist,
+            twist: self.limits.saturate(cmd.twist).0,
         });
         Ok(())
+    }
+
+    /// Forgets the last command, so the robot stops: what a robot does when
+    /// its own watchdog (not the tick count) says the commands stopped coming.
+    pub fn halt(&mut self) {
+        self.last = None;
     }
 
     /// What the robot applies over tick `tick`: the last command, or a stop if
@@ -113,7 +123,7 @@ mod tests {
 
     #[test]
     fn applies_then_times_out() {
-        let mut r = Robot::new(1, 5);
+        let mut r = Robot::new(1, 5, Limits::NONE);
         assert!(r.wheels(0).stopped);
         r.on_command(&cmd(0, 1), 0, 0).unwrap();
         assert_eq!(r.wheels(0).twist, Twist::new(0.2, 0.1));
@@ -124,7 +134,7 @@ mod tests {
 
     #[test]
     fn a_late_command_is_fresh_when_it_arrives() {
-        let mut r = Robot::new(1, 5);
+        let mut r = Robot::new(1, 5, Limits::NONE);
         r.on_command(&cmd(0, 1), 8, 3).unwrap();
         assert_eq!(r.wheels(8).from_substep, 3);
         assert_eq!(r.wheels(9).from_substep, 0);
@@ -137,7 +147,7 @@ mod tests {
 
     #[test]
     fn rejects_stale_foreign_and_nan() {
-        let mut r = Robot::new(1, 5);
+        let mut r = Robot::new(1, 5, Limits::NONE);
         r.on_command(&cmd(3, 3), 3, 0).unwrap();
         assert_eq!(r.on_command(&cmd(3, 3), 3, 0), Err(CommandRejected::Stale));
         assert_eq!(r.on_command(&cmd(2, 2), 3, 0), Err(CommandRejected::Stale));
@@ -158,5 +168,30 @@ mod tests {
         };
         assert_eq!(r.on_command(&nan, 4, 0), Err(CommandRejected::NonFinite));
         assert_eq!(r.wheels(3).twist, Twist::new(0.2, 0.1));
+    }
+
+    #[test]
+    fn a_halted_robot_stops_until_the_next_command() {
+        let mut r = Robot::new(1, 5, Limits::NONE);
+        r.on_command(&cmd(0, 1), 0, 0).unwrap();
+        r.halt();
+        assert!(r.wheels(1).stopped);
+        r.on_command(&cmd(2, 2), 2, 0).unwrap();
+        assert!(!r.wheels(2).stopped);
+    }
+
+    #[test]
+    fn applies_commands_within_its_limits() {
+        let limits = Limits {
+            v_max: 0.5,
+            w_max: 2.0,
+        };
+        let mut r = Robot::new(1, 5, limits);
+        let fast = Command {
+            twist: Twist::new(-3.0, 40.0),
+            ..cmd(0, 1)
+        };
+        r.on_command(&fast, 0, 0).unwrap();
+        assert_eq!(r.wheels(0).twist, Twist::new(-0.5, 2.0));
     }
 }

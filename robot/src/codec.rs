@@ -190,6 +190,7 @@ mod tests {
                 mode: Mode::Active,
                 switched: false,
                 command: Twist::new(0.3, -0.2),
+                saturated: true,
                 c: 0.4,
                 eps: 0.01,
                 filter_error: false,

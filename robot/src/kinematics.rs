@@ -44,6 +44,32 @@ impl std::ops::Add for Twist {
     }
 }
 
+/// A robot's velocity limits: |v| <= `v_max`, |w| <= `w_max`, each clipped on its own.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// m/s.
+    pub v_max: f64,
+    /// rad/s.
+    pub w_max: f64,
+}
+
+impl Limits {
+    /// No limit at all (for tests and benchmarks of the bare laws).
+    pub const NONE: Limits = Limits {
+        v_max: f64::INFINITY,
+        w_max: f64::INFINITY,
+    };
+
+    /// `u` clipped to the limits, and whether anything was clipped. A NaN
+    /// component becomes 0 (and counts as clipped): a robot never drives on NaN.
+    pub fn saturate(&self, u: Twist) -> (Twist, bool) {
+        let clip = |x: f64, max: f64| if x.is_nan() { 0.0 } else { x.clamp(-max, max) };
+        let out = Twist::new(clip(u.v, self.v_max), clip(u.w, self.w_max));
+        (out, out != u)
+    }
+}
+
 /// Below this turn angle over one step the arc formula loses precision to
 /// cancellation; the second-order chord is exact to rounding there.
 const STRAIGHT_TURN: f64 = 1e-9;
@@ -94,6 +120,30 @@ mod tests {
             th += u.w * dt;
         }
         Pose::new(x, y, th)
+    }
+
+    #[test]
+    fn saturation_clips_each_component_and_says_so() {
+        let l = Limits {
+            v_max: 1.0,
+            w_max: 6.0,
+        };
+        assert_eq!(
+            l.saturate(Twist::new(0.5, -2.0)),
+            (Twist::new(0.5, -2.0), false)
+        );
+        assert_eq!(
+            l.saturate(Twist::new(-4.0, 7.0)),
+            (Twist::new(-1.0, 6.0), true)
+        );
+        assert_eq!(
+            l.saturate(Twist::new(f64::NAN, f64::NEG_INFINITY)),
+            (Twist::new(0.0, -6.0), true)
+        );
+        assert_eq!(
+            Limits::NONE.saturate(Twist::new(1e300, -1e300)),
+            (Twist::new(1e300, -1e300), false)
+        );
     }
 
     proptest! {

@@ -17,5 +17,5 @@ pub mod msg;
 
 pub use angle::wrap;
 pub use camera::Polar;
-pub use kinematics::{Pose, Twist};
+pub use kinematics::{Limits, Pose, Twist};
 pub use msg::{RobotId, Tick};

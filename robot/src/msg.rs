@@ -142,8 +142,10 @@ pub struct FollowerEstimate {
     pub mode: Mode,
     /// The mode changed at this tick.
     pub switched: bool,
-    /// The command sent to the follower for tick k.
+    /// The command sent to the follower for tick k, within its limits.
     pub command: Twist,
+    /// The control law asked for more than the limits allow, and `command` is clipped.
+    pub saturated: bool,
     /// c(t) and eps of the active law (0 in standard mode).
     pub c: f64,
     pub eps: f64,
@@ -165,6 +167,7 @@ impl FollowerEstimate {
             mode: Mode::Standard,
             switched: false,
             command: Twist::ZERO,
+            saturated: false,
             c: 0.0,
             eps: 0.0,
             filter_error: false,

@@ -33,10 +33,12 @@ pub struct FollowerMetrics {
     pub detj_above: Pair,
     /// Mode switches (counted at the tick they happen).
     pub switches: Pair,
+    /// Ticks on which the command was clipped to the follower's limits.
+    pub saturated: Pair,
 }
 
 impl FollowerMetrics {
-    pub const NAMES: [&'static str; 9] = [
+    pub const NAMES: [&'static str; 10] = [
         "est_err_rms",
         "est_err_max",
         "within_2sigma",
@@ -46,10 +48,11 @@ impl FollowerMetrics {
         "detj_mean_abs",
         "detj_above",
         "switches",
+        "saturated",
     ];
 
     /// The metrics in the order of [`FollowerMetrics::NAMES`].
-    pub fn values(&self) -> [Pair; 9] {
+    pub fn values(&self) -> [Pair; 10] {
         [
             self.est_err_rms,
             self.est_err_max,
@@ -60,6 +63,7 @@ impl FollowerMetrics {
             self.detj_mean_abs,
             self.detj_above,
             self.switches,
+            self.saturated,
         ]
     }
 
@@ -72,6 +76,8 @@ impl FollowerMetrics {
         };
         let (rho_des, psi_des) = desired;
         let est_err = Sample::rho_err;
+        let count =
+            |ss: &[&Sample], g: fn(&Sample) -> bool| ss.iter().filter(|s| g(s)).count() as f64;
         FollowerMetrics {
             est_err_rms: pair(&|ss| rms(ss, est_err)),
             est_err_max: pair(&|ss| ss.iter().map(|s| est_err(s).abs()).fold(0.0, f64::max)),
@@ -81,7 +87,8 @@ impl FollowerMetrics {
             track_psi_rms: pair(&|ss| rms(ss, |s| wrap(s.truth.psi - psi_des))),
             detj_mean_abs: pair(&|ss| mean(ss, |s| s.det_j.abs())),
             detj_above: pair(&|ss| share(ss, |s| s.det_j.abs() > threshold)),
-            switches: pair(&|ss| ss.iter().filter(|s| s.switched).count() as f64),
+            switches: pair(&|ss| count(ss, |s| s.switched)),
+            saturated: pair(&|ss| count(ss, |s| s.saturated)),
         }
     }
 }
@@ -120,6 +127,8 @@ pub struct RunMetrics {
     pub messages_dropped: u64,
     /// Ticks on which a follower's filter reported an error.
     pub filter_errors: u64,
+    /// The smallest distance between the centres of any two robots over the run (m).
+    pub min_separation: f64,
 }
 
 impl RunMetrics {
@@ -143,6 +152,7 @@ impl RunMetrics {
             deadline_misses: 0,
             messages_dropped: 0,
             filter_errors: trace.filter_errors,
+            min_separation: trace.min_separation,
         }
     }
 }

@@ -101,6 +101,11 @@ fn counter_stats(runs: &[RunMetrics]) -> Vec<(&'static str, f64, f64)> {
         .collect()
 }
 
+/// (mean, sd) of the minimum separation over the runs.
+fn separation(runs: &[RunMetrics]) -> (f64, f64) {
+    mean_sd(&runs.iter().map(|r| r.min_separation).collect::<Vec<_>>())
+}
+
 impl Report {
     fn followers(&self) -> usize {
         self.controllers
@@ -130,6 +135,7 @@ impl Report {
                 for (name, m, sd) in counter_stats(runs) {
                     obj.insert(name.into(), json!(counter((m, sd))));
                 }
+                obj.insert("min_separation".into(), json!(counter(separation(runs))));
                 ctrls.insert(c.as_str().into(), Value::Object(obj));
             }
             Value::Object(ctrls)
@@ -204,9 +210,11 @@ impl Report {
         }
         t.push('\n');
         for (c, runs) in &self.controllers {
+            let (sep, _) = separation(runs);
             let parts: Vec<String> = counter_stats(runs)
                 .iter()
                 .map(|(name, m, _)| format!("{name} {m}"))
+                .chain([format!("min_separation {sep:.4} m")])
                 .collect();
             let _ = writeln!(
                 t,
@@ -230,6 +238,7 @@ fn label(name: &str) -> &'static str {
         "detj_mean_abs" => "|det J| mean [1/(m s)]",
         "detj_above" => "|det J|>thr [share]",
         "switches" => "switches [count]",
+        "saturated" => "saturated cmds [count]",
         _ => "?",
     }
 }
@@ -239,13 +248,13 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
     writeln!(
         w,
         "tick,t,straight,leader_x,leader_y,leader_th,x,y,th,rho,psi,beta,rho_hat,psi_hat,beta_hat,\
-         rho_2sigma,psi_2sigma,beta_2sigma,nees,det_j,det_j_true,nominal_index,mode,v_cmd,w_cmd,c,eps"
+         rho_2sigma,psi_2sigma,beta_2sigma,nees,det_j,det_j_true,nominal_index,mode,v_cmd,w_cmd,c,eps,saturated"
     )?;
     for (s, l) in trace.followers[f].iter().zip(&trace.leader) {
         let two_sigma = |i: usize| 2.0 * s.p[i][i].sqrt();
         writeln!(
             w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.tick,
             s.tick as f64 * trace.tc,
             u8::from(s.straight),
@@ -272,7 +281,8 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
             s.command.v,
             s.command.w,
             s.c,
-            s.eps
+            s.eps,
+            u8::from(s.saturated)
         )?;
     }
     Ok(())

@@ -29,7 +29,13 @@ impl Lockstep {
             world: World::new(s, seed),
             link: CommandLink::new(s.delay_substeps(s.link.command_delay), s.substeps),
             robots: (0..=s.followers())
-                .map(|id| Robot::new(id as RobotId, s.robot.timeout_ticks))
+                .map(|id| {
+                    Robot::new(
+                        id as RobotId,
+                        s.robot.timeout_ticks,
+                        s.limits(id as RobotId),
+                    )
+                })
                 .collect(),
             leader: Leader::new(s.leader_config(controller)),
             frames: Vec::new(),
@@ -98,6 +104,7 @@ pub struct Sample {
     pub mode: Mode,
     pub switched: bool,
     pub command: Twist,
+    pub saturated: bool,
     pub c: f64,
     pub eps: f64,
 }
@@ -136,6 +143,8 @@ pub struct Trace {
     pub followers: Vec<Vec<Sample>>,
     /// Ticks at which the leader's filter reported an error, all followers.
     pub filter_errors: u64,
+    /// The smallest distance between any two robots' centres so far (m).
+    pub min_separation: f64,
 }
 
 impl Trace {
@@ -155,6 +164,7 @@ impl Trace {
             desired: s.follower.iter().map(|f| (f.rho_des, f.psi_des)).collect(),
             followers: vec![Vec::with_capacity(ticks); s.followers()],
             filter_errors: 0,
+            min_separation: f64::INFINITY,
         }
     }
 
@@ -164,6 +174,7 @@ impl Trace {
         let tick = truth.tick;
         let ul_prev = self.profile.at(tick.saturating_sub(1));
         self.leader.push(truth.poses[0]);
+        self.min_separation = self.min_separation.min(closest_pair(&truth.poses));
         for (i, e) in estimate.followers.iter().enumerate() {
             let samples = &mut self.followers[i];
             let true_index = |uf| {
@@ -192,11 +203,29 @@ impl Trace {
                 mode: e.mode,
                 switched: e.switched,
                 command: e.command,
+                saturated: e.saturated,
                 c: e.c,
                 eps: e.eps,
             });
         }
     }
+}
+
+/// The smallest distance between two of `poses` (infinite for fewer than two):
+/// a sweep along x, so a large fleet costs about O(q log q), not O(q^2).
+fn closest_pair(poses: &[Pose]) -> f64 {
+    let mut by_x: Vec<(f64, f64)> = poses.iter().map(|p| (p.x, p.y)).collect();
+    by_x.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut best = f64::INFINITY;
+    for (i, a) in by_x.iter().enumerate() {
+        for b in &by_x[i + 1..] {
+            if b.0 - a.0 >= best {
+                break;
+            }
+            best = best.min((b.0 - a.0).hypot(b.1 - a.1));
+        }
+    }
+    best
 }
 
 /// Runs a whole scenario offline and records every tick.
@@ -207,4 +236,26 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
         lockstep.step(|world, out| trace.record(&world.truth(), &out.estimate));
     }
     trace
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn closest_pair_is_the_brute_force_minimum(
+            xy in proptest::collection::vec((-5.0..5.0f64, -5.0..5.0f64), 0..40)
+        ) {
+            let poses: Vec<Pose> = xy.iter().map(|(x, y)| Pose::new(*x, *y, 0.0)).collect();
+            let mut brute = f64::INFINITY;
+            for (i, a) in poses.iter().enumerate() {
+                for b in &poses[i + 1..] {
+                    brute = brute.min((b.x - a.x).hypot(b.y - a.y));
+                }
+            }
+            prop_assert_eq!(closest_pair(&poses), brute);
+        }
+    }
 }

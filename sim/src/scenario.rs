@@ -10,7 +10,7 @@ use formation_leader::ekf::ProcessNoise;
 use formation_leader::{
     ControllerKind, EkfConfig, FollowerConfig, LeaderConfig, Profile, Segment, SwitchRule,
 };
-use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
+use formation_robot::{Limits, Polar, Pose, RobotId, Tick, Twist};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -56,6 +56,21 @@ pub struct FollowerSpec {
     pub beta0: f64,
     pub rho_des: f64,
     pub psi_des: f64,
+    /// This follower's own limits, where they differ from `[robot]`'s.
+    #[serde(default)]
+    pub v_max: Option<f64>,
+    #[serde(default)]
+    pub w_max: Option<f64>,
+}
+
+impl FollowerSpec {
+    /// `[robot]`'s limits with this follower's own in their place.
+    pub fn limits(&self, robot: &RobotSpec) -> Limits {
+        Limits {
+            v_max: self.v_max.unwrap_or(robot.v_max),
+            w_max: self.w_max.unwrap_or(robot.w_max),
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -95,6 +110,34 @@ pub struct EkfSpec {
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {
     pub timeout_ticks: u64,
+    /// Every robot's speed limit, |v| <= v_max (m/s), unless a follower sets its own.
+    #[serde(default = "RobotSpec::default_v_max")]
+    pub v_max: f64,
+    /// Every robot's turn-rate limit, |w| <= w_max (rad/s).
+    #[serde(default = "RobotSpec::default_w_max")]
+    pub w_max: f64,
+}
+
+impl RobotSpec {
+    /// 1.5 m/s and 12 rad/s: what a small differential-drive robot with a 10 cm
+    /// wheel base reaches with its wheels at 1.5 m/s (12 rad/s needs them at
+    /// 0.6 m/s in opposite directions). The paper's scenario, which assumes no
+    /// limits, stays inside them: its largest command is the first one of
+    /// follower 2, 1.3 m/s and 11 rad/s.
+    fn default_v_max() -> f64 {
+        1.5
+    }
+
+    fn default_w_max() -> f64 {
+        12.0
+    }
+
+    pub fn limits(&self) -> Limits {
+        Limits {
+            v_max: self.v_max,
+            w_max: self.w_max,
+        }
+    }
 }
 
 /// Communication delays, in periods Tc (0.5 = half a period). Optional in a file.
@@ -224,6 +267,11 @@ impl Scenario {
             if f.rho_des <= 0.0 {
                 return bad(&format!("follower[{i}].rho_des"), "must be > 0");
             }
+            for (name, v) in [("v_max", f.v_max), ("w_max", f.w_max)] {
+                if v.is_some_and(|v| v <= 0.0) {
+                    return bad(&format!("follower[{i}].{name}"), "must be > 0");
+                }
+            }
         }
         let n = self.noise;
         for (f, v) in [
@@ -275,6 +323,21 @@ impl Scenario {
         if self.robot.timeout_ticks == 0 {
             return bad("robot.timeout_ticks", "must be >= 1");
         }
+        if self.robot.v_max <= 0.0 {
+            return bad("robot.v_max", "must be > 0");
+        }
+        if self.robot.w_max <= 0.0 {
+            return bad("robot.w_max", "must be > 0");
+        }
+        // The leader's path is the reference: its own body must be able to drive it.
+        for (i, seg) in self.leader.iter().enumerate() {
+            if seg.v.abs() > self.robot.v_max {
+                return bad(&format!("leader[{i}].v"), "is beyond robot.v_max");
+            }
+            if seg.w.abs() > self.robot.w_max {
+                return bad(&format!("leader[{i}].w"), "is beyond robot.w_max");
+            }
+        }
         for (f, v) in [
             ("link.command_delay", self.link.command_delay),
             ("link.eta_delay", self.link.eta_delay),
@@ -300,6 +363,8 @@ impl Scenario {
                     beta0: 0.5 + 0.25 * side,
                     rho_des,
                     psi_des,
+                    v_max: None,
+                    w_max: None,
                 }
             })
             .collect();
@@ -334,6 +399,15 @@ impl Scenario {
             })
             .collect();
         Profile::new(segments).expect("validated: segments increase")
+    }
+
+    /// Robot `id`'s limits: `[robot]`'s for the leader's body (0) and any robot
+    /// the scenario does not name, a follower's own where it sets them.
+    pub fn limits(&self, id: RobotId) -> Limits {
+        (id as usize)
+            .checked_sub(1)
+            .and_then(|i| self.follower.get(i))
+            .map_or(self.robot.limits(), |f| f.limits(&self.robot))
     }
 
     /// The true initial poses: the leader at the origin heading +x, each follower
@@ -381,6 +455,7 @@ impl Scenario {
                     },
                     s0_hat: Polar::new(f.rho0 * self.ekf.rho_scale, f.psi0, f.beta0),
                     p0: self.ekf.p0,
+                    limits: f.limits(&self.robot),
                 })
                 .collect(),
         }

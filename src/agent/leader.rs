@@ -4,7 +4,7 @@
 //! that leaves is no longer waited for nor commanded; one that comes back is
 //! picked up with a fresh filter.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::time::Duration;
 
 use anyhow::Result;
@@ -71,7 +71,11 @@ impl LeaderAgent<'_> {
             .publisher(&Key::Estimate, self.clock == ClockMode::Lockstep)
             .await?;
         let (tx, mut changes) = mpsc::unbounded_channel();
-        let presence = Presence::watch(bus, Some(tx)).await?;
+        let _presence = Presence::watch(bus, Some(tx)).await?;
+        // Robots seen leaving, not waited for. Not "not yet seen alive": the sim
+        // starts once it sees every robot, and its token may reach the leader
+        // later than the robot's first view does.
+        let mut gone: BTreeSet<RobotId> = BTreeSet::new();
         let _alive = bus.alive("leader", 0).await?;
 
         let mut links: Vec<Option<ViewLink>> = (0..robots as RobotId)
@@ -119,6 +123,13 @@ impl LeaderAgent<'_> {
                 }
                 change = changes.recv() => {
                     let Some(((role, id), up)) = change else { break };
+                    if role == "robot" {
+                        if up {
+                            gone.remove(&(id as RobotId));
+                        } else {
+                            gone.insert(id as RobotId);
+                        }
+                    }
                     if role == "robot" && id > 0 && leader.set_present(id as RobotId, up) {
                         if up {
                             tracing::info!(follower = id, "follower is back: restarting its filter");
@@ -140,11 +151,9 @@ impl LeaderAgent<'_> {
             }
             // Run every tick that is complete, overtaken by a later one, or past its deadline.
             while let Some((&tick, p)) = pending.iter().next() {
-                // Wait only for robots that are alive.
-                let complete = (0..robots).all(|id| {
-                    !presence.is_alive(&super::robot(id as u32))
-                        || p.heard.contains(&(id as RobotId))
-                });
+                // Wait only for robots that have not left.
+                let complete =
+                    (0..robots as RobotId).all(|id| gone.contains(&id) || p.heard.contains(&id));
                 let overtaken = pending.len() > 1 && self.clock == ClockMode::Realtime;
                 if !(complete || overtaken || Instant::now() >= p.first + self.deadline) {
                     break;

@@ -19,6 +19,8 @@ use super::bus::Bus;
 pub struct Monitor {
     truths: BTreeMap<Tick, Truth>,
     estimates: BTreeMap<Tick, Estimate>,
+    /// When each estimate arrived, to time faults against.
+    arrivals: BTreeMap<Tick, Instant>,
 }
 
 impl Monitor {
@@ -39,6 +41,7 @@ impl Monitor {
         let mut m = Monitor {
             truths: BTreeMap::new(),
             estimates: BTreeMap::new(),
+            arrivals: BTreeMap::new(),
         };
         let ticks = s.ticks();
         let mut ended: Option<Instant> = None;
@@ -60,6 +63,7 @@ impl Monitor {
                             last_status = Instant::now();
                             m.status_line(&e, s);
                         }
+                        m.arrivals.insert(e.tick, Instant::now());
                         m.estimates.insert(e.tick, e);
                     }
                 }
@@ -111,6 +115,13 @@ impl Monitor {
             }
         }
         trace
+    }
+
+    /// Every tick with an estimate: its arrival, the estimate and the truth, if it came.
+    pub fn ticks(&self) -> impl Iterator<Item = (Instant, &Estimate, Option<&Truth>)> {
+        self.estimates
+            .iter()
+            .map(|(tick, e)| (self.arrivals[tick], e, self.truths.get(tick)))
     }
 
     pub fn ticks_seen(&self) -> (usize, usize) {

@@ -6,9 +6,9 @@
 use std::time::Duration;
 
 use anyhow::Result;
-use formation_robot::RobotId;
 use formation_robot::keys::Key;
 use formation_robot::msg::{Clock, Truth, ViewAngles, Wheels};
+use formation_robot::{RobotId, Twist};
 use formation_sim::Scenario;
 use formation_sim::netem::NetChannel;
 use formation_sim::world::{Actuation, World};
@@ -29,6 +29,10 @@ pub struct SimOutcome {
     pub latency_us: Vec<u64>,
     /// Wall time from the first tick to the last (s): the loop, without start-up.
     pub loop_s: f64,
+    /// Realtime: times the sim found itself more than two periods late (it was
+    /// paused or starved) and restarted its clock from there instead of racing
+    /// through the periods it missed; the world, too, stood still meanwhile.
+    pub stalls: u64,
 }
 
 pub struct SimAgent<'a> {
@@ -89,12 +93,25 @@ impl SimAgent<'_> {
         let mut out = SimOutcome::default();
         let tc = Duration::from_secs_f64(s.tc);
         let start = Instant::now();
+        // Realtime: tick k starts at base + k Tc; `base` moves on after a stall.
+        let mut base = start;
         for k in 0..s.ticks() {
             let time = k as f64 * s.tc;
             let period_start = if lockstep {
                 Instant::now()
             } else {
-                start + tc * k as u32
+                let due = base + tc * k as u32;
+                let late = Instant::now().saturating_duration_since(due);
+                if late > 2 * tc {
+                    tracing::warn!(
+                        tick = k,
+                        "the sim is {:.0} ms late (paused?): the world resumes from here",
+                        late.as_secs_f64() * 1e3
+                    );
+                    out.stalls += 1;
+                    base += late;
+                }
+                base + tc * k as u32
             };
             if !lockstep {
                 tokio::time::sleep_until(period_start).await;
@@ -169,7 +186,22 @@ impl SimAgent<'_> {
                     .filter(|i| !answered[*i] && presence.is_alive(&robot(*i as u32)))
                     .count() as u64
             };
-            let actuations: Vec<Actuation> = got.into_iter().flatten().collect();
+            // A robot whose agent is gone is a robot whose controller died: its
+            // motors stop (and do not slip) rather than hold the last velocity.
+            let actuations: Vec<Actuation> = got
+                .into_iter()
+                .enumerate()
+                .filter_map(|(i, a)| {
+                    a.or_else(|| {
+                        (!presence.is_alive(&robot(i as u32))).then_some(Actuation {
+                            robot: i as RobotId,
+                            twist: Twist::ZERO,
+                            stopped: true,
+                            from_substep: 0,
+                        })
+                    })
+                })
+                .collect();
             world.advance(&actuations);
             out.ticks += 1;
         }

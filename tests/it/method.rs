@@ -268,3 +268,68 @@ fn switching_beats_standard_on_straight_tracts() {
         }
     }
 }
+
+/// Saturation: with limits the paper's first commands exceed (0.5 m/s, 2 rad/s),
+/// the commands stay inside them, and the switching and active laws still keep
+/// the straight tracts observable and the formation held.
+#[test]
+fn the_laws_keep_working_under_saturation() {
+    let mut s = Scenario::paper();
+    s.robot.v_max = 0.5;
+    s.robot.w_max = 2.0;
+    let seeds = 1..11;
+    let metrics = |c| -> Vec<(RunMetrics, formation_sim::Trace)> {
+        runs(&s, c, seeds.clone())
+            .into_iter()
+            .map(|t| (RunMetrics::of(&t), t))
+            .collect()
+    };
+    let per = |ms: &[(RunMetrics, formation_sim::Trace)],
+               f: usize,
+               get: fn(&formation_sim::FollowerMetrics) -> f64| {
+        mean(ms.iter().map(|(m, _)| get(&m.followers[f])))
+    };
+    let standard = metrics(ControllerKind::Standard);
+    for c in [ControllerKind::Switching, ControllerKind::Active] {
+        let ms = metrics(c);
+        for (m, t) in &ms {
+            for x in t.followers.iter().flatten() {
+                assert!(
+                    x.command.v.abs() <= 0.5 && x.command.w.abs() <= 2.0,
+                    "{c:?} seed {} tick {}: command {:?} beyond the limits",
+                    t.seed,
+                    x.tick,
+                    x.command
+                );
+            }
+            assert!(
+                m.min_separation > 0.2,
+                "{c:?} seed {}: robots came within {} m",
+                t.seed,
+                m.min_separation
+            );
+        }
+        for f in 0..s.followers() {
+            let saturated = per(&ms, f, |x| x.saturated.all);
+            let above = per(&ms, f, |x| x.detj_above.straight);
+            let err = per(&ms, f, |x| x.est_err_rms.straight);
+            let err_std = per(&standard, f, |x| x.est_err_rms.straight);
+            let track = per(&ms, f, |x| x.track_rho_rms.all);
+            println!(
+                "{c:?} follower {}: {saturated:.1} saturated commands, |det J| above on straight tracts {above:.3}, \
+                 rho err RMS straight {err:.4} m (standard {err_std:.4}), rho tracking RMS {track:.4} m",
+                f + 1
+            );
+            assert!(
+                saturated >= 1.0,
+                "the limits never bit: the test tests nothing"
+            );
+            assert!(above > 0.9, "{c:?}: the index fell on the straight tracts");
+            assert!(
+                err < 0.5 * err_std,
+                "{c:?}: estimate error {err} vs standard {err_std}"
+            );
+            assert!(track < 0.03, "{c:?}: rho tracking RMS {track} m");
+        }
+    }
+}

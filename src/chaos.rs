@@ -1,0 +1,773 @@
+//! `formation chaos`: the fault campaign of RELIABILITY.md. Each case runs the
+//! paper scenario over Zenoh under one fault and says whether anything
+//! panicked, the SPEC.md metrics, how long the fleet took to notice the fault
+//! and to recover from it, and whether the robots stopped when they should.
+//!
+//! Network faults (loss, delay with jitter, duplication, reordering) run in
+//! lockstep with in-process agents: they are injected in simulation time, so
+//! each case is deterministic. Process faults (a follower killed and
+//! restarted, the leader killed, the sim paused, the router restarted) run on
+//! the wall clock with every agent a child process joined through a
+//! `formation router`, and are made with real signals: SIGKILL, SIGSTOP and
+//! SIGCONT.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use formation_leader::ControllerKind;
+use formation_robot::keys::{Fleet, Key};
+use formation_robot::msg::{Clock, RobotId};
+use formation_sim::netem::Impairment;
+use formation_sim::{RunMetrics, Scenario};
+use serde::Serialize;
+use tokio::io::AsyncBufReadExt;
+use tokio::process::{Child, Command};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+use crate::agent::ClockMode;
+use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
+use crate::agent::monitor::Monitor;
+use crate::agent::netem::{NetRules, NetemArgs};
+use crate::agent::robot::{StopEvent, unix_ms};
+use crate::run::{
+    FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port, run_metrics,
+};
+
+#[derive(clap::Args)]
+pub struct ChaosArgs {
+    /// Cut the wall-clock runs (process faults) to 20 s of the scenario, as CI does.
+    #[arg(long)]
+    quick: bool,
+    /// Print the outcomes as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+    #[arg(long, value_enum, default_value = "switching")]
+    controller: Law,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Only the cases whose name contains this text.
+    #[arg(long)]
+    only: Option<String>,
+    /// Where the child agents' logs go (default: a new folder in the temp dir).
+    #[arg(long)]
+    logs: Option<PathBuf>,
+}
+
+/// The fault of one case.
+#[derive(Clone, Copy, Debug, Serialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+enum Fault {
+    /// Impairments on every robot's commands and views, in simulation time.
+    Network {
+        loss: f64,
+        /// In periods Tc.
+        delay: f64,
+        jitter: f64,
+        duplicate: f64,
+    },
+    /// The reference for the process faults: the same fleet on the wall clock, no fault.
+    Realtime,
+    /// Follower 1's process gets SIGKILL, and a new one starts `RESTART` later.
+    KillFollower,
+    /// The leader's process gets SIGKILL and stays dead: every robot must stop.
+    KillLeader,
+    /// The sim gets SIGSTOP, and SIGCONT `RESTART` later.
+    PauseSim,
+    /// The router gets SIGKILL, and a new one starts on the same port `ROUTER_DOWN` later.
+    RestartRouter,
+}
+
+/// When a process fault strikes: on the straight tract (14, 20] s, in active mode.
+const FAULT_AT_S: f64 = 15.0;
+const RESTART: Duration = Duration::from_secs(1);
+const ROUTER_DOWN: Duration = Duration::from_millis(500);
+/// In formation again: estimate and tracking errors of rho both within this (m)...
+const TOLERANCE_M: f64 = 0.05;
+/// ...for this many ticks in a row.
+const SETTLED_TICKS: usize = 100;
+/// A robot must stop within its command timeout plus this.
+const STOP_SLACK_MS: f64 = 100.0;
+
+impl Fault {
+    fn net(loss: f64, delay: f64, jitter: f64, duplicate: f64) -> Fault {
+        Fault::Network {
+            loss,
+            delay,
+            jitter,
+            duplicate,
+        }
+    }
+
+    fn clock(&self) -> ClockMode {
+        match self {
+            Fault::Network { .. } => ClockMode::Lockstep,
+            _ => ClockMode::Realtime,
+        }
+    }
+
+    /// Whether every robot must stop for want of commands.
+    fn robots_must_stop(&self) -> bool {
+        matches!(
+            self,
+            Fault::KillLeader | Fault::PauseSim | Fault::RestartRouter
+        )
+    }
+}
+
+struct Case {
+    name: String,
+    fault: Fault,
+}
+
+fn cases() -> Vec<Case> {
+    let case = |name: String, fault| Case { name, fault };
+    let mut v = vec![case("none".into(), Fault::net(0.0, 0.0, 0.0, 0.0))];
+    for p in [0.01, 0.05, 0.10, 0.20] {
+        v.push(case(
+            format!("loss {:.0}%", p * 100.0),
+            Fault::net(p, 0.0, 0.0, 0.0),
+        ));
+    }
+    for d in [0.5, 1.0, 2.0, 5.0] {
+        v.push(case(
+            format!("delay {d} Tc ± {} Tc", d / 4.0),
+            Fault::net(0.0, d, d / 4.0, 0.0),
+        ));
+    }
+    v.push(case(
+        "duplicate 10%".into(),
+        Fault::net(0.0, 0.0, 0.0, 0.1),
+    ));
+    v.push(case(
+        "reorder: delay 1 Tc ± 1 Tc".into(),
+        Fault::net(0.0, 1.0, 1.0, 0.0),
+    ));
+    v.push(case("none, wall clock".into(), Fault::Realtime));
+    v.push(case("follower 1 killed, restarted".into(), Fault::KillFollower));
+    v.push(case("leader killed".into(), Fault::KillLeader));
+    v.push(case("sim paused 1 s".into(), Fault::PauseSim));
+    v.push(case("router restarted".into(), Fault::RestartRouter));
+    v
+}
+
+/// What one case gave.
+#[derive(Clone, Debug, Serialize)]
+struct Outcome {
+    case: String,
+    fault: Fault,
+    clock: &'static str,
+    /// Panics anywhere: in this process (lockstep) or in a child's log.
+    panics: u64,
+    /// Agents that failed (not those killed on purpose).
+    errors: Vec<String>,
+    /// Follower means over the whole run.
+    est_err_rms: f64,
+    track_rho_rms: f64,
+    detj_above_straight: f64,
+    saturated: f64,
+    min_separation: f64,
+    deadline_misses: u64,
+    messages_dropped: u64,
+    ticks: usize,
+    /// Every time a robot stopped itself.
+    stops: Vec<StopEvent>,
+    /// From the fault to the fleet noticing it (ms): the leader dropping the
+    /// killed follower, or the last robot stopping.
+    detection_ms: Option<f64>,
+    /// From the repair (restart, SIGCONT) to every follower being back in formation (ms).
+    recovery_ms: Option<f64>,
+    /// Why the case failed; empty if it passed.
+    failures: Vec<String>,
+    logs: Option<PathBuf>,
+}
+
+static PANICS: AtomicU64 = AtomicU64::new(0);
+
+/// Counts every panic of this process, then reports it as before.
+fn count_panics() {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        PANICS.fetch_add(1, Ordering::SeqCst);
+        previous(info);
+    }));
+}
+
+pub fn chaos(args: ChaosArgs) -> Result<()> {
+    count_panics();
+    let controller: ControllerKind = args.controller.into();
+    let duration = if args.quick { 20.0 } else { 40.0 };
+    let logs = match &args.logs {
+        Some(dir) => dir.clone(),
+        None => std::env::temp_dir().join(format!("formation-chaos-{}", std::process::id())),
+    };
+    let selected: Vec<Case> = cases()
+        .into_iter()
+        .filter(|c| args.only.as_deref().is_none_or(|o| c.name.contains(o)))
+        .collect();
+    if selected.is_empty() {
+        bail!(
+            "no case matches --only {:?}; the cases are: {}",
+            args.only.unwrap_or_default(),
+            cases()
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let mut outcomes = Vec::new();
+    for (i, case) in selected.iter().enumerate() {
+        eprintln!(
+            "chaos {}/{}: {} ({})",
+            i + 1,
+            selected.len(),
+            case.name,
+            match case.fault.clock() {
+                ClockMode::Lockstep => "lockstep, in-process agents",
+                ClockMode::Realtime => "wall clock, agent processes",
+            }
+        );
+        let started = std::time::Instant::now();
+        let panics_before = PANICS.load(Ordering::SeqCst);
+        let outcome = runtime.block_on(async {
+            match case.fault {
+                Fault::Network { .. } => network_case(case, controller, args.seed, i).await,
+                _ => process_case(case, controller, args.seed, duration, &logs, i).await,
+            }
+        });
+        let mut outcome = outcome.with_context(|| format!("chaos case {}", case.name))?;
+        outcome.panics += PANICS.load(Ordering::SeqCst) - panics_before;
+        outcome.judge();
+        eprintln!(
+            "  {} in {:.1} s{}",
+            if outcome.failures.is_empty() {
+                "passed"
+            } else {
+                "FAILED"
+            },
+            started.elapsed().as_secs_f64(),
+            outcome
+                .failures
+                .iter()
+                .map(|f| format!("\n  - {f}"))
+                .collect::<String>()
+        );
+        outcomes.push(outcome);
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "scenario": "paper",
+                "controller": controller.as_str(),
+                "seed": args.seed,
+                "wall_clock_duration_s": duration,
+                "cases": outcomes,
+            }))?
+        );
+    } else {
+        print!("{}", table(&outcomes));
+    }
+    let failed: Vec<&str> = outcomes
+        .iter()
+        .filter(|o| !o.failures.is_empty())
+        .map(|o| o.case.as_str())
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "{} of {} chaos cases failed: {}",
+            failed.len(),
+            outcomes.len(),
+            failed.join(", ")
+        );
+    }
+    Ok(())
+}
+
+impl Outcome {
+    fn new(case: &Case, metrics: &RunMetrics, ticks: usize) -> Outcome {
+        let mean = |get: fn(&formation_sim::FollowerMetrics) -> f64| {
+            metrics.followers.iter().map(get).sum::<f64>() / metrics.followers.len() as f64
+        };
+        Outcome {
+            case: case.name.clone(),
+            fault: case.fault,
+            clock: match case.fault.clock() {
+                ClockMode::Lockstep => "lockstep",
+                ClockMode::Realtime => "realtime",
+            },
+            panics: 0,
+            errors: Vec::new(),
+            est_err_rms: mean(|f| f.est_err_rms.all),
+            track_rho_rms: mean(|f| f.track_rho_rms.all),
+            detj_above_straight: mean(|f| f.detj_above.straight),
+            saturated: mean(|f| f.saturated.all),
+            min_separation: metrics.min_separation,
+            deadline_misses: metrics.deadline_misses,
+            messages_dropped: metrics.messages_dropped,
+            ticks,
+            stops: Vec::new(),
+            detection_ms: None,
+            recovery_ms: None,
+            failures: Vec::new(),
+            logs: None,
+        }
+    }
+
+    /// The verdict: nothing panicked or failed, no robot stopped without
+    /// reason, and where the fault demands it the robots stopped in time and
+    /// the formation came back.
+    fn judge(&mut self) {
+        let s = Scenario::paper();
+        let timeout_ms = s.robot.timeout_ticks as f64 * s.tc * 1e3;
+        let mut fail = |why: String| self.failures.push(why);
+        if self.panics > 0 {
+            fail(format!("{} panics", self.panics));
+        }
+        for e in &self.errors {
+            fail(format!("agent failed: {e}"));
+        }
+        for stop in &self.stops {
+            let reason = stop.ticks_without_command >= s.robot.timeout_ticks
+                || stop.ms_without_command >= 0.95 * timeout_ms;
+            if !reason {
+                fail(format!(
+                    "robot {} stopped at tick {} after only {} ticks and {:.0} ms without a command",
+                    stop.robot, stop.tick, stop.ticks_without_command, stop.ms_without_command
+                ));
+            }
+        }
+        if self.fault.robots_must_stop() {
+            match self.detection_ms {
+                None => fail("not every robot stopped".into()),
+                Some(ms) if ms > timeout_ms + STOP_SLACK_MS => fail(format!(
+                    "the last robot stopped {ms:.0} ms after the fault (limit {:.0} ms)",
+                    timeout_ms + STOP_SLACK_MS
+                )),
+                Some(_) => {}
+            }
+        }
+        if matches!(self.fault, Fault::KillFollower) && self.detection_ms.is_none() {
+            fail("the leader never noticed the killed follower".into());
+        }
+        let repaired = matches!(
+            self.fault,
+            Fault::KillFollower | Fault::PauseSim | Fault::RestartRouter
+        );
+        if repaired && self.recovery_ms.is_none() {
+            fail(format!(
+                "the formation did not recover ({} ticks within {TOLERANCE_M} m)",
+                SETTLED_TICKS
+            ));
+        }
+    }
+}
+
+async fn network_case(
+    case: &Case,
+    controller: ControllerKind,
+    seed: u64,
+    index: usize,
+) -> Result<Outcome> {
+    let Fault::Network {
+        loss,
+        delay,
+        jitter,
+        duplicate,
+    } = case.fault
+    else {
+        unreachable!("a network case")
+    };
+    let s = Scenario::paper();
+    let imp = Impairment {
+        delay: delay * s.tc,
+        jitter: jitter * s.tc,
+        loss,
+        duplicate,
+    };
+    let mut rules = NetRules::none();
+    rules.seed = seed;
+    if !imp.is_none() {
+        // Lockstep impairs the two links of the delay study: commands and views.
+        rules.push("robot/*/cmd", imp)?;
+        rules.push("robot/*/view", imp)?;
+    }
+    let run = FleetRun {
+        seed,
+        rules,
+        ..FleetRun::default()
+    };
+    Ok(match run.run(controller, &format!("chaos{index}")).await {
+        Ok((trace, fig)) => {
+            let mut o = Outcome::new(case, &run_metrics(&trace, &fig), trace.leader.len());
+            o.stops = fig.stops;
+            o
+        }
+        Err(e) => {
+            let mut o = Outcome::new(case, &RunMetrics::of(&formation_sim::Trace::new(&s, controller, seed)), 0);
+            o.errors.push(format!("{e:#}"));
+            o
+        }
+    })
+}
+
+/// One child process: its log file and whether it was killed on purpose.
+struct Proc {
+    name: String,
+    child: Child,
+    log: PathBuf,
+    killed: bool,
+}
+
+impl Proc {
+    fn spawn(mut cmd: Command, name: String, dir: &Path) -> Result<Proc> {
+        let log = dir.join(format!("{name}.log"));
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log)
+            .with_context(|| format!("cannot write {}", log.display()))?;
+        cmd.stdout(Stdio::piped())
+            .stderr(file)
+            .stdin(Stdio::null())
+            .kill_on_drop(true);
+        let child = cmd.spawn().with_context(|| format!("cannot start {name}"))?;
+        Ok(Proc {
+            name,
+            child,
+            log,
+            killed: false,
+        })
+    }
+
+    fn signal(&mut self, signal: libc::c_int) -> Result<()> {
+        let pid = self
+            .child
+            .id()
+            .ok_or_else(|| anyhow!("{} has already exited", self.name))?;
+        // SAFETY: kill(2) on a child we own; the pid cannot be reused while we hold the Child.
+        if unsafe { libc::kill(pid as libc::pid_t, signal) } != 0 {
+            bail!(
+                "cannot signal {}: {}",
+                self.name,
+                std::io::Error::last_os_error()
+            );
+        }
+        self.killed |= signal == libc::SIGKILL;
+        Ok(())
+    }
+}
+
+fn find(agents: &[Proc], name: &str) -> usize {
+    agents
+        .iter()
+        .position(|a| a.name == name)
+        .expect("every agent was started")
+}
+
+/// Starts `formation router` on `endpoint` and waits for its "listening" line.
+async fn start_router(exe: &Path, endpoint: &str, dir: &Path) -> Result<Proc> {
+    let mut cmd = Command::new(exe);
+    cmd.args(["router", "--listen", endpoint]);
+    let mut router = Proc::spawn(cmd, "router".into(), dir)?;
+    let stdout = router.child.stdout.take().expect("piped");
+    let mut lines = tokio::io::BufReader::new(stdout).lines();
+    let line = tokio::time::timeout(Duration::from_secs(20), lines.next_line())
+        .await
+        .map_err(|_| anyhow!("the router did not start within 20 s"))??;
+    if !line.is_some_and(|l| l.contains("listening")) {
+        bail!(
+            "the router did not start: see {}",
+            router.log.display()
+        );
+    }
+    Ok(router)
+}
+
+/// When the fault struck and when it was repaired, on this process's clock and as Unix time.
+#[derive(Default)]
+struct Timeline {
+    fault: Option<(Instant, f64)>,
+    repair: Option<(Instant, f64)>,
+}
+
+async fn process_case(
+    case: &Case,
+    controller: ControllerKind,
+    seed: u64,
+    duration: f64,
+    logs: &Path,
+    index: usize,
+) -> Result<Outcome> {
+    let exe = std::env::current_exe().context("cannot find the formation executable")?;
+    let dir = logs.join(format!("{index:02}"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let mut router = start_router(&exe, &endpoint, &dir).await?;
+    let fleet = Fleet::new(&format!("formation/chaos{index}/{}", controller.as_str()))?;
+    let fleet_args = FleetArgs {
+        scenario: "paper".into(),
+        followers: None,
+        clock: ClockMode::Realtime,
+        encoding: WireFormat::Bincode,
+        deadline_ms: 5000,
+        duration: Some(duration),
+        startup_s: 60,
+        netem: NetemArgs::default(),
+        await_roles: vec!["monitor".into()],
+        rules: None,
+    };
+    let s = fleet_args.scenario()?;
+    let net = NetArgs {
+        connect: vec![endpoint.clone()],
+        mode: Some(SessionMode::Client),
+        ..NetArgs::default()
+    };
+    let bus = Bus::open(&net, fleet.clone(), WireFormat::Bincode.into(), "chaos").await?;
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let collector = {
+        let (bus, s) = (bus.clone(), s.clone());
+        tokio::spawn(async move { Monitor::collect(&bus, &s, Duration::from_secs(3), false, stop_rx).await })
+    };
+    let spawn = |role: Role, id: RobotId| {
+        let part = Part {
+            role,
+            id,
+            controller,
+            seed,
+        };
+        let name = match role {
+            Role::Robot => format!("robot{id}"),
+            Role::Leader => "leader".into(),
+            _ => "sim".into(),
+        };
+        Proc::spawn(
+            agent_command(&exe, part, &fleet, &endpoint, SessionMode::Client, &fleet_args),
+            name,
+            &dir,
+        )
+    };
+    let mut agents = vec![spawn(Role::Leader, 0)?];
+    for id in 0..=s.followers() as RobotId {
+        agents.push(spawn(Role::Robot, id)?);
+    }
+    agents.push(spawn(Role::Sim, 0)?);
+
+    // The fault, once the sim's clock passes FAULT_AT_S.
+    let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+    let fault_tick = (FAULT_AT_S / s.tc).round() as u64;
+    let mut timeline = Timeline::default();
+    if !matches!(case.fault, Fault::Realtime) {
+        let reached = tokio::time::timeout(Duration::from_secs(120), async {
+            while let Some(sample) = clock.recv().await {
+                if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= fault_tick) {
+                    return true;
+                }
+            }
+            false
+        })
+        .await
+        .unwrap_or(false);
+        if !reached {
+            bail!("the run never reached t = {FAULT_AT_S} s: see the logs in {}", dir.display());
+        }
+        timeline.fault = Some((Instant::now(), unix_ms()));
+        match case.fault {
+            Fault::KillFollower => {
+                let robot1 = find(&agents, "robot1");
+                agents[robot1].signal(libc::SIGKILL)?;
+                tokio::time::sleep(RESTART).await;
+                agents.push(spawn(Role::Robot, 1)?);
+            }
+            Fault::KillLeader => {
+                let leader = find(&agents, "leader");
+                agents[leader].signal(libc::SIGKILL)?;
+            }
+            Fault::PauseSim => {
+                let sim = find(&agents, "sim");
+                agents[sim].signal(libc::SIGSTOP)?;
+                tokio::time::sleep(RESTART).await;
+                agents[sim].signal(libc::SIGCONT)?;
+            }
+            Fault::RestartRouter => {
+                router.signal(libc::SIGKILL)?;
+                let _ = router.child.wait().await;
+                tokio::time::sleep(ROUTER_DOWN).await;
+                router = start_router(&exe, &endpoint, &dir).await?;
+            }
+            Fault::Network { .. } | Fault::Realtime => unreachable!("a process fault"),
+        }
+        if !matches!(case.fault, Fault::KillLeader) {
+            timeline.repair = Some((Instant::now(), unix_ms()));
+        }
+    }
+    drop(clock);
+
+    // The sim ends the run; the others follow it.
+    let mut errors = Vec::new();
+    let mut stops = Vec::new();
+    let mut sim_report = None;
+    let sim = agents.remove(find(&agents, "sim"));
+    let limit = Duration::from_secs_f64(duration + 90.0);
+    match tokio::time::timeout(limit, child_report(sim.child, "sim")).await {
+        Ok(Ok(r)) => sim_report = Some(r),
+        Ok(Err(e)) => errors.push(format!("{e:#}")),
+        Err(_) => errors.push(format!("the sim did not finish within {} s", limit.as_secs())),
+    }
+    let mut logs_of = vec![sim.log];
+    for a in agents {
+        logs_of.push(a.log.clone());
+        if a.killed {
+            continue;
+        }
+        match tokio::time::timeout(Duration::from_secs(30), child_report(a.child, &a.name)).await {
+            Ok(Ok(r)) => stops.extend(r.stops),
+            Ok(Err(e)) => errors.push(format!("{e:#}")),
+            Err(_) => errors.push(format!("{} did not finish after the run", a.name)),
+        }
+    }
+    let monitor = tokio::time::timeout(Duration::from_secs(15), collector)
+        .await
+        .map_err(|_| anyhow!("the monitor did not finish"))?
+        .map_err(|e| anyhow!("the monitor panicked: {e}"))??;
+    let _ = stop_tx.send(true);
+    if let Err(e) = bus.close().await {
+        tracing::warn!("{e:#}");
+    }
+    drop(router);
+    logs_of.push(dir.join("router.log"));
+
+    let trace = monitor.trace(&s, controller, seed);
+    let mut metrics = RunMetrics::of(&trace);
+    if let Some(r) = &sim_report {
+        metrics.deadline_misses = r.deadline_misses;
+    }
+    let mut o = Outcome::new(case, &metrics, trace.leader.len());
+    o.panics = logs_of
+        .iter()
+        .map(|p| {
+            std::fs::read_to_string(p)
+                .map_or(0, |text| text.matches("panicked at").count() as u64)
+        })
+        .sum();
+    o.errors = errors;
+    o.stops = stops;
+    o.logs = Some(dir);
+    o.detection_ms = detection(case.fault, &timeline, &monitor, &o.stops, s.followers());
+    o.recovery_ms = timeline
+        .repair
+        .and_then(|(at, _)| recovery(&monitor, &s, at));
+    Ok(o)
+}
+
+/// From the fault to the fleet noticing it (ms).
+fn detection(
+    fault: Fault,
+    timeline: &Timeline,
+    monitor: &Monitor,
+    stops: &[StopEvent],
+    followers: usize,
+) -> Option<f64> {
+    let (at, at_unix) = timeline.fault?;
+    match fault {
+        Fault::KillFollower => monitor
+            .ticks()
+            .find(|(arrived, e, _)| {
+                *arrived >= at && e.followers.iter().any(|f| f.robot == 1 && !f.present)
+            })
+            .map(|(arrived, _, _)| arrived.duration_since(at).as_secs_f64() * 1e3),
+        // Every robot (the leader's body too) stops: the time of the last one.
+        _ => (0..=followers as RobotId)
+            .map(|robot| {
+                stops
+                    .iter()
+                    .filter(|e| e.robot == robot && e.at_unix_ms >= at_unix)
+                    .map(|e| e.at_unix_ms - at_unix)
+                    .reduce(f64::min)
+            })
+            .collect::<Option<Vec<f64>>>()
+            .and_then(|each| each.into_iter().reduce(f64::max)),
+    }
+}
+
+/// From the repair to the first of `SETTLED_TICKS` ticks in a row on which
+/// every follower is present and within `TOLERANCE_M` in estimate and in rho (ms).
+fn recovery(monitor: &Monitor, s: &Scenario, repaired: Instant) -> Option<f64> {
+    let mut run: Option<(Instant, usize)> = None;
+    for (arrived, e, truth) in monitor.ticks().filter(|(a, _, _)| *a >= repaired) {
+        let good = truth.is_some_and(|t| {
+            e.followers.iter().all(|f| {
+                let i = f.robot as usize - 1;
+                let rho = t.polar[i].rho;
+                f.present
+                    && (rho - f.s_hat.rho).abs() <= TOLERANCE_M
+                    && (rho - s.follower[i].rho_des).abs() <= TOLERANCE_M
+            })
+        });
+        run = match (good, run) {
+            (false, _) => None,
+            (true, None) => Some((arrived, 1)),
+            (true, Some((first, n))) => Some((first, n + 1)),
+        };
+        if let Some((first, n)) = run {
+            if n >= SETTLED_TICKS {
+                return Some(first.duration_since(repaired).as_secs_f64() * 1e3);
+            }
+        }
+    }
+    None
+}
+
+/// The outcomes as the Markdown table of RELIABILITY.md.
+fn table(outcomes: &[Outcome]) -> String {
+    let ms = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.0}"));
+    let mut t = String::from(
+        "| case | clock | panics | rho err RMS [m] | rho trk RMS [m] | det J > thr, straight | \
+         min separation [m] | saturated | misses | dropped | robot stops | detection [ms] | \
+         recovery [ms] | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for o in outcomes {
+        let verdict = if o.failures.is_empty() {
+            "pass".to_string()
+        } else {
+            format!("FAIL: {}", o.failures.join("; "))
+        };
+        let longest = o
+            .stops
+            .iter()
+            .map(|e| e.ms_without_command)
+            .reduce(f64::max);
+        let stops = match (o.stops.len(), o.clock) {
+            (0, _) => "0".to_string(),
+            (n, "realtime") => format!("{n} (≤ {:.0} ms without a command)", longest.unwrap_or(0.0)),
+            (n, _) => format!(
+                "{n} (after {} ticks without a command)",
+                o.stops.iter().map(|e| e.ticks_without_command).max().unwrap_or(0)
+            ),
+        };
+        t += &format!(
+            "| {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3} | {:.1} | {} | {} | {stops} | {} | {} | {verdict} |\n",
+            o.case,
+            o.clock,
+            o.panics,
+            o.est_err_rms,
+            o.track_rho_rms,
+            o.detj_above_straight,
+            o.min_separation,
+            o.saturated,
+            o.deadline_misses,
+            o.messages_dropped,
+            ms(o.detection_ms),
+            ms(o.recovery_ms),
+        );
+    }
+    t
+}
