@@ -138,16 +138,16 @@ fn cases() -> Vec<Case> {
             Fault::net(0.0, d, d / 4.0, 0.0),
         ));
     }
-    v.push(case(
-        "duplicate 10%".into(),
-        Fault::net(0.0, 0.0, 0.0, 0.1),
-    ));
+    v.push(case("duplicate 10%".into(), Fault::net(0.0, 0.0, 0.0, 0.1)));
     v.push(case(
         "reorder: delay 1 Tc ± 1 Tc".into(),
         Fault::net(0.0, 1.0, 1.0, 0.0),
     ));
     v.push(case("none, wall clock".into(), Fault::Realtime));
-    v.push(case("follower 1 killed, restarted".into(), Fault::KillFollower));
+    v.push(case(
+        "follower 1 killed, restarted".into(),
+        Fault::KillFollower,
+    ));
     v.push(case("leader killed".into(), Fault::KillLeader));
     v.push(case("sim paused 1 s".into(), Fault::PauseSim));
     v.push(case("router restarted".into(), Fault::RestartRouter));
@@ -412,7 +412,11 @@ async fn network_case(
             o
         }
         Err(e) => {
-            let mut o = Outcome::new(case, &RunMetrics::of(&formation_sim::Trace::new(&s, controller, seed)), 0);
+            let mut o = Outcome::new(
+                case,
+                &RunMetrics::of(&formation_sim::Trace::new(&s, controller, seed)),
+                0,
+            );
             o.errors.push(format!("{e:#}"));
             o
         }
@@ -435,11 +439,17 @@ impl Proc {
             .append(true)
             .open(&log)
             .with_context(|| format!("cannot write {}", log.display()))?;
+        // The agents' own account of the fault (who left, who stopped), unless the user chose.
+        if std::env::var_os("RUST_LOG").is_none() {
+            cmd.env("RUST_LOG", "warn,formation=info");
+        }
         cmd.stdout(Stdio::piped())
             .stderr(file)
             .stdin(Stdio::null())
             .kill_on_drop(true);
-        let child = cmd.spawn().with_context(|| format!("cannot start {name}"))?;
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {name}"))?;
         Ok(Proc {
             name,
             child,
@@ -484,10 +494,7 @@ async fn start_router(exe: &Path, endpoint: &str, dir: &Path) -> Result<Proc> {
         .await
         .map_err(|_| anyhow!("the router did not start within 20 s"))??;
     if !line.is_some_and(|l| l.contains("listening")) {
-        bail!(
-            "the router did not start: see {}",
-            router.log.display()
-        );
+        bail!("the router did not start: see {}", router.log.display());
     }
     Ok(router)
 }
@@ -535,7 +542,9 @@ async fn process_case(
     let (stop_tx, stop_rx) = watch::channel(false);
     let collector = {
         let (bus, s) = (bus.clone(), s.clone());
-        tokio::spawn(async move { Monitor::collect(&bus, &s, Duration::from_secs(3), false, stop_rx).await })
+        tokio::spawn(async move {
+            Monitor::collect(&bus, &s, Duration::from_secs(3), false, stop_rx).await
+        })
     };
     let spawn = |role: Role, id: RobotId| {
         let part = Part {
@@ -550,7 +559,14 @@ async fn process_case(
             _ => "sim".into(),
         };
         Proc::spawn(
-            agent_command(&exe, part, &fleet, &endpoint, SessionMode::Client, &fleet_args),
+            agent_command(
+                &exe,
+                part,
+                &fleet,
+                &endpoint,
+                SessionMode::Client,
+                &fleet_args,
+            ),
             name,
             &dir,
         )
@@ -568,7 +584,10 @@ async fn process_case(
     if !matches!(case.fault, Fault::Realtime) {
         let reached = tokio::time::timeout(Duration::from_secs(120), async {
             while let Some(sample) = clock.recv().await {
-                if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= fault_tick) {
+                if bus
+                    .decode::<Clock>(&sample)
+                    .is_some_and(|c| c.tick >= fault_tick)
+                {
                     return true;
                 }
             }
@@ -577,7 +596,10 @@ async fn process_case(
         .await
         .unwrap_or(false);
         if !reached {
-            bail!("the run never reached t = {FAULT_AT_S} s: see the logs in {}", dir.display());
+            bail!(
+                "the run never reached t = {FAULT_AT_S} s: see the logs in {}",
+                dir.display()
+            );
         }
         timeline.fault = Some((Instant::now(), unix_ms()));
         match case.fault {
@@ -620,7 +642,10 @@ async fn process_case(
     match tokio::time::timeout(limit, child_report(sim.child, "sim")).await {
         Ok(Ok(r)) => sim_report = Some(r),
         Ok(Err(e)) => errors.push(format!("{e:#}")),
-        Err(_) => errors.push(format!("the sim did not finish within {} s", limit.as_secs())),
+        Err(_) => errors.push(format!(
+            "the sim did not finish within {} s",
+            limit.as_secs()
+        )),
     }
     let mut logs_of = vec![sim.log];
     for a in agents {
@@ -654,8 +679,7 @@ async fn process_case(
     o.panics = logs_of
         .iter()
         .map(|p| {
-            std::fs::read_to_string(p)
-                .map_or(0, |text| text.matches("panicked at").count() as u64)
+            std::fs::read_to_string(p).map_or(0, |text| text.matches("panicked at").count() as u64)
         })
         .sum();
     o.errors = errors;
@@ -747,10 +771,16 @@ fn table(outcomes: &[Outcome]) -> String {
             .reduce(f64::max);
         let stops = match (o.stops.len(), o.clock) {
             (0, _) => "0".to_string(),
-            (n, "realtime") => format!("{n} (≤ {:.0} ms without a command)", longest.unwrap_or(0.0)),
+            (n, "realtime") => {
+                format!("{n} (≤ {:.0} ms without a command)", longest.unwrap_or(0.0))
+            }
             (n, _) => format!(
                 "{n} (after {} ticks without a command)",
-                o.stops.iter().map(|e| e.ticks_without_command).max().unwrap_or(0)
+                o.stops
+                    .iter()
+                    .map(|e| e.ticks_without_command)
+                    .max()
+                    .unwrap_or(0)
             ),
         };
         t += &format!(

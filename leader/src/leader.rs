@@ -192,16 +192,15 @@ impl Leader {
 
     /// Marks follower `robot` gone (its agent left) or back. A follower that
     /// comes back gets a fresh filter, initialised from its next measurement.
-    /// Returns false for an unknown robot.
+    /// Returns whether that changed anything (false for an unknown robot).
     pub fn set_present(&mut self, robot: RobotId, present: bool) -> bool {
         let Some(slot) = self.slots.iter_mut().find(|s| s.cfg.robot == robot) else {
             return false;
         };
-        if present && !slot.present {
-            slot.restart = true;
-        }
+        let changed = slot.present != present;
+        slot.restart |= present && changed;
         slot.present = present;
-        true
+        changed
     }
 
     /// The followers of the configuration and whether each is present.
@@ -401,7 +400,8 @@ mod tests {
             [0, 1]
         );
         assert!(!out.estimate.followers[1].present && out.estimate.followers[0].present);
-        leader.set_present(2, true);
+        assert!(leader.set_present(2, true));
+        assert!(!leader.set_present(2, true), "already present");
         leader.step(2, &views(2), &mut out);
         assert_eq!(out.commands.len(), 3);
         let back = out.estimate.followers[1];

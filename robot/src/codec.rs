@@ -136,10 +136,8 @@ pub fn decode<T: Message>(bytes: &[u8]) -> Result<T, CodecError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Polar;
-    use crate::kinematics::{Pose, Twist};
+    use crate::kinematics::Twist;
     use crate::msg::*;
-    use proptest::prelude::*;
 
     fn round_trip<T: Message + PartialEq + std::fmt::Debug>(m: &T) {
         let bytes = encode(m).unwrap();
@@ -147,73 +145,7 @@ mod tests {
         assert_eq!(&decode::<T>(&bytes).unwrap(), m);
     }
 
-    fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
-        let view = ViewAngles {
-            tick: 7,
-            robot: 0,
-            sightings: vec![
-                Sighting {
-                    target: 1,
-                    centre: 2.0,
-                    marker: Some(2.1),
-                },
-                Sighting {
-                    target: 2,
-                    centre: -2.0,
-                    marker: None,
-                },
-            ],
-        };
-        let cmd = Command {
-            tick: 7,
-            seq: 8,
-            robot: 1,
-            twist: Twist::new(0.3, -1.0),
-        };
-        let wheels = Wheels {
-            tick: 7,
-            robot: 1,
-            twist: Twist::new(0.3, -1.0),
-            stopped: false,
-            from_substep: 4,
-        };
-        let est = Estimate {
-            tick: 7,
-            followers: vec![FollowerEstimate {
-                robot: 1,
-                present: true,
-                measured: true,
-                s_hat: Polar::new(0.3, 2.3, 1.0),
-                p: [[1e-2, 1e-4, 0.0], [1e-4, 1e-3, 0.0], [0.0, 0.0, 1e-3]],
-                det_j: 0.5,
-                nominal_index: 0.0,
-                mode: Mode::Active,
-                switched: false,
-                command: Twist::new(0.3, -0.2),
-                saturated: true,
-                c: 0.4,
-                eps: 0.01,
-                filter_error: false,
-            }],
-        };
-        let truth = Truth {
-            tick: 7,
-            time: 0.07,
-            poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(-0.2, 0.2, 1.0)],
-            polar: vec![Polar::new(0.3, 2.3, 1.0)],
-        };
-        (
-            view,
-            cmd,
-            wheels,
-            est,
-            truth,
-            Clock {
-                tick: 7,
-                time: 0.07,
-            },
-        )
-    }
+    use crate::fuzz::samples;
 
     #[test]
     fn every_message_round_trips() {
@@ -325,17 +257,5 @@ mod tests {
             decode::<ViewAngles>(&bytes).unwrap_err().reason(),
             "malformed"
         );
-    }
-
-    proptest! {
-        #[test]
-        fn garbage_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..64)) {
-            let _ = decode::<ViewAngles>(&bytes);
-            let _ = decode::<Command>(&bytes);
-            let _ = decode::<Wheels>(&bytes);
-            let _ = decode::<Estimate>(&bytes);
-            let _ = decode::<Truth>(&bytes);
-            let _ = decode::<Clock>(&bytes);
-        }
     }
 }

@@ -5,12 +5,14 @@
 //! ([`camera`]), the per-robot state machine that turns camera frames and commands
 //! into view-angles and wheel reports ([`agent`]), and the wire contract shared by
 //! every agent: message types ([`msg`]), key expressions ([`keys`]) and the
-//! versioned codec ([`codec`]). Nothing here does IO or reads a clock.
+//! versioned codec ([`codec`]), and the decoder properties the fuzz targets
+//! check ([`fuzz`]). Nothing here does IO or reads a clock.
 
 pub mod agent;
 pub mod angle;
 pub mod camera;
 pub mod codec;
+pub mod fuzz;
 pub mod keys;
 pub mod kinematics;
 pub mod msg;

@@ -3,8 +3,10 @@
 //! Owns ground truth and the seeded noise streams ([`world`], [`rng`]), the
 //! scenarios ([`scenario`]), the in-process lockstep runner that wires the same
 //! robot and leader state machines the agents run ([`runner`]), the metrics of
-//! SPEC.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]).
+//! SPEC.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
+//! and what the scenario fuzz target checks ([`fuzz`]).
 
+pub mod fuzz;
 pub mod link;
 pub mod metrics;
 pub mod netem;

@@ -251,8 +251,19 @@ impl Scenario {
         if self.leader.is_empty() {
             return bad("leader", "needs at least one segment");
         }
-        if self.leader.windows(2).any(|w| w[1].until <= w[0].until) {
-            return bad("leader.until", "must increase from segment to segment");
+        if self.ticks() == 0 {
+            return bad("duration", "is shorter than one period tc");
+        }
+        // Segments end on ticks: two that end within one period would be one.
+        if self
+            .leader
+            .windows(2)
+            .any(|w| self.tick_of(w[1].until) <= self.tick_of(w[0].until))
+        {
+            return bad(
+                "leader.until",
+                "must increase by at least one period tc from segment to segment",
+            );
         }
         if self.follower.is_empty() {
             return bad("follower", "needs at least one follower");

@@ -2,6 +2,7 @@
 //! part on small machines). Each module is one capability.
 
 mod bench;
+mod chaos;
 mod cli;
 mod common;
 mod delay;

@@ -1,0 +1,221 @@
+//! What the fuzz targets of `fuzz/` check on every message decoder, and the
+//! bounded proptest twins in this crate's tests check on every run: any bytes
+//! in, in either wire format, and no panic out; whatever decodes holds only
+//! finite numbers and re-encodes to a payload that decodes to the same message.
+//! Also the sample messages the committed seed corpus is made of.
+
+use std::fmt::Debug;
+
+use crate::camera::Polar;
+use crate::codec::{Format, decode_as, encode_as};
+use crate::kinematics::{Pose, Twist};
+use crate::msg::*;
+
+/// The fuzz target of each message type, by name.
+pub const TARGETS: [&str; 6] = [
+    "decode_clock",
+    "decode_view_angles",
+    "decode_command",
+    "decode_wheels",
+    "decode_estimate",
+    "decode_truth",
+];
+
+/// The decoder property for one message type: never panics, and what decodes
+/// round-trips. Panics (which is what a fuzzer looks for) when it does not hold.
+pub fn decoder<T: Message + PartialEq + Debug>(bytes: &[u8]) {
+    for format in [Format::Bincode, Format::Json] {
+        if let Ok(msg) = decode_as::<T>(bytes, format) {
+            assert_eq!(
+                msg.non_finite(),
+                None,
+                "a decoded {} holds a non-finite number",
+                T::NAME
+            );
+            let again = encode_as(&msg, format).expect("a decoded message encodes");
+            let back = decode_as::<T>(&again, format).expect("a re-encoded message decodes");
+            assert_eq!(back, msg, "{} does not round-trip in {format:?}", T::NAME);
+        }
+    }
+}
+
+/// The property of the target named `target` (one of [`TARGETS`]).
+pub fn target(target: &str, bytes: &[u8]) {
+    match target {
+        "decode_clock" => decoder::<Clock>(bytes),
+        "decode_view_angles" => decoder::<ViewAngles>(bytes),
+        "decode_command" => decoder::<Command>(bytes),
+        "decode_wheels" => decoder::<Wheels>(bytes),
+        "decode_estimate" => decoder::<Estimate>(bytes),
+        "decode_truth" => decoder::<Truth>(bytes),
+        other => panic!("no fuzz target {other}"),
+    }
+}
+
+/// One message of every type, every field set, as the agents send them.
+pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
+    let view = ViewAngles {
+        tick: 7,
+        robot: 0,
+        sightings: vec![
+            Sighting {
+                target: 1,
+                centre: 2.0,
+                marker: Some(2.1),
+            },
+            Sighting {
+                target: 2,
+                centre: -2.0,
+                marker: None,
+            },
+        ],
+    };
+    let cmd = Command {
+        tick: 7,
+        seq: 8,
+        robot: 1,
+        twist: Twist::new(0.3, -1.0),
+    };
+    let wheels = Wheels {
+        tick: 7,
+        robot: 1,
+        twist: Twist::new(0.3, -1.0),
+        stopped: false,
+        from_substep: 4,
+    };
+    let est = Estimate {
+        tick: 7,
+        followers: vec![FollowerEstimate {
+            robot: 1,
+            present: true,
+            measured: true,
+            s_hat: Polar::new(0.3, 2.3, 1.0),
+            p: [[1e-2, 1e-4, 0.0], [1e-4, 1e-3, 0.0], [0.0, 0.0, 1e-3]],
+            det_j: 0.5,
+            nominal_index: 0.0,
+            mode: Mode::Active,
+            switched: false,
+            command: Twist::new(0.3, -0.2),
+            saturated: true,
+            c: 0.4,
+            eps: 0.01,
+            filter_error: false,
+        }],
+    };
+    let truth = Truth {
+        tick: 7,
+        time: 0.07,
+        poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(-0.2, 0.2, 1.0)],
+        polar: vec![Polar::new(0.3, 2.3, 1.0)],
+    };
+    let clock = Clock {
+        tick: 7,
+        time: 0.07,
+    };
+    (view, cmd, wheels, est, truth, clock)
+}
+
+/// The seed corpus: (target, file name, payload) for each sample in each format.
+pub fn seed_corpus() -> Vec<(&'static str, String, Vec<u8>)> {
+    fn both<T: Message>(target: &'static str, msg: &T) -> Vec<(&'static str, String, Vec<u8>)> {
+        [(Format::Bincode, "bincode"), (Format::Json, "json")]
+            .into_iter()
+            .map(|(format, name)| {
+                let bytes = encode_as(msg, format).expect("the samples encode");
+                (target, format!("sample-{name}"), bytes)
+            })
+            .collect()
+    }
+    let (view, cmd, wheels, est, truth, clock) = samples();
+    [
+        both("decode_clock", &clock),
+        both("decode_view_angles", &view),
+        both("decode_command", &cmd),
+        both("decode_wheels", &wheels),
+        both("decode_estimate", &est),
+        both("decode_truth", &truth),
+    ]
+    .concat()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::path::PathBuf;
+
+    fn corpus_dir() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus")
+    }
+
+    /// The committed seed corpus is the samples' encodings; with
+    /// FORMATION_WRITE_CORPUS=1 this writes it instead.
+    #[test]
+    fn the_committed_seed_corpus_is_current() {
+        let write = std::env::var_os("FORMATION_WRITE_CORPUS").is_some();
+        for (target, name, bytes) in seed_corpus() {
+            let path = corpus_dir().join(target).join(name);
+            if write {
+                std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+                std::fs::write(&path, &bytes).unwrap();
+            }
+            let committed = std::fs::read(&path).unwrap_or_else(|e| {
+                panic!(
+                    "{}: {e} (FORMATION_WRITE_CORPUS=1 writes it)",
+                    path.display()
+                )
+            });
+            assert_eq!(committed, bytes, "{} is stale", path.display());
+        }
+    }
+
+    /// A sample's payload with a few bytes overwritten, inserted or cut off:
+    /// mostly near-valid inputs, which reach deeper than random bytes.
+    fn mutated() -> impl Strategy<Value = (usize, Vec<u8>)> {
+        let corpus = seed_corpus();
+        let n = corpus.len();
+        (
+            0..n,
+            proptest::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 0..6),
+            any::<usize>(),
+        )
+            .prop_map(move |(i, edits, cut)| {
+                let mut bytes = corpus[i].2.clone();
+                for (at, byte, kind) in edits {
+                    let at = at % (bytes.len() + 1);
+                    match kind {
+                        0 if at < bytes.len() => bytes[at] = byte,
+                        1 => bytes.insert(at, byte),
+                        _ => {}
+                    }
+                }
+                if cut % 4 == 0 {
+                    bytes.truncate(cut % (bytes.len() + 1));
+                }
+                (i, bytes)
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        #[test]
+        fn every_decoder_survives_mutated_samples((i, bytes) in mutated()) {
+            target(seed_corpus()[i].0, &bytes);
+        }
+
+        #[test]
+        fn every_decoder_survives_random_bytes(
+            bytes in proptest::collection::vec(any::<u8>(), 0..256),
+            leading_version in any::<bool>(),
+        ) {
+            let mut bytes = bytes;
+            if leading_version && !bytes.is_empty() {
+                bytes[0] = crate::codec::WIRE_VERSION;
+            }
+            for t in TARGETS {
+                target(t, &bytes);
+            }
+        }
+    }
+}

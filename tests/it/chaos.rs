@@ -1,0 +1,54 @@
+//! The fault campaign: `formation chaos --quick` passes every case without a
+//! panic, and its figures say what RELIABILITY.md says they mean.
+
+use crate::common::*;
+
+#[test]
+fn the_quick_chaos_campaign_passes_without_panics() {
+    let out = formation_ok(&["chaos", "--quick", "--json"]);
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    let cases = json["cases"].as_array().expect("cases");
+    let case = |name: &str| {
+        cases
+            .iter()
+            .find(|c| c["case"] == name)
+            .unwrap_or_else(|| panic!("no case {name:?}"))
+    };
+    assert_eq!(cases.len(), 16, "every fault of the issue");
+    for c in cases {
+        assert_eq!(c["panics"], 0, "{}", c["case"]);
+        assert_eq!(c["failures"], serde_json::json!([]), "{}", c["case"]);
+        assert!(
+            c["ticks"].as_u64().unwrap() > 1000,
+            "{}: the monitor saw too little",
+            c["case"]
+        );
+    }
+    // The lockstep case without a fault is the offline run, to the last digit.
+    let sim = formation_ok(&["simulate", "--controller", "switching", "--json"]);
+    let sim: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    let offline = (0..2)
+        .map(|f| metric(&sim, "controllers", "switching", f, "est_err_rms", "all"))
+        .sum::<f64>()
+        / 2.0;
+    assert_eq!(case("none")["est_err_rms"].as_f64().unwrap(), offline);
+    // Faults that cut the commands off stop every robot within its timeout;
+    // the others stop none.
+    for name in ["leader killed", "sim paused 1 s", "router restarted"] {
+        let c = case(name);
+        assert!(c["stops"].as_array().unwrap().len() >= 3, "{name}: {c}");
+        assert!(c["detection_ms"].as_f64().unwrap() <= 150.0, "{name}: {c}");
+    }
+    for name in [
+        "none",
+        "none, wall clock",
+        "delay 2 Tc ± 0.5 Tc",
+        "duplicate 10%",
+    ] {
+        assert_eq!(case(name)["stops"], serde_json::json!([]), "{name}");
+    }
+    // A restarted follower is noticed and back in formation within the run.
+    let k = case("follower 1 killed, restarted");
+    assert!(k["detection_ms"].as_f64().unwrap() < 1000.0, "{k}");
+    assert!(k["recovery_ms"].as_f64().unwrap() < 4000.0, "{k}");
+}
