@@ -251,15 +251,29 @@ mod tests {
         ));
     }
 
+    /// Mostly a value in `range`, now and then NaN or an infinity.
+    fn or_non_finite(range: std::ops::Range<f64>) -> impl Strategy<Value = f64> {
+        prop_oneof![
+            200 => range,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
+        ]
+    }
+
     proptest! {
-        // P stays symmetric positive definite; where a step would break that (wild
-        // bearings can drive rho_hat to its floor, where the model is stiff), the
-        // step is refused with a typed error and the last good state is kept.
+        // 1000 filters of 1000 random steps each: 10^6 steps. P stays symmetric
+        // positive definite; where a step would break that (wild bearings can
+        // drive rho_hat to its floor, where the model is stiff), the step is
+        // refused with a typed error and the last good state is kept. NaN and
+        // infinite inputs are refused the same way, and never reach the state.
         // Seeds that once failed are kept in proptest-regressions/.
+        #![proptest_config(ProptestConfig::with_cases(1000))]
         #[test]
         fn covariance_stays_symmetric_positive_definite(
             steps in proptest::collection::vec(
-                (-3.2f64..3.2, -3.2f64..3.2, -1.0f64..1.0, -10.0f64..10.0, -0.5f64..0.5, -1.0f64..1.0), 1..60),
+                (or_non_finite(-3.2..3.2), or_non_finite(-3.2..3.2), or_non_finite(-1.0..1.0),
+                 or_non_finite(-10.0..10.0), -0.5f64..0.5, -1.0f64..1.0), 1000),
             slip in any::<bool>(),
         ) {
             let mut cfg = paper_cfg();
@@ -276,9 +290,12 @@ mod tests {
                     prop_assert!(r.is_ok(), "{r:?}");
                 }
                 let p = ekf.covariance();
+                let s = ekf.estimate();
                 prop_assert!((p - p.transpose()).abs().max() <= 1e-15 * p.abs().max());
                 prop_assert!(p.cholesky().is_some());
-                prop_assert!(ekf.estimate().rho >= 1e-3);
+                prop_assert!(p.iter().all(|x| x.is_finite()));
+                prop_assert!(s.rho.is_finite() && s.psi.is_finite() && s.beta.is_finite());
+                prop_assert!(s.rho >= 1e-3);
             }
         }
     }
@@ -288,7 +305,7 @@ mod tests {
         let (x, p) = (ekf.estimate(), *ekf.covariance());
         match f(ekf) {
             Ok(()) => Ok(()),
-            Err(EkfError::NotPositiveDefinite { .. })
+            Err(EkfError::NotPositiveDefinite { .. } | EkfError::NonFinite { .. })
                 if ekf.estimate() == x && *ekf.covariance() == p =>
             {
                 Ok(())

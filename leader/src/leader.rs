@@ -10,7 +10,7 @@ use formation_robot::{Limits, Twist};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
-use crate::ekf::{Ekf, EkfConfig};
+use crate::ekf::{Ekf, EkfConfig, EkfError};
 use crate::observability::{det_j, nominal_index};
 use crate::profile::Profile;
 use crate::supervisor::{Supervisor, SwitchRule};
@@ -242,11 +242,20 @@ impl Leader {
                 ));
                 continue;
             }
-            if let (true, Some((psi, xi, eta))) = (slot.restart, bearings) {
+            // A non-finite bearing is refused (and counted) before it can reach
+            // the filter, a restart or a command.
+            let finite = bearings
+                .filter(|(psi, xi, eta)| psi.is_finite() && xi.is_finite() && eta.is_finite());
+            let mut filter_error =
+                (bearings.is_some() && finite.is_none()).then_some(EkfError::NonFinite {
+                    what: "measurement",
+                });
+            if let (true, Some((psi, xi, eta))) = (slot.restart, finite) {
                 slot.restart_from(psi, xi, eta, cfg);
             }
-            let mut filter_error = bearings
-                .and_then(|(psi, xi, eta)| slot.ekf.update(psi, beta_from_bearings(eta, xi)).err());
+            if let Some((psi, xi, eta)) = finite {
+                filter_error = slot.ekf.update(psi, beta_from_bearings(eta, xi)).err();
+            }
             let s_hat = slot.ekf.estimate();
             let des = slot.cfg.desired;
             let measured_index = slot
@@ -287,7 +296,7 @@ impl Leader {
             out.estimate.followers.push(FollowerEstimate {
                 robot,
                 present: true,
-                measured: bearings.is_some(),
+                measured: finite.is_some(),
                 s_hat,
                 p: posterior,
                 det_j: measured_index.unwrap_or(0.0),
@@ -381,6 +390,100 @@ mod tests {
             }],
         };
         vec![leader, eta(1), eta(2)]
+    }
+
+    /// Views of tick `tick` with follower 1's bearings replaced.
+    fn views_with(tick: Tick, psi: f64, xi: f64, eta: f64) -> Vec<ViewAngles> {
+        let mut v = views(tick);
+        v[0].sightings[0].marker = Some(psi);
+        v[0].sightings[0].centre = xi;
+        v[1].sightings[0].centre = eta;
+        v
+    }
+
+    fn bounded(limits: Limits) -> LeaderConfig {
+        let mut cfg = config();
+        for f in &mut cfg.followers {
+            f.limits = limits;
+        }
+        cfg
+    }
+
+    const LIMITS: Limits = Limits {
+        v_max: 1.5,
+        w_max: 12.0,
+    };
+
+    /// A non-finite bearing counts as an error and otherwise as no measurement:
+    /// the filter (and a pending restart) goes on exactly as without one.
+    #[test]
+    fn non_finite_bearings_are_refused_counted_and_never_reach_a_command() {
+        let mut fed = Leader::new(bounded(LIMITS));
+        let mut unseen = Leader::new(bounded(LIMITS));
+        let (mut out, mut reference) = (LeaderOutput::default(), LeaderOutput::default());
+        fed.step(0, &views(0), &mut out);
+        unseen.step(0, &views(0), &mut reference);
+        for l in [&mut fed, &mut unseen] {
+            l.set_present(1, false);
+            l.set_present(1, true);
+        }
+        let mut tick = 1;
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for (psi, xi, eta) in [(bad, 2.2, -0.9), (2.3, bad, -0.9), (2.3, 2.2, bad)] {
+                let v = views_with(tick, psi, xi, eta);
+                fed.step(tick, &v, &mut out);
+                let mut without = views(tick);
+                without.remove(1);
+                unseen.step(tick, &without, &mut reference);
+                let (f, r) = (out.estimate.followers[0], reference.estimate.followers[0]);
+                assert!(f.filter_error && !f.measured, "{bad}: refused and counted");
+                assert!(!r.filter_error);
+                assert_eq!(
+                    (f.s_hat, f.p, f.command),
+                    (r.s_hat, r.p, r.command),
+                    "{bad}"
+                );
+                assert!(out.commands.iter().all(|c| c.twist.is_finite()));
+                assert!(!out.estimate.followers[1].filter_error);
+                tick += 1;
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// Extreme estimates (rho_hat at the clip and beyond, psi at +-pi, a
+        /// leader turning at up to 1e6 rad/s) and wild bearings give finite
+        /// commands within the limits, under every law.
+        #[test]
+        fn extreme_states_give_finite_saturated_commands(
+            rho in proptest::prop_oneof![1e-12..1e-3f64, 1e-3..0.06f64, 0.06..1e4f64],
+            psi in proptest::prop_oneof![proptest::strategy::Just(std::f64::consts::PI),
+                                         proptest::strategy::Just(-std::f64::consts::PI),
+                                         -3.2..3.2f64],
+            beta in -3.2..3.2f64,
+            vl in -10.0..10.0f64,
+            wl in proptest::prop_oneof![-10.0..10.0f64, -1e6..1e6f64],
+            bearings in proptest::collection::vec((-4.0..4.0f64, -4.0..4.0f64, -4.0..4.0f64), 30),
+            law in 0..3usize,
+        ) {
+            let mut cfg = bounded(LIMITS);
+            cfg.controller = ControllerKind::ALL[law];
+            cfg.profile = Profile::constant(Twist::new(vl, wl));
+            cfg.followers[0].s0_hat = Polar::new(rho, psi, beta);
+            let mut leader = Leader::new(cfg);
+            let mut out = LeaderOutput::default();
+            for (tick, (p, x, e)) in bearings.into_iter().enumerate() {
+                leader.step(tick as Tick, &views_with(tick as Tick, p, x, e), &mut out);
+                for c in &out.commands[1..] {
+                    proptest::prop_assert!(c.twist.is_finite(), "{:?}", c.twist);
+                    proptest::prop_assert!(c.twist.v.abs() <= LIMITS.v_max && c.twist.w.abs() <= LIMITS.w_max);
+                }
+                for f in &out.estimate.followers {
+                    proptest::prop_assert!(f.s_hat.rho.is_finite() && f.det_j.is_finite() && f.nominal_index.is_finite());
+                    proptest::prop_assert!(f.p.iter().flatten().all(|x| x.is_finite()));
+                }
+            }
+        }
     }
 
     #[test]

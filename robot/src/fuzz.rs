@@ -138,34 +138,36 @@ pub fn seed_corpus() -> Vec<(&'static str, String, Vec<u8>)> {
     .concat()
 }
 
+/// Checks that the committed seed file `fuzz/corpus/<target>/<name>` holds
+/// `bytes`; with FORMATION_WRITE_CORPUS=1 it writes it first. For tests.
+pub fn check_committed(target: &str, name: &str, bytes: &[u8]) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../fuzz/corpus")
+        .join(target)
+        .join(name);
+    if std::env::var_os("FORMATION_WRITE_CORPUS").is_some() {
+        let dir = path.parent().expect("a folder");
+        std::fs::create_dir_all(dir).expect("the corpus folder can be made");
+        std::fs::write(&path, bytes).expect("the corpus can be written");
+    }
+    let committed = std::fs::read(&path).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e} (FORMATION_WRITE_CORPUS=1 writes it)",
+            path.display()
+        )
+    });
+    assert_eq!(committed, bytes, "{} is stale", path.display());
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
-    use std::path::PathBuf;
 
-    fn corpus_dir() -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus")
-    }
-
-    /// The committed seed corpus is the samples' encodings; with
-    /// FORMATION_WRITE_CORPUS=1 this writes it instead.
     #[test]
     fn the_committed_seed_corpus_is_current() {
-        let write = std::env::var_os("FORMATION_WRITE_CORPUS").is_some();
         for (target, name, bytes) in seed_corpus() {
-            let path = corpus_dir().join(target).join(name);
-            if write {
-                std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-                std::fs::write(&path, &bytes).unwrap();
-            }
-            let committed = std::fs::read(&path).unwrap_or_else(|e| {
-                panic!(
-                    "{}: {e} (FORMATION_WRITE_CORPUS=1 writes it)",
-                    path.display()
-                )
-            });
-            assert_eq!(committed, bytes, "{} is stale", path.display());
+            check_committed(target, &name, &bytes);
         }
     }
 

@@ -93,6 +93,13 @@ mod tests {
         })
     }
 
+    #[test]
+    fn the_committed_seed_corpus_is_current() {
+        for (name, text) in seed_corpus() {
+            formation_robot::fuzz::check_committed("scenario", name, text.as_bytes());
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(500))]
 

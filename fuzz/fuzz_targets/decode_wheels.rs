@@ -1,0 +1,4 @@
+//! The wheels decoder on any bytes, in both wire formats: see formation_robot::fuzz.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| formation_robot::fuzz::target("decode_wheels", data));
