@@ -134,11 +134,7 @@ async fn zenoh_one_way_us(samples: usize) -> Result<Vec<f64>> {
         .local_addr()?
         .port();
     let hub = format!("tcp/127.0.0.1:{port}");
-    let open = |net: NetArgs| async move {
-        zenoh::open(net.config()?)
-            .await
-            .map_err(|e| anyhow!("cannot open a Zenoh session: {e}"))
-    };
+    let open = |net: NetArgs| async move { net.open().await };
     let a = open(NetArgs {
         listen: vec![hub.clone()],
         ..NetArgs::default()

@@ -273,9 +273,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
             .map_err(|e| anyhow!("`{k}` is not a key expression: {e}"))?;
     }
     let mut sink = Sink::create(&args.out)?;
-    let session = zenoh::open(args.net.config()?)
-        .await
-        .map_err(|e| anyhow!("cannot open a Zenoh session: {e}"))?;
+    let session = args.net.open().await?;
     let (tx, mut rx) = mpsc::unbounded_channel::<Received>();
     let mut subscribers = Vec::new();
     for k in &keys {
@@ -429,6 +427,21 @@ pub fn read_raw(path: &Path) -> Result<(Vec<Recorded>, Option<String>)> {
     Ok((out, truncated))
 }
 
+/// The fleets of the recorded keys: what comes before `/sim/`, `/robot/`,
+/// `/leader/` or `/alive/`.
+fn recorded_fleets(samples: &[Recorded]) -> std::collections::BTreeSet<&str> {
+    samples
+        .iter()
+        .filter_map(|r| {
+            ["/sim/", "/robot/", "/leader/", "/alive/"]
+                .iter()
+                .filter_map(|m| r.key.find(m))
+                .min()
+                .map(|i| &r.key[..i])
+        })
+        .collect()
+}
+
 pub async fn replay(args: ReplayArgs) -> Result<()> {
     if !(args.speed.is_finite() && args.speed >= 0.0) {
         bail!("--speed must be a number >= 0, not {}", args.speed);
@@ -460,9 +473,16 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
         bail!("no recorded sample matches {}", args.keys.join(", "));
     }
     let fleet = Fleet::new(&args.fleet)?;
-    let session = zenoh::open(args.net.config()?)
-        .await
-        .map_err(|e| anyhow!("cannot open a Zenoh session: {e}"))?;
+    let recorded = recorded_fleets(&samples);
+    if !args.await_agents.is_empty() && !recorded.contains(fleet.name()) {
+        bail!(
+            "{} holds no sample of fleet {} to await agents of; it holds {}",
+            args.file.display(),
+            fleet.name(),
+            recorded.into_iter().collect::<Vec<_>>().join(", ")
+        );
+    }
+    let session = args.net.open().await?;
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(args.startup_s);
     for who in &args.await_agents {
         let key = format!("{}/alive/{who}", fleet.name());

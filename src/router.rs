@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 
 use crate::agent::bus::{NetArgs, SessionMode};
 
@@ -47,9 +47,7 @@ pub async fn router(args: RouterArgs) -> Result<()> {
         tls_key: args.tls_key,
         ..NetArgs::default()
     };
-    let session = zenoh::open(net.config()?)
-        .await
-        .map_err(|e| anyhow!("cannot start the router: {e}"))?;
+    let session = net.open().await.context("cannot start the router")?;
     // One line on stdout, once listening, for scripts that wait for the router.
     println!("router {} listening on {shown}", session.zid());
     tokio::signal::ctrl_c()

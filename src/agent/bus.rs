@@ -102,10 +102,25 @@ impl From<WireFormat> for Format {
 }
 
 impl NetArgs {
+    /// A Zenoh session with this configuration; a failure is one plain sentence.
+    pub async fn open(&self) -> Result<zenoh::Session> {
+        zenoh::open(self.config()?)
+            .await
+            .map_err(|e| anyhow!("cannot open a Zenoh session: {}", zenoh_message(&e)))
+    }
+
     pub fn config(&self) -> Result<zenoh::Config> {
+        for endpoint in self.listen.iter().chain(&self.connect) {
+            check_endpoint(endpoint)?;
+        }
         let mut config = match &self.zenoh_config {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| anyhow!("cannot read Zenoh config {}: {e}", path.display()))?,
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| {
+                anyhow!(
+                    "cannot read Zenoh config {}: {}",
+                    path.display(),
+                    zenoh_message(&e)
+                )
+            })?,
             None => {
                 let mut c = zenoh::Config::default();
                 set(&mut c, "mode", "\"peer\"")?;
@@ -173,9 +188,117 @@ impl NetArgs {
 }
 
 fn set(config: &mut zenoh::Config, key: &str, json5: &str) -> Result<()> {
-    config
-        .insert_json5(key, json5)
-        .map_err(|e| anyhow!("invalid Zenoh setting {key} = {json5}: {e}"))
+    config.insert_json5(key, json5).map_err(|e| {
+        anyhow!(
+            "invalid Zenoh setting {key} = {json5}: {}",
+            zenoh_message(&e)
+        )
+    })
+}
+
+/// The transports this build has (see the zenoh features in Cargo.toml).
+const PROTOCOLS: [&str; 4] = ["tcp", "udp", "tls", "unixsock-stream"];
+
+/// Checks an endpoint's form before Zenoh sees it, so that the error says what
+/// to write rather than where in Zenoh's source it was found.
+pub fn check_endpoint(endpoint: &str) -> Result<()> {
+    let example = "e.g. tcp/127.0.0.1:7447";
+    let Some((protocol, address)) = endpoint.split_once('/') else {
+        return Err(anyhow!(
+            "`{endpoint}` is not an endpoint: write <protocol>/<address>, {example}"
+        ));
+    };
+    if !PROTOCOLS.contains(&protocol) {
+        return Err(anyhow!(
+            "`{endpoint}`: this build speaks {}, not {protocol}",
+            PROTOCOLS.join(", ")
+        ));
+    }
+    let address = address.split(['?', '#']).next().unwrap_or_default();
+    if protocol != "unixsock-stream" {
+        let port = address
+            .rsplit_once(':')
+            .map(|(host, port)| (host.is_empty(), port));
+        match port {
+            Some((false, port)) if port.parse::<u16>().is_ok() => {}
+            Some((false, port)) => {
+                return Err(anyhow!(
+                    "`{endpoint}`: the port `{port}` is not a number from 0 to 65535"
+                ));
+            }
+            _ => {
+                return Err(anyhow!(
+                    "`{endpoint}` has no <host>:<port> after {protocol}/, {example}"
+                ));
+            }
+        }
+    } else if address.is_empty() {
+        return Err(anyhow!("`{endpoint}` names no socket file"));
+    }
+    Ok(())
+}
+
+/// A Zenoh error as one sentence: the message without the source locations
+/// and debug wrappers Zenoh appends, and a port in use said as such.
+pub fn zenoh_message(e: &dyn std::fmt::Display) -> String {
+    let text = strip_locations(&e.to_string());
+    if text.contains("Address already in use") {
+        let endpoint = text
+            .split_once("bound to ")
+            .and_then(|(_, rest)| rest.split(": [").next())
+            .unwrap_or("the endpoint");
+        return format!(
+            "{endpoint} is already in use (another router or agent listens there; pick another port)"
+        );
+    }
+    // A JSON5 syntax error comes as a drawing over several lines: keep the
+    // position and the expectation.
+    if text.contains('\n') {
+        let position = text
+            .split_once("--> ")
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .and_then(|lc| lc.split_once(':'));
+        let expected = text.lines().find_map(|l| l.trim().strip_prefix("= "));
+        return match (position, expected) {
+            (Some((line, column)), Some(expected)) => {
+                format!("line {line}, column {column}: {expected}")
+            }
+            _ => text.split_whitespace().collect::<Vec<_>>().join(" "),
+        };
+    }
+    // Json5Err(Message { msg: "...", location: ... }): the quoted message.
+    let text = match text.split_once("msg: \"") {
+        Some((_, rest)) => rest
+            .split("\", location")
+            .next()
+            .unwrap_or(rest)
+            .to_string(),
+        None => text,
+    };
+    text.replace(['[', ']'], "")
+        .trim()
+        .trim_end_matches('.')
+        .to_string()
+}
+
+/// `text` without the " at /path/file.rs:NN." Zenoh appends to its messages.
+fn strip_locations(text: &str) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(i) = rest.find(" at /") {
+        out.push_str(&rest[..i]);
+        let tail = &rest[i + 5..];
+        let end = tail.find(".rs:").map_or(tail.len(), |j| {
+            let digits = &tail[j + 4..];
+            j + 4
+                + digits
+                    .find(|c: char| !c.is_ascii_digit())
+                    .unwrap_or(digits.len())
+        });
+        rest = tail[end..].strip_prefix('.').unwrap_or(&tail[end..]);
+    }
+    out.push_str(rest);
+    out
 }
 
 /// Dropped samples, counted by reason and logged at most once per reason per second.
@@ -285,9 +408,7 @@ impl Bus {
         format: Format,
         agent: impl Into<String>,
     ) -> Result<Bus> {
-        let session = zenoh::open(net.config()?)
-            .await
-            .map_err(|e| anyhow!("cannot open a Zenoh session: {e}"))?;
+        let session = net.open().await?;
         Ok(Bus {
             session,
             fleet,

@@ -235,3 +235,133 @@ fn bad_scenarios_exit_2_naming_the_field() {
     );
     assert_eq!(err.lines().count(), 1, "one clear message: {err}");
 }
+
+/// Every mistake a user can make on the command line or in a file: one line,
+/// `error: ` and a sentence that names the culprit, a non-zero exit, no panic,
+/// and none of Zenoh's source locations or debug wrappers.
+#[test]
+fn user_errors_are_one_sentence_and_a_non_zero_exit() {
+    let dir = Scratch::new("user-errors");
+    let file = |name: &str, bytes: &[u8]| {
+        let path = dir.0.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let busy = format!("tcp/127.0.0.1:{}", busy.local_addr().unwrap().port());
+    let bad_scenario = file("bad.toml", paper_with("tc", "0.0").as_bytes());
+    let bad_zenoh = file("bad.json5", b"{ mode: ");
+    let bad_rules = file(
+        "rules.toml",
+        b"[[rule]]\nkey = \"robot/1/cmd\"\nloss = 2.0\n",
+    );
+    let not_mcap = file("not.mcap", b"hello");
+    let recording = file("one.mcap", &one_sample_recording());
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["simulate", "--scenario", "nope"],
+            "unknown scenario \"nope\"",
+        ),
+        (vec!["simulate", "--scenario", &bad_scenario], "`tc`"),
+        (vec!["run", "--scenario", &bad_scenario], "`tc`"),
+        (
+            vec!["agent", "sim", "--connect", "localhost"],
+            "`localhost` is not an endpoint",
+        ),
+        (
+            vec!["router", "--listen", "tcp/127.0.0.1:70000"],
+            "the port `70000`",
+        ),
+        (
+            vec!["router", "--listen", "quic/127.0.0.1:7447"],
+            "not quic",
+        ),
+        (vec!["router", "--listen", &busy], "is already in use"),
+        (
+            vec!["run", "--listen", &busy, "--duration", "0.1"],
+            "is already in use",
+        ),
+        (
+            vec!["agent", "sim", "--zenoh-config", &bad_zenoh],
+            "line 1, column",
+        ),
+        (
+            vec!["agent", "sim", "--zenoh-config", "/no/such.json5"],
+            "cannot read Zenoh config",
+        ),
+        (
+            vec!["run", "--net-rules", &bad_rules],
+            "loss must be a probability",
+        ),
+        (vec!["replay", "/no/such.mcap"], "cannot read /no/such.mcap"),
+        (vec!["replay", &not_mcap], "holds no readable sample"),
+        (
+            vec![
+                "replay",
+                &recording,
+                "--fleet",
+                "formation/elsewhere",
+                "--await",
+                "leader/0",
+            ],
+            "holds no sample of fleet formation/elsewhere",
+        ),
+        (
+            vec!["agent", "leader", "--fleet", "a/*"],
+            "invalid fleet name",
+        ),
+        (
+            vec!["record", "--fleet", "a/**", "--duration-s", "1"],
+            "invalid fleet name",
+        ),
+        (vec!["chaos", "--only", "no such case"], "no case matches"),
+    ];
+    for (args, says) in cases {
+        let o = formation(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert!(err.starts_with("error: "), "{args:?}: {err}");
+        assert_eq!(
+            err.trim_end().lines().count(),
+            1,
+            "{args:?}: one line: {err}"
+        );
+        assert!(
+            err.contains(says),
+            "{args:?}: {err:?} does not say {says:?}"
+        );
+        for noise in ["panicked", ".rs:", "Json5Err", "Location {"] {
+            assert!(!err.contains(noise), "{args:?}: {err}");
+        }
+    }
+}
+
+/// A valid MCAP with one raw clock sample of `formation/default/switching`.
+fn one_sample_recording() -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    let mut w = mcap::Writer::new(&mut out).unwrap();
+    let key = "formation/default/switching/sim/clock";
+    let meta = std::collections::BTreeMap::from([
+        ("zenoh.key".to_string(), key.to_string()),
+        (
+            "zenoh.encoding".to_string(),
+            "application/octet-stream".to_string(),
+        ),
+    ]);
+    let channel = w
+        .add_channel(0, &format!("raw/{key}"), "zenoh", &meta)
+        .unwrap();
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 1,
+            log_time: 1,
+            publish_time: 1,
+        },
+        &[1, 0, 0],
+    )
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    out.into_inner()
+}
