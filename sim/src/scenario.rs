@@ -290,12 +290,18 @@ impl Scenario {
             ("noise.xi_var", n.xi_var),
             ("noise.eta_var", n.eta_var),
         ] {
-            if v < 0.0 {
-                return bad(f, "must be >= 0");
+            // A bearing noise beyond 100 rad^2 means nothing (and squares overflow).
+            if !(0.0..=100.0).contains(&v) {
+                return bad(f, "must be in [0, 100] rad^2");
             }
         }
-        if self.slip.sigma_v < 0.0 || self.slip.sigma_w < 0.0 {
-            return bad("slip", "sigmas must be >= 0");
+        for (f, v) in [
+            ("slip.sigma_v", self.slip.sigma_v),
+            ("slip.sigma_w", self.slip.sigma_w),
+        ] {
+            if !(0.0..=1e3).contains(&v) {
+                return bad(f, "must be in [0, 1000]");
+            }
         }
         if self.control.k1 <= 0.0 || self.control.k2 <= 0.0 {
             return bad("control", "gains k1, k2 must be > 0");
