@@ -71,6 +71,9 @@ enum Fault {
     },
     /// The reference for the process faults: the same fleet on the wall clock, no fault.
     Realtime,
+    /// Loss on every key each agent receives (camera frames, wheel reports, the
+    /// clock too), on the wall clock.
+    RealtimeLoss { loss: f64 },
     /// Follower 1's process gets SIGKILL, and a new one starts `RESTART` later.
     KillFollower,
     /// The leader's process gets SIGKILL and stays dead: every robot must stop.
@@ -144,6 +147,10 @@ fn cases() -> Vec<Case> {
         Fault::net(0.0, 1.0, 1.0, 0.0),
     ));
     v.push(case("none, wall clock".into(), Fault::Realtime));
+    v.push(case(
+        "loss 10% on every key, wall clock".into(),
+        Fault::RealtimeLoss { loss: 0.1 },
+    ));
     v.push(case(
         "follower 1 killed, restarted".into(),
         Fault::KillFollower,
@@ -520,7 +527,7 @@ async fn process_case(
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let mut router = start_router(&exe, &endpoint, &dir).await?;
     let fleet = Fleet::new(&format!("formation/chaos{index}/{}", controller.as_str()))?;
-    let fleet_args = FleetArgs {
+    let mut fleet_args = FleetArgs {
         scenario: "paper".into(),
         followers: None,
         clock: ClockMode::Realtime,
@@ -532,6 +539,10 @@ async fn process_case(
         await_roles: vec!["monitor".into()],
         rules: None,
     };
+    if let Fault::RealtimeLoss { loss } = case.fault {
+        fleet_args.netem.net_loss = Some(loss);
+        fleet_args.netem.net_seed = Some(seed);
+    }
     let s = fleet_args.scenario()?;
     let net = NetArgs {
         connect: vec![endpoint.clone()],
@@ -581,7 +592,7 @@ async fn process_case(
     let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
     let fault_tick = (FAULT_AT_S / s.tc).round() as u64;
     let mut timeline = Timeline::default();
-    if !matches!(case.fault, Fault::Realtime) {
+    if !matches!(case.fault, Fault::Realtime | Fault::RealtimeLoss { .. }) {
         let reached = tokio::time::timeout(Duration::from_secs(120), async {
             while let Some(sample) = clock.recv().await {
                 if bus
@@ -625,7 +636,9 @@ async fn process_case(
                 tokio::time::sleep(ROUTER_DOWN).await;
                 router = start_router(&exe, &endpoint, &dir).await?;
             }
-            Fault::Network { .. } | Fault::Realtime => unreachable!("a process fault"),
+            Fault::Network { .. } | Fault::Realtime | Fault::RealtimeLoss { .. } => {
+                unreachable!("a process fault")
+            }
         }
         if !matches!(case.fault, Fault::KillLeader) {
             timeline.repair = Some((Instant::now(), unix_ms()));

@@ -123,6 +123,11 @@ impl LeaderAgent<'_> {
                 }
                 change = changes.recv() => {
                     let Some(((role, id), up)) = change else { break };
+                    // The end clock can be lost (injected loss): the sim leaving
+                    // after the last tick ends the run as well.
+                    if !up && (role.as_str(), id) == ("sim", 0) && next + 1 >= s.ticks() {
+                        ending.get_or_insert_with(Instant::now);
+                    }
                     if role == "robot" {
                         if up {
                             gone.remove(&(id as RobotId));

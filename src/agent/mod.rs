@@ -44,6 +44,10 @@ pub fn leader() -> Who {
     ("leader".to_string(), 0)
 }
 
+pub fn sim() -> Who {
+    ("sim".to_string(), 0)
+}
+
 /// Who is alive on the fleet, from its liveliness tokens, and a stream of changes.
 pub struct Presence {
     alive: Arc<Mutex<HashSet<Who>>>,

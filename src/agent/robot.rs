@@ -19,7 +19,7 @@ use formation_sim::link::CommandLink;
 use formation_sim::netem::{Fate, NetChannel};
 
 use super::bus::{Bus, Pub};
-use super::{ClockMode, Presence, leader};
+use super::{ClockMode, Presence, leader, sim};
 
 pub struct RobotAgent<'a> {
     pub bus: &'a Bus,
@@ -76,7 +76,8 @@ impl RobotAgent<'_> {
         // Ready only once the leader is seen: its subscription to our views is
         // then known here, and the sim, which waits for our token, starts no
         // tick we could not answer.
-        let presence = Presence::watch(bus, None).await?;
+        let (tx, mut changes) = tokio::sync::mpsc::unbounded_channel();
+        let presence = Presence::watch(bus, Some(tx)).await?;
         presence.wait_for(&[leader()], self.startup).await?;
         let _alive = bus.alive("robot", u32::from(id)).await?;
 
@@ -186,6 +187,14 @@ impl RobotAgent<'_> {
                 sample = clock.recv() => {
                     let Some(sample) = sample else { break };
                     if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= s.ticks()) {
+                        break;
+                    }
+                }
+                // The end clock can be lost (injected loss): the sim leaving after
+                // the last tick ends the run as well.
+                change = changes.recv() => {
+                    let Some((who, up)) = change else { break };
+                    if !up && who == sim() && now.is_some_and(|t| t + 1 >= s.ticks()) {
                         break;
                     }
                 }

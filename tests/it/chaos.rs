@@ -14,7 +14,7 @@ fn the_quick_chaos_campaign_passes_without_panics() {
             .find(|c| c["case"] == name)
             .unwrap_or_else(|| panic!("no case {name:?}"))
     };
-    assert_eq!(cases.len(), 16, "every fault of the issue");
+    assert_eq!(cases.len(), 17, "every fault of the issue");
     for c in cases {
         assert_eq!(c["panics"], 0, "{}", c["case"]);
         assert_eq!(c["failures"], serde_json::json!([]), "{}", c["case"]);
