@@ -11,6 +11,7 @@
 //! `formation router`, and are made with real signals: SIGKILL, SIGSTOP and
 //! SIGCONT.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -34,7 +35,8 @@ use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs};
 use crate::agent::robot::{StopEvent, unix_ms};
 use crate::run::{
-    FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port, run_metrics,
+    AgentReport, FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port,
+    run_metrics,
 };
 
 #[derive(clap::Args)]
@@ -55,6 +57,9 @@ pub struct ChaosArgs {
     /// Where the child agents' logs go (default: a new folder in the temp dir).
     #[arg(long)]
     logs: Option<PathBuf>,
+    /// Also write the outcomes here: chaos.json and chaos.md (the table).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// The fault of one case.
@@ -179,6 +184,8 @@ struct Outcome {
     min_separation: f64,
     deadline_misses: u64,
     messages_dropped: u64,
+    /// Every agent's drops by reason, those injected on purpose included.
+    dropped_by_reason: BTreeMap<String, u64>,
     ticks: usize,
     /// Every time a robot stopped itself.
     stops: Vec<StopEvent>,
@@ -269,19 +276,25 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         );
         outcomes.push(outcome);
     }
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "scenario": "paper",
+        "controller": controller.as_str(),
+        "seed": args.seed,
+        "wall_clock_duration_s": duration,
+        "cases": outcomes,
+    }))?;
+    let table = table(&outcomes);
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (name, text) in [("chaos.json", &json), ("chaos.md", &table)] {
+            let path = dir.join(name);
+            std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({
-                "scenario": "paper",
-                "controller": controller.as_str(),
-                "seed": args.seed,
-                "wall_clock_duration_s": duration,
-                "cases": outcomes,
-            }))?
-        );
+        println!("{json}");
     } else {
-        print!("{}", table(&outcomes));
+        print!("{table}");
     }
     let failed: Vec<&str> = outcomes
         .iter()
@@ -320,6 +333,7 @@ impl Outcome {
             min_separation: metrics.min_separation,
             deadline_misses: metrics.deadline_misses,
             messages_dropped: metrics.messages_dropped,
+            dropped_by_reason: BTreeMap::new(),
             ticks,
             stops: Vec::new(),
             detection_ms: None,
@@ -416,6 +430,7 @@ async fn network_case(
         Ok((trace, fig)) => {
             let mut o = Outcome::new(case, &run_metrics(&trace, &fig), trace.leader.len());
             o.stops = fig.stops;
+            o.dropped_by_reason = fig.dropped;
             o
         }
         Err(e) => {
@@ -649,11 +664,20 @@ async fn process_case(
     // The sim ends the run; the others follow it.
     let mut errors = Vec::new();
     let mut stops = Vec::new();
+    let mut dropped: BTreeMap<String, u64> = BTreeMap::new();
+    let mut count = |report: &AgentReport| {
+        for (reason, n) in &report.dropped {
+            *dropped.entry(reason.clone()).or_default() += n;
+        }
+    };
     let mut sim_report = None;
     let sim = agents.remove(find(&agents, "sim"));
     let limit = Duration::from_secs_f64(duration + 90.0);
     match tokio::time::timeout(limit, child_report(sim.child, "sim")).await {
-        Ok(Ok(r)) => sim_report = Some(r),
+        Ok(Ok(r)) => {
+            count(&r);
+            sim_report = Some(r);
+        }
         Ok(Err(e)) => errors.push(format!("{e:#}")),
         Err(_) => errors.push(format!(
             "the sim did not finish within {} s",
@@ -667,7 +691,10 @@ async fn process_case(
             continue;
         }
         match tokio::time::timeout(Duration::from_secs(30), child_report(a.child, &a.name)).await {
-            Ok(Ok(r)) => stops.extend(r.stops),
+            Ok(Ok(r)) => {
+                count(&r);
+                stops.extend(r.stops);
+            }
             Ok(Err(e)) => errors.push(format!("{e:#}")),
             Err(_) => errors.push(format!("{} did not finish after the run", a.name)),
         }
@@ -688,6 +715,11 @@ async fn process_case(
     if let Some(r) = &sim_report {
         metrics.deadline_misses = r.deadline_misses;
     }
+    metrics.messages_dropped = dropped
+        .iter()
+        .filter(|(reason, _)| !reason.starts_with("injected_"))
+        .map(|(_, n)| n)
+        .sum();
     let mut o = Outcome::new(case, &metrics, trace.leader.len());
     o.panics = logs_of
         .iter()
@@ -697,6 +729,7 @@ async fn process_case(
         .sum();
     o.errors = errors;
     o.stops = stops;
+    o.dropped_by_reason = dropped;
     o.logs = Some(dir);
     o.detection_ms = detection(case.fault, &timeline, &monitor, &o.stops, s.followers());
     o.recovery_ms = timeline
