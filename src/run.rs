@@ -590,11 +590,19 @@ async fn run_fleet(
         }
         reports
     };
-    let monitor = tokio::time::timeout(Duration::from_secs(10), collector)
-        .await
-        .map_err(|_| anyhow!("the monitor did not finish"))?
-        .map_err(|e| anyhow!("the monitor panicked: {e}"))??;
-    let _ = stop_tx.send(true);
+    // Every agent is done. The monitor ends on the end clock; if that was lost
+    // (injected loss), nothing more can come after a moment's grace.
+    let mut collector = collector;
+    let collected = match tokio::time::timeout(Duration::from_secs(2), &mut collector).await {
+        Ok(done) => done,
+        Err(_) => {
+            let _ = stop_tx.send(true);
+            tokio::time::timeout(Duration::from_secs(10), collector)
+                .await
+                .map_err(|_| anyhow!("the monitor did not finish"))?
+        }
+    };
+    let monitor = collected.map_err(|e| anyhow!("the monitor panicked: {e}"))??;
     monitor_bus.close().await?;
     let sim = reports
         .iter()
@@ -772,6 +780,15 @@ pub async fn run(args: RunArgs) -> Result<()> {
             f.latency_us.p99,
             f.latency_us.max
         );
+        // Only when something happened: a clean run's line stays as it was.
+        if !f.stops.is_empty() || f.stalls > 0 {
+            runtime_table += &format!(
+                "  {:<10} robot stops for want of commands {}, sim stalls {}\n",
+                "",
+                f.stops.len(),
+                f.stalls
+            );
+        }
     }
     if args.json {
         println!("{json}");

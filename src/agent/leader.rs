@@ -17,7 +17,7 @@ use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 use super::bus::{Bus, Pub};
-use super::{ClockMode, Presence};
+use super::{ClockMode, Presence, SIM_GONE_ENDS_THE_RUN, sleep_until};
 
 pub struct LeaderAgent<'a> {
     pub bus: &'a Bus,
@@ -90,6 +90,7 @@ impl LeaderAgent<'_> {
         let mut pending: BTreeMap<Tick, Pending> = BTreeMap::new();
         let mut next: Tick = 0;
         let mut ending: Option<Instant> = None;
+        let mut sim_gone: Option<Instant> = None;
         loop {
             let wake = pending.values().next().map(|p| p.first + self.deadline);
             tokio::select! {
@@ -123,10 +124,8 @@ impl LeaderAgent<'_> {
                 }
                 change = changes.recv() => {
                     let Some(((role, id), up)) = change else { break };
-                    // The end clock can be lost (injected loss): the sim leaving
-                    // after the last tick ends the run as well.
-                    if !up && (role.as_str(), id) == ("sim", 0) && next + 1 >= s.ticks() {
-                        ending.get_or_insert_with(Instant::now);
+                    if (role.as_str(), id) == ("sim", 0) {
+                        sim_gone = (!up).then(|| Instant::now() + SIM_GONE_ENDS_THE_RUN);
                     }
                     if role == "robot" {
                         if up {
@@ -153,6 +152,7 @@ impl LeaderAgent<'_> {
                     }
                 }
                 _ = sleep_until(ending) => break,
+                _ = sleep_until(sim_gone) => break,
             }
             // Run every tick that is complete, overtaken by a later one, or past its deadline.
             while let Some((&tick, p)) = pending.iter().next() {
@@ -176,12 +176,5 @@ impl LeaderAgent<'_> {
             }
         }
         Ok(())
-    }
-}
-
-async fn sleep_until(at: Option<Instant>) {
-    match at {
-        Some(at) => tokio::time::sleep_until(at).await,
-        None => std::future::pending().await,
     }
 }

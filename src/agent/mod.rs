@@ -48,6 +48,19 @@ pub fn sim() -> Who {
     ("sim".to_string(), 0)
 }
 
+/// The end clock can be lost (injected loss): a sim gone for this long ends the
+/// run as well. Long enough to ride out a router restart, when every token goes
+/// away and comes back.
+pub const SIM_GONE_ENDS_THE_RUN: Duration = Duration::from_secs(5);
+
+/// Sleeps until `at`, or forever without one (a select branch that may not apply).
+pub async fn sleep_until(at: Option<tokio::time::Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}
+
 /// Who is alive on the fleet, from its liveliness tokens, and a stream of changes.
 pub struct Presence {
     alive: Arc<Mutex<HashSet<Who>>>,

@@ -19,7 +19,7 @@ use formation_sim::link::CommandLink;
 use formation_sim::netem::{Fate, NetChannel};
 
 use super::bus::{Bus, Pub};
-use super::{ClockMode, Presence, leader, sim};
+use super::{ClockMode, Presence, SIM_GONE_ENDS_THE_RUN, leader, sim, sleep_until};
 
 pub struct RobotAgent<'a> {
     pub bus: &'a Bus,
@@ -100,6 +100,7 @@ impl RobotAgent<'_> {
         };
         let realtime = self.clock == ClockMode::Realtime;
         let timeout = Duration::from_secs_f64(s.tc * s.robot.timeout_ticks as f64);
+        let mut sim_gone: Option<Instant> = None;
         loop {
             let bite = dog
                 .last_command
@@ -180,7 +181,7 @@ impl RobotAgent<'_> {
                     }
                 }
                 // Realtime: no command for the timeout, whether or not frames come.
-                _ = async { match bite { Some(at) => tokio::time::sleep_until(at).await, None => std::future::pending().await } } => {
+                _ = sleep_until(bite) => {
                     robot.halt();
                     self.report(&robot, &wheels, now.unwrap_or(0), &mut dog, &mut out).await?;
                 }
@@ -190,14 +191,13 @@ impl RobotAgent<'_> {
                         break;
                     }
                 }
-                // The end clock can be lost (injected loss): the sim leaving after
-                // the last tick ends the run as well.
                 change = changes.recv() => {
                     let Some((who, up)) = change else { break };
-                    if !up && who == sim() && now.is_some_and(|t| t + 1 >= s.ticks()) {
-                        break;
+                    if who == sim() {
+                        sim_gone = (!up).then(|| Instant::now() + SIM_GONE_ENDS_THE_RUN);
                     }
                 }
+                _ = sleep_until(sim_gone) => break,
             }
         }
         // Leave after the leader: a robot's token going away could overtake its

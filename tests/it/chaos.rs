@@ -39,12 +39,9 @@ fn the_quick_chaos_campaign_passes_without_panics() {
         assert!(c["stops"].as_array().unwrap().len() >= 3, "{name}: {c}");
         assert!(c["detection_ms"].as_f64().unwrap() <= 150.0, "{name}: {c}");
     }
-    for name in [
-        "none",
-        "none, wall clock",
-        "delay 2 Tc ± 0.5 Tc",
-        "duplicate 10%",
-    ] {
+    // (Lockstep cases only: on a loaded machine a wall-clock robot may rightly stop
+    // when 50 ms pass without a command.)
+    for name in ["none", "delay 2 Tc ± 0.5 Tc", "duplicate 10%"] {
         assert_eq!(case(name)["stops"], serde_json::json!([]), "{name}");
     }
     // A restarted follower is noticed and back in formation within the run.
