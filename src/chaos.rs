@@ -35,8 +35,8 @@ use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs};
 use crate::agent::robot::{StopEvent, unix_ms};
 use crate::run::{
-    AgentReport, FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port,
-    run_metrics,
+    FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port, merged_drops,
+    real_drops, run_metrics,
 };
 
 #[derive(clap::Args)]
@@ -664,21 +664,12 @@ async fn process_case(
 
     // The sim ends the run; the others follow it.
     let mut errors = Vec::new();
-    let mut stops = Vec::new();
-    let mut dropped: BTreeMap<String, u64> = BTreeMap::new();
-    let mut count = |report: &AgentReport| {
-        for (reason, n) in &report.dropped {
-            *dropped.entry(reason.clone()).or_default() += n;
-        }
-    };
+    let mut reports = Vec::new();
     let mut sim_report = None;
     let sim = agents.remove(find(&agents, "sim"));
     let limit = Duration::from_secs_f64(duration + 90.0);
     match tokio::time::timeout(limit, child_report(sim.child, "sim")).await {
-        Ok(Ok(r)) => {
-            count(&r);
-            sim_report = Some(r);
-        }
+        Ok(Ok(r)) => sim_report = Some(r),
         Ok(Err(e)) => errors.push(format!("{e:#}")),
         Err(_) => errors.push(format!(
             "the sim did not finish within {} s",
@@ -692,10 +683,7 @@ async fn process_case(
             continue;
         }
         match tokio::time::timeout(Duration::from_secs(30), child_report(a.child, &a.name)).await {
-            Ok(Ok(r)) => {
-                count(&r);
-                stops.extend(r.stops);
-            }
+            Ok(Ok(r)) => reports.push(r),
             Ok(Err(e)) => errors.push(format!("{e:#}")),
             Err(_) => errors.push(format!("{} did not finish after the run", a.name)),
         }
@@ -716,11 +704,8 @@ async fn process_case(
     if let Some(r) = &sim_report {
         metrics.deadline_misses = r.deadline_misses;
     }
-    metrics.messages_dropped = dropped
-        .iter()
-        .filter(|(reason, _)| !reason.starts_with("injected_"))
-        .map(|(_, n)| n)
-        .sum();
+    let dropped = merged_drops(reports.iter().chain(&sim_report));
+    metrics.messages_dropped = real_drops(&dropped);
     let mut o = Outcome::new(case, &metrics, trace.leader.len());
     o.panics = logs_of
         .iter()
@@ -729,7 +714,10 @@ async fn process_case(
         })
         .sum();
     o.errors = errors;
-    o.stops = stops;
+    o.stops = reports
+        .iter()
+        .flat_map(|r| r.stops.iter().copied())
+        .collect();
     o.dropped_by_reason = dropped;
     o.logs = Some(dir);
     o.detection_ms = detection(case.fault, &timeline, &monitor, &o.stops, s.followers());

@@ -463,14 +463,31 @@ fn fleet_of(controller: ControllerKind, tag: &str) -> Result<Fleet> {
 pub fn run_metrics(trace: &formation_sim::Trace, fig: &RuntimeFigures) -> RunMetrics {
     let mut m = RunMetrics::of(trace);
     m.deadline_misses = fig.deadline_misses;
-    // Samples the impairment took on purpose are reported, not counted as drops.
-    m.messages_dropped = fig
-        .dropped
+    m.messages_dropped = real_drops(&fig.dropped);
+    m
+}
+
+/// Every agent's drops, by reason.
+pub fn merged_drops<'a>(
+    reports: impl IntoIterator<Item = &'a AgentReport>,
+) -> BTreeMap<String, u64> {
+    let mut dropped = BTreeMap::new();
+    for r in reports {
+        for (k, v) in &r.dropped {
+            *dropped.entry(k.clone()).or_insert(0) += v;
+        }
+    }
+    dropped
+}
+
+/// The drops that count as lost messages: samples the impairment took on
+/// purpose are reported, not counted.
+pub fn real_drops(dropped: &BTreeMap<String, u64>) -> u64 {
+    dropped
         .iter()
         .filter(|(reason, _)| !reason.starts_with("injected_"))
         .map(|(_, n)| n)
-        .sum();
-    m
+        .sum()
 }
 
 /// VmHWM of /proc/self/status: the peak resident set (Linux only).
@@ -609,12 +626,7 @@ async fn run_fleet(
         .find(|r| r.role == "sim")
         .cloned()
         .unwrap_or_default();
-    let mut dropped = BTreeMap::new();
-    for r in &reports {
-        for (k, v) in &r.dropped {
-            *dropped.entry(k.clone()).or_insert(0) += v;
-        }
-    }
+    let dropped = merged_drops(&reports);
     let trace = monitor.trace(s, controller, args.seed);
     let figures = RuntimeFigures {
         controller: controller.as_str().to_string(),

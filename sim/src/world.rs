@@ -24,6 +24,19 @@ pub struct Actuation {
     pub from_substep: u32,
 }
 
+impl Actuation {
+    /// A robot whose controller is gone: its motors stop (and do not slip)
+    /// rather than hold the last velocity.
+    pub fn halted(robot: RobotId) -> Actuation {
+        Actuation {
+            robot,
+            twist: Twist::ZERO,
+            stopped: true,
+            from_substep: 0,
+        }
+    }
+}
+
 /// The poses of the last `depth` sub-steps, for a camera whose frame reaches the
 /// leader late (eta delay, or an injected network delay on a view in lockstep).
 /// Before t = 0 the robots are taken to be at rest.

@@ -128,17 +128,18 @@ impl LeaderAgent<'_> {
                         sim_gone = (!up).then(|| Instant::now() + SIM_GONE_ENDS_THE_RUN);
                     }
                     if role == "robot" {
+                        let robot = id as RobotId;
                         if up {
-                            gone.remove(&(id as RobotId));
+                            gone.remove(&robot);
                         } else {
-                            gone.insert(id as RobotId);
+                            gone.insert(robot);
                         }
-                    }
-                    if role == "robot" && id > 0 && leader.set_present(id as RobotId, up) {
-                        if up {
-                            tracing::info!(follower = id, "follower is back: restarting its filter");
-                        } else {
-                            tracing::warn!(follower = id, "follower is gone: no longer commanding it");
+                        if robot > 0 && leader.set_present(robot, up) {
+                            if up {
+                                tracing::info!(follower = id, "follower is back: restarting its filter");
+                            } else {
+                                tracing::warn!(follower = id, "follower is gone: no longer commanding it");
+                            }
                         }
                     }
                 }

@@ -6,9 +6,9 @@
 use std::time::Duration;
 
 use anyhow::Result;
+use formation_robot::RobotId;
 use formation_robot::keys::Key;
 use formation_robot::msg::{Clock, Truth, ViewAngles, Wheels};
-use formation_robot::{RobotId, Twist};
 use formation_sim::Scenario;
 use formation_sim::netem::NetChannel;
 use formation_sim::world::{Actuation, World};
@@ -186,19 +186,14 @@ impl SimAgent<'_> {
                     .filter(|i| !answered[*i] && presence.is_alive(&robot(*i as u32)))
                     .count() as u64
             };
-            // A robot whose agent is gone is a robot whose controller died: its
-            // motors stop (and do not slip) rather than hold the last velocity.
+            // A robot whose agent is gone is a robot whose controller died.
             let actuations: Vec<Actuation> = got
                 .into_iter()
                 .enumerate()
                 .filter_map(|(i, a)| {
                     a.or_else(|| {
-                        (!presence.is_alive(&robot(i as u32))).then_some(Actuation {
-                            robot: i as RobotId,
-                            twist: Twist::ZERO,
-                            stopped: true,
-                            from_substep: 0,
-                        })
+                        (!presence.is_alive(&robot(i as u32)))
+                            .then(|| Actuation::halted(i as RobotId))
                     })
                 })
                 .collect();

@@ -25,8 +25,7 @@ fn the_quick_chaos_campaign_passes_without_panics() {
         );
     }
     // The lockstep case without a fault is the offline run, to the last digit.
-    let sim = formation_ok(&["simulate", "--controller", "switching", "--json"]);
-    let sim: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    let sim: serde_json::Value = serde_json::from_str(&simulate_json("switching", 1)).unwrap();
     let offline = (0..2)
         .map(|f| metric(&sim, "controllers", "switching", f, "est_err_rms", "all"))
         .sum::<f64>()

@@ -67,6 +67,21 @@ pub fn metric(
         })
 }
 
+/// `formation simulate --json` of one controller and seed: what a fleet's
+/// metrics must equal.
+pub fn simulate_json(controller: &str, seed: u64) -> String {
+    let seed = seed.to_string();
+    let o = formation_ok(&[
+        "simulate",
+        "--seed",
+        &seed,
+        "--controller",
+        controller,
+        "--json",
+    ]);
+    String::from_utf8(o.stdout).expect("utf-8 JSON")
+}
+
 /// Runs the `formation` binary and insists that it succeeds.
 pub fn formation_ok(args: &[&str]) -> std::process::Output {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_formation"))

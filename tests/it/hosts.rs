@@ -5,7 +5,7 @@
 
 use std::process::Command;
 
-use crate::common::formation_ok as formation;
+use crate::common::simulate_json;
 
 const NETNS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/netns.sh");
 /// Not the script's default, so that a user's own hosts are left alone.
@@ -75,17 +75,9 @@ fn a_fleet_in_network_namespaces_gives_the_offline_metrics() {
         "run: {}",
         String::from_utf8_lossy(&run.stderr)
     );
-    let sim = formation(&[
-        "simulate",
-        "--seed",
-        "3",
-        "--controller",
-        "switching",
-        "--json",
-    ]);
     assert_eq!(
         String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&sim.stdout)
+        simulate_json("switching", 3)
     );
     // No address of the fleet leaked into the machine's own namespace.
     let addrs = Command::new("ip").args(["-o", "addr"]).output().unwrap();

@@ -13,7 +13,7 @@ use formation_robot::Twist;
 use formation_robot::codec;
 use formation_robot::msg::Command as Cmd;
 
-use crate::common::formation_ok as formation;
+use crate::common::simulate_json;
 use crate::zenoh::{Agent, free_port, runtime, wait_for_port};
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
@@ -113,9 +113,8 @@ fn credentials(user: &str) -> Vec<String> {
         .to_vec()
 }
 
-/// The secure fleet's metrics while a client with `rogue`'s credentials sprays
-/// robot 1's command key, and how many clock ticks that client saw.
-fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
+/// The router of `deploy/secure/` on a free port, its agents with credentials.
+fn secure_router() -> (u16, RouterFleet) {
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let fleet = RouterFleet::start(
@@ -125,6 +124,13 @@ fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
         endpoint.clone(),
         Box::new(credentials),
     );
+    (port, fleet)
+}
+
+/// The secure fleet's metrics while a client with `rogue`'s credentials sprays
+/// robot 1's command key, and how many clock ticks that client saw.
+fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
+    let (port, fleet) = secure_router();
     let (monitor, _others) = fleet.monitor_leader_robots();
     let start = Instant::now();
     let rt = runtime();
@@ -177,15 +183,7 @@ fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
 
 #[test]
 fn the_acl_refuses_a_rogue_command_and_lets_the_leader_through() {
-    let sim = formation(&[
-        "simulate",
-        "--seed",
-        "3",
-        "--controller",
-        "switching",
-        "--json",
-    ]);
-    let expected = String::from_utf8_lossy(&sim.stdout).to_string();
+    let expected = simulate_json("switching", 3);
     let (refused, seen) = run_with_rogue(("monitor", "monitor-secret"));
     assert!(
         seen > 1000,
@@ -199,15 +197,7 @@ fn the_acl_refuses_a_rogue_command_and_lets_the_leader_through() {
     );
 
     // A wrong password does not even get a session.
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let _fleet = RouterFleet::start(
-        &["--config", "router.json5", "--listen", &endpoint],
-        SECURE,
-        port,
-        endpoint.clone(),
-        Box::new(credentials),
-    );
+    let (port, _fleet) = secure_router();
     runtime().block_on(async {
         let open = zenoh::open(client_config(port, "leader", "wrong"));
         let result = tokio::time::timeout(Duration::from_secs(20), open).await;
@@ -313,15 +303,7 @@ fn a_fleet_over_tls_gives_the_offline_metrics() {
     );
     let (monitor, _others) = fleet.monitor_leader_robots();
     let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
-    let sim = formation(&[
-        "simulate",
-        "--seed",
-        "3",
-        "--controller",
-        "switching",
-        "--json",
-    ]);
-    assert_eq!(metrics_of(monitor), String::from_utf8_lossy(&sim.stdout));
+    assert_eq!(metrics_of(monitor), simulate_json("switching", 3));
     // Without the CA the router's certificate is not trusted: no session.
     runtime().block_on(async {
         let mut c = zenoh::Config::default();
