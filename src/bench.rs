@@ -100,7 +100,7 @@ fn leader_cost_ns(q: usize, ticks: u64) -> f64 {
     let mut spent = Duration::ZERO;
     for _ in 0..ticks {
         lockstep.step_wrapping_leader(
-            |_, _| {},
+            |_| {},
             |leader_step| {
                 let t = Instant::now();
                 leader_step();

@@ -19,9 +19,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow, bail};
 use formation_leader::ControllerKind;
-use formation_robot::keys::{Fleet, Key};
+use formation_robot::keys::{Fleet, Key, Selector};
 use formation_robot::msg::{Clock, RobotId};
-use formation_sim::netem::Impairment;
+use formation_robot::netem::Impairment;
 use formation_sim::{RunMetrics, Scenario};
 use serde::Serialize;
 use tokio::io::AsyncBufReadExt;
@@ -31,13 +31,14 @@ use tokio::time::Instant;
 
 use crate::agent::ClockMode;
 use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
+use crate::agent::driver::unix_ms;
 use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs};
-use crate::agent::robot::{StopEvent, unix_ms};
 use crate::run::{
     FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port, merged_drops,
     real_drops, run_metrics,
 };
+use formation_robot::protocol::StopEvent;
 
 #[derive(clap::Args)]
 pub struct ChaosArgs {
@@ -605,7 +606,7 @@ async fn process_case(
     agents.push(spawn(Role::Sim, 0)?);
 
     // The fault, once the sim's clock passes FAULT_AT_S.
-    let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
+    let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
     let fault_tick = (FAULT_AT_S / s.tc).round() as u64;
     let mut timeline = Timeline::default();
     if !matches!(case.fault, Fault::Realtime | Fault::RealtimeLoss { .. }) {

@@ -14,9 +14,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
-use formation_robot::codec::{self, Format};
-use formation_robot::keys::{DEFAULT_FLEET, Fleet};
-use formation_robot::msg::{Clock, Command, Estimate, Message, Truth, ViewAngles, Wheels};
+use formation_robot::codec::Format;
+use formation_robot::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
+use formation_robot::msg::{Message, Truth};
+use formation_robot::protocol::Payload;
 use serde_json::{Value, json};
 use tokio::sync::mpsc;
 use zenoh::bytes::Encoding;
@@ -70,19 +71,17 @@ fn decode_json(key: &str, encoding: &str, payload: &[u8]) -> Option<(Value, &'st
     } else {
         Format::Bincode
     };
-    fn typed<T: Message>(payload: &[u8], format: Format) -> Option<(Value, &'static str, Value)> {
-        let msg: T = codec::decode_as(payload, format).ok()?;
-        Some((serde_json::to_value(&msg).ok()?, T::NAME, schema_of::<T>()))
+    fn typed<T: Message>(msg: &T) -> Option<(Value, &'static str, Value)> {
+        Some((serde_json::to_value(msg).ok()?, T::NAME, schema_of::<T>()))
     }
-    let leaf: Vec<&str> = key.rsplitn(3, '/').collect();
-    match leaf.as_slice() {
-        ["clock", "sim", ..] => typed::<Clock>(payload, format),
-        ["truth", "sim", ..] => typed::<Truth>(payload, format),
-        ["estimate", "leader", ..] => typed::<Estimate>(payload, format),
-        ["camera" | "view", ..] => typed::<ViewAngles>(payload, format),
-        ["cmd", ..] => typed::<Command>(payload, format),
-        ["wheels", ..] => typed::<Wheels>(payload, format),
-        _ => None,
+    let (_, key) = Key::split(key)?;
+    match Payload::decode(&key, payload, format)?.ok()? {
+        Payload::Clock(m) => typed(&m),
+        Payload::Truth(m) => typed(&m),
+        Payload::Estimate(m) => typed(&m),
+        Payload::ViewAngles(m) => typed(&m),
+        Payload::Command(m) => typed(&m),
+        Payload::Wheels(m) => typed(&m),
     }
 }
 
@@ -239,7 +238,7 @@ impl Sink {
             self.put(id, r.log_time, r.publish_time, &serde_json::to_vec(&value)?)?;
             if name == Truth::NAME {
                 if let Some(poses) = poses_in_frame(&value) {
-                    let fleet = r.key.trim_end_matches("/sim/truth");
+                    let fleet = Key::split(&r.key).map_or("", |(fleet, _)| fleet);
                     let id = self.json_channel(
                         format!("/{fleet}/poses"),
                         "foxglove.PosesInFrame",
@@ -300,7 +299,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     drop(tx);
     let mut tokens = Vec::new();
     for f in &fleets {
-        let key = format!("{}/alive/recorder/0", f.name());
+        let key = f.key(&Key::Alive(Who::new(Role::Recorder, 0)));
         tokens.push(
             session
                 .liveliness()
@@ -369,8 +368,8 @@ pub struct ReplayArgs {
     #[arg(long)]
     keys: Vec<String>,
     /// Before starting, wait for these agents of --fleet to be up, e.g. `leader/0`, `robot/2`.
-    #[arg(long = "await", value_name = "ROLE/ID")]
-    await_agents: Vec<String>,
+    #[arg(long = "await", value_name = "ROLE/ID", value_parser = parse_who)]
+    await_agents: Vec<Who>,
     /// The fleet of the agents to --await.
     #[arg(long, default_value = DEFAULT_FLEET)]
     fleet: String,
@@ -427,19 +426,16 @@ pub fn read_raw(path: &Path) -> Result<(Vec<Recorded>, Option<String>)> {
     Ok((out, truncated))
 }
 
-/// The fleets of the recorded keys: what comes before `/sim/`, `/robot/`,
-/// `/leader/` or `/alive/`.
+/// The fleets of the recorded keys.
 fn recorded_fleets(samples: &[Recorded]) -> std::collections::BTreeSet<&str> {
     samples
         .iter()
-        .filter_map(|r| {
-            ["/sim/", "/robot/", "/leader/", "/alive/"]
-                .iter()
-                .filter_map(|m| r.key.find(m))
-                .min()
-                .map(|i| &r.key[..i])
-        })
+        .filter_map(|r| Key::split(&r.key).map(|(fleet, _)| fleet))
         .collect()
+}
+
+fn parse_who(text: &str) -> Result<Who, String> {
+    Who::parse(text).ok_or_else(|| format!("`{text}` is not ROLE/ID, e.g. leader/0 or robot/2"))
 }
 
 pub async fn replay(args: ReplayArgs) -> Result<()> {
@@ -485,7 +481,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
     let session = args.net.open().await?;
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(args.startup_s);
     for who in &args.await_agents {
-        let key = format!("{}/alive/{who}", fleet.name());
+        let key = fleet.key(&Key::Alive(who.clone()));
         loop {
             let replies = session
                 .liveliness()
@@ -551,6 +547,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
 mod tests {
     use super::*;
     use formation_robot::Pose;
+    use formation_robot::codec;
 
     fn truth() -> Truth {
         Truth {

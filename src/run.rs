@@ -23,8 +23,10 @@ use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
 use crate::agent::leader::LeaderAgent;
 use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
-use crate::agent::robot::{RobotAgent, StopEvent};
-use crate::agent::sim::{SimAgent, SimOutcome};
+use crate::agent::robot::RobotAgent;
+use crate::agent::sim::SimAgent;
+use formation_robot::protocol::{DropReason, StopEvent};
+use formation_sim::SimStats;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Role {
@@ -284,7 +286,7 @@ async fn agent_task(
                 startup: args.startup(),
                 await_roles: args.await_roles.clone(),
             };
-            agent.run().await.map(|o: SimOutcome| {
+            agent.run().await.map(|o: SimStats| {
                 report.ticks = o.ticks;
                 report.deadline_misses = o.deadline_misses;
                 report.latency_us = o.latency_us;
@@ -485,7 +487,7 @@ pub fn merged_drops<'a>(
 pub fn real_drops(dropped: &BTreeMap<String, u64>) -> u64 {
     dropped
         .iter()
-        .filter(|(reason, _)| !reason.starts_with("injected_"))
+        .filter(|(reason, _)| !DropReason::label_is_injected(reason))
         .map(|(_, n)| n)
         .sum()
 }
@@ -906,7 +908,7 @@ pub fn delay_study(
         for (i, (v, controller, seed)) in jobs.iter().copied().enumerate() {
             let mut rules = NetRules::none();
             for f in 1..=base.followers() as RobotId {
-                let imp = formation_sim::netem::Impairment {
+                let imp = formation_robot::netem::Impairment {
                     delay: delays[v] * base.tc,
                     ..Default::default()
                 };

@@ -314,14 +314,14 @@ impl Leader {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::control::{ActiveSignal, Shape};
     use crate::ekf::ProcessNoise;
     use crate::profile::Profile;
     use formation_robot::msg::Sighting;
 
-    fn config() -> LeaderConfig {
+    pub(crate) fn config() -> LeaderConfig {
         let f = |robot, psi| FollowerConfig {
             robot,
             desired: Desired {

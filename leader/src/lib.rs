@@ -5,13 +5,16 @@
 //! ([`ekf`]), the observability index ([`observability`]), the standard and active
 //! control laws ([`control`]), the switching supervisor ([`supervisor`]), the
 //! leader's own velocity profile ([`profile`]) and the leader state machine that
-//! turns the view-angles of tick k into the commands of tick k ([`leader`]).
-//! No IO, no clock, no random numbers.
+//! turns the view-angles of tick k into the commands of tick k ([`leader`]),
+//! and the leader's node: which views make a tick, deadlines, drops, presence
+//! and the end of a run, sans IO ([`node`]). No IO, no clock reads, no random
+//! numbers of its own (injected impairments come as seeded streams).
 
 pub mod control;
 pub mod ekf;
 pub mod leader;
 pub mod model;
+pub mod node;
 pub mod observability;
 pub mod profile;
 pub mod supervisor;
@@ -19,5 +22,6 @@ pub mod supervisor;
 pub use control::{ActiveSignal, Gains, Shape};
 pub use ekf::{Ekf, EkfConfig, EkfError, ProcessNoise};
 pub use leader::{ControllerKind, FollowerConfig, Leader, LeaderConfig, LeaderOutput};
+pub use node::{LeaderNode, LeaderNodeConfig};
 pub use profile::{Profile, Segment};
 pub use supervisor::{Supervisor, SwitchRule};

@@ -64,7 +64,12 @@ pub enum Format {
 
 /// The schema a sample of `T` carries in its encoding, e.g. `formation/ViewAngles;v1`.
 pub fn encoding_name<T: Message>() -> String {
-    format!("formation/{};v{WIRE_VERSION}", T::NAME)
+    schema(T::NAME)
+}
+
+/// The schema of the wire type named `name`, e.g. `formation/Clock;v1`.
+pub fn schema(name: &str) -> String {
+    format!("formation/{name};v{WIRE_VERSION}")
 }
 
 pub fn encode_as<T: Message>(msg: &T, format: Format) -> Result<Vec<u8>, CodecError> {

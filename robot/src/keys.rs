@@ -10,10 +10,118 @@
 //! | `<fleet>/leader/estimate` | leader -> anyone | [`crate::msg::Estimate`] |
 //! | `<fleet>/sim/truth` | sim -> recorders | [`crate::msg::Truth`] |
 //! | `<fleet>/alive/<role>/<id>` | liveliness tokens | none |
+//!
+//! No key string is formatted anywhere else: agents name keys as [`Key`],
+//! subscribe with [`Selector`]s and say who holds a token as [`Who`].
+
+use std::fmt;
 
 use thiserror::Error;
 
 use crate::msg::RobotId;
+
+/// The role of a liveliness token, `<fleet>/alive/<role>/<id>`.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    Sim,
+    Leader,
+    Robot,
+    Monitor,
+    Recorder,
+    /// A role another tool declares (e.g. `python`).
+    Other(String),
+}
+
+impl Role {
+    pub fn as_str(&self) -> &str {
+        match self {
+            Role::Sim => "sim",
+            Role::Leader => "leader",
+            Role::Robot => "robot",
+            Role::Monitor => "monitor",
+            Role::Recorder => "recorder",
+            Role::Other(name) => name,
+        }
+    }
+
+    pub fn parse(name: &str) -> Role {
+        match name {
+            "sim" => Role::Sim,
+            "leader" => Role::Leader,
+            "robot" => Role::Robot,
+            "monitor" => Role::Monitor,
+            "recorder" => Role::Recorder,
+            other => Role::Other(other.to_string()),
+        }
+    }
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Who holds a liveliness token: a role and an id.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Who {
+    pub role: Role,
+    pub id: u32,
+}
+
+impl Who {
+    pub fn new(role: Role, id: u32) -> Who {
+        Who { role, id }
+    }
+
+    pub fn robot(id: RobotId) -> Who {
+        Who::new(Role::Robot, u32::from(id))
+    }
+
+    pub fn leader() -> Who {
+        Who::new(Role::Leader, 0)
+    }
+
+    pub fn sim() -> Who {
+        Who::new(Role::Sim, 0)
+    }
+
+    /// Parses `role/id`, as a user writes it (`--await robot/1`).
+    pub fn parse(text: &str) -> Option<Who> {
+        let (role, id) = text.split_once('/')?;
+        (!role.is_empty()).then_some(())?;
+        Some(Who::new(Role::parse(role), id.parse().ok()?))
+    }
+
+    /// `robot 1, leader 0`, for messages.
+    pub fn list(who: &[Who]) -> String {
+        who.iter()
+            .map(Who::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+impl fmt::Display for Who {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} {}", self.role, self.id)
+    }
+}
+
+/// A set of keys to subscribe to, relative to the fleet.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Selector {
+    /// One key.
+    Key(Key),
+    /// `robot/*/view`: every robot's view-angles (the leader).
+    Views,
+    /// `robot/*/wheels`: every robot's wheel report (the sim).
+    AllWheels,
+    /// `alive/**`: every liveliness token.
+    Alive,
+    /// `**`: everything the fleet says.
+    All,
+}
 
 pub const DEFAULT_FLEET: &str = "formation/default";
 
@@ -27,7 +135,7 @@ pub enum Key {
     Wheels(RobotId),
     Estimate,
     Truth,
-    Alive { role: String, id: u32 },
+    Alive(Who),
 }
 
 impl Key {
@@ -41,8 +149,23 @@ impl Key {
             Key::Wheels(id) => format!("robot/{id}/wheels"),
             Key::Estimate => "leader/estimate".to_string(),
             Key::Truth => "sim/truth".to_string(),
-            Key::Alive { role, id } => format!("alive/{role}/{id}"),
+            Key::Alive(who) => format!("alive/{}/{}", who.role, who.id),
         }
+    }
+
+    /// The name of the wire type the key carries (see [`crate::msg`]); none
+    /// for a liveliness token.
+    pub fn message_name(&self) -> Option<&'static str> {
+        use crate::msg::{Clock, Command, Estimate, Message, Truth, ViewAngles, Wheels};
+        Some(match self {
+            Key::Clock => Clock::NAME,
+            Key::Camera(_) | Key::View(_) => ViewAngles::NAME,
+            Key::Cmd(_) => Command::NAME,
+            Key::Wheels(_) => Wheels::NAME,
+            Key::Estimate => Estimate::NAME,
+            Key::Truth => Truth::NAME,
+            Key::Alive(_) => return None,
+        })
     }
 
     /// The data keys of a fleet of `robots` robots (no liveliness).
@@ -91,7 +214,23 @@ impl Fleet {
 
     /// `<fleet>/**`: everything the fleet says.
     pub fn all(&self) -> String {
-        format!("{}/**", self.0)
+        self.select(&Selector::All)
+    }
+
+    /// The key expression of `selector` in this fleet.
+    pub fn select(&self, selector: &Selector) -> String {
+        match selector {
+            Selector::Key(key) => self.key(key),
+            Selector::Views => format!("{}/robot/*/view", self.0),
+            Selector::AllWheels => format!("{}/robot/*/wheels", self.0),
+            Selector::Alive => format!("{}/alive/**", self.0),
+            Selector::All => format!("{}/**", self.0),
+        }
+    }
+
+    /// The key of `key` relative to the fleet, if it is under it.
+    pub fn relative<'a>(&self, key: &'a str) -> Option<&'a str> {
+        key.strip_prefix(self.0.as_str())?.strip_prefix('/')
     }
 
     pub fn key(&self, key: &Key) -> String {
@@ -100,7 +239,24 @@ impl Fleet {
 
     /// The inverse of [`Fleet::key`]; `None` for a key outside the fleet or unknown.
     pub fn parse(&self, key: &str) -> Option<Key> {
-        let rest = key.strip_prefix(self.0.as_str())?.strip_prefix('/')?;
+        Key::parse_relative(self.relative(key)?)
+    }
+}
+
+impl Key {
+    /// A full key of any fleet, split into the fleet's name and the key: what
+    /// a recorder needs, which may listen to several fleets at once.
+    pub fn split(full: &str) -> Option<(&str, Key)> {
+        // Fleet keys end in two or three chunks after the fleet name.
+        [2, 3].into_iter().find_map(|chunks| {
+            let cut = full.rmatch_indices('/').nth(chunks - 1)?.0;
+            let key = Key::parse_relative(&full[cut + 1..])?;
+            Some((&full[..cut], key))
+        })
+    }
+
+    /// A key relative to its fleet, e.g. `robot/2/cmd`.
+    pub fn parse_relative(rest: &str) -> Option<Key> {
         let parts: Vec<&str> = rest.split('/').collect();
         Some(match parts.as_slice() {
             ["sim", "clock"] => Key::Clock,
@@ -116,10 +272,9 @@ impl Fleet {
                     _ => return None,
                 }
             }
-            ["alive", role, id] if !role.is_empty() => Key::Alive {
-                role: role.to_string(),
-                id: id.parse().ok()?,
-            },
+            ["alive", role, id] if !role.is_empty() => {
+                Key::Alive(Who::new(Role::parse(role), id.parse().ok()?))
+            }
             _ => return None,
         })
     }
@@ -146,10 +301,8 @@ mod tests {
             Key::Wheels(1),
             Key::Estimate,
             Key::Truth,
-            Key::Alive {
-                role: "robot".into(),
-                id: 2,
-            },
+            Key::Alive(Who::robot(2)),
+            Key::Alive(Who::new(Role::Other("python".into()), 0)),
         ];
         for k in keys {
             let s = fleet.key(&k);
@@ -161,6 +314,24 @@ mod tests {
         assert_eq!(fleet.parse("formation/other/sim/clock"), None);
         assert_eq!(fleet.parse("formation/default/robot/1/teleport"), None);
         assert_eq!(fleet.all(), "formation/default/**");
+        assert_eq!(
+            fleet.select(&Selector::Views),
+            "formation/default/robot/*/view"
+        );
+        assert_eq!(
+            fleet.relative("formation/default/sim/clock"),
+            Some("sim/clock")
+        );
+        assert_eq!(fleet.relative("formation/defaultx/sim/clock"), None);
+        assert_eq!(
+            Key::split("lab/a/robot/3/view"),
+            Some(("lab/a", Key::View(3)))
+        );
+        assert_eq!(Key::split("lab/sim/truth"), Some(("lab", Key::Truth)));
+        assert_eq!(Key::split("sim/truth"), None);
+        assert_eq!(Key::split("lab/robot/x/view"), None);
+        assert_eq!(Who::parse("robot/2"), Some(Who::robot(2)));
+        assert_eq!(Who::parse("/2"), None);
     }
 
     #[test]

@@ -20,8 +20,8 @@ pub fn scenario_text(text: &str) {
     for controller in ControllerKind::ALL {
         let mut run = Lockstep::new(&s, controller, 1);
         for _ in 0..s.ticks() {
-            run.step(|_, out| {
-                for c in &out.commands {
+            run.step(|tick| {
+                for c in &tick.commands {
                     let limits = s.limits(c.robot);
                     assert!(
                         c.twist.is_finite()

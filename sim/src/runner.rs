@@ -1,90 +1,199 @@
-//! The in-process lockstep runner: the world, one robot state machine per robot
-//! and the leader state machine, wired exactly as the agents wire them over
-//! Zenoh, in one thread. Tick k is processed as a complete set in robot-id order.
+//! The offline simulator: the very nodes the agents run over Zenoh (the sim,
+//! one robot per robot, the leader), joined by an in-process bus that delivers
+//! every sample at once, in the order it was published, so tick k is
+//! processed as a complete set in robot-id order. Its time stands still: no
+//! deadline ever passes, and a run is a pure function of (scenario, seed).
 
-use formation_leader::{ControllerKind, Leader, LeaderOutput, Profile};
-use formation_robot::agent::Robot;
-use formation_robot::msg::{Estimate, Mode, Truth, ViewAngles};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use formation_leader::{ControllerKind, LeaderNode, Profile};
+use formation_robot::keys::{Key, Who};
+use formation_robot::msg::{Command, Estimate, Mode, Truth};
+use formation_robot::node::RobotNode;
+use formation_robot::protocol::{Input, Node, Output, Payload};
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
 
-use crate::link::CommandLink;
+use crate::node::{SimNode, SimNodeConfig, leader_config, robot_config};
 use crate::scenario::Scenario;
-use crate::world::{Actuation, World};
 
-/// The sim, robots and leader of one run, advanced one tick at a time.
-pub struct Lockstep {
-    world: World,
-    link: CommandLink,
-    robots: Vec<Robot>,
-    leader: Leader,
-    frames: Vec<ViewAngles>,
-    views: Vec<ViewAngles>,
-    out: LeaderOutput,
-    actuations: Vec<Actuation>,
+/// What the bus saw of one tick: the sim's truth at t_k, the leader's estimate
+/// and commands of tick k.
+#[derive(Clone, Debug, Default)]
+pub struct TickRecord {
+    pub truth: Option<Truth>,
+    pub estimate: Option<Estimate>,
+    pub commands: Vec<Command>,
 }
+
+/// The sim, robots and leader of one run on the in-process bus, advanced one
+/// tick at a time.
+pub struct Lockstep {
+    sim: SimNode,
+    robots: Vec<RobotNode>,
+    leader: LeaderNode,
+    /// Published, not yet delivered.
+    queue: VecDeque<(Key, Payload)>,
+    record: TickRecord,
+    /// The bus's one instant: offline, time does not pass.
+    now: Instant,
+}
+
+/// The bus never waits: any deadline will do, none passes.
+const NEVER: Duration = Duration::from_secs(3600);
 
 impl Lockstep {
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
-        Lockstep {
-            world: World::new(s, seed),
-            link: CommandLink::new(s.delay_substeps(s.link.command_delay), s.substeps),
-            robots: (0..=s.followers())
-                .map(|id| {
-                    Robot::new(
-                        id as RobotId,
-                        s.robot.timeout_ticks,
-                        s.limits(id as RobotId),
-                    )
-                })
-                .collect(),
-            leader: Leader::new(s.leader_config(controller)),
-            frames: Vec::new(),
-            views: Vec::new(),
-            out: LeaderOutput::default(),
-            actuations: Vec::new(),
+        let robots = s.followers() + 1;
+        let sim = SimNode::new(SimNodeConfig {
+            scenario: s.clone(),
+            seed,
+            realtime: false,
+            deadline: NEVER,
+            startup: NEVER,
+            awaited: Vec::new(),
+            view_nets: Vec::new(),
+        });
+        let robot_nodes = (0..robots as RobotId)
+            .map(|id| RobotNode::new(robot_config(s, id, false, NEVER, None)))
+            .collect();
+        let leader = LeaderNode::new(leader_config(s, controller, false, NEVER, Vec::new()));
+        // The one reading of a clock offline: an epoch that is never compared
+        // with the wall clock, because time does not pass on this bus.
+        let now = Instant::now();
+        let mut bus = Lockstep {
+            sim,
+            robots: robot_nodes,
+            leader,
+            queue: VecDeque::new(),
+            record: TickRecord::default(),
+            now,
+        };
+        bus.sim.start(now);
+        bus.leader.start(now);
+        for r in &mut bus.robots {
+            r.start(now);
         }
+        // Everyone is present from the start.
+        let everyone: Vec<Who> = [Who::sim(), Who::leader()]
+            .into_iter()
+            .chain((0..robots as RobotId).map(Who::robot))
+            .collect();
+        for who in everyone {
+            let up = Input::Presence { who, up: true };
+            bus.sim.handle(now, up.clone());
+            bus.leader.handle(now, up.clone());
+            for r in &mut bus.robots {
+                r.handle(now, up.clone());
+            }
+        }
+        bus.collect_all();
+        bus
     }
 
-    pub fn leader(&self) -> &Leader {
+    pub fn leader(&self) -> &LeaderNode {
         &self.leader
     }
 
-    /// One tick: cameras -> views -> leader -> commands (through the link) ->
-    /// wheels -> world. `observe` sees the world at t_k and the leader's output
-    /// for tick k before the world moves on.
-    pub fn step(&mut self, observe: impl FnMut(&World, &LeaderOutput)) {
-        self.step_wrapping_leader(observe, |leader_step| leader_step());
+    /// One tick: cameras -> views -> leader -> commands (through each robot's
+    /// link) -> wheels -> world. `observe` sees what was published for tick k.
+    pub fn step(&mut self, observe: impl FnMut(&TickRecord)) {
+        self.step_wrapping_leader(observe, |deliver| deliver());
     }
 
-    /// As [`Lockstep::step`], with the leader's step run inside `wrap` (a
-    /// benchmark times it there); `wrap` must call it exactly once.
+    /// As [`Lockstep::step`], with each batch of deliveries to the leader run
+    /// inside `wrap` (a benchmark times the leader node there); `wrap` must
+    /// call it exactly once.
     pub fn step_wrapping_leader(
         &mut self,
-        mut observe: impl FnMut(&World, &LeaderOutput),
-        wrap: impl FnOnce(&mut dyn FnMut()),
+        mut observe: impl FnMut(&TickRecord),
+        mut wrap: impl FnMut(&mut dyn FnMut()),
     ) {
-        let tick = self.world.tick();
-        self.world.cameras(&mut self.frames);
-        self.views.clear();
-        self.views
-            .extend(self.frames.iter().zip(&self.robots).map(|(f, r)| r.view(f)));
-        let (leader, views, out) = (&mut self.leader, &self.views, &mut self.out);
-        wrap(&mut || leader.step(tick, views, out));
-        for cmd in &self.out.commands {
-            self.link.send(*cmd, tick);
+        self.record.commands.clear();
+        self.sim.handle_timeout(self.now);
+        self.collect(Stage::Sim);
+        while let Some((key, payload)) = self.queue.pop_front() {
+            match key {
+                Key::View(_) => {
+                    // Deliver this tick's views (every one queued) in one batch.
+                    let mut batch = vec![(key, payload)];
+                    while let Some((Key::View(_), _)) = self.queue.front() {
+                        batch.extend(self.queue.pop_front());
+                    }
+                    let (leader, now) = (&mut self.leader, self.now);
+                    wrap(&mut || {
+                        for (key, payload) in batch.drain(..) {
+                            leader.handle(now, Input::sample(key, payload));
+                        }
+                    });
+                    self.collect(Stage::Leader);
+                }
+                Key::Camera(id) | Key::Cmd(id) => {
+                    self.robots[id as usize].handle(self.now, Input::sample(key, payload));
+                    self.collect(Stage::Robot(id));
+                }
+                Key::Wheels(_) => {
+                    self.sim.handle(self.now, Input::sample(key, payload));
+                    self.collect(Stage::Sim);
+                }
+                Key::Clock => {
+                    self.leader
+                        .handle(self.now, Input::sample(Key::Clock, payload.clone()));
+                    self.collect(Stage::Leader);
+                    for id in 0..self.robots.len() {
+                        let clock = Input::sample(Key::Clock, payload.clone());
+                        self.robots[id].handle(self.now, clock);
+                        self.collect(Stage::Robot(id as RobotId));
+                    }
+                }
+                Key::Truth | Key::Estimate | Key::Alive(_) => {}
+            }
         }
-        while let Some((cmd, substep)) = self.link.arrival(tick) {
-            // The leader addresses only robots of the scenario, with fresh sequence numbers.
-            self.robots[cmd.robot as usize]
-                .on_command(&cmd, tick, substep)
-                .expect("lockstep commands are valid");
-        }
-        self.actuations.clear();
-        self.actuations
-            .extend(self.robots.iter().map(|r| Actuation::from(&r.wheels(tick))));
-        observe(&self.world, &self.out);
-        self.world.advance(&self.actuations);
+        observe(&self.record);
     }
+
+    fn collect_all(&mut self) {
+        self.collect(Stage::Sim);
+        self.collect(Stage::Leader);
+        for id in 0..self.robots.len() {
+            self.collect(Stage::Robot(id as RobotId));
+        }
+    }
+
+    /// Takes what a node published onto the bus; what is for recorders goes
+    /// into this tick's record.
+    fn collect(&mut self, from: Stage) {
+        loop {
+            let out = match from {
+                Stage::Sim => self.sim.poll_output(),
+                Stage::Leader => self.leader.poll_output(),
+                Stage::Robot(id) => self.robots[id as usize].poll_output(),
+            };
+            let Some(out) = out else { return };
+            let Output::Publish { key, payload } = out else {
+                // Offline, every sample is valid and everyone stays: nothing
+                // is dropped, and nobody notices anything.
+                continue;
+            };
+            match payload {
+                Payload::Truth(t) => self.record.truth = Some(t),
+                Payload::Estimate(e) => self.record.estimate = Some(e),
+                Payload::Command(c) => {
+                    self.record.commands.push(c);
+                    self.queue.push_back((key, Payload::Command(c)));
+                }
+                payload => self.queue.push_back((key, payload)),
+            }
+        }
+    }
+}
+
+/// Which node's outputs to collect.
+#[derive(Clone, Copy)]
+enum Stage {
+    Sim,
+    Leader,
+    Robot(RobotId),
 }
 
 /// One follower at one tick: truth, belief and what the leader did.
@@ -233,7 +342,11 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
     let mut lockstep = Lockstep::new(s, controller, seed);
     let mut trace = Trace::new(s, controller, seed);
     for _ in 0..s.ticks() {
-        lockstep.step(|world, out| trace.record(&world.truth(), &out.estimate));
+        lockstep.step(|tick| {
+            if let (Some(truth), Some(estimate)) = (&tick.truth, &tick.estimate) {
+                trace.record(truth, estimate);
+            }
+        });
     }
     trace
 }

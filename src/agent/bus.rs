@@ -1,11 +1,9 @@
 //! The agents' one door to Zenoh: the session configuration (peer mode on
 //! explicit endpoints by default, a JSON5 file and `--connect`/`--listen` on top),
-//! typed publishers that set the sample's encoding, decoding with every bad
-//! sample dropped and counted by reason, liveliness tokens, and the inboxes
-//! that hold samples back by the injected network delay in realtime.
+//! publishers that set the sample's encoding, decoding with every bad sample
+//! dropped and counted by reason, and liveliness tokens.
 
 use std::collections::{BTreeMap, HashMap};
-use std::marker::PhantomData;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -13,10 +11,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use clap::ValueEnum;
 use formation_robot::codec::{self, CodecError, Format};
-use formation_robot::keys::{Fleet, Key};
+use formation_robot::keys::{Fleet, Key, Selector, Who};
 use formation_robot::msg::Message;
 
-use super::netem::{DelayedInbox, NetRules, delayed_inbox};
+use super::netem::NetRules;
 use zenoh::Session;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
@@ -347,58 +345,27 @@ pub struct Bus {
     delay_inbound: bool,
 }
 
-/// The samples of one subscription.
-pub enum Inbox {
-    Direct(Subscriber<FifoChannelHandler<Sample>>),
-    Delayed {
-        inbox: DelayedInbox,
-        /// Kept for as long as the inbox: dropping it undeclares the subscription.
-        _subscriber: Subscriber<()>,
-    },
-}
+/// The samples of a collector's subscription.
+pub struct Inbox(Subscriber<FifoChannelHandler<Sample>>);
 
 impl Inbox {
     /// The next sample; `None` once the session is closed.
     pub async fn recv(&mut self) -> Option<Sample> {
-        match self {
-            Inbox::Direct(s) => s.recv_async().await.ok(),
-            Inbox::Delayed { inbox, .. } => inbox.recv().await,
-        }
-    }
-
-    /// A sample already waiting, if any (never waits).
-    pub fn try_recv(&mut self) -> Option<Sample> {
-        match self {
-            Inbox::Direct(s) => s.try_recv().ok().flatten(),
-            Inbox::Delayed { inbox, .. } => inbox.try_recv(),
-        }
+        self.0.recv_async().await.ok()
     }
 }
 
-/// A publisher of one message type on one key.
-pub struct Pub<T> {
-    publisher: Publisher<'static>,
-    format: Format,
-    _type: PhantomData<fn(&T)>,
-}
-
-impl<T: Message> Pub<T> {
-    pub async fn put(&self, msg: &T) -> Result<()> {
-        let bytes = codec::encode_as(msg, self.format)?;
-        self.publisher
-            .put(bytes)
-            .await
-            .map_err(|e| anyhow!("cannot publish on {}: {e}", self.publisher.key_expr()))
-    }
-}
-
-/// The encoding a sample of `T` carries in `format`.
-pub fn encoding<T: Message>(format: Format) -> Encoding {
+/// The encoding a sample on `key` carries in `format`: the payload's layout,
+/// and the schema of the key's type.
+pub fn encoding_of(key: &Key, format: Format) -> Encoding {
     let base = match format {
         Format::Bincode => Encoding::APPLICATION_OCTET_STREAM,
         Format::Json => Encoding::APPLICATION_JSON,
     };
-    base.with_schema(codec::encoding_name::<T>())
+    match key.message_name() {
+        Some(name) => base.with_schema(codec::schema(name)),
+        None => base,
+    }
 }
 
 impl Bus {
@@ -428,9 +395,15 @@ impl Bus {
         self
     }
 
-    /// A publisher on `key`. `must_arrive` blocks instead of dropping under
-    /// congestion (commands and the lockstep chain); otherwise samples may drop.
-    pub async fn publisher<T: Message>(&self, key: &Key, must_arrive: bool) -> Result<Pub<T>> {
+    /// A publisher on `key` of samples in `encoding`. `must_arrive` blocks
+    /// instead of dropping under congestion (commands and the lockstep chain);
+    /// otherwise samples may drop.
+    pub async fn publisher(
+        &self,
+        key: &Key,
+        encoding: Encoding,
+        must_arrive: bool,
+    ) -> Result<Publisher<'static>> {
         let (congestion, priority) = if must_arrive {
             (CongestionControl::Block, Priority::RealTime)
         } else {
@@ -439,44 +412,34 @@ impl Bus {
         let publisher = self
             .session
             .declare_publisher(self.fleet.key(key))
-            .encoding(encoding::<T>(self.format))
+            .encoding(encoding)
             .congestion_control(congestion)
             .priority(priority)
             .express(true)
             .await
             .map_err(|e| anyhow!("cannot declare a publisher on {}: {e}", self.fleet.key(key)))?;
-        Ok(Pub {
-            publisher,
-            format: self.format,
-            _type: PhantomData,
-        })
+        Ok(publisher)
     }
 
-    pub async fn subscribe(&self, key_expr: &str) -> Result<Inbox> {
-        let declare = self.session.declare_subscriber(key_expr.to_string());
-        let failed = |e| anyhow!("cannot subscribe to {key_expr}: {e}");
-        if !self.delay_inbound {
-            return declare.await.map(Inbox::Direct).map_err(failed);
-        }
-        let (handler, inbox) = delayed_inbox(
-            self.net.clone(),
-            self.fleet.clone(),
-            self.drops.clone(),
-            self.agent.clone(),
-        )?;
-        let subscriber = declare.callback(handler).await.map_err(failed)?;
-        Ok(Inbox::Delayed {
-            inbox,
-            _subscriber: subscriber,
-        })
+    /// A plain subscription to `selector`, for collectors (the monitor) that
+    /// are no node; nodes get theirs from the driver.
+    pub async fn subscribe(&self, selector: &Selector) -> Result<Inbox> {
+        let expr = self.fleet.select(selector);
+        self.session
+            .declare_subscriber(expr.clone())
+            .await
+            .map(Inbox)
+            .map_err(|e| anyhow!("cannot subscribe to {expr}: {e}"))
     }
 
-    /// Declares this agent alive under `<fleet>/alive/<role>/<id>` until dropped.
-    pub async fn alive(&self, role: &str, id: u32) -> Result<zenoh::liveliness::LivelinessToken> {
-        let key = self.fleet.key(&Key::Alive {
-            role: role.to_string(),
-            id,
-        });
+    /// Whether the driver impairs what this agent receives on the wall clock.
+    pub fn impaired_inbound(&self) -> bool {
+        self.delay_inbound
+    }
+
+    /// Declares `who` alive under `<fleet>/alive/<role>/<id>` until dropped.
+    pub async fn alive(&self, who: &Who) -> Result<zenoh::liveliness::LivelinessToken> {
+        let key = self.fleet.key(&Key::Alive(who.clone()));
         self.session
             .liveliness()
             .declare_token(key.clone())

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use formation_leader::ControllerKind;
-use formation_robot::keys::Key;
+use formation_robot::keys::{Key, Role, Selector, Who};
 use formation_robot::msg::{Clock, Estimate, Tick, Truth};
 use formation_sim::{Scenario, Trace};
 use tokio::sync::watch;
@@ -34,10 +34,10 @@ impl Monitor {
         status: bool,
         mut stop: watch::Receiver<bool>,
     ) -> Result<Monitor> {
-        let mut truth = bus.subscribe(&bus.fleet.key(&Key::Truth)).await?;
-        let mut estimate = bus.subscribe(&bus.fleet.key(&Key::Estimate)).await?;
-        let mut clock = bus.subscribe(&bus.fleet.key(&Key::Clock)).await?;
-        let _alive = bus.alive("monitor", 0).await?;
+        let mut truth = bus.subscribe(&Selector::Key(Key::Truth)).await?;
+        let mut estimate = bus.subscribe(&Selector::Key(Key::Estimate)).await?;
+        let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
+        let _alive = bus.alive(&Who::new(Role::Monitor, 0)).await?;
         let mut m = Monitor {
             truths: BTreeMap::new(),
             estimates: BTreeMap::new(),

@@ -5,19 +5,13 @@
 //! the same draws in simulation time instead (see `robot.rs`, `leader.rs` and
 //! `sim.rs`), through the world's sub-steps as the offline delay study does.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use anyhow::{Context, Result, anyhow, bail};
-use formation_robot::keys::{Fleet, Key};
-use formation_sim::netem::{Fate, Impairment, NetChannel};
+use formation_robot::keys::Key;
+use formation_robot::netem::{Impairment, NetChannel};
 use serde::Deserialize;
-use tokio::sync::mpsc;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
-use zenoh::sample::Sample;
-
-use super::bus::Drops;
 
 /// The impairment flags every agent takes; they apply to every key that no
 /// rule of `--net-rules` matches.
@@ -223,72 +217,6 @@ impl NetRules {
         self.impairment(key)
             .map(|imp| NetChannel::new(imp, self.seed, key))
     }
-}
-
-/// A subscription's samples, each after its drawn delay (realtime impairment).
-pub struct DelayedInbox {
-    rx: mpsc::UnboundedReceiver<Sample>,
-}
-
-impl DelayedInbox {
-    pub async fn recv(&mut self) -> Option<Sample> {
-        self.rx.recv().await
-    }
-
-    pub fn try_recv(&mut self) -> Option<Sample> {
-        self.rx.try_recv().ok()
-    }
-}
-
-/// The sample handler of an impaired subscription: draws each sample's fate
-/// from the channel of its key and delivers the copies after their delays,
-/// on timers of the agent's runtime, so the agent's loop never waits on them.
-pub fn delayed_inbox(
-    rules: Arc<NetRules>,
-    fleet: Fleet,
-    drops: Arc<Drops>,
-    agent: String,
-) -> Result<(impl Fn(Sample) + Send + Sync + 'static, DelayedInbox)> {
-    let runtime = tokio::runtime::Handle::try_current()
-        .map_err(|_| anyhow!("an impaired subscription needs a tokio runtime"))?;
-    let (tx, rx) = mpsc::unbounded_channel();
-    let channels: std::sync::Mutex<HashMap<String, Option<NetChannel>>> = Default::default();
-    let prefix = format!("{}/", fleet.name());
-    let handler = move |sample: Sample| {
-        let key = sample.key_expr().as_str();
-        let relative = key.strip_prefix(&prefix).unwrap_or(key).to_string();
-        let fate = {
-            let mut channels = channels.lock().expect("not poisoned");
-            channels
-                .entry(relative.clone())
-                .or_insert_with(|| rules.channel(&relative))
-                .as_mut()
-                .map(NetChannel::fate)
-        };
-        match fate {
-            None => {
-                let _ = tx.send(sample);
-            }
-            Some(Fate::Lost) => drops.count(&agent, "injected_loss", &relative),
-            Some(fate) => {
-                if matches!(fate, Fate::Twice(..)) {
-                    drops.count(&agent, "injected_duplicate", &relative);
-                }
-                for delay in fate.delays() {
-                    let (tx, sample) = (tx.clone(), sample.clone());
-                    if delay == 0.0 {
-                        let _ = tx.send(sample);
-                    } else {
-                        runtime.spawn(async move {
-                            tokio::time::sleep(std::time::Duration::from_secs_f64(delay)).await;
-                            let _ = tx.send(sample);
-                        });
-                    }
-                }
-            }
-        }
-    };
-    Ok((handler, DelayedInbox { rx }))
 }
 
 /// Fails on a rules set that names no key the fleet uses, which is almost

@@ -4,8 +4,7 @@
 //! (the leader's own body); an injected network delay may differ per command,
 //! so commands can overtake each other.
 
-use formation_robot::Tick;
-use formation_robot::msg::Command;
+use crate::msg::{Command, Tick};
 
 #[derive(Clone, Debug)]
 pub struct CommandLink {
@@ -58,7 +57,7 @@ impl CommandLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::Twist;
+    use crate::Twist;
 
     fn cmd(robot: u16, tick: Tick) -> Command {
         Command {

@@ -1,0 +1,480 @@
+//! The leader node: the leader's protocol, sans IO. It assembles the views of
+//! each tick, runs the [`Leader`] state machine on a tick once it is complete
+//! (every robot it has not seen leave has been heard), overtaken by a later
+//! tick (realtime), or past its deadline, and publishes that tick's commands
+//! and estimate. It drops stale, duplicate, mismatched and unknown views under
+//! their reason, applies injected loss and duplication of views in lockstep,
+//! follows the followers' presence (a follower that leaves is not waited for
+//! nor commanded; one that comes back restarts from the triangle), and ends on
+//! the sim's end clock or when the sim has been gone for long.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::{Duration, Instant};
+
+use formation_robot::keys::{Key, Role, Selector, Who};
+use formation_robot::msg::{RobotId, Tick, ViewAngles};
+use formation_robot::netem::{Fate, NetChannel};
+use formation_robot::protocol::{
+    DropReason, Input, Node, Notice, Outbox, Output, Payload, Publication, SIM_GONE_ENDS_THE_RUN,
+    Subscription,
+};
+
+use crate::leader::{Leader, LeaderConfig, LeaderOutput};
+
+/// What the leader node needs to know of the run.
+#[derive(Clone, Debug)]
+pub struct LeaderNodeConfig {
+    pub leader: LeaderConfig,
+    /// Robots of the scenario, the leader's body included.
+    pub robots: usize,
+    /// The tick count that marks the end of the run.
+    pub ticks: Tick,
+    /// How long to wait for the rest of a tick's views after the first one.
+    pub deadline: Duration,
+    /// Wall-clock ticks: a tick overtaken by a later one is run at once.
+    pub realtime: bool,
+    /// Lockstep: each robot's injected view impairment (index = robot id),
+    /// drawn once per tick from the stream the sim draws the view's delay from.
+    pub view_nets: Vec<Option<NetChannel>>,
+}
+
+/// The views received for one tick, who was heard (a view lost to an
+/// injected impairment is heard but not used), and when the first came.
+struct Pending {
+    views: Vec<ViewAngles>,
+    heard: Vec<RobotId>,
+    first: Instant,
+}
+
+/// Lockstep: the injected loss and duplication of one robot's views.
+struct ViewLink {
+    channel: NetChannel,
+    next: Tick,
+}
+
+impl ViewLink {
+    /// The fate of the view of `tick`: one draw per tick, ticks without a view
+    /// included, so that the stream stays in step with the sim's.
+    fn fate(&mut self, tick: Tick) -> Fate {
+        let mut fate = self.channel.fate();
+        while self.next < tick {
+            fate = self.channel.fate();
+            self.next += 1;
+        }
+        self.next = tick + 1;
+        fate
+    }
+}
+
+pub struct LeaderNode {
+    leader: Leader,
+    robots: usize,
+    ticks: Tick,
+    deadline: Duration,
+    realtime: bool,
+    links: Vec<Option<ViewLink>>,
+    step: LeaderOutput,
+    pending: BTreeMap<Tick, Pending>,
+    /// Robots seen leaving, not waited for. Not "not yet seen alive": the sim
+    /// starts once it sees every robot, and its token may reach the leader
+    /// later than the robot's first view does.
+    gone: BTreeSet<RobotId>,
+    /// The next tick to run.
+    next: Tick,
+    /// The end clock came: finish the ticks in flight until then.
+    ending: Option<Instant>,
+    sim_gone: Option<Instant>,
+    done: bool,
+    out: Outbox,
+}
+
+impl LeaderNode {
+    pub fn new(cfg: LeaderNodeConfig) -> LeaderNode {
+        let links = cfg
+            .view_nets
+            .into_iter()
+            .map(|c| c.map(|channel| ViewLink { channel, next: 0 }))
+            .chain(std::iter::repeat_with(|| None))
+            .take(cfg.robots)
+            .collect();
+        LeaderNode {
+            leader: Leader::new(cfg.leader),
+            robots: cfg.robots,
+            ticks: cfg.ticks,
+            deadline: cfg.deadline,
+            realtime: cfg.realtime,
+            links,
+            step: LeaderOutput::default(),
+            pending: BTreeMap::new(),
+            gone: BTreeSet::new(),
+            next: 0,
+            ending: None,
+            sim_gone: None,
+            done: false,
+            out: Outbox::default(),
+        }
+    }
+
+    pub fn leader(&self) -> &Leader {
+        &self.leader
+    }
+
+    fn on_view(&mut self, now: Instant, key: Key, v: ViewAngles) {
+        let (robot, tick) = (v.robot, v.tick);
+        if key != Key::View(robot) {
+            self.out.drop(
+                DropReason::KeyMismatch,
+                format!("view of robot {robot} on {}", key.relative()),
+            );
+            return;
+        }
+        if robot as usize >= self.robots {
+            self.out
+                .drop(DropReason::UnknownRobot, format!("view of robot {robot}"));
+            return;
+        }
+        if tick < self.next {
+            self.out.drop(
+                DropReason::Stale,
+                format!(
+                    "view of robot {robot} for tick {tick} after tick {}",
+                    self.next
+                ),
+            );
+            return;
+        }
+        let p = self.pending.entry(tick).or_insert_with(|| Pending {
+            views: Vec::new(),
+            heard: Vec::new(),
+            first: now,
+        });
+        if p.heard.contains(&robot) {
+            self.out.drop(
+                DropReason::Duplicate,
+                format!("second view of robot {robot} for tick {tick}"),
+            );
+            return;
+        }
+        p.heard.push(robot);
+        let what = || format!("view of robot {robot} for tick {tick}");
+        match self.links[robot as usize].as_mut().map(|l| l.fate(tick)) {
+            Some(Fate::Lost) => self.out.drop(DropReason::InjectedLoss, what()),
+            Some(Fate::Twice(..)) => {
+                self.out.drop(DropReason::InjectedDuplicate, what());
+                p.views.push(v);
+            }
+            _ => p.views.push(v),
+        }
+    }
+
+    fn on_presence(&mut self, now: Instant, who: Who, up: bool) {
+        if who == Who::sim() {
+            self.sim_gone = (!up).then(|| now + SIM_GONE_ENDS_THE_RUN);
+        }
+        if who.role != Role::Robot {
+            return;
+        }
+        let Ok(robot) = RobotId::try_from(who.id) else {
+            return;
+        };
+        if up {
+            self.gone.remove(&robot);
+        } else {
+            self.gone.insert(robot);
+        }
+        if robot > 0 && self.leader.set_present(robot, up) {
+            self.out.notice(if up {
+                Notice::FollowerBack(robot)
+            } else {
+                Notice::FollowerGone(robot)
+            });
+        }
+    }
+
+    /// Runs every tick that is complete, overtaken by a later one, or past its
+    /// deadline, in order; then ends if the run is over.
+    fn run_ready_ticks(&mut self, now: Instant) {
+        while let Some((&tick, p)) = self.pending.iter().next() {
+            let complete = (0..self.robots as RobotId)
+                .all(|id| self.gone.contains(&id) || p.heard.contains(&id));
+            let overtaken = self.realtime && self.pending.len() > 1;
+            if !(complete || overtaken || now >= p.first + self.deadline) {
+                break;
+            }
+            let p = self.pending.remove(&tick).expect("the first entry");
+            self.leader.step(tick, &p.views, &mut self.step);
+            for c in &self.step.commands {
+                self.out.publish(Key::Cmd(c.robot), Payload::Command(*c));
+            }
+            self.out
+                .publish(Key::Estimate, Payload::Estimate(self.step.estimate.clone()));
+            self.next = tick + 1;
+        }
+        let over = self
+            .ending
+            .is_some_and(|t| now >= t || self.next >= self.ticks);
+        if !self.done && (over || self.sim_gone.is_some_and(|t| now >= t)) {
+            self.done = true;
+            self.out.push(Output::Done);
+        }
+    }
+}
+
+impl Node for LeaderNode {
+    fn who(&self) -> Who {
+        Who::leader()
+    }
+
+    fn subscriptions(&self) -> Vec<Subscription> {
+        [Selector::Views, Selector::Key(Key::Clock)]
+            .map(|selector| Subscription {
+                selector,
+                newest_only: false,
+            })
+            .into()
+    }
+
+    fn publications(&self) -> Vec<Publication> {
+        (0..self.robots as RobotId)
+            .map(|id| Publication {
+                key: Key::Cmd(id),
+                must_arrive: true,
+            })
+            .chain([Publication {
+                key: Key::Estimate,
+                // A lockstep run's metrics need every estimate; in realtime it may drop.
+                must_arrive: !self.realtime,
+            }])
+            .collect()
+    }
+
+    fn start(&mut self, _now: Instant) {
+        self.out.push(Output::Ready);
+    }
+
+    fn handle(&mut self, now: Instant, input: Input) {
+        if self.done {
+            return;
+        }
+        match input {
+            Input::Sample {
+                key,
+                payload: Payload::ViewAngles(v),
+            } => self.on_view(now, key, v),
+            Input::Sample {
+                payload: Payload::Clock(c),
+                ..
+            } if c.tick >= self.ticks && self.ending.is_none() => {
+                // The end: finish the ticks still in flight first (a replay's
+                // end clock can overtake the last views).
+                self.ending = Some(now + self.deadline);
+            }
+            Input::Sample { .. } => {}
+            Input::Presence { who, up } => self.on_presence(now, who, up),
+        }
+        self.run_ready_ticks(now);
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        if !self.done {
+            self.run_ready_ticks(now);
+        }
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        if self.done {
+            return None;
+        }
+        let deadline = self
+            .pending
+            .values()
+            .next()
+            .map(|p| p.first + self.deadline);
+        [deadline, self.ending, self.sim_gone]
+            .into_iter()
+            .flatten()
+            .min()
+    }
+
+    fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::leader::tests::config;
+    use formation_robot::msg::{Clock, Command, Sighting};
+
+    fn node(realtime: bool) -> LeaderNode {
+        LeaderNode::new(LeaderNodeConfig {
+            leader: config(),
+            robots: 3,
+            ticks: 100,
+            deadline: Duration::from_millis(50),
+            realtime,
+            view_nets: Vec::new(),
+        })
+    }
+
+    fn ms(t0: Instant, ms: u64) -> Instant {
+        t0 + Duration::from_millis(ms)
+    }
+
+    /// The view robot `robot` sends for `tick`, as the paper's geometry would have it.
+    fn view(tick: Tick, robot: RobotId) -> Input {
+        let sightings = if robot == 0 {
+            (1..3)
+                .map(|target| Sighting {
+                    target,
+                    centre: 2.0 + f64::from(target),
+                    marker: Some(2.1 + f64::from(target)),
+                })
+                .collect()
+        } else {
+            vec![Sighting {
+                target: 0,
+                centre: -1.0,
+                marker: None,
+            }]
+        };
+        Input::sample(
+            Key::View(robot),
+            Payload::ViewAngles(ViewAngles {
+                tick,
+                robot,
+                sightings,
+            }),
+        )
+    }
+
+    fn commands(node: &mut LeaderNode) -> Vec<Command> {
+        std::iter::from_fn(|| node.poll_output())
+            .filter_map(|o| match o {
+                Output::Publish {
+                    payload: Payload::Command(c),
+                    ..
+                } => Some(c),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn drops(node: &mut LeaderNode) -> Vec<DropReason> {
+        std::iter::from_fn(|| node.poll_output())
+            .filter_map(|o| match o {
+                Output::Drop { reason, .. } => Some(reason),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn presence(node: &mut LeaderNode, now: Instant, who: Who, up: bool) {
+        node.handle(now, Input::Presence { who, up });
+    }
+
+    #[test]
+    fn a_tick_waits_for_every_robot_and_no_longer_than_its_deadline() {
+        let t0 = Instant::now();
+        let mut n = node(false);
+        n.start(t0);
+        assert_eq!(n.poll_output(), Some(Output::Ready));
+        n.handle(ms(t0, 1), view(0, 0));
+        n.handle(ms(t0, 2), view(0, 1));
+        assert!(commands(&mut n).is_empty(), "ran without robot 2");
+        n.handle(ms(t0, 3), view(0, 2));
+        let c = commands(&mut n);
+        assert_eq!(c.iter().map(|c| c.robot).collect::<Vec<_>>(), [0, 1, 2]);
+        assert!(c.iter().all(|c| c.tick == 0));
+        // Tick 1 lacks robot 2: it runs at its deadline, 50 ms after its first view.
+        n.handle(ms(t0, 10), view(1, 0));
+        n.handle(ms(t0, 11), view(1, 1));
+        assert_eq!(n.poll_timeout(), Some(ms(t0, 60)));
+        n.handle_timeout(ms(t0, 59));
+        assert!(commands(&mut n).is_empty());
+        n.handle_timeout(ms(t0, 60));
+        assert_eq!(commands(&mut n).len(), 3);
+    }
+
+    #[test]
+    fn stale_duplicate_unknown_and_mismatched_views_are_dropped() {
+        let t0 = Instant::now();
+        let mut n = node(false);
+        n.start(t0);
+        for r in 0..3 {
+            n.handle(t0, view(0, r));
+        }
+        commands(&mut n);
+        n.handle(t0, view(0, 1));
+        assert_eq!(drops(&mut n), [DropReason::Stale]);
+        n.handle(t0, view(1, 1));
+        n.handle(t0, view(1, 1));
+        assert_eq!(drops(&mut n), [DropReason::Duplicate]);
+        let Input::Sample { payload, .. } = view(1, 1) else {
+            unreachable!()
+        };
+        n.handle(t0, Input::sample(Key::View(2), payload));
+        assert_eq!(drops(&mut n), [DropReason::KeyMismatch]);
+        n.handle(t0, view(1, 7));
+        assert_eq!(drops(&mut n), [DropReason::UnknownRobot]);
+    }
+
+    #[test]
+    fn a_follower_that_leaves_is_not_waited_for_and_one_that_returns_restarts() {
+        let t0 = Instant::now();
+        let mut n = node(false);
+        n.start(t0);
+        presence(&mut n, t0, Who::robot(2), false);
+        assert!(
+            std::iter::from_fn(|| n.poll_output())
+                .any(|o| o == Output::Notice(Notice::FollowerGone(2)))
+        );
+        n.handle(t0, view(0, 0));
+        n.handle(t0, view(0, 1));
+        let c = commands(&mut n);
+        assert_eq!(c.len(), 2, "robot 2 is neither waited for nor commanded");
+        presence(&mut n, t0, Who::robot(2), true);
+        assert!(
+            std::iter::from_fn(|| n.poll_output())
+                .any(|o| o == Output::Notice(Notice::FollowerBack(2)))
+        );
+        for r in 0..3 {
+            n.handle(t0, view(1, r));
+        }
+        assert_eq!(commands(&mut n).len(), 3);
+        let back = n.leader().presence().find(|(id, _)| *id == 2).unwrap();
+        assert!(back.1);
+    }
+
+    #[test]
+    fn a_realtime_tick_overtaken_by_the_next_runs_at_once() {
+        let t0 = Instant::now();
+        let mut n = node(true);
+        n.start(t0);
+        n.handle(t0, view(0, 0));
+        n.handle(ms(t0, 10), view(1, 0));
+        let c = commands(&mut n);
+        assert_eq!(c.first().map(|c| c.tick), Some(0));
+        assert!(c.iter().all(|c| c.tick == 0), "tick 1 waits on");
+    }
+
+    #[test]
+    fn ends_on_the_end_clock_after_the_ticks_in_flight() {
+        let t0 = Instant::now();
+        let mut n = node(false);
+        n.start(t0);
+        n.handle(t0, view(99, 0));
+        let end = Payload::Clock(Clock {
+            tick: 100,
+            time: 1.0,
+        });
+        n.handle(ms(t0, 1), Input::sample(Key::Clock, end));
+        assert!(!std::iter::from_fn(|| n.poll_output()).any(|o| o == Output::Done));
+        n.handle(ms(t0, 2), view(99, 1));
+        n.handle(ms(t0, 3), view(99, 2));
+        let outs: Vec<Output> = std::iter::from_fn(|| n.poll_output()).collect();
+        assert_eq!(outs.last(), Some(&Output::Done));
+        assert_eq!(n.poll_timeout(), None);
+    }
+}

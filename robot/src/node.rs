@@ -1,0 +1,608 @@
+//! The robot node: one robot's protocol, sans IO. It forwards each camera
+//! frame's view-angles to the leader, takes the commands addressed to it through
+//! its command link (the scenario's delay and, in lockstep, the injected one in
+//! simulation time), and reports the velocity it applies to the sim. It drops
+//! what it cannot use under a [`DropReason`], stops itself when commands time
+//! out (in ticks; in realtime also on a watchdog of wall time, so that it stops
+//! when the frames stop too), declares itself only once it sees the leader, and
+//! leaves after the leader at the end of the run.
+
+use std::time::{Duration, Instant};
+
+use crate::Limits;
+use crate::agent::{CommandRejected, Robot};
+use crate::keys::{Key, Selector, Who};
+use crate::link::CommandLink;
+use crate::msg::{Clock, Command, RobotId, Tick, ViewAngles};
+use crate::netem::{Fate, NetChannel};
+use crate::protocol::{
+    Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
+    Publication, SIM_GONE_ENDS_THE_RUN, StopEvent, Subscription,
+};
+
+/// What a robot node needs to know of the run.
+#[derive(Clone, Debug)]
+pub struct RobotNodeConfig {
+    pub id: RobotId,
+    /// Ticks without a new command after which the robot stops.
+    pub timeout_ticks: u64,
+    pub limits: Limits,
+    /// The control period (s).
+    pub tc: f64,
+    /// World sub-steps per period.
+    pub substeps: u32,
+    /// The scenario's delay of follower commands, in sub-steps.
+    pub command_delay_substeps: u64,
+    /// The tick count that marks the end of the run.
+    pub ticks: Tick,
+    /// Wall-clock ticks: report every frame, and stop on the watchdog too.
+    pub realtime: bool,
+    /// How long to wait for the leader before giving up.
+    pub startup: Duration,
+    /// Lockstep: the injected impairment of this robot's command key, applied
+    /// in simulation time.
+    pub command_net: Option<NetChannel>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// Not started.
+    Idle,
+    /// Waiting for the leader, until the deadline.
+    Waiting(Instant),
+    Running,
+    /// The run ended; waiting for the leader to leave, until the deadline.
+    Leaving(Instant),
+    Done,
+}
+
+/// What a robot saw of a run.
+#[derive(Clone, Debug, Default)]
+pub struct RobotStats {
+    /// From each camera frame's arrival to the arrival of the command of the same tick (us).
+    pub latency_us: Vec<u64>,
+}
+
+pub struct RobotNode {
+    cfg: RobotNodeConfig,
+    robot: Robot,
+    link: CommandLink,
+    phase: Phase,
+    alive: Alive,
+    /// The tick of the last camera frame taken.
+    now_tick: Option<Tick>,
+    /// The last frame's tick and when it came.
+    frame_at: Option<(Tick, Instant)>,
+    /// When and at which tick the last command taken arrived.
+    last_command: Option<(Instant, Tick)>,
+    stopped: bool,
+    sim_gone: Option<Instant>,
+    stats: RobotStats,
+    out: Outbox,
+}
+
+impl RobotNode {
+    pub fn new(cfg: RobotNodeConfig) -> RobotNode {
+        let robot = Robot::new(cfg.id, cfg.timeout_ticks, cfg.limits);
+        let link = CommandLink::new(cfg.command_delay_substeps, cfg.substeps);
+        RobotNode {
+            stats: RobotStats {
+                latency_us: Vec::with_capacity(cfg.ticks as usize),
+            },
+            cfg,
+            robot,
+            link,
+            phase: Phase::Idle,
+            alive: Alive::default(),
+            now_tick: None,
+            frame_at: None,
+            last_command: None,
+            stopped: true,
+            sim_gone: None,
+            out: Outbox::default(),
+        }
+    }
+
+    pub fn id(&self) -> RobotId {
+        self.cfg.id
+    }
+
+    pub fn stats(&self) -> &RobotStats {
+        &self.stats
+    }
+
+    pub fn into_stats(self) -> RobotStats {
+        self.stats
+    }
+
+    fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.cfg.tc * self.cfg.timeout_ticks as f64)
+    }
+
+    /// The realtime watchdog: when the robot stops if no command comes.
+    fn bite(&self) -> Option<Instant> {
+        let timeout = self.timeout();
+        self.last_command
+            .filter(|_| self.cfg.realtime && !self.stopped && self.phase == Phase::Running)
+            .map(|(t, _)| t + timeout)
+    }
+
+    fn on_camera(&mut self, now: Instant, frame: ViewAngles) {
+        let id = self.cfg.id;
+        if frame.robot != id {
+            self.out.drop(
+                DropReason::KeyMismatch,
+                format!("camera frame of robot {} on robot {id}'s key", frame.robot),
+            );
+            return;
+        }
+        if let Some(t) = self.now_tick.filter(|t| frame.tick <= *t) {
+            self.out.drop(
+                DropReason::Stale,
+                format!("camera frame for tick {} after tick {t}", frame.tick),
+            );
+            return;
+        }
+        self.now_tick = Some(frame.tick);
+        self.frame_at = Some((frame.tick, now));
+        let view = self.robot.view(&frame);
+        self.out.publish(Key::View(id), Payload::ViewAngles(view));
+        if self.cfg.realtime {
+            // Zero-order hold: report every period, so a timeout's stop reaches the sim.
+            self.report(now, frame.tick);
+        }
+    }
+
+    fn on_command(&mut self, now: Instant, cmd: Command) {
+        let id = self.cfg.id;
+        if let Some((tick, at)) = self.frame_at {
+            if cmd.tick == tick && cmd.robot == id {
+                self.stats
+                    .latency_us
+                    .push(now.saturating_duration_since(at).as_micros() as u64);
+            }
+        }
+        let Some(tick) = self.now_tick else {
+            self.out.drop(
+                DropReason::Early,
+                format!("command for tick {} before any camera frame", cmd.tick),
+            );
+            return;
+        };
+        if cmd.robot != id {
+            self.out.drop(
+                DropReason::UnknownRobot,
+                format!("command for robot {} on robot {id}'s key", cmd.robot),
+            );
+            return;
+        }
+        match self.cfg.command_net.as_mut().map(NetChannel::fate) {
+            None => self.link.send(cmd, tick),
+            Some(fate) => {
+                let seq = cmd.seq;
+                match fate {
+                    Fate::Lost => self
+                        .out
+                        .drop(DropReason::InjectedLoss, format!("command seq {seq}")),
+                    Fate::Twice(..) => self
+                        .out
+                        .drop(DropReason::InjectedDuplicate, format!("command seq {seq}")),
+                    Fate::Once(_) => {}
+                }
+                for delay in fate.delays() {
+                    let substeps = (delay / self.cfg.tc * f64::from(self.cfg.substeps)).round();
+                    self.link.send_after(cmd, tick, substeps as u64);
+                }
+            }
+        }
+        while let Some((c, substep)) = self.link.arrival(tick) {
+            match self.robot.on_command(&c, tick, substep) {
+                Ok(()) => self.last_command = Some((now, tick)),
+                Err(why) => {
+                    let reason = match why {
+                        CommandRejected::Stale => DropReason::Stale,
+                        CommandRejected::WrongRobot => DropReason::UnknownRobot,
+                        CommandRejected::NonFinite => DropReason::NonFinite,
+                    };
+                    self.out
+                        .drop(reason, format!("command seq {} for tick {}", c.seq, c.tick));
+                }
+            }
+        }
+        // Lockstep: the answer to this tick. Realtime: apply at once.
+        if self.cfg.realtime || cmd.tick == tick {
+            self.report(now, tick);
+        }
+    }
+
+    /// Publishes what the wheels do over `tick`, and says when that is a stop.
+    fn report(&mut self, now: Instant, tick: Tick) {
+        let w = self.robot.wheels(tick);
+        if w.stopped && !self.stopped {
+            self.out.notice(Notice::Stopped(StopEvent {
+                robot: self.cfg.id,
+                tick,
+                ticks_without_command: self.last_command.map_or(0, |(_, k)| tick.saturating_sub(k)),
+                ms_without_command: self.last_command.map_or(0.0, |(t, _)| {
+                    now.saturating_duration_since(t).as_secs_f64() * 1e3
+                }),
+                at_unix_ms: 0.0,
+            }));
+        } else if !w.stopped && self.stopped && tick > 0 {
+            self.out.notice(Notice::Driving {
+                robot: self.cfg.id,
+                tick,
+            });
+        }
+        self.stopped = w.stopped;
+        self.out
+            .publish(Key::Wheels(self.cfg.id), Payload::Wheels(w));
+    }
+
+    fn end(&mut self, now: Instant) {
+        if self.phase == Phase::Running {
+            // Leave after the leader: a robot's token going away could overtake its
+            // last view and make the leader step the last tick without it.
+            self.phase = Phase::Leaving(now + LEAVE_GRACE);
+            self.leave_if_alone();
+        }
+    }
+
+    fn leave_if_alone(&mut self) {
+        if matches!(self.phase, Phase::Leaving(_)) && !self.alive.contains(&Who::leader()) {
+            self.phase = Phase::Done;
+            self.out.push(Output::Done);
+        }
+    }
+}
+
+impl Node for RobotNode {
+    fn who(&self) -> Who {
+        Who::robot(self.cfg.id)
+    }
+
+    fn subscriptions(&self) -> Vec<Subscription> {
+        let id = self.cfg.id;
+        vec![
+            Subscription {
+                selector: Selector::Key(Key::Camera(id)),
+                // A robot that fell behind takes its newest image, as a real one would.
+                newest_only: self.cfg.realtime,
+            },
+            Subscription {
+                selector: Selector::Key(Key::Cmd(id)),
+                newest_only: false,
+            },
+            Subscription {
+                selector: Selector::Key(Key::Clock),
+                newest_only: false,
+            },
+        ]
+    }
+
+    fn publications(&self) -> Vec<Publication> {
+        [Key::View(self.cfg.id), Key::Wheels(self.cfg.id)]
+            .map(|key| Publication {
+                key,
+                must_arrive: true,
+            })
+            .into()
+    }
+
+    fn start(&mut self, now: Instant) {
+        self.phase = Phase::Waiting(now + self.cfg.startup);
+        self.handle_timeout(now);
+    }
+
+    fn handle(&mut self, now: Instant, input: Input) {
+        match input {
+            Input::Sample { key, payload } => {
+                if self.phase != Phase::Running {
+                    return;
+                }
+                match (key, payload) {
+                    (Key::Camera(_), Payload::ViewAngles(frame)) => self.on_camera(now, frame),
+                    (Key::Cmd(_), Payload::Command(cmd)) => self.on_command(now, cmd),
+                    (Key::Clock, Payload::Clock(Clock { tick, .. })) if tick >= self.cfg.ticks => {
+                        self.end(now)
+                    }
+                    _ => {}
+                }
+            }
+            Input::Presence { who, up } => {
+                self.alive.set(&who, up);
+                if who == Who::sim() {
+                    self.sim_gone = (!up).then(|| now + SIM_GONE_ENDS_THE_RUN);
+                }
+                if up && who == Who::leader() && matches!(self.phase, Phase::Waiting(_)) {
+                    // Ready only once the leader is seen: its subscription to our
+                    // views is then known here, and the sim, which waits for our
+                    // token, starts no tick we could not answer.
+                    self.phase = Phase::Running;
+                    self.out.push(Output::Ready);
+                }
+                self.leave_if_alone();
+            }
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        match self.phase {
+            Phase::Waiting(deadline) if now >= deadline => {
+                self.phase = Phase::Done;
+                self.out.push(Output::Failed(NodeError::Missing {
+                    missing: vec![Who::leader()],
+                    after: self.cfg.startup,
+                }));
+            }
+            Phase::Leaving(deadline) if now >= deadline => {
+                self.phase = Phase::Done;
+                self.out.push(Output::Done);
+            }
+            Phase::Running => {
+                if self.bite().is_some_and(|t| now >= t) {
+                    // Realtime: no command for the timeout, whether or not frames come.
+                    self.robot.halt();
+                    self.report(now, self.now_tick.unwrap_or(0));
+                }
+                if self.sim_gone.is_some_and(|t| now >= t) {
+                    self.end(now);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        match self.phase {
+            Phase::Waiting(t) | Phase::Leaving(t) => Some(t),
+            Phase::Running => [self.bite(), self.sim_gone].into_iter().flatten().min(),
+            Phase::Idle | Phase::Done => None,
+        }
+    }
+
+    fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Twist;
+    use crate::msg::{Sighting, Wheels};
+
+    fn config(realtime: bool) -> RobotNodeConfig {
+        RobotNodeConfig {
+            id: 1,
+            timeout_ticks: 5,
+            limits: Limits::NONE,
+            tc: 0.01,
+            substeps: 10,
+            command_delay_substeps: 0,
+            ticks: 100,
+            realtime,
+            startup: Duration::from_secs(1),
+            command_net: None,
+        }
+    }
+
+    fn ms(t0: Instant, ms: u64) -> Instant {
+        t0 + Duration::from_millis(ms)
+    }
+
+    fn frame(tick: Tick, robot: RobotId) -> Input {
+        Input::sample(
+            Key::Camera(1),
+            Payload::ViewAngles(ViewAngles {
+                tick,
+                robot,
+                sightings: vec![Sighting {
+                    target: 0,
+                    centre: 0.5,
+                    marker: None,
+                }],
+            }),
+        )
+    }
+
+    fn cmd(tick: Tick, seq: u64, robot: RobotId) -> Input {
+        let twist = Twist::new(0.2, 0.1);
+        Input::sample(
+            Key::Cmd(1),
+            Payload::Command(Command {
+                tick,
+                seq,
+                robot,
+                twist,
+            }),
+        )
+    }
+
+    fn outputs(node: &mut RobotNode) -> Vec<Output> {
+        std::iter::from_fn(|| node.poll_output()).collect()
+    }
+
+    fn wheels(outs: &[Output]) -> Vec<Wheels> {
+        outs.iter()
+            .filter_map(|o| match o {
+                Output::Publish {
+                    payload: Payload::Wheels(w),
+                    ..
+                } => Some(*w),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn drops(outs: &[Output]) -> Vec<DropReason> {
+        outs.iter()
+            .filter_map(|o| match o {
+                Output::Drop { reason, .. } => Some(*reason),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// A node that has seen the leader, at `t0`.
+    fn running(realtime: bool, t0: Instant) -> RobotNode {
+        let mut node = RobotNode::new(config(realtime));
+        node.start(t0);
+        assert!(outputs(&mut node).is_empty(), "ready before the leader");
+        node.handle(
+            t0,
+            Input::Presence {
+                who: Who::leader(),
+                up: true,
+            },
+        );
+        assert_eq!(outputs(&mut node), vec![Output::Ready]);
+        node
+    }
+
+    #[test]
+    fn gives_up_when_no_leader_comes() {
+        let t0 = Instant::now();
+        let mut node = RobotNode::new(config(false));
+        node.start(t0);
+        assert_eq!(node.poll_timeout(), Some(ms(t0, 1000)));
+        node.handle_timeout(ms(t0, 999));
+        assert!(outputs(&mut node).is_empty());
+        node.handle_timeout(ms(t0, 1000));
+        assert!(matches!(
+            outputs(&mut node).as_slice(),
+            [Output::Failed(NodeError::Missing { .. })]
+        ));
+    }
+
+    #[test]
+    fn answers_each_lockstep_tick_with_its_command() {
+        let t0 = Instant::now();
+        let mut node = running(false, t0);
+        node.handle(ms(t0, 1), frame(0, 1));
+        let outs = outputs(&mut node);
+        assert!(matches!(
+            outs.as_slice(),
+            [Output::Publish {
+                key: Key::View(1),
+                ..
+            }]
+        ));
+        node.handle(ms(t0, 2), cmd(0, 1, 1));
+        let w = wheels(&outputs(&mut node));
+        assert_eq!(w.len(), 1);
+        assert_eq!((w[0].tick, w[0].twist), (0, Twist::new(0.2, 0.1)));
+        assert_eq!(node.stats().latency_us, vec![1000]);
+    }
+
+    #[test]
+    fn drops_stale_early_foreign_and_mismatched_samples() {
+        let t0 = Instant::now();
+        let mut node = running(false, t0);
+        node.handle(t0, cmd(0, 1, 1));
+        assert_eq!(drops(&outputs(&mut node)), vec![DropReason::Early]);
+        node.handle(t0, frame(0, 2));
+        assert_eq!(drops(&outputs(&mut node)), vec![DropReason::KeyMismatch]);
+        node.handle(t0, frame(3, 1));
+        outputs(&mut node);
+        node.handle(t0, frame(3, 1));
+        assert_eq!(drops(&outputs(&mut node)), vec![DropReason::Stale]);
+        node.handle(t0, cmd(3, 1, 2));
+        assert_eq!(drops(&outputs(&mut node)), vec![DropReason::UnknownRobot]);
+        node.handle(t0, cmd(3, 5, 1));
+        node.handle(t0, cmd(3, 5, 1));
+        assert_eq!(drops(&outputs(&mut node)), vec![DropReason::Stale]);
+    }
+
+    #[test]
+    fn stops_after_its_timeout_in_ticks() {
+        let t0 = Instant::now();
+        let mut node = running(false, t0);
+        node.handle(t0, frame(0, 1));
+        node.handle(t0, cmd(0, 1, 1));
+        outputs(&mut node);
+        // Ticks 1..=5 bring frames and commands for tick 0 only: stale, no answer.
+        for k in 1..=5 {
+            node.handle(ms(t0, 10 * k), frame(k, 1));
+        }
+        assert!(wheels(&outputs(&mut node)).is_empty());
+        // A command of tick 5 that is stale (seq 1 again) still gets an answer: stopped.
+        node.handle(ms(t0, 55), cmd(5, 1, 1));
+        let outs = outputs(&mut node);
+        assert!(wheels(&outs)[0].stopped);
+        assert!(outs.iter().any(|o| matches!(
+            o,
+            Output::Notice(Notice::Stopped(StopEvent {
+                ticks_without_command: 5,
+                ..
+            }))
+        )));
+    }
+
+    #[test]
+    fn a_realtime_robot_stops_on_its_watchdog_without_frames() {
+        let t0 = Instant::now();
+        let mut node = running(true, t0);
+        node.handle(t0, frame(0, 1));
+        node.handle(ms(t0, 2), cmd(0, 1, 1));
+        outputs(&mut node);
+        // The watchdog bites 5 Tc = 50 ms after the last command, with no frame since.
+        assert_eq!(node.poll_timeout(), Some(ms(t0, 52)));
+        node.handle_timeout(ms(t0, 51));
+        assert!(outputs(&mut node).is_empty());
+        node.handle_timeout(ms(t0, 52));
+        let outs = outputs(&mut node);
+        assert!(wheels(&outs)[0].stopped);
+        assert!(outs.iter().any(|o| matches!(
+            o,
+            Output::Notice(Notice::Stopped(StopEvent { ms_without_command, .. }))
+                if (*ms_without_command - 50.0).abs() < 1e-6
+        )));
+        assert_eq!(node.poll_timeout(), None, "one stop, then quiet");
+    }
+
+    #[test]
+    fn leaves_after_the_leader_at_the_end() {
+        let t0 = Instant::now();
+        let mut node = running(false, t0);
+        node.handle(
+            t0,
+            Input::sample(
+                Key::Clock,
+                Payload::Clock(Clock {
+                    tick: 100,
+                    time: 1.0,
+                }),
+            ),
+        );
+        assert!(outputs(&mut node).is_empty(), "left before the leader");
+        node.handle(
+            ms(t0, 3),
+            Input::Presence {
+                who: Who::leader(),
+                up: false,
+            },
+        );
+        assert_eq!(outputs(&mut node), vec![Output::Done]);
+    }
+
+    #[test]
+    fn a_sim_gone_for_long_ends_the_run() {
+        let t0 = Instant::now();
+        let mut node = running(false, t0);
+        node.handle(
+            t0,
+            Input::Presence {
+                who: Who::sim(),
+                up: false,
+            },
+        );
+        assert_eq!(node.poll_timeout(), Some(t0 + SIM_GONE_ENDS_THE_RUN));
+        node.handle_timeout(t0 + SIM_GONE_ENDS_THE_RUN);
+        // Ended; the leader is still there, so it waits for it to leave.
+        assert_eq!(
+            node.poll_timeout(),
+            Some(t0 + SIM_GONE_ENDS_THE_RUN + LEAVE_GRACE)
+        );
+    }
+}

@@ -1,0 +1,373 @@
+//! The vocabulary every node speaks (SPEC.md §8). A node is a synchronous state
+//! machine in the manner of str0m and quinn-proto: it is handed samples and
+//! presence changes ([`Input`]) and timeouts, each with the time `now`, and asks
+//! for what should happen ([`Output`]): publish, drop, declare itself, end. It
+//! never reads a clock and never does IO, so a test drives it with a synthetic
+//! clock and the offline simulator with a frozen one. Also here: the payload of
+//! a sample by type ([`Payload`], dispatched from its [`Key`]) and why a sample
+//! was refused ([`DropReason`]).
+
+use std::fmt;
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+
+use crate::codec::{self, CodecError, Format};
+use crate::keys::{Key, Selector, Who};
+use crate::msg::{Clock, Command, Estimate, RobotId, Tick, Truth, ViewAngles, Wheels};
+
+/// A decoded sample, by wire type; its [`Key`] says what it means.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Payload {
+    Clock(Clock),
+    ViewAngles(ViewAngles),
+    Command(Command),
+    Wheels(Wheels),
+    Estimate(Estimate),
+    Truth(Truth),
+}
+
+impl Payload {
+    /// Decodes `bytes` as the type that `key` carries; `None` for a liveliness key.
+    pub fn decode(key: &Key, bytes: &[u8], format: Format) -> Option<Result<Payload, CodecError>> {
+        Some(match key {
+            Key::Clock => codec::decode_as(bytes, format).map(Payload::Clock),
+            Key::Camera(_) | Key::View(_) => {
+                codec::decode_as(bytes, format).map(Payload::ViewAngles)
+            }
+            Key::Cmd(_) => codec::decode_as(bytes, format).map(Payload::Command),
+            Key::Wheels(_) => codec::decode_as(bytes, format).map(Payload::Wheels),
+            Key::Estimate => codec::decode_as(bytes, format).map(Payload::Estimate),
+            Key::Truth => codec::decode_as(bytes, format).map(Payload::Truth),
+            Key::Alive(_) => return None,
+        })
+    }
+
+    pub fn encode(&self, format: Format) -> Result<Vec<u8>, CodecError> {
+        match self {
+            Payload::Clock(m) => codec::encode_as(m, format),
+            Payload::ViewAngles(m) => codec::encode_as(m, format),
+            Payload::Command(m) => codec::encode_as(m, format),
+            Payload::Wheels(m) => codec::encode_as(m, format),
+            Payload::Estimate(m) => codec::encode_as(m, format),
+            Payload::Truth(m) => codec::encode_as(m, format),
+        }
+    }
+}
+
+/// Why a sample was refused. Injected impairments are told apart from real
+/// trouble ([`DropReason::is_injected`]): a run that injects loss on purpose
+/// has not lost messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum DropReason {
+    /// The payload was empty.
+    Empty,
+    /// Another wire version.
+    Version,
+    /// Undecodable as the key's type.
+    Malformed,
+    /// Decoded with bytes left over.
+    Trailing,
+    /// Held a NaN or an infinity.
+    NonFinite,
+    /// The sample's encoding names another type's schema.
+    Schema,
+    /// The payload's robot is not the key's.
+    KeyMismatch,
+    /// A robot the scenario does not have, or a command for another robot.
+    UnknownRobot,
+    /// For a tick already done (or a command not newer than the last taken).
+    Stale,
+    /// For a tick not yet begun.
+    Future,
+    /// A second sample for the same robot and tick.
+    Duplicate,
+    /// A command before any camera frame: the robot has no tick to apply it at.
+    Early,
+    /// A camera frame overtaken by a newer one before the robot read it (realtime).
+    Superseded,
+    /// A node's input queue was full.
+    Overflow,
+    /// Lost on purpose (`--net-loss`, `--net-rules`).
+    InjectedLoss,
+    /// Duplicated on purpose; the copy is counted, the sample still used.
+    InjectedDuplicate,
+}
+
+impl DropReason {
+    /// The label drops are counted under in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DropReason::Empty => "empty",
+            DropReason::Version => "version",
+            DropReason::Malformed => "malformed",
+            DropReason::Trailing => "trailing",
+            DropReason::NonFinite => "non_finite",
+            DropReason::Schema => "schema",
+            DropReason::KeyMismatch => "key_mismatch",
+            DropReason::UnknownRobot => "unknown_robot",
+            DropReason::Stale => "stale",
+            DropReason::Future => "future",
+            DropReason::Duplicate => "duplicate",
+            DropReason::Early => "early",
+            DropReason::Superseded => "superseded",
+            DropReason::Overflow => "overflow",
+            DropReason::InjectedLoss => "injected_loss",
+            DropReason::InjectedDuplicate => "injected_duplicate",
+        }
+    }
+
+    /// Made on purpose by an injected impairment, not lost by the runtime.
+    pub fn is_injected(self) -> bool {
+        matches!(
+            self,
+            DropReason::InjectedLoss | DropReason::InjectedDuplicate
+        )
+    }
+
+    /// Whether the label `reason` (as counted in a report) is an injected one.
+    pub fn label_is_injected(reason: &str) -> bool {
+        [DropReason::InjectedLoss, DropReason::InjectedDuplicate]
+            .iter()
+            .any(|r| r.as_str() == reason)
+    }
+}
+
+impl From<&CodecError> for DropReason {
+    fn from(e: &CodecError) -> DropReason {
+        match e {
+            CodecError::Empty => DropReason::Empty,
+            CodecError::Version { .. } => DropReason::Version,
+            CodecError::Malformed { .. } | CodecError::Encode { .. } => DropReason::Malformed,
+            CodecError::Trailing { .. } => DropReason::Trailing,
+            CodecError::NonFinite { .. } => DropReason::NonFinite,
+        }
+    }
+}
+
+impl fmt::Display for DropReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// What a node is handed, besides timeouts.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Input {
+    /// A decoded sample on a key the node subscribed to.
+    Sample { key: Key, payload: Payload },
+    /// A liveliness token appeared (`up`) or went away.
+    Presence { who: Who, up: bool },
+}
+
+impl Input {
+    pub fn sample(key: Key, payload: Payload) -> Input {
+        Input::Sample { key, payload }
+    }
+}
+
+/// Something worth a log line and a place in the run's report.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Notice {
+    /// Every agent the node waits for is up: the run begins.
+    Started { robots: usize, ticks: Tick },
+    /// A robot stopped itself for want of commands.
+    Stopped(StopEvent),
+    /// A stopped robot got a command again.
+    Driving { robot: RobotId, tick: Tick },
+    /// The leader no longer commands this follower: its agent left.
+    FollowerGone(RobotId),
+    /// The follower's agent is back; its filter restarts from its next measurement.
+    FollowerBack(RobotId),
+    /// A realtime sim found itself this late (paused, starved) and resumed from there.
+    Stalled { tick: Tick, late: Duration },
+    /// These agents were still there when the node left.
+    StillThere(Vec<Who>),
+}
+
+impl Notice {
+    /// A warning rather than a plain progress line.
+    pub fn is_warning(&self) -> bool {
+        !matches!(
+            self,
+            Notice::Started { .. } | Notice::Driving { .. } | Notice::FollowerBack(_)
+        )
+    }
+}
+
+impl fmt::Display for Notice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Notice::Started { robots, ticks } => {
+                write!(
+                    f,
+                    "every agent is up: starting {ticks} ticks of {robots} robots"
+                )
+            }
+            Notice::Stopped(e) => write!(
+                f,
+                "robot {} stops at tick {}: no command for {} ticks",
+                e.robot, e.tick, e.ticks_without_command
+            ),
+            Notice::Driving { robot, tick } => {
+                write!(
+                    f,
+                    "robot {robot} has commands again at tick {tick}: driving"
+                )
+            }
+            Notice::FollowerGone(id) => {
+                write!(f, "follower {id} is gone: no longer commanding it")
+            }
+            Notice::FollowerBack(id) => {
+                write!(f, "follower {id} is back: restarting its filter")
+            }
+            Notice::Stalled { tick, late } => write!(
+                f,
+                "the sim is {:.0} ms late at tick {tick} (paused?): the world resumes from here",
+                late.as_secs_f64() * 1e3
+            ),
+            Notice::StillThere(who) => {
+                write!(f, "still there at the end: {}", Who::list(who))
+            }
+        }
+    }
+}
+
+/// A robot stopping itself for want of commands.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StopEvent {
+    pub robot: RobotId,
+    /// The robot's tick (its last camera frame) when it stopped.
+    pub tick: Tick,
+    /// Ticks since the last command it took arrived (the lockstep rule).
+    pub ticks_without_command: u64,
+    /// Time since the last command it took arrived (ms; the realtime rule).
+    pub ms_without_command: f64,
+    /// When, as Unix time (ms), to line it up with faults made by another
+    /// process; stamped by the driver, which owns the wall clock (0 offline).
+    pub at_unix_ms: f64,
+}
+
+/// Why a node gave up.
+#[derive(Clone, Debug, PartialEq, Eq, Error)]
+pub enum NodeError {
+    #[error("still missing after {:.1} s: {}", after.as_secs_f64(), Who::list(missing))]
+    Missing { missing: Vec<Who>, after: Duration },
+}
+
+/// What a node asks of its driver.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Output {
+    Publish {
+        key: Key,
+        payload: Payload,
+    },
+    Drop {
+        reason: DropReason,
+        detail: String,
+    },
+    Notice(Notice),
+    /// Declare the node's liveliness token ([`Node::who`]) now.
+    Ready,
+    /// The node is done: the driver closes.
+    Done,
+    Failed(NodeError),
+}
+
+/// A subscription a node needs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Subscription {
+    pub selector: Selector,
+    /// Only the newest sample matters (a realtime camera): older ones waiting
+    /// behind it are dropped as [`DropReason::Superseded`].
+    pub newest_only: bool,
+}
+
+/// A key a node publishes on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Publication {
+    pub key: Key,
+    /// Block rather than drop under congestion (commands, the lockstep chain).
+    pub must_arrive: bool,
+}
+
+/// A sans-IO node: one role's protocol, driven by a driver that owns sockets,
+/// timers and the clock (SPEC.md §8).
+pub trait Node {
+    /// The liveliness token the node declares when it is ready.
+    fn who(&self) -> Who;
+    fn subscriptions(&self) -> Vec<Subscription>;
+    fn publications(&self) -> Vec<Publication>;
+    /// Called once, when the subscriptions and publishers are in place.
+    fn start(&mut self, now: Instant);
+    fn handle(&mut self, now: Instant, input: Input);
+    /// Called at (or after) [`Node::poll_timeout`].
+    fn handle_timeout(&mut self, now: Instant);
+    fn poll_timeout(&self) -> Option<Instant>;
+    fn poll_output(&mut self) -> Option<Output>;
+}
+
+/// Who is alive, as a node sees it from presence inputs.
+#[derive(Clone, Debug, Default)]
+pub struct Alive(std::collections::BTreeSet<Who>);
+
+impl Alive {
+    /// Records a change; whether it changed anything.
+    pub fn set(&mut self, who: &Who, up: bool) -> bool {
+        if up {
+            self.0.insert(who.clone())
+        } else {
+            self.0.remove(who)
+        }
+    }
+
+    pub fn contains(&self, who: &Who) -> bool {
+        self.0.contains(who)
+    }
+
+    pub fn robot(&self, id: RobotId) -> bool {
+        self.0.contains(&Who::robot(id))
+    }
+
+    /// Those of `who` not alive.
+    pub fn missing(&self, who: &[Who]) -> Vec<Who> {
+        who.iter().filter(|w| !self.contains(w)).cloned().collect()
+    }
+}
+
+/// The fleet's end clock can be lost (injected loss): a sim gone for this long
+/// ends the run as well. Long enough to ride out a router restart, when every
+/// token goes away and comes back.
+pub const SIM_GONE_ENDS_THE_RUN: Duration = Duration::from_secs(5);
+
+/// How long a node that is done waits for the others to leave before it goes.
+pub const LEAVE_GRACE: Duration = Duration::from_secs(5);
+
+/// The outputs a node has queued, in order.
+#[derive(Clone, Debug, Default)]
+pub struct Outbox(std::collections::VecDeque<Output>);
+
+impl Outbox {
+    pub fn publish(&mut self, key: Key, payload: Payload) {
+        self.0.push_back(Output::Publish { key, payload });
+    }
+
+    pub fn drop(&mut self, reason: DropReason, detail: impl Into<String>) {
+        self.0.push_back(Output::Drop {
+            reason,
+            detail: detail.into(),
+        });
+    }
+
+    pub fn push(&mut self, out: Output) {
+        self.0.push_back(out);
+    }
+
+    pub fn notice(&mut self, notice: Notice) {
+        self.0.push_back(Output::Notice(notice));
+    }
+
+    pub fn pop(&mut self) -> Option<Output> {
+        self.0.pop_front()
+    }
+}

@@ -1,0 +1,500 @@
+//! The sim node: the world's protocol, sans IO. Once every robot, the leader
+//! and any awaited role are up, it runs the ticks: each publishes the clock, the
+//! ground truth and every robot's camera frame, then collects the wheel reports
+//! and moves the world. In lockstep a tick closes when every live robot has
+//! answered or its deadline passed; in realtime at the end of its period, a
+//! report applying from the sub-step in which it arrived, and a sim found more
+//! than two periods late resumes from there (a stall, counted once). After the
+//! last tick it publishes the end clock and leaves once the others have. Also
+//! here: the configuration of every node of a run, derived from its scenario.
+
+use std::time::{Duration, Instant};
+
+use formation_leader::{ControllerKind, LeaderNodeConfig};
+use formation_robot::RobotId;
+use formation_robot::keys::{Key, Selector, Who};
+use formation_robot::msg::{Clock, Tick, Wheels};
+use formation_robot::netem::NetChannel;
+use formation_robot::node::RobotNodeConfig;
+use formation_robot::protocol::{
+    Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
+    Publication, Subscription,
+};
+use serde::Serialize;
+
+use crate::scenario::Scenario;
+use crate::world::{Actuation, World};
+
+/// What the sim node needs to know of the run.
+#[derive(Clone, Debug)]
+pub struct SimNodeConfig {
+    pub scenario: Scenario,
+    pub seed: u64,
+    /// Wall-clock ticks at Tc, commands applied as they arrive; else lockstep:
+    /// tick k+1 only when every live robot answered tick k, or `deadline` passed.
+    pub realtime: bool,
+    /// Lockstep: how long to wait for a robot's answer.
+    pub deadline: Duration,
+    /// How long to wait for every agent to come up.
+    pub startup: Duration,
+    /// Roles to wait for too, e.g. a monitor or a recorder on another host.
+    pub awaited: Vec<Who>,
+    /// Lockstep: each robot's injected view delay (index = robot id), a camera
+    /// frame that shows the world as it was, drawn per tick from the stream
+    /// the leader draws the view's loss from.
+    pub view_nets: Vec<Option<NetChannel>>,
+}
+
+/// What the sim saw of a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SimStats {
+    pub ticks: u64,
+    /// Robot-ticks on which no wheel report came in time (the last velocity held):
+    /// in lockstep within the deadline, in realtime within the tick's period.
+    pub deadline_misses: u64,
+    /// From publishing a tick's camera frames to each wheel report of that tick arriving (us).
+    pub latency_us: Vec<u64>,
+    /// Time from the first tick to the end (s): the loop, without start-up.
+    pub loop_s: f64,
+    /// Realtime: times the sim found itself more than two periods late (it was
+    /// paused or starved) and restarted its clock from there instead of racing
+    /// through the periods it missed; the world, too, stood still meanwhile.
+    pub stalls: u64,
+}
+
+/// The tick being run.
+struct Open {
+    tick: Tick,
+    published: Instant,
+    period_start: Instant,
+    close: Instant,
+    got: Vec<Option<Actuation>>,
+    /// Realtime: who answered this very tick within its period.
+    answered: Vec<bool>,
+}
+
+enum Phase {
+    Idle,
+    /// Waiting for every agent, until the deadline.
+    Waiting(Instant),
+    /// Tick `next` starts at the instant.
+    Between {
+        next: Tick,
+        at: Instant,
+    },
+    Open(Open),
+    /// The end clock is out: waiting for the others to leave, until the deadline.
+    Ending(Instant),
+    Done,
+}
+
+pub struct SimNode {
+    cfg: SimNodeConfig,
+    world: World,
+    robots: usize,
+    alive: Alive,
+    phase: Phase,
+    /// Tick k is due at base + k Tc (realtime); `base` moves on after a stall.
+    base: Option<Instant>,
+    started: Option<Instant>,
+    stats: SimStats,
+    out: Outbox,
+}
+
+impl SimNode {
+    pub fn new(cfg: SimNodeConfig) -> SimNode {
+        let s = &cfg.scenario;
+        let depth = cfg
+            .view_nets
+            .iter()
+            .flatten()
+            .map(|c| s.delay_substeps(c.impairment().max_delay() / s.tc) as usize)
+            .max()
+            .unwrap_or(0);
+        let world = World::with_lag_depth(s, cfg.seed, depth);
+        let robots = s.followers() + 1;
+        SimNode {
+            world,
+            robots,
+            alive: Alive::default(),
+            phase: Phase::Idle,
+            base: None,
+            started: None,
+            stats: SimStats {
+                latency_us: Vec::with_capacity(s.ticks() as usize * robots),
+                ..SimStats::default()
+            },
+            out: Outbox::default(),
+            cfg,
+        }
+    }
+
+    pub fn stats(&self) -> &SimStats {
+        &self.stats
+    }
+
+    pub fn into_stats(self) -> SimStats {
+        self.stats
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    fn tc(&self) -> Duration {
+        Duration::from_secs_f64(self.cfg.scenario.tc)
+    }
+
+    /// The robots and the leader: whom a run waits for, and who must leave first.
+    fn agents(&self) -> Vec<Who> {
+        (0..self.robots as RobotId)
+            .map(Who::robot)
+            .chain([Who::leader()])
+            .collect()
+    }
+
+    fn begin_tick(&mut self, now: Instant, k: Tick) {
+        let s = &self.cfg.scenario;
+        let tc = self.tc();
+        let period_start = match self.base.as_mut() {
+            Some(base) if self.cfg.realtime => {
+                let due = *base + tc * k as u32;
+                let late = now.saturating_duration_since(due);
+                if late > 2 * tc {
+                    self.out.notice(Notice::Stalled { tick: k, late });
+                    self.stats.stalls += 1;
+                    *base += late;
+                }
+                *base + tc * k as u32
+            }
+            _ => now,
+        };
+        for (id, link) in self.cfg.view_nets.iter_mut().enumerate() {
+            if let Some(delay) = link
+                .as_mut()
+                .map(|c| c.fate().delays().next().unwrap_or(0.0))
+            {
+                let lag = s.delay_substeps(delay / s.tc) as usize;
+                self.world.set_camera_lag(id as RobotId, lag);
+            }
+        }
+        let mut frames = Vec::with_capacity(self.robots);
+        self.world.cameras(&mut frames);
+        let time = k as f64 * s.tc;
+        self.out
+            .publish(Key::Clock, Payload::Clock(Clock { tick: k, time }));
+        self.out
+            .publish(Key::Truth, Payload::Truth(self.world.truth()));
+        for f in frames {
+            self.out
+                .publish(Key::Camera(f.robot), Payload::ViewAngles(f));
+        }
+        let close = if self.cfg.realtime {
+            period_start + tc
+        } else {
+            now + self.cfg.deadline
+        };
+        self.phase = Phase::Open(Open {
+            tick: k,
+            published: now,
+            period_start,
+            close,
+            got: vec![None; self.robots],
+            answered: vec![false; self.robots],
+        });
+        self.close_if_complete(now);
+    }
+
+    fn on_wheels(&mut self, now: Instant, key: Key, w: Wheels) {
+        let (robots, realtime, substeps, tc) = (
+            self.robots,
+            self.cfg.realtime,
+            self.cfg.scenario.substeps,
+            self.cfg.scenario.tc,
+        );
+        let Phase::Open(open) = &mut self.phase else {
+            return;
+        };
+        let k = open.tick;
+        if key != Key::Wheels(w.robot) {
+            self.out.drop(
+                DropReason::KeyMismatch,
+                format!("wheels of robot {} on {}", w.robot, key.relative()),
+            );
+            return;
+        }
+        if w.robot as usize >= robots {
+            self.out.drop(
+                DropReason::UnknownRobot,
+                format!("wheels of robot {}", w.robot),
+            );
+            return;
+        }
+        // Realtime: a late report still holds from now on (zero-order hold).
+        let refused = if realtime { w.tick > k } else { w.tick != k };
+        if refused {
+            let reason = if w.tick < k {
+                DropReason::Stale
+            } else {
+                DropReason::Future
+            };
+            self.out.drop(
+                reason,
+                format!(
+                    "wheels of robot {} for tick {} at tick {k}",
+                    w.robot, w.tick
+                ),
+            );
+            return;
+        }
+        let slot = w.robot as usize;
+        if !realtime && open.got[slot].is_some() {
+            self.out.drop(
+                DropReason::Duplicate,
+                format!("second wheel report of robot {} for tick {k}", w.robot),
+            );
+            return;
+        }
+        if w.tick == k {
+            let latency = now.saturating_duration_since(open.published);
+            self.stats.latency_us.push(latency.as_micros() as u64);
+            open.answered[slot] = true;
+        }
+        let mut a = Actuation::from(&w);
+        if realtime {
+            // Applied from when it arrived within the period (zero-order hold before).
+            let into = now
+                .saturating_duration_since(open.period_start)
+                .as_secs_f64()
+                / tc;
+            a.from_substep = ((into * f64::from(substeps)) as u32).min(substeps);
+        }
+        open.got[slot] = Some(a);
+        self.close_if_complete(now);
+    }
+
+    /// Lockstep: closes the tick once no live robot is still to answer.
+    fn close_if_complete(&mut self, now: Instant) {
+        let Phase::Open(open) = &self.phase else {
+            return;
+        };
+        let waiting =
+            (0..self.robots).any(|i| open.got[i].is_none() && self.alive.robot(i as RobotId));
+        if !self.cfg.realtime && !waiting {
+            self.close_tick(now);
+        }
+    }
+
+    fn close_tick(&mut self, now: Instant) {
+        let Phase::Open(open) = std::mem::replace(&mut self.phase, Phase::Done) else {
+            return;
+        };
+        let alive = |i: usize| self.alive.robot(i as RobotId);
+        self.stats.deadline_misses += if self.cfg.realtime {
+            (0..self.robots)
+                .filter(|i| !open.answered[*i] && alive(*i))
+                .count() as u64
+        } else {
+            open.got.iter().filter(|g| g.is_none()).count() as u64
+        };
+        // A robot whose agent is gone is a robot whose controller died.
+        let actuations: Vec<Actuation> = open
+            .got
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, a)| a.or_else(|| (!alive(i)).then(|| Actuation::halted(i as RobotId))))
+            .collect();
+        self.world.advance(&actuations);
+        self.stats.ticks += 1;
+        let next = open.tick + 1;
+        let s = &self.cfg.scenario;
+        if next < s.ticks() {
+            let at = match self.base {
+                Some(base) if self.cfg.realtime => base + self.tc() * next as u32,
+                _ => now,
+            };
+            self.phase = Phase::Between { next, at };
+            return;
+        }
+        // The end of the run, for every agent to finish on. Closing the session
+        // at once could drop it from the send queue: stay until the robots and
+        // the leader have left (or a few seconds passed).
+        let end = Clock {
+            tick: s.ticks(),
+            time: s.duration,
+        };
+        self.out.publish(Key::Clock, Payload::Clock(end));
+        self.phase = Phase::Ending(now + LEAVE_GRACE);
+        self.leave_if_alone(now);
+    }
+
+    fn leave_if_alone(&mut self, now: Instant) {
+        let Phase::Ending(deadline) = self.phase else {
+            return;
+        };
+        let stayed: Vec<Who> = self
+            .agents()
+            .into_iter()
+            .filter(|w| self.alive.contains(w))
+            .collect();
+        if stayed.is_empty() || now >= deadline {
+            if !stayed.is_empty() {
+                self.out.notice(Notice::StillThere(stayed));
+            }
+            self.stats.loop_s = self
+                .started
+                .map_or(0.0, |t| now.saturating_duration_since(t).as_secs_f64());
+            self.phase = Phase::Done;
+            self.out.push(Output::Done);
+        }
+    }
+
+    fn start_if_everyone_is_up(&mut self, now: Instant) {
+        let Phase::Waiting(_) = self.phase else {
+            return;
+        };
+        let mut everyone = self.agents();
+        everyone.extend(self.cfg.awaited.iter().cloned());
+        if self.alive.missing(&everyone).is_empty() {
+            self.out.notice(Notice::Started {
+                robots: self.robots,
+                ticks: self.cfg.scenario.ticks(),
+            });
+            self.started = Some(now);
+            self.base = Some(now);
+            self.phase = Phase::Between { next: 0, at: now };
+        }
+    }
+}
+
+impl Node for SimNode {
+    fn who(&self) -> Who {
+        Who::sim()
+    }
+
+    fn subscriptions(&self) -> Vec<Subscription> {
+        vec![Subscription {
+            selector: Selector::AllWheels,
+            newest_only: false,
+        }]
+    }
+
+    fn publications(&self) -> Vec<Publication> {
+        let lockstep = !self.cfg.realtime;
+        [Key::Clock]
+            .into_iter()
+            .chain((0..self.robots as RobotId).map(Key::Camera))
+            .map(|key| Publication {
+                key,
+                must_arrive: true,
+            })
+            // Ground truth must arrive for a lockstep run's metrics; in realtime it may drop.
+            .chain([Publication {
+                key: Key::Truth,
+                must_arrive: lockstep,
+            }])
+            .collect()
+    }
+
+    fn start(&mut self, now: Instant) {
+        self.out.push(Output::Ready);
+        self.phase = Phase::Waiting(now + self.cfg.startup);
+        self.start_if_everyone_is_up(now);
+    }
+
+    fn handle(&mut self, now: Instant, input: Input) {
+        match input {
+            Input::Sample {
+                key,
+                payload: Payload::Wheels(w),
+            } => self.on_wheels(now, key, w),
+            Input::Sample { .. } => {}
+            Input::Presence { who, up } => {
+                self.alive.set(&who, up);
+                self.start_if_everyone_is_up(now);
+                self.close_if_complete(now);
+                self.leave_if_alone(now);
+            }
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Instant) {
+        match self.phase {
+            Phase::Waiting(deadline) if now >= deadline => {
+                let mut everyone = self.agents();
+                everyone.extend(self.cfg.awaited.iter().cloned());
+                let missing = self.alive.missing(&everyone);
+                self.phase = Phase::Done;
+                self.out.push(Output::Failed(NodeError::Missing {
+                    missing,
+                    after: self.cfg.startup,
+                }));
+            }
+            Phase::Between { next, at } if now >= at => self.begin_tick(now, next),
+            Phase::Open(Open { close, .. }) if now >= close => {
+                self.close_tick(now);
+                // Realtime: the next period starts where this one closed.
+                if let Phase::Between { next, at } = self.phase {
+                    if now >= at {
+                        self.begin_tick(now, next);
+                    }
+                }
+            }
+            Phase::Ending(_) => self.leave_if_alone(now),
+            _ => {}
+        }
+    }
+
+    fn poll_timeout(&self) -> Option<Instant> {
+        match &self.phase {
+            Phase::Waiting(t) | Phase::Ending(t) => Some(*t),
+            Phase::Between { at, .. } => Some(*at),
+            Phase::Open(open) => Some(open.close),
+            Phase::Idle | Phase::Done => None,
+        }
+    }
+
+    fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop()
+    }
+}
+
+/// The configuration of robot `id`'s node in a run of `s`.
+pub fn robot_config(
+    s: &Scenario,
+    id: RobotId,
+    realtime: bool,
+    startup: Duration,
+    command_net: Option<NetChannel>,
+) -> RobotNodeConfig {
+    RobotNodeConfig {
+        id,
+        timeout_ticks: s.robot.timeout_ticks,
+        limits: s.limits(id),
+        tc: s.tc,
+        substeps: s.substeps,
+        command_delay_substeps: s.delay_substeps(s.link.command_delay),
+        ticks: s.ticks(),
+        realtime,
+        startup,
+        command_net,
+    }
+}
+
+/// The configuration of the leader's node in a run of `s`.
+pub fn leader_config(
+    s: &Scenario,
+    controller: ControllerKind,
+    realtime: bool,
+    deadline: Duration,
+    view_nets: Vec<Option<NetChannel>>,
+) -> LeaderNodeConfig {
+    LeaderNodeConfig {
+        leader: s.leader_config(controller),
+        robots: s.followers() + 1,
+        ticks: s.ticks(),
+        deadline,
+        realtime,
+        view_nets,
+    }
+}

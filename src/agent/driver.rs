@@ -1,0 +1,319 @@
+//! The one driver: runs any sans-IO node on a Zenoh session. It declares the
+//! node's subscriptions and publishers, feeds it decoded samples and presence
+//! changes with the wall-clock time, wakes it at its timeouts, and carries out
+//! what it asks: publish, count a drop, log a notice, declare its token, end.
+//! Samples reach it through one bounded queue (overflow counted, never
+//! blocking Zenoh's threads); a realtime injected delay holds samples in a
+//! timer queue of the driver itself, not a task per sample.
+
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, HashMap, HashSet};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::{Result, anyhow};
+use formation_robot::codec::{self, Format};
+use formation_robot::keys::{Key, Selector, Who};
+use formation_robot::netem::NetChannel;
+use formation_robot::protocol::{DropReason, Input, Node, Notice, Output, Payload};
+use tokio::sync::mpsc;
+use zenoh::sample::{Sample, SampleKind};
+
+use super::bus::{Bus, Drops, encoding_of};
+
+/// How many samples may wait for a node before new ones are dropped as overflow.
+const QUEUE: usize = 1 << 14;
+
+/// A notice of the node, with the Unix time (ms) at which it was made.
+pub type Stamped = (Notice, f64);
+
+enum Event {
+    Sample(Sample),
+    /// The keep-newest slot of subscription `i` holds a sample.
+    Newest(usize),
+    Presence(Who, bool),
+}
+
+/// A sample held back by an injected delay, in order of release.
+struct Held {
+    at: Instant,
+    seq: u64,
+    sample: Sample,
+}
+
+impl PartialEq for Held {
+    fn eq(&self, other: &Self) -> bool {
+        (self.at, self.seq) == (other.at, other.seq)
+    }
+}
+impl Eq for Held {}
+impl PartialOrd for Held {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Held {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.at, self.seq).cmp(&(other.at, other.seq))
+    }
+}
+
+fn overflow(drops: &Drops, agent: &str, what: &dyn std::fmt::Display) {
+    drops.count(agent, DropReason::Overflow.as_str(), what);
+}
+
+/// Runs `node` on `bus` until it is done; the notices it made, stamped.
+pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
+    let (tx, mut rx) = mpsc::channel::<Event>(QUEUE);
+    let mut subscribers = Vec::new();
+    let mut slots: Vec<Arc<Mutex<Option<Sample>>>> = Vec::new();
+    for (i, sub) in node.subscriptions().into_iter().enumerate() {
+        let expr = bus.fleet.select(&sub.selector);
+        let (tx, drops, agent) = (tx.clone(), bus.drops.clone(), bus.agent.clone());
+        let slot: Arc<Mutex<Option<Sample>>> = Arc::default();
+        slots.push(slot.clone());
+        let newest_only = sub.newest_only;
+        let callback = move |sample: Sample| {
+            if newest_only {
+                let mut held = slot.lock().expect("not poisoned");
+                if held.replace(sample).is_some() {
+                    let what = format!(
+                        "older sample on {}",
+                        held.as_ref().map_or("", |s| s.key_expr().as_str())
+                    );
+                    drops.count(&agent, DropReason::Superseded.as_str(), &what);
+                } else if tx.try_send(Event::Newest(i)).is_err() {
+                    overflow(&drops, &agent, &"a keep-newest wake-up");
+                }
+            } else if let Err(e) = tx.try_send(Event::Sample(sample)) {
+                let key = match &e {
+                    mpsc::error::TrySendError::Full(Event::Sample(s)) => s.key_expr().to_string(),
+                    _ => String::new(),
+                };
+                overflow(&drops, &agent, &key);
+            }
+        };
+        let subscriber = bus
+            .session
+            .declare_subscriber(expr.clone())
+            .callback(callback)
+            .await
+            .map_err(|e| anyhow!("cannot subscribe to {expr}: {e}"))?;
+        subscribers.push(subscriber);
+    }
+    let presence = {
+        let expr = bus.fleet.select(&Selector::Alive);
+        let (tx, fleet, drops, agent) = (
+            tx.clone(),
+            bus.fleet.clone(),
+            bus.drops.clone(),
+            bus.agent.clone(),
+        );
+        let seen: Mutex<HashSet<Who>> = Mutex::default();
+        bus.session
+            .liveliness()
+            .declare_subscriber(expr.clone())
+            .history(true)
+            .callback(move |sample| {
+                let Some(Key::Alive(who)) = fleet.parse(sample.key_expr().as_str()) else {
+                    return;
+                };
+                let up = sample.kind() == SampleKind::Put;
+                let changed = {
+                    let mut seen = seen.lock().expect("not poisoned");
+                    if up {
+                        seen.insert(who.clone())
+                    } else {
+                        seen.remove(&who)
+                    }
+                };
+                if changed && tx.try_send(Event::Presence(who, up)).is_err() {
+                    overflow(&drops, &agent, &"a presence change");
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("cannot watch {expr}: {e}"))?
+    };
+    drop(tx);
+    let mut publishers = HashMap::new();
+    for p in node.publications() {
+        let publisher = bus
+            .publisher(&p.key, encoding_of(&p.key, bus.format), p.must_arrive)
+            .await?;
+        publishers.insert(p.key, publisher);
+    }
+
+    let mut notices = Vec::new();
+    let mut token = None;
+    let mut held: BinaryHeap<Reverse<Held>> = BinaryHeap::new();
+    let mut channels: HashMap<String, Option<NetChannel>> = HashMap::new();
+    let mut seq = 0u64;
+    node.start(Instant::now());
+    'run: loop {
+        while let Some(out) = node.poll_output() {
+            match out {
+                Output::Publish { key, payload } => {
+                    let Some(publisher) = publishers.get(&key) else {
+                        return Err(anyhow!(
+                            "the node publishes on {} without declaring it",
+                            key.relative()
+                        ));
+                    };
+                    let bytes = payload.encode(bus.format)?;
+                    publisher
+                        .put(bytes)
+                        .await
+                        .map_err(|e| anyhow!("cannot publish on {}: {e}", publisher.key_expr()))?;
+                }
+                Output::Drop { reason, detail } => bus.drop(reason.as_str(), &detail),
+                Output::Notice(notice) => {
+                    if notice.is_warning() {
+                        tracing::warn!(agent = bus.agent, "{notice}");
+                    } else {
+                        tracing::info!(agent = bus.agent, "{notice}");
+                    }
+                    notices.push((notice, unix_ms()));
+                }
+                Output::Ready => token = Some(bus.alive(&node.who()).await?),
+                Output::Done => break 'run,
+                Output::Failed(e) => return Err(anyhow!(e)),
+            }
+        }
+        // What is due runs at once: a timer set for now would round up to the
+        // timer wheel's next millisecond, a millisecond per lockstep tick.
+        let now = Instant::now();
+        if release_due(bus, node, now, &mut held) {
+            continue;
+        }
+        let release = held.peek().map(|Reverse(h)| h.at);
+        let wake = [node.poll_timeout(), release].into_iter().flatten().min();
+        let event = tokio::select! {
+            biased;
+            event = rx.recv() => event,
+            _ = sleep_until(wake) => None,
+        };
+        let now = Instant::now();
+        match event {
+            Some(Event::Sample(sample)) => {
+                if !bus.impaired_inbound() {
+                    feed(bus, node, now, &sample);
+                    continue;
+                }
+                // Realtime impairment: each copy after its drawn delay.
+                let relative = bus
+                    .fleet
+                    .relative(sample.key_expr().as_str())
+                    .unwrap_or_default()
+                    .to_string();
+                let channel = channels
+                    .entry(relative.clone())
+                    .or_insert_with(|| bus.net.channel(&relative));
+                let Some(fate) = channel.as_mut().map(NetChannel::fate) else {
+                    feed(bus, node, now, &sample);
+                    continue;
+                };
+                match fate {
+                    formation_robot::netem::Fate::Lost => {
+                        bus.drop(DropReason::InjectedLoss.as_str(), &relative)
+                    }
+                    formation_robot::netem::Fate::Twice(..) => {
+                        bus.drop(DropReason::InjectedDuplicate.as_str(), &relative)
+                    }
+                    formation_robot::netem::Fate::Once(_) => {}
+                }
+                for delay in fate.delays() {
+                    seq += 1;
+                    let at = now + std::time::Duration::from_secs_f64(delay);
+                    held.push(Reverse(Held {
+                        at,
+                        seq,
+                        sample: sample.clone(),
+                    }));
+                }
+            }
+            Some(Event::Newest(i)) => {
+                let sample = slots[i].lock().expect("not poisoned").take();
+                if let Some(sample) = sample {
+                    feed(bus, node, now, &sample);
+                }
+            }
+            Some(Event::Presence(who, up)) => node.handle(now, Input::Presence { who, up }),
+            None => {}
+        }
+        // Serve what is due even while samples keep coming.
+        release_due(bus, node, now, &mut held);
+    }
+    drop(token);
+    drop(presence);
+    drop(subscribers);
+    Ok(notices)
+}
+
+/// Hands `node` the held samples and the timeout that are due by `now`;
+/// whether there were any.
+fn release_due<N: Node>(
+    bus: &Bus,
+    node: &mut N,
+    now: Instant,
+    held: &mut BinaryHeap<Reverse<Held>>,
+) -> bool {
+    let mut any = false;
+    while held.peek().is_some_and(|Reverse(h)| h.at <= now) {
+        let Reverse(h) = held.pop().expect("peeked");
+        feed(bus, node, now, &h.sample);
+        any = true;
+    }
+    if node.poll_timeout().is_some_and(|t| t <= now) {
+        node.handle_timeout(now);
+        any = true;
+    }
+    any
+}
+
+/// Decodes `sample` by its key and hands it to `node`, or counts why not.
+fn feed<N: Node>(bus: &Bus, node: &mut N, now: Instant, sample: &Sample) {
+    let key_expr = sample.key_expr().as_str();
+    let Some(key) = bus.fleet.parse(key_expr) else {
+        bus.drop(
+            DropReason::KeyMismatch.as_str(),
+            &format!("no such key: {key_expr}"),
+        );
+        return;
+    };
+    let enc = sample.encoding().to_string();
+    let format = if enc.starts_with("application/json") {
+        Format::Json
+    } else {
+        Format::Bincode
+    };
+    let schema = key.message_name().map(codec::schema);
+    if let Some(schema) =
+        schema.filter(|s| enc.contains("formation/") && !enc.ends_with(s.as_str()))
+    {
+        bus.drop(
+            DropReason::Schema.as_str(),
+            &format!("{key_expr} carries {enc}, expected {schema}"),
+        );
+        return;
+    }
+    match Payload::decode(&key, &sample.payload().to_bytes(), format) {
+        Some(Ok(payload)) => node.handle(now, Input::Sample { key, payload }),
+        Some(Err(e)) => bus.drop(DropReason::from(&e).as_str(), &format!("{key_expr}: {e}")),
+        None => {}
+    }
+}
+
+async fn sleep_until(at: Option<Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at.into()).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Now as Unix time (ms): the one wall-clock reading, to line a robot's stop
+/// up with a fault made by another process.
+pub fn unix_ms() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64() * 1e3)
+}
