@@ -498,3 +498,237 @@ pub fn leader_config(
         view_nets,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use formation_robot::Twist;
+
+    fn node(realtime: bool) -> SimNode {
+        let mut s = Scenario::paper();
+        s.duration = 10.0 * s.tc;
+        SimNode::new(SimNodeConfig {
+            scenario: s,
+            seed: 1,
+            realtime,
+            deadline: Duration::from_millis(100),
+            startup: Duration::from_secs(1),
+            awaited: vec![Who::new(formation_robot::keys::Role::Monitor, 0)],
+            view_nets: Vec::new(),
+        })
+    }
+
+    fn ms(t0: Instant, ms: u64) -> Instant {
+        t0 + Duration::from_millis(ms)
+    }
+
+    fn outputs(n: &mut SimNode) -> Vec<Output> {
+        std::iter::from_fn(|| n.poll_output()).collect()
+    }
+
+    fn up(n: &mut SimNode, now: Instant, who: Who) {
+        n.handle(now, Input::Presence { who, up: true });
+    }
+
+    /// A node whose robots, leader and monitor are up, past the start of tick 0.
+    fn running(realtime: bool, t0: Instant) -> SimNode {
+        let mut n = node(realtime);
+        n.start(t0);
+        for who in n.agents() {
+            up(&mut n, t0, who);
+        }
+        assert!(
+            outputs(&mut n)
+                .iter()
+                .all(|o| !matches!(o, Output::Notice(Notice::Started { .. })))
+        );
+        up(
+            &mut n,
+            t0,
+            Who::new(formation_robot::keys::Role::Monitor, 0),
+        );
+        assert!(
+            outputs(&mut n)
+                .iter()
+                .any(|o| matches!(o, Output::Notice(Notice::Started { .. })))
+        );
+        assert_eq!(n.poll_timeout(), Some(t0));
+        n.handle_timeout(t0);
+        let cameras = outputs(&mut n)
+            .iter()
+            .filter(|o| {
+                matches!(
+                    o,
+                    Output::Publish {
+                        key: Key::Camera(_),
+                        ..
+                    }
+                )
+            })
+            .count();
+        assert_eq!(cameras, 3);
+        n
+    }
+
+    fn wheels(tick: Tick, robot: RobotId) -> Input {
+        Input::sample(
+            Key::Wheels(robot),
+            Payload::Wheels(Wheels {
+                tick,
+                robot,
+                twist: Twist::new(0.1, 0.0),
+                stopped: false,
+                from_substep: 0,
+            }),
+        )
+    }
+
+    fn drops(outs: &[Output]) -> Vec<DropReason> {
+        outs.iter()
+            .filter_map(|o| match o {
+                Output::Drop { reason, .. } => Some(*reason),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gives_up_naming_who_never_came() {
+        let t0 = Instant::now();
+        let mut n = node(false);
+        n.start(t0);
+        up(&mut n, t0, Who::leader());
+        n.handle_timeout(ms(t0, 1000));
+        let failed = outputs(&mut n).into_iter().find_map(|o| match o {
+            Output::Failed(NodeError::Missing { missing, .. }) => Some(missing),
+            _ => None,
+        });
+        let missing = failed.expect("a failure");
+        assert_eq!(
+            missing.len(),
+            4,
+            "robots 0 to 2 and the monitor: {missing:?}"
+        );
+    }
+
+    #[test]
+    fn a_lockstep_tick_waits_for_every_present_robot_and_no_longer_than_its_deadline() {
+        let t0 = Instant::now();
+        let mut n = running(false, t0);
+        n.handle(ms(t0, 1), wheels(0, 0));
+        n.handle(ms(t0, 2), wheels(0, 1));
+        assert!(matches!(n.phase, Phase::Open(_)), "closed without robot 2");
+        n.handle(ms(t0, 3), wheels(0, 2));
+        assert!(matches!(n.phase, Phase::Between { next: 1, .. }));
+        assert_eq!(n.stats().latency_us, vec![1000, 2000, 3000]);
+        // Tick 1: robot 2 is silent; the tick closes at its deadline, one miss.
+        n.handle_timeout(ms(t0, 3));
+        n.handle(ms(t0, 4), wheels(1, 0));
+        n.handle(ms(t0, 5), wheels(1, 1));
+        assert_eq!(n.poll_timeout(), Some(ms(t0, 103)));
+        n.handle_timeout(ms(t0, 103));
+        assert_eq!(n.stats().deadline_misses, 1);
+        // Tick 2: robot 2 has left; it is not waited for, and stops in the world.
+        n.handle(
+            ms(t0, 104),
+            Input::Presence {
+                who: Who::robot(2),
+                up: false,
+            },
+        );
+        n.handle_timeout(ms(t0, 104));
+        n.handle(ms(t0, 105), wheels(2, 0));
+        n.handle(ms(t0, 106), wheels(2, 1));
+        assert!(matches!(n.phase, Phase::Between { next: 3, .. }));
+    }
+
+    #[test]
+    fn stale_future_duplicate_mismatched_and_unknown_reports_are_dropped() {
+        let t0 = Instant::now();
+        let mut n = running(false, t0);
+        n.handle(t0, wheels(1, 0));
+        n.handle(t0, wheels(0, 0));
+        n.handle(t0, wheels(0, 0));
+        let Input::Sample { payload, .. } = wheels(0, 1) else {
+            unreachable!()
+        };
+        n.handle(t0, Input::sample(Key::Wheels(2), payload));
+        n.handle(t0, wheels(0, 9));
+        assert_eq!(
+            drops(&outputs(&mut n)),
+            [
+                DropReason::Future,
+                DropReason::Duplicate,
+                DropReason::KeyMismatch,
+                DropReason::UnknownRobot
+            ]
+        );
+        n.handle(t0, wheels(0, 1));
+        n.handle(t0, wheels(0, 2));
+        n.handle_timeout(t0);
+        outputs(&mut n);
+        n.handle(t0, wheels(0, 1));
+        assert_eq!(drops(&outputs(&mut n)), [DropReason::Stale]);
+    }
+
+    #[test]
+    fn a_realtime_stall_is_counted_once_and_the_world_resumes_from_there() {
+        let t0 = Instant::now();
+        let mut n = running(true, t0);
+        // Tick 0 closes at 10 ms and tick 1 begins at once.
+        assert_eq!(n.poll_timeout(), Some(ms(t0, 10)));
+        n.handle_timeout(ms(t0, 10));
+        assert!(matches!(n.phase, Phase::Open(Open { tick: 1, .. })));
+        // The process is paused for 200 ms: tick 1 closes late, tick 2 is a stall.
+        n.handle_timeout(ms(t0, 220));
+        let outs = outputs(&mut n);
+        let stalls = outs
+            .iter()
+            .filter(|o| matches!(o, Output::Notice(Notice::Stalled { tick: 2, .. })))
+            .count();
+        assert_eq!((stalls, n.stats().stalls), (1, 1));
+        // From there on the periods are whole again: tick 2 closes 10 ms later.
+        assert_eq!(n.poll_timeout(), Some(ms(t0, 230)));
+        n.handle_timeout(ms(t0, 230));
+        assert_eq!(n.stats().stalls, 1, "counted once");
+        // Every robot missed ticks 0 to 2.
+        assert_eq!(n.stats().deadline_misses, 9);
+    }
+
+    #[test]
+    fn a_realtime_report_holds_from_the_substep_it_arrived_in() {
+        let t0 = Instant::now();
+        let mut n = running(true, t0);
+        n.handle(ms(t0, 4), wheels(0, 1));
+        let Phase::Open(open) = &n.phase else {
+            panic!("tick 0 is open")
+        };
+        assert_eq!(open.got[1].map(|a| a.from_substep), Some(4));
+    }
+
+    #[test]
+    fn ends_with_the_end_clock_once_the_others_left() {
+        let t0 = Instant::now();
+        let mut n = running(false, t0);
+        for k in 0..10 {
+            for r in 0..3 {
+                n.handle(t0, wheels(k, r));
+            }
+            n.handle_timeout(t0);
+        }
+        let outs = outputs(&mut n);
+        assert!(outs.iter().any(|o| matches!(
+            o,
+            Output::Publish {
+                payload: Payload::Clock(Clock { tick: 10, .. }),
+                ..
+            }
+        )));
+        assert!(!outs.contains(&Output::Done), "left before the others");
+        for who in n.agents() {
+            n.handle(ms(t0, 1), Input::Presence { who, up: false });
+        }
+        assert_eq!(outputs(&mut n), vec![Output::Done]);
+        assert_eq!(n.stats().ticks, 10);
+    }
+}
