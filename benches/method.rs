@@ -11,11 +11,11 @@ use formation_leader::ekf::Ekf;
 use formation_leader::observability::{det_j, nominal_index};
 use formation_leader::{ControllerKind, Leader, LeaderOutput};
 use formation_robot::agent::Robot;
-use formation_robot::codec::{self, Format};
-use formation_robot::msg::{Clock, Estimate, Message, ViewAngles, Wheels};
 use formation_robot::{Limits, Polar, RobotId, Twist};
 use formation_sim::Scenario;
 use formation_sim::world::{Actuation, World};
+use formation_wire::codec::{self, Format};
+use formation_wire::msg::{Clock, Estimate, Message, ViewAngles, Wheels};
 
 fn method(c: &mut Criterion) {
     let s = Scenario::paper();

@@ -8,9 +8,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use formation_leader::ControllerKind;
-use formation_robot::codec;
-use formation_robot::msg::{Sighting, ViewAngles};
 use formation_sim::{Lockstep, RunMetrics, Scenario, Trace, run, run_batch};
+use formation_wire::codec;
+use formation_wire::msg::{Sighting, ViewAngles};
 use serde::Serialize;
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};

@@ -19,10 +19,10 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow, bail};
 use formation_leader::ControllerKind;
-use formation_robot::keys::{Fleet, Key, Selector};
-use formation_robot::msg::{Clock, RobotId};
 use formation_robot::netem::Impairment;
 use formation_sim::{RunMetrics, Scenario};
+use formation_wire::keys::{Fleet, Key, Selector};
+use formation_wire::msg::{Clock, RobotId};
 use serde::Serialize;
 use tokio::io::AsyncBufReadExt;
 use tokio::process::{Child, Command};
@@ -38,7 +38,7 @@ use crate::run::{
     FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port, merged_drops,
     real_drops, run_metrics,
 };
-use formation_robot::protocol::StopEvent;
+use formation_wire::protocol::StopEvent;
 
 #[derive(clap::Args)]
 pub struct ChaosArgs {

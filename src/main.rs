@@ -351,7 +351,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             // Bad input (a scenario, a fleet name) is a usage error, like clap's own.
             if e.downcast_ref::<ScenarioError>().is_some()
-                || e.downcast_ref::<formation_robot::keys::FleetNameError>()
+                || e.downcast_ref::<formation_wire::keys::FleetNameError>()
                     .is_some()
             {
                 ExitCode::from(2)

@@ -14,10 +14,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
-use formation_robot::codec::Format;
-use formation_robot::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
-use formation_robot::msg::{Message, Truth};
-use formation_robot::protocol::Payload;
+use formation_wire::codec::Format;
+use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
+use formation_wire::msg::{Message, Truth};
+use formation_wire::protocol::Payload;
 use serde_json::{Value, json};
 use tokio::sync::mpsc;
 use zenoh::bytes::Encoding;
@@ -547,7 +547,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
 mod tests {
     use super::*;
     use formation_robot::Pose;
-    use formation_robot::codec;
+    use formation_wire::codec;
 
     fn truth() -> Truth {
         Truth {

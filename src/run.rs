@@ -11,8 +11,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use clap::ValueEnum;
 use formation_leader::ControllerKind;
 use formation_robot::RobotId;
-use formation_robot::keys::{DEFAULT_FLEET, Fleet};
 use formation_sim::{Report, RunMetrics, Scenario};
+use formation_wire::keys::{DEFAULT_FLEET, Fleet};
 use serde::{Deserialize, Serialize};
 use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
@@ -25,8 +25,8 @@ use crate::agent::monitor::Monitor;
 use crate::agent::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::agent::robot::RobotAgent;
 use crate::agent::sim::SimAgent;
-use formation_robot::protocol::{DropReason, StopEvent};
 use formation_sim::SimStats;
+use formation_wire::protocol::{DropReason, StopEvent};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Role {
@@ -912,8 +912,8 @@ pub fn delay_study(
                     delay: delays[v] * base.tc,
                     ..Default::default()
                 };
-                rules.push(&formation_robot::keys::Key::Cmd(f).relative(), imp)?;
-                rules.push(&formation_robot::keys::Key::View(f).relative(), imp)?;
+                rules.push(&formation_wire::keys::Key::Cmd(f).relative(), imp)?;
+                rules.push(&formation_wire::keys::Key::View(f).relative(), imp)?;
             }
             let run = FleetRun {
                 scenario: z.scenario.clone(),

@@ -1,4 +1,4 @@
-//! The wheels decoder on any bytes, in both wire formats: see formation_robot::fuzz.
+//! The wheels decoder on any bytes, in both wire formats: see formation_wire::fuzz.
 #![no_main]
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| formation_robot::fuzz::target("decode_wheels", data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| formation_wire::fuzz::target("decode_wheels", data));

@@ -5,7 +5,7 @@
 //! they differ only in p. Under the active law the psi row of p is exactly
 //! c(t) - wL (eps cancels), so psi' + wL = c(t) and det J = c(t) / rho.
 
-use formation_robot::{Twist, camera::Polar, wrap};
+use formation_robot::{Polar, Twist, wrap};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;

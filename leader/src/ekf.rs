@@ -4,7 +4,7 @@
 //! wrapped; the covariance update is Joseph form, symmetrised and checked
 //! positive definite, with a typed error instead of a panic when it is not.
 
-use formation_robot::{Twist, camera::Polar, wrap};
+use formation_robot::{Polar, Twist, wrap};
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

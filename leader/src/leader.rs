@@ -4,9 +4,10 @@
 //! control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
 //! supervisor and active law per follower, so the cost is O(q) per tick.
 
-use formation_robot::camera::{Polar, beta_from_bearings, rho_from_triangle};
-use formation_robot::msg::{Command, Estimate, FollowerEstimate, Mode, RobotId, Tick, ViewAngles};
+use formation_robot::Polar;
+use formation_robot::camera::{beta_from_bearings, rho_from_triangle};
 use formation_robot::{Limits, Twist};
+use formation_wire::msg::{Command, Estimate, FollowerEstimate, Mode, RobotId, Tick, ViewAngles};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
@@ -319,7 +320,7 @@ pub(crate) mod tests {
     use crate::control::{ActiveSignal, Shape};
     use crate::ekf::ProcessNoise;
     use crate::profile::Profile;
-    use formation_robot::msg::Sighting;
+    use formation_wire::msg::Sighting;
 
     pub(crate) fn config() -> LeaderConfig {
         let f = |robot, psi| FollowerConfig {

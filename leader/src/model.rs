@@ -2,7 +2,7 @@
 //! s_r = [rho, psi], beta' = wL - wF, with its Jacobians and the one-period
 //! discretisation (RK4 with its exact Jacobian) that the EKF predicts with.
 
-use formation_robot::{Twist, camera::Polar, wrap};
+use formation_robot::{Polar, Twist, wrap};
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 
 pub type State = Vector3<f64>;
@@ -102,7 +102,7 @@ pub fn discretise(x: &State, uf: Twist, ul: Twist, d: f64, h: f64) -> (State, Ma
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::Pose;
+    use formation_robot::{PolarGeometry, Pose, Unicycle};
     use proptest::prelude::*;
     use std::f64::consts::PI;
 

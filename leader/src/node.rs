@@ -11,10 +11,10 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
-use formation_robot::keys::{Key, Role, Selector, Who};
-use formation_robot::msg::{RobotId, Tick, ViewAngles};
 use formation_robot::netem::{Fate, NetChannel};
-use formation_robot::protocol::{
+use formation_wire::keys::{Key, Role, Selector, Who};
+use formation_wire::msg::{RobotId, Tick, ViewAngles};
+use formation_wire::protocol::{
     DropReason, Input, Node, Notice, Outbox, Output, Payload, Publication, SIM_GONE_ENDS_THE_RUN,
     Subscription,
 };
@@ -305,7 +305,7 @@ impl Node for LeaderNode {
 mod tests {
     use super::*;
     use crate::leader::tests::config;
-    use formation_robot::msg::{Clock, Command, Sighting};
+    use formation_wire::msg::{Clock, Command, Sighting};
 
     fn node(realtime: bool) -> LeaderNode {
         LeaderNode::new(LeaderNodeConfig {

@@ -8,7 +8,8 @@
 //! index is useless for that, since the active law itself keeps it away from
 //! zero. Every mode is held for at least `min_dwell_ticks`.
 
-use formation_robot::{Tick, msg::Mode};
+use formation_robot::Tick;
+use formation_wire::msg::Mode;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

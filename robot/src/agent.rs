@@ -2,8 +2,9 @@
 //! commands it receives within its velocity limits, stops itself when commands
 //! time out, and reports the velocity it applies. It is the same code in the offline runner and on Zenoh.
 
-use crate::kinematics::{Limits, Twist};
-use crate::msg::{Command, RobotId, Tick, ViewAngles, Wheels};
+use crate::kinematics::Limits;
+use formation_wire::Twist;
+use formation_wire::msg::{Command, RobotId, Tick, ViewAngles, Wheels};
 
 /// Why a command was not taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

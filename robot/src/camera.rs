@@ -4,12 +4,11 @@
 //! (bearing of the follower's centre); a follower's camera sees eta (bearing of the
 //! leader's centre). All bearings are in the observer's frame and wrapped.
 
-use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-use crate::angle::wrap;
-use crate::kinematics::Pose;
+use formation_wire::{Polar, Pose, wrap};
+
+use crate::kinematics::Unicycle;
 
 /// Bearing of the point (x, y) seen from `from`, in `from`'s frame.
 pub fn bearing(from: &Pose, x: f64, y: f64) -> f64 {
@@ -43,31 +42,16 @@ pub fn rho_from_triangle(d: f64, psi: f64, xi: f64, eta: f64) -> Option<f64> {
     (s > 1e-6).then(|| d * eta.sin().abs() / s)
 }
 
-/// The polar state of a follower relative to the leader (Fig. 2 of the paper):
-/// rho = |P - L|, psi = bearing of P, beta = th_L - th_F.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Polar {
-    pub rho: f64,
-    pub psi: f64,
-    pub beta: f64,
+/// The polar state of SPEC.md §1 as the geometry of two poses.
+pub trait PolarGeometry: Sized {
+    /// The polar state of `follower` (marker at `d`) seen from `leader`.
+    fn of(leader: &Pose, follower: &Pose, d: f64) -> Self;
+    /// The follower pose that has this polar state relative to `leader`.
+    fn follower_pose(&self, leader: &Pose, d: f64) -> Pose;
 }
 
-impl Polar {
-    pub fn new(rho: f64, psi: f64, beta: f64) -> Self {
-        Polar {
-            rho,
-            psi: wrap(psi),
-            beta: wrap(beta),
-        }
-    }
-
-    /// gamma = beta + psi, wrapped.
-    pub fn gamma(&self) -> f64 {
-        wrap(self.beta + self.psi)
-    }
-
-    /// The polar state of `follower` (marker at `d`) seen from `leader`.
-    pub fn of(leader: &Pose, follower: &Pose, d: f64) -> Polar {
+impl PolarGeometry for Polar {
+    fn of(leader: &Pose, follower: &Pose, d: f64) -> Polar {
         let (px, py) = follower.marker(d);
         Polar {
             rho: (px - leader.x).hypot(py - leader.y),
@@ -76,8 +60,7 @@ impl Polar {
         }
     }
 
-    /// The follower pose that has this polar state relative to `leader`.
-    pub fn follower_pose(&self, leader: &Pose, d: f64) -> Pose {
+    fn follower_pose(&self, leader: &Pose, d: f64) -> Pose {
         let a = leader.th + self.psi;
         let th = leader.th - self.beta;
         let (px, py) = (leader.x + self.rho * a.cos(), leader.y + self.rho * a.sin());

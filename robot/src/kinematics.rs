@@ -4,45 +4,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::angle::wrap;
-
-/// A planar pose in the world frame: metres and radians, `th` wrapped.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Pose {
-    pub x: f64,
-    pub y: f64,
-    pub th: f64,
-}
-
-/// A unicycle velocity: forward speed `v` (m/s) and turn rate `w` (rad/s).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Twist {
-    pub v: f64,
-    pub w: f64,
-}
-
-impl Twist {
-    pub const ZERO: Twist = Twist { v: 0.0, w: 0.0 };
-
-    pub fn new(v: f64, w: f64) -> Self {
-        Twist { v, w }
-    }
-
-    pub fn is_finite(&self) -> bool {
-        self.v.is_finite() && self.w.is_finite()
-    }
-
-    pub fn scaled(&self, k: f64) -> Twist {
-        Twist::new(k * self.v, k * self.w)
-    }
-}
-
-impl std::ops::Add for Twist {
-    type Output = Twist;
-    fn add(self, o: Twist) -> Twist {
-        Twist::new(self.v + o.v, self.w + o.w)
-    }
-}
+use formation_wire::{Pose, Twist};
 
 /// A robot's velocity limits: |v| <= `v_max`, |w| <= `w_max`, each clipped on its own.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -74,13 +36,16 @@ impl Limits {
 /// cancellation; the second-order chord is exact to rounding there.
 const STRAIGHT_TURN: f64 = 1e-9;
 
-impl Pose {
-    pub fn new(x: f64, y: f64, th: f64) -> Self {
-        Pose { x, y, th: wrap(th) }
-    }
-
+/// How a unicycle moves, and where it carries its marker.
+pub trait Unicycle {
     /// The pose after moving with `u` held for `h` seconds, exactly.
-    pub fn step(&self, u: Twist, h: f64) -> Pose {
+    fn step(&self, u: Twist, h: f64) -> Pose;
+    /// The marker carried `d` metres ahead of the centre along the heading.
+    fn marker(&self, d: f64) -> (f64, f64);
+}
+
+impl Unicycle for Pose {
+    fn step(&self, u: Twist, h: f64) -> Pose {
         let dth = u.w * h;
         let (dx, dy) = if dth.abs() < STRAIGHT_TURN {
             let mid = self.th + 0.5 * dth;
@@ -96,19 +61,15 @@ impl Pose {
         Pose::new(self.x + dx, self.y + dy, self.th + dth)
     }
 
-    /// The marker carried `d` metres ahead of the centre along the heading.
-    pub fn marker(&self, d: f64) -> (f64, f64) {
+    fn marker(&self, d: f64) -> (f64, f64) {
         (self.x + d * self.th.cos(), self.y + d * self.th.sin())
-    }
-
-    pub fn is_finite(&self) -> bool {
-        self.x.is_finite() && self.y.is_finite() && self.th.is_finite()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use formation_wire::wrap;
     use proptest::prelude::*;
 
     fn euler(p: Pose, u: Twist, h: f64, n: usize) -> Pose {

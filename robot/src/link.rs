@@ -4,7 +4,7 @@
 //! (the leader's own body); an injected network delay may differ per command,
 //! so commands can overtake each other.
 
-use crate::msg::{Command, Tick};
+use formation_wire::msg::{Command, Tick};
 
 #[derive(Clone, Debug)]
 pub struct CommandLink {
@@ -57,7 +57,7 @@ impl CommandLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Twist;
+    use formation_wire::Twist;
 
     fn cmd(robot: u16, tick: Tick) -> Command {
         Command {

@@ -11,11 +11,11 @@ use std::time::{Duration, Instant};
 
 use crate::Limits;
 use crate::agent::{CommandRejected, Robot};
-use crate::keys::{Key, Selector, Who};
 use crate::link::CommandLink;
-use crate::msg::{Clock, Command, RobotId, Tick, ViewAngles};
 use crate::netem::{Fate, NetChannel};
-use crate::protocol::{
+use formation_wire::keys::{Key, Selector, Who};
+use formation_wire::msg::{Clock, Command, RobotId, Tick, ViewAngles};
+use formation_wire::protocol::{
     Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
     Publication, SIM_GONE_ENDS_THE_RUN, StopEvent, Subscription,
 };
@@ -369,8 +369,8 @@ impl Node for RobotNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Twist;
-    use crate::msg::{Sighting, Wheels};
+    use formation_wire::Twist;
+    use formation_wire::msg::{Sighting, Wheels};
 
     fn config(realtime: bool) -> RobotNodeConfig {
         RobotNodeConfig {

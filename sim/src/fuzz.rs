@@ -96,7 +96,7 @@ mod tests {
     #[test]
     fn the_committed_seed_corpus_is_current() {
         for (name, text) in seed_corpus() {
-            formation_robot::fuzz::check_committed("scenario", name, text.as_bytes());
+            formation_wire::fuzz::check_committed("scenario", name, text.as_bytes());
         }
     }
 

@@ -12,11 +12,11 @@ use std::time::{Duration, Instant};
 
 use formation_leader::{ControllerKind, LeaderNodeConfig};
 use formation_robot::RobotId;
-use formation_robot::keys::{Key, Selector, Who};
-use formation_robot::msg::{Clock, Tick, Wheels};
 use formation_robot::netem::NetChannel;
 use formation_robot::node::RobotNodeConfig;
-use formation_robot::protocol::{
+use formation_wire::keys::{Key, Selector, Who};
+use formation_wire::msg::{Clock, Tick, Wheels};
+use formation_wire::protocol::{
     Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
     Publication, Subscription,
 };
@@ -513,7 +513,7 @@ mod tests {
             realtime,
             deadline: Duration::from_millis(100),
             startup: Duration::from_secs(1),
-            awaited: vec![Who::new(formation_robot::keys::Role::Monitor, 0)],
+            awaited: vec![Who::new(formation_wire::keys::Role::Monitor, 0)],
             view_nets: Vec::new(),
         })
     }
@@ -542,11 +542,7 @@ mod tests {
                 .iter()
                 .all(|o| !matches!(o, Output::Notice(Notice::Started { .. })))
         );
-        up(
-            &mut n,
-            t0,
-            Who::new(formation_robot::keys::Role::Monitor, 0),
-        );
+        up(&mut n, t0, Who::new(formation_wire::keys::Role::Monitor, 0));
         assert!(
             outputs(&mut n)
                 .iter()

@@ -8,11 +8,11 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use formation_leader::{ControllerKind, LeaderNode, Profile};
-use formation_robot::keys::{Key, Who};
-use formation_robot::msg::{Command, Estimate, Mode, Truth};
 use formation_robot::node::RobotNode;
-use formation_robot::protocol::{Input, Node, Output, Payload};
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
+use formation_wire::keys::{Key, Who};
+use formation_wire::msg::{Command, Estimate, Mode, Truth};
+use formation_wire::protocol::{Input, Node, Output, Payload};
 
 use crate::node::{SimNode, SimNodeConfig, leader_config, robot_config};
 use crate::scenario::Scenario;

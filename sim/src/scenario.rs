@@ -10,7 +10,7 @@ use formation_leader::ekf::ProcessNoise;
 use formation_leader::{
     ControllerKind, EkfConfig, FollowerConfig, LeaderConfig, Profile, Segment, SwitchRule,
 };
-use formation_robot::{Limits, Polar, Pose, RobotId, Tick, Twist};
+use formation_robot::{Limits, Polar, PolarGeometry, Pose, RobotId, Tick, Twist};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 

@@ -4,8 +4,8 @@
 //! part-way through a period (the delay studies use this).
 
 use formation_robot::camera::{follower_view, leader_view};
-use formation_robot::msg::{Sighting, Truth, ViewAngles, Wheels};
-use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
+use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Tick, Twist, Unicycle};
+use formation_wire::msg::{Sighting, Truth, ViewAngles, Wheels};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 

@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use clap::ValueEnum;
-use formation_robot::codec::{self, CodecError, Format};
-use formation_robot::keys::{Fleet, Key, Selector, Who};
-use formation_robot::msg::Message;
+use formation_wire::codec::{self, CodecError, Format};
+use formation_wire::keys::{Fleet, Key, Selector, Who};
+use formation_wire::msg::Message;
 
 use super::netem::NetRules;
 use zenoh::Session;

@@ -12,10 +12,10 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::{Result, anyhow};
-use formation_robot::codec::{self, Format};
-use formation_robot::keys::{Key, Selector, Who};
 use formation_robot::netem::NetChannel;
-use formation_robot::protocol::{DropReason, Input, Node, Notice, Output, Payload};
+use formation_wire::codec::{self, Format};
+use formation_wire::keys::{Key, Selector, Who};
+use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload};
 use tokio::sync::mpsc;
 use zenoh::sample::{Sample, SampleKind};
 

@@ -7,9 +7,9 @@ use std::time::Duration;
 use anyhow::Result;
 use formation_leader::{ControllerKind, LeaderNode};
 use formation_robot::RobotId;
-use formation_robot::keys::Key;
 use formation_sim::Scenario;
 use formation_sim::node::leader_config;
+use formation_wire::keys::Key;
 
 use super::ClockMode;
 use super::bus::Bus;

@@ -8,9 +8,9 @@ use std::time::Duration;
 
 use anyhow::Result;
 use formation_leader::ControllerKind;
-use formation_robot::keys::{Key, Role, Selector, Who};
-use formation_robot::msg::{Clock, Estimate, Tick, Truth};
 use formation_sim::{Scenario, Trace};
+use formation_wire::keys::{Key, Role, Selector, Who};
+use formation_wire::msg::{Clock, Estimate, Tick, Truth};
 use tokio::sync::watch;
 use tokio::time::Instant;
 

@@ -8,8 +8,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
-use formation_robot::keys::Key;
 use formation_robot::netem::{Impairment, NetChannel};
+use formation_wire::keys::Key;
 use serde::Deserialize;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
 

@@ -6,11 +6,11 @@ use std::time::Duration;
 
 use anyhow::Result;
 use formation_robot::RobotId;
-use formation_robot::keys::Key;
 use formation_robot::node::RobotNode;
-use formation_robot::protocol::{Notice, StopEvent};
 use formation_sim::Scenario;
 use formation_sim::node::robot_config;
+use formation_wire::keys::Key;
+use formation_wire::protocol::{Notice, StopEvent};
 
 use super::ClockMode;
 use super::bus::Bus;

@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use anyhow::Result;
 use formation_robot::RobotId;
-use formation_robot::keys::{Key, Role, Who};
 use formation_sim::{Scenario, SimNode, SimNodeConfig, SimStats};
+use formation_wire::keys::{Key, Role, Who};
 
 use super::ClockMode;
 use super::bus::Bus;

@@ -5,8 +5,8 @@
 use std::time::{Duration, Instant};
 
 use formation_robot::Twist;
-use formation_robot::codec;
-use formation_robot::msg::{Command as Cmd, Sighting, ViewAngles, Wheels};
+use formation_wire::codec;
+use formation_wire::msg::{Command as Cmd, Sighting, ViewAngles, Wheels};
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;

@@ -10,8 +10,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use formation_robot::Twist;
-use formation_robot::codec;
-use formation_robot::msg::Command as Cmd;
+use formation_wire::codec;
+use formation_wire::msg::Command as Cmd;
 
 use crate::common::simulate_json;
 use crate::zenoh::{Agent, free_port, runtime, wait_for_port};

@@ -4,9 +4,10 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use formation_robot::codec::{self, Format};
-use formation_robot::msg::{Command as Cmd, Estimate, Message, Sighting, ViewAngles, Wheels};
-use formation_robot::{Twist, keys::Fleet};
+use formation_robot::Twist;
+use formation_wire::codec::{self, Format};
+use formation_wire::keys::Fleet;
+use formation_wire::msg::{Command as Cmd, Estimate, Message, Sighting, ViewAngles, Wheels};
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;

@@ -141,7 +141,7 @@ pub fn decode<T: Message>(bytes: &[u8]) -> Result<T, CodecError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kinematics::Twist;
+    use crate::geometry::Twist;
     use crate::msg::*;
 
     fn round_trip<T: Message + PartialEq + std::fmt::Debug>(m: &T) {

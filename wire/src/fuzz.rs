@@ -6,9 +6,9 @@
 
 use std::fmt::Debug;
 
-use crate::camera::Polar;
 use crate::codec::{Format, decode_as, encode_as};
-use crate::kinematics::{Pose, Twist};
+use crate::geometry::Polar;
+use crate::geometry::{Pose, Twist};
 use crate::msg::*;
 
 /// The fuzz target of each message type, by name.

@@ -7,8 +7,8 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
-use crate::camera::Polar;
-use crate::kinematics::{Pose, Twist};
+use crate::geometry::Polar;
+use crate::geometry::{Pose, Twist};
 
 /// Robot 0 is the leader's body; followers are 1..=q.
 pub type RobotId = u16;

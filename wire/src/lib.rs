@@ -1,0 +1,21 @@
+//! The wire contract of `formation`: what crosses between crates and agents.
+//!
+//! Owns the conventions of SPEC.md §1 that every message relies on: the angle
+//! wrap ([`angle`]) and the plain values poses, velocities and polar states are
+//! made of ([`geometry`]); the messages, one type per key ([`msg`]); every key
+//! expression, built and parsed in one place ([`keys`]); the versioned codec
+//! ([`codec`]); the vocabulary every sans-IO node speaks: inputs, outputs,
+//! payloads by key, drop reasons ([`protocol`]); and the decoder properties the
+//! fuzz targets check ([`fuzz`]). No IO, no clock, no math beyond the wrap.
+
+pub mod angle;
+pub mod codec;
+pub mod fuzz;
+pub mod geometry;
+pub mod keys;
+pub mod msg;
+pub mod protocol;
+
+pub use angle::wrap;
+pub use geometry::{Polar, Pose, Twist};
+pub use msg::{RobotId, Tick};
