@@ -15,9 +15,9 @@ use serde::Serialize;
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::agent::ClockMode;
-use crate::agent::bus::NetArgs;
 use crate::run::{FleetRun, RuntimeFigures};
+use formation_runtime::ClockMode;
+use formation_runtime::bus::NetArgs;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {

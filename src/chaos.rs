@@ -23,21 +23,23 @@ use formation_robot::netem::Impairment;
 use formation_sim::{RunMetrics, Scenario};
 use formation_wire::keys::{Fleet, Key, Selector};
 use formation_wire::msg::{Clock, RobotId};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
 use serde::Serialize;
 use tokio::io::AsyncBufReadExt;
 use tokio::process::{Child, Command};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use crate::agent::ClockMode;
-use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
-use crate::agent::driver::unix_ms;
-use crate::agent::monitor::Monitor;
-use crate::agent::netem::{NetRules, NetemArgs};
 use crate::run::{
-    FleetArgs, FleetRun, Law, Part, Role, agent_command, child_report, free_port, merged_drops,
+    FleetArgs, FleetRun, Part, Role, agent_command, child_report, free_port, merged_drops,
     real_drops, run_metrics,
 };
+use formation_runtime::ClockMode;
+use formation_runtime::bus::{Bus, NetArgs, SessionMode, WireFormat};
+use formation_runtime::driver::unix_ms;
+use formation_runtime::monitor::Monitor;
+use formation_runtime::netem::{NetRules, NetemArgs};
 use formation_wire::protocol::StopEvent;
 
 #[derive(clap::Args)]
@@ -48,8 +50,8 @@ pub struct ChaosArgs {
     /// Print the outcomes as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    #[arg(long, value_enum, default_value = "switching")]
-    controller: Law,
+    #[arg(long, value_parser = crate::controller_parser(), default_value = "switching")]
+    controller: ControllerKind,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Only the cases whose name contains this text.
@@ -213,7 +215,7 @@ fn count_panics() {
 
 pub fn chaos(args: ChaosArgs) -> Result<()> {
     count_panics();
-    let controller: ControllerKind = args.controller.into();
+    let controller: ControllerKind = args.controller;
     let duration = if args.quick { 20.0 } else { 40.0 };
     let logs = match &args.logs {
         Some(dir) => dir.clone(),
@@ -465,7 +467,7 @@ impl Proc {
             .with_context(|| format!("cannot write {}", log.display()))?;
         // The agents' own account of the fault (who left, who stopped), unless the user chose.
         if std::env::var_os("RUST_LOG").is_none() {
-            cmd.env("RUST_LOG", "warn,formation=info");
+            cmd.env("RUST_LOG", "warn,formation=info,formation_runtime=info");
         }
         cmd.stdout(Stdio::piped())
             .stderr(file)
@@ -482,20 +484,15 @@ impl Proc {
         })
     }
 
-    fn signal(&mut self, signal: libc::c_int) -> Result<()> {
+    fn signal(&mut self, signal: Signal) -> Result<()> {
         let pid = self
             .child
             .id()
             .ok_or_else(|| anyhow!("{} has already exited", self.name))?;
-        // SAFETY: kill(2) on a child we own; the pid cannot be reused while we hold the Child.
-        if unsafe { libc::kill(pid as libc::pid_t, signal) } != 0 {
-            bail!(
-                "cannot signal {}: {}",
-                self.name,
-                std::io::Error::last_os_error()
-            );
-        }
-        self.killed |= signal == libc::SIGKILL;
+        // A child we own: its pid cannot be reused while we hold the Child.
+        let pid = i32::try_from(pid).context("a pid beyond i32")?;
+        kill(Pid::from_raw(pid), signal).with_context(|| format!("cannot signal {}", self.name))?;
+        self.killed |= signal == Signal::SIGKILL;
         Ok(())
     }
 }
@@ -594,7 +591,7 @@ async fn process_case(
                 &endpoint,
                 SessionMode::Client,
                 &fleet_args,
-            ),
+            )?,
             name,
             &dir,
         )
@@ -633,22 +630,22 @@ async fn process_case(
         match case.fault {
             Fault::KillFollower => {
                 let robot1 = find(&agents, "robot1");
-                agents[robot1].signal(libc::SIGKILL)?;
+                agents[robot1].signal(Signal::SIGKILL)?;
                 tokio::time::sleep(RESTART).await;
                 agents.push(spawn(Role::Robot, 1)?);
             }
             Fault::KillLeader => {
                 let leader = find(&agents, "leader");
-                agents[leader].signal(libc::SIGKILL)?;
+                agents[leader].signal(Signal::SIGKILL)?;
             }
             Fault::PauseSim => {
                 let sim = find(&agents, "sim");
-                agents[sim].signal(libc::SIGSTOP)?;
+                agents[sim].signal(Signal::SIGSTOP)?;
                 tokio::time::sleep(RESTART).await;
-                agents[sim].signal(libc::SIGCONT)?;
+                agents[sim].signal(Signal::SIGCONT)?;
             }
             Fault::RestartRouter => {
-                router.signal(libc::SIGKILL)?;
+                router.signal(Signal::SIGKILL)?;
                 let _ = router.child.wait().await;
                 tokio::time::sleep(ROUTER_DOWN).await;
                 router = start_router(&exe, &endpoint, &dir).await?;

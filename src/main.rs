@@ -1,7 +1,6 @@
 //! `formation`: the one command-line entry point. Subcommands parse arguments,
 //! call the library crates and report; no math lives here.
 
-mod agent;
 mod bench;
 mod chaos;
 mod figures;
@@ -14,8 +13,10 @@ use std::process::ExitCode;
 use std::sync::Mutex;
 
 use anyhow::{Context, Result};
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand, ValueEnum};
 use formation_leader::ControllerKind;
+use formation_runtime::ClockMode;
 use formation_sim::{Scenario, ScenarioError, Trace, run_batch, write_csv};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -42,6 +43,10 @@ enum Command {
     Run(run::RunArgs),
     /// One agent (sim, leader, a robot or the monitor) in this process, for several hosts.
     Agent(run::AgentArgs),
+    /// One agent that `run --processes` or `chaos` started, its configuration in
+    /// the environment.
+    #[command(hide = true)]
+    Spawned,
     /// A Zenoh router for fleets across hosts.
     Router(router::RouterArgs),
     /// Record a fleet's traffic to MCAP (raw payloads, decoded JSON, poses for Foxglove).
@@ -97,7 +102,7 @@ struct StudyArgs {
     /// `--runtime zenoh`: lockstep (the offline numbers exactly) or realtime
     /// (wall-clock delay; every run takes the scenario's duration).
     #[arg(long, value_enum, default_value = "lockstep")]
-    clock: agent::ClockMode,
+    clock: ClockMode,
     /// `--runtime zenoh`: fleets at once (default 1 in lockstep, 4 in realtime).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
     jobs: Option<u64>,
@@ -121,13 +126,25 @@ fn parse_delay(s: &str) -> Result<f64, String> {
     }
 }
 
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub(crate) enum ControllerArg {
-    Standard,
-    Active,
-    Switching,
-    /// standard, active and switching.
+/// Which controllers a command runs: one law, or all of them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Controllers {
+    One(ControllerKind),
     All,
+}
+
+/// `--controller LAW`: the leader crate's laws, by name.
+pub(crate) fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
+    PossibleValuesParser::new(ControllerKind::ALL.map(|c| c.as_str()))
+        .map(|name| ControllerKind::parse(&name).expect("one of the possible values"))
+}
+
+/// `--controller LAW|all`.
+pub(crate) fn controllers_parser() -> impl TypedValueParser<Value = Controllers> {
+    let laws = ControllerKind::ALL.map(|c| PossibleValue::new(c.as_str()));
+    let all = PossibleValue::new("all").help("standard, active and switching");
+    PossibleValuesParser::new(laws.into_iter().chain([all]))
+        .map(|name| ControllerKind::parse(&name).map_or(Controllers::All, Controllers::One))
 }
 
 #[derive(clap::Args)]
@@ -136,8 +153,8 @@ struct SimulateArgs {
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// The controller to run; by default standard and switching side by side.
-    #[arg(long, value_enum)]
-    controller: Option<ControllerArg>,
+    #[arg(long, value_parser = controllers_parser())]
+    controller: Option<Controllers>,
     /// Seed of the first run; run i uses seed + i.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -155,13 +172,11 @@ struct SimulateArgs {
     out: Option<PathBuf>,
 }
 
-pub(crate) fn controllers(arg: Option<ControllerArg>) -> Vec<ControllerKind> {
+pub(crate) fn controllers(arg: Option<Controllers>) -> Vec<ControllerKind> {
     match arg {
         None => vec![ControllerKind::Standard, ControllerKind::Switching],
-        Some(ControllerArg::Standard) => vec![ControllerKind::Standard],
-        Some(ControllerArg::Active) => vec![ControllerKind::Active],
-        Some(ControllerArg::Switching) => vec![ControllerKind::Switching],
-        Some(ControllerArg::All) => ControllerKind::ALL.to_vec(),
+        Some(Controllers::One(c)) => vec![c],
+        Some(Controllers::All) => ControllerKind::ALL.to_vec(),
     }
 }
 
@@ -252,8 +267,8 @@ fn study(args: StudyArgs) -> Result<()> {
                 scenario: args.scenario.clone(),
                 clock: args.clock,
                 jobs: args.jobs.unwrap_or(match args.clock {
-                    agent::ClockMode::Lockstep => 1,
-                    agent::ClockMode::Realtime => 4,
+                    ClockMode::Lockstep => 1,
+                    ClockMode::Realtime => 4,
                 }) as usize,
             };
             let delays = args.delays.clone().unwrap_or_else(default_delays);
@@ -339,6 +354,7 @@ fn main() -> ExitCode {
         Command::Figures(args) => figures::figures(args),
         Command::Run(args) => tokio_main(run::run(args)),
         Command::Agent(args) => tokio_main(run::agent(args)),
+        Command::Spawned => tokio_main(run::spawned()),
         Command::Router(args) => tokio_main(router::router(args)),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),

@@ -24,7 +24,7 @@ use zenoh::bytes::Encoding;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
 use zenoh::qos::CongestionControl;
 
-use crate::agent::bus::NetArgs;
+use formation_runtime::bus::NetArgs;
 
 /// The metadata of a raw channel: the sample's key and encoding, as received.
 const META_KEY: &str = "zenoh.key";

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, anyhow};
 
-use crate::agent::bus::{NetArgs, SessionMode};
+use formation_runtime::bus::{NetArgs, SessionMode};
 
 #[derive(clap::Args)]
 pub struct RouterArgs {

@@ -18,17 +18,18 @@ use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use crate::agent::ClockMode;
-use crate::agent::bus::{Bus, NetArgs, SessionMode, WireFormat};
-use crate::agent::leader::LeaderAgent;
-use crate::agent::monitor::Monitor;
-use crate::agent::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
-use crate::agent::robot::RobotAgent;
-use crate::agent::sim::SimAgent;
+use formation_runtime::ClockMode;
+use formation_runtime::bus::{Bus, NetArgs, SessionMode, WireFormat};
+use formation_runtime::leader::LeaderAgent;
+use formation_runtime::monitor::Monitor;
+use formation_runtime::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
+use formation_runtime::robot::RobotAgent;
+use formation_runtime::sim::SimAgent;
 use formation_sim::SimStats;
 use formation_wire::protocol::{DropReason, StopEvent};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Role {
     Sim,
     Leader,
@@ -37,25 +38,8 @@ pub enum Role {
     Monitor,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Law {
-    Standard,
-    Active,
-    Switching,
-}
-
-impl From<Law> for ControllerKind {
-    fn from(l: Law) -> ControllerKind {
-        match l {
-            Law::Standard => ControllerKind::Standard,
-            Law::Active => ControllerKind::Active,
-            Law::Switching => ControllerKind::Switching,
-        }
-    }
-}
-
 /// What every agent of a fleet must agree on.
-#[derive(clap::Args, Clone, Debug)]
+#[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
 pub struct FleetArgs {
     /// A built-in scenario (paper, paper-text) or a TOML file.
     #[arg(long, default_value = "paper")]
@@ -87,6 +71,7 @@ pub struct FleetArgs {
     pub await_roles: Vec<String>,
     /// Rules set by a program (a study) instead of the flags; in-process agents only.
     #[arg(skip)]
+    #[serde(skip)]
     pub rules: Option<NetRules>,
 }
 
@@ -108,33 +93,6 @@ impl FleetArgs {
 
     fn startup(&self) -> Duration {
         Duration::from_secs(self.startup_s)
-    }
-
-    /// The same settings as arguments, for a child `formation agent`.
-    fn to_args(&self) -> Vec<String> {
-        let mut a = vec![
-            "--scenario".into(),
-            self.scenario.clone(),
-            "--clock".into(),
-            value_name(self.clock),
-            "--encoding".into(),
-            value_name(self.encoding),
-            "--deadline-ms".into(),
-            self.deadline_ms.to_string(),
-            "--startup-s".into(),
-            self.startup_s.to_string(),
-        ];
-        if let Some(q) = self.followers {
-            a.extend(["--followers".into(), q.to_string()]);
-        }
-        if let Some(d) = self.duration {
-            a.extend(["--duration".into(), d.to_string()]);
-        }
-        for role in &self.await_roles {
-            a.extend(["--await".into(), role.clone()]);
-        }
-        a.extend(self.netem.to_args());
-        a
     }
 
     /// The impairment rules, checked against the fleet of `s`.
@@ -162,7 +120,7 @@ fn value_name(v: impl ValueEnum) -> String {
         .to_string()
 }
 
-#[derive(clap::Args)]
+#[derive(clap::Args, Serialize, Deserialize)]
 pub struct AgentArgs {
     #[arg(value_enum)]
     role: Role,
@@ -172,8 +130,8 @@ pub struct AgentArgs {
     #[arg(long, default_value = DEFAULT_FLEET)]
     fleet: String,
     /// The leader's control law.
-    #[arg(long, value_enum, default_value = "switching")]
-    controller: Law,
+    #[arg(long, value_parser = crate::controller_parser(), default_value = "switching")]
+    controller: ControllerKind,
     /// The sim's seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -349,7 +307,7 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
     let part = Part {
         role: args.role,
         id: args.id,
-        controller: args.controller.into(),
+        controller: args.controller,
         seed: args.seed,
     };
     let report = agent_task(part, fleet, args.fleet_args, args.net).await?;
@@ -364,8 +322,8 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
 #[derive(clap::Args)]
 pub struct RunArgs {
     /// The controller to run; by default standard and switching, one after the other.
-    #[arg(long, value_enum)]
-    controller: Option<crate::ControllerArg>,
+    #[arg(long, value_parser = crate::controllers_parser())]
+    controller: Option<crate::Controllers>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Print the metrics as one JSON object (as `simulate --json`); runtime figures go to stderr.
@@ -673,7 +631,7 @@ async fn run_processes(
             controller,
             seed: args.seed,
         };
-        let mut cmd = agent_command(&exe, part, fleet, hub, agent_mode, fleet_args);
+        let mut cmd = agent_command(&exe, part, fleet, hub, agent_mode, fleet_args)?;
         cmd.stdout(Stdio::piped())
             .stdin(Stdio::null())
             .kill_on_drop(true);
@@ -703,7 +661,12 @@ async fn run_processes(
     Ok(reports)
 }
 
-/// The command line of one `formation agent` child joining `hub`, with `--report`.
+/// The environment variable that carries a child agent's whole configuration.
+pub const AGENT_SPEC: &str = "FORMATION_AGENT_SPEC";
+
+/// A child `formation spawned` joining `hub` as one agent, printing its report.
+/// Its configuration goes as data (the JSON of [`AgentArgs`] in [`AGENT_SPEC`]),
+/// not as an argument list rebuilt by hand, so it cannot drift from the flags.
 pub fn agent_command(
     exe: &std::path::Path,
     part: Part,
@@ -711,25 +674,39 @@ pub fn agent_command(
     hub: &str,
     mode: SessionMode,
     fleet_args: &FleetArgs,
-) -> tokio::process::Command {
+) -> Result<tokio::process::Command> {
+    let spec = AgentArgs {
+        role: part.role,
+        id: part.id,
+        fleet: fleet.name().to_string(),
+        controller: part.controller,
+        seed: part.seed,
+        report: true,
+        fleet_args: fleet_args.clone(),
+        net: NetArgs {
+            connect: vec![hub.to_string()],
+            mode: Some(mode),
+            ..NetArgs::default()
+        },
+    };
+    if spec.fleet_args.rules.is_some() {
+        bail!("impairment rules set by a program reach in-process agents only");
+    }
     let mut cmd = tokio::process::Command::new(exe);
-    cmd.arg("agent").arg(value_name(part.role)).args([
-        "--id",
-        &part.id.to_string(),
-        "--fleet",
-        fleet.name(),
-        "--controller",
-        part.controller.as_str(),
-        "--seed",
-        &part.seed.to_string(),
-        "--report",
-        "--connect",
-        hub,
-        "--mode",
-        &value_name(mode),
-    ]);
-    cmd.args(fleet_args.to_args());
-    cmd
+    cmd.arg("spawned")
+        .env(AGENT_SPEC, serde_json::to_string(&spec)?);
+    Ok(cmd)
+}
+
+/// `formation spawned`: the agent whose configuration [`agent_command`] put in
+/// the environment.
+pub async fn spawned() -> Result<()> {
+    let json = std::env::var(AGENT_SPEC).with_context(|| {
+        format!("{AGENT_SPEC} is not set: `formation spawned` is started by run and chaos")
+    })?;
+    let args: AgentArgs = serde_json::from_str(&json)
+        .with_context(|| format!("{AGENT_SPEC} is not an agent's configuration"))?;
+    agent(args).await
 }
 
 /// Reads a child agent's report line and checks how it exited.

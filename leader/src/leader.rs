@@ -35,6 +35,11 @@ impl ControllerKind {
         ControllerKind::Switching,
     ];
 
+    /// The law named `name` (`standard`, `active`, `switching`).
+    pub fn parse(name: &str) -> Option<ControllerKind> {
+        ControllerKind::ALL.into_iter().find(|c| c.as_str() == name)
+    }
+
     pub fn as_str(&self) -> &'static str {
         match self {
             ControllerKind::Standard => "standard",

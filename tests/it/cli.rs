@@ -365,3 +365,68 @@ fn one_sample_recording() -> Vec<u8> {
     drop(w);
     out.into_inner()
 }
+
+/// The pages give no usage of their own: every flag they name must be one a
+/// command's `--help` (that is, clap) knows, so they cannot drift from it.
+#[test]
+fn every_flag_the_documentation_names_is_one_clap_knows() {
+    let commands: [&[&str]; 10] = [
+        &["simulate"],
+        &["figures"],
+        &["study", "delay"],
+        &["run"],
+        &["agent", "sim"],
+        &["router"],
+        &["record"],
+        &["replay"],
+        &["bench"],
+        &["chaos"],
+    ];
+    let help: String = commands
+        .iter()
+        .map(|args| {
+            let mut a = args.to_vec();
+            a.push("--help");
+            stdout(&formation(&a))
+        })
+        .collect();
+    // The flags of cargo and rustfmt, which the pages name in build commands.
+    let cargo = [
+        "--release",
+        "--bin",
+        "--workspace",
+        "--check",
+        "--all-targets",
+    ];
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let mut pages = vec![root.join("README.md")];
+    for entry in std::fs::read_dir(root.join("docs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "md") {
+            pages.push(path);
+        }
+    }
+    let mut unknown = Vec::new();
+    for page in &pages {
+        let text = std::fs::read_to_string(page).unwrap();
+        for (i, _) in text.match_indices("--") {
+            let before = text[..i].chars().next_back();
+            if before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '-') {
+                continue;
+            }
+            let flag: String = text[i..]
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '-')
+                .collect();
+            let known = help
+                .split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+                .any(|w| w == flag);
+            let named = flag[2..].starts_with(|c: char| c.is_ascii_lowercase());
+            if named && !known && !cargo.contains(&flag.as_str()) {
+                unknown.push(format!("{}: {flag}", page.display()));
+            }
+        }
+    }
+    assert!(pages.len() >= 5, "the docs pages are missing: {pages:?}");
+    assert!(unknown.is_empty(), "flags no --help knows: {unknown:?}");
+}

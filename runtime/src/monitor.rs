@@ -14,7 +14,7 @@ use formation_wire::msg::{Clock, Estimate, Tick, Truth};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use super::bus::Bus;
+use crate::bus::Bus;
 
 pub struct Monitor {
     truths: BTreeMap<Tick, Truth>,

@@ -14,7 +14,7 @@ use formation_wire::codec::{self, CodecError, Format};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::msg::Message;
 
-use super::netem::NetRules;
+use crate::netem::NetRules;
 use zenoh::Session;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
@@ -23,7 +23,7 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
 
 /// The Zenoh options every agent takes, after zenoh's own examples.
-#[derive(clap::Args, Clone, Debug, Default)]
+#[derive(clap::Args, Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct NetArgs {
     /// A Zenoh JSON5 configuration file; the flags below override it.
     #[arg(long)]
@@ -64,7 +64,8 @@ pub struct NetArgs {
     pub tls_key: Option<PathBuf>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum SessionMode {
     Peer,
     Client,
@@ -81,7 +82,10 @@ impl SessionMode {
     }
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum WireFormat {
     /// Version byte + bincode 2 (compact, the default).
     #[default]

@@ -9,9 +9,9 @@ use formation_robot::RobotId;
 use formation_sim::{Scenario, SimNode, SimNodeConfig, SimStats};
 use formation_wire::keys::{Key, Role, Who};
 
-use super::ClockMode;
-use super::bus::Bus;
-use super::driver::drive;
+use crate::ClockMode;
+use crate::bus::Bus;
+use crate::driver::drive;
 
 pub struct SimAgent<'a> {
     pub bus: &'a Bus,

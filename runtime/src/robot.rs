@@ -12,9 +12,9 @@ use formation_sim::node::robot_config;
 use formation_wire::keys::Key;
 use formation_wire::protocol::{Notice, StopEvent};
 
-use super::ClockMode;
-use super::bus::Bus;
-use super::driver::drive;
+use crate::ClockMode;
+use crate::bus::Bus;
+use crate::driver::drive;
 
 pub struct RobotAgent<'a> {
     pub bus: &'a Bus,

@@ -11,9 +11,9 @@ use formation_sim::Scenario;
 use formation_sim::node::leader_config;
 use formation_wire::keys::Key;
 
-use super::ClockMode;
-use super::bus::Bus;
-use super::driver::drive;
+use crate::ClockMode;
+use crate::bus::Bus;
+use crate::driver::drive;
 
 pub struct LeaderAgent<'a> {
     pub bus: &'a Bus,

@@ -19,7 +19,7 @@ use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload}
 use tokio::sync::mpsc;
 use zenoh::sample::{Sample, SampleKind};
 
-use super::bus::{Bus, Drops, encoding_of};
+use crate::bus::{Bus, Drops, encoding_of};
 
 /// How many samples may wait for a node before new ones are dropped as overflow.
 const QUEUE: usize = 1 << 14;

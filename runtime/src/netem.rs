@@ -15,7 +15,7 @@ use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
 
 /// The impairment flags every agent takes; they apply to every key that no
 /// rule of `--net-rules` matches.
-#[derive(clap::Args, Clone, Debug, Default)]
+#[derive(clap::Args, Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct NetemArgs {
     /// Delay every received sample by this much, e.g. 20ms or 0.05s.
     #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
@@ -74,33 +74,6 @@ pub fn parse_probability(text: &str) -> Result<f64, String> {
         _ => Err(format!(
             "`{text}` is not a probability: write 0 to 1 or 0% to 100%"
         )),
-    }
-}
-
-impl NetemArgs {
-    /// The same flags as arguments, for a child `formation agent`.
-    pub fn to_args(&self) -> Vec<String> {
-        let mut a = Vec::new();
-        let secs = |v: f64| format!("{v}s");
-        if let Some(v) = self.net_delay {
-            a.extend(["--net-delay".to_string(), secs(v)]);
-        }
-        if let Some(v) = self.net_jitter {
-            a.extend(["--net-jitter".to_string(), secs(v)]);
-        }
-        if let Some(v) = self.net_loss {
-            a.extend(["--net-loss".to_string(), v.to_string()]);
-        }
-        if let Some(v) = self.net_duplicate {
-            a.extend(["--net-duplicate".to_string(), v.to_string()]);
-        }
-        if let Some(v) = self.net_seed {
-            a.extend(["--net-seed".to_string(), v.to_string()]);
-        }
-        if let Some(p) = &self.net_rules {
-            a.extend(["--net-rules".to_string(), p.display().to_string()]);
-        }
-        a
     }
 }
 

@@ -1,0 +1,34 @@
+//! The runtime of `formation`: the only crate that speaks Zenoh.
+//!
+//! Owns the session configuration, publishers and subscribers, decoding with
+//! every bad sample counted by reason, and liveliness tokens ([`bus`]); the
+//! injected impairments' flags and rules ([`netem`]); the one driver that runs
+//! any sans-IO node of the role crates on a session ([`driver`]); the agents,
+//! which are wiring: a node's configuration from the scenario, then the driver
+//! ([`sim`], [`leader`], [`robot`]); and the monitor that collects a run's truth
+//! and estimates into the offline simulator's trace ([`monitor`]). No protocol
+//! decision lives here: every one is a node's.
+
+pub mod bus;
+pub mod driver;
+pub mod leader;
+pub mod monitor;
+pub mod netem;
+pub mod robot;
+pub mod sim;
+
+use clap::ValueEnum;
+
+/// How the fleet's time advances.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// Tick k+1 only when every robot answered tick k (or a deadline passed):
+    /// deterministic, as fast as the machine allows.
+    #[default]
+    Lockstep,
+    /// Wall-clock ticks at Tc; commands apply when they arrive.
+    Realtime,
+}
