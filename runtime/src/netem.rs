@@ -132,15 +132,19 @@ impl NetRules {
     fn load(path: &Path) -> Result<NetRules> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read the rules file {}", path.display()))?;
-        let file: RuleFile = toml::from_str(&text)
-            .map_err(|e| anyhow!("{}: {}", path.display(), e.message().trim_end_matches('\n')))?;
+        NetRules::parse(&text, &path.display().to_string())
+    }
+
+    /// The rules of a rules file's `text`; errors name `origin` (the file).
+    pub fn parse(text: &str, origin: &str) -> Result<NetRules> {
+        let file: RuleFile = toml::from_str(text)
+            .map_err(|e| anyhow!("{origin}: {}", e.message().trim_end_matches('\n')))?;
         let mut rules = NetRules {
             seed: file.seed.unwrap_or(0),
             rules: Vec::new(),
         };
         for (i, r) in file.rule.iter().enumerate() {
-            let field =
-                |name: &str| format!("{}: rule {} ({}), {name}", path.display(), i + 1, r.key);
+            let field = |name: &str| format!("{origin}: rule {} ({}), {name}", i + 1, r.key);
             let duration = |name: &str, v: &Option<String>| -> Result<f64> {
                 v.as_deref()
                     .map(parse_duration)

@@ -2,7 +2,9 @@
 //! bounded proptest twins in this crate's tests check on every run: any bytes
 //! in, in either wire format, and no panic out; whatever decodes holds only
 //! finite numbers and re-encodes to a payload that decodes to the same message.
-//! Also the sample messages the committed seed corpus is made of.
+//! The same for keys (any text: a key parses or not, and what parses builds
+//! back to itself) and for a sample of any type on any key. Also the sample
+//! messages the committed seed corpus is made of.
 
 use std::fmt::Debug;
 
@@ -12,7 +14,9 @@ use crate::geometry::{Pose, Twist};
 use crate::msg::*;
 
 /// The fuzz target of each message type, by name.
-pub const TARGETS: [&str; 6] = [
+pub const TARGETS: [&str; 8] = [
+    "key",
+    "sample",
     "decode_clock",
     "decode_view_angles",
     "decode_command",
@@ -39,9 +43,59 @@ pub fn decoder<T: Message + PartialEq + Debug>(bytes: &[u8]) {
     }
 }
 
+/// The key property: any text, as a full key of any fleet and relative to the
+/// default one, never panics; a key that parses builds back to the same text.
+pub fn key(text: &str) {
+    use crate::keys::{Fleet, Key};
+    if let Some((fleet, key)) = Key::split(text) {
+        assert_eq!(
+            format!("{fleet}/{}", key.relative()),
+            text,
+            "{key:?} does not round-trip"
+        );
+    }
+    let fleet = Fleet::default();
+    if let Some(key) = fleet.parse(text) {
+        assert_eq!(fleet.key(&key), text, "{key:?} does not round-trip");
+    }
+    if let Some(key) = Key::parse_relative(text) {
+        assert_eq!(key.relative(), text, "{key:?} does not round-trip");
+    }
+}
+
+/// The sample property: the first byte picks a data key and a format, the rest
+/// is the payload; decoding it as the key's type never panics, and what
+/// decodes re-encodes to the same message.
+pub fn sample(bytes: &[u8]) {
+    use crate::keys::Key;
+    use crate::protocol::Payload;
+    let Some((&pick, payload)) = bytes.split_first() else {
+        return;
+    };
+    let keys: Vec<Key> = Key::data_keys(3).collect();
+    let key = &keys[pick as usize % keys.len()];
+    let format = if pick & 0x80 == 0 {
+        Format::Bincode
+    } else {
+        Format::Json
+    };
+    let Some(Ok(decoded)) = Payload::decode(key, payload, format) else {
+        return;
+    };
+    let again = decoded.encode(format).expect("a decoded payload encodes");
+    let back = Payload::decode(key, &again, format).expect("a data key");
+    assert_eq!(
+        back,
+        Ok(decoded),
+        "a payload on {key:?} does not round-trip"
+    );
+}
+
 /// The property of the target named `target` (one of [`TARGETS`]).
 pub fn target(target: &str, bytes: &[u8]) {
     match target {
+        "key" => key(&String::from_utf8_lossy(bytes)),
+        "sample" => sample(bytes),
         "decode_clock" => decoder::<Clock>(bytes),
         "decode_view_angles" => decoder::<ViewAngles>(bytes),
         "decode_command" => decoder::<Command>(bytes),
@@ -127,7 +181,28 @@ pub fn seed_corpus() -> Vec<(&'static str, String, Vec<u8>)> {
             .collect()
     }
     let (view, cmd, wheels, est, truth, clock) = samples();
+    let keys = crate::keys::Key::data_keys(3).map(|k| {
+        (
+            "key",
+            k.relative().replace('/', "-"),
+            crate::keys::Fleet::default().key(&k).into_bytes(),
+        )
+    });
+    let on_key =
+        |pick: u8, msg: Vec<u8>| ("sample", format!("pick-{pick}"), [vec![pick], msg].concat());
+    let frames = vec![
+        on_key(
+            3,
+            encode_as(&view, Format::Bincode).expect("the samples encode"),
+        ),
+        on_key(
+            0x80 | 5,
+            encode_as(&cmd, Format::Json).expect("the samples encode"),
+        ),
+    ];
     [
+        keys.collect(),
+        frames,
         both("decode_clock", &clock),
         both("decode_view_angles", &view),
         both("decode_command", &cmd),

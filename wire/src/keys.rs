@@ -263,7 +263,7 @@ impl Key {
             ["sim", "truth"] => Key::Truth,
             ["leader", "estimate"] => Key::Estimate,
             ["robot", id, leaf] => {
-                let id: RobotId = id.parse().ok()?;
+                let id: RobotId = canonical(id)?;
                 match *leaf {
                     "camera" => Key::Camera(id),
                     "view" => Key::View(id),
@@ -273,11 +273,17 @@ impl Key {
                 }
             }
             ["alive", role, id] if !role.is_empty() => {
-                Key::Alive(Who::new(Role::parse(role), id.parse().ok()?))
+                Key::Alive(Who::new(Role::parse(role), canonical(id)?))
             }
             _ => return None,
         })
     }
+}
+
+/// A number written as the keys write it: `robot/00/cmd` and `robot/+1/cmd`
+/// are other keys than `robot/0/cmd` and `robot/1/cmd`, not aliases of them.
+fn canonical<T: std::str::FromStr + ToString>(text: &str) -> Option<T> {
+    text.parse().ok().filter(|n: &T| n.to_string() == text)
 }
 
 impl Default for Fleet {
@@ -330,6 +336,8 @@ mod tests {
         assert_eq!(Key::split("lab/sim/truth"), Some(("lab", Key::Truth)));
         assert_eq!(Key::split("sim/truth"), None);
         assert_eq!(Key::split("lab/robot/x/view"), None);
+        assert_eq!(fleet.parse("formation/default/robot/01/cmd"), None);
+        assert_eq!(fleet.parse("formation/default/robot/+1/cmd"), None);
         assert_eq!(Who::parse("robot/2"), Some(Who::robot(2)));
         assert_eq!(Who::parse("/2"), None);
     }
