@@ -42,7 +42,9 @@ pub struct LeaderNodeConfig {
 /// injected impairment is heard but not used), and when the first came.
 struct Pending {
     views: Vec<ViewAngles>,
-    heard: Vec<RobotId>,
+    /// Index = robot id: a lookup, not a search, so a tick costs O(q).
+    heard: Vec<bool>,
+    heard_count: usize,
     first: Instant,
 }
 
@@ -143,19 +145,22 @@ impl LeaderNode {
             );
             return;
         }
+        let robots = self.robots;
         let p = self.pending.entry(tick).or_insert_with(|| Pending {
-            views: Vec::new(),
-            heard: Vec::new(),
+            views: Vec::with_capacity(robots),
+            heard: vec![false; robots],
+            heard_count: 0,
             first: now,
         });
-        if p.heard.contains(&robot) {
+        if p.heard[robot as usize] {
             self.out.drop(
                 DropReason::Duplicate,
                 format!("second view of robot {robot} for tick {tick}"),
             );
             return;
         }
-        p.heard.push(robot);
+        p.heard[robot as usize] = true;
+        p.heard_count += 1;
         let what = || format!("view of robot {robot} for tick {tick}");
         match self.links[robot as usize].as_mut().map(|l| l.fate(tick)) {
             Some(Fate::Lost) => self.out.drop(DropReason::InjectedLoss, what()),
@@ -195,8 +200,12 @@ impl LeaderNode {
     /// deadline, in order; then ends if the run is over.
     fn run_ready_ticks(&mut self, now: Instant) {
         while let Some((&tick, p)) = self.pending.iter().next() {
-            let complete = (0..self.robots as RobotId)
-                .all(|id| self.gone.contains(&id) || p.heard.contains(&id));
+            let gone_unheard = self
+                .gone
+                .iter()
+                .filter(|id| !p.heard.get(**id as usize).copied().unwrap_or(true))
+                .count();
+            let complete = p.heard_count + gone_unheard >= self.robots;
             let overtaken = self.realtime && self.pending.len() > 1;
             if !(complete || overtaken || now >= p.first + self.deadline) {
                 break;

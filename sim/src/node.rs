@@ -69,6 +69,8 @@ struct Open {
     period_start: Instant,
     close: Instant,
     got: Vec<Option<Actuation>>,
+    /// Live robots whose report has not come: the tick waits while any is.
+    waiting: usize,
     /// Realtime: who answered this very tick within its period.
     answered: Vec<bool>,
 }
@@ -200,8 +202,10 @@ impl SimNode {
             period_start,
             close,
             got: vec![None; self.robots],
+            waiting: 0,
             answered: vec![false; self.robots],
         });
+        self.count_waiting();
         self.close_if_complete(now);
     }
 
@@ -269,8 +273,21 @@ impl SimNode {
                 / tc;
             a.from_substep = ((into * f64::from(substeps)) as u32).min(substeps);
         }
-        open.got[slot] = Some(a);
+        if open.got[slot].replace(a).is_none() && self.alive.robot(w.robot) {
+            open.waiting -= 1;
+        }
         self.close_if_complete(now);
+    }
+
+    /// Counts the live robots still to answer the open tick (O(q): at its
+    /// start and on presence changes, not per report).
+    fn count_waiting(&mut self) {
+        let Phase::Open(open) = &mut self.phase else {
+            return;
+        };
+        open.waiting = (0..self.robots)
+            .filter(|i| open.got[*i].is_none() && self.alive.robot(*i as RobotId))
+            .count();
     }
 
     /// Lockstep: closes the tick once no live robot is still to answer.
@@ -412,6 +429,7 @@ impl Node for SimNode {
             Input::Presence { who, up } => {
                 self.alive.set(&who, up);
                 self.start_if_everyone_is_up(now);
+                self.count_waiting();
                 self.close_if_complete(now);
                 self.leave_if_alone(now);
             }

@@ -307,32 +307,52 @@ pub trait Node {
     fn poll_output(&mut self) -> Option<Output>;
 }
 
-/// Who is alive, as a node sees it from presence inputs.
+/// Who is alive, as a node sees it from presence inputs. Robots are looked up
+/// by index (a node asks per sample), every other role in a set.
 #[derive(Clone, Debug, Default)]
-pub struct Alive(std::collections::BTreeSet<Who>);
+pub struct Alive {
+    robots: Vec<bool>,
+    others: std::collections::BTreeSet<Who>,
+}
 
 impl Alive {
     /// Records a change; whether it changed anything.
     pub fn set(&mut self, who: &Who, up: bool) -> bool {
-        if up {
-            self.0.insert(who.clone())
-        } else {
-            self.0.remove(who)
+        match robot_index(who) {
+            Some(i) => {
+                if self.robots.len() <= i {
+                    self.robots.resize(i + 1, false);
+                }
+                std::mem::replace(&mut self.robots[i], up) != up
+            }
+            None if up => self.others.insert(who.clone()),
+            None => self.others.remove(who),
         }
     }
 
     pub fn contains(&self, who: &Who) -> bool {
-        self.0.contains(who)
+        match robot_index(who) {
+            Some(i) => self.robots.get(i).copied().unwrap_or(false),
+            None => self.others.contains(who),
+        }
     }
 
     pub fn robot(&self, id: RobotId) -> bool {
-        self.0.contains(&Who::robot(id))
+        self.robots.get(id as usize).copied().unwrap_or(false)
     }
 
     /// Those of `who` not alive.
     pub fn missing(&self, who: &[Who]) -> Vec<Who> {
         who.iter().filter(|w| !self.contains(w)).cloned().collect()
     }
+}
+
+/// The index of a robot's token (ids beyond a robot id's range are no robot's).
+fn robot_index(who: &Who) -> Option<usize> {
+    (who.role == crate::keys::Role::Robot)
+        .then(|| RobotId::try_from(who.id).ok())
+        .flatten()
+        .map(usize::from)
 }
 
 /// The fleet's end clock can be lost (injected loss): a sim gone for this long
