@@ -372,10 +372,7 @@ mod tests {
 
     fn drops(node: &mut LeaderNode) -> Vec<DropReason> {
         std::iter::from_fn(|| node.poll_output())
-            .filter_map(|o| match o {
-                Output::Drop { reason, .. } => Some(reason),
-                _ => None,
-            })
+            .filter_map(|o| o.drop_reason())
             .collect()
     }
 

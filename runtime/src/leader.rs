@@ -6,10 +6,8 @@ use std::time::Duration;
 
 use anyhow::Result;
 use formation_leader::{ControllerKind, LeaderNode};
-use formation_robot::RobotId;
 use formation_sim::Scenario;
 use formation_sim::node::leader_config;
-use formation_wire::keys::Key;
 
 use crate::ClockMode;
 use crate::bus::Bus;
@@ -28,10 +26,7 @@ impl LeaderAgent<'_> {
     pub async fn run(&self) -> Result<()> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
-        let view_nets = (0..=s.followers() as RobotId)
-            .map(|id| bus.net.channel(&Key::View(id).relative()))
-            .filter(|_| !realtime)
-            .collect();
+        let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
         let cfg = leader_config(s, self.controller, realtime, self.deadline, view_nets);
         drive(bus, &mut LeaderNode::new(cfg)).await?;
         Ok(())

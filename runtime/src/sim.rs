@@ -5,9 +5,8 @@
 use std::time::Duration;
 
 use anyhow::Result;
-use formation_robot::RobotId;
 use formation_sim::{Scenario, SimNode, SimNodeConfig, SimStats};
-use formation_wire::keys::{Key, Role, Who};
+use formation_wire::keys::{Role, Who};
 
 use crate::ClockMode;
 use crate::bus::Bus;
@@ -30,10 +29,7 @@ impl SimAgent<'_> {
     pub async fn run(&self) -> Result<SimStats> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
-        let view_nets = (0..=s.followers() as RobotId)
-            .map(|id| bus.net.channel(&Key::View(id).relative()))
-            .filter(|_| !realtime)
-            .collect();
+        let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
         let mut node = SimNode::new(SimNodeConfig {
             scenario: s.clone(),
             seed: self.seed,

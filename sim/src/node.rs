@@ -598,12 +598,7 @@ mod tests {
     }
 
     fn drops(outs: &[Output]) -> Vec<DropReason> {
-        outs.iter()
-            .filter_map(|o| match o {
-                Output::Drop { reason, .. } => Some(*reason),
-                _ => None,
-            })
-            .collect()
+        outs.iter().filter_map(Output::drop_reason).collect()
     }
 
     #[test]

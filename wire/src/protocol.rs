@@ -274,6 +274,16 @@ pub enum Output {
     Failed(NodeError),
 }
 
+impl Output {
+    /// The reason, if this is a drop.
+    pub fn drop_reason(&self) -> Option<DropReason> {
+        match self {
+            Output::Drop { reason, .. } => Some(*reason),
+            _ => None,
+        }
+    }
+}
+
 /// A subscription a node needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Subscription {
