@@ -22,7 +22,7 @@ use formation_leader::ControllerKind;
 use formation_robot::netem::Impairment;
 use formation_sim::{RunMetrics, Scenario};
 use formation_wire::keys::{Fleet, Key, Selector};
-use formation_wire::msg::{Clock, RobotId};
+use formation_wire::msg::RobotId;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use serde::Serialize;
@@ -40,7 +40,7 @@ use formation_runtime::bus::{Bus, NetArgs, SessionMode, WireFormat};
 use formation_runtime::driver::unix_ms;
 use formation_runtime::monitor::Monitor;
 use formation_runtime::netem::{NetRules, NetemArgs};
-use formation_wire::protocol::StopEvent;
+use formation_wire::protocol::{Payload, StopEvent};
 
 #[derive(clap::Args)]
 pub struct ChaosArgs {
@@ -609,10 +609,7 @@ async fn process_case(
     if !matches!(case.fault, Fault::Realtime | Fault::RealtimeLoss { .. }) {
         let reached = tokio::time::timeout(Duration::from_secs(120), async {
             while let Some(sample) = clock.recv().await {
-                if bus
-                    .decode::<Clock>(&sample)
-                    .is_some_and(|c| c.tick >= fault_tick)
-                {
+                if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= fault_tick) {
                     return true;
                 }
             }

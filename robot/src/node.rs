@@ -103,10 +103,6 @@ impl RobotNode {
         }
     }
 
-    pub fn id(&self) -> RobotId {
-        self.cfg.id
-    }
-
     pub fn stats(&self) -> &RobotStats {
         &self.stats
     }

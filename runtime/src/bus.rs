@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use clap::ValueEnum;
-use formation_wire::codec::{self, CodecError, Format};
+use formation_wire::codec::{self, Format};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
-use formation_wire::msg::Message;
+use formation_wire::protocol::{DropReason, Payload};
 
 use crate::netem::NetRules;
 use zenoh::Session;
@@ -311,7 +311,8 @@ pub struct Drops {
 }
 
 impl Drops {
-    pub fn count(&self, agent: &str, reason: &str, detail: &dyn std::fmt::Display) {
+    pub fn count(&self, agent: &str, reason: DropReason, detail: &dyn std::fmt::Display) {
+        let reason = reason.as_str();
         *self
             .counts
             .lock()
@@ -451,36 +452,36 @@ impl Bus {
             .map_err(|e| anyhow!("cannot declare {key}: {e}"))
     }
 
-    /// The sample as a `T`, or `None` after counting why not.
-    pub fn decode<T: Message>(&self, sample: &Sample) -> Option<T> {
+    /// The sample as the type its key carries, or `None` after counting why
+    /// not: the one decoding path of the agents, the driver and the collectors.
+    pub fn decode(&self, sample: &Sample) -> Option<(Key, Payload)> {
+        let key_expr = sample.key_expr().as_str();
+        let Some(key) = self.fleet.parse(key_expr) else {
+            self.drop(DropReason::KeyMismatch, &format!("no such key: {key_expr}"));
+            return None;
+        };
         let enc = sample.encoding().to_string();
         let format = if enc.starts_with("application/json") {
             Format::Json
         } else {
             Format::Bincode
         };
-        let schema = codec::encoding_name::<T>();
-        if enc.contains("formation/") && !enc.ends_with(&schema) {
-            self.drop(
-                "schema",
-                &format!("{} carries {enc}, expected {schema}", sample.key_expr()),
-            );
+        let schema = key.message_name().map(codec::schema)?;
+        if enc.contains("formation/") && !enc.ends_with(schema.as_str()) {
+            let detail = format!("{key_expr} carries {enc}, expected {schema}");
+            self.drop(DropReason::Schema, &detail);
             return None;
         }
-        match codec::decode_as::<T>(&sample.payload().to_bytes(), format) {
-            Ok(m) => Some(m),
+        match Payload::decode(&key, &sample.payload().to_bytes(), format)? {
+            Ok(payload) => Some((key, payload)),
             Err(e) => {
-                self.drop_codec(sample, &e);
+                self.drop(DropReason::from(&e), &format!("{key_expr}: {e}"));
                 None
             }
         }
     }
 
-    fn drop_codec(&self, sample: &Sample, e: &CodecError) {
-        self.drop(e.reason(), &format!("{}: {e}", sample.key_expr()));
-    }
-
-    pub fn drop(&self, reason: &str, detail: &dyn std::fmt::Display) {
+    pub fn drop(&self, reason: DropReason, detail: &dyn std::fmt::Display) {
         self.drops.count(&self.agent, reason, detail);
     }
 

@@ -12,10 +12,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::{Result, anyhow};
-use formation_robot::netem::NetChannel;
-use formation_wire::codec::{self, Format};
+use formation_robot::netem::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
-use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload};
+use formation_wire::protocol::{DropReason, Input, Node, Notice, Output};
 use tokio::sync::mpsc;
 use zenoh::sample::{Sample, SampleKind};
 
@@ -59,7 +58,7 @@ impl Ord for Held {
 }
 
 fn overflow(drops: &Drops, agent: &str, what: &dyn std::fmt::Display) {
-    drops.count(agent, DropReason::Overflow.as_str(), what);
+    drops.count(agent, DropReason::Overflow, what);
 }
 
 /// Runs `node` on `bus` until it is done; the notices it made, stamped.
@@ -81,7 +80,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                         "older sample on {}",
                         held.as_ref().map_or("", |s| s.key_expr().as_str())
                     );
-                    drops.count(&agent, DropReason::Superseded.as_str(), &what);
+                    drops.count(&agent, DropReason::Superseded, &what);
                 } else if tx.try_send(Event::Newest(i)).is_err() {
                     overflow(&drops, &agent, &"a keep-newest wake-up");
                 }
@@ -165,7 +164,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                         .await
                         .map_err(|e| anyhow!("cannot publish on {}: {e}", publisher.key_expr()))?;
                 }
-                Output::Drop { reason, detail } => bus.drop(reason.as_str(), &detail),
+                Output::Drop { reason, detail } => bus.drop(reason, &detail),
                 Output::Notice(notice) => {
                     if notice.is_warning() {
                         tracing::warn!(agent = bus.agent, "{notice}");
@@ -213,13 +212,9 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                     continue;
                 };
                 match fate {
-                    formation_robot::netem::Fate::Lost => {
-                        bus.drop(DropReason::InjectedLoss.as_str(), &relative)
-                    }
-                    formation_robot::netem::Fate::Twice(..) => {
-                        bus.drop(DropReason::InjectedDuplicate.as_str(), &relative)
-                    }
-                    formation_robot::netem::Fate::Once(_) => {}
+                    Fate::Lost => bus.drop(DropReason::InjectedLoss, &relative),
+                    Fate::Twice(..) => bus.drop(DropReason::InjectedDuplicate, &relative),
+                    Fate::Once(_) => {}
                 }
                 for delay in fate.delays() {
                     seq += 1;
@@ -270,36 +265,10 @@ fn release_due<N: Node>(
     any
 }
 
-/// Decodes `sample` by its key and hands it to `node`, or counts why not.
+/// Decodes `sample` by its key and hands it to `node` (the bus counts why not).
 fn feed<N: Node>(bus: &Bus, node: &mut N, now: Instant, sample: &Sample) {
-    let key_expr = sample.key_expr().as_str();
-    let Some(key) = bus.fleet.parse(key_expr) else {
-        bus.drop(
-            DropReason::KeyMismatch.as_str(),
-            &format!("no such key: {key_expr}"),
-        );
-        return;
-    };
-    let enc = sample.encoding().to_string();
-    let format = if enc.starts_with("application/json") {
-        Format::Json
-    } else {
-        Format::Bincode
-    };
-    let schema = key.message_name().map(codec::schema);
-    if let Some(schema) =
-        schema.filter(|s| enc.contains("formation/") && !enc.ends_with(s.as_str()))
-    {
-        bus.drop(
-            DropReason::Schema.as_str(),
-            &format!("{key_expr} carries {enc}, expected {schema}"),
-        );
-        return;
-    }
-    match Payload::decode(&key, &sample.payload().to_bytes(), format) {
-        Some(Ok(payload)) => node.handle(now, Input::Sample { key, payload }),
-        Some(Err(e)) => bus.drop(DropReason::from(&e).as_str(), &format!("{key_expr}: {e}")),
-        None => {}
+    if let Some((key, payload)) = bus.decode(sample) {
+        node.handle(now, Input::Sample { key, payload });
     }
 }
 

@@ -10,7 +10,8 @@ use anyhow::Result;
 use formation_leader::ControllerKind;
 use formation_sim::{Scenario, Trace};
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Clock, Estimate, Tick, Truth};
+use formation_wire::msg::{Estimate, Tick, Truth};
+use formation_wire::protocol::Payload;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -52,13 +53,13 @@ impl Monitor {
             tokio::select! {
                 sample = truth.recv() => {
                     let Some(sample) = sample else { break };
-                    if let Some(t) = bus.decode::<Truth>(&sample) {
+                    if let Some((_, Payload::Truth(t))) = bus.decode(&sample) {
                         m.truths.insert(t.tick, t);
                     }
                 }
                 sample = estimate.recv() => {
                     let Some(sample) = sample else { break };
-                    if let Some(e) = bus.decode::<Estimate>(&sample) {
+                    if let Some((_, Payload::Estimate(e))) = bus.decode(&sample) {
                         if status && last_status.elapsed() > Duration::from_millis(200) {
                             last_status = Instant::now();
                             m.status_line(&e, s);
@@ -69,7 +70,7 @@ impl Monitor {
                 }
                 sample = clock.recv() => {
                     let Some(sample) = sample else { break };
-                    if bus.decode::<Clock>(&sample).is_some_and(|c| c.tick >= ticks) {
+                    if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= ticks) {
                         ended.get_or_insert_with(Instant::now);
                     }
                 }

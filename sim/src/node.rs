@@ -139,10 +139,6 @@ impl SimNode {
         self.stats
     }
 
-    pub fn world(&self) -> &World {
-        &self.world
-    }
-
     fn tc(&self) -> Duration {
         Duration::from_secs_f64(self.cfg.scenario.tc)
     }

@@ -91,10 +91,6 @@ impl Lockstep {
         bus
     }
 
-    pub fn leader(&self) -> &LeaderNode {
-        &self.leader
-    }
-
     /// One tick: cameras -> views -> leader -> commands (through each robot's
     /// link) -> wheels -> world. `observe` sees what was published for tick k.
     pub fn step(&mut self, observe: impl FnMut(&TickRecord)) {

@@ -39,16 +39,9 @@ pub enum CodecError {
 }
 
 impl CodecError {
-    /// A short stable label, for counting drops by reason.
+    /// The label a sample refused for this error is counted under.
     pub fn reason(&self) -> &'static str {
-        match self {
-            CodecError::Empty => "empty",
-            CodecError::Version { .. } => "version",
-            CodecError::Malformed { .. } => "malformed",
-            CodecError::Trailing { .. } => "trailing",
-            CodecError::NonFinite { .. } => "non_finite",
-            CodecError::Encode { .. } => "encode",
-        }
+        crate::protocol::DropReason::from(self).as_str()
     }
 }
 

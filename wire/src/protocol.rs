@@ -117,19 +117,17 @@ impl DropReason {
         }
     }
 
+    /// The reasons an injected impairment makes on purpose.
+    const INJECTED: [DropReason; 2] = [DropReason::InjectedLoss, DropReason::InjectedDuplicate];
+
     /// Made on purpose by an injected impairment, not lost by the runtime.
     pub fn is_injected(self) -> bool {
-        matches!(
-            self,
-            DropReason::InjectedLoss | DropReason::InjectedDuplicate
-        )
+        DropReason::INJECTED.contains(&self)
     }
 
     /// Whether the label `reason` (as counted in a report) is an injected one.
     pub fn label_is_injected(reason: &str) -> bool {
-        [DropReason::InjectedLoss, DropReason::InjectedDuplicate]
-            .iter()
-            .any(|r| r.as_str() == reason)
+        DropReason::INJECTED.iter().any(|r| r.as_str() == reason)
     }
 }
 
