@@ -15,9 +15,9 @@ use serde::Serialize;
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::run::{FleetRun, RuntimeFigures};
 use formation_runtime::ClockMode;
 use formation_runtime::bus::NetArgs;
+use formation_runtime::fleet::{FleetRun, RuntimeFigures};
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
@@ -223,8 +223,7 @@ async fn fleet(
         clock,
         ..FleetRun::default()
     };
-    let (_trace, fig) = run.run(ControllerKind::Switching, tag).await?;
-    Ok(fig)
+    Ok(run.run(ControllerKind::Switching, tag).await?.figures())
 }
 
 pub fn bench(args: BenchArgs) -> Result<()> {

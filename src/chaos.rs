@@ -13,34 +13,25 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
 use formation_leader::ControllerKind;
 use formation_robot::netem::Impairment;
+use formation_runtime::ClockMode;
+use formation_runtime::driver::unix_ms;
+use formation_runtime::fleet::agent::{AgentRole, FleetArgs, controller_parser};
+use formation_runtime::fleet::process::{Logs, Proc, Signal, free_port};
+use formation_runtime::fleet::{FleetPlan, FleetRun, Hub, Launch, LiveFleet};
+use formation_runtime::monitor::Monitor;
+use formation_runtime::netem::NetRules;
 use formation_sim::{RunMetrics, Scenario};
 use formation_wire::keys::{Fleet, Key, Selector};
 use formation_wire::msg::RobotId;
-use nix::sys::signal::{Signal, kill};
-use nix::unistd::Pid;
-use serde::Serialize;
-use tokio::io::AsyncBufReadExt;
-use tokio::process::{Child, Command};
-use tokio::sync::watch;
-use tokio::time::Instant;
-
-use crate::run::{
-    FleetArgs, FleetRun, Part, Role, agent_command, child_report, free_port, merged_drops,
-    real_drops, run_metrics,
-};
-use formation_runtime::ClockMode;
-use formation_runtime::bus::{Bus, NetArgs, SessionMode, WireFormat};
-use formation_runtime::driver::unix_ms;
-use formation_runtime::monitor::Monitor;
-use formation_runtime::netem::{NetRules, NetemArgs};
 use formation_wire::protocol::{Payload, StopEvent};
+use serde::Serialize;
+use tokio::time::Instant;
 
 #[derive(clap::Args)]
 pub struct ChaosArgs {
@@ -50,7 +41,7 @@ pub struct ChaosArgs {
     /// Print the outcomes as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    #[arg(long, value_parser = crate::controller_parser(), default_value = "switching")]
+    #[arg(long, value_parser = controller_parser(), default_value = "switching")]
     controller: ControllerKind,
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -431,10 +422,10 @@ async fn network_case(
         ..FleetRun::default()
     };
     Ok(match run.run(controller, &format!("chaos{index}")).await {
-        Ok((trace, fig)) => {
-            let mut o = Outcome::new(case, &run_metrics(&trace, &fig), trace.leader.len());
-            o.stops = fig.stops;
-            o.dropped_by_reason = fig.dropped;
+        Ok(finished) => {
+            let mut o = Outcome::new(case, &finished.metrics(), finished.trace().leader.len());
+            o.stops = finished.stops();
+            o.dropped_by_reason = finished.dropped();
             o
         }
         Err(e) => {
@@ -447,77 +438,6 @@ async fn network_case(
             o
         }
     })
-}
-
-/// One child process: its log file and whether it was killed on purpose.
-struct Proc {
-    name: String,
-    child: Child,
-    log: PathBuf,
-    killed: bool,
-}
-
-impl Proc {
-    fn spawn(mut cmd: Command, name: String, dir: &Path) -> Result<Proc> {
-        let log = dir.join(format!("{name}.log"));
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&log)
-            .with_context(|| format!("cannot write {}", log.display()))?;
-        // The agents' own account of the fault (who left, who stopped), unless the user chose.
-        if std::env::var_os("RUST_LOG").is_none() {
-            cmd.env("RUST_LOG", "warn,formation=info,formation_runtime=info");
-        }
-        cmd.stdout(Stdio::piped())
-            .stderr(file)
-            .stdin(Stdio::null())
-            .kill_on_drop(true);
-        let child = cmd
-            .spawn()
-            .with_context(|| format!("cannot start {name}"))?;
-        Ok(Proc {
-            name,
-            child,
-            log,
-            killed: false,
-        })
-    }
-
-    fn signal(&mut self, signal: Signal) -> Result<()> {
-        let pid = self
-            .child
-            .id()
-            .ok_or_else(|| anyhow!("{} has already exited", self.name))?;
-        // A child we own: its pid cannot be reused while we hold the Child.
-        let pid = i32::try_from(pid).context("a pid beyond i32")?;
-        kill(Pid::from_raw(pid), signal).with_context(|| format!("cannot signal {}", self.name))?;
-        self.killed |= signal == Signal::SIGKILL;
-        Ok(())
-    }
-}
-
-fn find(agents: &[Proc], name: &str) -> usize {
-    agents
-        .iter()
-        .position(|a| a.name == name)
-        .expect("every agent was started")
-}
-
-/// Starts `formation router` on `endpoint` and waits for its "listening" line.
-async fn start_router(exe: &Path, endpoint: &str, dir: &Path) -> Result<Proc> {
-    let mut cmd = Command::new(exe);
-    cmd.args(["router", "--listen", endpoint]);
-    let mut router = Proc::spawn(cmd, "router".into(), dir)?;
-    let stdout = router.child.stdout.take().expect("piped");
-    let mut lines = tokio::io::BufReader::new(stdout).lines();
-    let line = tokio::time::timeout(Duration::from_secs(20), lines.next_line())
-        .await
-        .map_err(|_| anyhow!("the router did not start within 20 s"))??;
-    if !line.is_some_and(|l| l.contains("listening")) {
-        bail!("the router did not start: see {}", router.log.display());
-    }
-    Ok(router)
 }
 
 /// When the fault struck and when it was repaired, on this process's clock and as Unix time.
@@ -538,75 +458,38 @@ async fn process_case(
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let dir = logs.join(format!("{index:02}"));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let logs = Logs::Dir(dir.clone());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    let mut router = start_router(&exe, &endpoint, &dir).await?;
-    let fleet = Fleet::new(&format!("formation/chaos{index}/{}", controller.as_str()))?;
-    let mut fleet_args = FleetArgs {
-        scenario: "paper".into(),
-        followers: None,
+    let mut router = Proc::router(&exe, &endpoint, &[], &logs)?;
+    let mut args = FleetArgs {
         clock: ClockMode::Realtime,
-        encoding: WireFormat::Bincode,
-        deadline_ms: 5000,
         duration: Some(duration),
         startup_s: 60,
-        netem: NetemArgs::default(),
-        await_roles: vec!["monitor".into()],
-        rules: None,
+        ..FleetArgs::of("paper")
     };
     if let Fault::RealtimeLoss { loss } = case.fault {
-        fleet_args.netem.net_loss = Some(loss);
-        fleet_args.netem.net_seed = Some(seed);
+        args.netem.net_loss = Some(loss);
+        args.netem.net_seed = Some(seed);
     }
-    let s = fleet_args.scenario()?;
-    let net = NetArgs {
-        connect: vec![endpoint.clone()],
-        mode: Some(SessionMode::Client),
-        ..NetArgs::default()
+    let fleet = Fleet::new(&format!("formation/chaos{index}/{}", controller.as_str()))?;
+    let mut plan = FleetPlan::new(fleet, args, controller, seed);
+    plan.hub = Hub::Router(endpoint.clone());
+    plan.launch = Launch::Processes {
+        exe: exe.clone(),
+        logs: logs.clone(),
     };
-    let bus = Bus::open(&net, fleet.clone(), WireFormat::Bincode.into(), "chaos").await?;
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let collector = {
-        let (bus, s) = (bus.clone(), s.clone());
-        tokio::spawn(async move {
-            Monitor::collect(&bus, &s, Duration::from_secs(3), false, stop_rx).await
-        })
-    };
-    let spawn = |role: Role, id: RobotId| {
-        let part = Part {
-            role,
-            id,
-            controller,
-            seed,
-        };
-        let name = match role {
-            Role::Robot => format!("robot{id}"),
-            Role::Leader => "leader".into(),
-            _ => "sim".into(),
-        };
-        Proc::spawn(
-            agent_command(
-                &exe,
-                part,
-                &fleet,
-                &endpoint,
-                SessionMode::Client,
-                &fleet_args,
-            )?,
-            name,
-            &dir,
-        )
-    };
-    let mut agents = vec![spawn(Role::Leader, 0)?];
-    for id in 0..=s.followers() as RobotId {
-        agents.push(spawn(Role::Robot, id)?);
-    }
-    agents.push(spawn(Role::Sim, 0)?);
+    plan.fail_fast = false;
+    plan.sim_limit = Some(Duration::from_secs_f64(duration + 90.0));
+    plan.monitor_grace = Duration::from_secs(3);
+    let mut live = LiveFleet::start(plan).await?;
+    let s = live.scenario().clone();
 
     // The fault, once the sim's clock passes FAULT_AT_S.
-    let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
-    let fault_tick = (FAULT_AT_S / s.tc).round() as u64;
     let mut timeline = Timeline::default();
     if !matches!(case.fault, Fault::Realtime | Fault::RealtimeLoss { .. }) {
+        let bus = live.bus().clone();
+        let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
+        let fault_tick = (FAULT_AT_S / s.tc).round() as u64;
         let reached = tokio::time::timeout(Duration::from_secs(120), async {
             while let Some(sample) = clock.recv().await {
                 if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= fault_tick) {
@@ -626,26 +509,21 @@ async fn process_case(
         timeline.fault = Some((Instant::now(), unix_ms()));
         match case.fault {
             Fault::KillFollower => {
-                let robot1 = find(&agents, "robot1");
-                agents[robot1].signal(Signal::SIGKILL)?;
+                live.signal("robot1", Signal::SIGKILL)?;
                 tokio::time::sleep(RESTART).await;
-                agents.push(spawn(Role::Robot, 1)?);
+                live.start_agent(AgentRole::Robot, 1)?;
             }
-            Fault::KillLeader => {
-                let leader = find(&agents, "leader");
-                agents[leader].signal(Signal::SIGKILL)?;
-            }
+            Fault::KillLeader => live.signal("leader", Signal::SIGKILL)?,
             Fault::PauseSim => {
-                let sim = find(&agents, "sim");
-                agents[sim].signal(Signal::SIGSTOP)?;
+                live.signal("sim", Signal::SIGSTOP)?;
                 tokio::time::sleep(RESTART).await;
-                agents[sim].signal(Signal::SIGCONT)?;
+                live.signal("sim", Signal::SIGCONT)?;
             }
             Fault::RestartRouter => {
                 router.signal(Signal::SIGKILL)?;
-                let _ = router.child.wait().await;
+                router.wait_exit(Duration::from_secs(5))?;
                 tokio::time::sleep(ROUTER_DOWN).await;
-                router = start_router(&exe, &endpoint, &dir).await?;
+                router = Proc::router(&exe, &endpoint, &[], &logs)?;
             }
             Fault::Network { .. } | Fault::Realtime | Fault::RealtimeLoss { .. } => {
                 unreachable!("a process fault")
@@ -655,70 +533,33 @@ async fn process_case(
             timeline.repair = Some((Instant::now(), unix_ms()));
         }
     }
-    drop(clock);
 
     // The sim ends the run; the others follow it.
-    let mut errors = Vec::new();
-    let mut reports = Vec::new();
-    let mut sim_report = None;
-    let sim = agents.remove(find(&agents, "sim"));
-    let limit = Duration::from_secs_f64(duration + 90.0);
-    match tokio::time::timeout(limit, child_report(sim.child, "sim")).await {
-        Ok(Ok(r)) => sim_report = Some(r),
-        Ok(Err(e)) => errors.push(format!("{e:#}")),
-        Err(_) => errors.push(format!(
-            "the sim did not finish within {} s",
-            limit.as_secs()
-        )),
-    }
-    let mut logs_of = vec![sim.log];
-    for a in agents {
-        logs_of.push(a.log.clone());
-        if a.killed {
-            continue;
-        }
-        match tokio::time::timeout(Duration::from_secs(30), child_report(a.child, &a.name)).await {
-            Ok(Ok(r)) => reports.push(r),
-            Ok(Err(e)) => errors.push(format!("{e:#}")),
-            Err(_) => errors.push(format!("{} did not finish after the run", a.name)),
-        }
-    }
-    let monitor = tokio::time::timeout(Duration::from_secs(15), collector)
-        .await
-        .map_err(|_| anyhow!("the monitor did not finish"))?
-        .map_err(|e| anyhow!("the monitor panicked: {e}"))??;
-    let _ = stop_tx.send(true);
-    if let Err(e) = bus.close().await {
-        tracing::warn!("{e:#}");
-    }
+    let finished = live.finish().await?;
     drop(router);
-    logs_of.push(dir.join("router.log"));
-
-    let trace = monitor.trace(&s, controller, seed);
-    let mut metrics = RunMetrics::of(&trace);
-    if let Some(r) = &sim_report {
-        metrics.deadline_misses = r.deadline_misses;
-    }
-    let dropped = merged_drops(reports.iter().chain(&sim_report));
-    metrics.messages_dropped = real_drops(&dropped);
-    let mut o = Outcome::new(case, &metrics, trace.leader.len());
-    o.panics = logs_of
+    let mut o = Outcome::new(case, &finished.metrics(), finished.trace().leader.len());
+    o.panics = finished
+        .logs
         .iter()
+        .chain([&dir.join("router.log")])
         .map(|p| {
             std::fs::read_to_string(p).map_or(0, |text| text.matches("panicked at").count() as u64)
         })
         .sum();
-    o.errors = errors;
-    o.stops = reports
-        .iter()
-        .flat_map(|r| r.stops.iter().copied())
-        .collect();
-    o.dropped_by_reason = dropped;
+    o.errors = finished.errors.clone();
+    o.stops = finished.stops();
+    o.dropped_by_reason = finished.dropped();
     o.logs = Some(dir);
-    o.detection_ms = detection(case.fault, &timeline, &monitor, &o.stops, s.followers());
+    o.detection_ms = detection(
+        case.fault,
+        &timeline,
+        &finished.monitor,
+        &o.stops,
+        s.followers(),
+    );
     o.recovery_ms = timeline
         .repair
-        .and_then(|(at, _)| recovery(&monitor, &s, at));
+        .and_then(|(at, _)| recovery(&finished.monitor, &s, at));
     Ok(o)
 }
 

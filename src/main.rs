@@ -42,7 +42,7 @@ enum Command {
     /// Run the scenario over Zenoh: sim, leader and robots as agents, then the metrics.
     Run(run::RunArgs),
     /// One agent (sim, leader, a robot or the monitor) in this process, for several hosts.
-    Agent(run::AgentArgs),
+    Agent(formation_runtime::fleet::agent::AgentArgs),
     /// One agent that `run --processes` or `chaos` started, its configuration in
     /// the environment.
     #[command(hide = true)]
@@ -131,12 +131,6 @@ fn parse_delay(s: &str) -> Result<f64, String> {
 pub(crate) enum Controllers {
     One(ControllerKind),
     All,
-}
-
-/// `--controller LAW`: the leader crate's laws, by name.
-pub(crate) fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
-    PossibleValuesParser::new(ControllerKind::ALL.map(|c| c.as_str()))
-        .map(|name| ControllerKind::parse(&name).expect("one of the possible values"))
 }
 
 /// `--controller LAW|all`.
@@ -263,7 +257,7 @@ fn study(args: StudyArgs) -> Result<()> {
     let result = match args.runtime {
         Runtime::Offline => run_study(name, &variants, &controllers, &seeds, &|| bar.inc(1)),
         Runtime::Zenoh => {
-            let z = run::ZenohStudy {
+            let z = formation_runtime::fleet::study::ZenohStudy {
                 scenario: args.scenario.clone(),
                 clock: args.clock,
                 jobs: args.jobs.unwrap_or(match args.clock {
@@ -272,7 +266,13 @@ fn study(args: StudyArgs) -> Result<()> {
                 }) as usize,
             };
             let delays = args.delays.clone().unwrap_or_else(default_delays);
-            run::delay_study(&z, &delays, &controllers, &seeds, &|| bar.inc(1))?
+            formation_runtime::fleet::study::delay_study(
+                &z,
+                &delays,
+                &controllers,
+                &seeds,
+                &|| bar.inc(1),
+            )?
         }
     };
     bar.finish_and_clear();
@@ -353,8 +353,8 @@ fn main() -> ExitCode {
         Command::Study(args) => study(args),
         Command::Figures(args) => figures::figures(args),
         Command::Run(args) => tokio_main(run::run(args)),
-        Command::Agent(args) => tokio_main(run::agent(args)),
-        Command::Spawned => tokio_main(run::spawned()),
+        Command::Agent(args) => tokio_main(formation_runtime::fleet::agent::agent(args)),
+        Command::Spawned => tokio_main(formation_runtime::fleet::agent::spawned()),
         Command::Router(args) => tokio_main(router::router(args)),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),

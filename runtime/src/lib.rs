@@ -6,12 +6,14 @@
 //! any sans-IO node of the role crates on a session ([`driver`]); the agents,
 //! which are wiring: a node's configuration from the scenario, then the driver
 //! ([`sim`], [`leader`], [`robot`]); and the monitor that collects a run's truth
-//! and estimates into the offline simulator's trace ([`monitor`]); and what the
-//! fuzz targets check on what it parses ([`fuzz`]). No protocol
+//! and estimates into the offline simulator's trace ([`monitor`]); the one
+//! fleet orchestrator, agents as tasks or child processes ([`fleet`]); and
+//! what the fuzz targets check on what it parses ([`fuzz`]). No protocol
 //! decision lives here: every one is a node's.
 
 pub mod bus;
 pub mod driver;
+pub mod fleet;
 pub mod fuzz;
 pub mod leader;
 pub mod monitor;

@@ -5,12 +5,15 @@
 use std::time::{Duration, Instant};
 
 use formation_robot::Twist;
+use formation_runtime::fleet::process::free_port;
 use formation_wire::codec;
+use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Command as Cmd, Sighting, ViewAngles, Wheels};
+use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;
-use crate::zenoh::{Agent, free_port, runtime, session, short_scenario};
+use crate::zenoh::{close, quiet, runtime, short_scenario, test_bus, watch};
 
 #[test]
 fn zenoh_delay_study_in_lockstep_is_the_offline_study() {
@@ -116,17 +119,12 @@ fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
         "[[rule]]\nkey = \"robot/1/cmd\"\ndelay = \"60ms\"\n",
     )
     .unwrap();
-    let port = free_port();
+    let port = free_port().unwrap();
     let rt = runtime();
     rt.block_on(async {
-        let s = session(Some(port), None).await;
-        let fleet = "formation/default";
-        let _leader = s
-            .liveliness()
-            .declare_token(format!("{fleet}/alive/leader/0"))
-            .await
-            .unwrap();
-        let _robot = Agent::start(
+        let s = test_bus("formation/default", Some(port), None).await;
+        let _leader = s.alive(&Who::new(Role::Leader, 0)).await.unwrap();
+        let _robot = quiet(
             &[
                 "agent",
                 "robot",
@@ -144,8 +142,9 @@ fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
         let start = Instant::now();
         loop {
             let replies = s
+                .session
                 .liveliness()
-                .get(format!("{fleet}/alive/robot/1"))
+                .get(s.fleet.key(&Key::Alive(Who::new(Role::Robot, 1))))
                 .await
                 .unwrap();
             let up = tokio::time::timeout(Duration::from_secs(2), replies.recv_async())
@@ -161,21 +160,20 @@ fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
         let (tx, rx) = std::sync::mpsc::channel();
-        let _wheels = s
-            .declare_subscriber(format!("{fleet}/robot/1/wheels"))
-            .callback(move |sample| {
-                let w: Wheels = codec::decode(&sample.payload().to_bytes()).unwrap();
+        let _wheels = watch(&s, Selector::Key(Key::Wheels(1)), move |_, payload| {
+            if let Payload::Wheels(w) = payload {
                 let _ = tx.send((Instant::now(), w));
-            })
-            .await
-            .unwrap();
+            }
+        })
+        .await;
         // Give the robot's session time to learn of the subscription.
         tokio::time::sleep(Duration::from_millis(300)).await;
         let mut sent = Vec::new();
         let mut command_at = None;
         for k in 0..40u64 {
             let frame = codec::encode(&camera_frame(k)).unwrap();
-            s.put(format!("{fleet}/robot/1/camera"), frame)
+            s.session
+                .put(s.fleet.key(&Key::Camera(1)), frame)
                 .await
                 .unwrap();
             sent.push(Instant::now());
@@ -186,7 +184,8 @@ fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
                     robot: 1,
                     twist: Twist::new(0.2, 0.1),
                 };
-                s.put(format!("{fleet}/robot/1/cmd"), codec::encode(&c).unwrap())
+                s.session
+                    .put(s.fleet.key(&Key::Cmd(1)), codec::encode(&c).unwrap())
                     .await
                     .unwrap();
                 command_at = Some(Instant::now());
@@ -225,9 +224,6 @@ fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
                 w.tick
             );
         }
-        tokio::time::timeout(Duration::from_secs(10), s.close())
-            .await
-            .unwrap()
-            .unwrap();
+        close(s).await;
     });
 }

@@ -5,7 +5,9 @@
 
 use std::process::{Command, Stdio};
 
-use crate::zenoh::{Agent, free_port, wait_for_port};
+use std::time::Duration;
+
+use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
 
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/subscribe.py");
 /// The zenoh crate's version, which the Python client must match.
@@ -47,10 +49,10 @@ fn the_python_client_decodes_every_documented_key() {
         eprintln!("SKIPPED the_python_client_decodes_every_documented_key: {why}");
         return;
     }
-    let port = free_port();
+    let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     // The sim waits for the Python client's liveliness token: it misses nothing.
-    let mut run = Agent(
+    let mut run = Proc::spawn(
         Command::new(env!("CARGO_BIN_EXE_formation"))
             .args([
                 "run",
@@ -63,11 +65,11 @@ fn the_python_client_decodes_every_documented_key() {
             ])
             .args(["--listen", &endpoint])
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    wait_for_port(port);
+            .stderr(Stdio::null()),
+        "formation",
+    )
+    .unwrap();
+    wait_listening(port, Duration::from_secs(30)).unwrap();
     let o = Command::new("timeout")
         .args([
             "120",
@@ -86,5 +88,5 @@ fn the_python_client_decodes_every_documented_key() {
     );
     let json: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert_eq!(json["keys"].as_object().unwrap().len(), 15, "{summary}");
-    assert!(run.0.wait().unwrap().success());
+    assert!(run.child().wait().unwrap().success());
 }

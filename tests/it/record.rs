@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;
-use crate::zenoh::{Agent, free_port, wait_for_port};
+use formation_runtime::fleet::process::{Proc, Signal, free_port, wait_listening};
+
+use crate::zenoh::quiet;
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 const FLEET: &str = "formation/default/switching";
@@ -64,20 +66,13 @@ fn read(path: &Path) -> Recording {
     r
 }
 
-fn interrupt(agent: &mut Agent) {
-    let pid = agent.0.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-INT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
-    agent.wait_exit(Duration::from_secs(20), "the recorder on SIGINT");
+fn interrupt(agent: &mut Proc) {
+    agent.signal(Signal::SIGINT).unwrap();
+    agent.wait_exit(Duration::from_secs(20)).unwrap();
 }
 
-fn recorder(out: &Path, endpoint: &str, role: &str) -> Agent {
-    Agent(
+fn recorder(out: &Path, endpoint: &str, role: &str) -> Proc {
+    Proc::spawn(
         Command::new(EXE)
             .args([
                 "record",
@@ -90,10 +85,10 @@ fn recorder(out: &Path, endpoint: &str, role: &str) -> Agent {
             ])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
+            .stderr(Stdio::null()),
+        "formation",
     )
+    .unwrap()
 }
 
 #[test]
@@ -102,8 +97,8 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
     let (first, second) = (dir.0.join("run.mcap"), dir.0.join("replay.mcap"));
 
     // 1. A lockstep run whose sim waits for the recorder.
-    let p = free_port();
-    let run = Agent(
+    let p = free_port().unwrap();
+    let run = Proc::spawn(
         Command::new(EXE)
             .args([
                 "run",
@@ -117,14 +112,17 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
             ])
             .args(["--listen", &format!("tcp/127.0.0.1:{p}")])
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    wait_for_port(p);
+            .stderr(Stdio::null()),
+        "formation",
+    )
+    .unwrap();
+    wait_listening(p, Duration::from_secs(30)).unwrap();
     let mut rec = recorder(&first, &format!("tcp/127.0.0.1:{p}"), "--connect");
     let mut run = run;
-    assert!(run.0.wait().unwrap().success(), "the recorded run failed");
+    assert!(
+        run.child().wait().unwrap().success(),
+        "the recorded run failed"
+    );
     std::thread::sleep(Duration::from_millis(300));
     interrupt(&mut rec);
     let a = read(&first);
@@ -155,10 +153,10 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
     );
 
     // 2. The sim's outputs replayed into a fresh leader and robots, recorded again.
-    let q = free_port();
+    let q = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{q}");
     let mut rec2 = recorder(&second, &endpoint, "--listen");
-    wait_for_port(q);
+    wait_listening(q, Duration::from_secs(30)).unwrap();
     let common = [
         "--fleet",
         FLEET,
@@ -167,11 +165,11 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
         "--connect",
         &endpoint,
     ];
-    let leader = Agent::start(&[&["agent", "leader"][..], &common].concat());
-    let robots: Vec<Agent> = (0..3)
+    let leader = quiet(&[&["agent", "leader"][..], &common].concat());
+    let robots: Vec<Proc> = (0..3)
         .map(|i| {
             let id = i.to_string();
-            Agent::start(&[&["agent", "robot", "--id", &id][..], &common].concat())
+            quiet(&[&["agent", "robot", "--id", &id][..], &common].concat())
         })
         .collect();
     formation(&[
@@ -196,7 +194,7 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
     ]);
     // The fresh agents end on the replayed end clock, once their last tick is out.
     for mut agent in robots.into_iter().chain([leader]) {
-        agent.wait_exit(Duration::from_secs(30), "a replayed agent");
+        agent.wait_exit(Duration::from_secs(30)).unwrap();
     }
     std::thread::sleep(Duration::from_millis(300));
     interrupt(&mut rec2);
@@ -229,17 +227,17 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
 fn a_killed_recorder_leaves_a_readable_file_and_replay_says_so() {
     let dir = Scratch::new("record-crash");
     let file = dir.0.join("crash.mcap");
-    let p = free_port();
-    let mut run = Agent(
+    let p = free_port().unwrap();
+    let mut run = Proc::spawn(
         Command::new(EXE)
             .args(["run", "--controller", "switching", "--await", "recorder"])
             .args(["--listen", &format!("tcp/127.0.0.1:{p}")])
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    wait_for_port(p);
+            .stderr(Stdio::null()),
+        "formation",
+    )
+    .unwrap();
+    wait_listening(p, Duration::from_secs(30)).unwrap();
     let mut rec = recorder(&file, &format!("tcp/127.0.0.1:{p}"), "--connect");
     // Past the first chunks (closed every second), then SIGKILL: no summary is written.
     let start = Instant::now();
@@ -252,9 +250,9 @@ fn a_killed_recorder_leaves_a_readable_file_and_replay_says_so() {
     }
     // Chunks are closed every second: two seconds more make sure some are whole.
     std::thread::sleep(Duration::from_secs(2));
-    rec.0.kill().unwrap();
-    rec.0.wait().unwrap();
-    let _ = run.0.wait();
+    rec.child().kill().unwrap();
+    rec.child().wait().unwrap();
+    let _ = run.child().wait();
     let r = read(&file);
     assert!(r.error.is_some(), "a killed recorder's file has no end");
     let estimates = r

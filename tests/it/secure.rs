@@ -14,7 +14,9 @@ use formation_wire::codec;
 use formation_wire::msg::Command as Cmd;
 
 use crate::common::simulate_json;
-use crate::zenoh::{Agent, free_port, runtime, wait_for_port};
+use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
+
+use crate::zenoh::runtime;
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 const SECURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/secure");
@@ -38,7 +40,7 @@ type AgentExtra = Box<dyn Fn(&str) -> Vec<String>>;
 
 /// A router and the agents of a fleet, as client processes of it.
 struct RouterFleet {
-    _router: Agent,
+    _router: Proc,
     endpoint: String,
     extra: AgentExtra,
 }
@@ -51,18 +53,18 @@ impl RouterFleet {
         endpoint: String,
         extra: AgentExtra,
     ) -> RouterFleet {
-        let router = Agent(
+        let router = Proc::spawn(
             Command::new(EXE)
                 .arg("router")
                 .args(router)
                 .current_dir(cwd)
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap(),
-        );
-        wait_for_port(port);
+                .stderr(Stdio::null()),
+            "formation",
+        )
+        .unwrap();
+        wait_listening(port, Duration::from_secs(30)).unwrap();
         RouterFleet {
             _router: router,
             endpoint,
@@ -70,8 +72,8 @@ impl RouterFleet {
         }
     }
 
-    fn agent(&self, role: &[&str], user: &str, stdout: Stdio) -> Agent {
-        Agent(
+    fn agent(&self, role: &[&str], user: &str, stdout: Stdio) -> Proc {
+        Proc::spawn(
             Command::new(EXE)
                 .arg("agent")
                 .args(role)
@@ -80,14 +82,14 @@ impl RouterFleet {
                 .args((self.extra)(user))
                 .stdin(Stdio::null())
                 .stdout(stdout)
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap(),
+                .stderr(Stdio::null()),
+            "formation",
         )
+        .unwrap()
     }
 
     /// The monitor, the leader and the robots (the sim is left to the caller).
-    fn monitor_leader_robots(&self) -> (Agent, Vec<Agent>) {
+    fn monitor_leader_robots(&self) -> (Proc, Vec<Proc>) {
         let monitor = self.agent(&["monitor"], "monitor", Stdio::piped());
         let mut others = vec![self.agent(&["leader"], "leader", Stdio::null())];
         for i in 0..3 {
@@ -99,9 +101,9 @@ impl RouterFleet {
 }
 
 /// What the monitor printed once the run ended.
-fn metrics_of(mut monitor: Agent) -> String {
-    let out = monitor.0.stdout.take().unwrap();
-    monitor.wait_exit(Duration::from_secs(60), "the monitor");
+fn metrics_of(mut monitor: Proc) -> String {
+    let out = monitor.child().stdout.take().unwrap();
+    monitor.wait_exit(Duration::from_secs(60)).unwrap();
     let mut json = String::new();
     std::io::Read::read_to_string(&mut { out }, &mut json).unwrap();
     json
@@ -115,7 +117,7 @@ fn credentials(user: &str) -> Vec<String> {
 
 /// The router of `deploy/secure/` on a free port, its agents with credentials.
 fn secure_router() -> (u16, RouterFleet) {
-    let port = free_port();
+    let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let fleet = RouterFleet::start(
         &["--config", "router.json5", "--listen", &endpoint],
@@ -284,7 +286,7 @@ fn a_fleet_over_tls_gives_the_offline_metrics() {
         return;
     }
     let file = |name: &str| dir.0.join(name).to_str().unwrap().to_string();
-    let port = free_port();
+    let port = free_port().unwrap();
     let endpoint = format!("tls/localhost:{port}");
     let ca = file("ca.pem");
     let fleet = RouterFleet::start(

@@ -1,95 +1,73 @@
 //! The agents over Zenoh (issue 4), on loopback only, each test on its own
 //! ports, every await under a timeout, every child process killed on drop.
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use formation_robot::Twist;
+use formation_runtime::bus::{Bus, NetArgs, SessionMode};
+use formation_runtime::fleet::process::{Proc, free_port};
 use formation_wire::codec::{self, Format};
-use formation_wire::keys::Fleet;
-use formation_wire::msg::{Command as Cmd, Estimate, Message, Sighting, ViewAngles, Wheels};
+use formation_wire::keys::{Fleet, Key, Selector};
+use formation_wire::msg::{Command as Cmd, Estimate, Sighting, ViewAngles, Wheels};
+use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 
-pub(crate) fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+/// `formation ARGS`, quiet, killed when the test ends however it ends.
+pub(crate) fn quiet<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Proc {
+    Proc::quiet(std::path::Path::new(EXE), args).expect("formation starts")
 }
 
-/// A child process killed when the test ends, however it ends.
-pub(crate) struct Agent(pub Child);
-
-impl Agent {
-    pub(crate) fn start<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Agent {
-        let child = Command::new(EXE)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("the agent starts");
-        Agent(child)
-    }
+/// The test's own session on `fleet`, through the runtime's bus: peer,
+/// loopback, no multicast, listening on `listen` (or any port), connecting to `connect`.
+pub(crate) async fn test_bus(fleet: &str, listen: Option<u16>, connect: Option<u16>) -> Bus {
+    let net = NetArgs {
+        mode: Some(SessionMode::Peer),
+        listen: vec![format!("tcp/127.0.0.1:{}", listen.unwrap_or(0))],
+        connect: connect
+            .map(|p| format!("tcp/127.0.0.1:{p}"))
+            .into_iter()
+            .collect(),
+        no_multicast_scouting: true,
+        ..NetArgs::default()
+    };
+    let fleet = Fleet::new(fleet).unwrap();
+    tokio::time::timeout(
+        Duration::from_secs(10),
+        Bus::open(&net, fleet, Format::Bincode, "test"),
+    )
+    .await
+    .expect("session in time")
+    .expect("a session")
 }
 
-impl Agent {
-    /// Waits for the child to exit by itself, failing the test after `limit`.
-    pub(crate) fn wait_exit(&mut self, limit: Duration, what: &str) {
-        let start = Instant::now();
-        while self.0.try_wait().unwrap().is_none() {
-            assert!(
-                start.elapsed() < limit,
-                "{what} did not end within {limit:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
+/// Decodes every sample on `selector` into `seen`, until the session closes.
+pub(crate) async fn watch(
+    bus: &Bus,
+    selector: Selector,
+    mut seen: impl FnMut(Key, Payload) + Send + 'static,
+) -> tokio::task::JoinHandle<()> {
+    let mut inbox = bus.subscribe(&selector).await.unwrap();
+    let bus = bus.clone();
+    tokio::spawn(async move {
+        while let Some(sample) = inbox.recv().await {
+            if let Some((key, payload)) = bus.decode(&sample) {
+                seen(key, payload);
+            }
         }
-    }
+    })
 }
 
-/// Waits until something listens on loopback `port`, failing the test after 30 s.
-pub(crate) fn wait_for_port(port: u16) {
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "nothing listens on {port}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-impl Drop for Agent {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// A Zenoh session of the test itself: peer, loopback, no multicast.
-pub(crate) async fn session(listen: Option<u16>, connect: Option<u16>) -> zenoh::Session {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    let listen = listen.map_or("tcp/127.0.0.1:0".to_string(), |p| {
-        format!("tcp/127.0.0.1:{p}")
-    });
-    c.insert_json5("listen/endpoints", &format!("[\"{listen}\"]"))
-        .unwrap();
-    if let Some(p) = connect {
-        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{p}\"]"))
-            .unwrap();
-    }
-    tokio::time::timeout(Duration::from_secs(10), zenoh::open(c))
+/// Closes the test's session, in time.
+pub(crate) async fn close(bus: Bus) {
+    tokio::time::timeout(Duration::from_secs(10), bus.close())
         .await
-        .expect("session in time")
-        .expect("a session")
+        .unwrap()
+        .unwrap();
 }
 
 pub(crate) fn runtime() -> tokio::runtime::Runtime {
@@ -213,7 +191,7 @@ fn realtime_converges_and_reports_misses_and_latency() {
     );
 }
 
-fn garbage_for(key: &str) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
+fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
     use zenoh::bytes::Encoding;
     let bin = |schema: &str| Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
     let nan_view = ViewAngles {
@@ -248,7 +226,7 @@ fn garbage_for(key: &str) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             bin("formation/Bogus;v1"),
         ),
     ];
-    if key.ends_with("/wheels") {
+    if let Key::Wheels(own) = *key {
         let w = |robot, tick| Wheels {
             tick,
             robot,
@@ -256,7 +234,6 @@ fn garbage_for(key: &str) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             stopped: false,
             from_substep: 0,
         };
-        let own: u16 = key.split('/').rev().nth(1).unwrap().parse().unwrap();
         for bad in [w(own, 1_000_000_000), w(own + 1, 1)] {
             out.push((
                 codec::encode(&bad).unwrap(),
@@ -264,7 +241,7 @@ fn garbage_for(key: &str) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             ));
         }
     }
-    if key.ends_with("/cmd") {
+    if let Key::Cmd(_) = key {
         let c = Cmd {
             tick: 1,
             seq: u64::MAX,
@@ -289,10 +266,9 @@ fn garbage_for(key: &str) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
 }
 
 /// A well-formed sample of tick 1 for a view or wheels key: stale later in a run.
-fn stale_for(key: &str) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
-    let robot: u16 = key.split('/').rev().nth(1)?.parse().ok()?;
+fn stale_for(key: &Key) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
     let enc = |schema: String| zenoh::bytes::Encoding::APPLICATION_OCTET_STREAM.with_schema(schema);
-    if key.ends_with("/view") {
+    if let Key::View(robot) = *key {
         let v = ViewAngles {
             tick: 1,
             robot,
@@ -303,7 +279,7 @@ fn stale_for(key: &str) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
             enc(codec::encoding_name::<ViewAngles>()),
         ));
     }
-    if key.ends_with("/wheels") {
+    if let Key::Wheels(robot) = *key {
         let w = Wheels {
             tick: 1,
             robot,
@@ -323,9 +299,9 @@ fn stale_for(key: &str) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
 fn garbage_on_every_key_is_counted_and_changes_nothing() {
     let dir = Scratch::new("garbage");
     let out = dir.0.join("out");
-    let port = free_port();
+    let port = free_port().unwrap();
     let stdout = dir.0.join("stdout.json");
-    let mut child = Agent(
+    let mut child = Proc::spawn(
         Command::new(EXE)
             .args([
                 "run",
@@ -339,16 +315,19 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
             ])
             .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
             .stdout(std::fs::File::create(&stdout).unwrap())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let fleet = Fleet::new("formation/default/standard").unwrap();
-    let keys: Vec<String> = ["sim/clock", "sim/truth", "leader/estimate"]
-        .iter()
-        .map(|k| format!("{}/{k}", fleet.name()))
+            .stderr(Stdio::null()),
+        "formation",
+    )
+    .unwrap();
+    let keys: Vec<Key> = [Key::Clock, Key::Truth, Key::Estimate]
+        .into_iter()
         .chain((0..3).flat_map(|id| {
-            ["camera", "view", "cmd", "wheels"].map(|k| format!("{}/robot/{id}/{k}", fleet.name()))
+            [
+                Key::Camera(id),
+                Key::View(id),
+                Key::Cmd(id),
+                Key::Wheels(id),
+            ]
         }))
         .collect();
     let rt = runtime();
@@ -357,7 +336,7 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
         let start = Instant::now();
         let s = loop {
             if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
-                break session(None, Some(port)).await;
+                break test_bus("formation/default/standard", None, Some(port)).await;
             }
             assert!(
                 start.elapsed() < Duration::from_secs(30),
@@ -368,22 +347,21 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
         // Once the run is well past tick 1, valid-looking samples of tick 1 are stale.
         let progress = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
         let p = progress.clone();
-        let _estimates = s
-            .declare_subscriber(format!("{}/leader/estimate", fleet.name()))
-            .callback(move |sample| {
-                if let Some(e) = decode::<Estimate>(&sample) {
-                    p.fetch_max(e.tick, std::sync::atomic::Ordering::Relaxed);
-                }
-            })
-            .await
-            .unwrap();
+        let _estimates = watch(&s, Selector::Key(Key::Estimate), move |_, payload| {
+            if let Payload::Estimate(e) = payload {
+                p.fetch_max(e.tick, std::sync::atomic::Ordering::Relaxed);
+            }
+        })
+        .await;
         let mut sent = 0;
-        while child.0.try_wait().unwrap().is_none() && start.elapsed() < Duration::from_secs(120) {
+        while child.child().try_wait().unwrap().is_none()
+            && start.elapsed() < Duration::from_secs(120)
+        {
             let late = progress.load(std::sync::atomic::Ordering::Relaxed) > 100;
             for key in &keys {
                 let stale = late.then(|| stale_for(key)).flatten();
                 for (payload, enc) in garbage_for(key).into_iter().chain(stale) {
-                    let put = s.put(key.clone(), payload).encoding(enc);
+                    let put = s.session.put(s.fleet.key(key), payload).encoding(enc);
                     tokio::time::timeout(Duration::from_secs(5), put)
                         .await
                         .unwrap()
@@ -394,13 +372,10 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
             // A steady trickle: a flood would only measure back-pressure.
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        tokio::time::timeout(Duration::from_secs(10), s.close())
-            .await
-            .unwrap()
-            .unwrap();
+        close(s).await;
         sent
     });
-    let status = child.0.wait().unwrap();
+    let status = child.child().wait().unwrap();
     assert!(status.success(), "the run under garbage failed");
     assert!(sent > 1000, "sent only {sent} bad samples");
     let runtime: serde_json::Value =
@@ -444,20 +419,24 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
     assert_eq!(dirty, clean);
 }
 
-/// The newest estimate seen on the fleet, shared with the test's thread.
-type Latest = std::sync::Arc<std::sync::Mutex<Option<Estimate>>>;
-
-fn decode<T: Message>(sample: &zenoh::sample::Sample) -> Option<T> {
-    codec::decode(&sample.payload().to_bytes()).ok()
+/// What the presence test sees of the fleet, shared with its checks.
+#[derive(Default)]
+struct Seen {
+    /// The newest estimate.
+    latest: Option<Estimate>,
+    /// Commands to follower 1 so far.
+    commands_to_1: u64,
+    /// When each robot reported itself stopped with zero wheels.
+    stopped: Vec<(Instant, u16)>,
 }
 
 #[test]
 fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
     let dir = Scratch::new("presence");
     let scenario = short_scenario(&dir, 60.0);
-    let hub = free_port();
+    let hub = free_port().unwrap();
     let fleet = "formation/presence-test";
-    let agent = |role: &str, id: u16| -> Agent {
+    let agent = |role: &str, id: u16| -> Proc {
         let mut a: Vec<String> = [
             "agent",
             role,
@@ -476,32 +455,27 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
             "--connect".into(),
             format!("tcp/127.0.0.1:{hub}"),
         ]);
-        Agent::start(&a)
+        quiet(&a)
     };
     let rt = runtime();
     rt.block_on(async {
-        let s = session(Some(hub), None).await;
-        let latest: Latest = Default::default();
-        let l = latest.clone();
-        let _est = s
-            .declare_subscriber(format!("{fleet}/leader/estimate"))
-            .callback(move |sample| {
-                if let Some(e) = decode::<Estimate>(&sample) {
-                    *l.lock().unwrap() = Some(e);
+        let s = test_bus(fleet, Some(hub), None).await;
+        let seen: std::sync::Arc<std::sync::Mutex<Seen>> = Default::default();
+        let into = seen.clone();
+        let _watch = watch(&s, Selector::All, move |key, payload| {
+            let mut seen = into.lock().unwrap();
+            match (key, payload) {
+                (Key::Estimate, Payload::Estimate(e)) => seen.latest = Some(e),
+                (Key::Cmd(1), Payload::Command(_)) => seen.commands_to_1 += 1,
+                (Key::Wheels(robot), Payload::Wheels(w)) if w.stopped && w.twist == Twist::ZERO => {
+                    seen.stopped.push((Instant::now(), robot))
                 }
-            })
-            .await
-            .unwrap();
-        let cmds = s
-            .declare_subscriber(format!("{fleet}/robot/*/cmd"))
-            .await
-            .unwrap();
-        let wheels = s
-            .declare_subscriber(format!("{fleet}/robot/*/wheels"))
-            .await
-            .unwrap();
+                _ => {}
+            }
+        })
+        .await;
         let present = |robot: u16| {
-            latest.lock().unwrap().as_ref().and_then(|e| {
+            seen.lock().unwrap().latest.as_ref().and_then(|e| {
                 e.followers
                     .iter()
                     .find(|f| f.robot == robot)
@@ -520,7 +494,7 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
             None
         }
         let mut leader = Some(agent("leader", 0));
-        let _robots: Vec<Agent> = (0..2).map(|id| agent("robot", id)).collect();
+        let _robots: Vec<Proc> = (0..2).map(|id| agent("robot", id)).collect();
         let mut follower2 = Some(agent("robot", 2));
         let _sim = agent("sim", 0);
         within(Duration::from_secs(30), || present(2) == Some(true))
@@ -535,13 +509,9 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
             "follower 2 reported gone after {gone:?}"
         );
         // The other follower is still commanded.
-        let until = Instant::now() + Duration::from_millis(300);
-        let mut to_1 = 0;
-        while let Ok(Ok(sample)) = tokio::time::timeout_at(until.into(), cmds.recv_async()).await {
-            if sample.key_expr().as_str().ends_with("robot/1/cmd") {
-                to_1 += 1;
-            }
-        }
+        let before = seen.lock().unwrap().commands_to_1;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let to_1 = seen.lock().unwrap().commands_to_1 - before;
         assert!(
             to_1 > 10,
             "follower 1 got {to_1} commands in 300 ms after follower 2 left"
@@ -552,7 +522,7 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
             .await
             .expect("follower 2 was not picked up again");
         let back = within(Duration::from_secs(3), || {
-            latest.lock().unwrap().as_ref().is_some_and(|e| {
+            seen.lock().unwrap().latest.as_ref().is_some_and(|e| {
                 e.followers[1].present
                     && e.followers[1].measured
                     && e.followers[1].command != Twist::ZERO
@@ -564,33 +534,24 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
         // Without a leader every robot stops within its timeout (5 periods) plus transport.
         drop(leader.take());
         let stopped_at = Instant::now();
-        let mut stopped = std::collections::BTreeSet::new();
-        while stopped.len() < 3 && stopped_at.elapsed() < Duration::from_secs(3) {
-            if let Ok(Ok(sample)) =
-                tokio::time::timeout(Duration::from_millis(100), wheels.recv_async()).await
-            {
-                if let Some(w) = decode::<Wheels>(&sample) {
-                    if w.stopped && w.twist == Twist::ZERO {
-                        stopped.insert(w.robot);
-                    }
-                }
-            }
-        }
+        let stopped = || {
+            let seen = seen.lock().unwrap();
+            let robots = seen.stopped.iter().filter(|(at, _)| *at >= stopped_at);
+            robots
+                .map(|(_, r)| *r)
+                .collect::<std::collections::BTreeSet<u16>>()
+        };
+        let all = within(Duration::from_secs(3), || stopped().len() == 3).await;
+        let stopped = stopped();
         assert_eq!(
             stopped.len(),
             3,
             "robots {stopped:?} stopped within {:?} of the leader's end",
             stopped_at.elapsed()
         );
-        assert!(
-            stopped_at.elapsed() < Duration::from_secs(1),
-            "stopping took {:?}",
-            stopped_at.elapsed()
-        );
+        let all = all.unwrap();
+        assert!(all < Duration::from_secs(1), "stopping took {all:?}");
         drop(follower2);
-        tokio::time::timeout(Duration::from_secs(10), s.close())
-            .await
-            .unwrap()
-            .unwrap();
+        close(s).await;
     });
 }

@@ -1,0 +1,373 @@
+//! One agent: what every agent of a fleet agrees on ([`FleetArgs`]), who it is
+//! ([`Part`]), its whole configuration as flags or as data ([`AgentArgs`],
+//! serialised for a child process), running it on a session of its own
+//! ([`run_agent`]) and the figures it reports when it ends ([`AgentReport`]).
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::ValueEnum;
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use formation_leader::ControllerKind;
+use formation_sim::{Report, RunMetrics, Scenario, SimStats};
+use formation_wire::RobotId;
+use formation_wire::keys::{DEFAULT_FLEET, Fleet};
+use formation_wire::protocol::StopEvent;
+use serde::{Deserialize, Serialize};
+use tokio::sync::watch;
+
+use crate::ClockMode;
+use crate::bus::{Bus, NetArgs, WireFormat};
+use crate::leader::LeaderAgent;
+use crate::monitor::Monitor;
+use crate::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
+use crate::robot::RobotAgent;
+use crate::sim::SimAgent;
+
+/// What an agent process or task runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AgentRole {
+    Sim,
+    Leader,
+    Robot,
+    /// Collects truth and estimates and prints the run's metrics as `simulate --json`.
+    Monitor,
+}
+
+impl AgentRole {
+    /// The role's name on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AgentRole::Sim => "sim",
+            AgentRole::Leader => "leader",
+            AgentRole::Robot => "robot",
+            AgentRole::Monitor => "monitor",
+        }
+    }
+}
+
+/// `--controller LAW`, one of [`ControllerKind::ALL`].
+pub fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
+    PossibleValuesParser::new(ControllerKind::ALL.map(|c| c.as_str()))
+        .map(|name| ControllerKind::parse(&name).expect("one of the possible values"))
+}
+
+/// What every agent of a fleet must agree on.
+#[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
+pub struct FleetArgs {
+    /// A built-in scenario (paper, paper-text) or a TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Replace the scenario's followers by Q generated ones (as `simulate --followers`).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub followers: Option<u64>,
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub clock: ClockMode,
+    /// Payload format of everything this agent publishes.
+    #[arg(long, value_enum, default_value = "bincode")]
+    pub encoding: WireFormat,
+    /// Lockstep: how long the sim waits for a robot, and the leader for a view (ms).
+    /// Agents that leave are not waited for, so this only bounds a stall.
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    pub deadline_ms: u64,
+    /// Cut the scenario to this many seconds (its schedule is kept).
+    #[arg(long, value_parser = parse_duration_s)]
+    pub duration: Option<f64>,
+    /// How long to wait for the other agents to come up (s).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    pub startup_s: u64,
+    /// Injected network impairments (what every agent receives).
+    #[command(flatten)]
+    pub netem: NetemArgs,
+    /// The sim also waits for these roles (`<fleet>/alive/<role>/0`) before the
+    /// first tick, so that they miss nothing: `monitor`, `recorder`.
+    #[arg(long = "await", value_name = "ROLE")]
+    pub await_roles: Vec<String>,
+    /// Rules set by a program (a study) instead of the flags; in-process agents only.
+    #[arg(skip)]
+    #[serde(skip)]
+    pub rules: Option<NetRules>,
+}
+
+impl FleetArgs {
+    /// The flags' defaults on `scenario`: what a program starts a fleet with.
+    pub fn of(scenario: &str) -> FleetArgs {
+        FleetArgs {
+            scenario: scenario.to_string(),
+            followers: None,
+            clock: ClockMode::Lockstep,
+            encoding: WireFormat::Bincode,
+            deadline_ms: 5000,
+            duration: None,
+            startup_s: 30,
+            netem: NetemArgs::default(),
+            await_roles: Vec::new(),
+            rules: None,
+        }
+    }
+
+    /// The scenario, cut and with generated followers as asked.
+    pub fn scenario(&self) -> Result<Scenario> {
+        let mut s = Scenario::load(&self.scenario)?;
+        if let Some(d) = self.duration {
+            s.duration = d;
+        }
+        Ok(match self.followers {
+            Some(q) => s.with_generated_followers(q as usize),
+            None => s,
+        })
+    }
+
+    fn deadline(&self) -> Duration {
+        Duration::from_millis(self.deadline_ms)
+    }
+
+    fn startup(&self) -> Duration {
+        Duration::from_secs(self.startup_s)
+    }
+
+    /// The impairment rules, checked against the fleet of `s`.
+    pub fn net_rules(&self, s: &Scenario) -> Result<NetRules> {
+        let rules = match &self.rules {
+            Some(rules) => rules.clone(),
+            None => NetRules::from_args(&self.netem)?,
+        };
+        check_matches_something(&rules, s.followers() + 1)?;
+        Ok(rules)
+    }
+}
+
+fn parse_duration_s(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
+        _ => Err(format!("`{text}` is not a duration in seconds > 0")),
+    }
+}
+
+/// Who an agent is and what it runs.
+#[derive(Clone, Copy, Debug)]
+pub struct Part {
+    pub role: AgentRole,
+    pub id: RobotId,
+    pub controller: ControllerKind,
+    pub seed: u64,
+}
+
+impl Part {
+    /// `sim`, `leader`, `monitor` or `robot<id>`: the agent's name in logs and reports.
+    pub fn name(&self) -> String {
+        match self.role {
+            AgentRole::Robot => format!("robot{}", self.id),
+            role => role.as_str().to_string(),
+        }
+    }
+}
+
+/// One agent's whole configuration: `formation agent`'s flags, or the data a
+/// fleet hands a child process.
+#[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
+pub struct AgentArgs {
+    #[arg(value_enum)]
+    pub role: AgentRole,
+    /// The robot's id: 0 is the leader's body, followers are 1..=q.
+    #[arg(long, default_value_t = 0)]
+    pub id: RobotId,
+    #[arg(long, default_value = DEFAULT_FLEET)]
+    pub fleet: String,
+    /// The leader's control law.
+    #[arg(long, value_parser = controller_parser(), default_value = "switching")]
+    pub controller: ControllerKind,
+    /// The sim's seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print this agent's figures as one JSON line on stdout when it ends.
+    #[arg(long)]
+    pub report: bool,
+    #[command(flatten)]
+    pub fleet_args: FleetArgs,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+impl AgentArgs {
+    /// Who this agent is.
+    pub fn part(&self) -> Part {
+        Part {
+            role: self.role,
+            id: self.id,
+            controller: self.controller,
+            seed: self.seed,
+        }
+    }
+}
+
+/// One agent's figures, as `--report` prints them.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct AgentReport {
+    pub role: String,
+    pub id: RobotId,
+    pub dropped: BTreeMap<String, u64>,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub latency_us: Vec<u64>,
+    /// A robot's: from each camera frame's arrival to its tick's command (us).
+    #[serde(default)]
+    pub command_latency_us: Vec<u64>,
+    /// A robot's: each time it stopped for want of commands.
+    #[serde(default)]
+    pub stops: Vec<StopEvent>,
+    /// The sim's: wall time of the tick loop (s).
+    #[serde(default)]
+    pub loop_s: f64,
+    /// The sim's: see [`SimStats::stalls`].
+    #[serde(default)]
+    pub stalls: u64,
+    /// The monitor's: the run's metrics, as `simulate --json`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<serde_json::Value>,
+}
+
+/// Runs one agent on a session of its own until its role's end of the run.
+pub async fn run_agent(
+    part: Part,
+    fleet: Fleet,
+    args: FleetArgs,
+    net: NetArgs,
+) -> Result<AgentReport> {
+    let Part {
+        role,
+        id,
+        controller,
+        seed,
+    } = part;
+    let s = args.scenario()?;
+    if role == AgentRole::Robot && id as usize > s.followers() {
+        bail!(
+            "robot {id} is not in the scenario: it has robots 0 to {}",
+            s.followers()
+        );
+    }
+    let rules = args.net_rules(&s)?;
+    if role == AgentRole::Sim && args.clock == ClockMode::Lockstep {
+        let unapplied = lockstep_unapplied(&rules, s.followers() + 1);
+        if !unapplied.is_empty() {
+            tracing::warn!(
+                "lockstep applies injected impairments to commands and views only; {} other keys stay unimpaired (use --clock realtime for those), e.g. {}",
+                unapplied.len(),
+                unapplied[0]
+            );
+        }
+    }
+    // The monitor observes: it is never impaired.
+    let realtime = args.clock == ClockMode::Realtime;
+    let rules = if role == AgentRole::Monitor {
+        NetRules::none()
+    } else {
+        rules
+    };
+    let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
+        .await?
+        .impaired(rules, realtime);
+    let mut report = AgentReport {
+        role: role.as_str().to_string(),
+        id,
+        ..AgentReport::default()
+    };
+    let result = match role {
+        AgentRole::Sim => {
+            let agent = SimAgent {
+                bus: &bus,
+                scenario: &s,
+                seed,
+                clock: args.clock,
+                deadline: args.deadline(),
+                startup: args.startup(),
+                await_roles: args.await_roles.clone(),
+            };
+            agent.run().await.map(|o: SimStats| {
+                report.ticks = o.ticks;
+                report.deadline_misses = o.deadline_misses;
+                report.latency_us = o.latency_us;
+                report.loop_s = o.loop_s;
+                report.stalls = o.stalls;
+            })
+        }
+        AgentRole::Leader => {
+            LeaderAgent {
+                bus: &bus,
+                scenario: &s,
+                controller,
+                clock: args.clock,
+                deadline: args.deadline(),
+            }
+            .run()
+            .await
+        }
+        AgentRole::Robot => RobotAgent {
+            bus: &bus,
+            scenario: &s,
+            id,
+            clock: args.clock,
+            startup: args.startup(),
+        }
+        .run()
+        .await
+        .map(|o| {
+            report.command_latency_us = o.latency_us;
+            report.stops = o.stops;
+        }),
+        AgentRole::Monitor => {
+            let (_stop, never) = watch::channel(false);
+            Monitor::collect(&bus, &s, Duration::from_secs(2), false, never)
+                .await
+                .map(|m| {
+                    let trace = m.trace(&s, controller, seed);
+                    report.metrics = Some(
+                        Report {
+                            scenario: s.name.clone(),
+                            seeds: vec![seed],
+                            controllers: vec![(controller, vec![RunMetrics::of(&trace)])],
+                        }
+                        .to_json(),
+                    );
+                    report.ticks = trace.followers.first().map_or(0, |f| f.len() as u64);
+                })
+        }
+    };
+    report.dropped = bus.drops.snapshot();
+    // The run is over: a slow goodbye (many sessions closing at once) is not a failure.
+    if let Err(e) = bus.close().await {
+        tracing::warn!("{e:#}");
+    }
+    result.map(|()| report)
+}
+
+/// `formation agent`: one agent; its report as one JSON line with `--report`,
+/// a monitor's metrics otherwise.
+pub async fn agent(args: AgentArgs) -> Result<()> {
+    let fleet = Fleet::new(&args.fleet)?;
+    let report = run_agent(args.part(), fleet, args.fleet_args, args.net).await?;
+    if args.report {
+        println!("{}", serde_json::to_string(&report)?);
+    } else if let Some(metrics) = &report.metrics {
+        println!("{}", serde_json::to_string_pretty(metrics)?);
+    }
+    Ok(())
+}
+
+/// The environment variable that carries a child agent's whole configuration.
+pub const AGENT_SPEC: &str = "FORMATION_AGENT_SPEC";
+
+/// `formation spawned`: the agent whose configuration a fleet put in the
+/// environment ([`AGENT_SPEC`]) as the JSON of [`AgentArgs`], not as an
+/// argument list rebuilt by hand, so it cannot drift from the flags.
+pub async fn spawned() -> Result<()> {
+    let json = std::env::var(AGENT_SPEC).with_context(|| {
+        format!("{AGENT_SPEC} is not set: `formation spawned` is started by run and chaos")
+    })?;
+    let args: AgentArgs = serde_json::from_str(&json)
+        .with_context(|| format!("{AGENT_SPEC} is not an agent's configuration"))?;
+    agent(args).await
+}

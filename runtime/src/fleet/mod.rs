@@ -1,0 +1,629 @@
+//! The one fleet orchestrator. [`LiveFleet::start`] brings up a monitor and
+//! every agent of a scenario (leader, robots, then the sim) as tasks of this
+//! process or as child processes, joined through the monitor's session or an
+//! outside router, the configuration handed to each as data;
+//! [`LiveFleet::finish`] waits for the sim, gives the others [`AFTER_THE_END`]
+//! to leave in order, stops the monitor, and returns every report with the
+//! monitor's trace ([`Finished`]). `run`, `chaos`, the benchmarks, the Zenoh
+//! delay study and the integration tests all start fleets here.
+
+pub mod agent;
+pub mod process;
+pub mod study;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::ValueEnum;
+use formation_leader::ControllerKind;
+use formation_sim::{RunMetrics, Scenario, Trace};
+use formation_wire::RobotId;
+use formation_wire::keys::{DEFAULT_FLEET, Fleet};
+use formation_wire::protocol::{DropReason, StopEvent};
+use serde::Serialize;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
+
+use crate::ClockMode;
+use crate::bus::{Bus, NetArgs, SessionMode};
+use crate::monitor::Monitor;
+use crate::netem::NetRules;
+use agent::{AgentArgs, AgentReport, AgentRole, FleetArgs, Part, run_agent};
+use process::{Logs, Proc, Signal, free_port};
+
+/// How long the agents have to finish once the sim is done: they drain what is
+/// in flight and leave in order (robots after the leader), which an overloaded
+/// realtime fleet (100 followers at Tc = 10 ms) needs several seconds for.
+pub const AFTER_THE_END: Duration = Duration::from_secs(30);
+
+/// How the agents' sessions link when the monitor is the hub.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Topology {
+    /// Star above 10 followers or when the sim awaits an outside agent.
+    Auto,
+    /// Peers, linked directly after gossip: one hop less, but the links grow
+    /// with the square of the agents, and an outside observer the sim waits
+    /// for may not yet be linked to every peer when the first tick goes out.
+    Mesh,
+    /// The monitor's session routes and every agent is its client, one link each.
+    Star,
+}
+
+/// Where the agents meet.
+#[derive(Clone, Debug)]
+pub enum Hub {
+    /// The monitor's session, on a free loopback port, plus `listen` and
+    /// `connect` endpoints for outside tools.
+    Monitor {
+        topology: Topology,
+        listen: Vec<String>,
+        connect: Vec<String>,
+    },
+    /// An outside router (`formation router`, zenohd) that the monitor and
+    /// every agent join as clients.
+    Router(String),
+}
+
+/// What runs the agents.
+#[derive(Clone, Debug)]
+pub enum Launch {
+    /// Tasks of this process, each with a session of its own.
+    Tasks,
+    /// Child processes of `exe` (`formation spawned`).
+    Processes { exe: PathBuf, logs: Logs },
+}
+
+/// Everything a fleet is started from.
+#[derive(Clone, Debug)]
+pub struct FleetPlan {
+    pub fleet: Fleet,
+    pub args: FleetArgs,
+    pub controller: ControllerKind,
+    pub seed: u64,
+    pub hub: Hub,
+    pub launch: Launch,
+    /// A live status line on stderr (when it is a terminal).
+    pub status: bool,
+    /// The first agent that fails ends the run with its error; otherwise
+    /// every failure is collected in [`Finished::errors`].
+    pub fail_fast: bool,
+    /// How long the sim may take, start-up included; `None`: as long as it takes.
+    pub sim_limit: Option<Duration>,
+    /// How long the monitor waits after the end clock for the last ticks.
+    pub monitor_grace: Duration,
+}
+
+impl FleetPlan {
+    /// Agents as tasks meeting at the monitor, failing fast, no status line.
+    pub fn new(fleet: Fleet, args: FleetArgs, controller: ControllerKind, seed: u64) -> FleetPlan {
+        FleetPlan {
+            fleet,
+            args,
+            controller,
+            seed,
+            hub: Hub::Monitor {
+                topology: Topology::Auto,
+                listen: Vec::new(),
+                connect: Vec::new(),
+            },
+            launch: Launch::Tasks,
+            status: false,
+            fail_fast: true,
+            sim_limit: None,
+            monitor_grace: Duration::from_secs(2),
+        }
+    }
+}
+
+/// The fleet of one controller's run: `formation/default/<controller>[/<tag>]`,
+/// `tag` telling it from others running at the same time.
+pub fn fleet_of(controller: ControllerKind, tag: &str) -> Result<Fleet> {
+    let name = format!("{DEFAULT_FLEET}/{}", controller.as_str());
+    Ok(Fleet::new(&if tag.is_empty() {
+        name
+    } else {
+        format!("{name}/{tag}")
+    })?)
+}
+
+enum Runner {
+    Task(JoinHandle<Result<AgentReport>>),
+    Proc(Proc),
+}
+
+struct Member {
+    part: Part,
+    runner: Runner,
+    /// Its outcome has been taken.
+    done: bool,
+}
+
+impl Member {
+    /// Its report or failure, once it has ended.
+    async fn try_finish(&mut self) -> Option<Result<AgentReport>> {
+        let outcome = match &mut self.runner {
+            Runner::Task(task) if task.is_finished() => match task.await {
+                Ok(r) => r.with_context(|| format!("agent {}", self.part.name())),
+                Err(e) => Err(anyhow!("agent {} panicked: {e}", self.part.name())),
+            },
+            Runner::Task(_) => return None,
+            Runner::Proc(p) => match p.try_exit() {
+                Ok(None) => return None,
+                Ok(Some(status)) => p.report(status),
+                Err(e) => Err(e),
+            },
+        };
+        self.done = true;
+        Some(outcome)
+    }
+
+    fn killed(&self) -> bool {
+        matches!(&self.runner, Runner::Proc(p) if p.killed())
+    }
+}
+
+impl Drop for Member {
+    fn drop(&mut self) {
+        // A process is killed by its own Drop; a task must be told.
+        if let Runner::Task(task) = &self.runner {
+            task.abort();
+        }
+    }
+}
+
+/// A fleet that is running.
+pub struct LiveFleet {
+    plan: FleetPlan,
+    scenario: Scenario,
+    /// What every agent is started with: the plan's, awaiting the monitor.
+    args: FleetArgs,
+    agent_net: NetArgs,
+    members: Vec<Member>,
+    monitor_bus: Bus,
+    collector: Option<JoinHandle<Result<Monitor>>>,
+    stop_monitor: watch::Sender<bool>,
+    started: Instant,
+}
+
+impl LiveFleet {
+    /// The monitor, then the leader, the robots and the sim, which waits for
+    /// all of them (the monitor too, so that it sees every tick).
+    pub async fn start(plan: FleetPlan) -> Result<LiveFleet> {
+        let started = Instant::now();
+        let scenario = plan.args.scenario()?;
+        // A bad rules file is one error before any agent starts, not one per agent.
+        plan.args.net_rules(&scenario)?;
+        let (monitor_net, agent_net) = match &plan.hub {
+            Hub::Monitor {
+                topology,
+                listen,
+                connect,
+            } => {
+                let hub = format!("tcp/127.0.0.1:{}", free_port()?);
+                let star = match topology {
+                    Topology::Auto => {
+                        scenario.followers() > 10 || !plan.args.await_roles.is_empty()
+                    }
+                    Topology::Mesh => false,
+                    Topology::Star => true,
+                };
+                let (monitor_mode, agent_mode) = if star {
+                    (SessionMode::Router, SessionMode::Client)
+                } else {
+                    (SessionMode::Peer, SessionMode::Peer)
+                };
+                let monitor = NetArgs {
+                    listen: [hub.clone()]
+                        .into_iter()
+                        .chain(listen.iter().cloned())
+                        .collect(),
+                    connect: connect.clone(),
+                    mode: Some(monitor_mode),
+                    ..NetArgs::default()
+                };
+                (monitor, client_of(hub, agent_mode))
+            }
+            Hub::Router(endpoint) => (
+                client_of(endpoint.clone(), SessionMode::Client),
+                client_of(endpoint.clone(), SessionMode::Client),
+            ),
+        };
+        let monitor_bus = Bus::open(
+            &monitor_net,
+            plan.fleet.clone(),
+            plan.args.encoding.into(),
+            "monitor",
+        )
+        .await?;
+        let (stop_monitor, stop_rx) = watch::channel(false);
+        let collector = {
+            let (bus, s, grace, status) = (
+                monitor_bus.clone(),
+                scenario.clone(),
+                plan.monitor_grace,
+                plan.status,
+            );
+            tokio::spawn(async move { Monitor::collect(&bus, &s, grace, status, stop_rx).await })
+        };
+        let mut args = plan.args.clone();
+        args.await_roles.push("monitor".to_string());
+        let mut live = LiveFleet {
+            plan,
+            scenario,
+            args,
+            agent_net,
+            members: Vec::new(),
+            monitor_bus,
+            collector: Some(collector),
+            stop_monitor,
+            started,
+        };
+        live.start_agent(AgentRole::Leader, 0)?;
+        for id in 0..=live.scenario.followers() as RobotId {
+            live.start_agent(AgentRole::Robot, id)?;
+        }
+        live.start_agent(AgentRole::Sim, 0)?;
+        Ok(live)
+    }
+
+    /// The scenario the agents run, cut and generated as the plan says.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The monitor's session, to watch the fleet on.
+    pub fn bus(&self) -> &Bus {
+        &self.monitor_bus
+    }
+
+    /// Starts one more agent (a robot again, after it was killed).
+    pub fn start_agent(&mut self, role: AgentRole, id: RobotId) -> Result<()> {
+        let part = Part {
+            role,
+            id,
+            controller: self.plan.controller,
+            seed: self.plan.seed,
+        };
+        let runner = match &self.plan.launch {
+            Launch::Tasks => Runner::Task(tokio::spawn(run_agent(
+                part,
+                self.plan.fleet.clone(),
+                self.args.clone(),
+                self.agent_net.clone(),
+            ))),
+            Launch::Processes { exe, logs } => {
+                let spec = AgentArgs {
+                    role,
+                    id,
+                    fleet: self.plan.fleet.name().to_string(),
+                    controller: part.controller,
+                    seed: part.seed,
+                    report: true,
+                    fleet_args: self.args.clone(),
+                    net: self.agent_net.clone(),
+                };
+                Runner::Proc(Proc::agent(exe, &spec, logs)?)
+            }
+        };
+        self.members.push(Member {
+            part,
+            runner,
+            done: false,
+        });
+        Ok(())
+    }
+
+    /// Signals the newest agent called `name` (`sim`, `leader`, `robot<id>`);
+    /// child processes only.
+    pub fn signal(&mut self, name: &str, signal: Signal) -> Result<()> {
+        let member = self
+            .members
+            .iter_mut()
+            .rev()
+            .find(|m| m.part.name() == name)
+            .ok_or_else(|| anyhow!("no agent called {name} in this fleet"))?;
+        match &mut member.runner {
+            Runner::Proc(p) => p.signal(signal),
+            Runner::Task(_) => bail!("{name} is a task: only child processes take signals"),
+        }
+    }
+
+    /// Waits for the sim to end the run, for the others to follow within
+    /// [`AFTER_THE_END`], and for the monitor.
+    pub async fn finish(mut self) -> Result<Finished> {
+        let mut reports = Vec::new();
+        let mut errors = Vec::new();
+        let mut sim_done: Option<Instant> = None;
+        loop {
+            let mut pending = Vec::new();
+            for m in self.members.iter_mut().filter(|m| !m.done) {
+                match m.try_finish().await {
+                    None => pending.push(m.part.name()),
+                    Some(Ok(report)) => {
+                        if m.part.role == AgentRole::Sim {
+                            sim_done = Some(Instant::now());
+                        }
+                        reports.push((m.part, report));
+                    }
+                    // Killed on purpose: its end is the fault, not a failure.
+                    Some(Err(_)) if m.killed() => {}
+                    Some(Err(e)) if self.plan.fail_fast => return Err(e),
+                    Some(Err(e)) => {
+                        if m.part.role == AgentRole::Sim {
+                            sim_done = Some(Instant::now());
+                        }
+                        errors.push(format!("{e:#}"));
+                    }
+                }
+            }
+            if pending.is_empty() {
+                break;
+            }
+            let late = match (sim_done, self.plan.sim_limit) {
+                (Some(at), _) if at.elapsed() > AFTER_THE_END => Some(format!(
+                    "{} did not finish after the run ended",
+                    pending.join(", ")
+                )),
+                (None, Some(limit)) if self.started.elapsed() > limit => Some(format!(
+                    "the sim did not finish within {} s",
+                    limit.as_secs()
+                )),
+                _ => None,
+            };
+            if let Some(why) = late {
+                if self.plan.fail_fast {
+                    bail!(why);
+                }
+                errors.push(why);
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        // Every agent is done. The monitor ends on the end clock; if that was
+        // lost (injected loss, a dead sim), nothing more can come after a moment's grace.
+        let mut collector = self.collector.take().expect("finished once");
+        let collected = match tokio::time::timeout(Duration::from_secs(2), &mut collector).await {
+            Ok(done) => done,
+            Err(_) => {
+                let _ = self.stop_monitor.send(true);
+                tokio::time::timeout(Duration::from_secs(10), collector)
+                    .await
+                    .map_err(|_| anyhow!("the monitor did not finish"))?
+            }
+        };
+        let monitor = collected.map_err(|e| anyhow!("the monitor panicked: {e}"))??;
+        if let Err(e) = self.monitor_bus.clone().close().await {
+            tracing::warn!("{e:#}");
+        }
+        // In the order the agents were started, whatever order they ended in.
+        reports.sort_by_key(|(part, _)| {
+            (
+                part.role != AgentRole::Leader,
+                part.role == AgentRole::Sim,
+                part.id,
+            )
+        });
+        let logs = self
+            .members
+            .iter()
+            .filter_map(|m| match &m.runner {
+                Runner::Proc(p) => p.log().map(PathBuf::from),
+                Runner::Task(_) => None,
+            })
+            .collect();
+        Ok(Finished {
+            scenario: self.scenario.clone(),
+            controller: self.plan.controller,
+            seed: self.plan.seed,
+            reports: reports.into_iter().map(|(_, r)| r).collect(),
+            errors,
+            monitor,
+            logs,
+            wall_s: self.started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+impl Drop for LiveFleet {
+    fn drop(&mut self) {
+        if let Some(collector) = &self.collector {
+            collector.abort();
+        }
+    }
+}
+
+fn client_of(endpoint: String, mode: SessionMode) -> NetArgs {
+    NetArgs {
+        connect: vec![endpoint],
+        mode: Some(mode),
+        ..NetArgs::default()
+    }
+}
+
+/// A fleet that has ended: what each agent reported and what the monitor saw.
+pub struct Finished {
+    pub scenario: Scenario,
+    pub controller: ControllerKind,
+    pub seed: u64,
+    /// The agents that ended well, leader first, sim last.
+    pub reports: Vec<AgentReport>,
+    /// Every failure, when the plan did not fail fast.
+    pub errors: Vec<String>,
+    pub monitor: Monitor,
+    /// The child processes' logs.
+    pub logs: Vec<PathBuf>,
+    pub wall_s: f64,
+}
+
+impl Finished {
+    /// The sim's report, if it ended well.
+    pub fn sim(&self) -> Option<&AgentReport> {
+        self.reports
+            .iter()
+            .find(|r| r.role == AgentRole::Sim.as_str())
+    }
+
+    /// The ticks the monitor saw, as the offline simulator records them.
+    pub fn trace(&self) -> Trace {
+        self.monitor
+            .trace(&self.scenario, self.controller, self.seed)
+    }
+
+    /// Every agent's drops, by reason.
+    pub fn dropped(&self) -> BTreeMap<String, u64> {
+        let mut dropped = BTreeMap::new();
+        for r in &self.reports {
+            for (k, v) in &r.dropped {
+                *dropped.entry(k.clone()).or_insert(0) += v;
+            }
+        }
+        dropped
+    }
+
+    /// Every time a robot stopped for want of commands.
+    pub fn stops(&self) -> Vec<StopEvent> {
+        self.reports
+            .iter()
+            .flat_map(|r| r.stops.iter().copied())
+            .collect()
+    }
+
+    /// The SPEC.md metrics of the run, with the runtime's counters.
+    pub fn metrics(&self) -> RunMetrics {
+        let mut m = RunMetrics::of(&self.trace());
+        m.deadline_misses = self.sim().map_or(0, |s| s.deadline_misses);
+        m.messages_dropped = real_drops(&self.dropped());
+        m
+    }
+
+    /// The runtime's own figures.
+    pub fn figures(&self) -> RuntimeFigures {
+        let sim = self.sim().cloned().unwrap_or_default();
+        RuntimeFigures {
+            controller: self.controller.as_str().to_string(),
+            ticks: sim.ticks,
+            deadline_misses: sim.deadline_misses,
+            dropped: self.dropped(),
+            latency_us: Percentiles::of(sim.latency_us),
+            command_latency_us: Percentiles::of(
+                self.reports
+                    .iter()
+                    .flat_map(|r| r.command_latency_us.iter().copied())
+                    .collect(),
+            ),
+            wall_s: self.wall_s,
+            loop_s: sim.loop_s,
+            peak_rss_kb: peak_rss_kb(),
+            ticks_seen_by_monitor: self.monitor.ticks_seen(),
+            stalls: sim.stalls,
+            stops: self.stops(),
+        }
+    }
+}
+
+/// The drops that count as lost messages: samples the impairment took on
+/// purpose are reported, not counted.
+pub fn real_drops(dropped: &BTreeMap<String, u64>) -> u64 {
+    dropped
+        .iter()
+        .filter(|(reason, _)| !DropReason::label_is_injected(reason))
+        .map(|(_, n)| n)
+        .sum()
+}
+
+/// VmHWM of /proc/self/status: the peak resident set (Linux only).
+pub fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// The runtime's own figures for one controller.
+#[derive(Clone, Debug, Serialize)]
+pub struct RuntimeFigures {
+    pub controller: String,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub dropped: BTreeMap<String, u64>,
+    pub latency_us: Percentiles,
+    /// At the robots: from a camera frame's arrival to the command of its tick.
+    pub command_latency_us: Percentiles,
+    pub wall_s: f64,
+    /// The sim's tick loop alone, without start-up (s).
+    pub loop_s: f64,
+    /// Peak resident memory of this process so far (kB), from /proc/self/status.
+    pub peak_rss_kb: Option<u64>,
+    pub ticks_seen_by_monitor: (usize, usize),
+    /// Realtime: times the sim found itself paused or starved and went on from there.
+    pub stalls: u64,
+    /// Every time a robot stopped itself for want of commands.
+    pub stops: Vec<StopEvent>,
+}
+
+/// Percentiles of a latency sample (us).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Percentiles {
+    pub p50: u64,
+    pub p99: u64,
+    pub max: u64,
+    pub count: usize,
+}
+
+impl Percentiles {
+    pub fn of(mut xs: Vec<u64>) -> Percentiles {
+        if xs.is_empty() {
+            return Percentiles::default();
+        }
+        xs.sort_unstable();
+        let at = |q: f64| xs[((xs.len() - 1) as f64 * q).round() as usize];
+        Percentiles {
+            p50: at(0.5),
+            p99: at(0.99),
+            max: *xs.last().expect("not empty"),
+            count: xs.len(),
+        }
+    }
+}
+
+/// One in-process fleet run, for the studies and benchmarks.
+#[derive(Clone, Debug)]
+pub struct FleetRun {
+    pub scenario: String,
+    pub followers: Option<u64>,
+    pub duration: Option<f64>,
+    pub clock: ClockMode,
+    pub seed: u64,
+    pub rules: NetRules,
+}
+
+impl Default for FleetRun {
+    fn default() -> FleetRun {
+        FleetRun {
+            scenario: "paper".to_string(),
+            followers: None,
+            duration: None,
+            clock: ClockMode::Lockstep,
+            seed: 1,
+            rules: NetRules::none(),
+        }
+    }
+}
+
+impl FleetRun {
+    /// Runs every agent and the monitor on a fleet of its own (`tag` tells it
+    /// from others running at the same time).
+    pub async fn run(&self, controller: ControllerKind, tag: &str) -> Result<Finished> {
+        let args = FleetArgs {
+            followers: self.followers,
+            clock: self.clock,
+            duration: self.duration,
+            rules: Some(self.rules.clone()),
+            ..FleetArgs::of(&self.scenario)
+        };
+        let plan = FleetPlan::new(fleet_of(controller, tag)?, args, controller, self.seed);
+        LiveFleet::start(plan).await?.finish().await
+    }
+}

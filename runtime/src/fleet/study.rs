@@ -1,0 +1,89 @@
+//! The delay study through the live agents: each delay, as a fraction of Tc,
+//! is injected on every follower's command and view keys, which in lockstep
+//! the agents apply in simulation time (the offline study's numbers exactly)
+//! and in realtime on the wall clock.
+
+use anyhow::{Context, Result, anyhow};
+use formation_leader::ControllerKind;
+use formation_robot::netem::Impairment;
+use formation_sim::Scenario;
+use formation_sim::study::{Study, delay_variants, jobs};
+use formation_wire::RobotId;
+use formation_wire::keys::Key;
+
+use super::FleetRun;
+use crate::ClockMode;
+use crate::netem::NetRules;
+
+/// How `study delay` runs over Zenoh.
+pub struct ZenohStudy {
+    /// The scenario as the agents load it (a built-in name or a file).
+    pub scenario: String,
+    pub clock: ClockMode,
+    /// Fleets at once, each on its own hub.
+    pub jobs: usize,
+}
+
+/// Every delay x controller x seed as a fleet of its own, `z.jobs` at a time.
+pub fn delay_study(
+    z: &ZenohStudy,
+    delays: &[f64],
+    controllers: &[ControllerKind],
+    seeds: &[u64],
+    progress: &(dyn Fn() + Sync),
+) -> Result<Study> {
+    let base = Scenario::load(&z.scenario)?;
+    let variants = delay_variants(&base, delays);
+    let jobs = jobs(&variants, controllers, seeds);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let metrics = runtime.block_on(async {
+        let limit = std::sync::Arc::new(tokio::sync::Semaphore::new(z.jobs.max(1)));
+        let mut set = tokio::task::JoinSet::new();
+        for (i, (v, controller, seed)) in jobs.iter().copied().enumerate() {
+            let mut rules = NetRules::none();
+            for f in 1..=base.followers() as RobotId {
+                let imp = Impairment {
+                    delay: delays[v] * base.tc,
+                    ..Default::default()
+                };
+                rules.push(&Key::Cmd(f).relative(), imp)?;
+                rules.push(&Key::View(f).relative(), imp)?;
+            }
+            let run = FleetRun {
+                scenario: z.scenario.clone(),
+                clock: z.clock,
+                seed,
+                rules,
+                ..FleetRun::default()
+            };
+            let limit = limit.clone();
+            set.spawn(async move {
+                let _permit = limit.acquire().await.expect("never closed");
+                let finished = run.run(controller, &format!("study{i}")).await?;
+                anyhow::Ok((i, finished.metrics()))
+            });
+        }
+        let mut metrics = vec![None; jobs.len()];
+        while let Some(done) = set.join_next().await {
+            let (i, m) = done.map_err(|e| anyhow!("a study run panicked: {e}"))??;
+            metrics[i] = Some(m);
+            progress();
+        }
+        anyhow::Ok(
+            metrics
+                .into_iter()
+                .map(|m| m.expect("every job ran"))
+                .collect(),
+        )
+    })?;
+    Ok(Study::assemble(
+        "delay",
+        &variants,
+        controllers,
+        seeds,
+        metrics,
+    ))
+}

@@ -1,0 +1,104 @@
+//! `formation figures`: the paper's figures 4, 6, 7, 8, 9 and 11, drawn with
+//! plotters from the same runs (`formation_sim::run`) and the same delay study
+//! that `simulate` and `study delay` use. Each figure's plotted series are built
+//! first as named columns ([`series`], no drawing), drawn from those columns
+//! ([`draw`], trajectories thinned to every fifth point) and written whole
+//! beside the image as CSV.
+
+mod draw;
+mod series;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow};
+use clap::ValueEnum;
+use formation_sim::study::{default_delays, delay_variants, run_study};
+use formation_sim::{Scenario, Trace, run};
+use plotters::prelude::*;
+
+pub(crate) use draw::chart;
+use draw::draw;
+use series::{CONTROLLERS, Figure, fig4, fig6, fig7, fig8, fig9, fig11};
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Png,
+    Svg,
+    Both,
+}
+
+#[derive(clap::Args)]
+pub struct FiguresArgs {
+    /// A built-in scenario (paper, paper-text) or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Seed of the single runs (figs. 4 to 9) and of the first run of fig. 11.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Seeds per delay in fig. 11.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    runs: u64,
+    /// Where the figures go.
+    #[arg(long, default_value = "docs/figures")]
+    out: PathBuf,
+    #[arg(long, value_enum, default_value = "png")]
+    format: Format,
+}
+
+fn render(fig: &Figure, dir: &Path, format: Format) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    if format != Format::Svg {
+        let path = dir.join(format!("{}.png", fig.name));
+        draw(
+            fig,
+            &BitMapBackend::new(&path, fig.size).into_drawing_area(),
+        )
+        .map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+        written.push(path);
+    }
+    if format != Format::Png {
+        let path = dir.join(format!("{}.svg", fig.name));
+        draw(fig, &SVGBackend::new(&path, fig.size).into_drawing_area())
+            .map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+        written.push(path);
+    }
+    let path = dir.join(format!("{}.csv", fig.name));
+    std::fs::write(&path, fig.data.csv())
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    written.push(path);
+    Ok(written)
+}
+
+/// The embedded DejaVu Sans as "sans-serif": no system fonts needed.
+pub(crate) fn register_font() -> Result<()> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| anyhow!("the embedded DejaVu Sans font did not load"))
+}
+
+pub fn figures(args: FiguresArgs) -> Result<()> {
+    let s = Scenario::load(&args.scenario)?;
+    register_font()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let traces: Vec<Trace> = CONTROLLERS.iter().map(|c| run(&s, *c, args.seed)).collect();
+    let seeds = crate::seeds(args.seed, args.runs);
+    let variants = delay_variants(&s, &default_delays());
+    let bar = crate::progress_bar((variants.len() * CONTROLLERS.len() * seeds.len()) as u64);
+    bar.set_message("fig. 11 delay study");
+    let study = run_study("delay", &variants, &CONTROLLERS, &seeds, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let figures = [
+        fig4(&s, args.seed),
+        fig6(&s, &traces),
+        fig7(&s, &traces),
+        fig8(&s, &traces),
+        fig9(&s, &traces),
+        fig11(&study),
+    ];
+    for fig in &figures {
+        for path in render(fig, &args.out, args.format)? {
+            println!("{}", path.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,400 @@
+//! The data of each figure: named columns built from runs and studies, with
+//! what its drawing needs beyond them (thresholds, shaded intervals). No
+//! drawing here: [`super::draw`] reads these.
+
+use formation_leader::ControllerKind;
+use formation_robot::Unicycle;
+use formation_sim::scenario::LeaderSegment;
+use formation_sim::study::Study;
+use formation_sim::{Sample, Scenario, Trace, run};
+use formation_wire::msg::Mode;
+
+/// Named columns of equal length: the data of one figure.
+#[derive(Default)]
+pub(super) struct Columns {
+    pub(super) names: Vec<String>,
+    values: Vec<Vec<f64>>,
+}
+
+impl Columns {
+    fn push(&mut self, name: impl Into<String>, values: Vec<f64>) {
+        self.names.push(name.into());
+        self.values.push(values);
+    }
+
+    pub(super) fn get(&self, name: &str) -> &[f64] {
+        let i = self
+            .names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+        &self.values[i]
+    }
+
+    pub(super) fn csv(&self) -> String {
+        let rows = self.values.first().map_or(0, Vec::len);
+        let mut out = self.names.join(",") + "\n";
+        for r in 0..rows {
+            let row: Vec<String> = self.values.iter().map(|c| c[r].to_string()).collect();
+            out += &row.join(",");
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// Which figure, with what its drawing needs beyond the columns.
+pub(super) enum Kind {
+    /// Straight run, standard law: trajectories and det J, drift shaded.
+    Fig4 {
+        followers: usize,
+        threshold: f64,
+        drift: Vec<(f64, f64)>,
+    },
+    /// Trajectories, standard vs switching, with the nominal follower paths.
+    Fig6 { followers: usize },
+    /// rho - rho_hat with +-2 sigma, per follower and controller.
+    Fig7 {
+        followers: usize,
+        straight: Vec<(f64, f64)>,
+    },
+    /// |rho - rho_des| per follower, both controllers.
+    Fig8 {
+        followers: usize,
+        straight: Vec<(f64, f64)>,
+    },
+    /// det J of follower 1, both controllers, threshold and active intervals.
+    Fig9 {
+        threshold: f64,
+        active: Vec<(f64, f64)>,
+    },
+    /// Tracking and estimation error against delay.
+    Fig11 { runs: usize },
+}
+
+pub(super) struct Figure {
+    pub(super) name: &'static str,
+    pub(super) size: (u32, u32),
+    pub(super) caption: String,
+    pub(super) data: Columns,
+    pub(super) kind: Kind,
+}
+
+pub(super) const CONTROLLERS: [ControllerKind; 2] =
+    [ControllerKind::Standard, ControllerKind::Switching];
+
+fn times(t: &Trace) -> Vec<f64> {
+    t.leader
+        .iter()
+        .enumerate()
+        .map(|(k, _)| k as f64 * t.tc)
+        .collect()
+}
+
+/// [start, end) times of the maximal runs of `mask`, dropping runs shorter than `min`.
+fn intervals(mask: &[bool], tc: f64, min: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for (k, m) in mask.iter().chain(std::iter::once(&false)).enumerate() {
+        match (m, start) {
+            (true, None) => start = Some(k),
+            (false, Some(s)) => {
+                if (k - s) as f64 * tc >= min {
+                    out.push((s as f64 * tc, k as f64 * tc));
+                }
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// The follower's marker P, true and nominal (the leader's pose plus the desired
+/// polar state), in world coordinates.
+fn marker_paths(t: &Trace, f: usize, d: f64, cols: &mut Columns, prefix: &str, nominal: bool) {
+    let samples = &t.followers[f];
+    let (rho_des, psi_des) = t.desired[f];
+    cols.push(
+        format!("{prefix}f{}_x", f + 1),
+        samples.iter().map(|s| s.pose.marker(d).0).collect(),
+    );
+    cols.push(
+        format!("{prefix}f{}_y", f + 1),
+        samples.iter().map(|s| s.pose.marker(d).1).collect(),
+    );
+    if nominal {
+        let at = |l: &formation_robot::Pose| {
+            let a = l.th + psi_des;
+            (l.x + rho_des * a.cos(), l.y + rho_des * a.sin())
+        };
+        cols.push(
+            format!("f{}_nominal_x", f + 1),
+            t.leader.iter().map(|l| at(l).0).collect(),
+        );
+        cols.push(
+            format!("f{}_nominal_y", f + 1),
+            t.leader.iter().map(|l| at(l).1).collect(),
+        );
+    }
+}
+
+fn leader_path(t: &Trace, cols: &mut Columns) {
+    cols.push("t", times(t));
+    cols.push("leader_x", t.leader.iter().map(|p| p.x).collect());
+    cols.push("leader_y", t.leader.iter().map(|p| p.y).collect());
+}
+
+pub(super) fn fig4(base: &Scenario, seed: u64) -> Figure {
+    let mut s = base.clone();
+    s.duration = 15.0;
+    let v = base.leader.first().map_or(0.3, |l| l.v);
+    s.leader = vec![LeaderSegment {
+        until: s.duration,
+        v,
+        w: 0.0,
+    }];
+    let t = run(&s, ControllerKind::Standard, seed);
+    let mut cols = Columns::default();
+    leader_path(&t, &mut cols);
+    for f in 0..t.followers.len() {
+        marker_paths(&t, f, s.d, &mut cols, "", true);
+        cols.push(
+            format!("f{}_det_j", f + 1),
+            t.followers[f].iter().map(|x| x.det_j).collect(),
+        );
+        cols.push(
+            format!("f{}_det_j_true", f + 1),
+            t.followers[f].iter().map(|x| x.det_j_true).collect(),
+        );
+        cols.push(
+            format!("f{}_rho_err", f + 1),
+            t.followers[f].iter().map(|x| x.rho_err()).collect(),
+        );
+    }
+    let thr = s.switching.threshold;
+    // Unobservable where every follower's |det J|, averaged over 0.5 s, is below the threshold.
+    let half = (0.25 / s.tc).round() as usize;
+    let quiet: Vec<bool> = (0..t.leader.len())
+        .map(|k| {
+            let window = k.saturating_sub(half)..(k + half + 1).min(t.leader.len());
+            t.followers.iter().all(|f| {
+                let w = &f[window.clone()];
+                w.iter().map(|x| x.det_j.abs()).sum::<f64>() / (w.len() as f64) < thr
+            })
+        })
+        .collect();
+    let kind = Kind::Fig4 {
+        followers: t.followers.len(),
+        threshold: thr,
+        drift: intervals(&quiet, s.tc, 0.5),
+    };
+    of_runs(
+        "fig4",
+        (1200, 1000),
+        "Fig. 4: straight line, standard law",
+        base,
+        seed,
+        kind,
+        cols,
+    )
+}
+
+pub(super) fn fig6(s: &Scenario, traces: &[Trace]) -> Figure {
+    let mut cols = Columns::default();
+    leader_path(&traces[0], &mut cols);
+    for (i, t) in traces.iter().enumerate() {
+        for f in 0..t.followers.len() {
+            marker_paths(
+                t,
+                f,
+                s.d,
+                &mut cols,
+                &format!("{}_", t.controller.as_str()),
+                i == 0,
+            );
+        }
+    }
+    let kind = Kind::Fig6 {
+        followers: s.followers(),
+    };
+    of_runs(
+        "fig6",
+        (1200, 1000),
+        "Fig. 6: trajectories",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
+}
+
+fn straight_mask(t: &Trace) -> Vec<bool> {
+    t.followers[0].iter().map(|x| x.straight).collect()
+}
+
+/// A figure of single runs; the caption says which scenario and seed.
+fn of_runs(
+    name: &'static str,
+    size: (u32, u32),
+    title: &str,
+    s: &Scenario,
+    seed: u64,
+    kind: Kind,
+    data: Columns,
+) -> Figure {
+    Figure {
+        name,
+        size,
+        caption: format!("{title} (scenario {}, seed {seed})", s.name),
+        kind,
+        data,
+    }
+}
+
+/// One column `<controller>_f<i>_<what>` per run and follower.
+fn per_follower(
+    cols: &mut Columns,
+    traces: &[Trace],
+    what: &str,
+    value: impl Fn(&Sample, &Trace, usize) -> f64,
+) {
+    for t in traces {
+        for (f, samples) in t.followers.iter().enumerate() {
+            let name = format!("{}_f{}_{what}", t.controller.as_str(), f + 1);
+            cols.push(name, samples.iter().map(|x| value(x, t, f)).collect());
+        }
+    }
+}
+
+/// Time and the straight-tract flag of a set of runs (the leader's plan is shared).
+fn time_columns(traces: &[Trace]) -> Columns {
+    let mut cols = Columns::default();
+    cols.push("t", times(&traces[0]));
+    cols.push(
+        "straight",
+        straight_mask(&traces[0])
+            .iter()
+            .map(|b| f64::from(u8::from(*b)))
+            .collect(),
+    );
+    cols
+}
+
+pub(super) fn fig7(s: &Scenario, traces: &[Trace]) -> Figure {
+    let mut cols = time_columns(traces);
+    per_follower(&mut cols, traces, "err", |x, _, _| x.rho_err());
+    per_follower(&mut cols, traces, "2sigma", |x, _, _| {
+        2.0 * x.p[0][0].sqrt()
+    });
+    let straight = intervals(&straight_mask(&traces[0]), s.tc, 0.0);
+    let kind = Kind::Fig7 {
+        followers: s.followers(),
+        straight,
+    };
+    of_runs(
+        "fig7",
+        (1200, 900),
+        "Fig. 7: distance estimation error",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
+}
+
+pub(super) fn fig8(s: &Scenario, traces: &[Trace]) -> Figure {
+    let mut cols = time_columns(traces);
+    per_follower(&mut cols, traces, "abs_err", |x, t, f| {
+        (x.truth.rho - t.desired[f].0).abs()
+    });
+    let straight = intervals(&straight_mask(&traces[0]), s.tc, 0.0);
+    let kind = Kind::Fig8 {
+        followers: s.followers(),
+        straight,
+    };
+    of_runs(
+        "fig8",
+        (1200, 900),
+        "Fig. 8: formation tracking error",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
+}
+
+pub(super) fn fig9(s: &Scenario, traces: &[Trace]) -> Figure {
+    let mut cols = Columns::default();
+    cols.push("t", times(&traces[0]));
+    for t in traces {
+        cols.push(
+            format!("{}_det_j", t.controller.as_str()),
+            t.followers[0].iter().map(|x| x.det_j).collect(),
+        );
+    }
+    let switching = traces
+        .iter()
+        .find(|t| t.controller == ControllerKind::Switching)
+        .expect("a switching run");
+    let active: Vec<bool> = switching.followers[0]
+        .iter()
+        .map(|x| x.mode == Mode::Active)
+        .collect();
+    cols.push(
+        "switching_active",
+        active.iter().map(|b| f64::from(u8::from(*b))).collect(),
+    );
+    let kind = Kind::Fig9 {
+        threshold: s.switching.threshold,
+        active: intervals(&active, s.tc, 0.0),
+    };
+    of_runs(
+        "fig9",
+        (1200, 700),
+        "Fig. 9: observability index, follower 1",
+        s,
+        traces[0].seed,
+        kind,
+        cols,
+    )
+}
+
+pub(super) fn fig11(study: &Study) -> Figure {
+    let mut cols = Columns::default();
+    let delays: Vec<f64> = study
+        .rows
+        .iter()
+        .filter(|r| r.controller == CONTROLLERS[0])
+        .filter_map(|r| r.value)
+        .collect();
+    cols.push("delay", delays);
+    for c in CONTROLLERS {
+        let rows: Vec<_> = study.rows.iter().filter(|r| r.controller == c).collect();
+        for metric in ["track_rho_rms", "est_err_rms"] {
+            let stats: Vec<_> = rows.iter().map(|r| r.metric(metric).0).collect();
+            cols.push(
+                format!("{}_{metric}_mean", c.as_str()),
+                stats.iter().map(|x| x.mean).collect(),
+            );
+            cols.push(
+                format!("{}_{metric}_sd", c.as_str()),
+                stats.iter().map(|x| x.sd).collect(),
+            );
+        }
+    }
+    Figure {
+        name: "fig11",
+        size: (1200, 900),
+        caption: format!(
+            "Fig. 11: error against delay, {} runs per point (scenario {}, seeds from {})",
+            study.seeds.len(),
+            study.scenario,
+            study.seeds[0]
+        ),
+        kind: Kind::Fig11 {
+            runs: study.seeds.len(),
+        },
+        data: cols,
+    }
+}
