@@ -12,19 +12,26 @@ use std::f64::consts::TAU;
 
 use crate::model;
 
+/// The gains k1, k2 of the laws, eqs. (9) and (12).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
+    /// Gain on the rho error (1/s).
     pub k1: f64,
+    /// Gain on the psi error (1/s).
     pub k2: f64,
 }
 
 /// The desired reduced state s_r_des = [rho_des, psi_des] and its rate.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Desired {
+    /// rho_des (m).
     pub rho: f64,
+    /// psi_des (rad).
     pub psi: f64,
+    /// rho_des' (m/s).
     pub rho_rate: f64,
+    /// psi_des' (rad/s).
     pub psi_rate: f64,
 }
 
@@ -70,6 +77,7 @@ pub enum Shape {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActiveSignal {
+    /// Its shape over time.
     pub shape: Shape,
     /// rad/s.
     pub amplitude: f64,
@@ -128,8 +136,11 @@ pub struct ActiveLaw {
 /// What one step of the active law gives: the p vector and the c it used.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActiveStep {
+    /// The p vector of eq. (12).
     pub p: Vector2<f64>,
+    /// c(t) at this step.
     pub c: f64,
+    /// eps at this step, before it advances.
     pub eps: f64,
 }
 
@@ -151,6 +162,7 @@ impl ActiveLaw {
         self.started = t;
     }
 
+    /// eps of eq. (14), as it stands.
     pub fn eps(&self) -> f64 {
         self.eps
     }

@@ -16,14 +16,24 @@ use crate::model::{self, State};
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum ProcessNoise {
     /// A fixed diagonal Q per period (the paper's choice).
-    Diagonal { q: [f64; 3] },
+    Diagonal {
+        /// Q's diagonal for [rho, psi, beta].
+        q: [f64; 3],
+    },
     /// Q = Tc^2 B(s) diag(sigma_v^2, sigma_w^2) B(s)^T: white velocity slip of the
     /// follower, held over each period, mapped through the model.
-    Slip { sigma_v: f64, sigma_w: f64 },
+    Slip {
+        /// Slip of the follower's linear velocity (m/s).
+        sigma_v: f64,
+        /// Slip of its angular velocity (rad/s).
+        sigma_w: f64,
+    },
 }
 
+/// What the filter is configured with.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EkfConfig {
+    /// The process noise model.
     pub process: ProcessNoise,
     /// Measurement variances of psi and beta (rad^2).
     pub r: [f64; 2],
@@ -31,12 +41,21 @@ pub struct EkfConfig {
     pub rho_floor: f64,
 }
 
+/// Why the filter refused a step.
 #[derive(Debug, Error, Clone, Copy, PartialEq, Eq)]
 pub enum EkfError {
     #[error("covariance is not positive definite after {stage}")]
-    NotPositiveDefinite { stage: &'static str },
+    /// The covariance lost its positive definiteness.
+    NotPositiveDefinite {
+        /// `predict` or `update`.
+        stage: &'static str,
+    },
     #[error("non-finite {what} given to the filter")]
-    NonFinite { what: &'static str },
+    /// A non-finite input.
+    NonFinite {
+        /// What was not finite.
+        what: &'static str,
+    },
 }
 
 /// The selection of [psi, beta] from s.
@@ -44,6 +63,7 @@ fn measurement_matrix() -> Matrix2x3<f64> {
     Matrix2x3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 }
 
+/// The EKF of one follower's polar state (SPEC.md §4).
 #[derive(Clone, Debug)]
 pub struct Ekf {
     cfg: EkfConfig,
@@ -52,6 +72,7 @@ pub struct Ekf {
 }
 
 impl Ekf {
+    /// A filter starting from `s0` with covariance diag(`p0_diag`).
     pub fn new(cfg: EkfConfig, s0: &Polar, p0_diag: [f64; 3]) -> Ekf {
         let mut ekf = Ekf {
             cfg,
@@ -62,10 +83,12 @@ impl Ekf {
         ekf
     }
 
+    /// s_hat, the state estimate.
     pub fn estimate(&self) -> Polar {
         model::to_polar(&self.x)
     }
 
+    /// P, its covariance.
     pub fn covariance(&self) -> &Matrix3<f64> {
         &self.p
     }

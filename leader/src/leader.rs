@@ -29,6 +29,7 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
+    /// Every law, in the order reports list them.
     pub const ALL: [ControllerKind; 3] = [
         ControllerKind::Standard,
         ControllerKind::Active,
@@ -40,6 +41,7 @@ impl ControllerKind {
         ControllerKind::ALL.into_iter().find(|c| c.as_str() == name)
     }
 
+    /// The law's name on the command line and in reports.
     pub fn as_str(&self) -> &'static str {
         match self {
             ControllerKind::Standard => "standard",
@@ -49,9 +51,12 @@ impl ControllerKind {
     }
 }
 
+/// One follower as the leader sees it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FollowerConfig {
+    /// Its robot id.
     pub robot: RobotId,
+    /// Where it should be.
     pub desired: Desired,
     /// s_hat(0|-1).
     pub s0_hat: Polar,
@@ -62,19 +67,28 @@ pub struct FollowerConfig {
     pub limits: Limits,
 }
 
+/// Everything the leader state machine needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LeaderConfig {
+    /// Offset d of the marker P from the follower's centre (m).
     pub d: f64,
+    /// The control period Tc (s).
     pub tc: f64,
+    /// The laws' gains.
     pub gains: Gains,
     /// rho_hat is clipped to this before the control laws and index divide by it.
     pub rho_min: f64,
+    /// Each follower's filter.
     pub ekf: EkfConfig,
+    /// The active law's design signal c(t).
     pub signal: ActiveSignal,
+    /// When to switch between the laws.
     pub switching: SwitchRule,
+    /// Which law drives the followers.
     pub controller: ControllerKind,
     /// The leader's own velocity over time.
     pub profile: Profile,
+    /// The followers, in robot-id order.
     pub followers: Vec<FollowerConfig>,
 }
 
@@ -101,6 +115,7 @@ struct Slot {
     last: Option<(Twist, Twist)>,
 }
 
+/// The leader state machine: per tick, each follower's filter, index, mode and command.
 #[derive(Clone, Debug)]
 pub struct Leader {
     cfg: LeaderConfig,
@@ -170,6 +185,7 @@ impl Slot {
 
 /// (psi, xi) of follower `robot` in the leader's view, and eta in the follower's.
 impl Leader {
+    /// The leader at tick 0.
     pub fn new(cfg: LeaderConfig) -> Leader {
         let slots = cfg
             .followers
@@ -192,6 +208,7 @@ impl Leader {
         }
     }
 
+    /// What it was made with.
     pub fn config(&self) -> &LeaderConfig {
         &self.cfg
     }

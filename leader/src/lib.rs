@@ -9,6 +9,7 @@
 //! and the leader's node: which views make a tick, deadlines, drops, presence
 //! and the end of a run, sans IO ([`node`]). No IO, no clock reads, no random
 //! numbers of its own (injected impairments come as seeded streams).
+#![warn(missing_docs)]
 
 pub mod control;
 pub mod ekf;

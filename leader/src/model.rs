@@ -5,12 +5,15 @@
 use formation_robot::{Polar, Twist, wrap};
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 
+/// [rho, psi, beta] as a vector.
 pub type State = Vector3<f64>;
 
+/// The state vector of `s`.
 pub fn to_state(s: &Polar) -> State {
     State::new(s.rho, s.psi, s.beta)
 }
 
+/// The polar state of `x`.
 pub fn to_polar(x: &State) -> Polar {
     Polar::new(x[0], x[1], x[2])
 }

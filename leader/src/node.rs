@@ -24,6 +24,7 @@ use crate::leader::{Leader, LeaderConfig, LeaderOutput};
 /// What the leader node needs to know of the run.
 #[derive(Clone, Debug)]
 pub struct LeaderNodeConfig {
+    /// The leader state machine's configuration.
     pub leader: LeaderConfig,
     /// Robots of the scenario, the leader's body included.
     pub robots: usize,
@@ -68,6 +69,7 @@ impl ViewLink {
     }
 }
 
+/// The leader's node (see the module doc).
 pub struct LeaderNode {
     leader: Leader,
     robots: usize,
@@ -91,6 +93,7 @@ pub struct LeaderNode {
 }
 
 impl LeaderNode {
+    /// A node that has not started.
     pub fn new(cfg: LeaderNodeConfig) -> LeaderNode {
         let links = cfg
             .view_nets
@@ -117,6 +120,7 @@ impl LeaderNode {
         }
     }
 
+    /// The state machine inside.
     pub fn leader(&self) -> &Leader {
         &self.leader
     }

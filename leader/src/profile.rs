@@ -7,10 +7,13 @@ use serde::{Deserialize, Serialize};
 /// Holds `twist` on every tick up to and including `until`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
+    /// The last tick of the segment.
     pub until: Tick,
+    /// The leader's velocity over it.
     pub twist: Twist,
 }
 
+/// The leader's velocity over time: piecewise constant segments.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Profile {
     segments: Vec<Segment>,
@@ -24,6 +27,7 @@ impl Profile {
         (!segments.is_empty() && ordered).then_some(Profile { segments })
     }
 
+    /// `twist` for ever.
     pub fn constant(twist: Twist) -> Profile {
         Profile {
             segments: vec![Segment {
@@ -33,6 +37,7 @@ impl Profile {
         }
     }
 
+    /// The leader's velocity at `tick`.
     pub fn at(&self, tick: Tick) -> Twist {
         let i = self.segments.partition_point(|s| s.until < tick);
         self.segments[i.min(self.segments.len() - 1)].twist
@@ -43,6 +48,7 @@ impl Profile {
         self.at(tick).w == 0.0
     }
 
+    /// The segments, in order.
     pub fn segments(&self) -> &[Segment] {
         &self.segments
     }

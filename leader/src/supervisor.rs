@@ -12,15 +12,19 @@ use formation_robot::Tick;
 use formation_wire::msg::Mode;
 use serde::{Deserialize, Serialize};
 
+/// The no-chatter switching rule (SPEC.md §6).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SwitchRule {
     /// Index threshold, 1/(m s).
     pub threshold: f64,
+    /// Ticks in a row below the threshold before active mode.
     pub enter_ticks: u32,
+    /// Ticks a mode is held at least.
     pub min_dwell_ticks: u32,
 }
 
+/// Chooses each tick's mode by the rule.
 #[derive(Clone, Copy, Debug)]
 pub struct Supervisor {
     rule: SwitchRule,
@@ -31,6 +35,7 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
+    /// In standard mode, at tick 0.
     pub fn new(rule: SwitchRule) -> Supervisor {
         Supervisor {
             rule,
@@ -41,10 +46,12 @@ impl Supervisor {
         }
     }
 
+    /// The mode now.
     pub fn mode(&self) -> Mode {
         self.mode
     }
 
+    /// How many times it switched.
     pub fn switches(&self) -> u32 {
         self.switches
     }

@@ -13,6 +13,7 @@ pub enum CommandRejected {
     WrongRobot,
     /// Not newer than the last command taken (duplicate or reordered).
     Stale,
+    /// NaN or infinite velocities.
     NonFinite,
 }
 
@@ -25,6 +26,7 @@ struct Arrival {
     twist: Twist,
 }
 
+/// A robot's command handling: which commands it takes, its timeout, its limits.
 #[derive(Clone, Debug)]
 pub struct Robot {
     id: RobotId,
@@ -36,6 +38,7 @@ pub struct Robot {
 }
 
 impl Robot {
+    /// Robot `id`, stopping after `timeout_ticks` without a command.
     pub fn new(id: RobotId, timeout_ticks: u64, limits: Limits) -> Robot {
         Robot {
             id,
@@ -45,6 +48,7 @@ impl Robot {
         }
     }
 
+    /// Its id.
     pub fn id(&self) -> RobotId {
         self.id
     }

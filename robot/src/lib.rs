@@ -8,6 +8,7 @@
 //! ([`link`]) and the seeded draws of injected impairments ([`netem`]). The
 //! values and messages it works on are the wire crate's. Nothing here does IO
 //! or reads a clock.
+#![warn(missing_docs)]
 
 pub mod agent;
 pub mod camera;

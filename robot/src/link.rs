@@ -6,6 +6,7 @@
 
 use formation_wire::msg::{Command, Tick};
 
+/// The link a robot's commands come through: the scenario's delay (and in lockstep the injected one) in sub-steps.
 #[derive(Clone, Debug)]
 pub struct CommandLink {
     /// The scenario's delay of follower commands, in sub-steps.

@@ -23,6 +23,7 @@ pub struct Impairment {
 }
 
 impl Impairment {
+    /// No impairment at all.
     pub fn is_none(&self) -> bool {
         *self == Impairment::default()
     }
@@ -51,12 +52,16 @@ impl Impairment {
 /// The fate of one sample: the delay of each copy that arrives (none: lost).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Fate {
+    /// No copy arrives.
     Lost,
+    /// One copy, after this delay (s).
     Once(f64),
+    /// Two copies, after these delays (s).
     Twice(f64, f64),
 }
 
 impl Fate {
+    /// The delay of each copy that arrives.
     pub fn delays(self) -> impl Iterator<Item = f64> {
         let (a, b) = match self {
             Fate::Lost => (None, None),
@@ -76,12 +81,14 @@ pub struct NetChannel {
 }
 
 impl NetChannel {
+    /// A channel impairing by `imp`, its draws from `seed` and the link's name.
     pub fn new(imp: Impairment, seed: u64, link: &str) -> NetChannel {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(fnv1a(link.as_bytes()));
         NetChannel { imp, rng }
     }
 
+    /// What it impairs by.
     pub fn impairment(&self) -> Impairment {
         self.imp
     }

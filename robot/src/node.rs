@@ -23,9 +23,11 @@ use formation_wire::protocol::{
 /// What a robot node needs to know of the run.
 #[derive(Clone, Debug)]
 pub struct RobotNodeConfig {
+    /// The robot's id.
     pub id: RobotId,
     /// Ticks without a new command after which the robot stops.
     pub timeout_ticks: u64,
+    /// What its wheels can do.
     pub limits: Limits,
     /// The control period (s).
     pub tc: f64,
@@ -63,6 +65,7 @@ pub struct RobotStats {
     pub latency_us: Vec<u64>,
 }
 
+/// A robot's node (see the module doc).
 pub struct RobotNode {
     cfg: RobotNodeConfig,
     robot: Robot,
@@ -82,6 +85,7 @@ pub struct RobotNode {
 }
 
 impl RobotNode {
+    /// A node that has not started.
     pub fn new(cfg: RobotNodeConfig) -> RobotNode {
         let robot = Robot::new(cfg.id, cfg.timeout_ticks, cfg.limits);
         let link = CommandLink::new(cfg.command_delay_substeps, cfg.substeps);
@@ -103,10 +107,12 @@ impl RobotNode {
         }
     }
 
+    /// Its figures so far.
     pub fn stats(&self) -> &RobotStats {
         &self.stats
     }
 
+    /// Its figures, at the end.
     pub fn into_stats(self) -> RobotStats {
         self.stats
     }

@@ -64,11 +64,15 @@ pub struct NetArgs {
     pub tls_key: Option<PathBuf>,
 }
 
+/// How a session takes part in Zenoh's routing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SessionMode {
+    /// Links directly to other peers (no router needed).
     Peer,
+    /// Joins one router, which routes for it.
     Client,
+    /// Routes for its clients and other routers.
     Router,
 }
 
@@ -85,6 +89,7 @@ impl SessionMode {
 #[derive(
     Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
 )]
+/// The payload format an agent publishes in.
 #[serde(rename_all = "lowercase")]
 pub enum WireFormat {
     /// Version byte + bincode 2 (compact, the default).
@@ -111,6 +116,7 @@ impl NetArgs {
             .map_err(|e| anyhow!("cannot open a Zenoh session: {}", zenoh_message(&e)))
     }
 
+    /// The Zenoh configuration these flags make.
     pub fn config(&self) -> Result<zenoh::Config> {
         for endpoint in self.listen.iter().chain(&self.connect) {
             check_endpoint(endpoint)?;
@@ -311,6 +317,7 @@ pub struct Drops {
 }
 
 impl Drops {
+    /// Counts a sample refused for `reason`, logging it at most once a second per reason.
     pub fn count(&self, agent: &str, reason: DropReason, detail: &dyn std::fmt::Display) {
         let reason = reason.as_str();
         *self
@@ -330,6 +337,7 @@ impl Drops {
         }
     }
 
+    /// The counts so far, by reason.
     pub fn snapshot(&self) -> BTreeMap<String, u64> {
         self.counts.lock().expect("not poisoned").clone()
     }
@@ -338,10 +346,15 @@ impl Drops {
 /// A session of one agent on one fleet.
 #[derive(Clone)]
 pub struct Bus {
+    /// The Zenoh session.
     pub session: Session,
+    /// The fleet its keys are under.
     pub fleet: Fleet,
+    /// The format it publishes in.
     pub format: Format,
+    /// Its refused samples, by reason.
     pub drops: Arc<Drops>,
+    /// The agent's name, for the log.
     pub agent: String,
     /// The injected impairments this agent applies to what it receives.
     pub net: Arc<NetRules>,
@@ -374,6 +387,7 @@ pub fn encoding_of(key: &Key, format: Format) -> Encoding {
 }
 
 impl Bus {
+    /// A session configured by `net`, for `agent` on `fleet`, publishing in `format`.
     pub async fn open(
         net: &NetArgs,
         fleet: Fleet,
@@ -481,10 +495,12 @@ impl Bus {
         }
     }
 
+    /// Counts a refused sample.
     pub fn drop(&self, reason: DropReason, detail: &dyn std::fmt::Display) {
         self.drops.count(&self.agent, reason, detail);
     }
 
+    /// Closes the session.
     pub async fn close(self) -> Result<()> {
         self.session
             .close()

@@ -13,16 +13,22 @@ use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
 
+/// The leader agent: the leader's node on a session.
 pub struct LeaderAgent<'a> {
+    /// Its session.
     pub bus: &'a Bus,
+    /// The run.
     pub scenario: &'a Scenario,
+    /// The law it drives the followers with.
     pub controller: ControllerKind,
+    /// How time advances.
     pub clock: ClockMode,
     /// How long to wait for the rest of a tick's views after the first one.
     pub deadline: Duration,
 }
 
 impl LeaderAgent<'_> {
+    /// Runs the node until the end of the run.
     pub async fn run(&self) -> Result<()> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;

@@ -10,6 +10,7 @@
 //! fleet orchestrator, agents as tasks or child processes ([`fleet`]); and
 //! what the fuzz targets check on what it parses ([`fuzz`]). No protocol
 //! decision lives here: every one is a node's.
+#![warn(missing_docs)]
 
 pub mod bus;
 pub mod driver;

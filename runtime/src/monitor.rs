@@ -17,6 +17,7 @@ use tokio::time::Instant;
 
 use crate::bus::Bus;
 
+/// What the monitor saw of a run: truths and estimates by tick.
 pub struct Monitor {
     truths: BTreeMap<Tick, Truth>,
     estimates: BTreeMap<Tick, Estimate>,
@@ -125,6 +126,7 @@ impl Monitor {
             .map(|(tick, e)| (self.arrivals[tick], e, self.truths.get(tick)))
     }
 
+    /// Ticks seen: (truths, estimates).
     pub fn ticks_seen(&self) -> (usize, usize) {
         (self.truths.len(), self.estimates.len())
     }

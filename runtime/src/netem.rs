@@ -99,6 +99,7 @@ struct RuleText {
 /// The impairment of every key: rules in order, then the flags for `**`.
 #[derive(Clone, Debug, Default)]
 pub struct NetRules {
+    /// The seed of every impairment's draws.
     pub seed: u64,
     rules: Vec<(OwnedKeyExpr, Impairment)>,
 }
@@ -109,6 +110,7 @@ impl NetRules {
         NetRules::default()
     }
 
+    /// The rules of the flags: a rules file, then the flags' own for `**`.
     pub fn from_args(args: &NetemArgs) -> Result<NetRules> {
         let mut rules = match &args.net_rules {
             Some(path) => NetRules::load(path)?,
@@ -175,6 +177,7 @@ impl NetRules {
         Ok(())
     }
 
+    /// No rule at all.
     pub fn is_empty(&self) -> bool {
         self.rules.is_empty()
     }

@@ -16,11 +16,17 @@ use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
 
+/// A robot agent: a robot's node on a session.
 pub struct RobotAgent<'a> {
+    /// Its session.
     pub bus: &'a Bus,
+    /// The run.
     pub scenario: &'a Scenario,
+    /// The robot's id.
     pub id: RobotId,
+    /// How time advances.
     pub clock: ClockMode,
+    /// How long to wait for the leader.
     pub startup: Duration,
 }
 
@@ -29,6 +35,7 @@ pub struct RobotAgent<'a> {
 pub struct RobotOutcome {
     /// From each camera frame's arrival to the arrival of the command of the same tick (us).
     pub latency_us: Vec<u64>,
+    /// Every time it stopped for want of commands.
     pub stops: Vec<StopEvent>,
 }
 

@@ -12,10 +12,15 @@ use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
 
+/// The sim agent: the world's node on a session.
 pub struct SimAgent<'a> {
+    /// Its session.
     pub bus: &'a Bus,
+    /// The run.
     pub scenario: &'a Scenario,
+    /// The seed of every random draw of the world.
     pub seed: u64,
+    /// How time advances.
     pub clock: ClockMode,
     /// Lockstep: how long to wait for a robot's answer.
     pub deadline: Duration,
@@ -26,6 +31,7 @@ pub struct SimAgent<'a> {
 }
 
 impl SimAgent<'_> {
+    /// Runs the node until the end of the run; its figures.
     pub async fn run(&self) -> Result<SimStats> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;

@@ -6,6 +6,7 @@
 //! the same nodes the agents run, on an in-process bus ([`runner`]), the metrics of
 //! SPEC.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
 //! and what the scenario fuzz target checks ([`fuzz`]).
+#![warn(missing_docs)]
 
 pub mod fuzz;
 pub mod metrics;

@@ -9,10 +9,13 @@ use crate::runner::{Sample, Trace};
 /// A metric over all ticks and over the straight tracts (wL = 0) only.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Pair {
+    /// Over every tick.
     pub all: f64,
+    /// Over the straight tracts only.
     pub straight: f64,
 }
 
+/// The SPEC.md metrics of one follower.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FollowerMetrics {
     /// RMS of rho - rho_hat (m).
@@ -38,6 +41,7 @@ pub struct FollowerMetrics {
 }
 
 impl FollowerMetrics {
+    /// The metrics' names, in the order tables list them.
     pub const NAMES: [&'static str; 10] = [
         "est_err_rms",
         "est_err_max",
@@ -67,6 +71,7 @@ impl FollowerMetrics {
         ]
     }
 
+    /// The metrics of one follower's samples, with its desired (rho, psi) and the switching threshold.
     pub fn of(samples: &[Sample], desired: (f64, f64), threshold: f64) -> FollowerMetrics {
         let all: Vec<&Sample> = samples.iter().collect();
         let straight: Vec<&Sample> = samples.iter().filter(|s| s.straight).collect();
@@ -120,6 +125,7 @@ fn share(ss: &[&Sample], g: impl Fn(&Sample) -> bool) -> f64 {
 /// The metrics of one run of one controller.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunMetrics {
+    /// Per follower, robot 1 first.
     pub followers: Vec<FollowerMetrics>,
     /// Lockstep ticks on which a robot's answer did not come in time (0 offline).
     pub deadline_misses: u64,
@@ -141,6 +147,7 @@ impl RunMetrics {
         ]
     }
 
+    /// The metrics of a run.
     pub fn of(trace: &Trace) -> RunMetrics {
         RunMetrics {
             followers: trace

@@ -28,7 +28,9 @@ use crate::world::{Actuation, World};
 /// What the sim node needs to know of the run.
 #[derive(Clone, Debug)]
 pub struct SimNodeConfig {
+    /// The run.
     pub scenario: Scenario,
+    /// The seed of every random draw of the world.
     pub seed: u64,
     /// Wall-clock ticks at Tc, commands applied as they arrive; else lockstep:
     /// tick k+1 only when every live robot answered tick k, or `deadline` passed.
@@ -48,6 +50,7 @@ pub struct SimNodeConfig {
 /// What the sim saw of a run.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct SimStats {
+    /// Ticks run.
     pub ticks: u64,
     /// Robot-ticks on which no wheel report came in time (the last velocity held):
     /// in lockstep within the deadline, in realtime within the tick's period.
@@ -90,6 +93,7 @@ enum Phase {
     Done,
 }
 
+/// The world's node (see the module doc).
 pub struct SimNode {
     cfg: SimNodeConfig,
     world: World,
@@ -104,6 +108,7 @@ pub struct SimNode {
 }
 
 impl SimNode {
+    /// A node that has not started.
     pub fn new(cfg: SimNodeConfig) -> SimNode {
         let s = &cfg.scenario;
         let depth = cfg
@@ -131,10 +136,12 @@ impl SimNode {
         }
     }
 
+    /// Its figures so far.
     pub fn stats(&self) -> &SimStats {
         &self.stats
     }
 
+    /// Its figures, at the end.
     pub fn into_stats(self) -> SimStats {
         self.stats
     }

@@ -16,7 +16,9 @@ use crate::scenario::Scenario;
 /// The metrics of every (controller, seed) of a batch.
 #[derive(Clone, Debug)]
 pub struct Report {
+    /// The scenario's name.
     pub scenario: String,
+    /// The seeds run, in order.
     pub seeds: Vec<u64>,
     /// Per controller, one entry per seed in `seeds` order.
     pub controllers: Vec<(ControllerKind, Vec<RunMetrics>)>,

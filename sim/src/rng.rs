@@ -24,6 +24,7 @@ impl Source {
     }
 }
 
+/// The generator of `source`'s draws under `seed`: one stream per source.
 pub fn stream(seed: u64, source: Source) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(source.stream_id());

@@ -21,8 +21,11 @@ use crate::scenario::Scenario;
 /// and commands of tick k.
 #[derive(Clone, Debug, Default)]
 pub struct TickRecord {
+    /// The sim's truth at t_k.
     pub truth: Option<Truth>,
+    /// The leader's estimate of tick k.
     pub estimate: Option<Estimate>,
+    /// The leader's commands of tick k.
     pub commands: Vec<Command>,
 }
 
@@ -43,6 +46,7 @@ pub struct Lockstep {
 const NEVER: Duration = Duration::from_secs(3600);
 
 impl Lockstep {
+    /// A run of `s` under `controller` and `seed`, at tick 0.
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
         let robots = s.followers() + 1;
         let sim = SimNode::new(SimNodeConfig {
@@ -195,22 +199,35 @@ enum Stage {
 /// One follower at one tick: truth, belief and what the leader did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
+    /// Tick k.
     pub tick: Tick,
+    /// The leader does not turn at this tick.
     pub straight: bool,
+    /// The true polar state.
     pub truth: Polar,
+    /// The follower's true pose.
     pub pose: Pose,
+    /// The leader's estimate s_hat(k|k).
     pub s_hat: Polar,
+    /// Its covariance P(k|k).
     pub p: [[f64; 3]; 3],
     /// The leader's index (estimate, commands of tick k-1).
     pub det_j: f64,
     /// The same index on the true state.
     pub det_j_true: f64,
+    /// What the supervisor switches on: |wL + psi_des'| / rho_hat.
     pub nominal_index: f64,
+    /// The law in force.
     pub mode: Mode,
+    /// The mode changed at this tick.
     pub switched: bool,
+    /// The command sent, within the limits.
     pub command: Twist,
+    /// The law asked for more than the limits allow.
     pub saturated: bool,
+    /// c(t) of the active law.
     pub c: f64,
+    /// eps of the active law.
     pub eps: f64,
 }
 
@@ -234,15 +251,25 @@ impl Sample {
 /// Everything one run produced.
 #[derive(Clone, Debug)]
 pub struct Trace {
+    /// The scenario's name.
     pub scenario: String,
+    /// The law that ran.
     pub controller: ControllerKind,
+    /// The seed of the run.
     pub seed: u64,
+    /// The control period Tc (s).
     pub tc: f64,
+    /// Offset d of the marker (m).
     pub d: f64,
+    /// The floor of rho_hat (m).
     pub rho_min: f64,
+    /// The switching threshold.
     pub threshold: f64,
+    /// The leader's velocity per tick.
     pub profile: Profile,
+    /// The leader's pose per tick.
     pub leader: Vec<Pose>,
+    /// Each follower's desired (rho, psi).
     pub desired: Vec<(f64, f64)>,
     /// Index i = follower i + 1.
     pub followers: Vec<Vec<Sample>>,

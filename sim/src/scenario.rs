@@ -20,45 +20,70 @@ const PAPER_TEXT: &str = include_str!("../../scenarios/paper-text.toml");
 /// The built-in scenarios, by name.
 pub const BUILT_IN: [&str; 2] = ["paper", "paper-text"];
 
+/// Why a scenario could not be loaded.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
+    /// No built-in by that name and no such file.
     #[error("unknown scenario {0:?}: not a built-in (paper, paper-text) and no such file")]
     Unknown(String),
+    /// The file could not be read.
     #[error("cannot read scenario file {path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// What the system said.
         source: std::io::Error,
     },
     #[error("scenario {origin}: {message}")]
-    Parse { origin: String, message: String },
+    /// The file is not a scenario in TOML.
+    Parse {
+        /// The built-in's name or the file.
+        origin: String,
+        /// What the TOML parser said.
+        message: String,
+    },
+    /// A field is out of its range.
     #[error("scenario {origin}: field `{field}` {problem}")]
     Invalid {
+        /// The built-in's name or the file.
         origin: String,
+        /// The field, as `table.key`.
         field: String,
+        /// What is wrong with its value.
         problem: String,
     },
 }
 
+/// One constant stretch of the leader's velocity.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LeaderSegment {
     /// End of the segment (s), inclusive.
     pub until: f64,
+    /// Linear velocity vL (m/s).
     pub v: f64,
+    /// Angular velocity wL (rad/s).
     pub w: f64,
 }
 
+/// One follower: its initial and desired polar state.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FollowerSpec {
+    /// Initial rho (m).
     pub rho0: f64,
+    /// Initial psi (rad).
     pub psi0: f64,
+    /// Initial beta (rad).
     pub beta0: f64,
+    /// Desired rho (m).
     pub rho_des: f64,
+    /// Desired psi (rad).
     pub psi_des: f64,
     /// This follower's own limits, where they differ from `[robot]`'s.
     #[serde(default)]
     pub v_max: Option<f64>,
+    /// Its own turn-rate limit (rad/s).
     #[serde(default)]
     pub w_max: Option<f64>,
 }
@@ -73,42 +98,61 @@ impl FollowerSpec {
     }
 }
 
+/// Camera noise: variances of the measured bearings (rad^2).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Noise {
+    /// Of psi, the marker's bearing in the leader's camera.
     pub psi_var: f64,
+    /// Of xi, the follower's centre in the leader's camera.
     pub xi_var: f64,
+    /// Of eta, the leader in the follower's camera.
     pub eta_var: f64,
 }
 
+/// The followers' velocity slip: white noise on what their wheels apply.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Slip {
+    /// Standard deviation on v (m/s).
     pub sigma_v: f64,
+    /// Standard deviation on w (rad/s).
     pub sigma_w: f64,
 }
 
+/// The laws' gains and the floor of rho_hat.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Control {
+    /// Gain on the rho error (1/s).
     pub k1: f64,
+    /// Gain on the psi error (1/s).
     pub k2: f64,
+    /// rho_hat is clipped to this before the laws divide by it (m).
     pub rho_min: f64,
 }
 
+/// The filter's configuration.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EkfSpec {
+    /// The initial rho estimate is the true one times this (the unknown distance).
     pub rho_scale: f64,
+    /// Diagonal of P(0|-1).
     pub p0: [f64; 3],
+    /// Measurement variances of psi and beta (rad^2).
     pub r: [f64; 2],
+    /// The estimate of rho never goes below this (m).
     pub rho_floor: f64,
+    /// The process noise model.
     pub process: ProcessNoise,
 }
 
+/// What every robot does with commands.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {
+    /// Ticks without a new command after which a robot stops.
     pub timeout_ticks: u64,
     /// Every robot's speed limit, |v| <= v_max (m/s), unless a follower sets its own.
     #[serde(default = "RobotSpec::default_v_max")]
@@ -132,6 +176,7 @@ impl RobotSpec {
         12.0
     }
 
+    /// These limits.
     pub fn limits(&self) -> Limits {
         Limits {
             v_max: self.v_max,
@@ -153,24 +198,41 @@ pub struct Link {
     pub eta_delay: f64,
 }
 
+/// A run's whole description: the world, the fleet, the method's parameters (SPEC.md §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// Its name in reports.
     pub name: String,
+    /// One line on what it is.
     pub description: String,
+    /// Length of the run (s).
     pub duration: f64,
+    /// The control period Tc (s).
     pub tc: f64,
+    /// World sub-steps per period.
     pub substeps: u32,
+    /// Offset d of the marker P from a follower's centre (m).
     pub d: f64,
+    /// The leader's velocity schedule, in order.
     pub leader: Vec<LeaderSegment>,
+    /// The followers, robot 1 first.
     pub follower: Vec<FollowerSpec>,
+    /// Camera noise.
     pub noise: Noise,
+    /// Velocity slip.
     pub slip: Slip,
+    /// The laws' gains.
     pub control: Control,
+    /// The filter.
     pub ekf: EkfSpec,
+    /// The active law's design signal.
     pub active: ActiveSignal,
+    /// The switching rule.
     pub switching: SwitchRule,
+    /// The robots' timeout and limits.
     pub robot: RobotSpec,
+    /// Communication delays.
     #[serde(default)]
     pub link: Link,
 }
@@ -192,10 +254,12 @@ impl Scenario {
         }
     }
 
+    /// The paper's scenario (`paper`).
     pub fn paper() -> Scenario {
         Scenario::load("paper").expect("the built-in paper scenario is valid")
     }
 
+    /// The paper's text taken literally (`paper-text`).
     pub fn paper_text() -> Scenario {
         Scenario::load("paper-text").expect("the built-in paper-text scenario is valid")
     }
@@ -393,6 +457,7 @@ impl Scenario {
         (periods * f64::from(self.substeps)).round() as u64
     }
 
+    /// How many followers.
     pub fn followers(&self) -> usize {
         self.follower.len()
     }
@@ -406,6 +471,7 @@ impl Scenario {
         (t / self.tc).round() as Tick
     }
 
+    /// The leader's velocity per tick.
     pub fn profile(&self) -> Profile {
         let segments = self
             .leader
@@ -440,6 +506,7 @@ impl Scenario {
             .collect()
     }
 
+    /// The leader state machine's configuration for `controller`.
     pub fn leader_config(&self, controller: ControllerKind) -> LeaderConfig {
         LeaderConfig {
             d: self.d,

@@ -18,33 +18,46 @@ use crate::scenario::Scenario;
 /// One scenario of a study, with the label and value it is plotted against.
 #[derive(Clone, Debug)]
 pub struct Variant {
+    /// Its name in tables and figures.
     pub label: String,
     /// The swept quantity, when it is a number (the delay, a gain).
     pub value: Option<f64>,
+    /// The scenario run.
     pub scenario: Scenario,
 }
 
 /// The runs of one (variant, controller), in seed order.
 #[derive(Clone, Debug)]
 pub struct Row {
+    /// The variant's label.
     pub variant: String,
+    /// The variant's value.
     pub value: Option<f64>,
+    /// The law.
     pub controller: ControllerKind,
+    /// One run per seed.
     pub runs: Vec<RunMetrics>,
 }
 
 /// Mean and sample standard deviation over the runs, of the follower average.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Stat {
+    /// The mean.
     pub mean: f64,
+    /// The sample standard deviation.
     pub sd: f64,
 }
 
+/// A study: every variant x controller x seed, run and summarised.
 #[derive(Clone, Debug)]
 pub struct Study {
+    /// The study's name (`delay`, `gains`, ...).
     pub name: String,
+    /// The base scenario's name.
     pub scenario: String,
+    /// The seeds of every row.
     pub seeds: Vec<u64>,
+    /// One row per (variant, controller).
     pub rows: Vec<Row>,
 }
 
@@ -137,6 +150,7 @@ impl Row {
         (stat(&all), stat(&straight))
     }
 
+    /// Mean and sd of metric `name` over all ticks and over the straight tracts.
     pub fn metric(&self, name: &str) -> (Stat, Stat) {
         let m = FollowerMetrics::NAMES
             .iter()
@@ -159,6 +173,7 @@ const TABLE: [(&str, bool, &str); 8] = [
 ];
 
 impl Study {
+    /// The study as JSON.
     pub fn to_json(&self) -> Value {
         let rows: Vec<Value> = self
             .rows

@@ -15,7 +15,9 @@ use crate::scenario::{Noise, Scenario, Slip};
 /// What a robot applies over one period, and from which sub-step on.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Actuation {
+    /// The robot.
     pub robot: RobotId,
+    /// Its velocity.
     pub twist: Twist,
     /// A robot that stopped itself does not slip.
     pub stopped: bool,
@@ -88,6 +90,7 @@ impl From<&Wheels> for Actuation {
     }
 }
 
+/// The ground truth: every robot's pose, the cameras, the slip (SPEC.md §3).
 pub struct World {
     d: f64,
     tc: f64,
@@ -162,22 +165,27 @@ impl World {
         self.camera_lag[robot as usize] = substeps.min(self.history.depth);
     }
 
+    /// How many sub-steps back a camera can look.
     pub fn lag_depth(&self) -> usize {
         self.history.depth
     }
 
+    /// The tick the world is at.
     pub fn tick(&self) -> Tick {
         self.tick
     }
 
+    /// Every robot's pose, the leader first.
     pub fn poses(&self) -> &[Pose] {
         &self.poses
     }
 
+    /// The true polar state of `follower`.
     pub fn polar(&self, follower: usize) -> Polar {
         Polar::of(&self.poses[0], &self.poses[follower], self.d)
     }
 
+    /// The truth message of this tick.
     pub fn truth(&self) -> Truth {
         Truth {
             tick: self.tick,

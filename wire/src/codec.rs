@@ -19,23 +19,50 @@ fn config() -> impl bincode::config::Config {
     bincode::config::standard().with_limit::<MAX_PAYLOAD>()
 }
 
+/// Why a payload could not be encoded or decoded.
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
 pub enum CodecError {
+    /// The payload has no bytes.
     #[error("empty payload")]
     Empty,
     #[error("wire version {got}, expected {WIRE_VERSION}")]
-    Version { got: u8 },
+    /// The payload's version byte is not this codec's.
+    Version {
+        /// The version byte found.
+        got: u8,
+    },
     #[error("undecodable {ty}: {reason}")]
-    Malformed { ty: &'static str, reason: String },
+    /// The bytes are not a `ty`.
+    Malformed {
+        /// The type expected.
+        ty: &'static str,
+        /// What the decoder said.
+        reason: String,
+    },
     #[error("{ty} has {extra} trailing bytes")]
-    Trailing { ty: &'static str, extra: usize },
+    /// A whole `ty` and bytes left over.
+    Trailing {
+        /// The type decoded.
+        ty: &'static str,
+        /// How many bytes were left.
+        extra: usize,
+    },
+    /// A field holds NaN or an infinity.
     #[error("{ty}.{field} is not finite")]
     NonFinite {
+        /// The type decoded.
         ty: &'static str,
+        /// The first field found not finite.
         field: &'static str,
     },
     #[error("cannot encode {ty}: {reason}")]
-    Encode { ty: &'static str, reason: String },
+    /// A `ty` could not be encoded.
+    Encode {
+        /// The type.
+        ty: &'static str,
+        /// What the encoder said.
+        reason: String,
+    },
 }
 
 impl CodecError {
@@ -65,6 +92,7 @@ pub fn schema(name: &str) -> String {
     format!("formation/{name};v{WIRE_VERSION}")
 }
 
+/// `msg` in `format`, behind the version byte.
 pub fn encode_as<T: Message>(msg: &T, format: Format) -> Result<Vec<u8>, CodecError> {
     match format {
         Format::Bincode => encode(msg),
@@ -75,6 +103,7 @@ pub fn encode_as<T: Message>(msg: &T, format: Format) -> Result<Vec<u8>, CodecEr
     }
 }
 
+/// A `T` from `bytes` in `format`, refused if not finite.
 pub fn decode_as<T: Message>(bytes: &[u8], format: Format) -> Result<T, CodecError> {
     match format {
         Format::Bincode => decode(bytes),
@@ -98,6 +127,7 @@ fn checked<T: Message>(msg: T) -> Result<T, CodecError> {
     }
 }
 
+/// `msg` in bincode, behind the version byte.
 pub fn encode<T: Message>(msg: &T) -> Result<Vec<u8>, CodecError> {
     let mut out = vec![WIRE_VERSION];
     bincode::serde::encode_into_std_write(msg, &mut out, config()).map_err(|e| {
@@ -109,6 +139,7 @@ pub fn encode<T: Message>(msg: &T) -> Result<Vec<u8>, CodecError> {
     Ok(out)
 }
 
+/// A `T` from bincode `bytes`, refused if not finite.
 pub fn decode<T: Message>(bytes: &[u8]) -> Result<T, CodecError> {
     let (&version, body) = bytes.split_first().ok_or(CodecError::Empty)?;
     if version != WIRE_VERSION {

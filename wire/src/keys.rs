@@ -23,16 +23,22 @@ use crate::msg::RobotId;
 /// The role of a liveliness token, `<fleet>/alive/<role>/<id>`.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Role {
+    /// The world: clock, truth, camera frames.
     Sim,
+    /// The leader: estimates and commands.
     Leader,
+    /// A robot: views and wheel reports.
     Robot,
+    /// The monitor of `formation run`.
     Monitor,
+    /// `formation record`.
     Recorder,
     /// A role another tool declares (e.g. `python`).
     Other(String),
 }
 
 impl Role {
+    /// The role's name in keys and on the command line.
     pub fn as_str(&self) -> &str {
         match self {
             Role::Sim => "sim",
@@ -44,6 +50,7 @@ impl Role {
         }
     }
 
+    /// The role called `name`; any other name is [`Role::Other`].
     pub fn parse(name: &str) -> Role {
         match name {
             "sim" => Role::Sim,
@@ -65,23 +72,29 @@ impl fmt::Display for Role {
 /// Who holds a liveliness token: a role and an id.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Who {
+    /// Its role.
     pub role: Role,
+    /// Its id: a robot's id, 0 for the other roles.
     pub id: u32,
 }
 
 impl Who {
+    /// `role` number `id`.
     pub fn new(role: Role, id: u32) -> Who {
         Who { role, id }
     }
 
+    /// Robot `id`.
     pub fn robot(id: RobotId) -> Who {
         Who::new(Role::Robot, u32::from(id))
     }
 
+    /// The leader.
     pub fn leader() -> Who {
         Who::new(Role::Leader, 0)
     }
 
+    /// The sim.
     pub fn sim() -> Who {
         Who::new(Role::Sim, 0)
     }
@@ -123,18 +136,27 @@ pub enum Selector {
     All,
 }
 
+/// The fleet every command uses unless told otherwise.
 pub const DEFAULT_FLEET: &str = "formation/default";
 
 /// A key of the fleet, without the fleet prefix.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Key {
+    /// `sim/clock`: the sim announces a tick.
     Clock,
+    /// `robot/<id>/camera`: the sim's camera frame for a robot.
     Camera(RobotId),
+    /// `robot/<id>/view`: a robot's view-angles, for the leader.
     View(RobotId),
+    /// `robot/<id>/cmd`: the leader's command to a robot.
     Cmd(RobotId),
+    /// `robot/<id>/wheels`: what a robot's wheels apply, for the sim.
     Wheels(RobotId),
+    /// `leader/estimate`: the leader's belief about every follower.
     Estimate,
+    /// `sim/truth`: the ground truth, for recorders and the monitor.
     Truth,
+    /// `alive/<role>/<id>`: a liveliness token.
     Alive(Who),
 }
 
@@ -177,10 +199,13 @@ impl Key {
     }
 }
 
+/// A fleet name that cannot prefix keys.
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
 #[error("invalid fleet name {name:?}: {why}")]
 pub struct FleetNameError {
+    /// The name given.
     pub name: String,
+    /// What is wrong with it.
     pub why: &'static str,
 }
 
@@ -189,6 +214,7 @@ pub struct FleetNameError {
 pub struct Fleet(String);
 
 impl Fleet {
+    /// The fleet `name` (for example `formation/default`), checked as a key prefix.
     pub fn new(name: &str) -> Result<Fleet, FleetNameError> {
         let bad = |why| {
             Err(FleetNameError {
@@ -208,6 +234,7 @@ impl Fleet {
         Ok(Fleet(name.to_string()))
     }
 
+    /// The fleet's prefix.
     pub fn name(&self) -> &str {
         &self.0
     }
@@ -233,6 +260,7 @@ impl Fleet {
         key.strip_prefix(self.0.as_str())?.strip_prefix('/')
     }
 
+    /// The full key expression of `key` in this fleet.
     pub fn key(&self, key: &Key) -> String {
         format!("{}/{}", self.0, key.relative())
     }

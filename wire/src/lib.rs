@@ -7,6 +7,7 @@
 //! ([`codec`]); the vocabulary every sans-IO node speaks: inputs, outputs,
 //! payloads by key, drop reasons ([`protocol`]); and the decoder properties the
 //! fuzz targets check ([`fuzz`]). No IO, no clock, no math beyond the wrap.
+#![warn(missing_docs)]
 
 pub mod angle;
 pub mod codec;

@@ -17,6 +17,7 @@ pub type Tick = u64;
 
 /// A wire type: its name (for the sample's encoding) and its sanity check.
 pub trait Message: Serialize + DeserializeOwned + JsonSchema {
+    /// The type's name in the sample's encoding schema.
     const NAME: &'static str;
     /// The first field that holds a non-finite number, if any.
     fn non_finite(&self) -> Option<&'static str>;
@@ -29,7 +30,9 @@ fn first_bad(fields: &[(&'static str, f64)]) -> Option<&'static str> {
 /// `<fleet>/sim/clock`: the sim announces tick k.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Clock {
+    /// Tick k.
     pub tick: Tick,
+    /// t_k = k Tc (s).
     pub time: f64,
 }
 
@@ -44,6 +47,7 @@ impl Message for Clock {
 /// seen by the leader, the bearing of its marker P.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Sighting {
+    /// The robot seen.
     pub target: RobotId,
     /// xi (leader camera) or eta (follower camera), rad.
     pub centre: f64,
@@ -55,8 +59,11 @@ pub struct Sighting {
 /// `<fleet>/robot/<id>/view` (robot -> leader, the view-angles it publishes).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ViewAngles {
+    /// The tick of the frame.
     pub tick: Tick,
+    /// The robot whose camera it is.
     pub robot: RobotId,
+    /// Every robot the camera sees.
     pub sightings: Vec<Sighting>,
 }
 
@@ -72,9 +79,13 @@ impl Message for ViewAngles {
 /// `<fleet>/robot/<id>/cmd`: the velocity the leader wants robot `robot` to drive.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Command {
+    /// The tick this command is for.
     pub tick: Tick,
+    /// Increases with every command the leader sends to this robot.
     pub seq: u64,
+    /// The robot commanded.
     pub robot: RobotId,
+    /// The velocities to apply.
     pub twist: Twist,
 }
 
@@ -88,8 +99,11 @@ impl Message for Command {
 /// `<fleet>/robot/<id>/wheels`: the velocity the robot applies over tick k.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Wheels {
+    /// The tick of the report.
     pub tick: Tick,
+    /// The robot reporting.
     pub robot: RobotId,
+    /// The velocities its wheels apply.
     pub twist: Twist,
     /// True when the robot stopped itself because its commands timed out.
     pub stopped: bool,
@@ -108,12 +122,15 @@ impl Message for Wheels {
 /// Which control law drives a follower.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 pub enum Mode {
+    /// The standard law, eq. (9).
     #[default]
     Standard,
+    /// The active law, eq. (12).
     Active,
 }
 
 impl Mode {
+    /// `standard` or `active`.
     pub fn as_str(&self) -> &'static str {
         match self {
             Mode::Standard => "standard",
@@ -126,6 +143,7 @@ impl Mode {
 /// decided from it.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FollowerEstimate {
+    /// The follower.
     pub robot: RobotId,
     /// False while the follower's agent is gone: the leader neither estimates nor commands it.
     pub present: bool,
@@ -139,6 +157,7 @@ pub struct FollowerEstimate {
     pub det_j: f64,
     /// |wL + psi_des'| / rho_hat, what the supervisor switches on.
     pub nominal_index: f64,
+    /// The law that drives the follower.
     pub mode: Mode,
     /// The mode changed at this tick.
     pub switched: bool,
@@ -146,8 +165,9 @@ pub struct FollowerEstimate {
     pub command: Twist,
     /// The control law asked for more than the limits allow, and `command` is clipped.
     pub saturated: bool,
-    /// c(t) and eps of the active law (0 in standard mode).
+    /// c(t) of the active law (0 in standard mode).
     pub c: f64,
+    /// eps of the active law (0 in standard mode).
     pub eps: f64,
     /// The filter refused this tick's update or prediction (it kept its last state).
     pub filter_error: bool,
@@ -174,6 +194,7 @@ impl FollowerEstimate {
         }
     }
 
+    /// The diagonal of `p`.
     pub fn p_diag(&self) -> [f64; 3] {
         [self.p[0][0], self.p[1][1], self.p[2][2]]
     }
@@ -182,7 +203,9 @@ impl FollowerEstimate {
 /// `<fleet>/leader/estimate`: the leader's belief after tick k's update.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Estimate {
+    /// The tick of the update.
     pub tick: Tick,
+    /// One entry per follower, in robot-id order.
     pub followers: Vec<FollowerEstimate>,
 }
 
@@ -209,7 +232,9 @@ impl Message for Estimate {
 /// `<fleet>/sim/truth`: ground truth for recorders; the leader never reads it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Truth {
+    /// Tick k.
     pub tick: Tick,
+    /// t_k = k Tc (s).
     pub time: f64,
     /// Index = robot id.
     pub poses: Vec<Pose>,

@@ -19,11 +19,17 @@ use crate::msg::{Clock, Command, Estimate, RobotId, Tick, Truth, ViewAngles, Whe
 /// A decoded sample, by wire type; its [`Key`] says what it means.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Payload {
+    /// `sim/clock`.
     Clock(Clock),
+    /// `robot/<id>/camera` or `robot/<id>/view`.
     ViewAngles(ViewAngles),
+    /// `robot/<id>/cmd`.
     Command(Command),
+    /// `robot/<id>/wheels`.
     Wheels(Wheels),
+    /// `leader/estimate`.
     Estimate(Estimate),
+    /// `sim/truth`.
     Truth(Truth),
 }
 
@@ -43,6 +49,7 @@ impl Payload {
         })
     }
 
+    /// The payload's bytes in `format`.
     pub fn encode(&self, format: Format) -> Result<Vec<u8>, CodecError> {
         match self {
             Payload::Clock(m) => codec::encode_as(m, format),
@@ -153,12 +160,23 @@ impl fmt::Display for DropReason {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
     /// A decoded sample on a key the node subscribed to.
-    Sample { key: Key, payload: Payload },
+    Sample {
+        /// The key it came on.
+        key: Key,
+        /// What it carries.
+        payload: Payload,
+    },
     /// A liveliness token appeared (`up`) or went away.
-    Presence { who: Who, up: bool },
+    Presence {
+        /// Whose token.
+        who: Who,
+        /// Declared (true) or gone (false).
+        up: bool,
+    },
 }
 
 impl Input {
+    /// A sample of `payload` on `key`.
     pub fn sample(key: Key, payload: Payload) -> Input {
         Input::Sample { key, payload }
     }
@@ -168,17 +186,32 @@ impl Input {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Notice {
     /// Every agent the node waits for is up: the run begins.
-    Started { robots: usize, ticks: Tick },
+    Started {
+        /// Robots in the fleet.
+        robots: usize,
+        /// Ticks the run will take.
+        ticks: Tick,
+    },
     /// A robot stopped itself for want of commands.
     Stopped(StopEvent),
     /// A stopped robot got a command again.
-    Driving { robot: RobotId, tick: Tick },
+    Driving {
+        /// The robot.
+        robot: RobotId,
+        /// Its tick when it started again.
+        tick: Tick,
+    },
     /// The leader no longer commands this follower: its agent left.
     FollowerGone(RobotId),
     /// The follower's agent is back; its filter restarts from its next measurement.
     FollowerBack(RobotId),
     /// A realtime sim found itself this late (paused, starved) and resumed from there.
-    Stalled { tick: Tick, late: Duration },
+    Stalled {
+        /// The tick it resumed from.
+        tick: Tick,
+        /// How late it was.
+        late: Duration,
+    },
     /// These agents were still there when the node left.
     StillThere(Vec<Who>),
 }
@@ -234,6 +267,7 @@ impl fmt::Display for Notice {
 /// A robot stopping itself for want of commands.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StopEvent {
+    /// The robot that stopped.
     pub robot: RobotId,
     /// The robot's tick (its last camera frame) when it stopped.
     pub tick: Tick,
@@ -250,25 +284,39 @@ pub struct StopEvent {
 #[derive(Clone, Debug, PartialEq, Eq, Error)]
 pub enum NodeError {
     #[error("still missing after {:.1} s: {}", after.as_secs_f64(), Who::list(missing))]
-    Missing { missing: Vec<Who>, after: Duration },
+    /// Not every awaited agent came up in time.
+    Missing {
+        /// Those that did not.
+        missing: Vec<Who>,
+        /// How long the node waited.
+        after: Duration,
+    },
 }
 
 /// What a node asks of its driver.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Output {
+    /// Publish `payload` on `key`.
     Publish {
+        /// The key.
         key: Key,
+        /// What to publish.
         payload: Payload,
     },
+    /// A sample was refused: count it.
     Drop {
+        /// Why.
         reason: DropReason,
+        /// Which sample, for the log.
         detail: String,
     },
+    /// Log it, and keep it for the run's report.
     Notice(Notice),
     /// Declare the node's liveliness token ([`Node::who`]) now.
     Ready,
     /// The node is done: the driver closes.
     Done,
+    /// The node cannot go on.
     Failed(NodeError),
 }
 
@@ -285,6 +333,7 @@ impl Output {
 /// A subscription a node needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Subscription {
+    /// The keys.
     pub selector: Selector,
     /// Only the newest sample matters (a realtime camera): older ones waiting
     /// behind it are dropped as [`DropReason::Superseded`].
@@ -294,6 +343,7 @@ pub struct Subscription {
 /// A key a node publishes on.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Publication {
+    /// The key.
     pub key: Key,
     /// Block rather than drop under congestion (commands, the lockstep chain).
     pub must_arrive: bool,
@@ -304,14 +354,19 @@ pub struct Publication {
 pub trait Node {
     /// The liveliness token the node declares when it is ready.
     fn who(&self) -> Who;
+    /// What the node reads.
     fn subscriptions(&self) -> Vec<Subscription>;
+    /// What the node publishes.
     fn publications(&self) -> Vec<Publication>;
     /// Called once, when the subscriptions and publishers are in place.
     fn start(&mut self, now: Instant);
+    /// One input, at `now`.
     fn handle(&mut self, now: Instant, input: Input);
     /// Called at (or after) [`Node::poll_timeout`].
     fn handle_timeout(&mut self, now: Instant);
+    /// When the node next wants [`Node::handle_timeout`], if ever.
     fn poll_timeout(&self) -> Option<Instant>;
+    /// The next thing the node asks of its driver, until `None`.
     fn poll_output(&mut self) -> Option<Output>;
 }
 
@@ -338,6 +393,7 @@ impl Alive {
         }
     }
 
+    /// Whether `who` is alive.
     pub fn contains(&self, who: &Who) -> bool {
         match robot_index(who) {
             Some(i) => self.robots.get(i).copied().unwrap_or(false),
@@ -345,6 +401,7 @@ impl Alive {
         }
     }
 
+    /// Whether robot `id` is alive.
     pub fn robot(&self, id: RobotId) -> bool {
         self.robots.get(id as usize).copied().unwrap_or(false)
     }
@@ -376,10 +433,12 @@ pub const LEAVE_GRACE: Duration = Duration::from_secs(5);
 pub struct Outbox(std::collections::VecDeque<Output>);
 
 impl Outbox {
+    /// Queues a publication.
     pub fn publish(&mut self, key: Key, payload: Payload) {
         self.0.push_back(Output::Publish { key, payload });
     }
 
+    /// Queues a drop.
     pub fn drop(&mut self, reason: DropReason, detail: impl Into<String>) {
         self.0.push_back(Output::Drop {
             reason,
@@ -387,14 +446,17 @@ impl Outbox {
         });
     }
 
+    /// Queues any output.
     pub fn push(&mut self, out: Output) {
         self.0.push_back(out);
     }
 
+    /// Queues a notice.
     pub fn notice(&mut self, notice: Notice) {
         self.0.push_back(Output::Notice(notice));
     }
 
+    /// The oldest queued output.
     pub fn pop(&mut self) -> Option<Output> {
         self.0.pop_front()
     }

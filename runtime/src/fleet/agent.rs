@@ -29,8 +29,11 @@ use crate::sim::SimAgent;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AgentRole {
+    /// The world.
     Sim,
+    /// The leader: estimates and commands.
     Leader,
+    /// A robot, the leader's body (id 0) or a follower.
     Robot,
     /// Collects truth and estimates and prints the run's metrics as `simulate --json`.
     Monitor,
@@ -63,6 +66,7 @@ pub struct FleetArgs {
     /// Replace the scenario's followers by Q generated ones (as `simulate --followers`).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub followers: Option<u64>,
+    /// How the fleet's time advances.
     #[arg(long, value_enum, default_value = "lockstep")]
     pub clock: ClockMode,
     /// Payload format of everything this agent publishes.
@@ -149,9 +153,13 @@ fn parse_duration_s(text: &str) -> Result<f64, String> {
 /// Who an agent is and what it runs.
 #[derive(Clone, Copy, Debug)]
 pub struct Part {
+    /// What it runs.
     pub role: AgentRole,
+    /// A robot's id (0 for the other roles).
     pub id: RobotId,
+    /// The leader's law (the monitor reports under it too).
     pub controller: ControllerKind,
+    /// The sim's seed (the monitor reports under it too).
     pub seed: u64,
 }
 
@@ -169,11 +177,13 @@ impl Part {
 /// fleet hands a child process.
 #[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
 pub struct AgentArgs {
+    /// What the agent runs.
     #[arg(value_enum)]
     pub role: AgentRole,
     /// The robot's id: 0 is the leader's body, followers are 1..=q.
     #[arg(long, default_value_t = 0)]
     pub id: RobotId,
+    /// The fleet: every key is under this prefix.
     #[arg(long, default_value = DEFAULT_FLEET)]
     pub fleet: String,
     /// The leader's control law.
@@ -185,8 +195,10 @@ pub struct AgentArgs {
     /// Print this agent's figures as one JSON line on stdout when it ends.
     #[arg(long)]
     pub report: bool,
+    /// What every agent of the fleet agrees on.
     #[command(flatten)]
     pub fleet_args: FleetArgs,
+    /// How this agent's session links.
     #[command(flatten)]
     pub net: NetArgs,
 }
@@ -206,11 +218,17 @@ impl AgentArgs {
 /// One agent's figures, as `--report` prints them.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct AgentReport {
+    /// `sim`, `leader`, `robot` or `monitor`.
     pub role: String,
+    /// A robot's id.
     pub id: RobotId,
+    /// Samples it refused, by reason.
     pub dropped: BTreeMap<String, u64>,
+    /// The sim's ticks, or the ticks the monitor saw.
     pub ticks: u64,
+    /// The sim's: see [`SimStats::deadline_misses`].
     pub deadline_misses: u64,
+    /// The sim's: from a tick's camera frames to each wheel report of it (us).
     pub latency_us: Vec<u64>,
     /// A robot's: from each camera frame's arrival to its tick's command (us).
     #[serde(default)]

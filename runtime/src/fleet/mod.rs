@@ -58,8 +58,11 @@ pub enum Hub {
     /// The monitor's session, on a free loopback port, plus `listen` and
     /// `connect` endpoints for outside tools.
     Monitor {
+        /// How the agents link to the monitor's session.
         topology: Topology,
+        /// More endpoints for the monitor's session to listen on.
         listen: Vec<String>,
+        /// Endpoints for the monitor's session to connect to.
         connect: Vec<String>,
     },
     /// An outside router (`formation router`, zenohd) that the monitor and
@@ -73,17 +76,28 @@ pub enum Launch {
     /// Tasks of this process, each with a session of its own.
     Tasks,
     /// Child processes of `exe` (`formation spawned`).
-    Processes { exe: PathBuf, logs: Logs },
+    Processes {
+        /// The `formation` executable.
+        exe: PathBuf,
+        /// Where their logs go.
+        logs: Logs,
+    },
 }
 
 /// Everything a fleet is started from.
 #[derive(Clone, Debug)]
 pub struct FleetPlan {
+    /// The fleet's key prefix.
     pub fleet: Fleet,
+    /// What every agent agrees on.
     pub args: FleetArgs,
+    /// The leader's law.
     pub controller: ControllerKind,
+    /// The sim's seed.
     pub seed: u64,
+    /// Where the agents meet.
     pub hub: Hub,
+    /// What runs them.
     pub launch: Launch,
     /// A live status line on stderr (when it is a terminal).
     pub status: bool,
@@ -445,16 +459,21 @@ fn client_of(endpoint: String, mode: SessionMode) -> NetArgs {
 
 /// A fleet that has ended: what each agent reported and what the monitor saw.
 pub struct Finished {
+    /// The scenario as the agents ran it.
     pub scenario: Scenario,
+    /// The leader's law.
     pub controller: ControllerKind,
+    /// The sim's seed.
     pub seed: u64,
     /// The agents that ended well, leader first, sim last.
     pub reports: Vec<AgentReport>,
     /// Every failure, when the plan did not fail fast.
     pub errors: Vec<String>,
+    /// What the monitor saw.
     pub monitor: Monitor,
     /// The child processes' logs.
     pub logs: Vec<PathBuf>,
+    /// From the start to the end of the monitor (s).
     pub wall_s: f64,
 }
 
@@ -544,18 +563,25 @@ pub fn peak_rss_kb() -> Option<u64> {
 /// The runtime's own figures for one controller.
 #[derive(Clone, Debug, Serialize)]
 pub struct RuntimeFigures {
+    /// The law.
     pub controller: String,
+    /// Ticks the sim ran.
     pub ticks: u64,
+    /// See [`formation_sim::SimStats::deadline_misses`].
     pub deadline_misses: u64,
+    /// Every agent's refused samples, by reason.
     pub dropped: BTreeMap<String, u64>,
+    /// From a tick's camera frames to its wheel reports, at the sim.
     pub latency_us: Percentiles,
     /// At the robots: from a camera frame's arrival to the command of its tick.
     pub command_latency_us: Percentiles,
+    /// From the start to the end of the monitor (s).
     pub wall_s: f64,
     /// The sim's tick loop alone, without start-up (s).
     pub loop_s: f64,
     /// Peak resident memory of this process so far (kB), from /proc/self/status.
     pub peak_rss_kb: Option<u64>,
+    /// Ticks the monitor saw: (truths, estimates).
     pub ticks_seen_by_monitor: (usize, usize),
     /// Realtime: times the sim found itself paused or starved and went on from there.
     pub stalls: u64,
@@ -566,13 +592,18 @@ pub struct RuntimeFigures {
 /// Percentiles of a latency sample (us).
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Percentiles {
+    /// The median.
     pub p50: u64,
+    /// The 99th percentile.
     pub p99: u64,
+    /// The largest.
     pub max: u64,
+    /// How many there were.
     pub count: usize,
 }
 
 impl Percentiles {
+    /// The percentiles of `xs` (all zero when empty).
     pub fn of(mut xs: Vec<u64>) -> Percentiles {
         if xs.is_empty() {
             return Percentiles::default();
@@ -591,11 +622,17 @@ impl Percentiles {
 /// One in-process fleet run, for the studies and benchmarks.
 #[derive(Clone, Debug)]
 pub struct FleetRun {
+    /// A built-in scenario or a file.
     pub scenario: String,
+    /// Generated followers in place of the scenario's.
     pub followers: Option<u64>,
+    /// The scenario cut to this many seconds.
     pub duration: Option<f64>,
+    /// How time advances.
     pub clock: ClockMode,
+    /// The sim's seed.
     pub seed: u64,
+    /// The injected impairments.
     pub rules: NetRules,
 }
 

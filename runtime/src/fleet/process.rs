@@ -148,6 +148,7 @@ impl Proc {
         Ok(p)
     }
 
+    /// The name it was started under.
     pub fn name(&self) -> &str {
         &self.name
     }
@@ -167,6 +168,7 @@ impl Proc {
         self.killed
     }
 
+    /// Sends it `signal` (SIGKILL marks it killed on purpose).
     pub fn signal(&mut self, signal: Signal) -> Result<()> {
         if self.try_exit()?.is_some() {
             bail!("{} has already exited", self.name);

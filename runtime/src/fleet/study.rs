@@ -19,6 +19,7 @@ use crate::netem::NetRules;
 pub struct ZenohStudy {
     /// The scenario as the agents load it (a built-in name or a file).
     pub scenario: String,
+    /// How time advances.
     pub clock: ClockMode,
     /// Fleets at once, each on its own hub.
     pub jobs: usize,
