@@ -413,8 +413,8 @@ async fn network_case(
     rules.seed = seed;
     if !imp.is_none() {
         // Lockstep impairs the two links of the delay study: commands and views.
-        rules.push("robot/*/cmd", imp)?;
-        rules.push("robot/*/view", imp)?;
+        rules.push(&Selector::Commands.relative(), imp)?;
+        rules.push(&Selector::Views.relative(), imp)?;
     }
     let run = FleetRun {
         seed,

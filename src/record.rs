@@ -565,12 +565,9 @@ mod tests {
     #[test]
     fn every_key_decodes_to_json_with_a_schema() {
         let bytes = codec::encode(&truth()).unwrap();
-        let (value, name, schema) = decode_json(
-            "formation/default/sim/truth",
-            "application/octet-stream",
-            &bytes,
-        )
-        .unwrap();
+        let fleet = Fleet::default();
+        let (value, name, schema) =
+            decode_json(&fleet.key(&Key::Truth), "application/octet-stream", &bytes).unwrap();
         assert_eq!(name, Truth::NAME);
         assert_eq!(value["poses"][0]["x"], 1.0);
         let props = schema["properties"].as_object().unwrap();
@@ -580,12 +577,7 @@ mod tests {
         // Inlined, as Foxglove needs: no references left.
         assert!(!schema.to_string().contains("$ref"));
         assert!(
-            decode_json(
-                "formation/default/robot/1/cmd",
-                "application/octet-stream",
-                &bytes
-            )
-            .is_none()
+            decode_json(&fleet.key(&Key::Cmd(1)), "application/octet-stream", &bytes).is_none()
         );
         assert!(decode_json("other/thing", "application/octet-stream", &bytes).is_none());
     }

@@ -8,12 +8,12 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, anyhow};
 use clap::ValueEnum;
 use formation_wire::codec::{self, Format};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Payload};
 
+use crate::error::{Result, RuntimeError};
 use crate::netem::NetRules;
 use zenoh::Session;
 use zenoh::bytes::Encoding;
@@ -113,7 +113,7 @@ impl NetArgs {
     pub async fn open(&self) -> Result<zenoh::Session> {
         zenoh::open(self.config()?)
             .await
-            .map_err(|e| anyhow!("cannot open a Zenoh session: {}", zenoh_message(&e)))
+            .map_err(|e| RuntimeError::Open(zenoh_message(&e)))
     }
 
     /// The Zenoh configuration these flags make.
@@ -123,11 +123,11 @@ impl NetArgs {
         }
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| {
-                anyhow!(
+                RuntimeError::Config(format!(
                     "cannot read Zenoh config {}: {}",
                     path.display(),
                     zenoh_message(&e)
-                )
+                ))
             })?,
             None => {
                 let mut c = zenoh::Config::default();
@@ -149,29 +149,25 @@ impl NetArgs {
             self.listen.clone()
         };
         if !listen.is_empty() {
-            set(
-                &mut config,
-                "listen/endpoints",
-                &serde_json::to_string(&listen)?,
-            )?;
+            set(&mut config, "listen/endpoints", &json5_string(&listen))?;
         }
         if !self.connect.is_empty() {
             set(
                 &mut config,
                 "connect/endpoints",
-                &serde_json::to_string(&self.connect)?,
+                &json5_string(&self.connect),
             )?;
         }
         if let (Some(user), Some(password)) = (&self.user, &self.password) {
             set(
                 &mut config,
                 "transport/auth/usrpwd/user",
-                &serde_json::to_string(user)?,
+                &json5_string(user),
             )?;
             set(
                 &mut config,
                 "transport/auth/usrpwd/password",
-                &serde_json::to_string(password)?,
+                &json5_string(password),
             )?;
         }
         let tls = [
@@ -182,9 +178,12 @@ impl NetArgs {
         for (name, path) in tls {
             if let Some(path) = path {
                 if !path.is_file() {
-                    return Err(anyhow!("cannot read the TLS file {}", path.display()));
+                    return Err(RuntimeError::Config(format!(
+                        "cannot read the TLS file {}",
+                        path.display()
+                    )));
                 }
-                let value = serde_json::to_string(&path.display().to_string())?;
+                let value = json5_string(&path.display().to_string());
                 set(&mut config, &format!("transport/link/tls/{name}"), &value)?;
             }
         }
@@ -195,12 +194,17 @@ impl NetArgs {
     }
 }
 
+/// Strings and lists of strings as JSON5 values: they always serialise.
+fn json5_string<T: serde::Serialize + ?Sized>(value: &T) -> String {
+    serde_json::to_string(value).expect("strings serialise")
+}
+
 fn set(config: &mut zenoh::Config, key: &str, json5: &str) -> Result<()> {
     config.insert_json5(key, json5).map_err(|e| {
-        anyhow!(
+        RuntimeError::Config(format!(
             "invalid Zenoh setting {key} = {json5}: {}",
             zenoh_message(&e)
-        )
+        ))
     })
 }
 
@@ -212,15 +216,15 @@ const PROTOCOLS: [&str; 4] = ["tcp", "udp", "tls", "unixsock-stream"];
 pub fn check_endpoint(endpoint: &str) -> Result<()> {
     let example = "e.g. tcp/127.0.0.1:7447";
     let Some((protocol, address)) = endpoint.split_once('/') else {
-        return Err(anyhow!(
+        return Err(RuntimeError::Endpoint(format!(
             "`{endpoint}` is not an endpoint: write <protocol>/<address>, {example}"
-        ));
+        )));
     };
     if !PROTOCOLS.contains(&protocol) {
-        return Err(anyhow!(
+        return Err(RuntimeError::Endpoint(format!(
             "`{endpoint}`: this build speaks {}, not {protocol}",
             PROTOCOLS.join(", ")
-        ));
+        )));
     }
     let address = address.split(['?', '#']).next().unwrap_or_default();
     if protocol != "unixsock-stream" {
@@ -230,18 +234,20 @@ pub fn check_endpoint(endpoint: &str) -> Result<()> {
         match port {
             Some((false, port)) if port.parse::<u16>().is_ok() => {}
             Some((false, port)) => {
-                return Err(anyhow!(
+                return Err(RuntimeError::Endpoint(format!(
                     "`{endpoint}`: the port `{port}` is not a number from 0 to 65535"
-                ));
+                )));
             }
             _ => {
-                return Err(anyhow!(
+                return Err(RuntimeError::Endpoint(format!(
                     "`{endpoint}` has no <host>:<port> after {protocol}/, {example}"
-                ));
+                )));
             }
         }
     } else if address.is_empty() {
-        return Err(anyhow!("`{endpoint}` names no socket file"));
+        return Err(RuntimeError::Endpoint(format!(
+            "`{endpoint}` names no socket file"
+        )));
     }
     Ok(())
 }
@@ -436,7 +442,11 @@ impl Bus {
             .priority(priority)
             .express(true)
             .await
-            .map_err(|e| anyhow!("cannot declare a publisher on {}: {e}", self.fleet.key(key)))?;
+            .map_err(|e| RuntimeError::Declare {
+                what: "declare a publisher on",
+                key: self.fleet.key(key),
+                reason: e.to_string(),
+            })?;
         Ok(publisher)
     }
 
@@ -448,7 +458,11 @@ impl Bus {
             .declare_subscriber(expr.clone())
             .await
             .map(Inbox)
-            .map_err(|e| anyhow!("cannot subscribe to {expr}: {e}"))
+            .map_err(|e| RuntimeError::Declare {
+                what: "subscribe to",
+                key: expr,
+                reason: e.to_string(),
+            })
     }
 
     /// Whether the driver impairs what this agent receives on the wall clock.
@@ -463,7 +477,11 @@ impl Bus {
             .liveliness()
             .declare_token(key.clone())
             .await
-            .map_err(|e| anyhow!("cannot declare {key}: {e}"))
+            .map_err(|e| RuntimeError::Declare {
+                what: "declare",
+                key,
+                reason: e.to_string(),
+            })
     }
 
     /// The sample as the type its key carries, or `None` after counting why
@@ -505,7 +523,6 @@ impl Bus {
         self.session
             .close()
             .await
-            .map_err(|e| anyhow!("closing the Zenoh session: {e}"))
-            .context("shutdown")
+            .map_err(|e| RuntimeError::Close(e.to_string()))
     }
 }

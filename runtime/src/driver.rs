@@ -11,7 +11,6 @@ use std::collections::{BinaryHeap, HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use anyhow::{Result, anyhow};
 use formation_robot::netem::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Input, Node, Notice, Output};
@@ -19,6 +18,7 @@ use tokio::sync::mpsc;
 use zenoh::sample::{Sample, SampleKind};
 
 use crate::bus::{Bus, Drops, encoding_of};
+use crate::error::{Result, RuntimeError};
 
 /// How many samples may wait for a node before new ones are dropped as overflow.
 const QUEUE: usize = 1 << 14;
@@ -97,7 +97,11 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
             .declare_subscriber(expr.clone())
             .callback(callback)
             .await
-            .map_err(|e| anyhow!("cannot subscribe to {expr}: {e}"))?;
+            .map_err(|e| RuntimeError::Declare {
+                what: "subscribe to",
+                key: expr.clone(),
+                reason: e.to_string(),
+            })?;
         subscribers.push(subscriber);
     }
     let presence = {
@@ -131,7 +135,11 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                 }
             })
             .await
-            .map_err(|e| anyhow!("cannot watch {expr}: {e}"))?
+            .map_err(|e| RuntimeError::Declare {
+                what: "watch",
+                key: expr.clone(),
+                reason: e.to_string(),
+            })?
     };
     drop(tx);
     let mut publishers = HashMap::new();
@@ -153,16 +161,19 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
             match out {
                 Output::Publish { key, payload } => {
                     let Some(publisher) = publishers.get(&key) else {
-                        return Err(anyhow!(
-                            "the node publishes on {} without declaring it",
-                            key.relative()
-                        ));
+                        return Err(RuntimeError::Publish {
+                            key: key.relative(),
+                            reason: "the node never declared it".to_string(),
+                        });
                     };
                     let bytes = payload.encode(bus.format)?;
                     publisher
                         .put(bytes)
                         .await
-                        .map_err(|e| anyhow!("cannot publish on {}: {e}", publisher.key_expr()))?;
+                        .map_err(|e| RuntimeError::Publish {
+                            key: publisher.key_expr().to_string(),
+                            reason: e.to_string(),
+                        })?;
                 }
                 Output::Drop { reason, detail } => bus.drop(reason, &detail),
                 Output::Notice(notice) => {
@@ -175,7 +186,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                 }
                 Output::Ready => token = Some(bus.alive(&node.who()).await?),
                 Output::Done => break 'run,
-                Output::Failed(e) => return Err(anyhow!(e)),
+                Output::Failed(e) => return Err(e.into()),
             }
         }
         // What is due runs at once: a timer set for now would round up to the

@@ -4,7 +4,6 @@
 
 use std::time::Duration;
 
-use anyhow::Result;
 use formation_leader::{ControllerKind, LeaderNode};
 use formation_sim::Scenario;
 use formation_sim::node::leader_config;
@@ -12,6 +11,7 @@ use formation_sim::node::leader_config;
 use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
+use crate::error::Result;
 
 /// The leader agent: the leader's node on a session.
 pub struct LeaderAgent<'a> {

@@ -7,13 +7,15 @@
 //! which are wiring: a node's configuration from the scenario, then the driver
 //! ([`sim`], [`leader`], [`robot`]); and the monitor that collects a run's truth
 //! and estimates into the offline simulator's trace ([`monitor`]); the one
-//! fleet orchestrator, agents as tasks or child processes ([`fleet`]); and
+//! fleet orchestrator, agents as tasks or child processes ([`fleet`]); the
+//! typed errors of everything under the orchestrator ([`error`]); and
 //! what the fuzz targets check on what it parses ([`fuzz`]). No protocol
 //! decision lives here: every one is a node's.
 #![warn(missing_docs)]
 
 pub mod bus;
 pub mod driver;
+pub mod error;
 pub mod fleet;
 pub mod fuzz;
 pub mod leader;

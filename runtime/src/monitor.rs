@@ -6,7 +6,6 @@ use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::time::Duration;
 
-use anyhow::Result;
 use formation_leader::ControllerKind;
 use formation_sim::{Scenario, Trace};
 use formation_wire::keys::{Key, Role, Selector, Who};
@@ -16,6 +15,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 
 use crate::bus::Bus;
+use crate::error::Result;
 
 /// What the monitor saw of a run: truths and estimates by tick.
 pub struct Monitor {

@@ -7,11 +7,12 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, anyhow, bail};
 use formation_robot::netem::{Impairment, NetChannel};
 use formation_wire::keys::Key;
 use serde::Deserialize;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
+
+use crate::error::{Result, RuntimeError};
 
 /// The impairment flags every agent takes; they apply to every key that no
 /// rule of `--net-rules` matches.
@@ -132,15 +133,20 @@ impl NetRules {
     }
 
     fn load(path: &Path) -> Result<NetRules> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read the rules file {}", path.display()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            RuntimeError::Rules(format!(
+                "cannot read the rules file {}: {e}",
+                path.display()
+            ))
+        })?;
         NetRules::parse(&text, &path.display().to_string())
     }
 
     /// The rules of a rules file's `text`; errors name `origin` (the file).
     pub fn parse(text: &str, origin: &str) -> Result<NetRules> {
-        let file: RuleFile = toml::from_str(text)
-            .map_err(|e| anyhow!("{origin}: {}", e.message().trim_end_matches('\n')))?;
+        let file: RuleFile = toml::from_str(text).map_err(|e| {
+            RuntimeError::Rules(format!("{origin}: {}", e.message().trim_end_matches('\n')))
+        })?;
         let mut rules = NetRules {
             seed: file.seed.unwrap_or(0),
             rules: Vec::new(),
@@ -151,7 +157,7 @@ impl NetRules {
                 v.as_deref()
                     .map(parse_duration)
                     .transpose()
-                    .map_err(|e| anyhow!("{}: {e}", field(name)))
+                    .map_err(|e| RuntimeError::Rules(format!("{}: {e}", field(name))))
                     .map(|d| d.unwrap_or(0.0))
             };
             let imp = Impairment {
@@ -160,19 +166,19 @@ impl NetRules {
                 loss: r.loss.unwrap_or(0.0),
                 duplicate: r.duplicate.unwrap_or(0.0),
             };
-            imp.validate().map_err(|e| anyhow!("{}", field(&e)))?;
+            imp.validate().map_err(|e| RuntimeError::Rules(field(&e)))?;
             rules
                 .push(&r.key, imp)
-                .map_err(|e| anyhow!("{}: {e}", field("key")))?;
+                .map_err(|e| RuntimeError::Rules(format!("{}: {e}", field("key"))))?;
         }
         Ok(rules)
     }
 
     /// Adds a rule for `key`, a key expression relative to the fleet.
     pub fn push(&mut self, key: &str, imp: Impairment) -> Result<()> {
-        imp.validate().map_err(|e| anyhow!("{e}"))?;
+        imp.validate().map_err(RuntimeError::Rules)?;
         let expr = OwnedKeyExpr::autocanonize(key.to_string())
-            .map_err(|e| anyhow!("`{key}` is not a key expression: {e}"))?;
+            .map_err(|e| RuntimeError::Rules(format!("`{key}` is not a key expression: {e}")))?;
         self.rules.push((expr, imp));
         Ok(())
     }
@@ -206,9 +212,9 @@ pub fn check_matches_something(rules: &NetRules, robots: usize) -> Result<()> {
         let used = Key::data_keys(robots)
             .any(|k| keyexpr::new(&k.relative()).is_ok_and(|k| expr.intersects(k)));
         if !used {
-            bail!(
+            return Err(RuntimeError::Rules(format!(
                 "the impairment rule for `{expr}` matches no key of this fleet; keys are relative to the fleet, e.g. robot/2/cmd or robot/*/view"
-            );
+            )));
         }
     }
     Ok(())

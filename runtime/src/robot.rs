@@ -4,7 +4,6 @@
 
 use std::time::Duration;
 
-use anyhow::Result;
 use formation_robot::RobotId;
 use formation_robot::node::RobotNode;
 use formation_sim::Scenario;
@@ -15,6 +14,7 @@ use formation_wire::protocol::{Notice, StopEvent};
 use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
+use crate::error::Result;
 
 /// A robot agent: a robot's node on a session.
 pub struct RobotAgent<'a> {

@@ -4,13 +4,13 @@
 
 use std::time::Duration;
 
-use anyhow::Result;
 use formation_sim::{Scenario, SimNode, SimNodeConfig, SimStats};
 use formation_wire::keys::{Role, Who};
 
 use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
+use crate::error::Result;
 
 /// The sim agent: the world's node on a session.
 pub struct SimAgent<'a> {

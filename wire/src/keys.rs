@@ -128,12 +128,29 @@ pub enum Selector {
     Key(Key),
     /// `robot/*/view`: every robot's view-angles (the leader).
     Views,
+    /// `robot/*/cmd`: every robot's commands (impairment rules, tools).
+    Commands,
     /// `robot/*/wheels`: every robot's wheel report (the sim).
     AllWheels,
     /// `alive/**`: every liveliness token.
     Alive,
     /// `**`: everything the fleet says.
     All,
+}
+
+/// The fleet every command uses unless told otherwise.
+impl Selector {
+    /// The key expression, relative to the fleet (as impairment rules name keys).
+    pub fn relative(&self) -> String {
+        match self {
+            Selector::Key(key) => key.relative(),
+            Selector::Views => "robot/*/view".to_string(),
+            Selector::Commands => "robot/*/cmd".to_string(),
+            Selector::AllWheels => "robot/*/wheels".to_string(),
+            Selector::Alive => "alive/**".to_string(),
+            Selector::All => "**".to_string(),
+        }
+    }
 }
 
 /// The fleet every command uses unless told otherwise.
@@ -246,13 +263,7 @@ impl Fleet {
 
     /// The key expression of `selector` in this fleet.
     pub fn select(&self, selector: &Selector) -> String {
-        match selector {
-            Selector::Key(key) => self.key(key),
-            Selector::Views => format!("{}/robot/*/view", self.0),
-            Selector::AllWheels => format!("{}/robot/*/wheels", self.0),
-            Selector::Alive => format!("{}/alive/**", self.0),
-            Selector::All => format!("{}/**", self.0),
-        }
+        format!("{}/{}", self.0, selector.relative())
     }
 
     /// The key of `key` relative to the fleet, if it is under it.

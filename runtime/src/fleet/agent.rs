@@ -359,7 +359,8 @@ pub async fn run_agent(
     if let Err(e) = bus.close().await {
         tracing::warn!("{e:#}");
     }
-    result.map(|()| report)
+    result?;
+    Ok(report)
 }
 
 /// `formation agent`: one agent; its report as one JSON line with `--report`,

@@ -5,7 +5,9 @@
 //! [`LiveFleet::finish`] waits for the sim, gives the others [`AFTER_THE_END`]
 //! to leave in order, stops the monitor, and returns every report with the
 //! monitor's trace ([`Finished`]). `run`, `chaos`, the benchmarks, the Zenoh
-//! delay study and the integration tests all start fleets here.
+//! delay study and the integration tests all start fleets here. Its errors
+//! are for a person (which agent failed, where its log is) and carry that as
+//! `anyhow` context; the layers under it have typed errors ([`crate::error`]).
 
 pub mod agent;
 pub mod process;
@@ -260,7 +262,9 @@ impl LiveFleet {
                 plan.monitor_grace,
                 plan.status,
             );
-            tokio::spawn(async move { Monitor::collect(&bus, &s, grace, status, stop_rx).await })
+            tokio::spawn(
+                async move { Ok(Monitor::collect(&bus, &s, grace, status, stop_rx).await?) },
+            )
         };
         let mut args = plan.args.clone();
         args.await_roles.push("monitor".to_string());
