@@ -21,7 +21,7 @@ use formation_leader::ControllerKind;
 use formation_robot::netem::Impairment;
 use formation_runtime::ClockMode;
 use formation_runtime::driver::unix_ms;
-use formation_runtime::fleet::agent::{AgentRole, FleetArgs, controller_parser};
+use formation_runtime::fleet::agent::{AgentRole, FleetArgs, RobotIds, controller_parser};
 use formation_runtime::fleet::process::{Logs, Proc, Signal, free_port};
 use formation_runtime::fleet::{FleetPlan, FleetRun, Hub, Launch, LiveFleet};
 use formation_runtime::monitor::Monitor;
@@ -511,7 +511,7 @@ async fn process_case(
             Fault::KillFollower => {
                 live.signal("robot1", Signal::SIGKILL)?;
                 tokio::time::sleep(RESTART).await;
-                live.start_agent(AgentRole::Robot, 1)?;
+                live.start_agent(AgentRole::Robot, RobotIds::one(1))?;
             }
             Fault::KillLeader => live.signal("leader", Signal::SIGKILL)?,
             Fault::PauseSim => {

@@ -39,6 +39,11 @@ pub struct RunArgs {
     /// or when the sim awaits an outside agent (`--await`).
     #[arg(long, value_enum, default_value = "auto")]
     topology: Topology,
+    /// Robots per agent session: 1 gives each robot its own session, as on
+    /// separate hosts; more puts their nodes on one session (one process with
+    /// --processes), which a large fleet on one machine needs.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    robots_per_session: u64,
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {
@@ -64,6 +69,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             connect: args.connect.clone(),
         };
         plan.launch = launch.clone();
+        plan.robots_per_session = args.robots_per_session as usize;
         plan.status = true;
         let finished = LiveFleet::start(plan).await?.finish().await?;
         traces.push(finished.trace());

@@ -233,11 +233,14 @@ impl LeaderNode {
     }
 }
 
-impl Node for LeaderNode {
-    fn who(&self) -> Who {
+impl LeaderNode {
+    /// The liveliness token it declares once ready.
+    pub fn who(&self) -> Who {
         Who::leader()
     }
+}
 
+impl Node for LeaderNode {
     fn subscriptions(&self) -> Vec<Subscription> {
         [Selector::Views, Selector::Key(Key::Clock)]
             .map(|selector| Subscription {
@@ -262,7 +265,7 @@ impl Node for LeaderNode {
     }
 
     fn start(&mut self, _now: Instant) {
-        self.out.push(Output::Ready);
+        self.out.push(Output::Ready(self.who()));
     }
 
     fn handle(&mut self, now: Instant, input: Input) {
@@ -389,7 +392,7 @@ mod tests {
         let t0 = Instant::now();
         let mut n = node(false);
         n.start(t0);
-        assert_eq!(n.poll_output(), Some(Output::Ready));
+        assert_eq!(n.poll_output(), Some(Output::Ready(Who::leader())));
         n.handle(ms(t0, 1), view(0, 0));
         n.handle(ms(t0, 2), view(0, 1));
         assert!(commands(&mut n).is_empty(), "ran without robot 2");

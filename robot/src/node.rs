@@ -258,11 +258,14 @@ impl RobotNode {
     }
 }
 
-impl Node for RobotNode {
-    fn who(&self) -> Who {
+impl RobotNode {
+    /// The liveliness token it declares once ready.
+    pub fn who(&self) -> Who {
         Who::robot(self.cfg.id)
     }
+}
 
+impl Node for RobotNode {
     fn subscriptions(&self) -> Vec<Subscription> {
         let id = self.cfg.id;
         vec![
@@ -321,7 +324,7 @@ impl Node for RobotNode {
                     // views is then known here, and the sim, which waits for our
                     // token, starts no tick we could not answer.
                     self.phase = Phase::Running;
-                    self.out.push(Output::Ready);
+                    self.out.push(Output::Ready(self.who()));
                 }
                 self.leave_if_alone();
             }
@@ -453,7 +456,7 @@ mod tests {
                 up: true,
             },
         );
-        assert_eq!(outputs(&mut node), vec![Output::Ready]);
+        assert_eq!(outputs(&mut node), vec![Output::Ready(Who::robot(1))]);
         node
     }
 

@@ -367,6 +367,8 @@ pub struct Bus {
     /// Wall-clock impairment (realtime); in lockstep the agents apply `net` in
     /// simulation time themselves.
     delay_inbound: bool,
+    /// Publishers let Zenoh batch (see [`Bus::batched`]).
+    batched: bool,
 }
 
 /// The samples of a collector's subscription.
@@ -409,7 +411,19 @@ impl Bus {
             agent: agent.into(),
             net: Arc::new(NetRules::none()),
             delay_inbound: false,
+            batched: false,
         })
+    }
+
+    /// Lets this session's publishers batch: a realtime tick is a burst of
+    /// samples (at 100 followers some 400 from the sim, the robots and the
+    /// leader), and one frame per sample costs more than the period; in
+    /// lockstep each sample is alone on the wire and express is fastest.
+    /// Measured at 100 followers, realtime, 3 s of scenario: the sim's tick
+    /// loop takes 8.0 s express and 3.0 to 3.4 s batched (see the issue-12 note).
+    pub fn batched(mut self, batched: bool) -> Bus {
+        self.batched = batched;
+        self
     }
 
     /// Applies `net` to what this agent receives: on the wall clock if
@@ -422,7 +436,8 @@ impl Bus {
 
     /// A publisher on `key` of samples in `encoding`. `must_arrive` blocks
     /// instead of dropping under congestion (commands and the lockstep chain);
-    /// otherwise samples may drop.
+    /// otherwise samples may drop. A batched bus ([`Bus::batched`]) lets
+    /// Zenoh put a burst of samples in few frames; otherwise each goes express.
     pub async fn publisher(
         &self,
         key: &Key,
@@ -440,7 +455,7 @@ impl Bus {
             .encoding(encoding)
             .congestion_control(congestion)
             .priority(priority)
-            .express(true)
+            .express(!self.batched)
             .await
             .map_err(|e| RuntimeError::Declare {
                 what: "declare a publisher on",

@@ -151,7 +151,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
     }
 
     let mut notices = Vec::new();
-    let mut token = None;
+    let mut tokens = Vec::new();
     let mut held: BinaryHeap<Reverse<Held>> = BinaryHeap::new();
     let mut channels: HashMap<String, Option<NetChannel>> = HashMap::new();
     let mut seq = 0u64;
@@ -184,7 +184,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                     }
                     notices.push((notice, unix_ms()));
                 }
-                Output::Ready => token = Some(bus.alive(&node.who()).await?),
+                Output::Ready(who) => tokens.push(bus.alive(&who).await?),
                 Output::Done => break 'run,
                 Output::Failed(e) => return Err(e.into()),
             }
@@ -249,7 +249,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
         // Serve what is due even while samples keep coming.
         release_due(bus, node, now, &mut held);
     }
-    drop(token);
+    drop(tokens);
     drop(presence);
     drop(subscribers);
     Ok(notices)

@@ -1,6 +1,7 @@
-//! A robot agent: the robot's node ([`formation_robot::node::RobotNode`]) on
-//! the driver. Robot 0 is the leader's body. In lockstep the node applies the
-//! injected impairment of its command key itself, in simulation time.
+//! A robot agent: the nodes ([`formation_robot::node::RobotNode`]) of one or
+//! more robots on the driver, as one [`NodeSet`] on one session. Robot 0 is
+//! the leader's body. In lockstep each node applies the injected impairment of
+//! its command key itself, in simulation time.
 
 use std::time::Duration;
 
@@ -9,6 +10,7 @@ use formation_robot::node::RobotNode;
 use formation_sim::Scenario;
 use formation_sim::node::robot_config;
 use formation_wire::keys::Key;
+use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Notice, StopEvent};
 
 use crate::ClockMode;
@@ -16,40 +18,43 @@ use crate::bus::Bus;
 use crate::driver::drive;
 use crate::error::Result;
 
-/// A robot agent: a robot's node on a session.
+/// A robot agent: the nodes of some robots on one session.
 pub struct RobotAgent<'a> {
     /// Its session.
     pub bus: &'a Bus,
     /// The run.
     pub scenario: &'a Scenario,
-    /// The robot's id.
-    pub id: RobotId,
+    /// The robots' ids.
+    pub ids: Vec<RobotId>,
     /// How time advances.
     pub clock: ClockMode,
     /// How long to wait for the leader.
     pub startup: Duration,
 }
 
-/// What a robot saw of a run.
+/// What the robots saw of a run.
 #[derive(Clone, Debug, Default)]
 pub struct RobotOutcome {
     /// From each camera frame's arrival to the arrival of the command of the same tick (us).
     pub latency_us: Vec<u64>,
-    /// Every time it stopped for want of commands.
+    /// Every time one stopped for want of commands.
     pub stops: Vec<StopEvent>,
 }
 
 impl RobotAgent<'_> {
     /// Runs until the end clock (and the leader has left).
     pub async fn run(&self) -> Result<RobotOutcome> {
-        let (bus, s, id) = (self.bus, self.scenario, self.id);
+        let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
-        let net = bus
-            .net
-            .channel(&Key::Cmd(id).relative())
-            .filter(|_| !realtime);
-        let mut node = RobotNode::new(robot_config(s, id, realtime, self.startup, net));
-        let notices = drive(bus, &mut node).await?;
+        let nodes = self.ids.iter().map(|&id| {
+            let net = bus
+                .net
+                .channel(&Key::Cmd(id).relative())
+                .filter(|_| !realtime);
+            RobotNode::new(robot_config(s, id, realtime, self.startup, net))
+        });
+        let mut set = NodeSet::new(nodes.collect());
+        let notices = drive(bus, &mut set).await?;
         let stops = notices
             .into_iter()
             .filter_map(|(notice, at_unix_ms)| match notice {
@@ -58,7 +63,11 @@ impl RobotAgent<'_> {
             })
             .collect();
         Ok(RobotOutcome {
-            latency_us: node.into_stats().latency_us,
+            latency_us: set
+                .into_nodes()
+                .into_iter()
+                .flat_map(|node| node.into_stats().latency_us)
+                .collect(),
             stops,
         })
     }

@@ -387,11 +387,14 @@ impl SimNode {
     }
 }
 
-impl Node for SimNode {
-    fn who(&self) -> Who {
+impl SimNode {
+    /// The liveliness token it declares once ready.
+    pub fn who(&self) -> Who {
         Who::sim()
     }
+}
 
+impl Node for SimNode {
     fn subscriptions(&self) -> Vec<Subscription> {
         vec![Subscription {
             selector: Selector::AllWheels,
@@ -417,7 +420,7 @@ impl Node for SimNode {
     }
 
     fn start(&mut self, now: Instant) {
-        self.out.push(Output::Ready);
+        self.out.push(Output::Ready(self.who()));
         self.phase = Phase::Waiting(now + self.cfg.startup);
         self.start_if_everyone_is_up(now);
     }

@@ -118,6 +118,34 @@ fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
     );
 }
 
+#[test]
+fn lockstep_with_several_robots_per_session_equals_simulate() {
+    // Robots 0 and 1 on one session (one child process), robot 2 on another.
+    let run = formation(&[
+        "run",
+        "--processes",
+        "--robots-per-session",
+        "2",
+        "--seed",
+        "7",
+        "--json",
+        "--controller",
+        "switching",
+    ]);
+    let sim = formation(&[
+        "simulate",
+        "--seed",
+        "7",
+        "--json",
+        "--controller",
+        "switching",
+    ]);
+    assert_eq!(
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&sim.stdout)
+    );
+}
+
 pub(crate) fn short_scenario(dir: &Scratch, seconds: f64) -> String {
     let text =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))

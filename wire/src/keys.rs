@@ -140,6 +140,18 @@ pub enum Selector {
 
 /// The fleet every command uses unless told otherwise.
 impl Selector {
+    /// Whether `key` is one of the selected keys.
+    pub fn matches(&self, key: &Key) -> bool {
+        match self {
+            Selector::Key(k) => k == key,
+            Selector::Views => matches!(key, Key::View(_)),
+            Selector::Commands => matches!(key, Key::Cmd(_)),
+            Selector::AllWheels => matches!(key, Key::Wheels(_)),
+            Selector::Alive => matches!(key, Key::Alive(_)),
+            Selector::All => true,
+        }
+    }
+
     /// The key expression, relative to the fleet (as impairment rules name keys).
     pub fn relative(&self) -> String {
         match self {

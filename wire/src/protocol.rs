@@ -312,8 +312,8 @@ pub enum Output {
     },
     /// Log it, and keep it for the run's report.
     Notice(Notice),
-    /// Declare the node's liveliness token ([`Node::who`]) now.
-    Ready,
+    /// Declare this liveliness token now: the node is ready.
+    Ready(Who),
     /// The node is done: the driver closes.
     Done,
     /// The node cannot go on.
@@ -352,8 +352,6 @@ pub struct Publication {
 /// A sans-IO node: one role's protocol, driven by a driver that owns sockets,
 /// timers and the clock (SPEC.md §8).
 pub trait Node {
-    /// The liveliness token the node declares when it is ready.
-    fn who(&self) -> Who;
     /// What the node reads.
     fn subscriptions(&self) -> Vec<Subscription>;
     /// What the node publishes.

@@ -150,13 +150,105 @@ fn parse_duration_s(text: &str) -> Result<f64, String> {
     }
 }
 
+/// Robot ids, in increasing order without repeats: written `3`, `1-50` or
+/// `0,2,5-9`. A robot agent with several runs them all on one session.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<RobotId>", into = "Vec<RobotId>")]
+pub struct RobotIds(Vec<RobotId>);
+
+impl RobotIds {
+    /// One robot.
+    pub fn one(id: RobotId) -> RobotIds {
+        RobotIds(vec![id])
+    }
+
+    /// `ids`, sorted, if there is at least one and none twice.
+    pub fn new(mut ids: Vec<RobotId>) -> Result<RobotIds, String> {
+        ids.sort_unstable();
+        if ids.is_empty() {
+            return Err("no robot id".to_string());
+        }
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return Err(format!("robot {} is named twice", w[0]));
+        }
+        Ok(RobotIds(ids))
+    }
+
+    /// `3`, `1-50`, `0,2,5-9`.
+    pub fn parse(text: &str) -> Result<RobotIds, String> {
+        let bad = || format!("`{text}` is not robot ids: write 3, 1-50 or 0,2,5-9");
+        let mut ids = Vec::new();
+        for part in text.split(',') {
+            let id = |t: &str| t.trim().parse::<RobotId>().map_err(|_| bad());
+            match part.split_once('-') {
+                Some((a, b)) => {
+                    let (a, b) = (id(a)?, id(b)?);
+                    if a > b {
+                        return Err(bad());
+                    }
+                    ids.extend(a..=b);
+                }
+                None => ids.push(id(part)?),
+            }
+        }
+        RobotIds::new(ids)
+    }
+
+    /// The ids, in order.
+    pub fn ids(&self) -> &[RobotId] {
+        &self.0
+    }
+
+    /// The smallest.
+    pub fn first(&self) -> RobotId {
+        self.0[0]
+    }
+}
+
+impl TryFrom<Vec<RobotId>> for RobotIds {
+    type Error = String;
+    fn try_from(ids: Vec<RobotId>) -> Result<RobotIds, String> {
+        RobotIds::new(ids)
+    }
+}
+
+impl From<RobotIds> for Vec<RobotId> {
+    fn from(ids: RobotIds) -> Vec<RobotId> {
+        ids.0
+    }
+}
+
+impl std::fmt::Display for RobotIds {
+    /// Runs of consecutive ids as ranges: `0,2,5-9`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut runs: Vec<(RobotId, RobotId)> = Vec::new();
+        for &id in &self.0 {
+            match runs.last_mut() {
+                Some((_, end)) if *end + 1 == id => *end = id,
+                _ => runs.push((id, id)),
+            }
+        }
+        let text: Vec<String> = runs
+            .iter()
+            .map(|&(a, b)| {
+                if a == b {
+                    a.to_string()
+                } else {
+                    format!("{a}-{b}")
+                }
+            })
+            .collect();
+        write!(f, "{}", text.join(","))
+    }
+}
+
 /// Who an agent is and what it runs.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct Part {
     /// What it runs.
     pub role: AgentRole,
-    /// A robot's id (0 for the other roles).
-    pub id: RobotId,
+    /// A robot agent's robots (`0` for the other roles).
+    pub ids: RobotIds,
     /// The leader's law (the monitor reports under it too).
     pub controller: ControllerKind,
     /// The sim's seed (the monitor reports under it too).
@@ -164,11 +256,13 @@ pub struct Part {
 }
 
 impl Part {
-    /// `sim`, `leader`, `monitor` or `robot<id>`: the agent's name in logs and reports.
+    /// `sim`, `leader`, `monitor`, `robot<id>` or `robots<ids>`: the agent's
+    /// name in logs and reports.
     pub fn name(&self) -> String {
-        match self.role {
-            AgentRole::Robot => format!("robot{}", self.id),
-            role => role.as_str().to_string(),
+        match (self.role, self.ids.ids()) {
+            (AgentRole::Robot, [id]) => format!("robot{id}"),
+            (AgentRole::Robot, _) => format!("robots{}", self.ids),
+            (role, _) => role.as_str().to_string(),
         }
     }
 }
@@ -180,9 +274,10 @@ pub struct AgentArgs {
     /// What the agent runs.
     #[arg(value_enum)]
     pub role: AgentRole,
-    /// The robot's id: 0 is the leader's body, followers are 1..=q.
-    #[arg(long, default_value_t = 0)]
-    pub id: RobotId,
+    /// The robot's id (0 is the leader's body, followers are 1..=q), or several
+    /// robots on one session: `1-50`, `0,2,5-9`.
+    #[arg(long = "id", value_name = "IDS", value_parser = RobotIds::parse, default_value = "0")]
+    pub ids: RobotIds,
     /// The fleet: every key is under this prefix.
     #[arg(long, default_value = DEFAULT_FLEET)]
     pub fleet: String,
@@ -208,7 +303,7 @@ impl AgentArgs {
     pub fn part(&self) -> Part {
         Part {
             role: self.role,
-            id: self.id,
+            ids: self.ids.clone(),
             controller: self.controller,
             seed: self.seed,
         }
@@ -220,7 +315,7 @@ impl AgentArgs {
 pub struct AgentReport {
     /// `sim`, `leader`, `robot` or `monitor`.
     pub role: String,
-    /// A robot's id.
+    /// A robot agent's first robot.
     pub id: RobotId,
     /// Samples it refused, by reason.
     pub dropped: BTreeMap<String, u64>,
@@ -256,16 +351,18 @@ pub async fn run_agent(
 ) -> Result<AgentReport> {
     let Part {
         role,
-        id,
+        ref ids,
         controller,
         seed,
     } = part;
     let s = args.scenario()?;
-    if role == AgentRole::Robot && id as usize > s.followers() {
-        bail!(
-            "robot {id} is not in the scenario: it has robots 0 to {}",
-            s.followers()
-        );
+    if let Some(id) = ids.ids().iter().find(|id| **id as usize > s.followers()) {
+        if role == AgentRole::Robot {
+            bail!(
+                "robot {id} is not in the scenario: it has robots 0 to {}",
+                s.followers()
+            );
+        }
     }
     let rules = args.net_rules(&s)?;
     if role == AgentRole::Sim && args.clock == ClockMode::Lockstep {
@@ -287,10 +384,11 @@ pub async fn run_agent(
     };
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
-        .impaired(rules, realtime);
+        .impaired(rules, realtime)
+        .batched(realtime);
     let mut report = AgentReport {
         role: role.as_str().to_string(),
-        id,
+        id: ids.first(),
         ..AgentReport::default()
     };
     let result = match role {
@@ -326,7 +424,7 @@ pub async fn run_agent(
         AgentRole::Robot => RobotAgent {
             bus: &bus,
             scenario: &s,
-            id,
+            ids: ids.ids().to_vec(),
             clock: args.clock,
             startup: args.startup(),
         }
@@ -389,4 +487,32 @@ pub async fn spawned() -> Result<()> {
     let args: AgentArgs = serde_json::from_str(&json)
         .with_context(|| format!("{AGENT_SPEC} is not an agent's configuration"))?;
     agent(args).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robot_ids_parse_as_written_and_print_as_ranges() {
+        let ids = RobotIds::parse("5-9,0,2").unwrap();
+        assert_eq!(ids.ids(), &[0, 2, 5, 6, 7, 8, 9]);
+        assert_eq!(ids.to_string(), "0,2,5-9");
+        assert_eq!(RobotIds::parse(&ids.to_string()).unwrap(), ids);
+        assert_eq!(RobotIds::parse("3").unwrap(), RobotIds::one(3));
+        for bad in ["", "a", "3-1", "1,1", "1-", "70000"] {
+            assert!(RobotIds::parse(bad).is_err(), "{bad:?}");
+        }
+        // As data for a child agent: a list, checked on the way back in.
+        let json = serde_json::to_string(&ids).unwrap();
+        assert_eq!(json, "[0,2,5,6,7,8,9]");
+        assert!(serde_json::from_str::<RobotIds>("[1,1]").is_err());
+        let part = Part {
+            role: AgentRole::Robot,
+            ids,
+            controller: ControllerKind::Switching,
+            seed: 1,
+        };
+        assert_eq!(part.name(), "robots0,2,5-9");
+    }
 }

@@ -33,7 +33,7 @@ use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, SessionMode};
 use crate::monitor::Monitor;
 use crate::netem::NetRules;
-use agent::{AgentArgs, AgentReport, AgentRole, FleetArgs, Part, run_agent};
+use agent::{AgentArgs, AgentReport, AgentRole, FleetArgs, Part, RobotIds, run_agent};
 use process::{Logs, Proc, Signal, free_port};
 
 /// How long the agents have to finish once the sim is done: they drain what is
@@ -110,6 +110,9 @@ pub struct FleetPlan {
     pub sim_limit: Option<Duration>,
     /// How long the monitor waits after the end clock for the last ticks.
     pub monitor_grace: Duration,
+    /// Robots per agent, each agent one session (robot nodes as one node set):
+    /// 1 is a session per robot, as on separate hosts.
+    pub robots_per_session: usize,
 }
 
 impl FleetPlan {
@@ -130,6 +133,7 @@ impl FleetPlan {
             fail_fast: true,
             sim_limit: None,
             monitor_grace: Duration::from_secs(2),
+            robots_per_session: 1,
         }
     }
 }
@@ -279,11 +283,14 @@ impl LiveFleet {
             stop_monitor,
             started,
         };
-        live.start_agent(AgentRole::Leader, 0)?;
-        for id in 0..=live.scenario.followers() as RobotId {
-            live.start_agent(AgentRole::Robot, id)?;
+        let zero = RobotIds::one(0);
+        live.start_agent(AgentRole::Leader, zero.clone())?;
+        let robots: Vec<RobotId> = (0..=live.scenario.followers() as RobotId).collect();
+        for group in robots.chunks(live.plan.robots_per_session.max(1)) {
+            let ids = RobotIds::new(group.to_vec()).expect("distinct ids");
+            live.start_agent(AgentRole::Robot, ids)?;
         }
-        live.start_agent(AgentRole::Sim, 0)?;
+        live.start_agent(AgentRole::Sim, zero)?;
         Ok(live)
     }
 
@@ -298,16 +305,16 @@ impl LiveFleet {
     }
 
     /// Starts one more agent (a robot again, after it was killed).
-    pub fn start_agent(&mut self, role: AgentRole, id: RobotId) -> Result<()> {
+    pub fn start_agent(&mut self, role: AgentRole, ids: RobotIds) -> Result<()> {
         let part = Part {
             role,
-            id,
+            ids,
             controller: self.plan.controller,
             seed: self.plan.seed,
         };
         let runner = match &self.plan.launch {
             Launch::Tasks => Runner::Task(tokio::spawn(run_agent(
-                part,
+                part.clone(),
                 self.plan.fleet.clone(),
                 self.args.clone(),
                 self.agent_net.clone(),
@@ -315,7 +322,7 @@ impl LiveFleet {
             Launch::Processes { exe, logs } => {
                 let spec = AgentArgs {
                     role,
-                    id,
+                    ids: part.ids.clone(),
                     fleet: self.plan.fleet.name().to_string(),
                     controller: part.controller,
                     seed: part.seed,
@@ -364,7 +371,7 @@ impl LiveFleet {
                         if m.part.role == AgentRole::Sim {
                             sim_done = Some(Instant::now());
                         }
-                        reports.push((m.part, report));
+                        reports.push((m.part.clone(), report));
                     }
                     // Killed on purpose: its end is the fault, not a failure.
                     Some(Err(_)) if m.killed() => {}
@@ -421,7 +428,7 @@ impl LiveFleet {
             (
                 part.role != AgentRole::Leader,
                 part.role == AgentRole::Sim,
-                part.id,
+                part.ids.first(),
             )
         });
         let logs = self
