@@ -298,9 +298,8 @@ impl SimNode {
         let Phase::Open(open) = &self.phase else {
             return;
         };
-        let waiting =
-            (0..self.robots).any(|i| open.got[i].is_none() && self.alive.robot(i as RobotId));
-        if !self.cfg.realtime && !waiting {
+        // The count kept by `count_waiting` and each new report: O(1) per report.
+        if !self.cfg.realtime && open.waiting == 0 {
             self.close_tick(now);
         }
     }
