@@ -11,15 +11,26 @@ use std::time::Instant;
 use crate::keys::{Key, Selector};
 use crate::protocol::{Input, Node, Output, Publication, Subscription};
 
-/// Several nodes driven as one.
+/// Several nodes driven as one. A driver asks for the next timeout and the
+/// next output after every event, so both cost O(1) here, not O(nodes): each
+/// node's timeout is kept and their earliest cached, and only the nodes an
+/// event touched are asked for outputs.
 pub struct NodeSet<N> {
     nodes: Vec<N>,
     done: Vec<bool>,
+    done_count: usize,
     /// The nodes that read each single key.
     by_key: HashMap<Key, Vec<usize>>,
     /// Wildcard subscriptions, and whose.
     wide: Vec<(Selector, usize)>,
-    /// The node whose outputs are taken next: outputs come out in node order.
+    /// Each node's `poll_timeout`, as of the last call into it.
+    timeouts: Vec<Option<Instant>>,
+    /// The earliest of `timeouts`.
+    earliest: Option<Instant>,
+    /// Nodes called since their outputs were last drained.
+    touched: Vec<usize>,
+    is_touched: Vec<bool>,
+    /// The place in `touched` whose outputs are taken next.
     cursor: usize,
     /// The set's own `Done` has been given.
     finished: bool,
@@ -38,13 +49,42 @@ impl<N: Node> NodeSet<N> {
                 }
             }
         }
+        let n = nodes.len();
         NodeSet {
-            done: vec![false; nodes.len()],
+            done: vec![false; n],
+            done_count: 0,
             nodes,
             by_key,
             wide,
+            timeouts: vec![None; n],
+            earliest: None,
+            touched: Vec::new(),
+            is_touched: vec![false; n],
             cursor: 0,
             finished: false,
+        }
+    }
+
+    /// After a call into node `i`: its outputs are to be drained, its timeout re-read.
+    fn touch(&mut self, i: usize) {
+        if !self.is_touched[i] {
+            self.is_touched[i] = true;
+            self.touched.push(i);
+        }
+        let new = if self.done[i] {
+            None
+        } else {
+            self.nodes[i].poll_timeout()
+        };
+        let old = std::mem::replace(&mut self.timeouts[i], new);
+        match (new, self.earliest) {
+            (Some(t), Some(e)) if t < e => self.earliest = Some(t),
+            (Some(t), None) => self.earliest = Some(t),
+            // It held the earliest, and that moved on: find the next one.
+            _ if old.is_some() && old == self.earliest && new != old => {
+                self.earliest = self.timeouts.iter().flatten().min().copied();
+            }
+            _ => {}
         }
     }
 
@@ -93,8 +133,9 @@ impl<N: Node> Node for NodeSet<N> {
     }
 
     fn start(&mut self, now: Instant) {
-        for node in &mut self.nodes {
-            node.start(now);
+        for i in 0..self.nodes.len() {
+            self.nodes[i].start(now);
+            self.touch(i);
         }
     }
 
@@ -104,46 +145,54 @@ impl<N: Node> Node for NodeSet<N> {
             Input::Presence { .. } => (0..self.nodes.len()).filter(|i| !self.done[*i]).collect(),
         };
         if let Some((last, rest)) = to.split_last() {
-            for i in rest {
-                self.nodes[*i].handle(now, input.clone());
+            for &i in rest {
+                self.nodes[i].handle(now, input.clone());
+                self.touch(i);
             }
             self.nodes[*last].handle(now, input);
+            self.touch(*last);
         }
     }
 
     fn handle_timeout(&mut self, now: Instant) {
-        for (node, done) in self.nodes.iter_mut().zip(&self.done) {
-            if !done && node.poll_timeout().is_some_and(|t| t <= now) {
-                node.handle_timeout(now);
-            }
+        if self.earliest.is_none_or(|t| t > now) {
+            return;
+        }
+        let due: Vec<usize> = (0..self.nodes.len())
+            .filter(|&i| self.timeouts[i].is_some_and(|t| t <= now))
+            .collect();
+        for i in due {
+            self.nodes[i].handle_timeout(now);
+            self.touch(i);
         }
     }
 
     fn poll_timeout(&self) -> Option<Instant> {
-        self.nodes
-            .iter()
-            .zip(&self.done)
-            .filter(|(_, done)| !**done)
-            .filter_map(|(node, _)| node.poll_timeout())
-            .min()
+        self.earliest
     }
 
     fn poll_output(&mut self) -> Option<Output> {
-        let n = self.nodes.len();
-        for _ in 0..n {
-            let i = self.cursor;
-            if !self.done[i] {
-                match self.nodes[i].poll_output() {
-                    Some(Output::Done) => self.done[i] = true,
-                    Some(out) => return Some(out),
-                    None => {}
-                }
-            }
-            self.cursor = (self.cursor + 1) % n;
+        if self.cursor == 0 {
+            // Outputs come out in node order, whatever order the nodes were called in.
+            self.touched.sort_unstable();
         }
-        // Nothing anywhere: the next burst comes out in node order again.
+        while let Some(&i) = self.touched.get(self.cursor) {
+            match self.nodes[i].poll_output().filter(|_| !self.done[i]) {
+                Some(Output::Done) => {
+                    self.done[i] = true;
+                    self.done_count += 1;
+                    self.touch(i);
+                }
+                Some(out) => return Some(out),
+                None => self.cursor += 1,
+            }
+        }
+        for &i in &self.touched {
+            self.is_touched[i] = false;
+        }
+        self.touched.clear();
         self.cursor = 0;
-        if self.done.iter().all(|d| *d) && !self.finished {
+        if self.done_count == self.nodes.len() && !self.finished {
             self.finished = true;
             return Some(Output::Done);
         }
@@ -157,12 +206,16 @@ mod tests {
     use crate::keys::Who;
     use crate::msg::Clock;
     use crate::protocol::Payload;
+    use std::time::Duration;
 
     /// Reads its own key and the clock; says each clock tick on its key; done at tick 2.
     struct Echo {
         id: u16,
         out: Vec<Output>,
         seen: Vec<Key>,
+        /// Its timeout, and how many times it came.
+        deadline: Option<Instant>,
+        woken: u32,
     }
 
     impl Echo {
@@ -171,6 +224,8 @@ mod tests {
                 id,
                 out: Vec::new(),
                 seen: Vec::new(),
+                deadline: None,
+                woken: 0,
             }
         }
     }
@@ -207,9 +262,13 @@ mod tests {
                 }
             }
         }
-        fn handle_timeout(&mut self, _: Instant) {}
+        fn handle_timeout(&mut self, now: Instant) {
+            self.woken += 1;
+            // A node may be woken late; it then moves its timeout on.
+            self.deadline = self.deadline.map(|_| now + Duration::from_millis(100));
+        }
         fn poll_timeout(&self) -> Option<Instant> {
-            None
+            self.deadline
         }
         fn poll_output(&mut self) -> Option<Output> {
             (!self.out.is_empty()).then(|| self.out.remove(0))
@@ -273,5 +332,27 @@ mod tests {
         set.handle(now, clock(3));
         assert_eq!(drain(&mut set), vec![]);
         assert!(set.into_nodes().iter().all(|n| n.seen.len() == 1));
+    }
+
+    #[test]
+    fn timeouts_wake_only_the_nodes_that_are_due_and_the_earliest_moves_on() {
+        let t0 = Instant::now();
+        let ms = |n| t0 + Duration::from_millis(n);
+        let mut nodes: Vec<Echo> = (1..=3).map(Echo::new).collect();
+        nodes[0].deadline = Some(ms(30));
+        nodes[1].deadline = Some(ms(10));
+        let mut set = NodeSet::new(nodes);
+        set.start(t0);
+        drain(&mut set);
+        assert_eq!(set.poll_timeout(), Some(ms(10)));
+        set.handle_timeout(ms(5));
+        assert_eq!(set.poll_timeout(), Some(ms(10)), "nothing was due");
+        set.handle_timeout(ms(10));
+        // Node 2 moved on to 110 ms: node 1's 30 ms is the earliest now.
+        assert_eq!(set.poll_timeout(), Some(ms(30)));
+        set.handle_timeout(ms(40));
+        assert_eq!(set.poll_timeout(), Some(ms(110)));
+        let woken: Vec<u32> = set.into_nodes().iter().map(|n| n.woken).collect();
+        assert_eq!(woken, vec![1, 1, 0]);
     }
 }
