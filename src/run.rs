@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use formation_runtime::ClockMode;
 use formation_runtime::fleet::agent::FleetArgs;
 use formation_runtime::fleet::process::Logs;
 use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, Topology, fleet_of};
@@ -72,9 +73,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
         plan.robots_per_session = args.robots_per_session as usize;
         plan.status = true;
         let finished = LiveFleet::start(plan).await?.finish().await?;
+        let fig = finished.figures();
+        if args.fleet_args.clock == ClockMode::Realtime {
+            let robots = finished.scenario.followers() + 1;
+            let grouped = args.robots_per_session as usize;
+            if let Some(warning) = fig.overload(robots, finished.scenario.tc, grouped) {
+                eprintln!("{warning}");
+            }
+        }
         traces.push(finished.trace());
         metrics.push((c, vec![finished.metrics()]));
-        figures.push(finished.figures());
+        figures.push(fig);
     }
     let report = Report {
         scenario: s.name.clone(),

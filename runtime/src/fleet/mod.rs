@@ -554,6 +554,45 @@ impl Finished {
     }
 }
 
+/// Above this share of robot-ticks without a wheel report in time, a
+/// realtime fleet has not kept its period, and the user is told once.
+pub const OVERLOADED_SHARE: f64 = 0.01;
+
+impl RuntimeFigures {
+    /// Realtime only: one paragraph saying that the fleet did not keep its
+    /// period, by how much, and what to change; `None` if it kept it.
+    pub fn overload(&self, robots: usize, tc: f64, robots_per_session: usize) -> Option<String> {
+        let robot_ticks = self.ticks * robots as u64;
+        if robot_ticks == 0 {
+            return None;
+        }
+        let share = self.deadline_misses as f64 / robot_ticks as f64;
+        if share <= OVERLOADED_SHARE {
+            return None;
+        }
+        let per_tick_ms = self.loop_s * 1e3 / self.ticks as f64;
+        let mut advice = Vec::new();
+        if robots_per_session < robots {
+            advice.push(format!(
+                "put the robots on fewer sessions (--robots-per-session {robots})"
+            ));
+        }
+        advice.push("run fewer followers, or spread the agents over several hosts".to_string());
+        advice.push(format!(
+            "or give the scenario a longer period than Tc = {:.0} ms",
+            tc * 1e3
+        ));
+        Some(format!(
+            "warning: the fleet did not keep its period: {:.0}% of {robot_ticks} robot-ticks had no wheel report within Tc = {:.0} ms, \
+             {} robot stops for want of commands; the sim's ticks took {per_tick_ms:.1} ms on average. To keep up: {}.",
+            share * 100.0,
+            tc * 1e3,
+            self.stops.len(),
+            advice.join(", "),
+        ))
+    }
+}
+
 /// The drops that count as lost messages: samples the impairment took on
 /// purpose are reported, not counted.
 pub fn real_drops(dropped: &BTreeMap<String, u64>) -> u64 {
@@ -673,5 +712,48 @@ impl FleetRun {
         };
         let plan = FleetPlan::new(fleet_of(controller, tag)?, args, controller, self.seed);
         LiveFleet::start(plan).await?.finish().await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figures(ticks: u64, misses: u64, loop_s: f64) -> RuntimeFigures {
+        RuntimeFigures {
+            controller: "switching".into(),
+            ticks,
+            deadline_misses: misses,
+            dropped: BTreeMap::new(),
+            latency_us: Percentiles::default(),
+            command_latency_us: Percentiles::default(),
+            wall_s: loop_s,
+            loop_s,
+            peak_rss_kb: None,
+            ticks_seen_by_monitor: (0, 0),
+            stalls: 0,
+            stops: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn an_overloaded_fleet_is_told_once_by_how_much_and_what_to_change() {
+        // 300 ticks of 101 robots at Tc = 10 ms, 2/3 of the reports late, 30 ms a tick.
+        let f = figures(300, 20_200, 9.0);
+        let text = f.overload(101, 0.01, 1).expect("overloaded");
+        assert!(text.contains("67% of 30300 robot-ticks"), "{text}");
+        assert!(text.contains("Tc = 10 ms"), "{text}");
+        assert!(text.contains("took 30.0 ms"), "{text}");
+        assert!(text.contains("--robots-per-session 101"), "{text}");
+        assert_eq!(text.lines().count(), 1);
+        // Already on one session: that advice is not given again.
+        assert!(
+            !f.overload(101, 0.01, 101)
+                .unwrap()
+                .contains("--robots-per-session")
+        );
+        // A fleet that kept its period, or barely missed, hears nothing.
+        assert_eq!(figures(1000, 30, 10.0).overload(3, 0.01, 1), None);
+        assert_eq!(figures(0, 0, 0.0).overload(3, 0.01, 1), None);
     }
 }
