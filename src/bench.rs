@@ -36,6 +36,9 @@ pub struct BenchArgs {
 /// One measured figure: the median and the spread of its repetitions.
 #[derive(Clone, Debug, Serialize)]
 pub struct Figure {
+    /// A stable name for scripts and BENCHMARKS.md: `<kind>.q<followers>.<what>`
+    /// where the fleet size matters.
+    pub id: String,
     pub name: String,
     pub unit: &'static str,
     pub median: f64,
@@ -53,7 +56,13 @@ pub struct Figure {
 
 impl Figure {
     /// The figure of `xs`; a NaN is a repetition that measured nothing and is left out.
-    fn of(name: impl Into<String>, unit: &'static str, xs: Vec<f64>, goal: Option<f64>) -> Figure {
+    fn of(
+        id: impl Into<String>,
+        name: impl Into<String>,
+        unit: &'static str,
+        xs: Vec<f64>,
+        goal: Option<f64>,
+    ) -> Figure {
         let mut xs: Vec<f64> = xs.into_iter().filter(|x| !x.is_nan()).collect();
         xs.sort_by(f64::total_cmp);
         let median = if xs.is_empty() {
@@ -64,6 +73,7 @@ impl Figure {
             (xs[xs.len() / 2 - 1] + xs[xs.len() / 2]) / 2.0
         };
         Figure {
+            id: id.into(),
             name: name.into(),
             unit,
             median,
@@ -203,6 +213,25 @@ async fn zenoh_one_way_us(samples: usize) -> Result<Vec<f64>> {
     Ok(out)
 }
 
+/// From 100 followers on, every robot on one session (`run --robots-per-session`):
+/// a session per robot costs more than the period there (docs/running.md).
+fn robots_per_session(followers: u64) -> usize {
+    if followers >= 100 {
+        followers as usize + 1
+    } else {
+        1
+    }
+}
+
+/// What a figure's name says of its sessions.
+fn sessions(followers: u64) -> &'static str {
+    if robots_per_session(followers) > 1 {
+        ", robots on one session"
+    } else {
+        ""
+    }
+}
+
 fn percentile(xs: &[f64], q: f64) -> f64 {
     let mut v = xs.to_vec();
     v.sort_by(f64::total_cmp);
@@ -221,6 +250,7 @@ async fn fleet(
         followers: Some(followers),
         duration: Some(seconds),
         clock,
+        robots_per_session: robots_per_session(followers),
         ..FleetRun::default()
     };
     Ok(run.run(ControllerKind::Switching, tag).await?.figures())
@@ -244,12 +274,14 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     });
     let ticks = paper.ticks() as f64;
     figures.push(Figure::of(
+        "offline.run_ms",
         "offline: one 40 s run (switching)",
         "ms",
         single.clone(),
         Some(0.8),
     ));
     figures.push(Figure::of(
+        "offline.tick_ns",
         "offline: one tick (sim + 3 robots + leader, 2 followers)",
         "ns",
         single.iter().map(|ms| ms * 1e6 / ticks).collect(),
@@ -261,6 +293,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         std::hint::black_box(run_batch(&paper, &controllers, &seeds, |_| {}, &|| {}));
     });
     figures.push(Figure::of(
+        "offline.runs30_ms",
         "offline: simulate --runs 30 (60 runs, 2 controllers, rayon)",
         "ms",
         batch,
@@ -276,6 +309,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             .map(|_| leader_cost_ns(q, ticks))
             .collect();
         let f = Figure::of(
+            if q == 1000 {
+                "leader.per_child_ns".to_string()
+            } else {
+                format!("leader.q{q}.per_child_ns")
+            },
             format!("leader: cost per follower and tick, q = {q}"),
             "ns",
             costs,
@@ -288,6 +326,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         plot_scaling(path, qs, &per_follower)?;
     }
     figures.push(Figure::of(
+        "leader.linearity",
         "leader: per-follower cost at q = 1000 over q = 2 (1 = linear)",
         "x",
         vec![per_follower[3] / per_follower[0]],
@@ -302,12 +341,14 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     let one_way = rt.block_on(zenoh_one_way_us(if quick { 500 } else { 5000 }))?;
     let (p50, p99) = (percentile(&one_way, 0.5), percentile(&one_way, 0.99));
     figures.push(Figure::of(
+        "zenoh.one_way_p50_us",
         "zenoh: one-way latency p50 (ping/pong, loopback)",
         "us",
         vec![p50],
         None,
     ));
     figures.push(Figure::of(
+        "zenoh.one_way_p99_us",
         "zenoh: one-way latency p99",
         "us",
         vec![p99],
@@ -336,15 +377,30 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         // A lockstep tick is a chain of four hops: camera, view, command, wheels.
         figures.push(
             Figure::of(
-                format!("lockstep over Zenoh: one tick, q = {q}"),
+                format!("lockstep.q{q}.tick_us"),
+                format!("lockstep over Zenoh: one tick, q = {q}{}", sessions(q)),
                 "us",
                 tick_us,
                 (q == 2).then_some(1.5 * 4.0 * p50),
             )
             .in_hops(p50, 1.0),
         );
+        if q == 2 {
+            let tick = figures.last().expect("just pushed").median;
+            figures.push(Figure::of(
+                "lockstep.q2.hops",
+                "lockstep over Zenoh: one tick at q = 2 in Zenoh one-way hops (4 is the chain)",
+                "hops",
+                vec![tick / p50],
+                Some(6.0),
+            ));
+        }
         figures.push(Figure::of(
-            format!("lockstep over Zenoh: real-time factor, q = {q}"),
+            format!("lockstep.q{q}.rtf"),
+            format!(
+                "lockstep over Zenoh: real-time factor, q = {q}{}",
+                sessions(q)
+            ),
             "x",
             rtf,
             None,
@@ -374,7 +430,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         let goal = (q == 2).then_some(1.5 * 2.0 * p50);
         figures.push(
             Figure::of(
-                format!("realtime Tc = 10 ms: camera-to-command p50, q = {q}"),
+                format!("realtime.q{q}.p50_us"),
+                format!(
+                    "realtime Tc = 10 ms: camera-to-command p50, q = {q}{}",
+                    sessions(q)
+                ),
                 "us",
                 p50s,
                 goal,
@@ -383,7 +443,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         );
         figures.push(
             Figure::of(
-                format!("realtime Tc = 10 ms: camera-to-command p99, q = {q}"),
+                format!("realtime.q{q}.p99_us"),
+                format!(
+                    "realtime Tc = 10 ms: camera-to-command p99, q = {q}{}",
+                    sessions(q)
+                ),
                 "us",
                 p99s,
                 Some(10_000.0),
@@ -391,13 +455,21 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             .in_hops(p50, 1.0),
         );
         figures.push(Figure::of(
-            format!("realtime Tc = 10 ms: camera-to-command max, q = {q}"),
+            format!("realtime.q{q}.max_us"),
+            format!(
+                "realtime Tc = 10 ms: camera-to-command max, q = {q}{}",
+                sessions(q)
+            ),
             "us",
             maxs,
             None,
         ));
         figures.push(Figure::of(
-            format!("realtime Tc = 10 ms: deadline misses per robot-tick, q = {q}"),
+            format!("realtime.q{q}.misses"),
+            format!(
+                "realtime Tc = 10 ms: deadline misses per robot-tick, q = {q}{}",
+                sessions(q)
+            ),
             "share",
             misses,
             Some(0.001),
@@ -445,7 +517,13 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     } else {
         "formation run (paper, 2 controllers)"
     };
-    figures.push(Figure::of(format!("peak RSS of {what}"), "MiB", rss, None));
+    figures.push(Figure::of(
+        "memory.peak_rss_mib",
+        format!("peak RSS of {what}"),
+        "MiB",
+        rss,
+        None,
+    ));
 
     if args.json {
         println!("{}", serde_json::to_string_pretty(&figures)?);
@@ -510,8 +588,8 @@ fn table(figures: &[Figure], quick: bool) -> String {
         if quick { " --quick" } else { "" }
     );
     t += &format!(
-        "{:<72} {:>24} {:>10} {:>7} {:>7}\n",
-        "figure", "value", "goal", "ratio", "hops"
+        "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7}\n",
+        "id", "figure", "value", "goal", "ratio", "hops"
     );
     let num = |x: f64| {
         if x.is_nan() {
@@ -537,7 +615,8 @@ fn table(figures: &[Figure], quick: bool) -> String {
             format!("{} {}", num(f.median), f.unit)
         };
         t += &format!(
-            "{:<72} {:>24} {:>10} {:>7} {:>7}\n",
+            "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7}\n",
+            f.id,
             f.name,
             value,
             f.goal.map_or(String::new(), num),

@@ -41,6 +41,25 @@ fn bench_quick_reports_every_figure() {
             "no figure {wanted}: {names:?}"
         );
     }
+    // Every figure has a stable id, once; the ids of BENCHMARKS.md are there.
+    let ids: Vec<&str> = figures.iter().map(|f| f["id"].as_str().unwrap()).collect();
+    let unique: std::collections::BTreeSet<&&str> = ids.iter().collect();
+    assert_eq!(unique.len(), ids.len(), "{ids:?}");
+    for wanted in [
+        "offline.run_ms",
+        "offline.tick_ns",
+        "offline.runs30_ms",
+        "leader.per_child_ns",
+        "leader.q2.per_child_ns",
+        "zenoh.one_way_p50_us",
+        "lockstep.q2.hops",
+        "lockstep.q10.rtf",
+        "realtime.q2.p99_us",
+        "realtime.q10.misses",
+        "memory.peak_rss_mib",
+    ] {
+        assert!(ids.contains(&wanted), "no figure {wanted}: {ids:?}");
+    }
     for f in &figures {
         // A figure is a number, or null where nothing could be measured (an overloaded fleet).
         let median = &f["median"];

@@ -684,6 +684,8 @@ pub struct FleetRun {
     pub seed: u64,
     /// The injected impairments.
     pub rules: NetRules,
+    /// Robots per agent session (see [`FleetPlan::robots_per_session`]).
+    pub robots_per_session: usize,
 }
 
 impl Default for FleetRun {
@@ -695,6 +697,7 @@ impl Default for FleetRun {
             clock: ClockMode::Lockstep,
             seed: 1,
             rules: NetRules::none(),
+            robots_per_session: 1,
         }
     }
 }
@@ -710,7 +713,8 @@ impl FleetRun {
             rules: Some(self.rules.clone()),
             ..FleetArgs::of(&self.scenario)
         };
-        let plan = FleetPlan::new(fleet_of(controller, tag)?, args, controller, self.seed);
+        let mut plan = FleetPlan::new(fleet_of(controller, tag)?, args, controller, self.seed);
+        plan.robots_per_session = self.robots_per_session;
         LiveFleet::start(plan).await?.finish().await
     }
 }
