@@ -423,7 +423,8 @@ async fn network_case(
     };
     Ok(match run.run(controller, &format!("chaos{index}")).await {
         Ok(finished) => {
-            let mut o = Outcome::new(case, &finished.metrics(), finished.trace().leader.len());
+            let trace = finished.trace();
+            let mut o = Outcome::new(case, &finished.metrics(&trace), trace.leader.len());
             o.stops = finished.stops();
             o.dropped_by_reason = finished.dropped();
             o
@@ -537,7 +538,8 @@ async fn process_case(
     // The sim ends the run; the others follow it.
     let finished = live.finish().await?;
     drop(router);
-    let mut o = Outcome::new(case, &finished.metrics(), finished.trace().leader.len());
+    let trace = finished.trace();
+    let mut o = Outcome::new(case, &finished.metrics(&trace), trace.leader.len());
     o.panics = finished
         .logs
         .iter()

@@ -81,8 +81,9 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 eprintln!("{warning}");
             }
         }
-        traces.push(finished.trace());
-        metrics.push((c, vec![finished.metrics()]));
+        let trace = finished.trace();
+        metrics.push((c, vec![finished.metrics(&trace)]));
+        traces.push(trace);
         figures.push(fig);
     }
     let report = Report {

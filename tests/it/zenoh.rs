@@ -91,27 +91,12 @@ fn lockstep_over_zenoh_equals_simulate_for_two_seeds() {
     }
 }
 
-#[test]
-fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
-    let run = formation(&[
-        "run",
-        "--processes",
-        "--encoding",
-        "json",
-        "--seed",
-        "5",
-        "--json",
-        "--controller",
-        "switching",
-    ]);
-    let sim = formation(&[
-        "simulate",
-        "--seed",
-        "5",
-        "--json",
-        "--controller",
-        "switching",
-    ]);
+/// `formation run ARGS` prints, byte for byte, what `formation simulate` does
+/// for the same seed and controller.
+fn assert_run_equals_simulate(run_args: &[&str], seed: &str, controller: &str) {
+    let common = ["--seed", seed, "--json", "--controller", controller];
+    let run = formation(&[&["run"], run_args, &common[..]].concat());
+    let sim = formation(&[&["simulate"], &common[..]].concat());
     assert_eq!(
         String::from_utf8_lossy(&run.stdout),
         String::from_utf8_lossy(&sim.stdout)
@@ -119,30 +104,17 @@ fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
 }
 
 #[test]
+fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
+    assert_run_equals_simulate(&["--processes", "--encoding", "json"], "5", "switching");
+}
+
+#[test]
 fn lockstep_with_several_robots_per_session_equals_simulate() {
     // Robots 0 and 1 on one session (one child process), robot 2 on another.
-    let run = formation(&[
-        "run",
-        "--processes",
-        "--robots-per-session",
-        "2",
-        "--seed",
+    assert_run_equals_simulate(
+        &["--processes", "--robots-per-session", "2"],
         "7",
-        "--json",
-        "--controller",
         "switching",
-    ]);
-    let sim = formation(&[
-        "simulate",
-        "--seed",
-        "7",
-        "--json",
-        "--controller",
-        "switching",
-    ]);
-    assert_eq!(
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&sim.stdout)
     );
 }
 

@@ -34,6 +34,8 @@ pub struct NodeSet<N> {
     cursor: usize,
     /// The set's own `Done` has been given.
     finished: bool,
+    /// The recipients of the input at hand, kept to spare an allocation per sample.
+    to: Vec<usize>,
 }
 
 impl<N: Node> NodeSet<N> {
@@ -62,6 +64,7 @@ impl<N: Node> NodeSet<N> {
             is_touched: vec![false; n],
             cursor: 0,
             finished: false,
+            to: Vec::new(),
         }
     }
 
@@ -93,18 +96,24 @@ impl<N: Node> NodeSet<N> {
         self.nodes
     }
 
-    fn recipients(&self, key: &Key) -> Vec<usize> {
-        let mut to: Vec<usize> = self.by_key.get(key).cloned().unwrap_or_default();
-        to.extend(
-            self.wide
-                .iter()
-                .filter(|(selector, _)| selector.matches(key))
-                .map(|(_, i)| *i),
-        );
-        to.sort_unstable();
-        to.dedup();
+    /// The live nodes that read `input`, in node order, into `to`.
+    fn recipients(&self, input: &Input, to: &mut Vec<usize>) {
+        to.clear();
+        match input {
+            Input::Sample { key, .. } => {
+                to.extend(self.by_key.get(key).into_iter().flatten());
+                to.extend(
+                    self.wide
+                        .iter()
+                        .filter(|(selector, _)| selector.matches(key))
+                        .map(|(_, i)| *i),
+                );
+                to.sort_unstable();
+                to.dedup();
+            }
+            Input::Presence { .. } => to.extend(0..self.nodes.len()),
+        }
         to.retain(|i| !self.done[*i]);
-        to
     }
 }
 
@@ -140,18 +149,17 @@ impl<N: Node> Node for NodeSet<N> {
     }
 
     fn handle(&mut self, now: Instant, input: Input) {
-        let to = match &input {
-            Input::Sample { key, .. } => self.recipients(key),
-            Input::Presence { .. } => (0..self.nodes.len()).filter(|i| !self.done[*i]).collect(),
-        };
-        if let Some((last, rest)) = to.split_last() {
+        let mut to = std::mem::take(&mut self.to);
+        self.recipients(&input, &mut to);
+        if let Some((&last, rest)) = to.split_last() {
             for &i in rest {
                 self.nodes[i].handle(now, input.clone());
                 self.touch(i);
             }
-            self.nodes[*last].handle(now, input);
-            self.touch(*last);
+            self.nodes[last].handle(now, input);
+            self.touch(last);
         }
+        self.to = to;
     }
 
     fn handle_timeout(&mut self, now: Instant) {

@@ -356,13 +356,12 @@ pub async fn run_agent(
         seed,
     } = part;
     let s = args.scenario()?;
-    if let Some(id) = ids.ids().iter().find(|id| **id as usize > s.followers()) {
-        if role == AgentRole::Robot {
-            bail!(
-                "robot {id} is not in the scenario: it has robots 0 to {}",
-                s.followers()
-            );
-        }
+    let outside = ids.ids().iter().find(|id| **id as usize > s.followers());
+    if let (AgentRole::Robot, Some(id)) = (role, outside) {
+        bail!(
+            "robot {id} is not in the scenario: it has robots 0 to {}",
+            s.followers()
+        );
     }
     let rules = args.net_rules(&s)?;
     if role == AgentRole::Sim && args.clock == ClockMode::Lockstep {

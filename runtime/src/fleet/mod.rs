@@ -521,9 +521,10 @@ impl Finished {
             .collect()
     }
 
-    /// The SPEC.md metrics of the run, with the runtime's counters.
-    pub fn metrics(&self) -> RunMetrics {
-        let mut m = RunMetrics::of(&self.trace());
+    /// The SPEC.md metrics of `trace` (this run's [`Finished::trace`], built
+    /// once by the caller), with the runtime's counters.
+    pub fn metrics(&self, trace: &Trace) -> RunMetrics {
+        let mut m = RunMetrics::of(trace);
         m.deadline_misses = self.sim().map_or(0, |s| s.deadline_misses);
         m.messages_dropped = real_drops(&self.dropped());
         m
