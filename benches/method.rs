@@ -19,7 +19,7 @@ use formation_wire::msg::{Clock, Estimate, Message, ViewAngles, Wheels};
 
 fn method(c: &mut Criterion) {
     let s = Scenario::paper();
-    let cfg = s.leader_config(ControllerKind::Switching);
+    let cfg = s.leader_config(ControllerKind::Switching, 0);
     let f = cfg.followers[0].clone();
     let (uf, ul) = (Twist::new(0.3, 0.1), Twist::new(0.3, 0.39));
     let s_hat = Polar {
@@ -68,13 +68,13 @@ fn method(c: &mut Criterion) {
             .map(|id| Robot::new(id as RobotId, 5, Limits::NONE))
             .collect();
         let views: Vec<ViewAngles> = frames.iter().zip(&robots).map(|(f, r)| r.view(f)).collect();
-        let mut leader = Leader::new(s.leader_config(ControllerKind::Switching));
+        let mut leader = Leader::new(s.leader_config(ControllerKind::Switching, 0));
         let mut out = LeaderOutput::default();
         let mut tick = 0;
         group.throughput(Throughput::Elements(q as u64));
         group.bench_with_input(BenchmarkId::from_parameter(q), &q, |b, _| {
             b.iter(|| {
-                leader.step(tick, black_box(&views), &mut out);
+                leader.step(tick, Twist::ZERO, black_box(&views), &mut out);
                 tick += 1;
             })
         });
@@ -106,7 +106,7 @@ fn method(c: &mut Criterion) {
     world.cameras(&mut frames);
     let mut leader = Leader::new(cfg.clone());
     let mut out = LeaderOutput::default();
-    leader.step(0, &frames, &mut out);
+    leader.step(0, Twist::ZERO, &frames, &mut out);
     codec_bench(
         c,
         "Clock",

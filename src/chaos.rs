@@ -176,6 +176,9 @@ struct Outcome {
     detj_above_straight: f64,
     saturated: f64,
     min_separation: f64,
+    /// Where the scenario gives robots a radius.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    collisions: Option<u64>,
     deadline_misses: u64,
     messages_dropped: u64,
     /// Every agent's drops by reason, those injected on purpose included.
@@ -326,6 +329,7 @@ impl Outcome {
             detj_above_straight: mean(|f| f.detj_above.straight),
             saturated: mean(|f| f.saturated.all),
             min_separation: metrics.min_separation,
+            collisions: metrics.collisions,
             deadline_misses: metrics.deadline_misses,
             messages_dropped: metrics.messages_dropped,
             dropped_by_reason: BTreeMap::new(),
@@ -657,7 +661,7 @@ fn table(outcomes: &[Outcome]) -> String {
             ),
         };
         t += &format!(
-            "| {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3} | {:.1} | {} | {} | {stops} | {} | {} | {verdict} |\n",
+            "| {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3}{} | {:.1} | {} | {} | {stops} | {} | {} | {verdict} |\n",
             o.case,
             o.clock,
             o.panics,
@@ -665,6 +669,8 @@ fn table(outcomes: &[Outcome]) -> String {
             o.track_rho_rms,
             o.detj_above_straight,
             o.min_separation,
+            o.collisions
+                .map_or(String::new(), |c| format!(" ({c} collisions)")),
             o.saturated,
             o.deadline_misses,
             o.messages_dropped,

@@ -71,15 +71,18 @@ enum StudyKind {
     Noise,
     /// (d) the schedules `paper` and `paper-text`.
     Schedule,
+    /// Error and observability against depth in a formation tree (default chain-10).
+    Depth,
 }
 
 #[derive(clap::Args)]
 struct StudyArgs {
     #[arg(value_enum)]
     kind: StudyKind,
-    /// A built-in scenario (paper, paper-text) or a TOML file (not used by `schedule`).
-    #[arg(long, default_value = "paper")]
-    scenario: String,
+    /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file
+    /// (not used by `schedule`); default paper, chain-10 for `depth`.
+    #[arg(long)]
+    scenario: Option<String>,
     /// Seeds per (variant, controller).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     runs: u64,
@@ -92,7 +95,8 @@ struct StudyArgs {
     /// Print the study as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Write study-<kind>.csv and study-<kind>.json here.
+    /// Write study-<kind>.csv and study-<kind>.json here (and for `depth` its
+    /// figure, fig-depth.png with the plotted columns in fig-depth.csv).
     #[arg(long)]
     out: Option<PathBuf>,
     /// `delay` only: run in-process (offline) or through the live agents over
@@ -143,7 +147,7 @@ pub(crate) fn controllers_parser() -> impl TypedValueParser<Value = Controllers>
 
 #[derive(clap::Args)]
 struct SimulateArgs {
-    /// A built-in scenario (paper, paper-text) or a TOML file.
+    /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// The controller to run; by default standard and switching side by side.
@@ -158,6 +162,9 @@ struct SimulateArgs {
     /// Replace the scenario's followers by Q with evenly spaced desired bearings.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     followers: Option<u64>,
+    /// Cut the scenario to this many seconds (its schedule is kept), as `run --duration`.
+    #[arg(long, value_parser = formation_runtime::fleet::agent::parse_duration_s)]
+    duration: Option<f64>,
     /// Print the metrics as one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -215,8 +222,17 @@ fn seeds(first: u64, runs: u64) -> Vec<u64> {
 
 fn study(args: StudyArgs) -> Result<()> {
     use formation_sim::study::*;
-    let base = Scenario::load(&args.scenario)?;
+    let scenario = args.scenario.clone().unwrap_or_else(|| {
+        match args.kind {
+            StudyKind::Depth => "chain-10",
+            _ => "paper",
+        }
+        .to_string()
+    });
+    let base = Scenario::load(&scenario)?;
+    let both = vec![ControllerKind::Standard, ControllerKind::Switching];
     let (name, variants, controllers) = match args.kind {
+        StudyKind::Depth => ("depth", Vec::new(), both),
         StudyKind::Delay => {
             let delays = args.delays.clone().unwrap_or_else(default_delays);
             (
@@ -252,13 +268,23 @@ fn study(args: StudyArgs) -> Result<()> {
     if args.runtime == Runtime::Zenoh && args.kind != StudyKind::Delay {
         anyhow::bail!("--runtime zenoh applies to `study delay` only");
     }
+    if args.kind == StudyKind::Depth && base.tree().height() < 2 {
+        anyhow::bail!(
+            "scenario {} is a formation of depth one: `study depth` needs a tree (chain-N, wedge-N, or followers with a `parent`)",
+            base.name
+        );
+    }
     let seeds = seeds(args.seed, args.runs);
-    let bar = progress_bar((variants.len() * controllers.len() * seeds.len()) as u64);
+    let runs = variants.len().max(1) * controllers.len() * seeds.len();
+    let bar = progress_bar(runs as u64);
     let result = match args.runtime {
+        Runtime::Offline if args.kind == StudyKind::Depth => {
+            depth_study(&base, &controllers, &seeds, &|| bar.inc(1))
+        }
         Runtime::Offline => run_study(name, &variants, &controllers, &seeds, &|| bar.inc(1)),
         Runtime::Zenoh => {
             let z = formation_runtime::fleet::study::ZenohStudy {
-                scenario: args.scenario.clone(),
+                scenario,
                 clock: args.clock,
                 jobs: args.jobs.unwrap_or(match args.clock {
                     ClockMode::Lockstep => 1,
@@ -284,6 +310,9 @@ fn study(args: StudyArgs) -> Result<()> {
             std::fs::write(&path, text)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
+        if args.kind == StudyKind::Depth {
+            figures::depth_figure(&result, dir)?;
+        }
     }
     if args.json {
         println!("{json}");
@@ -295,6 +324,9 @@ fn study(args: StudyArgs) -> Result<()> {
 
 fn simulate(args: SimulateArgs) -> Result<()> {
     let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(d) = args.duration {
+        scenario.duration = d;
+    }
     if let Some(q) = args.followers {
         scenario = scenario.with_generated_followers(q as usize);
     }

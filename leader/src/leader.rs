@@ -3,6 +3,10 @@
 //! Per tick, in SPEC.md §3's order: measure -> EKF update -> index and mode ->
 //! control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
 //! supervisor and active law per follower, so the cost is O(q) per tick.
+//!
+//! One state machine serves the children of one parent of the formation tree
+//! (SPEC.md §8a): robot 0, whose velocity is the schedule, or a follower, whose
+//! velocity is the command its own parent's machine sent it for the tick.
 
 use formation_robot::Polar;
 use formation_robot::camera::{beta_from_bearings, rho_from_triangle};
@@ -86,16 +90,25 @@ pub struct LeaderConfig {
     pub switching: SwitchRule,
     /// Which law drives the followers.
     pub controller: ControllerKind,
-    /// The leader's own velocity over time.
+    /// The leader's schedule: robot 0's velocity, and the turn rate of the
+    /// formation that a follower parent's smoothed frame follows.
     pub profile: Profile,
-    /// The followers, in robot-id order.
+    /// The parent whose children this machine serves: robot 0, whose velocity
+    /// is the schedule and which this machine commands too, or a follower,
+    /// whose velocity is the command its own parent's machine sent it.
+    pub parent: RobotId,
+    /// A follower parent: the children hold their bearings in its frame
+    /// smoothed over this time constant (s); 0 holds them in its raw frame.
+    /// Robot 0 drives the schedule exactly: there is nothing to smooth.
+    pub frame_tau: f64,
+    /// The parent's children, in robot-id order.
     pub followers: Vec<FollowerConfig>,
 }
 
 /// The result of one tick; reused across ticks so the hot path does not allocate.
 #[derive(Clone, Debug, Default)]
 pub struct LeaderOutput {
-    /// Robot 0 first, then each follower in configuration order.
+    /// Robot 0 first when it is the parent, then each child in configuration order.
     pub commands: Vec<Command>,
     /// The `leader/estimate` message of this tick.
     pub estimate: Estimate,
@@ -121,44 +134,69 @@ pub struct Leader {
     cfg: LeaderConfig,
     slots: Vec<Slot>,
     seq: u64,
+    /// The smoothed frame's heading less the parent's.
+    frame_offset: f64,
     /// This tick's views, indexed once so that a tick costs O(q), not O(q^2).
     index: ViewIndex,
 }
 
-/// Where each robot's view of the tick is, and each follower's sighting in
-/// the leader's view (the first of each, as a search would find them).
+/// Where each member's view of the tick is (the parent's and each child's),
+/// and each child's sighting in the parent's view (the first of each, as a
+/// search would find them). Members are found by a table made once, so a
+/// tick costs O(children) however large the fleet.
 #[derive(Clone, Debug, Default)]
 struct ViewIndex {
-    by_robot: Vec<Option<usize>>,
+    /// Robot id -> member slot: 0 the parent, i the i-th child.
+    slot_of: std::collections::HashMap<RobotId, usize>,
+    by_member: Vec<Option<usize>>,
     by_target: Vec<Option<usize>>,
 }
 
 impl ViewIndex {
-    fn build(&mut self, robots: usize, tick: Tick, views: &[ViewAngles]) {
-        fn first(slots: &mut [Option<usize>], id: usize, at: usize) {
-            if let Some(slot @ None) = slots.get_mut(id) {
+    fn new(parent: RobotId, children: impl Iterator<Item = RobotId>) -> ViewIndex {
+        let slot_of: std::collections::HashMap<RobotId, usize> = std::iter::once(parent)
+            .chain(children)
+            .enumerate()
+            .map(|(slot, id)| (id, slot))
+            .collect();
+        ViewIndex {
+            by_member: vec![None; slot_of.len()],
+            by_target: vec![None; slot_of.len()],
+            slot_of,
+        }
+    }
+
+    fn build(&mut self, tick: Tick, views: &[ViewAngles]) {
+        fn first(slots: &mut [Option<usize>], slot: Option<&usize>, at: usize) {
+            if let Some(slot @ None) = slot.and_then(|s| slots.get_mut(*s)) {
                 *slot = Some(at);
             }
         }
-        self.by_robot.clear();
-        self.by_robot.resize(robots, None);
+        self.by_member.fill(None);
         for (i, v) in views.iter().enumerate().filter(|(_, v)| v.tick == tick) {
-            first(&mut self.by_robot, v.robot as usize, i);
+            first(&mut self.by_member, self.slot_of.get(&v.robot), i);
         }
-        self.by_target.clear();
-        self.by_target.resize(robots, None);
-        if let Some(leader) = self.by_robot[0] {
-            for (j, s) in views[leader].sightings.iter().enumerate() {
-                first(&mut self.by_target, s.target as usize, j);
+        self.by_target.fill(None);
+        if let Some(parent) = self.by_member[0] {
+            for (j, s) in views[parent].sightings.iter().enumerate() {
+                // The parent's own parent is in its view too, and is no child.
+                let child = self.slot_of.get(&s.target).filter(|slot| **slot > 0);
+                first(&mut self.by_target, child, j);
             }
         }
     }
 
-    /// (psi, xi, eta) of follower `robot`, if this tick brought all three.
-    fn bearings(&self, robot: RobotId, views: &[ViewAngles]) -> Option<(f64, f64, f64)> {
-        let seen = views[self.by_robot[0]?].sightings[(*self.by_target.get(robot as usize)?)?];
-        let own = &views[(*self.by_robot.get(robot as usize)?)?];
-        let eta = own.sightings.iter().find(|s| s.target == 0)?.centre;
+    /// (psi, xi, eta) of child `robot`, if this tick brought all three.
+    fn bearings(
+        &self,
+        parent: RobotId,
+        robot: RobotId,
+        views: &[ViewAngles],
+    ) -> Option<(f64, f64, f64)> {
+        let slot = *self.slot_of.get(&robot)?;
+        let seen = views[self.by_member[0]?].sightings[self.by_target[slot]?];
+        let own = &views[self.by_member[slot]?];
+        let eta = own.sightings.iter().find(|s| s.target == parent)?.centre;
         Some((seen.marker?, seen.centre, eta))
     }
 }
@@ -183,7 +221,6 @@ impl Slot {
     }
 }
 
-/// (psi, xi) of follower `robot` in the leader's view, and eta in the follower's.
 impl Leader {
     /// The leader at tick 0.
     pub fn new(cfg: LeaderConfig) -> Leader {
@@ -200,17 +237,40 @@ impl Leader {
                 last: None,
             })
             .collect();
+        let index = ViewIndex::new(cfg.parent, cfg.followers.iter().map(|f| f.robot));
         Leader {
             cfg,
             slots,
             seq: 0,
-            index: ViewIndex::default(),
+            frame_offset: 0.0,
+            index,
         }
     }
 
     /// What it was made with.
     pub fn config(&self) -> &LeaderConfig {
         &self.cfg
+    }
+
+    /// The parent whose children it serves.
+    pub fn parent(&self) -> RobotId {
+        self.cfg.parent
+    }
+
+    /// The robots whose views a tick needs: the parent, then each child.
+    pub fn members(&self) -> usize {
+        self.index.slot_of.len()
+    }
+
+    /// The members' ids: the parent, then each child in configuration order.
+    pub fn member_ids(&self) -> impl Iterator<Item = RobotId> + '_ {
+        std::iter::once(self.parent()).chain(self.cfg.followers.iter().map(|f| f.robot))
+    }
+
+    /// The slot of member `robot` (0 the parent, i the i-th child); `None` for
+    /// a robot it does not serve.
+    pub fn member(&self, robot: RobotId) -> Option<usize> {
+        self.index.slot_of.get(&robot).copied()
     }
 
     /// Marks follower `robot` gone (its agent left) or back. A follower that
@@ -232,31 +292,60 @@ impl Leader {
     }
 
     /// Runs tick `tick` on the view-angles received for it (any order; views of
-    /// other ticks are ignored) and writes the commands and the estimate into `out`.
-    pub fn step(&mut self, tick: Tick, views: &[ViewAngles], out: &mut LeaderOutput) {
+    /// other ticks are ignored) and writes the commands and the estimate into
+    /// `out`. `parent` is the parent's velocity over the tick when it is a
+    /// follower (its command); robot 0's is the schedule, and this ignores it.
+    pub fn step(
+        &mut self,
+        tick: Tick,
+        parent: Twist,
+        views: &[ViewAngles],
+        out: &mut LeaderOutput,
+    ) {
         let cfg = &self.cfg;
         let t = tick as f64 * cfg.tc;
-        let ul = cfg.profile.at(tick);
         self.seq += 1;
         out.estimate.tick = tick;
         out.commands.clear();
         out.estimate.followers.clear();
-        out.commands.push(Command {
-            tick,
-            seq: self.seq,
-            robot: 0,
-            twist: ul,
-        });
-        let robots = self
-            .slots
-            .iter()
-            .map(|s| s.cfg.robot as usize + 1)
-            .max()
-            .unwrap_or(1);
-        self.index.build(robots, tick, views);
+        let reference = cfg.profile.at(tick);
+        let ul = if cfg.parent == 0 {
+            out.commands.push(Command {
+                tick,
+                seq: self.seq,
+                robot: 0,
+                twist: reference,
+            });
+            reference
+        } else {
+            parent
+        };
+        // A follower parent's heading jitters (its own law, noise, slip). Held
+        // in its raw frame, each child would copy the jitter times rho / d and
+        // pass more on to its own children: the error grows down the tree.
+        // The children hold their bearings in the parent's frame smoothed
+        // over `frame_tau` instead: psi_des moves by the parent's turn the
+        // smoothing has not yet followed.
+        // A follower parent's heading jitters (its own law, noise, slip). Held
+        // in its raw frame, each child would copy the jitter times rho / d and
+        // pass more on to its own children: the error grows down the tree.
+        // The children hold their bearings in a smoothed frame instead, which
+        // turns with the schedule and follows the parent's heading over
+        // `frame_tau`: psi_des moves by the smoothed frame's heading less the
+        // parent's. Turning with the schedule, it does not lag on the turns.
+        let frame_rate = if cfg.parent != 0 && cfg.frame_tau > 0.0 {
+            let rate = reference.w - ul.w - self.frame_offset / cfg.frame_tau;
+            self.frame_offset = formation_wire::wrap(self.frame_offset + rate * cfg.tc);
+            rate
+        } else {
+            0.0
+        };
+        let frame_offset = self.frame_offset;
+        let parent_id = cfg.parent;
+        self.index.build(tick, views);
         for slot in &mut self.slots {
             let robot = slot.cfg.robot;
-            let bearings = self.index.bearings(robot, views);
+            let bearings = self.index.bearings(parent_id, robot, views);
             if !slot.present {
                 out.estimate.followers.push(FollowerEstimate::absent(
                     robot,
@@ -280,7 +369,9 @@ impl Leader {
                 filter_error = slot.ekf.update(psi, beta_from_bearings(eta, xi)).err();
             }
             let s_hat = slot.ekf.estimate();
-            let des = slot.cfg.desired;
+            let mut des = slot.cfg.desired;
+            des.psi += frame_offset;
+            des.psi_rate += frame_rate;
             let measured_index = slot
                 .last
                 .map(|(uf, ul)| det_j(&s_hat, uf, ul, cfg.d, cfg.rho_min));
@@ -382,6 +473,8 @@ pub(crate) mod tests {
             },
             controller: ControllerKind::Switching,
             profile: Profile::constant(Twist::new(0.3, 0.2)),
+            parent: 0,
+            frame_tau: 0.0,
             followers: vec![f(1, 2.3), f(2, -2.3)],
         }
     }
@@ -444,8 +537,8 @@ pub(crate) mod tests {
         let mut fed = Leader::new(bounded(LIMITS));
         let mut unseen = Leader::new(bounded(LIMITS));
         let (mut out, mut reference) = (LeaderOutput::default(), LeaderOutput::default());
-        fed.step(0, &views(0), &mut out);
-        unseen.step(0, &views(0), &mut reference);
+        fed.step(0, Twist::ZERO, &views(0), &mut out);
+        unseen.step(0, Twist::ZERO, &views(0), &mut reference);
         for l in [&mut fed, &mut unseen] {
             l.set_present(1, false);
             l.set_present(1, true);
@@ -454,10 +547,10 @@ pub(crate) mod tests {
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
             for (psi, xi, eta) in [(bad, 2.2, -0.9), (2.3, bad, -0.9), (2.3, 2.2, bad)] {
                 let v = views_with(tick, psi, xi, eta);
-                fed.step(tick, &v, &mut out);
+                fed.step(tick, Twist::ZERO, &v, &mut out);
                 let mut without = views(tick);
                 without.remove(1);
-                unseen.step(tick, &without, &mut reference);
+                unseen.step(tick, Twist::ZERO, &without, &mut reference);
                 let (f, r) = (out.estimate.followers[0], reference.estimate.followers[0]);
                 assert!(f.filter_error && !f.measured, "{bad}: refused and counted");
                 assert!(!r.filter_error);
@@ -496,7 +589,7 @@ pub(crate) mod tests {
             let mut leader = Leader::new(cfg);
             let mut out = LeaderOutput::default();
             for (tick, (p, x, e)) in bearings.into_iter().enumerate() {
-                leader.step(tick as Tick, &views_with(tick as Tick, p, x, e), &mut out);
+                leader.step(tick as Tick, Twist::ZERO, &views_with(tick as Tick, p, x, e), &mut out);
                 for c in &out.commands[1..] {
                     proptest::prop_assert!(c.twist.is_finite(), "{:?}", c.twist);
                     proptest::prop_assert!(c.twist.v.abs() <= LIMITS.v_max && c.twist.w.abs() <= LIMITS.w_max);
@@ -513,14 +606,14 @@ pub(crate) mod tests {
     fn an_absent_follower_is_not_commanded_and_restarts_from_its_measurement() {
         let mut leader = Leader::new(config());
         let mut out = LeaderOutput::default();
-        leader.step(0, &views(0), &mut out);
+        leader.step(0, Twist::ZERO, &views(0), &mut out);
         assert_eq!(
             out.commands.iter().map(|c| c.robot).collect::<Vec<_>>(),
             [0, 1, 2]
         );
         assert!(leader.set_present(2, false));
         assert!(!leader.set_present(9, false), "an unknown robot");
-        leader.step(1, &views(1), &mut out);
+        leader.step(1, Twist::ZERO, &views(1), &mut out);
         assert_eq!(
             out.commands.iter().map(|c| c.robot).collect::<Vec<_>>(),
             [0, 1]
@@ -528,7 +621,7 @@ pub(crate) mod tests {
         assert!(!out.estimate.followers[1].present && out.estimate.followers[0].present);
         assert!(leader.set_present(2, true));
         assert!(!leader.set_present(2, true), "already present");
-        leader.step(2, &views(2), &mut out);
+        leader.step(2, Twist::ZERO, &views(2), &mut out);
         assert_eq!(out.commands.len(), 3);
         let back = out.estimate.followers[1];
         let tri = rho_from_triangle(0.1, -2.3, -2.2, -0.9).unwrap();
@@ -542,5 +635,55 @@ pub(crate) mod tests {
             back.det_j, 0.0,
             "a restarted filter has no previous command"
         );
+    }
+
+    /// The machine of a follower parent: its children's uL is the parent's
+    /// command, it commands the children only, and it reads the parent's view
+    /// for psi and xi and each child's sighting of the parent for eta.
+    #[test]
+    fn a_follower_parent_is_the_leader_of_its_children() {
+        let mut cfg = config();
+        cfg.parent = 5;
+        cfg.frame_tau = 0.0;
+        cfg.followers[0].robot = 7;
+        cfg.followers[1].robot = 8;
+        let mut tree = Leader::new(cfg);
+        let mut star = Leader::new(config());
+        let ul = Twist::new(0.3, 0.2);
+        let renumber = |v: Vec<ViewAngles>| -> Vec<ViewAngles> {
+            let id = |r: RobotId| [5, 7, 8][r as usize];
+            v.into_iter()
+                .map(|mut v| {
+                    v.robot = id(v.robot);
+                    for s in &mut v.sightings {
+                        s.target = id(s.target);
+                    }
+                    v
+                })
+                .collect()
+        };
+        let (mut a, mut b) = (LeaderOutput::default(), LeaderOutput::default());
+        for tick in 0..5 {
+            let mut seen = renumber(views(tick));
+            // The parent also sees its own parent, and reports it first.
+            seen[0].sightings.insert(
+                0,
+                Sighting {
+                    target: 2,
+                    centre: 1.0,
+                    marker: None,
+                },
+            );
+            tree.step(tick, ul, &seen, &mut a);
+            // Robot 0's machine drives the schedule (the same ul) and ignores the argument.
+            star.step(tick, Twist::new(9.0, 9.0), &views(tick), &mut b);
+            assert_eq!(
+                a.commands.iter().map(|c| c.robot).collect::<Vec<_>>(),
+                [7, 8]
+            );
+            for (x, y) in a.estimate.followers.iter().zip(&b.estimate.followers) {
+                assert_eq!((x.s_hat, x.command, x.mode), (y.s_hat, y.command, y.mode));
+            }
+        }
     }
 }

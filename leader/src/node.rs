@@ -1,8 +1,11 @@
-//! The leader node: the leader's protocol, sans IO. It assembles the views of
-//! each tick, runs the [`Leader`] state machine on a tick once it is complete
-//! (every robot it has not seen leave has been heard), overtaken by a later
-//! tick (realtime), or past its deadline, and publishes that tick's commands
-//! and estimate. It drops stale, duplicate, mismatched and unknown views under
+//! The leader node: the protocol of one parent's leader, sans IO. It serves
+//! the children of one parent of the formation tree (robot 0 in the paper's
+//! fleet, which is all of it). It assembles the views of each tick (the
+//! parent's and its children's) and, for a follower parent, the command its
+//! own parent's node sent it, which is the children's uL; it runs the
+//! [`Leader`] state machine on a tick once it is complete (every member it
+//! has not seen leave has been heard), overtaken by a later tick (realtime),
+//! or past its deadline, and publishes that tick's commands and estimate. It drops stale, duplicate, mismatched and unknown views under
 //! their reason, applies injected loss and duplication of views in lockstep,
 //! follows the followers' presence (a follower that leaves is not waited for
 //! nor commanded; one that comes back restarts from the triangle), and ends on
@@ -12,8 +15,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
 use formation_robot::netem::{Fate, NetChannel};
+use formation_wire::geometry::Twist;
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{RobotId, Tick, ViewAngles};
+use formation_wire::msg::{Command, RobotId, Tick, ViewAngles};
 use formation_wire::protocol::{
     DropReason, Input, Node, Notice, Outbox, Output, Payload, Publication, SIM_GONE_ENDS_THE_RUN,
     Subscription,
@@ -26,7 +30,7 @@ use crate::leader::{Leader, LeaderConfig, LeaderOutput};
 pub struct LeaderNodeConfig {
     /// The leader state machine's configuration.
     pub leader: LeaderConfig,
-    /// Robots of the scenario, the leader's body included.
+    /// Robots of the fleet, the leader's body included.
     pub robots: usize,
     /// The tick count that marks the end of the run.
     pub ticks: Tick,
@@ -40,12 +44,14 @@ pub struct LeaderNodeConfig {
 }
 
 /// The views received for one tick, who was heard (a view lost to an
-/// injected impairment is heard but not used), and when the first came.
+/// injected impairment is heard but not used), the parent's command when
+/// the parent is a follower, and when the first of them came.
 struct Pending {
     views: Vec<ViewAngles>,
-    /// Index = robot id: a lookup, not a search, so a tick costs O(q).
+    /// Index = member slot: a lookup, not a search, so a tick costs O(children).
     heard: Vec<bool>,
     heard_count: usize,
+    parent_command: Option<Twist>,
     first: Instant,
 }
 
@@ -77,6 +83,10 @@ pub struct LeaderNode {
     deadline: Duration,
     realtime: bool,
     links: Vec<Option<ViewLink>>,
+    /// The parent, when it is a follower: its commands are the children's uL.
+    commanded_parent: Option<RobotId>,
+    /// The parent's last command, held through a tick that brought none.
+    parent_velocity: Twist,
     step: LeaderOutput,
     pending: BTreeMap<Tick, Pending>,
     /// Robots seen leaving, not waited for. Not "not yet seen alive": the sim
@@ -102,8 +112,11 @@ impl LeaderNode {
             .chain(std::iter::repeat_with(|| None))
             .take(cfg.robots)
             .collect();
+        let commanded_parent = (cfg.leader.parent != 0).then_some(cfg.leader.parent);
         LeaderNode {
             leader: Leader::new(cfg.leader),
+            commanded_parent,
+            parent_velocity: Twist::ZERO,
             robots: cfg.robots,
             ticks: cfg.ticks,
             deadline: cfg.deadline,
@@ -125,6 +138,27 @@ impl LeaderNode {
         &self.leader
     }
 
+    /// Makes the entry of `tick` when its first sample comes; false (and the
+    /// drop said) for a tick already run.
+    fn open(&mut self, now: Instant, tick: Tick, what: impl FnOnce() -> String) -> bool {
+        if tick < self.next {
+            self.out.drop(
+                DropReason::Stale,
+                format!("{} for tick {tick} after tick {}", what(), self.next),
+            );
+            return false;
+        }
+        let members = self.leader.members();
+        self.pending.entry(tick).or_insert_with(|| Pending {
+            views: Vec::with_capacity(members),
+            heard: vec![false; members],
+            heard_count: 0,
+            parent_command: None,
+            first: now,
+        });
+        true
+    }
+
     fn on_view(&mut self, now: Instant, key: Key, v: ViewAngles) {
         let (robot, tick) = (v.robot, v.tick);
         if key != Key::View(robot) {
@@ -134,36 +168,23 @@ impl LeaderNode {
             );
             return;
         }
-        if robot as usize >= self.robots {
+        let Some(slot) = self.leader.member(robot) else {
             self.out
                 .drop(DropReason::UnknownRobot, format!("view of robot {robot}"));
             return;
-        }
-        if tick < self.next {
-            self.out.drop(
-                DropReason::Stale,
-                format!(
-                    "view of robot {robot} for tick {tick} after tick {}",
-                    self.next
-                ),
-            );
+        };
+        if !self.open(now, tick, || format!("view of robot {robot}")) {
             return;
         }
-        let robots = self.robots;
-        let p = self.pending.entry(tick).or_insert_with(|| Pending {
-            views: Vec::with_capacity(robots),
-            heard: vec![false; robots],
-            heard_count: 0,
-            first: now,
-        });
-        if p.heard[robot as usize] {
+        let p = self.pending.get_mut(&tick).expect("open");
+        if p.heard[slot] {
             self.out.drop(
                 DropReason::Duplicate,
                 format!("second view of robot {robot} for tick {tick}"),
             );
             return;
         }
-        p.heard[robot as usize] = true;
+        p.heard[slot] = true;
         p.heard_count += 1;
         let what = || format!("view of robot {robot} for tick {tick}");
         match self.links[robot as usize].as_mut().map(|l| l.fate(tick)) {
@@ -174,6 +195,30 @@ impl LeaderNode {
             }
             _ => p.views.push(v),
         }
+    }
+
+    /// The command of a follower parent: its children's uL for that tick.
+    fn on_parent_command(&mut self, now: Instant, key: Key, c: Command) {
+        if key != Key::Cmd(c.robot) || Some(c.robot) != self.commanded_parent {
+            self.out.drop(
+                DropReason::KeyMismatch,
+                format!("command of robot {} on {}", c.robot, key.relative()),
+            );
+            return;
+        }
+        let what = || format!("command of parent {}", c.robot);
+        if !self.open(now, c.tick, what) {
+            return;
+        }
+        let p = self.pending.get_mut(&c.tick).expect("open");
+        if p.parent_command.is_some() {
+            self.out.drop(
+                DropReason::Duplicate,
+                format!("second {} for tick {}", what(), c.tick),
+            );
+            return;
+        }
+        p.parent_command = Some(c.twist);
     }
 
     fn on_presence(&mut self, now: Instant, who: Who, up: bool) {
@@ -207,20 +252,31 @@ impl LeaderNode {
             let gone_unheard = self
                 .gone
                 .iter()
-                .filter(|id| !p.heard.get(**id as usize).copied().unwrap_or(true))
+                .filter_map(|id| self.leader.member(*id))
+                .filter(|slot| !p.heard[*slot])
                 .count();
-            let complete = p.heard_count + gone_unheard >= self.robots;
+            let parent_heard = p.parent_command.is_some()
+                || self
+                    .commanded_parent
+                    .is_none_or(|parent| self.gone.contains(&parent));
+            let complete = p.heard_count + gone_unheard >= self.leader.members() && parent_heard;
             let overtaken = self.realtime && self.pending.len() > 1;
             if !(complete || overtaken || now >= p.first + self.deadline) {
                 break;
             }
             let p = self.pending.remove(&tick).expect("the first entry");
-            self.leader.step(tick, &p.views, &mut self.step);
+            if let Some(v) = p.parent_command {
+                self.parent_velocity = v;
+            }
+            self.leader
+                .step(tick, self.parent_velocity, &p.views, &mut self.step);
             for c in &self.step.commands {
                 self.out.publish(Key::Cmd(c.robot), Payload::Command(*c));
             }
-            self.out
-                .publish(Key::Estimate, Payload::Estimate(self.step.estimate.clone()));
+            self.out.publish(
+                Key::Estimate(self.leader.parent()),
+                Payload::Estimate(self.step.estimate.clone()),
+            );
             self.next = tick + 1;
         }
         let over = self
@@ -234,30 +290,45 @@ impl LeaderNode {
 }
 
 impl LeaderNode {
-    /// The liveliness token it declares once ready.
+    /// The liveliness token it declares once ready: `leader/<parent>`.
     pub fn who(&self) -> Who {
-        Who::leader()
+        Who::new(Role::Leader, u32::from(self.leader.parent()))
     }
 }
 
 impl Node for LeaderNode {
     fn subscriptions(&self) -> Vec<Subscription> {
-        [Selector::Views, Selector::Key(Key::Clock)]
+        // A node that serves the whole fleet (the paper's) takes every view
+        // with one wildcard; the others name their members' views.
+        let views: Vec<Selector> = if self.leader.members() >= self.robots {
+            vec![Selector::Views]
+        } else {
+            self.leader
+                .member_ids()
+                .map(|id| Selector::Key(Key::View(id)))
+                .collect()
+        };
+        views
+            .into_iter()
+            .chain(self.commanded_parent.map(|p| Selector::Key(Key::Cmd(p))))
+            .chain([Selector::Key(Key::Clock)])
             .map(|selector| Subscription {
                 selector,
                 newest_only: false,
             })
-            .into()
+            .collect()
     }
 
     fn publications(&self) -> Vec<Publication> {
-        (0..self.robots as RobotId)
+        let root = self.commanded_parent.is_none().then_some(0);
+        root.into_iter()
+            .chain(self.leader.config().followers.iter().map(|f| f.robot))
             .map(|id| Publication {
                 key: Key::Cmd(id),
                 must_arrive: true,
             })
             .chain([Publication {
-                key: Key::Estimate,
+                key: Key::Estimate(self.leader.parent()),
                 // A lockstep run's metrics need every estimate; in realtime it may drop.
                 must_arrive: !self.realtime,
             }])
@@ -277,6 +348,10 @@ impl Node for LeaderNode {
                 key,
                 payload: Payload::ViewAngles(v),
             } => self.on_view(now, key, v),
+            Input::Sample {
+                key,
+                payload: Payload::Command(c),
+            } => self.on_parent_command(now, key, c),
             Input::Sample {
                 payload: Payload::Clock(c),
                 ..

@@ -4,8 +4,9 @@
 //! simulation time), and reports the velocity it applies to the sim. It drops
 //! what it cannot use under a [`DropReason`], stops itself when commands time
 //! out (in ticks; in realtime also on a watchdog of wall time, so that it stops
-//! when the frames stop too), declares itself only once it sees the leader, and
-//! leaves after the leader at the end of the run.
+//! when the frames stop too), declares itself only once it sees its leader
+//! nodes (its parent's, and its own when it has followers), and leaves after
+//! them at the end of the run.
 
 use std::time::{Duration, Instant};
 
@@ -41,6 +42,10 @@ pub struct RobotNodeConfig {
     pub realtime: bool,
     /// How long to wait for the leader before giving up.
     pub startup: Duration,
+    /// The leader nodes this robot works with: its parent's, which commands
+    /// it, and its own when it has followers. It is ready once all are seen,
+    /// and leaves after them.
+    pub leaders: Vec<Who>,
     /// Lockstep: the injected impairment of this robot's command key, applied
     /// in simulation time.
     pub command_net: Option<NetChannel>,
@@ -251,7 +256,9 @@ impl RobotNode {
     }
 
     fn leave_if_alone(&mut self) {
-        if matches!(self.phase, Phase::Leaving(_)) && !self.alive.contains(&Who::leader()) {
+        if matches!(self.phase, Phase::Leaving(_))
+            && !self.cfg.leaders.iter().any(|l| self.alive.contains(l))
+        {
             self.phase = Phase::Done;
             self.out.push(Output::Done);
         }
@@ -319,10 +326,14 @@ impl Node for RobotNode {
                 if who == Who::sim() {
                     self.sim_gone = (!up).then(|| now + SIM_GONE_ENDS_THE_RUN);
                 }
-                if up && who == Who::leader() && matches!(self.phase, Phase::Waiting(_)) {
-                    // Ready only once the leader is seen: its subscription to our
-                    // views is then known here, and the sim, which waits for our
-                    // token, starts no tick we could not answer.
+                if up
+                    && self.cfg.leaders.contains(&who)
+                    && matches!(self.phase, Phase::Waiting(_))
+                    && self.cfg.leaders.iter().all(|l| self.alive.contains(l))
+                {
+                    // Ready only once the leaders are seen: their subscriptions to
+                    // our views are then known here, and the sim, which waits for
+                    // our token, starts no tick we could not answer.
                     self.phase = Phase::Running;
                     self.out.push(Output::Ready(self.who()));
                 }
@@ -336,7 +347,7 @@ impl Node for RobotNode {
             Phase::Waiting(deadline) if now >= deadline => {
                 self.phase = Phase::Done;
                 self.out.push(Output::Failed(NodeError::Missing {
-                    missing: vec![Who::leader()],
+                    missing: self.alive.missing(&self.cfg.leaders),
                     after: self.cfg.startup,
                 }));
             }
@@ -388,6 +399,7 @@ mod tests {
             ticks: 100,
             realtime,
             startup: Duration::from_secs(1),
+            leaders: vec![Who::leader()],
             command_net: None,
         }
     }

@@ -1,19 +1,21 @@
-//! The leader agent: the leader's node ([`formation_leader::LeaderNode`]) on
-//! the driver. In lockstep the node applies the views' injected loss and
-//! duplication itself, in simulation time.
+//! The leader agent: the leader nodes ([`formation_leader::LeaderNode`]), one
+//! per parent of the formation tree, as one [`NodeSet`] on the driver. In
+//! lockstep each node applies the views' injected loss and duplication
+//! itself, in simulation time.
 
 use std::time::Duration;
 
 use formation_leader::{ControllerKind, LeaderNode};
 use formation_sim::Scenario;
 use formation_sim::node::leader_config;
+use formation_wire::nodeset::NodeSet;
 
 use crate::ClockMode;
 use crate::bus::Bus;
 use crate::driver::drive;
 use crate::error::Result;
 
-/// The leader agent: the leader's node on a session.
+/// The leader agent: every parent's leader node on a session.
 pub struct LeaderAgent<'a> {
     /// Its session.
     pub bus: &'a Bus,
@@ -33,8 +35,18 @@ impl LeaderAgent<'_> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
         let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
-        let cfg = leader_config(s, self.controller, realtime, self.deadline, view_nets);
-        drive(bus, &mut LeaderNode::new(cfg)).await?;
+        let tree = s.tree();
+        let nodes = tree.parents().map(|parent| {
+            LeaderNode::new(leader_config(
+                s,
+                parent,
+                self.controller,
+                realtime,
+                self.deadline,
+                view_nets.clone(),
+            ))
+        });
+        drive(bus, &mut NodeSet::new(nodes.collect())).await?;
         Ok(())
     }
 }

@@ -1,6 +1,6 @@
 //! The monitor of `formation run`: it listens to the ground truth and the
-//! leader's estimates, shows a live status line, and hands the ticks it saw to
-//! the same trace recording and metrics as the offline simulator.
+//! estimates of every leader node, shows a live status line, and hands the
+//! ticks it saw to the same trace recording and metrics as the offline simulator.
 
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
@@ -20,7 +20,12 @@ use crate::error::Result;
 /// What the monitor saw of a run: truths and estimates by tick.
 pub struct Monitor {
     truths: BTreeMap<Tick, Truth>,
+    /// Each tick's estimates of every leader node as one, followers in id order.
     estimates: BTreeMap<Tick, Estimate>,
+    /// How many leader nodes' estimates each tick has had.
+    parts: BTreeMap<Tick, usize>,
+    /// Ticks that have had every leader node's.
+    complete: u64,
     /// When each estimate arrived, to time faults against.
     arrivals: BTreeMap<Tick, Instant>,
 }
@@ -37,12 +42,15 @@ impl Monitor {
         mut stop: watch::Receiver<bool>,
     ) -> Result<Monitor> {
         let mut truth = bus.subscribe(&Selector::Key(Key::Truth)).await?;
-        let mut estimate = bus.subscribe(&Selector::Key(Key::Estimate)).await?;
+        let mut estimate = bus.subscribe(&Selector::Estimates).await?;
+        let nodes = s.tree().parents().count();
         let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
         let _alive = bus.alive(&Who::new(Role::Monitor, 0)).await?;
         let mut m = Monitor {
             truths: BTreeMap::new(),
             estimates: BTreeMap::new(),
+            parts: BTreeMap::new(),
+            complete: 0,
             arrivals: BTreeMap::new(),
         };
         let ticks = s.ticks();
@@ -66,7 +74,7 @@ impl Monitor {
                             m.status_line(&e, s);
                         }
                         m.arrivals.insert(e.tick, Instant::now());
-                        m.estimates.insert(e.tick, e);
+                        m.add(e, nodes);
                     }
                 }
                 sample = clock.recv() => {
@@ -78,7 +86,7 @@ impl Monitor {
                 _ = async { match wake { Some(w) => tokio::time::sleep_until(w).await, None => std::future::pending().await } } => break,
                 _ = stop.changed() => break,
             }
-            let complete = m.estimates.len() as u64 >= ticks && m.truths.len() as u64 >= ticks;
+            let complete = m.complete >= ticks && m.truths.len() as u64 >= ticks;
             if ended.is_some() && complete {
                 break;
             }
@@ -89,9 +97,30 @@ impl Monitor {
         Ok(m)
     }
 
+    /// One leader node's estimate of a tick, joined to the others'.
+    fn add(&mut self, e: Estimate, nodes: usize) {
+        let parts = self.parts.entry(e.tick).or_default();
+        *parts += 1;
+        let joined = self.estimates.entry(e.tick).or_insert_with(|| Estimate {
+            tick: e.tick,
+            followers: Vec::new(),
+        });
+        joined.followers.extend(e.followers);
+        if *parts == nodes {
+            self.complete += 1;
+            joined.followers.sort_by_key(|f| f.robot);
+        }
+    }
+
+    /// At most this many followers on the status line: it must fit a terminal.
+    const STATUS_FOLLOWERS: usize = 3;
+
     fn status_line(&self, e: &Estimate, s: &Scenario) {
         let mut line = format!("t {:6.2} s", e.tick as f64 * s.tc);
-        for f in &e.followers {
+        if e.followers.len() > Self::STATUS_FOLLOWERS {
+            line += &format!(" | {} followers, the first:", s.followers());
+        }
+        for f in e.followers.iter().take(Self::STATUS_FOLLOWERS) {
             let err = self
                 .truths
                 .get(&e.tick)
@@ -113,7 +142,7 @@ impl Monitor {
         let mut trace = Trace::new(s, controller, seed);
         for (tick, truth) in &self.truths {
             if let Some(e) = self.estimates.get(tick) {
-                trace.record(truth, e);
+                trace.record(truth, std::slice::from_ref(e));
             }
         }
         trace

@@ -1,13 +1,15 @@
 //! The world of `formation` and the offline simulator.
 //!
 //! Owns ground truth and the seeded noise streams ([`world`], [`rng`]), the
-//! scenarios ([`scenario`]), the sim's node: the world's protocol, sans IO, and
+//! scenarios ([`scenario`]) and the built-in formations of any size
+//! ([`formations`]), the sim's node: the world's protocol, sans IO, and
 //! the configuration of every node of a run ([`node`]), the offline simulator:
 //! the same nodes the agents run, on an in-process bus ([`runner`]), the metrics of
 //! SPEC.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
 //! and what the scenario fuzz target checks ([`fuzz`]).
 #![warn(missing_docs)]
 
+pub mod formations;
 pub mod fuzz;
 pub mod metrics;
 pub mod node;

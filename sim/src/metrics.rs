@@ -135,6 +135,10 @@ pub struct RunMetrics {
     pub filter_errors: u64,
     /// The smallest distance between the centres of any two robots over the run (m).
     pub min_separation: f64,
+    /// Times two robots came closer than twice their radius, when the scenario
+    /// gives robots a radius (`[robot] radius`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collisions: Option<u64>,
 }
 
 impl RunMetrics {
@@ -160,6 +164,7 @@ impl RunMetrics {
             messages_dropped: 0,
             filter_errors: trace.filter_errors,
             min_separation: trace.min_separation,
+            collisions: trace.contact.map(|_| trace.collisions),
         }
     }
 }

@@ -14,7 +14,7 @@ use formation_leader::{ControllerKind, LeaderNodeConfig};
 use formation_robot::RobotId;
 use formation_robot::netem::NetChannel;
 use formation_robot::node::RobotNodeConfig;
-use formation_wire::keys::{Key, Selector, Who};
+use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Clock, Tick, Wheels};
 use formation_wire::protocol::{
     Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
@@ -150,11 +150,11 @@ impl SimNode {
         Duration::from_secs_f64(self.cfg.scenario.tc)
     }
 
-    /// The robots and the leader: whom a run waits for, and who must leave first.
+    /// The robots and the leader nodes: whom a run waits for, and who must leave first.
     fn agents(&self) -> Vec<Who> {
         (0..self.robots as RobotId)
             .map(Who::robot)
-            .chain([Who::leader()])
+            .chain(leader_nodes(&self.cfg.scenario))
             .collect()
     }
 
@@ -500,20 +500,42 @@ pub fn robot_config(
         ticks: s.ticks(),
         realtime,
         startup,
+        leaders: robot_leaders(s, id),
         command_net,
     }
 }
 
-/// The configuration of the leader's node in a run of `s`.
+/// The tokens of a run's leader nodes, one per parent of the formation tree.
+pub fn leader_nodes(s: &Scenario) -> Vec<Who> {
+    s.tree()
+        .parents()
+        .map(|p| Who::new(Role::Leader, u32::from(p)))
+        .collect()
+}
+
+/// The leader nodes robot `id` works with: its parent's, which commands it
+/// (robot 0 is commanded by its own), and its own when it has followers.
+fn robot_leaders(s: &Scenario, id: RobotId) -> Vec<Who> {
+    let tree = s.tree();
+    let leader = |p: RobotId| Who::new(Role::Leader, u32::from(p));
+    let mut leaders = vec![leader(tree.parent(id))];
+    if id > 0 && !tree.children(id).is_empty() {
+        leaders.push(leader(id));
+    }
+    leaders
+}
+
+/// The configuration of the node of `parent`'s leader in a run of `s`.
 pub fn leader_config(
     s: &Scenario,
+    parent: RobotId,
     controller: ControllerKind,
     realtime: bool,
     deadline: Duration,
     view_nets: Vec<Option<NetChannel>>,
 ) -> LeaderNodeConfig {
     LeaderNodeConfig {
-        leader: s.leader_config(controller),
+        leader: s.leader_config(controller, parent),
         robots: s.followers() + 1,
         ticks: s.ticks(),
         deadline,

@@ -103,6 +103,15 @@ fn counter_stats(runs: &[RunMetrics]) -> Vec<(&'static str, f64, f64)> {
         .collect()
 }
 
+/// (mean, sd) of the collisions over the runs, where robots have a radius.
+fn collisions(runs: &[RunMetrics]) -> Option<(f64, f64)> {
+    let counts: Option<Vec<f64>> = runs
+        .iter()
+        .map(|r| r.collisions.map(|c| c as f64))
+        .collect();
+    counts.map(|c| mean_sd(&c))
+}
+
 /// (mean, sd) of the minimum separation over the runs.
 fn separation(runs: &[RunMetrics]) -> (f64, f64) {
     mean_sd(&runs.iter().map(|r| r.min_separation).collect::<Vec<_>>())
@@ -138,6 +147,9 @@ impl Report {
                     obj.insert(name.into(), json!(counter((m, sd))));
                 }
                 obj.insert("min_separation".into(), json!(counter(separation(runs))));
+                if let Some(c) = collisions(runs) {
+                    obj.insert("collisions".into(), json!(counter(c)));
+                }
                 ctrls.insert(c.as_str().into(), Value::Object(obj));
             }
             Value::Object(ctrls)
@@ -217,6 +229,7 @@ impl Report {
                 .iter()
                 .map(|(name, m, _)| format!("{name} {m}"))
                 .chain([format!("min_separation {sep:.4} m")])
+                .chain(collisions(runs).map(|(m, _)| format!("collisions {m}")))
                 .collect();
             let _ = writeln!(
                 t,

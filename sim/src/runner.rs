@@ -1,7 +1,8 @@
 //! The offline simulator: the very nodes the agents run over Zenoh (the sim,
-//! one robot per robot, the leader), joined by an in-process bus that delivers
-//! every sample at once, in the order it was published, so tick k is
-//! processed as a complete set in robot-id order. Its time stands still: no
+//! one robot per robot, one leader node per parent of the formation tree),
+//! joined by an in-process bus that delivers every sample at once, in the
+//! order it was published, so tick k is processed as a complete set in
+//! robot-id order, and its commands flow down the tree parent before child. Its time stands still: no
 //! deadline ever passes, and a run is a pure function of (scenario, seed).
 
 use std::collections::VecDeque;
@@ -12,29 +13,33 @@ use formation_robot::node::RobotNode;
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
 use formation_wire::keys::{Key, Who};
 use formation_wire::msg::{Command, Estimate, Mode, Truth};
+use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Payload};
+use formation_wire::tree::Tree;
 
 use crate::node::{SimNode, SimNodeConfig, leader_config, robot_config};
 use crate::scenario::Scenario;
 
-/// What the bus saw of one tick: the sim's truth at t_k, the leader's estimate
-/// and commands of tick k.
+/// What the bus saw of one tick: the sim's truth at t_k, the leader nodes'
+/// estimates and commands of tick k.
 #[derive(Clone, Debug, Default)]
 pub struct TickRecord {
     /// The sim's truth at t_k.
     pub truth: Option<Truth>,
-    /// The leader's estimate of tick k.
-    pub estimate: Option<Estimate>,
-    /// The leader's commands of tick k.
+    /// The estimate of each leader node of tick k, top of the tree first.
+    pub estimates: Vec<Estimate>,
+    /// The leader nodes' commands of tick k.
     pub commands: Vec<Command>,
 }
 
-/// The sim, robots and leader of one run on the in-process bus, advanced one
-/// tick at a time.
+/// The sim, robots and leader nodes of one run on the in-process bus,
+/// advanced one tick at a time.
 pub struct Lockstep {
     sim: SimNode,
     robots: Vec<RobotNode>,
-    leader: LeaderNode,
+    leader: NodeSet<LeaderNode>,
+    /// Index = robot id: whether it has followers, whose node reads its commands.
+    parents: Vec<bool>,
     /// Published, not yet delivered.
     queue: VecDeque<(Key, Payload)>,
     record: TickRecord,
@@ -61,7 +66,18 @@ impl Lockstep {
         let robot_nodes = (0..robots as RobotId)
             .map(|id| RobotNode::new(robot_config(s, id, false, NEVER, None)))
             .collect();
-        let leader = LeaderNode::new(leader_config(s, controller, false, NEVER, Vec::new()));
+        let tree = s.tree();
+        let leaders = tree.parents().map(|parent| {
+            LeaderNode::new(leader_config(
+                s,
+                parent,
+                controller,
+                false,
+                NEVER,
+                Vec::new(),
+            ))
+        });
+        let leader = NodeSet::new(leaders.collect());
         // The one reading of a clock offline: an epoch that is never compared
         // with the wall clock, because time does not pass on this bus.
         let now = Instant::now();
@@ -69,6 +85,9 @@ impl Lockstep {
             sim,
             robots: robot_nodes,
             leader,
+            parents: (0..robots as RobotId)
+                .map(|id| id > 0 && !tree.children(id).is_empty())
+                .collect(),
             queue: VecDeque::new(),
             record: TickRecord::default(),
             now,
@@ -79,8 +98,8 @@ impl Lockstep {
             r.start(now);
         }
         // Everyone is present from the start.
-        let everyone: Vec<Who> = [Who::sim(), Who::leader()]
-            .into_iter()
+        let everyone: Vec<Who> = std::iter::once(Who::sim())
+            .chain(crate::node::leader_nodes(s))
             .chain((0..robots as RobotId).map(Who::robot))
             .collect();
         for who in everyone {
@@ -101,15 +120,16 @@ impl Lockstep {
         self.step_wrapping_leader(observe, |deliver| deliver());
     }
 
-    /// As [`Lockstep::step`], with each batch of deliveries to the leader run
-    /// inside `wrap` (a benchmark times the leader node there); `wrap` must
-    /// call it exactly once.
+    /// As [`Lockstep::step`], with each batch of deliveries to the leader
+    /// nodes run inside `wrap` (a benchmark times them there), one or more a
+    /// tick; `wrap` must call it exactly once.
     pub fn step_wrapping_leader(
         &mut self,
         mut observe: impl FnMut(&TickRecord),
         mut wrap: impl FnMut(&mut dyn FnMut()),
     ) {
         self.record.commands.clear();
+        self.record.estimates.clear();
         self.sim.handle_timeout(self.now);
         self.collect(Stage::Sim);
         while let Some((key, payload)) = self.queue.pop_front() {
@@ -128,9 +148,21 @@ impl Lockstep {
                     });
                     self.collect(Stage::Leader);
                 }
-                Key::Camera(id) | Key::Cmd(id) => {
+                Key::Camera(id) => {
                     self.robots[id as usize].handle(self.now, Input::sample(key, payload));
                     self.collect(Stage::Robot(id));
+                }
+                Key::Cmd(id) => {
+                    // The robot, then the leader node of its children (a
+                    // follower's command is their uL): down the tree.
+                    let cmd = Input::sample(key, payload);
+                    self.robots[id as usize].handle(self.now, cmd.clone());
+                    self.collect(Stage::Robot(id));
+                    if self.parents[id as usize] {
+                        let (leader, now) = (&mut self.leader, self.now);
+                        wrap(&mut || leader.handle(now, cmd.clone()));
+                        self.collect(Stage::Leader);
+                    }
                 }
                 Key::Wheels(_) => {
                     self.sim.handle(self.now, Input::sample(key, payload));
@@ -146,7 +178,7 @@ impl Lockstep {
                         self.collect(Stage::Robot(id as RobotId));
                     }
                 }
-                Key::Truth | Key::Estimate | Key::Alive(_) => {}
+                Key::Truth | Key::Estimate(_) | Key::Alive(_) => {}
             }
         }
         observe(&self.record);
@@ -177,7 +209,7 @@ impl Lockstep {
             };
             match payload {
                 Payload::Truth(t) => self.record.truth = Some(t),
-                Payload::Estimate(e) => self.record.estimate = Some(e),
+                Payload::Estimate(e) => self.record.estimates.push(e),
                 Payload::Command(c) => {
                     self.record.commands.push(c);
                     self.queue.push_back((key, Payload::Command(c)));
@@ -267,6 +299,8 @@ pub struct Trace {
     pub threshold: f64,
     /// The leader's velocity per tick.
     pub profile: Profile,
+    /// Who follows whom: each follower's truth and index are relative to its parent.
+    pub tree: Tree,
     /// The leader's pose per tick.
     pub leader: Vec<Pose>,
     /// Each follower's desired (rho, psi).
@@ -277,6 +311,15 @@ pub struct Trace {
     pub filter_errors: u64,
     /// The smallest distance between any two robots' centres so far (m).
     pub min_separation: f64,
+    /// Twice the robots' radius, if the scenario gives one: closer is a collision.
+    pub contact: Option<f64>,
+    /// Collisions so far: each time two robots came closer than `contact`
+    /// (a pair that stays in contact counts once).
+    pub collisions: u64,
+    /// The pairs in contact at the last tick, (lower id, higher id) ascending.
+    touching: Vec<(RobotId, RobotId)>,
+    /// Scratch space of the sweep, kept to spare an allocation per tick.
+    touching_now: Vec<(RobotId, RobotId)>,
 }
 
 impl Trace {
@@ -292,37 +335,62 @@ impl Trace {
             rho_min: s.control.rho_min,
             threshold: s.switching.threshold,
             profile: s.profile(),
+            tree: s.tree(),
             leader: Vec::with_capacity(ticks),
             desired: s.follower.iter().map(|f| (f.rho_des, f.psi_des)).collect(),
             followers: vec![Vec::with_capacity(ticks); s.followers()],
             filter_errors: 0,
             min_separation: f64::INFINITY,
+            contact: s.robot.radius.map(|r| 2.0 * r),
+            collisions: 0,
+            touching: Vec::new(),
+            touching_now: Vec::new(),
         }
     }
 
-    /// Adds tick k from the messages the sim and the leader publish for it:
-    /// the same path offline and over Zenoh, so both give the same numbers.
-    pub fn record(&mut self, truth: &Truth, estimate: &Estimate) {
+    /// Adds tick k from the messages the sim and the leader nodes publish for
+    /// it (their estimates in any order): the same path offline and over
+    /// Zenoh, so both give the same numbers.
+    pub fn record(&mut self, truth: &Truth, estimates: &[Estimate]) {
         let tick = truth.tick;
         let ul_prev = self.profile.at(tick.saturating_sub(1));
         self.leader.push(truth.poses[0]);
-        self.min_separation = self.min_separation.min(closest_pair(&truth.poses));
-        for (i, e) in estimate.followers.iter().enumerate() {
-            let samples = &mut self.followers[i];
-            let true_index = |uf| {
-                formation_leader::observability::det_j(
+        let closest = sweep(&truth.poses, self.contact, &mut self.touching_now);
+        self.min_separation = self.min_separation.min(closest);
+        self.touching_now.sort_unstable();
+        let new = self
+            .touching_now
+            .iter()
+            .filter(|pair| self.touching.binary_search(pair).is_err())
+            .count();
+        self.collisions += new as u64;
+        std::mem::swap(&mut self.touching, &mut self.touching_now);
+        // The true index needs every parent's command of tick k-1: read them
+        // all before this tick's samples go in.
+        let mut det_j_true = Vec::with_capacity(self.followers.len());
+        for e in estimates.iter().flat_map(|e| &e.followers) {
+            let i = e.robot as usize - 1;
+            let parent = self.tree.parent(e.robot) as usize;
+            let ul = match parent {
+                0 => Some(ul_prev),
+                p => self.followers[p - 1].last().map(|s| s.command),
+            };
+            let prev = self.followers[i].last().map(|s| s.command);
+            det_j_true.push(match (prev, ul) {
+                (Some(uf), Some(ul)) => formation_leader::observability::det_j(
                     &truth.polar[i],
                     uf,
-                    ul_prev,
+                    ul,
                     self.d,
                     self.rho_min,
-                )
-            };
-            let det_j_true = samples
-                .last()
-                .map_or(0.0, |prev: &Sample| true_index(prev.command));
+                ),
+                _ => 0.0,
+            });
+        }
+        for (e, det_j_true) in estimates.iter().flat_map(|e| &e.followers).zip(det_j_true) {
+            let i = e.robot as usize - 1;
             self.filter_errors += u64::from(e.filter_error);
-            samples.push(Sample {
+            self.followers[i].push(Sample {
                 tick,
                 straight: self.profile.is_straight(tick),
                 truth: truth.polar[i],
@@ -343,18 +411,29 @@ impl Trace {
     }
 }
 
-/// The smallest distance between two of `poses` (infinite for fewer than two):
-/// a sweep along x, so a large fleet costs about O(q log q), not O(q^2).
-fn closest_pair(poses: &[Pose]) -> f64 {
-    let mut by_x: Vec<(f64, f64)> = poses.iter().map(|p| (p.x, p.y)).collect();
+/// The smallest distance between two of `poses` (infinite for fewer than
+/// two), and into `touching` every pair closer than `contact`: a sweep along
+/// x, so a large fleet costs about O(q log q), not O(q^2).
+fn sweep(poses: &[Pose], contact: Option<f64>, touching: &mut Vec<(RobotId, RobotId)>) -> f64 {
+    touching.clear();
+    let mut by_x: Vec<(f64, f64, RobotId)> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (p.x, p.y, i as RobotId))
+        .collect();
     by_x.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut best = f64::INFINITY;
     for (i, a) in by_x.iter().enumerate() {
         for b in &by_x[i + 1..] {
-            if b.0 - a.0 >= best {
+            let reach = contact.map_or(best, |c| c.max(best));
+            if b.0 - a.0 >= reach {
                 break;
             }
-            best = best.min((b.0 - a.0).hypot(b.1 - a.1));
+            let dist = (b.0 - a.0).hypot(b.1 - a.1);
+            best = best.min(dist);
+            if contact.is_some_and(|c| dist < c) {
+                touching.push((a.2.min(b.2), a.2.max(b.2)));
+            }
         }
     }
     best
@@ -366,8 +445,8 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
     let mut trace = Trace::new(s, controller, seed);
     for _ in 0..s.ticks() {
         lockstep.step(|tick| {
-            if let (Some(truth), Some(estimate)) = (&tick.truth, &tick.estimate) {
-                trace.record(truth, estimate);
+            if let (Some(truth), false) = (&tick.truth, tick.estimates.is_empty()) {
+                trace.record(truth, &tick.estimates);
             }
         });
     }
@@ -381,7 +460,7 @@ mod tests {
 
     proptest! {
         #[test]
-        fn closest_pair_is_the_brute_force_minimum(
+        fn the_sweep_is_the_brute_force_minimum_and_contacts(
             xy in proptest::collection::vec((-5.0..5.0f64, -5.0..5.0f64), 0..40)
         ) {
             let poses: Vec<Pose> = xy.iter().map(|(x, y)| Pose::new(*x, *y, 0.0)).collect();
@@ -391,7 +470,21 @@ mod tests {
                     brute = brute.min((b.x - a.x).hypot(b.y - a.y));
                 }
             }
-            prop_assert_eq!(closest_pair(&poses), brute);
+            let mut touching = Vec::new();
+            prop_assert_eq!(sweep(&poses, None, &mut touching), brute);
+            prop_assert!(touching.is_empty());
+            // Every pair closer than 1 m, and only those.
+            sweep(&poses, Some(1.0), &mut touching);
+            let mut close = Vec::new();
+            for (i, a) in poses.iter().enumerate() {
+                for (j, b) in poses.iter().enumerate().skip(i + 1) {
+                    if (b.x - a.x).hypot(b.y - a.y) < 1.0 {
+                        close.push((i as RobotId, j as RobotId));
+                    }
+                }
+            }
+            touching.sort_unstable();
+            prop_assert_eq!(touching, close);
         }
     }
 }

@@ -1,6 +1,7 @@
 //! Scenarios: what a run is made of, as TOML (SPEC.md §6), with the built-ins
-//! `paper` and `paper-text` compiled in from the shipped files, validation that
-//! names the offending field, and the mapping to the leader's configuration.
+//! compiled in from the shipped files, validation that names the offending
+//! field, the formation tree (SPEC.md §8a), and the mapping to the
+//! configuration of each parent's leader.
 
 use std::f64::consts::PI;
 use std::path::Path;
@@ -11,20 +12,24 @@ use formation_leader::{
     ControllerKind, EkfConfig, FollowerConfig, LeaderConfig, Profile, Segment, SwitchRule,
 };
 use formation_robot::{Limits, Polar, PolarGeometry, Pose, RobotId, Tick, Twist};
+use formation_wire::tree::Tree;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 const PAPER: &str = include_str!("../../scenarios/paper.toml");
 const PAPER_TEXT: &str = include_str!("../../scenarios/paper-text.toml");
 
-/// The built-in scenarios, by name.
-pub const BUILT_IN: [&str; 2] = ["paper", "paper-text"];
+/// The built-in scenarios, by name; `chain-N` and `wedge-N` take any size N
+/// (see [`crate::formations`]).
+pub const BUILT_IN: [&str; 4] = ["paper", "paper-text", "chain-10", "wedge-100"];
 
 /// Why a scenario could not be loaded.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
     /// No built-in by that name and no such file.
-    #[error("unknown scenario {0:?}: not a built-in (paper, paper-text) and no such file")]
+    #[error(
+        "unknown scenario {0:?}: not a built-in (paper, paper-text, chain-N, wedge-N such as chain-10, wedge-100) and no such file"
+    )]
     Unknown(String),
     /// The file could not be read.
     #[error("cannot read scenario file {path}: {source}")]
@@ -66,10 +71,14 @@ pub struct LeaderSegment {
     pub w: f64,
 }
 
-/// One follower: its initial and desired polar state.
+/// One follower: its parent in the formation tree, and its initial and
+/// desired polar state relative to that parent.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FollowerSpec {
+    /// The robot it follows: 0 (the leader's body, the default) or another follower.
+    #[serde(default, skip_serializing_if = "is_root")]
+    pub parent: RobotId,
     /// Initial rho (m).
     pub rho0: f64,
     /// Initial psi (rad).
@@ -86,6 +95,10 @@ pub struct FollowerSpec {
     /// Its own turn-rate limit (rad/s).
     #[serde(default)]
     pub w_max: Option<f64>,
+}
+
+fn is_root(parent: &RobotId) -> bool {
+    *parent == 0
 }
 
 impl FollowerSpec {
@@ -130,6 +143,16 @@ pub struct Control {
     pub k2: f64,
     /// rho_hat is clipped to this before the laws divide by it (m).
     pub rho_min: f64,
+    /// In a tree: children of a follower hold their bearings in its frame
+    /// smoothed over this time constant (s), so that its heading's jitter is
+    /// not passed down the tree, amplified; 0 (the default) holds them in its
+    /// raw frame. Children of robot 0 are not affected.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub frame_tau: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The filter's configuration.
@@ -160,6 +183,10 @@ pub struct RobotSpec {
     /// Every robot's turn-rate limit, |w| <= w_max (rad/s).
     #[serde(default = "RobotSpec::default_w_max")]
     pub w_max: f64,
+    /// The robots' radius (m): two closer than twice it collide, and runs
+    /// count it. Without it (the paper's robots are points) nothing is counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
 }
 
 impl RobotSpec {
@@ -243,6 +270,16 @@ impl Scenario {
         match name_or_path {
             "paper" => Scenario::parse(PAPER, "paper"),
             "paper-text" => Scenario::parse(PAPER_TEXT, "paper-text"),
+            other if crate::formations::by_name(other).is_some() => {
+                let s = crate::formations::by_name(other).expect("just matched");
+                s.validate()
+                    .map_err(|(field, problem)| ScenarioError::Invalid {
+                        origin: other.to_string(),
+                        field,
+                        problem,
+                    })?;
+                Ok(s)
+            }
             other if Path::new(other).is_file() => {
                 let text = std::fs::read_to_string(other).map_err(|source| ScenarioError::Io {
                     path: other.to_string(),
@@ -335,6 +372,13 @@ impl Scenario {
         if self.follower.len() >= RobotId::MAX as usize {
             return bad("follower", "has too many followers");
         }
+        if let Err(e) = self.try_tree() {
+            let child = match e {
+                formation_wire::tree::TreeError::UnknownParent { child, .. }
+                | formation_wire::tree::TreeError::Cycle(child) => child,
+            };
+            return bad(&format!("follower[{}].parent", child - 1), &e.to_string());
+        }
         for (i, f) in self.follower.iter().enumerate() {
             if f.rho0 <= 0.0 {
                 return bad(&format!("follower[{i}].rho0"), "must be > 0");
@@ -373,6 +417,9 @@ impl Scenario {
         if self.control.rho_min <= 0.0 {
             return bad("control.rho_min", "must be > 0");
         }
+        if !(0.0..=1e3).contains(&self.control.frame_tau) {
+            return bad("control.frame_tau", "must be in [0, 1000] s");
+        }
         let e = &self.ekf;
         if e.rho_scale <= 0.0 {
             return bad("ekf.rho_scale", "must be > 0");
@@ -410,6 +457,9 @@ impl Scenario {
         if self.robot.w_max <= 0.0 {
             return bad("robot.w_max", "must be > 0");
         }
+        if self.robot.radius.is_some_and(|r| r <= 0.0) {
+            return bad("robot.radius", "must be > 0");
+        }
         // The leader's path is the reference: its own body must be able to drive it.
         for (i, seg) in self.leader.iter().enumerate() {
             if seg.v.abs() > self.robot.v_max {
@@ -439,6 +489,7 @@ impl Scenario {
                 let side = if i % 2 == 0 { 1.0 } else { -1.0 };
                 let psi_des = PI / 2.0 + PI * i as f64 / (q + 1) as f64;
                 FollowerSpec {
+                    parent: 0,
                     rho0: rho_des * (1.0 + 0.15 * side),
                     psi0: psi_des + 0.2 * side,
                     beta0: 0.5 + 0.25 * side,
@@ -460,6 +511,15 @@ impl Scenario {
     /// How many followers.
     pub fn followers(&self) -> usize {
         self.follower.len()
+    }
+
+    fn try_tree(&self) -> Result<Tree, formation_wire::tree::TreeError> {
+        Tree::new(&self.follower.iter().map(|f| f.parent).collect::<Vec<_>>())
+    }
+
+    /// The formation tree: who follows whom.
+    pub fn tree(&self) -> Tree {
+        self.try_tree().expect("validated: the parents make a tree")
     }
 
     /// Number of control periods in the run.
@@ -494,20 +554,22 @@ impl Scenario {
     }
 
     /// The true initial poses: the leader at the origin heading +x, each follower
-    /// placed by its s(0). Index = robot id.
+    /// placed by its s(0) relative to its parent. Index = robot id.
     pub fn initial_poses(&self) -> Vec<Pose> {
-        let leader = Pose::new(0.0, 0.0, 0.0);
-        std::iter::once(leader)
-            .chain(
-                self.follower
-                    .iter()
-                    .map(|f| Polar::new(f.rho0, f.psi0, f.beta0).follower_pose(&leader, self.d)),
-            )
-            .collect()
+        let mut poses = vec![Pose::new(0.0, 0.0, 0.0); self.followers() + 1];
+        let tree = self.tree();
+        for &id in &tree.top_down()[1..] {
+            let f = &self.follower[id as usize - 1];
+            let parent = poses[tree.parent(id) as usize];
+            poses[id as usize] = Polar::new(f.rho0, f.psi0, f.beta0).follower_pose(&parent, self.d);
+        }
+        poses
     }
 
-    /// The leader state machine's configuration for `controller`.
-    pub fn leader_config(&self, controller: ControllerKind) -> LeaderConfig {
+    /// The configuration of the state machine of `parent`'s leader, which
+    /// serves `parent`'s children, under `controller`.
+    pub fn leader_config(&self, controller: ControllerKind, parent: RobotId) -> LeaderConfig {
+        let tree = self.tree();
         LeaderConfig {
             d: self.d,
             tc: self.tc,
@@ -516,6 +578,7 @@ impl Scenario {
                 k2: self.control.k2,
             },
             rho_min: self.control.rho_min,
+            frame_tau: self.control.frame_tau,
             ekf: EkfConfig {
                 process: self.ekf.process,
                 r: self.ekf.r,
@@ -525,12 +588,13 @@ impl Scenario {
             switching: self.switching,
             controller,
             profile: self.profile(),
-            followers: self
-                .follower
+            parent,
+            followers: tree
+                .children(parent)
                 .iter()
-                .enumerate()
-                .map(|(i, f)| FollowerConfig {
-                    robot: (i + 1) as RobotId,
+                .map(|&robot| (robot, &self.follower[robot as usize - 1]))
+                .map(|(robot, f)| FollowerConfig {
+                    robot,
                     desired: Desired {
                         rho: f.rho_des,
                         psi: f.psi_des,

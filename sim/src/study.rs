@@ -1,7 +1,8 @@
 //! Monte Carlo studies: a set of scenario variants, each run with several
 //! controllers over many seeds, summarised per (variant, controller) with the
 //! SPEC.md §7 metrics averaged over the followers. The delay study behind
-//! fig. 11 and the ablations that go past the paper are built here.
+//! fig. 11, the ablations that go past the paper and the study of error
+//! against depth in a formation tree are built here.
 
 use std::fmt::Write as _;
 
@@ -93,6 +94,64 @@ pub fn run_study(
         })
         .collect();
     Study::assemble(name, variants, controllers, seeds, metrics)
+}
+
+/// Error against depth in the formation tree of `base`: each (controller,
+/// seed) runs once, and row (depth d, controller) holds, per seed, the
+/// metrics of the followers d pairs below robot 0. Does the error grow down
+/// a chain, and does the switching law keep every pair observable?
+pub fn depth_study(
+    base: &Scenario,
+    controllers: &[ControllerKind],
+    seeds: &[u64],
+    progress: &(dyn Fn() + Sync),
+) -> Study {
+    let jobs: Vec<(ControllerKind, u64)> = controllers
+        .iter()
+        .flat_map(|c| seeds.iter().map(move |s| (*c, *s)))
+        .collect();
+    let metrics: Vec<RunMetrics> = jobs
+        .par_iter()
+        .map(|(c, seed)| {
+            let m = RunMetrics::of(&run(base, *c, *seed));
+            progress();
+            m
+        })
+        .collect();
+    let tree = base.tree();
+    let at_depth = |m: &RunMetrics, d: usize| RunMetrics {
+        followers: m
+            .followers
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| tree.depth((i + 1) as formation_robot::RobotId) == d)
+            .map(|(_, f)| *f)
+            .collect(),
+        ..m.clone()
+    };
+    let rows = (1..=tree.height())
+        .flat_map(|d| {
+            controllers
+                .iter()
+                .enumerate()
+                .map(move |(ci, c)| (d, ci, *c))
+        })
+        .map(|(d, ci, controller)| Row {
+            variant: format!("depth {d}"),
+            value: Some(d as f64),
+            controller,
+            runs: metrics[ci * seeds.len()..(ci + 1) * seeds.len()]
+                .iter()
+                .map(|m| at_depth(m, d))
+                .collect(),
+        })
+        .collect();
+    Study {
+        name: "depth".to_string(),
+        scenario: base.name.clone(),
+        seeds: seeds.to_vec(),
+        rows,
+    }
 }
 
 impl Study {
@@ -395,5 +454,27 @@ mod tests {
         assert!(all.mean > 0.0 && all.sd >= 0.0);
         assert_eq!(study.csv().lines().count(), 5);
         assert_eq!(study.to_json()["rows"].as_array().unwrap().len(), 4);
+    }
+
+    #[test]
+    fn the_depth_study_splits_each_run_by_depth() {
+        let base = Scenario {
+            duration: 1.0,
+            ..crate::formations::chain(3)
+        };
+        let c = [ControllerKind::Standard, ControllerKind::Switching];
+        let study = depth_study(&base, &c, &[4, 5], &|| {});
+        let labels: Vec<(Option<f64>, &str, usize)> = study
+            .rows
+            .iter()
+            .map(|r| (r.value, r.controller.as_str(), r.runs.len()))
+            .collect();
+        assert_eq!(labels.len(), 6);
+        assert_eq!(labels[0], (Some(1.0), "standard", 2));
+        assert_eq!(labels[5], (Some(3.0), "switching", 2));
+        // Depth 2 of the chain is follower 2 alone, as its single run has it.
+        let single = RunMetrics::of(&run(&base, c[1], 5));
+        assert_eq!(study.rows[3].runs[1].followers, [single.followers[1]]);
+        assert_eq!(study.rows[3].runs[1].collisions, single.collisions);
     }
 }

@@ -1,11 +1,13 @@
 //! The world: ground-truth poses of the leader and the followers, camera
-//! synthesis with seeded bearing noise, and wheel slip. It advances one period
+//! synthesis with seeded bearing noise along the formation tree (each camera
+//! sees its robot's parent and children), and wheel slip. It advances one period
 //! at a time in `substeps` exact sub-steps, so that a command can take effect
 //! part-way through a period (the delay studies use this).
 
 use formation_robot::camera::{follower_view, leader_view};
 use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Tick, Twist, Unicycle};
 use formation_wire::msg::{Sighting, Truth, ViewAngles, Wheels};
+use formation_wire::tree::Tree;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -92,6 +94,7 @@ impl From<&Wheels> for Actuation {
 
 /// The ground truth: every robot's pose, the cameras, the slip (SPEC.md §3).
 pub struct World {
+    tree: Tree,
     d: f64,
     tc: f64,
     substeps: u32,
@@ -109,6 +112,7 @@ pub struct World {
     camera_lag: Vec<usize>,
     /// Scratch space of `advance`, kept to spare an allocation per tick.
     slip_now: Vec<Twist>,
+    stopped_now: Vec<bool>,
     changes: Vec<(usize, u32, usize)>,
     substep_poses: Vec<Pose>,
 }
@@ -138,6 +142,7 @@ impl World {
             .collect();
         let ids = 0..poses.len() as RobotId;
         World {
+            tree: s.tree(),
             d: s.d,
             tc: s.tc,
             substeps: s.substeps,
@@ -153,6 +158,7 @@ impl World {
             history: PoseHistory::new(depth.max(eta_lag), &poses),
             camera_lag,
             slip_now: Vec::new(),
+            stopped_now: Vec::new(),
             changes: Vec::new(),
             substep_poses: Vec::new(),
             poses,
@@ -180,9 +186,10 @@ impl World {
         &self.poses
     }
 
-    /// The true polar state of `follower`.
+    /// The true polar state of `follower` relative to its parent.
     pub fn polar(&self, follower: usize) -> Polar {
-        Polar::of(&self.poses[0], &self.poses[follower], self.d)
+        let parent = self.tree.parent(follower as RobotId) as usize;
+        Polar::of(&self.poses[parent], &self.poses[follower], self.d)
     }
 
     /// The truth message of this tick.
@@ -195,43 +202,42 @@ impl World {
         }
     }
 
-    /// The camera frames of this tick, index = robot id: the leader sees every
-    /// follower's marker and centre; each follower sees the leader's centre.
+    /// The camera frames of this tick, index = robot id: a follower sees its
+    /// parent's centre (eta), then each robot sees each of its children's
+    /// marker and centre (psi, xi), children in id order; in the paper's
+    /// formation the leader sees every follower and each follower the leader.
     /// A frame that is late (eta delay, [`World::set_camera_lag`]) shows the
     /// world as it was that long ago.
     pub fn cameras(&mut self, frames: &mut Vec<ViewAngles>) {
         frames.clear();
         let n = self.noise;
-        let seen = self.history.ago(self.camera_lag[0]);
-        let cam = &mut self.cameras[0];
-        let sightings = seen[1..]
-            .iter()
-            .enumerate()
-            .map(|(i, f)| {
-                let (psi, xi) = leader_view(&seen[0], f, self.d);
-                Sighting {
-                    target: (i + 1) as RobotId,
+        for i in 0..self.poses.len() {
+            let seen = self.history.ago(self.camera_lag[i]);
+            let me = &seen[i];
+            let cam = &mut self.cameras[i];
+            let children = self.tree.children(i as RobotId);
+            let mut sightings = Vec::with_capacity(children.len() + 1);
+            if i > 0 {
+                let parent = self.tree.parent(i as RobotId);
+                let eta = follower_view(me, &seen[parent as usize]) + gaussian(cam, n.eta_var);
+                sightings.push(Sighting {
+                    target: parent,
+                    centre: formation_robot::wrap(eta),
+                    marker: None,
+                });
+            }
+            for &child in children {
+                let (psi, xi) = leader_view(me, &seen[child as usize], self.d);
+                sightings.push(Sighting {
+                    target: child,
                     marker: Some(formation_robot::wrap(psi + gaussian(cam, n.psi_var))),
                     centre: formation_robot::wrap(xi + gaussian(cam, n.xi_var)),
-                }
-            })
-            .collect();
-        frames.push(ViewAngles {
-            tick: self.tick,
-            robot: 0,
-            sightings,
-        });
-        for i in 1..self.poses.len() {
-            let seen = self.history.ago(self.camera_lag[i]);
-            let eta = follower_view(&seen[i], &seen[0]) + gaussian(&mut self.cameras[i], n.eta_var);
+                });
+            }
             frames.push(ViewAngles {
                 tick: self.tick,
                 robot: i as RobotId,
-                sightings: vec![Sighting {
-                    target: 0,
-                    centre: formation_robot::wrap(eta),
-                    marker: None,
-                }],
+                sightings,
             });
         }
     }
@@ -242,11 +248,15 @@ impl World {
         let n = self.poses.len();
         let h = self.tc / f64::from(self.substeps);
         self.slip_now.clear();
+        self.stopped_now.clear();
+        self.stopped_now.resize(n, false);
+        for a in actuations.iter().filter(|a| a.stopped) {
+            if let Some(stopped) = self.stopped_now.get_mut(a.robot as usize) {
+                *stopped = true;
+            }
+        }
         for i in 0..n {
-            let stopped = actuations
-                .iter()
-                .any(|a| a.robot as usize == i && a.stopped);
-            self.slip_now.push(if i == 0 || stopped {
+            self.slip_now.push(if i == 0 || self.stopped_now[i] {
                 Twist::ZERO
             } else {
                 let rng = &mut self.slips[i];

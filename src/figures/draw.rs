@@ -240,10 +240,9 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
     root.fill(&WHITE)?;
     let root = root.titled(&fig.caption, ("sans-serif", 26))?;
     let c = &fig.data;
-    let t = if fig.name == "fig11" {
-        c.get("delay")
-    } else {
-        c.get("t")
+    let t = match &fig.kind {
+        Kind::Sweep { x, .. } => c.get(x.0),
+        _ => c.get("t"),
     };
     let t_range = span([t]);
     match &fig.kind {
@@ -438,49 +437,41 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
             thresholds(&mut ch, *threshold, &t_range, 2, "+-switching threshold")?;
             legend(&mut ch, SeriesLabelPosition::LowerRight)?;
         }
-        Kind::Fig11 { runs } => {
-            let (top, bottom) = root.split_vertically(root.dim_in_pixel().1 / 2);
-            let panels = [
-                (
-                    &top,
-                    "track_rho_rms",
-                    "(a) formation tracking error",
-                    "RMS of rho - rho_des [m]",
-                ),
-                (
-                    &bottom,
-                    "est_err_rms",
-                    "(b) distance estimation error",
-                    "RMS of rho - rho_hat [m]",
-                ),
-            ];
-            for (area, metric, title, y_label) in panels {
+        Kind::Sweep { runs, x, panels } => {
+            let areas = root.split_evenly((panels.len(), 1));
+            for (area, panel) in areas.iter().zip(panels) {
                 let hi = CONTROLLERS
                     .iter()
                     .flat_map(|k| {
-                        let m = c.get(&format!("{}_{metric}_mean", k.as_str()));
-                        let s = c.get(&format!("{}_{metric}_sd", k.as_str()));
+                        let m = c.get(&format!("{}_{}_mean", k.as_str(), panel.metric));
+                        let s = c.get(&format!("{}_{}_sd", k.as_str(), panel.metric));
                         m.iter().zip(s).map(|(a, b)| a + b).collect::<Vec<_>>()
                     })
                     .fold(0.0f64, f64::max);
-                let title = format!("{title}, mean +- sd over {runs} runs");
+                let title = format!("{}, mean +- sd over {runs} runs", panel.title);
+                let pad = 0.05 * (t_range.end - t_range.start).max(1.0);
                 let mut ch = chart(
                     area,
                     &title,
-                    -0.05..(t_range.end + 0.05),
+                    (t_range.start - pad)..(t_range.end + pad),
                     0.0..hi * 1.1,
-                    ("delay [Tc]", y_label),
+                    (x.1, panel.y_label),
                 )?;
                 for k in CONTROLLERS {
-                    let m = c.get(&format!("{}_{metric}_mean", k.as_str()));
-                    let s = c.get(&format!("{}_{metric}_sd", k.as_str()));
+                    let m = c.get(&format!("{}_{}_mean", k.as_str(), panel.metric));
+                    let s = c.get(&format!("{}_{}_sd", k.as_str(), panel.metric));
                     let style = color(k).stroke_width(2);
                     ch.draw_series(t.iter().zip(m).zip(s).map(|((x, m), s)| {
                         ErrorBar::new_vertical(*x, m - s, *m, m + s, style, 10)
                     }))?;
                     line(&mut ch, t, m, style, Some(k.as_str()))?;
                 }
-                legend(&mut ch, SeriesLabelPosition::UpperLeft)?;
+                let corner = if panel.legend_right {
+                    SeriesLabelPosition::UpperRight
+                } else {
+                    SeriesLabelPosition::UpperLeft
+                };
+                legend(&mut ch, corner)?;
             }
         }
     }

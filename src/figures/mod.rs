@@ -18,7 +18,8 @@ use plotters::prelude::*;
 
 pub(crate) use draw::chart;
 use draw::draw;
-use series::{CONTROLLERS, Figure, fig4, fig6, fig7, fig8, fig9, fig11};
+use formation_sim::study::Study;
+use series::{CONTROLLERS, Figure, depth, fig4, fig6, fig7, fig8, fig9, fig11};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Format {
@@ -29,7 +30,7 @@ pub enum Format {
 
 #[derive(clap::Args)]
 pub struct FiguresArgs {
-    /// A built-in scenario (paper, paper-text) or a TOML file.
+    /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// Seed of the single runs (figs. 4 to 9) and of the first run of fig. 11.
@@ -73,6 +74,12 @@ fn render(fig: &Figure, dir: &Path, format: Format) -> Result<Vec<PathBuf>> {
 pub(crate) fn register_font() -> Result<()> {
     plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
         .map_err(|_| anyhow!("the embedded DejaVu Sans font did not load"))
+}
+
+/// The depth study's figure, as PNG with its columns as CSV, into `dir`.
+pub fn depth_figure(study: &Study, dir: &Path) -> Result<Vec<PathBuf>> {
+    register_font()?;
+    render(&depth(study), dir, Format::Png)
 }
 
 pub fn figures(args: FiguresArgs) -> Result<()> {

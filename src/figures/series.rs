@@ -68,8 +68,24 @@ pub(super) enum Kind {
         threshold: f64,
         active: Vec<(f64, f64)>,
     },
-    /// Tracking and estimation error against delay.
-    Fig11 { runs: usize },
+    /// Study metrics against a swept value (fig. 11: delay; the depth study:
+    /// depth in the tree), one panel per metric, mean +- sd over the runs.
+    Sweep {
+        runs: usize,
+        /// The column of the swept value, and its axis label.
+        x: (&'static str, &'static str),
+        panels: Vec<Panel>,
+    },
+}
+
+/// One panel of a sweep: the metric's columns `<controller>_<metric>_mean`
+/// and `_sd`, the panel's title, its y axis label, and whether the legend
+/// goes top right (where the curves fall) rather than top left (where they rise).
+pub(super) struct Panel {
+    pub(super) metric: &'static str,
+    pub(super) title: &'static str,
+    pub(super) y_label: &'static str,
+    pub(super) legend_right: bool,
 }
 
 pub(super) struct Figure {
@@ -360,29 +376,45 @@ pub(super) fn fig9(s: &Scenario, traces: &[Trace]) -> Figure {
     )
 }
 
-pub(super) fn fig11(study: &Study) -> Figure {
+/// The columns of a sweep: the swept value, then mean and sd of each
+/// (controller, metric); `straight` takes a metric over the straight tracts.
+fn sweep_columns(study: &Study, x: &str, metrics: &[(&str, &str, bool)]) -> Columns {
     let mut cols = Columns::default();
-    let delays: Vec<f64> = study
+    let values: Vec<f64> = study
         .rows
         .iter()
         .filter(|r| r.controller == CONTROLLERS[0])
         .filter_map(|r| r.value)
         .collect();
-    cols.push("delay", delays);
+    cols.push(x, values);
     for c in CONTROLLERS {
         let rows: Vec<_> = study.rows.iter().filter(|r| r.controller == c).collect();
-        for metric in ["track_rho_rms", "est_err_rms"] {
-            let stats: Vec<_> = rows.iter().map(|r| r.metric(metric).0).collect();
+        for &(column, metric, straight) in metrics {
+            let stats: Vec<_> = rows
+                .iter()
+                .map(|r| {
+                    let (all, on_straights) = r.metric(metric);
+                    if straight { on_straights } else { all }
+                })
+                .collect();
             cols.push(
-                format!("{}_{metric}_mean", c.as_str()),
+                format!("{}_{column}_mean", c.as_str()),
                 stats.iter().map(|x| x.mean).collect(),
             );
             cols.push(
-                format!("{}_{metric}_sd", c.as_str()),
+                format!("{}_{column}_sd", c.as_str()),
                 stats.iter().map(|x| x.sd).collect(),
             );
         }
     }
+    cols
+}
+
+pub(super) fn fig11(study: &Study) -> Figure {
+    let metrics = [
+        ("track_rho_rms", "track_rho_rms", false),
+        ("est_err_rms", "est_err_rms", false),
+    ];
     Figure {
         name: "fig11",
         size: (1200, 900),
@@ -392,9 +424,68 @@ pub(super) fn fig11(study: &Study) -> Figure {
             study.scenario,
             study.seeds[0]
         ),
-        kind: Kind::Fig11 {
+        kind: Kind::Sweep {
             runs: study.seeds.len(),
+            x: ("delay", "delay [Tc]"),
+            panels: vec![
+                Panel {
+                    metric: "track_rho_rms",
+                    title: "(a) formation tracking error",
+                    y_label: "RMS of rho - rho_des [m]",
+                    legend_right: false,
+                },
+                Panel {
+                    metric: "est_err_rms",
+                    title: "(b) distance estimation error",
+                    y_label: "RMS of rho - rho_hat [m]",
+                    legend_right: false,
+                },
+            ],
         },
-        data: cols,
+        data: sweep_columns(study, "delay", &metrics),
+    }
+}
+
+/// The depth study: does the error grow down the tree, and does each pair stay observable?
+pub(super) fn depth(study: &Study) -> Figure {
+    let metrics = [
+        ("est_err_rms", "est_err_rms", false),
+        ("track_rho_rms", "track_rho_rms", false),
+        ("detj_above_straight", "detj_above", true),
+    ];
+    Figure {
+        name: "fig-depth",
+        size: (1200, 1200),
+        caption: format!(
+            "Error against depth in the tree, {} runs per point (scenario {}, seeds from {})",
+            study.seeds.len(),
+            study.scenario,
+            study.seeds[0]
+        ),
+        kind: Kind::Sweep {
+            runs: study.seeds.len(),
+            x: ("depth", "depth [pairs below robot 0]"),
+            panels: vec![
+                Panel {
+                    metric: "est_err_rms",
+                    title: "(a) distance estimation error",
+                    y_label: "RMS of rho - rho_hat [m]",
+                    legend_right: true,
+                },
+                Panel {
+                    metric: "track_rho_rms",
+                    title: "(b) formation tracking error",
+                    y_label: "RMS of rho - rho_des [m]",
+                    legend_right: true,
+                },
+                Panel {
+                    metric: "detj_above_straight",
+                    title: "(c) observability on straight tracts",
+                    y_label: "share of ticks |det J| > threshold",
+                    legend_right: true,
+                },
+            ],
+        },
+        data: sweep_columns(study, "depth", &metrics),
     }
 }

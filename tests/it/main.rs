@@ -13,4 +13,5 @@ mod netem;
 mod python;
 mod record;
 mod secure;
+mod trees;
 mod zenoh;

@@ -93,8 +93,19 @@ fn lockstep_over_zenoh_equals_simulate_for_two_seeds() {
 
 /// `formation run ARGS` prints, byte for byte, what `formation simulate` does
 /// for the same seed and controller.
-fn assert_run_equals_simulate(run_args: &[&str], seed: &str, controller: &str) {
-    let common = ["--seed", seed, "--json", "--controller", controller];
+/// `formation run` with `run_args` and `simulate`, both with `common` (the
+/// scenario), the seed and the controller, print the same JSON.
+pub(crate) fn assert_run_equals_simulate(
+    run_args: &[&str],
+    common: &[&str],
+    seed: &str,
+    controller: &str,
+) {
+    let common = [
+        common,
+        &["--seed", seed, "--json", "--controller", controller],
+    ]
+    .concat();
     let run = formation(&[&["run"], run_args, &common[..]].concat());
     let sim = formation(&[&["simulate"], &common[..]].concat());
     assert_eq!(
@@ -105,7 +116,12 @@ fn assert_run_equals_simulate(run_args: &[&str], seed: &str, controller: &str) {
 
 #[test]
 fn lockstep_with_agent_processes_and_json_payloads_equals_simulate() {
-    assert_run_equals_simulate(&["--processes", "--encoding", "json"], "5", "switching");
+    assert_run_equals_simulate(
+        &["--processes", "--encoding", "json"],
+        &[],
+        "5",
+        "switching",
+    );
 }
 
 #[test]
@@ -113,6 +129,7 @@ fn lockstep_with_several_robots_per_session_equals_simulate() {
     // Robots 0 and 1 on one session (one child process), robot 2 on another.
     assert_run_equals_simulate(
         &["--processes", "--robots-per-session", "2"],
+        &[],
         "7",
         "switching",
     );
@@ -319,7 +336,7 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
         "formation",
     )
     .unwrap();
-    let keys: Vec<Key> = [Key::Clock, Key::Truth, Key::Estimate]
+    let keys: Vec<Key> = [Key::Clock, Key::Truth, Key::Estimate(0)]
         .into_iter()
         .chain((0..3).flat_map(|id| {
             [
@@ -347,7 +364,7 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
         // Once the run is well past tick 1, valid-looking samples of tick 1 are stale.
         let progress = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
         let p = progress.clone();
-        let _estimates = watch(&s, Selector::Key(Key::Estimate), move |_, payload| {
+        let _estimates = watch(&s, Selector::Key(Key::Estimate(0)), move |_, payload| {
             if let Payload::Estimate(e) = payload {
                 p.fetch_max(e.tick, std::sync::atomic::Ordering::Relaxed);
             }
@@ -465,7 +482,7 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
         let _watch = watch(&s, Selector::All, move |key, payload| {
             let mut seen = into.lock().unwrap();
             match (key, payload) {
-                (Key::Estimate, Payload::Estimate(e)) => seen.latest = Some(e),
+                (Key::Estimate(0), Payload::Estimate(e)) => seen.latest = Some(e),
                 (Key::Cmd(1), Payload::Command(_)) => seen.commands_to_1 += 1,
                 (Key::Wheels(robot), Payload::Wheels(w)) if w.stopped && w.twist == Twist::ZERO => {
                     seen.stopped.push((Instant::now(), robot))

@@ -7,7 +7,8 @@
 //! | `<fleet>/robot/<id>/view` | robot id -> leader | [`crate::msg::ViewAngles`] |
 //! | `<fleet>/robot/<id>/cmd` | leader -> robot id | [`crate::msg::Command`] |
 //! | `<fleet>/robot/<id>/wheels` | robot id -> sim | [`crate::msg::Wheels`] |
-//! | `<fleet>/leader/estimate` | leader -> anyone | [`crate::msg::Estimate`] |
+//! | `<fleet>/leader/estimate` | leader node of robot 0 -> anyone | [`crate::msg::Estimate`] |
+//! | `<fleet>/leader/<id>/estimate` | leader node of follower id's children -> anyone | [`crate::msg::Estimate`] |
 //! | `<fleet>/sim/truth` | sim -> recorders | [`crate::msg::Truth`] |
 //! | `<fleet>/alive/<role>/<id>` | liveliness tokens | none |
 //!
@@ -132,6 +133,8 @@ pub enum Selector {
     Commands,
     /// `robot/*/wheels`: every robot's wheel report (the sim).
     AllWheels,
+    /// `leader/**/estimate`: every leader node's estimate (monitors, tools).
+    Estimates,
     /// `alive/**`: every liveliness token.
     Alive,
     /// `**`: everything the fleet says.
@@ -147,6 +150,7 @@ impl Selector {
             Selector::Views => matches!(key, Key::View(_)),
             Selector::Commands => matches!(key, Key::Cmd(_)),
             Selector::AllWheels => matches!(key, Key::Wheels(_)),
+            Selector::Estimates => matches!(key, Key::Estimate(_)),
             Selector::Alive => matches!(key, Key::Alive(_)),
             Selector::All => true,
         }
@@ -159,6 +163,7 @@ impl Selector {
             Selector::Views => "robot/*/view".to_string(),
             Selector::Commands => "robot/*/cmd".to_string(),
             Selector::AllWheels => "robot/*/wheels".to_string(),
+            Selector::Estimates => "leader/**/estimate".to_string(),
             Selector::Alive => "alive/**".to_string(),
             Selector::All => "**".to_string(),
         }
@@ -181,8 +186,9 @@ pub enum Key {
     Cmd(RobotId),
     /// `robot/<id>/wheels`: what a robot's wheels apply, for the sim.
     Wheels(RobotId),
-    /// `leader/estimate`: the leader's belief about every follower.
-    Estimate,
+    /// `leader/estimate` (parent 0) or `leader/<parent>/estimate`: the belief
+    /// of the leader node of `parent` about each of its children.
+    Estimate(RobotId),
     /// `sim/truth`: the ground truth, for recorders and the monitor.
     Truth,
     /// `alive/<role>/<id>`: a liveliness token.
@@ -198,7 +204,8 @@ impl Key {
             Key::View(id) => format!("robot/{id}/view"),
             Key::Cmd(id) => format!("robot/{id}/cmd"),
             Key::Wheels(id) => format!("robot/{id}/wheels"),
-            Key::Estimate => "leader/estimate".to_string(),
+            Key::Estimate(0) => "leader/estimate".to_string(),
+            Key::Estimate(parent) => format!("leader/{parent}/estimate"),
             Key::Truth => "sim/truth".to_string(),
             Key::Alive(who) => format!("alive/{}/{}", who.role, who.id),
         }
@@ -213,18 +220,21 @@ impl Key {
             Key::Camera(_) | Key::View(_) => ViewAngles::NAME,
             Key::Cmd(_) => Command::NAME,
             Key::Wheels(_) => Wheels::NAME,
-            Key::Estimate => Estimate::NAME,
+            Key::Estimate(_) => Estimate::NAME,
             Key::Truth => Truth::NAME,
             Key::Alive(_) => return None,
         })
     }
 
-    /// The data keys of a fleet of `robots` robots (no liveliness).
+    /// The data keys of a fleet of `robots` robots (no liveliness), with the
+    /// estimate of robot 0's leader node only.
     pub fn data_keys(robots: usize) -> impl Iterator<Item = Key> {
-        [Key::Clock, Key::Truth, Key::Estimate].into_iter().chain(
-            (0..robots as RobotId)
-                .flat_map(|i| [Key::Camera(i), Key::View(i), Key::Cmd(i), Key::Wheels(i)]),
-        )
+        [Key::Clock, Key::Truth, Key::Estimate(0)]
+            .into_iter()
+            .chain(
+                (0..robots as RobotId)
+                    .flat_map(|i| [Key::Camera(i), Key::View(i), Key::Cmd(i), Key::Wheels(i)]),
+            )
     }
 }
 
@@ -312,7 +322,11 @@ impl Key {
         Some(match parts.as_slice() {
             ["sim", "clock"] => Key::Clock,
             ["sim", "truth"] => Key::Truth,
-            ["leader", "estimate"] => Key::Estimate,
+            ["leader", "estimate"] => Key::Estimate(0),
+            ["leader", id, "estimate"] => match canonical(id)? {
+                0 => return None,
+                parent => Key::Estimate(parent),
+            },
             ["robot", id, leaf] => {
                 let id: RobotId = canonical(id)?;
                 match *leaf {
@@ -356,7 +370,8 @@ mod tests {
             Key::View(3),
             Key::Cmd(2),
             Key::Wheels(1),
-            Key::Estimate,
+            Key::Estimate(0),
+            Key::Estimate(4),
             Key::Truth,
             Key::Alive(Who::robot(2)),
             Key::Alive(Who::new(Role::Other("python".into()), 0)),
@@ -388,6 +403,15 @@ mod tests {
         assert_eq!(Key::split("sim/truth"), None);
         assert_eq!(Key::split("lab/robot/x/view"), None);
         assert_eq!(fleet.parse("formation/default/robot/01/cmd"), None);
+        assert_eq!(fleet.parse("formation/default/leader/0/estimate"), None);
+        assert_eq!(
+            Key::split("lab/leader/3/estimate"),
+            Some(("lab", Key::Estimate(3)))
+        );
+        assert_eq!(
+            fleet.key(&Key::Estimate(0)),
+            "formation/default/leader/estimate"
+        );
         assert_eq!(fleet.parse("formation/default/robot/+1/cmd"), None);
         assert_eq!(Who::parse("robot/2"), Some(Who::robot(2)));
         assert_eq!(Who::parse("/2"), None);

@@ -6,7 +6,7 @@
 //! expression, built and parsed in one place ([`keys`]); the versioned codec
 //! ([`codec`]); the vocabulary every sans-IO node speaks: inputs, outputs,
 //! payloads by key, drop reasons ([`protocol`]); many nodes driven as one
-//! ([`nodeset`]); and the decoder properties the
+//! ([`nodeset`]); the formation tree of leader-follower pairs ([`tree`]); and the decoder properties the
 //! fuzz targets check ([`fuzz`]). No IO, no clock, no math beyond the wrap.
 #![warn(missing_docs)]
 
@@ -18,6 +18,7 @@ pub mod keys;
 pub mod msg;
 pub mod nodeset;
 pub mod protocol;
+pub mod tree;
 
 pub use angle::wrap;
 pub use geometry::{Polar, Pose, Twist};

@@ -43,7 +43,7 @@ impl Payload {
             }
             Key::Cmd(_) => codec::decode_as(bytes, format).map(Payload::Command),
             Key::Wheels(_) => codec::decode_as(bytes, format).map(Payload::Wheels),
-            Key::Estimate => codec::decode_as(bytes, format).map(Payload::Estimate),
+            Key::Estimate(_) => codec::decode_as(bytes, format).map(Payload::Estimate),
             Key::Truth => codec::decode_as(bytes, format).map(Payload::Truth),
             Key::Alive(_) => return None,
         })

@@ -60,7 +60,7 @@ pub fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
 /// What every agent of a fleet must agree on.
 #[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
 pub struct FleetArgs {
-    /// A built-in scenario (paper, paper-text) or a TOML file.
+    /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file.
     #[arg(long, default_value = "paper")]
     pub scenario: String,
     /// Replace the scenario's followers by Q generated ones (as `simulate --followers`).
@@ -143,7 +143,8 @@ impl FleetArgs {
     }
 }
 
-fn parse_duration_s(text: &str) -> Result<f64, String> {
+/// A duration in seconds > 0, as `--duration` takes it.
+pub fn parse_duration_s(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(d) if d.is_finite() && d > 0.0 => Ok(d),
         _ => Err(format!("`{text}` is not a duration in seconds > 0")),

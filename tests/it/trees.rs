@@ -1,0 +1,116 @@
+//! Formation trees (issue 12): the paper as a tree file, the built-in large
+//! formations offline, and lockstep over Zenoh equal to `simulate` with one
+//! session per robot and with every robot on one session.
+
+use formation_leader::ControllerKind;
+use formation_sim::{RunMetrics, Scenario, run};
+
+use crate::cli::Scratch;
+use crate::common::formation_ok as formation;
+use crate::zenoh::assert_run_equals_simulate;
+
+#[test]
+fn the_paper_written_as_a_tree_of_depth_one_is_the_paper() {
+    let dir = Scratch::new("tree-paper");
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
+            .unwrap();
+    let tree = text.replace("[[follower]]\n", "[[follower]]\nparent = 0\n");
+    assert_eq!(tree.matches("parent = 0").count(), 2);
+    let path = dir.0.join("paper-tree.toml");
+    std::fs::write(&path, tree).unwrap();
+    for controller in ["standard", "switching"] {
+        let args = |scenario: &str| {
+            let o = formation(&[
+                "simulate",
+                "--scenario",
+                scenario,
+                "--controller",
+                controller,
+                "--json",
+            ]);
+            String::from_utf8(o.stdout).unwrap()
+        };
+        assert_eq!(args(path.to_str().unwrap()), args("paper"), "{controller}");
+    }
+}
+
+#[test]
+fn a_follower_that_follows_itself_is_refused_with_its_field() {
+    let dir = Scratch::new("tree-cycle");
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
+            .unwrap();
+    let path = dir.0.join("cycle.toml");
+    std::fs::write(
+        &path,
+        text.replacen("[[follower]]\n", "[[follower]]\nparent = 2\n", 1)
+            .replacen(
+                "rho_des = 0.3\npsi_des = 3.9",
+                "parent = 1\nrho_des = 0.3\npsi_des = 3.9",
+                1,
+            ),
+    )
+    .unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["simulate", "--scenario", path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("follower[0].parent") && err.contains("cycle"),
+        "{err}"
+    );
+}
+
+/// On wedge-100 the switching law keeps every robot apart and every pair
+/// observable on most straight ticks. The standard law, which loses the
+/// distances on the straight tracts (the paper's point), is measured and
+/// printed: in a wedge of 0.4 m rows its drift brings neighbours into contact.
+#[test]
+fn wedge_100_offline_switching_keeps_every_robot_apart_and_every_pair_observable() {
+    let s = Scenario::load("wedge-100").unwrap();
+    let contact = 2.0 * s.robot.radius.unwrap();
+    for c in [ControllerKind::Standard, ControllerKind::Switching] {
+        let m = RunMetrics::of(&run(&s, c, 1));
+        let above: Vec<f64> = m.followers.iter().map(|f| f.detj_above.straight).collect();
+        let least = above.iter().copied().fold(f64::INFINITY, f64::min);
+        let saturated: f64 = m.followers.iter().map(|f| f.saturated.all).sum();
+        println!(
+            "wedge-100 {c:?}: {} collisions, closest {:.3} m (contact {contact} m), \
+             |det J| above the threshold on >= {least:.3} of every pair's straight ticks, \
+             {saturated} saturated commands",
+            m.collisions.unwrap(),
+            m.min_separation
+        );
+        if c == ControllerKind::Switching {
+            assert_eq!(m.collisions, Some(0));
+            assert!(m.min_separation > contact, "{}", m.min_separation);
+            assert!(
+                least > 0.5,
+                "a pair observable on only {least} of its straight ticks"
+            );
+            // Commands stay within the limits nearly always, down to the 13th level.
+            assert!(
+                saturated < 0.01 * 4000.0 * 100.0,
+                "{saturated} saturated commands"
+            );
+        }
+    }
+}
+
+#[test]
+fn lockstep_trees_over_zenoh_equal_simulate() {
+    // chain-10: one session per robot; ten leader nodes on the leader's session.
+    assert_run_equals_simulate(
+        &[],
+        &["--scenario", "chain-10", "--duration", "4"],
+        "3",
+        "switching",
+    );
+    // wedge-100 with every robot node on one session, and with one session each.
+    let wedge = ["--scenario", "wedge-100", "--duration", "1"];
+    assert_run_equals_simulate(&["--robots-per-session", "101"], &wedge, "4", "switching");
+    assert_run_equals_simulate(&[], &wedge, "5", "standard");
+}
