@@ -326,11 +326,13 @@ impl Node for LeaderNode {
             .map(|id| Publication {
                 key: Key::Cmd(id),
                 must_arrive: true,
+                looped_back: false,
             })
             .chain([Publication {
                 key: Key::Estimate(self.leader.parent()),
                 // A lockstep run's metrics need every estimate; in realtime it may drop.
                 must_arrive: !self.realtime,
+                looped_back: false,
             }])
             .collect()
     }

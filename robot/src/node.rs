@@ -297,6 +297,7 @@ impl Node for RobotNode {
             .map(|key| Publication {
                 key,
                 must_arrive: true,
+                looped_back: false,
             })
             .into()
     }

@@ -20,7 +20,7 @@ use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::sample::Sample;
+use zenoh::sample::{Locality, Sample};
 
 /// The Zenoh options every agent takes, after zenoh's own examples.
 #[derive(clap::Args, Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
@@ -438,11 +438,14 @@ impl Bus {
     /// instead of dropping under congestion (commands and the lockstep chain);
     /// otherwise samples may drop. A batched bus ([`Bus::batched`]) lets
     /// Zenoh put a burst of samples in few frames; otherwise each goes express.
+    /// `remote_only` keeps the samples from this session's own subscribers:
+    /// the node set that publishes them has delivered them itself.
     pub async fn publisher(
         &self,
         key: &Key,
         encoding: Encoding,
         must_arrive: bool,
+        remote_only: bool,
     ) -> Result<Publisher<'static>> {
         let (congestion, priority) = if must_arrive {
             (CongestionControl::Block, Priority::RealTime)
@@ -456,6 +459,11 @@ impl Bus {
             .congestion_control(congestion)
             .priority(priority)
             .express(!self.batched)
+            .allowed_destination(if remote_only {
+                Locality::Remote
+            } else {
+                Locality::Any
+            })
             .await
             .map_err(|e| RuntimeError::Declare {
                 what: "declare a publisher on",

@@ -145,7 +145,12 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
     let mut publishers = HashMap::new();
     for p in node.publications() {
         let publisher = bus
-            .publisher(&p.key, encoding_of(&p.key, bus.format), p.must_arrive)
+            .publisher(
+                &p.key,
+                encoding_of(&p.key, bus.format),
+                p.must_arrive,
+                p.looped_back,
+            )
             .await?;
         publishers.insert(p.key, publisher);
     }

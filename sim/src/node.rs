@@ -409,11 +409,13 @@ impl Node for SimNode {
             .map(|key| Publication {
                 key,
                 must_arrive: true,
+                looped_back: false,
             })
             // Ground truth must arrive for a lockstep run's metrics; in realtime it may drop.
             .chain([Publication {
                 key: Key::Truth,
                 must_arrive: lockstep,
+                looped_back: false,
             }])
             .collect()
     }

@@ -38,8 +38,6 @@ pub struct Lockstep {
     sim: SimNode,
     robots: Vec<RobotNode>,
     leader: NodeSet<LeaderNode>,
-    /// Index = robot id: whether it has followers, whose node reads its commands.
-    parents: Vec<bool>,
     /// Published, not yet delivered.
     queue: VecDeque<(Key, Payload)>,
     record: TickRecord,
@@ -85,9 +83,6 @@ impl Lockstep {
             sim,
             robots: robot_nodes,
             leader,
-            parents: (0..robots as RobotId)
-                .map(|id| id > 0 && !tree.children(id).is_empty())
-                .collect(),
             queue: VecDeque::new(),
             record: TickRecord::default(),
             now,
@@ -120,9 +115,10 @@ impl Lockstep {
         self.step_wrapping_leader(observe, |deliver| deliver());
     }
 
-    /// As [`Lockstep::step`], with each batch of deliveries to the leader
-    /// nodes run inside `wrap` (a benchmark times them there), one or more a
-    /// tick; `wrap` must call it exactly once.
+    /// As [`Lockstep::step`], with each batch of views delivered to the
+    /// leader nodes run inside `wrap` (a benchmark times them there); `wrap`
+    /// must call it exactly once. Deeper nodes of a tree run when the set
+    /// hands them their parents' commands, outside `wrap`.
     pub fn step_wrapping_leader(
         &mut self,
         mut observe: impl FnMut(&TickRecord),
@@ -148,21 +144,11 @@ impl Lockstep {
                     });
                     self.collect(Stage::Leader);
                 }
-                Key::Camera(id) => {
+                // A follower's command also reaches the leader node of its
+                // children (their uL): the leader nodes' set delivers it itself.
+                Key::Camera(id) | Key::Cmd(id) => {
                     self.robots[id as usize].handle(self.now, Input::sample(key, payload));
                     self.collect(Stage::Robot(id));
-                }
-                Key::Cmd(id) => {
-                    // The robot, then the leader node of its children (a
-                    // follower's command is their uL): down the tree.
-                    let cmd = Input::sample(key, payload);
-                    self.robots[id as usize].handle(self.now, cmd.clone());
-                    self.collect(Stage::Robot(id));
-                    if self.parents[id as usize] {
-                        let (leader, now) = (&mut self.leader, self.now);
-                        wrap(&mut || leader.handle(now, cmd.clone()));
-                        self.collect(Stage::Leader);
-                    }
                 }
                 Key::Wheels(_) => {
                     self.sim.handle(self.now, Input::sample(key, payload));

@@ -3,13 +3,17 @@
 //! [`Node`]: its subscriptions and publications are the union of its nodes',
 //! a sample goes to the nodes that subscribed to its key, presence to every
 //! node, timeouts to the nodes that are due, and it is done once every node is.
-//! Keys and payloads stay per node, so the fleet looks the same from outside.
+//! What one node publishes and another reads (a leader node's command to a
+//! follower whose children another leader node serves) the set delivers
+//! itself, at once, instead of a round trip through the network: a tick's
+//! commands then flow down a whole tree in one go. Keys and payloads stay
+//! per node, so the fleet looks the same from outside.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
 use crate::keys::{Key, Selector};
-use crate::protocol::{Input, Node, Output, Publication, Subscription};
+use crate::protocol::{Input, Node, Output, Payload, Publication, Subscription};
 
 /// Several nodes driven as one. A driver asks for the next timeout and the
 /// next output after every event, so both cost O(1) here, not O(nodes): each
@@ -36,6 +40,10 @@ pub struct NodeSet<N> {
     finished: bool,
     /// The recipients of the input at hand, kept to spare an allocation per sample.
     to: Vec<usize>,
+    /// Samples one node published that others read, and who published them.
+    looped: VecDeque<(Key, Payload, usize)>,
+    /// The time of the last call in, at which looped samples are delivered.
+    now: Option<Instant>,
 }
 
 impl<N: Node> NodeSet<N> {
@@ -65,7 +73,28 @@ impl<N: Node> NodeSet<N> {
             cursor: 0,
             finished: false,
             to: Vec::new(),
+            looped: VecDeque::new(),
+            now: None,
         }
+    }
+
+    /// Whether some node of the set reads `key`.
+    fn read_here(&self, key: &Key) -> bool {
+        self.by_key.contains_key(key) || self.wide.iter().any(|(s, _)| s.matches(key))
+    }
+
+    /// Delivers one looped sample to its readers but its publisher.
+    fn deliver_looped(&mut self, key: Key, payload: Payload, from: usize) {
+        let Some(now) = self.now else { return };
+        let input = Input::Sample { key, payload };
+        let mut to = std::mem::take(&mut self.to);
+        self.recipients(&input, &mut to);
+        to.retain(|i| *i != from);
+        for &i in &to {
+            self.nodes[i].handle(now, input.clone());
+            self.touch(i);
+        }
+        self.to = to;
     }
 
     /// After a call into node `i`: its outputs are to be drained, its timeout re-read.
@@ -138,10 +167,14 @@ impl<N: Node> Node for NodeSet<N> {
                 None => union.push(p),
             }
         }
+        for p in &mut union {
+            p.looped_back |= self.read_here(&p.key);
+        }
         union
     }
 
     fn start(&mut self, now: Instant) {
+        self.now = Some(now);
         for i in 0..self.nodes.len() {
             self.nodes[i].start(now);
             self.touch(i);
@@ -149,6 +182,7 @@ impl<N: Node> Node for NodeSet<N> {
     }
 
     fn handle(&mut self, now: Instant, input: Input) {
+        self.now = Some(now);
         let mut to = std::mem::take(&mut self.to);
         self.recipients(&input, &mut to);
         if let Some((&last, rest)) = to.split_last() {
@@ -166,6 +200,7 @@ impl<N: Node> Node for NodeSet<N> {
         if self.earliest.is_none_or(|t| t > now) {
             return;
         }
+        self.now = Some(now);
         let due: Vec<usize> = (0..self.nodes.len())
             .filter(|&i| self.timeouts[i].is_some_and(|t| t <= now))
             .collect();
@@ -180,26 +215,40 @@ impl<N: Node> Node for NodeSet<N> {
     }
 
     fn poll_output(&mut self) -> Option<Output> {
-        if self.cursor == 0 {
-            // Outputs come out in node order, whatever order the nodes were called in.
-            self.touched.sort_unstable();
-        }
-        while let Some(&i) = self.touched.get(self.cursor) {
-            match self.nodes[i].poll_output().filter(|_| !self.done[i]) {
-                Some(Output::Done) => {
-                    self.done[i] = true;
-                    self.done_count += 1;
-                    self.touch(i);
+        loop {
+            if self.cursor == 0 {
+                // Outputs come out in node order, whatever order the nodes were called in.
+                self.touched.sort_unstable();
+            }
+            while let Some(&i) = self.touched.get(self.cursor) {
+                match self.nodes[i].poll_output().filter(|_| !self.done[i]) {
+                    Some(Output::Done) => {
+                        self.done[i] = true;
+                        self.done_count += 1;
+                        self.touch(i);
+                    }
+                    Some(out) => {
+                        if let Output::Publish { key, payload } = &out {
+                            if self.read_here(key) {
+                                self.looped.push_back((key.clone(), payload.clone(), i));
+                            }
+                        }
+                        return Some(out);
+                    }
+                    None => self.cursor += 1,
                 }
-                Some(out) => return Some(out),
-                None => self.cursor += 1,
+            }
+            for &i in &self.touched {
+                self.is_touched[i] = false;
+            }
+            self.touched.clear();
+            self.cursor = 0;
+            // What the nodes said to each other is heard before the set goes quiet.
+            match self.looped.pop_front() {
+                Some((key, payload, from)) => self.deliver_looped(key, payload, from),
+                None => break,
             }
         }
-        for &i in &self.touched {
-            self.is_touched[i] = false;
-        }
-        self.touched.clear();
-        self.cursor = 0;
         if self.done_count == self.nodes.len() && !self.finished {
             self.finished = true;
             return Some(Output::Done);
@@ -216,9 +265,11 @@ mod tests {
     use crate::protocol::Payload;
     use std::time::Duration;
 
-    /// Reads its own key and the clock; says each clock tick on its key; done at tick 2.
+    /// Reads its own command key and the clock; says each clock tick on its
+    /// key (its wheels unless told); done at tick 2.
     struct Echo {
         id: u16,
+        says: Key,
         out: Vec<Output>,
         seen: Vec<Key>,
         /// Its timeout, and how many times it came.
@@ -230,6 +281,7 @@ mod tests {
         fn new(id: u16) -> Echo {
             Echo {
                 id,
+                says: Key::Wheels(id),
                 out: Vec::new(),
                 seen: Vec::new(),
                 deadline: None,
@@ -249,8 +301,9 @@ mod tests {
         }
         fn publications(&self) -> Vec<Publication> {
             vec![Publication {
-                key: Key::Wheels(self.id),
+                key: self.says.clone(),
                 must_arrive: false,
+                looped_back: false,
             }]
         }
         fn start(&mut self, _: Instant) {
@@ -261,7 +314,7 @@ mod tests {
                 self.seen.push(key.clone());
                 if let (Key::Clock, Payload::Clock(c)) = (key, payload) {
                     self.out.push(Output::Publish {
-                        key: Key::Wheels(self.id),
+                        key: self.says.clone(),
                         payload: Payload::Clock(c.clone()),
                     });
                     if c.tick >= 2 {
@@ -327,6 +380,36 @@ mod tests {
         let nodes = set.into_nodes();
         assert_eq!(nodes[0].seen, vec![Key::Clock]);
         assert_eq!(nodes[1].seen, vec![Key::Cmd(2), Key::Clock]);
+    }
+
+    /// Node 1 speaks on the key node 2 reads: the set hands it over at once,
+    /// and tells the network to take it only to the others.
+    #[test]
+    fn what_one_node_says_to_another_is_delivered_inside_the_set() {
+        let now = Instant::now();
+        let mut talker = Echo::new(1);
+        talker.says = Key::Cmd(2);
+        let mut set = NodeSet::new(vec![talker, Echo::new(2)]);
+        let looped: Vec<(Key, bool)> = set
+            .publications()
+            .into_iter()
+            .map(|p| (p.key, p.looped_back))
+            .collect();
+        assert_eq!(looped, [(Key::Cmd(2), true), (Key::Wheels(2), false)]);
+        set.start(now);
+        drain(&mut set);
+        set.handle(now, clock(1));
+        let published: Vec<Key> = drain(&mut set)
+            .into_iter()
+            .filter_map(|o| match o {
+                Output::Publish { key, .. } => Some(key),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(published, [Key::Cmd(2), Key::Wheels(2)]);
+        let nodes = set.into_nodes();
+        assert_eq!(nodes[0].seen, [Key::Clock], "not its own sample");
+        assert_eq!(nodes[1].seen, [Key::Clock, Key::Cmd(2)]);
     }
 
     #[test]

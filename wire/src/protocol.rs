@@ -347,6 +347,10 @@ pub struct Publication {
     pub key: Key,
     /// Block rather than drop under congestion (commands, the lockstep chain).
     pub must_arrive: bool,
+    /// The node delivers this key to its own readers (a [`crate::nodeset::NodeSet`]
+    /// whose nodes read each other's samples): the network takes it only to
+    /// the others, so that none reads it twice.
+    pub looped_back: bool,
 }
 
 /// A sans-IO node: one role's protocol, driven by a driver that owns sockets,
