@@ -323,10 +323,7 @@ fn study(args: StudyArgs) -> Result<()> {
 }
 
 fn simulate(args: SimulateArgs) -> Result<()> {
-    let mut scenario = Scenario::load(&args.scenario)?;
-    if let Some(d) = args.duration {
-        scenario.duration = d;
-    }
+    let mut scenario = Scenario::load(&args.scenario)?.retimed(args.duration, None)?;
     if let Some(q) = args.followers {
         scenario = scenario.with_generated_followers(q as usize);
     }

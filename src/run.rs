@@ -45,6 +45,12 @@ pub struct RunArgs {
     /// --processes), which a large fleet on one machine needs.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     robots_per_session: u64,
+    /// Every node of the fleet (sim, leader nodes, robots) on one session, one
+    /// agent: on one host they talk inside the process, and Zenoh carries only
+    /// what other sessions (the monitor, tools) read. The way to run a large
+    /// fleet on one machine in real time.
+    #[arg(long, conflicts_with = "robots_per_session")]
+    one_session: bool,
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {
@@ -71,12 +77,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
         };
         plan.launch = launch.clone();
         plan.robots_per_session = args.robots_per_session as usize;
+        plan.one_session = args.one_session;
         plan.status = true;
         let finished = LiveFleet::start(plan).await?.finish().await?;
         let fig = finished.figures();
         if args.fleet_args.clock == ClockMode::Realtime {
             let robots = finished.scenario.followers() + 1;
-            let grouped = args.robots_per_session as usize;
+            let grouped = if args.one_session {
+                robots
+            } else {
+                args.robots_per_session as usize
+            };
             if let Some(warning) = fig.overload(robots, finished.scenario.tc, grouped) {
                 eprintln!("{warning}");
             }

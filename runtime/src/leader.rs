@@ -30,23 +30,30 @@ pub struct LeaderAgent<'a> {
 }
 
 impl LeaderAgent<'_> {
-    /// Runs the node until the end of the run.
-    pub async fn run(&self) -> Result<()> {
+    /// The leader node of every parent of the formation tree.
+    pub fn nodes(&self) -> Vec<LeaderNode> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
         let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
         let tree = s.tree();
-        let nodes = tree.parents().map(|parent| {
-            LeaderNode::new(leader_config(
-                s,
-                parent,
-                self.controller,
-                realtime,
-                self.deadline,
-                view_nets.clone(),
-            ))
-        });
-        drive(bus, &mut NodeSet::new(nodes.collect())).await?;
+        tree.parents()
+            .map(|parent| {
+                LeaderNode::new(leader_config(
+                    s,
+                    parent,
+                    self.controller,
+                    realtime,
+                    self.deadline,
+                    view_nets.clone(),
+                ))
+            })
+            .collect()
+    }
+
+    /// Runs the nodes until the end of the run.
+    pub async fn run(&self) -> Result<()> {
+        let mut set = NodeSet::new(self.nodes()).with_clock(std::time::Instant::now);
+        drive(self.bus, &mut set).await?;
         Ok(())
     }
 }

@@ -5,7 +5,8 @@
 //! injected impairments' flags and rules ([`netem`]); the one driver that runs
 //! any sans-IO node of the role crates on a session ([`driver`]); the agents,
 //! which are wiring: a node's configuration from the scenario, then the driver
-//! ([`sim`], [`leader`], [`robot`]); and the monitor that collects a run's truth
+//! ([`sim`], [`leader`], [`robot`], and all of them on one session: [`host`]);
+//! and the monitor that collects a run's truth
 //! and estimates into the offline simulator's trace ([`monitor`]); the one
 //! fleet orchestrator, agents as tasks or child processes ([`fleet`]); the
 //! typed errors of everything under the orchestrator ([`error`]); and
@@ -18,6 +19,7 @@ pub mod driver;
 pub mod error;
 pub mod fleet;
 pub mod fuzz;
+pub mod host;
 pub mod leader;
 pub mod monitor;
 pub mod netem;

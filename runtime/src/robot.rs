@@ -42,33 +42,49 @@ pub struct RobotOutcome {
 }
 
 impl RobotAgent<'_> {
-    /// Runs until the end clock (and the leader has left).
-    pub async fn run(&self) -> Result<RobotOutcome> {
+    /// The nodes of its robots.
+    pub fn nodes(&self) -> Vec<RobotNode> {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
-        let nodes = self.ids.iter().map(|&id| {
-            let net = bus
-                .net
-                .channel(&Key::Cmd(id).relative())
-                .filter(|_| !realtime);
-            RobotNode::new(robot_config(s, id, realtime, self.startup, net))
-        });
-        let mut set = NodeSet::new(nodes.collect());
-        let notices = drive(bus, &mut set).await?;
+        self.ids
+            .iter()
+            .map(|&id| {
+                let net = bus
+                    .net
+                    .channel(&Key::Cmd(id).relative())
+                    .filter(|_| !realtime);
+                RobotNode::new(robot_config(s, id, realtime, self.startup, net))
+            })
+            .collect()
+    }
+
+    /// Runs until the end clock (and the leader has left).
+    pub async fn run(&self) -> Result<RobotOutcome> {
+        let mut set = NodeSet::new(self.nodes()).with_clock(std::time::Instant::now);
+        let notices = drive(self.bus, &mut set).await?;
+        Ok(RobotOutcome::of(&notices, set.into_nodes()))
+    }
+}
+
+impl RobotOutcome {
+    /// What `robots` saw of a run, with their stops from the driver's notices.
+    pub fn of(notices: &[(Notice, f64)], robots: Vec<RobotNode>) -> RobotOutcome {
         let stops = notices
-            .into_iter()
+            .iter()
             .filter_map(|(notice, at_unix_ms)| match notice {
-                Notice::Stopped(stop) => Some(StopEvent { at_unix_ms, ..stop }),
+                Notice::Stopped(stop) => Some(StopEvent {
+                    at_unix_ms: *at_unix_ms,
+                    ..*stop
+                }),
                 _ => None,
             })
             .collect();
-        Ok(RobotOutcome {
-            latency_us: set
-                .into_nodes()
+        RobotOutcome {
+            latency_us: robots
                 .into_iter()
                 .flat_map(|node| node.into_stats().latency_us)
                 .collect(),
             stops,
-        })
+        }
     }
 }

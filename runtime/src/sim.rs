@@ -31,12 +31,12 @@ pub struct SimAgent<'a> {
 }
 
 impl SimAgent<'_> {
-    /// Runs the node until the end of the run; its figures.
-    pub async fn run(&self) -> Result<SimStats> {
+    /// The world's node of this run.
+    pub fn node(&self) -> SimNode {
         let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
         let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
-        let mut node = SimNode::new(SimNodeConfig {
+        SimNode::new(SimNodeConfig {
             scenario: s.clone(),
             seed: self.seed,
             realtime,
@@ -48,8 +48,13 @@ impl SimAgent<'_> {
                 .map(|r| Who::new(Role::parse(r), 0))
                 .collect(),
             view_nets,
-        });
-        drive(bus, &mut node).await?;
+        })
+    }
+
+    /// Runs the node until the end of the run; its figures.
+    pub async fn run(&self) -> Result<SimStats> {
+        let mut node = self.node();
+        drive(self.bus, &mut node).await?;
         Ok(node.into_stats())
     }
 }

@@ -503,6 +503,28 @@ impl Scenario {
         self
     }
 
+    /// The scenario cut to `duration` seconds and run at period `tc`, where
+    /// given, checked again (a cut shorter than a period is refused).
+    pub fn retimed(
+        mut self,
+        duration: Option<f64>,
+        tc: Option<f64>,
+    ) -> Result<Scenario, ScenarioError> {
+        if let Some(d) = duration {
+            self.duration = d;
+        }
+        if let Some(tc) = tc {
+            self.tc = tc;
+        }
+        self.validate()
+            .map_err(|(field, problem)| ScenarioError::Invalid {
+                origin: self.name.clone(),
+                field,
+                problem,
+            })?;
+        Ok(self)
+    }
+
     /// A delay in periods as whole sub-steps of the world's integration.
     pub fn delay_substeps(&self, periods: f64) -> u64 {
         (periods * f64::from(self.substeps)).round() as u64

@@ -1,6 +1,7 @@
 //! Formation trees (issue 12): the paper as a tree file, the built-in large
 //! formations offline, and lockstep over Zenoh equal to `simulate` with one
-//! session per robot and with every robot on one session.
+//! session per robot, with every robot on one session, and with every node
+//! of the fleet on one session.
 
 use formation_leader::ControllerKind;
 use formation_sim::{RunMetrics, Scenario, run};
@@ -113,4 +114,12 @@ fn lockstep_trees_over_zenoh_equal_simulate() {
     let wedge = ["--scenario", "wedge-100", "--duration", "1"];
     assert_run_equals_simulate(&["--robots-per-session", "101"], &wedge, "4", "switching");
     assert_run_equals_simulate(&[], &wedge, "5", "standard");
+    // Every node of the fleet on one session, talking inside the process.
+    assert_run_equals_simulate(&["--one-session"], &wedge, "6", "switching");
+    assert_run_equals_simulate(
+        &["--one-session", "--processes"],
+        &["--scenario", "chain-10", "--duration", "4"],
+        "7",
+        "standard",
+    );
 }

@@ -6,14 +6,16 @@
 //! What one node publishes and another reads (a leader node's command to a
 //! follower whose children another leader node serves) the set delivers
 //! itself, at once, instead of a round trip through the network: a tick's
-//! commands then flow down a whole tree in one go. Keys and payloads stay
-//! per node, so the fleet looks the same from outside.
+//! commands then flow down a whole tree in one go. Likewise a node's presence:
+//! the others hear it come up when it is ready and go when it is done, as
+//! they would hear its token (which the driver holds until the whole set is
+//! done). Keys and payloads stay per node, so the fleet looks the same from outside.
 
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
-use crate::keys::{Key, Selector};
-use crate::protocol::{Input, Node, Output, Payload, Publication, Subscription};
+use crate::keys::{Key, Selector, Who};
+use crate::protocol::{Input, Node, Output, Publication, Subscription};
 
 /// Several nodes driven as one. A driver asks for the next timeout and the
 /// next output after every event, so both cost O(1) here, not O(nodes): each
@@ -40,10 +42,16 @@ pub struct NodeSet<N> {
     finished: bool,
     /// The recipients of the input at hand, kept to spare an allocation per sample.
     to: Vec<usize>,
-    /// Samples one node published that others read, and who published them.
-    looped: VecDeque<(Key, Payload, usize)>,
+    /// Samples one node published that others read, and presence one node
+    /// gave, with who gave it: delivered to the others before the set goes quiet.
+    looped: VecDeque<(Input, usize)>,
+    /// Who each node said it is when it got ready.
+    whos: Vec<Option<Who>>,
     /// The time of the last call in, at which looped samples are delivered.
     now: Option<Instant>,
+    /// The driver's clock, if it gives one: looped samples are then delivered
+    /// at the time they are, so that latencies inside the set are measured.
+    clock: Option<fn() -> Instant>,
 }
 
 impl<N: Node> NodeSet<N> {
@@ -74,8 +82,18 @@ impl<N: Node> NodeSet<N> {
             finished: false,
             to: Vec::new(),
             looped: VecDeque::new(),
+            whos: vec![None; n],
             now: None,
+            clock: None,
         }
+    }
+
+    /// The set with the driver's clock, read for each sample it delivers
+    /// itself (a driver on the wall clock gives `Instant::now`; the offline
+    /// bus gives none, and its time stands still).
+    pub fn with_clock(mut self, clock: fn() -> Instant) -> NodeSet<N> {
+        self.clock = Some(clock);
+        self
     }
 
     /// Whether some node of the set reads `key`.
@@ -83,10 +101,12 @@ impl<N: Node> NodeSet<N> {
         self.by_key.contains_key(key) || self.wide.iter().any(|(s, _)| s.matches(key))
     }
 
-    /// Delivers one looped sample to its readers but its publisher.
-    fn deliver_looped(&mut self, key: Key, payload: Payload, from: usize) {
+    /// Delivers one looped input to its readers but the node it came from.
+    fn deliver_looped(&mut self, input: Input, from: usize) {
+        if let Some(clock) = self.clock {
+            self.now = Some(clock());
+        }
         let Some(now) = self.now else { return };
-        let input = Input::Sample { key, payload };
         let mut to = std::mem::take(&mut self.to);
         self.recipients(&input, &mut to);
         to.retain(|i| *i != from);
@@ -226,12 +246,26 @@ impl<N: Node> Node for NodeSet<N> {
                         self.done[i] = true;
                         self.done_count += 1;
                         self.touch(i);
+                        if let Some(who) = self.whos[i].clone() {
+                            self.looped
+                                .push_back((Input::Presence { who, up: false }, i));
+                        }
                     }
                     Some(out) => {
-                        if let Output::Publish { key, payload } = &out {
-                            if self.read_here(key) {
-                                self.looped.push_back((key.clone(), payload.clone(), i));
+                        match &out {
+                            Output::Publish { key, payload } if self.read_here(key) => {
+                                let sample = Input::sample(key.clone(), payload.clone());
+                                self.looped.push_back((sample, i));
                             }
+                            Output::Ready(who) => {
+                                self.whos[i] = Some(who.clone());
+                                let up = Input::Presence {
+                                    who: who.clone(),
+                                    up: true,
+                                };
+                                self.looped.push_back((up, i));
+                            }
+                            _ => {}
                         }
                         return Some(out);
                     }
@@ -245,7 +279,7 @@ impl<N: Node> Node for NodeSet<N> {
             self.cursor = 0;
             // What the nodes said to each other is heard before the set goes quiet.
             match self.looped.pop_front() {
-                Some((key, payload, from)) => self.deliver_looped(key, payload, from),
+                Some((input, from)) => self.deliver_looped(input, from),
                 None => break,
             }
         }
@@ -266,10 +300,11 @@ mod tests {
     use std::time::Duration;
 
     /// Reads its own command key and the clock; says each clock tick on its
-    /// key (its wheels unless told); done at tick 2.
+    /// key (its wheels unless told); done at tick `until` (2 unless told).
     struct Echo {
         id: u16,
         says: Key,
+        until: u64,
         out: Vec<Output>,
         seen: Vec<Key>,
         /// Its timeout, and how many times it came.
@@ -282,6 +317,7 @@ mod tests {
             Echo {
                 id,
                 says: Key::Wheels(id),
+                until: 2,
                 out: Vec::new(),
                 seen: Vec::new(),
                 deadline: None,
@@ -317,7 +353,7 @@ mod tests {
                         key: self.says.clone(),
                         payload: Payload::Clock(c.clone()),
                     });
-                    if c.tick >= 2 {
+                    if c.tick >= self.until {
                         self.out.push(Output::Done);
                     }
                 }
@@ -410,6 +446,51 @@ mod tests {
         let nodes = set.into_nodes();
         assert_eq!(nodes[0].seen, [Key::Clock], "not its own sample");
         assert_eq!(nodes[1].seen, [Key::Clock, Key::Cmd(2)]);
+    }
+
+    /// A node's readiness and its end reach the others as presence, as its
+    /// token would (the driver holds every token until the whole set is done).
+    #[test]
+    fn the_nodes_hear_each_other_come_and_go() {
+        struct Listener(Vec<(Who, bool)>, Echo);
+        impl Node for Listener {
+            fn subscriptions(&self) -> Vec<Subscription> {
+                self.1.subscriptions()
+            }
+            fn publications(&self) -> Vec<Publication> {
+                self.1.publications()
+            }
+            fn start(&mut self, now: Instant) {
+                self.1.start(now)
+            }
+            fn handle(&mut self, now: Instant, input: Input) {
+                if let Input::Presence { who, up } = &input {
+                    self.0.push((who.clone(), *up));
+                }
+                self.1.handle(now, input)
+            }
+            fn handle_timeout(&mut self, now: Instant) {
+                self.1.handle_timeout(now)
+            }
+            fn poll_timeout(&self) -> Option<Instant> {
+                self.1.poll_timeout()
+            }
+            fn poll_output(&mut self) -> Option<Output> {
+                self.1.poll_output()
+            }
+        }
+        let now = Instant::now();
+        let mut late = Echo::new(2);
+        late.until = 5;
+        let mut set = NodeSet::new(vec![Listener(vec![], Echo::new(1)), Listener(vec![], late)]);
+        set.start(now);
+        std::iter::from_fn(|| set.poll_output()).for_each(drop);
+        // Node 1 ends at tick 2; node 2 goes on.
+        set.handle(now, clock(2));
+        std::iter::from_fn(|| set.poll_output()).for_each(drop);
+        let heard: Vec<Vec<(Who, bool)>> = set.into_nodes().into_iter().map(|l| l.0).collect();
+        assert_eq!(heard[0], [(Who::robot(2), true)]);
+        assert_eq!(heard[1], [(Who::robot(1), true), (Who::robot(1), false)]);
     }
 
     #[test]

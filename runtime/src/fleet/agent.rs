@@ -19,10 +19,11 @@ use tokio::sync::watch;
 
 use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, WireFormat};
+use crate::host::HostAgent;
 use crate::leader::LeaderAgent;
 use crate::monitor::Monitor;
 use crate::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
-use crate::robot::RobotAgent;
+use crate::robot::{RobotAgent, RobotOutcome};
 use crate::sim::SimAgent;
 
 /// What an agent process or task runs.
@@ -37,6 +38,9 @@ pub enum AgentRole {
     Robot,
     /// Collects truth and estimates and prints the run's metrics as `simulate --json`.
     Monitor,
+    /// The sim, the leader nodes and the robots of `--id` on one session: a
+    /// fleet on one host, its nodes talking inside one process.
+    Host,
 }
 
 impl AgentRole {
@@ -47,7 +51,13 @@ impl AgentRole {
             AgentRole::Leader => "leader",
             AgentRole::Robot => "robot",
             AgentRole::Monitor => "monitor",
+            AgentRole::Host => "host",
         }
+    }
+
+    /// The sim is in it: its end is the run's end.
+    pub fn has_sim(self) -> bool {
+        matches!(self, AgentRole::Sim | AgentRole::Host)
     }
 }
 
@@ -79,6 +89,11 @@ pub struct FleetArgs {
     /// Cut the scenario to this many seconds (its schedule is kept).
     #[arg(long, value_parser = parse_duration_s)]
     pub duration: Option<f64>,
+    /// Run the scenario at this control period Tc (s) instead of its own: a
+    /// fleet too large for its period keeps a longer one (the schedule is
+    /// kept in seconds; the laws and the filter run at the new period).
+    #[arg(long, value_parser = parse_duration_s)]
+    pub tc: Option<f64>,
     /// How long to wait for the other agents to come up (s).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
     pub startup_s: u64,
@@ -105,6 +120,7 @@ impl FleetArgs {
             encoding: WireFormat::Bincode,
             deadline_ms: 5000,
             duration: None,
+            tc: None,
             startup_s: 30,
             netem: NetemArgs::default(),
             await_roles: Vec::new(),
@@ -112,12 +128,9 @@ impl FleetArgs {
         }
     }
 
-    /// The scenario, cut and with generated followers as asked.
+    /// The scenario, cut, at its period and with generated followers as asked.
     pub fn scenario(&self) -> Result<Scenario> {
-        let mut s = Scenario::load(&self.scenario)?;
-        if let Some(d) = self.duration {
-            s.duration = d;
-        }
+        let s = Scenario::load(&self.scenario)?.retimed(self.duration, self.tc)?;
         Ok(match self.followers {
             Some(q) => s.with_generated_followers(q as usize),
             None => s,
@@ -263,6 +276,7 @@ impl Part {
         match (self.role, self.ids.ids()) {
             (AgentRole::Robot, [id]) => format!("robot{id}"),
             (AgentRole::Robot, _) => format!("robots{}", self.ids),
+            (AgentRole::Host, _) => format!("host{}", self.ids),
             (role, _) => role.as_str().to_string(),
         }
     }
@@ -311,10 +325,25 @@ impl AgentArgs {
     }
 }
 
+impl AgentReport {
+    fn add_sim(&mut self, o: SimStats) {
+        self.ticks = o.ticks;
+        self.deadline_misses = o.deadline_misses;
+        self.latency_us = o.latency_us;
+        self.loop_s = o.loop_s;
+        self.stalls = o.stalls;
+    }
+
+    fn add_robots(&mut self, o: RobotOutcome) {
+        self.command_latency_us = o.latency_us;
+        self.stops = o.stops;
+    }
+}
+
 /// One agent's figures, as `--report` prints them.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct AgentReport {
-    /// `sim`, `leader`, `robot` or `monitor`.
+    /// `sim`, `leader`, `robot`, `monitor` or `host`.
     pub role: String,
     /// A robot agent's first robot.
     pub id: RobotId,
@@ -358,14 +387,14 @@ pub async fn run_agent(
     } = part;
     let s = args.scenario()?;
     let outside = ids.ids().iter().find(|id| **id as usize > s.followers());
-    if let (AgentRole::Robot, Some(id)) = (role, outside) {
+    if let (AgentRole::Robot | AgentRole::Host, Some(id)) = (role, outside) {
         bail!(
             "robot {id} is not in the scenario: it has robots 0 to {}",
             s.followers()
         );
     }
     let rules = args.net_rules(&s)?;
-    if role == AgentRole::Sim && args.clock == ClockMode::Lockstep {
+    if role.has_sim() && args.clock == ClockMode::Lockstep {
         let unapplied = lockstep_unapplied(&rules, s.followers() + 1);
         if !unapplied.is_empty() {
             tracing::warn!(
@@ -391,48 +420,43 @@ pub async fn run_agent(
         id: ids.first(),
         ..AgentReport::default()
     };
+    let sim = || SimAgent {
+        bus: &bus,
+        scenario: &s,
+        seed,
+        clock: args.clock,
+        deadline: args.deadline(),
+        startup: args.startup(),
+        await_roles: args.await_roles.clone(),
+    };
+    let leader = || LeaderAgent {
+        bus: &bus,
+        scenario: &s,
+        controller,
+        clock: args.clock,
+        deadline: args.deadline(),
+    };
+    let robots = || RobotAgent {
+        bus: &bus,
+        scenario: &s,
+        ids: ids.ids().to_vec(),
+        clock: args.clock,
+        startup: args.startup(),
+    };
     let result = match role {
-        AgentRole::Sim => {
-            let agent = SimAgent {
-                bus: &bus,
-                scenario: &s,
-                seed,
-                clock: args.clock,
-                deadline: args.deadline(),
-                startup: args.startup(),
-                await_roles: args.await_roles.clone(),
-            };
-            agent.run().await.map(|o: SimStats| {
-                report.ticks = o.ticks;
-                report.deadline_misses = o.deadline_misses;
-                report.latency_us = o.latency_us;
-                report.loop_s = o.loop_s;
-                report.stalls = o.stalls;
-            })
-        }
-        AgentRole::Leader => {
-            LeaderAgent {
-                bus: &bus,
-                scenario: &s,
-                controller,
-                clock: args.clock,
-                deadline: args.deadline(),
-            }
-            .run()
-            .await
-        }
-        AgentRole::Robot => RobotAgent {
-            bus: &bus,
-            scenario: &s,
-            ids: ids.ids().to_vec(),
-            clock: args.clock,
-            startup: args.startup(),
+        AgentRole::Sim => sim().run().await.map(|o| report.add_sim(o)),
+        AgentRole::Leader => leader().run().await,
+        AgentRole::Robot => robots().run().await.map(|o| report.add_robots(o)),
+        AgentRole::Host => HostAgent {
+            sim: sim(),
+            leader: leader(),
+            robots: robots(),
         }
         .run()
         .await
-        .map(|o| {
-            report.command_latency_us = o.latency_us;
-            report.stops = o.stops;
+        .map(|(sim, robots)| {
+            report.add_sim(sim);
+            report.add_robots(robots);
         }),
         AgentRole::Monitor => {
             let (_stop, never) = watch::channel(false);

@@ -113,6 +113,10 @@ pub struct FleetPlan {
     /// Robots per agent, each agent one session (robot nodes as one node set):
     /// 1 is a session per robot, as on separate hosts.
     pub robots_per_session: usize,
+    /// Every node (sim, leader nodes, robots) on one session, one host agent
+    /// ([`AgentRole::Host`]): they talk inside one process, and Zenoh carries
+    /// only what other sessions read. Overrides `robots_per_session`.
+    pub one_session: bool,
 }
 
 impl FleetPlan {
@@ -134,6 +138,7 @@ impl FleetPlan {
             sim_limit: None,
             monitor_grace: Duration::from_secs(2),
             robots_per_session: 1,
+            one_session: false,
         }
     }
 }
@@ -283,9 +288,14 @@ impl LiveFleet {
             stop_monitor,
             started,
         };
+        let robots: Vec<RobotId> = (0..=live.scenario.followers() as RobotId).collect();
+        if live.plan.one_session {
+            let all = RobotIds::new(robots).expect("distinct ids");
+            live.start_agent(AgentRole::Host, all)?;
+            return Ok(live);
+        }
         let zero = RobotIds::one(0);
         live.start_agent(AgentRole::Leader, zero.clone())?;
-        let robots: Vec<RobotId> = (0..=live.scenario.followers() as RobotId).collect();
         for group in robots.chunks(live.plan.robots_per_session.max(1)) {
             let ids = RobotIds::new(group.to_vec()).expect("distinct ids");
             live.start_agent(AgentRole::Robot, ids)?;
@@ -368,7 +378,7 @@ impl LiveFleet {
                 match m.try_finish().await {
                     None => pending.push(m.part.name()),
                     Some(Ok(report)) => {
-                        if m.part.role == AgentRole::Sim {
+                        if m.part.role.has_sim() {
                             sim_done = Some(Instant::now());
                         }
                         reports.push((m.part.clone(), report));
@@ -377,7 +387,7 @@ impl LiveFleet {
                     Some(Err(_)) if m.killed() => {}
                     Some(Err(e)) if self.plan.fail_fast => return Err(e),
                     Some(Err(e)) => {
-                        if m.part.role == AgentRole::Sim {
+                        if m.part.role.has_sim() {
                             sim_done = Some(Instant::now());
                         }
                         errors.push(format!("{e:#}"));
@@ -491,9 +501,11 @@ pub struct Finished {
 impl Finished {
     /// The sim's report, if it ended well.
     pub fn sim(&self) -> Option<&AgentReport> {
-        self.reports
-            .iter()
-            .find(|r| r.role == AgentRole::Sim.as_str())
+        self.reports.iter().find(|r| {
+            [AgentRole::Sim, AgentRole::Host]
+                .map(AgentRole::as_str)
+                .contains(&r.role.as_str())
+        })
     }
 
     /// The ticks the monitor saw, as the offline simulator records them.
@@ -679,6 +691,8 @@ pub struct FleetRun {
     pub followers: Option<u64>,
     /// The scenario cut to this many seconds.
     pub duration: Option<f64>,
+    /// The scenario at this control period (s).
+    pub tc: Option<f64>,
     /// How time advances.
     pub clock: ClockMode,
     /// The sim's seed.
@@ -687,6 +701,8 @@ pub struct FleetRun {
     pub rules: NetRules,
     /// Robots per agent session (see [`FleetPlan::robots_per_session`]).
     pub robots_per_session: usize,
+    /// Every node on one session (see [`FleetPlan::one_session`]).
+    pub one_session: bool,
 }
 
 impl Default for FleetRun {
@@ -695,10 +711,12 @@ impl Default for FleetRun {
             scenario: "paper".to_string(),
             followers: None,
             duration: None,
+            tc: None,
             clock: ClockMode::Lockstep,
             seed: 1,
             rules: NetRules::none(),
             robots_per_session: 1,
+            one_session: false,
         }
     }
 }
@@ -711,11 +729,13 @@ impl FleetRun {
             followers: self.followers,
             clock: self.clock,
             duration: self.duration,
+            tc: self.tc,
             rules: Some(self.rules.clone()),
             ..FleetArgs::of(&self.scenario)
         };
         let mut plan = FleetPlan::new(fleet_of(controller, tag)?, args, controller, self.seed);
         plan.robots_per_session = self.robots_per_session;
+        plan.one_session = self.one_session;
         LiveFleet::start(plan).await?.finish().await
     }
 }
