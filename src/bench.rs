@@ -213,23 +213,39 @@ async fn zenoh_one_way_us(samples: usize) -> Result<Vec<f64>> {
     Ok(out)
 }
 
-/// From 100 followers on, every robot on one session (`run --robots-per-session`):
-/// a session per robot costs more than the period there (docs/running.md).
-fn robots_per_session(followers: u64) -> usize {
-    if followers >= 100 {
-        followers as usize + 1
-    } else {
-        1
+/// The fleet of a figure with `followers` followers: up to 10 the paper's
+/// scenario with generated followers, one session per robot; from 100 on the
+/// formation tree wedge-N with every node on one session (`run
+/// --one-session`), at Tc = 100 ms in realtime from 1000 on (issue 12's table).
+fn fleet_run(followers: u64, clock: ClockMode, seconds: f64) -> FleetRun {
+    let tree = followers >= 100;
+    FleetRun {
+        scenario: if tree {
+            format!("wedge-{followers}")
+        } else {
+            "paper".to_string()
+        },
+        followers: (!tree).then_some(followers),
+        duration: Some(seconds),
+        tc: (followers >= 1000 && clock == ClockMode::Realtime).then_some(0.1),
+        clock,
+        one_session: tree,
+        ..FleetRun::default()
     }
 }
 
-/// What a figure's name says of its sessions.
+/// What a figure's name says of its fleet.
 fn sessions(followers: u64) -> &'static str {
-    if robots_per_session(followers) > 1 {
-        ", robots on one session"
+    if followers >= 100 {
+        ", wedge tree, one session"
     } else {
         ""
     }
+}
+
+/// The realtime period of a fleet of `followers` (ms).
+fn period_ms(followers: u64) -> f64 {
+    if followers >= 1000 { 100.0 } else { 10.0 }
 }
 
 fn percentile(xs: &[f64], q: f64) -> f64 {
@@ -246,13 +262,7 @@ async fn fleet(
     seconds: f64,
     tag: &str,
 ) -> Result<RuntimeFigures> {
-    let run = FleetRun {
-        followers: Some(followers),
-        duration: Some(seconds),
-        clock,
-        robots_per_session: robots_per_session(followers),
-        ..FleetRun::default()
-    };
+    let run = fleet_run(followers, clock, seconds);
     Ok(run.run(ControllerKind::Switching, tag).await?.figures())
 }
 
@@ -356,12 +366,16 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     ));
 
     let reps = if quick { 1 } else { 3 };
-    // --quick leaves out the 100-follower fleets: a smoke test should not load
-    // the machine that much (its other tests share it).
-    let fleet_sizes: &[u64] = if quick { &[2, 10] } else { &[2, 10, 100] };
+    // --quick leaves out the large fleets: a smoke test should not load the
+    // machine that much (its other tests share it).
+    let fleet_sizes: &[u64] = if quick { &[2, 10] } else { &[2, 10, 100, 1000] };
     for &q in fleet_sizes {
         progress(&format!("lockstep fleet, q = {q}"));
-        let seconds = if quick { 1.0 } else { 10.0 };
+        let seconds = match (quick, q) {
+            (true, _) => 1.0,
+            (false, 1000) => 2.0,
+            (false, _) => 10.0,
+        };
         let mut tick_us = Vec::new();
         let mut rtf = Vec::new();
         for r in 0..reps {
@@ -381,7 +395,12 @@ pub fn bench(args: BenchArgs) -> Result<()> {
                 format!("lockstep over Zenoh: one tick, q = {q}{}", sessions(q)),
                 "us",
                 tick_us,
-                (q == 2).then_some(1.5 * 4.0 * p50),
+                // q = 2: a tick is its four hops; q = 1000: real time, a tick within Tc.
+                match q {
+                    2 => Some(1.5 * 4.0 * p50),
+                    1000 => Some(10_000.0),
+                    _ => None,
+                },
             )
             .in_hops(p50, 1.0),
         );
@@ -408,7 +427,12 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     for &q in fleet_sizes {
         progress(&format!("realtime fleet, q = {q}"));
-        let seconds = if quick { 1.0 } else { 5.0 };
+        let seconds = if quick {
+            1.0
+        } else {
+            5.0 * period_ms(q) / 10.0
+        };
+        let tc = period_ms(q);
         let (mut p50s, mut p99s, mut maxs, mut misses) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for r in 0..reps {
@@ -432,7 +456,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             Figure::of(
                 format!("realtime.q{q}.p50_us"),
                 format!(
-                    "realtime Tc = 10 ms: camera-to-command p50, q = {q}{}",
+                    "realtime Tc = {tc} ms: camera-to-command p50, q = {q}{}",
                     sessions(q)
                 ),
                 "us",
@@ -445,19 +469,19 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             Figure::of(
                 format!("realtime.q{q}.p99_us"),
                 format!(
-                    "realtime Tc = 10 ms: camera-to-command p99, q = {q}{}",
+                    "realtime Tc = {tc} ms: camera-to-command p99, q = {q}{}",
                     sessions(q)
                 ),
                 "us",
                 p99s,
-                Some(10_000.0),
+                Some(if q == 100 { 3000.0 } else { tc * 1000.0 }),
             )
             .in_hops(p50, 1.0),
         );
         figures.push(Figure::of(
             format!("realtime.q{q}.max_us"),
             format!(
-                "realtime Tc = 10 ms: camera-to-command max, q = {q}{}",
+                "realtime Tc = {tc} ms: camera-to-command max, q = {q}{}",
                 sessions(q)
             ),
             "us",
@@ -467,7 +491,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         figures.push(Figure::of(
             format!("realtime.q{q}.misses"),
             format!(
-                "realtime Tc = 10 ms: deadline misses per robot-tick, q = {q}{}",
+                "realtime Tc = {tc} ms: deadline misses per robot-tick, q = {q}{}",
                 sessions(q)
             ),
             "share",

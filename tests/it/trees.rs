@@ -3,12 +3,16 @@
 //! session per robot, with every robot on one session, and with every node
 //! of the fleet on one session.
 
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
 use formation_leader::ControllerKind;
+use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
 use formation_sim::{RunMetrics, Scenario, run};
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;
-use crate::zenoh::assert_run_equals_simulate;
+use crate::zenoh::{assert_run_equals_simulate, quiet};
 
 #[test]
 fn the_paper_written_as_a_tree_of_depth_one_is_the_paper() {
@@ -122,4 +126,71 @@ fn lockstep_trees_over_zenoh_equal_simulate() {
         "7",
         "standard",
     );
+}
+
+/// One host runs the sim, the leader nodes and robots 0 to 5 on one session;
+/// another agent runs robots 6 to 10; an outside monitor records: one fleet,
+/// whose metrics are those of `simulate`.
+#[test]
+fn a_host_agent_and_a_robot_agent_on_another_session_make_one_fleet() {
+    let port = free_port().unwrap();
+    let (listen, connect) = (
+        format!("tcp/127.0.0.1:{port}"),
+        format!("tcp/127.0.0.1:{port}"),
+    );
+    let common = [
+        "--scenario",
+        "chain-10",
+        "--duration",
+        "2",
+        "--controller",
+        "switching",
+        "--seed",
+        "3",
+        "--no-multicast-scouting",
+    ];
+    let dir = Scratch::new("tree-hosts");
+    let metrics = dir.0.join("monitor.json");
+    let mut monitor = Proc::spawn(
+        Command::new(env!("CARGO_BIN_EXE_formation"))
+            .args(["agent", "monitor", "--listen", &listen])
+            .args(common)
+            .stdout(std::fs::File::create(&metrics).unwrap())
+            .stderr(Stdio::null()),
+        "monitor",
+    )
+    .unwrap();
+    wait_listening(port, Duration::from_secs(30)).unwrap();
+    let _robots = quiet(
+        &[
+            &["agent", "robot", "--id", "6-10", "--connect", &connect][..],
+            &common,
+        ]
+        .concat(),
+    );
+    formation(
+        &[
+            &[
+                "agent",
+                "host",
+                "--id",
+                "0-5",
+                "--await",
+                "monitor",
+                "--connect",
+                &connect,
+            ][..],
+            &common,
+        ]
+        .concat(),
+    );
+    assert!(
+        monitor
+            .wait_exit(Duration::from_secs(60))
+            .unwrap()
+            .success()
+    );
+    let sim = formation(&[&["simulate", "--json"][..], &common[..8]].concat());
+    let parse = |b: &[u8]| serde_json::from_slice::<serde_json::Value>(b).unwrap();
+    assert_eq!(parse(&std::fs::read(&metrics).unwrap()), parse(&sim.stdout));
 }
