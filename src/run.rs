@@ -83,12 +83,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         let fig = finished.figures();
         if args.fleet_args.clock == ClockMode::Realtime {
             let robots = finished.scenario.followers() + 1;
-            let grouped = if args.one_session {
-                robots
-            } else {
-                args.robots_per_session as usize
-            };
-            if let Some(warning) = fig.overload(robots, finished.scenario.tc, grouped) {
+            if let Some(warning) = fig.overload(robots, finished.scenario.tc, args.one_session) {
                 eprintln!("{warning}");
             }
         }

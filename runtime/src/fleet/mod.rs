@@ -574,7 +574,7 @@ pub const OVERLOADED_SHARE: f64 = 0.01;
 impl RuntimeFigures {
     /// Realtime only: one paragraph saying that the fleet did not keep its
     /// period, by how much, and what to change; `None` if it kept it.
-    pub fn overload(&self, robots: usize, tc: f64, robots_per_session: usize) -> Option<String> {
+    pub fn overload(&self, robots: usize, tc: f64, one_session: bool) -> Option<String> {
         let robot_ticks = self.ticks * robots as u64;
         if robot_ticks == 0 {
             return None;
@@ -585,14 +585,12 @@ impl RuntimeFigures {
         }
         let per_tick_ms = self.loop_s * 1e3 / self.ticks as f64;
         let mut advice = Vec::new();
-        if robots_per_session < robots {
-            advice.push(format!(
-                "put the robots on fewer sessions (--robots-per-session {robots})"
-            ));
+        if !one_session {
+            advice.push("on one host, put every node on one session (--one-session)".to_string());
         }
         advice.push("run fewer followers, or spread the agents over several hosts".to_string());
         advice.push(format!(
-            "or give the scenario a longer period than Tc = {:.0} ms",
+            "or run at a longer period than Tc = {:.0} ms (--tc)",
             tc * 1e3
         ));
         Some(format!(
@@ -765,20 +763,21 @@ mod tests {
     fn an_overloaded_fleet_is_told_once_by_how_much_and_what_to_change() {
         // 300 ticks of 101 robots at Tc = 10 ms, 2/3 of the reports late, 30 ms a tick.
         let f = figures(300, 20_200, 9.0);
-        let text = f.overload(101, 0.01, 1).expect("overloaded");
+        let text = f.overload(101, 0.01, false).expect("overloaded");
         assert!(text.contains("67% of 30300 robot-ticks"), "{text}");
         assert!(text.contains("Tc = 10 ms"), "{text}");
         assert!(text.contains("took 30.0 ms"), "{text}");
-        assert!(text.contains("--robots-per-session 101"), "{text}");
+        assert!(text.contains("--one-session"), "{text}");
+        assert!(text.contains("(--tc)"), "{text}");
         assert_eq!(text.lines().count(), 1);
         // Already on one session: that advice is not given again.
         assert!(
-            !f.overload(101, 0.01, 101)
+            !f.overload(101, 0.01, true)
                 .unwrap()
-                .contains("--robots-per-session")
+                .contains("--one-session")
         );
         // A fleet that kept its period, or barely missed, hears nothing.
-        assert_eq!(figures(1000, 30, 10.0).overload(3, 0.01, 1), None);
-        assert_eq!(figures(0, 0, 0.0).overload(3, 0.01, 1), None);
+        assert_eq!(figures(1000, 30, 10.0).overload(3, 0.01, false), None);
+        assert_eq!(figures(0, 0, 0.0).overload(3, 0.01, false), None);
     }
 }
