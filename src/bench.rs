@@ -105,7 +105,10 @@ fn time_ms(reps: usize, mut f: impl FnMut()) -> Vec<f64> {
 
 /// The leader's cost per follower and tick (ns) with q followers, over `ticks` ticks.
 fn leader_cost_ns(q: usize, ticks: u64) -> f64 {
-    let s = Scenario::paper().with_generated_followers(q);
+    let mut s = Scenario::paper().with_generated_followers(q);
+    // Every timed tick inside the run (past its end a step does nothing), the
+    // schedule's last segment held.
+    s.duration = s.duration.max((ticks + 1) as f64 * s.tc);
     let mut lockstep = Lockstep::new(&s, ControllerKind::Switching, 1);
     let mut spent = Duration::ZERO;
     for _ in 0..ticks {
@@ -427,10 +430,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     for &q in fleet_sizes {
         progress(&format!("realtime fleet, q = {q}"));
-        let seconds = if quick {
-            1.0
-        } else {
-            5.0 * period_ms(q) / 10.0
+        // 500 ticks at Tc = 10 ms, 200 at 100 ms.
+        let seconds = match (quick, q) {
+            (true, _) => 1.0,
+            (false, 1000) => 20.0,
+            (false, _) => 5.0,
         };
         let tc = period_ms(q);
         let (mut p50s, mut p99s, mut maxs, mut misses) =

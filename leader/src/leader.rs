@@ -142,58 +142,72 @@ pub struct Leader {
 
 /// Where each member's view of the tick is (the parent's and each child's),
 /// and each child's sighting in the parent's view (the first of each, as a
-/// search would find them). Members are found by a table made once, so a
-/// tick costs O(children) however large the fleet.
+/// search would find them). Members are found by a table made once, indexed
+/// by robot id (a lookup, not a hash), so a tick costs O(children).
 #[derive(Clone, Debug, Default)]
 struct ViewIndex {
-    /// Robot id -> member slot: 0 the parent, i the i-th child.
-    slot_of: std::collections::HashMap<RobotId, usize>,
+    /// Robot id -> member slot (0 the parent, i the i-th child), [`NOT_A_MEMBER`] else.
+    slot_of: Vec<u32>,
+    members: usize,
     by_member: Vec<Option<usize>>,
     by_target: Vec<Option<usize>>,
 }
 
+/// The slot of a robot the machine does not serve.
+const NOT_A_MEMBER: u32 = u32::MAX;
+
 impl ViewIndex {
     fn new(parent: RobotId, children: impl Iterator<Item = RobotId>) -> ViewIndex {
-        let slot_of: std::collections::HashMap<RobotId, usize> = std::iter::once(parent)
-            .chain(children)
-            .enumerate()
-            .map(|(slot, id)| (id, slot))
-            .collect();
+        let ids: Vec<RobotId> = std::iter::once(parent).chain(children).collect();
+        let top = ids.iter().copied().max().unwrap_or(0) as usize;
+        let mut slot_of = vec![NOT_A_MEMBER; top + 1];
+        for (slot, id) in ids.iter().enumerate().rev() {
+            slot_of[*id as usize] = slot as u32;
+        }
         ViewIndex {
-            by_member: vec![None; slot_of.len()],
-            by_target: vec![None; slot_of.len()],
+            by_member: vec![None; ids.len()],
+            by_target: vec![None; ids.len()],
+            members: ids.len(),
             slot_of,
         }
     }
 
+    /// The member slot of `robot`, if it is one.
+    fn slot(&self, robot: RobotId) -> Option<usize> {
+        self.slot_of
+            .get(robot as usize)
+            .filter(|s| **s != NOT_A_MEMBER)
+            .map(|s| *s as usize)
+    }
+
     fn build(&mut self, tick: Tick, views: &[ViewAngles]) {
-        fn first(slots: &mut [Option<usize>], slot: Option<&usize>, at: usize) {
-            if let Some(slot @ None) = slot.and_then(|s| slots.get_mut(*s)) {
+        fn first(slots: &mut [Option<usize>], slot: Option<usize>, at: usize) {
+            if let Some(slot @ None) = slot.and_then(|s| slots.get_mut(s)) {
                 *slot = Some(at);
             }
         }
         self.by_member.fill(None);
         for (i, v) in views.iter().enumerate().filter(|(_, v)| v.tick == tick) {
-            first(&mut self.by_member, self.slot_of.get(&v.robot), i);
+            let slot = self.slot(v.robot);
+            first(&mut self.by_member, slot, i);
         }
         self.by_target.fill(None);
         if let Some(parent) = self.by_member[0] {
             for (j, s) in views[parent].sightings.iter().enumerate() {
                 // The parent's own parent is in its view too, and is no child.
-                let child = self.slot_of.get(&s.target).filter(|slot| **slot > 0);
+                let child = self.slot(s.target).filter(|slot| *slot > 0);
                 first(&mut self.by_target, child, j);
             }
         }
     }
 
-    /// (psi, xi, eta) of child `robot`, if this tick brought all three.
+    /// (psi, xi, eta) of the child in member slot `slot`, if this tick brought all three.
     fn bearings(
         &self,
         parent: RobotId,
-        robot: RobotId,
+        slot: usize,
         views: &[ViewAngles],
     ) -> Option<(f64, f64, f64)> {
-        let slot = *self.slot_of.get(&robot)?;
         let seen = views[self.by_member[0]?].sightings[self.by_target[slot]?];
         let own = &views[self.by_member[slot]?];
         let eta = own.sightings.iter().find(|s| s.target == parent)?.centre;
@@ -259,7 +273,7 @@ impl Leader {
 
     /// The robots whose views a tick needs: the parent, then each child.
     pub fn members(&self) -> usize {
-        self.index.slot_of.len()
+        self.index.members
     }
 
     /// The members' ids: the parent, then each child in configuration order.
@@ -270,7 +284,7 @@ impl Leader {
     /// The slot of member `robot` (0 the parent, i the i-th child); `None` for
     /// a robot it does not serve.
     pub fn member(&self, robot: RobotId) -> Option<usize> {
-        self.index.slot_of.get(&robot).copied()
+        self.index.slot(robot)
     }
 
     /// Marks follower `robot` gone (its agent left) or back. A follower that
@@ -343,9 +357,9 @@ impl Leader {
         let frame_offset = self.frame_offset;
         let parent_id = cfg.parent;
         self.index.build(tick, views);
-        for slot in &mut self.slots {
+        for (child, slot) in self.slots.iter_mut().enumerate() {
             let robot = slot.cfg.robot;
-            let bearings = self.index.bearings(parent_id, robot, views);
+            let bearings = self.index.bearings(parent_id, child + 1, views);
             if !slot.present {
                 out.estimate.followers.push(FollowerEstimate::absent(
                     robot,

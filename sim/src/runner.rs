@@ -304,8 +304,10 @@ pub struct Trace {
     pub collisions: u64,
     /// The pairs in contact at the last tick, (lower id, higher id) ascending.
     touching: Vec<(RobotId, RobotId)>,
-    /// Scratch space of the sweep, kept to spare an allocation per tick.
+    /// Scratch space of the sweep and of the true index, kept to spare
+    /// allocations per tick.
     touching_now: Vec<(RobotId, RobotId)>,
+    det_j_true: Vec<f64>,
 }
 
 impl Trace {
@@ -331,6 +333,7 @@ impl Trace {
             collisions: 0,
             touching: Vec::new(),
             touching_now: Vec::new(),
+            det_j_true: Vec::new(),
         }
     }
 
@@ -353,7 +356,8 @@ impl Trace {
         std::mem::swap(&mut self.touching, &mut self.touching_now);
         // The true index needs every parent's command of tick k-1: read them
         // all before this tick's samples go in.
-        let mut det_j_true = Vec::with_capacity(self.followers.len());
+        let mut det_j_true = std::mem::take(&mut self.det_j_true);
+        det_j_true.clear();
         for e in estimates.iter().flat_map(|e| &e.followers) {
             let i = e.robot as usize - 1;
             let parent = self.tree.parent(e.robot) as usize;
@@ -373,7 +377,7 @@ impl Trace {
                 _ => 0.0,
             });
         }
-        for (e, det_j_true) in estimates.iter().flat_map(|e| &e.followers).zip(det_j_true) {
+        for (e, &det_j_true) in estimates.iter().flat_map(|e| &e.followers).zip(&det_j_true) {
             let i = e.robot as usize - 1;
             self.filter_errors += u64::from(e.filter_error);
             self.followers[i].push(Sample {
@@ -394,6 +398,7 @@ impl Trace {
                 eps: e.eps,
             });
         }
+        self.det_j_true = det_j_true;
     }
 }
 
