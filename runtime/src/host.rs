@@ -18,28 +18,28 @@ use crate::sim::SimAgent;
 
 /// Any node of a fleet, so that one set holds them all.
 pub enum FleetNode {
-    /// The world (boxed: there is one, and it is the largest).
+    /// The world.
     Sim(Box<SimNode>),
     /// The leader node of one parent.
-    Leader(LeaderNode),
+    Leader(Box<LeaderNode>),
     /// One robot.
-    Robot(RobotNode),
+    Robot(Box<RobotNode>),
 }
 
 impl FleetNode {
     fn node(&self) -> &dyn Node {
         match self {
             FleetNode::Sim(n) => n.as_ref(),
-            FleetNode::Leader(n) => n,
-            FleetNode::Robot(n) => n,
+            FleetNode::Leader(n) => n.as_ref(),
+            FleetNode::Robot(n) => n.as_ref(),
         }
     }
 
     fn node_mut(&mut self) -> &mut dyn Node {
         match self {
             FleetNode::Sim(n) => n.as_mut(),
-            FleetNode::Leader(n) => n,
-            FleetNode::Robot(n) => n,
+            FleetNode::Leader(n) => n.as_mut(),
+            FleetNode::Robot(n) => n.as_mut(),
         }
     }
 }
@@ -88,8 +88,18 @@ impl HostAgent<'_> {
     /// Runs every node until the end of the run: the sim's figures and the robots'.
     pub async fn run(&self) -> Result<(SimStats, RobotOutcome)> {
         let nodes = std::iter::once(FleetNode::Sim(Box::new(self.sim.node())))
-            .chain(self.leader.nodes().into_iter().map(FleetNode::Leader))
-            .chain(self.robots.nodes().into_iter().map(FleetNode::Robot))
+            .chain(
+                self.leader
+                    .nodes()
+                    .into_iter()
+                    .map(|n| FleetNode::Leader(Box::new(n))),
+            )
+            .chain(
+                self.robots
+                    .nodes()
+                    .into_iter()
+                    .map(|n| FleetNode::Robot(Box::new(n))),
+            )
             .collect();
         let mut set = NodeSet::new(nodes).with_clock(std::time::Instant::now);
         let notices = drive(self.sim.bus, &mut set).await?;
@@ -98,7 +108,7 @@ impl HostAgent<'_> {
         for node in set.into_nodes() {
             match node {
                 FleetNode::Sim(n) => sim = n.into_stats(),
-                FleetNode::Robot(n) => robots.push(n),
+                FleetNode::Robot(n) => robots.push(*n),
                 FleetNode::Leader(_) => {}
             }
         }
