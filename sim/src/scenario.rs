@@ -766,6 +766,19 @@ mod tests {
     }
 
     #[test]
+    fn a_retimed_scenario_is_checked_again() {
+        let s = Scenario::paper().retimed(Some(2.0), Some(0.1)).unwrap();
+        assert_eq!((s.ticks(), s.tc), (20, 0.1));
+        // Straight up to 6 s inclusive, then turning: ticks of 0.1 s now.
+        assert_eq!(s.profile().at(60).w, 0.0);
+        assert_eq!(s.profile().at(61).w, PI / 8.0, "the schedule is kept in seconds");
+        let err = Scenario::paper().retimed(Some(0.001), None).unwrap_err();
+        assert!(err.to_string().contains("`duration`"), "{err}");
+        let err = Scenario::paper().retimed(None, Some(-1.0)).unwrap_err();
+        assert!(err.to_string().contains("`tc`"), "{err}");
+    }
+
+    #[test]
     fn generated_followers() {
         let s = Scenario::paper().with_generated_followers(5);
         assert_eq!(s.followers(), 5);
