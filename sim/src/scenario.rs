@@ -771,7 +771,11 @@ mod tests {
         assert_eq!((s.ticks(), s.tc), (20, 0.1));
         // Straight up to 6 s inclusive, then turning: ticks of 0.1 s now.
         assert_eq!(s.profile().at(60).w, 0.0);
-        assert_eq!(s.profile().at(61).w, PI / 8.0, "the schedule is kept in seconds");
+        assert_eq!(
+            s.profile().at(61).w,
+            PI / 8.0,
+            "the schedule is kept in seconds"
+        );
         let err = Scenario::paper().retimed(Some(0.001), None).unwrap_err();
         assert!(err.to_string().contains("`duration`"), "{err}");
         let err = Scenario::paper().retimed(None, Some(-1.0)).unwrap_err();
