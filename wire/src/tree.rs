@@ -35,11 +35,6 @@ pub struct Tree {
 }
 
 impl Tree {
-    /// The paper's tree: every follower of `followers` follows robot 0.
-    pub fn star(followers: usize) -> Tree {
-        Tree::new(&vec![0; followers]).expect("a star is a tree")
-    }
-
     /// The tree in which follower `i + 1` follows `parents[i]`.
     pub fn new(parents: &[RobotId]) -> Result<Tree, TreeError> {
         let robots = parents.len() + 1;
@@ -117,11 +112,6 @@ impl Tree {
     pub fn top_down(&self) -> &[RobotId] {
         &self.order
     }
-
-    /// Whether every follower follows robot 0 (the paper's formation).
-    pub fn is_star(&self) -> bool {
-        self.parent.iter().all(|&p| p == 0)
-    }
 }
 
 #[cfg(test)]
@@ -135,9 +125,8 @@ mod tests {
         assert_eq!(chain.depth(3), 3);
         assert_eq!(chain.height(), 3);
         assert_eq!(chain.parents().collect::<Vec<_>>(), [0, 1, 2]);
-        assert!(!chain.is_star());
-        let star = Tree::star(3);
-        assert!(star.is_star());
+        // The paper's tree: every follower follows robot 0.
+        let star = Tree::new(&[0, 0, 0]).unwrap();
         assert_eq!(star.children(0), &[1, 2, 3]);
         assert_eq!(star.parents().collect::<Vec<_>>(), [0]);
         assert_eq!(star.height(), 1);
