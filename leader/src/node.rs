@@ -5,8 +5,8 @@
 //! own parent's node sent it, which is the children's uL; it runs the
 //! [`Leader`] state machine on a tick once it is complete (every member it
 //! has not seen leave has been heard), overtaken by a later tick (realtime),
-//! or past its deadline, and publishes that tick's commands and estimate. It drops stale, duplicate, mismatched and unknown views under
-//! their reason, applies injected loss and duplication of views in lockstep,
+//! or past its deadline, and publishes that tick's commands and estimate. It
+//! drops stale, duplicate, mismatched and unknown views under their reason, applies injected loss and duplication of views in lockstep,
 //! follows the followers' presence (a follower that leaves is not waited for
 //! nor commanded; one that comes back restarts from the triangle), and ends on
 //! the sim's end clock or when the sim has been gone for long.
@@ -566,5 +566,78 @@ mod tests {
         let outs: Vec<Output> = std::iter::from_fn(|| n.poll_output()).collect();
         assert_eq!(outs.last(), Some(&Output::Done));
         assert_eq!(n.poll_timeout(), None);
+    }
+
+    /// The node of follower 1's children (robots 2 and 3 here): it reads its
+    /// members' views and robot 1's command, waits for that command too, and
+    /// commands the children only.
+    #[test]
+    fn a_follower_parents_node_waits_for_the_parents_command() {
+        let mut leader = config();
+        leader.parent = 1;
+        leader.followers[0].robot = 2;
+        leader.followers[1].robot = 3;
+        let mut n = LeaderNode::new(LeaderNodeConfig {
+            leader,
+            robots: 4,
+            ticks: 100,
+            deadline: Duration::from_millis(50),
+            realtime: false,
+            view_nets: Vec::new(),
+        });
+        let keys: Vec<Selector> = n.subscriptions().into_iter().map(|s| s.selector).collect();
+        assert!(
+            keys.contains(&Selector::Key(Key::View(1)))
+                && keys.contains(&Selector::Key(Key::Cmd(1)))
+        );
+        assert!(
+            !keys.contains(&Selector::Views),
+            "not the whole fleet's views"
+        );
+        let t0 = Instant::now();
+        n.start(t0);
+        assert_eq!(
+            n.poll_output(),
+            Some(Output::Ready(Who::new(Role::Leader, 1)))
+        );
+        let view = |robot: RobotId, sightings: Vec<Sighting>| {
+            Input::sample(
+                Key::View(robot),
+                Payload::ViewAngles(ViewAngles {
+                    tick: 0,
+                    robot,
+                    sightings,
+                }),
+            )
+        };
+        let sees = |target: RobotId, marker| Sighting {
+            target,
+            centre: 2.0,
+            marker,
+        };
+        n.handle(
+            t0,
+            view(
+                1,
+                vec![sees(0, None), sees(2, Some(2.1)), sees(3, Some(-2.1))],
+            ),
+        );
+        n.handle(t0, view(2, vec![sees(1, None)]));
+        n.handle(t0, view(3, vec![sees(1, None)]));
+        assert!(
+            commands(&mut n).is_empty(),
+            "robot 1's command of the tick is missing"
+        );
+        let parent = Command {
+            tick: 0,
+            seq: 1,
+            robot: 1,
+            twist: formation_wire::geometry::Twist::new(0.3, 0.1),
+        };
+        n.handle(t0, Input::sample(Key::Cmd(1), Payload::Command(parent)));
+        let c = commands(&mut n);
+        assert_eq!(c.iter().map(|c| c.robot).collect::<Vec<_>>(), [2, 3]);
+        n.handle(t0, view(7, vec![]));
+        assert_eq!(drops(&mut n), [DropReason::UnknownRobot]);
     }
 }
