@@ -22,7 +22,9 @@ pub const RADIUS: f64 = 0.06;
 
 /// The leader's turn rate on the turns (rad/s). A wedge of 100 is 5.2 m deep
 /// and at most 7 m wide: turning about a centre 2 m to its side, its farthest
-/// robot drives at about 1.1 m/s, inside the 1.5 m/s limit, while each pair's
+/// robot's path asks about 1.1 m/s, inside the 1.5 m/s limit (seed 1, switching
+/// law: commands under 0.8 m/s on 99% of robot-ticks after the first 2 s, 1.33
+/// at most), while each pair's
 /// nominal index |wL| / rho (0.35 in the chain, 0.38 in the wedge) stays above
 /// the switching threshold. The paper's turns (pi/8 rad/s) would drive the
 /// wedge's outer robots past their limits.
