@@ -101,7 +101,7 @@ impl HostAgent<'_> {
                     .map(|n| FleetNode::Robot(Box::new(n))),
             )
             .collect();
-        let mut set = NodeSet::new(nodes).with_clock(std::time::Instant::now);
+        let mut set = NodeSet::new(nodes);
         let notices = drive(self.sim.bus, &mut set).await?;
         let mut sim = SimStats::default();
         let mut robots = Vec::new();

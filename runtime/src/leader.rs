@@ -52,7 +52,7 @@ impl LeaderAgent<'_> {
 
     /// Runs the nodes until the end of the run.
     pub async fn run(&self) -> Result<()> {
-        let mut set = NodeSet::new(self.nodes()).with_clock(std::time::Instant::now);
+        let mut set = NodeSet::new(self.nodes());
         drive(self.bus, &mut set).await?;
         Ok(())
     }

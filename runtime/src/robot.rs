@@ -60,7 +60,7 @@ impl RobotAgent<'_> {
 
     /// Runs until the end clock (and the leader has left).
     pub async fn run(&self) -> Result<RobotOutcome> {
-        let mut set = NodeSet::new(self.nodes()).with_clock(std::time::Instant::now);
+        let mut set = NodeSet::new(self.nodes());
         let notices = drive(self.bus, &mut set).await?;
         Ok(RobotOutcome::of(&notices, set.into_nodes()))
     }

@@ -187,7 +187,17 @@ impl Lockstep {
                 Stage::Leader => self.leader.poll_output(),
                 Stage::Robot(id) => self.robots[id as usize].poll_output(),
             };
-            let Some(out) = out else { return };
+            let Some(out) = out else {
+                // The leader nodes' set has samples of its own nodes due (a
+                // follower's command to the node of its children): hand them over.
+                if matches!(from, Stage::Leader)
+                    && self.leader.poll_timeout().is_some_and(|t| t <= self.now)
+                {
+                    self.leader.handle_timeout(self.now);
+                    continue;
+                }
+                return;
+            };
             let Output::Publish { key, payload } = out else {
                 // Offline, every sample is valid and everyone stays: nothing
                 // is dropped, and nobody notices anything.

@@ -5,8 +5,10 @@
 //! node, timeouts to the nodes that are due, and it is done once every node is.
 //! What one node publishes and another reads (a leader node's command to a
 //! follower whose children another leader node serves) the set delivers
-//! itself, at once, instead of a round trip through the network: a tick's
-//! commands then flow down a whole tree in one go. Likewise a node's presence:
+//! itself instead of a round trip through the network: it is due at once
+//! (`poll_timeout`), and `handle_timeout` hands it over at the time the driver
+//! gives, so a tick's commands flow down a whole tree in a few turns of the
+//! driver's loop. Likewise a node's presence:
 //! the others hear it come up when it is ready and go when it is done, as
 //! they would hear its token (which the driver holds until the whole set is
 //! done). Keys and payloads stay per node, so the fleet looks the same from outside.
@@ -47,11 +49,8 @@ pub struct NodeSet<N> {
     looped: VecDeque<(Input, usize)>,
     /// Who each node said it is when it got ready.
     whos: Vec<Option<Who>>,
-    /// The time of the last call in, at which looped samples are delivered.
+    /// The time of the last call in: looped inputs are due from then.
     now: Option<Instant>,
-    /// The driver's clock, if it gives one: looped samples are then delivered
-    /// at the time they are, so that latencies inside the set are measured.
-    clock: Option<fn() -> Instant>,
 }
 
 impl<N: Node> NodeSet<N> {
@@ -84,16 +83,7 @@ impl<N: Node> NodeSet<N> {
             looped: VecDeque::new(),
             whos: vec![None; n],
             now: None,
-            clock: None,
         }
-    }
-
-    /// The set with the driver's clock, read for each sample it delivers
-    /// itself (a driver on the wall clock gives `Instant::now`; the offline
-    /// bus gives none, and its time stands still).
-    pub fn with_clock(mut self, clock: fn() -> Instant) -> NodeSet<N> {
-        self.clock = Some(clock);
-        self
     }
 
     /// Whether some node of the set reads `key`.
@@ -101,12 +91,8 @@ impl<N: Node> NodeSet<N> {
         self.by_key.contains_key(key) || self.wide.iter().any(|(s, _)| s.matches(key))
     }
 
-    /// Delivers one looped input to its readers but the node it came from.
-    fn deliver_looped(&mut self, input: Input, from: usize) {
-        if let Some(clock) = self.clock {
-            self.now = Some(clock());
-        }
-        let Some(now) = self.now else { return };
+    /// Delivers one looped input, at `now`, to its readers but the node it came from.
+    fn deliver_looped(&mut self, now: Instant, input: Input, from: usize) {
         let mut to = std::mem::take(&mut self.to);
         self.recipients(&input, &mut to);
         to.retain(|i| *i != from);
@@ -217,10 +203,15 @@ impl<N: Node> Node for NodeSet<N> {
     }
 
     fn handle_timeout(&mut self, now: Instant) {
+        self.now = Some(now);
+        // What the nodes said to each other so far is heard first.
+        for _ in 0..self.looped.len() {
+            let (input, from) = self.looped.pop_front().expect("counted");
+            self.deliver_looped(now, input, from);
+        }
         if self.earliest.is_none_or(|t| t > now) {
             return;
         }
-        self.now = Some(now);
         let due: Vec<usize> = (0..self.nodes.len())
             .filter(|&i| self.timeouts[i].is_some_and(|t| t <= now))
             .collect();
@@ -231,58 +222,53 @@ impl<N: Node> Node for NodeSet<N> {
     }
 
     fn poll_timeout(&self) -> Option<Instant> {
-        self.earliest
+        // Looped inputs are due from the call that made them.
+        let looped = self.now.filter(|_| !self.looped.is_empty());
+        [self.earliest, looped].into_iter().flatten().min()
     }
 
     fn poll_output(&mut self) -> Option<Output> {
-        loop {
-            if self.cursor == 0 {
-                // Outputs come out in node order, whatever order the nodes were called in.
-                self.touched.sort_unstable();
-            }
-            while let Some(&i) = self.touched.get(self.cursor) {
-                match self.nodes[i].poll_output().filter(|_| !self.done[i]) {
-                    Some(Output::Done) => {
-                        self.done[i] = true;
-                        self.done_count += 1;
-                        self.touch(i);
-                        if let Some(who) = self.whos[i].clone() {
-                            self.looped
-                                .push_back((Input::Presence { who, up: false }, i));
-                        }
+        if self.cursor == 0 {
+            // Outputs come out in node order, whatever order the nodes were called in.
+            self.touched.sort_unstable();
+        }
+        while let Some(&i) = self.touched.get(self.cursor) {
+            match self.nodes[i].poll_output().filter(|_| !self.done[i]) {
+                Some(Output::Done) => {
+                    self.done[i] = true;
+                    self.done_count += 1;
+                    self.touch(i);
+                    if let Some(who) = self.whos[i].clone() {
+                        self.looped
+                            .push_back((Input::Presence { who, up: false }, i));
                     }
-                    Some(out) => {
-                        match &out {
-                            Output::Publish { key, payload } if self.read_here(key) => {
-                                let sample = Input::sample(key.clone(), payload.clone());
-                                self.looped.push_back((sample, i));
-                            }
-                            Output::Ready(who) => {
-                                self.whos[i] = Some(who.clone());
-                                let up = Input::Presence {
-                                    who: who.clone(),
-                                    up: true,
-                                };
-                                self.looped.push_back((up, i));
-                            }
-                            _ => {}
-                        }
-                        return Some(out);
-                    }
-                    None => self.cursor += 1,
                 }
-            }
-            for &i in &self.touched {
-                self.is_touched[i] = false;
-            }
-            self.touched.clear();
-            self.cursor = 0;
-            // What the nodes said to each other is heard before the set goes quiet.
-            match self.looped.pop_front() {
-                Some((input, from)) => self.deliver_looped(input, from),
-                None => break,
+                Some(out) => {
+                    match &out {
+                        Output::Publish { key, payload } if self.read_here(key) => {
+                            let sample = Input::sample(key.clone(), payload.clone());
+                            self.looped.push_back((sample, i));
+                        }
+                        Output::Ready(who) => {
+                            self.whos[i] = Some(who.clone());
+                            let up = Input::Presence {
+                                who: who.clone(),
+                                up: true,
+                            };
+                            self.looped.push_back((up, i));
+                        }
+                        _ => {}
+                    }
+                    return Some(out);
+                }
+                None => self.cursor += 1,
             }
         }
+        for &i in &self.touched {
+            self.is_touched[i] = false;
+        }
+        self.touched.clear();
+        self.cursor = 0;
         if self.done_count == self.nodes.len() && !self.finished {
             self.finished = true;
             return Some(Output::Done);
@@ -372,8 +358,17 @@ mod tests {
         }
     }
 
-    fn drain(set: &mut NodeSet<Echo>) -> Vec<Output> {
-        std::iter::from_fn(|| set.poll_output()).collect()
+    /// As a driver does: every output, and what the set says is due at once
+    /// (its nodes' looped inputs) handled, until it is quiet.
+    fn drain<N: Node>(set: &mut NodeSet<N>) -> Vec<Output> {
+        let mut out = Vec::new();
+        loop {
+            out.extend(std::iter::from_fn(|| set.poll_output()));
+            match set.now.filter(|_| !set.looped.is_empty()) {
+                Some(now) => set.handle_timeout(now),
+                None => return out,
+            }
+        }
     }
 
     fn clock(tick: u64) -> Input {
@@ -484,10 +479,10 @@ mod tests {
         late.until = 5;
         let mut set = NodeSet::new(vec![Listener(vec![], Echo::new(1)), Listener(vec![], late)]);
         set.start(now);
-        std::iter::from_fn(|| set.poll_output()).for_each(drop);
+        drain(&mut set);
         // Node 1 ends at tick 2; node 2 goes on.
         set.handle(now, clock(2));
-        std::iter::from_fn(|| set.poll_output()).for_each(drop);
+        drain(&mut set);
         let heard: Vec<Vec<(Who, bool)>> = set.into_nodes().into_iter().map(|l| l.0).collect();
         assert_eq!(heard[0], [(Who::robot(2), true)]);
         assert_eq!(heard[1], [(Who::robot(1), true), (Who::robot(1), false)]);
