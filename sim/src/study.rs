@@ -106,18 +106,13 @@ pub fn depth_study(
     seeds: &[u64],
     progress: &(dyn Fn() + Sync),
 ) -> Study {
-    let jobs: Vec<(ControllerKind, u64)> = controllers
-        .iter()
-        .flat_map(|c| seeds.iter().map(move |s| (*c, *s)))
-        .collect();
-    let metrics: Vec<RunMetrics> = jobs
-        .par_iter()
-        .map(|(c, seed)| {
-            let m = RunMetrics::of(&run(base, *c, *seed));
-            progress();
-            m
-        })
-        .collect();
+    let whole = Variant {
+        label: base.name.clone(),
+        value: None,
+        scenario: base.clone(),
+    };
+    // One row per controller, its runs in seed order.
+    let runs = run_study("depth", &[whole], controllers, seeds, progress).rows;
     let tree = base.tree();
     let at_depth = |m: &RunMetrics, d: usize| RunMetrics {
         followers: m
@@ -130,20 +125,12 @@ pub fn depth_study(
         ..m.clone()
     };
     let rows = (1..=tree.height())
-        .flat_map(|d| {
-            controllers
-                .iter()
-                .enumerate()
-                .map(move |(ci, c)| (d, ci, *c))
-        })
-        .map(|(d, ci, controller)| Row {
+        .flat_map(|d| runs.iter().map(move |r| (d, r)))
+        .map(|(d, r)| Row {
             variant: format!("depth {d}"),
             value: Some(d as f64),
-            controller,
-            runs: metrics[ci * seeds.len()..(ci + 1) * seeds.len()]
-                .iter()
-                .map(|m| at_depth(m, d))
-                .collect(),
+            controller: r.controller,
+            runs: r.runs.iter().map(|m| at_depth(m, d)).collect(),
         })
         .collect();
     Study {

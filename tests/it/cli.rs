@@ -170,9 +170,7 @@ fn generated_followers_run() {
 
 /// The shipped paper scenario with the first `key = ` line replaced.
 fn paper_with(key: &str, value: &str) -> String {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
-            .unwrap();
+    let text = crate::common::paper_toml();
     let at = format!("\n{key} = ");
     assert!(text.contains(&at), "no {key} in paper.toml");
     text.replacen(&at, &format!("\n{key} = {value} # was "), 1)
@@ -184,9 +182,7 @@ fn bad_scenarios_exit_2_naming_the_field() {
     let cases = [
         (
             "unknown-key",
-            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
-                .unwrap()
-                .replace("[slip]\n", "[slip]\nsigma_q = 1.0\n"),
+            crate::common::paper_toml().replace("[slip]\n", "[slip]\nsigma_q = 1.0\n"),
             "sigma_q",
         ),
         ("d", paper_with("d", "0.0"), "`d`"),

@@ -8,6 +8,12 @@ use rayon::prelude::*;
 
 pub const SEEDS: std::ops::Range<u64> = 1..31;
 
+/// The text of the shipped `scenarios/paper.toml`, for tests that write variants of it.
+pub fn paper_toml() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
+        .expect("the shipped paper scenario")
+}
+
 /// The paper scenario with the leader holding one velocity for `duration` s.
 pub fn constant_leader(u: Twist, duration: f64) -> Scenario {
     let mut s = Scenario::paper();

@@ -24,10 +24,7 @@ fn zero_delay_is_the_undelayed_simulator() {
     let mut zero = Scenario::paper();
     zero.link.command_delay = 0.0;
     zero.link.eta_delay = 0.0;
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
-            .unwrap()
-            + "\n[link]\ncommand_delay = 0.0\neta_delay = 0.0\n";
+    let text = crate::common::paper_toml() + "\n[link]\ncommand_delay = 0.0\neta_delay = 0.0\n";
     let from_file = Scenario::parse(&text, "with-link.toml").unwrap();
     assert_eq!(from_file, zero);
     assert_eq!(json(&plain, 4), json(&zero, 4));

@@ -17,9 +17,7 @@ use crate::zenoh::{assert_run_equals_simulate, quiet};
 #[test]
 fn the_paper_written_as_a_tree_of_depth_one_is_the_paper() {
     let dir = Scratch::new("tree-paper");
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
-            .unwrap();
+    let text = crate::common::paper_toml();
     let tree = text.replace("[[follower]]\n", "[[follower]]\nparent = 0\n");
     assert_eq!(tree.matches("parent = 0").count(), 2);
     let path = dir.0.join("paper-tree.toml");
@@ -43,9 +41,7 @@ fn the_paper_written_as_a_tree_of_depth_one_is_the_paper() {
 #[test]
 fn a_follower_that_follows_itself_is_refused_with_its_field() {
     let dir = Scratch::new("tree-cycle");
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
-            .unwrap();
+    let text = crate::common::paper_toml();
     let path = dir.0.join("cycle.toml");
     std::fs::write(
         &path,

@@ -136,9 +136,7 @@ fn lockstep_with_several_robots_per_session_equals_simulate() {
 }
 
 pub(crate) fn short_scenario(dir: &Scratch, seconds: f64) -> String {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml"))
-            .unwrap();
+    let text = crate::common::paper_toml();
     let path = dir.0.join("short.toml");
     std::fs::write(
         &path,
