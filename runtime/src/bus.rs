@@ -133,6 +133,15 @@ impl NetArgs {
                 let mut c = zenoh::Config::default();
                 set(&mut c, "mode", "\"peer\"")?;
                 set(&mut c, "scouting/multicast/enabled", "false")?;
+                // A client tries its router once by default. A hundred clients
+                // handshaking at once on a loaded host can miss that one try, so
+                // a client keeps trying for a while, and a router takes them all.
+                set(
+                    &mut c,
+                    "connect/timeout_ms",
+                    "{ router: -1, peer: -1, client: 20000 }",
+                )?;
+                set(&mut c, "transport/unicast/accept_pending", "1024")?;
                 c
             }
         };

@@ -570,3 +570,41 @@ fn followers_leave_and_come_back_and_robots_stop_without_a_leader() {
         close(s).await;
     });
 }
+
+/// A client that starts before its router (or whose one try the router could not
+/// take in time) keeps trying, and joins once the router listens.
+#[test]
+fn a_client_joins_a_router_that_comes_up_late() {
+    runtime().block_on(async {
+        let port = free_port().unwrap();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let client = NetArgs {
+            mode: Some(SessionMode::Client),
+            connect: vec![endpoint.clone()],
+            ..NetArgs::default()
+        };
+        let joining = tokio::spawn(async move { client.open().await });
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert!(!joining.is_finished(), "the client gave up at once");
+        let router = NetArgs {
+            mode: Some(SessionMode::Router),
+            listen: vec![endpoint],
+            ..NetArgs::default()
+        };
+        let router = tokio::time::timeout(Duration::from_secs(10), router.open())
+            .await
+            .expect("router in time")
+            .expect("a router");
+        let client = tokio::time::timeout(Duration::from_secs(20), joining)
+            .await
+            .expect("the client joins in time")
+            .unwrap()
+            .expect("a client session");
+        for session in [client, router] {
+            tokio::time::timeout(Duration::from_secs(10), session.close())
+                .await
+                .unwrap()
+                .unwrap();
+        }
+    });
+}
