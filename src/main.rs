@@ -357,7 +357,7 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     if args.json {
         println!("{json}");
     } else {
-        print!("{}", report.table());
+        print!("{}\n{}", report.table(), report.summary());
     }
     Ok(())
 }

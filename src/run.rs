@@ -137,7 +137,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         eprint!("{runtime_table}");
     } else {
         print!("{}", report.table());
-        print!("\n{runtime_table}");
+        print!("\n{runtime_table}\n{}", report.summary());
     }
     Ok(())
 }

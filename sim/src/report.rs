@@ -242,6 +242,95 @@ impl Report {
     }
 }
 
+/// A paragraph broken between words into lines of at most `width` characters.
+fn wrap(paragraph: &str, width: usize) -> String {
+    let mut out = String::new();
+    let mut line = 0;
+    for word in paragraph.split_whitespace() {
+        if line > 0 && line + 1 + word.len() > width {
+            out.push('\n');
+            line = 0;
+        } else if line > 0 {
+            out.push(' ');
+            line += 1;
+        }
+        out.push_str(word);
+        line += word.len();
+    }
+    out.push('\n');
+    out
+}
+
+/// The index of a metric in [`FollowerMetrics::NAMES`].
+fn metric_index(name: &str) -> usize {
+    FollowerMetrics::NAMES
+        .iter()
+        .position(|n| *n == name)
+        .expect("a metric of FollowerMetrics")
+}
+
+impl Report {
+    /// The mean over followers (and runs) of one metric's straight-tract value.
+    fn straight_mean(runs: &[RunMetrics], metric: usize) -> f64 {
+        let followers = runs.first().map_or(0, |r| r.followers.len());
+        let xs: Vec<f64> = (0..followers)
+            .map(|f| follower_stats(runs, f)[metric].0.straight)
+            .collect();
+        mean_sd(&xs).0
+    }
+
+    /// A few plain lines for a newcomer under the table: what the switching law
+    /// bought against the standard law on these runs, and what to try next.
+    pub fn summary(&self) -> String {
+        let (err, inside) = (metric_index("est_err_rms"), metric_index("within_2sigma"));
+        let of = |kind: ControllerKind| {
+            self.controllers
+                .iter()
+                .find(|(c, _)| *c == kind)
+                .map(|(_, runs)| {
+                    (
+                        Self::straight_mean(runs, err),
+                        Self::straight_mean(runs, inside),
+                    )
+                })
+        };
+        let over = if self.followers() > 1 {
+            format!(" (mean over the {} followers)", self.followers())
+        } else {
+            String::new()
+        };
+        let mut t = String::new();
+        match (of(ControllerKind::Standard), of(ControllerKind::Switching)) {
+            (Some((e_std, in_std)), Some((e_sw, in_sw))) => {
+                let _ = writeln!(
+                    t,
+                    "On straight tracts, where bearings alone stop telling distance, the \
+                     distance estimate was off by {e_std:.3} m RMS under the standard law and \
+                     {e_sw:.3} m under the switching law{over}: {:.1}x smaller. The truth \
+                     stayed inside the filter's 2 sigma on {:.1}% (standard) and {:.1}% \
+                     (switching) of those ticks.",
+                    e_std / e_sw.max(f64::MIN_POSITIVE),
+                    100.0 * in_std,
+                    100.0 * in_sw,
+                );
+            }
+            _ => {
+                let _ = writeln!(
+                    t,
+                    "Run with --controller all to see what the switching law buys against \
+                     the standard law on this scenario."
+                );
+            }
+        }
+        let _ = writeln!(
+            t,
+            "Next: `formation run --foxglove` to watch a run live in Foxglove, \
+             `formation figures` for the paper's figures, `formation record` to keep the traffic."
+        );
+        t.lines().map(|p| wrap(p, 90)).collect()
+    }
+}
+
 fn label(name: &str) -> &'static str {
     match name {
         "est_err_rms" => "rho-rho_hat RMS [m]",
@@ -301,4 +390,42 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_quotes_the_straight_tract_errors_of_both_laws() {
+        let s = Scenario::paper().retimed(Some(30.0), None).unwrap();
+        let controllers = [ControllerKind::Standard, ControllerKind::Switching];
+        let report = run_batch(&s, &controllers, &[1], |_| {}, &|| {});
+        let json = report.to_json();
+        let straight = |c: &str| {
+            let fs = json["controllers"][c]["followers"].as_array().unwrap();
+            let sum: f64 = fs
+                .iter()
+                .map(|f| f["est_err_rms"]["straight"].as_f64().unwrap())
+                .sum();
+            sum / fs.len() as f64
+        };
+        let text = report.summary().replace('\n', " ");
+        for c in ["standard", "switching"] {
+            let quoted = format!("{:.3} m", straight(c));
+            assert!(text.contains(&quoted), "{quoted} not in:\n{text}");
+        }
+        assert!(text.contains("over the 2 followers"), "{text}");
+        assert!(report.summary().lines().all(|l| l.len() <= 90), "{text}");
+
+        let one = run_batch(&s, &controllers[..1], &[1], |_| {}, &|| {});
+        assert!(one.summary().contains("--controller all"));
+    }
+
+    #[test]
+    fn wrapping_keeps_every_word_and_the_width() {
+        let text = "a bb ccc dddd eeeee ffffff";
+        let wrapped = wrap(text, 8);
+        assert_eq!(wrapped, "a bb ccc\ndddd\neeeee\nffffff\n");
+    }
 }
