@@ -618,10 +618,10 @@ fn recovery(monitor: &Monitor, s: &Scenario, repaired: Instant) -> Option<f64> {
             (true, None) => Some((arrived, 1)),
             (true, Some((first, n))) => Some((first, n + 1)),
         };
-        if let Some((first, n)) = run {
-            if n >= SETTLED_TICKS {
-                return Some(first.duration_since(repaired).as_secs_f64() * 1e3);
-            }
+        if let Some((first, n)) = run
+            && n >= SETTLED_TICKS
+        {
+            return Some(first.duration_since(repaired).as_secs_f64() * 1e3);
         }
     }
     None

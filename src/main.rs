@@ -7,6 +7,7 @@ mod figures;
 mod record;
 mod router;
 mod run;
+mod view;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -51,8 +52,10 @@ enum Command {
     Router(router::RouterArgs),
     /// Record a fleet's traffic to MCAP (raw payloads, decoded JSON, poses for Foxglove).
     Record(record::RecordArgs),
-    /// Republish a recording with its original timing.
+    /// Republish a recording with its original timing (or serve it to Foxglove).
     Replay(record::ReplayArgs),
+    /// Watch a running fleet live in the Foxglove app (on this host with no flags).
+    View(view::ViewArgs),
     /// Measure every figure of BENCHMARKS.md against its goal.
     Bench(bench::BenchArgs),
     /// The fault campaign of RELIABILITY.md: loss, delay, duplication, kills, a pause, a router restart.
@@ -337,10 +340,10 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     let write_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let per_seed = seeds.len() > 1;
     let keep = |trace: &Trace| {
-        if let Some(dir) = &args.out {
-            if let Err(e) = write_traces(dir, trace, per_seed) {
-                write_error.lock().expect("not poisoned").get_or_insert(e);
-            }
+        if let Some(dir) = &args.out
+            && let Err(e) = write_traces(dir, trace, per_seed)
+        {
+            write_error.lock().expect("not poisoned").get_or_insert(e);
         }
     };
     let report = run_batch(&scenario, &controllers, &seeds, keep, &|| bar.inc(1));
@@ -371,10 +374,17 @@ fn tokio_main(f: impl std::future::Future<Output = Result<()>>) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+    use tracing_subscriber::prelude::*;
+    let terminal = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_filter(tracing_subscriber::EnvFilter::from_default_env());
+    // A live view's log panel gets our own info and everyone's warnings.
+    let view = formation_viz::logs::LogTap
+        .with_filter(tracing_subscriber::EnvFilter::new("warn,formation=info"));
+    tracing_subscriber::registry()
+        .with(terminal)
+        .with(view)
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -387,6 +397,7 @@ fn main() -> ExitCode {
         Command::Router(args) => tokio_main(router::router(args)),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),
+        Command::View(args) => tokio_main(view::view(args)),
         Command::Bench(args) => bench::bench(args),
         Command::Chaos(args) => chaos::chaos(args),
     };

@@ -14,11 +14,11 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
+use formation_sim::Scenario;
+use formation_viz::{Frame, Viewer};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
-use formation_wire::msg::{Message, Truth};
 use formation_wire::protocol::Payload;
-use serde_json::{Value, json};
 use tokio::sync::mpsc;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
@@ -46,6 +46,10 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: at Ctrl-C).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// The scenario the fleet runs, for the view channels' nominal positions
+    /// and threshold.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
     #[command(flatten)]
     net: NetArgs,
 }
@@ -64,89 +68,21 @@ fn nanos(t: SystemTime) -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// The decoded JSON of a formation payload on `key`, and its type's name and schema.
-fn decode_json(key: &str, encoding: &str, payload: &[u8]) -> Option<(Value, &'static str, Value)> {
-    let format = if encoding.starts_with("application/json") {
-        Format::Json
-    } else {
-        Format::Bincode
-    };
-    fn typed<T: Message>(msg: &T) -> Option<(Value, &'static str, Value)> {
-        Some((serde_json::to_value(msg).ok()?, T::NAME, schema_of::<T>()))
-    }
-    let (_, key) = Key::split(key)?;
-    match Payload::decode(&key, payload, format)?.ok()? {
-        Payload::Clock(m) => typed(&m),
-        Payload::Truth(m) => typed(&m),
-        Payload::Estimate(m) => typed(&m),
-        Payload::ViewAngles(m) => typed(&m),
-        Payload::Command(m) => typed(&m),
-        Payload::Wheels(m) => typed(&m),
-    }
-}
-
-/// A draft-07 JSON Schema with every definition inlined, as Foxglove reads them.
-fn schema_of<T: schemars::JsonSchema>() -> Value {
-    let mut settings = schemars::generate::SchemaSettings::draft07();
-    settings.inline_subschemas = true;
-    settings
-        .into_generator()
-        .into_root_schema_for::<T>()
-        .to_value()
-}
-
-/// foxglove.PosesInFrame, the well-known schema of a set of poses.
-fn poses_schema() -> Value {
-    let vec3 = json!({"type": "object", "properties": {
-        "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}});
-    let quat = json!({"type": "object", "properties": {
-        "x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}});
-    json!({
-        "title": "foxglove.PosesInFrame",
-        "type": "object",
-        "properties": {
-            "timestamp": {"type": "object", "properties": {
-                "sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-            "frame_id": {"type": "string"},
-            "poses": {"type": "array", "items": {"type": "object", "properties": {
-                "position": vec3, "orientation": quat}}}
-        }
-    })
-}
-
-/// The robots of a Truth as foxglove.PosesInFrame, stamped with simulation time.
-fn poses_in_frame(truth: &Value) -> Option<Value> {
-    let time = truth["time"].as_f64()?;
-    let poses: Vec<Value> = truth["poses"]
-        .as_array()?
-        .iter()
-        .map(|p| {
-            let (x, y, th) = (p["x"].as_f64()?, p["y"].as_f64()?, p["th"].as_f64()?);
-            Some(json!({
-                "position": {"x": x, "y": y, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": (th / 2.0).sin(), "w": (th / 2.0).cos()}
-            }))
-        })
-        .collect::<Option<_>>()?;
-    Some(json!({
-        "timestamp": {"sec": time.trunc() as u64, "nsec": (time.fract() * 1e9).round() as u64},
-        "frame_id": "world",
-        "poses": poses,
-    }))
-}
-
 /// The MCAP file being written: channels are made as keys first appear.
 struct Sink {
     writer: mcap::Writer<BufWriter<File>>,
     raw: HashMap<(String, String), u16>,
-    decoded: HashMap<String, u16>,
-    schemas: HashMap<&'static str, u16>,
+    /// The view's channels by topic.
+    views: HashMap<String, u16>,
+    schemas: HashMap<(String, String), u16>,
+    viewer: Viewer,
+    frames: Vec<Frame>,
     sequence: u32,
     samples: u64,
 }
 
 impl Sink {
-    fn create(path: &Path) -> Result<Sink> {
+    fn create(path: &Path, viewer: Viewer) -> Result<Sink> {
         let file =
             File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         let writer = mcap::WriteOptions::new()
@@ -158,43 +94,37 @@ impl Sink {
         Ok(Sink {
             writer,
             raw: HashMap::new(),
-            decoded: HashMap::new(),
+            views: HashMap::new(),
             schemas: HashMap::new(),
+            viewer,
+            frames: Vec::new(),
             sequence: 0,
             samples: 0,
         })
     }
 
-    fn schema(&mut self, name: &'static str, schema: &Value) -> Result<u16> {
-        if let Some(id) = self.schemas.get(name) {
+    /// The channel of a view frame's topic, made with its schema the first time.
+    fn view_channel(&mut self, frame: &Frame) -> Result<u16> {
+        if let Some(id) = self.views.get(&frame.topic) {
             return Ok(*id);
         }
-        let full = if name.starts_with("foxglove.") {
-            name.to_string()
-        } else {
-            format!("formation.{name}")
+        let schema_key = (frame.schema.name.clone(), frame.schema.encoding.clone());
+        let schema_id = match self.schemas.get(&schema_key) {
+            Some(id) => *id,
+            None => {
+                let id = self.writer.add_schema(
+                    &frame.schema.name,
+                    &frame.schema.encoding,
+                    &frame.schema.data,
+                )?;
+                self.schemas.insert(schema_key, id);
+                id
+            }
         };
-        let id = self
-            .writer
-            .add_schema(&full, "jsonschema", &serde_json::to_vec(schema)?)?;
-        self.schemas.insert(name, id);
-        Ok(id)
-    }
-
-    fn json_channel(
-        &mut self,
-        topic: String,
-        type_name: &'static str,
-        schema: &Value,
-    ) -> Result<u16> {
-        if let Some(id) = self.decoded.get(&topic) {
-            return Ok(*id);
-        }
-        let schema_id = self.schema(type_name, schema)?;
-        let id = self
-            .writer
-            .add_channel(schema_id, &topic, "json", &BTreeMap::new())?;
-        self.decoded.insert(topic, id);
+        let id =
+            self.writer
+                .add_channel(schema_id, &frame.topic, frame.encoding, &BTreeMap::new())?;
+        self.views.insert(frame.topic.clone(), id);
         Ok(id)
     }
 
@@ -232,20 +162,22 @@ impl Sink {
             }
         };
         self.put(raw, r.log_time, r.publish_time, &r.payload)?;
-        if let Some((value, name, schema)) = decode_json(&r.key, &r.encoding, &r.payload) {
-            let topic = format!("/{}", r.key);
-            let id = self.json_channel(topic, name, &schema)?;
-            self.put(id, r.log_time, r.publish_time, &serde_json::to_vec(&value)?)?;
-            if name == Truth::NAME {
-                if let Some(poses) = poses_in_frame(&value) {
-                    let fleet = Key::split(&r.key).map_or("", |(fleet, _)| fleet);
-                    let id = self.json_channel(
-                        format!("/{fleet}/poses"),
-                        "foxglove.PosesInFrame",
-                        &poses_schema(),
-                    )?;
-                    self.put(id, r.log_time, r.publish_time, &serde_json::to_vec(&poses)?)?;
+        // The live view's channels too, stamped with the receive time like the raw ones.
+        if let Some((fleet, key)) = Key::split(&r.key) {
+            let format = if r.encoding.starts_with("application/json") {
+                Format::Json
+            } else {
+                Format::Bincode
+            };
+            if let Some(Ok(payload)) = Payload::decode(&key, &r.payload, format) {
+                let mut frames = std::mem::take(&mut self.frames);
+                self.viewer
+                    .sample(fleet, &key, &payload, r.log_time, &mut frames);
+                for f in frames.drain(..) {
+                    let id = self.view_channel(&f)?;
+                    self.put(id, r.log_time, r.publish_time, &f.data)?;
                 }
+                self.frames = frames;
             }
         }
         self.samples += 1;
@@ -271,8 +203,19 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         OwnedKeyExpr::autocanonize(k.clone())
             .map_err(|e| anyhow!("`{k}` is not a key expression: {e}"))?;
     }
-    let mut sink = Sink::create(&args.out)?;
-    let session = args.net.open().await?;
+    let only = match fleets.as_slice() {
+        [one] if args.keys.is_empty() && one.name() != DEFAULT_FLEET => {
+            Some(one.name().to_string())
+        }
+        _ => None,
+    };
+    let viewer = Viewer::new(
+        Scenario::load(&args.scenario)?,
+        only,
+        Duration::from_secs(1),
+    );
+    let mut sink = Sink::create(&args.out, viewer)?;
+    let session = args.net.or_local()?.open().await?;
     let (tx, mut rx) = mpsc::unbounded_channel::<Received>();
     let mut subscribers = Vec::new();
     for k in &keys {
@@ -314,6 +257,9 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         .duration_s
         .map(|s| started + Duration::from_secs_f64(s.max(0.0)));
     let mut flush = tokio::time::interval(Duration::from_secs(1));
+    let silence = tokio::time::sleep(crate::view::SILENCE);
+    tokio::pin!(silence);
+    let mut hinted = false;
     // Registered once, before the loop: a signal between two turns is kept, not lost.
     use tokio::signal::unix::{SignalKind, signal};
     let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
@@ -326,6 +272,13 @@ pub async fn record(args: RecordArgs) -> Result<()> {
             },
             // A closed chunk is on disk: a crash loses at most the last second.
             _ = flush.tick() => sink.writer.flush()?,
+            _ = &mut silence, if !hinted => {
+                hinted = true;
+                if sink.samples == 0 {
+                    let names: Vec<&str> = fleets.iter().map(Fleet::name).collect();
+                    eprintln!("{}", crate::view::silence_hint("the recorder", &names.join(", ")));
+                }
+            }
             _ = interrupt.recv() => break,
             _ = term.recv() => break,
             _ = async { match until { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } } => break,
@@ -376,6 +329,11 @@ pub struct ReplayArgs {
     /// How long to wait for them (s).
     #[arg(long, default_value_t = 30.0)]
     startup_s: f64,
+    /// Serve the recording's view channels to the Foxglove app on this
+    /// address (default 127.0.0.1:8765) instead of republishing on Zenoh; the
+    /// app's play, pause, speed and seek work. Ends at Ctrl-C.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
+    foxglove: Option<String>,
     #[command(flatten)]
     net: NetArgs,
 }
@@ -441,6 +399,9 @@ fn parse_who(text: &str) -> Result<Who, String> {
 pub async fn replay(args: ReplayArgs) -> Result<()> {
     if !(args.speed.is_finite() && args.speed >= 0.0) {
         bail!("--speed must be a number >= 0, not {}", args.speed);
+    }
+    if let Some(addr) = &args.foxglove {
+        return replay_to_foxglove(&args, addr).await;
     }
     let filters: Vec<OwnedKeyExpr> = args
         .keys
@@ -543,53 +504,39 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
         .map_err(|e| anyhow!("closing the Zenoh session: {e}"))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use formation_robot::Pose;
-    use formation_wire::codec;
-
-    fn truth() -> Truth {
-        Truth {
-            tick: 3,
-            time: 1.25,
-            poses: vec![Pose {
-                x: 1.0,
-                y: 2.0,
-                th: std::f64::consts::FRAC_PI_2,
-            }],
-            polar: vec![],
-        }
+/// `replay --foxglove`: the recording's view channels to the Foxglove app.
+async fn replay_to_foxglove(args: &ReplayArgs, addr: &str) -> Result<()> {
+    if args.speed == 0.0 {
+        bail!("--foxglove plays at a speed > 0 (the app can change it)");
     }
-
-    #[test]
-    fn every_key_decodes_to_json_with_a_schema() {
-        let bytes = codec::encode(&truth()).unwrap();
-        let fleet = Fleet::default();
-        let (value, name, schema) =
-            decode_json(&fleet.key(&Key::Truth), "application/octet-stream", &bytes).unwrap();
-        assert_eq!(name, Truth::NAME);
-        assert_eq!(value["poses"][0]["x"], 1.0);
-        let props = schema["properties"].as_object().unwrap();
-        for field in value.as_object().unwrap().keys() {
-            assert!(props.contains_key(field), "{field} not in the schema");
-        }
-        // Inlined, as Foxglove needs: no references left.
-        assert!(!schema.to_string().contains("$ref"));
-        assert!(
-            decode_json(&fleet.key(&Key::Cmd(1)), "application/octet-stream", &bytes).is_none()
+    let (messages, truncated) = formation_viz::playback::read(&args.file)?;
+    if let Some(why) = &truncated {
+        eprintln!(
+            "warning: {} ends early ({why}); serving the {} messages before that",
+            args.file.display(),
+            messages.len()
         );
-        assert!(decode_json("other/thing", "application/octet-stream", &bytes).is_none());
     }
-
-    #[test]
-    fn poses_are_quaternions_and_sim_time() {
-        let value = serde_json::to_value(truth()).unwrap();
-        let p = poses_in_frame(&value).unwrap();
-        assert_eq!(p["timestamp"]["sec"], 1);
-        assert_eq!(p["timestamp"]["nsec"], 250_000_000);
-        let q = &p["poses"][0]["orientation"];
-        assert!((q["z"].as_f64().unwrap() - (0.5f64).sqrt()).abs() < 1e-12);
-        assert!((q["w"].as_f64().unwrap() - (0.5f64).sqrt()).abs() < 1e-12);
-    }
+    let stats = formation_viz::playback::serve(
+        &messages,
+        addr,
+        args.speed as f32,
+        |addr| {
+            eprintln!(
+                "serving {} messages of {} to Foxglove: open the app, \"Open connection\", \
+                 ws://{addr}; it plays once the app subscribes; Ctrl-C ends",
+                messages.len(),
+                args.file.display()
+            )
+        },
+        async {
+            let _ = tokio::signal::ctrl_c().await;
+        },
+    )
+    .await?;
+    eprintln!(
+        "sent {} messages, {} seeks from the app",
+        stats.sent, stats.seeks
+    );
+    Ok(())
 }

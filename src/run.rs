@@ -6,9 +6,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use formation_runtime::ClockMode;
+use formation_runtime::bus::NetArgs;
 use formation_runtime::fleet::agent::FleetArgs;
 use formation_runtime::fleet::process::Logs;
-use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, Topology, fleet_of};
+use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, LocalHub, Topology, fleet_of};
 use formation_sim::Report;
 
 #[derive(clap::Args)]
@@ -51,6 +52,11 @@ pub struct RunArgs {
     /// fleet on one machine in real time.
     #[arg(long, conflicts_with = "robots_per_session")]
     one_session: bool,
+    /// Serve a live view to the Foxglove app on this address (default
+    /// 127.0.0.1:8765; open the app, "Open connection", ws://ADDR, and load
+    /// docs/foxglove-layout.json).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
+    foxglove: Option<String>,
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {
@@ -65,6 +71,23 @@ pub async fn run(args: RunArgs) -> Result<()> {
     } else {
         Launch::Tasks
     };
+    let hub = LocalHub::open().await?;
+    eprintln!("{}", hub.notice());
+    // The view joins the hub as a tool would: a peer, which links to the
+    // fleet's peers itself (the hub routes only what routers and clients send).
+    let view = match &args.foxglove {
+        Some(addr) => {
+            let net = NetArgs {
+                connect: vec![hub.endpoint.clone()],
+                quick_retry: true,
+                ..NetArgs::default()
+            };
+            let session = net.open().await?;
+            let running = crate::view::start(addr, &s, None, &session).await?;
+            Some((running, session))
+        }
+        None => None,
+    };
     let mut traces = Vec::new();
     let mut metrics = Vec::new();
     let mut figures = Vec::new();
@@ -73,7 +96,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
         plan.hub = Hub::Monitor {
             topology: args.topology,
             listen: args.listen.clone(),
-            connect: args.connect.clone(),
+            connect: args
+                .connect
+                .iter()
+                .cloned()
+                .chain([hub.endpoint.clone()])
+                .collect(),
         };
         plan.launch = launch.clone();
         plan.robots_per_session = args.robots_per_session as usize;
@@ -91,6 +119,15 @@ pub async fn run(args: RunArgs) -> Result<()> {
         metrics.push((c, vec![finished.metrics(&trace)]));
         traces.push(trace);
         figures.push(fig);
+    }
+    if let Some((view, session)) = view {
+        eprintln!("{}", view.stop().await?);
+        if let Err(e) = session.close().await {
+            tracing::warn!("closing the view's session: {e}");
+        }
+    }
+    if let Err(e) = hub.session.close().await {
+        tracing::warn!("closing the local hub: {e}");
     }
     let report = Report {
         scenario: s.name.clone(),

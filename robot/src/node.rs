@@ -162,12 +162,13 @@ impl RobotNode {
 
     fn on_command(&mut self, now: Instant, cmd: Command) {
         let id = self.cfg.id;
-        if let Some((tick, at)) = self.frame_at {
-            if cmd.tick == tick && cmd.robot == id {
-                self.stats
-                    .latency_us
-                    .push(now.saturating_duration_since(at).as_micros() as u64);
-            }
+        if let Some((tick, at)) = self.frame_at
+            && cmd.tick == tick
+            && cmd.robot == id
+        {
+            self.stats
+                .latency_us
+                .push(now.saturating_duration_since(at).as_micros() as u64);
         }
         let Some(tick) = self.now_tick else {
             self.out.drop(

@@ -62,6 +62,31 @@ pub struct NetArgs {
     /// TLS: the private key of --tls-cert (PEM).
     #[arg(long, value_name = "PEM", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Retry connecting every quarter second or so, not every few seconds: a
+    /// tool waiting for a fleet on this host ([`NetArgs::or_local`]).
+    #[arg(skip)]
+    #[serde(skip)]
+    pub quick_retry: bool,
+}
+
+/// The loopback port where `formation run` waits for tools on the same host
+/// (`record`, `view`, `agent monitor`), and where they look with no flags.
+/// `FORMATION_LOCAL_PORT` sets another.
+pub const LOCAL_PORT: u16 = 7450;
+
+/// The port of [`LOCAL_PORT`], or of `FORMATION_LOCAL_PORT` when set.
+pub fn local_port() -> Result<u16> {
+    match std::env::var("FORMATION_LOCAL_PORT") {
+        Ok(v) => v.parse().map_err(|_| {
+            RuntimeError::Config(format!("FORMATION_LOCAL_PORT={v} is not a port number"))
+        }),
+        Err(_) => Ok(LOCAL_PORT),
+    }
+}
+
+/// `tcp/127.0.0.1:<local port>`.
+pub fn local_endpoint() -> Result<String> {
+    Ok(format!("tcp/127.0.0.1:{}", local_port()?))
 }
 
 /// How a session takes part in Zenoh's routing.
@@ -109,6 +134,28 @@ impl From<WireFormat> for Format {
 }
 
 impl NetArgs {
+    /// Whether no flag or file says where the fleet is.
+    pub fn is_unset(&self) -> bool {
+        self.connect.is_empty()
+            && self.listen.is_empty()
+            && self.zenoh_config.is_none()
+            && self.mode.is_none()
+    }
+
+    /// A tool's configuration: as given, or with nothing given, a peer that
+    /// looks for `formation run` on this host at [`local_endpoint`] and keeps
+    /// looking, so the tool and the run may start in either order.
+    pub fn or_local(&self) -> Result<NetArgs> {
+        if !self.is_unset() {
+            return Ok(self.clone());
+        }
+        Ok(NetArgs {
+            connect: vec![local_endpoint()?],
+            quick_retry: true,
+            ..self.clone()
+        })
+    }
+
     /// A Zenoh session with this configuration; a failure is one plain sentence.
     pub async fn open(&self) -> Result<zenoh::Session> {
         zenoh::open(self.config()?)
@@ -195,6 +242,13 @@ impl NetArgs {
                 let value = json5_string(&path.display().to_string());
                 set(&mut config, &format!("transport/link/tls/{name}"), &value)?;
             }
+        }
+        if self.quick_retry {
+            set(
+                &mut config,
+                "connect/retry",
+                "{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }",
+            )?;
         }
         if self.no_multicast_scouting {
             set(&mut config, "scouting/multicast/enabled", "false")?;

@@ -6,6 +6,7 @@
 //! any sans-IO node of the role crates on a session ([`driver`]); the agents,
 //! which are wiring: a node's configuration from the scenario, then the driver
 //! ([`sim`], [`leader`], [`robot`], and all of them on one session: [`host`]);
+//! the live Foxglove view of what a session hears ([`view`]);
 //! and the monitor that collects a run's truth
 //! and estimates into the offline simulator's trace ([`monitor`]); the one
 //! fleet orchestrator, agents as tasks or child processes ([`fleet`]); the
@@ -25,6 +26,7 @@ pub mod monitor;
 pub mod netem;
 pub mod robot;
 pub mod sim;
+pub mod view;
 
 use clap::ValueEnum;
 

@@ -459,10 +459,10 @@ impl Node for SimNode {
             Phase::Open(Open { close, .. }) if now >= close => {
                 self.close_tick(now);
                 // Realtime: the next period starts where this one closed.
-                if let Phase::Between { next, at } = self.phase {
-                    if now >= at {
-                        self.begin_tick(now, next);
-                    }
+                if let Phase::Between { next, at } = self.phase
+                    && now >= at
+                {
+                    self.begin_tick(now, next);
                 }
             }
             Phase::Ending(_) => self.leave_if_alone(now),

@@ -7,6 +7,7 @@ mod cli;
 mod common;
 mod delay;
 mod figures;
+mod foxglove;
 mod hosts;
 mod method;
 mod netem;

@@ -22,6 +22,8 @@ const FLEET: &str = "formation/default/switching";
 struct Recording {
     raw: BTreeMap<String, Vec<Vec<u8>>>,
     json: BTreeMap<String, (String, serde_json::Value, Vec<serde_json::Value>)>,
+    /// Foxglove's protobuf channels: schema name and first message.
+    foxglove: BTreeMap<String, (String, Vec<u8>)>,
     /// Whether the file ended before its summary (a killed recorder).
     error: Option<String>,
 }
@@ -31,6 +33,7 @@ fn read(path: &Path) -> Recording {
     let mut r = Recording {
         raw: BTreeMap::new(),
         json: BTreeMap::new(),
+        foxglove: BTreeMap::new(),
         error: None,
     };
     for m in mcap::MessageStream::new(&bytes).unwrap() {
@@ -49,6 +52,13 @@ fn read(path: &Path) -> Recording {
                 .schema
                 .as_ref()
                 .expect("decoded channels have a schema");
+            if schema.encoding == "protobuf" {
+                // Foxglove's own types (the scene, the poses, the log).
+                assert_eq!(m.channel.message_encoding, "protobuf");
+                let entry = r.foxglove.entry(m.channel.topic.clone());
+                entry.or_insert_with(|| (schema.name.clone(), m.data.to_vec()));
+                continue;
+            }
             assert_eq!(schema.encoding, "jsonschema");
             assert_eq!(m.channel.message_encoding, "json");
             let entry = r.json.entry(m.channel.topic.clone()).or_insert_with(|| {
@@ -144,9 +154,12 @@ fn a_replayed_recording_gives_the_same_estimates_and_commands() {
             }
         }
     }
-    let poses = &a.json[&format!("/{FLEET}/poses")];
+    let poses = &a.foxglove["/poses"];
     assert_eq!(poses.0, "foxglove.PosesInFrame");
-    assert_eq!(poses.2[0]["poses"].as_array().unwrap().len(), 3);
+    let decoded = <foxglove::messages::PosesInFrame as prost::Message>::decode(&poses.1[..]);
+    assert_eq!(decoded.unwrap().poses.len(), 3);
+    assert_eq!(a.foxglove["/scene"].0, "foxglove.SceneUpdate");
+    assert_eq!(a.json["/follower/1"].0, "formation.FollowerPlot");
     assert_eq!(
         a.json[&format!("/{FLEET}/leader/estimate")].0,
         "formation.Estimate"

@@ -411,6 +411,12 @@ pub async fn run_agent(
     } else {
         rules
     };
+    // A monitor is a tool: with no flags it looks for `formation run` on this host.
+    let net = if role == AgentRole::Monitor {
+        net.or_local()?
+    } else {
+        net
+    };
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
         .impaired(rules, realtime)

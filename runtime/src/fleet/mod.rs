@@ -143,6 +143,84 @@ impl FleetPlan {
     }
 }
 
+/// The session of a `formation run` that tools on this host find with no
+/// flags: a router on the local endpoint ([`crate::bus::local_endpoint`]) when
+/// that port is free, else on any port. It lives as long as the command, so a
+/// tool stays linked while the run's fleets come and go; each fleet's monitor
+/// connects to it.
+pub struct LocalHub {
+    /// The router's session.
+    pub session: zenoh::Session,
+    /// Where it listens.
+    pub endpoint: String,
+    /// Whether that is the well-known local endpoint.
+    pub well_known: bool,
+}
+
+impl LocalHub {
+    /// Opens the hub.
+    pub async fn open() -> Result<LocalHub> {
+        let port = crate::bus::local_port()?;
+        // A probe, not a promise: a tool that takes the port between the two
+        // binds makes the router's listen fail, which is the error then.
+        let well_known = std::net::TcpListener::bind(("127.0.0.1", port)).is_ok();
+        let endpoint = if well_known {
+            crate::bus::local_endpoint()?
+        } else {
+            format!("tcp/127.0.0.1:{}", free_port()?)
+        };
+        let net = NetArgs {
+            mode: Some(SessionMode::Router),
+            listen: vec![endpoint.clone()],
+            ..NetArgs::default()
+        };
+        Ok(LocalHub {
+            session: net.open().await?,
+            endpoint,
+            well_known,
+        })
+    }
+
+    /// What a person is told: where tools find the run.
+    pub fn notice(&self) -> String {
+        if self.well_known {
+            format!(
+                "tools on this host find this run with no flags (formation record, view, \
+                 agent monitor), at {}",
+                self.endpoint
+            )
+        } else {
+            format!(
+                "the local port {} is taken (another run?): tools find this run with \
+                 --connect {}",
+                crate::bus::local_port().unwrap_or(crate::bus::LOCAL_PORT),
+                self.endpoint
+            )
+        }
+    }
+}
+
+/// Waits (a few seconds at most) until `session` has linked to another
+/// session, so that what listens there (a tool at the local hub) hears the
+/// fleet from its first tick; a warning if it does not.
+async fn linked(session: &zenoh::Session, endpoints: &[String]) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let info = session.info();
+        if info.routers_zid().await.next().is_some() || info.peers_zid().await.next().is_some() {
+            return;
+        }
+        if Instant::now() >= deadline {
+            tracing::warn!(
+                "the monitor has not linked to {} in 5 s",
+                endpoints.join(", ")
+            );
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// The fleet of one controller's run: `formation/default/<controller>[/<tag>]`,
 /// `tag` telling it from others running at the same time.
 pub fn fleet_of(controller: ControllerKind, tag: &str) -> Result<Fleet> {
@@ -263,6 +341,11 @@ impl LiveFleet {
             "monitor",
         )
         .await?;
+        if let Hub::Monitor { connect, .. } = &plan.hub
+            && !connect.is_empty()
+        {
+            linked(&monitor_bus.session, connect).await;
+        }
         let (stop_monitor, stop_rx) = watch::channel(false);
         let collector = {
             let (bus, s, grace, status) = (

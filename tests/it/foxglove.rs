@@ -1,0 +1,354 @@
+//! The live view (issue 13) through an independent client: a few lines of the
+//! Foxglove WebSocket protocol on tokio-tungstenite, not the server's code,
+//! decoding Foxglove's protobuf types with their generated structs. And tools
+//! that find a run on this host with no flags, in either start order.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use formation_runtime::fleet::process::{Proc, free_port};
+use futures_util::{SinkExt, StreamExt};
+use prost::Message as _;
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::{Message, http::HeaderValue};
+
+use crate::cli::Scratch;
+use crate::zenoh::runtime;
+
+const EXE: &str = env!("CARGO_BIN_EXE_formation");
+
+/// What the client saw: the server's info, each channel's advertisement, each
+/// channel's messages (decoded to JSON), and the server times.
+#[derive(Default)]
+struct Seen {
+    info: Option<Value>,
+    channels: BTreeMap<u64, Value>,
+    messages: BTreeMap<String, Vec<Value>>,
+    times: Vec<u64>,
+}
+
+/// A Foxglove message as JSON: JSON channels as they are, Foxglove's own
+/// protobuf types through their generated structs.
+fn decode(schema: &str, data: &[u8]) -> Value {
+    use foxglove::messages::{Log, PosesInFrame, SceneUpdate};
+    match schema {
+        "foxglove.SceneUpdate" => {
+            let s = SceneUpdate::decode(data).expect("a SceneUpdate");
+            json!({"entities": s.entities.iter().map(|e| e.id.clone()).collect::<Vec<_>>(),
+                   "deletions": s.deletions.len()})
+        }
+        "foxglove.PosesInFrame" => {
+            json!({"poses": PosesInFrame::decode(data).expect("poses").poses.len()})
+        }
+        "foxglove.Log" => json!({"message": Log::decode(data).expect("a Log").message}),
+        _ => serde_json::from_slice(data).expect("a JSON message"),
+    }
+}
+
+/// Connects to ws://`addr` (retrying while the server comes up), subscribes
+/// to every channel it advertises and reads until the server goes or `limit`.
+async fn watch(addr: &str, limit: Duration) -> Seen {
+    let mut request = format!("ws://{addr}").into_client_request().unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        HeaderValue::from_static("foxglove.sdk.v1"),
+    );
+    let start = Instant::now();
+    let mut ws = loop {
+        match tokio_tungstenite::connect_async(request.clone()).await {
+            Ok((ws, _)) => break ws,
+            Err(e) if start.elapsed() > Duration::from_secs(60) => panic!("no server: {e}"),
+            Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
+        }
+    };
+    let mut seen = Seen::default();
+    let mut subscriptions: BTreeMap<u32, u64> = BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + limit;
+    loop {
+        let msg = match tokio::time::timeout_at(deadline, ws.next()).await {
+            Ok(Some(Ok(m))) => m,
+            _ => break,
+        };
+        match msg {
+            Message::Text(text) => {
+                let v: Value = serde_json::from_str(&text).unwrap();
+                match v["op"].as_str() {
+                    Some("serverInfo") => seen.info = Some(v),
+                    Some("advertise") => {
+                        let mut subs = Vec::new();
+                        for c in v["channels"].as_array().unwrap() {
+                            let id = c["id"].as_u64().unwrap();
+                            let sub = subscriptions.len() as u32 + 1;
+                            subscriptions.insert(sub, id);
+                            subs.push(json!({"id": sub, "channelId": id}));
+                            seen.channels.insert(id, c.clone());
+                        }
+                        let subscribe = json!({"op": "subscribe", "subscriptions": subs});
+                        ws.send(Message::Text(subscribe.to_string().into()))
+                            .await
+                            .unwrap();
+                    }
+                    _ => {}
+                }
+            }
+            Message::Binary(data) => match data[0] {
+                1 => {
+                    let sub = u32::from_le_bytes(data[1..5].try_into().unwrap());
+                    let channel = &seen.channels[&subscriptions[&sub]];
+                    let schema = channel["schemaName"].as_str().unwrap();
+                    let topic = channel["topic"].as_str().unwrap().to_string();
+                    let value = decode(schema, &data[13..]);
+                    seen.messages.entry(topic).or_default().push(value);
+                }
+                2 => seen
+                    .times
+                    .push(u64::from_le_bytes(data[1..9].try_into().unwrap())),
+                _ => {}
+            },
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    seen
+}
+
+fn formation(args: &[&str], env: &[(&str, String)]) -> Proc {
+    let mut c = Command::new(EXE);
+    c.args(args).stdout(Stdio::null()).stderr(Stdio::null());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    Proc::spawn(&mut c, "formation").unwrap()
+}
+
+#[test]
+fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_recording() {
+    let dir = Scratch::new("foxglove");
+    let addr = format!("127.0.0.1:{}", free_port().unwrap());
+    let local = [("FORMATION_LOCAL_PORT", free_port().unwrap().to_string())];
+    let mcap = dir.0.join("run.mcap");
+    let recorder = formation(
+        &[
+            "record",
+            "--out",
+            mcap.to_str().unwrap(),
+            "--duration-s",
+            "30",
+        ],
+        &local,
+    );
+    let run_args = [
+        "run",
+        "--controller",
+        "switching",
+        "--clock",
+        "realtime",
+        "--duration",
+        "4",
+        "--foxglove",
+        &addr,
+    ];
+    let mut run = formation(&run_args, &local);
+    let seen = runtime().block_on(watch(&addr, Duration::from_secs(60)));
+    assert!(run.child().wait().unwrap().success(), "the run failed");
+
+    let info = seen.info.expect("a serverInfo");
+    assert!(info["capabilities"].to_string().contains("time"), "{info}");
+    let schemas: BTreeMap<&str, &str> = seen
+        .channels
+        .values()
+        .map(|c| {
+            (
+                c["topic"].as_str().unwrap(),
+                c["schemaName"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    let fleet = "/formation/default/switching";
+    for (topic, schema) in [
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/poses", "foxglove.PosesInFrame"),
+        ("/log", "foxglove.Log"),
+        ("/follower/1", "formation.FollowerPlot"),
+        ("/follower/2", "formation.FollowerPlot"),
+        (&format!("{fleet}/sim/truth"), "formation.Truth"),
+        (&format!("{fleet}/leader/estimate"), "formation.Estimate"),
+    ] {
+        assert_eq!(schemas.get(topic), Some(&schema), "{topic}: {schemas:?}");
+    }
+    for c in seen.channels.values() {
+        assert!(!c["schema"].as_str().unwrap().is_empty(), "{c}");
+    }
+    // Messages of every channel, each decoded.
+    for topic in schemas.keys() {
+        assert!(seen.messages.contains_key(*topic), "nothing on {topic}");
+    }
+    let scenes = &seen.messages["/scene"];
+    let last = scenes.last().unwrap();
+    let robots: BTreeSet<&str> = last["entities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e.as_str().filter(|id| id.starts_with("robot/")))
+        .collect();
+    assert_eq!(robots, BTreeSet::from(["robot/0", "robot/1", "robot/2"]));
+    let plot = seen.messages["/follower/1"].last().unwrap();
+    for field in [
+        "rho_err",
+        "two_sigma",
+        "det_j",
+        "threshold",
+        "mode",
+        "c",
+        "v",
+    ] {
+        assert!(plot.get(field).is_some(), "{field} not in {plot}");
+    }
+    let logs = seen.messages["/log"]
+        .iter()
+        .map(|l| l["message"].to_string());
+    assert!(
+        logs.clone()
+            .any(|l| l.contains("switches to the active law")),
+        "{logs:?}"
+    );
+    // Server time is simulation time and goes forward, to about the run's 4 s.
+    assert!(seen.times.windows(2).all(|w| w[0] <= w[1]));
+    let end = *seen.times.last().unwrap();
+    assert!(
+        (3_500_000_000..=4_100_000_000).contains(&end),
+        "time ends at {end} ns"
+    );
+    let mut recorder = recorder;
+    recorder
+        .signal(formation_runtime::fleet::process::Signal::SIGINT)
+        .unwrap();
+    recorder.wait_exit(Duration::from_secs(20)).unwrap();
+
+    // The recording, found with no flags, served to the same client.
+    let replay_addr = format!("127.0.0.1:{}", free_port().unwrap());
+    let _replay = formation(
+        &[
+            "replay",
+            mcap.to_str().unwrap(),
+            "--speed",
+            "8",
+            "--foxglove",
+            &replay_addr,
+        ],
+        &[],
+    );
+    let replayed = runtime().block_on(watch(&replay_addr, Duration::from_secs(8)));
+    let replayed_topics: BTreeSet<&str> = replayed
+        .channels
+        .values()
+        .map(|c| c["topic"].as_str().unwrap())
+        .collect();
+    for topic in ["/scene", "/poses", "/follower/1"] {
+        assert!(replayed_topics.contains(topic), "{replayed_topics:?}");
+        assert!(
+            replayed.messages.get(topic).is_some_and(|m| m.len() > 5),
+            "few messages on {topic}"
+        );
+    }
+    assert!(!replayed.times.is_empty());
+}
+
+/// Every key of a run's fleet in a recording.
+fn recorded_keys(path: &std::path::Path) -> BTreeSet<String> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .filter_map(|m| m.ok())
+        .filter_map(|m| m.channel.metadata.get("zenoh.key").cloned())
+        .collect()
+}
+
+#[test]
+fn record_and_run_find_each_other_with_no_flags_in_either_order() {
+    let dir = Scratch::new("noflags");
+    let fleet = "formation/default/switching";
+    let mut expected: BTreeSet<String> = ["sim/clock", "sim/truth", "leader/estimate"]
+        .iter()
+        .map(|k| format!("{fleet}/{k}"))
+        .collect();
+    for id in 0..3 {
+        for k in ["camera", "view", "cmd", "wheels"] {
+            expected.insert(format!("{fleet}/robot/{id}/{k}"));
+        }
+    }
+    let run = [
+        "run",
+        "--controller",
+        "switching",
+        "--clock",
+        "realtime",
+        "--duration",
+        "3",
+    ];
+    for recorder_first in [true, false] {
+        let local = [("FORMATION_LOCAL_PORT", free_port().unwrap().to_string())];
+        let out = dir.0.join(format!("first-{recorder_first}.mcap"));
+        let record = [
+            "record",
+            "--out",
+            out.to_str().unwrap(),
+            "--duration-s",
+            "8",
+        ];
+        let (mut first, second) = if recorder_first {
+            let r = formation(&record, &local);
+            std::thread::sleep(Duration::from_millis(500));
+            (r, formation(&run, &local))
+        } else {
+            let r = formation(&run, &local);
+            std::thread::sleep(Duration::from_millis(500));
+            (r, formation(&record, &local))
+        };
+        let mut second = second;
+        assert!(first.child().wait().unwrap().success());
+        assert!(second.child().wait().unwrap().success());
+        let keys = recorded_keys(&out);
+        let missing: Vec<_> = expected.difference(&keys).collect();
+        assert!(
+            missing.is_empty(),
+            "recorder first: {recorder_first}: missing {missing:?}"
+        );
+    }
+}
+
+#[test]
+fn a_viewer_that_never_reads_does_not_change_a_lockstep_run() {
+    let port = free_port().unwrap();
+    let addr = format!("127.0.0.1:{port}");
+    // Asks for the stream, then never reads a byte of it.
+    let stuck = std::thread::spawn(move || {
+        use std::io::Write;
+        let start = Instant::now();
+        let mut tcp = loop {
+            match std::net::TcpStream::connect(("127.0.0.1", port)) {
+                Ok(t) => break t,
+                Err(_) if start.elapsed() < Duration::from_secs(60) => {
+                    std::thread::sleep(Duration::from_millis(5))
+                }
+                Err(e) => panic!("no server: {e}"),
+            }
+        };
+        let handshake = format!(
+            "GET / HTTP/1.1\r\nHost: {port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+             Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+             Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+        );
+        tcp.write_all(handshake.as_bytes()).unwrap();
+        std::thread::sleep(Duration::from_secs(30));
+    });
+    crate::zenoh::assert_run_equals_simulate(
+        &["--foxglove", &addr],
+        &["--duration", "20"],
+        "2",
+        "switching",
+    );
+    drop(stuck);
+}

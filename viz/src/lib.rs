@@ -1,0 +1,24 @@
+//! The Foxglove view of a formation fleet.
+//!
+//! - [`scene`]: sans-IO; decoded samples and presence in, Foxglove frames out
+//!   (the scene, the plots, the logs), the same for a live view and a recording.
+//! - [`follow`]: which fleet a view shows when it hears several.
+//! - [`live`]: the WebSocket server a Foxglove app connects to, fed with frames.
+//! - [`playback`]: a recording of `formation record` served to Foxglove, with
+//!   play, pause, speed and seek from the app.
+//! - [`logs`]: this process's `tracing` events, for the view's log panel.
+//!
+//! No Zenoh here: the runtime feeds the view from the fleet.
+
+pub mod follow;
+pub mod live;
+pub mod logs;
+pub mod playback;
+pub mod scene;
+
+pub use follow::Viewer;
+pub use live::{LiveServer, VizError};
+pub use scene::{FleetView, Frame};
+
+/// Where the Foxglove server listens unless told otherwise (the app's default).
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";

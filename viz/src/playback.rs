@@ -1,0 +1,225 @@
+//! A recording of `formation record` served to Foxglove: its view channels
+//! (everything but the raw Zenoh samples) at their recorded times, with the
+//! app's play, pause, speed and seek.
+
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use foxglove::websocket::{
+    Capability, ChannelView, Client, PlaybackCommand, PlaybackControlRequest, PlaybackState,
+    PlaybackStatus, ServerListener,
+};
+use tokio::time::Instant;
+
+use crate::live::{LiveServer, VizError};
+use crate::scene::Frame;
+
+/// One recorded message of a view channel.
+pub struct Recorded {
+    /// The message, as it was recorded.
+    pub frame: Frame,
+    /// When it was recorded (ns since the epoch).
+    pub log_time: u64,
+}
+
+/// The view messages of a recording in time order, and why it ended early if
+/// it did (a recorder that was killed): what was written before is still read.
+pub fn read(path: &Path) -> Result<(Vec<Recorded>, Option<String>), VizError> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| VizError::Recording(format!("cannot read {}: {e}", path.display())))?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| {
+        VizError::Recording(format!("{} is not an MCAP recording: {e}", path.display()))
+    })?;
+    let mut out = Vec::new();
+    let mut truncated = None;
+    for m in stream {
+        match m {
+            Ok(m) => {
+                let Some(schema) = m.channel.schema.as_ref() else {
+                    continue; // a raw Zenoh sample, for `formation replay`
+                };
+                out.push(Recorded {
+                    frame: Frame {
+                        topic: m.channel.topic.clone(),
+                        schema: foxglove::Schema::new(
+                            schema.name.clone(),
+                            schema.encoding.clone(),
+                            schema.data.to_vec(),
+                        ),
+                        encoding: if m.channel.message_encoding == "protobuf" {
+                            "protobuf"
+                        } else {
+                            "json"
+                        },
+                        data: m.data.into_owned(),
+                        time_ns: m.log_time,
+                    },
+                    log_time: m.log_time,
+                });
+            }
+            Err(e) => {
+                truncated = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(VizError::Recording(format!(
+            "{} holds no view message{}",
+            path.display(),
+            truncated.map_or(String::new(), |t| format!(": {t}"))
+        )));
+    }
+    out.sort_by_key(|r| r.log_time);
+    Ok((out, truncated))
+}
+
+/// What the app asked for, shared between its requests and the player.
+struct Control {
+    playing: bool,
+    speed: f32,
+    seek: Option<u64>,
+    current: u64,
+    subscribed: bool,
+}
+
+struct Listener(Arc<Mutex<Control>>);
+
+impl ServerListener for Listener {
+    fn on_subscribe(&self, _client: Client, _channel: ChannelView) {
+        self.0.lock().expect("not poisoned").subscribed = true;
+    }
+
+    fn on_playback_control_request(&self, r: PlaybackControlRequest) -> Option<PlaybackState> {
+        let mut c = self.0.lock().expect("not poisoned");
+        c.playing = r.playback_command == PlaybackCommand::Play;
+        if r.playback_speed.is_finite() && r.playback_speed > 0.0 {
+            c.speed = r.playback_speed;
+        }
+        if let Some(t) = r.seek_time {
+            c.seek = Some(t);
+            c.current = t;
+        }
+        Some(PlaybackState {
+            status: if c.playing {
+                PlaybackStatus::Playing
+            } else {
+                PlaybackStatus::Paused
+            },
+            current_time: c.current,
+            playback_speed: c.speed,
+            did_seek: r.seek_time.is_some(),
+            request_id: Some(r.request_id),
+        })
+    }
+}
+
+/// What a playback did.
+#[derive(Debug, Default)]
+pub struct PlaybackStats {
+    /// Messages sent.
+    pub sent: u64,
+    /// Seeks the app asked for.
+    pub seeks: u64,
+}
+
+/// Serves `messages` on `addr` until `stop` resolves: it waits for a viewer to
+/// subscribe, then plays at `speed` (the app may pause, seek and change speed);
+/// at the end it holds, and a seek plays again. `ready` hears the address.
+pub async fn serve(
+    messages: &[Recorded],
+    addr: &str,
+    speed: f32,
+    ready: impl FnOnce(&str),
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<PlaybackStats, VizError> {
+    let (first, last) = (messages[0].log_time, messages[messages.len() - 1].log_time);
+    let control = Arc::new(Mutex::new(Control {
+        playing: true,
+        speed,
+        seek: None,
+        current: first,
+        subscribed: false,
+    }));
+    let mut server = LiveServer::start(
+        addr,
+        "formation replay",
+        &[Capability::PlaybackControl],
+        Some(Arc::new(Listener(control.clone()))),
+        Some((first, last)),
+    )
+    .await?;
+    // Every channel is advertised before the first message, so none is missed.
+    for m in messages {
+        server.channel(&m.frame.topic, &m.frame.schema, m.frame.encoding)?;
+    }
+    ready(server.addr());
+    let mut stats = PlaybackStats::default();
+    tokio::pin!(stop);
+    let tick = Duration::from_millis(20);
+    // Until a viewer subscribes, nothing plays.
+    while !control.lock().expect("not poisoned").subscribed {
+        tokio::select! {
+            _ = &mut stop => { server.stop().await; return Ok(stats); }
+            _ = tokio::time::sleep(tick) => {}
+        }
+    }
+    let mut next = 0;
+    let mut anchor = (Instant::now(), first);
+    let mut ended = false;
+    loop {
+        let (playing, speed, seek) = {
+            let mut c = control.lock().expect("not poisoned");
+            (c.playing, c.speed, c.seek.take())
+        };
+        if let Some(t) = seek {
+            stats.seeks += 1;
+            next = messages.partition_point(|m| m.log_time < t);
+            anchor = (Instant::now(), t);
+            ended = false;
+            server.set_time(t);
+        }
+        if !playing {
+            anchor = (
+                Instant::now(),
+                control.lock().expect("not poisoned").current,
+            );
+        }
+        let due = messages.get(next).filter(|_| playing).map(|m| {
+            let ahead = Duration::from_nanos(m.log_time.saturating_sub(anchor.1));
+            anchor.0 + ahead.div_f32(speed)
+        });
+        match due {
+            Some(due) if due <= Instant::now() => {
+                let m = &messages[next];
+                server.publish_at(&m.frame, m.log_time)?;
+                server.set_time(m.log_time);
+                control.lock().expect("not poisoned").current = m.log_time;
+                stats.sent += 1;
+                next += 1;
+                continue;
+            }
+            None if playing && !ended => {
+                ended = true;
+                if let Some(h) = server.handle() {
+                    h.broadcast_playback_state(PlaybackState {
+                        status: PlaybackStatus::Ended,
+                        current_time: last,
+                        playback_speed: speed,
+                        did_seek: false,
+                        request_id: None,
+                    });
+                }
+            }
+            _ => {}
+        }
+        let wake = due.map_or(Instant::now() + tick, |d| d.min(Instant::now() + tick));
+        tokio::select! {
+            _ = &mut stop => break,
+            _ = tokio::time::sleep_until(wake) => {}
+        }
+    }
+    server.stop().await;
+    Ok(stats)
+}

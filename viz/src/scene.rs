@@ -1,0 +1,745 @@
+//! What a viewer sees of a fleet, made from its samples: a sans-IO state that
+//! takes decoded samples and presence changes and gives Foxglove frames.
+//!
+//! A view shows one fleet. Its frames are the same for a live view and a
+//! recording, and its own topics do not name the fleet, so one layout
+//! (`docs/foxglove-layout.json`) serves every fleet, live or recorded:
+//! - `/<fleet>/<key>`: every sample as JSON, schema `formation.<Type>`;
+//! - `/scene`: `foxglove.SceneUpdate`, the robots, their trails, the nominal
+//!   position of each follower, the bearings each camera sees, and each follower's
+//!   estimated position with its 2-sigma range along its parent's line of sight;
+//! - `/poses`: `foxglove.PosesInFrame` of the true poses;
+//! - `/follower/<i>`: `formation.FollowerPlot`, the numbers a person plots;
+//! - `/log`: `foxglove.Log`, presence changes, mode switches and agents' logs.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+
+use formation_robot::{PolarGeometry, Pose, RobotId, Unicycle};
+use formation_sim::Scenario;
+use formation_wire::keys::{Key, Role, Who};
+use formation_wire::msg::{FollowerEstimate, Message, Mode, Truth, ViewAngles};
+use formation_wire::protocol::Payload;
+use formation_wire::{Polar, Tick};
+use foxglove::Encode;
+use foxglove::messages::{
+    ArrowPrimitive, Color, CubePrimitive, LinePrimitive, Log, Point3, Pose as FgPose, PosesInFrame,
+    Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, SpherePrimitive, TextPrimitive,
+    Timestamp, Vector3, line_primitive, log, scene_entity_deletion,
+};
+use serde_json::Value;
+
+/// One message for one Foxglove channel.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// The channel's topic, e.g. `/formation/default/scene`.
+    pub topic: String,
+    /// The schema of the channel's messages.
+    pub schema: foxglove::Schema,
+    /// `protobuf` (Foxglove's own types) or `json` (ours).
+    pub encoding: &'static str,
+    /// The encoded message.
+    pub data: Vec<u8>,
+    /// Simulation time of the message (ns).
+    pub time_ns: u64,
+}
+
+/// What a person plots of one follower at one tick (`/<fleet>/follower/<i>`).
+#[derive(serde::Serialize, schemars::JsonSchema)]
+pub struct FollowerPlot {
+    /// Simulation time (s).
+    pub time: f64,
+    /// The follower.
+    pub robot: RobotId,
+    /// The estimated distance rho_hat (m).
+    pub rho_hat: f64,
+    /// The true distance rho (m), when the truth of the tick came.
+    pub rho: Option<f64>,
+    /// rho - rho_hat (m), when the truth of the tick came.
+    pub rho_err: Option<f64>,
+    /// Twice the filter's standard deviation of rho (m).
+    pub two_sigma: f64,
+    /// det J, the observability index.
+    pub det_j: f64,
+    /// |det J|.
+    pub abs_det_j: f64,
+    /// The index the supervisor switches on.
+    pub nominal_index: f64,
+    /// The switching threshold of the scenario.
+    pub threshold: f64,
+    /// `standard` or `active`.
+    pub mode: &'static str,
+    /// 1 in the active law, 0 in the standard law, for a plot.
+    pub active: u8,
+    /// c(t) of the active law.
+    pub c: f64,
+    /// The commanded forward speed (m/s).
+    pub v: f64,
+    /// The commanded turn rate (rad/s).
+    pub w: f64,
+    /// The command was clipped to the limits.
+    pub saturated: bool,
+    /// The follower's agent is up.
+    pub present: bool,
+}
+
+/// How many past positions a trail keeps.
+const TRAIL: usize = 80;
+/// How many ticks of truth are kept to pair with later estimates.
+const KEEP_TRUTHS: usize = 64;
+
+/// The view of one fleet.
+pub struct FleetView {
+    fleet: String,
+    tc: f64,
+    d: f64,
+    size: f64,
+    threshold: f64,
+    /// Parent and nominal (rho_des, psi_des) of each follower, by robot id.
+    nominal: Vec<Option<(RobotId, f64, f64)>>,
+    truths: BTreeMap<Tick, Truth>,
+    views: HashMap<RobotId, ViewAngles>,
+    estimates: BTreeMap<RobotId, FollowerEstimate>,
+    trails: Vec<VecDeque<(f64, f64)>>,
+    /// Whether each agent heard of is up.
+    presence: HashMap<Who, bool>,
+    time_ns: u64,
+    /// Added to every simulation time (see [`FleetView::after`]).
+    offset_ns: u64,
+    warned_size: bool,
+}
+
+fn secs_to_ns(t: f64) -> u64 {
+    (t.max(0.0) * 1e9).round() as u64
+}
+
+fn timestamp(ns: u64) -> Timestamp {
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+fn rgba(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
+    Some(Color { r, g, b, a })
+}
+
+fn pose_at(x: f64, y: f64, z: f64, th: f64) -> Option<FgPose> {
+    Some(FgPose {
+        position: Some(Vector3 { x, y, z }),
+        orientation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: (th / 2.0).sin(),
+            w: (th / 2.0).cos(),
+        }),
+    })
+}
+
+fn point(x: f64, y: f64, z: f64) -> Point3 {
+    Point3 { x, y, z }
+}
+
+fn line(
+    kind: line_primitive::Type,
+    points: Vec<Point3>,
+    width: f64,
+    color: Color,
+) -> LinePrimitive {
+    LinePrimitive {
+        r#type: kind as i32,
+        pose: pose_at(0.0, 0.0, 0.0, 0.0),
+        thickness: width,
+        scale_invariant: false,
+        points,
+        color: Some(color),
+        colors: Vec::new(),
+        indices: Vec::new(),
+    }
+}
+
+fn sphere(x: f64, y: f64, z: f64, diameter: f64, color: Option<Color>) -> SpherePrimitive {
+    SpherePrimitive {
+        pose: pose_at(x, y, z, 0.0),
+        size: Some(Vector3 {
+            x: diameter,
+            y: diameter,
+            z: diameter,
+        }),
+        color,
+    }
+}
+
+/// A draft-07 JSON Schema with every definition inlined, as Foxglove reads them.
+pub fn json_schema<T: schemars::JsonSchema>(name: &str) -> foxglove::Schema {
+    let mut settings = schemars::generate::SchemaSettings::draft07();
+    settings.inline_subschemas = true;
+    let schema = settings.into_generator().into_root_schema_for::<T>();
+    let data = serde_json::to_vec(&schema).expect("a schema serialises");
+    foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
+}
+
+/// The JSON frame of one formation payload, with its type's schema.
+fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
+    fn typed<T: Message>(m: &T) -> (Vec<u8>, foxglove::Schema) {
+        (
+            serde_json::to_vec(m).expect("wire types serialise"),
+            json_schema::<T>(T::NAME),
+        )
+    }
+    let (data, schema) = match payload {
+        Payload::Clock(m) => typed(m),
+        Payload::Truth(m) => typed(m),
+        Payload::Estimate(m) => typed(m),
+        Payload::ViewAngles(m) => typed(m),
+        Payload::Command(m) => typed(m),
+        Payload::Wheels(m) => typed(m),
+    };
+    Frame {
+        topic,
+        schema,
+        encoding: "json",
+        data,
+        time_ns,
+    }
+}
+
+fn protobuf<T: Encode>(topic: String, msg: &T, time_ns: u64) -> Frame {
+    let mut data = Vec::new();
+    msg.encode(&mut data)
+        .expect("a Foxglove message encodes into a growing buffer");
+    Frame {
+        topic,
+        schema: T::get_schema().expect("Foxglove's own types have a schema"),
+        encoding: "protobuf",
+        data,
+        time_ns,
+    }
+}
+
+impl FleetView {
+    /// The view of `fleet` (its name, e.g. `formation/default`) running `s`.
+    pub fn new(fleet: &str, s: &Scenario) -> FleetView {
+        let mut nominal = vec![None; s.followers() + 1];
+        for (i, f) in s.follower.iter().enumerate() {
+            nominal[i + 1] = Some((f.parent, f.rho_des, f.psi_des));
+        }
+        FleetView {
+            fleet: fleet.to_string(),
+            tc: s.tc,
+            d: s.d,
+            size: s.robot.radius.unwrap_or(0.06),
+            threshold: s.switching.threshold,
+            nominal,
+            truths: BTreeMap::new(),
+            views: HashMap::new(),
+            estimates: BTreeMap::new(),
+            trails: Vec::new(),
+            presence: HashMap::new(),
+            time_ns: 0,
+            offset_ns: 0,
+            warned_size: false,
+        }
+    }
+
+    /// The topic of one of the view's own channels, e.g. `/scene`.
+    pub fn topic(&self, name: &str) -> String {
+        format!("/{name}")
+    }
+
+    /// The fleet shown.
+    pub fn fleet(&self) -> &str {
+        &self.fleet
+    }
+
+    /// Shifts every time of this view by `ns`, so that a view that follows
+    /// another on the same server keeps its timeline going forward.
+    pub fn after(mut self, ns: u64) -> FleetView {
+        self.offset_ns = ns;
+        self.time_ns = ns;
+        self
+    }
+
+    /// What tells the viewers that this view starts: the scene cleared, a log line.
+    pub fn opening(&self, out: &mut Vec<Frame>) {
+        let clear = SceneUpdate {
+            deletions: vec![SceneEntityDeletion {
+                timestamp: Some(timestamp(self.time_ns)),
+                r#type: scene_entity_deletion::Type::All as i32,
+                id: String::new(),
+            }],
+            entities: Vec::new(),
+        };
+        out.push(protobuf(self.topic("scene"), &clear, self.time_ns));
+        let text = format!("showing fleet {}", self.fleet);
+        self.log(log::Level::Info, "view", &text, out);
+    }
+
+    /// The simulation time of the latest sample (ns).
+    pub fn time_ns(&self) -> u64 {
+        self.time_ns
+    }
+
+    /// One sample of the fleet on `key`; the frames it makes go to `out`.
+    pub fn sample(&mut self, key: &Key, payload: &Payload, out: &mut Vec<Frame>) {
+        let tick_time = |tick: Tick| tick as f64 * self.tc;
+        let time = match payload {
+            Payload::Clock(c) => c.time,
+            Payload::Truth(t) => t.time,
+            Payload::Estimate(e) => tick_time(e.tick),
+            Payload::ViewAngles(v) => tick_time(v.tick),
+            Payload::Command(c) => tick_time(c.tick),
+            Payload::Wheels(w) => tick_time(w.tick),
+        };
+        let time_ns = self.offset_ns + secs_to_ns(time);
+        self.time_ns = self.time_ns.max(time_ns);
+        out.push(decoded(
+            format!("/{}/{}", self.fleet, key.relative()),
+            payload,
+            time_ns,
+        ));
+        match (key, payload) {
+            (Key::View(id), Payload::ViewAngles(v)) => {
+                self.views.insert(*id, v.clone());
+            }
+            (Key::Estimate(_), Payload::Estimate(e)) => {
+                for f in &e.followers {
+                    self.follower(e.tick, f, time_ns, out);
+                }
+            }
+            (Key::Truth, Payload::Truth(t)) => self.truth(t.clone(), time_ns, out),
+            _ => {}
+        }
+    }
+
+    /// An agent came up or went away.
+    pub fn presence(&mut self, who: &Who, up: bool, out: &mut Vec<Frame>) {
+        // A change is news, and so is the first word of an agent; a repeat is not.
+        if self.presence.insert(who.clone(), up) != Some(up) {
+            let state = if up { "up" } else { "gone" };
+            self.log(log::Level::Info, "presence", &format!("{who} {state}"), out);
+        }
+    }
+
+    /// A line of an agent's log, stamped with the latest simulation time.
+    pub fn log(&self, level: log::Level, name: &str, message: &str, out: &mut Vec<Frame>) {
+        let msg = Log {
+            timestamp: Some(timestamp(self.time_ns)),
+            level: level as i32,
+            message: message.to_string(),
+            name: name.to_string(),
+            file: String::new(),
+            line: 0,
+        };
+        out.push(protobuf(self.topic("log"), &msg, self.time_ns));
+    }
+
+    fn follower(&mut self, tick: Tick, f: &FollowerEstimate, time_ns: u64, out: &mut Vec<Frame>) {
+        let rho = self
+            .truths
+            .get(&tick)
+            .and_then(|t| t.polar.get(usize::from(f.robot).wrapping_sub(1)))
+            .map(|p| p.rho);
+        let plot = FollowerPlot {
+            time: tick as f64 * self.tc,
+            robot: f.robot,
+            rho_hat: f.s_hat.rho,
+            rho,
+            rho_err: rho.map(|r| r - f.s_hat.rho),
+            two_sigma: 2.0 * f.p[0][0].max(0.0).sqrt(),
+            det_j: f.det_j,
+            abs_det_j: f.det_j.abs(),
+            nominal_index: f.nominal_index,
+            threshold: self.threshold,
+            mode: f.mode.as_str(),
+            active: u8::from(f.mode == Mode::Active),
+            c: f.c,
+            v: f.command.v,
+            w: f.command.w,
+            saturated: f.saturated,
+            present: f.present,
+        };
+        out.push(Frame {
+            topic: self.topic(&format!("follower/{}", f.robot)),
+            schema: json_schema::<FollowerPlot>("FollowerPlot"),
+            encoding: "json",
+            data: serde_json::to_vec(&plot).expect("a plot serialises"),
+            time_ns,
+        });
+        if f.switched {
+            let text = format!(
+                "t {:.2} s: follower {} switches to the {} law (index {:.3}, threshold {})",
+                plot.time,
+                f.robot,
+                f.mode.as_str(),
+                f.nominal_index,
+                self.threshold
+            );
+            self.log(log::Level::Info, "supervisor", &text, out);
+        }
+        self.estimates.insert(f.robot, *f);
+    }
+
+    fn truth(&mut self, truth: Truth, time_ns: u64, out: &mut Vec<Frame>) {
+        if truth.poses.len() != self.nominal.len() && !self.warned_size {
+            self.warned_size = true;
+            let text = format!(
+                "the fleet has {} robots, the scenario of this view {}: pass the fleet's \
+                 --scenario to see nominal positions",
+                truth.poses.len(),
+                self.nominal.len()
+            );
+            self.log(log::Level::Warning, "view", &text, out);
+        }
+        self.trails.resize_with(truth.poses.len(), VecDeque::new);
+        for (trail, p) in self.trails.iter_mut().zip(&truth.poses) {
+            if trail.len() == TRAIL {
+                trail.pop_front();
+            }
+            trail.push_back((p.x, p.y));
+        }
+        let poses = PosesInFrame {
+            timestamp: Some(timestamp(time_ns)),
+            frame_id: "world".into(),
+            poses: truth
+                .poses
+                .iter()
+                .map(|p| pose_at(p.x, p.y, 0.0, p.th).expect("a pose"))
+                .collect(),
+        };
+        out.push(protobuf(self.topic("poses"), &poses, time_ns));
+        let scene = self.scene(&truth.poses, time_ns);
+        out.push(protobuf(self.topic("scene"), &scene, time_ns));
+        self.truths.insert(truth.tick, truth);
+        while self.truths.len() > KEEP_TRUTHS {
+            self.truths.pop_first();
+        }
+    }
+
+    fn entity(&self, id: String, time_ns: u64) -> SceneEntity {
+        SceneEntity {
+            timestamp: Some(timestamp(time_ns)),
+            frame_id: "world".into(),
+            id,
+            ..SceneEntity::default()
+        }
+    }
+
+    fn present(&self, robot: usize) -> bool {
+        let who = Who::new(Role::Robot, robot as u32);
+        self.presence.get(&who) != Some(&false)
+    }
+
+    /// The whole picture at one tick; each entity replaces the one of its id.
+    fn scene(&self, poses: &[Pose], time_ns: u64) -> SceneUpdate {
+        let r = self.size;
+        let mut entities = Vec::with_capacity(4 * poses.len());
+        for (i, p) in poses.iter().enumerate() {
+            let color = match (i, self.present(i)) {
+                (_, false) => rgba(0.5, 0.5, 0.5, 0.6),
+                (0, true) => rgba(0.85, 0.2, 0.2, 1.0),
+                _ => rgba(0.2, 0.45, 0.85, 1.0),
+            };
+            let mut robot = self.entity(format!("robot/{i}"), time_ns);
+            robot.cubes.push(CubePrimitive {
+                pose: pose_at(p.x, p.y, r / 2.0, p.th),
+                size: Some(Vector3 {
+                    x: 2.0 * r,
+                    y: 1.4 * r,
+                    z: r,
+                }),
+                color,
+            });
+            robot.arrows.push(ArrowPrimitive {
+                pose: pose_at(p.x, p.y, r, p.th),
+                shaft_length: 1.5 * r,
+                shaft_diameter: 0.25 * r,
+                head_length: 0.8 * r,
+                head_diameter: 0.6 * r,
+                color: rgba(1.0, 1.0, 1.0, 0.9),
+            });
+            if i > 0 {
+                let (mx, my) = p.marker(self.d);
+                robot
+                    .spheres
+                    .push(sphere(mx, my, r, 0.5 * r, rgba(0.1, 0.1, 0.1, 1.0)));
+            }
+            robot.texts.push(TextPrimitive {
+                pose: pose_at(p.x, p.y, 2.5 * r, 0.0),
+                billboard: true,
+                font_size: 12.0,
+                scale_invariant: true,
+                color: rgba(1.0, 1.0, 1.0, 1.0),
+                text: if i == 0 { "L".into() } else { format!("F{i}") },
+            });
+            entities.push(robot);
+
+            let trail = &self.trails[i];
+            if trail.len() > 1 {
+                let mut e = self.entity(format!("trail/{i}"), time_ns);
+                let points = trail.iter().map(|(x, y)| point(*x, *y, 0.01)).collect();
+                e.lines.push(line(
+                    line_primitive::Type::LineStrip,
+                    points,
+                    0.2 * r,
+                    Color {
+                        a: 0.4,
+                        ..color.expect("a colour")
+                    },
+                ));
+                entities.push(e);
+            }
+            if let Some(e) = self.nominal_entity(i, poses, time_ns) {
+                entities.push(e);
+            }
+            if let Some(e) = self.rays(i, poses, time_ns) {
+                entities.push(e);
+            }
+            if let Some(e) = self.estimate_entity(i, poses, time_ns) {
+                entities.push(e);
+            }
+        }
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+
+    /// Where follower `i`'s marker would be at its desired (rho, psi) from its parent.
+    fn nominal_entity(&self, i: usize, poses: &[Pose], time_ns: u64) -> Option<SceneEntity> {
+        let (parent, rho, psi) = (*self.nominal.get(i)?)?;
+        let lp = poses.get(usize::from(parent))?;
+        let (x, y) = (
+            lp.x + rho * (lp.th + psi).cos(),
+            lp.y + rho * (lp.th + psi).sin(),
+        );
+        let mut e = self.entity(format!("nominal/{i}"), time_ns);
+        e.spheres.push(sphere(
+            x,
+            y,
+            0.02,
+            1.2 * self.size,
+            rgba(0.2, 0.8, 0.3, 0.35),
+        ));
+        Some(e)
+    }
+
+    /// The bearings robot `i`'s camera reported, drawn out to what they saw.
+    fn rays(&self, i: usize, poses: &[Pose], time_ns: u64) -> Option<SceneEntity> {
+        let view = self.views.get(&(i as RobotId))?;
+        let me = poses.get(i)?;
+        let mut centre = Vec::new();
+        let mut marker = Vec::new();
+        let z = 0.5 * self.size;
+        for s in &view.sightings {
+            let Some(target) = poses.get(usize::from(s.target)) else {
+                continue;
+            };
+            let reach = (target.x - me.x).hypot(target.y - me.y);
+            let a = me.th + s.centre;
+            centre.push(point(me.x, me.y, z));
+            centre.push(point(me.x + reach * a.cos(), me.y + reach * a.sin(), z));
+            if let Some(m) = s.marker {
+                let (mx, my) = target.marker(self.d);
+                let reach = (mx - me.x).hypot(my - me.y);
+                let a = me.th + m;
+                marker.push(point(me.x, me.y, z));
+                marker.push(point(me.x + reach * a.cos(), me.y + reach * a.sin(), z));
+            }
+        }
+        let mut e = self.entity(format!("rays/{i}"), time_ns);
+        let width = 0.08 * self.size;
+        e.lines.push(line(
+            line_primitive::Type::LineList,
+            centre,
+            width,
+            Color {
+                r: 0.95,
+                g: 0.85,
+                b: 0.2,
+                a: 0.7,
+            },
+        ));
+        if !marker.is_empty() {
+            e.lines.push(line(
+                line_primitive::Type::LineList,
+                marker,
+                width,
+                Color {
+                    r: 0.9,
+                    g: 0.3,
+                    b: 0.9,
+                    a: 0.7,
+                },
+            ));
+        }
+        Some(e)
+    }
+
+    /// Follower `i`'s estimated marker position from its parent's true pose, and
+    /// its 2-sigma range of rho along the parent's line of sight.
+    fn estimate_entity(&self, i: usize, poses: &[Pose], time_ns: u64) -> Option<SceneEntity> {
+        let f = self.estimates.get(&(i as RobotId))?;
+        let (parent, _, _) = (*self.nominal.get(i)?)?;
+        let lp = poses.get(usize::from(parent))?;
+        let two_sigma = 2.0 * f.p[0][0].max(0.0).sqrt();
+        let at = |rho: f64| {
+            let s = Polar::new(rho.max(0.0), f.s_hat.psi, f.s_hat.beta);
+            let p = s.follower_pose(lp, self.d);
+            p.marker(self.d)
+        };
+        let (x, y) = at(f.s_hat.rho);
+        let (near, far) = (at(f.s_hat.rho - two_sigma), at(f.s_hat.rho + two_sigma));
+        let orange = Color {
+            r: 1.0,
+            g: 0.55,
+            b: 0.1,
+            a: 0.9,
+        };
+        let mut e = self.entity(format!("estimate/{i}"), time_ns);
+        let z = 0.03;
+        e.spheres
+            .push(sphere(x, y, z, 0.7 * self.size, Some(orange)));
+        e.lines.push(line(
+            line_primitive::Type::LineList,
+            vec![point(near.0, near.1, z), point(far.0, far.1, z)],
+            0.3 * self.size,
+            Color { a: 0.6, ..orange },
+        ));
+        Some(e)
+    }
+}
+
+/// The JSON of a frame that is JSON; `None` for protobuf frames.
+pub fn frame_json(frame: &Frame) -> Option<Value> {
+    (frame.encoding == "json")
+        .then(|| serde_json::from_slice(&frame.data).ok())
+        .flatten()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use formation_wire::keys::Fleet;
+    use formation_wire::msg::Estimate;
+    use prost::Message as _;
+
+    fn paper_view() -> (FleetView, Scenario) {
+        let s = Scenario::paper();
+        (FleetView::new(Fleet::default().name(), &s), s)
+    }
+
+    fn truth(s: &Scenario, tick: Tick) -> Truth {
+        let lead = Pose::new(0.0, 0.0, 0.3);
+        let poses: Vec<Pose> = std::iter::once(lead)
+            .chain(
+                s.follower
+                    .iter()
+                    .map(|f| Polar::new(f.rho_des, f.psi_des, 0.1).follower_pose(&lead, s.d)),
+            )
+            .collect();
+        let polar = poses[1..]
+            .iter()
+            .map(|p| Polar::of(&lead, p, s.d))
+            .collect();
+        Truth {
+            tick,
+            time: tick as f64 * s.tc,
+            poses,
+            polar,
+        }
+    }
+
+    #[test]
+    fn a_truth_makes_a_scene_with_every_robot_at_its_pose() {
+        let (mut view, s) = paper_view();
+        let mut out = Vec::new();
+        let t = truth(&s, 7);
+        view.sample(&Key::Truth, &Payload::Truth(t.clone()), &mut out);
+        let topics: Vec<&str> = out.iter().map(|f| f.topic.as_str()).collect();
+        assert_eq!(topics, ["/formation/default/sim/truth", "/poses", "/scene"]);
+        assert!(out.iter().all(|f| f.time_ns == secs_to_ns(7.0 * s.tc)));
+        assert!(out[0].time_ns > 0);
+        let scene = SceneUpdate::decode(out[2].data.as_slice()).unwrap();
+        assert_eq!(out[2].schema.name, "foxglove.SceneUpdate");
+        for (i, p) in t.poses.iter().enumerate() {
+            let robot = scene
+                .entities
+                .iter()
+                .find(|e| e.id == format!("robot/{i}"))
+                .unwrap();
+            let at = robot.cubes[0].pose.unwrap().position.unwrap();
+            assert!((at.x - p.x).abs() < 1e-12 && (at.y - p.y).abs() < 1e-12);
+        }
+        // At the desired polar state the nominal marker is where the marker is.
+        for i in 1..t.poses.len() {
+            let nominal = scene
+                .entities
+                .iter()
+                .find(|e| e.id == format!("nominal/{i}"))
+                .unwrap();
+            let at = nominal.spheres[0].pose.unwrap().position.unwrap();
+            let (mx, my) = t.poses[i].marker(s.d);
+            assert!((at.x - mx).abs() < 1e-9 && (at.y - my).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn an_estimate_is_drawn_at_its_polar_state_with_the_error_against_truth() {
+        let (mut view, s) = paper_view();
+        let mut out = Vec::new();
+        let t = truth(&s, 3);
+        view.sample(&Key::Truth, &Payload::Truth(t.clone()), &mut out);
+        let mut f = FollowerEstimate::absent(1, t.polar[0], [[0.0; 3]; 3]);
+        f.present = true;
+        f.s_hat.rho += 0.1;
+        f.p[0][0] = 0.0025;
+        f.mode = Mode::Active;
+        f.switched = true;
+        let e = Estimate {
+            tick: 3,
+            followers: vec![f],
+        };
+        out.clear();
+        view.sample(&Key::Estimate(0), &Payload::Estimate(e), &mut out);
+        let plot = out
+            .iter()
+            .find(|f| f.topic == "/follower/1")
+            .and_then(frame_json)
+            .unwrap();
+        assert!((plot["rho_err"].as_f64().unwrap() + 0.1).abs() < 1e-9);
+        assert!((plot["two_sigma"].as_f64().unwrap() - 0.1).abs() < 1e-12);
+        assert_eq!(plot["mode"], "active");
+        let log = out.iter().find(|f| f.topic == "/log").unwrap();
+        let log = Log::decode(log.data.as_slice()).unwrap();
+        assert!(
+            log.message
+                .contains("follower 1 switches to the active law")
+        );
+
+        out.clear();
+        view.sample(&Key::Truth, &Payload::Truth(truth(&s, 4)), &mut out);
+        let scene = SceneUpdate::decode(out[2].data.as_slice()).unwrap();
+        let est = scene
+            .entities
+            .iter()
+            .find(|e| e.id == "estimate/1")
+            .unwrap();
+        let at = est.spheres[0].pose.unwrap().position.unwrap();
+        let lead = t.poses[0];
+        let rho = (at.x - lead.x).hypot(at.y - lead.y);
+        assert!((rho - t.polar[0].rho - 0.1).abs() < 1e-9, "{rho}");
+        let range = &est.lines[0].points;
+        let len = (range[1].x - range[0].x).hypot(range[1].y - range[0].y);
+        assert!((len - 0.2).abs() < 1e-9, "the 2-sigma range spans {len}");
+    }
+
+    #[test]
+    fn presence_is_logged_once_per_change() {
+        let (mut view, _) = paper_view();
+        let mut out = Vec::new();
+        let who = Who::new(Role::Robot, 2);
+        view.presence(&who, false, &mut out);
+        view.presence(&who, false, &mut out);
+        view.presence(&who, true, &mut out);
+        assert_eq!(out.len(), 2);
+        let last = Log::decode(out[1].data.as_slice()).unwrap();
+        assert_eq!(last.message, "robot 2 up");
+    }
+}
