@@ -72,7 +72,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         Launch::Tasks
     };
     let hub = LocalHub::open().await?;
-    eprintln!("{}", hub.notice());
+    let mut notice = Some(hub.notice());
     // The view joins the hub as a tool would: a peer, which links to the
     // fleet's peers itself (the hub routes only what routers and clients send).
     let view = match &args.foxglove {
@@ -107,7 +107,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
         plan.robots_per_session = args.robots_per_session as usize;
         plan.one_session = args.one_session;
         plan.status = true;
-        let finished = LiveFleet::start(plan).await?.finish().await?;
+        let live = LiveFleet::start(plan).await?;
+        // Said once the fleet is up: a run that cannot start says only why.
+        if let Some(n) = notice.take() {
+            eprintln!("{n}");
+        }
+        let finished = live.finish().await?;
         let fig = finished.figures();
         if args.fleet_args.clock == ClockMode::Realtime {
             let robots = finished.scenario.followers() + 1;
