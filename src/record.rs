@@ -16,7 +16,6 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, anyhow, bail};
 use formation_sim::Scenario;
 use formation_viz::{Frame, Viewer};
-use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
 use tokio::sync::mpsc;
@@ -24,7 +23,7 @@ use zenoh::bytes::Encoding;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
 use zenoh::qos::CongestionControl;
 
-use formation_runtime::bus::NetArgs;
+use formation_runtime::bus::{NetArgs, format_of};
 
 /// The metadata of a raw channel: the sample's key and encoding, as received.
 const META_KEY: &str = "zenoh.key";
@@ -76,7 +75,6 @@ struct Sink {
     views: HashMap<String, u16>,
     schemas: HashMap<(String, String), u16>,
     viewer: Viewer,
-    frames: Vec<Frame>,
     sequence: u32,
     samples: u64,
 }
@@ -97,7 +95,6 @@ impl Sink {
             views: HashMap::new(),
             schemas: HashMap::new(),
             viewer,
-            frames: Vec::new(),
             sequence: 0,
             samples: 0,
         })
@@ -163,21 +160,15 @@ impl Sink {
         };
         self.put(raw, r.log_time, r.publish_time, &r.payload)?;
         // The live view's channels too, stamped with the receive time like the raw ones.
-        if let Some((fleet, key)) = Key::split(&r.key) {
-            let format = if r.encoding.starts_with("application/json") {
-                Format::Json
-            } else {
-                Format::Bincode
-            };
-            if let Some(Ok(payload)) = Payload::decode(&key, &r.payload, format) {
-                let mut frames = std::mem::take(&mut self.frames);
-                self.viewer
-                    .sample(fleet, &key, &payload, r.log_time, &mut frames);
-                for f in frames.drain(..) {
-                    let id = self.view_channel(&f)?;
-                    self.put(id, r.log_time, r.publish_time, &f.data)?;
-                }
-                self.frames = frames;
+        if let Some((fleet, key)) = Key::split(&r.key)
+            && let Some(Ok(payload)) = Payload::decode(&key, &r.payload, format_of(&r.encoding))
+        {
+            let mut frames = Vec::new();
+            self.viewer
+                .sample(fleet, &key, &payload, r.log_time, &mut frames);
+            for f in &frames {
+                let id = self.view_channel(f)?;
+                self.put(id, r.log_time, r.publish_time, &f.data)?;
             }
         }
         self.samples += 1;
@@ -203,15 +194,10 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         OwnedKeyExpr::autocanonize(k.clone())
             .map_err(|e| anyhow!("`{k}` is not a key expression: {e}"))?;
     }
-    let only = match fleets.as_slice() {
-        [one] if args.keys.is_empty() && one.name() != DEFAULT_FLEET => {
-            Some(one.name().to_string())
-        }
-        _ => None,
-    };
+    // What is subscribed already says which fleets; the view follows them one at a time.
     let viewer = Viewer::new(
         Scenario::load(&args.scenario)?,
-        only,
+        None,
         Duration::from_secs(1),
     );
     let mut sink = Sink::create(&args.out, viewer)?;
@@ -349,30 +335,18 @@ pub struct Recorded {
 /// The raw samples of a recording in time order, and whether the file ended
 /// early (a recorder that was killed): what was written before is still read.
 pub fn read_raw(path: &Path) -> Result<(Vec<Recorded>, Option<String>)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let stream = mcap::MessageStream::new(&bytes)
-        .map_err(|e| anyhow!("{} is not an MCAP recording: {e}", path.display()))?;
     let mut out = Vec::new();
-    let mut truncated = None;
-    for m in stream {
-        match m {
-            Ok(m) => {
-                let meta = &m.channel.metadata;
-                if let (Some(key), Some(encoding)) = (meta.get(META_KEY), meta.get(META_ENCODING)) {
-                    out.push(Recorded {
-                        key: key.clone(),
-                        encoding: encoding.clone(),
-                        log_time: m.log_time,
-                        payload: m.data.into_owned(),
-                    });
-                }
-            }
-            Err(e) => {
-                truncated = Some(e.to_string());
-                break;
-            }
+    let truncated = formation_viz::playback::each_message(path, |m| {
+        let meta = &m.channel.metadata;
+        if let (Some(key), Some(encoding)) = (meta.get(META_KEY), meta.get(META_ENCODING)) {
+            out.push(Recorded {
+                key: key.clone(),
+                encoding: encoding.clone(),
+                log_time: m.log_time,
+                payload: m.data.into_owned(),
+            });
         }
-    }
+    })?;
     if out.is_empty() && truncated.is_some() {
         bail!(
             "{} holds no readable sample: {}",

@@ -126,7 +126,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         figures.push(fig);
     }
     if let Some((view, session)) = view {
-        eprintln!("{}", view.stop().await?);
+        eprintln!("{}", crate::view::stop(view).await?);
         if let Err(e) = session.close().await {
             tracing::warn!("closing the view's session: {e}");
         }

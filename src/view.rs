@@ -1,19 +1,13 @@
-//! `formation view` and `run --foxglove`: a live view of a fleet in the
-//! Foxglove app (the view is [`formation_viz`], its Zenoh side
-//! [`formation_runtime::view`]).
+//! `formation view`: a live view of a running fleet in the Foxglove app (the
+//! view is [`formation_viz`], its Zenoh side [`formation_runtime::view`]).
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use formation_runtime::bus::NetArgs;
-use formation_runtime::view::{LiveView, ViewStats};
+use formation_runtime::view::{self, Running};
 use formation_sim::Scenario;
-use formation_viz::{LiveServer, Viewer};
 use formation_wire::keys::{DEFAULT_FLEET, Fleet};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 
 #[derive(clap::Args)]
 pub struct ViewArgs {
@@ -35,7 +29,7 @@ pub struct ViewArgs {
     net: NetArgs,
 }
 
-/// How long a view waits before it says it has heard nothing, and why.
+/// How long a tool waits before it says it has heard nothing, and why.
 pub const SILENCE: Duration = Duration::from_secs(5);
 
 /// What to tell someone whose tool heard nothing.
@@ -48,77 +42,29 @@ pub fn silence_hint(what: &str, fleet: &str) -> String {
     )
 }
 
-/// A view running on a session.
-pub struct Running {
-    stop: oneshot::Sender<()>,
-    task: JoinHandle<formation_runtime::error::Result<LiveView>>,
-    heard: Arc<AtomicU64>,
-    addr: String,
-}
-
-/// Starts a Foxglove server on `addr` showing `fleet` (or any fleet under the
-/// default) as `session` hears it.
+/// Starts a view and says where the app connects.
 pub async fn start(
     addr: &str,
     s: &Scenario,
     fleet: Option<Fleet>,
     session: &zenoh::Session,
 ) -> Result<Running> {
-    let server = LiveServer::start(addr, "formation", &[], None, None).await?;
-    let addr = server.addr().to_string();
+    let running = view::start(addr, s, fleet, session).await?;
     eprintln!(
-        "Foxglove: open the app, \"Open connection\", ws://{addr}; the layout is docs/foxglove-layout.json"
+        "Foxglove: open the app, \"Open connection\", ws://{}; the layout is docs/foxglove-layout.json",
+        running.addr()
     );
-    let expr = match &fleet {
-        Some(f) => f.all(),
-        None => Fleet::new(DEFAULT_FLEET)?.all(),
-    };
-    let heard = Arc::new(AtomicU64::new(0));
-    let live = LiveView {
-        viewer: Viewer::new(
-            s.clone(),
-            fleet.map(|f| f.name().to_string()),
-            Duration::from_secs(1),
-        ),
-        server,
-        logs: Some(formation_viz::logs::listen(1024)),
-        stats: ViewStats::default(),
-        heard: heard.clone(),
-    };
-    let (stop, stopped) = oneshot::channel();
-    let session = session.clone();
-    let task = tokio::spawn(async move {
-        live.watch(&session, &expr, async {
-            let _ = stopped.await;
-        })
-        .await
-    });
-    Ok(Running {
-        stop,
-        task,
-        heard,
-        addr,
-    })
+    Ok(running)
 }
 
-impl Running {
-    /// Samples heard so far.
-    pub fn heard(&self) -> u64 {
-        self.heard.load(Ordering::Relaxed)
-    }
-
-    /// Stops the view; a line on what it did.
-    pub async fn stop(self) -> Result<String> {
-        let _ = self.stop.send(());
-        let live = self.task.await.context("the view panicked")??;
-        let s = &live.stats;
-        let line = format!(
-            "view on ws://{}: {} samples shown in {} frames, {} dropped (queue full), {} undecodable",
-            self.addr, s.samples, s.frames, s.dropped, s.undecodable
-        );
-        live.server.stop().await;
-        Ok(line)
-    }
+/// Stops a view; a line on what it did.
+pub async fn stop(running: Running) -> Result<String> {
+    let addr = running.addr().to_string();
+    let s = running.stop().await?;
+    Ok(format!(
+        "view on ws://{addr}: {} samples shown in {} frames, {} dropped (queue full), {} undecodable",
+        s.samples, s.frames, s.dropped, s.undecodable
+    ))
 }
 
 pub async fn view(args: ViewArgs) -> Result<()> {
@@ -147,7 +93,7 @@ pub async fn view(args: ViewArgs) -> Result<()> {
         _ = silence => {}
         _ = tokio::signal::ctrl_c() => {}
     }
-    eprintln!("{}", running.stop().await?);
+    eprintln!("{}", stop(running).await?);
     session
         .close()
         .await

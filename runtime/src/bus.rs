@@ -457,6 +457,16 @@ pub fn encoding_of(key: &Key, format: Format) -> Encoding {
     }
 }
 
+/// The payload format a sample's encoding (as text) says it is in: JSON, or
+/// else bincode; the inverse of [`encoding_of`].
+pub fn format_of(encoding: &str) -> Format {
+    if encoding.starts_with("application/json") {
+        Format::Json
+    } else {
+        Format::Bincode
+    }
+}
+
 impl Bus {
     /// A session configured by `net`, for `agent` on `fleet`, publishing in `format`.
     pub async fn open(
@@ -579,11 +589,7 @@ impl Bus {
             return None;
         };
         let enc = sample.encoding().to_string();
-        let format = if enc.starts_with("application/json") {
-            Format::Json
-        } else {
-            Format::Bincode
-        };
+        let format = format_of(&enc);
         let schema = key.message_name().map(codec::schema)?;
         if enc.contains("formation/") && !enc.ends_with(schema.as_str()) {
             let detail = format!("{key_expr} carries {enc}, expected {schema}");

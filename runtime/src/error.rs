@@ -47,6 +47,9 @@ pub enum RuntimeError {
     /// The node gave up.
     #[error(transparent)]
     Node(#[from] NodeError),
+    /// The Foxglove view could not start or send.
+    #[error(transparent)]
+    View(#[from] formation_viz::VizError),
 }
 
 /// A result with a [`RuntimeError`].

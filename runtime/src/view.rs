@@ -6,21 +6,23 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use formation_sim::Scenario;
 use formation_viz::logs::LogLine;
-use formation_viz::{LiveServer, Viewer};
-use formation_wire::codec::Format;
-use formation_wire::keys::Key;
+use formation_viz::{Frame, LiveServer, Viewer};
+use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
 use formation_wire::protocol::Payload;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinHandle;
 use zenoh::Session;
 use zenoh::sample::{Sample, SampleKind};
 
+use crate::bus::format_of;
 use crate::error::{Result, RuntimeError};
 
 /// How many samples wait for the view before new ones are dropped.
 pub const QUEUE: usize = 8192;
 
-/// What a view has done so far.
+/// What a view did.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct ViewStats {
     /// Samples shown.
@@ -33,18 +35,80 @@ pub struct ViewStats {
     pub undecodable: u64,
 }
 
-/// A Foxglove server and what it shows, carried from one fleet to the next.
-pub struct LiveView {
-    /// Which fleet is shown and how.
-    pub viewer: Viewer,
-    /// Where the viewers connect.
-    pub server: LiveServer,
-    /// This process's log, if it goes to the view too.
-    pub logs: Option<mpsc::Receiver<LogLine>>,
-    /// Counts so far.
-    pub stats: ViewStats,
-    /// Samples heard, for whoever waits to know the view hears the fleet.
-    pub heard: Arc<AtomicU64>,
+/// A live view running on a session.
+pub struct Running {
+    stop: oneshot::Sender<()>,
+    task: JoinHandle<Result<ViewStats>>,
+    heard: Arc<AtomicU64>,
+    addr: String,
+}
+
+/// Starts a Foxglove server on `addr` (HOST:PORT) showing `fleet`, or the
+/// fleets under the default one by turns (those of `formation run`), as
+/// `session` hears them; `s` gives the nominal positions and the threshold.
+/// The view's log panel gets this process's log too.
+pub async fn start(
+    addr: &str,
+    s: &Scenario,
+    fleet: Option<Fleet>,
+    session: &Session,
+) -> Result<Running> {
+    let server = LiveServer::start(addr, "formation", &[], None, None).await?;
+    let addr = server.addr().to_string();
+    let expr = match &fleet {
+        Some(f) => f.all(),
+        None => Fleet::new(DEFAULT_FLEET).expect("the default fleet").all(),
+    };
+    let viewer = Viewer::new(
+        s.clone(),
+        fleet.map(|f| f.name().to_string()),
+        Duration::from_secs(1),
+    );
+    let heard = Arc::new(AtomicU64::new(0));
+    let view = View {
+        viewer,
+        server,
+        stats: ViewStats::default(),
+        heard: heard.clone(),
+    };
+    let logs = formation_viz::logs::listen(1024);
+    let (stop, stopped) = oneshot::channel();
+    let session = session.clone();
+    let task = tokio::spawn(async move { view.watch(&session, &expr, logs, stopped).await });
+    Ok(Running {
+        stop,
+        task,
+        heard,
+        addr,
+    })
+}
+
+impl Running {
+    /// Where the Foxglove app connects, HOST:PORT.
+    pub fn addr(&self) -> &str {
+        &self.addr
+    }
+
+    /// Samples shown so far.
+    pub fn heard(&self) -> u64 {
+        self.heard.load(Ordering::Relaxed)
+    }
+
+    /// Stops the view and its server.
+    pub async fn stop(self) -> Result<ViewStats> {
+        let _ = self.stop.send(());
+        self.task
+            .await
+            .map_err(|e| RuntimeError::Config(format!("the view's task failed: {e}")))?
+    }
+}
+
+/// A Foxglove server and what it shows.
+struct View {
+    viewer: Viewer,
+    server: LiveServer,
+    stats: ViewStats,
+    heard: Arc<AtomicU64>,
 }
 
 enum Heard {
@@ -52,87 +116,58 @@ enum Heard {
     Presence(Sample),
 }
 
-fn format_of(sample: &Sample) -> Format {
-    if sample
-        .encoding()
-        .to_string()
-        .starts_with("application/json")
-    {
-        Format::Json
-    } else {
-        Format::Bincode
-    }
-}
-
-impl LiveView {
-    /// Shows what `session` hears under `expr` until `stop` resolves.
-    pub async fn watch(
+impl View {
+    /// Shows what `session` hears under `expr`, and `logs`, until `stop`.
+    async fn watch(
         mut self,
         session: &Session,
         expr: &str,
-        stop: impl std::future::Future<Output = ()>,
-    ) -> Result<LiveView> {
+        mut logs: mpsc::Receiver<LogLine>,
+        mut stop: oneshot::Receiver<()>,
+    ) -> Result<ViewStats> {
         let (tx, mut rx) = mpsc::channel::<Heard>(QUEUE);
         let dropped = Arc::new(AtomicU64::new(0));
+        let enqueue = |wrap: fn(Sample) -> Heard| {
+            let (tx, dropped) = (tx.clone(), dropped.clone());
+            move |s: Sample| {
+                if tx.try_send(wrap(s)).is_err() {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        };
         let declare_error = |e: zenoh::Error| RuntimeError::Declare {
             what: "watch",
             key: expr.to_string(),
             reason: e.to_string(),
         };
-        let samples = {
-            let (tx, dropped) = (tx.clone(), dropped.clone());
-            session
-                .declare_subscriber(expr.to_string())
-                .callback(move |s| {
-                    if tx.try_send(Heard::Sample(s)).is_err() {
-                        dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                })
-                .await
-                .map_err(declare_error)?
-        };
-        let presence = {
-            let (tx, dropped) = (tx.clone(), dropped.clone());
-            session
-                .liveliness()
-                .declare_subscriber(expr.to_string())
-                .history(true)
-                .callback(move |s| {
-                    if tx.try_send(Heard::Presence(s)).is_err() {
-                        dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                })
-                .await
-                .map_err(declare_error)?
-        };
+        let samples = session
+            .declare_subscriber(expr.to_string())
+            .callback(enqueue(Heard::Sample))
+            .await
+            .map_err(declare_error)?;
+        let presence = session
+            .liveliness()
+            .declare_subscriber(expr.to_string())
+            .history(true)
+            .callback(enqueue(Heard::Presence))
+            .await
+            .map_err(declare_error)?;
         drop(tx);
         let started = Instant::now();
         let mut frames = Vec::new();
-        tokio::pin!(stop);
         loop {
-            let mut logs = self.logs.take();
-            let line = async {
-                match logs.as_mut() {
-                    Some(rx) => rx.recv().await,
-                    None => std::future::pending().await,
-                }
-            };
             tokio::select! {
-                heard = rx.recv() => {
-                    self.logs = logs;
-                    let Some(heard) = heard else { break };
-                    self.heard(heard, started.elapsed(), &mut frames);
-                }
-                Some(line) = line => {
-                    self.logs = logs;
+                heard = rx.recv() => match heard {
+                    Some(heard) => self.heard(heard, started.elapsed(), &mut frames),
+                    None => break,
+                },
+                Some(line) = logs.recv() => {
                     self.viewer.log(line.level, &line.target, &line.message, &mut frames);
                 }
-                _ = &mut stop => { self.logs = logs; break; }
+                _ = &mut stop => break,
             }
             for f in frames.drain(..) {
-                self.server
-                    .publish(&f)
-                    .map_err(|e| RuntimeError::Config(e.to_string()))?;
+                self.server.publish(&f)?;
                 self.stats.frames += 1;
             }
             self.server.set_time(self.viewer.time_ns());
@@ -140,10 +175,11 @@ impl LiveView {
         drop(samples);
         drop(presence);
         self.stats.dropped += dropped.load(Ordering::Relaxed);
-        Ok(self)
+        self.server.stop().await;
+        Ok(self.stats)
     }
 
-    fn heard(&mut self, heard: Heard, now: Duration, out: &mut Vec<formation_viz::Frame>) {
+    fn heard(&mut self, heard: Heard, now: Duration, out: &mut Vec<Frame>) {
         let now = now.as_nanos() as u64;
         match heard {
             Heard::Sample(s) => {
@@ -152,7 +188,8 @@ impl LiveView {
                     return;
                 };
                 let bytes = s.payload().to_bytes();
-                match Payload::decode(&key, &bytes, format_of(&s)) {
+                let format = format_of(&s.encoding().to_string());
+                match Payload::decode(&key, &bytes, format) {
                     Some(Ok(payload)) => {
                         self.stats.samples += 1;
                         self.heard.fetch_add(1, Ordering::Relaxed);

@@ -114,6 +114,19 @@ async fn watch(addr: &str, limit: Duration) -> Seen {
     seen
 }
 
+/// `formation run` of the switching law in real time for `seconds`.
+fn realtime_run(seconds: &str) -> [&str; 7] {
+    [
+        "run",
+        "--controller",
+        "switching",
+        "--clock",
+        "realtime",
+        "--duration",
+        seconds,
+    ]
+}
+
 fn formation(args: &[&str], env: &[(&str, String)]) -> Proc {
     let mut c = Command::new(EXE);
     c.args(args).stdout(Stdio::null()).stderr(Stdio::null());
@@ -139,17 +152,7 @@ fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_reco
         ],
         &local,
     );
-    let run_args = [
-        "run",
-        "--controller",
-        "switching",
-        "--clock",
-        "realtime",
-        "--duration",
-        "4",
-        "--foxglove",
-        &addr,
-    ];
+    let run_args = [&realtime_run("4")[..], &["--foxglove", &addr]].concat();
     let mut run = formation(&run_args, &local);
     let seen = runtime().block_on(watch(&addr, Duration::from_secs(60)));
     assert!(run.child().wait().unwrap().success(), "the run failed");
@@ -279,15 +282,7 @@ fn record_and_run_find_each_other_with_no_flags_in_either_order() {
             expected.insert(format!("{fleet}/robot/{id}/{k}"));
         }
     }
-    let run = [
-        "run",
-        "--controller",
-        "switching",
-        "--clock",
-        "realtime",
-        "--duration",
-        "3",
-    ];
+    let run = realtime_run("3");
     for recorder_first in [true, false] {
         let local = [("FORMATION_LOCAL_PORT", free_port().unwrap().to_string())];
         let out = dir.0.join(format!("first-{recorder_first}.mcap"));

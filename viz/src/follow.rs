@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use formation_sim::Scenario;
-use formation_wire::keys::{Key, Who};
+use formation_wire::keys::{Fleet, Key, Who};
 use formation_wire::protocol::Payload;
 
 use crate::scene::{FleetView, Frame};
@@ -57,6 +57,10 @@ impl Viewer {
         if current.is_some() && now.saturating_sub(self.last_heard) < self.quiet {
             return false;
         }
+        // A key's fleet part is a fleet name; anything else is no fleet to show.
+        let Ok(fleet) = Fleet::new(fleet) else {
+            return false;
+        };
         // A second past the last view's time: the timeline keeps going forward.
         let after = self
             .view
@@ -123,6 +127,9 @@ mod tests {
         let mut v = Viewer::new(Scenario::paper(), None, Duration::from_secs(1));
         let mut out = Vec::new();
         v.sample("a", &Key::Clock, &clock(40), 0, &mut out);
+        assert_eq!(v.fleet(), Some("a"));
+        // Not a fleet name: never shown.
+        v.sample("a/*", &Key::Clock, &clock(1), 3 * second, &mut out);
         assert_eq!(v.fleet(), Some("a"));
         assert_eq!(v.time_ns(), 4 * second);
         // b talks while a still does: not shown.

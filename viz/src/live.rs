@@ -135,15 +135,10 @@ impl LiveServer {
         Ok(channel)
     }
 
-    /// Sends a frame, stamped with its simulation time.
+    /// Sends a frame, stamped with its time.
     pub fn publish(&mut self, frame: &Frame) -> Result<(), VizError> {
-        self.publish_at(frame, frame.time_ns)
-    }
-
-    /// Sends a frame stamped `log_time` (ns).
-    pub fn publish_at(&mut self, frame: &Frame, log_time: u64) -> Result<(), VizError> {
         let channel = self.channel(&frame.topic, &frame.schema, frame.encoding)?;
-        channel.log_with_meta(&frame.data, PartialMetadata::with_log_time(log_time));
+        channel.log_with_meta(&frame.data, PartialMetadata::with_log_time(frame.time_ns));
         Ok(())
     }
 

@@ -2,6 +2,7 @@
 //! (everything but the raw Zenoh samples) at their recorded times, with the
 //! app's play, pause, speed and seek.
 
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -15,55 +16,56 @@ use tokio::time::Instant;
 use crate::live::{LiveServer, VizError};
 use crate::scene::Frame;
 
-/// One recorded message of a view channel.
-pub struct Recorded {
-    /// The message, as it was recorded.
-    pub frame: Frame,
-    /// When it was recorded (ns since the epoch).
-    pub log_time: u64,
-}
-
-/// The view messages of a recording in time order, and why it ended early if
-/// it did (a recorder that was killed): what was written before is still read.
-pub fn read(path: &Path) -> Result<(Vec<Recorded>, Option<String>), VizError> {
+/// Every message of an MCAP recording to `f`, in file order, and why the
+/// file ended early if it did (a recorder that was killed): what was written
+/// before is still read.
+pub fn each_message(
+    path: &Path,
+    mut f: impl FnMut(mcap::Message<'_>),
+) -> Result<Option<String>, VizError> {
     let bytes = std::fs::read(path)
         .map_err(|e| VizError::Recording(format!("cannot read {}: {e}", path.display())))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| {
         VizError::Recording(format!("{} is not an MCAP recording: {e}", path.display()))
     })?;
-    let mut out = Vec::new();
-    let mut truncated = None;
     for m in stream {
         match m {
-            Ok(m) => {
-                let Some(schema) = m.channel.schema.as_ref() else {
-                    continue; // a raw Zenoh sample, for `formation replay`
-                };
-                out.push(Recorded {
-                    frame: Frame {
-                        topic: m.channel.topic.clone(),
-                        schema: foxglove::Schema::new(
-                            schema.name.clone(),
-                            schema.encoding.clone(),
-                            schema.data.to_vec(),
-                        ),
-                        encoding: if m.channel.message_encoding == "protobuf" {
-                            "protobuf"
-                        } else {
-                            "json"
-                        },
-                        data: m.data.into_owned(),
-                        time_ns: m.log_time,
-                    },
-                    log_time: m.log_time,
-                });
-            }
-            Err(e) => {
-                truncated = Some(e.to_string());
-                break;
-            }
+            Ok(m) => f(m),
+            Err(e) => return Ok(Some(e.to_string())),
         }
     }
+    Ok(None)
+}
+
+/// The view messages of a recording in time order (each stamped with its
+/// record time), and why it ended early if it did.
+pub fn read(path: &Path) -> Result<(Vec<Frame>, Option<String>), VizError> {
+    let mut out = Vec::new();
+    // One schema per channel, shared by its messages.
+    let mut schemas: HashMap<u16, Arc<foxglove::Schema>> = HashMap::new();
+    let truncated = each_message(path, |m| {
+        let Some(schema) = m.channel.schema.as_ref() else {
+            return; // a raw Zenoh sample, for `formation replay`
+        };
+        let schema = schemas.entry(m.channel.id).or_insert_with(|| {
+            Arc::new(foxglove::Schema::new(
+                schema.name.clone(),
+                schema.encoding.clone(),
+                schema.data.to_vec(),
+            ))
+        });
+        out.push(Frame {
+            topic: m.channel.topic.clone(),
+            schema: schema.clone(),
+            encoding: if m.channel.message_encoding == "protobuf" {
+                "protobuf"
+            } else {
+                "json"
+            },
+            data: m.data.into_owned(),
+            time_ns: m.log_time,
+        });
+    })?;
     if out.is_empty() {
         return Err(VizError::Recording(format!(
             "{} holds no view message{}",
@@ -71,7 +73,7 @@ pub fn read(path: &Path) -> Result<(Vec<Recorded>, Option<String>), VizError> {
             truncated.map_or(String::new(), |t| format!(": {t}"))
         )));
     }
-    out.sort_by_key(|r| r.log_time);
+    out.sort_by_key(|f| f.time_ns);
     Ok((out, truncated))
 }
 
@@ -128,13 +130,13 @@ pub struct PlaybackStats {
 /// subscribe, then plays at `speed` (the app may pause, seek and change speed);
 /// at the end it holds, and a seek plays again. `ready` hears the address.
 pub async fn serve(
-    messages: &[Recorded],
+    messages: &[Frame],
     addr: &str,
     speed: f32,
     ready: impl FnOnce(&str),
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<PlaybackStats, VizError> {
-    let (first, last) = (messages[0].log_time, messages[messages.len() - 1].log_time);
+    let (first, last) = (messages[0].time_ns, messages[messages.len() - 1].time_ns);
     let control = Arc::new(Mutex::new(Control {
         playing: true,
         speed,
@@ -152,7 +154,7 @@ pub async fn serve(
     .await?;
     // Every channel is advertised before the first message, so none is missed.
     for m in messages {
-        server.channel(&m.frame.topic, &m.frame.schema, m.frame.encoding)?;
+        server.channel(&m.topic, &m.schema, m.encoding)?;
     }
     ready(server.addr());
     let mut stats = PlaybackStats::default();
@@ -175,7 +177,7 @@ pub async fn serve(
         };
         if let Some(t) = seek {
             stats.seeks += 1;
-            next = messages.partition_point(|m| m.log_time < t);
+            next = messages.partition_point(|m| m.time_ns < t);
             anchor = (Instant::now(), t);
             ended = false;
             server.set_time(t);
@@ -187,15 +189,15 @@ pub async fn serve(
             );
         }
         let due = messages.get(next).filter(|_| playing).map(|m| {
-            let ahead = Duration::from_nanos(m.log_time.saturating_sub(anchor.1));
+            let ahead = Duration::from_nanos(m.time_ns.saturating_sub(anchor.1));
             anchor.0 + ahead.div_f32(speed)
         });
         match due {
             Some(due) if due <= Instant::now() => {
                 let m = &messages[next];
-                server.publish_at(&m.frame, m.log_time)?;
-                server.set_time(m.log_time);
-                control.lock().expect("not poisoned").current = m.log_time;
+                server.publish(m)?;
+                server.set_time(m.time_ns);
+                control.lock().expect("not poisoned").current = m.time_ns;
                 stats.sent += 1;
                 next += 1;
                 continue;

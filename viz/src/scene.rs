@@ -13,10 +13,11 @@
 //! - `/log`: `foxglove.Log`, presence changes, mode switches and agents' logs.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::{Arc, LazyLock, Mutex};
 
 use formation_robot::{PolarGeometry, Pose, RobotId, Unicycle};
 use formation_sim::Scenario;
-use formation_wire::keys::{Key, Role, Who};
+use formation_wire::keys::{Fleet, Key, Role, Who};
 use formation_wire::msg::{FollowerEstimate, Message, Mode, Truth, ViewAngles};
 use formation_wire::protocol::Payload;
 use formation_wire::{Polar, Tick};
@@ -26,20 +27,19 @@ use foxglove::messages::{
     Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, SpherePrimitive, TextPrimitive,
     Timestamp, Vector3, line_primitive, log, scene_entity_deletion,
 };
-use serde_json::Value;
 
 /// One message for one Foxglove channel.
 #[derive(Clone, Debug)]
 pub struct Frame {
     /// The channel's topic, e.g. `/formation/default/scene`.
     pub topic: String,
-    /// The schema of the channel's messages.
-    pub schema: foxglove::Schema,
+    /// The schema of the channel's messages (one per type, shared).
+    pub schema: Arc<foxglove::Schema>,
     /// `protobuf` (Foxglove's own types) or `json` (ours).
     pub encoding: &'static str,
     /// The encoded message.
     pub data: Vec<u8>,
-    /// Simulation time of the message (ns).
+    /// Its time (ns): simulation time from a view, record time from a recording.
     pub time_ns: u64,
 }
 
@@ -89,7 +89,7 @@ const KEEP_TRUTHS: usize = 64;
 
 /// The view of one fleet.
 pub struct FleetView {
-    fleet: String,
+    fleet: Fleet,
     tc: f64,
     d: f64,
     size: f64,
@@ -116,8 +116,8 @@ fn timestamp(ns: u64) -> Timestamp {
     Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }
 
-fn rgba(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
-    Some(Color { r, g, b, a })
+const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
+    Color { r, g, b, a }
 }
 
 fn pose_at(x: f64, y: f64, z: f64, th: f64) -> Option<FgPose> {
@@ -154,7 +154,7 @@ fn line(
     }
 }
 
-fn sphere(x: f64, y: f64, z: f64, diameter: f64, color: Option<Color>) -> SpherePrimitive {
+fn sphere(x: f64, y: f64, z: f64, diameter: f64, color: Color) -> SpherePrimitive {
     SpherePrimitive {
         pose: pose_at(x, y, z, 0.0),
         size: Some(Vector3 {
@@ -162,22 +162,37 @@ fn sphere(x: f64, y: f64, z: f64, diameter: f64, color: Option<Color>) -> Sphere
             y: diameter,
             z: diameter,
         }),
-        color,
+        color: Some(color),
     }
 }
 
-/// A draft-07 JSON Schema with every definition inlined, as Foxglove reads them.
-pub fn json_schema<T: schemars::JsonSchema>(name: &str) -> foxglove::Schema {
-    let mut settings = schemars::generate::SchemaSettings::draft07();
-    settings.inline_subschemas = true;
-    let schema = settings.into_generator().into_root_schema_for::<T>();
-    let data = serde_json::to_vec(&schema).expect("a schema serialises");
-    foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
+/// The schema of type `T`, made the first time it is asked for: making a
+/// JSON Schema costs far more than encoding the message it describes.
+fn schema_of<T: 'static>(make: impl FnOnce() -> foxglove::Schema) -> Arc<foxglove::Schema> {
+    static SCHEMAS: LazyLock<Mutex<HashMap<&'static str, Arc<foxglove::Schema>>>> =
+        LazyLock::new(Mutex::default);
+    let mut schemas = SCHEMAS.lock().expect("not poisoned");
+    let schema = schemas
+        .entry(std::any::type_name::<T>())
+        .or_insert_with(|| Arc::new(make()));
+    schema.clone()
+}
+
+/// A draft-07 JSON Schema of `T` named `formation.<name>`, every definition
+/// inlined, as Foxglove reads them.
+fn json_schema<T: schemars::JsonSchema + 'static>(name: &str) -> Arc<foxglove::Schema> {
+    schema_of::<T>(|| {
+        let mut settings = schemars::generate::SchemaSettings::draft07();
+        settings.inline_subschemas = true;
+        let schema = settings.into_generator().into_root_schema_for::<T>();
+        let data = serde_json::to_vec(&schema).expect("a schema serialises");
+        foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
+    })
 }
 
 /// The JSON frame of one formation payload, with its type's schema.
 fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
-    fn typed<T: Message>(m: &T) -> (Vec<u8>, foxglove::Schema) {
+    fn typed<T: Message + 'static>(m: &T) -> (Vec<u8>, Arc<foxglove::Schema>) {
         (
             serde_json::to_vec(m).expect("wire types serialise"),
             json_schema::<T>(T::NAME),
@@ -200,13 +215,13 @@ fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
     }
 }
 
-fn protobuf<T: Encode>(topic: String, msg: &T, time_ns: u64) -> Frame {
+fn protobuf<T: Encode + 'static>(topic: String, msg: &T, time_ns: u64) -> Frame {
     let mut data = Vec::new();
     msg.encode(&mut data)
         .expect("a Foxglove message encodes into a growing buffer");
     Frame {
         topic,
-        schema: T::get_schema().expect("Foxglove's own types have a schema"),
+        schema: schema_of::<T>(|| T::get_schema().expect("Foxglove's own types have a schema")),
         encoding: "protobuf",
         data,
         time_ns,
@@ -214,14 +229,14 @@ fn protobuf<T: Encode>(topic: String, msg: &T, time_ns: u64) -> Frame {
 }
 
 impl FleetView {
-    /// The view of `fleet` (its name, e.g. `formation/default`) running `s`.
-    pub fn new(fleet: &str, s: &Scenario) -> FleetView {
+    /// The view of `fleet` running `s`.
+    pub fn new(fleet: Fleet, s: &Scenario) -> FleetView {
         let mut nominal = vec![None; s.followers() + 1];
         for (i, f) in s.follower.iter().enumerate() {
             nominal[i + 1] = Some((f.parent, f.rho_des, f.psi_des));
         }
         FleetView {
-            fleet: fleet.to_string(),
+            fleet,
             tc: s.tc,
             d: s.d,
             size: s.robot.radius.unwrap_or(0.06),
@@ -245,7 +260,7 @@ impl FleetView {
 
     /// The fleet shown.
     pub fn fleet(&self) -> &str {
-        &self.fleet
+        self.fleet.name()
     }
 
     /// Shifts every time of this view by `ns`, so that a view that follows
@@ -267,7 +282,7 @@ impl FleetView {
             entities: Vec::new(),
         };
         out.push(protobuf(self.topic("scene"), &clear, self.time_ns));
-        let text = format!("showing fleet {}", self.fleet);
+        let text = format!("showing fleet {}", self.fleet.name());
         self.log(log::Level::Info, "view", &text, out);
     }
 
@@ -290,7 +305,7 @@ impl FleetView {
         let time_ns = self.offset_ns + secs_to_ns(time);
         self.time_ns = self.time_ns.max(time_ns);
         out.push(decoded(
-            format!("/{}/{}", self.fleet, key.relative()),
+            format!("/{}", self.fleet.key(key)),
             payload,
             time_ns,
         ));
@@ -444,7 +459,7 @@ impl FleetView {
                     y: 1.4 * r,
                     z: r,
                 }),
-                color,
+                color: Some(color),
             });
             robot.arrows.push(ArrowPrimitive {
                 pose: pose_at(p.x, p.y, r, p.th),
@@ -452,7 +467,7 @@ impl FleetView {
                 shaft_diameter: 0.25 * r,
                 head_length: 0.8 * r,
                 head_diameter: 0.6 * r,
-                color: rgba(1.0, 1.0, 1.0, 0.9),
+                color: Some(rgba(1.0, 1.0, 1.0, 0.9)),
             });
             if i > 0 {
                 let (mx, my) = p.marker(self.d);
@@ -465,7 +480,7 @@ impl FleetView {
                 billboard: true,
                 font_size: 12.0,
                 scale_invariant: true,
-                color: rgba(1.0, 1.0, 1.0, 1.0),
+                color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
                 text: if i == 0 { "L".into() } else { format!("F{i}") },
             });
             entities.push(robot);
@@ -478,10 +493,7 @@ impl FleetView {
                     line_primitive::Type::LineStrip,
                     points,
                     0.2 * r,
-                    Color {
-                        a: 0.4,
-                        ..color.expect("a colour")
-                    },
+                    Color { a: 0.4, ..color },
                 ));
                 entities.push(e);
             }
@@ -549,24 +561,14 @@ impl FleetView {
             line_primitive::Type::LineList,
             centre,
             width,
-            Color {
-                r: 0.95,
-                g: 0.85,
-                b: 0.2,
-                a: 0.7,
-            },
+            rgba(0.95, 0.85, 0.2, 0.7),
         ));
         if !marker.is_empty() {
             e.lines.push(line(
                 line_primitive::Type::LineList,
                 marker,
                 width,
-                Color {
-                    r: 0.9,
-                    g: 0.3,
-                    b: 0.9,
-                    a: 0.7,
-                },
+                rgba(0.9, 0.3, 0.9, 0.7),
             ));
         }
         Some(e)
@@ -586,16 +588,10 @@ impl FleetView {
         };
         let (x, y) = at(f.s_hat.rho);
         let (near, far) = (at(f.s_hat.rho - two_sigma), at(f.s_hat.rho + two_sigma));
-        let orange = Color {
-            r: 1.0,
-            g: 0.55,
-            b: 0.1,
-            a: 0.9,
-        };
+        let orange = rgba(1.0, 0.55, 0.1, 0.9);
         let mut e = self.entity(format!("estimate/{i}"), time_ns);
         let z = 0.03;
-        e.spheres
-            .push(sphere(x, y, z, 0.7 * self.size, Some(orange)));
+        e.spheres.push(sphere(x, y, z, 0.7 * self.size, orange));
         e.lines.push(line(
             line_primitive::Type::LineList,
             vec![point(near.0, near.1, z), point(far.0, far.1, z)],
@@ -606,23 +602,22 @@ impl FleetView {
     }
 }
 
-/// The JSON of a frame that is JSON; `None` for protobuf frames.
-pub fn frame_json(frame: &Frame) -> Option<Value> {
-    (frame.encoding == "json")
-        .then(|| serde_json::from_slice(&frame.data).ok())
-        .flatten()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_wire::keys::Fleet;
     use formation_wire::msg::Estimate;
     use prost::Message as _;
 
+    /// The JSON of a frame that is JSON; `None` for protobuf frames.
+    fn frame_json(frame: &Frame) -> Option<serde_json::Value> {
+        (frame.encoding == "json")
+            .then(|| serde_json::from_slice(&frame.data).ok())
+            .flatten()
+    }
+
     fn paper_view() -> (FleetView, Scenario) {
         let s = Scenario::paper();
-        (FleetView::new(Fleet::default().name(), &s), s)
+        (FleetView::new(Fleet::default(), &s), s)
     }
 
     fn truth(s: &Scenario, tick: Tick) -> Truth {

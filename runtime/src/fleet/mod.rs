@@ -155,6 +155,8 @@ pub struct LocalHub {
     pub endpoint: String,
     /// Whether that is the well-known local endpoint.
     pub well_known: bool,
+    /// The local port, taken or not.
+    port: u16,
 }
 
 impl LocalHub {
@@ -178,6 +180,7 @@ impl LocalHub {
             session: net.open().await?,
             endpoint,
             well_known,
+            port,
         })
     }
 
@@ -193,8 +196,7 @@ impl LocalHub {
             format!(
                 "the local port {} is taken (another run?): tools find this run with \
                  --connect {}",
-                crate::bus::local_port().unwrap_or(crate::bus::LOCAL_PORT),
-                self.endpoint
+                self.port, self.endpoint
             )
         }
     }
