@@ -3,6 +3,10 @@
 //! robot's command key is refused, so the run's metrics are those of
 //! `formation simulate`, while the same client with the leader's credentials
 //! does change them (the control: it is the ACL that stops the rogue).
+//!
+//! The same configs under the official router, zenohd (issue 13): `.ci/run`
+//! installs it with deploy/zenohd.sh and sets FORMATION_ZENOHD, so there a
+//! missing zenohd fails the tests; elsewhere they say why they skip.
 
 use std::process::{Command, Stdio};
 use std::sync::Arc;
@@ -38,6 +42,44 @@ fn client_config(port: u16, user: &str, password: &str) -> zenoh::Config {
 /// The arguments an agent adds for a user: credentials, a CA.
 type AgentExtra = Box<dyn Fn(&str) -> Vec<String>>;
 
+/// Which router a fleet goes through.
+#[derive(Clone, Copy)]
+enum Router<'a> {
+    /// `formation router`, the zenoh crate in router mode.
+    Formation,
+    /// The official router at this path.
+    Zenohd(&'a str),
+}
+
+/// zenohd, where FORMATION_ZENOHD says, else on the PATH; why not if neither.
+fn zenohd() -> Result<String, String> {
+    let exe = std::env::var("FORMATION_ZENOHD").unwrap_or_else(|_| "zenohd".to_string());
+    let out = Command::new(&exe)
+        .arg("--version")
+        .output()
+        .map_err(|e| format!("cannot run {exe} ({e}): install it with deploy/zenohd.sh"))?;
+    let version = String::from_utf8_lossy(&out.stdout);
+    if !version.contains("1.10.2") {
+        return Err(format!("{exe} is {version}, not 1.10.2"));
+    }
+    Ok(exe)
+}
+
+/// zenohd, or `None` after saying why `test` skips (a failure where CI requires it).
+fn zenohd_or_skip(test: &str) -> Option<String> {
+    match zenohd() {
+        Ok(exe) => Some(exe),
+        Err(why) => {
+            assert!(
+                std::env::var_os("FORMATION_ZENOHD").is_none(),
+                "required but unavailable: {why}"
+            );
+            eprintln!("SKIPPED {test}: {why}");
+            None
+        }
+    }
+}
+
 /// A router and the agents of a fleet, as client processes of it.
 struct RouterFleet {
     _router: Proc,
@@ -46,22 +88,42 @@ struct RouterFleet {
 }
 
 impl RouterFleet {
+    /// `router` with `config` (a file in `cwd`) and `args` (formation's flags;
+    /// zenohd takes the listen endpoint only).
     fn start(
-        router: &[&str],
+        router: Router,
+        config: Option<&str>,
+        args: &[&str],
         cwd: &str,
         port: u16,
         endpoint: String,
         extra: AgentExtra,
     ) -> RouterFleet {
+        let mut command = match router {
+            Router::Formation => {
+                let mut c = Command::new(EXE);
+                c.arg("router").args(args);
+                if let Some(file) = config {
+                    c.args(["--config", file]);
+                }
+                c
+            }
+            Router::Zenohd(exe) => {
+                let mut c = Command::new(exe);
+                c.args(["--listen", &endpoint]);
+                if let Some(file) = config {
+                    c.args(["--config", file]);
+                }
+                c
+            }
+        };
         let router = Proc::spawn(
-            Command::new(EXE)
-                .arg("router")
-                .args(router)
+            command
                 .current_dir(cwd)
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .stderr(Stdio::null()),
-            "formation",
+            "router",
         )
         .unwrap();
         wait_listening(port, Duration::from_secs(30)).unwrap();
@@ -116,11 +178,13 @@ fn credentials(user: &str) -> Vec<String> {
 }
 
 /// The router of `deploy/secure/` on a free port, its agents with credentials.
-fn secure_router() -> (u16, RouterFleet) {
+fn secure_router(router: Router) -> (u16, RouterFleet) {
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let fleet = RouterFleet::start(
-        &["--config", "router.json5", "--listen", &endpoint],
+        router,
+        Some("router.json5"),
+        &["--listen", &endpoint],
         SECURE,
         port,
         endpoint.clone(),
@@ -131,8 +195,8 @@ fn secure_router() -> (u16, RouterFleet) {
 
 /// The secure fleet's metrics while a client with `rogue`'s credentials sprays
 /// robot 1's command key, and how many clock ticks that client saw.
-fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
-    let (port, fleet) = secure_router();
+fn run_with_rogue(router: Router, rogue: (&str, &str)) -> (String, u64) {
+    let (port, fleet) = secure_router(router);
     let (monitor, _others) = fleet.monitor_leader_robots();
     let start = Instant::now();
     let rt = runtime();
@@ -185,21 +249,55 @@ fn run_with_rogue(rogue: (&str, &str)) -> (String, u64) {
 
 #[test]
 fn the_acl_refuses_a_rogue_command_and_lets_the_leader_through() {
+    assert_the_acl_holds(Router::Formation);
+}
+
+#[test]
+fn zenohd_with_the_secure_config_refuses_a_rogue_command() {
+    if let Some(exe) = zenohd_or_skip("zenohd_with_the_secure_config_refuses_a_rogue_command") {
+        assert_the_acl_holds(Router::Zenohd(&exe));
+    }
+}
+
+#[test]
+fn a_fleet_through_zenohd_gives_the_offline_metrics() {
+    let Some(exe) = zenohd_or_skip("a_fleet_through_zenohd_gives_the_offline_metrics") else {
+        return;
+    };
+    let port = free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let fleet = RouterFleet::start(
+        Router::Zenohd(&exe),
+        Some("router.json5"),
+        &[],
+        concat!(env!("CARGO_MANIFEST_DIR"), "/deploy"),
+        port,
+        endpoint,
+        Box::new(|_| Vec::new()),
+    );
+    let (monitor, _others) = fleet.monitor_leader_robots();
+    let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+    assert_eq!(metrics_of(monitor), simulate_json("switching", 3));
+}
+
+/// Under `router` with deploy/secure/: a rogue with the monitor's credentials
+/// changes nothing, with the leader's it does; a wrong password gets no session.
+fn assert_the_acl_holds(router: Router) {
     let expected = simulate_json("switching", 3);
-    let (refused, seen) = run_with_rogue(("monitor", "monitor-secret"));
+    let (refused, seen) = run_with_rogue(router, ("monitor", "monitor-secret"));
     assert!(
         seen > 1000,
         "the rogue saw only {seen} ticks: was it connected?"
     );
     assert_eq!(refused, expected, "the rogue's commands got through");
-    let (allowed, _) = run_with_rogue(("leader", "leader-secret"));
+    let (allowed, _) = run_with_rogue(router, ("leader", "leader-secret"));
     assert_ne!(
         allowed, expected,
         "with the leader's credentials the same commands count"
     );
 
     // A wrong password does not even get a session.
-    let (port, _fleet) = secure_router();
+    let (port, _fleet) = secure_router(router);
     runtime().block_on(async {
         let open = zenoh::open(client_config(port, "leader", "wrong"));
         let result = tokio::time::timeout(Duration::from_secs(20), open).await;
@@ -290,6 +388,8 @@ fn a_fleet_over_tls_gives_the_offline_metrics() {
     let endpoint = format!("tls/localhost:{port}");
     let ca = file("ca.pem");
     let fleet = RouterFleet::start(
+        Router::Formation,
+        None,
         &[
             "--listen",
             &endpoint,
