@@ -88,8 +88,8 @@ struct RouterFleet {
 }
 
 impl RouterFleet {
-    /// `router` with `config` (a file in `cwd`) and `args` (formation's flags;
-    /// zenohd takes the listen endpoint only).
+    /// `router` listening on `endpoint`, with `config` (a file in `cwd`) and
+    /// more of its own flags `args`.
     fn start(
         router: Router,
         config: Option<&str>,
@@ -102,7 +102,7 @@ impl RouterFleet {
         let mut command = match router {
             Router::Formation => {
                 let mut c = Command::new(EXE);
-                c.arg("router").args(args);
+                c.args(["router", "--listen", &endpoint]).args(args);
                 if let Some(file) = config {
                     c.args(["--config", file]);
                 }
@@ -110,7 +110,7 @@ impl RouterFleet {
             }
             Router::Zenohd(exe) => {
                 let mut c = Command::new(exe);
-                c.args(["--listen", &endpoint]);
+                c.args(["--listen", &endpoint]).args(args);
                 if let Some(file) = config {
                     c.args(["--config", file]);
                 }
@@ -184,7 +184,7 @@ fn secure_router(router: Router) -> (u16, RouterFleet) {
     let fleet = RouterFleet::start(
         router,
         Some("router.json5"),
-        &["--listen", &endpoint],
+        &[],
         SECURE,
         port,
         endpoint.clone(),
@@ -278,6 +278,82 @@ fn a_fleet_through_zenohd_gives_the_offline_metrics() {
     let (monitor, _others) = fleet.monitor_leader_robots();
     let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
     assert_eq!(metrics_of(monitor), simulate_json("switching", 3));
+}
+
+#[test]
+fn curl_reads_the_latest_estimate_from_zenohd_rest_and_storage() {
+    let test = "curl_reads_the_latest_estimate_from_zenohd_rest_and_storage";
+    let Some(exe) = zenohd_or_skip(test) else {
+        return;
+    };
+    // deploy/zenohd.sh puts the plugins beside zenohd's bin/, in lib/.
+    let plugins = std::path::Path::new(&exe).parent().unwrap().join("../lib");
+    if !plugins.join("libzenoh_plugin_rest.so").is_file() {
+        assert!(
+            std::env::var_os("FORMATION_ZENOHD").is_none(),
+            "required but unavailable: no REST plugin in {}",
+            plugins.display()
+        );
+        eprintln!("SKIPPED {test}: no REST plugin beside {exe}");
+        return;
+    }
+    let port = free_port().unwrap();
+    let http = free_port().unwrap();
+    let fleet = RouterFleet::start(
+        Router::Zenohd(&exe),
+        Some("zenohd.json5"),
+        &[
+            "--plugin-search-dir",
+            plugins.to_str().unwrap(),
+            "--rest-http-port",
+            &format!("127.0.0.1:{http}"),
+        ],
+        concat!(env!("CARGO_MANIFEST_DIR"), "/deploy"),
+        port,
+        format!("tcp/127.0.0.1:{port}"),
+        Box::new(|_| vec!["--encoding".to_string(), "json".to_string()]),
+    );
+    let (monitor, _others) = fleet.monitor_leader_robots();
+    let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+    assert_eq!(metrics_of(monitor), simulate_json("switching", 3));
+    // The storage holds the latest sample of every key; the REST plugin serves it.
+    let url = format!("http://127.0.0.1:{http}/formation/default/leader/estimate");
+    let out = Command::new("curl")
+        .args([
+            "--silent",
+            "--show-error",
+            "--fail",
+            "--max-time",
+            "10",
+            &url,
+        ])
+        .output()
+        .expect("curl runs");
+    assert!(
+        out.status.success(),
+        "curl {url}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replies: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let reply = &replies[0];
+    assert_eq!(
+        reply["key"], "formation/default/leader/estimate",
+        "{replies}"
+    );
+    // Our encoding names the schema, so the plugin passes the JSON on as base64.
+    let value = match &reply["value"] {
+        serde_json::Value::String(b64) => {
+            use base64::Engine;
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(b64)
+                .unwrap();
+            serde_json::from_slice(&bytes).unwrap()
+        }
+        v => v.clone(),
+    };
+    let last = formation_sim::Scenario::paper().ticks() - 1;
+    assert_eq!(value["tick"], last, "{value}");
+    assert_eq!(value["followers"].as_array().unwrap().len(), 2);
 }
 
 /// Under `router` with deploy/secure/: a rogue with the monitor's credentials
@@ -391,8 +467,6 @@ fn a_fleet_over_tls_gives_the_offline_metrics() {
         Router::Formation,
         None,
         &[
-            "--listen",
-            &endpoint,
             "--tls-cert",
             &file("router.pem"),
             "--tls-key",
