@@ -17,6 +17,12 @@ use tokio::time::Instant;
 use crate::bus::Bus;
 use crate::error::Result;
 
+/// How long a monitor waits, after the sim's end-of-run clock, for the last
+/// ticks' estimates. It ends as soon as every tick is in, so the wait costs
+/// only a run that lost some; 2 s lost the last tick of a TLS fleet on a
+/// loaded CI machine.
+pub const GRACE: Duration = Duration::from_secs(10);
+
 /// What the monitor saw of a run: truths and estimates by tick.
 pub struct Monitor {
     truths: BTreeMap<Tick, Truth>,

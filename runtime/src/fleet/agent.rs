@@ -466,7 +466,7 @@ pub async fn run_agent(
         }),
         AgentRole::Monitor => {
             let (_stop, never) = watch::channel(false);
-            Monitor::collect(&bus, &s, Duration::from_secs(2), false, never)
+            Monitor::collect(&bus, &s, crate::monitor::GRACE, false, never)
                 .await
                 .map(|m| {
                     let trace = m.trace(&s, controller, seed);

@@ -136,7 +136,7 @@ impl FleetPlan {
             status: false,
             fail_fast: true,
             sim_limit: None,
-            monitor_grace: Duration::from_secs(2),
+            monitor_grace: crate::monitor::GRACE,
             robots_per_session: 1,
             one_session: false,
         }
