@@ -7,6 +7,7 @@ mod figures;
 mod record;
 mod router;
 mod run;
+mod secure;
 mod view;
 
 use std::path::{Path, PathBuf};
@@ -50,6 +51,8 @@ enum Command {
     Spawned,
     /// A Zenoh router for fleets across hosts.
     Router(router::RouterArgs),
+    /// Least privilege: the router's ACL and every agent's credentials, generated.
+    Secure(secure::SecureArgs),
     /// Record a fleet's traffic to MCAP (raw payloads, decoded JSON, poses for Foxglove).
     Record(record::RecordArgs),
     /// Republish a recording with its original timing (or serve it to Foxglove).
@@ -395,6 +398,7 @@ fn main() -> ExitCode {
         Command::Agent(args) => tokio_main(formation_runtime::fleet::agent::agent(args)),
         Command::Spawned => tokio_main(formation_runtime::fleet::agent::spawned()),
         Command::Router(args) => tokio_main(router::router(args)),
+        Command::Secure(args) => secure::secure(args),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),
         Command::View(args) => tokio_main(view::view(args)),

@@ -52,6 +52,10 @@ pub struct NetArgs {
         requires = "user"
     )]
     pub password: Option<String>,
+    /// A file of one `user:password` line (`formation secure init` writes one
+    /// per agent, mode 0600), instead of --user and --password.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["user", "password"])]
+    pub credentials: Option<PathBuf>,
     /// TLS (`tls/host:port` endpoints): the certificate authority that signed the
     /// router's certificate (PEM).
     #[arg(long, value_name = "PEM")]
@@ -62,6 +66,13 @@ pub struct NetArgs {
     /// TLS: the private key of --tls-cert (PEM).
     #[arg(long, value_name = "PEM", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Mutual TLS: this node's client certificate (PEM), which a router that
+    /// asks for one checks (`formation secure init --tls`).
+    #[arg(long, value_name = "PEM", requires = "tls_client_key")]
+    pub tls_client_cert: Option<PathBuf>,
+    /// Mutual TLS: the private key of --tls-client-cert (PEM).
+    #[arg(long, value_name = "PEM", requires = "tls_client_cert")]
+    pub tls_client_key: Option<PathBuf>,
     /// Retry connecting every quarter second or so, not every few seconds: a
     /// tool waiting for a fleet on this host ([`NetArgs::or_local`]).
     #[arg(skip)]
@@ -214,7 +225,11 @@ impl NetArgs {
                 &json5_string(&self.connect),
             )?;
         }
-        if let (Some(user), Some(password)) = (&self.user, &self.password) {
+        let login = match &self.credentials {
+            Some(path) => Some(read_credentials(path)?),
+            None => self.user.clone().zip(self.password.clone()),
+        };
+        if let Some((user, password)) = &login {
             set(
                 &mut config,
                 "transport/auth/usrpwd/user",
@@ -230,6 +245,8 @@ impl NetArgs {
             ("root_ca_certificate", &self.tls_ca),
             ("listen_certificate", &self.tls_cert),
             ("listen_private_key", &self.tls_key),
+            ("connect_certificate", &self.tls_client_cert),
+            ("connect_private_key", &self.tls_client_key),
         ];
         for (name, path) in tls {
             if let Some(path) = path {
@@ -243,6 +260,9 @@ impl NetArgs {
                 set(&mut config, &format!("transport/link/tls/{name}"), &value)?;
             }
         }
+        if self.tls_client_cert.is_some() {
+            set(&mut config, "transport/link/tls/enable_mtls", "true")?;
+        }
         if self.quick_retry {
             set(
                 &mut config,
@@ -254,6 +274,29 @@ impl NetArgs {
             set(&mut config, "scouting/multicast/enabled", "false")?;
         }
         Ok(config)
+    }
+}
+
+/// The `user:password` of a credentials file. A file others may read is
+/// refused, as ssh refuses such a key: its password is no longer a secret.
+fn read_credentials(path: &std::path::Path) -> Result<(String, String)> {
+    use std::os::unix::fs::PermissionsExt;
+    let shown = path.display();
+    let fail = |why: String| RuntimeError::Config(format!("credentials {shown}: {why}"));
+    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
+    if meta.permissions().mode() & 0o077 != 0 {
+        return Err(fail(format!(
+            "others may read it (mode {:o}): chmod 600 {shown}",
+            meta.permissions().mode() & 0o777
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
+    let line = text.lines().next().unwrap_or("").trim_end();
+    match line.split_once(':') {
+        Some((user, password)) if !user.is_empty() && !password.is_empty() => {
+            Ok((user.to_string(), password.to_string()))
+        }
+        _ => Err(fail("expected one line `user:password`".to_string())),
     }
 }
 

@@ -6,7 +6,8 @@
 //! any sans-IO node of the role crates on a session ([`driver`]); the agents,
 //! which are wiring: a node's configuration from the scenario, then the driver
 //! ([`sim`], [`leader`], [`robot`], and all of them on one session: [`host`]);
-//! the live Foxglove view of what a session hears ([`view`]);
+//! the live Foxglove view of what a session hears ([`view`]); the
+//! least-privilege router configuration and credentials of a fleet ([`secure`]);
 //! and the monitor that collects a run's truth
 //! and estimates into the offline simulator's trace ([`monitor`]); the one
 //! fleet orchestrator, agents as tasks or child processes ([`fleet`]); the
@@ -25,6 +26,7 @@ pub mod leader;
 pub mod monitor;
 pub mod netem;
 pub mod robot;
+pub mod secure;
 pub mod sim;
 pub mod view;
 

@@ -23,6 +23,15 @@ use crate::error::Result;
 /// loaded CI machine.
 pub const GRACE: Duration = Duration::from_secs(10);
 
+impl Monitor {
+    /// What the monitor subscribes to (and all it may read on a secured router).
+    pub const READS: [Selector; 3] = [
+        Selector::Key(Key::Truth),
+        Selector::Estimates,
+        Selector::Key(Key::Clock),
+    ];
+}
+
 /// What the monitor saw of a run: truths and estimates by tick.
 pub struct Monitor {
     truths: BTreeMap<Tick, Truth>,
@@ -47,10 +56,11 @@ impl Monitor {
         status: bool,
         mut stop: watch::Receiver<bool>,
     ) -> Result<Monitor> {
-        let mut truth = bus.subscribe(&Selector::Key(Key::Truth)).await?;
-        let mut estimate = bus.subscribe(&Selector::Estimates).await?;
+        let [truth, estimate, clock] = &Monitor::READS;
+        let mut truth = bus.subscribe(truth).await?;
+        let mut estimate = bus.subscribe(estimate).await?;
         let nodes = s.tree().parents().count();
-        let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
+        let mut clock = bus.subscribe(clock).await?;
         let _alive = bus.alive(&Who::new(Role::Monitor, 0)).await?;
         let mut m = Monitor {
             truths: BTreeMap::new(),

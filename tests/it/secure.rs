@@ -17,7 +17,8 @@ use formation_robot::Twist;
 use formation_wire::codec;
 use formation_wire::msg::Command as Cmd;
 
-use crate::common::simulate_json;
+use crate::cli::Scratch;
+use crate::common::{formation_ok, simulate_json};
 use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
 
 use crate::zenoh::runtime;
@@ -171,39 +172,58 @@ fn metrics_of(mut monitor: Proc) -> String {
     json
 }
 
-fn credentials(user: &str) -> Vec<String> {
-    ["--user", user, "--password", &format!("{user}-secret")]
-        .map(String::from)
-        .to_vec()
+/// `formation secure init` of `args` into a scratch directory.
+fn secure_init(name: &str, args: &[&str]) -> Scratch {
+    // Tests run at once in one process: each its own directory.
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let dir = Scratch::new(&format!("{name}-{}", NEXT.fetch_add(1, Ordering::Relaxed)));
+    let out = dir.0.to_str().unwrap();
+    formation_ok(&[&["secure", "init", "--out", out], args].concat());
+    dir
 }
 
-/// The router of `deploy/secure/` on a free port, its agents with credentials.
-fn secure_router(router: Router) -> (u16, RouterFleet) {
+/// The password `secure init` gave `user` in `dir`.
+fn password(dir: &Scratch, user: &str) -> String {
+    let line = std::fs::read_to_string(dir.0.join(format!("agents/{user}.txt"))).unwrap();
+    let (name, password) = line.trim_end().split_once(':').unwrap();
+    assert_eq!(name, user);
+    password.to_string()
+}
+
+/// The router of a fresh `secure init` for paper on a free port, its
+/// agents with their credentials files.
+fn secure_router(router: Router) -> (u16, RouterFleet, Scratch) {
+    let dir = secure_init("secure", &[]);
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
+    let agents = dir.0.join("agents");
     let fleet = RouterFleet::start(
         router,
         Some("router.json5"),
         &[],
-        SECURE,
+        dir.0.to_str().unwrap(),
         port,
         endpoint.clone(),
-        Box::new(credentials),
+        Box::new(move |user| {
+            let file = agents.join(format!("{user}.txt"));
+            vec!["--credentials".to_string(), file.display().to_string()]
+        }),
     );
-    (port, fleet)
+    (port, fleet, dir)
 }
 
 /// The secure fleet's metrics while a client with `rogue`'s credentials sprays
 /// robot 1's command key, and how many clock ticks that client saw.
-fn run_with_rogue(router: Router, rogue: (&str, &str)) -> (String, u64) {
-    let (port, fleet) = secure_router(router);
+fn run_with_rogue(router: Router, rogue: &str) -> (String, u64) {
+    let (port, fleet, dir) = secure_router(router);
+    let rogue = (rogue, password(&dir, rogue));
     let (monitor, _others) = fleet.monitor_leader_robots();
     let start = Instant::now();
     let rt = runtime();
     let seen = rt.block_on(async {
         let s = tokio::time::timeout(
             Duration::from_secs(10),
-            zenoh::open(client_config(port, rogue.0, rogue.1)),
+            zenoh::open(client_config(port, rogue.0, &rogue.1)),
         )
         .await
         .expect("the rogue connects in time")
@@ -360,20 +380,20 @@ fn curl_reads_the_latest_estimate_from_zenohd_rest_and_storage() {
 /// changes nothing, with the leader's it does; a wrong password gets no session.
 fn assert_the_acl_holds(router: Router) {
     let expected = simulate_json("switching", 3);
-    let (refused, seen) = run_with_rogue(router, ("monitor", "monitor-secret"));
+    let (refused, seen) = run_with_rogue(router, "monitor");
     assert!(
         seen > 1000,
         "the rogue saw only {seen} ticks: was it connected?"
     );
     assert_eq!(refused, expected, "the rogue's commands got through");
-    let (allowed, _) = run_with_rogue(router, ("leader", "leader-secret"));
+    let (allowed, _) = run_with_rogue(router, "leader");
     assert_ne!(
         allowed, expected,
         "with the leader's credentials the same commands count"
     );
 
     // A wrong password does not even get a session.
-    let (port, _fleet) = secure_router(router);
+    let (port, _fleet, _dir) = secure_router(router);
     runtime().block_on(async {
         let open = zenoh::open(client_config(port, "leader", "wrong"));
         let result = tokio::time::timeout(Duration::from_secs(20), open).await;
@@ -454,7 +474,7 @@ fn certificates(dir: &std::path::Path) -> Result<(), String> {
 
 #[test]
 fn a_fleet_over_tls_gives_the_offline_metrics() {
-    let dir = crate::cli::Scratch::new("tls");
+    let dir = Scratch::new("tls");
     if let Err(why) = certificates(&dir.0) {
         eprintln!("SKIPPED a_fleet_over_tls_gives_the_offline_metrics: {why}");
         return;
@@ -472,7 +492,7 @@ fn a_fleet_over_tls_gives_the_offline_metrics() {
             "--tls-key",
             &file("router.key"),
         ],
-        SECURE,
+        dir.0.to_str().unwrap(),
         port,
         endpoint.clone(),
         Box::new(move |_| vec!["--tls-ca".to_string(), ca.clone()]),
@@ -494,4 +514,282 @@ fn a_fleet_over_tls_gives_the_offline_metrics() {
             "an untrusted router was accepted"
         );
     });
+}
+
+#[test]
+fn deploy_secure_is_what_secure_init_writes_for_paper() {
+    let dir = secure_init("secure-paper", &["--scenario", "paper"]);
+    let committed = std::path::Path::new(SECURE);
+    let read = |root: &std::path::Path, file: &str| {
+        std::fs::read_to_string(root.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"))
+    };
+    assert_eq!(
+        read(committed, "router.json5"),
+        read(&dir.0, "router.json5"),
+        "deploy/secure/router.json5 is stale: formation secure init --scenario paper --out deploy/secure --force"
+    );
+    let users = |root: &std::path::Path| -> Vec<String> {
+        read(root, "credentials.txt")
+            .lines()
+            .map(|l| l.split(':').next().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(users(committed), users(&dir.0));
+    let listing = |root: &std::path::Path| -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(root.join("agents"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    };
+    assert_eq!(listing(committed), listing(&dir.0));
+    // The passwords are drawn afresh each time.
+    assert_ne!(
+        read(committed, "credentials.txt"),
+        read(&dir.0, "credentials.txt")
+    );
+}
+
+/// What the rogue matrix tries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Try {
+    Publish,
+    Subscribe,
+    Token,
+}
+
+/// Paper's users, as `secure init` names them.
+const USERS: [&str; 8] = [
+    "sim", "leader", "monitor", "robot0", "robot1", "robot2", "recorder", "viewer",
+];
+
+/// The keys of paper's fleet, relative to it.
+fn data_keys() -> Vec<String> {
+    formation_wire::keys::Key::data_keys(3)
+        .map(|k| k.relative())
+        .collect()
+}
+
+/// Every kind of token a user might declare.
+fn tokens() -> Vec<String> {
+    ["sim", "leader", "monitor", "recorder", "viewer"]
+        .iter()
+        .map(|r| format!("alive/{r}/0"))
+        .chain((0..3).map(|i| format!("alive/robot/{i}")))
+        .collect()
+}
+
+/// What the design lets `user` do with `key` (SPEC.md §8's roles, written
+/// out here by hand, not derived from the generator that is under test).
+fn designed(user: &str, what: Try, key: &str) -> bool {
+    let robot = user.strip_prefix("robot");
+    let own = |leaf: &str| robot.is_some_and(|i| key == format!("robot/{i}/{leaf}"));
+    match what {
+        Try::Publish => match user {
+            "sim" => ["sim/clock", "sim/truth"].contains(&key) || key.ends_with("/camera"),
+            "leader" => key == "leader/estimate" || key.ends_with("/cmd"),
+            _ => own("view") || own("wheels"),
+        },
+        Try::Subscribe => match user {
+            "sim" => key.ends_with("/wheels"),
+            "leader" => key.ends_with("/view") || key == "sim/clock",
+            "monitor" => ["sim/truth", "leader/estimate", "sim/clock"].contains(&key),
+            "recorder" | "viewer" => true,
+            _ => own("camera") || own("cmd") || key == "sim/clock",
+        },
+        Try::Token => match (user, robot) {
+            ("viewer", _) => false,
+            (_, Some(i)) => key == format!("alive/robot/{i}"),
+            (role, None) => key == format!("alive/{role}/0"),
+        },
+    }
+}
+
+/// Which user published on a key, from the owners of paper's keys.
+fn owner(key: &str) -> &'static str {
+    USERS
+        .iter()
+        .find(|u| designed(u, Try::Publish, key))
+        .expect("every data key has a publisher")
+}
+
+/// For every user of paper's generated configuration: publish on every key,
+/// subscribe to every key, declare every kind of token, through `router`.
+/// The entries allowed, as (what, user, key).
+fn rogue_matrix(router: Router) -> std::collections::BTreeSet<(Try, String, String)> {
+    use std::collections::BTreeSet;
+    use std::sync::Mutex;
+    let (port, _fleet, dir) = secure_router(router);
+    let fleet = "formation/default";
+    let rt = runtime();
+    rt.block_on(async {
+        let open = |user: &str| {
+            let config = client_config(port, user, &password(&dir, user));
+            async move {
+                tokio::time::timeout(Duration::from_secs(20), zenoh::open(config))
+                    .await
+                    .expect("a session in time")
+                    .expect("valid credentials")
+            }
+        };
+        let mut sessions = Vec::new();
+        for user in USERS {
+            sessions.push((user, open(user).await));
+        }
+        let allowed: Arc<Mutex<BTreeSet<(Try, String, String)>>> = Arc::default();
+        let settle = || tokio::time::sleep(Duration::from_millis(1500));
+
+        // Subscribe: each user to each key; each key's owner publishes once.
+        let mut subscribers = Vec::new();
+        for (user, s) in &sessions {
+            for key in data_keys() {
+                let (allowed, user) = (allowed.clone(), user.to_string());
+                let k = key.clone();
+                let sub = s
+                    .declare_subscriber(format!("{fleet}/{key}"))
+                    .allowed_origin(zenoh::sample::Locality::Remote)
+                    .callback(move |_| {
+                        allowed
+                            .lock()
+                            .unwrap()
+                            .insert((Try::Subscribe, user.clone(), k.clone()));
+                    })
+                    .await
+                    .unwrap();
+                subscribers.push(sub);
+            }
+        }
+        let owners: Vec<_> = ["sim", "leader", "robot0", "robot1", "robot2"]
+            .iter()
+            .map(|u| (*u, open(u)))
+            .collect();
+        let mut owner_sessions = Vec::new();
+        for (u, s) in owners {
+            owner_sessions.push((u, s.await));
+        }
+        settle().await;
+        for key in data_keys() {
+            let (_, s) = owner_sessions
+                .iter()
+                .find(|(u, _)| *u == owner(&key))
+                .unwrap();
+            s.put(format!("{fleet}/{key}"), "probe").await.unwrap();
+        }
+        settle().await;
+        drop(subscribers);
+
+        // Publish: the recorder's credentials watch everything.
+        let watcher = open("recorder").await;
+        let heard = allowed.clone();
+        let _watch = watcher
+            .declare_subscriber(format!("{fleet}/**"))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str()[fleet.len() + 1..].to_string();
+                let user = String::from_utf8(sample.payload().to_bytes().into_owned()).unwrap();
+                heard.lock().unwrap().insert((Try::Publish, user, key));
+            })
+            .await
+            .unwrap();
+        settle().await;
+        for (user, s) in &sessions {
+            for key in data_keys() {
+                s.put(format!("{fleet}/{key}"), user.to_string())
+                    .await
+                    .unwrap();
+            }
+        }
+        settle().await;
+
+        // Tokens: one user at a time, so that the watcher knows whose.
+        let up: Arc<Mutex<BTreeSet<String>>> = Arc::default();
+        let seen = up.clone();
+        let _presence = watcher
+            .liveliness()
+            .declare_subscriber(format!("{fleet}/alive/**"))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str()[fleet.len() + 1..].to_string();
+                if sample.kind() == zenoh::sample::SampleKind::Put {
+                    seen.lock().unwrap().insert(key);
+                }
+            })
+            .await
+            .unwrap();
+        for (user, s) in &sessions {
+            let mut declared = Vec::new();
+            for token in tokens() {
+                declared.push(
+                    s.liveliness()
+                        .declare_token(format!("{fleet}/{token}"))
+                        .await
+                        .unwrap(),
+                );
+            }
+            tokio::time::sleep(Duration::from_millis(700)).await;
+            for token in std::mem::take(&mut *up.lock().unwrap()) {
+                allowed
+                    .lock()
+                    .unwrap()
+                    .insert((Try::Token, user.to_string(), token));
+            }
+            for t in declared {
+                t.undeclare().await.unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            up.lock().unwrap().clear();
+        }
+        for (_, s) in sessions.into_iter().chain(owner_sessions) {
+            s.close().await.unwrap();
+        }
+        watcher.close().await.unwrap();
+        allowed.lock().unwrap().clone()
+    })
+}
+
+/// The rogue matrix through `router` equals the design, entry for entry.
+fn assert_least_privilege(router: Router) {
+    let allowed = rogue_matrix(router);
+    let mut tried = 0;
+    let mut wrong = Vec::new();
+    for user in USERS {
+        for (what, keys) in [
+            (Try::Publish, data_keys()),
+            (Try::Subscribe, data_keys()),
+            (Try::Token, tokens()),
+        ] {
+            for key in keys {
+                tried += 1;
+                let entry = (what, user.to_string(), key.clone());
+                let (want, got) = (designed(user, what, &key), allowed.contains(&entry));
+                if want != got {
+                    wrong.push(format!(
+                        "{user} {what:?} {key}: designed {want}, router {got}"
+                    ));
+                }
+            }
+        }
+    }
+    let refused = tried - allowed.len();
+    eprintln!(
+        "rogue matrix: {tried} tried, {refused} refused, {} allowed",
+        allowed.len()
+    );
+    assert!(
+        wrong.is_empty(),
+        "{} entries differ:\n{}",
+        wrong.len(),
+        wrong.join("\n")
+    );
+}
+
+#[test]
+fn every_user_may_do_what_it_was_designed_for_and_nothing_else() {
+    assert_least_privilege(Router::Formation);
+}
+
+#[test]
+fn zenohd_enforces_the_same_least_privilege() {
+    if let Some(exe) = zenohd_or_skip("zenohd_enforces_the_same_least_privilege") {
+        assert_least_privilege(Router::Zenohd(&exe));
+    }
 }

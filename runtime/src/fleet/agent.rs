@@ -273,12 +273,7 @@ impl Part {
     /// `sim`, `leader`, `monitor`, `robot<id>` or `robots<ids>`: the agent's
     /// name in logs and reports.
     pub fn name(&self) -> String {
-        match (self.role, self.ids.ids()) {
-            (AgentRole::Robot, [id]) => format!("robot{id}"),
-            (AgentRole::Robot, _) => format!("robots{}", self.ids),
-            (AgentRole::Host, _) => format!("host{}", self.ids),
-            (role, _) => role.as_str().to_string(),
-        }
+        AgentArgs::named(self.role, self.ids.clone())
     }
 }
 
@@ -314,6 +309,17 @@ pub struct AgentArgs {
 }
 
 impl AgentArgs {
+    /// The name of the agent of `role` running `ids`: `sim`, `leader`,
+    /// `monitor`, `robot<id>`, `robots<ids>` or `host<ids>`.
+    pub fn named(role: AgentRole, ids: RobotIds) -> String {
+        match (role, ids.ids()) {
+            (AgentRole::Robot, [id]) => format!("robot{id}"),
+            (AgentRole::Robot, _) => format!("robots{ids}"),
+            (AgentRole::Host, _) => format!("host{ids}"),
+            (role, _) => role.as_str().to_string(),
+        }
+    }
+
     /// Who this agent is.
     pub fn part(&self) -> Part {
         Part {
