@@ -165,12 +165,13 @@ pub async fn run(args: RunArgs) -> Result<()> {
             f.latency_us.max
         );
         // Only when something happened: a clean run's line stays as it was.
-        if !f.stops.is_empty() || f.stalls > 0 {
+        if !f.stops.is_empty() || f.stalls > 0 || f.silenced > 0 {
             runtime_table += &format!(
-                "  {:<10} robot stops for want of commands {}, sim stalls {}\n",
+                "  {:<10} robot stops for want of commands {}, sim stalls {}, robots fallen silent {}\n",
                 "",
                 f.stops.len(),
-                f.stalls
+                f.stalls,
+                f.silenced
             );
         }
     }

@@ -20,7 +20,7 @@ use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Command, RobotId, Tick, ViewAngles};
 use formation_wire::protocol::{
     DropReason, Input, Node, Notice, Outbox, Output, Payload, Publication, SIM_GONE_ENDS_THE_RUN,
-    Subscription,
+    Silence, Subscription,
 };
 
 use crate::leader::{Leader, LeaderConfig, LeaderOutput};
@@ -36,6 +36,9 @@ pub struct LeaderNodeConfig {
     pub ticks: Tick,
     /// How long to wait for the rest of a tick's views after the first one.
     pub deadline: Duration,
+    /// Lockstep: a follower with a token whose view misses this many
+    /// deadlines in a row is treated as gone until it is heard (0: tokens alone decide).
+    pub gone_after_misses: u32,
     /// Wall-clock ticks: a tick overtaken by a later one is run at once.
     pub realtime: bool,
     /// Lockstep: each robot's injected view impairment (index = robot id),
@@ -81,6 +84,7 @@ pub struct LeaderNode {
     robots: usize,
     ticks: Tick,
     deadline: Duration,
+    gone_after_misses: u32,
     realtime: bool,
     links: Vec<Option<ViewLink>>,
     /// The parent, when it is a follower: its commands are the children's uL.
@@ -93,6 +97,8 @@ pub struct LeaderNode {
     /// starts once it sees every robot, and its token may reach the leader
     /// later than the robot's first view does.
     gone: BTreeSet<RobotId>,
+    /// Robots whose views stopped though their tokens stayed: gone as well.
+    silence: Silence,
     /// The next tick to run.
     next: Tick,
     /// The end clock came: finish the ticks in flight until then.
@@ -120,11 +126,17 @@ impl LeaderNode {
             robots: cfg.robots,
             ticks: cfg.ticks,
             deadline: cfg.deadline,
+            gone_after_misses: cfg.gone_after_misses,
             realtime: cfg.realtime,
             links,
             step: LeaderOutput::default(),
             pending: BTreeMap::new(),
             gone: BTreeSet::new(),
+            silence: Silence::new(if cfg.realtime {
+                0
+            } else {
+                cfg.gone_after_misses
+            }),
             next: 0,
             ending: None,
             sim_gone: None,
@@ -186,6 +198,11 @@ impl LeaderNode {
         }
         p.heard[slot] = true;
         p.heard_count += 1;
+        if self.silence.answered(robot) {
+            self.out.notice(Notice::Answering { robot, tick });
+            self.presence_changed(robot);
+        }
+        let p = self.pending.get_mut(&tick).expect("open");
         let what = || format!("view of robot {robot} for tick {tick}");
         match self.links[robot as usize].as_mut().map(|l| l.fate(tick)) {
             Some(Fate::Lost) => self.out.drop(DropReason::InjectedLoss, what()),
@@ -236,6 +253,17 @@ impl LeaderNode {
         } else {
             self.gone.insert(robot);
         }
+        self.presence_changed(robot);
+    }
+
+    /// Gone by its token or by silence: not waited for nor commanded.
+    fn is_gone(&self, robot: RobotId) -> bool {
+        self.gone.contains(&robot) || self.silence.is_silent(robot)
+    }
+
+    /// Tells the state machine whether `robot` is there, if that changed.
+    fn presence_changed(&mut self, robot: RobotId) {
+        let up = !self.is_gone(robot);
         if robot > 0 && self.leader.set_present(robot, up) {
             self.out.notice(if up {
                 Notice::FollowerBack(robot)
@@ -245,15 +273,36 @@ impl LeaderNode {
         }
     }
 
+    /// A tick run past its deadline: each member not heard, not gone, missed it.
+    fn count_misses(&mut self, tick: Tick, heard: &[bool]) {
+        let unheard: Vec<RobotId> = self
+            .leader
+            .member_ids()
+            .zip(heard)
+            .filter(|(id, heard)| !**heard && !self.is_gone(*id))
+            .map(|(id, _)| id)
+            .collect();
+        for robot in unheard {
+            if self.silence.missed(robot) {
+                self.out.notice(Notice::Silent {
+                    robot,
+                    tick,
+                    misses: self.gone_after_misses,
+                });
+                self.presence_changed(robot);
+            }
+        }
+    }
+
     /// Runs every tick that is complete, overtaken by a later one, or past its
     /// deadline, in order; then ends if the run is over.
     fn run_ready_ticks(&mut self, now: Instant) {
         while let Some((&tick, p)) = self.pending.iter().next() {
             let gone_unheard = self
-                .gone
-                .iter()
-                .filter_map(|id| self.leader.member(*id))
-                .filter(|slot| !p.heard[*slot])
+                .leader
+                .member_ids()
+                .zip(&p.heard)
+                .filter(|(id, heard)| !**heard && self.is_gone(*id))
                 .count();
             let parent_heard = p.parent_command.is_some()
                 || self
@@ -278,6 +327,10 @@ impl LeaderNode {
                 Payload::Estimate(self.step.estimate.clone()),
             );
             self.next = tick + 1;
+            // After the tick: silent from the next one, as the sim counts.
+            if !complete && !self.realtime {
+                self.count_misses(tick, &p.heard);
+            }
         }
         let over = self
             .ending
@@ -406,6 +459,7 @@ mod tests {
             robots: 3,
             ticks: 100,
             deadline: Duration::from_millis(50),
+            gone_after_misses: 0,
             realtime,
             view_nets: Vec::new(),
         })
@@ -582,6 +636,7 @@ mod tests {
             robots: 4,
             ticks: 100,
             deadline: Duration::from_millis(50),
+            gone_after_misses: 0,
             realtime: false,
             view_nets: Vec::new(),
         });

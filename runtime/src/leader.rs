@@ -25,8 +25,10 @@ pub struct LeaderAgent<'a> {
     pub controller: ControllerKind,
     /// How time advances.
     pub clock: ClockMode,
-    /// How long to wait for the rest of a tick's views after the first one.
+    /// The sim's deadline (the nodes wait half of it for a tick's views).
     pub deadline: Duration,
+    /// Lockstep: misses in a row after which a follower with a token is treated as gone.
+    pub gone_after_misses: u32,
 }
 
 impl LeaderAgent<'_> {
@@ -44,6 +46,7 @@ impl LeaderAgent<'_> {
                     self.controller,
                     realtime,
                     self.deadline,
+                    self.gone_after_misses,
                     view_nets.clone(),
                 ))
             })

@@ -222,6 +222,7 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
             seed: 0,
             realtime: false,
             deadline: never,
+            gone_after_misses: 0,
             startup: never,
             awaited: Vec::new(),
             view_nets: Vec::new(),
@@ -261,6 +262,7 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
                     ControllerKind::Switching,
                     false,
                     never,
+                    0,
                     Vec::new(),
                 ));
                 let who = node.who();

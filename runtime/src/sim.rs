@@ -24,6 +24,8 @@ pub struct SimAgent<'a> {
     pub clock: ClockMode,
     /// Lockstep: how long to wait for a robot's answer.
     pub deadline: Duration,
+    /// Lockstep: misses in a row after which a robot with a token is treated as gone.
+    pub gone_after_misses: u32,
     /// How long to wait for every agent to come up.
     pub startup: Duration,
     /// Roles to wait for too, e.g. a monitor or a recorder on another host.
@@ -41,6 +43,7 @@ impl SimAgent<'_> {
             seed: self.seed,
             realtime,
             deadline: self.deadline,
+            gone_after_misses: self.gone_after_misses,
             startup: self.startup,
             awaited: self
                 .await_roles

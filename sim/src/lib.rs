@@ -23,5 +23,5 @@ pub mod world;
 pub use metrics::{FollowerMetrics, Pair, RunMetrics};
 pub use node::{SimNode, SimNodeConfig, SimStats};
 pub use report::{Report, run_batch, write_csv};
-pub use runner::{Lockstep, Sample, TickRecord, Trace, run};
+pub use runner::{Lockstep, Sample, TickRecord, Trace, run, run_hung};
 pub use scenario::{Scenario, ScenarioError};

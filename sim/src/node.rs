@@ -18,7 +18,7 @@ use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Clock, Tick, Wheels};
 use formation_wire::protocol::{
     Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
-    Publication, Subscription,
+    Publication, Silence, Subscription,
 };
 use serde::Serialize;
 
@@ -39,6 +39,9 @@ pub struct SimNodeConfig {
     pub deadline: Duration,
     /// How long to wait for every agent to come up.
     pub startup: Duration,
+    /// Lockstep: a robot with a token that misses this many deadlines in a
+    /// row is treated as gone until it answers (0: tokens alone decide).
+    pub gone_after_misses: u32,
     /// Roles to wait for too, e.g. a monitor or a recorder on another host.
     pub awaited: Vec<Who>,
     /// Lockstep: each robot's injected view delay (index = robot id), a camera
@@ -63,6 +66,10 @@ pub struct SimStats {
     /// paused or starved) and restarted its clock from there instead of racing
     /// through the periods it missed; the world, too, stood still meanwhile.
     pub stalls: u64,
+    /// Lockstep: times a robot with a token fell silent (missed
+    /// [`SimNodeConfig::gone_after_misses`] deadlines in a row) and was then
+    /// treated as gone.
+    pub silenced: u64,
 }
 
 /// The tick being run.
@@ -99,6 +106,7 @@ pub struct SimNode {
     world: World,
     robots: usize,
     alive: Alive,
+    silence: Silence,
     phase: Phase,
     /// Tick k is due at base + k Tc (realtime); `base` moves on after a stall.
     base: Option<Instant>,
@@ -124,6 +132,12 @@ impl SimNode {
             world,
             robots,
             alive: Alive::default(),
+            silence: Silence::new(if cfg.realtime {
+                // Realtime waits for no one: nothing to give up on.
+                0
+            } else {
+                cfg.gone_after_misses
+            }),
             phase: Phase::Idle,
             base: None,
             started: None,
@@ -144,6 +158,12 @@ impl SimNode {
     /// Its figures, at the end.
     pub fn into_stats(self) -> SimStats {
         self.stats
+    }
+
+    /// Whether robot `i` is waited for: its token is up and it is not silent.
+    fn live(&self, i: usize) -> bool {
+        let id = i as RobotId;
+        self.alive.robot(id) && !self.silence.is_silent(id)
     }
 
     fn tc(&self) -> Duration {
@@ -276,8 +296,15 @@ impl SimNode {
                 / tc;
             a.from_substep = ((into * f64::from(substeps)) as u32).min(substeps);
         }
-        if open.got[slot].replace(a).is_none() && self.alive.robot(w.robot) {
+        let live = self.alive.robot(w.robot) && !self.silence.is_silent(w.robot);
+        if open.got[slot].replace(a).is_none() && live {
             open.waiting -= 1;
+        }
+        if !realtime && self.silence.answered(w.robot) {
+            self.out.notice(Notice::Answering {
+                robot: w.robot,
+                tick: k,
+            });
         }
         self.close_if_complete(now);
     }
@@ -285,11 +312,12 @@ impl SimNode {
     /// Counts the live robots still to answer the open tick (O(q): at its
     /// start and on presence changes, not per report).
     fn count_waiting(&mut self) {
+        let live: Vec<bool> = (0..self.robots).map(|i| self.live(i)).collect();
         let Phase::Open(open) = &mut self.phase else {
             return;
         };
         open.waiting = (0..self.robots)
-            .filter(|i| open.got[*i].is_none() && self.alive.robot(*i as RobotId))
+            .filter(|i| open.got[*i].is_none() && live[*i])
             .count();
     }
 
@@ -308,21 +336,33 @@ impl SimNode {
         let Phase::Open(open) = std::mem::replace(&mut self.phase, Phase::Done) else {
             return;
         };
-        let alive = |i: usize| self.alive.robot(i as RobotId);
+        let live: Vec<bool> = (0..self.robots).map(|i| self.live(i)).collect();
         self.stats.deadline_misses += if self.cfg.realtime {
             (0..self.robots)
-                .filter(|i| !open.answered[*i] && alive(*i))
+                .filter(|i| !open.answered[*i] && live[*i])
                 .count() as u64
         } else {
             open.got.iter().filter(|g| g.is_none()).count() as u64
         };
-        // A robot whose agent is gone is a robot whose controller died.
+        // A robot whose agent is gone (or silent) is a robot whose controller died.
         let actuations: Vec<Actuation> = open
             .got
-            .into_iter()
+            .iter()
             .enumerate()
-            .filter_map(|(i, a)| a.or_else(|| (!alive(i)).then(|| Actuation::halted(i as RobotId))))
+            .filter_map(|(i, a)| a.or_else(|| (!live[i]).then(|| Actuation::halted(i as RobotId))))
             .collect();
+        // A live robot that missed this tick's deadline: K in a row and it is silent.
+        for (i, got) in open.got.iter().enumerate() {
+            let id = i as RobotId;
+            if live[i] && got.is_none() && self.silence.missed(id) {
+                self.stats.silenced += 1;
+                self.out.notice(Notice::Silent {
+                    robot: id,
+                    tick: open.tick,
+                    misses: self.cfg.gone_after_misses,
+                });
+            }
+        }
         self.world.advance(&actuations);
         self.stats.ticks += 1;
         let next = open.tick + 1;
@@ -460,6 +500,7 @@ impl Node for SimNode {
                 self.close_tick(now);
                 // Realtime: the next period starts where this one closed.
                 if let Phase::Between { next, at } = self.phase
+                    && self.cfg.realtime
                     && now >= at
                 {
                     self.begin_tick(now, next);
@@ -528,19 +569,24 @@ fn robot_leaders(s: &Scenario, id: RobotId) -> Vec<Who> {
 }
 
 /// The configuration of the node of `parent`'s leader in a run of `s`.
+/// `deadline` is the sim's: the node waits half of it for the rest of a
+/// tick's views, so that the robots it then commands still answer within the
+/// sim's, and a tick short of a view is the same tick whatever the timing.
 pub fn leader_config(
     s: &Scenario,
     parent: RobotId,
     controller: ControllerKind,
     realtime: bool,
     deadline: Duration,
+    gone_after_misses: u32,
     view_nets: Vec<Option<NetChannel>>,
 ) -> LeaderNodeConfig {
     LeaderNodeConfig {
         leader: s.leader_config(controller, parent),
         robots: s.followers() + 1,
         ticks: s.ticks(),
-        deadline,
+        deadline: deadline / 2,
+        gone_after_misses,
         realtime,
         view_nets,
     }
@@ -560,6 +606,7 @@ mod tests {
             realtime,
             deadline: Duration::from_millis(100),
             startup: Duration::from_secs(1),
+            gone_after_misses: 0,
             awaited: vec![Who::new(formation_wire::keys::Role::Monitor, 0)],
             view_nets: Vec::new(),
         })

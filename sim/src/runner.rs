@@ -4,6 +4,9 @@
 //! order it was published, so tick k is processed as a complete set in
 //! robot-id order, and its commands flow down the tree parent before child. Its time stands still: no
 //! deadline ever passes, and a run is a pure function of (scenario, seed).
+//! Unless a robot is hung ([`Lockstep::with_hung`]: its agent is up, its
+//! token too, but it never answers): then the bus jumps to each next
+//! deadline in turn, as the agents would wait for it over Zenoh.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -41,8 +44,10 @@ pub struct Lockstep {
     /// Published, not yet delivered.
     queue: VecDeque<(Key, Payload)>,
     record: TickRecord,
-    /// The bus's one instant: offline, time does not pass.
+    /// The bus's instant: offline, time does not pass, unless a robot is hung.
     now: Instant,
+    /// Robots that never answer (index = robot id).
+    hung: Vec<bool>,
 }
 
 /// The bus never waits: any deadline will do, none passes.
@@ -51,12 +56,26 @@ const NEVER: Duration = Duration::from_secs(3600);
 impl Lockstep {
     /// A run of `s` under `controller` and `seed`, at tick 0.
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
+        Lockstep::with_hung(s, controller, seed, &[], 0)
+    }
+
+    /// As [`Lockstep::new`], with the robots `hung` up but never answering:
+    /// the others wait for them to each deadline, and treat them as gone
+    /// after `gone_after_misses` in a row (0: they wait every tick).
+    pub fn with_hung(
+        s: &Scenario,
+        controller: ControllerKind,
+        seed: u64,
+        hung: &[RobotId],
+        gone_after_misses: u32,
+    ) -> Lockstep {
         let robots = s.followers() + 1;
         let sim = SimNode::new(SimNodeConfig {
             scenario: s.clone(),
             seed,
             realtime: false,
             deadline: NEVER,
+            gone_after_misses,
             startup: NEVER,
             awaited: Vec::new(),
             view_nets: Vec::new(),
@@ -72,6 +91,7 @@ impl Lockstep {
                 controller,
                 false,
                 NEVER,
+                gone_after_misses,
                 Vec::new(),
             ))
         });
@@ -86,6 +106,9 @@ impl Lockstep {
             queue: VecDeque::new(),
             record: TickRecord::default(),
             now,
+            hung: (0..robots as RobotId)
+                .map(|id| hung.contains(&id))
+                .collect(),
         };
         bus.sim.start(now);
         bus.leader.start(now);
@@ -128,6 +151,40 @@ impl Lockstep {
         self.record.estimates.clear();
         self.sim.handle_timeout(self.now);
         self.collect(Stage::Sim);
+        loop {
+            self.deliver(&mut wrap);
+            if !self.hung.contains(&true) || !self.wait_for_the_next_deadline() {
+                break;
+            }
+        }
+        observe(&self.record);
+    }
+
+    /// With a robot hung: moves time to the next deadline within the tick,
+    /// the leader nodes' (true: they run the tick) or the sim's (false: the
+    /// tick closes; the next one is the next step's).
+    fn wait_for_the_next_deadline(&mut self) -> bool {
+        let Some(sim) = self.sim.poll_timeout().filter(|t| *t > self.now) else {
+            return false;
+        };
+        match self.leader.poll_timeout().filter(|t| *t > self.now) {
+            Some(at) if at < sim => {
+                self.now = at;
+                self.leader.handle_timeout(self.now);
+                self.collect(Stage::Leader);
+                true
+            }
+            _ => {
+                self.now = sim;
+                self.sim.handle_timeout(self.now);
+                self.collect(Stage::Sim);
+                false
+            }
+        }
+    }
+
+    /// Delivers everything queued, and what that publishes, until the bus is quiet.
+    fn deliver(&mut self, wrap: &mut impl FnMut(&mut dyn FnMut())) {
         while let Some((key, payload)) = self.queue.pop_front() {
             match key {
                 Key::View(_) => {
@@ -147,6 +204,9 @@ impl Lockstep {
                 // A follower's command also reaches the leader node of its
                 // children (their uL): the leader nodes' set delivers it itself.
                 Key::Camera(id) | Key::Cmd(id) => {
+                    if self.hung[id as usize] {
+                        continue;
+                    }
                     self.robots[id as usize].handle(self.now, Input::sample(key, payload));
                     self.collect(Stage::Robot(id));
                 }
@@ -159,6 +219,9 @@ impl Lockstep {
                         .handle(self.now, Input::sample(Key::Clock, payload.clone()));
                     self.collect(Stage::Leader);
                     for id in 0..self.robots.len() {
+                        if self.hung[id] {
+                            continue;
+                        }
                         let clock = Input::sample(Key::Clock, payload.clone());
                         self.robots[id].handle(self.now, clock);
                         self.collect(Stage::Robot(id as RobotId));
@@ -167,7 +230,17 @@ impl Lockstep {
                 Key::Truth | Key::Estimate(_) | Key::Alive(_) => {}
             }
         }
-        observe(&self.record);
+    }
+
+    /// A liveliness token of `who` appears (`up`) or goes, between ticks.
+    pub fn presence(&mut self, who: Who, up: bool) {
+        let input = Input::Presence { who, up };
+        self.sim.handle(self.now, input.clone());
+        self.leader.handle(self.now, input.clone());
+        for r in &mut self.robots {
+            r.handle(self.now, input.clone());
+        }
+        self.collect_all();
     }
 
     fn collect_all(&mut self) {
@@ -442,7 +515,22 @@ fn sweep(poses: &[Pose], contact: Option<f64>, touching: &mut Vec<(RobotId, Robo
 
 /// Runs a whole scenario offline and records every tick.
 pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-    let mut lockstep = Lockstep::new(s, controller, seed);
+    record(Lockstep::new(s, controller, seed), s, controller, seed)
+}
+
+/// As [`run`], with robots hung from the start (see [`Lockstep::with_hung`]).
+pub fn run_hung(
+    s: &Scenario,
+    controller: ControllerKind,
+    seed: u64,
+    hung: &[RobotId],
+    gone_after_misses: u32,
+) -> Trace {
+    let lockstep = Lockstep::with_hung(s, controller, seed, hung, gone_after_misses);
+    record(lockstep, s, controller, seed)
+}
+
+fn record(mut lockstep: Lockstep, s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
     let mut trace = Trace::new(s, controller, seed);
     for _ in 0..s.ticks() {
         lockstep.step(|tick| {
@@ -458,6 +546,38 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_hung_robot_is_gone_after_its_misses_as_if_its_token_had_left_then() {
+        let mut s = Scenario::paper();
+        s.duration = 200.0 * s.tc;
+        let run = |mut bus: Lockstep, leave_at: Option<Tick>| {
+            let mut trace = Trace::new(&s, ControllerKind::Switching, 3);
+            for k in 0..s.ticks() {
+                if leave_at == Some(k) {
+                    bus.presence(Who::robot(2), false);
+                }
+                bus.step(|tick| {
+                    if let Some(truth) = &tick.truth {
+                        trace.record(truth, &tick.estimates);
+                    }
+                });
+            }
+            (crate::RunMetrics::of(&trace), bus.sim.into_stats())
+        };
+        let hung = |k| Lockstep::with_hung(&s, ControllerKind::Switching, 3, &[2], k);
+        let (silenced, stats) = run(hung(3), None);
+        assert_eq!(stats.ticks, s.ticks(), "the fleet went on");
+        assert_eq!(stats.silenced, 1);
+        // Three misses (ticks 0 to 2), then gone: as a token that leaves before tick 3.
+        let (left, left_stats) = run(hung(0), Some(3));
+        assert_eq!(left_stats.silenced, 0);
+        assert_eq!(silenced, left);
+        assert_eq!(stats.deadline_misses, left_stats.deadline_misses);
+        // Not a run where robot 2 was never hung.
+        let (whole, _) = run(Lockstep::new(&s, ControllerKind::Switching, 3), None);
+        assert_ne!(silenced, whole);
+    }
 
     proptest! {
         #[test]

@@ -366,7 +366,7 @@ fn one_sample_recording() -> Vec<u8> {
 /// command's `--help` (that is, clap) knows, so they cannot drift from it.
 #[test]
 fn every_flag_the_documentation_names_is_one_clap_knows() {
-    let commands: [&[&str]; 10] = [
+    let commands: [&[&str]; 11] = [
         &["simulate"],
         &["figures"],
         &["study", "delay"],
@@ -377,6 +377,7 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
         &["replay"],
         &["bench"],
         &["chaos"],
+        &["secure", "init"],
     ];
     let help: String = commands
         .iter()
@@ -393,9 +394,10 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
         "--workspace",
         "--check",
         "--all-targets",
+        "--test",
     ];
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let mut pages = vec![root.join("README.md")];
+    let mut pages = vec![root.join("README.md"), root.join("SECURITY.md")];
     for entry in std::fs::read_dir(root.join("docs")).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "md") {

@@ -26,13 +26,19 @@ use crate::zenoh::runtime;
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 const SECURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/secure");
 
-fn client_config(port: u16, user: &str, password: &str) -> zenoh::Config {
+/// A client of the router on `port`, without credentials.
+fn anonymous_config(port: u16) -> zenoh::Config {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"client\"").unwrap();
     c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
         .unwrap();
     c.insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
+    c
+}
+
+fn client_config(port: u16, user: &str, password: &str) -> zenoh::Config {
+    let mut c = anonymous_config(port);
     c.insert_json5("transport/auth/usrpwd/user", &format!("\"{user}\""))
         .unwrap();
     c.insert_json5("transport/auth/usrpwd/password", &format!("\"{password}\""))
@@ -392,7 +398,7 @@ fn assert_the_acl_holds(router: Router) {
         "with the leader's credentials the same commands count"
     );
 
-    // A wrong password does not even get a session.
+    // A wrong password, or none, does not even get a session.
     let (port, _fleet, _dir) = secure_router(router);
     runtime().block_on(async {
         let open = zenoh::open(client_config(port, "leader", "wrong"));
@@ -400,6 +406,12 @@ fn assert_the_acl_holds(router: Router) {
         assert!(
             !matches!(result, Ok(Ok(_))),
             "a wrong password opened a session"
+        );
+        let open = zenoh::open(anonymous_config(port));
+        let result = tokio::time::timeout(Duration::from_secs(20), open).await;
+        assert!(
+            !matches!(result, Ok(Ok(_))),
+            "a client without credentials opened a session"
         );
     });
 }
@@ -792,4 +804,182 @@ fn zenohd_enforces_the_same_least_privilege() {
     if let Some(exe) = zenohd_or_skip("zenohd_enforces_the_same_least_privilege") {
         assert_least_privilege(Router::Zenohd(&exe));
     }
+}
+
+/// Issue 16's spoofed token: robot 2's agent is not running, but a client
+/// holding robot 2's credentials declares its token. The sim starts (it sees
+/// every token), robot 2 misses three deadlines, and the fleet goes on
+/// without it: the metrics are those of the offline run with robot 2 hung
+/// (up, never answering), which equal a run whose robot 2 left after three ticks.
+#[test]
+fn a_token_without_data_no_longer_holds_the_fleet() {
+    use formation_sim::{Report, RunMetrics, Scenario};
+    let s = Scenario::paper();
+    let trace =
+        formation_sim::run_hung(&s, formation_leader::ControllerKind::Switching, 3, &[2], 3);
+    let report = Report {
+        scenario: s.name.clone(),
+        seeds: vec![3],
+        controllers: vec![(
+            formation_leader::ControllerKind::Switching,
+            vec![RunMetrics::of(&trace)],
+        )],
+    };
+    let expected = format!(
+        "{}\n",
+        serde_json::to_string_pretty(&report.to_json()).unwrap()
+    );
+
+    let (port, mut fleet, dir) = secure_router(Router::Formation);
+    let credentials = std::mem::replace(&mut fleet.extra, Box::new(|_| Vec::new()));
+    fleet.extra = Box::new(move |user| {
+        let mut args = credentials(user);
+        args.extend(["--deadline-ms", "400", "--gone-after-misses", "3"].map(String::from));
+        args
+    });
+    let rt = runtime();
+    let rogue = rt.block_on(async {
+        let s = tokio::time::timeout(
+            Duration::from_secs(20),
+            zenoh::open(client_config(port, "robot2", &password(&dir, "robot2"))),
+        )
+        .await
+        .unwrap()
+        .unwrap();
+        let token = s
+            .liveliness()
+            .declare_token("formation/default/alive/robot/2")
+            .await
+            .unwrap();
+        (s, token)
+    });
+    let monitor = fleet.agent(&["monitor"], "monitor", Stdio::piped());
+    let _others = [
+        fleet.agent(&["leader"], "leader", Stdio::null()),
+        fleet.agent(&["robot", "--id", "0"], "robot0", Stdio::null()),
+        fleet.agent(&["robot", "--id", "1"], "robot1", Stdio::null()),
+    ];
+    let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+    let metrics = metrics_of(monitor);
+    rt.block_on(async {
+        drop(rogue.1);
+        tokio::time::timeout(Duration::from_secs(10), rogue.0.close())
+            .await
+            .unwrap()
+            .unwrap();
+    });
+    assert_eq!(metrics, expected);
+    assert_ne!(metrics, simulate_json("switching", 3));
+}
+
+/// `secure init --tls`: the fleet runs over mutual TLS with its users'
+/// certificates; a client without a certificate gets no session, and one
+/// with another agent's certificate gets a session but none of the rights
+/// of the user it logs in as (the ACL asks for both names).
+#[test]
+fn mutual_tls_asks_for_the_certificate_of_the_user() {
+    let port = free_port().unwrap();
+    let dir = secure_init(
+        "mtls",
+        &["--tls", "--listen", &format!("tls/127.0.0.1:{port}")],
+    );
+    let file = |name: &str| dir.0.join(name).display().to_string();
+    let endpoint = format!("tls/localhost:{port}");
+    let (ca, agents) = (file("ca.pem"), dir.0.join("agents"));
+    let fleet = RouterFleet::start(
+        Router::Formation,
+        Some("router.json5"),
+        &[],
+        dir.0.to_str().unwrap(),
+        port,
+        endpoint.clone(),
+        Box::new(move |user| {
+            let own = |ext: &str| agents.join(format!("{user}.{ext}")).display().to_string();
+            [
+                "--tls-ca".to_string(),
+                ca.clone(),
+                "--tls-client-cert".to_string(),
+                own("pem"),
+                "--tls-client-key".to_string(),
+                own("key"),
+                "--credentials".to_string(),
+                own("txt"),
+            ]
+            .to_vec()
+        }),
+    );
+    let (monitor, _others) = fleet.monitor_leader_robots();
+    let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+    assert_eq!(metrics_of(monitor), simulate_json("switching", 3));
+
+    // user, the certificate it shows (none: no client certificate).
+    let config = |user: &str, cert: Option<&str>| {
+        let mut c = client_config(port, user, &password(&dir, user));
+        c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+            .unwrap();
+        let mut set = |key: &str, value: String| {
+            c.insert_json5(&format!("transport/link/tls/{key}"), &value)
+                .unwrap()
+        };
+        let quoted = |path: String| serde_json::to_string(&path).unwrap();
+        set("root_ca_certificate", quoted(file("ca.pem")));
+        if let Some(cert) = cert {
+            set(
+                "connect_certificate",
+                quoted(file(&format!("agents/{cert}.pem"))),
+            );
+            set(
+                "connect_private_key",
+                quoted(file(&format!("agents/{cert}.key"))),
+            );
+            set("enable_mtls", "true".to_string());
+        }
+        c
+    };
+    runtime().block_on(async {
+        let open = |c| async move {
+            tokio::time::timeout(Duration::from_secs(20), zenoh::open(c))
+                .await
+                .expect("an answer in time")
+        };
+        assert!(
+            open(config("leader", None)).await.is_err(),
+            "a client without a certificate got a session"
+        );
+        let sim = open(config("sim", Some("sim"))).await.unwrap();
+        let heard = |s: zenoh::Session| async move {
+            let count = Arc::new(AtomicU64::new(0));
+            let c = count.clone();
+            let sub = s
+                .declare_subscriber("formation/default/sim/clock")
+                .callback(move |_| {
+                    c.fetch_add(1, Ordering::Relaxed);
+                })
+                .await
+                .unwrap();
+            (s, sub, count)
+        };
+        let own = heard(open(config("leader", Some("leader"))).await.unwrap()).await;
+        let borrowed = heard(open(config("leader", Some("robot1"))).await.unwrap()).await;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        for _ in 0..5 {
+            sim.put("formation/default/sim/clock", "probe")
+                .await
+                .unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert_eq!(
+            own.2.load(Ordering::Relaxed),
+            5,
+            "the leader with its own certificate"
+        );
+        assert_eq!(
+            borrowed.2.load(Ordering::Relaxed),
+            0,
+            "the leader's password with robot 1's certificate"
+        );
+        for s in [sim, own.0, borrowed.0] {
+            s.close().await.unwrap();
+        }
+    });
 }

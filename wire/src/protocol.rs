@@ -214,6 +214,23 @@ pub enum Notice {
     },
     /// These agents were still there when the node left.
     StillThere(Vec<Who>),
+    /// A robot with a token missed this many deadlines in a row: treated as
+    /// gone, not waited for, until it answers.
+    Silent {
+        /// The robot.
+        robot: RobotId,
+        /// The tick of its last miss.
+        tick: Tick,
+        /// Misses in a row.
+        misses: u32,
+    },
+    /// A silent robot answered again.
+    Answering {
+        /// The robot.
+        robot: RobotId,
+        /// The tick it answered.
+        tick: Tick,
+    },
 }
 
 impl Notice {
@@ -221,7 +238,10 @@ impl Notice {
     pub fn is_warning(&self) -> bool {
         !matches!(
             self,
-            Notice::Started { .. } | Notice::Driving { .. } | Notice::FollowerBack(_)
+            Notice::Started { .. }
+                | Notice::Driving { .. }
+                | Notice::FollowerBack(_)
+                | Notice::Answering { .. }
         )
     }
 }
@@ -259,6 +279,18 @@ impl fmt::Display for Notice {
             ),
             Notice::StillThere(who) => {
                 write!(f, "still there at the end: {}", Who::list(who))
+            }
+            Notice::Silent {
+                robot,
+                tick,
+                misses,
+            } => write!(
+                f,
+                "robot {robot} missed {misses} deadlines in a row (to tick {tick}) though its token is up: \
+                 treated as gone until it answers"
+            ),
+            Notice::Answering { robot, tick } => {
+                write!(f, "robot {robot} answers again at tick {tick}")
             }
         }
     }
@@ -414,6 +446,64 @@ impl Alive {
     }
 }
 
+/// Presence from data as well as tokens (lockstep): a robot whose token is up
+/// but that missed `limit` deadlines in a row is silent, treated as gone and
+/// not waited for, until it answers again. A token alone (a hung agent, or one
+/// declared by someone else) then no longer holds the fleet.
+#[derive(Clone, Debug, Default)]
+pub struct Silence {
+    limit: u32,
+    misses: Vec<u32>,
+}
+
+impl Silence {
+    /// Silent after `limit` misses in a row; 0 never (tokens alone decide).
+    pub fn new(limit: u32) -> Silence {
+        Silence {
+            limit,
+            misses: Vec::new(),
+        }
+    }
+
+    fn slot(&mut self, id: RobotId) -> &mut u32 {
+        let i = usize::from(id);
+        if self.misses.len() <= i {
+            self.misses.resize(i + 1, 0);
+        }
+        &mut self.misses[i]
+    }
+
+    /// Robot `id` missed a deadline: whether it has just become silent.
+    pub fn missed(&mut self, id: RobotId) -> bool {
+        let limit = self.limit;
+        let misses = self.slot(id);
+        if limit == 0 || *misses >= limit {
+            return false;
+        }
+        *misses += 1;
+        *misses == limit
+    }
+
+    /// Robot `id` answered: whether it was silent.
+    pub fn answered(&mut self, id: RobotId) -> bool {
+        let limit = self.limit;
+        let was = self.is_silent(id);
+        if limit > 0 {
+            *self.slot(id) = 0;
+        }
+        was
+    }
+
+    /// Whether robot `id` is silent.
+    pub fn is_silent(&self, id: RobotId) -> bool {
+        self.limit > 0
+            && self
+                .misses
+                .get(usize::from(id))
+                .is_some_and(|m| *m >= self.limit)
+    }
+}
+
 /// The index of a robot's token (ids beyond a robot id's range are no robot's).
 fn robot_index(who: &Who) -> Option<usize> {
     (who.role == crate::keys::Role::Robot)
@@ -461,5 +551,21 @@ impl Outbox {
     /// The oldest queued output.
     pub fn pop(&mut self) -> Option<Output> {
         self.0.pop_front()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_robot_is_silent_after_the_limit_of_misses_in_a_row_until_it_answers() {
+        let mut s = super::Silence::new(3);
+        assert!(!s.missed(2) && !s.missed(2));
+        assert!(!s.answered(2), "two misses are not silence");
+        assert!(!s.missed(2) && !s.missed(2) && s.missed(2));
+        assert!(s.is_silent(2) && !s.is_silent(1));
+        assert!(!s.missed(2), "silent once, said once");
+        assert!(s.answered(2) && !s.is_silent(2));
+        let mut never = super::Silence::new(0);
+        assert!((0..100).all(|_| !never.missed(1)) && !never.is_silent(1));
     }
 }

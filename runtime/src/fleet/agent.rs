@@ -82,10 +82,16 @@ pub struct FleetArgs {
     /// Payload format of everything this agent publishes.
     #[arg(long, value_enum, default_value = "bincode")]
     pub encoding: WireFormat,
-    /// Lockstep: how long the sim waits for a robot, and the leader for a view (ms).
-    /// Agents that leave are not waited for, so this only bounds a stall.
+    /// Lockstep: how long the sim waits for a robot (ms); the leader waits half
+    /// of it for a tick's views. Agents that leave, or fall silent
+    /// (--gone-after-misses), are not waited for, so this only bounds a stall.
     #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     pub deadline_ms: u64,
+    /// Lockstep: a robot whose liveliness token is up but that misses this
+    /// many deadlines in a row is treated as gone (not waited for, halted,
+    /// counted) until it answers again; 0 trusts tokens alone.
+    #[arg(long, default_value_t = 3)]
+    pub gone_after_misses: u32,
     /// Cut the scenario to this many seconds (its schedule is kept).
     #[arg(long, value_parser = parse_duration_s)]
     pub duration: Option<f64>,
@@ -119,6 +125,7 @@ impl FleetArgs {
             clock: ClockMode::Lockstep,
             encoding: WireFormat::Bincode,
             deadline_ms: 5000,
+            gone_after_misses: 3,
             duration: None,
             tc: None,
             startup_s: 30,
@@ -338,6 +345,7 @@ impl AgentReport {
         self.latency_us = o.latency_us;
         self.loop_s = o.loop_s;
         self.stalls = o.stalls;
+        self.silenced = o.silenced;
     }
 
     fn add_robots(&mut self, o: RobotOutcome) {
@@ -373,6 +381,9 @@ pub struct AgentReport {
     /// The sim's: see [`SimStats::stalls`].
     #[serde(default)]
     pub stalls: u64,
+    /// The sim's: see [`SimStats::silenced`].
+    #[serde(default)]
+    pub silenced: u64,
     /// The monitor's: the run's metrics, as `simulate --json`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub metrics: Option<serde_json::Value>,
@@ -438,6 +449,7 @@ pub async fn run_agent(
         seed,
         clock: args.clock,
         deadline: args.deadline(),
+        gone_after_misses: args.gone_after_misses,
         startup: args.startup(),
         await_roles: args.await_roles.clone(),
     };
@@ -447,6 +459,7 @@ pub async fn run_agent(
         controller,
         clock: args.clock,
         deadline: args.deadline(),
+        gone_after_misses: args.gone_after_misses,
     };
     let robots = || RobotAgent {
         bus: &bus,

@@ -647,6 +647,7 @@ impl Finished {
             peak_rss_kb: peak_rss_kb(),
             ticks_seen_by_monitor: self.monitor.ticks_seen(),
             stalls: sim.stalls,
+            silenced: sim.silenced,
             stops: self.stops(),
         }
     }
@@ -731,6 +732,8 @@ pub struct RuntimeFigures {
     pub ticks_seen_by_monitor: (usize, usize),
     /// Realtime: times the sim found itself paused or starved and went on from there.
     pub stalls: u64,
+    /// Lockstep: times a robot with a token fell silent and was treated as gone.
+    pub silenced: u64,
     /// Every time a robot stopped itself for want of commands.
     pub stops: Vec<StopEvent>,
 }
