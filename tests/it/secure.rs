@@ -171,11 +171,14 @@ impl RouterFleet {
 
 /// What the monitor printed once the run ended.
 fn metrics_of(mut monitor: Proc) -> String {
-    let out = monitor.child().stdout.take().unwrap();
+    let mut out = monitor.child().stdout.take().unwrap();
+    // Read while it runs: a large fleet's metrics overflow the pipe's buffer.
+    let reader = std::thread::spawn(move || {
+        let mut json = String::new();
+        std::io::Read::read_to_string(&mut out, &mut json).map(|_| json)
+    });
     monitor.wait_exit(Duration::from_secs(60)).unwrap();
-    let mut json = String::new();
-    std::io::Read::read_to_string(&mut { out }, &mut json).unwrap();
-    json
+    reader.join().unwrap().unwrap()
 }
 
 /// `formation secure init` of `args` into a scratch directory.
@@ -982,4 +985,85 @@ fn mutual_tls_asks_for_the_certificate_of_the_user() {
             s.close().await.unwrap();
         }
     });
+}
+
+/// A generated configuration for a 100-follower fleet: the one-agent-per-robot
+/// layout loads in Zenoh, and the layout of a host file (robots hosted 51 and
+/// 50 to an agent) lets that fleet run through the secured router, with the
+/// offline metrics.
+#[test]
+fn a_generated_configuration_for_a_100_follower_fleet_lets_it_run() {
+    let per_robot = secure_init("wedge-100", &["--scenario", "wedge-100"]);
+    let config = per_robot.0.join("router.json5");
+    zenoh::Config::from_file(&config).unwrap_or_else(|e| panic!("{}: {e}", config.display()));
+    let users = std::fs::read_to_string(per_robot.0.join("credentials.txt")).unwrap();
+    assert_eq!(
+        users.lines().count(),
+        101 + 5,
+        "a user per robot, sim, leader, monitor, recorder, viewer"
+    );
+
+    let hosts = Scratch::new("wedge-100-hosts");
+    let file = hosts.0.join("fleet.conf");
+    std::fs::write(
+        &file,
+        "# host address formation ...\n\
+         router  10.0.0.1  router --listen tcp/10.0.0.1:7447\n\
+         monitor 10.0.0.2  agent monitor $ARGS\n\
+         leader  10.0.0.3  agent leader $ARGS\n\
+         hosta   10.0.0.4  agent robot --id 0-50 $ARGS\n\
+         hostb   10.0.0.5  agent robot --id 51-100 $ARGS\n\
+         sim     10.0.0.6  agent sim --await monitor $ARGS\n",
+    )
+    .unwrap();
+    let dir = secure_init(
+        "wedge-100-secure",
+        &["--scenario", "wedge-100", "--hosts", file.to_str().unwrap()],
+    );
+    let port = free_port().unwrap();
+    let agents = dir.0.join("agents");
+    let fleet = RouterFleet::start(
+        Router::Formation,
+        Some("router.json5"),
+        &[],
+        dir.0.to_str().unwrap(),
+        port,
+        format!("tcp/127.0.0.1:{port}"),
+        Box::new(move |user| {
+            let file = agents.join(format!("{user}.txt"));
+            [
+                "--credentials",
+                file.to_str().unwrap(),
+                "--scenario",
+                "wedge-100",
+                "--duration",
+                "1",
+            ]
+            .map(String::from)
+            .to_vec()
+        }),
+    );
+    let monitor = fleet.agent(&["monitor"], "monitor", Stdio::piped());
+    let _others = [
+        fleet.agent(&["leader"], "leader", Stdio::null()),
+        fleet.agent(&["robot", "--id", "0-50"], "robots0-50", Stdio::null()),
+        fleet.agent(&["robot", "--id", "51-100"], "robots51-100", Stdio::null()),
+    ];
+    let _sim = fleet.agent(&["sim", "--await", "monitor"], "sim", Stdio::null());
+    let offline = formation_ok(&[
+        "simulate",
+        "--scenario",
+        "wedge-100",
+        "--duration",
+        "1",
+        "--seed",
+        "3",
+        "--controller",
+        "switching",
+        "--json",
+    ]);
+    assert_eq!(
+        metrics_of(monitor),
+        String::from_utf8(offline.stdout).unwrap()
+    );
 }
