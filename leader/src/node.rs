@@ -542,6 +542,70 @@ mod tests {
     }
 
     #[test]
+    fn a_follower_silent_for_its_misses_is_not_waited_for_until_heard_again() {
+        let t0 = Instant::now();
+        let mut n = node(false);
+        n.gone_after_misses = 2;
+        n.silence = Silence::new(2);
+        n.start(t0);
+        let take = |n: &mut LeaderNode| -> (Vec<RobotId>, Vec<Notice>) {
+            let outs: Vec<Output> = std::iter::from_fn(|| n.poll_output()).collect();
+            let commanded = outs
+                .iter()
+                .filter_map(|o| match o {
+                    Output::Publish {
+                        payload: Payload::Command(c),
+                        ..
+                    } => Some(c.robot),
+                    _ => None,
+                })
+                .collect();
+            let notices = outs
+                .into_iter()
+                .filter_map(|o| match o {
+                    Output::Notice(x) => Some(x),
+                    _ => None,
+                })
+                .collect();
+            (commanded, notices)
+        };
+        take(&mut n);
+        // Ticks 0 and 1 lack robot 2: each runs at its deadline; then it is silent.
+        for tick in 0..2 {
+            let at = ms(t0, 100 * tick);
+            n.handle(at, view(tick, 0));
+            n.handle(at, view(tick, 1));
+            assert!(take(&mut n).0.is_empty(), "tick {tick} ran without robot 2");
+            n.handle_timeout(at + Duration::from_millis(50));
+            let (commanded, notices) = take(&mut n);
+            assert_eq!(commanded, [0, 1, 2], "tick {tick} at its deadline");
+            let silent = notices.contains(&Notice::FollowerGone(2))
+                && notices.iter().any(|x| {
+                    matches!(
+                        x,
+                        Notice::Silent {
+                            robot: 2,
+                            tick: 1,
+                            ..
+                        }
+                    )
+                });
+            assert_eq!(silent, tick == 1, "{notices:?}");
+        }
+        // Tick 2 runs as soon as robots 0 and 1 are in, and commands robot 2 no more.
+        n.handle(ms(t0, 300), view(2, 0));
+        n.handle(ms(t0, 300), view(2, 1));
+        assert_eq!(take(&mut n).0, [0, 1]);
+        // Robot 2 is heard again: back, and waited for.
+        n.handle(ms(t0, 400), view(3, 2));
+        assert!(take(&mut n).1.contains(&Notice::FollowerBack(2)));
+        n.handle(ms(t0, 400), view(3, 0));
+        assert!(take(&mut n).0.is_empty(), "ran without robot 1");
+        n.handle(ms(t0, 400), view(3, 1));
+        assert_eq!(take(&mut n).0, [0, 1, 2]);
+    }
+
+    #[test]
     fn stale_duplicate_unknown_and_mismatched_views_are_dropped() {
         let t0 = Instant::now();
         let mut n = node(false);

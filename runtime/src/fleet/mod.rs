@@ -843,6 +843,7 @@ mod tests {
             peak_rss_kb: None,
             ticks_seen_by_monitor: (0, 0),
             stalls: 0,
+            silenced: 0,
             stops: Vec::new(),
         }
     }
