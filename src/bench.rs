@@ -303,7 +303,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     let seeds: Vec<u64> = (1..=30).collect();
     let controllers = [ControllerKind::Standard, ControllerKind::Switching];
     let batch = time_ms(if quick { 2 } else { 10 }, || {
-        std::hint::black_box(run_batch(&paper, &controllers, &seeds, |_| {}, &|| {}));
+        std::hint::black_box(run_batch(&paper, &controllers, &seeds, None, &|| {}));
     });
     figures.push(Figure::of(
         "offline.runs30_ms",

@@ -428,7 +428,7 @@ async fn network_case(
     Ok(match run.run(controller, &format!("chaos{index}")).await {
         Ok(finished) => {
             let trace = finished.trace();
-            let mut o = Outcome::new(case, &finished.metrics(&trace), trace.leader.len());
+            let mut o = Outcome::new(case, &finished.metrics(trace), trace.ticks as usize);
             o.stops = finished.stops();
             o.dropped_by_reason = finished.dropped();
             o
@@ -486,6 +486,8 @@ async fn process_case(
     plan.fail_fast = false;
     plan.sim_limit = Some(Duration::from_secs_f64(duration + 90.0));
     plan.monitor_grace = Duration::from_secs(3);
+    // Detection and recovery are timed against every tick's arrival.
+    plan.keep_series = true;
     let mut live = LiveFleet::start(plan).await?;
     let s = live.scenario().clone();
 
@@ -543,7 +545,7 @@ async fn process_case(
     let finished = live.finish().await?;
     drop(router);
     let trace = finished.trace();
-    let mut o = Outcome::new(case, &finished.metrics(&trace), trace.leader.len());
+    let mut o = Outcome::new(case, &finished.metrics(trace), trace.ticks as usize);
     o.panics = finished
         .logs
         .iter()

@@ -342,12 +342,16 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     };
     let write_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let per_seed = seeds.len() > 1;
-    let keep = |trace: &Trace| {
+    let mut keep = |trace: &Trace| {
         if let Some(dir) = &args.out
             && let Err(e) = write_traces(dir, trace, per_seed)
         {
             write_error.lock().expect("not poisoned").get_or_insert(e);
         }
+    };
+    let keep: Option<&mut (dyn FnMut(&Trace) + Send)> = match args.out {
+        Some(_) => Some(&mut keep),
+        None => None,
     };
     let report = run_batch(&scenario, &controllers, &seeds, keep, &|| bar.inc(1));
     bar.finish_and_clear();

@@ -107,6 +107,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         plan.robots_per_session = args.robots_per_session as usize;
         plan.one_session = args.one_session;
         plan.status = true;
+        plan.keep_series = args.out.is_some();
         let live = LiveFleet::start(plan).await?;
         // Said once the fleet is up: a run that cannot start says only why.
         if let Some(n) = notice.take() {
@@ -121,8 +122,10 @@ pub async fn run(args: RunArgs) -> Result<()> {
             }
         }
         let trace = finished.trace();
-        metrics.push((c, vec![finished.metrics(&trace)]));
-        traces.push(trace);
+        metrics.push((c, vec![finished.metrics(trace)]));
+        if args.out.is_some() {
+            traces.push(trace.clone());
+        }
         figures.push(fig);
     }
     if let Some((view, session)) = view {
@@ -154,7 +157,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut runtime_table = String::from("runtime over Zenoh\n");
     for f in &figures {
         runtime_table += &format!(
-            "  {:<10} ticks {} in {:.2} s, deadline misses {}, dropped {:?}, camera-to-wheels latency p50 {} us, p99 {} us, max {} us\n",
+            "  {:<10} ticks {} in {:.2} s, deadline misses {}, dropped {:?}, camera-to-wheels latency p50 {} us, p99 {} us, max {} us, peak RSS {}\n",
             f.controller,
             f.ticks,
             f.wall_s,
@@ -162,7 +165,11 @@ pub async fn run(args: RunArgs) -> Result<()> {
             f.dropped,
             f.latency_us.p50,
             f.latency_us.p99,
-            f.latency_us.max
+            f.latency_us.max,
+            f.peak_rss_kb.map_or("unknown".to_string(), |kb| format!(
+                "{:.1} MiB",
+                kb as f64 / 1024.0
+            ))
         );
         // Only when something happened: a clean run's line stays as it was.
         if !f.stops.is_empty() || f.stalls > 0 || f.silenced > 0 {

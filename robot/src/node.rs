@@ -8,6 +8,7 @@
 //! nodes (its parent's, and its own when it has followers), and leaves after
 //! them at the end of the run.
 
+use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
 use crate::Limits;
@@ -67,7 +68,7 @@ enum Phase {
 #[derive(Clone, Debug, Default)]
 pub struct RobotStats {
     /// From each camera frame's arrival to the arrival of the command of the same tick (us).
-    pub latency_us: Vec<u64>,
+    pub latency_us: Latencies,
 }
 
 /// A robot's node (see the module doc).
@@ -96,7 +97,7 @@ impl RobotNode {
         let link = CommandLink::new(cfg.command_delay_substeps, cfg.substeps);
         RobotNode {
             stats: RobotStats {
-                latency_us: Vec::with_capacity(cfg.ticks as usize),
+                latency_us: Latencies::default(),
             },
             cfg,
             robot,
@@ -168,7 +169,7 @@ impl RobotNode {
         {
             self.stats
                 .latency_us
-                .push(now.saturating_duration_since(at).as_micros() as u64);
+                .record(now.saturating_duration_since(at).as_micros() as u64);
         }
         let Some(tick) = self.now_tick else {
             self.out.drop(
@@ -506,7 +507,8 @@ mod tests {
         let w = wheels(&outputs(&mut node));
         assert_eq!(w.len(), 1);
         assert_eq!((w[0].tick, w[0].twist), (0, Twist::new(0.2, 0.1)));
-        assert_eq!(node.stats().latency_us, vec![1000]);
+        let l = &node.stats().latency_us;
+        assert_eq!((l.count(), l.max()), (1, 1000));
     }
 
     #[test]

@@ -32,26 +32,54 @@ impl Monitor {
     ];
 }
 
-/// What the monitor saw of a run: truths and estimates by tick.
+/// A tick not yet recorded: what has come of it.
+#[derive(Default)]
+struct Pending {
+    truth: Option<Truth>,
+    /// Every leader node's estimate so far as one, followers in id order once complete.
+    estimate: Option<Estimate>,
+    /// How many leader nodes' estimates it has had.
+    parts: usize,
+    arrival: Option<Instant>,
+}
+
+/// A tick whose estimate is still missing is given up (recorded as it is)
+/// once a tick this much later is complete: a lost sample (realtime) must
+/// not hold the ticks after it, nor the memory they take.
+const GIVE_UP_AFTER: Tick = 100;
+
+/// One tick as the monitor heard it: when its estimate came, the estimate and the truth.
+type Heard = (Instant, Estimate, Option<Truth>);
+
+/// What the monitor saw of a run: its trace, recorded as ticks complete, in
+/// order, so that memory does not grow with the run unless the series is kept.
 pub struct Monitor {
-    truths: BTreeMap<Tick, Truth>,
-    /// Each tick's estimates of every leader node as one, followers in id order.
-    estimates: BTreeMap<Tick, Estimate>,
-    /// How many leader nodes' estimates each tick has had.
-    parts: BTreeMap<Tick, usize>,
-    /// Ticks that have had every leader node's.
+    trace: Trace,
+    nodes: usize,
+    pending: BTreeMap<Tick, Pending>,
+    /// The last tick recorded; older samples come too late.
+    recorded: Option<Tick>,
+    /// Ticks that have had every leader node's estimate.
     complete: u64,
-    /// When each estimate arrived, to time faults against.
-    arrivals: BTreeMap<Tick, Instant>,
+    /// Ticks with a truth, and with an estimate.
+    seen: (usize, usize),
+    /// Kept when asked (the fault campaign times faults against them):
+    /// each tick's arrival, estimate and truth.
+    series: Option<BTreeMap<Tick, Heard>>,
 }
 
 impl Monitor {
     /// Collects until the sim's end-of-run clock and every estimate up to it
     /// have come, or `grace` after that clock, or `stop` fires. With `status`,
-    /// a live status line goes to stderr when it is a terminal.
+    /// a live status line goes to stderr when it is a terminal. With `keep`,
+    /// the trace keeps every sample and [`Monitor::ticks`] every tick
+    /// (`--out`, the fault campaign); else it keeps only the metrics' sums.
+    #[allow(clippy::too_many_arguments)]
     pub async fn collect(
         bus: &Bus,
         s: &Scenario,
+        (controller, seed): (ControllerKind, u64),
+        keep: bool,
         grace: Duration,
         status: bool,
         mut stop: watch::Receiver<bool>,
@@ -59,15 +87,20 @@ impl Monitor {
         let [truth, estimate, clock] = &Monitor::READS;
         let mut truth = bus.subscribe(truth).await?;
         let mut estimate = bus.subscribe(estimate).await?;
-        let nodes = s.tree().parents().count();
         let mut clock = bus.subscribe(clock).await?;
         let _alive = bus.alive(&Who::new(Role::Monitor, 0)).await?;
         let mut m = Monitor {
-            truths: BTreeMap::new(),
-            estimates: BTreeMap::new(),
-            parts: BTreeMap::new(),
+            trace: if keep {
+                Trace::new(s, controller, seed)
+            } else {
+                Trace::streaming(s, controller, seed)
+            },
+            nodes: s.tree().parents().count(),
+            pending: BTreeMap::new(),
+            recorded: None,
             complete: 0,
-            arrivals: BTreeMap::new(),
+            seen: (0, 0),
+            series: keep.then(BTreeMap::new),
         };
         let ticks = s.ticks();
         let mut ended: Option<Instant> = None;
@@ -79,7 +112,7 @@ impl Monitor {
                 sample = truth.recv() => {
                     let Some(sample) = sample else { break };
                     if let Some((_, Payload::Truth(t))) = bus.decode(&sample) {
-                        m.truths.insert(t.tick, t);
+                        m.add_truth(t);
                     }
                 }
                 sample = estimate.recv() => {
@@ -89,8 +122,7 @@ impl Monitor {
                             last_status = Instant::now();
                             m.status_line(&e, s);
                         }
-                        m.arrivals.insert(e.tick, Instant::now());
-                        m.add(e, nodes);
+                        m.add_estimate(e);
                     }
                 }
                 sample = clock.recv() => {
@@ -102,7 +134,8 @@ impl Monitor {
                 _ = async { match wake { Some(w) => tokio::time::sleep_until(w).await, None => std::future::pending().await } } => break,
                 _ = stop.changed() => break,
             }
-            let complete = m.complete >= ticks && m.truths.len() as u64 >= ticks;
+            m.record_ready();
+            let complete = m.complete >= ticks && m.seen.0 as u64 >= ticks;
             if ended.is_some() && complete {
                 break;
             }
@@ -110,21 +143,77 @@ impl Monitor {
         if status {
             eprint!("\r{:100}\r", "");
         }
+        // What is left: every tick with a truth and an estimate, in order.
+        while let Some((tick, p)) = m.pending.pop_first() {
+            m.record(tick, p);
+        }
         Ok(m)
     }
 
+    /// Whether samples of `tick` come too late: it is recorded already.
+    fn too_late(&self, tick: Tick) -> bool {
+        self.recorded.is_some_and(|r| tick <= r)
+    }
+
+    fn add_truth(&mut self, t: Truth) {
+        if self.too_late(t.tick) {
+            return;
+        }
+        let p = self.pending.entry(t.tick).or_default();
+        if p.truth.is_none() {
+            self.seen.0 += 1;
+        }
+        p.truth = Some(t);
+    }
+
     /// One leader node's estimate of a tick, joined to the others'.
-    fn add(&mut self, e: Estimate, nodes: usize) {
-        let parts = self.parts.entry(e.tick).or_default();
-        *parts += 1;
-        let joined = self.estimates.entry(e.tick).or_insert_with(|| Estimate {
+    fn add_estimate(&mut self, e: Estimate) {
+        if self.too_late(e.tick) {
+            return;
+        }
+        let nodes = self.nodes;
+        let p = self.pending.entry(e.tick).or_default();
+        p.arrival = Some(Instant::now());
+        p.parts += 1;
+        let joined = p.estimate.get_or_insert_with(|| Estimate {
             tick: e.tick,
             followers: Vec::new(),
         });
         joined.followers.extend(e.followers);
-        if *parts == nodes {
-            self.complete += 1;
+        let complete = p.parts == nodes;
+        if complete {
             joined.followers.sort_by_key(|f| f.robot);
+        }
+        let first = p.parts == 1;
+        self.seen.1 += usize::from(first);
+        self.complete += u64::from(complete);
+    }
+
+    /// Records the ticks at the front that are complete, and gives up on
+    /// those a much later complete tick has overtaken.
+    fn record_ready(&mut self) {
+        while let Some((&tick, p)) = self.pending.first_key_value() {
+            let whole = p.truth.is_some() && p.parts == self.nodes;
+            let overtaken = self
+                .pending
+                .range(tick + GIVE_UP_AFTER..)
+                .any(|(_, later)| later.truth.is_some() && later.parts == self.nodes);
+            if !(whole || overtaken) {
+                return;
+            }
+            let p = self.pending.remove(&tick).expect("the first entry");
+            self.record(tick, p);
+        }
+    }
+
+    /// Tick `tick` into the trace (when it has a truth and an estimate) and the series.
+    fn record(&mut self, tick: Tick, p: Pending) {
+        self.recorded = Some(tick);
+        if let (Some(truth), Some(e)) = (&p.truth, &p.estimate) {
+            self.trace.record(truth, std::slice::from_ref(e));
+        }
+        if let (Some(series), Some(e), Some(at)) = (&mut self.series, p.estimate, p.arrival) {
+            series.insert(tick, (at, e, p.truth));
         }
     }
 
@@ -138,8 +227,9 @@ impl Monitor {
         }
         for f in e.followers.iter().take(Self::STATUS_FOLLOWERS) {
             let err = self
-                .truths
+                .pending
                 .get(&e.tick)
+                .and_then(|p| p.truth.as_ref())
                 .and_then(|t| t.polar.get(f.robot as usize - 1))
                 .map(|p| p.rho - f.s_hat.rho);
             let err = err.map_or("  ?   ".to_string(), |x| format!("{x:+.3}"));
@@ -154,25 +244,21 @@ impl Monitor {
     }
 
     /// Ticks with both a truth and an estimate, recorded in order.
-    pub fn trace(&self, s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-        let mut trace = Trace::new(s, controller, seed);
-        for (tick, truth) in &self.truths {
-            if let Some(e) = self.estimates.get(tick) {
-                trace.record(truth, std::slice::from_ref(e));
-            }
-        }
-        trace
+    pub fn trace(&self) -> &Trace {
+        &self.trace
     }
 
-    /// Every tick with an estimate: its arrival, the estimate and the truth, if it came.
+    /// Every tick with an estimate: its arrival, the estimate and the truth,
+    /// if it came; none unless the monitor was asked to keep them.
     pub fn ticks(&self) -> impl Iterator<Item = (Instant, &Estimate, Option<&Truth>)> {
-        self.estimates
+        self.series
             .iter()
-            .map(|(tick, e)| (self.arrivals[tick], e, self.truths.get(tick)))
+            .flatten()
+            .map(|(_, (at, e, truth))| (*at, e, truth.as_ref()))
     }
 
     /// Ticks seen: (truths, estimates).
     pub fn ticks_seen(&self) -> (usize, usize) {
-        (self.truths.len(), self.estimates.len())
+        self.seen
     }
 }

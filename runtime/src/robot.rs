@@ -3,6 +3,7 @@
 //! the leader's body. In lockstep each node applies the injected impairment of
 //! its command key itself, in simulation time.
 
+use formation_wire::latency::Latencies;
 use std::time::Duration;
 
 use formation_robot::RobotId;
@@ -36,7 +37,7 @@ pub struct RobotAgent<'a> {
 #[derive(Clone, Debug, Default)]
 pub struct RobotOutcome {
     /// From each camera frame's arrival to the arrival of the command of the same tick (us).
-    pub latency_us: Vec<u64>,
+    pub latency_us: Latencies,
     /// Every time one stopped for want of commands.
     pub stops: Vec<StopEvent>,
 }
@@ -79,12 +80,10 @@ impl RobotOutcome {
                 _ => None,
             })
             .collect();
-        RobotOutcome {
-            latency_us: robots
-                .into_iter()
-                .flat_map(|node| node.into_stats().latency_us)
-                .collect(),
-            stops,
+        let mut latency_us = Latencies::default();
+        for node in robots {
+            latency_us.merge(&node.into_stats().latency_us);
         }
+        RobotOutcome { latency_us, stops }
     }
 }

@@ -20,8 +20,8 @@ pub mod scenario;
 pub mod study;
 pub mod world;
 
-pub use metrics::{FollowerMetrics, Pair, RunMetrics};
+pub use metrics::{FollowerMetrics, FollowerSums, Pair, RunMetrics};
 pub use node::{SimNode, SimNodeConfig, SimStats};
 pub use report::{Report, run_batch, write_csv};
-pub use runner::{Lockstep, Sample, TickRecord, Trace, run, run_hung};
+pub use runner::{Lockstep, Sample, TickRecord, Trace, run, run_hung, run_metrics};
 pub use scenario::{Scenario, ScenarioError};

@@ -73,27 +73,113 @@ impl FollowerMetrics {
 
     /// The metrics of one follower's samples, with its desired (rho, psi) and the switching threshold.
     pub fn of(samples: &[Sample], desired: (f64, f64), threshold: f64) -> FollowerMetrics {
-        let all: Vec<&Sample> = samples.iter().collect();
-        let straight: Vec<&Sample> = samples.iter().filter(|s| s.straight).collect();
-        let pair = |f: &dyn Fn(&[&Sample]) -> f64| Pair {
-            all: f(&all),
-            straight: f(&straight),
+        let mut acc = FollowerSums::new(desired, threshold);
+        for s in samples {
+            acc.add(s);
+        }
+        acc.metrics()
+    }
+}
+
+/// The sums behind one follower's metrics over a set of ticks, added one
+/// tick at a time in tick order, so a run need not keep its samples: the
+/// result is bit for bit that of the stored series.
+#[derive(Clone, Copy, Debug, Default)]
+struct Sums {
+    n: u64,
+    err2: f64,
+    err_max: f64,
+    inside: u64,
+    nees: f64,
+    track_rho2: f64,
+    track_psi2: f64,
+    detj_abs: f64,
+    detj_above: u64,
+    switches: u64,
+    saturated: u64,
+}
+
+impl Sums {
+    fn add(&mut self, s: &Sample, (rho_des, psi_des): (f64, f64), threshold: f64) {
+        let err = s.rho_err();
+        self.n += 1;
+        self.err2 += err.powi(2);
+        self.err_max = self.err_max.max(err.abs());
+        self.inside += u64::from(s.inside_2sigma());
+        self.nees += s.nees();
+        self.track_rho2 += (s.truth.rho - rho_des).powi(2);
+        self.track_psi2 += wrap(s.truth.psi - psi_des).powi(2);
+        self.detj_abs += s.det_j.abs();
+        self.detj_above += u64::from(s.det_j.abs() > threshold);
+        self.switches += u64::from(s.switched);
+        self.saturated += u64::from(s.saturated);
+    }
+
+    /// The metrics in the order of [`FollowerMetrics::NAMES`] (NaN means over no tick).
+    fn values(&self) -> [f64; 10] {
+        let n = self.n as f64;
+        [
+            (self.err2 / n).sqrt(),
+            self.err_max,
+            self.inside as f64 / n,
+            self.nees / n,
+            (self.track_rho2 / n).sqrt(),
+            (self.track_psi2 / n).sqrt(),
+            self.detj_abs / n,
+            self.detj_above as f64 / n,
+            self.switches as f64,
+            self.saturated as f64,
+        ]
+    }
+}
+
+/// One follower's metrics, accumulated tick by tick over the whole run and
+/// over its straight tracts.
+#[derive(Clone, Copy, Debug)]
+pub struct FollowerSums {
+    all: Sums,
+    straight: Sums,
+    desired: (f64, f64),
+    threshold: f64,
+}
+
+impl FollowerSums {
+    /// No tick yet, for a follower with `desired` (rho, psi) and the switching threshold.
+    pub fn new(desired: (f64, f64), threshold: f64) -> FollowerSums {
+        FollowerSums {
+            all: Sums::default(),
+            straight: Sums::default(),
+            desired,
+            threshold,
+        }
+    }
+
+    /// Adds the next tick's sample.
+    pub fn add(&mut self, s: &Sample) {
+        self.all.add(s, self.desired, self.threshold);
+        if s.straight {
+            self.straight.add(s, self.desired, self.threshold);
+        }
+    }
+
+    /// The metrics of the ticks added so far.
+    pub fn metrics(&self) -> FollowerMetrics {
+        let (all, straight) = (self.all.values(), self.straight.values());
+        let p = |i: usize| Pair {
+            all: all[i],
+            straight: straight[i],
         };
-        let (rho_des, psi_des) = desired;
-        let est_err = Sample::rho_err;
-        let count =
-            |ss: &[&Sample], g: fn(&Sample) -> bool| ss.iter().filter(|s| g(s)).count() as f64;
         FollowerMetrics {
-            est_err_rms: pair(&|ss| rms(ss, est_err)),
-            est_err_max: pair(&|ss| ss.iter().map(|s| est_err(s).abs()).fold(0.0, f64::max)),
-            within_2sigma: pair(&|ss| share(ss, Sample::inside_2sigma)),
-            nees_mean: pair(&|ss| mean(ss, Sample::nees)),
-            track_rho_rms: pair(&|ss| rms(ss, |s| s.truth.rho - rho_des)),
-            track_psi_rms: pair(&|ss| rms(ss, |s| wrap(s.truth.psi - psi_des))),
-            detj_mean_abs: pair(&|ss| mean(ss, |s| s.det_j.abs())),
-            detj_above: pair(&|ss| share(ss, |s| s.det_j.abs() > threshold)),
-            switches: pair(&|ss| count(ss, |s| s.switched)),
-            saturated: pair(&|ss| count(ss, |s| s.saturated)),
+            est_err_rms: p(0),
+            est_err_max: p(1),
+            within_2sigma: p(2),
+            nees_mean: p(3),
+            track_rho_rms: p(4),
+            track_psi_rms: p(5),
+            detj_mean_abs: p(6),
+            detj_above: p(7),
+            switches: p(8),
+            saturated: p(9),
         }
     }
 }
@@ -108,18 +194,6 @@ pub fn mean_sd(xs: &[f64]) -> (f64, f64) {
         0.0
     };
     (mean, var.sqrt())
-}
-
-fn mean(ss: &[&Sample], g: impl Fn(&Sample) -> f64) -> f64 {
-    ss.iter().map(|s| g(s)).sum::<f64>() / ss.len() as f64
-}
-
-fn rms(ss: &[&Sample], g: impl Fn(&Sample) -> f64) -> f64 {
-    mean(ss, |s| g(s).powi(2)).sqrt()
-}
-
-fn share(ss: &[&Sample], g: impl Fn(&Sample) -> bool) -> f64 {
-    mean(ss, |s| f64::from(u8::from(g(s))))
 }
 
 /// The metrics of one run of one controller.
@@ -154,12 +228,7 @@ impl RunMetrics {
     /// The metrics of a run.
     pub fn of(trace: &Trace) -> RunMetrics {
         RunMetrics {
-            followers: trace
-                .followers
-                .iter()
-                .zip(&trace.desired)
-                .map(|(s, d)| FollowerMetrics::of(s, *d, trace.threshold))
-                .collect(),
+            followers: trace.sums.iter().map(FollowerSums::metrics).collect(),
             deadline_misses: 0,
             messages_dropped: 0,
             filter_errors: trace.filter_errors,

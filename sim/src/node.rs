@@ -8,6 +8,7 @@
 //! last tick it publishes the end clock and leaves once the others have. Also
 //! here: the configuration of every node of a run, derived from its scenario.
 
+use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
 use formation_leader::{ControllerKind, LeaderNodeConfig};
@@ -59,7 +60,7 @@ pub struct SimStats {
     /// in lockstep within the deadline, in realtime within the tick's period.
     pub deadline_misses: u64,
     /// From publishing a tick's camera frames to each wheel report of that tick arriving (us).
-    pub latency_us: Vec<u64>,
+    pub latency_us: Latencies,
     /// Time from the first tick to the end (s): the loop, without start-up.
     pub loop_s: f64,
     /// Realtime: times the sim found itself more than two periods late (it was
@@ -142,7 +143,6 @@ impl SimNode {
             base: None,
             started: None,
             stats: SimStats {
-                latency_us: Vec::with_capacity(s.ticks() as usize * robots),
                 ..SimStats::default()
             },
             out: Outbox::default(),
@@ -284,7 +284,7 @@ impl SimNode {
         }
         if w.tick == k {
             let latency = now.saturating_duration_since(open.published);
-            self.stats.latency_us.push(latency.as_micros() as u64);
+            self.stats.latency_us.record(latency.as_micros() as u64);
             open.answered[slot] = true;
         }
         let mut a = Actuation::from(&w);
@@ -705,7 +705,8 @@ mod tests {
         assert!(matches!(n.phase, Phase::Open(_)), "closed without robot 2");
         n.handle(ms(t0, 3), wheels(0, 2));
         assert!(matches!(n.phase, Phase::Between { next: 1, .. }));
-        assert_eq!(n.stats().latency_us, vec![1000, 2000, 3000]);
+        let l = &n.stats().latency_us;
+        assert_eq!((l.count(), l.quantile(0.5), l.max()), (3, 2000, 3000));
         // Tick 1: robot 2 is silent; the tick closes at its deadline, one miss.
         n.handle_timeout(ms(t0, 3));
         n.handle(ms(t0, 4), wheels(1, 0));

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, Pair, RunMetrics, mean_sd};
-use crate::runner::{Trace, run};
+use crate::runner::{Trace, run, run_metrics};
 use crate::scenario::Scenario;
 
 /// The metrics of every (controller, seed) of a batch.
@@ -26,24 +26,31 @@ pub struct Report {
 
 /// Runs every controller on every seed in parallel; `progress` is called once
 /// per finished run. The result does not depend on the order runs finish in.
+/// With `keep`, each run's whole trace is handed to it (`--out`); without,
+/// runs keep no per-tick series.
 pub fn run_batch(
     s: &Scenario,
     controllers: &[ControllerKind],
     seeds: &[u64],
-    mut keep: impl FnMut(&Trace) + Send,
+    keep: Option<&mut (dyn FnMut(&Trace) + Send)>,
     progress: &(dyn Fn() + Sync),
 ) -> Report {
     let jobs: Vec<(ControllerKind, u64)> = controllers
         .iter()
         .flat_map(|c| seeds.iter().map(move |seed| (*c, *seed)))
         .collect();
-    let keep = std::sync::Mutex::new(&mut keep);
+    let keep = keep.map(std::sync::Mutex::new);
     let metrics: Vec<RunMetrics> = jobs
         .par_iter()
         .map(|(c, seed)| {
-            let trace = run(s, *c, *seed);
-            let m = RunMetrics::of(&trace);
-            (keep.lock().expect("a trace consumer panicked"))(&trace);
+            let m = match &keep {
+                Some(keep) => {
+                    let trace = run(s, *c, *seed);
+                    (keep.lock().expect("a trace consumer panicked"))(&trace);
+                    RunMetrics::of(&trace)
+                }
+                None => run_metrics(s, *c, *seed),
+            };
             progress();
             m
         })
@@ -400,7 +407,7 @@ mod tests {
     fn the_summary_quotes_the_straight_tract_errors_of_both_laws() {
         let s = Scenario::paper().retimed(Some(30.0), None).unwrap();
         let controllers = [ControllerKind::Standard, ControllerKind::Switching];
-        let report = run_batch(&s, &controllers, &[1], |_| {}, &|| {});
+        let report = run_batch(&s, &controllers, &[1], None, &|| {});
         let json = report.to_json();
         let straight = |c: &str| {
             let fs = json["controllers"][c]["followers"].as_array().unwrap();
@@ -418,7 +425,7 @@ mod tests {
         assert!(text.contains("over the 2 followers"), "{text}");
         assert!(report.summary().lines().all(|l| l.len() <= 90), "{text}");
 
-        let one = run_batch(&s, &controllers[..1], &[1], |_| {}, &|| {});
+        let one = run_batch(&s, &controllers[..1], &[1], None, &|| {});
         assert!(one.summary().contains("--controller all"));
     }
 

@@ -20,6 +20,7 @@ use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Payload};
 use formation_wire::tree::Tree;
 
+use crate::metrics::{FollowerSums, RunMetrics};
 use crate::node::{SimNode, SimNodeConfig, leader_config, robot_config};
 use crate::scenario::Scenario;
 
@@ -370,12 +371,20 @@ pub struct Trace {
     pub profile: Profile,
     /// Who follows whom: each follower's truth and index are relative to its parent.
     pub tree: Tree,
-    /// The leader's pose per tick.
+    /// The leader's pose per tick (kept with the samples).
     pub leader: Vec<Pose>,
     /// Each follower's desired (rho, psi).
     pub desired: Vec<(f64, f64)>,
-    /// Index i = follower i + 1.
+    /// Index i = follower i + 1: every tick's sample, when the trace keeps
+    /// them ([`Trace::new`]); empty in a [`Trace::streaming`] one.
     pub followers: Vec<Vec<Sample>>,
+    /// Ticks recorded.
+    pub ticks: u64,
+    /// Each follower's metrics so far, index i = follower i + 1.
+    pub sums: Vec<FollowerSums>,
+    /// Each follower's last sample: its command is the next tick's uF, and its children's uL.
+    last: Vec<Option<Sample>>,
+    keep: bool,
     /// Ticks at which the leader's filter reported an error, all followers.
     pub filter_errors: u64,
     /// The smallest distance between any two robots' centres so far (m).
@@ -394,9 +403,20 @@ pub struct Trace {
 }
 
 impl Trace {
-    /// An empty trace of `controller` on `s` with `seed`, to be filled tick by tick.
+    /// An empty trace of `controller` on `s` with `seed`, to be filled tick
+    /// by tick, that keeps every sample (for figures and `--out`).
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-        let ticks = s.ticks() as usize;
+        Trace::with_samples(s, controller, seed, true)
+    }
+
+    /// As [`Trace::new`], keeping only the metrics' sums: its memory does not
+    /// grow with the run.
+    pub fn streaming(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
+        Trace::with_samples(s, controller, seed, false)
+    }
+
+    fn with_samples(s: &Scenario, controller: ControllerKind, seed: u64, keep: bool) -> Trace {
+        let ticks = if keep { s.ticks() as usize } else { 0 };
         Trace {
             scenario: s.name.clone(),
             controller,
@@ -410,6 +430,14 @@ impl Trace {
             leader: Vec::with_capacity(ticks),
             desired: s.follower.iter().map(|f| (f.rho_des, f.psi_des)).collect(),
             followers: vec![Vec::with_capacity(ticks); s.followers()],
+            ticks: 0,
+            sums: s
+                .follower
+                .iter()
+                .map(|f| FollowerSums::new((f.rho_des, f.psi_des), s.switching.threshold))
+                .collect(),
+            last: vec![None; s.followers()],
+            keep,
             filter_errors: 0,
             min_separation: f64::INFINITY,
             contact: s.robot.radius.map(|r| 2.0 * r),
@@ -426,7 +454,10 @@ impl Trace {
     pub fn record(&mut self, truth: &Truth, estimates: &[Estimate]) {
         let tick = truth.tick;
         let ul_prev = self.profile.at(tick.saturating_sub(1));
-        self.leader.push(truth.poses[0]);
+        self.ticks += 1;
+        if self.keep {
+            self.leader.push(truth.poses[0]);
+        }
         let closest = sweep(&truth.poses, self.contact, &mut self.touching_now);
         self.min_separation = self.min_separation.min(closest);
         self.touching_now.sort_unstable();
@@ -446,9 +477,9 @@ impl Trace {
             let parent = self.tree.parent(e.robot) as usize;
             let ul = match parent {
                 0 => Some(ul_prev),
-                p => self.followers[p - 1].last().map(|s| s.command),
+                p => self.last[p - 1].map(|s| s.command),
             };
-            let prev = self.followers[i].last().map(|s| s.command);
+            let prev = self.last[i].map(|s| s.command);
             det_j_true.push(match (prev, ul) {
                 (Some(uf), Some(ul)) => formation_leader::observability::det_j(
                     &truth.polar[i],
@@ -463,7 +494,7 @@ impl Trace {
         for (e, &det_j_true) in estimates.iter().flat_map(|e| &e.followers).zip(&det_j_true) {
             let i = e.robot as usize - 1;
             self.filter_errors += u64::from(e.filter_error);
-            self.followers[i].push(Sample {
+            let sample = Sample {
                 tick,
                 straight: self.profile.is_straight(tick),
                 truth: truth.polar[i],
@@ -479,7 +510,12 @@ impl Trace {
                 saturated: e.saturated,
                 c: e.c,
                 eps: e.eps,
-            });
+            };
+            self.sums[i].add(&sample);
+            self.last[i] = Some(sample);
+            if self.keep {
+                self.followers[i].push(sample);
+            }
         }
         self.det_j_true = det_j_true;
     }
@@ -515,7 +551,21 @@ fn sweep(poses: &[Pose], contact: Option<f64>, touching: &mut Vec<(RobotId, Robo
 
 /// Runs a whole scenario offline and records every tick.
 pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-    record(Lockstep::new(s, controller, seed), s, controller, seed)
+    record(
+        Lockstep::new(s, controller, seed),
+        Trace::new(s, controller, seed),
+        s.ticks(),
+    )
+}
+
+/// Runs a whole scenario offline for its metrics alone: no per-tick series.
+pub fn run_metrics(s: &Scenario, controller: ControllerKind, seed: u64) -> RunMetrics {
+    let trace = Trace::streaming(s, controller, seed);
+    RunMetrics::of(&record(
+        Lockstep::new(s, controller, seed),
+        trace,
+        s.ticks(),
+    ))
 }
 
 /// As [`run`], with robots hung from the start (see [`Lockstep::with_hung`]).
@@ -527,12 +577,12 @@ pub fn run_hung(
     gone_after_misses: u32,
 ) -> Trace {
     let lockstep = Lockstep::with_hung(s, controller, seed, hung, gone_after_misses);
-    record(lockstep, s, controller, seed)
+    record(lockstep, Trace::new(s, controller, seed), s.ticks())
 }
 
-fn record(mut lockstep: Lockstep, s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-    let mut trace = Trace::new(s, controller, seed);
-    for _ in 0..s.ticks() {
+/// Every tick of `lockstep` into `trace`.
+fn record(mut lockstep: Lockstep, mut trace: Trace, ticks: Tick) -> Trace {
+    for _ in 0..ticks {
         lockstep.step(|tick| {
             if let (Some(truth), false) = (&tick.truth, tick.estimates.is_empty()) {
                 trace.record(truth, &tick.estimates);

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, RunMetrics, mean_sd};
-use crate::runner::run;
+use crate::runner::run_metrics;
 use crate::scenario::Scenario;
 
 /// One scenario of a study, with the label and value it is plotted against.
@@ -88,7 +88,7 @@ pub fn run_study(
     let metrics: Vec<RunMetrics> = jobs(variants, controllers, seeds)
         .par_iter()
         .map(|(v, c, seed)| {
-            let m = RunMetrics::of(&run(&variants[*v].scenario, *c, *seed));
+            let m = run_metrics(&variants[*v].scenario, *c, *seed);
             progress();
             m
         })
@@ -435,7 +435,7 @@ mod tests {
             ]
         );
         // The row's runs are the single runs of those seeds.
-        let single = RunMetrics::of(&run(&variants[1].scenario, c[1], 2));
+        let single = run_metrics(&variants[1].scenario, c[1], 2);
         assert_eq!(study.rows[3].runs[1], single);
         let (all, _) = study.rows[0].metric("track_rho_rms");
         assert!(all.mean > 0.0 && all.sd >= 0.0);
@@ -460,7 +460,7 @@ mod tests {
         assert_eq!(labels[0], (Some(1.0), "standard", 2));
         assert_eq!(labels[5], (Some(3.0), "switching", 2));
         // Depth 2 of the chain is follower 2 alone, as its single run has it.
-        let single = RunMetrics::of(&run(&base, c[1], 5));
+        let single = run_metrics(&base, c[1], 5);
         assert_eq!(study.rows[3].runs[1].followers, [single.followers[1]]);
         assert_eq!(study.rows[3].runs[1].collisions, single.collisions);
     }

@@ -12,7 +12,7 @@ fn json(s: &Scenario, seed: u64) -> String {
         s,
         &[ControllerKind::Standard, ControllerKind::Switching],
         &[seed],
-        |_| {},
+        None,
         &|| {},
     );
     report.to_json().to_string()

@@ -9,6 +9,7 @@ mod delay;
 mod figures;
 mod foxglove;
 mod hosts;
+mod memory;
 mod method;
 mod netem;
 mod python;

@@ -5,7 +5,8 @@
 //! made of ([`geometry`]); the messages, one type per key ([`msg`]); every key
 //! expression, built and parsed in one place ([`keys`]); the versioned codec
 //! ([`codec`]); the vocabulary every sans-IO node speaks: inputs, outputs,
-//! payloads by key, drop reasons ([`protocol`]); many nodes driven as one
+//! payloads by key, drop reasons ([`protocol`]); the latency histograms nodes
+//! report, whose size does not grow with the run ([`latency`]); many nodes driven as one
 //! ([`nodeset`]); the formation tree of leader-follower pairs ([`tree`]); and the decoder properties the
 //! fuzz targets check ([`fuzz`]). No IO, no clock, no math beyond the wrap.
 #![warn(missing_docs)]
@@ -15,6 +16,7 @@ pub mod codec;
 pub mod fuzz;
 pub mod geometry;
 pub mod keys;
+pub mod latency;
 pub mod msg;
 pub mod nodeset;
 pub mod protocol;

@@ -3,6 +3,7 @@
 //! serialised for a child process), running it on a session of its own
 //! ([`run_agent`]) and the figures it reports when it ends ([`AgentReport`]).
 
+use formation_wire::latency::Latencies;
 use std::collections::BTreeMap;
 use std::time::Duration;
 
@@ -368,10 +369,10 @@ pub struct AgentReport {
     /// The sim's: see [`SimStats::deadline_misses`].
     pub deadline_misses: u64,
     /// The sim's: from a tick's camera frames to each wheel report of it (us).
-    pub latency_us: Vec<u64>,
+    pub latency_us: Latencies,
     /// A robot's: from each camera frame's arrival to its tick's command (us).
     #[serde(default)]
-    pub command_latency_us: Vec<u64>,
+    pub command_latency_us: Latencies,
     /// A robot's: each time it stopped for want of commands.
     #[serde(default)]
     pub stops: Vec<StopEvent>,
@@ -485,19 +486,20 @@ pub async fn run_agent(
         }),
         AgentRole::Monitor => {
             let (_stop, never) = watch::channel(false);
-            Monitor::collect(&bus, &s, crate::monitor::GRACE, false, never)
+            let run = (controller, seed);
+            Monitor::collect(&bus, &s, run, false, crate::monitor::GRACE, false, never)
                 .await
                 .map(|m| {
-                    let trace = m.trace(&s, controller, seed);
+                    let trace = m.trace();
                     report.metrics = Some(
                         Report {
                             scenario: s.name.clone(),
                             seeds: vec![seed],
-                            controllers: vec![(controller, vec![RunMetrics::of(&trace)])],
+                            controllers: vec![(controller, vec![RunMetrics::of(trace)])],
                         }
                         .to_json(),
                     );
-                    report.ticks = trace.followers.first().map_or(0, |f| f.len() as u64);
+                    report.ticks = trace.ticks;
                 })
         }
     };

@@ -13,6 +13,7 @@ pub mod agent;
 pub mod process;
 pub mod study;
 
+use formation_wire::latency::Latencies;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -110,6 +111,9 @@ pub struct FleetPlan {
     pub sim_limit: Option<Duration>,
     /// How long the monitor waits after the end clock for the last ticks.
     pub monitor_grace: Duration,
+    /// The monitor keeps every tick (`--out`, the fault campaign): memory
+    /// grows with the run. Otherwise it keeps only the metrics' sums.
+    pub keep_series: bool,
     /// Robots per agent, each agent one session (robot nodes as one node set):
     /// 1 is a session per robot, as on separate hosts.
     pub robots_per_session: usize,
@@ -137,6 +141,7 @@ impl FleetPlan {
             fail_fast: true,
             sim_limit: None,
             monitor_grace: crate::monitor::GRACE,
+            keep_series: false,
             robots_per_session: 1,
             one_session: false,
         }
@@ -356,9 +361,10 @@ impl LiveFleet {
                 plan.monitor_grace,
                 plan.status,
             );
-            tokio::spawn(
-                async move { Ok(Monitor::collect(&bus, &s, grace, status, stop_rx).await?) },
-            )
+            let (run, keep) = ((plan.controller, plan.seed), plan.keep_series);
+            tokio::spawn(async move {
+                Ok(Monitor::collect(&bus, &s, run, keep, grace, status, stop_rx).await?)
+            })
         };
         let mut args = plan.args.clone();
         args.await_roles.push("monitor".to_string());
@@ -594,9 +600,8 @@ impl Finished {
     }
 
     /// The ticks the monitor saw, as the offline simulator records them.
-    pub fn trace(&self) -> Trace {
-        self.monitor
-            .trace(&self.scenario, self.controller, self.seed)
+    pub fn trace(&self) -> &Trace {
+        self.monitor.trace()
     }
 
     /// Every agent's drops, by reason.
@@ -635,13 +640,14 @@ impl Finished {
             ticks: sim.ticks,
             deadline_misses: sim.deadline_misses,
             dropped: self.dropped(),
-            latency_us: Percentiles::of(sim.latency_us),
-            command_latency_us: Percentiles::of(
-                self.reports
-                    .iter()
-                    .flat_map(|r| r.command_latency_us.iter().copied())
-                    .collect(),
-            ),
+            latency_us: Percentiles::of(&sim.latency_us),
+            command_latency_us: Percentiles::of(&self.reports.iter().fold(
+                Latencies::default(),
+                |mut all, r| {
+                    all.merge(&r.command_latency_us);
+                    all
+                },
+            )),
             wall_s: self.wall_s,
             loop_s: sim.loop_s,
             peak_rss_kb: peak_rss_kb(),
@@ -752,18 +758,13 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    /// The percentiles of `xs` (all zero when empty).
-    pub fn of(mut xs: Vec<u64>) -> Percentiles {
-        if xs.is_empty() {
-            return Percentiles::default();
-        }
-        xs.sort_unstable();
-        let at = |q: f64| xs[((xs.len() - 1) as f64 * q).round() as usize];
+    /// The percentiles of `l` (all zero when empty), within 0.1%.
+    pub fn of(l: &Latencies) -> Percentiles {
         Percentiles {
-            p50: at(0.5),
-            p99: at(0.99),
-            max: *xs.last().expect("not empty"),
-            count: xs.len(),
+            p50: l.quantile(0.5),
+            p99: l.quantile(0.99),
+            max: l.max(),
+            count: l.count() as usize,
         }
     }
 }

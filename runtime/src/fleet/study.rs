@@ -64,7 +64,7 @@ pub fn delay_study(
             set.spawn(async move {
                 let _permit = limit.acquire().await.expect("never closed");
                 let finished = run.run(controller, &format!("study{i}")).await?;
-                anyhow::Ok((i, finished.metrics(&finished.trace())))
+                anyhow::Ok((i, finished.metrics(finished.trace())))
             });
         }
         let mut metrics = vec![None; jobs.len()];
