@@ -78,7 +78,7 @@ impl Monitor {
     pub async fn collect(
         bus: &Bus,
         s: &Scenario,
-        (controller, seed): (ControllerKind, u64),
+        run: (ControllerKind, u64),
         keep: bool,
         grace: Duration,
         status: bool,
@@ -89,19 +89,7 @@ impl Monitor {
         let mut estimate = bus.subscribe(estimate).await?;
         let mut clock = bus.subscribe(clock).await?;
         let _alive = bus.alive(&Who::new(Role::Monitor, 0)).await?;
-        let mut m = Monitor {
-            trace: if keep {
-                Trace::new(s, controller, seed)
-            } else {
-                Trace::streaming(s, controller, seed)
-            },
-            nodes: s.tree().parents().count(),
-            pending: BTreeMap::new(),
-            recorded: None,
-            complete: 0,
-            seen: (0, 0),
-            series: keep.then(BTreeMap::new),
-        };
+        let mut m = Monitor::new(s, run, keep);
         let ticks = s.ticks();
         let mut ended: Option<Instant> = None;
         let status = status && std::io::stderr().is_terminal();
@@ -143,11 +131,31 @@ impl Monitor {
         if status {
             eprint!("\r{:100}\r", "");
         }
-        // What is left: every tick with a truth and an estimate, in order.
-        while let Some((tick, p)) = m.pending.pop_first() {
-            m.record(tick, p);
-        }
+        m.record_the_rest();
         Ok(m)
+    }
+
+    fn new(s: &Scenario, (controller, seed): (ControllerKind, u64), keep: bool) -> Monitor {
+        Monitor {
+            trace: if keep {
+                Trace::new(s, controller, seed)
+            } else {
+                Trace::streaming(s, controller, seed)
+            },
+            nodes: s.tree().parents().count(),
+            pending: BTreeMap::new(),
+            recorded: None,
+            complete: 0,
+            seen: (0, 0),
+            series: keep.then(BTreeMap::new),
+        }
+    }
+
+    /// What is left at the end: every tick with a truth and an estimate, in order.
+    fn record_the_rest(&mut self) {
+        while let Some((tick, p)) = self.pending.pop_first() {
+            self.record(tick, p);
+        }
     }
 
     /// Whether samples of `tick` come too late: it is recorded already.
@@ -260,5 +268,77 @@ impl Monitor {
     /// Ticks seen: (truths, estimates).
     pub fn ticks_seen(&self) -> (usize, usize) {
         self.seen
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use formation_sim::{Lockstep, RunMetrics};
+
+    /// A chain's ticks as the offline bus publishes them: truth and one
+    /// estimate per leader node.
+    fn ticks(s: &Scenario) -> Vec<(Truth, Vec<Estimate>)> {
+        let mut bus = Lockstep::new(s, ControllerKind::Switching, 2);
+        (0..s.ticks())
+            .map(|_| {
+                let mut tick = None;
+                bus.step(|t| tick = Some((t.truth.clone().unwrap(), t.estimates.clone())));
+                tick.unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn ticks_out_of_order_and_in_parts_give_the_offline_metrics_and_keep_nothing() {
+        let mut s = Scenario::load("chain-3").unwrap();
+        s.duration = 300.0 * s.tc;
+        let offline = RunMetrics::of(&formation_sim::run(&s, ControllerKind::Switching, 2));
+        let mut m = Monitor::new(&s, (ControllerKind::Switching, 2), false);
+        let all = ticks(&s);
+        // Each tick's truth comes after the next tick's, its estimates in reverse order.
+        for k in 0..all.len() {
+            if k + 1 < all.len() {
+                m.add_truth(all[k + 1].0.clone());
+            }
+            if k == 0 {
+                m.add_truth(all[0].0.clone());
+            }
+            for e in all[k].1.iter().rev() {
+                m.add_estimate(e.clone());
+            }
+            m.record_ready();
+            assert!(
+                m.pending.len() <= 2,
+                "tick {k}: {} pending",
+                m.pending.len()
+            );
+        }
+        // A late copy of a recorded tick changes nothing.
+        m.add_estimate(all[5].1[0].clone());
+        m.record_the_rest();
+        assert_eq!(RunMetrics::of(m.trace()), offline);
+        assert_eq!(m.trace().ticks, s.ticks());
+        assert!(m.trace().followers.iter().all(Vec::is_empty));
+        assert_eq!(m.ticks().count(), 0);
+    }
+
+    #[test]
+    fn a_tick_that_never_completes_is_given_up_once_overtaken() {
+        let mut s = Scenario::paper();
+        s.duration = 300.0 * s.tc;
+        let mut m = Monitor::new(&s, (ControllerKind::Switching, 2), true);
+        for (k, (truth, estimates)) in ticks(&s).into_iter().enumerate() {
+            m.add_truth(truth);
+            // Tick 10's estimate is lost.
+            if k != 10 {
+                estimates.into_iter().for_each(|e| m.add_estimate(e));
+            }
+            m.record_ready();
+        }
+        assert!(m.pending.len() as Tick <= GIVE_UP_AFTER + 1);
+        m.record_the_rest();
+        assert_eq!(m.trace().ticks, s.ticks() - 1);
+        assert_eq!(m.ticks().count() as Tick, s.ticks() - 1);
     }
 }
