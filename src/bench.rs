@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use formation_leader::ControllerKind;
-use formation_sim::{Lockstep, RunMetrics, Scenario, Trace, run, run_batch};
+use formation_sim::{Lockstep, Scenario, run_batch, run_metrics};
 use formation_wire::codec;
 use formation_wire::msg::{Sighting, ViewAngles};
 use serde::Serialize;
@@ -281,9 +281,9 @@ pub fn bench(args: BenchArgs) -> Result<()> {
 
     progress("offline runs");
     let reps = if quick { 10 } else { 100 };
+    // What `simulate` does without --out: the metrics, no per-tick series.
     let single = time_ms(reps, || {
-        let trace: Trace = run(&paper, ControllerKind::Switching, 7);
-        std::hint::black_box(RunMetrics::of(&trace));
+        std::hint::black_box(run_metrics(&paper, ControllerKind::Switching, 7));
     });
     let ticks = paper.ticks() as f64;
     figures.push(Figure::of(

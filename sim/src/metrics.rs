@@ -99,20 +99,47 @@ struct Sums {
     saturated: u64,
 }
 
+/// What one sample adds to the sums, computed once for both sets of ticks.
+#[derive(Clone, Copy)]
+struct Terms {
+    err: f64,
+    inside: bool,
+    nees: f64,
+    track_rho: f64,
+    track_psi: f64,
+    detj_abs: f64,
+    switched: bool,
+    saturated: bool,
+}
+
+impl Terms {
+    fn of(s: &Sample, (rho_des, psi_des): (f64, f64)) -> Terms {
+        Terms {
+            err: s.rho_err(),
+            inside: s.inside_2sigma(),
+            nees: s.nees(),
+            track_rho: s.truth.rho - rho_des,
+            track_psi: wrap(s.truth.psi - psi_des),
+            detj_abs: s.det_j.abs(),
+            switched: s.switched,
+            saturated: s.saturated,
+        }
+    }
+}
+
 impl Sums {
-    fn add(&mut self, s: &Sample, (rho_des, psi_des): (f64, f64), threshold: f64) {
-        let err = s.rho_err();
+    fn add(&mut self, t: &Terms, threshold: f64) {
         self.n += 1;
-        self.err2 += err.powi(2);
-        self.err_max = self.err_max.max(err.abs());
-        self.inside += u64::from(s.inside_2sigma());
-        self.nees += s.nees();
-        self.track_rho2 += (s.truth.rho - rho_des).powi(2);
-        self.track_psi2 += wrap(s.truth.psi - psi_des).powi(2);
-        self.detj_abs += s.det_j.abs();
-        self.detj_above += u64::from(s.det_j.abs() > threshold);
-        self.switches += u64::from(s.switched);
-        self.saturated += u64::from(s.saturated);
+        self.err2 += t.err.powi(2);
+        self.err_max = self.err_max.max(t.err.abs());
+        self.inside += u64::from(t.inside);
+        self.nees += t.nees;
+        self.track_rho2 += t.track_rho.powi(2);
+        self.track_psi2 += t.track_psi.powi(2);
+        self.detj_abs += t.detj_abs;
+        self.detj_above += u64::from(t.detj_abs > threshold);
+        self.switches += u64::from(t.switched);
+        self.saturated += u64::from(t.saturated);
     }
 
     /// The metrics in the order of [`FollowerMetrics::NAMES`] (NaN means over no tick).
@@ -156,9 +183,10 @@ impl FollowerSums {
 
     /// Adds the next tick's sample.
     pub fn add(&mut self, s: &Sample) {
-        self.all.add(s, self.desired, self.threshold);
+        let terms = Terms::of(s, self.desired);
+        self.all.add(&terms, self.threshold);
         if s.straight {
-            self.straight.add(s, self.desired, self.threshold);
+            self.straight.add(&terms, self.threshold);
         }
     }
 
