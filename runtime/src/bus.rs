@@ -661,3 +661,42 @@ impl Bus {
             .map_err(|e| RuntimeError::Close(e.to_string()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn a_credentials_file_is_read_only_when_private_and_well_formed() {
+        let dir =
+            std::env::temp_dir().join(format!("formation-credentials-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = |name: &str, text: &str, mode: u32| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).unwrap();
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap();
+            path
+        };
+        let good = file("good.txt", "robot1:s3cret:with-colon\n", 0o600);
+        assert_eq!(
+            read_credentials(&good).unwrap(),
+            ("robot1".to_string(), "s3cret:with-colon".to_string())
+        );
+        let open = file("open.txt", "robot1:s3cret\n", 0o644);
+        let err = read_credentials(&open).unwrap_err().to_string();
+        assert!(err.contains("others may read it (mode 644)"), "{err}");
+        let bad = file("bad.txt", "no colon here\n", 0o600);
+        assert!(
+            read_credentials(&bad)
+                .unwrap_err()
+                .to_string()
+                .contains("user:password")
+        );
+        let missing = read_credentials(&dir.join("none.txt"))
+            .unwrap_err()
+            .to_string();
+        assert!(missing.contains("none.txt"), "{missing}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
