@@ -730,6 +730,8 @@ fn rogue_matrix(router: Router) -> std::collections::BTreeSet<(Try, String, Stri
             })
             .await
             .unwrap();
+        // The watch must be in place at the router before the first token.
+        settle().await;
         for (user, s) in &sessions {
             let mut declared = Vec::new();
             for token in tokens() {
@@ -740,7 +742,7 @@ fn rogue_matrix(router: Router) -> std::collections::BTreeSet<(Try, String, Stri
                         .unwrap(),
                 );
             }
-            tokio::time::sleep(Duration::from_millis(700)).await;
+            tokio::time::sleep(Duration::from_millis(1000)).await;
             for token in std::mem::take(&mut *up.lock().unwrap()) {
                 allowed
                     .lock()
