@@ -32,9 +32,10 @@ fn a_run_six_times_longer_takes_no_more_memory() {
     let short = peak_rss_mib("60");
     let long = peak_rss_mib("360");
     eprintln!("peak RSS: 60 s {short:.1} MiB, 360 s {long:.1} MiB");
-    // A per-tick series (770 bytes a tick before) would add about 23 MiB.
+    // A per-tick series (770 bytes a tick before) added 33 MiB from 60 s to
+    // 360 s; start-up alone varies a run's peak by up to 7 MiB.
     assert!(
-        long < short + 5.0,
+        long < short + 12.0,
         "60 s of simulated time took {short:.1} MiB, 360 s {long:.1} MiB"
     );
 }

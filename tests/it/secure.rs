@@ -839,7 +839,9 @@ fn a_token_without_data_no_longer_holds_the_fleet() {
     let credentials = std::mem::replace(&mut fleet.extra, Box::new(|_| Vec::new()));
     fleet.extra = Box::new(move |user| {
         let mut args = credentials(user);
-        args.extend(["--deadline-ms", "400", "--gone-after-misses", "3"].map(String::from));
+        // The leader runs a tick short of robot 2 at half of it: the robots
+        // then have 500 ms to answer within the sim's, even on a loaded machine.
+        args.extend(["--deadline-ms", "1000", "--gone-after-misses", "3"].map(String::from));
         args
     });
     let rt = runtime();
