@@ -160,12 +160,6 @@ impl SimNode {
         self.stats
     }
 
-    /// Whether robot `i` is waited for: its token is up and it is not silent.
-    fn live(&self, i: usize) -> bool {
-        let id = i as RobotId;
-        self.alive.robot(id) && !self.silence.is_silent(id)
-    }
-
     fn tc(&self) -> Duration {
         Duration::from_secs_f64(self.cfg.scenario.tc)
     }
@@ -296,8 +290,7 @@ impl SimNode {
                 / tc;
             a.from_substep = ((into * f64::from(substeps)) as u32).min(substeps);
         }
-        let live = self.alive.robot(w.robot) && !self.silence.is_silent(w.robot);
-        if open.got[slot].replace(a).is_none() && live {
+        if open.got[slot].replace(a).is_none() && live(&self.alive, &self.silence, w.robot) {
             open.waiting -= 1;
         }
         if !realtime && self.silence.answered(w.robot) {
@@ -312,12 +305,11 @@ impl SimNode {
     /// Counts the live robots still to answer the open tick (O(q): at its
     /// start and on presence changes, not per report).
     fn count_waiting(&mut self) {
-        let live: Vec<bool> = (0..self.robots).map(|i| self.live(i)).collect();
         let Phase::Open(open) = &mut self.phase else {
             return;
         };
         open.waiting = (0..self.robots)
-            .filter(|i| open.got[*i].is_none() && live[*i])
+            .filter(|i| open.got[*i].is_none() && live(&self.alive, &self.silence, *i as RobotId))
             .count();
     }
 
@@ -336,10 +328,11 @@ impl SimNode {
         let Phase::Open(open) = std::mem::replace(&mut self.phase, Phase::Done) else {
             return;
         };
-        let live: Vec<bool> = (0..self.robots).map(|i| self.live(i)).collect();
+        let (alive, silence) = (&self.alive, &self.silence);
+        let waited = |i: usize| live(alive, silence, i as RobotId);
         self.stats.deadline_misses += if self.cfg.realtime {
             (0..self.robots)
-                .filter(|i| !open.answered[*i] && live[*i])
+                .filter(|i| !open.answered[*i] && waited(*i))
                 .count() as u64
         } else {
             open.got.iter().filter(|g| g.is_none()).count() as u64
@@ -349,12 +342,14 @@ impl SimNode {
             .got
             .iter()
             .enumerate()
-            .filter_map(|(i, a)| a.or_else(|| (!live[i]).then(|| Actuation::halted(i as RobotId))))
+            .filter_map(|(i, a)| {
+                a.or_else(|| (!waited(i)).then(|| Actuation::halted(i as RobotId)))
+            })
             .collect();
         // A live robot that missed this tick's deadline: K in a row and it is silent.
         for (i, got) in open.got.iter().enumerate() {
             let id = i as RobotId;
-            if live[i] && got.is_none() && self.silence.missed(id) {
+            if got.is_none() && live(&self.alive, &self.silence, id) && self.silence.missed(id) {
                 self.stats.silenced += 1;
                 self.out.notice(Notice::Silent {
                     robot: id,
@@ -523,6 +518,11 @@ impl Node for SimNode {
     fn poll_output(&mut self) -> Option<Output> {
         self.out.pop()
     }
+}
+
+/// Whether robot `id` is waited for: its token is up and it is not silent.
+fn live(alive: &Alive, silence: &Silence, id: RobotId) -> bool {
+    alive.robot(id) && !silence.is_silent(id)
 }
 
 /// The configuration of robot `id`'s node in a run of `s`.

@@ -191,9 +191,21 @@ fn secure_init(name: &str, args: &[&str]) -> Scratch {
     dir
 }
 
+/// `user`'s file of kind `ext` (txt, pem, key) that `secure init` wrote in `dir`.
+fn agent_file(dir: &std::path::Path, user: &str, ext: &str) -> String {
+    dir.join(format!("agents/{user}.{ext}"))
+        .display()
+        .to_string()
+}
+
+/// The flag that logs an agent in as `user` with the credentials in `dir`.
+fn credentials_in(dir: &std::path::Path, user: &str) -> Vec<String> {
+    vec!["--credentials".to_string(), agent_file(dir, user, "txt")]
+}
+
 /// The password `secure init` gave `user` in `dir`.
 fn password(dir: &Scratch, user: &str) -> String {
-    let line = std::fs::read_to_string(dir.0.join(format!("agents/{user}.txt"))).unwrap();
+    let line = std::fs::read_to_string(agent_file(&dir.0, user, "txt")).unwrap();
     let (name, password) = line.trim_end().split_once(':').unwrap();
     assert_eq!(name, user);
     password.to_string()
@@ -205,7 +217,7 @@ fn secure_router(router: Router) -> (u16, RouterFleet, Scratch) {
     let dir = secure_init("secure", &[]);
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let agents = dir.0.join("agents");
+    let root = dir.0.clone();
     let fleet = RouterFleet::start(
         router,
         Some("router.json5"),
@@ -213,10 +225,7 @@ fn secure_router(router: Router) -> (u16, RouterFleet, Scratch) {
         dir.0.to_str().unwrap(),
         port,
         endpoint.clone(),
-        Box::new(move |user| {
-            let file = agents.join(format!("{user}.txt"));
-            vec!["--credentials".to_string(), file.display().to_string()]
-        }),
+        Box::new(move |user| credentials_in(&root, user)),
     );
     (port, fleet, dir)
 }
@@ -892,7 +901,7 @@ fn mutual_tls_asks_for_the_certificate_of_the_user() {
     );
     let file = |name: &str| dir.0.join(name).display().to_string();
     let endpoint = format!("tls/localhost:{port}");
-    let (ca, agents) = (file("ca.pem"), dir.0.join("agents"));
+    let (ca, root) = (file("ca.pem"), dir.0.clone());
     let fleet = RouterFleet::start(
         Router::Formation,
         Some("router.json5"),
@@ -901,18 +910,16 @@ fn mutual_tls_asks_for_the_certificate_of_the_user() {
         port,
         endpoint.clone(),
         Box::new(move |user| {
-            let own = |ext: &str| agents.join(format!("{user}.{ext}")).display().to_string();
-            [
+            let mut args = vec![
                 "--tls-ca".to_string(),
                 ca.clone(),
                 "--tls-client-cert".to_string(),
-                own("pem"),
+                agent_file(&root, user, "pem"),
                 "--tls-client-key".to_string(),
-                own("key"),
-                "--credentials".to_string(),
-                own("txt"),
-            ]
-            .to_vec()
+                agent_file(&root, user, "key"),
+            ];
+            args.extend(credentials_in(&root, user));
+            args
         }),
     );
     let (monitor, _others) = fleet.monitor_leader_robots();
@@ -933,11 +940,11 @@ fn mutual_tls_asks_for_the_certificate_of_the_user() {
         if let Some(cert) = cert {
             set(
                 "connect_certificate",
-                quoted(file(&format!("agents/{cert}.pem"))),
+                quoted(agent_file(&dir.0, cert, "pem")),
             );
             set(
                 "connect_private_key",
-                quoted(file(&format!("agents/{cert}.key"))),
+                quoted(agent_file(&dir.0, cert, "key")),
             );
             set("enable_mtls", "true".to_string());
         }
@@ -1025,7 +1032,7 @@ fn a_generated_configuration_for_a_100_follower_fleet_lets_it_run() {
         &["--scenario", "wedge-100", "--hosts", file.to_str().unwrap()],
     );
     let port = free_port().unwrap();
-    let agents = dir.0.join("agents");
+    let root = dir.0.clone();
     let fleet = RouterFleet::start(
         Router::Formation,
         Some("router.json5"),
@@ -1034,17 +1041,9 @@ fn a_generated_configuration_for_a_100_follower_fleet_lets_it_run() {
         port,
         format!("tcp/127.0.0.1:{port}"),
         Box::new(move |user| {
-            let file = agents.join(format!("{user}.txt"));
-            [
-                "--credentials",
-                file.to_str().unwrap(),
-                "--scenario",
-                "wedge-100",
-                "--duration",
-                "1",
-            ]
-            .map(String::from)
-            .to_vec()
+            let mut args = credentials_in(&root, user);
+            args.extend(["--scenario", "wedge-100", "--duration", "1"].map(String::from));
+            args
         }),
     );
     let monitor = fleet.agent(&["monitor"], "monitor", Stdio::piped());
