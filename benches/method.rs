@@ -67,7 +67,11 @@ fn method(c: &mut Criterion) {
         let robots: Vec<Robot> = (0..=q)
             .map(|id| Robot::new(id as RobotId, 5, Limits::NONE))
             .collect();
-        let views: Vec<ViewAngles> = frames.iter().zip(&robots).map(|(f, r)| r.view(f)).collect();
+        let views: Vec<ViewAngles> = frames
+            .iter()
+            .zip(&robots)
+            .map(|(f, r)| r.view(f.clone()))
+            .collect();
         let mut leader = Leader::new(s.leader_config(ControllerKind::Switching, 0));
         let mut out = LeaderOutput::default();
         let mut tick = 0;

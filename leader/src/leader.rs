@@ -508,7 +508,8 @@ pub(crate) mod tests {
                     centre: -2.2,
                     marker: Some(-2.3),
                 },
-            ],
+            ]
+            .into(),
         };
         let eta = |robot| ViewAngles {
             tick,
@@ -517,7 +518,8 @@ pub(crate) mod tests {
                 target: 0,
                 centre: -0.9,
                 marker: None,
-            }],
+            }]
+            .into(),
         };
         vec![leader, eta(1), eta(2)]
     }

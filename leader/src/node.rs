@@ -93,6 +93,8 @@ pub struct LeaderNode {
     parent_velocity: Twist,
     step: LeaderOutput,
     pending: BTreeMap<Tick, Pending>,
+    /// The entries of ticks run, emptied, for the next ticks: a tick allocates nothing.
+    spare: Vec<Pending>,
     /// Robots seen leaving, not waited for. Not "not yet seen alive": the sim
     /// starts once it sees every robot, and its token may reach the leader
     /// later than the robot's first view does.
@@ -131,6 +133,7 @@ impl LeaderNode {
             links,
             step: LeaderOutput::default(),
             pending: BTreeMap::new(),
+            spare: Vec::new(),
             gone: BTreeSet::new(),
             silence: Silence::new(if cfg.realtime {
                 0
@@ -161,13 +164,26 @@ impl LeaderNode {
             return false;
         }
         let members = self.leader.members();
-        self.pending.entry(tick).or_insert_with(|| Pending {
-            views: Vec::with_capacity(members),
-            heard: vec![false; members],
-            heard_count: 0,
-            parent_command: None,
-            first: now,
-        });
+        let spare = &mut self.spare;
+        self.pending
+            .entry(tick)
+            .or_insert_with(|| match spare.pop() {
+                Some(mut p) => {
+                    p.heard.clear();
+                    p.heard.resize(members, false);
+                    p.heard_count = 0;
+                    p.parent_command = None;
+                    p.first = now;
+                    p
+                }
+                None => Pending {
+                    views: Vec::with_capacity(members),
+                    heard: vec![false; members],
+                    heard_count: 0,
+                    parent_command: None,
+                    first: now,
+                },
+            });
         true
     }
 
@@ -313,7 +329,7 @@ impl LeaderNode {
             if !(complete || overtaken || now >= p.first + self.deadline) {
                 break;
             }
-            let p = self.pending.remove(&tick).expect("the first entry");
+            let mut p = self.pending.remove(&tick).expect("the first entry");
             if let Some(v) = p.parent_command {
                 self.parent_velocity = v;
             }
@@ -331,6 +347,9 @@ impl LeaderNode {
             if !complete && !self.realtime {
                 self.count_misses(tick, &p.heard);
             }
+            // Its views go back to their pool now, their buffer stays here.
+            p.views.clear();
+            self.spare.push(p);
         }
         let over = self
             .ending
@@ -491,7 +510,7 @@ mod tests {
             Payload::ViewAngles(ViewAngles {
                 tick,
                 robot,
-                sightings,
+                sightings: sightings.into(),
             }),
         )
     }
@@ -725,7 +744,7 @@ mod tests {
                 Payload::ViewAngles(ViewAngles {
                     tick: 0,
                     robot,
-                    sightings,
+                    sightings: sightings.into(),
                 }),
             )
         };

@@ -55,11 +55,10 @@ impl Robot {
 
     /// The view-angles to publish for a camera frame. A real robot would extract
     /// them from an image; here the camera already gives bearings.
-    pub fn view(&self, camera: &ViewAngles) -> ViewAngles {
+    pub fn view(&self, camera: ViewAngles) -> ViewAngles {
         ViewAngles {
-            tick: camera.tick,
             robot: self.id,
-            sightings: camera.sightings.clone(),
+            ..camera
         }
     }
 

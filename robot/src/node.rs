@@ -151,13 +151,14 @@ impl RobotNode {
             );
             return;
         }
-        self.now_tick = Some(frame.tick);
-        self.frame_at = Some((frame.tick, now));
-        let view = self.robot.view(&frame);
+        let tick = frame.tick;
+        self.now_tick = Some(tick);
+        self.frame_at = Some((tick, now));
+        let view = self.robot.view(frame);
         self.out.publish(Key::View(id), Payload::ViewAngles(view));
         if self.cfg.realtime {
             // Zero-order hold: report every period, so a timeout's stop reaches the sim.
-            self.report(now, frame.tick);
+            self.report(now, tick);
         }
     }
 
@@ -421,7 +422,8 @@ mod tests {
                     target: 0,
                     centre: 0.5,
                     marker: None,
-                }],
+                }]
+                .into(),
             }),
         )
     }

@@ -10,6 +10,7 @@ use formation_leader::ControllerKind;
 use formation_sim::{Scenario, Trace};
 use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Estimate, Tick, Truth};
+use formation_wire::pool::PooledVec;
 use formation_wire::protocol::Payload;
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -185,9 +186,9 @@ impl Monitor {
         p.parts += 1;
         let joined = p.estimate.get_or_insert_with(|| Estimate {
             tick: e.tick,
-            followers: Vec::new(),
+            followers: PooledVec::new(),
         });
-        joined.followers.extend(e.followers);
+        joined.followers.extend_from_slice(&e.followers);
         let complete = p.parts == nodes;
         if complete {
             joined.followers.sort_by_key(|f| f.robot);

@@ -16,7 +16,7 @@ use formation_robot::RobotId;
 use formation_robot::netem::NetChannel;
 use formation_robot::node::RobotNodeConfig;
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Clock, Tick, Wheels};
+use formation_wire::msg::{Clock, Tick, ViewAngles, Wheels};
 use formation_wire::protocol::{
     Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
     Publication, Silence, Subscription,
@@ -114,6 +114,16 @@ pub struct SimNode {
     started: Option<Instant>,
     stats: SimStats,
     out: Outbox,
+    spare: Spare,
+}
+
+/// The buffers of one tick, kept for the next: a tick allocates nothing.
+#[derive(Default)]
+struct Spare {
+    frames: Vec<ViewAngles>,
+    got: Vec<Option<Actuation>>,
+    answered: Vec<bool>,
+    actuations: Vec<Actuation>,
 }
 
 impl SimNode {
@@ -146,6 +156,7 @@ impl SimNode {
                 ..SimStats::default()
             },
             out: Outbox::default(),
+            spare: Spare::default(),
             cfg,
         }
     }
@@ -197,14 +208,13 @@ impl SimNode {
                 self.world.set_camera_lag(id as RobotId, lag);
             }
         }
-        let mut frames = Vec::with_capacity(self.robots);
-        self.world.cameras(&mut frames);
+        self.world.cameras(&mut self.spare.frames);
         let time = k as f64 * s.tc;
         self.out
             .publish(Key::Clock, Payload::Clock(Clock { tick: k, time }));
         self.out
             .publish(Key::Truth, Payload::Truth(self.world.truth()));
-        for f in frames {
+        for f in self.spare.frames.drain(..) {
             self.out
                 .publish(Key::Camera(f.robot), Payload::ViewAngles(f));
         }
@@ -218,9 +228,9 @@ impl SimNode {
             published: now,
             period_start,
             close,
-            got: vec![None; self.robots],
+            got: refill(&mut self.spare.got, self.robots, None),
             waiting: 0,
-            answered: vec![false; self.robots],
+            answered: refill(&mut self.spare.answered, self.robots, false),
         });
         self.count_waiting();
         self.close_if_complete(now);
@@ -338,14 +348,11 @@ impl SimNode {
             open.got.iter().filter(|g| g.is_none()).count() as u64
         };
         // A robot whose agent is gone (or silent) is a robot whose controller died.
-        let actuations: Vec<Actuation> = open
-            .got
-            .iter()
-            .enumerate()
-            .filter_map(|(i, a)| {
-                a.or_else(|| (!waited(i)).then(|| Actuation::halted(i as RobotId)))
-            })
-            .collect();
+        let mut actuations = std::mem::take(&mut self.spare.actuations);
+        actuations.clear();
+        actuations.extend(open.got.iter().enumerate().filter_map(|(i, a)| {
+            a.or_else(|| (!waited(i)).then(|| Actuation::halted(i as RobotId)))
+        }));
         // A live robot that missed this tick's deadline: K in a row and it is silent.
         for (i, got) in open.got.iter().enumerate() {
             let id = i as RobotId;
@@ -359,6 +366,9 @@ impl SimNode {
             }
         }
         self.world.advance(&actuations);
+        self.spare.actuations = actuations;
+        self.spare.got = open.got;
+        self.spare.answered = open.answered;
         self.stats.ticks += 1;
         let next = open.tick + 1;
         let s = &self.cfg.scenario;
@@ -521,6 +531,14 @@ impl Node for SimNode {
 }
 
 /// Whether robot `id` is waited for: its token is up and it is not silent.
+/// `buf`'s buffer holding `n` times `x`; `buf` is left empty.
+fn refill<T: Clone>(buf: &mut Vec<T>, n: usize, x: T) -> Vec<T> {
+    let mut v = std::mem::take(buf);
+    v.clear();
+    v.resize(n, x);
+    v
+}
+
 fn live(alive: &Alive, silence: &Silence, id: RobotId) -> bool {
     alive.robot(id) && !silence.is_silent(id)
 }

@@ -44,6 +44,8 @@ pub struct Lockstep {
     leader: NodeSet<LeaderNode>,
     /// Published, not yet delivered.
     queue: VecDeque<(Key, Payload)>,
+    /// This tick's views, delivered to the leader nodes together (kept, empty).
+    views: Vec<(Key, Payload)>,
     record: TickRecord,
     /// The bus's instant: offline, time does not pass, unless a robot is hung.
     now: Instant,
@@ -105,6 +107,7 @@ impl Lockstep {
             robots: robot_nodes,
             leader,
             queue: VecDeque::new(),
+            views: Vec::new(),
             record: TickRecord::default(),
             now,
             hung: (0..robots as RobotId)
@@ -190,7 +193,8 @@ impl Lockstep {
             match key {
                 Key::View(_) => {
                     // Deliver this tick's views (every one queued) in one batch.
-                    let mut batch = vec![(key, payload)];
+                    let batch = &mut self.views;
+                    batch.push((key, payload));
                     while let Some((Key::View(_), _)) = self.queue.front() {
                         batch.extend(self.queue.pop_front());
                     }
@@ -399,6 +403,7 @@ pub struct Trace {
     /// Scratch space of the sweep and of the true index, kept to spare
     /// allocations per tick.
     touching_now: Vec<(RobotId, RobotId)>,
+    by_x: Vec<(f64, f64, RobotId)>,
     det_j_true: Vec<f64>,
 }
 
@@ -444,6 +449,7 @@ impl Trace {
             collisions: 0,
             touching: Vec::new(),
             touching_now: Vec::new(),
+            by_x: Vec::new(),
             det_j_true: Vec::new(),
         }
     }
@@ -458,7 +464,12 @@ impl Trace {
         if self.keep {
             self.leader.push(truth.poses[0]);
         }
-        let closest = sweep(&truth.poses, self.contact, &mut self.touching_now);
+        let closest = sweep(
+            &truth.poses,
+            self.contact,
+            &mut self.by_x,
+            &mut self.touching_now,
+        );
         self.min_separation = self.min_separation.min(closest);
         self.touching_now.sort_unstable();
         let new = self
@@ -523,14 +534,22 @@ impl Trace {
 
 /// The smallest distance between two of `poses` (infinite for fewer than
 /// two), and into `touching` every pair closer than `contact`: a sweep along
-/// x, so a large fleet costs about O(q log q), not O(q^2).
-fn sweep(poses: &[Pose], contact: Option<f64>, touching: &mut Vec<(RobotId, RobotId)>) -> f64 {
+/// x, so a large fleet costs about O(q log q), not O(q^2). `by_x` is
+/// scratch space.
+fn sweep(
+    poses: &[Pose],
+    contact: Option<f64>,
+    by_x: &mut Vec<(f64, f64, RobotId)>,
+    touching: &mut Vec<(RobotId, RobotId)>,
+) -> f64 {
     touching.clear();
-    let mut by_x: Vec<(f64, f64, RobotId)> = poses
-        .iter()
-        .enumerate()
-        .map(|(i, p)| (p.x, p.y, i as RobotId))
-        .collect();
+    by_x.clear();
+    by_x.extend(
+        poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (p.x, p.y, i as RobotId)),
+    );
     by_x.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut best = f64::INFINITY;
     for (i, a) in by_x.iter().enumerate() {
@@ -596,6 +615,43 @@ fn record(mut lockstep: Lockstep, mut trace: Trace, ticks: Tick) -> Trace {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    /// The allocations of `ticks` ticks of a run of `s` for its metrics
+    /// alone, after the first `warm` (the pools and scratch space fill).
+    fn allocations_per_stretch(s: &Scenario, warm: Tick, ticks: Tick) -> u64 {
+        let mut bus = Lockstep::new(s, ControllerKind::Switching, 5);
+        let mut trace = Trace::streaming(s, ControllerKind::Switching, 5);
+        let mut step = |bus: &mut Lockstep| {
+            bus.step(|tick| {
+                if let Some(truth) = &tick.truth {
+                    trace.record(truth, &tick.estimates);
+                }
+            })
+        };
+        for _ in 0..warm {
+            step(&mut bus);
+        }
+        allocation_counter::measure(|| {
+            for _ in 0..ticks {
+                step(&mut bus);
+            }
+        })
+        .count_total
+    }
+
+    #[test]
+    fn a_run_for_its_metrics_allocates_nothing_per_tick() {
+        // Past the paper's first turn and straight tract, both laws in force.
+        let s = Scenario::paper();
+        let n = allocations_per_stretch(&s, 200, 3000);
+        assert_eq!(n, 0, "{n} allocations in 3000 ticks");
+        // A tree: nodes that wait for their parents' commands.
+        let s = crate::formations::wedge(20);
+        let n = allocations_per_stretch(&s, 200, 800);
+        assert_eq!(n, 0, "{n} allocations in 800 ticks of wedge-20");
+        // The counter counts (this binary's allocator is the counting one).
+        let one = allocation_counter::measure(|| drop(std::hint::black_box(vec![0u8; 8])));
+        assert_eq!(one.count_total, 1);
+    }
 
     #[test]
     fn a_hung_robot_is_gone_after_its_misses_as_if_its_token_had_left_then() {
@@ -642,10 +698,11 @@ mod tests {
                 }
             }
             let mut touching = Vec::new();
-            prop_assert_eq!(sweep(&poses, None, &mut touching), brute);
+            let mut by_x = Vec::new();
+            prop_assert_eq!(sweep(&poses, None, &mut by_x, &mut touching), brute);
             prop_assert!(touching.is_empty());
             // Every pair closer than 1 m, and only those.
-            sweep(&poses, Some(1.0), &mut touching);
+            sweep(&poses, Some(1.0), &mut by_x, &mut touching);
             let mut close = Vec::new();
             for (i, a) in poses.iter().enumerate() {
                 for (j, b) in poses.iter().enumerate().skip(i + 1) {

@@ -7,6 +7,7 @@
 use formation_robot::camera::{follower_view, leader_view};
 use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Tick, Twist, Unicycle};
 use formation_wire::msg::{Sighting, Truth, ViewAngles, Wheels};
+use formation_wire::pool::PooledVec;
 use formation_wire::tree::Tree;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -197,7 +198,7 @@ impl World {
         Truth {
             tick: self.tick,
             time: self.tick as f64 * self.tc,
-            poses: self.poses.clone(),
+            poses: self.poses.iter().copied().collect(),
             polar: (1..self.poses.len()).map(|i| self.polar(i)).collect(),
         }
     }
@@ -216,7 +217,7 @@ impl World {
             let me = &seen[i];
             let cam = &mut self.cameras[i];
             let children = self.tree.children(i as RobotId);
-            let mut sightings = Vec::with_capacity(children.len() + 1);
+            let mut sightings = PooledVec::with_capacity(children.len() + 1);
             if i > 0 {
                 let parent = self.tree.parent(i as RobotId);
                 let eta = follower_view(me, &seen[parent as usize]) + gaussian(cam, n.eta_var);

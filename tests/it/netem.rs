@@ -106,7 +106,8 @@ fn camera_frame(tick: u64) -> ViewAngles {
             target: 0,
             centre: 0.1,
             marker: None,
-        }],
+        }]
+        .into(),
     }
 }
 

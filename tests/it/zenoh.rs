@@ -216,7 +216,8 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             target: 1,
             centre: f64::NAN,
             marker: None,
-        }],
+        }]
+        .into(),
     };
     let mut out = vec![
         (Vec::new(), Encoding::APPLICATION_OCTET_STREAM),
@@ -287,7 +288,7 @@ fn stale_for(key: &Key) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
         let v = ViewAngles {
             tick: 1,
             robot,
-            sightings: vec![],
+            sightings: vec![].into(),
         };
         return Some((
             codec::encode(&v).unwrap(),

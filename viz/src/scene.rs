@@ -636,7 +636,7 @@ mod tests {
         Truth {
             tick,
             time: tick as f64 * s.tc,
-            poses,
+            poses: poses.into(),
             polar,
         }
     }
@@ -689,7 +689,7 @@ mod tests {
         f.switched = true;
         let e = Estimate {
             tick: 3,
-            followers: vec![f],
+            followers: vec![f].into(),
         };
         out.clear();
         view.sample(&Key::Estimate(0), &Payload::Estimate(e), &mut out);

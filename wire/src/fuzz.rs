@@ -122,7 +122,8 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
                 centre: -2.0,
                 marker: None,
             },
-        ],
+        ]
+        .into(),
     };
     let cmd = Command {
         tick: 7,
@@ -154,13 +155,14 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
             c: 0.4,
             eps: 0.01,
             filter_error: false,
-        }],
+        }]
+        .into(),
     };
     let truth = Truth {
         tick: 7,
         time: 0.07,
-        poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(-0.2, 0.2, 1.0)],
-        polar: vec![Polar::new(0.3, 2.3, 1.0)],
+        poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(-0.2, 0.2, 1.0)].into(),
+        polar: vec![Polar::new(0.3, 2.3, 1.0)].into(),
     };
     let clock = Clock {
         tick: 7,

@@ -2,7 +2,7 @@
 //!
 //! Owns the conventions of SPEC.md §1 that every message relies on: the angle
 //! wrap ([`angle`]) and the plain values poses, velocities and polar states are
-//! made of ([`geometry`]); the messages, one type per key ([`msg`]); every key
+//! made of ([`geometry`]); the messages, one type per key ([`msg`]), whose lists reuse their buffers ([`pool`]); every key
 //! expression, built and parsed in one place ([`keys`]); the versioned codec
 //! ([`codec`]); the vocabulary every sans-IO node speaks: inputs, outputs,
 //! payloads by key, drop reasons ([`protocol`]); the latency histograms nodes
@@ -19,6 +19,7 @@ pub mod keys;
 pub mod latency;
 pub mod msg;
 pub mod nodeset;
+pub mod pool;
 pub mod protocol;
 pub mod tree;
 

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use crate::geometry::Polar;
 use crate::geometry::{Pose, Twist};
+use crate::pool::{PooledVec, pooled};
 
 /// Robot 0 is the leader's body; followers are 1..=q.
 pub type RobotId = u16;
@@ -26,6 +27,9 @@ pub trait Message: Serialize + DeserializeOwned + JsonSchema {
 fn first_bad(fields: &[(&'static str, f64)]) -> Option<&'static str> {
     fields.iter().find(|(_, x)| !x.is_finite()).map(|(n, _)| *n)
 }
+
+// The lists the messages carry: their buffers are reused from tick to tick.
+pooled!(Sighting, FollowerEstimate, Pose, Polar);
 
 /// `<fleet>/sim/clock`: the sim announces tick k.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -64,7 +68,7 @@ pub struct ViewAngles {
     /// The robot whose camera it is.
     pub robot: RobotId,
     /// Every robot the camera sees.
-    pub sightings: Vec<Sighting>,
+    pub sightings: PooledVec<Sighting>,
 }
 
 impl Message for ViewAngles {
@@ -206,7 +210,7 @@ pub struct Estimate {
     /// The tick of the update.
     pub tick: Tick,
     /// One entry per follower, in robot-id order.
-    pub followers: Vec<FollowerEstimate>,
+    pub followers: PooledVec<FollowerEstimate>,
 }
 
 impl Message for Estimate {
@@ -237,9 +241,9 @@ pub struct Truth {
     /// t_k = k Tc (s).
     pub time: f64,
     /// Index = robot id.
-    pub poses: Vec<Pose>,
+    pub poses: PooledVec<Pose>,
     /// Index i-1 = follower i.
-    pub polar: Vec<Polar>,
+    pub polar: PooledVec<Polar>,
 }
 
 impl Message for Truth {
