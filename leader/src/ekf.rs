@@ -165,13 +165,30 @@ impl Ekf {
 
 /// Normalised estimation error squared e^T P^-1 e of an estimate against the
 /// truth, angle errors wrapped; chi-square with 3 dof for a consistent filter.
+/// Infinite for a `p` that is not positive definite.
 pub fn nees(truth: &Polar, s_hat: &Polar, p: &Matrix3<f64>) -> f64 {
-    let e = nalgebra::Vector3::new(
+    let e = [
         truth.rho - s_hat.rho,
         wrap(truth.psi - s_hat.psi),
         wrap(truth.beta - s_hat.beta),
-    );
-    p.cholesky().map_or(f64::INFINITY, |c| e.dot(&c.solve(&e)))
+    ];
+    // P = L D L^T written out for 3x3 (L unit lower triangular), so that
+    // e^T P^-1 e = sum y_i^2 / d_i with L y = e: no factorisation object, no
+    // loop, once per sample of the metrics. P is positive definite iff every d_i > 0.
+    let d1 = p[(0, 0)];
+    let l21 = p[(1, 0)] / d1;
+    let l31 = p[(2, 0)] / d1;
+    let d2 = p[(1, 1)] - l21 * p[(1, 0)];
+    let l32 = (p[(2, 1)] - l31 * p[(1, 0)]) / d2;
+    let d3 = p[(2, 2)] - l31 * p[(2, 0)] - l32 * l32 * d2;
+    // `!(d > 0)` also refuses NaN.
+    if !(d1 > 0.0 && d2 > 0.0 && d3 > 0.0) {
+        return f64::INFINITY;
+    }
+    let y1 = e[0];
+    let y2 = e[1] - l21 * y1;
+    let y3 = e[2] - l31 * y1 - l32 * y2;
+    y1 * y1 / d1 + y2 * y2 / d2 + y3 * y3 / d3
 }
 
 #[cfg(test)]
@@ -232,6 +249,39 @@ mod tests {
         }
         assert!(psi < 0.0, "the bearing did cross pi");
         assert!(wrap(prev - psi).abs() < 0.01);
+    }
+
+    #[test]
+    fn nees_of_a_singular_covariance_is_infinite() {
+        let (truth, est) = (Polar::new(1.0, 0.5, 0.2), Polar::new(0.9, 0.4, 0.1));
+        let ones = Matrix3::from_element(1.0);
+        assert_eq!(nees(&truth, &est, &ones), f64::INFINITY);
+        assert_eq!(nees(&truth, &est, &Matrix3::zeros()), f64::INFINITY);
+        let nan = Matrix3::from_diagonal_element(f64::NAN);
+        assert_eq!(nees(&truth, &est, &nan), f64::INFINITY);
+    }
+
+    proptest! {
+        // The closed form is the Cholesky solve it replaced.
+        #[test]
+        fn nees_is_the_cholesky_solve(
+            a in proptest::array::uniform9(-1.0f64..1.0),
+            e in proptest::array::uniform3(-0.5f64..0.5),
+            floor in 1e-6f64..1e-2,
+        ) {
+            let a = Matrix3::from_row_slice(&a);
+            let p = a * a.transpose() + Matrix3::identity() * floor;
+            let truth = Polar::new(1.0 + e[0], 0.3 + e[1], -0.2 + e[2]);
+            let est = Polar::new(1.0, 0.3, -0.2);
+            let v = nalgebra::Vector3::new(
+                truth.rho - est.rho,
+                wrap(truth.psi - est.psi),
+                wrap(truth.beta - est.beta),
+            );
+            let solved = v.dot(&p.cholesky().expect("positive definite").solve(&v));
+            let closed = nees(&truth, &est, &p);
+            prop_assert!((closed - solved).abs() <= 1e-8 * solved.abs().max(1.0), "{closed} vs {solved}");
+        }
     }
 
     #[test]

@@ -18,33 +18,60 @@ pub fn to_polar(x: &State) -> Polar {
     Polar::new(x[0], x[1], x[2])
 }
 
+/// The sines and cosines of psi and of gamma = psi + beta at one state: all
+/// that f and its Jacobian take from trigonometry, computed once for both.
+#[derive(Clone, Copy)]
+struct Trig {
+    sp: f64,
+    cp: f64,
+    sg: f64,
+    cg: f64,
+}
+
+impl Trig {
+    fn of(x: &State) -> Trig {
+        let (sp, cp) = x[1].sin_cos();
+        let (sg, cg) = (x[1] + x[2]).sin_cos();
+        Trig { sp, cp, sg, cg }
+    }
+
+    /// (-vF sin g + d wF cos g) and with vL sin psi added: d(numerator)/dbeta and the numerator.
+    fn numerator(&self, uf: Twist, ul: Twist, d: f64) -> (f64, f64) {
+        let n_beta = -uf.v * self.sg + d * uf.w * self.cg;
+        (n_beta, n_beta + ul.v * self.sp)
+    }
+}
+
 /// Numerator of psi' + wL: (-vF sin g + d wF cos g + vL sin psi), so that
 /// psi' + wL = numerator / rho.
 pub fn bearing_rate_numerator(x: &State, uf: Twist, ul: Twist, d: f64) -> f64 {
-    let g = x[1] + x[2];
-    -uf.v * g.sin() + d * uf.w * g.cos() + ul.v * x[1].sin()
+    Trig::of(x).numerator(uf, ul, d).1
 }
 
 /// s' = f(s, uF, uL).
 pub fn derivative(x: &State, uf: Twist, ul: Twist, d: f64) -> State {
-    let (rho, psi) = (x[0], x[1]);
-    let g = psi + x[2];
+    derivative_at(x, &Trig::of(x), uf, ul, d)
+}
+
+fn derivative_at(x: &State, t: &Trig, uf: Twist, ul: Twist, d: f64) -> State {
+    let (_, n) = t.numerator(uf, ul, d);
     State::new(
-        uf.v * g.cos() + d * uf.w * g.sin() - ul.v * psi.cos(),
-        bearing_rate_numerator(x, uf, ul, d) / rho - ul.w,
+        uf.v * t.cg + d * uf.w * t.sg - ul.v * t.cp,
+        n / x[0] - ul.w,
         ul.w - uf.w,
     )
 }
 
 /// A = df/ds.
 pub fn jacobian(x: &State, uf: Twist, ul: Twist, d: f64) -> Matrix3<f64> {
-    let (rho, psi) = (x[0], x[1]);
-    let g = psi + x[2];
-    let (sg, cg) = g.sin_cos();
-    let n_beta = -uf.v * sg + d * uf.w * cg;
-    let n = n_beta + ul.v * psi.sin();
-    let m_beta = -uf.v * cg - d * uf.w * sg;
-    let m = m_beta + ul.v * psi.cos();
+    jacobian_at(x, &Trig::of(x), uf, ul, d)
+}
+
+fn jacobian_at(x: &State, t: &Trig, uf: Twist, ul: Twist, d: f64) -> Matrix3<f64> {
+    let rho = x[0];
+    let (n_beta, n) = t.numerator(uf, ul, d);
+    let m_beta = -uf.v * t.cg - d * uf.w * t.sg;
+    let m = m_beta + ul.v * t.cp;
     Matrix3::new(
         0.0,
         n,
@@ -55,6 +82,15 @@ pub fn jacobian(x: &State, uf: Twist, ul: Twist, d: f64) -> Matrix3<f64> {
         0.0,
         0.0,
         0.0,
+    )
+}
+
+/// f and A at `x`, on one evaluation of the trigonometry.
+fn stage(x: &State, uf: Twist, ul: Twist, d: f64) -> (State, Matrix3<f64>) {
+    let t = Trig::of(x);
+    (
+        derivative_at(x, &t, uf, ul, d),
+        jacobian_at(x, &t, uf, ul, d),
     )
 }
 
@@ -86,17 +122,16 @@ pub fn leader_drive(s: &Polar, ul: Twist) -> Vector2<f64> {
 /// that map (RK4 differentiated stage by stage, so F is exact for the scheme).
 pub fn discretise(x: &State, uf: Twist, ul: Twist, d: f64, h: f64) -> (State, Matrix3<f64>) {
     let i = Matrix3::identity();
-    let k1 = derivative(x, uf, ul, d);
-    let j1 = jacobian(x, uf, ul, d);
+    let (k1, j1) = stage(x, uf, ul, d);
     let x2 = x + k1 * (h / 2.0);
-    let k2 = derivative(&x2, uf, ul, d);
-    let j2 = jacobian(&x2, uf, ul, d) * (i + j1 * (h / 2.0));
+    let (k2, a2) = stage(&x2, uf, ul, d);
+    let j2 = a2 * (i + j1 * (h / 2.0));
     let x3 = x + k2 * (h / 2.0);
-    let k3 = derivative(&x3, uf, ul, d);
-    let j3 = jacobian(&x3, uf, ul, d) * (i + j2 * (h / 2.0));
+    let (k3, a3) = stage(&x3, uf, ul, d);
+    let j3 = a3 * (i + j2 * (h / 2.0));
     let x4 = x + k3 * h;
-    let k4 = derivative(&x4, uf, ul, d);
-    let j4 = jacobian(&x4, uf, ul, d) * (i + j3 * h);
+    let (k4, a4) = stage(&x4, uf, ul, d);
+    let j4 = a4 * (i + j3 * h);
     let next = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
     let f = i + (j1 + j2 * 2.0 + j3 * 2.0 + j4) * (h / 6.0);
     (State::new(next[0], wrap(next[1]), wrap(next[2])), f)

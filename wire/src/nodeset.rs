@@ -16,6 +16,8 @@
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
+use foldhash::fast::FixedState;
+
 use crate::keys::{Key, Selector, Who};
 use crate::protocol::{Input, Node, Output, Publication, Subscription};
 
@@ -27,8 +29,9 @@ pub struct NodeSet<N> {
     nodes: Vec<N>,
     done: Vec<bool>,
     done_count: usize,
-    /// The nodes that read each single key.
-    by_key: HashMap<Key, Vec<usize>>,
+    /// The nodes that read each single key. Looked up for every sample:
+    /// foldhash, not SipHash (the keys are the fleet's own, not an attacker's).
+    by_key: HashMap<Key, Vec<usize>, FixedState>,
     /// Wildcard subscriptions, and whose.
     wide: Vec<(Selector, usize)>,
     /// Each node's `poll_timeout`, as of the last call into it.
@@ -56,7 +59,7 @@ pub struct NodeSet<N> {
 impl<N: Node> NodeSet<N> {
     /// The set of `nodes`, which keep their order.
     pub fn new(nodes: Vec<N>) -> NodeSet<N> {
-        let mut by_key: HashMap<Key, Vec<usize>> = HashMap::new();
+        let mut by_key: HashMap<Key, Vec<usize>, FixedState> = HashMap::default();
         let mut wide = Vec::new();
         for (i, node) in nodes.iter().enumerate() {
             for sub in node.subscriptions() {
