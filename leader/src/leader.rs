@@ -337,12 +337,6 @@ impl Leader {
         // A follower parent's heading jitters (its own law, noise, slip). Held
         // in its raw frame, each child would copy the jitter times rho / d and
         // pass more on to its own children: the error grows down the tree.
-        // The children hold their bearings in the parent's frame smoothed
-        // over `frame_tau` instead: psi_des moves by the parent's turn the
-        // smoothing has not yet followed.
-        // A follower parent's heading jitters (its own law, noise, slip). Held
-        // in its raw frame, each child would copy the jitter times rho / d and
-        // pass more on to its own children: the error grows down the tree.
         // The children hold their bearings in a smoothed frame instead, which
         // turns with the schedule and follows the parent's heading over
         // `frame_tau`: psi_des moves by the smoothed frame's heading less the

@@ -550,7 +550,8 @@ fn sweep(
             .enumerate()
             .map(|(i, p)| (p.x, p.y, i as RobotId)),
     );
-    by_x.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Unstable: a stable sort of a large fleet allocates its scratch space.
+    by_x.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     let mut best = f64::INFINITY;
     for (i, a) in by_x.iter().enumerate() {
         for b in &by_x[i + 1..] {
@@ -648,6 +649,10 @@ mod tests {
         let s = crate::formations::wedge(20);
         let n = allocations_per_stretch(&s, 200, 800);
         assert_eq!(n, 0, "{n} allocations in 800 ticks of wedge-20");
+        // The largest fleet we run: its buffers in flight fit the pools.
+        let s = crate::formations::wedge(1000);
+        let n = allocations_per_stretch(&s, 30, 20);
+        assert_eq!(n, 0, "{n} allocations in 20 ticks of wedge-1000");
         // The counter counts (this binary's allocator is the counting one).
         let one = allocation_counter::measure(|| drop(std::hint::black_box(vec![0u8; 8])));
         assert_eq!(one.count_total, 1);

@@ -7,7 +7,7 @@
 //! free it a moment later. With [`PooledVec`] a thread that runs a fleet
 //! reuses the same few buffers every tick, so a run allocates nothing per tick
 //! once the pool holds a buffer per message in flight. The pool keeps at most
-//! [`POOL_BYTES`] of buffers per element type and thread, so a thread that
+//! [`POOL_BYTES`] of buffers per element type and thread (1 MiB), so a thread that
 //! only drops (a subscriber fed by another thread's decoder) keeps no more.
 //!
 //! On the wire a [`PooledVec`] is its `Vec`: the same bytes in every format,
@@ -20,7 +20,10 @@ use std::thread::LocalKey;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-/// The most a thread's pool of one element type keeps, in bytes of capacity.
+/// The most a thread's pool of one element type keeps, in bytes of capacity:
+/// room for every buffer in flight at once in a tick of wedge-1000 (a quarter
+/// of this is not: sim's test `a_run_for_its_metrics_allocates_nothing_per_tick`),
+/// and a bound on what a thread that only drops can hold.
 pub const POOL_BYTES: usize = 1 << 20;
 
 /// An element type with a pool of buffers per thread.
