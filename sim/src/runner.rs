@@ -72,6 +72,8 @@ impl Lockstep {
         hung: &[RobotId],
         gone_after_misses: u32,
     ) -> Lockstep {
+        // The whole fleet runs on this thread: its messages' buffers go round.
+        formation_wire::pool::reuse_buffers_on_this_thread();
         let robots = s.followers() + 1;
         let sim = SimNode::new(SimNodeConfig {
             scenario: s.clone(),

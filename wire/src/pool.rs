@@ -4,16 +4,18 @@
 //! A tick's messages are made by one node and dropped by another (the sim's
 //! camera frames by the robots, their views by the leader): with plain `Vec`s
 //! every tick would allocate a buffer per frame, view, estimate and truth and
-//! free it a moment later. With [`PooledVec`] a thread that runs a fleet
-//! reuses the same few buffers every tick, so a run allocates nothing per tick
+//! free it a moment later. A thread that runs a whole fleet in process (the
+//! offline simulator) calls [`reuse_buffers_on_this_thread`], and from then on
+//! reuses the same few buffers every tick: a run allocates nothing per tick
 //! once the pool holds a buffer per message in flight. The pool keeps at most
-//! [`POOL_BYTES`] of buffers per element type and thread (1 MiB), so a thread that
-//! only drops (a subscriber fed by another thread's decoder) keeps no more.
+//! [`POOL_BYTES`] of buffers per element type and thread (1 MiB). Other threads
+//! free a dropped buffer as a `Vec` would: an agent drops what another thread
+//! decoded, and would only fill its pool.
 //!
 //! On the wire a [`PooledVec`] is its `Vec`: the same bytes in every format,
 //! the same schema.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::ops::{Deref, DerefMut};
 use std::thread::LocalKey;
 
@@ -25,6 +27,16 @@ use serde::{Deserialize, Serialize};
 /// of this is not: sim's test `a_run_for_its_metrics_allocates_nothing_per_tick`),
 /// and a bound on what a thread that only drops can hold.
 pub const POOL_BYTES: usize = 1 << 20;
+
+thread_local! {
+    static REUSE: Cell<bool> = const { Cell::new(false) };
+}
+
+/// From now on, buffers dropped on this thread are kept for the next lists
+/// made on it (see the module's doc).
+pub fn reuse_buffers_on_this_thread() {
+    REUSE.with(|r| r.set(true));
+}
 
 /// An element type with a pool of buffers per thread.
 pub trait Pooled: Sized + 'static {
@@ -111,7 +123,7 @@ fn bytes_of<T>(buf: &Vec<T>) -> usize {
 impl<T: Pooled> Drop for PooledVec<T> {
     fn drop(&mut self) {
         let mut buf = std::mem::take(&mut self.0);
-        if buf.capacity() == 0 {
+        if buf.capacity() == 0 || !REUSE.try_with(Cell::get).unwrap_or(false) {
             return;
         }
         buf.clear();
@@ -212,7 +224,14 @@ mod tests {
     }
 
     #[test]
+    fn a_thread_keeps_no_buffer_unless_it_reuses() {
+        drop(PooledVec::from(vec![Probe(1)]));
+        assert_eq!(spare(), (0, 0));
+    }
+
+    #[test]
     fn a_dropped_buffer_is_the_next_lists_buffer() {
+        reuse_buffers_on_this_thread();
         let mut a: PooledVec<Probe> = (0..10).map(Probe).collect();
         a.push(Probe(10));
         let (ptr, cap) = (a.as_ptr(), a.capacity());
@@ -226,6 +245,7 @@ mod tests {
 
     #[test]
     fn the_pool_keeps_no_more_than_its_bytes() {
+        reuse_buffers_on_this_thread();
         let per = POOL_BYTES / 8 / 4;
         let lists: Vec<PooledVec<Probe>> = (0..6)
             .map(|_| PooledVec::from(Vec::with_capacity(per)))
