@@ -298,19 +298,48 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         "offline: one tick (sim + 3 robots + leader, 2 followers)",
         "ns",
         single.iter().map(|ms| ms * 1e6 / ticks).collect(),
-        Some(1000.0),
+        Some(250.0),
     ));
     let seeds: Vec<u64> = (1..=30).collect();
     let controllers = [ControllerKind::Standard, ControllerKind::Switching];
-    let batch = time_ms(if quick { 2 } else { 10 }, || {
-        std::hint::black_box(run_batch(&paper, &controllers, &seeds, None, &|| {}));
-    });
+    let batch_reps = if quick { 2 } else { 10 };
+    let batch = || {
+        time_ms(batch_reps, || {
+            std::hint::black_box(run_batch(&paper, &controllers, &seeds, None, &|| {}));
+        })
+    };
+    let on_all_cores = batch();
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .context("a one-thread pool for the batch")?
+        .install(batch);
+    let cores = rayon::current_num_threads();
+    let scaling: Vec<f64> = one_thread
+        .iter()
+        .zip(&on_all_cores)
+        .map(|(one, all)| one / all)
+        .collect();
     figures.push(Figure::of(
         "offline.runs30_ms",
-        "offline: simulate --runs 30 (60 runs, 2 controllers, rayon)",
+        format!("offline: simulate --runs 30 (60 runs, 2 controllers, rayon, {cores} threads)"),
         "ms",
-        batch,
+        on_all_cores,
         Some(30.0),
+    ));
+    figures.push(Figure::of(
+        "offline.runs30_1thread_ms",
+        "offline: simulate --runs 30 on one thread",
+        "ms",
+        one_thread,
+        None,
+    ));
+    figures.push(Figure::of(
+        "offline.runs30_speedup",
+        format!("offline: simulate --runs 30, one thread over {cores} (ideal {cores})"),
+        "x",
+        scaling,
+        None,
     ));
 
     progress("leader cost against q");

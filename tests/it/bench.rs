@@ -49,6 +49,8 @@ fn bench_quick_reports_every_figure() {
         "offline.run_ms",
         "offline.tick_ns",
         "offline.runs30_ms",
+        "offline.runs30_1thread_ms",
+        "offline.runs30_speedup",
         "leader.per_child_ns",
         "leader.q2.per_child_ns",
         "zenoh.one_way_p50_us",
