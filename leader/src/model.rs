@@ -35,11 +35,56 @@ impl Trig {
         Trig { sp, cp, sg, cg }
     }
 
+    /// The trigonometry at `to`, a state near `from` (whose it is): an RK4
+    /// stage moves psi and gamma by a few hundredths of a radian, so each
+    /// angle turns by the addition formulas, on the sine and cosine of its
+    /// small increment, instead of a fresh `sin_cos`.
+    fn moved(&self, from: &State, to: &State) -> Trig {
+        let (sp, cp) = turn(self.sp, self.cp, to[1] - from[1], to[1]);
+        let (sg, cg) = turn(
+            self.sg,
+            self.cg,
+            (to[1] + to[2]) - (from[1] + from[2]),
+            to[1] + to[2],
+        );
+        Trig { sp, cp, sg, cg }
+    }
+
     /// (-vF sin g + d wF cos g) and with vL sin psi added: d(numerator)/dbeta and the numerator.
     fn numerator(&self, uf: Twist, ul: Twist, d: f64) -> (f64, f64) {
         let n_beta = -uf.v * self.sg + d * uf.w * self.cg;
         (n_beta, n_beta + ul.v * self.sp)
     }
+}
+
+/// Past this increment [`turn`] calls `sin_cos`: below it the series of
+/// [`small_sin_cos`] end under 1e-20, far below an ulp of the result.
+const SMALL_TURN: f64 = 1.0 / 16.0;
+
+/// sin and cos of `angle` = a + `delta`, from s = sin a and c = cos a.
+fn turn(s: f64, c: f64, delta: f64, angle: f64) -> (f64, f64) {
+    if delta.abs() <= SMALL_TURN {
+        let (sd, cd) = small_sin_cos(delta);
+        (s * cd + c * sd, c * cd - s * sd)
+    } else {
+        // A large turn, or a NaN, which sin_cos passes on.
+        angle.sin_cos()
+    }
+}
+
+/// sin and cos of |x| <= 1/16 by their Taylor series to x^9 and x^10: the
+/// first terms left out are under (1/16)^11 / 11! = 8e-22 and (1/16)^12 / 12! = 4e-24.
+fn small_sin_cos(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    let sin = x
+        * (1.0
+            + x2 * (-1.0 / 6.0
+                + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0)))));
+    let cos = 1.0
+        + x2 * (-0.5
+            + x2 * (1.0 / 24.0
+                + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40_320.0 + x2 * (-1.0 / 3_628_800.0)))));
+    (sin, cos)
 }
 
 /// Numerator of psi' + wL: (-vF sin g + d wF cos g + vL sin psi), so that
@@ -85,13 +130,9 @@ fn jacobian_at(x: &State, t: &Trig, uf: Twist, ul: Twist, d: f64) -> Matrix3<f64
     )
 }
 
-/// f and A at `x`, on one evaluation of the trigonometry.
-fn stage(x: &State, uf: Twist, ul: Twist, d: f64) -> (State, Matrix3<f64>) {
-    let t = Trig::of(x);
-    (
-        derivative_at(x, &t, uf, ul, d),
-        jacobian_at(x, &t, uf, ul, d),
-    )
+/// f and A at `x`, on trigonometry `t` taken at `x`.
+fn stage(x: &State, t: &Trig, uf: Twist, ul: Twist, d: f64) -> (State, Matrix3<f64>) {
+    (derivative_at(x, t, uf, ul, d), jacobian_at(x, t, uf, ul, d))
 }
 
 /// B = df/duF: how the follower's own velocity moves the state.
@@ -122,15 +163,17 @@ pub fn leader_drive(s: &Polar, ul: Twist) -> Vector2<f64> {
 /// that map (RK4 differentiated stage by stage, so F is exact for the scheme).
 pub fn discretise(x: &State, uf: Twist, ul: Twist, d: f64, h: f64) -> (State, Matrix3<f64>) {
     let i = Matrix3::identity();
-    let (k1, j1) = stage(x, uf, ul, d);
+    // Two `sin_cos` for the four stages: the later ones turn the first's.
+    let t = Trig::of(x);
+    let (k1, j1) = stage(x, &t, uf, ul, d);
     let x2 = x + k1 * (h / 2.0);
-    let (k2, a2) = stage(&x2, uf, ul, d);
+    let (k2, a2) = stage(&x2, &t.moved(x, &x2), uf, ul, d);
     let j2 = a2 * (i + j1 * (h / 2.0));
     let x3 = x + k2 * (h / 2.0);
-    let (k3, a3) = stage(&x3, uf, ul, d);
+    let (k3, a3) = stage(&x3, &t.moved(x, &x3), uf, ul, d);
     let j3 = a3 * (i + j2 * (h / 2.0));
     let x4 = x + k3 * h;
-    let (k4, a4) = stage(&x4, uf, ul, d);
+    let (k4, a4) = stage(&x4, &t.moved(x, &x4), uf, ul, d);
     let j4 = a4 * (i + j3 * h);
     let next = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
     let f = i + (j1 + j2 * 2.0 + j3 * 2.0 + j4) * (h / 6.0);
@@ -202,6 +245,19 @@ mod tests {
                     prop_assert!((f[(i, j)] - dcol[i]).abs() < 1e-5 * dcol[i].abs().max(1.0));
                 }
             }
+        }
+
+        // A turned angle's sine and cosine are the library's, to rounding.
+        #[test]
+        fn a_turned_angle_is_the_angle(a in -7.0f64..7.0, delta in -0.2f64..0.2) {
+            // As a stage does: the increment is the difference of the two angles held.
+            let b = a + delta;
+            let (s, c) = a.sin_cos();
+            let (st, ct) = turn(s, c, b - a, b);
+            let (se, ce) = b.sin_cos();
+            let tol = 3.0 * f64::EPSILON;
+            prop_assert!((st - se).abs() <= tol && (ct - ce).abs() <= tol,
+                "{st} {ct} against {se} {ce}");
         }
 
         #[test]
