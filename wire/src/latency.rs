@@ -1,6 +1,8 @@
-//! Latencies as a histogram (HdrHistogram: 3 significant digits from 1 us to
+//! Latencies as a histogram (HdrHistogram: 2 significant digits from 1 us to
 //! an hour) and the exact largest, so that a node's figures take the same
-//! memory after a minute and after a day. Serialised as its (value, count) buckets, for the report
+//! memory after a minute and after a day: 26 KiB each. Three digits took 188
+//! KiB, and a run holds one per node and figure, for a precision (0.1%) far
+//! finer than the spread of any latency figure between runs. Serialised as its (value, count) buckets, for the report
 //! a child process hands its parent.
 
 use hdrhistogram::Histogram;
@@ -8,6 +10,9 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// The largest latency told apart from larger ones (us): an hour.
 const HIGHEST_US: u64 = 3_600_000_000;
+
+/// Each value within 1% (HdrHistogram's significant digits).
+const DIGITS: u8 = 2;
 
 /// A latency histogram in microseconds, and the exact largest.
 #[derive(Clone, Debug)]
@@ -19,7 +24,7 @@ pub struct Latencies {
 impl Default for Latencies {
     fn default() -> Latencies {
         Latencies {
-            histogram: Histogram::new_with_bounds(1, HIGHEST_US, 3).expect("valid bounds"),
+            histogram: Histogram::new_with_bounds(1, HIGHEST_US, DIGITS).expect("valid bounds"),
             max: 0,
         }
     }
@@ -56,7 +61,7 @@ impl Latencies {
         self.histogram.len()
     }
 
-    /// The latency at quantile `q` (0 to 1), within 0.1%; 0 when empty.
+    /// The latency at quantile `q` (0 to 1), within 1%; 0 when empty.
     pub fn quantile(&self, q: f64) -> u64 {
         if self.histogram.is_empty() {
             return 0;
@@ -107,13 +112,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn quantiles_within_a_thousandth_and_a_round_trip_through_json() {
+    fn quantiles_within_a_hundredth_and_a_round_trip_through_json() {
         let mut l = Latencies::default();
         for us in 1..=10_000 {
             l.record(us);
         }
         assert_eq!(l.count(), 10_000);
-        let near = |got: u64, want: u64| (got as f64 - want as f64).abs() <= want as f64 * 1e-3;
+        let near = |got: u64, want: u64| (got as f64 - want as f64).abs() <= want as f64 * 1e-2;
         assert!(near(l.quantile(0.5), 5_000), "{}", l.quantile(0.5));
         assert!(near(l.quantile(0.99), 9_900), "{}", l.quantile(0.99));
         assert_eq!(l.max(), 10_000);
@@ -123,5 +128,12 @@ mod tests {
         twice.merge(&l);
         assert_eq!(twice.count(), 20_000);
         assert_eq!(Latencies::default().quantile(0.5), 0);
+    }
+
+    #[test]
+    fn a_histogram_takes_tens_of_kilobytes() {
+        // HdrHistogram's counts array, one u64 per bucket slot.
+        let bytes = Latencies::default().histogram.distinct_values() * 8;
+        assert!(bytes < 32 << 10, "{bytes} bytes");
     }
 }
