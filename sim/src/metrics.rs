@@ -241,6 +241,10 @@ pub struct RunMetrics {
     /// gives robots a radius (`[robot] radius`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub collisions: Option<u64>,
+    /// Follower-ticks without a measurement, when the scenario's cameras can
+    /// miss a bearing (a field of view under 360 degrees, bodies that hide).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unmeasured: Option<u64>,
 }
 
 impl RunMetrics {
@@ -262,6 +266,7 @@ impl RunMetrics {
             filter_errors: trace.filter_errors,
             min_separation: trace.min_separation,
             collisions: trace.contact.map(|_| trace.collisions),
+            unmeasured: trace.unmeasured,
         }
     }
 }

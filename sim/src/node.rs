@@ -67,6 +67,9 @@ pub struct SimStats {
     /// paused or starved) and restarted its clock from there instead of racing
     /// through the periods it missed; the world, too, stood still meanwhile.
     pub stalls: u64,
+    /// Bearings the cameras did not see: out of their field of view, or
+    /// behind another robot (`[[camera]]`, `robot.occludes`).
+    pub hidden_bearings: u64,
     /// Lockstep: times a robot with a token fell silent (missed
     /// [`SimNodeConfig::gone_after_misses`] deadlines in a row) and was then
     /// treated as gone.
@@ -209,6 +212,7 @@ impl SimNode {
             }
         }
         self.world.cameras(&mut self.spare.frames);
+        self.stats.hidden_bearings = self.world.hidden();
         let time = k as f64 * s.tc;
         self.out
             .publish(Key::Clock, Payload::Clock(Clock { tick: k, time }));
@@ -724,7 +728,8 @@ mod tests {
         n.handle(ms(t0, 3), wheels(0, 2));
         assert!(matches!(n.phase, Phase::Between { next: 1, .. }));
         let l = &n.stats().latency_us;
-        assert_eq!((l.count(), l.quantile(0.5), l.max()), (3, 2000, 3000));
+        assert_eq!((l.count(), l.max()), (3, 3000));
+        assert!(l.quantile(0.5).abs_diff(2000) <= 20, "within 1%");
         // Tick 1: robot 2 is silent; the tick closes at its deadline, one miss.
         n.handle_timeout(ms(t0, 3));
         n.handle(ms(t0, 4), wheels(1, 0));

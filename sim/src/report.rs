@@ -119,6 +119,15 @@ fn collisions(runs: &[RunMetrics]) -> Option<(f64, f64)> {
     counts.map(|c| mean_sd(&c))
 }
 
+/// (mean, sd) of the follower-ticks without a measurement, where cameras can miss one.
+fn unmeasured(runs: &[RunMetrics]) -> Option<(f64, f64)> {
+    let counts: Option<Vec<f64>> = runs
+        .iter()
+        .map(|r| r.unmeasured.map(|c| c as f64))
+        .collect();
+    counts.map(|c| mean_sd(&c))
+}
+
 /// (mean, sd) of the minimum separation over the runs.
 fn separation(runs: &[RunMetrics]) -> (f64, f64) {
     mean_sd(&runs.iter().map(|r| r.min_separation).collect::<Vec<_>>())
@@ -156,6 +165,9 @@ impl Report {
                 obj.insert("min_separation".into(), json!(counter(separation(runs))));
                 if let Some(c) = collisions(runs) {
                     obj.insert("collisions".into(), json!(counter(c)));
+                }
+                if let Some(u) = unmeasured(runs) {
+                    obj.insert("unmeasured".into(), json!(counter(u)));
                 }
                 ctrls.insert(c.as_str().into(), Value::Object(obj));
             }
@@ -237,6 +249,7 @@ impl Report {
                 .map(|(name, m, _)| format!("{name} {m}"))
                 .chain([format!("min_separation {sep:.4} m")])
                 .chain(collisions(runs).map(|(m, _)| format!("collisions {m}")))
+                .chain(unmeasured(runs).map(|(m, _)| format!("unmeasured {m}")))
                 .collect();
             let _ = writeln!(
                 t,

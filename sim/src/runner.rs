@@ -393,6 +393,9 @@ pub struct Trace {
     keep: bool,
     /// Ticks at which the leader's filter reported an error, all followers.
     pub filter_errors: u64,
+    /// Follower-ticks the filter only predicted, for want of a bearing, when
+    /// the scenario's cameras can miss one (`Scenario::views_are_limited`).
+    pub unmeasured: Option<u64>,
     /// The smallest distance between any two robots' centres so far (m).
     pub min_separation: f64,
     /// Twice the robots' radius, if the scenario gives one: closer is a collision.
@@ -446,6 +449,7 @@ impl Trace {
             last: vec![None; s.followers()],
             keep,
             filter_errors: 0,
+            unmeasured: s.views_are_limited().then_some(0),
             min_separation: f64::INFINITY,
             contact: s.robot.radius.map(|r| 2.0 * r),
             collisions: 0,
@@ -507,6 +511,9 @@ impl Trace {
         for (e, &det_j_true) in estimates.iter().flat_map(|e| &e.followers).zip(&det_j_true) {
             let i = e.robot as usize - 1;
             self.filter_errors += u64::from(e.filter_error);
+            if let Some(n) = &mut self.unmeasured {
+                *n += u64::from(e.present && !e.measured);
+            }
             let sample = Sample {
                 tick,
                 straight: self.profile.is_straight(tick),
@@ -639,6 +646,57 @@ mod tests {
             }
         })
         .count_total
+    }
+
+    #[test]
+    fn a_360_degree_camera_is_the_paper_to_the_byte() {
+        let mut s = Scenario::paper();
+        s.duration = 5.0;
+        let mut wide = s.clone();
+        wide.camera.push(crate::scenario::CameraSpec {
+            robot: None,
+            fov_deg: 360.0,
+            axis_deg: 0.0,
+        });
+        let (a, b) = (
+            run(&s, ControllerKind::Switching, 4),
+            run(&wide, ControllerKind::Switching, 4),
+        );
+        assert_eq!(a.followers, b.followers);
+        let json = |t: &Trace| serde_json::to_string(&crate::RunMetrics::of(t)).unwrap();
+        assert_eq!(json(&a), json(&b));
+        assert!(!json(&a).contains("unmeasured"));
+    }
+
+    #[test]
+    fn a_follower_that_cannot_see_its_leader_only_predicts() {
+        // Follower 1's camera looks back with 90 degrees: its leader is ahead.
+        let mut s = Scenario::paper();
+        s.duration = 4.0;
+        s.camera.push(crate::scenario::CameraSpec {
+            robot: Some(1),
+            fov_deg: 90.0,
+            axis_deg: 180.0,
+        });
+        let t = run(&s, ControllerKind::Switching, 4);
+        let ticks = s.ticks();
+        let blind = &t.followers[0];
+        let unmeasured = t.unmeasured.expect("counted where cameras are limited");
+        assert!(unmeasured >= ticks * 9 / 10, "{unmeasured} of {ticks}");
+        // The filter predicts without correction: its covariance grows.
+        let var = |k: usize| blind[k].p[0][0];
+        let seeing = t.followers[1][399].p[0][0];
+        assert!(var(399) > 2.0 * var(10), "{} then {}", var(10), var(399));
+        assert!(
+            var(399) > 3.0 * seeing,
+            "{} against {seeing} with a view",
+            var(399)
+        );
+        let json = serde_json::to_string(&crate::RunMetrics::of(&t)).unwrap();
+        assert!(
+            json.contains(&format!("\"unmeasured\":{unmeasured}")),
+            "{json}"
+        );
     }
 
     #[test]

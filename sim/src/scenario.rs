@@ -187,6 +187,44 @@ pub struct RobotSpec {
     /// count it. Without it (the paper's robots are points) nothing is counted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub radius: Option<f64>,
+    /// The robots' bodies (discs of `radius`) hide what lies behind them from
+    /// the cameras. Off by default: the paper's robots are points.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub occludes: bool,
+}
+
+/// One robot's camera, where it is not the paper's panoramic one: how wide it
+/// sees and where it looks. A bearing outside the view is not measured.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    /// The robot whose camera this is; without it, every robot that no other
+    /// entry names.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<RobotId>,
+    /// The field of view (degrees, in (0, 360]).
+    pub fov_deg: f64,
+    /// The optical axis from the robot's heading, counter-clockwise (degrees):
+    /// 180 looks backwards, where the paper's followers are.
+    #[serde(default)]
+    pub axis_deg: f64,
+}
+
+/// What one camera sees: the bearings within `half` of `axis` (rad), in the
+/// robot's frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct View {
+    /// The optical axis (rad).
+    pub axis: f64,
+    /// Half the field of view (rad).
+    pub half: f64,
+}
+
+impl View {
+    /// Whether `bearing` (rad, robot frame) is in view.
+    pub fn sees(&self, bearing: f64) -> bool {
+        formation_robot::wrap(bearing - self.axis).abs() <= self.half
+    }
 }
 
 impl RobotSpec {
@@ -262,6 +300,10 @@ pub struct Scenario {
     /// Communication delays.
     #[serde(default)]
     pub link: Link,
+    /// Cameras narrower than the paper's 360 degrees (`[[camera]]`); none: every
+    /// camera sees all around.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub camera: Vec<CameraSpec>,
 }
 
 impl Scenario {
@@ -289,6 +331,27 @@ impl Scenario {
             }
             other => Err(ScenarioError::Unknown(other.to_string())),
         }
+    }
+
+    /// What robot `id`'s camera sees; `None` for a panoramic one, which sees
+    /// every bearing.
+    pub fn view_of(&self, id: RobotId) -> Option<View> {
+        let spec = self
+            .camera
+            .iter()
+            .find(|c| c.robot == Some(id))
+            .or_else(|| self.camera.iter().find(|c| c.robot.is_none()))?;
+        (spec.fov_deg < 360.0).then(|| View {
+            axis: spec.axis_deg.to_radians(),
+            half: (spec.fov_deg / 2.0).to_radians(),
+        })
+    }
+
+    /// Whether some bearing can go unseen: a camera narrower than 360 degrees,
+    /// or bodies that hide.
+    pub fn views_are_limited(&self) -> bool {
+        self.robot.occludes
+            || (0..=self.follower.len() as RobotId).any(|id| self.view_of(id).is_some())
     }
 
     /// The paper's scenario (`paper`).
@@ -456,6 +519,30 @@ impl Scenario {
         }
         if self.robot.w_max <= 0.0 {
             return bad("robot.w_max", "must be > 0");
+        }
+        if self.robot.occludes && self.robot.radius.is_none() {
+            return bad(
+                "robot.occludes",
+                "needs robot.radius: a body that hides needs a size",
+            );
+        }
+        let mut named = std::collections::BTreeSet::new();
+        for (i, c) in self.camera.iter().enumerate() {
+            if !(c.fov_deg > 0.0 && c.fov_deg <= 360.0) {
+                return bad(&format!("camera[{i}].fov_deg"), "must be in (0, 360]");
+            }
+            if c.robot.is_some_and(|r| r as usize > self.follower.len()) {
+                return bad(
+                    &format!("camera[{i}].robot"),
+                    &format!("is no robot: the robots are 0 to {}", self.follower.len()),
+                );
+            }
+            if !named.insert(c.robot) {
+                return bad(
+                    &format!("camera[{i}].robot"),
+                    "is given a camera twice (or two entries have no robot)",
+                );
+            }
         }
         if self.robot.radius.is_some_and(|r| r <= 0.0) {
             return bad("robot.radius", "must be > 0");
@@ -763,6 +850,42 @@ mod tests {
             Scenario::load("no-such-scenario"),
             Err(ScenarioError::Unknown(_))
         ));
+    }
+
+    #[test]
+    fn cameras_are_checked_by_field() {
+        let cases = [
+            ("[[camera]]\nfov_deg = 0.0\n", "camera[0].fov_deg"),
+            ("[[camera]]\nfov_deg = 400.0\n", "camera[0].fov_deg"),
+            ("[[camera]]\nrobot = 3\nfov_deg = 90.0\n", "camera[0].robot"),
+            (
+                "[[camera]]\nfov_deg = 90.0\n[[camera]]\nfov_deg = 120.0\n",
+                "camera[1].robot",
+            ),
+        ];
+        for (camera, field) in cases {
+            let text = format!("{PAPER}\n{camera}");
+            let err = Scenario::parse(&text, "test.toml").unwrap_err().to_string();
+            assert!(err.contains(field), "error {err:?} does not name {field}");
+        }
+        let err = Scenario::parse(
+            &PAPER.replace("[robot]\n", "[robot]\noccludes = true\n"),
+            "t",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("robot.occludes"), "{err}");
+        // One robot's camera, and a default for the others.
+        let text = format!(
+            "{PAPER}\n[[camera]]\nrobot = 0\nfov_deg = 120.0\naxis_deg = 180.0\n\
+             [[camera]]\nfov_deg = 360.0\n"
+        );
+        let s = Scenario::parse(&text, "t").unwrap();
+        let leader = s.view_of(0).unwrap();
+        assert!((leader.axis - PI).abs() < 1e-15 && (leader.half - PI / 3.0).abs() < 1e-15);
+        assert!(leader.sees(-2.5) && !leader.sees(1.0));
+        assert_eq!(s.view_of(1), None, "360 degrees see everything");
+        assert!(s.views_are_limited() && !Scenario::paper().views_are_limited());
     }
 
     #[test]

@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use crate::rng::{Source, stream};
-use crate::scenario::{Noise, Scenario, Slip};
+use crate::scenario::{Noise, Scenario, Slip, View};
 
 /// What a robot applies over one period, and from which sub-step on.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -111,11 +111,50 @@ pub struct World {
     history: PoseHistory,
     /// How many sub-steps late each robot's camera frame is.
     camera_lag: Vec<usize>,
+    /// Each robot's camera, where it does not see all around.
+    views: Vec<Option<View>>,
+    /// The robots' radius, when their bodies hide what is behind them.
+    occluder: Option<f64>,
+    /// Bearings the cameras did not see so far.
+    hidden: u64,
     /// Scratch space of `advance`, kept to spare an allocation per tick.
     slip_now: Vec<Twist>,
     stopped_now: Vec<bool>,
     changes: Vec<(usize, u32, usize)>,
     substep_poses: Vec<Pose>,
+}
+
+/// Whether the camera of robot `from` (at `poses[from]`, seeing `view`) sees
+/// the point `at` of robot `target`, at `bearing` in its frame: in view, and,
+/// where bodies of `occluder` radius hide, none of the other robots on the line
+/// of sight.
+fn in_sight(
+    view: Option<View>,
+    occluder: Option<f64>,
+    poses: &[Pose],
+    from: usize,
+    target: usize,
+    bearing: f64,
+    at: (f64, f64),
+) -> bool {
+    if view.is_some_and(|v| !v.sees(bearing)) {
+        return false;
+    }
+    let Some(r) = occluder else {
+        return true;
+    };
+    let (ox, oy) = (poses[from].x, poses[from].y);
+    let (dx, dy) = (at.0 - ox, at.1 - oy);
+    let len2 = dx * dx + dy * dy;
+    !poses.iter().enumerate().any(|(k, p)| {
+        if k == from || k == target || len2 == 0.0 {
+            return false;
+        }
+        // The point of the segment nearest p's centre.
+        let t = (((p.x - ox) * dx + (p.y - oy) * dy) / len2).clamp(0.0, 1.0);
+        let (ex, ey) = (ox + t * dx - p.x, oy + t * dy - p.y);
+        ex * ex + ey * ey < r * r
+    })
 }
 
 fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
@@ -158,6 +197,11 @@ impl World {
             slips: ids.map(|id| stream(seed, Source::Slip(id))).collect(),
             history: PoseHistory::new(depth.max(eta_lag), &poses),
             camera_lag,
+            views: (0..poses.len() as RobotId)
+                .map(|id| s.view_of(id))
+                .collect(),
+            occluder: s.robot.radius.filter(|_| s.robot.occludes),
+            hidden: 0,
             slip_now: Vec::new(),
             stopped_now: Vec::new(),
             changes: Vec::new(),
@@ -216,23 +260,44 @@ impl World {
             let seen = self.history.ago(self.camera_lag[i]);
             let me = &seen[i];
             let cam = &mut self.cameras[i];
+            let (view, occluder) = (self.views[i], self.occluder);
+            let sight = |target: usize, bearing: f64, at| {
+                in_sight(view, occluder, seen, i, target, bearing, at)
+            };
             let children = self.tree.children(i as RobotId);
             let mut sightings = PooledVec::with_capacity(children.len() + 1);
+            // Every bearing draws its noise, seen or not: the same seed gives
+            // the same noise whatever the cameras see.
             if i > 0 {
-                let parent = self.tree.parent(i as RobotId);
-                let eta = follower_view(me, &seen[parent as usize]) + gaussian(cam, n.eta_var);
-                sightings.push(Sighting {
-                    target: parent,
-                    centre: formation_robot::wrap(eta),
-                    marker: None,
-                });
+                let parent = self.tree.parent(i as RobotId) as usize;
+                let eta = follower_view(me, &seen[parent]);
+                let noise = gaussian(cam, n.eta_var);
+                if sight(parent, eta, (seen[parent].x, seen[parent].y)) {
+                    sightings.push(Sighting {
+                        target: parent as RobotId,
+                        centre: formation_robot::wrap(eta + noise),
+                        marker: None,
+                    });
+                } else {
+                    self.hidden += 1;
+                }
             }
             for &child in children {
-                let (psi, xi) = leader_view(me, &seen[child as usize], self.d);
+                let c = &seen[child as usize];
+                let (psi, xi) = leader_view(me, c, self.d);
+                let psi_noise = gaussian(cam, n.psi_var);
+                let xi_noise = gaussian(cam, n.xi_var);
+                let marker = sight(child as usize, psi, c.marker(self.d));
+                if !sight(child as usize, xi, (c.x, c.y)) {
+                    // No centre, no sighting: the marker goes unused too.
+                    self.hidden += 2;
+                    continue;
+                }
+                self.hidden += u64::from(!marker);
                 sightings.push(Sighting {
                     target: child,
-                    marker: Some(formation_robot::wrap(psi + gaussian(cam, n.psi_var))),
-                    centre: formation_robot::wrap(xi + gaussian(cam, n.xi_var)),
+                    marker: marker.then(|| formation_robot::wrap(psi + psi_noise)),
+                    centre: formation_robot::wrap(xi + xi_noise),
                 });
             }
             frames.push(ViewAngles {
@@ -241,6 +306,12 @@ impl World {
                 sightings,
             });
         }
+    }
+
+    /// Bearings the cameras have not seen so far: out of their view, or
+    /// behind another robot.
+    pub fn hidden(&self) -> u64 {
+        self.hidden
     }
 
     /// Moves the world over [t_k, t_k + Tc). Robots without an actuation keep
@@ -328,6 +399,84 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn frames(s: &Scenario, ticks: usize) -> (Vec<ViewAngles>, u64) {
+        let mut w = World::new(s, 3);
+        let mut all = Vec::new();
+        for _ in 0..ticks {
+            let mut f = Vec::new();
+            w.cameras(&mut f);
+            all.extend(f);
+            w.advance(&[]);
+        }
+        (all, w.hidden())
+    }
+
+    fn with_camera(robot: Option<RobotId>, fov_deg: f64, axis_deg: f64) -> Scenario {
+        let mut s = Scenario::paper();
+        s.camera.push(crate::scenario::CameraSpec {
+            robot,
+            fov_deg,
+            axis_deg,
+        });
+        s
+    }
+
+    #[test]
+    fn a_panoramic_camera_entry_changes_nothing() {
+        let (paper, hidden) = frames(&Scenario::paper(), 50);
+        assert_eq!(hidden, 0);
+        assert_eq!(frames(&with_camera(None, 360.0, 90.0), 50), (paper, 0));
+    }
+
+    #[test]
+    fn a_camera_looking_ahead_misses_the_followers_behind() {
+        // The leader looks forward with 90 degrees; its followers are at psi = +-2.2 rad.
+        let (f, hidden) = frames(&with_camera(Some(0), 90.0, 0.0), 10);
+        assert!(
+            f.iter()
+                .filter(|v| v.robot == 0)
+                .all(|v| v.sightings.is_empty())
+        );
+        assert_eq!(
+            hidden,
+            10 * 2 * 2,
+            "two bearings of two followers, ten ticks"
+        );
+        // The followers' own cameras are untouched: each sees the leader.
+        assert!(
+            f.iter()
+                .filter(|v| v.robot > 0)
+                .all(|v| v.sightings.len() == 1)
+        );
+        // Looking back, it sees them both again, as the panoramic camera does.
+        let (back, hidden) = frames(&with_camera(Some(0), 150.0, 180.0), 10);
+        assert_eq!((back, hidden), (frames(&Scenario::paper(), 10).0, 0));
+    }
+
+    #[test]
+    fn a_body_on_the_line_of_sight_hides_what_is_behind_it() {
+        let poses = [
+            Pose::new(0.0, 0.0, 0.0),
+            Pose::new(1.0, 0.05, 0.0),
+            Pose::new(2.0, 0.0, 0.0),
+        ];
+        let sees = |r, target: usize| {
+            in_sight(
+                None,
+                r,
+                &poses,
+                0,
+                target,
+                0.0,
+                (poses[target].x, poses[target].y),
+            )
+        };
+        assert!(!sees(Some(0.1), 2), "robot 1 stands in the way");
+        assert!(sees(Some(0.04), 2), "a thinner robot 1 does not");
+        assert!(sees(None, 2), "points hide nothing");
+        assert!(sees(Some(0.1), 1), "nor does a robot hide itself");
+    }
 
     fn quiet_paper() -> Scenario {
         let mut s = Scenario::paper();

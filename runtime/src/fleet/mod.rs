@@ -168,23 +168,33 @@ impl LocalHub {
     /// Opens the hub.
     pub async fn open() -> Result<LocalHub> {
         let port = crate::bus::local_port()?;
-        // A probe, not a promise: a tool that takes the port between the two
-        // binds makes the router's listen fail, which is the error then.
-        let well_known = std::net::TcpListener::bind(("127.0.0.1", port)).is_ok();
-        let endpoint = if well_known {
-            crate::bus::local_endpoint()?
-        } else {
-            format!("tcp/127.0.0.1:{}", free_port()?)
-        };
-        let net = NetArgs {
+        let listen = |endpoint: &str| NetArgs {
             mode: Some(SessionMode::Router),
-            listen: vec![endpoint.clone()],
+            listen: vec![endpoint.to_string()],
             ..NetArgs::default()
         };
+        // A probe, not a promise: another run may take the port between the
+        // probe and the router's bind (runs started together do).
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            let endpoint = crate::bus::local_endpoint()?;
+            match listen(&endpoint).open().await {
+                Ok(session) => {
+                    return Ok(LocalHub {
+                        session,
+                        endpoint,
+                        well_known: true,
+                        port,
+                    });
+                }
+                Err(e) => tracing::debug!("the local port went to another run: {e}"),
+            }
+        }
+        // Taken: this run listens on a free port, and says where.
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         Ok(LocalHub {
-            session: net.open().await?,
+            session: listen(&endpoint).open().await?,
             endpoint,
-            well_known,
+            well_known: false,
             port,
         })
     }
