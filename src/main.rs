@@ -79,6 +79,8 @@ enum StudyKind {
     Schedule,
     /// Error and observability against depth in a formation tree (default chain-10).
     Depth,
+    /// Error against the cameras' field of view: 360, 180, 120 and 90 degrees.
+    Fov,
 }
 
 #[derive(clap::Args)]
@@ -267,6 +269,7 @@ fn study(args: StudyArgs) -> Result<()> {
             schedule_variants(),
             vec![ControllerKind::Standard, ControllerKind::Switching],
         ),
+        StudyKind::Fov => ("fov", fov_variants(&base, &FIELDS_OF_VIEW), both),
     };
     if args.delays.is_some() && args.kind != StudyKind::Delay {
         anyhow::bail!("--delays applies to `study delay` only");

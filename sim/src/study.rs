@@ -14,7 +14,8 @@ use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, RunMetrics, mean_sd};
 use crate::runner::run_metrics;
-use crate::scenario::Scenario;
+use crate::scenario::{CameraSpec, Scenario};
+use formation_robot::RobotId;
 
 /// One scenario of a study, with the label and value it is plotted against.
 #[derive(Clone, Debug)]
@@ -196,6 +197,16 @@ impl Row {
         (stat(&all), stat(&straight))
     }
 
+    /// The follower-ticks without a measurement, where cameras can miss one.
+    pub fn unmeasured(&self) -> Option<Stat> {
+        let counts: Option<Vec<f64>> = self
+            .runs
+            .iter()
+            .map(|r| r.unmeasured.map(|u| u as f64))
+            .collect();
+        counts.map(|c| stat(&c))
+    }
+
     /// Mean and sd of metric `name` over all ticks and over the straight tracts.
     pub fn metric(&self, name: &str) -> (Stat, Stat) {
         let m = FollowerMetrics::NAMES
@@ -234,13 +245,17 @@ impl Study {
                         (name.to_string(), json!({"all": st(a), "straight": st(s)}))
                     })
                     .collect();
-                json!({
+                let mut row = json!({
                     "variant": r.variant,
                     "value": r.value,
                     "controller": r.controller.as_str(),
                     "runs": r.runs.len(),
                     "metrics": metrics,
-                })
+                });
+                if let Some(u) = r.unmeasured() {
+                    row["unmeasured"] = json!({"mean": u.mean, "sd": u.sd});
+                }
+                row
             })
             .collect();
         json!({
@@ -308,6 +323,53 @@ impl Study {
         }
         t
     }
+}
+
+/// The fields of view of `study fov` (degrees): the paper's panoramic camera,
+/// then narrower ones.
+pub const FIELDS_OF_VIEW: [f64; 4] = [360.0, 180.0, 120.0, 90.0];
+
+/// Error against the cameras' field of view: every camera of `base` `fov`
+/// degrees wide, pointed at the circular mean of the desired bearings of what
+/// it watches (its parent at psi_des - pi, as it is with the headings aligned,
+/// and its children at their psi_des).
+pub fn fov_variants(base: &Scenario, fovs: &[f64]) -> Vec<Variant> {
+    let tree = base.tree();
+    let watched = |id: RobotId| -> Vec<f64> {
+        let parent = (id > 0).then(|| {
+            let f = &base.follower[id as usize - 1];
+            f.psi_des - std::f64::consts::PI
+        });
+        let children = tree
+            .children(id)
+            .iter()
+            .map(|c| base.follower[*c as usize - 1].psi_des);
+        parent.into_iter().chain(children).collect()
+    };
+    let axis = |id: RobotId| {
+        let bearings = watched(id);
+        let (s, c) = bearings
+            .iter()
+            .fold((0.0, 0.0), |(s, c), b| (s + b.sin(), c + b.cos()));
+        s.atan2(c).to_degrees()
+    };
+    fovs.iter()
+        .map(|&fov| {
+            let mut scenario = base.clone();
+            scenario.camera = (0..=base.follower.len() as RobotId)
+                .map(|id| CameraSpec {
+                    robot: Some(id),
+                    fov_deg: fov,
+                    axis_deg: axis(id),
+                })
+                .collect();
+            Variant {
+                label: format!("fov {fov} deg"),
+                value: Some(fov),
+                scenario,
+            }
+        })
+        .collect()
 }
 
 /// The delays of fig. 11: 0 to 1 period in steps of 0.1.
@@ -410,6 +472,36 @@ pub fn schedule_variants() -> Vec<Variant> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_camera_looks_where_what_it_watches_should_be() {
+        let base = Scenario::paper();
+        let v = fov_variants(&base, &[360.0, 90.0]);
+        let narrow = &v[1].scenario;
+        let leader = narrow.view_of(0).expect("90 degrees is not panoramic");
+        // Its followers are to be at psi_des = +-2.2 rad: it looks straight back.
+        assert!(
+            (leader.axis.abs() - std::f64::consts::PI).abs() < 1e-9,
+            "{}",
+            leader.axis
+        );
+        let f1 = narrow.view_of(1).unwrap();
+        let want = formation_robot::wrap(base.follower[0].psi_des - std::f64::consts::PI);
+        assert!((formation_robot::wrap(f1.axis - want)).abs() < 1e-9);
+        // 360 degrees is the paper's camera; 90 degrees misses bearings.
+        let mut short = base.clone();
+        short.duration = 5.0;
+        let v = fov_variants(&short, &[360.0, 90.0]);
+        let json = |s: &Scenario| {
+            serde_json::to_string(&crate::run_metrics(s, ControllerKind::Switching, 2)).unwrap()
+        };
+        assert_eq!(json(&v[0].scenario), json(&short));
+        let study = run_study("fov", &v, &[ControllerKind::Switching], &[2, 3], &|| {});
+        assert!(study.rows[0].unmeasured().is_none());
+        let missed = study.rows[1].unmeasured().expect("counted").mean;
+        assert!(missed > 0.0, "{missed}");
+        assert!(study.to_json()["rows"][1]["unmeasured"]["mean"].as_f64() == Some(missed));
+    }
 
     #[test]
     fn one_row_per_variant_and_controller_in_order() {
