@@ -479,7 +479,7 @@ mod tests {
         let v = fov_variants(&base, &[360.0, 90.0]);
         let narrow = &v[1].scenario;
         let leader = narrow.view_of(0).expect("90 degrees is not panoramic");
-        // Its followers are to be at psi_des = +-2.2 rad: it looks straight back.
+        // Its followers are to be at psi_des = 3 pi / 4 and 5 pi / 4: it looks straight back.
         assert!(
             (leader.axis.abs() - std::f64::consts::PI).abs() < 1e-9,
             "{}",

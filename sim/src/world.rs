@@ -431,7 +431,8 @@ mod tests {
 
     #[test]
     fn a_camera_looking_ahead_misses_the_followers_behind() {
-        // The leader looks forward with 90 degrees; its followers are at psi = +-2.2 rad.
+        // The leader looks forward with 90 degrees; its followers start behind it,
+        // at psi = 2.18 and -1.88 rad.
         let (f, hidden) = frames(&with_camera(Some(0), 90.0, 0.0), 10);
         assert!(
             f.iter()
