@@ -110,22 +110,25 @@ fn counter_stats(runs: &[RunMetrics]) -> Vec<(&'static str, f64, f64)> {
         .collect()
 }
 
+/// (mean, sd) of a count that runs have only where the scenario makes it
+/// (collisions where robots have a radius, unmeasured ticks where cameras can
+/// miss a bearing).
+fn optional_count(
+    runs: &[RunMetrics],
+    count: fn(&RunMetrics) -> Option<u64>,
+) -> Option<(f64, f64)> {
+    let counts: Option<Vec<f64>> = runs.iter().map(|r| count(r).map(|c| c as f64)).collect();
+    counts.map(|c| mean_sd(&c))
+}
+
 /// (mean, sd) of the collisions over the runs, where robots have a radius.
 fn collisions(runs: &[RunMetrics]) -> Option<(f64, f64)> {
-    let counts: Option<Vec<f64>> = runs
-        .iter()
-        .map(|r| r.collisions.map(|c| c as f64))
-        .collect();
-    counts.map(|c| mean_sd(&c))
+    optional_count(runs, |r| r.collisions)
 }
 
 /// (mean, sd) of the follower-ticks without a measurement, where cameras can miss one.
 fn unmeasured(runs: &[RunMetrics]) -> Option<(f64, f64)> {
-    let counts: Option<Vec<f64>> = runs
-        .iter()
-        .map(|r| r.unmeasured.map(|c| c as f64))
-        .collect();
-    counts.map(|c| mean_sd(&c))
+    optional_count(runs, |r| r.unmeasured)
 }
 
 /// (mean, sd) of the minimum separation over the runs.
