@@ -35,7 +35,7 @@ impl Trig {
         Trig { sp, cp, sg, cg }
     }
 
-    /// The trigonometry at `to`, a state near `from` (whose it is): an RK4
+    /// The trigonometry at `to`, from this one at `from`, a state near it: an RK4
     /// stage moves psi and gamma by a few hundredths of a radian, so each
     /// angle turns by the addition formulas, on the sine and cosine of its
     /// small increment, instead of a fresh `sin_cos`.
@@ -73,7 +73,7 @@ fn turn(s: f64, c: f64, delta: f64, angle: f64) -> (f64, f64) {
 }
 
 /// sin and cos of |x| <= 1/16 by their Taylor series to x^9 and x^10: the
-/// first terms left out are under (1/16)^11 / 11! = 8e-22 and (1/16)^12 / 12! = 4e-24.
+/// first terms left out are under (1/16)^11 / 11! = 1.4e-21 and (1/16)^12 / 12! = 7.4e-24.
 fn small_sin_cos(x: f64) -> (f64, f64) {
     let x2 = x * x;
     let sin = x
