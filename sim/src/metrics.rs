@@ -70,15 +70,6 @@ impl FollowerMetrics {
             self.saturated,
         ]
     }
-
-    /// The metrics of one follower's samples, with its desired (rho, psi) and the switching threshold.
-    pub fn of(samples: &[Sample], desired: (f64, f64), threshold: f64) -> FollowerMetrics {
-        let mut acc = FollowerSums::new(desired, threshold);
-        for s in samples {
-            acc.add(s);
-        }
-        acc.metrics()
-    }
 }
 
 /// The sums behind one follower's metrics over a set of ticks, added one
@@ -222,6 +213,17 @@ pub fn mean_sd(xs: &[f64]) -> (f64, f64) {
         0.0
     };
     (mean, var.sqrt())
+}
+
+/// (mean, sd) of a count that runs have only where the scenario makes it
+/// (collisions where robots have a radius, unmeasured ticks where cameras can
+/// miss a bearing); `None` where they do not.
+pub fn optional_count(
+    runs: &[RunMetrics],
+    count: fn(&RunMetrics) -> Option<u64>,
+) -> Option<(f64, f64)> {
+    let counts: Option<Vec<f64>> = runs.iter().map(|r| count(r).map(|c| c as f64)).collect();
+    counts.map(|c| mean_sd(&c))
 }
 
 /// The metrics of one run of one controller.

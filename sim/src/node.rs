@@ -534,7 +534,6 @@ impl Node for SimNode {
     }
 }
 
-/// Whether robot `id` is waited for: its token is up and it is not silent.
 /// `buf`'s buffer holding `n` times `x`; `buf` is left empty.
 fn refill<T: Clone>(buf: &mut Vec<T>, n: usize, x: T) -> Vec<T> {
     let mut v = std::mem::take(buf);
@@ -543,6 +542,7 @@ fn refill<T: Clone>(buf: &mut Vec<T>, n: usize, x: T) -> Vec<T> {
     v
 }
 
+/// Whether robot `id` is waited for: its token is up and it is not silent.
 fn live(alive: &Alive, silence: &Silence, id: RobotId) -> bool {
     alive.robot(id) && !silence.is_silent(id)
 }

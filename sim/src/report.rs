@@ -9,7 +9,7 @@ use formation_leader::ControllerKind;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
-use crate::metrics::{FollowerMetrics, Pair, RunMetrics, mean_sd};
+use crate::metrics::{FollowerMetrics, Pair, RunMetrics, mean_sd, optional_count};
 use crate::runner::{Trace, run, run_metrics};
 use crate::scenario::Scenario;
 
@@ -108,17 +108,6 @@ fn counter_stats(runs: &[RunMetrics]) -> Vec<(&'static str, f64, f64)> {
             (names[i], m, sd)
         })
         .collect()
-}
-
-/// (mean, sd) of a count that runs have only where the scenario makes it
-/// (collisions where robots have a radius, unmeasured ticks where cameras can
-/// miss a bearing).
-fn optional_count(
-    runs: &[RunMetrics],
-    count: fn(&RunMetrics) -> Option<u64>,
-) -> Option<(f64, f64)> {
-    let counts: Option<Vec<f64>> = runs.iter().map(|r| count(r).map(|c| c as f64)).collect();
-    counts.map(|c| mean_sd(&c))
 }
 
 /// (mean, sd) of the collisions over the runs, where robots have a radius.

@@ -12,7 +12,7 @@ use formation_leader::ekf::ProcessNoise;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
-use crate::metrics::{FollowerMetrics, RunMetrics, mean_sd};
+use crate::metrics::{FollowerMetrics, RunMetrics, mean_sd, optional_count};
 use crate::runner::run_metrics;
 use crate::scenario::{CameraSpec, Scenario};
 use formation_robot::RobotId;
@@ -199,12 +199,7 @@ impl Row {
 
     /// The follower-ticks without a measurement, where cameras can miss one.
     pub fn unmeasured(&self) -> Option<Stat> {
-        let counts: Option<Vec<f64>> = self
-            .runs
-            .iter()
-            .map(|r| r.unmeasured.map(|u| u as f64))
-            .collect();
-        counts.map(|c| stat(&c))
+        optional_count(&self.runs, |r| r.unmeasured).map(|(mean, sd)| Stat { mean, sd })
     }
 
     /// Mean and sd of metric `name` over all ticks and over the straight tracts.

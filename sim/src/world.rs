@@ -146,8 +146,11 @@ fn in_sight(
     let (ox, oy) = (poses[from].x, poses[from].y);
     let (dx, dy) = (at.0 - ox, at.1 - oy);
     let len2 = dx * dx + dy * dy;
+    if len2 == 0.0 {
+        return true;
+    }
     !poses.iter().enumerate().any(|(k, p)| {
-        if k == from || k == target || len2 == 0.0 {
+        if k == from || k == target {
             return false;
         }
         // The point of the segment nearest p's centre.

@@ -768,7 +768,7 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    /// The percentiles of `l` (all zero when empty), within 0.1%.
+    /// The percentiles of `l` (all zero when empty), within 1%.
     pub fn of(l: &Latencies) -> Percentiles {
         Percentiles {
             p50: l.quantile(0.5),
