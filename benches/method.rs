@@ -1,5 +1,5 @@
 //! The pure state machines, one by one (`cargo bench`): EKF predict + update,
-//! the observability index, the control laws, one leader tick for q = 2 to
+//! the observability index, the control laws, one plan of the gramian law, one leader tick for q = 2 to
 //! 1000 followers, one world period, and the codec on every message.
 //! `formation bench` measures the whole runtime; BENCHMARKS.md has both.
 
@@ -8,6 +8,7 @@ use std::hint::black_box;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use formation_leader::control::{ActiveLaw, feedback_linearise, standard_p};
 use formation_leader::ekf::Ekf;
+use formation_leader::gramian::{GramianConfig, Planner, Plant};
 use formation_leader::observability::{det_j, nominal_index};
 use formation_leader::{ControllerKind, Leader, LeaderOutput};
 use formation_robot::agent::Robot;
@@ -56,6 +57,30 @@ fn method(c: &mut Criterion) {
             black_box(law.step(t, black_box(&s_hat), &f.desired, ul))
         })
     });
+
+    c.bench_function(
+        "gramian: one plan (5 amplitudes, 10 forecast steps each)",
+        |b| {
+            // rho unknown to 10 cm: no amplitude meets the target, so all five are forecast.
+            let ekf = Ekf::new(cfg.ekf, &s_hat, [1e-2, 1e-4, 1e-4]);
+            let gramian = GramianConfig {
+                replan_ticks: 1,
+                ..cfg.gramian
+            };
+            let mut planner = Planner::new(gramian);
+            planner.start(&s_hat, &f.desired);
+            let plant = Plant {
+                desired: f.desired,
+                ul: Twist::new(0.3, 0.0),
+                gains: cfg.gains,
+                d: cfg.d,
+                tc: cfg.tc,
+                rho_min: cfg.rho_min,
+                limits: f.limits,
+            };
+            b.iter(|| black_box(planner.c(black_box(&ekf), &plant)))
+        },
+    );
 
     let mut group = c.benchmark_group("leader tick");
     for q in [2usize, 10, 100, 1000] {

@@ -81,6 +81,9 @@ enum StudyKind {
     Depth,
     /// Error against the cameras' field of view: 360, 180, 120 and 90 degrees.
     Fov,
+    /// The paper's c(t) against the `gramian` law: the Pareto front of
+    /// estimate error against bearing excursion, with the effort.
+    Excitation,
 }
 
 #[derive(clap::Args)]
@@ -103,8 +106,9 @@ struct StudyArgs {
     /// Print the study as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Write study-<kind>.csv and study-<kind>.json here (and for `depth` its
-    /// figure, fig-depth.png with the plotted columns in fig-depth.csv).
+    /// Write study-<kind>.csv and study-<kind>.json here, and for `depth` and
+    /// `excitation` their figure (fig-depth.png, fig-excitation.png) with the
+    /// plotted columns in a CSV beside it.
     #[arg(long)]
     out: Option<PathBuf>,
     /// `delay` only: run in-process (offline) or through the live agents over
@@ -148,7 +152,7 @@ pub(crate) enum Controllers {
 /// `--controller LAW|all`.
 pub(crate) fn controllers_parser() -> impl TypedValueParser<Value = Controllers> {
     let laws = ControllerKind::ALL.map(|c| PossibleValue::new(c.as_str()));
-    let all = PossibleValue::new("all").help("standard, active and switching");
+    let all = PossibleValue::new("all").help("every law: standard, active, switching and gramian");
     PossibleValuesParser::new(laws.into_iter().chain([all]))
         .map(|name| ControllerKind::parse(&name).map_or(Controllers::All, Controllers::One))
 }
@@ -238,38 +242,23 @@ fn study(args: StudyArgs) -> Result<()> {
         .to_string()
     });
     let base = Scenario::load(&scenario)?;
-    let both = vec![ControllerKind::Standard, ControllerKind::Switching];
-    let (name, variants, controllers) = match args.kind {
-        StudyKind::Depth => ("depth", Vec::new(), both),
+    let both = [ControllerKind::Standard, ControllerKind::Switching];
+    let switching = [ControllerKind::Switching];
+    let (name, cases) = match args.kind {
+        StudyKind::Depth => ("depth", Vec::new()),
         StudyKind::Delay => {
             let delays = args.delays.clone().unwrap_or_else(default_delays);
-            (
-                "delay",
-                delay_variants(&base, &delays),
-                vec![ControllerKind::Standard, ControllerKind::Switching],
-            )
+            ("delay", cases(&delay_variants(&base, &delays), &both))
         }
-        StudyKind::Signal => (
-            "signal",
-            signal_variants(&base),
-            vec![ControllerKind::Switching],
-        ),
-        StudyKind::Feedback => (
-            "feedback",
-            feedback_variants(&base),
-            vec![ControllerKind::Switching],
-        ),
-        StudyKind::Noise => (
-            "noise",
-            noise_variants(&base),
-            vec![ControllerKind::Standard, ControllerKind::Switching],
-        ),
-        StudyKind::Schedule => (
-            "schedule",
-            schedule_variants(),
-            vec![ControllerKind::Standard, ControllerKind::Switching],
-        ),
-        StudyKind::Fov => ("fov", fov_variants(&base, &FIELDS_OF_VIEW), both),
+        StudyKind::Signal => ("signal", cases(&signal_variants(&base), &switching)),
+        StudyKind::Feedback => ("feedback", cases(&feedback_variants(&base), &switching)),
+        StudyKind::Noise => ("noise", cases(&noise_variants(&base), &both)),
+        StudyKind::Schedule => ("schedule", cases(&schedule_variants(), &both)),
+        StudyKind::Fov => ("fov", cases(&fov_variants(&base, &FIELDS_OF_VIEW), &both)),
+        StudyKind::Excitation => {
+            let cases = excitation_cases(&base).into_iter().map(|(c, _)| c);
+            ("excitation", cases.collect())
+        }
     };
     if args.delays.is_some() && args.kind != StudyKind::Delay {
         anyhow::bail!("--delays applies to `study delay` only");
@@ -284,13 +273,16 @@ fn study(args: StudyArgs) -> Result<()> {
         );
     }
     let seeds = seeds(args.seed, args.runs);
-    let runs = variants.len().max(1) * controllers.len() * seeds.len();
+    let runs = match args.kind {
+        StudyKind::Depth => both.len() * seeds.len(),
+        _ => cases.len() * seeds.len(),
+    };
     let bar = progress_bar(runs as u64);
     let result = match args.runtime {
         Runtime::Offline if args.kind == StudyKind::Depth => {
-            depth_study(&base, &controllers, &seeds, &|| bar.inc(1))
+            depth_study(&base, &both, &seeds, &|| bar.inc(1))
         }
-        Runtime::Offline => run_study(name, &variants, &controllers, &seeds, &|| bar.inc(1)),
+        Runtime::Offline => run_study(name, &cases, &seeds, &|| bar.inc(1)),
         Runtime::Zenoh => {
             let z = formation_runtime::fleet::study::ZenohStudy {
                 scenario,
@@ -301,13 +293,9 @@ fn study(args: StudyArgs) -> Result<()> {
                 }) as usize,
             };
             let delays = args.delays.clone().unwrap_or_else(default_delays);
-            formation_runtime::fleet::study::delay_study(
-                &z,
-                &delays,
-                &controllers,
-                &seeds,
-                &|| bar.inc(1),
-            )?
+            formation_runtime::fleet::study::delay_study(&z, &delays, &both, &seeds, &|| {
+                bar.inc(1)
+            })?
         }
     };
     bar.finish_and_clear();
@@ -319,12 +307,20 @@ fn study(args: StudyArgs) -> Result<()> {
             std::fs::write(&path, text)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
-        if args.kind == StudyKind::Depth {
-            figures::depth_figure(&result, dir)?;
+        match args.kind {
+            StudyKind::Depth => drop(figures::depth_figure(&result, dir)?),
+            StudyKind::Excitation => drop(figures::excitation_figure(&result, &base, dir)?),
+            _ => {}
         }
     }
     if args.json {
         println!("{json}");
+    } else if args.kind == StudyKind::Excitation {
+        print!(
+            "{}\n{}",
+            result.table_of(&EXCITATION_TABLE),
+            excitation_comparison(&result)
+        );
     } else {
         print!("{}", result.table());
     }

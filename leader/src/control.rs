@@ -170,9 +170,16 @@ impl ActiveLaw {
     /// p of eq. (12) at time `t`, then eps advanced over one period.
     /// Eq. (12) and eq. (14) use the same psi_hat, so eps cancels in the psi row.
     pub fn step(&mut self, t: f64, s_hat: &Polar, des: &Desired, ul: Twist) -> ActiveStep {
+        let c = self
+            .signal
+            .value(t - self.started, wrap(s_hat.psi - des.psi));
+        self.step_with(c, s_hat, des, ul)
+    }
+
+    /// As [`ActiveLaw::step`], with c given (chosen by a planner) instead of c(t).
+    pub fn step_with(&mut self, c: f64, s_hat: &Polar, des: &Desired, ul: Twist) -> ActiveStep {
         let k = self.gains;
         let e_psi = wrap(s_hat.psi - des.psi);
-        let c = self.signal.value(t - self.started, e_psi);
         // eps' = -k2 eps - (wL - k2 e_psi + psi_des' - c) = -k2 eps + g
         let g = -(ul.w - k.k2 * e_psi + des.psi_rate - c);
         let eps_rate = -k.k2 * self.eps + g;

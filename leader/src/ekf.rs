@@ -129,22 +129,20 @@ impl Ekf {
         if !(uf.is_finite() && ul.is_finite()) {
             return Err(EkfError::NonFinite { what: "input" });
         }
-        let q = self.process_noise(d, tc);
+        let q = process_noise(&self.cfg, &self.x, d, tc);
         let (mut x, f) = model::discretise(&self.x, uf, ul, d, tc);
         x[0] = x[0].max(self.cfg.rho_floor);
         let p = f * self.p * f.transpose() + q;
         self.commit(x, p, "predict")
     }
 
-    fn process_noise(&self, d: f64, tc: f64) -> Matrix3<f64> {
-        match self.cfg.process {
-            ProcessNoise::Diagonal { q } => Matrix3::from_diagonal(&q.into()),
-            ProcessNoise::Slip { sigma_v, sigma_w } => {
-                let b = model::input_matrix(&self.x, d) * tc;
-                let sigma =
-                    Matrix2::from_diagonal(&Vector2::new(sigma_v * sigma_v, sigma_w * sigma_w));
-                b * sigma * b.transpose()
-            }
+    /// What the filter would become if the robots moved as planned and every
+    /// measurement arrived, without changing it: the planner's model.
+    pub fn forecast(&self) -> Forecast {
+        Forecast {
+            cfg: self.cfg,
+            x: self.x,
+            p: self.p,
         }
     }
 
@@ -160,6 +158,63 @@ impl Ekf {
         self.x = x;
         self.p = p;
         Ok(())
+    }
+}
+
+/// Q over one period `tc` at state `x`.
+fn process_noise(cfg: &EkfConfig, x: &State, d: f64, tc: f64) -> Matrix3<f64> {
+    match cfg.process {
+        ProcessNoise::Diagonal { q } => Matrix3::from_diagonal(&q.into()),
+        ProcessNoise::Slip { sigma_v, sigma_w } => {
+            let b = model::input_matrix(x, d) * tc;
+            let sigma = Matrix2::from_diagonal(&Vector2::new(sigma_v * sigma_v, sigma_w * sigma_w));
+            b * sigma * b.transpose()
+        }
+    }
+}
+
+/// A filter's state and covariance carried forward along a planned motion,
+/// in steps of several periods: the covariance is what the filter would hold
+/// if each period's measurement arrived, and the state is the prediction (a
+/// measurement equal to it moves nothing). Its inverse is the information on
+/// s that the motion buys, the prior and the process noise included: the
+/// constructibility Gramian of the linearised model, as the filter sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Forecast {
+    cfg: EkfConfig,
+    x: State,
+    p: Matrix3<f64>,
+}
+
+impl Forecast {
+    /// The predicted state.
+    pub fn estimate(&self) -> Polar {
+        model::to_polar(&self.x)
+    }
+
+    /// The predicted variance of rho (m^2).
+    pub fn rho_variance(&self) -> f64 {
+        self.p[(0, 0)]
+    }
+
+    /// Moves on by `periods` periods of `tc` with `uf` and `ul` held: one RK4
+    /// step of the model over the whole span, the process noise of each period
+    /// added, and the information of one measurement per period.
+    pub fn step(&mut self, uf: Twist, ul: Twist, d: f64, tc: f64, periods: u32) {
+        let m = f64::from(periods.max(1));
+        let q = process_noise(&self.cfg, &self.x, d, tc) * m;
+        let (mut x, f) = model::discretise(&self.x, uf, ul, d, tc * m);
+        x[0] = x[0].max(self.cfg.rho_floor);
+        let p = f * self.p * f.transpose() + q;
+        // m measurements of variance R carry the information of one of R / m.
+        let h = measurement_matrix();
+        let r = Matrix2::from_diagonal(&Vector2::from(self.cfg.r)) / m;
+        let p = match (h * p * h.transpose() + r).try_inverse() {
+            Some(s_inv) => p - p * h.transpose() * s_inv * h * p,
+            None => p,
+        };
+        self.x = x;
+        self.p = (p + p.transpose()) * 0.5;
     }
 }
 
@@ -207,6 +262,28 @@ mod tests {
             r: [VARRHO, VARRHO],
             rho_floor: 1e-3,
         }
+    }
+
+    #[test]
+    fn a_forecast_is_the_filter_fed_its_own_predictions() {
+        let (uf, ul) = (Twist::new(0.32, 1.1), Twist::new(0.3, 0.0));
+        let s0 = Polar::new(0.31, 2.3, 0.1);
+        let mut ekf = Ekf::new(paper_cfg(), &s0, [1e-2, 1e-3, 1e-3]);
+        let mut one = ekf.forecast();
+        let mut five = ekf.forecast();
+        five.step(uf, ul, 0.1, 0.01, 5);
+        for _ in 0..5 {
+            one.step(uf, ul, 0.1, 0.01, 1);
+            ekf.predict(uf, ul, 0.1, 0.01).unwrap();
+            let s = ekf.estimate();
+            ekf.update(s.psi, s.beta).unwrap();
+            assert!((one.rho_variance() - ekf.covariance()[(0, 0)]).abs() < 1e-12);
+            assert!((one.estimate().rho - ekf.estimate().rho).abs() < 1e-12);
+        }
+        // Five periods in one step: within 2% (measured 1.05%), the five
+        // measurements' information applied at the end of the step, not between.
+        let rel = (five.rho_variance() / one.rho_variance() - 1.0).abs();
+        assert!(rel < 0.02, "{rel}");
     }
 
     #[test]

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
 use crate::ekf::{Ekf, EkfConfig, EkfError};
+use crate::gramian::{GramianConfig, Planner, Plant};
 use crate::observability::{det_j, nominal_index};
 use crate::profile::Profile;
 use crate::supervisor::{Supervisor, SwitchRule};
@@ -30,14 +31,18 @@ pub enum ControllerKind {
     Active,
     /// Standard while observable, active on straight tracts (Sect. IV-C).
     Switching,
+    /// Switching, with the active law's c chosen by the information on rho
+    /// it buys over a receding horizon ([`crate::gramian`]).
+    Gramian,
 }
 
 impl ControllerKind {
     /// Every law, in the order reports list them.
-    pub const ALL: [ControllerKind; 3] = [
+    pub const ALL: [ControllerKind; 4] = [
         ControllerKind::Standard,
         ControllerKind::Active,
         ControllerKind::Switching,
+        ControllerKind::Gramian,
     ];
 
     /// The law named `name` (`standard`, `active`, `switching`).
@@ -51,6 +56,7 @@ impl ControllerKind {
             ControllerKind::Standard => "standard",
             ControllerKind::Active => "active",
             ControllerKind::Switching => "switching",
+            ControllerKind::Gramian => "gramian",
         }
     }
 }
@@ -86,6 +92,8 @@ pub struct LeaderConfig {
     pub ekf: EkfConfig,
     /// The active law's design signal c(t).
     pub signal: ActiveSignal,
+    /// The planner of c under the `gramian` law.
+    pub gramian: GramianConfig,
     /// When to switch between the laws.
     pub switching: SwitchRule,
     /// Which law drives the followers.
@@ -124,6 +132,7 @@ struct Slot {
     ekf: Ekf,
     supervisor: Supervisor,
     law: ActiveLaw,
+    planner: Planner,
     /// (uF, uL) of the previous tick.
     last: Option<(Twist, Twist)>,
 }
@@ -230,6 +239,7 @@ impl Slot {
         self.ekf = Ekf::new(cfg.ekf, &s0, self.cfg.p0);
         self.supervisor = Supervisor::new(cfg.switching);
         self.law = ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc);
+        self.planner = Planner::new(cfg.gramian);
         self.last = None;
         self.restart = false;
     }
@@ -248,6 +258,7 @@ impl Leader {
                 ekf: Ekf::new(cfg.ekf, &f.s0_hat, f.p0),
                 supervisor: Supervisor::new(cfg.switching),
                 law: ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc),
+                planner: Planner::new(cfg.gramian),
                 last: None,
             })
             .collect();
@@ -387,14 +398,31 @@ impl Leader {
             let (mode, switched) = match cfg.controller {
                 ControllerKind::Standard => (Mode::Standard, false),
                 ControllerKind::Active => (Mode::Active, tick == 0),
-                ControllerKind::Switching => slot.supervisor.step(tick, nominal, measured_index),
+                ControllerKind::Switching | ControllerKind::Gramian => {
+                    slot.supervisor.step(tick, nominal, measured_index)
+                }
             };
             if switched && mode == Mode::Active {
                 slot.law.start(t);
+                slot.planner.start(&s_hat, &des);
             }
-            let (p, c, eps) = match mode {
-                Mode::Standard => (standard_p(&s_hat, &des, cfg.gains), 0.0, 0.0),
-                Mode::Active => {
+            let (p, c, eps) = match (mode, cfg.controller) {
+                (Mode::Standard, _) => (standard_p(&s_hat, &des, cfg.gains), 0.0, 0.0),
+                (Mode::Active, ControllerKind::Gramian) => {
+                    let plant = Plant {
+                        desired: des,
+                        ul,
+                        gains: cfg.gains,
+                        d: cfg.d,
+                        tc: cfg.tc,
+                        rho_min: cfg.rho_min,
+                        limits: slot.cfg.limits,
+                    };
+                    let c = slot.planner.c(&slot.ekf, &plant);
+                    let a = slot.law.step_with(c, &s_hat, &des, ul);
+                    (a.p, a.c, a.eps)
+                }
+                (Mode::Active, _) => {
                     let a = slot.law.step(t, &s_hat, &des, ul);
                     (a.p, a.c, a.eps)
                 }
@@ -474,6 +502,7 @@ pub(crate) mod tests {
                 period: 1.0,
                 feedback: 0.5,
             },
+            gramian: GramianConfig::default(),
             switching: SwitchRule {
                 threshold: 0.3,
                 enter_ticks: 20,

@@ -3,7 +3,8 @@
 //!
 //! Owns the polar model and its discretisation ([`model`]), the per-follower EKF
 //! ([`ekf`]), the observability index ([`observability`]), the standard and active
-//! control laws ([`control`]), the switching supervisor ([`supervisor`]), the
+//! control laws ([`control`]), the observability-optimal active law's planner
+//! ([`gramian`]), the switching supervisor ([`supervisor`]), the
 //! leader's own velocity profile ([`profile`]) and the leader state machine that
 //! turns the view-angles of tick k into the commands of tick k ([`leader`]),
 //! and the leader's node: which views make a tick, deadlines, drops, presence
@@ -13,6 +14,7 @@
 
 pub mod control;
 pub mod ekf;
+pub mod gramian;
 pub mod leader;
 pub mod model;
 pub mod node;
@@ -22,6 +24,7 @@ pub mod supervisor;
 
 pub use control::{ActiveSignal, Gains, Shape};
 pub use ekf::{Ekf, EkfConfig, EkfError, ProcessNoise};
+pub use gramian::GramianConfig;
 pub use leader::{ControllerKind, FollowerConfig, Leader, LeaderConfig, LeaderOutput};
 pub use node::{LeaderNode, LeaderNodeConfig};
 pub use profile::{Profile, Segment};

@@ -38,11 +38,14 @@ pub struct FollowerMetrics {
     pub switches: Pair,
     /// Ticks on which the command was clipped to the follower's limits.
     pub saturated: Pair,
+    /// RMS of the commanded angular velocity wF (rad/s): the control effort,
+    /// which an excitation of the bearing spends almost all in wF.
+    pub effort_w_rms: Pair,
 }
 
 impl FollowerMetrics {
     /// The metrics' names, in the order tables list them.
-    pub const NAMES: [&'static str; 10] = [
+    pub const NAMES: [&'static str; 11] = [
         "est_err_rms",
         "est_err_max",
         "within_2sigma",
@@ -53,10 +56,11 @@ impl FollowerMetrics {
         "detj_above",
         "switches",
         "saturated",
+        "effort_w_rms",
     ];
 
     /// The metrics in the order of [`FollowerMetrics::NAMES`].
-    pub fn values(&self) -> [Pair; 10] {
+    pub fn values(&self) -> [Pair; 11] {
         [
             self.est_err_rms,
             self.est_err_max,
@@ -68,6 +72,7 @@ impl FollowerMetrics {
             self.detj_above,
             self.switches,
             self.saturated,
+            self.effort_w_rms,
         ]
     }
 }
@@ -88,6 +93,7 @@ struct Sums {
     detj_above: u64,
     switches: u64,
     saturated: u64,
+    w_cmd2: f64,
 }
 
 /// What one sample adds to the sums, computed once for both sets of ticks.
@@ -101,6 +107,7 @@ struct Terms {
     detj_abs: f64,
     switched: bool,
     saturated: bool,
+    w_cmd: f64,
 }
 
 impl Terms {
@@ -114,6 +121,7 @@ impl Terms {
             detj_abs: s.det_j.abs(),
             switched: s.switched,
             saturated: s.saturated,
+            w_cmd: s.command.w,
         }
     }
 }
@@ -131,10 +139,11 @@ impl Sums {
         self.detj_above += u64::from(t.detj_abs > threshold);
         self.switches += u64::from(t.switched);
         self.saturated += u64::from(t.saturated);
+        self.w_cmd2 += t.w_cmd.powi(2);
     }
 
     /// The metrics in the order of [`FollowerMetrics::NAMES`] (NaN means over no tick).
-    fn values(&self) -> [f64; 10] {
+    fn values(&self) -> [f64; 11] {
         let n = self.n as f64;
         [
             (self.err2 / n).sqrt(),
@@ -147,6 +156,7 @@ impl Sums {
             self.detj_above as f64 / n,
             self.switches as f64,
             self.saturated as f64,
+            (self.w_cmd2 / n).sqrt(),
         ]
     }
 }
@@ -199,6 +209,7 @@ impl FollowerSums {
             detj_above: p(7),
             switches: p(8),
             saturated: p(9),
+            effort_w_rms: p(10),
         }
     }
 }

@@ -355,6 +355,7 @@ fn label(name: &str) -> &'static str {
         "detj_above" => "|det J|>thr [share]",
         "switches" => "switches [count]",
         "saturated" => "saturated cmds [count]",
+        "effort_w_rms" => "wF command RMS [rad/s]",
         _ => "?",
     }
 }

@@ -9,7 +9,8 @@ use std::path::Path;
 use formation_leader::control::{ActiveSignal, Desired, Gains};
 use formation_leader::ekf::ProcessNoise;
 use formation_leader::{
-    ControllerKind, EkfConfig, FollowerConfig, LeaderConfig, Profile, Segment, SwitchRule,
+    ControllerKind, EkfConfig, FollowerConfig, GramianConfig, LeaderConfig, Profile, Segment,
+    SwitchRule,
 };
 use formation_robot::{Limits, Polar, PolarGeometry, Pose, RobotId, Tick, Twist};
 use formation_wire::tree::Tree;
@@ -293,6 +294,9 @@ pub struct Scenario {
     pub ekf: EkfSpec,
     /// The active law's design signal.
     pub active: ActiveSignal,
+    /// The planner of the `gramian` law; optional in a file (the shipped setting).
+    #[serde(default)]
+    pub gramian: GramianConfig,
     /// The switching rule.
     pub switching: SwitchRule,
     /// The robots' timeout and limits.
@@ -508,6 +512,25 @@ impl Scenario {
         if self.active.period <= 0.0 {
             return bad("active.period", "must be > 0");
         }
+        let g = &self.gramian;
+        if !(g.bound > 0.0 && g.bound.is_finite()) {
+            return bad("gramian.bound", "must be > 0");
+        }
+        if !(g.c_max >= 0.0 && g.c_max.is_finite()) {
+            return bad("gramian.c_max", "must be >= 0");
+        }
+        if !(g.target_sigma > 0.0 && g.target_sigma.is_finite()) {
+            return bad("gramian.target_sigma", "must be > 0");
+        }
+        if !(g.horizon >= self.tc && g.horizon.is_finite()) {
+            return bad("gramian.horizon", "must be at least one period tc");
+        }
+        if g.levels == 0 {
+            return bad("gramian.levels", "must be >= 1");
+        }
+        if g.replan_ticks == 0 {
+            return bad("gramian.replan_ticks", "must be >= 1");
+        }
         if self.switching.threshold <= 0.0 {
             return bad("switching.threshold", "must be > 0");
         }
@@ -694,6 +717,7 @@ impl Scenario {
                 rho_floor: self.ekf.rho_floor,
             },
             signal: self.active,
+            gramian: self.gramian,
             switching: self.switching,
             controller,
             profile: self.profile(),
@@ -836,6 +860,8 @@ mod tests {
             (with("rho0", "0.0"), "follower[0].rho0"),
             (with("sigma_v", "nan"), "slip.sigma_v"),
             (with("amplitude", "inf"), "active.amplitude"),
+            (with("target_sigma", "0.0"), "gramian.target_sigma"),
+            (with("horizon", "0.001"), "gramian.horizon"),
             (
                 PAPER.replace("[slip]\n", "[slip]\nsigma_x = 1.0\n"),
                 "sigma_x",

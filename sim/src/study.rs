@@ -7,7 +7,7 @@
 use std::fmt::Write as _;
 
 use formation_leader::ControllerKind;
-use formation_leader::control::Shape;
+use formation_leader::control::{ActiveSignal, Shape};
 use formation_leader::ekf::ProcessNoise;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
@@ -63,38 +63,47 @@ pub struct Study {
     pub rows: Vec<Row>,
 }
 
-/// Every (variant index, controller, seed) of a study, in the order of its rows.
-pub fn jobs(
-    variants: &[Variant],
-    controllers: &[ControllerKind],
-    seeds: &[u64],
-) -> Vec<(usize, ControllerKind, u64)> {
-    (0..variants.len())
+/// One row of a study: a variant under one law.
+#[derive(Clone, Debug)]
+pub struct Case {
+    /// The scenario variant.
+    pub variant: Variant,
+    /// The law it runs.
+    pub controller: ControllerKind,
+}
+
+/// Every variant under every controller, variant by variant.
+pub fn cases(variants: &[Variant], controllers: &[ControllerKind]) -> Vec<Case> {
+    variants
+        .iter()
         .flat_map(|v| {
-            controllers
-                .iter()
-                .flat_map(move |c| seeds.iter().map(move |s| (v, *c, *s)))
+            controllers.iter().map(move |c| Case {
+                variant: v.clone(),
+                controller: *c,
+            })
         })
         .collect()
 }
 
-/// Runs every (variant, controller, seed) in parallel; `progress` once per run.
-pub fn run_study(
-    name: &str,
-    variants: &[Variant],
-    controllers: &[ControllerKind],
-    seeds: &[u64],
-    progress: &(dyn Fn() + Sync),
-) -> Study {
-    let metrics: Vec<RunMetrics> = jobs(variants, controllers, seeds)
+/// Every (case index, seed) of a study, in the order of its rows.
+pub fn jobs(cases: &[Case], seeds: &[u64]) -> Vec<(usize, u64)> {
+    (0..cases.len())
+        .flat_map(|c| seeds.iter().map(move |s| (c, *s)))
+        .collect()
+}
+
+/// Runs every (case, seed) in parallel; `progress` once per run.
+pub fn run_study(name: &str, cases: &[Case], seeds: &[u64], progress: &(dyn Fn() + Sync)) -> Study {
+    let metrics: Vec<RunMetrics> = jobs(cases, seeds)
         .par_iter()
-        .map(|(v, c, seed)| {
-            let m = run_metrics(&variants[*v].scenario, *c, *seed);
+        .map(|(c, seed)| {
+            let case = &cases[*c];
+            let m = run_metrics(&case.variant.scenario, case.controller, *seed);
             progress();
             m
         })
         .collect();
-    Study::assemble(name, variants, controllers, seeds, metrics)
+    Study::assemble(name, cases, seeds, metrics)
 }
 
 /// Error against depth in the formation tree of `base`: each (controller,
@@ -113,7 +122,7 @@ pub fn depth_study(
         scenario: base.clone(),
     };
     // One row per controller, its runs in seed order.
-    let runs = run_study("depth", &[whole], controllers, seeds, progress).rows;
+    let runs = run_study("depth", &cases(&[whole], controllers), seeds, progress).rows;
     let tree = base.tree();
     let at_depth = |m: &RunMetrics, d: usize| RunMetrics {
         followers: m
@@ -144,29 +153,22 @@ pub fn depth_study(
 
 impl Study {
     /// The study from the metrics of its [`jobs`], in their order, however they were run.
-    pub fn assemble(
-        name: &str,
-        variants: &[Variant],
-        controllers: &[ControllerKind],
-        seeds: &[u64],
-        metrics: Vec<RunMetrics>,
-    ) -> Study {
+    pub fn assemble(name: &str, cases: &[Case], seeds: &[u64], metrics: Vec<RunMetrics>) -> Study {
         let mut it = metrics.into_iter();
-        let rows = variants
+        let rows = cases
             .iter()
-            .flat_map(|v| controllers.iter().map(move |c| (v, *c)))
-            .map(|(v, c)| Row {
-                variant: v.label.clone(),
-                value: v.value,
-                controller: c,
+            .map(|c| Row {
+                variant: c.variant.label.clone(),
+                value: c.variant.value,
+                controller: c.controller,
                 runs: it.by_ref().take(seeds.len()).collect(),
             })
             .collect();
         Study {
             name: name.to_string(),
-            scenario: variants
+            scenario: cases
                 .first()
-                .map_or(String::new(), |v| v.scenario.name.clone()),
+                .map_or(String::new(), |c| c.variant.scenario.name.clone()),
             seeds: seeds.to_vec(),
             rows,
         }
@@ -181,20 +183,48 @@ fn stat(xs: &[f64]) -> Stat {
 impl Row {
     /// (all, straight) statistics of metric `m` (index into [`FollowerMetrics::NAMES`]).
     pub fn stat(&self, m: usize) -> (Stat, Stat) {
-        let avg = |r: &RunMetrics, straight: bool| {
-            let v: f64 = r
-                .followers
-                .iter()
-                .map(|f| {
-                    let p = f.values()[m];
-                    if straight { p.straight } else { p.all }
-                })
-                .sum();
-            v / r.followers.len() as f64
-        };
-        let all: Vec<f64> = self.runs.iter().map(|r| avg(r, false)).collect();
-        let straight: Vec<f64> = self.runs.iter().map(|r| avg(r, true)).collect();
-        (stat(&all), stat(&straight))
+        let name = FollowerMetrics::NAMES[m];
+        (
+            stat(&self.per_seed(name, false)),
+            stat(&self.per_seed(name, true)),
+        )
+    }
+
+    /// Per seed, metric `name` averaged over the followers, over all ticks or
+    /// over the straight tracts.
+    pub fn per_seed(&self, name: &str, straight: bool) -> Vec<f64> {
+        let m = metric_index(name);
+        self.runs
+            .iter()
+            .map(|r| {
+                let sum: f64 = r
+                    .followers
+                    .iter()
+                    .map(|f| {
+                        let p = f.values()[m];
+                        if straight { p.straight } else { p.all }
+                    })
+                    .sum();
+                sum / r.followers.len() as f64
+            })
+            .collect()
+    }
+
+    /// Metric `name` of this row relative to `reference`'s, seed by seed
+    /// (the rows share their seeds, so the noise of the draw cancels): the mean
+    /// of this / reference - 1 and its standard error.
+    pub fn relative_to(&self, reference: &Row, name: &str, straight: bool) -> Stat {
+        let ratios: Vec<f64> = self
+            .per_seed(name, straight)
+            .iter()
+            .zip(reference.per_seed(name, straight))
+            .map(|(a, b)| a / b - 1.0)
+            .collect();
+        let (mean, sd) = mean_sd(&ratios);
+        Stat {
+            mean,
+            sd: sd / (ratios.len() as f64).sqrt(),
+        }
     }
 
     /// The follower-ticks without a measurement, where cameras can miss one.
@@ -204,16 +234,23 @@ impl Row {
 
     /// Mean and sd of metric `name` over all ticks and over the straight tracts.
     pub fn metric(&self, name: &str) -> (Stat, Stat) {
-        let m = FollowerMetrics::NAMES
-            .iter()
-            .position(|n| *n == name)
-            .expect("a metric name");
-        self.stat(m)
+        self.stat(metric_index(name))
     }
 }
 
-/// The columns of the readable table: (metric, over straight tracts only?).
-const TABLE: [(&str, bool, &str); 8] = [
+/// The index of metric `name` in [`FollowerMetrics::NAMES`].
+fn metric_index(name: &str) -> usize {
+    FollowerMetrics::NAMES
+        .iter()
+        .position(|n| *n == name)
+        .expect("a metric name")
+}
+
+/// A column of a study's table: the metric, over the straight tracts only?, its head.
+pub type Column = (&'static str, bool, &'static str);
+
+/// The columns of the readable table of most studies.
+pub const TABLE: [Column; 8] = [
     ("est_err_rms", true, "rho err RMS str [m]"),
     ("within_2sigma", true, "in 2sig str"),
     ("nees_mean", false, "NEES"),
@@ -222,6 +259,16 @@ const TABLE: [(&str, bool, &str); 8] = [
     ("track_psi_rms", false, "psi trk RMS [rad]"),
     ("detj_above", true, "detJ>thr str"),
     ("switches", false, "switches"),
+];
+
+/// The columns of `study excitation`: the two axes of its Pareto figure and the effort.
+pub const EXCITATION_TABLE: [Column; 6] = [
+    ("est_err_rms", true, "rho err RMS str [m]"),
+    ("track_psi_rms", true, "psi trk RMS str"),
+    ("effort_w_rms", true, "wF RMS str [rad/s]"),
+    ("within_2sigma", true, "in 2sig str"),
+    ("nees_mean", false, "NEES"),
+    ("detj_above", true, "detJ>thr str"),
 ];
 
 impl Study {
@@ -263,6 +310,11 @@ impl Study {
 
     /// One line per (variant, controller): the headline metrics, mean ± sd.
     pub fn table(&self) -> String {
+        self.table_of(&TABLE)
+    }
+
+    /// [`Study::table`] with the given columns.
+    pub fn table_of(&self, columns: &[Column]) -> String {
         let mut t = String::new();
         let _ = writeln!(
             t,
@@ -272,16 +324,21 @@ impl Study {
             self.seeds.len(),
             self.seeds[0]
         );
-        let _ = write!(t, "{:<16} {:<10}", "variant", "controller");
-        for (_, _, head) in TABLE {
+        let width = self
+            .rows
+            .iter()
+            .map(|r| r.variant.len())
+            .fold(16, usize::max);
+        let _ = write!(t, "{:<width$} {:<10}", "variant", "controller");
+        for (_, _, head) in columns {
             let _ = write!(t, " {head:>19}");
         }
         t.push('\n');
         for r in &self.rows {
-            let _ = write!(t, "{:<16} {:<10}", r.variant, r.controller.as_str());
-            for (name, straight, _) in TABLE {
+            let _ = write!(t, "{:<width$} {:<10}", r.variant, r.controller.as_str());
+            for (name, straight, _) in columns {
                 let (a, s) = r.metric(name);
-                let x = if straight { s } else { a };
+                let x = if *straight { s } else { a };
                 let _ = write!(t, " {:>19}", format!("{:.4} ± {:.4}", x.mean, x.sd));
             }
             t.push('\n');
@@ -431,13 +488,19 @@ pub fn feedback_variants(base: &Scenario) -> Vec<Variant> {
         .collect()
 }
 
-/// (c) the paper's Q against a Q that matches the simulated slip.
-pub fn noise_variants(base: &Scenario) -> Vec<Variant> {
+/// `base` with the filter's Q matched to the simulated slip.
+fn slip_matched(base: &Scenario) -> Scenario {
     let mut matched = base.clone();
     matched.ekf.process = ProcessNoise::Slip {
         sigma_v: base.slip.sigma_v,
         sigma_w: base.slip.sigma_w,
     };
+    matched
+}
+
+/// (c) the paper's Q against a Q that matches the simulated slip.
+pub fn noise_variants(base: &Scenario) -> Vec<Variant> {
+    let matched = slip_matched(base);
     vec![
         Variant {
             label: "paper Q".into(),
@@ -450,6 +513,157 @@ pub fn noise_variants(base: &Scenario) -> Vec<Variant> {
             scenario: matched,
         },
     ]
+}
+
+/// The planned bounds b of the `gramian` rows of `study excitation` (rad).
+pub const EXCITATION_BOUNDS: [f64; 6] = [0.03, 0.05, 0.07, 0.1, 0.13, 0.16];
+
+/// The `gramian` law's target sigma_rho under a slip-matched Q (m). That
+/// filter believes itself: its sigma_rho is 3 to 6 mm on the turns, so the
+/// shipped 6.6 cm, set for the paper's Q, would never ask for excitation.
+pub const MATCHED_TARGET_SIGMA: f64 = 0.005;
+
+/// What a row of `study excitation` is, for its table and its figure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExcitationGroup {
+    /// The paper's law, the square wave's amplitude swept.
+    Amplitude,
+    /// The paper's law, the square wave's period or the shape changed.
+    Signal,
+    /// The `gramian` law, its bound swept.
+    Gramian,
+}
+
+/// The label of a c(t): shape, amplitude (rad/s) and period (s).
+fn signal_label(a: &ActiveSignal) -> String {
+    let name = format!("{:?}", a.shape).to_lowercase();
+    format!("{name} A={} T={}", a.amplitude, a.period)
+}
+
+/// The suffix of the rows under a slip-matched Q.
+pub const MATCHED_SUFFIX: &str = " / slip Q";
+
+/// The cases of `study excitation`, each a point of the Pareto figure: the
+/// paper's switched law over the square wave's amplitude (at the shipped
+/// period), its period (at the shipped amplitude) and the other zero-mean
+/// shapes; and the `gramian` law over its bound b. All of it twice: with the
+/// scenario's Q and with a Q matched to the slip (labels end in
+/// [`MATCHED_SUFFIX`]). The first row of each half is the shipped default.
+pub fn excitation_cases(base: &Scenario) -> Vec<(Case, ExcitationGroup)> {
+    let mut matched = slip_matched(base);
+    matched.gramian.target_sigma = MATCHED_TARGET_SIGMA;
+    let half = |s: &Scenario, suffix: &str| {
+        let law = |active: ActiveSignal, group| {
+            let mut v = s.clone();
+            v.active = active;
+            let case = Case {
+                variant: Variant {
+                    label: format!("{}{suffix}", signal_label(&active)),
+                    value: Some(active.amplitude),
+                    scenario: v,
+                },
+                controller: ControllerKind::Switching,
+            };
+            (case, group)
+        };
+        let a0 = s.active;
+        let shipped = std::iter::once(law(a0, ExcitationGroup::Amplitude));
+        let amplitudes = [0.1, 0.2, 0.8].into_iter().map(move |amplitude| {
+            let active = ActiveSignal { amplitude, ..a0 };
+            law(active, ExcitationGroup::Amplitude)
+        });
+        let periods = [0.5, 0.7].into_iter().map(move |period| {
+            let active = ActiveSignal { period, ..a0 };
+            law(active, ExcitationGroup::Signal)
+        });
+        let shapes = [Shape::Sine, Shape::Cosine].into_iter().map(move |shape| {
+            let active = ActiveSignal { shape, ..a0 };
+            law(active, ExcitationGroup::Signal)
+        });
+        let gramian = EXCITATION_BOUNDS.into_iter().map(move |bound| {
+            let mut v = s.clone();
+            v.gramian.bound = bound;
+            let g = v.gramian;
+            let case = Case {
+                variant: Variant {
+                    label: format!(
+                        "gramian b={bound} c_max={} sigma={}{suffix}",
+                        g.c_max, g.target_sigma
+                    ),
+                    value: Some(bound),
+                    scenario: v,
+                },
+                controller: ControllerKind::Gramian,
+            };
+            (case, ExcitationGroup::Gramian)
+        });
+        shipped
+            .chain(amplitudes)
+            .chain(periods)
+            .chain(shapes)
+            .chain(gramian)
+            .collect::<Vec<_>>()
+    };
+    let mut all = half(base, "");
+    all.extend(half(&matched, MATCHED_SUFFIX));
+    all
+}
+
+/// Each row of `study excitation` against the shipped default of its half
+/// (the first row, and the first row under the slip-matched Q), seed by seed:
+/// straight-tract estimate error, bearing excursion and effort, relative, with
+/// a standard error. A row dominates the default when it is lower on the
+/// first two by more than two standard errors at no more effort; "within
+/// noise" when it is lower on both, but not by that much.
+pub fn excitation_comparison(study: &Study) -> String {
+    let half = study.rows.len() / 2;
+    let mut t = String::new();
+    let width = study
+        .rows
+        .iter()
+        .map(|r| r.variant.len())
+        .fold(16, usize::max);
+    let _ = writeln!(
+        t,
+        "against the default switching law of its half, seed by seed (mean ± standard error):"
+    );
+    let _ = writeln!(
+        t,
+        "{:<width$} {:>18} {:>18} {:>18}  dominates",
+        "variant", "rho err str", "psi trk str", "wF RMS str"
+    );
+    for (i, r) in study.rows.iter().enumerate() {
+        let reference = &study.rows[if i < half { 0 } else { half }];
+        if std::ptr::eq(r, reference) {
+            continue;
+        }
+        let rel = |name| r.relative_to(reference, name, true);
+        let (err, psi, effort) = (
+            rel("est_err_rms"),
+            rel("track_psi_rms"),
+            rel("effort_w_rms"),
+        );
+        let pct = |x: Stat| format!("{:+.1}% ± {:.1}", 100.0 * x.mean, 100.0 * x.sd);
+        // Lower error and excursion, beyond two standard errors, at no more effort.
+        let lower = |x: Stat, by: f64| x.mean + by * x.sd < 0.0;
+        let dominates = if effort.mean > 0.0 || !lower(err, 0.0) || !lower(psi, 0.0) {
+            "no"
+        } else if lower(err, 2.0) && lower(psi, 2.0) {
+            "yes"
+        } else {
+            "within noise"
+        };
+        let _ = writeln!(
+            t,
+            "{:<width$} {:>18} {:>18} {:>18}  {}",
+            r.variant,
+            pct(err),
+            pct(psi),
+            pct(effort),
+            dominates
+        );
+    }
+    t
 }
 
 /// (d) the two readings of the leader's schedule.
@@ -491,11 +705,67 @@ mod tests {
             serde_json::to_string(&crate::run_metrics(s, ControllerKind::Switching, 2)).unwrap()
         };
         assert_eq!(json(&v[0].scenario), json(&short));
-        let study = run_study("fov", &v, &[ControllerKind::Switching], &[2, 3], &|| {});
+        let study = run_study(
+            "fov",
+            &cases(&v, &[ControllerKind::Switching]),
+            &[2, 3],
+            &|| {},
+        );
         assert!(study.rows[0].unmeasured().is_none());
         let missed = study.rows[1].unmeasured().expect("counted").mean;
         assert!(missed > 0.0, "{missed}");
         assert!(study.to_json()["rows"][1]["unmeasured"]["mean"].as_f64() == Some(missed));
+    }
+
+    #[test]
+    fn the_excitation_study_has_the_default_first_in_each_half() {
+        let base = Scenario::paper();
+        let cases = excitation_cases(&base);
+        let half = cases.len() / 2;
+        assert_eq!(cases.len(), 2 * half);
+        for (i, (first, _)) in [&cases[0], &cases[half]].into_iter().enumerate() {
+            assert_eq!(first.controller, ControllerKind::Switching);
+            assert_eq!(first.variant.scenario.active, base.active);
+            assert_eq!(i == 1, first.variant.label.ends_with(MATCHED_SUFFIX));
+        }
+        let bounds: Vec<f64> = cases[..half]
+            .iter()
+            .filter(|(c, g)| {
+                *g == ExcitationGroup::Gramian && c.controller == ControllerKind::Gramian
+            })
+            .map(|(c, _)| c.variant.scenario.gramian.bound)
+            .collect();
+        assert_eq!(bounds, EXCITATION_BOUNDS);
+        // The slip-matched half differs from the first in its Q and target only.
+        let (a, b) = (
+            &cases[half - 1].0.variant.scenario,
+            &cases[2 * half - 1].0.variant.scenario,
+        );
+        assert_ne!(a.ekf.process, b.ekf.process);
+        assert_eq!(b.gramian.target_sigma, MATCHED_TARGET_SIGMA);
+        assert_eq!(a.gramian.bound, b.gramian.bound);
+        // One short run of the first and last case, compared seed by seed.
+        let short = |c: &Case| Case {
+            variant: Variant {
+                scenario: Scenario {
+                    duration: 2.0,
+                    ..c.variant.scenario.clone()
+                },
+                ..c.variant.clone()
+            },
+            controller: c.controller,
+        };
+        let two = [short(&cases[0].0), short(&cases[half - 1].0)];
+        let study = run_study("excitation", &two, &[1, 2], &|| {});
+        let same = study.rows[0].relative_to(&study.rows[0], "est_err_rms", true);
+        assert_eq!((same.mean, same.sd), (0.0, 0.0));
+        // Two halves of two rows: one comparison line each, under two heads.
+        let halves = Study {
+            rows: [study.rows.clone(), study.rows].concat(),
+            ..study
+        };
+        let text = excitation_comparison(&halves);
+        assert_eq!(text.lines().count(), 2 + 2, "{text}");
     }
 
     #[test]
@@ -506,7 +776,7 @@ mod tests {
         };
         let variants = delay_variants(&base, &[0.0, 0.5]);
         let c = [ControllerKind::Standard, ControllerKind::Switching];
-        let study = run_study("delay", &variants, &c, &[1, 2, 3], &|| {});
+        let study = run_study("delay", &cases(&variants, &c), &[1, 2, 3], &|| {});
         let labels: Vec<(String, &str, usize)> = study
             .rows
             .iter()

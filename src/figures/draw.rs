@@ -53,13 +53,13 @@ fn equal_aspect(x: Range<f64>, y: Range<f64>, size: (u32, u32)) -> (Range<f64>, 
 /// An axis label without a "-0.0".
 fn tick_label(v: &f64) -> String {
     let v = if v.abs() < 1e-9 { 0.0 } else { *v };
-    let digits = if v.abs() >= 10.0 || v == v.round() {
-        0
-    } else if (v * 10.0 - (v * 10.0).round()).abs() < 1e-9 {
-        1
-    } else {
-        2
-    };
+    // The fewest decimals (up to 4) that show the tick exactly.
+    let digits = (0..4)
+        .find(|d| {
+            let scaled = v * 10f64.powi(*d);
+            (scaled - scaled.round()).abs() < 1e-6 * scaled.abs().max(1.0)
+        })
+        .unwrap_or(4) as usize;
     format!("{v:.digits$}")
 }
 
@@ -242,6 +242,7 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
     let c = &fig.data;
     let t = match &fig.kind {
         Kind::Sweep { x, .. } => c.get(x.0),
+        Kind::Pareto { .. } => c.get("psi"),
         _ => c.get("t"),
     };
     let t_range = span([t]);
@@ -474,6 +475,99 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
                 legend(&mut ch, corner)?;
             }
         }
+        Kind::Pareto { notes } => pareto(&root, c, notes)?,
     }
     root.present()
+}
+
+const GRAMIAN: RGBColor = RGBColor(20, 140, 60);
+const SIGNAL: RGBColor = RGBColor(120, 160, 230);
+const DOMINATED: RGBColor = RGBColor(225, 245, 228);
+
+/// The 2 x 2 panels of the excitation study: error (top) and effort (bottom)
+/// against excursion, for the scenario's Q (left) and a slip-matched Q (right).
+/// The region that would dominate each half's default is shaded.
+fn pareto<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    c: &super::series::Columns,
+    notes: &[String],
+) -> Drawn<DB> {
+    let areas = root.split_evenly((2, 2));
+    let (half, group, psi) = (c.get("half"), c.get("group"), c.get("psi"));
+    let panels = [
+        (
+            "err",
+            "(a) estimate error",
+            "RMS of rho - rho_hat, straight [m]",
+        ),
+        (
+            "effort",
+            "(b) control effort",
+            "RMS of commanded wF, straight [rad/s]",
+        ),
+    ];
+    let halves = ["the scenario's Q", "Q matched to the slip"];
+    for (h, q) in halves.iter().enumerate() {
+        let rows: Vec<usize> = (0..psi.len()).filter(|&i| half[i] == h as f64).collect();
+        let Some(&default) = rows.first() else {
+            continue;
+        };
+        for (p, (column, title, y_label)) in panels.iter().enumerate() {
+            let y = c.get(column);
+            let x_hi = rows.iter().map(|&i| psi[i]).fold(0.0, f64::max) * 1.15;
+            let y_hi = rows.iter().map(|&i| y[i]).fold(0.0, f64::max) * 1.15;
+            let mut ch = chart(
+                &areas[2 * p + h],
+                &format!("{title}, {q}"),
+                0.0..x_hi,
+                0.0..y_hi,
+                ("RMS of psi - psi_des, straight [rad]", y_label),
+            )?;
+            ch.draw_series(std::iter::once(Rectangle::new(
+                [(0.0, 0.0), (psi[default], y[default])],
+                DOMINATED.filled(),
+            )))?
+            .label("better than the default on both axes")
+            .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], DOMINATED.filled()));
+            let of = |g: f64| {
+                let mut v: Vec<usize> = rows.iter().copied().filter(|&i| group[i] == g).collect();
+                v.sort_by(|a, b| psi[*a].total_cmp(&psi[*b]));
+                v
+            };
+            let paper = color(ControllerKind::Switching);
+            for (g, col, name) in [
+                (0.0, paper, "paper's law, square wave, amplitude swept"),
+                (2.0, GRAMIAN, "gramian law, bound b swept"),
+            ] {
+                let v = of(g);
+                let (xs, ys): (Vec<f64>, Vec<f64>) = v.iter().map(|&i| (psi[i], y[i])).unzip();
+                line(&mut ch, &xs, &ys, col.stroke_width(2), Some(name))?;
+                ch.draw_series(
+                    xs.iter()
+                        .zip(&ys)
+                        .map(|(a, b)| Circle::new((*a, *b), 4, col.filled())),
+                )?;
+            }
+            ch.draw_series(
+                of(1.0)
+                    .into_iter()
+                    .map(|i| TriangleMarker::new((psi[i], y[i]), 6, SIGNAL.filled())),
+            )?
+            .label("paper's law, other period or shape")
+            .legend(|(x, y)| TriangleMarker::new((x + 12, y), 6, SIGNAL.filled()));
+            ch.draw_series(std::iter::once(Circle::new(
+                (psi[default], y[default]),
+                9,
+                BLACK.stroke_width(2),
+            )))?
+            .label("the shipped default (square, A=0.4, T=1)")
+            .legend(|(x, y)| Circle::new((x + 12, y), 6, BLACK.stroke_width(2)));
+            ch.draw_series(rows.iter().map(|&i| {
+                EmptyElement::at((psi[i], y[i]))
+                    + Text::new(notes[i].clone(), (6, -16), ("sans-serif", 13))
+            }))?;
+            legend(&mut ch, SeriesLabelPosition::LowerRight)?;
+        }
+    }
+    Ok(())
 }

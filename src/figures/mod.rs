@@ -12,14 +12,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow};
 use clap::ValueEnum;
-use formation_sim::study::{default_delays, delay_variants, run_study};
+use formation_sim::study::{cases, default_delays, delay_variants, run_study};
 use formation_sim::{Scenario, Trace, run};
 use plotters::prelude::*;
 
 pub(crate) use draw::chart;
 use draw::draw;
 use formation_sim::study::Study;
-use series::{CONTROLLERS, Figure, depth, fig4, fig6, fig7, fig8, fig9, fig11};
+use series::{CONTROLLERS, Figure, depth, excitation, fig4, fig6, fig7, fig8, fig9, fig11};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Format {
@@ -82,6 +82,12 @@ pub fn depth_figure(study: &Study, dir: &Path) -> Result<Vec<PathBuf>> {
     render(&depth(study), dir, Format::Png)
 }
 
+/// The excitation study's Pareto figure, as PNG with its columns as CSV, into `dir`.
+pub fn excitation_figure(study: &Study, base: &Scenario, dir: &Path) -> Result<Vec<PathBuf>> {
+    register_font()?;
+    render(&excitation(study, base), dir, Format::Png)
+}
+
 pub fn figures(args: FiguresArgs) -> Result<()> {
     let s = Scenario::load(&args.scenario)?;
     register_font()?;
@@ -89,10 +95,10 @@ pub fn figures(args: FiguresArgs) -> Result<()> {
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let traces: Vec<Trace> = CONTROLLERS.iter().map(|c| run(&s, *c, args.seed)).collect();
     let seeds = crate::seeds(args.seed, args.runs);
-    let variants = delay_variants(&s, &default_delays());
-    let bar = crate::progress_bar((variants.len() * CONTROLLERS.len() * seeds.len()) as u64);
+    let cases = cases(&delay_variants(&s, &default_delays()), &CONTROLLERS);
+    let bar = crate::progress_bar((cases.len() * seeds.len()) as u64);
     bar.set_message("fig. 11 delay study");
-    let study = run_study("delay", &variants, &CONTROLLERS, &seeds, &|| bar.inc(1));
+    let study = run_study("delay", &cases, &seeds, &|| bar.inc(1));
     bar.finish_and_clear();
     let figures = [
         fig4(&s, args.seed),

@@ -5,7 +5,7 @@
 use formation_leader::ControllerKind;
 use formation_robot::Unicycle;
 use formation_sim::scenario::LeaderSegment;
-use formation_sim::study::Study;
+use formation_sim::study::{ExcitationGroup, Study, excitation_cases};
 use formation_sim::{Sample, Scenario, Trace, run};
 use formation_wire::msg::Mode;
 
@@ -75,6 +75,13 @@ pub(super) enum Kind {
         /// The column of the swept value, and its axis label.
         x: (&'static str, &'static str),
         panels: Vec<Panel>,
+    },
+    /// `study excitation`: estimate error and effort against bearing
+    /// excursion, one point per row (columns `half`, `group`, `psi`, `err`,
+    /// `effort`), the scenario's Q on the left and a slip-matched Q on the right.
+    Pareto {
+        /// Each row's note beside its point (`A=0.4`, `b=0.07`).
+        notes: Vec<String>,
     },
 }
 
@@ -487,5 +494,63 @@ pub(super) fn depth(study: &Study) -> Figure {
             ],
         },
         data: sweep_columns(study, "depth", &metrics),
+    }
+}
+
+/// The Pareto figure of `study excitation` on `base`: where each setting of
+/// each law lies in (bearing excursion, estimate error) and (bearing
+/// excursion, effort), all on straight tracts.
+pub(super) fn excitation(study: &Study, base: &Scenario) -> Figure {
+    let cases = excitation_cases(base);
+    let half = study.rows.len() / 2;
+    let mut cols = Columns::default();
+    cols.push("row", (0..study.rows.len()).map(|i| i as f64).collect());
+    cols.push(
+        "half",
+        (0..study.rows.len())
+            .map(|i| f64::from(u8::from(i >= half)))
+            .collect(),
+    );
+    let group = |g: ExcitationGroup| match g {
+        ExcitationGroup::Amplitude => 0.0,
+        ExcitationGroup::Signal => 1.0,
+        ExcitationGroup::Gramian => 2.0,
+    };
+    cols.push("group", cases.iter().map(|(_, g)| group(*g)).collect());
+    for (column, metric) in [
+        ("psi", "track_psi_rms"),
+        ("err", "est_err_rms"),
+        ("effort", "effort_w_rms"),
+    ] {
+        let stats: Vec<_> = study.rows.iter().map(|r| r.metric(metric).1).collect();
+        cols.push(column, stats.iter().map(|x| x.mean).collect());
+        cols.push(format!("{column}_sd"), stats.iter().map(|x| x.sd).collect());
+    }
+    let a0 = base.active;
+    let notes = cases
+        .iter()
+        .map(|(c, g)| {
+            let s = &c.variant.scenario;
+            match g {
+                ExcitationGroup::Amplitude => format!("A={}", s.active.amplitude),
+                ExcitationGroup::Signal if s.active.period != a0.period => {
+                    format!("T={}", s.active.period)
+                }
+                ExcitationGroup::Signal => format!("{:?}", s.active.shape).to_lowercase(),
+                ExcitationGroup::Gramian => format!("b={}", s.gramian.bound),
+            }
+        })
+        .collect();
+    Figure {
+        name: "fig-excitation",
+        size: (1400, 1100),
+        caption: format!(
+            "The paper's c(t) and the gramian law on straight tracts, {} runs a point ({}, seeds from {})",
+            study.seeds.len(),
+            study.scenario,
+            study.seeds[0]
+        ),
+        data: cols,
+        kind: Kind::Pareto { notes },
     }
 }

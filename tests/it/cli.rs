@@ -395,6 +395,7 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
         "--check",
         "--all-targets",
         "--test",
+        "--bench",
     ];
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let mut pages = vec![root.join("README.md"), root.join("SECURITY.md")];

@@ -333,3 +333,45 @@ fn the_laws_keep_working_under_saturation() {
         }
     }
 }
+
+/// The `gramian` law (issue 14): on `paper` the estimate stays inside 2 sigma,
+/// |det J| is above the threshold on most straight ticks once it is active,
+/// one entry per straight tract and no chatter; and on a straight tract five
+/// times the paper's, |psi - psi_des| stays within its documented bound:
+/// the planned bound b plus 0.08 rad, as for the square wave (docs/beyond.md).
+#[test]
+fn gramian_law_keeps_rho_observable_within_its_bearing_bound() {
+    let s = Scenario::paper();
+    let thr = s.switching.threshold;
+    for t in runs(&s, ControllerKind::Gramian, SEEDS) {
+        let m = RunMetrics::of(&t);
+        for (f, (samples, fm)) in t.followers.iter().zip(&m.followers).enumerate() {
+            assert!(
+                fm.within_2sigma.all > 0.999,
+                "seed {} follower {f}: inside 2 sigma {}",
+                t.seed,
+                fm.within_2sigma.all
+            );
+            let active = samples
+                .iter()
+                .filter(|x| x.straight && x.mode == Mode::Active);
+            let above = mean(active.map(|x| f64::from(u8::from(x.det_j_true.abs() > thr))));
+            assert!(
+                above > 0.95,
+                "seed {} follower {f}: |det J| above threshold on {above} of active straight ticks",
+                t.seed
+            );
+            // One entry per straight tract (the exits fall on the turns' first tick).
+            assert_eq!(fm.switches.straight, 3.0, "seed {}", t.seed);
+            assert_eq!(fm.switches.all, 6.0, "seed {}", t.seed);
+        }
+    }
+    let long = constant_leader(Twist::new(0.3, 0.0), 30.0);
+    let traces = runs(&long, ControllerKind::Gramian, SEEDS);
+    let worst = worst_psi_error(&traces, long.tc, f64::INFINITY);
+    let bound = long.gramian.bound + 0.08;
+    println!(
+        "gramian: worst |psi - psi_des| while active, 30 seeds, 30 s: {worst:.4} rad (bound {bound:.4})"
+    );
+    assert!(worst <= bound, "|psi - psi_des| reached {worst} > {bound}");
+}

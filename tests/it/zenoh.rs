@@ -609,3 +609,8 @@ fn a_client_joins_a_router_that_comes_up_late() {
         }
     });
 }
+
+#[test]
+fn gramian_law_in_lockstep_equals_simulate() {
+    assert_run_equals_simulate(&[], &[], "6", "gramian");
+}

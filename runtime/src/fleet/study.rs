@@ -7,7 +7,7 @@ use anyhow::{Context, Result, anyhow};
 use formation_leader::ControllerKind;
 use formation_robot::netem::Impairment;
 use formation_sim::Scenario;
-use formation_sim::study::{Study, delay_variants, jobs};
+use formation_sim::study::{Study, cases, delay_variants, jobs};
 use formation_wire::RobotId;
 use formation_wire::keys::Key;
 
@@ -34,8 +34,8 @@ pub fn delay_study(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study> {
     let base = Scenario::load(&z.scenario)?;
-    let variants = delay_variants(&base, delays);
-    let jobs = jobs(&variants, controllers, seeds);
+    let cases = cases(&delay_variants(&base, delays), controllers);
+    let jobs = jobs(&cases, seeds);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -43,11 +43,16 @@ pub fn delay_study(
     let metrics = runtime.block_on(async {
         let limit = std::sync::Arc::new(tokio::sync::Semaphore::new(z.jobs.max(1)));
         let mut set = tokio::task::JoinSet::new();
-        for (i, (v, controller, seed)) in jobs.iter().copied().enumerate() {
+        for (i, (c, seed)) in jobs.iter().copied().enumerate() {
+            let controller = cases[c].controller;
+            let delay = cases[c]
+                .variant
+                .value
+                .expect("a delay variant has its delay");
             let mut rules = NetRules::none();
             for f in 1..=base.followers() as RobotId {
                 let imp = Impairment {
-                    delay: delays[v] * base.tc,
+                    delay: delay * base.tc,
                     ..Default::default()
                 };
                 rules.push(&Key::Cmd(f).relative(), imp)?;
@@ -80,11 +85,5 @@ pub fn delay_study(
                 .collect(),
         )
     })?;
-    Ok(Study::assemble(
-        "delay",
-        &variants,
-        controllers,
-        seeds,
-        metrics,
-    ))
+    Ok(Study::assemble("delay", &cases, seeds, metrics))
 }
