@@ -7,7 +7,7 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use formation_leader::control::{ActiveLaw, feedback_linearise, standard_p};
-use formation_leader::ekf::Ekf;
+use formation_leader::ekf::{Ekf, EkfConfig, EstimatorKind};
 use formation_leader::gramian::{GramianConfig, Planner, Plant};
 use formation_leader::observability::{det_j, nominal_index};
 use formation_leader::{ControllerKind, Leader, LeaderOutput};
@@ -36,6 +36,20 @@ fn method(c: &mut Criterion) {
             black_box(ekf.update(black_box(2.0), 0.1).unwrap());
         })
     });
+    for kind in [
+        EstimatorKind::InverseDistance,
+        EstimatorKind::Ukf,
+        EstimatorKind::Fej,
+    ] {
+        let name = format!("ekf: predict + update ({})", kind.as_str());
+        c.bench_function(&name, |b| {
+            let mut ekf = Ekf::new(EkfConfig { kind, ..cfg.ekf }, &f.s0_hat, f.p0);
+            b.iter(|| {
+                ekf.predict(black_box(uf), ul, cfg.d, cfg.tc).unwrap();
+                black_box(ekf.update(black_box(2.0), 0.1).unwrap());
+            })
+        });
+    }
     c.bench_function("observability: det J and the nominal index", |b| {
         b.iter(|| {
             black_box(det_j(black_box(&s_hat), uf, ul, cfg.d, cfg.rho_min));

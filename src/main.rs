@@ -79,11 +79,15 @@ enum StudyKind {
     Schedule,
     /// Error and observability against depth in a formation tree (default chain-10).
     Depth,
-    /// Error against the cameras' field of view: 360, 180, 120 and 90 degrees.
+    /// Error against the cameras' field of view: 360, 180, 120, 100 and 90 degrees,
+    /// the active laws with and without the view barrier.
     Fov,
     /// The paper's c(t) against the `gramian` law: the Pareto front of
     /// estimate error against bearing excursion, with the effort.
     Excitation,
+    /// The EKF, an inverse-distance EKF, a UKF and a first-estimates-Jacobian
+    /// EKF, with the paper's Q and a slip-matched Q, under each law.
+    Estimator,
 }
 
 #[derive(clap::Args)]
@@ -254,11 +258,12 @@ fn study(args: StudyArgs) -> Result<()> {
         StudyKind::Feedback => ("feedback", cases(&feedback_variants(&base), &switching)),
         StudyKind::Noise => ("noise", cases(&noise_variants(&base), &both)),
         StudyKind::Schedule => ("schedule", cases(&schedule_variants(), &both)),
-        StudyKind::Fov => ("fov", cases(&fov_variants(&base, &FIELDS_OF_VIEW), &both)),
+        StudyKind::Fov => ("fov", fov_cases(&base, &FIELDS_OF_VIEW)),
         StudyKind::Excitation => {
             let cases = excitation_cases(&base).into_iter().map(|(c, _)| c);
             ("excitation", cases.collect())
         }
+        StudyKind::Estimator => ("estimator", estimator_cases(&base)),
     };
     if args.delays.is_some() && args.kind != StudyKind::Delay {
         anyhow::bail!("--delays applies to `study delay` only");
@@ -321,6 +326,8 @@ fn study(args: StudyArgs) -> Result<()> {
             result.table_of(&EXCITATION_TABLE),
             excitation_comparison(&result)
         );
+    } else if args.kind == StudyKind::Estimator {
+        print!("{}", result.table_of(&ESTIMATOR_TABLE));
     } else {
         print!("{}", result.table());
     }

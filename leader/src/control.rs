@@ -170,10 +170,13 @@ impl ActiveLaw {
     /// p of eq. (12) at time `t`, then eps advanced over one period.
     /// Eq. (12) and eq. (14) use the same psi_hat, so eps cancels in the psi row.
     pub fn step(&mut self, t: f64, s_hat: &Polar, des: &Desired, ul: Twist) -> ActiveStep {
-        let c = self
-            .signal
-            .value(t - self.started, wrap(s_hat.psi - des.psi));
-        self.step_with(c, s_hat, des, ul)
+        self.step_with(self.c(t, s_hat, des), s_hat, des, ul)
+    }
+
+    /// c(t) of the design signal at time `t`, with its feedback on psi_hat.
+    pub fn c(&self, t: f64, s_hat: &Polar, des: &Desired) -> f64 {
+        self.signal
+            .value(t - self.started, wrap(s_hat.psi - des.psi))
     }
 
     /// As [`ActiveLaw::step`], with c given (chosen by a planner) instead of c(t).

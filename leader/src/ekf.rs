@@ -1,11 +1,16 @@
-//! One 3-state EKF per follower on s = [rho, psi, beta] (SPEC.md §3).
+//! One 3-state filter per follower on s = [rho, psi, beta] (SPEC.md §3): the
+//! EKF, and three variants of it ([`EstimatorKind`]) for the estimator study.
 //!
 //! The measurement y = [psi, beta] picks rows 2 and 3 of s; innovations are
 //! wrapped; the covariance update is Joseph form, symmetrised and checked
 //! positive definite, with a typed error instead of a panic when it is not.
+//! The measurement is linear, so an iterated EKF would be the EKF: the
+//! variants differ where the nonlinearity is, in the prediction (the UKF,
+//! the first-estimates Jacobian) and in the coordinates of rho (inverse
+//! distance). State and covariance are kept in [rho, psi, beta] for all.
 
 use formation_robot::{Polar, Twist, wrap};
-use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -30,9 +35,53 @@ pub enum ProcessNoise {
     },
 }
 
+/// Which filter runs on each follower's block (`[ekf] kind`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorKind {
+    /// The EKF on [rho, psi, beta], its Jacobian at the latest estimate.
+    #[default]
+    Ekf,
+    /// The EKF on [1/rho, psi, beta]: the same prediction (a change of
+    /// variables, Q mapped with it), the update made on the inverse distance,
+    /// whose error is closer to Gaussian when the distance is poorly known.
+    InverseDistance,
+    /// An unscented prediction: 7 sigma points through the RK4 model (alpha 1,
+    /// beta 2, kappa 0); the update is the EKF's, the measurement being linear.
+    Ukf,
+    /// First-estimates Jacobian (Huang, Mourikis, Roumeliotis, IJRR 2010): the
+    /// prediction's Jacobian at x(k|k-1), the first estimate of x(k), not at
+    /// x(k|k), so that successive Jacobians agree on the direction the
+    /// measurements do not see and the filter gains no information on it.
+    Fej,
+}
+
+impl EstimatorKind {
+    /// Every kind, in the order reports list them.
+    pub const ALL: [EstimatorKind; 4] = [
+        EstimatorKind::Ekf,
+        EstimatorKind::InverseDistance,
+        EstimatorKind::Ukf,
+        EstimatorKind::Fej,
+    ];
+
+    /// Its name in scenario files and reports.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            EstimatorKind::Ekf => "ekf",
+            EstimatorKind::InverseDistance => "inverse-distance",
+            EstimatorKind::Ukf => "ukf",
+            EstimatorKind::Fej => "fej",
+        }
+    }
+}
+
 /// What the filter is configured with.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EkfConfig {
+    /// Which filter.
+    #[serde(default)]
+    pub kind: EstimatorKind,
     /// The process noise model.
     pub process: ProcessNoise,
     /// Measurement variances of psi and beta (rad^2).
@@ -63,24 +112,27 @@ fn measurement_matrix() -> Matrix2x3<f64> {
     Matrix2x3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 }
 
-/// The EKF of one follower's polar state (SPEC.md §4).
+/// The filter of one follower's polar state (SPEC.md §4), of its configured kind.
 #[derive(Clone, Debug)]
 pub struct Ekf {
     cfg: EkfConfig,
     x: State,
     p: Matrix3<f64>,
+    /// x(k|k-1), where [`EstimatorKind::Fej`] takes its Jacobian.
+    first: State,
 }
 
 impl Ekf {
     /// A filter starting from `s0` with covariance diag(`p0_diag`).
     pub fn new(cfg: EkfConfig, s0: &Polar, p0_diag: [f64; 3]) -> Ekf {
-        let mut ekf = Ekf {
+        let mut x = model::to_state(s0);
+        x[0] = x[0].max(cfg.rho_floor);
+        Ekf {
             cfg,
-            x: model::to_state(s0),
+            x,
             p: Matrix3::from_diagonal(&p0_diag.into()),
-        };
-        ekf.x[0] = ekf.x[0].max(cfg.rho_floor);
-        ekf
+            first: x,
+        }
     }
 
     /// s_hat, the state estimate.
@@ -114,11 +166,22 @@ impl Ekf {
         })?;
         let k = self.p * h.transpose() * s_inv;
         let mut x = self.x + k * nu;
+        let ikh = Matrix3::identity() - k * h;
+        let mut p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        if self.cfg.kind == EstimatorKind::InverseDistance {
+            // The same gain on iota = 1/rho is d iota / d rho = -1/rho^2 times
+            // the gain on rho: iota moves by -(x - x_prior)_rho / rho^2, at most
+            // to a tenth of itself (ten times the distance) in one update.
+            let rho = self.x[0];
+            let iota = (1.0 / rho - (x[0] - rho) / (rho * rho)).max(0.1 / rho);
+            x[0] = 1.0 / iota;
+            // P's rho row and column come back through d rho / d iota at the new estimate.
+            let s = Matrix3::from_diagonal(&Vector3::new((x[0] / rho).powi(2), 1.0, 1.0));
+            p = s * p * s;
+        }
         x[0] = x[0].max(self.cfg.rho_floor);
         x[1] = wrap(x[1]);
         x[2] = wrap(x[2]);
-        let ikh = Matrix3::identity() - k * h;
-        let p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
         self.commit(x, p, "update")?;
         Ok(nu)
     }
@@ -130,10 +193,66 @@ impl Ekf {
             return Err(EkfError::NonFinite { what: "input" });
         }
         let q = process_noise(&self.cfg, &self.x, d, tc);
-        let (mut x, f) = model::discretise(&self.x, uf, ul, d, tc);
+        let (mut x, p) = match self.cfg.kind {
+            EstimatorKind::Ekf | EstimatorKind::InverseDistance => {
+                let (x, f) = model::discretise(&self.x, uf, ul, d, tc);
+                (x, f * self.p * f.transpose() + q)
+            }
+            EstimatorKind::Fej => {
+                let (x, _) = model::discretise(&self.x, uf, ul, d, tc);
+                let (_, f) = model::discretise(&self.first, uf, ul, d, tc);
+                (x, f * self.p * f.transpose() + q)
+            }
+            EstimatorKind::Ukf => self.unscented(uf, ul, d, tc, q)?,
+        };
         x[0] = x[0].max(self.cfg.rho_floor);
-        let p = f * self.p * f.transpose() + q;
-        self.commit(x, p, "predict")
+        self.commit(x, p, "predict")?;
+        self.first = self.x;
+        Ok(())
+    }
+
+    /// The unscented prediction: 2n sigma points at x +- sqrt(n) columns of
+    /// chol(P), through the model; the mean and covariance of the images, the
+    /// angles averaged as wrapped differences from the image of x, plus Q.
+    fn unscented(
+        &self,
+        uf: Twist,
+        ul: Twist,
+        d: f64,
+        tc: f64,
+        q: Matrix3<f64>,
+    ) -> Result<(State, Matrix3<f64>), EkfError> {
+        // alpha = 1, kappa = 0: lambda = 0, so the centre has mean weight 0 and
+        // covariance weight beta = 2, the others 1 / (2 n) each.
+        const N: f64 = 3.0;
+        let l = self
+            .p
+            .cholesky()
+            .ok_or(EkfError::NotPositiveDefinite { stage: "predict" })?
+            .l()
+            * N.sqrt();
+        let image = |x: &State| {
+            let mut x = *x;
+            x[0] = x[0].max(self.cfg.rho_floor);
+            model::discretise(&x, uf, ul, d, tc).0
+        };
+        let centre = image(&self.x);
+        let diff =
+            |a: &State, b: &State| State::new(a[0] - b[0], wrap(a[1] - b[1]), wrap(a[2] - b[2]));
+        let images: [State; 6] = std::array::from_fn(|i| {
+            let column = l.column(i / 2).into_owned();
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            image(&(self.x + column * sign))
+        });
+        let w = 1.0 / (2.0 * N);
+        let shift = images.iter().map(|y| diff(y, &centre)).sum::<State>() * w;
+        let mean = centre + shift;
+        let mut p = q + shift * shift.transpose() * 2.0;
+        for y in &images {
+            let e = diff(y, &mean);
+            p += e * e.transpose() * w;
+        }
+        Ok((State::new(mean[0], wrap(mean[1]), wrap(mean[2])), p))
     }
 
     /// What the filter would become if the robots moved as planned and every
@@ -256,12 +375,102 @@ mod tests {
 
     fn paper_cfg() -> EkfConfig {
         EkfConfig {
+            kind: EstimatorKind::Ekf,
             process: ProcessNoise::Diagonal {
                 q: [3e-5, VARRHO, VARRHO],
             },
             r: [VARRHO, VARRHO],
             rho_floor: 1e-3,
         }
+    }
+
+    #[test]
+    fn the_variants_are_the_ekf_where_the_problem_is_linear() {
+        let (uf, ul) = (Twist::new(0.32, 1.1), Twist::new(0.3, 0.2));
+        let s0 = Polar::new(0.31, 2.3, 0.1);
+        let run = |kind, p0: [f64; 3], psi: f64| {
+            let mut ekf = Ekf::new(
+                EkfConfig {
+                    kind,
+                    ..paper_cfg()
+                },
+                &s0,
+                p0,
+            );
+            ekf.predict(uf, ul, 0.1, 0.01).unwrap();
+            let s = ekf.estimate();
+            ekf.update(s.psi + psi, s.beta).unwrap();
+            (ekf.estimate(), *ekf.covariance())
+        };
+        let tight = [1e-8, 1e-8, 1e-8];
+        let (x, p) = run(EstimatorKind::Ekf, tight, 1e-5);
+        for kind in EstimatorKind::ALL {
+            let (xk, pk) = run(kind, tight, 1e-5);
+            assert!(
+                (xk.rho - x.rho).abs() < 1e-9,
+                "{kind:?}: {} {}",
+                xk.rho,
+                x.rho
+            );
+            assert!(((pk - p).abs().max()) < 1e-6 * p.abs().max(), "{kind:?}");
+        }
+        // With a zero innovation the inverse distance moves nothing the EKF
+        // does not. Otherwise, where the EKF moves rho by delta, it moves iota =
+        // 1/rho by -delta / rho^2: rho^2 / (rho - delta), higher by
+        // delta^2 / (rho - delta) whichever way delta goes.
+        let wide = [4e-2, 1e-4, 1e-4];
+        assert_eq!(
+            run(EstimatorKind::Ekf, wide, 0.0),
+            run(EstimatorKind::InverseDistance, wide, 0.0)
+        );
+        let mut prior = Ekf::new(paper_cfg(), &s0, wide);
+        prior.predict(uf, ul, 0.1, 0.01).unwrap();
+        let rho = prior.estimate().rho;
+        for psi in [0.05, -0.05] {
+            let (xe, _) = run(EstimatorKind::Ekf, wide, psi);
+            let (xi, _) = run(EstimatorKind::InverseDistance, wide, psi);
+            let delta = xe.rho - rho;
+            assert!(delta.abs() > 1e-3, "the innovation moved rho by {delta}");
+            let expected = delta * delta / (rho - delta);
+            assert!(
+                ((xi.rho - xe.rho) - expected).abs() < 1e-12,
+                "{} {}",
+                xi.rho,
+                xe.rho
+            );
+        }
+    }
+
+    #[test]
+    fn fej_takes_its_jacobian_at_the_prior_estimate() {
+        let (uf, ul) = (Twist::new(0.32, 1.1), Twist::new(0.3, 0.2));
+        let cfg = EkfConfig {
+            kind: EstimatorKind::Fej,
+            ..paper_cfg()
+        };
+        let mut fej = Ekf::new(cfg, &Polar::new(0.31, 2.3, 0.1), [1e-2, 1e-3, 1e-3]);
+        let mut ekf = Ekf::new(paper_cfg(), &Polar::new(0.31, 2.3, 0.1), [1e-2, 1e-3, 1e-3]);
+        // No update yet: the prior is the estimate, and the two are one filter.
+        for f in [&mut fej, &mut ekf] {
+            f.predict(uf, ul, 0.1, 0.01).unwrap();
+        }
+        assert_eq!(fej.covariance(), ekf.covariance());
+        // After an update that moves the estimate, the Jacobians differ, the means do not.
+        for f in [&mut fej, &mut ekf] {
+            f.update(2.35, 0.12).unwrap();
+        }
+        assert_eq!(fej.estimate(), ekf.estimate());
+        let (prior, p) = (fej.first, *fej.covariance());
+        assert_ne!(prior, model::to_state(&fej.estimate()));
+        for f in [&mut fej, &mut ekf] {
+            f.predict(uf, ul, 0.1, 0.01).unwrap();
+        }
+        assert_eq!(fej.estimate(), ekf.estimate());
+        assert_ne!(fej.covariance(), ekf.covariance());
+        let (_, f) = model::discretise(&prior, uf, ul, 0.1, 0.01);
+        let q = Matrix3::from_diagonal(&Vector3::new(3e-5, VARRHO, VARRHO));
+        let expected = f * p * f.transpose() + q;
+        assert!((fej.covariance() - expected).abs().max() < 1e-15);
     }
 
     #[test]
@@ -412,7 +621,7 @@ mod tests {
     }
 
     proptest! {
-        // 1000 filters of 1000 random steps each: 10^6 steps. P stays symmetric
+        // 1000 filters of 1000 random steps each, of every kind: 10^6 steps. P stays symmetric
         // positive definite; where a step would break that (wild bearings can
         // drive rho_hat to its floor, where the model is stiff), the step is
         // refused with a typed error and the last good state is kept. NaN and
@@ -425,8 +634,9 @@ mod tests {
                 (or_non_finite(-3.2..3.2), or_non_finite(-3.2..3.2), or_non_finite(-1.0..1.0),
                  or_non_finite(-10.0..10.0), -0.5f64..0.5, -1.0f64..1.0), 1000),
             slip in any::<bool>(),
+            kind in proptest::sample::select(EstimatorKind::ALL.to_vec()),
         ) {
-            let mut cfg = paper_cfg();
+            let mut cfg = EkfConfig { kind, ..paper_cfg() };
             if slip {
                 cfg.process = ProcessNoise::Slip { sigma_v: 0.05, sigma_w: 0.1 };
             }

@@ -219,7 +219,7 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ekf::{EkfConfig, ProcessNoise};
+    use crate::ekf::{EkfConfig, EstimatorKind, ProcessNoise};
 
     const TC: f64 = 0.01;
 
@@ -232,6 +232,7 @@ mod tests {
             psi_rate: 0.0,
         };
         let cfg = EkfConfig {
+            kind: EstimatorKind::Ekf,
             process: ProcessNoise::Diagonal {
                 q: [3e-5, 0.9187e-4, 0.9187e-4],
             },

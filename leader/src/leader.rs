@@ -14,6 +14,7 @@ use formation_robot::{Limits, Twist};
 use formation_wire::msg::{Command, Estimate, FollowerEstimate, Mode, RobotId, Tick, ViewAngles};
 use serde::{Deserialize, Serialize};
 
+use crate::barrier::{Motion, ViewBarrier, Views};
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
 use crate::ekf::{Ekf, EkfConfig, EkfError};
 use crate::gramian::{GramianConfig, Planner, Plant};
@@ -75,6 +76,9 @@ pub struct FollowerConfig {
     /// The follower's velocity limits: every command is clipped to them, and
     /// the filter predicts with the clipped command, which is what the robot does.
     pub limits: Limits,
+    /// The cameras its measurement goes through, where they see less than all around.
+    #[serde(default)]
+    pub views: Views,
 }
 
 /// Everything the leader state machine needs.
@@ -94,6 +98,9 @@ pub struct LeaderConfig {
     pub signal: ActiveSignal,
     /// The planner of c under the `gramian` law.
     pub gramian: GramianConfig,
+    /// What keeps the active laws' bearings inside limited views; `None` lets
+    /// them sweep a bearing out of view.
+    pub barrier: Option<ViewBarrier>,
     /// When to switch between the laws.
     pub switching: SwitchRule,
     /// Which law drives the followers.
@@ -408,22 +415,33 @@ impl Leader {
             }
             let (p, c, eps) = match (mode, cfg.controller) {
                 (Mode::Standard, _) => (standard_p(&s_hat, &des, cfg.gains), 0.0, 0.0),
-                (Mode::Active, ControllerKind::Gramian) => {
-                    let plant = Plant {
-                        desired: des,
+                (Mode::Active, controller) => {
+                    let c = if controller == ControllerKind::Gramian {
+                        let plant = Plant {
+                            desired: des,
+                            ul,
+                            gains: cfg.gains,
+                            d: cfg.d,
+                            tc: cfg.tc,
+                            rho_min: cfg.rho_min,
+                            limits: slot.cfg.limits,
+                        };
+                        slot.planner.c(&slot.ekf, &plant)
+                    } else {
+                        slot.law.c(t, &s_hat, &des)
+                    };
+                    let motion = Motion {
+                        s_hat: &s_hat,
+                        desired: &des,
                         ul,
                         gains: cfg.gains,
                         d: cfg.d,
-                        tc: cfg.tc,
                         rho_min: cfg.rho_min,
-                        limits: slot.cfg.limits,
                     };
-                    let c = slot.planner.c(&slot.ekf, &plant);
+                    let c = cfg
+                        .barrier
+                        .map_or(c, |b| b.clip(c, &slot.cfg.views, &motion));
                     let a = slot.law.step_with(c, &s_hat, &des, ul);
-                    (a.p, a.c, a.eps)
-                }
-                (Mode::Active, _) => {
-                    let a = slot.law.step(t, &s_hat, &des, ul);
                     (a.p, a.c, a.eps)
                 }
             };
@@ -467,7 +485,7 @@ impl Leader {
 pub(crate) mod tests {
     use super::*;
     use crate::control::{ActiveSignal, Shape};
-    use crate::ekf::ProcessNoise;
+    use crate::ekf::{EstimatorKind, ProcessNoise};
     use crate::profile::Profile;
     use formation_wire::msg::Sighting;
 
@@ -483,6 +501,7 @@ pub(crate) mod tests {
             s0_hat: Polar::new(0.4, psi, 0.2),
             p0: [1e-2, 1e-2, 1e-2],
             limits: Limits::NONE,
+            views: Views::default(),
         };
         LeaderConfig {
             d: 0.1,
@@ -490,6 +509,7 @@ pub(crate) mod tests {
             gains: Gains { k1: 5.0, k2: 5.0 },
             rho_min: 0.05,
             ekf: EkfConfig {
+                kind: EstimatorKind::Ekf,
                 process: ProcessNoise::Diagonal {
                     q: [1e-5, 1e-5, 1e-5],
                 },
@@ -502,6 +522,10 @@ pub(crate) mod tests {
                 period: 1.0,
                 feedback: 0.5,
             },
+            barrier: Some(ViewBarrier {
+                margin: 0.05,
+                gain: 5.0,
+            }),
             gramian: GramianConfig::default(),
             switching: SwitchRule {
                 threshold: 0.3,

@@ -4,7 +4,7 @@
 //! Owns the polar model and its discretisation ([`model`]), the per-follower EKF
 //! ([`ekf`]), the observability index ([`observability`]), the standard and active
 //! control laws ([`control`]), the observability-optimal active law's planner
-//! ([`gramian`]), the switching supervisor ([`supervisor`]), the
+//! ([`gramian`]), the barrier that keeps them inside limited views ([`barrier`]), the switching supervisor ([`supervisor`]), the
 //! leader's own velocity profile ([`profile`]) and the leader state machine that
 //! turns the view-angles of tick k into the commands of tick k ([`leader`]),
 //! and the leader's node: which views make a tick, deadlines, drops, presence
@@ -12,6 +12,7 @@
 //! numbers of its own (injected impairments come as seeded streams).
 #![warn(missing_docs)]
 
+pub mod barrier;
 pub mod control;
 pub mod ekf;
 pub mod gramian;

@@ -2,13 +2,33 @@
 //!
 //! The leader's camera sees, per follower, psi (bearing of the marker P) and xi
 //! (bearing of the follower's centre); a follower's camera sees eta (bearing of the
-//! leader's centre). All bearings are in the observer's frame and wrapped.
+//! leader's centre). All bearings are in the observer's frame and wrapped. A
+//! camera narrower than the paper's sees only a [`View`].
 
 use std::f64::consts::PI;
 
 use formation_wire::{Polar, Pose, wrap};
+use serde::{Deserialize, Serialize};
 
 use crate::kinematics::Unicycle;
+
+/// What one camera sees: the bearings within `half` of `axis` (rad), in the
+/// robot's frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct View {
+    /// The optical axis (rad).
+    pub axis: f64,
+    /// Half the field of view (rad).
+    pub half: f64,
+}
+
+impl View {
+    /// Whether `bearing` (rad, robot frame) is in view.
+    pub fn sees(&self, bearing: f64) -> bool {
+        wrap(bearing - self.axis).abs() <= self.half
+    }
+}
 
 /// Bearing of the point (x, y) seen from `from`, in `from`'s frame.
 pub fn bearing(from: &Pose, x: f64, y: f64) -> f64 {

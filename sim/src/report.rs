@@ -365,13 +365,13 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
     writeln!(
         w,
         "tick,t,straight,leader_x,leader_y,leader_th,x,y,th,rho,psi,beta,rho_hat,psi_hat,beta_hat,\
-         rho_2sigma,psi_2sigma,beta_2sigma,nees,det_j,det_j_true,nominal_index,mode,v_cmd,w_cmd,c,eps,saturated"
+         rho_2sigma,psi_2sigma,beta_2sigma,nees,det_j,det_j_true,nominal_index,mode,v_cmd,w_cmd,c,eps,saturated,measured"
     )?;
     for (s, l) in trace.followers[f].iter().zip(&trace.leader) {
         let two_sigma = |i: usize| 2.0 * s.p[i][i].sqrt();
         writeln!(
             w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.tick,
             s.tick as f64 * trace.tc,
             u8::from(s.straight),
@@ -399,7 +399,8 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
             s.command.w,
             s.c,
             s.eps,
-            u8::from(s.saturated)
+            u8::from(s.saturated),
+            u8::from(s.measured)
         )?;
     }
     Ok(())

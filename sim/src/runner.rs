@@ -337,6 +337,8 @@ pub struct Sample {
     pub c: f64,
     /// eps of the active law.
     pub eps: f64,
+    /// This tick brought the leader a whole measurement (psi, xi and eta).
+    pub measured: bool,
 }
 
 impl Sample {
@@ -530,6 +532,7 @@ impl Trace {
                 saturated: e.saturated,
                 c: e.c,
                 eps: e.eps,
+                measured: e.measured,
             };
             self.sums[i].add(&sample);
             self.last[i] = Some(sample);
@@ -678,6 +681,10 @@ mod tests {
             fov_deg: 90.0,
             axis_deg: 180.0,
         });
+        // The active law's view barrier would turn the follower until it sees
+        // its leader again (116 of 400 ticks unmeasured with it): this is about
+        // the filter, so the barrier is off.
+        s.control.view_barrier = false;
         let t = run(&s, ControllerKind::Switching, 4);
         let ticks = s.ticks();
         let blind = &t.followers[0];

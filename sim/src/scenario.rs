@@ -6,12 +6,14 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
+use formation_leader::barrier::{ViewBarrier, Views};
 use formation_leader::control::{ActiveSignal, Desired, Gains};
-use formation_leader::ekf::ProcessNoise;
+use formation_leader::ekf::{EstimatorKind, ProcessNoise};
 use formation_leader::{
     ControllerKind, EkfConfig, FollowerConfig, GramianConfig, LeaderConfig, Profile, Segment,
     SwitchRule,
 };
+pub use formation_robot::camera::View;
 use formation_robot::{Limits, Polar, PolarGeometry, Pose, RobotId, Tick, Twist};
 use formation_wire::tree::Tree;
 use serde::{Deserialize, Serialize};
@@ -150,6 +152,32 @@ pub struct Control {
     /// raw frame. Children of robot 0 are not affected.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub frame_tau: f64,
+    /// Where cameras see less than all around, how far inside the edge of a
+    /// view the active laws keep each bearing (rad).
+    #[serde(default = "Control::default_view_margin")]
+    pub view_margin: f64,
+    /// How fast they let a bearing approach that margin: the barrier's
+    /// h' >= -view_gain h (1/s).
+    #[serde(default = "Control::default_view_gain")]
+    pub view_gain: f64,
+    /// Whether the barrier runs at all (the default); off, the active laws
+    /// may sweep a bearing out of view (for the study that measures it).
+    #[serde(default = "Control::default_view_barrier")]
+    pub view_barrier: bool,
+}
+
+impl Control {
+    fn default_view_margin() -> f64 {
+        0.05
+    }
+
+    fn default_view_gain() -> f64 {
+        5.0
+    }
+
+    fn default_view_barrier() -> bool {
+        true
+    }
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -170,6 +198,9 @@ pub struct EkfSpec {
     pub rho_floor: f64,
     /// The process noise model.
     pub process: ProcessNoise,
+    /// Which filter: `ekf` (the default), `inverse-distance`, `ukf` or `fej`.
+    #[serde(default)]
+    pub kind: EstimatorKind,
 }
 
 /// What every robot does with commands.
@@ -209,23 +240,6 @@ pub struct CameraSpec {
     /// 180 looks backwards, where the paper's followers are.
     #[serde(default)]
     pub axis_deg: f64,
-}
-
-/// What one camera sees: the bearings within `half` of `axis` (rad), in the
-/// robot's frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct View {
-    /// The optical axis (rad).
-    pub axis: f64,
-    /// Half the field of view (rad).
-    pub half: f64,
-}
-
-impl View {
-    /// Whether `bearing` (rad, robot frame) is in view.
-    pub fn sees(&self, bearing: f64) -> bool {
-        formation_robot::wrap(bearing - self.axis).abs() <= self.half
-    }
 }
 
 impl RobotSpec {
@@ -512,6 +526,12 @@ impl Scenario {
         if self.active.period <= 0.0 {
             return bad("active.period", "must be > 0");
         }
+        if !(self.control.view_margin >= 0.0 && self.control.view_margin.is_finite()) {
+            return bad("control.view_margin", "must be >= 0");
+        }
+        if !(self.control.view_gain > 0.0 && self.control.view_gain.is_finite()) {
+            return bad("control.view_gain", "must be > 0");
+        }
         let g = &self.gramian;
         if !(g.bound > 0.0 && g.bound.is_finite()) {
             return bad("gramian.bound", "must be > 0");
@@ -712,12 +732,17 @@ impl Scenario {
             rho_min: self.control.rho_min,
             frame_tau: self.control.frame_tau,
             ekf: EkfConfig {
+                kind: self.ekf.kind,
                 process: self.ekf.process,
                 r: self.ekf.r,
                 rho_floor: self.ekf.rho_floor,
             },
             signal: self.active,
             gramian: self.gramian,
+            barrier: self.control.view_barrier.then_some(ViewBarrier {
+                margin: self.control.view_margin,
+                gain: self.control.view_gain,
+            }),
             switching: self.switching,
             controller,
             profile: self.profile(),
@@ -737,6 +762,10 @@ impl Scenario {
                     s0_hat: Polar::new(f.rho0 * self.ekf.rho_scale, f.psi0, f.beta0),
                     p0: self.ekf.p0,
                     limits: f.limits(&self.robot),
+                    views: Views {
+                        parent: self.view_of(parent),
+                        child: self.view_of(robot),
+                    },
                 })
                 .collect(),
         }

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 
 use formation_leader::ControllerKind;
 use formation_leader::control::{ActiveSignal, Shape};
-use formation_leader::ekf::ProcessNoise;
+use formation_leader::ekf::{EstimatorKind, ProcessNoise};
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
@@ -339,7 +339,13 @@ impl Study {
             for (name, straight, _) in columns {
                 let (a, s) = r.metric(name);
                 let x = if *straight { s } else { a };
-                let _ = write!(t, " {:>19}", format!("{:.4} ± {:.4}", x.mean, x.sd));
+                // NaN: over no tick (a run with no straight tract).
+                let cell = if x.mean.is_nan() {
+                    "—".to_string()
+                } else {
+                    format!("{:.4} ± {:.4}", x.mean, x.sd)
+                };
+                let _ = write!(t, " {cell:>19}");
             }
             t.push('\n');
         }
@@ -378,8 +384,9 @@ impl Study {
 }
 
 /// The fields of view of `study fov` (degrees): the paper's panoramic camera,
-/// then narrower ones.
-pub const FIELDS_OF_VIEW: [f64; 4] = [360.0, 180.0, 120.0, 90.0];
+/// then narrower ones; at 100 the desired bearings of the paper's followers are
+/// 5 degrees inside the leader's view, at 90 on its edges.
+pub const FIELDS_OF_VIEW: [f64; 5] = [360.0, 180.0, 120.0, 100.0, 90.0];
 
 /// Error against the cameras' field of view: every camera of `base` `fov`
 /// degrees wide, pointed at the circular mean of the desired bearings of what
@@ -420,6 +427,29 @@ pub fn fov_variants(base: &Scenario, fovs: &[f64]) -> Vec<Variant> {
                 value: Some(fov),
                 scenario,
             }
+        })
+        .collect()
+}
+
+/// The rows of `study fov`: each field of view under the standard, switching
+/// and gramian laws, and, where a camera sees less than all around, the two
+/// active laws once more without the view barrier (labels end in ", no barrier").
+pub fn fov_cases(base: &Scenario, fovs: &[f64]) -> Vec<Case> {
+    let laws = [
+        ControllerKind::Standard,
+        ControllerKind::Switching,
+        ControllerKind::Gramian,
+    ];
+    fov_variants(base, fovs)
+        .into_iter()
+        .flat_map(|v| {
+            let limited = v.scenario.views_are_limited();
+            let mut off = v.clone();
+            off.label = format!("{}, no barrier", v.label);
+            off.scenario.control.view_barrier = false;
+            let with = cases(&[v], &laws);
+            let without = limited.then(|| cases(&[off], &laws[1..]));
+            with.into_iter().chain(without.into_iter().flatten())
         })
         .collect()
 }
@@ -666,6 +696,59 @@ pub fn excitation_comparison(study: &Study) -> String {
     t
 }
 
+/// The rows of `study estimator`: each filter kind, with the scenario's Q and
+/// with a slip-matched Q (labels end in [`MATCHED_SUFFIX`]), under the
+/// standard, switching and gramian laws; then each kind with the slip-matched
+/// Q under the standard law on a leader that always turns (pi/8 rad/s, labels
+/// end in " / turning"), where rho is observable and a consistent filter's
+/// mean NEES over 30 runs is inside [2.188, 3.938].
+pub fn estimator_cases(base: &Scenario) -> Vec<Case> {
+    let mut matched = slip_matched(base);
+    matched.gramian.target_sigma = MATCHED_TARGET_SIGMA;
+    let mut turning = matched.clone();
+    turning.leader = vec![crate::scenario::LeaderSegment {
+        until: base.duration,
+        v: base.leader.first().map_or(0.3, |l| l.v),
+        w: std::f64::consts::FRAC_PI_8,
+    }];
+    let laws = [
+        ControllerKind::Standard,
+        ControllerKind::Switching,
+        ControllerKind::Gramian,
+    ];
+    let of = |s: &Scenario, suffix: &str, laws: &[ControllerKind]| {
+        let variants: Vec<Variant> = EstimatorKind::ALL
+            .into_iter()
+            .map(|kind| {
+                let mut v = s.clone();
+                v.ekf.kind = kind;
+                Variant {
+                    label: format!("{}{suffix}", kind.as_str()),
+                    value: None,
+                    scenario: v,
+                }
+            })
+            .collect();
+        cases(&variants, laws)
+    };
+    [
+        of(base, "", &laws),
+        of(&matched, MATCHED_SUFFIX, &laws),
+        of(&turning, " / slip Q / turning", &laws[..1]),
+    ]
+    .concat()
+}
+
+/// The columns of `study estimator`.
+pub const ESTIMATOR_TABLE: [Column; 6] = [
+    ("est_err_rms", true, "rho err RMS str [m]"),
+    ("within_2sigma", true, "in 2sig str"),
+    ("nees_mean", false, "NEES"),
+    ("nees_mean", true, "NEES str"),
+    ("est_err_rms", false, "rho err RMS [m]"),
+    ("track_rho_rms", false, "rho trk RMS [m]"),
+];
+
 /// (d) the two readings of the leader's schedule.
 pub fn schedule_variants() -> Vec<Variant> {
     [Scenario::paper(), Scenario::paper_text()]
@@ -766,6 +849,64 @@ mod tests {
         };
         let text = excitation_comparison(&halves);
         assert_eq!(text.lines().count(), 2 + 2, "{text}");
+    }
+
+    #[test]
+    fn the_estimator_study_runs_every_kind_under_every_law_and_q() {
+        let base = Scenario::paper();
+        let cases = estimator_cases(&base);
+        assert_eq!(cases.len(), 4 * 3 * 2 + 4);
+        for kind in EstimatorKind::ALL {
+            let of_kind: Vec<&Case> = cases
+                .iter()
+                .filter(|c| c.variant.scenario.ekf.kind == kind)
+                .collect();
+            assert_eq!(of_kind.len(), 7, "{kind:?}");
+            assert!(
+                of_kind
+                    .iter()
+                    .all(|c| c.variant.label.starts_with(kind.as_str()))
+            );
+        }
+        let turning: Vec<&Case> = cases
+            .iter()
+            .filter(|c| c.variant.label.ends_with("turning"))
+            .collect();
+        assert_eq!(turning.len(), 4);
+        for c in turning {
+            let s = &c.variant.scenario;
+            assert_eq!(c.controller, ControllerKind::Standard);
+            assert!(matches!(s.ekf.process, ProcessNoise::Slip { .. }));
+            assert!((0..s.ticks()).all(|k| !s.profile().is_straight(k)));
+        }
+    }
+
+    #[test]
+    fn the_fov_study_runs_the_active_laws_without_the_barrier_where_views_are_limited() {
+        let cases = fov_cases(&Scenario::paper(), &[360.0, 100.0]);
+        let rows: Vec<(&str, &str, bool)> = cases
+            .iter()
+            .map(|c| {
+                (
+                    c.variant.label.as_str(),
+                    c.controller.as_str(),
+                    c.variant.scenario.control.view_barrier,
+                )
+            })
+            .collect();
+        assert_eq!(
+            rows,
+            [
+                ("fov 360 deg", "standard", true),
+                ("fov 360 deg", "switching", true),
+                ("fov 360 deg", "gramian", true),
+                ("fov 100 deg", "standard", true),
+                ("fov 100 deg", "switching", true),
+                ("fov 100 deg", "gramian", true),
+                ("fov 100 deg, no barrier", "switching", false),
+                ("fov 100 deg, no barrier", "gramian", false),
+            ]
+        );
     }
 
     #[test]

@@ -4,7 +4,7 @@
 use std::f64::consts::FRAC_PI_8;
 
 use formation_leader::ControllerKind;
-use formation_leader::ekf::ProcessNoise;
+use formation_leader::ekf::{EstimatorKind, ProcessNoise};
 use formation_robot::{Twist, wrap};
 use formation_sim::{RunMetrics, Scenario};
 use formation_wire::msg::Mode;
@@ -21,10 +21,19 @@ fn consistent_turning() -> Scenario {
     s
 }
 
+/// Issue 14: every estimator kind, the same claims.
 #[test]
 fn ekf_is_consistent_where_observable() {
-    let s = consistent_turning();
-    let traces = runs(&s, ControllerKind::Standard, SEEDS);
+    for kind in EstimatorKind::ALL {
+        let mut s = consistent_turning();
+        s.ekf.kind = kind;
+        println!("{}:", kind.as_str());
+        consistent_where_observable(&s);
+    }
+}
+
+fn consistent_where_observable(s: &Scenario) {
+    let traces = runs(s, ControllerKind::Standard, SEEDS);
     let t0 = 5.0;
     for f in 0..s.followers() {
         // Per tick, the NEES averaged over the 30 seeds.
@@ -374,4 +383,38 @@ fn gramian_law_keeps_rho_observable_within_its_bearing_bound() {
         "gramian: worst |psi - psi_des| while active, 30 seeds, 30 s: {worst:.4} rad (bound {bound:.4})"
     );
     assert!(worst <= bound, "|psi - psi_des| reached {worst} > {bound}");
+}
+
+/// Issue 14: the active laws must not sweep a bearing out of a camera's view.
+/// At 100 degrees the paper's followers are to be 5 degrees inside the edges
+/// of the leader's view, less than the sweep of either active law: without the
+/// view barrier active ticks go unmeasured, with it none do (the only misses
+/// are the first ticks, under the standard law, while the followers close in).
+#[test]
+fn the_view_barrier_keeps_the_active_laws_in_sight() {
+    let fov = formation_sim::study::fov_variants(&Scenario::paper(), &[100.0])
+        .remove(0)
+        .scenario;
+    let mut off = fov.clone();
+    off.control.view_barrier = false;
+    let lost = |traces: &[formation_sim::Trace], mode: Mode| {
+        traces
+            .iter()
+            .flat_map(|t| t.followers.iter().flatten())
+            .filter(|x| x.mode == mode && !x.measured)
+            .count()
+    };
+    for law in [ControllerKind::Switching, ControllerKind::Gramian] {
+        let (with, without) = (runs(&fov, law, SEEDS), runs(&off, law, SEEDS));
+        let (active_with, active_without) =
+            (lost(&with, Mode::Active), lost(&without, Mode::Active));
+        println!(
+            "{}: unmeasured active follower-ticks over 30 seeds: {active_with} with the barrier, {active_without} without; standard-mode ticks {} and {}",
+            law.as_str(),
+            lost(&with, Mode::Standard),
+            lost(&without, Mode::Standard)
+        );
+        assert_eq!(active_with, 0);
+        assert!(active_without > 1000, "{active_without}");
+    }
 }
