@@ -6,6 +6,7 @@
 //! c(t) - wL (eps cancels), so psi' + wL = c(t) and det J = c(t) / rho.
 
 use formation_robot::{Polar, Twist, wrap};
+use formation_wire::msg::Resume;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -154,6 +155,21 @@ impl ActiveLaw {
             eps: 0.0,
             started: 0.0,
         }
+    }
+
+    /// The law a standby's hand-over describes.
+    pub fn restore(gains: Gains, signal: ActiveSignal, tc: f64, r: &Resume) -> ActiveLaw {
+        ActiveLaw {
+            eps: r.eps,
+            started: r.started,
+            ..ActiveLaw::new(gains, signal, tc)
+        }
+    }
+
+    /// Writes what [`ActiveLaw::restore`] needs into `r`.
+    pub fn save(&self, r: &mut Resume) {
+        r.eps = self.eps;
+        r.started = self.started;
     }
 
     /// Enters active mode at time `t`: eps(0) = 0 as in eq. (15).

@@ -135,6 +135,22 @@ impl Ekf {
         }
     }
 
+    /// The filter a standby's hand-over describes: x(k|k) = `s_hat`, P(k|k)
+    /// = `p`, and the prior x(k|k-1) where a first-estimates Jacobian is taken.
+    pub fn restore(cfg: EkfConfig, s_hat: &Polar, p: &[[f64; 3]; 3], prior: &Polar) -> Ekf {
+        Ekf {
+            cfg,
+            x: model::to_state(s_hat),
+            p: Matrix3::from_row_slice(p.as_flattened()),
+            first: model::to_state(prior),
+        }
+    }
+
+    /// x(k|k-1), the estimate before the last update.
+    pub fn prior(&self) -> Polar {
+        model::to_polar(&self.first)
+    }
+
     /// s_hat, the state estimate.
     pub fn estimate(&self) -> Polar {
         model::to_polar(&self.x)

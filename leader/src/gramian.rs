@@ -22,6 +22,7 @@
 //! docs/beyond.md has the derivation and the cost.
 
 use formation_robot::{Limits, Polar, Twist, wrap};
+use formation_wire::msg::Resume;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -142,6 +143,35 @@ impl Planner {
             sweep: Sweep::from(0.0),
             due: 0,
         }
+    }
+
+    /// The planner a standby's hand-over describes.
+    pub fn restore(cfg: GramianConfig, r: &Resume) -> Planner {
+        Planner {
+            cfg,
+            amplitude: r.amplitude,
+            sweep: Sweep {
+                at: r.sweep_at,
+                sign: r.sweep_sign,
+            },
+            due: r.plan_due,
+        }
+    }
+
+    /// Writes what [`Planner::restore`] needs into `r`.
+    pub fn save(&self, r: &mut Resume) {
+        r.amplitude = self.amplitude;
+        r.sweep_at = self.sweep.at;
+        r.sweep_sign = self.sweep.sign;
+        r.plan_due = self.due;
+    }
+
+    /// Moves the plan over a period this planner did not run (a standby that
+    /// took over a period late): the sweep goes on at the amplitude in force,
+    /// from bearing error `e`, and the next plan comes a period sooner.
+    pub fn skip(&mut self, e: f64, k2: f64, tc: f64) {
+        self.due = self.due.saturating_sub(1);
+        self.sweep.advance(self.amplitude, e, &self.cfg, k2, tc);
     }
 
     /// Enters active mode: plan now, and sweep from where the bearing is.

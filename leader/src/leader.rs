@@ -10,8 +10,10 @@
 
 use formation_robot::Polar;
 use formation_robot::camera::{beta_from_bearings, rho_from_triangle};
-use formation_robot::{Limits, Twist};
-use formation_wire::msg::{Command, Estimate, FollowerEstimate, Mode, RobotId, Tick, ViewAngles};
+use formation_robot::{Limits, Twist, wrap};
+use formation_wire::msg::{
+    Command, Estimate, FollowerEstimate, Mode, Resume, RobotId, Tick, ViewAngles,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::barrier::{Motion, ViewBarrier, Views};
@@ -105,6 +107,9 @@ pub struct LeaderConfig {
     pub switching: SwitchRule,
     /// Which law drives the followers.
     pub controller: ControllerKind,
+    /// The leader's term, which its commands carry (1 unless it took over).
+    #[serde(default = "LeaderConfig::first_term")]
+    pub term: u64,
     /// The leader's schedule: robot 0's velocity, and the turn rate of the
     /// formation that a follower parent's smoothed frame follows.
     pub profile: Profile,
@@ -118,6 +123,12 @@ pub struct LeaderConfig {
     pub frame_tau: f64,
     /// The parent's children, in robot-id order.
     pub followers: Vec<FollowerConfig>,
+}
+
+impl LeaderConfig {
+    fn first_term() -> u64 {
+        1
+    }
 }
 
 /// The result of one tick; reused across ticks so the hot path does not allocate.
@@ -338,6 +349,8 @@ impl Leader {
         let t = tick as f64 * cfg.tc;
         self.seq += 1;
         out.estimate.tick = tick;
+        out.estimate.term = cfg.term;
+        out.estimate.seq = self.seq;
         out.commands.clear();
         out.estimate.followers.clear();
         let reference = cfg.profile.at(tick);
@@ -347,6 +360,7 @@ impl Leader {
                 seq: self.seq,
                 robot: 0,
                 twist: reference,
+                term: cfg.term,
             });
             reference
         } else {
@@ -451,6 +465,16 @@ impl Leader {
                     .saturate(feedback_linearise(&s_hat, p, ul, cfg.d, cfg.rho_min));
             // P is symmetric, so nalgebra's column-major array is also row-major.
             let posterior: [[f64; 3]; 3] = (*slot.ekf.covariance()).into();
+            let mut resume = Resume {
+                prior: slot.ekf.prior(),
+                restart: slot.restart,
+                ul,
+                commanded: true,
+                ..Resume::default()
+            };
+            slot.supervisor.save(&mut resume);
+            slot.law.save(&mut resume);
+            slot.planner.save(&mut resume);
             if let Err(e) = slot.ekf.predict(uf, ul, cfg.d, cfg.tc) {
                 filter_error.get_or_insert(e);
             }
@@ -460,6 +484,7 @@ impl Leader {
                 seq: self.seq,
                 robot,
                 twist: uf,
+                term: cfg.term,
             });
             out.estimate.followers.push(FollowerEstimate {
                 robot,
@@ -476,8 +501,58 @@ impl Leader {
                 c,
                 eps,
                 filter_error: filter_error.is_some(),
+                resume,
             });
         }
+        out.estimate.frame_offset = self.frame_offset;
+    }
+
+    /// A leader that goes on from `last`, the estimate another leader with
+    /// the same configuration published, at tick `tick` (> `last.tick`): each
+    /// follower's filter, supervisor, active law and planner as that leader
+    /// left them, the filter predicted over the ticks since with the last
+    /// command held (exact when `tick` is the next one). Its term is above
+    /// `last`'s, so the robots take its commands and refuse the old leader's.
+    pub fn resume(mut cfg: LeaderConfig, last: &Estimate, tick: Tick) -> Leader {
+        cfg.term = cfg.term.max(last.term + 1);
+        let mut leader = Leader::new(cfg);
+        leader.seq = last.seq;
+        leader.frame_offset = last.frame_offset;
+        let cfg = &leader.cfg;
+        for slot in &mut leader.slots {
+            let Some(f) = last.followers.iter().find(|f| f.robot == slot.cfg.robot) else {
+                continue;
+            };
+            let r = &f.resume;
+            slot.present = f.present;
+            slot.restart = r.restart;
+            slot.ekf = Ekf::restore(cfg.ekf, &f.s_hat, &f.p, &r.prior);
+            if !f.present {
+                continue;
+            }
+            slot.supervisor = Supervisor::restore(cfg.switching, f.mode, r);
+            slot.law = ActiveLaw::restore(cfg.gains, cfg.signal, cfg.tc, r);
+            slot.planner = Planner::restore(cfg.gramian, r);
+            slot.last = r.commanded.then_some((f.command, r.ul));
+            // The prediction the old leader made after its tick, then one per
+            // tick missed, robot 0's velocity from the schedule.
+            for k in last.tick..tick {
+                let ul = if k == last.tick || cfg.parent != 0 {
+                    r.ul
+                } else {
+                    cfg.profile.at(k)
+                };
+                if k > last.tick && f.mode == Mode::Active {
+                    let psi_des = slot.cfg.desired.psi + last.frame_offset;
+                    let e = wrap(slot.ekf.estimate().psi - psi_des);
+                    slot.planner.skip(e, cfg.gains.k2, cfg.tc);
+                }
+                // A refused prediction keeps the state, as in a tick.
+                let _ = slot.ekf.predict(f.command, ul, cfg.d, cfg.tc);
+                slot.last = Some((f.command, ul));
+            }
+        }
+        leader
     }
 }
 
@@ -526,6 +601,7 @@ pub(crate) mod tests {
                 margin: 0.05,
                 gain: 5.0,
             }),
+            term: 1,
             gramian: GramianConfig::default(),
             switching: SwitchRule {
                 threshold: 0.3,

@@ -771,6 +771,7 @@ mod tests {
             seq: 1,
             robot: 1,
             twist: formation_wire::geometry::Twist::new(0.3, 0.1),
+            term: 1,
         };
         n.handle(t0, Input::sample(Key::Cmd(1), Payload::Command(parent)));
         let c = commands(&mut n);

@@ -9,7 +9,7 @@
 //! zero. Every mode is held for at least `min_dwell_ticks`.
 
 use formation_robot::Tick;
-use formation_wire::msg::Mode;
+use formation_wire::msg::{Mode, Resume};
 use serde::{Deserialize, Serialize};
 
 /// The no-chatter switching rule (SPEC.md §6).
@@ -49,6 +49,24 @@ impl Supervisor {
     /// The mode now.
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// The supervisor a standby's hand-over describes, in `mode`.
+    pub fn restore(rule: SwitchRule, mode: Mode, r: &Resume) -> Supervisor {
+        Supervisor {
+            rule,
+            mode,
+            since: r.since,
+            quiet: r.quiet,
+            switches: r.switches,
+        }
+    }
+
+    /// Writes what [`Supervisor::restore`] needs into `r`.
+    pub fn save(&self, r: &mut Resume) {
+        r.since = self.since;
+        r.quiet = self.quiet;
+        r.switches = self.switches;
     }
 
     /// How many times it switched.

@@ -13,6 +13,8 @@ pub enum CommandRejected {
     WrongRobot,
     /// Not newer than the last command taken (duplicate or reordered).
     Stale,
+    /// From a leader of an older term than one already heard: replaced.
+    OldTerm,
     /// NaN or infinite velocities.
     NonFinite,
 }
@@ -35,6 +37,8 @@ pub struct Robot {
     /// What the wheels can do: a command beyond it is applied clipped.
     limits: Limits,
     last: Option<Arrival>,
+    /// The highest leader term heard; a stop does not forget it.
+    term: u64,
 }
 
 impl Robot {
@@ -45,6 +49,7 @@ impl Robot {
             timeout_ticks,
             limits,
             last: None,
+            term: 0,
         }
     }
 
@@ -78,9 +83,14 @@ impl Robot {
         if !cmd.twist.is_finite() {
             return Err(CommandRejected::NonFinite);
         }
-        if self.last.is_some_and(|a| cmd.seq <= a.seq) {
+        if cmd.term < self.term {
+            return Err(CommandRejected::OldTerm);
+        }
+        // A new term starts its own sequence.
+        if cmd.term == self.term && self.last.is_some_and(|a| cmd.seq <= a.seq) {
             return Err(CommandRejected::Stale);
         }
+        self.term = cmd.term;
         self.last = Some(Arrival {
             tick,
             substep,
@@ -122,7 +132,41 @@ mod tests {
             seq,
             robot: 1,
             twist: Twist::new(0.2, 0.1),
+            term: 1,
         }
+    }
+
+    #[test]
+    fn only_the_highest_term_heard_commands() {
+        let mut r = Robot::new(1, 5, Limits::NONE);
+        let of_term = |term, seq, v| Command {
+            term,
+            twist: Twist::new(v, 0.0),
+            ..cmd(seq, seq)
+        };
+        r.on_command(&of_term(1, 40, 0.1), 40, 0).unwrap();
+        // A new leader starts its own sequence, lower than the old one's.
+        r.on_command(&of_term(2, 1, 0.2), 41, 0).unwrap();
+        assert_eq!(r.wheels(41).twist.v, 0.2);
+        // The old leader, cut off and back, can no longer command, whatever its seq.
+        assert_eq!(
+            r.on_command(&of_term(1, 41, 0.9), 41, 5),
+            Err(CommandRejected::OldTerm)
+        );
+        assert_eq!(r.wheels(41).twist.v, 0.2);
+        // Within a term the sequence rule holds.
+        assert_eq!(
+            r.on_command(&of_term(2, 1, 0.3), 42, 0),
+            Err(CommandRejected::Stale)
+        );
+        r.on_command(&of_term(2, 2, 0.3), 42, 0).unwrap();
+        // A stop forgets the command, not the term.
+        r.halt();
+        assert_eq!(
+            r.on_command(&of_term(1, 99, 0.9), 50, 0),
+            Err(CommandRejected::OldTerm)
+        );
+        assert!(r.wheels(50).stopped);
     }
 
     #[test]

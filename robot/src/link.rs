@@ -66,6 +66,7 @@ mod tests {
             seq: tick + 1,
             robot,
             twist: Twist::ZERO,
+            term: 1,
         }
     }
 

@@ -211,11 +211,17 @@ impl RobotNode {
                 Err(why) => {
                     let reason = match why {
                         CommandRejected::Stale => DropReason::Stale,
+                        CommandRejected::OldTerm => DropReason::OldTerm,
                         CommandRejected::WrongRobot => DropReason::UnknownRobot,
                         CommandRejected::NonFinite => DropReason::NonFinite,
                     };
-                    self.out
-                        .drop(reason, format!("command seq {} for tick {}", c.seq, c.tick));
+                    self.out.drop(
+                        reason,
+                        format!(
+                            "command seq {} of term {} for tick {}",
+                            c.seq, c.term, c.tick
+                        ),
+                    );
                 }
             }
         }
@@ -437,6 +443,7 @@ mod tests {
                 seq,
                 robot,
                 twist,
+                term: 1,
             }),
         )
     }

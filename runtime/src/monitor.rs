@@ -184,9 +184,13 @@ impl Monitor {
         let p = self.pending.entry(e.tick).or_default();
         p.arrival = Some(Instant::now());
         p.parts += 1;
+        // The joined estimate is the followers' beliefs; each node's term,
+        // seq and frame are its own and stay in its part.
         let joined = p.estimate.get_or_insert_with(|| Estimate {
             tick: e.tick,
+            term: e.term,
             followers: PooledVec::new(),
+            ..Estimate::default()
         });
         joined.followers.extend_from_slice(&e.followers);
         let complete = p.parts == nodes;

@@ -671,6 +671,79 @@ mod tests {
         assert!(!json(&a).contains("unmeasured"));
     }
 
+    /// Issue 15: a leader resumed from another's estimate of tick k sends, from
+    /// tick k + 1, the commands the other would have sent, bit for bit, under
+    /// a higher term; resumed a tick late, close to them (the filter predicted
+    /// the missed tick with the command held).
+    #[test]
+    fn a_resumed_leader_sends_what_the_old_one_would_have() {
+        use crate::world::{Actuation, World};
+        use formation_leader::{Leader, LeaderOutput};
+        use formation_robot::agent::Robot;
+        let s = Scenario::paper();
+        for controller in [ControllerKind::Switching, ControllerKind::Gramian] {
+            let mut world = World::new(&s, 3);
+            let robots: Vec<Robot> = (0..=s.followers())
+                .map(|id| Robot::new(id as RobotId, 5, formation_robot::Limits::NONE))
+                .collect();
+            let mut old = Leader::new(s.leader_config(controller, 0));
+            let (mut out, mut frames) = (LeaderOutput::default(), Vec::new());
+            let (mut late, mut next, mut snapshot) = (None, None, None);
+            // Ticks 0..=600: straight, active from 0.2 s; the hand-over at 3 s.
+            for tick in 0..=600 {
+                world.cameras(&mut frames);
+                let views: Vec<_> = frames
+                    .iter()
+                    .zip(&robots)
+                    .map(|(f, r)| r.view(f.clone()))
+                    .collect();
+                old.step(tick, Twist::ZERO, &views, &mut out);
+                for (new, offset) in [(&mut next, 0u64), (&mut late, 1)] {
+                    if let Some(new) = new.as_mut().filter(|_| tick > 300 + offset) {
+                        let mut theirs = LeaderOutput::default();
+                        Leader::step(new, tick, Twist::ZERO, &views, &mut theirs);
+                        for (a, b) in out.commands.iter().zip(&theirs.commands) {
+                            assert_eq!(b.term, 2);
+                            let gap = (a.twist.v - b.twist.v).abs() + (a.twist.w - b.twist.w).abs();
+                            if offset == 0 {
+                                assert_eq!(a.twist, b.twist, "{controller:?} tick {tick}");
+                            } else {
+                                // The held command costs 0.21 in |dv| + |dw| on the first
+                                // tick (measured), and the new leader then converges onto
+                                // the old one's commands (under 1e-4 after 1 s).
+                                let bound = match tick {
+                                    ..=305 => 0.25,
+                                    306..=400 => 0.05,
+                                    _ => 1e-3,
+                                };
+                                assert!(gap < bound, "{controller:?} tick {tick}: {gap}");
+                            }
+                        }
+                    }
+                }
+                if tick == 300 {
+                    let e: Estimate = out.estimate.clone();
+                    assert!(e.followers.iter().all(|f| f.mode == Mode::Active));
+                    next = Some(Leader::resume(s.leader_config(controller, 0), &e, 301));
+                    late = Some(Leader::resume(s.leader_config(controller, 0), &e, 302));
+                    snapshot = Some(e);
+                }
+                let u: Vec<Actuation> = out
+                    .commands
+                    .iter()
+                    .map(|c| Actuation {
+                        robot: c.robot,
+                        twist: c.twist,
+                        stopped: false,
+                        from_substep: 0,
+                    })
+                    .collect();
+                world.advance(&u);
+            }
+            assert_eq!(snapshot.map(|e| e.term), Some(1));
+        }
+    }
+
     #[test]
     fn a_follower_that_cannot_see_its_leader_only_predicts() {
         // Follower 1's camera looks back with 90 degrees: its leader is ahead.

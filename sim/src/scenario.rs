@@ -745,6 +745,7 @@ impl Scenario {
             }),
             switching: self.switching,
             controller,
+            term: 1,
             profile: self.profile(),
             parent,
             followers: tree

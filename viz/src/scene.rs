@@ -690,6 +690,7 @@ mod tests {
         let e = Estimate {
             tick: 3,
             followers: vec![f].into(),
+            ..Estimate::default()
         };
         out.clear();
         view.sample(&Key::Estimate(0), &Payload::Estimate(e), &mut out);

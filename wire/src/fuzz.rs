@@ -130,6 +130,7 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
         seq: 8,
         robot: 1,
         twist: Twist::new(0.3, -1.0),
+        term: 2,
     };
     let wheels = Wheels {
         tick: 7,
@@ -140,6 +141,9 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
     };
     let est = Estimate {
         tick: 7,
+        term: 2,
+        seq: 8,
+        frame_offset: 0.0,
         followers: vec![FollowerEstimate {
             robot: 1,
             present: true,
@@ -155,6 +159,15 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
             c: 0.4,
             eps: 0.01,
             filter_error: false,
+            resume: Resume {
+                prior: Polar::new(0.31, 2.29, 1.0),
+                since: 3,
+                started: 0.03,
+                eps: 0.012,
+                ul: Twist::new(0.3, 0.0),
+                commanded: true,
+                ..Resume::default()
+            },
         }]
         .into(),
     };

@@ -91,6 +91,10 @@ pub struct Command {
     pub robot: RobotId,
     /// The velocities to apply.
     pub twist: Twist,
+    /// The term of the leader that sent it: a robot applies only commands of
+    /// the highest term it has seen, so a leader that was replaced can never
+    /// command again. `seq` counts within a term.
+    pub term: u64,
 }
 
 impl Message for Command {
@@ -175,6 +179,42 @@ pub struct FollowerEstimate {
     pub eps: f64,
     /// The filter refused this tick's update or prediction (it kept its last state).
     pub filter_error: bool,
+    /// The rest of the leader's state for this follower after the tick: what
+    /// a standby needs to go on from where this leader stopped.
+    pub resume: Resume,
+}
+
+/// The part of a leader's state for one follower that the rest of its
+/// estimate does not carry, taken after the tick: with `s_hat`, `p`, `mode`
+/// and `command` it is all a standby needs to continue the follower exactly.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Resume {
+    /// The filter's x(k|k-1), where a first-estimates Jacobian is taken.
+    pub prior: Polar,
+    /// The follower came back and its filter restarts at its next measurement.
+    pub restart: bool,
+    /// The tick the supervisor entered its mode.
+    pub since: Tick,
+    /// Ticks in a row the supervisor has seen both indices quiet.
+    pub quiet: u32,
+    /// Mode switches so far.
+    pub switches: u32,
+    /// The time the active law started (s), where c(t) counts from.
+    pub started: f64,
+    /// eps of the active law after the tick.
+    pub eps: f64,
+    /// The `gramian` planner's amplitude (rad/s).
+    pub amplitude: f64,
+    /// Where its planned sweep has the bearing error (rad).
+    pub sweep_at: f64,
+    /// The direction of the sweep, +1 or -1.
+    pub sweep_sign: f64,
+    /// Ticks to its next plan.
+    pub plan_due: u32,
+    /// The parent's velocity of the tick, the filter's uL.
+    pub ul: Twist,
+    /// Whether `command` and `ul` of a previous tick exist (det J needs them).
+    pub commanded: bool,
 }
 
 impl FollowerEstimate {
@@ -195,6 +235,7 @@ impl FollowerEstimate {
             c: 0.0,
             eps: 0.0,
             filter_error: false,
+            resume: Resume::default(),
         }
     }
 
@@ -209,6 +250,12 @@ impl FollowerEstimate {
 pub struct Estimate {
     /// The tick of the update.
     pub tick: Tick,
+    /// The leader's term (its commands carry it).
+    pub term: u64,
+    /// The `seq` of the tick's commands.
+    pub seq: u64,
+    /// A follower parent's smoothed frame, less its heading (rad).
+    pub frame_offset: f64,
     /// One entry per follower, in robot-id order.
     pub followers: PooledVec<FollowerEstimate>,
 }
@@ -228,6 +275,16 @@ impl Message for Estimate {
                 ("command.w", f.command.w),
                 ("c", f.c),
                 ("eps", f.eps),
+                ("resume.eps", f.resume.eps),
+                ("resume.started", f.resume.started),
+                ("resume.amplitude", f.resume.amplitude),
+                ("resume.sweep_at", f.resume.sweep_at),
+                ("resume.ul.v", f.resume.ul.v),
+                ("resume.ul.w", f.resume.ul.w),
+                (
+                    "resume.prior",
+                    f.resume.prior.rho + f.resume.prior.psi + f.resume.prior.beta,
+                ),
             ])
         })
     }

@@ -85,6 +85,8 @@ pub enum DropReason {
     UnknownRobot,
     /// For a tick already done (or a command not newer than the last taken).
     Stale,
+    /// A command from a leader of an older term than one the robot has heard.
+    OldTerm,
     /// For a tick not yet begun.
     Future,
     /// A second sample for the same robot and tick.
@@ -114,6 +116,7 @@ impl DropReason {
             DropReason::KeyMismatch => "key_mismatch",
             DropReason::UnknownRobot => "unknown_robot",
             DropReason::Stale => "stale",
+            DropReason::OldTerm => "old_term",
             DropReason::Future => "future",
             DropReason::Duplicate => "duplicate",
             DropReason::Early => "early",
