@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// fleet on one machine in real time.
     #[arg(long, conflicts_with = "robots_per_session")]
     one_session: bool,
+    /// Start a hot-standby leader agent beside the leader: it follows the
+    /// leader's estimates and takes over, in a higher term, if the leader goes.
+    #[arg(long, conflicts_with = "one_session")]
+    standby_leader: bool,
     /// Serve a live view to the Foxglove app on this address (default
     /// 127.0.0.1:8765; open the app, "Open connection", ws://ADDR, and load
     /// docs/foxglove-layout.json).
@@ -106,6 +110,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         plan.launch = launch.clone();
         plan.robots_per_session = args.robots_per_session as usize;
         plan.one_session = args.one_session;
+        plan.standby_leader = args.standby_leader;
         plan.status = true;
         plan.keep_series = args.out.is_some();
         let live = LiveFleet::start(plan).await?;

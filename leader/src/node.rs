@@ -10,6 +10,13 @@
 //! follows the followers' presence (a follower that leaves is not waited for
 //! nor commanded; one that comes back restarts from the triangle), and ends on
 //! the sim's end clock or when the sim has been gone for long.
+//!
+//! A node started as a standby runs no tick: it follows the leader's
+//! estimates and collects the views of the ticks after the last one, and when
+//! the leader's liveliness token goes it takes over in the next term from that
+//! estimate ([`Leader::resume`]), running the collected ticks at once. A
+//! leader that hears an estimate of a higher term than its own steps down to
+//! standby, so a leader cut off and healed never commands again.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
@@ -17,7 +24,7 @@ use std::time::{Duration, Instant};
 use formation_robot::netem::{Fate, NetChannel};
 use formation_wire::geometry::Twist;
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Command, RobotId, Tick, ViewAngles};
+use formation_wire::msg::{Command, Estimate, RobotId, Tick, ViewAngles};
 use formation_wire::protocol::{
     DropReason, Input, Node, Notice, Outbox, Output, Payload, Publication, SIM_GONE_ENDS_THE_RUN,
     Silence, Subscription,
@@ -44,6 +51,22 @@ pub struct LeaderNodeConfig {
     /// Lockstep: each robot's injected view impairment (index = robot id),
     /// drawn once per tick from the stream the sim draws the view's delay from.
     pub view_nets: Vec<Option<NetChannel>>,
+    /// Start as a hot standby of the leader of the same parent.
+    pub standby: bool,
+}
+
+/// Ticks of views a standby keeps beyond the leader's last estimate: what it
+/// runs when it takes over. A second at Tc = 10 ms; older ones are the
+/// leader's to have run.
+const STANDBY_WINDOW: usize = 100;
+
+/// A standby's view of the leader it may replace.
+#[derive(Default)]
+struct Standby {
+    /// The leader's last estimate, of the highest term heard.
+    last: Option<Estimate>,
+    /// The leader's token was seen: its going means the leader went.
+    leader_seen: bool,
 }
 
 /// The views received for one tick, who was heard (a view lost to an
@@ -106,6 +129,8 @@ pub struct LeaderNode {
     /// The end clock came: finish the ticks in flight until then.
     ending: Option<Instant>,
     sim_gone: Option<Instant>,
+    /// Some while it only follows the leader.
+    standby: Option<Standby>,
     done: bool,
     out: Outbox,
 }
@@ -143,6 +168,7 @@ impl LeaderNode {
             next: 0,
             ending: None,
             sim_gone: None,
+            standby: cfg.standby.then(Standby::default),
             done: false,
             out: Outbox::default(),
         }
@@ -258,6 +284,16 @@ impl LeaderNode {
         if who == Who::sim() {
             self.sim_gone = (!up).then(|| now + SIM_GONE_ENDS_THE_RUN);
         }
+        if who == self.leader_who()
+            && let Some(standby) = &mut self.standby
+        {
+            if up {
+                standby.leader_seen = true;
+            } else if standby.leader_seen {
+                self.take_over();
+            }
+            return;
+        }
         if who.role != Role::Robot {
             return;
         }
@@ -270,6 +306,111 @@ impl LeaderNode {
             self.gone.insert(robot);
         }
         self.presence_changed(robot);
+    }
+
+    /// Another leader's estimate for this parent: a standby keeps the newest
+    /// of the highest term; a leader of a lower term steps down to standby.
+    fn on_estimate(&mut self, key: Key, e: Estimate) {
+        let term = self.leader.config().term;
+        if key != Key::Estimate(self.leader.parent()) {
+            self.out.drop(
+                DropReason::KeyMismatch,
+                format!("estimate on {}", key.relative()),
+            );
+            return;
+        }
+        let heard = self.standby.as_ref().map_or(term, |s| {
+            s.last.as_ref().map_or(0, |l| l.term.max(term))
+        });
+        if e.term < heard {
+            self.out.drop(
+                DropReason::OldTerm,
+                format!("estimate of tick {} in term {} after term {heard}", e.tick, e.term),
+            );
+            return;
+        }
+        let standby = match &mut self.standby {
+            Some(standby) => standby,
+            // Its own, looped back, or one of its term.
+            None if e.term == term => return,
+            None => {
+                self.out.notice(Notice::SteppedDown {
+                    parent: self.leader.parent(),
+                    term,
+                    newer: e.term,
+                });
+                self.standby.insert(Standby {
+                    last: None,
+                    leader_seen: true,
+                })
+            }
+        };
+        if standby.last.as_ref().is_some_and(|l| l.term == e.term && l.tick >= e.tick) {
+            return;
+        }
+        self.next = self.next.max(e.tick + 1);
+        standby.last = Some(e);
+        self.forget_run_ticks();
+    }
+
+    /// Drops the entries of ticks before `next`, and while a standby those
+    /// beyond its window.
+    fn forget_run_ticks(&mut self) {
+        let window = if self.standby.is_some() {
+            STANDBY_WINDOW
+        } else {
+            usize::MAX
+        };
+        while let Some((&tick, _)) = self.pending.first_key_value()
+            && (tick < self.next || self.pending.len() > window)
+        {
+            let (_, mut p) = self.pending.pop_first().expect("a first entry");
+            p.views.clear();
+            self.spare.push(p);
+        }
+    }
+
+    /// The standby becomes the leader, in the term after the last it heard,
+    /// from the last estimate predicted forward (or from the start if there
+    /// was none), and runs the ticks it collected.
+    fn take_over(&mut self) {
+        let Some(standby) = self.standby.take() else {
+            return;
+        };
+        let mut cfg = self.leader.config().clone();
+        let parent = cfg.parent;
+        let last = standby.last.as_ref().map(|e| e.tick);
+        self.leader = match &standby.last {
+            Some(e) => {
+                // The parent's velocity the old leader last used, held.
+                if let Some(f) = e.followers.first() {
+                    self.parent_velocity = f.resume.ul;
+                }
+                Leader::resume(cfg, e, e.tick + 1)
+            }
+            None => {
+                cfg.term += 1;
+                Leader::new(cfg)
+            }
+        };
+        // The robots' presence as this node has followed it.
+        for robot in self.leader.member_ids().filter(|&r| r > 0).collect::<Vec<_>>() {
+            let up = !self.is_gone(robot);
+            self.leader.set_present(robot, up);
+        }
+        self.forget_run_ticks();
+        self.out.notice(Notice::TookOver {
+            parent,
+            term: self.leader.config().term,
+            tick: self.next,
+            last,
+        });
+        self.out.push(Output::Ready(self.who()));
+    }
+
+    /// The token of the leader of this node's parent.
+    fn leader_who(&self) -> Who {
+        Who::new(Role::Leader, u32::from(self.leader.parent()))
     }
 
     /// Gone by its token or by silence: not waited for nor commanded.
@@ -313,7 +454,12 @@ impl LeaderNode {
     /// Runs every tick that is complete, overtaken by a later one, or past its
     /// deadline, in order; then ends if the run is over.
     fn run_ready_ticks(&mut self, now: Instant) {
-        while let Some((&tick, p)) = self.pending.iter().next() {
+        if self.standby.is_some() {
+            self.forget_run_ticks();
+        }
+        while let Some((&tick, p)) = self.pending.iter().next()
+            && self.standby.is_none()
+        {
             let gone_unheard = self
                 .leader
                 .member_ids()
@@ -362,9 +508,18 @@ impl LeaderNode {
 }
 
 impl LeaderNode {
-    /// The liveliness token it declares once ready: `leader/<parent>`.
+    /// The liveliness token it declares once ready: `leader/<parent>`, or
+    /// `standby/<parent>` while a standby.
     pub fn who(&self) -> Who {
-        Who::new(Role::Leader, u32::from(self.leader.parent()))
+        match self.standby {
+            Some(_) => Who::new(Role::Standby, u32::from(self.leader.parent())),
+            None => self.leader_who(),
+        }
+    }
+
+    /// Whether it only follows the leader.
+    pub fn is_standby(&self) -> bool {
+        self.standby.is_some()
     }
 }
 
@@ -383,7 +538,12 @@ impl Node for LeaderNode {
         views
             .into_iter()
             .chain(self.commanded_parent.map(|p| Selector::Key(Key::Cmd(p))))
-            .chain([Selector::Key(Key::Clock)])
+            // Another leader's estimates: a standby follows them, a leader
+            // steps down on one of a higher term.
+            .chain([
+                Selector::Key(Key::Estimate(self.leader.parent())),
+                Selector::Key(Key::Clock),
+            ])
             .map(|selector| Subscription {
                 selector,
                 newest_only: false,
@@ -427,6 +587,10 @@ impl Node for LeaderNode {
                 payload: Payload::Command(c),
             } => self.on_parent_command(now, key, c),
             Input::Sample {
+                key,
+                payload: Payload::Estimate(e),
+            } => self.on_estimate(key, e),
+            Input::Sample {
                 payload: Payload::Clock(c),
                 ..
             } if c.tick >= self.ticks && self.ending.is_none() => {
@@ -450,10 +614,12 @@ impl Node for LeaderNode {
         if self.done {
             return None;
         }
+        // A standby runs no tick: the views' deadlines are the leader's.
         let deadline = self
             .pending
             .values()
             .next()
+            .filter(|_| self.standby.is_none())
             .map(|p| p.first + self.deadline);
         [deadline, self.ending, self.sim_gone]
             .into_iter()
@@ -481,6 +647,7 @@ mod tests {
             gone_after_misses: 0,
             realtime,
             view_nets: Vec::new(),
+            standby: false,
         })
     }
 
@@ -722,6 +889,7 @@ mod tests {
             gone_after_misses: 0,
             realtime: false,
             view_nets: Vec::new(),
+            standby: false,
         });
         let keys: Vec<Selector> = n.subscriptions().into_iter().map(|s| s.selector).collect();
         assert!(
@@ -778,5 +946,133 @@ mod tests {
         assert_eq!(c.iter().map(|c| c.robot).collect::<Vec<_>>(), [2, 3]);
         n.handle(t0, view(7, vec![]));
         assert_eq!(drops(&mut n), [DropReason::UnknownRobot]);
+    }
+
+    /// Everything the node outputs now: its commands, estimates and notices.
+    fn outputs(node: &mut LeaderNode) -> (Vec<Command>, Vec<Estimate>, Vec<Notice>) {
+        let (mut c, mut e, mut n) = (Vec::new(), Vec::new(), Vec::new());
+        while let Some(o) = node.poll_output() {
+            match o {
+                Output::Publish {
+                    payload: Payload::Command(x),
+                    ..
+                } => c.push(x),
+                Output::Publish {
+                    payload: Payload::Estimate(x),
+                    ..
+                } => e.push(x),
+                Output::Notice(x) => n.push(x),
+                _ => {}
+            }
+        }
+        (c, e, n)
+    }
+
+    fn estimate(e: &Estimate) -> Input {
+        Input::sample(Key::Estimate(0), Payload::Estimate(e.clone()))
+    }
+
+    #[test]
+    fn a_standby_follows_then_takes_over_with_the_leaders_next_commands() {
+        let t0 = Instant::now();
+        let (mut lead, mut standby) = (node(false), node(false));
+        standby.standby = Some(Standby::default());
+        lead.start(t0);
+        standby.start(t0);
+        assert_eq!(lead.poll_output(), Some(Output::Ready(Who::leader())));
+        assert_eq!(
+            standby.poll_output(),
+            Some(Output::Ready(Who::new(Role::Standby, 0)))
+        );
+        // Gone before it was seen: not a reason to take over.
+        presence(&mut standby, t0, Who::leader(), false);
+        assert!(standby.is_standby());
+        presence(&mut standby, t0, Who::leader(), true);
+        for tick in 0..40 {
+            for robot in 0..3 {
+                lead.handle(ms(t0, tick), view(tick, robot));
+                standby.handle(ms(t0, tick), view(tick, robot));
+            }
+            let (c, e, _) = outputs(&mut lead);
+            assert_eq!(c.len(), 3);
+            assert!(c.iter().all(|c| c.term == 1));
+            standby.handle(ms(t0, tick), estimate(&e[0]));
+            let (c, e, _) = outputs(&mut standby);
+            assert!(c.is_empty() && e.is_empty(), "a standby commanded");
+            assert_eq!(standby.poll_timeout(), None, "a standby has no deadline");
+        }
+        // Tick 40's views reach both; the leader's commands are lost with it.
+        for robot in 0..3 {
+            lead.handle(ms(t0, 40), view(40, robot));
+            standby.handle(ms(t0, 40), view(40, robot));
+        }
+        let (old, _, _) = outputs(&mut lead);
+        presence(&mut standby, ms(t0, 41), Who::leader(), false);
+        let (new, e, notices) = outputs(&mut standby);
+        assert_eq!(
+            notices,
+            [Notice::TookOver {
+                parent: 0,
+                term: 2,
+                tick: 40,
+                last: Some(39),
+            }]
+        );
+        assert_eq!(standby.who(), Who::leader());
+        assert_eq!(e.len(), 1);
+        assert_eq!(new.len(), 3);
+        for (o, n) in old.iter().zip(&new) {
+            assert_eq!((n.tick, n.robot, n.seq, n.term), (o.tick, o.robot, o.seq, 2));
+            assert_eq!(n.twist, o.twist, "robot {}", n.robot);
+        }
+        // The old leader hears the new term and steps down; the new one drops its estimates.
+        lead.handle(ms(t0, 42), estimate(&e[0]));
+        let (_, old_estimate, notices) = outputs(&mut lead);
+        assert!(old_estimate.is_empty());
+        assert_eq!(
+            notices,
+            [Notice::SteppedDown {
+                parent: 0,
+                term: 1,
+                newer: 2,
+            }]
+        );
+        assert!(lead.is_standby());
+        for robot in 0..3 {
+            lead.handle(ms(t0, 43), view(41, robot));
+        }
+        assert!(outputs(&mut lead).0.is_empty(), "a stale leader commanded");
+        let mut stale = e[0].clone();
+        stale.term = 1;
+        standby.handle(ms(t0, 44), estimate(&stale));
+        assert_eq!(drops(&mut standby), [DropReason::OldTerm]);
+    }
+
+    #[test]
+    fn a_standby_keeps_a_bounded_window_of_views() {
+        let t0 = Instant::now();
+        let mut standby = node(true);
+        standby.standby = Some(Standby::default());
+        standby.start(t0);
+        for tick in 0..(3 * STANDBY_WINDOW as Tick) {
+            standby.handle(ms(t0, tick), view(tick, 0));
+        }
+        assert_eq!(standby.pending.len(), STANDBY_WINDOW);
+        assert!(outputs(&mut standby).0.is_empty());
+        // With no estimate it takes over from the start, in term 2, and runs
+        // the window's ticks at once (realtime: each overtaken by the next).
+        presence(&mut standby, t0, Who::leader(), true);
+        presence(&mut standby, t0, Who::leader(), false);
+        let (c, _, notices) = outputs(&mut standby);
+        assert!(matches!(
+            notices[..],
+            [Notice::TookOver {
+                term: 2,
+                last: None,
+                ..
+            }]
+        ));
+        assert_eq!(c.len(), 3 * (STANDBY_WINDOW - 1));
+        assert!(c.iter().all(|c| c.term == 2));
     }
 }

@@ -29,6 +29,8 @@ pub struct LeaderAgent<'a> {
     pub deadline: Duration,
     /// Lockstep: misses in a row after which a follower with a token is treated as gone.
     pub gone_after_misses: u32,
+    /// Start as the hot standby of the leader (see [`LeaderNode`]).
+    pub standby: bool,
 }
 
 impl LeaderAgent<'_> {
@@ -40,7 +42,7 @@ impl LeaderAgent<'_> {
         let tree = s.tree();
         tree.parents()
             .map(|parent| {
-                LeaderNode::new(leader_config(
+                let mut cfg = leader_config(
                     s,
                     parent,
                     self.controller,
@@ -48,7 +50,9 @@ impl LeaderAgent<'_> {
                     self.deadline,
                     self.gone_after_misses,
                     view_nets.clone(),
-                ))
+                );
+                cfg.standby = self.standby;
+                LeaderNode::new(cfg)
             })
             .collect()
     }

@@ -594,6 +594,7 @@ fn robot_leaders(s: &Scenario, id: RobotId) -> Vec<Who> {
 /// `deadline` is the sim's: the node waits half of it for the rest of a
 /// tick's views, so that the robots it then commands still answer within the
 /// sim's, and a tick short of a view is the same tick whatever the timing.
+/// The node leads; a standby sets `standby`.
 pub fn leader_config(
     s: &Scenario,
     parent: RobotId,
@@ -611,6 +612,7 @@ pub fn leader_config(
         gone_after_misses,
         realtime,
         view_nets,
+        standby: false,
     }
 }
 

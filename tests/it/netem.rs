@@ -184,6 +184,7 @@ fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
                     seq: 1,
                     robot: 1,
                     twist: Twist::new(0.2, 0.1),
+                    term: 1,
                 };
                 s.session
                     .put(s.fleet.key(&Key::Cmd(1)), codec::encode(&c).unwrap())

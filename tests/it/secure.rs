@@ -264,6 +264,7 @@ fn run_with_rogue(router: Router, rogue: &str) -> (String, u64) {
                 seq,
                 robot: 1,
                 twist: Twist::new(1.0, 1.0),
+                term: 1,
             };
             seq += 1;
             let put = s.put("formation/default/robot/1/cmd", codec::encode(&c).unwrap());

@@ -237,6 +237,7 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
                 seq: 1,
                 robot: 1,
                 twist: Twist::ZERO,
+                term: 1,
             })
             .unwrap(),
             bin("formation/Bogus;v1"),
@@ -263,6 +264,7 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             seq: u64::MAX,
             robot: 7,
             twist: Twist::new(1.0, 1.0),
+            term: 1,
         };
         out.push((
             codec::encode(&c).unwrap(),

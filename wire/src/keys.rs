@@ -28,6 +28,8 @@ pub enum Role {
     Sim,
     /// The leader: estimates and commands.
     Leader,
+    /// A hot-standby leader: follows the leader's estimates, takes over when it goes.
+    Standby,
     /// A robot: views and wheel reports.
     Robot,
     /// The monitor of `formation run`.
@@ -44,6 +46,7 @@ impl Role {
         match self {
             Role::Sim => "sim",
             Role::Leader => "leader",
+            Role::Standby => "standby",
             Role::Robot => "robot",
             Role::Monitor => "monitor",
             Role::Recorder => "recorder",
@@ -56,6 +59,7 @@ impl Role {
         match name {
             "sim" => Role::Sim,
             "leader" => Role::Leader,
+            "standby" => Role::Standby,
             "robot" => Role::Robot,
             "monitor" => Role::Monitor,
             "recorder" => Role::Recorder,

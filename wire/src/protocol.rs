@@ -85,7 +85,7 @@ pub enum DropReason {
     UnknownRobot,
     /// For a tick already done (or a command not newer than the last taken).
     Stale,
-    /// A command from a leader of an older term than one the robot has heard.
+    /// A command or estimate from a leader of an older term than one heard.
     OldTerm,
     /// For a tick not yet begun.
     Future,
@@ -234,6 +234,27 @@ pub enum Notice {
         /// The tick it answered.
         tick: Tick,
     },
+    /// A standby leader saw the leader go and took over.
+    TookOver {
+        /// The parent whose children it now commands.
+        parent: RobotId,
+        /// Its term.
+        term: u64,
+        /// The first tick it runs.
+        tick: Tick,
+        /// The tick of the last estimate it had of the old leader (none: it
+        /// starts from the scenario's initial estimates).
+        last: Option<Tick>,
+    },
+    /// A leader heard a leader of a higher term and stopped commanding: it follows as a standby.
+    SteppedDown {
+        /// The parent.
+        parent: RobotId,
+        /// Its own term.
+        term: u64,
+        /// The term it heard.
+        newer: u64,
+    },
 }
 
 impl Notice {
@@ -295,6 +316,32 @@ impl fmt::Display for Notice {
             Notice::Answering { robot, tick } => {
                 write!(f, "robot {robot} answers again at tick {tick}")
             }
+            Notice::TookOver {
+                parent,
+                term,
+                tick,
+                last,
+            } => match last {
+                Some(last) => write!(
+                    f,
+                    "the leader of parent {parent} is gone: taking over at tick {tick} in term {term}, \
+                     from its estimate of tick {last}"
+                ),
+                None => write!(
+                    f,
+                    "the leader of parent {parent} is gone before its first estimate: \
+                     taking over at tick {tick} in term {term}, from the initial estimates"
+                ),
+            },
+            Notice::SteppedDown {
+                parent,
+                term,
+                newer,
+            } => write!(
+                f,
+                "a leader of parent {parent} in term {newer} is commanding: \
+                 stepping down from term {term} to standby"
+            ),
         }
     }
 }

@@ -275,12 +275,17 @@ pub struct Part {
     pub controller: ControllerKind,
     /// The sim's seed (the monitor reports under it too).
     pub seed: u64,
+    /// A leader that starts as the hot standby of another.
+    pub standby: bool,
 }
 
 impl Part {
-    /// `sim`, `leader`, `monitor`, `robot<id>` or `robots<ids>`: the agent's
-    /// name in logs and reports.
+    /// `sim`, `leader`, `standby`, `monitor`, `robot<id>` or `robots<ids>`:
+    /// the agent's name in logs and reports.
     pub fn name(&self) -> String {
+        if self.standby {
+            return "standby".to_string();
+        }
         AgentArgs::named(self.role, self.ids.clone())
     }
 }
@@ -305,6 +310,11 @@ pub struct AgentArgs {
     /// The sim's seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The leader starts as a hot standby: it follows the leader's estimates
+    /// and takes over, in a higher term, when the leader's token goes.
+    #[arg(long)]
+    #[serde(default)]
+    pub standby: bool,
     /// Print this agent's figures as one JSON line on stdout when it ends.
     #[arg(long)]
     pub report: bool,
@@ -335,6 +345,7 @@ impl AgentArgs {
             ids: self.ids.clone(),
             controller: self.controller,
             seed: self.seed,
+            standby: self.standby,
         }
     }
 }
@@ -402,7 +413,11 @@ pub async fn run_agent(
         ref ids,
         controller,
         seed,
+        standby,
     } = part;
+    if standby && role != AgentRole::Leader {
+        bail!("--standby is for the leader agent, not the {}", role.as_str());
+    }
     let s = args.scenario()?;
     let outside = ids.ids().iter().find(|id| **id as usize > s.followers());
     if let (AgentRole::Robot | AgentRole::Host, Some(id)) = (role, outside) {
@@ -461,6 +476,7 @@ pub async fn run_agent(
         clock: args.clock,
         deadline: args.deadline(),
         gone_after_misses: args.gone_after_misses,
+        standby,
     };
     let robots = || RobotAgent {
         bus: &bus,
@@ -563,6 +579,7 @@ mod tests {
             ids,
             controller: ControllerKind::Switching,
             seed: 1,
+            standby: false,
         };
         assert_eq!(part.name(), "robots0,2,5-9");
     }

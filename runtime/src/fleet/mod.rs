@@ -121,6 +121,9 @@ pub struct FleetPlan {
     /// ([`AgentRole::Host`]): they talk inside one process, and Zenoh carries
     /// only what other sessions read. Overrides `robots_per_session`.
     pub one_session: bool,
+    /// A hot-standby leader agent beside the leader: it takes over when the
+    /// leader goes. Not with `one_session`, whose host is one process.
+    pub standby_leader: bool,
 }
 
 impl FleetPlan {
@@ -144,6 +147,7 @@ impl FleetPlan {
             keep_series: false,
             robots_per_session: 1,
             one_session: false,
+            standby_leader: false,
         }
     }
 }
@@ -397,6 +401,9 @@ impl LiveFleet {
         }
         let zero = RobotIds::one(0);
         live.start_agent(AgentRole::Leader, zero.clone())?;
+        if live.plan.standby_leader {
+            live.start_part(AgentRole::Leader, zero.clone(), true)?;
+        }
         for group in robots.chunks(live.plan.robots_per_session.max(1)) {
             let ids = RobotIds::new(group.to_vec()).expect("distinct ids");
             live.start_agent(AgentRole::Robot, ids)?;
@@ -417,11 +424,17 @@ impl LiveFleet {
 
     /// Starts one more agent (a robot again, after it was killed).
     pub fn start_agent(&mut self, role: AgentRole, ids: RobotIds) -> Result<()> {
+        self.start_part(role, ids, false)
+    }
+
+    /// Starts one more agent, a standby leader if `standby`.
+    pub fn start_part(&mut self, role: AgentRole, ids: RobotIds, standby: bool) -> Result<()> {
         let part = Part {
             role,
             ids,
             controller: self.plan.controller,
             seed: self.plan.seed,
+            standby,
         };
         let runner = match &self.plan.launch {
             Launch::Tasks => Runner::Task(tokio::spawn(run_agent(
@@ -437,6 +450,7 @@ impl LiveFleet {
                     fleet: self.plan.fleet.name().to_string(),
                     controller: part.controller,
                     seed: part.seed,
+                    standby,
                     report: true,
                     fleet_args: self.args.clone(),
                     net: self.agent_net.clone(),
