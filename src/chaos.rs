@@ -9,7 +9,9 @@
 //! restarted, the leader killed, the sim paused, the router restarted) run on
 //! the wall clock with every agent a child process joined through a
 //! `formation router`, and are made with real signals: SIGKILL, SIGSTOP and
-//! SIGCONT.
+//! SIGCONT. The leader's cases with a hot standby kill the leader, or cut its
+//! link to the router in a relay ([`Relay`]) and heal it later: the standby
+//! must take over, and the leader cut off must never command again.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,6 +25,7 @@ use formation_runtime::ClockMode;
 use formation_runtime::driver::unix_ms;
 use formation_runtime::fleet::agent::{AgentRole, FleetArgs, RobotIds, controller_parser};
 use formation_runtime::fleet::process::{Logs, Proc, Signal, free_port};
+use formation_runtime::fleet::relay::Relay;
 use formation_runtime::fleet::{FleetPlan, FleetRun, Hub, Launch, LiveFleet};
 use formation_runtime::monitor::Monitor;
 use formation_runtime::netem::NetRules;
@@ -81,12 +84,23 @@ enum Fault {
     PauseSim,
     /// The router gets SIGKILL, and a new one starts on the same port `ROUTER_DOWN` later.
     RestartRouter,
+    /// The leader's process gets SIGKILL with a hot standby beside it: the
+    /// standby takes over, and no robot stops.
+    KillLeaderWithStandby,
+    /// The leader's link to the router is cut for `PARTITION`, then healed,
+    /// with a hot standby beside it: the standby takes over once the leader's
+    /// lease runs out, and the healed leader's commands are all refused.
+    PartitionLeader,
 }
 
 /// When a process fault strikes: on the straight tract (14, 20] s, in active mode.
 const FAULT_AT_S: f64 = 15.0;
 const RESTART: Duration = Duration::from_secs(1);
 const ROUTER_DOWN: Duration = Duration::from_millis(500);
+const PARTITION: Duration = Duration::from_secs(3);
+/// The leaders' session lease in the standby cases (ms): how long the router
+/// waits on a silent leader before its token goes.
+const LEADER_LEASE_MS: u64 = 1000;
 /// In formation again: estimate and tracking errors of rho both within this (m)...
 const TOLERANCE_M: f64 = 0.05;
 /// ...for this many ticks in a row.
@@ -117,6 +131,11 @@ impl Fault {
             self,
             Fault::KillLeader | Fault::PauseSim | Fault::RestartRouter
         )
+    }
+
+    /// Whether a hot standby runs beside the leader.
+    fn has_standby(&self) -> bool {
+        matches!(self, Fault::KillLeaderWithStandby | Fault::PartitionLeader)
     }
 }
 
@@ -157,6 +176,17 @@ fn cases() -> Vec<Case> {
     v.push(case("leader killed".into(), Fault::KillLeader));
     v.push(case("sim paused 1 s".into(), Fault::PauseSim));
     v.push(case("router restarted".into(), Fault::RestartRouter));
+    v.push(case(
+        "leader killed, standby takes over".into(),
+        Fault::KillLeaderWithStandby,
+    ));
+    v.push(case(
+        format!(
+            "leader cut off {} s, standby takes over, healed",
+            PARTITION.as_secs()
+        ),
+        Fault::PartitionLeader,
+    ));
     v
 }
 
@@ -191,6 +221,17 @@ struct Outcome {
     detection_ms: Option<f64>,
     /// From the repair (restart, SIGCONT) to every follower being back in formation (ms).
     recovery_ms: Option<f64>,
+    /// Leader terms the monitor saw begin after the first: takeovers.
+    takeovers: usize,
+    /// From the fault to the monitor's first estimate of the new term (ms).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    takeover_ms: Option<f64>,
+    /// The longest wall time a robot went between two commands it took (ms).
+    command_gap_ms: f64,
+    /// Commands (at the robots) and estimates (at the leaders) refused for an old term.
+    refused_old_term: u64,
+    /// Times a robot's commands changed term, over all robots.
+    term_changes: u32,
     /// Why the case failed; empty if it passed.
     failures: Vec<String>,
     logs: Option<PathBuf>,
@@ -337,6 +378,11 @@ impl Outcome {
             stops: Vec::new(),
             detection_ms: None,
             recovery_ms: None,
+            takeovers: 0,
+            takeover_ms: None,
+            command_gap_ms: 0.0,
+            refused_old_term: 0,
+            term_changes: 0,
             failures: Vec::new(),
             logs: None,
         }
@@ -378,9 +424,32 @@ impl Outcome {
         if matches!(self.fault, Fault::KillFollower) && self.detection_ms.is_none() {
             fail("the leader never noticed the killed follower".into());
         }
+        if self.fault.has_standby() {
+            let robots = s.followers() as u32 + 1;
+            if self.takeovers != 1 {
+                fail(format!("{} takeovers, not one", self.takeovers));
+            }
+            // Each robot went over to the new term once and never back.
+            if self.term_changes != robots {
+                fail(format!(
+                    "the robots' commands changed term {} times, not once per robot ({robots})",
+                    self.term_changes
+                ));
+            }
+        }
+        if matches!(self.fault, Fault::KillLeaderWithStandby) && !self.stops.is_empty() {
+            fail(format!(
+                "{} robot stops: the standby took over too late",
+                self.stops.len()
+            ));
+        }
         let repaired = matches!(
             self.fault,
-            Fault::KillFollower | Fault::PauseSim | Fault::RestartRouter
+            Fault::KillFollower
+                | Fault::PauseSim
+                | Fault::RestartRouter
+                | Fault::KillLeaderWithStandby
+                | Fault::PartitionLeader
         );
         if repaired && self.recovery_ms.is_none() {
             fail(format!(
@@ -466,6 +535,13 @@ async fn process_case(
     let logs = Logs::Dir(dir.clone());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let mut router = Proc::router(&exe, &endpoint, &[], &logs)?;
+    let relay = match case.fault {
+        Fault::PartitionLeader => {
+            let upstream = endpoint.trim_start_matches("tcp/").parse()?;
+            Some(Relay::start(upstream).await?)
+        }
+        _ => None,
+    };
     let mut args = FleetArgs {
         clock: ClockMode::Realtime,
         duration: Some(duration),
@@ -488,6 +564,9 @@ async fn process_case(
     plan.monitor_grace = Duration::from_secs(3);
     // Detection and recovery are timed against every tick's arrival.
     plan.keep_series = true;
+    plan.standby_leader = case.fault.has_standby();
+    plan.leader_lease_ms = case.fault.has_standby().then_some(LEADER_LEASE_MS);
+    plan.leader_connect = relay.as_ref().map(|r| r.endpoint().to_string());
     let mut live = LiveFleet::start(plan).await?;
     let s = live.scenario().clone();
 
@@ -520,7 +599,15 @@ async fn process_case(
                 tokio::time::sleep(RESTART).await;
                 live.start_agent(AgentRole::Robot, RobotIds::one(1))?;
             }
-            Fault::KillLeader => live.signal("leader", Signal::SIGKILL)?,
+            Fault::KillLeader | Fault::KillLeaderWithStandby => {
+                live.signal("leader", Signal::SIGKILL)?
+            }
+            Fault::PartitionLeader => {
+                let relay = relay.as_ref().expect("a relay for the partition");
+                relay.cut();
+                tokio::time::sleep(PARTITION).await;
+                relay.heal();
+            }
             Fault::PauseSim => {
                 live.signal("sim", Signal::SIGSTOP)?;
                 tokio::time::sleep(RESTART).await;
@@ -568,6 +655,16 @@ async fn process_case(
     o.recovery_ms = timeline
         .repair
         .and_then(|(at, _)| recovery(&finished.monitor, &s, at));
+    let takeovers = finished.monitor.takeovers();
+    o.takeovers = takeovers.len();
+    o.takeover_ms = timeline
+        .fault
+        .zip(takeovers.first())
+        .map(|((at, _), t)| t.at.saturating_duration_since(at).as_secs_f64() * 1e3);
+    o.command_gap_ms = finished.command_gap_ms();
+    o.term_changes = finished.term_changes();
+    o.refused_old_term = o.dropped_by_reason.get("old_term").copied().unwrap_or(0);
+    drop(relay);
     Ok(o)
 }
 
@@ -635,7 +732,7 @@ fn table(outcomes: &[Outcome]) -> String {
     let mut t = String::from(
         "| case | clock | panics | rho err RMS [m] | rho trk RMS [m] | det J > thr, straight | \
          min separation [m] | saturated | misses | dropped | robot stops | detection [ms] | \
-         recovery [ms] | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         recovery [ms] | standby | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for o in outcomes {
         let verdict = if o.failures.is_empty() {
@@ -662,8 +759,18 @@ fn table(outcomes: &[Outcome]) -> String {
                     .unwrap_or(0)
             ),
         };
+        let standby = if o.fault.has_standby() {
+            format!(
+                "took over in {} ms; longest gap in commands {:.0} ms; {} refused for an old term",
+                ms(o.takeover_ms),
+                o.command_gap_ms,
+                o.refused_old_term
+            )
+        } else {
+            "–".to_string()
+        };
         t += &format!(
-            "| {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3}{} | {:.1} | {} | {} | {stops} | {} | {} | {verdict} |\n",
+            "| {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3}{} | {:.1} | {} | {} | {stops} | {} | {} | {standby} | {verdict} |\n",
             o.case,
             o.clock,
             o.panics,

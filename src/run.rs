@@ -186,6 +186,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 f.silenced
             );
         }
+        if f.takeovers > 0 || f.refused_old_term > 0 {
+            runtime_table += &format!(
+                "  {:<10} leader takeovers {}, longest gap in a robot's commands {:.0} ms, refused for an old term {}\n",
+                "", f.takeovers, f.command_gap_ms, f.refused_old_term
+            );
+        }
     }
     if args.json {
         println!("{json}");

@@ -319,13 +319,17 @@ impl LeaderNode {
             );
             return;
         }
-        let heard = self.standby.as_ref().map_or(term, |s| {
-            s.last.as_ref().map_or(0, |l| l.term.max(term))
-        });
+        let heard = self
+            .standby
+            .as_ref()
+            .map_or(term, |s| s.last.as_ref().map_or(0, |l| l.term.max(term)));
         if e.term < heard {
             self.out.drop(
                 DropReason::OldTerm,
-                format!("estimate of tick {} in term {} after term {heard}", e.tick, e.term),
+                format!(
+                    "estimate of tick {} in term {} after term {heard}",
+                    e.tick, e.term
+                ),
             );
             return;
         }
@@ -345,7 +349,11 @@ impl LeaderNode {
                 })
             }
         };
-        if standby.last.as_ref().is_some_and(|l| l.term == e.term && l.tick >= e.tick) {
+        if standby
+            .last
+            .as_ref()
+            .is_some_and(|l| l.term == e.term && l.tick >= e.tick)
+        {
             return;
         }
         self.next = self.next.max(e.tick + 1);
@@ -394,7 +402,12 @@ impl LeaderNode {
             }
         };
         // The robots' presence as this node has followed it.
-        for robot in self.leader.member_ids().filter(|&r| r > 0).collect::<Vec<_>>() {
+        for robot in self
+            .leader
+            .member_ids()
+            .filter(|&r| r > 0)
+            .collect::<Vec<_>>()
+        {
             let up = !self.is_gone(robot);
             self.leader.set_present(robot, up);
         }
@@ -1022,7 +1035,10 @@ mod tests {
         assert_eq!(e.len(), 1);
         assert_eq!(new.len(), 3);
         for (o, n) in old.iter().zip(&new) {
-            assert_eq!((n.tick, n.robot, n.seq, n.term), (o.tick, o.robot, o.seq, 2));
+            assert_eq!(
+                (n.tick, n.robot, n.seq, n.term),
+                (o.tick, o.robot, o.seq, 2)
+            );
             assert_eq!(n.twist, o.twist, "robot {}", n.robot);
         }
         // The old leader hears the new term and steps down; the new one drops its estimates.

@@ -69,6 +69,13 @@ enum Phase {
 pub struct RobotStats {
     /// From each camera frame's arrival to the arrival of the command of the same tick (us).
     pub latency_us: Latencies,
+    /// The longest wall time between two commands it took (ms): the gap a
+    /// leader's takeover leaves.
+    pub longest_gap_ms: f64,
+    /// The term of the last command it took (0 before any).
+    pub term: u64,
+    /// Times the term of the commands it took changed: one per takeover.
+    pub term_changes: u32,
 }
 
 /// A robot's node (see the module doc).
@@ -96,9 +103,7 @@ impl RobotNode {
         let robot = Robot::new(cfg.id, cfg.timeout_ticks, cfg.limits);
         let link = CommandLink::new(cfg.command_delay_substeps, cfg.substeps);
         RobotNode {
-            stats: RobotStats {
-                latency_us: Latencies::default(),
-            },
+            stats: RobotStats::default(),
             cfg,
             robot,
             link,
@@ -207,7 +212,17 @@ impl RobotNode {
         }
         while let Some((c, substep)) = self.link.arrival(tick) {
             match self.robot.on_command(&c, tick, substep) {
-                Ok(()) => self.last_command = Some((now, tick)),
+                Ok(()) => {
+                    if let Some((at, _)) = self.last_command {
+                        let gap = now.saturating_duration_since(at).as_secs_f64() * 1e3;
+                        self.stats.longest_gap_ms = self.stats.longest_gap_ms.max(gap);
+                    }
+                    if c.term != self.stats.term {
+                        self.stats.term_changes += u32::from(self.stats.term != 0);
+                        self.stats.term = c.term;
+                    }
+                    self.last_command = Some((now, tick));
+                }
                 Err(why) => {
                     let reason = match why {
                         CommandRejected::Stale => DropReason::Stale,

@@ -73,6 +73,13 @@ pub struct NetArgs {
     /// Mutual TLS: the private key of --tls-client-cert (PEM).
     #[arg(long, value_name = "PEM", requires = "tls_client_cert")]
     pub tls_client_key: Option<PathBuf>,
+    /// How long this session may go silent before the other end drops it,
+    /// and its liveliness tokens with it (ms; Zenoh's default is 10 000). A
+    /// standby leader takes over about this long after its leader is cut
+    /// off; the session sends keep-alives four times as often.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(200..=600_000))]
+    #[serde(default)]
+    pub lease_ms: Option<u64>,
     /// Retry connecting every quarter second or so, not every few seconds: a
     /// tool waiting for a fleet on this host ([`NetArgs::or_local`]).
     #[arg(skip)]
@@ -272,6 +279,10 @@ impl NetArgs {
         }
         if self.no_multicast_scouting {
             set(&mut config, "scouting/multicast/enabled", "false")?;
+        }
+        if let Some(ms) = self.lease_ms {
+            set(&mut config, "transport/link/tx/lease", &ms.to_string())?;
+            set(&mut config, "transport/link/tx/keep_alive", "4")?;
         }
         Ok(config)
     }

@@ -9,9 +9,10 @@ use std::time::Duration;
 use formation_leader::ControllerKind;
 use formation_sim::{Scenario, Trace};
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Estimate, Tick, Truth};
+use formation_wire::msg::{Estimate, RobotId, Tick, Truth};
 use formation_wire::pool::PooledVec;
 use formation_wire::protocol::Payload;
+use formation_wire::tree::Tree;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -67,6 +68,27 @@ pub struct Monitor {
     /// Kept when asked (the fault campaign times faults against them):
     /// each tick's arrival, estimate and truth.
     series: Option<BTreeMap<Tick, Heard>>,
+    /// Each robot's parent: whose leader node an estimate is from.
+    tree: Tree,
+    /// The highest term heard from each parent's leader.
+    terms: BTreeMap<RobotId, u64>,
+    /// Each time a parent's leader term rose after the first.
+    takeovers: Vec<Takeover>,
+    /// Estimates of a term below one heard from the same parent: not used.
+    old_term_estimates: u64,
+}
+
+/// A leader of a higher term than the last heard, seen by the monitor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Takeover {
+    /// When its first estimate came.
+    pub at: Instant,
+    /// The parent it leads.
+    pub parent: RobotId,
+    /// The tick of that estimate.
+    pub tick: Tick,
+    /// Its term.
+    pub term: u64,
 }
 
 impl Monitor {
@@ -149,6 +171,10 @@ impl Monitor {
             complete: 0,
             seen: (0, 0),
             series: keep.then(BTreeMap::new),
+            tree: s.tree(),
+            terms: BTreeMap::new(),
+            takeovers: Vec::new(),
+            old_term_estimates: 0,
         }
     }
 
@@ -179,6 +205,23 @@ impl Monitor {
     fn add_estimate(&mut self, e: Estimate) {
         if self.too_late(e.tick) {
             return;
+        }
+        if let Some(f) = e.followers.first() {
+            let parent = self.tree.parent(f.robot);
+            let heard = self.terms.entry(parent).or_insert(e.term);
+            if e.term < *heard {
+                self.old_term_estimates += 1;
+                return;
+            }
+            if e.term > *heard {
+                *heard = e.term;
+                self.takeovers.push(Takeover {
+                    at: Instant::now(),
+                    parent,
+                    tick: e.tick,
+                    term: e.term,
+                });
+            }
         }
         let nodes = self.nodes;
         let p = self.pending.entry(e.tick).or_default();
@@ -273,6 +316,16 @@ impl Monitor {
     /// Ticks seen: (truths, estimates).
     pub fn ticks_seen(&self) -> (usize, usize) {
         self.seen
+    }
+
+    /// Each rise of a leader's term after its first: a standby taking over.
+    pub fn takeovers(&self) -> &[Takeover] {
+        &self.takeovers
+    }
+
+    /// Estimates left out for a term below one heard (a replaced leader's).
+    pub fn old_term_estimates(&self) -> u64 {
+        self.old_term_estimates
     }
 }
 

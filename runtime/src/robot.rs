@@ -40,6 +40,10 @@ pub struct RobotOutcome {
     pub latency_us: Latencies,
     /// Every time one stopped for want of commands.
     pub stops: Vec<StopEvent>,
+    /// The longest wall time between two commands any of them took (ms).
+    pub longest_gap_ms: f64,
+    /// Term changes of the commands they took, summed: one per robot per takeover.
+    pub term_changes: u32,
 }
 
 impl RobotAgent<'_> {
@@ -80,10 +84,18 @@ impl RobotOutcome {
                 _ => None,
             })
             .collect();
-        let mut latency_us = Latencies::default();
+        let mut outcome = RobotOutcome {
+            latency_us: Latencies::default(),
+            stops,
+            longest_gap_ms: 0.0,
+            term_changes: 0,
+        };
         for node in robots {
-            latency_us.merge(&node.into_stats().latency_us);
+            let stats = node.into_stats();
+            outcome.latency_us.merge(&stats.latency_us);
+            outcome.longest_gap_ms = outcome.longest_gap_ms.max(stats.longest_gap_ms);
+            outcome.term_changes += stats.term_changes;
         }
-        RobotOutcome { latency_us, stops }
+        outcome
     }
 }

@@ -14,7 +14,7 @@ fn the_quick_chaos_campaign_passes_without_panics() {
             .find(|c| c["case"] == name)
             .unwrap_or_else(|| panic!("no case {name:?}"))
     };
-    assert_eq!(cases.len(), 17, "every fault of the issue");
+    assert_eq!(cases.len(), 19, "every fault of the issues");
     for c in cases {
         assert_eq!(c["panics"], 0, "{}", c["case"]);
         assert_eq!(c["failures"], serde_json::json!([]), "{}", c["case"]);
@@ -42,6 +42,20 @@ fn the_quick_chaos_campaign_passes_without_panics() {
     // when 50 ms pass without a command.)
     for name in ["none", "delay 2 Tc ± 0.5 Tc", "duplicate 10%"] {
         assert_eq!(case(name)["stops"], serde_json::json!([]), "{name}");
+    }
+    // A standby takes over from a killed leader before any robot stops, and
+    // from a leader cut off once its lease (1 s) runs out; the robots go over
+    // to the new term once each and never back.
+    let k = case("leader killed, standby takes over");
+    assert_eq!(k["takeovers"], 1, "{k}");
+    assert!(k["takeover_ms"].as_f64().unwrap() < 50.0, "{k}");
+    assert_eq!(k["stops"], serde_json::json!([]), "{k}");
+    let p = case("leader cut off 3 s, standby takes over, healed");
+    assert_eq!(p["takeovers"], 1, "{p}");
+    let took = p["takeover_ms"].as_f64().unwrap();
+    assert!((900.0..2000.0).contains(&took), "{p}");
+    for c in [k, p] {
+        assert_eq!(c["term_changes"], 3, "{c}");
     }
     // A restarted follower is noticed and back in formation within the run.
     let k = case("follower 1 killed, restarted");

@@ -363,6 +363,8 @@ impl AgentReport {
     fn add_robots(&mut self, o: RobotOutcome) {
         self.command_latency_us = o.latency_us;
         self.stops = o.stops;
+        self.longest_gap_ms = o.longest_gap_ms;
+        self.term_changes = o.term_changes;
     }
 }
 
@@ -387,6 +389,12 @@ pub struct AgentReport {
     /// A robot's: each time it stopped for want of commands.
     #[serde(default)]
     pub stops: Vec<StopEvent>,
+    /// A robot's: the longest wall time between two commands it took (ms).
+    #[serde(default)]
+    pub longest_gap_ms: f64,
+    /// A robot's: how many times the term of its commands changed (takeovers).
+    #[serde(default)]
+    pub term_changes: u32,
     /// The sim's: wall time of the tick loop (s).
     #[serde(default)]
     pub loop_s: f64,
@@ -416,7 +424,10 @@ pub async fn run_agent(
         standby,
     } = part;
     if standby && role != AgentRole::Leader {
-        bail!("--standby is for the leader agent, not the {}", role.as_str());
+        bail!(
+            "--standby is for the leader agent, not the {}",
+            role.as_str()
+        );
     }
     let s = args.scenario()?;
     let outside = ids.ids().iter().find(|id| **id as usize > s.followers());

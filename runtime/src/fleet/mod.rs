@@ -11,6 +11,7 @@
 
 pub mod agent;
 pub mod process;
+pub mod relay;
 pub mod study;
 
 use formation_wire::latency::Latencies;
@@ -124,6 +125,12 @@ pub struct FleetPlan {
     /// A hot-standby leader agent beside the leader: it takes over when the
     /// leader goes. Not with `one_session`, whose host is one process.
     pub standby_leader: bool,
+    /// The leader agent (not its standby) connects here instead of the hub:
+    /// a relay the fault campaign can cut ([`relay::Relay`]).
+    pub leader_connect: Option<String>,
+    /// The leader agents' session lease (see [`NetArgs::lease_ms`]): how soon
+    /// a standby learns that a cut-off leader is gone.
+    pub leader_lease_ms: Option<u64>,
 }
 
 impl FleetPlan {
@@ -148,6 +155,8 @@ impl FleetPlan {
             robots_per_session: 1,
             one_session: false,
             standby_leader: false,
+            leader_connect: None,
+            leader_lease_ms: None,
         }
     }
 }
@@ -436,12 +445,19 @@ impl LiveFleet {
             seed: self.plan.seed,
             standby,
         };
+        let mut net = self.agent_net.clone();
+        if role == AgentRole::Leader {
+            net.lease_ms = self.plan.leader_lease_ms.or(net.lease_ms);
+            if let (false, Some(relay)) = (standby, &self.plan.leader_connect) {
+                net.connect = vec![relay.clone()];
+            }
+        }
         let runner = match &self.plan.launch {
             Launch::Tasks => Runner::Task(tokio::spawn(run_agent(
                 part.clone(),
                 self.plan.fleet.clone(),
                 self.args.clone(),
-                self.agent_net.clone(),
+                net,
             ))),
             Launch::Processes { exe, logs } => {
                 let spec = AgentArgs {
@@ -453,7 +469,7 @@ impl LiveFleet {
                     standby,
                     report: true,
                     fleet_args: self.args.clone(),
-                    net: self.agent_net.clone(),
+                    net,
                 };
                 Runner::Proc(Proc::agent(exe, &spec, logs)?)
             }
@@ -639,6 +655,20 @@ impl Finished {
         dropped
     }
 
+    /// Times the robots' commands changed term, summed over the robots: one
+    /// per robot per takeover, if no replaced leader ever commands again.
+    pub fn term_changes(&self) -> u32 {
+        self.reports.iter().map(|r| r.term_changes).sum()
+    }
+
+    /// The longest wall time any robot went between two commands it took (ms).
+    pub fn command_gap_ms(&self) -> f64 {
+        self.reports
+            .iter()
+            .map(|r| r.longest_gap_ms)
+            .fold(0.0, f64::max)
+    }
+
     /// Every time a robot stopped for want of commands.
     pub fn stops(&self) -> Vec<StopEvent> {
         self.reports
@@ -679,6 +709,13 @@ impl Finished {
             stalls: sim.stalls,
             silenced: sim.silenced,
             stops: self.stops(),
+            takeovers: self.monitor.takeovers().len(),
+            command_gap_ms: self.command_gap_ms(),
+            refused_old_term: self
+                .dropped()
+                .get(DropReason::OldTerm.as_str())
+                .copied()
+                .unwrap_or(0),
         }
     }
 }
@@ -766,6 +803,12 @@ pub struct RuntimeFigures {
     pub silenced: u64,
     /// Every time a robot stopped itself for want of commands.
     pub stops: Vec<StopEvent>,
+    /// Times a standby leader took over (the monitor saw a leader's term rise).
+    pub takeovers: usize,
+    /// The longest wall time a robot went between two commands it took (ms).
+    pub command_gap_ms: f64,
+    /// Commands and estimates refused for an old term.
+    pub refused_old_term: u64,
 }
 
 /// Percentiles of a latency sample (us).
@@ -870,6 +913,9 @@ mod tests {
             stalls: 0,
             silenced: 0,
             stops: Vec::new(),
+            takeovers: 0,
+            command_gap_ms: 0.0,
+            refused_old_term: 0,
         }
     }
 
