@@ -26,12 +26,12 @@ use formation_runtime::driver::unix_ms;
 use formation_runtime::fleet::agent::{AgentRole, FleetArgs, RobotIds, controller_parser};
 use formation_runtime::fleet::process::{Logs, Proc, Signal, free_port};
 use formation_runtime::fleet::relay::Relay;
-use formation_runtime::fleet::{FleetPlan, FleetRun, Hub, Launch, LiveFleet};
+use formation_runtime::fleet::{Finished, FleetPlan, FleetRun, Hub, Launch, LiveFleet};
 use formation_runtime::monitor::Monitor;
 use formation_runtime::netem::NetRules;
 use formation_sim::{RunMetrics, Scenario};
 use formation_wire::keys::{Fleet, Key, Selector};
-use formation_wire::msg::RobotId;
+use formation_wire::msg::{FollowerEstimate, RobotId};
 use formation_wire::protocol::{Payload, StopEvent};
 use serde::Serialize;
 use tokio::time::Instant;
@@ -54,15 +54,21 @@ pub struct ChaosArgs {
     /// Where the child agents' logs go (default: a new folder in the temp dir).
     #[arg(long)]
     logs: Option<PathBuf>,
-    /// Also write the outcomes here: chaos.json and chaos.md (the table).
+    /// Also write the outcomes here: chaos.json and chaos.md (the table);
+    /// with --soak, soak.json and soak.md.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Instead of the campaign: run after run of the fleet for this many
+    /// minutes, each under 1 to 3 process faults drawn at random from --seed,
+    /// checking the fleet's invariants after each (RELIABILITY.md).
+    #[arg(long, value_name = "MINUTES", conflicts_with_all = ["quick", "only"])]
+    soak: Option<f64>,
 }
 
 /// The fault of one case.
 #[derive(Clone, Copy, Debug, Serialize)]
 #[serde(rename_all = "snake_case", tag = "kind")]
-enum Fault {
+pub(crate) enum Fault {
     /// Impairments on every robot's commands and views, in simulation time.
     Network {
         loss: f64,
@@ -76,8 +82,8 @@ enum Fault {
     /// Loss on every key each agent receives (camera frames, wheel reports, the
     /// clock too), on the wall clock.
     RealtimeLoss { loss: f64 },
-    /// Follower 1's process gets SIGKILL, and a new one starts `RESTART` later.
-    KillFollower,
+    /// A follower's process gets SIGKILL, and a new one starts `RESTART` later.
+    KillFollower { robot: RobotId },
     /// The leader's process gets SIGKILL and stays dead: every robot must stop.
     KillLeader,
     /// The sim gets SIGSTOP, and SIGCONT `RESTART` later.
@@ -171,7 +177,7 @@ fn cases() -> Vec<Case> {
     ));
     v.push(case(
         "follower 1 killed, restarted".into(),
-        Fault::KillFollower,
+        Fault::KillFollower { robot: 1 },
     ));
     v.push(case("leader killed".into(), Fault::KillLeader));
     v.push(case("sim paused 1 s".into(), Fault::PauseSim));
@@ -251,11 +257,21 @@ fn count_panics() {
 pub fn chaos(args: ChaosArgs) -> Result<()> {
     count_panics();
     let controller: ControllerKind = args.controller;
-    let duration = if args.quick { 20.0 } else { 40.0 };
     let logs = match &args.logs {
         Some(dir) => dir.clone(),
         None => std::env::temp_dir().join(format!("formation-chaos-{}", std::process::id())),
     };
+    if let Some(minutes) = args.soak {
+        return crate::soak::soak(
+            minutes,
+            controller,
+            args.seed,
+            &logs,
+            args.out.as_deref(),
+            args.json,
+        );
+    }
+    let duration = if args.quick { 20.0 } else { 40.0 };
     let selected: Vec<Case> = cases()
         .into_iter()
         .filter(|c| args.only.as_deref().is_none_or(|o| c.name.contains(o)))
@@ -401,16 +417,9 @@ impl Outcome {
         for e in &self.errors {
             fail(format!("agent failed: {e}"));
         }
-        for stop in &self.stops {
-            let reason = stop.ticks_without_command >= s.robot.timeout_ticks
-                || stop.ms_without_command >= 0.95 * timeout_ms;
-            if !reason {
-                fail(format!(
-                    "robot {} stopped at tick {} after only {} ticks and {:.0} ms without a command",
-                    stop.robot, stop.tick, stop.ticks_without_command, stop.ms_without_command
-                ));
-            }
-        }
+        unexplained_stops(&self.stops)
+            .into_iter()
+            .for_each(&mut fail);
         if self.fault.robots_must_stop() {
             match self.detection_ms {
                 None => fail("not every robot stopped".into()),
@@ -421,7 +430,7 @@ impl Outcome {
                 Some(_) => {}
             }
         }
-        if matches!(self.fault, Fault::KillFollower) && self.detection_ms.is_none() {
+        if matches!(self.fault, Fault::KillFollower { .. }) && self.detection_ms.is_none() {
             fail("the leader never noticed the killed follower".into());
         }
         if self.fault.has_standby() {
@@ -445,7 +454,7 @@ impl Outcome {
         }
         let repaired = matches!(
             self.fault,
-            Fault::KillFollower
+            Fault::KillFollower { .. }
                 | Fault::PauseSim
                 | Fault::RestartRouter
                 | Fault::KillLeaderWithStandby
@@ -515,32 +524,128 @@ async fn network_case(
 }
 
 /// When the fault struck and when it was repaired, on this process's clock and as Unix time.
-#[derive(Default)]
-struct Timeline {
-    fault: Option<(Instant, f64)>,
-    repair: Option<(Instant, f64)>,
+#[derive(Clone, Copy, Default)]
+pub(crate) struct Timeline {
+    pub(crate) fault: Option<(Instant, f64)>,
+    pub(crate) repair: Option<(Instant, f64)>,
 }
 
-async fn process_case(
-    case: &Case,
+/// A wall-clock run under a schedule of faults: what came of it.
+pub(crate) struct WallRun {
+    pub(crate) finished: Finished,
+    pub(crate) scenario: Scenario,
+    /// One per fault of the schedule, in its order.
+    pub(crate) timelines: Vec<Timeline>,
+    /// `panicked at` in the children's logs and the router's.
+    pub(crate) panics: u64,
+    pub(crate) dir: PathBuf,
+}
+
+/// What a wall-clock run has beside its agents.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct Extras {
+    /// A hot standby beside the leader, the leaders on a short lease.
+    pub(crate) standby: bool,
+    /// The leader linked through a relay the schedule can cut.
+    pub(crate) relay: bool,
+    /// Loss on every key each agent receives.
+    pub(crate) loss: Option<f64>,
+}
+
+/// The fleet of a wall-clock run, and the router and relay its faults act on.
+struct Rig {
+    live: LiveFleet,
+    router: Proc,
+    relay: Option<Relay>,
+    exe: PathBuf,
+    endpoint: String,
+    logs: Logs,
+}
+
+impl Fault {
+    /// How long after it strikes the fault is repaired; `None`: never.
+    fn repair_after(&self) -> Option<Duration> {
+        match self {
+            Fault::KillFollower { .. } | Fault::PauseSim => Some(RESTART),
+            Fault::RestartRouter => Some(ROUTER_DOWN),
+            Fault::PartitionLeader => Some(PARTITION),
+            // The standby is the repair: the formation is judged from the kill.
+            Fault::KillLeaderWithStandby => Some(Duration::ZERO),
+            Fault::KillLeader
+            | Fault::Network { .. }
+            | Fault::Realtime
+            | Fault::RealtimeLoss { .. } => None,
+        }
+    }
+}
+
+impl Rig {
+    async fn strike(&mut self, fault: Fault) -> Result<()> {
+        match fault {
+            Fault::KillFollower { robot } => {
+                self.live.signal(&format!("robot{robot}"), Signal::SIGKILL)
+            }
+            Fault::KillLeader | Fault::KillLeaderWithStandby => {
+                self.live.signal("leader", Signal::SIGKILL)
+            }
+            Fault::PauseSim => self.live.signal("sim", Signal::SIGSTOP),
+            Fault::RestartRouter => {
+                self.router.signal(Signal::SIGKILL)?;
+                self.router.wait_exit(Duration::from_secs(5)).map(drop)
+            }
+            Fault::PartitionLeader => {
+                self.relay.as_ref().context("no relay to cut")?.cut();
+                Ok(())
+            }
+            Fault::Network { .. } | Fault::Realtime | Fault::RealtimeLoss { .. } => {
+                unreachable!("not a fault that strikes")
+            }
+        }
+    }
+
+    async fn repair(&mut self, fault: Fault) -> Result<()> {
+        match fault {
+            Fault::KillFollower { robot } => self
+                .live
+                .start_agent(AgentRole::Robot, RobotIds::one(robot)),
+            Fault::PauseSim => self.live.signal("sim", Signal::SIGCONT),
+            Fault::RestartRouter => {
+                self.router = Proc::router(&self.exe, &self.endpoint, &[], &self.logs)?;
+                Ok(())
+            }
+            Fault::PartitionLeader => {
+                self.relay.as_ref().context("no relay to heal")?.heal();
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The paper's fleet on the wall clock, every agent a child process through a
+/// `formation router`, under `schedule`: each fault strikes at its time (s);
+/// the first once the sim's clock passes it, the others that long after on
+/// the wall clock (the sim's clock stands still while it is paused).
+#[allow(clippy::too_many_arguments)]
+pub(crate) async fn wall_clock_run(
+    schedule: &[(f64, Fault)],
+    extras: Extras,
     controller: ControllerKind,
     seed: u64,
     duration: f64,
-    logs: &Path,
-    index: usize,
-) -> Result<Outcome> {
+    dir: PathBuf,
+    tag: &str,
+) -> Result<WallRun> {
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
-    let dir = logs.join(format!("{index:02}"));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let logs = Logs::Dir(dir.clone());
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    let mut router = Proc::router(&exe, &endpoint, &[], &logs)?;
-    let relay = match case.fault {
-        Fault::PartitionLeader => {
-            let upstream = endpoint.trim_start_matches("tcp/").parse()?;
-            Some(Relay::start(upstream).await?)
-        }
-        _ => None,
+    let router = Proc::router(&exe, &endpoint, &[], &logs)?;
+    let relay = if extras.relay {
+        let upstream = endpoint.trim_start_matches("tcp/").parse()?;
+        Some(Relay::start(upstream).await?)
+    } else {
+        None
     };
     let mut args = FleetArgs {
         clock: ClockMode::Realtime,
@@ -548,11 +653,11 @@ async fn process_case(
         startup_s: 60,
         ..FleetArgs::of("paper")
     };
-    if let Fault::RealtimeLoss { loss } = case.fault {
+    if let Some(loss) = extras.loss {
         args.netem.net_loss = Some(loss);
         args.netem.net_seed = Some(seed);
     }
-    let fleet = Fleet::new(&format!("formation/chaos{index}/{}", controller.as_str()))?;
+    let fleet = Fleet::new(&format!("formation/{tag}/{}", controller.as_str()))?;
     let mut plan = FleetPlan::new(fleet, args, controller, seed);
     plan.hub = Hub::Router(endpoint.clone());
     plan.launch = Launch::Processes {
@@ -564,21 +669,37 @@ async fn process_case(
     plan.monitor_grace = Duration::from_secs(3);
     // Detection and recovery are timed against every tick's arrival.
     plan.keep_series = true;
-    plan.standby_leader = case.fault.has_standby();
-    plan.leader_lease_ms = case.fault.has_standby().then_some(LEADER_LEASE_MS);
+    plan.standby_leader = extras.standby;
+    plan.leader_lease_ms = extras.standby.then_some(LEADER_LEASE_MS);
     plan.leader_connect = relay.as_ref().map(|r| r.endpoint().to_string());
-    let mut live = LiveFleet::start(plan).await?;
+    let live = LiveFleet::start(plan).await?;
     let s = live.scenario().clone();
+    let mut rig = Rig {
+        live,
+        router,
+        relay,
+        exe,
+        endpoint,
+        logs,
+    };
 
-    // The fault, once the sim's clock passes FAULT_AT_S.
-    let mut timeline = Timeline::default();
-    if !matches!(case.fault, Fault::Realtime | Fault::RealtimeLoss { .. }) {
-        let bus = live.bus().clone();
+    // Each strike and each repair, in time order.
+    let mut events: Vec<(f64, usize, bool)> = Vec::new();
+    for (i, (at, fault)) in schedule.iter().enumerate() {
+        events.push((*at, i, true));
+        if let Some(after) = fault.repair_after() {
+            events.push((at + after.as_secs_f64(), i, false));
+        }
+    }
+    events.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut timelines = vec![Timeline::default(); schedule.len()];
+    if let Some(&(first, _, _)) = events.first() {
+        let bus = rig.live.bus().clone();
         let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
-        let fault_tick = (FAULT_AT_S / s.tc).round() as u64;
+        let first_tick = (first / s.tc).round() as u64;
         let reached = tokio::time::timeout(Duration::from_secs(120), async {
             while let Some(sample) = clock.recv().await {
-                if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= fault_tick) {
+                if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= first_tick) {
                     return true;
                 }
             }
@@ -588,52 +709,34 @@ async fn process_case(
         .unwrap_or(false);
         if !reached {
             bail!(
-                "the run never reached t = {FAULT_AT_S} s: see the logs in {}",
+                "the run never reached t = {first} s: see the logs in {}",
                 dir.display()
             );
         }
-        timeline.fault = Some((Instant::now(), unix_ms()));
-        match case.fault {
-            Fault::KillFollower => {
-                live.signal("robot1", Signal::SIGKILL)?;
-                tokio::time::sleep(RESTART).await;
-                live.start_agent(AgentRole::Robot, RobotIds::one(1))?;
+        let base = Instant::now();
+        for (at, i, strike) in events {
+            tokio::time::sleep_until(base + Duration::from_secs_f64(at - first)).await;
+            let fault = schedule[i].1;
+            if strike {
+                timelines[i].fault = Some((Instant::now(), unix_ms()));
+                rig.strike(fault).await?;
+            } else {
+                rig.repair(fault).await?;
+                timelines[i].repair = Some((Instant::now(), unix_ms()));
             }
-            Fault::KillLeader | Fault::KillLeaderWithStandby => {
-                live.signal("leader", Signal::SIGKILL)?
-            }
-            Fault::PartitionLeader => {
-                let relay = relay.as_ref().expect("a relay for the partition");
-                relay.cut();
-                tokio::time::sleep(PARTITION).await;
-                relay.heal();
-            }
-            Fault::PauseSim => {
-                live.signal("sim", Signal::SIGSTOP)?;
-                tokio::time::sleep(RESTART).await;
-                live.signal("sim", Signal::SIGCONT)?;
-            }
-            Fault::RestartRouter => {
-                router.signal(Signal::SIGKILL)?;
-                router.wait_exit(Duration::from_secs(5))?;
-                tokio::time::sleep(ROUTER_DOWN).await;
-                router = Proc::router(&exe, &endpoint, &[], &logs)?;
-            }
-            Fault::Network { .. } | Fault::Realtime | Fault::RealtimeLoss { .. } => {
-                unreachable!("a process fault")
-            }
-        }
-        if !matches!(case.fault, Fault::KillLeader) {
-            timeline.repair = Some((Instant::now(), unix_ms()));
         }
     }
 
     // The sim ends the run; the others follow it.
+    let Rig {
+        live,
+        router,
+        relay,
+        ..
+    } = rig;
     let finished = live.finish().await?;
-    drop(router);
-    let trace = finished.trace();
-    let mut o = Outcome::new(case, &finished.metrics(trace), trace.ticks as usize);
-    o.panics = finished
+    drop((router, relay));
+    let panics = finished
         .logs
         .iter()
         .chain([&dir.join("router.log")])
@@ -641,10 +744,55 @@ async fn process_case(
             std::fs::read_to_string(p).map_or(0, |text| text.matches("panicked at").count() as u64)
         })
         .sum();
+    Ok(WallRun {
+        finished,
+        scenario: s,
+        timelines,
+        panics,
+        dir,
+    })
+}
+
+async fn process_case(
+    case: &Case,
+    controller: ControllerKind,
+    seed: u64,
+    duration: f64,
+    logs: &Path,
+    index: usize,
+) -> Result<Outcome> {
+    let schedule = match case.fault {
+        Fault::Realtime | Fault::RealtimeLoss { .. } => Vec::new(),
+        fault => vec![(FAULT_AT_S, fault)],
+    };
+    let extras = Extras {
+        standby: case.fault.has_standby(),
+        relay: matches!(case.fault, Fault::PartitionLeader),
+        loss: match case.fault {
+            Fault::RealtimeLoss { loss } => Some(loss),
+            _ => None,
+        },
+    };
+    let dir = logs.join(format!("{index:02}"));
+    let run = wall_clock_run(
+        &schedule,
+        extras,
+        controller,
+        seed,
+        duration,
+        dir,
+        &format!("chaos{index}"),
+    )
+    .await?;
+    let (finished, s) = (&run.finished, &run.scenario);
+    let timeline = run.timelines.first().copied().unwrap_or_default();
+    let trace = finished.trace();
+    let mut o = Outcome::new(case, &finished.metrics(trace), trace.ticks as usize);
+    o.panics = run.panics;
     o.errors = finished.errors.clone();
     o.stops = finished.stops();
     o.dropped_by_reason = finished.dropped();
-    o.logs = Some(dir);
+    o.logs = Some(run.dir.clone());
     o.detection_ms = detection(
         case.fault,
         &timeline,
@@ -654,7 +802,7 @@ async fn process_case(
     );
     o.recovery_ms = timeline
         .repair
-        .and_then(|(at, _)| recovery(&finished.monitor, &s, at));
+        .and_then(|(at, _)| recovery(&finished.monitor, s, at));
     let takeovers = finished.monitor.takeovers();
     o.takeovers = takeovers.len();
     o.takeover_ms = timeline
@@ -664,7 +812,6 @@ async fn process_case(
     o.command_gap_ms = finished.command_gap_ms();
     o.term_changes = finished.term_changes();
     o.refused_old_term = o.dropped_by_reason.get("old_term").copied().unwrap_or(0);
-    drop(relay);
     Ok(o)
 }
 
@@ -678,10 +825,10 @@ fn detection(
 ) -> Option<f64> {
     let (at, at_unix) = timeline.fault?;
     match fault {
-        Fault::KillFollower => monitor
+        Fault::KillFollower { robot } => monitor
             .ticks()
             .find(|(arrived, e, _)| {
-                *arrived >= at && e.followers.iter().any(|f| f.robot == 1 && !f.present)
+                *arrived >= at && e.followers.iter().any(|f| f.robot == robot && !f.present)
             })
             .map(|(arrived, _, _)| arrived.duration_since(at).as_secs_f64() * 1e3),
         // Every robot (the leader's body too) stops: the time of the last one.
@@ -701,16 +848,45 @@ fn detection(
 /// From the repair to the first of `SETTLED_TICKS` ticks in a row on which
 /// every follower is present and within `TOLERANCE_M` in estimate and in rho (ms).
 fn recovery(monitor: &Monitor, s: &Scenario, repaired: Instant) -> Option<f64> {
+    settled(monitor, repaired, |f, rho| {
+        (rho - f.s_hat.rho).abs() <= TOLERANCE_M
+            && (rho - s.follower[f.robot as usize - 1].rho_des).abs() <= TOLERANCE_M
+    })
+}
+
+/// Why each stop in `stops` had no reason: a robot stops only after its
+/// timeout without a command (in ticks, or on the wall clock).
+pub(crate) fn unexplained_stops(stops: &[StopEvent]) -> Vec<String> {
+    let s = Scenario::paper();
+    let timeout_ms = s.robot.timeout_ticks as f64 * s.tc * 1e3;
+    stops
+        .iter()
+        .filter(|stop| {
+            stop.ticks_without_command < s.robot.timeout_ticks
+                && stop.ms_without_command < 0.95 * timeout_ms
+        })
+        .map(|stop| {
+            format!(
+                "robot {} stopped at tick {} after only {} ticks and {:.0} ms without a command",
+                stop.robot, stop.tick, stop.ticks_without_command, stop.ms_without_command
+            )
+        })
+        .collect()
+}
+
+/// From `after` to the first of `SETTLED_TICKS` ticks in a row on which every
+/// follower is present and `good` (given its estimate and its true rho) (ms).
+pub(crate) fn settled(
+    monitor: &Monitor,
+    after: Instant,
+    good: impl Fn(&FollowerEstimate, f64) -> bool,
+) -> Option<f64> {
     let mut run: Option<(Instant, usize)> = None;
-    for (arrived, e, truth) in monitor.ticks().filter(|(a, _, _)| *a >= repaired) {
+    for (arrived, e, truth) in monitor.ticks().filter(|(a, _, _)| *a >= after) {
         let good = truth.is_some_and(|t| {
-            e.followers.iter().all(|f| {
-                let i = f.robot as usize - 1;
-                let rho = t.polar[i].rho;
-                f.present
-                    && (rho - f.s_hat.rho).abs() <= TOLERANCE_M
-                    && (rho - s.follower[i].rho_des).abs() <= TOLERANCE_M
-            })
+            e.followers
+                .iter()
+                .all(|f| f.present && good(f, t.polar[f.robot as usize - 1].rho))
         });
         run = match (good, run) {
             (false, _) => None,
@@ -720,7 +896,7 @@ fn recovery(monitor: &Monitor, s: &Scenario, repaired: Instant) -> Option<f64> {
         if let Some((first, n)) = run
             && n >= SETTLED_TICKS
         {
-            return Some(first.duration_since(repaired).as_secs_f64() * 1e3);
+            return Some(first.duration_since(after).as_secs_f64() * 1e3);
         }
     }
     None

@@ -8,6 +8,7 @@ mod record;
 mod router;
 mod run;
 mod secure;
+mod soak;
 mod view;
 
 use std::path::{Path, PathBuf};

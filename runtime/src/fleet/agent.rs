@@ -395,6 +395,9 @@ pub struct AgentReport {
     /// A robot's: how many times the term of its commands changed (takeovers).
     #[serde(default)]
     pub term_changes: u32,
+    /// The agent's peak resident memory (kB; Linux only).
+    #[serde(default)]
+    pub peak_rss_kb: Option<u64>,
     /// The sim's: wall time of the tick loop (s).
     #[serde(default)]
     pub loop_s: f64,
@@ -531,6 +534,7 @@ pub async fn run_agent(
         }
     };
     report.dropped = bus.drops.snapshot();
+    report.peak_rss_kb = super::peak_rss_kb();
     // The run is over: a slow goodbye (many sessions closing at once) is not a failure.
     if let Err(e) = bus.close().await {
         tracing::warn!("{e:#}");
