@@ -97,6 +97,9 @@ pub(crate) enum Fault {
     /// with a hot standby beside it: the standby takes over once the leader's
     /// lease runs out, and the healed leader's commands are all refused.
     PartitionLeader,
+    /// `formation record` gets SIGKILL, and a new one starts `RESTART` later
+    /// on a new file: the first file must be readable up to the kill.
+    KillRecorder,
 }
 
 /// When a process fault strikes: on the straight tract (14, 20] s, in active mode.
@@ -187,6 +190,10 @@ fn cases() -> Vec<Case> {
         Fault::KillLeaderWithStandby,
     ));
     v.push(case(
+        "recorder killed, restarted".into(),
+        Fault::KillRecorder,
+    ));
+    v.push(case(
         format!(
             "leader cut off {} s, standby takes over, healed",
             PARTITION.as_secs()
@@ -238,6 +245,9 @@ struct Outcome {
     refused_old_term: u64,
     /// Times a robot's commands changed term, over all robots.
     term_changes: u32,
+    /// The recorders' files, where the case records.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    recordings: Vec<RecordingFile>,
     /// Why the case failed; empty if it passed.
     failures: Vec<String>,
     logs: Option<PathBuf>,
@@ -399,6 +409,7 @@ impl Outcome {
             command_gap_ms: 0.0,
             refused_old_term: 0,
             term_changes: 0,
+            recordings: Vec::new(),
             failures: Vec::new(),
             logs: None,
         }
@@ -446,9 +457,32 @@ impl Outcome {
                 ));
             }
         }
-        if matches!(self.fault, Fault::KillLeaderWithStandby) && !self.stops.is_empty() {
+        if matches!(self.fault, Fault::KillRecorder) {
+            match &self.recordings[..] {
+                [killed, restarted] => {
+                    if let Some(e) = killed.error.as_ref().or(restarted.error.as_ref()) {
+                        fail(format!("a recording cannot be read: {e}"));
+                    }
+                    match killed.lost_before_kill_s {
+                        Some(s) if (0.0..=RECORDING_LOSS_S).contains(&s) => {}
+                        other => fail(format!(
+                            "the killed recorder's file ends {other:?} s before the kill (limit {RECORDING_LOSS_S} s)"
+                        )),
+                    }
+                    if !restarted.complete || restarted.samples == 0 {
+                        fail("the restarted recorder's file is not complete".into());
+                    }
+                }
+                other => fail(format!("{} recordings, not two", other.len())),
+            }
+        }
+        if matches!(
+            self.fault,
+            Fault::KillLeaderWithStandby | Fault::KillRecorder
+        ) && !self.stops.is_empty()
+        {
             fail(format!(
-                "{} robot stops: the standby took over too late",
+                "{} robot stops: the fleet stalled",
                 self.stops.len()
             ));
         }
@@ -523,6 +557,52 @@ async fn network_case(
     })
 }
 
+/// What a recorder's file holds, read back as `formation replay` reads it.
+#[derive(Clone, Debug, Serialize)]
+pub(crate) struct RecordingFile {
+    path: PathBuf,
+    /// Samples read back.
+    samples: usize,
+    /// It ends with its summary (the recorder was stopped, not killed).
+    complete: bool,
+    /// From its last sample to the kill (s): what the kill cost it, when it was killed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    lost_before_kill_s: Option<f64>,
+    /// Why it could not be read at all.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+}
+
+impl RecordingFile {
+    fn read(path: &Path, killed_unix_ms: Option<f64>) -> RecordingFile {
+        let mut file = RecordingFile {
+            path: path.to_path_buf(),
+            samples: 0,
+            complete: false,
+            lost_before_kill_s: None,
+            error: None,
+        };
+        match crate::record::read_raw(path) {
+            Ok((samples, truncated)) => {
+                file.samples = samples.len();
+                file.complete = truncated.is_none();
+                let last_ms = samples.last().map(|r| r.log_time as f64 / 1e6);
+                if !file.complete {
+                    file.lost_before_kill_s = killed_unix_ms
+                        .zip(last_ms)
+                        .map(|(kill, last)| (kill - last) / 1e3);
+                }
+            }
+            Err(e) => file.error = Some(format!("{e:#}")),
+        }
+        file
+    }
+}
+
+/// A killed recorder's file is readable up to at most this before the kill
+/// (s): it closes a chunk every second.
+const RECORDING_LOSS_S: f64 = 1.5;
+
 /// When the fault struck and when it was repaired, on this process's clock and as Unix time.
 #[derive(Clone, Copy, Default)]
 pub(crate) struct Timeline {
@@ -539,6 +619,8 @@ pub(crate) struct WallRun {
     /// `panicked at` in the children's logs and the router's.
     pub(crate) panics: u64,
     pub(crate) dir: PathBuf,
+    /// The recorders' files, in the order they were started.
+    pub(crate) recordings: Vec<PathBuf>,
 }
 
 /// What a wall-clock run has beside its agents.
@@ -550,6 +632,8 @@ pub(crate) struct Extras {
     pub(crate) relay: bool,
     /// Loss on every key each agent receives.
     pub(crate) loss: Option<f64>,
+    /// A `formation record` of the fleet from its start (the sim waits for it).
+    pub(crate) recorder: bool,
 }
 
 /// The fleet of a wall-clock run, and the router and relay its faults act on.
@@ -557,16 +641,21 @@ struct Rig {
     live: LiveFleet,
     router: Proc,
     relay: Option<Relay>,
+    /// The recorder running, and every file a recorder was started on.
+    recorder: Option<Proc>,
+    recordings: Vec<PathBuf>,
+    fleet: String,
     exe: PathBuf,
     endpoint: String,
     logs: Logs,
+    dir: PathBuf,
 }
 
 impl Fault {
     /// How long after it strikes the fault is repaired; `None`: never.
     fn repair_after(&self) -> Option<Duration> {
         match self {
-            Fault::KillFollower { .. } | Fault::PauseSim => Some(RESTART),
+            Fault::KillFollower { .. } | Fault::PauseSim | Fault::KillRecorder => Some(RESTART),
             Fault::RestartRouter => Some(ROUTER_DOWN),
             Fault::PartitionLeader => Some(PARTITION),
             // The standby is the repair: the formation is judged from the kill.
@@ -580,6 +669,32 @@ impl Fault {
 }
 
 impl Rig {
+    /// A recorder of the whole fleet on a new file, `recording-<n>.mcap`.
+    fn start_recorder(&mut self) -> Result<()> {
+        let n = self.recordings.len() + 1;
+        let out = self.dir.join(format!("recording-{n}.mcap"));
+        let args = [
+            "record",
+            "--out",
+            &out.display().to_string(),
+            "--fleet",
+            &self.fleet,
+            "--mode",
+            "client",
+            "--connect",
+            &self.endpoint,
+        ]
+        .map(String::from);
+        self.recorder = Some(Proc::formation(
+            &self.exe,
+            &args,
+            &format!("recorder{n}"),
+            &self.logs,
+        )?);
+        self.recordings.push(out);
+        Ok(())
+    }
+
     async fn strike(&mut self, fault: Fault) -> Result<()> {
         match fault {
             Fault::KillFollower { robot } => {
@@ -597,6 +712,11 @@ impl Rig {
                 self.relay.as_ref().context("no relay to cut")?.cut();
                 Ok(())
             }
+            Fault::KillRecorder => self
+                .recorder
+                .as_mut()
+                .context("no recorder to kill")?
+                .signal(Signal::SIGKILL),
             Fault::Network { .. } | Fault::Realtime | Fault::RealtimeLoss { .. } => {
                 unreachable!("not a fault that strikes")
             }
@@ -617,6 +737,7 @@ impl Rig {
                 self.relay.as_ref().context("no relay to heal")?.heal();
                 Ok(())
             }
+            Fault::KillRecorder => self.start_recorder(),
             _ => Ok(()),
         }
     }
@@ -653,11 +774,15 @@ pub(crate) async fn wall_clock_run(
         startup_s: 60,
         ..FleetArgs::of("paper")
     };
+    if extras.recorder {
+        args.await_roles.push("recorder".to_string());
+    }
     if let Some(loss) = extras.loss {
         args.netem.net_loss = Some(loss);
         args.netem.net_seed = Some(seed);
     }
     let fleet = Fleet::new(&format!("formation/{tag}/{}", controller.as_str()))?;
+    let fleet_name = fleet.name().to_string();
     let mut plan = FleetPlan::new(fleet, args, controller, seed);
     plan.hub = Hub::Router(endpoint.clone());
     plan.launch = Launch::Processes {
@@ -678,10 +803,17 @@ pub(crate) async fn wall_clock_run(
         live,
         router,
         relay,
+        recorder: None,
+        recordings: Vec::new(),
+        fleet: fleet_name,
         exe,
         endpoint,
         logs,
+        dir: dir.clone(),
     };
+    if extras.recorder {
+        rig.start_recorder()?;
+    }
 
     // Each strike and each repair, in time order.
     let mut events: Vec<(f64, usize, bool)> = Vec::new();
@@ -732,9 +864,16 @@ pub(crate) async fn wall_clock_run(
         live,
         router,
         relay,
+        recorder,
+        recordings,
         ..
     } = rig;
     let finished = live.finish().await?;
+    // SIGTERM: the recorder writes its summary and ends the file cleanly.
+    if let Some(mut recorder) = recorder {
+        recorder.signal(Signal::SIGTERM)?;
+        recorder.wait_exit(Duration::from_secs(20))?;
+    }
     drop((router, relay));
     let panics = finished
         .logs
@@ -750,6 +889,7 @@ pub(crate) async fn wall_clock_run(
         timelines,
         panics,
         dir,
+        recordings,
     })
 }
 
@@ -768,6 +908,7 @@ async fn process_case(
     let extras = Extras {
         standby: case.fault.has_standby(),
         relay: matches!(case.fault, Fault::PartitionLeader),
+        recorder: matches!(case.fault, Fault::KillRecorder),
         loss: match case.fault {
             Fault::RealtimeLoss { loss } => Some(loss),
             _ => None,
@@ -812,6 +953,11 @@ async fn process_case(
     o.command_gap_ms = finished.command_gap_ms();
     o.term_changes = finished.term_changes();
     o.refused_old_term = o.dropped_by_reason.get("old_term").copied().unwrap_or(0);
+    o.recordings = run
+        .recordings
+        .iter()
+        .map(|p| RecordingFile::read(p, timeline.fault.map(|(_, unix)| unix)))
+        .collect();
     Ok(o)
 }
 
@@ -908,7 +1054,7 @@ fn table(outcomes: &[Outcome]) -> String {
     let mut t = String::from(
         "| case | clock | panics | rho err RMS [m] | rho trk RMS [m] | det J > thr, straight | \
          min separation [m] | saturated | misses | dropped | robot stops | detection [ms] | \
-         recovery [ms] | standby | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         recovery [ms] | standby, recorder | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for o in outcomes {
         let verdict = if o.failures.is_empty() {
@@ -942,6 +1088,24 @@ fn table(outcomes: &[Outcome]) -> String {
                 o.command_gap_ms,
                 o.refused_old_term
             )
+        } else if !o.recordings.is_empty() {
+            o.recordings
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    format!(
+                        "file {}: {} samples, {}",
+                        i + 1,
+                        r.samples,
+                        match (r.complete, r.lost_before_kill_s) {
+                            (true, _) => "complete".to_string(),
+                            (false, Some(s)) => format!("readable to {s:.2} s before the kill"),
+                            (false, None) => "cut short".to_string(),
+                        }
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; ")
         } else {
             "–".to_string()
         };

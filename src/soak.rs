@@ -169,6 +169,7 @@ pub fn soak(
             standby: true,
             relay: true,
             loss: None,
+            recorder: false,
         };
         let dir = logs.join(format!("soak{index:03}"));
         let run = runtime

@@ -14,7 +14,7 @@ fn the_quick_chaos_campaign_passes_without_panics() {
             .find(|c| c["case"] == name)
             .unwrap_or_else(|| panic!("no case {name:?}"))
     };
-    assert_eq!(cases.len(), 19, "every fault of the issues");
+    assert_eq!(cases.len(), 20, "every fault of the issues");
     for c in cases {
         assert_eq!(c["panics"], 0, "{}", c["case"]);
         assert_eq!(c["failures"], serde_json::json!([]), "{}", c["case"]);
@@ -57,6 +57,18 @@ fn the_quick_chaos_campaign_passes_without_panics() {
     for c in [k, p] {
         assert_eq!(c["term_changes"], 3, "{c}");
     }
+    // A killed recorder's file reads back up to its last chunk (closed every
+    // second); the new recorder's file is whole; the fleet did not notice.
+    let r = case("recorder killed, restarted");
+    let files = r["recordings"].as_array().unwrap();
+    assert_eq!(files.len(), 2, "{r}");
+    assert!(files[0]["samples"].as_u64().unwrap() > 1000, "{r}");
+    assert!(
+        files[0]["lost_before_kill_s"].as_f64().unwrap() <= 1.5,
+        "{r}"
+    );
+    assert_eq!(files[1]["complete"], true, "{r}");
+    assert_eq!(r["stops"], serde_json::json!([]), "{r}");
     // A restarted follower is noticed and back in formation within the run.
     let k = case("follower 1 killed, restarted");
     assert!(k["detection_ms"].as_f64().unwrap() < 1000.0, "{k}");

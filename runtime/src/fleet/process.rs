@@ -125,6 +125,13 @@ impl Proc {
         Ok(router)
     }
 
+    /// Starts `formation <args>` (`exe` is this executable), its stderr logged as `name`.
+    pub fn formation(exe: &Path, args: &[String], name: &str, logs: &Logs) -> Result<Proc> {
+        let mut cmd = Command::new(exe);
+        cmd.args(args).stdout(Stdio::null());
+        Proc::logged(cmd, name, logs)
+    }
+
     fn logged(mut cmd: Command, name: impl Into<String>, logs: &Logs) -> Result<Proc> {
         let name = name.into();
         let log = match logs {
