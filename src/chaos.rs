@@ -460,18 +460,14 @@ impl Outcome {
         if matches!(self.fault, Fault::KillRecorder) {
             match &self.recordings[..] {
                 [killed, restarted] => {
-                    if let Some(e) = killed.error.as_ref().or(restarted.error.as_ref()) {
-                        fail(format!("a recording cannot be read: {e}"));
+                    if killed.lost_before_kill_s.is_none() {
+                        fail("the killed recorder's file reads as whole".into());
                     }
-                    match killed.lost_before_kill_s {
-                        Some(s) if (0.0..=RECORDING_LOSS_S).contains(&s) => {}
-                        other => fail(format!(
-                            "the killed recorder's file ends {other:?} s before the kill (limit {RECORDING_LOSS_S} s)"
-                        )),
-                    }
-                    if !restarted.complete || restarted.samples == 0 {
-                        fail("the restarted recorder's file is not complete".into());
-                    }
+                    killed
+                        .problem(false)
+                        .into_iter()
+                        .chain(restarted.problem(true))
+                        .for_each(&mut fail);
                 }
                 other => fail(format!("{} recordings, not two", other.len())),
             }
@@ -574,7 +570,25 @@ pub(crate) struct RecordingFile {
 }
 
 impl RecordingFile {
-    fn read(path: &Path, killed_unix_ms: Option<f64>) -> RecordingFile {
+    /// What is wrong with it: unreadable; the last file (`last`) not whole;
+    /// a killed one's end too long before the kill.
+    pub(crate) fn problem(&self, last: bool) -> Option<String> {
+        let name = self.path.display();
+        if let Some(e) = &self.error {
+            return Some(format!("{name} cannot be read: {e}"));
+        }
+        if last && (!self.complete || self.samples == 0) {
+            return Some(format!("{name}, the last recording, is not whole"));
+        }
+        match self.lost_before_kill_s {
+            Some(s) if !(0.0..=RECORDING_LOSS_S).contains(&s) => Some(format!(
+                "{name} ends {s:.2} s before the kill (limit {RECORDING_LOSS_S} s)"
+            )),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn read(path: &Path, killed_unix_ms: Option<f64>) -> RecordingFile {
         let mut file = RecordingFile {
             path: path.to_path_buf(),
             samples: 0,

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tokio::time::Instant;
 
-use crate::chaos::{Extras, Fault, settled, unexplained_stops, wall_clock_run};
+use crate::chaos::{Extras, Fault, RecordingFile, settled, unexplained_stops, wall_clock_run};
 
 /// Each run's length (s): the paper's whole scenario.
 const RUN_S: f64 = 40.0;
@@ -82,6 +82,7 @@ fn kinds(followers: usize) -> Vec<Fault> {
             Fault::PartitionLeader,
             Fault::PauseSim,
             Fault::RestartRouter,
+            Fault::KillRecorder,
         ])
         .collect()
 }
@@ -123,6 +124,7 @@ fn name(fault: &Fault) -> String {
         Fault::PartitionLeader => "leader cut off".into(),
         Fault::PauseSim => "sim paused".into(),
         Fault::RestartRouter => "router restarted".into(),
+        Fault::KillRecorder => "recorder killed".into(),
         other => format!("{other:?}"),
     }
 }
@@ -169,7 +171,7 @@ pub fn soak(
             standby: true,
             relay: true,
             loss: None,
-            recorder: false,
+            recorder: true,
         };
         let dir = logs.join(format!("soak{index:03}"));
         let run = runtime
@@ -184,6 +186,12 @@ pub fn soak(
             ))
             .with_context(|| format!("soak run {}", index + 1))?;
         let r = check(index, faults, &run);
+        // A run that held keeps its logs; its recordings (10 MB each) go.
+        if r.failures.is_empty() {
+            for file in &run.recordings {
+                let _ = std::fs::remove_file(file);
+            }
+        }
         eprintln!(
             "  {}{}",
             if r.failures.is_empty() {
@@ -279,6 +287,17 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
         failures.push("the leader was lost and no standby took over".into());
     }
     failures.extend(unexplained_stops(&stops));
+    // Every recording reads back; a killed recorder's up to its last chunk.
+    let killed = run
+        .timelines
+        .iter()
+        .zip(&faults)
+        .find(|(_, (_, f))| matches!(f, Fault::KillRecorder))
+        .and_then(|(t, _)| t.fault.map(|(_, unix)| unix));
+    for (i, path) in run.recordings.iter().enumerate() {
+        let file = RecordingFile::read(path, killed.filter(|_| i == 0));
+        failures.extend(file.problem(i + 1 == run.recordings.len()));
+    }
     let last = run
         .timelines
         .iter()
