@@ -248,6 +248,9 @@ struct Outcome {
     /// The recorders' files, where the case records.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     recordings: Vec<RecordingFile>,
+    /// What the recordings together hold of what the agents published.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recorded: Option<crate::record::Account>,
     /// Why the case failed; empty if it passed.
     failures: Vec<String>,
     logs: Option<PathBuf>,
@@ -410,6 +413,7 @@ impl Outcome {
             refused_old_term: 0,
             term_changes: 0,
             recordings: Vec::new(),
+            recorded: None,
             failures: Vec::new(),
             logs: None,
         }
@@ -635,6 +639,8 @@ pub(crate) struct WallRun {
     pub(crate) dir: PathBuf,
     /// The recorders' files, in the order they were started.
     pub(crate) recordings: Vec<PathBuf>,
+    /// The fleet's name, its keys' prefix.
+    pub(crate) fleet: String,
 }
 
 /// What a wall-clock run has beside its agents.
@@ -880,6 +886,7 @@ pub(crate) async fn wall_clock_run(
         relay,
         recorder,
         recordings,
+        fleet,
         ..
     } = rig;
     let finished = live.finish().await?;
@@ -904,6 +911,7 @@ pub(crate) async fn wall_clock_run(
         panics,
         dir,
         recordings,
+        fleet,
     })
 }
 
@@ -972,6 +980,10 @@ async fn process_case(
         .iter()
         .map(|p| RecordingFile::read(p, timeline.fault.map(|(_, unix)| unix)))
         .collect();
+    if !run.recordings.is_empty() {
+        let recorded = crate::record::count_by_key(&run.recordings, &run.fleet)?;
+        o.recorded = Some(crate::record::Account::of(&finished.sent(), &recorded));
+    }
     Ok(o)
 }
 
@@ -1120,6 +1132,9 @@ fn table(outcomes: &[Outcome]) -> String {
                 })
                 .collect::<Vec<_>>()
                 .join("; ")
+                + &o.recorded
+                    .as_ref()
+                    .map_or(String::new(), |a| format!("; together {}", a.line()))
         } else {
             "–".to_string()
         };

@@ -6,11 +6,18 @@
 //! robots' poses as `foxglove.PosesInFrame` for its 3D panel. Chunks are closed
 //! every second, so a recorder that dies leaves a file readable up to its last
 //! chunk; Ctrl-C (or SIGTERM) writes the summary and ends the file cleanly.
+//!
+//! Between the network and the disk sits a bounded queue: a recorder that
+//! cannot keep up drops samples and counts them by key rather than push back
+//! on the fleet's publishers. What it recorded and lost by key goes into the
+//! file's metadata (`formation.recorder`) and the last line it prints.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -29,6 +36,11 @@ use formation_runtime::bus::{NetArgs, format_of};
 const META_KEY: &str = "zenoh.key";
 const META_ENCODING: &str = "zenoh.encoding";
 const RAW_ENCODING: &str = "zenoh";
+/// Samples held between the network and the disk (about 10 s of a
+/// 100-follower fleet); beyond it they are dropped and counted by key.
+const QUEUE: usize = 65_536;
+/// The metadata record of what was recorded and lost.
+const META_RECORDER: &str = "formation.recorder";
 
 #[derive(clap::Args)]
 pub struct RecordArgs {
@@ -77,6 +89,16 @@ struct Sink {
     viewer: Viewer,
     sequence: u32,
     samples: u64,
+    /// Samples written, by key.
+    per_key: BTreeMap<String, u64>,
+}
+
+/// What the receiving side saw: samples lost to a full queue, by key, and the
+/// queue's longest.
+#[derive(Default)]
+struct Intake {
+    lost: Mutex<BTreeMap<String, u64>>,
+    peak: AtomicUsize,
 }
 
 impl Sink {
@@ -97,6 +119,7 @@ impl Sink {
             viewer,
             sequence: 0,
             samples: 0,
+            per_key: BTreeMap::new(),
         })
     }
 
@@ -172,6 +195,30 @@ impl Sink {
             }
         }
         self.samples += 1;
+        *self.per_key.entry(r.key.clone()).or_default() += 1;
+        Ok(())
+    }
+
+    /// The file's account of itself: samples recorded and lost by key, and the queue.
+    fn write_account(&mut self, intake: &Intake) -> Result<()> {
+        let mut metadata = BTreeMap::from([
+            ("samples".to_string(), self.samples.to_string()),
+            ("queue_capacity".to_string(), QUEUE.to_string()),
+            (
+                "queue_peak".to_string(),
+                intake.peak.load(Ordering::Relaxed).to_string(),
+            ),
+        ]);
+        for (key, n) in &self.per_key {
+            metadata.insert(format!("recorded/{key}"), n.to_string());
+        }
+        for (key, n) in intake.lost.lock().expect("not poisoned").iter() {
+            metadata.insert(format!("lost/{key}"), n.to_string());
+        }
+        self.writer.write_metadata(&mcap::records::Metadata {
+            name: META_RECORDER.to_string(),
+            metadata,
+        })?;
         Ok(())
     }
 }
@@ -202,10 +249,11 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     );
     let mut sink = Sink::create(&args.out, viewer)?;
     let session = args.net.or_local()?.open().await?;
-    let (tx, mut rx) = mpsc::unbounded_channel::<Received>();
+    let (tx, mut rx) = mpsc::channel::<Received>(QUEUE);
+    let intake = Arc::new(Intake::default());
     let mut subscribers = Vec::new();
     for k in &keys {
-        let tx = tx.clone();
+        let (tx, intake) = (tx.clone(), intake.clone());
         let sub = session
             .declare_subscriber(k.clone())
             .callback(move |sample| {
@@ -213,13 +261,29 @@ pub async fn record(args: RecordArgs) -> Result<()> {
                 let publish_time = sample
                     .timestamp()
                     .map_or(log_time, |t| nanos(t.get_time().to_system_time()));
-                let _ = tx.send(Received {
+                let received = Received {
                     key: sample.key_expr().to_string(),
                     encoding: sample.encoding().to_string(),
                     payload: sample.payload().to_bytes().into_owned(),
                     log_time,
                     publish_time,
-                });
+                };
+                // Never wait in Zenoh's callback: a full queue loses the sample, counted.
+                match tx.try_send(received) {
+                    Ok(()) => {
+                        let held = QUEUE - tx.capacity();
+                        intake.peak.fetch_max(held, Ordering::Relaxed);
+                    }
+                    Err(mpsc::error::TrySendError::Full(r)) => {
+                        *intake
+                            .lost
+                            .lock()
+                            .expect("not poisoned")
+                            .entry(r.key)
+                            .or_default() += 1;
+                    }
+                    Err(mpsc::error::TrySendError::Closed(_)) => {}
+                }
             })
             .await
             .map_err(|e| anyhow!("cannot subscribe to {k}: {e}"))?;
@@ -275,17 +339,28 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     while let Ok(r) = rx.try_recv() {
         sink.write(&r)?;
     }
+    sink.write_account(&intake)?;
     sink.writer
         .finish()
         .context("cannot finish the MCAP file")?;
     let size = std::fs::metadata(&args.out).map_or(0, |m| m.len());
+    let lost = intake.lost.lock().expect("not poisoned").clone();
     eprintln!(
-        "recorded {} samples on {} keys in {:.1} s: {} ({:.1} MB)",
+        "recorded {} samples on {} keys in {:.1} s: {} ({:.1} MB); queue peak {} of {QUEUE}; lost to a full queue: {}",
         sink.samples,
         sink.raw.len(),
         started.elapsed().as_secs_f64(),
         args.out.display(),
-        size as f64 / 1e6
+        size as f64 / 1e6,
+        intake.peak.load(Ordering::Relaxed),
+        if lost.is_empty() {
+            "none".to_string()
+        } else {
+            lost.iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
     );
     // The file is complete: a slow goodbye to a fleet that is gone is only a warning.
     match tokio::time::timeout(Duration::from_secs(5), session.close()).await {
@@ -359,6 +434,89 @@ pub fn read_raw(path: &Path) -> Result<(Vec<Recorded>, Option<String>)> {
 }
 
 /// The fleets of the recorded keys.
+/// Samples of `fleet` in recordings, by key relative to the fleet: what
+/// each file reads back, a killed recorder's up to its last chunk.
+pub fn count_by_key(paths: &[PathBuf], fleet: &str) -> Result<BTreeMap<String, u64>> {
+    let mut counts = BTreeMap::new();
+    for path in paths {
+        let (samples, _) = read_raw(path)?;
+        for r in samples {
+            if let Some((f, key)) = Key::split(&r.key)
+                && f == fleet
+            {
+                *counts.entry(key.relative()).or_default() += 1;
+            }
+        }
+    }
+    Ok(counts)
+}
+
+/// What a recording holds of what the publishers sent, by key.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Account {
+    /// Samples published on the recorded keys.
+    pub published: u64,
+    /// Samples the recording holds of them.
+    pub recorded: u64,
+    /// Keys with fewer samples recorded than published, and how many fewer.
+    pub lost: BTreeMap<String, u64>,
+    /// Keys with more recorded than published (a publisher that did not
+    /// report, as one killed), and how many more.
+    pub unaccounted: BTreeMap<String, u64>,
+}
+
+impl Account {
+    /// `recorded` against `sent`, key by key.
+    pub fn of(sent: &BTreeMap<String, u64>, recorded: &BTreeMap<String, u64>) -> Account {
+        let mut a = Account::default();
+        for key in sent.keys().chain(recorded.keys()) {
+            if a.lost.contains_key(key) || a.unaccounted.contains_key(key) {
+                continue;
+            }
+            let (s, r) = (
+                sent.get(key).copied().unwrap_or(0),
+                recorded.get(key).copied().unwrap_or(0),
+            );
+            if s > r {
+                a.lost.insert(key.clone(), s - r);
+            } else if r > s {
+                a.unaccounted.insert(key.clone(), r - s);
+            }
+        }
+        a.published = sent.values().sum();
+        a.recorded = recorded.values().sum();
+        a
+    }
+
+    /// One line: how much of what was published the recording holds, and what it lost.
+    pub fn line(&self) -> String {
+        let list = |m: &BTreeMap<String, u64>| {
+            let mut v: Vec<String> = m.iter().map(|(k, n)| format!("{k} {n}")).collect();
+            if v.len() > 8 {
+                let more = v.len() - 8;
+                v.truncate(8);
+                v.push(format!("and {more} more keys"));
+            }
+            v.join(", ")
+        };
+        let lost: u64 = self.lost.values().sum();
+        let mut line = format!(
+            "{} of {} samples published; lost {}",
+            self.recorded,
+            self.published,
+            if lost == 0 {
+                "none".to_string()
+            } else {
+                format!("{lost}: {}", list(&self.lost))
+            }
+        );
+        if !self.unaccounted.is_empty() {
+            line += &format!("; more than published: {}", list(&self.unaccounted));
+        }
+        line
+    }
+}
+
 fn recorded_fleets(samples: &[Recorded]) -> std::collections::BTreeSet<&str> {
     samples
         .iter()

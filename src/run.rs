@@ -3,12 +3,15 @@
 //! metrics of `simulate` (the fleet orchestrator is [`formation_runtime::fleet`]).
 
 use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::record::Account;
 
 use anyhow::{Context, Result};
 use formation_runtime::ClockMode;
 use formation_runtime::bus::NetArgs;
 use formation_runtime::fleet::agent::FleetArgs;
-use formation_runtime::fleet::process::Logs;
+use formation_runtime::fleet::process::{Logs, Proc, Signal};
 use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, LocalHub, Topology, fleet_of};
 use formation_sim::Report;
 
@@ -56,6 +59,12 @@ pub struct RunArgs {
     /// leader's estimates and takes over, in a higher term, if the leader goes.
     #[arg(long, conflicts_with = "one_session")]
     standby_leader: bool,
+    /// Record the fleet's traffic to this MCAP file (a `formation record`
+    /// process, which the sim waits for) and say, key by key, how much of what
+    /// the agents published it holds. With several controllers, one file
+    /// each: FILE's name with `-<controller>` before its extension.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
     /// Serve a live view to the Foxglove app on this address (default
     /// 127.0.0.1:8765; open the app, "Open connection", ws://ADDR, and load
     /// docs/foxglove-layout.json).
@@ -95,8 +104,23 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut traces = Vec::new();
     let mut metrics = Vec::new();
     let mut figures = Vec::new();
-    for c in crate::controllers(args.controller) {
-        let mut plan = FleetPlan::new(fleet_of(c, "")?, args.fleet_args.clone(), c, args.seed);
+    let mut accounts = Vec::new();
+    let controllers = crate::controllers(args.controller);
+    for c in controllers.iter().copied() {
+        let fleet = fleet_of(c, "")?;
+        let mut fleet_args = args.fleet_args.clone();
+        let recording = args.record.as_ref().map(|path| {
+            if controllers.len() > 1 {
+                suffixed(path, c.as_str())
+            } else {
+                path.clone()
+            }
+        });
+        if recording.is_some() {
+            fleet_args.await_roles.push("recorder".to_string());
+        }
+        let fleet_name = fleet.name().to_string();
+        let mut plan = FleetPlan::new(fleet, fleet_args, c, args.seed);
         plan.hub = Hub::Monitor {
             topology: args.topology,
             listen: args.listen.clone(),
@@ -118,7 +142,18 @@ pub async fn run(args: RunArgs) -> Result<()> {
         if let Some(n) = notice.take() {
             eprintln!("{n}");
         }
+        let mut recorder = match &recording {
+            Some(path) => Some(start_recorder(path, &fleet_name, &hub.endpoint)?),
+            None => None,
+        };
         let finished = live.finish().await?;
+        if let (Some(path), Some(mut proc)) = (&recording, recorder.take()) {
+            // SIGTERM: the recorder drains its queue and ends the file cleanly.
+            proc.signal(Signal::SIGTERM)?;
+            proc.wait_exit(Duration::from_secs(60))?;
+            let recorded = crate::record::count_by_key(std::slice::from_ref(path), &fleet_name)?;
+            accounts.push((c, path.clone(), Account::of(&finished.sent(), &recorded)));
+        }
         let fig = finished.figures();
         if args.fleet_args.clock == ClockMode::Realtime {
             let robots = finished.scenario.followers() + 1;
@@ -193,6 +228,14 @@ pub async fn run(args: RunArgs) -> Result<()> {
             );
         }
     }
+    for (c, path, account) in &accounts {
+        runtime_table += &format!(
+            "  {:<10} recording {}: {}\n",
+            c.as_str(),
+            path.display(),
+            account.line()
+        );
+    }
     if args.json {
         println!("{json}");
         eprint!("{runtime_table}");
@@ -201,4 +244,35 @@ pub async fn run(args: RunArgs) -> Result<()> {
         print!("\n{runtime_table}\n{}", report.summary());
     }
     Ok(())
+}
+
+/// `path` with `-<tag>` before its extension: `run.mcap` -> `run-switching.mcap`.
+fn suffixed(path: &std::path::Path, tag: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map_or("recording".into(), |s| s.to_string_lossy());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{tag}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{tag}"),
+    };
+    path.with_file_name(name)
+}
+
+/// `formation record` of `fleet` to `path`, joined through the run's hub.
+fn start_recorder(path: &std::path::Path, fleet: &str, hub: &str) -> Result<Proc> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let exe = std::env::current_exe().context("cannot find the formation executable")?;
+    let args = [
+        "record",
+        "--out",
+        &path.display().to_string(),
+        "--fleet",
+        fleet,
+        "--connect",
+        hub,
+    ]
+    .map(String::from);
+    Proc::formation(&exe, &args, "recorder", &Logs::Inherit)
 }

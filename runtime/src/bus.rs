@@ -477,6 +477,8 @@ pub struct Bus {
     pub format: Format,
     /// Its refused samples, by reason.
     pub drops: Arc<Drops>,
+    /// What its nodes published, by key (relative to the fleet), once each has ended.
+    pub sent: Arc<Mutex<BTreeMap<String, u64>>>,
     /// The agent's name, for the log.
     pub agent: String,
     /// The injected impairments this agent applies to what it receives.
@@ -535,6 +537,7 @@ impl Bus {
             fleet,
             format,
             drops: Arc::new(Drops::default()),
+            sent: Arc::default(),
             agent: agent.into(),
             net: Arc::new(NetRules::none()),
             delay_inbound: false,

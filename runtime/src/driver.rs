@@ -152,7 +152,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                 p.looped_back,
             )
             .await?;
-        publishers.insert(p.key, publisher);
+        publishers.insert(p.key, (publisher, 0u64));
     }
 
     let mut notices = Vec::new();
@@ -165,7 +165,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
         while let Some(out) = node.poll_output() {
             match out {
                 Output::Publish { key, payload } => {
-                    let Some(publisher) = publishers.get(&key) else {
+                    let Some((publisher, sent)) = publishers.get_mut(&key) else {
                         return Err(RuntimeError::Publish {
                             key: key.relative(),
                             reason: "the node never declared it".to_string(),
@@ -179,6 +179,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                             key: publisher.key_expr().to_string(),
                             reason: e.to_string(),
                         })?;
+                    *sent += 1;
                 }
                 Output::Drop { reason, detail } => bus.drop(reason, &detail),
                 Output::Notice(notice) => {
@@ -257,6 +258,10 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
     drop(tokens);
     drop(presence);
     drop(subscribers);
+    let mut counts = bus.sent.lock().expect("not poisoned");
+    for (key, (_, n)) in publishers.into_iter().filter(|(_, (_, n))| *n > 0) {
+        *counts.entry(key.relative()).or_default() += n;
+    }
     Ok(notices)
 }
 

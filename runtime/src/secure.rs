@@ -267,6 +267,9 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
                 ));
                 let who = node.who();
                 g.of_node(fleet, &node, who);
+                // The same user may run the leader's hot standby.
+                g.tokens
+                    .insert(fleet.key(&Key::Alive(Who::new(Role::Standby, u32::from(parent)))));
             }
         }
         if matches!(role, AgentRole::Robot | AgentRole::Host) {

@@ -296,3 +296,41 @@ fn a_killed_recorder_leaves_a_readable_file_and_replay_says_so() {
         "{err}"
     );
 }
+
+/// `run --record`: the recording holds every sample the agents published, key
+/// by key, and `run` says so against the publishers' own counts.
+#[test]
+fn a_recorded_run_holds_every_sample_published() {
+    let dir = Scratch::new("run-record");
+    let file = dir.0.join("sub").join("run.mcap");
+    let out = formation(&[
+        "run",
+        "--controller",
+        "switching",
+        "--duration",
+        "3",
+        "--record",
+        file.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("samples published"))
+        .unwrap_or_else(|| panic!("no recording line in {stdout}"));
+    let counts: Vec<u64> = line
+        .split(": ")
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .filter_map(|w| w.parse().ok())
+        .take(2)
+        .collect();
+    assert_eq!(counts.len(), 2, "{line}");
+    // Three robots' camera, view, command and wheels, the clock, truth and
+    // estimate, over 300 ticks.
+    assert!(counts[0] > 300 * 12, "{line}");
+    assert_eq!(counts[0], counts[1], "{line}");
+    assert!(line.ends_with("lost none"), "{line}");
+    let recorded: usize = read(&file).raw.values().map(Vec::len).sum();
+    assert_eq!(recorded as u64, counts[0]);
+}

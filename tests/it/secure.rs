@@ -618,13 +618,15 @@ fn designed(user: &str, what: Try, key: &str) -> bool {
         },
         Try::Subscribe => match user {
             "sim" => key.ends_with("/wheels"),
-            "leader" => key.ends_with("/view") || key == "sim/clock",
+            // Its own estimate key too: a standby follows it, a leader steps down on a newer term.
+            "leader" => key.ends_with("/view") || key == "sim/clock" || key == "leader/estimate",
             "monitor" => ["sim/truth", "leader/estimate", "sim/clock"].contains(&key),
             "recorder" | "viewer" => true,
             _ => own("camera") || own("cmd") || key == "sim/clock",
         },
         Try::Token => match (user, robot) {
             ("viewer", _) => false,
+            ("leader", None) => key == "alive/leader/0" || key == "alive/standby/0",
             (_, Some(i)) => key == format!("alive/robot/{i}"),
             (role, None) => key == format!("alive/{role}/0"),
         },

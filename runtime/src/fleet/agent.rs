@@ -398,6 +398,9 @@ pub struct AgentReport {
     /// The agent's peak resident memory (kB; Linux only).
     #[serde(default)]
     pub peak_rss_kb: Option<u64>,
+    /// Samples it published, by key relative to the fleet.
+    #[serde(default)]
+    pub sent: BTreeMap<String, u64>,
     /// The sim's: wall time of the tick loop (s).
     #[serde(default)]
     pub loop_s: f64,
@@ -535,6 +538,7 @@ pub async fn run_agent(
     };
     report.dropped = bus.drops.snapshot();
     report.peak_rss_kb = super::peak_rss_kb();
+    report.sent = bus.sent.lock().expect("not poisoned").clone();
     // The run is over: a slow goodbye (many sessions closing at once) is not a failure.
     if let Err(e) = bus.close().await {
         tracing::warn!("{e:#}");

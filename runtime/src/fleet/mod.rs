@@ -655,6 +655,17 @@ impl Finished {
         dropped
     }
 
+    /// Samples published by the agents that ended well, by key relative to the fleet.
+    pub fn sent(&self) -> BTreeMap<String, u64> {
+        let mut sent = BTreeMap::new();
+        for r in &self.reports {
+            for (k, n) in &r.sent {
+                *sent.entry(k.clone()).or_insert(0) += n;
+            }
+        }
+        sent
+    }
+
     /// Times the robots' commands changed term, summed over the robots: one
     /// per robot per takeover, if no replaced leader ever commands again.
     pub fn term_changes(&self) -> u32 {
