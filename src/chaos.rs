@@ -859,6 +859,8 @@ pub(crate) async fn wall_clock_run(
         })
         .await
         .unwrap_or(false);
+        // Unread, its queue would fill and stall the session's delivery.
+        drop(clock);
         if !reached {
             bail!(
                 "the run never reached t = {first} s: see the logs in {}",
