@@ -142,8 +142,8 @@ impl Fault {
         )
     }
 
-    /// Whether a hot standby runs beside the leader.
-    fn has_standby(&self) -> bool {
+    /// The leader is lost (killed or cut off) with a hot standby beside it.
+    pub(crate) fn has_standby(&self) -> bool {
         matches!(self, Fault::KillLeaderWithStandby | Fault::PartitionLeader)
     }
 }

@@ -95,8 +95,7 @@ fn draw(rng: &mut ChaCha8Rng, followers: usize) -> Vec<(f64, Fault)> {
     let n = rng.random_range(1..=3);
     let mut chosen: Vec<Fault> = Vec::new();
     for fault in pool {
-        let leader = |f: &Fault| matches!(f, Fault::KillLeaderWithStandby | Fault::PartitionLeader);
-        if chosen.len() < n && !(leader(&fault) && chosen.iter().any(leader)) {
+        if chosen.len() < n && !(fault.has_standby() && chosen.iter().any(Fault::has_standby)) {
             chosen.push(fault);
         }
     }
@@ -280,9 +279,7 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
             "the robots' commands changed term {term_changes} times in {takeovers} takeovers"
         ));
     }
-    let leader_lost = faults
-        .iter()
-        .any(|(_, f)| matches!(f, Fault::KillLeaderWithStandby | Fault::PartitionLeader));
+    let leader_lost = faults.iter().any(|(_, f)| f.has_standby());
     if leader_lost && takeovers == 0 {
         failures.push("the leader was lost and no standby took over".into());
     }
@@ -411,10 +408,7 @@ mod tests {
             let d = draw(&mut a, 2);
             assert_eq!(format!("{d:?}"), format!("{:?}", draw(&mut b, 2)));
             sizes[d.len()] += 1;
-            let leader = d
-                .iter()
-                .filter(|(_, f)| matches!(f, Fault::KillLeaderWithStandby | Fault::PartitionLeader))
-                .count();
+            let leader = d.iter().filter(|(_, f)| f.has_standby()).count();
             assert!(leader <= 1, "{d:?}");
             assert!(d.iter().all(|(t, _)| (STRIKE_S.0..=STRIKE_S.1).contains(t)));
             assert!(d.windows(2).all(|w| w[0].0 <= w[1].0), "in time order");

@@ -646,24 +646,26 @@ impl Finished {
 
     /// Every agent's drops, by reason.
     pub fn dropped(&self) -> BTreeMap<String, u64> {
-        let mut dropped = BTreeMap::new();
+        self.summed(|r| &r.dropped)
+    }
+
+    /// One count of every report's, summed key by key.
+    fn summed(
+        &self,
+        counts: impl Fn(&AgentReport) -> &BTreeMap<String, u64>,
+    ) -> BTreeMap<String, u64> {
+        let mut sum = BTreeMap::new();
         for r in &self.reports {
-            for (k, v) in &r.dropped {
-                *dropped.entry(k.clone()).or_insert(0) += v;
+            for (k, n) in counts(r) {
+                *sum.entry(k.clone()).or_insert(0) += n;
             }
         }
-        dropped
+        sum
     }
 
     /// Samples published by the agents that ended well, by key relative to the fleet.
     pub fn sent(&self) -> BTreeMap<String, u64> {
-        let mut sent = BTreeMap::new();
-        for r in &self.reports {
-            for (k, n) in &r.sent {
-                *sent.entry(k.clone()).or_insert(0) += n;
-            }
-        }
-        sent
+        self.summed(|r| &r.sent)
     }
 
     /// Times the robots' commands changed term, summed over the robots: one
