@@ -100,6 +100,10 @@ pub(crate) enum Fault {
     /// `formation record` gets SIGKILL, and a new one starts `RESTART` later
     /// on a new file: the first file must be readable up to the kill.
     KillRecorder,
+    /// With two routers linked to each other and the agents spread over them
+    /// ([`Hub::primary`]), the first (the leader's and the sim's) gets SIGKILL
+    /// and stays dead: its clients fail over to the second, and no robot stops.
+    KillOneOfTwoRouters,
 }
 
 /// When a process fault strikes: on the straight tract (14, 20] s, in active mode.
@@ -140,6 +144,19 @@ impl Fault {
             self,
             Fault::KillLeader | Fault::PauseSim | Fault::RestartRouter
         )
+    }
+
+    /// Whether no robot may stop: the fault has a part to take over.
+    fn robots_must_go_on(&self) -> bool {
+        matches!(
+            self,
+            Fault::KillLeaderWithStandby | Fault::KillRecorder | Fault::KillOneOfTwoRouters
+        )
+    }
+
+    /// It acts on the first router.
+    pub(crate) fn is_the_first_routers(&self) -> bool {
+        matches!(self, Fault::RestartRouter | Fault::KillOneOfTwoRouters)
     }
 
     /// The leader is lost (killed or cut off) with a hot standby beside it.
@@ -185,6 +202,10 @@ fn cases() -> Vec<Case> {
     v.push(case("leader killed".into(), Fault::KillLeader));
     v.push(case("sim paused 1 s".into(), Fault::PauseSim));
     v.push(case("router restarted".into(), Fault::RestartRouter));
+    v.push(case(
+        "one of two routers killed".into(),
+        Fault::KillOneOfTwoRouters,
+    ));
     v.push(case(
         "leader killed, standby takes over".into(),
         Fault::KillLeaderWithStandby,
@@ -234,6 +255,9 @@ struct Outcome {
     detection_ms: Option<f64>,
     /// From the repair (restart, SIGCONT) to every follower being back in formation (ms).
     recovery_ms: Option<f64>,
+    /// Times the leader held a follower for gone (and restarted its filter
+    /// when it came back).
+    followers_lost: u32,
     /// Leader terms the monitor saw begin after the first: takeovers.
     takeovers: usize,
     /// From the fault to the monitor's first estimate of the new term (ms).
@@ -407,6 +431,7 @@ impl Outcome {
             stops: Vec::new(),
             detection_ms: None,
             recovery_ms: None,
+            followers_lost: 0,
             takeovers: 0,
             takeover_ms: None,
             command_gap_ms: 0.0,
@@ -476,11 +501,13 @@ impl Outcome {
                 other => fail(format!("{} recordings, not two", other.len())),
             }
         }
-        if matches!(
-            self.fault,
-            Fault::KillLeaderWithStandby | Fault::KillRecorder
-        ) && !self.stops.is_empty()
-        {
+        if matches!(self.fault, Fault::KillOneOfTwoRouters) && self.followers_lost > 0 {
+            fail(format!(
+                "the leader held a follower for gone {} times: a failover is no leave",
+                self.followers_lost
+            ));
+        }
+        if self.fault.robots_must_go_on() && !self.stops.is_empty() {
             fail(format!(
                 "{} robot stops: the fleet stalled",
                 self.stops.len()
@@ -493,6 +520,7 @@ impl Outcome {
                 | Fault::RestartRouter
                 | Fault::KillLeaderWithStandby
                 | Fault::PartitionLeader
+                | Fault::KillOneOfTwoRouters
         );
         if repaired && self.recovery_ms.is_none() {
             fail(format!(
@@ -654,19 +682,22 @@ pub(crate) struct Extras {
     pub(crate) loss: Option<f64>,
     /// A `formation record` of the fleet from its start (the sim waits for it).
     pub(crate) recorder: bool,
+    /// Two routers, linked, the agents spread over them, instead of one.
+    pub(crate) two_routers: bool,
 }
 
-/// The fleet of a wall-clock run, and the router and relay its faults act on.
+/// The fleet of a wall-clock run, and the routers and relay its faults act on.
 struct Rig {
     live: LiveFleet,
-    router: Proc,
+    /// The routers, in the order of `endpoints`.
+    routers: Vec<Proc>,
     relay: Option<Relay>,
     /// The recorder running, and every file a recorder was started on.
     recorder: Option<Proc>,
     recordings: Vec<PathBuf>,
     fleet: String,
     exe: PathBuf,
-    endpoint: String,
+    endpoints: Vec<String>,
     logs: Logs,
     dir: PathBuf,
 }
@@ -678,8 +709,9 @@ impl Fault {
             Fault::KillFollower { .. } | Fault::PauseSim | Fault::KillRecorder => Some(RESTART),
             Fault::RestartRouter => Some(ROUTER_DOWN),
             Fault::PartitionLeader => Some(PARTITION),
-            // The standby is the repair: the formation is judged from the kill.
-            Fault::KillLeaderWithStandby => Some(Duration::ZERO),
+            // The standby, or the other router, is the repair: the formation
+            // is judged from the kill.
+            Fault::KillLeaderWithStandby | Fault::KillOneOfTwoRouters => Some(Duration::ZERO),
             Fault::KillLeader
             | Fault::Network { .. }
             | Fault::Realtime
@@ -693,7 +725,7 @@ impl Rig {
     fn start_recorder(&mut self) -> Result<()> {
         let n = self.recordings.len() + 1;
         let out = self.dir.join(format!("recording-{n}.mcap"));
-        let args = [
+        let mut args = [
             "record",
             "--out",
             &out.display().to_string(),
@@ -701,10 +733,13 @@ impl Rig {
             &self.fleet,
             "--mode",
             "client",
-            "--connect",
-            &self.endpoint,
         ]
-        .map(String::from);
+        .map(String::from)
+        .to_vec();
+        // From the last router, as the monitor: an observer of the first's faults.
+        for endpoint in self.endpoints.iter().rev() {
+            args.extend(["--connect".to_string(), endpoint.clone()]);
+        }
         self.recorder = Some(Proc::formation(
             &self.exe,
             &args,
@@ -724,9 +759,9 @@ impl Rig {
                 self.live.signal("leader", Signal::SIGKILL)
             }
             Fault::PauseSim => self.live.signal("sim", Signal::SIGSTOP),
-            Fault::RestartRouter => {
-                self.router.signal(Signal::SIGKILL)?;
-                self.router.wait_exit(Duration::from_secs(5)).map(drop)
+            Fault::RestartRouter | Fault::KillOneOfTwoRouters => {
+                self.routers[0].signal(Signal::SIGKILL)?;
+                self.routers[0].wait_exit(Duration::from_secs(5)).map(drop)
             }
             Fault::PartitionLeader => {
                 self.relay.as_ref().context("no relay to cut")?.cut();
@@ -750,7 +785,7 @@ impl Rig {
                 .start_agent(AgentRole::Robot, RobotIds::one(robot)),
             Fault::PauseSim => self.live.signal("sim", Signal::SIGCONT),
             Fault::RestartRouter => {
-                self.router = Proc::router(&self.exe, &self.endpoint, &[], &self.logs)?;
+                self.routers[0] = start_router(&self.exe, &self.endpoints, 0, &self.logs)?;
                 Ok(())
             }
             Fault::PartitionLeader => {
@@ -761,6 +796,21 @@ impl Rig {
             _ => Ok(()),
         }
     }
+}
+
+/// Router `i` of `endpoints`, `router<i+1>`, linked to those before it.
+fn start_router(exe: &Path, endpoints: &[String], i: usize, logs: &Logs) -> Result<Proc> {
+    let extra: Vec<&str> = endpoints[..i]
+        .iter()
+        .flat_map(|e| ["--connect", e.as_str()])
+        .collect();
+    Proc::router(
+        exe,
+        &format!("router{}", i + 1),
+        &endpoints[i],
+        &extra,
+        logs,
+    )
 }
 
 /// The paper's fleet on the wall clock, every agent a child process through a
@@ -780,10 +830,14 @@ pub(crate) async fn wall_clock_run(
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let logs = Logs::Dir(dir.clone());
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    let router = Proc::router(&exe, &endpoint, &[], &logs)?;
+    let endpoints = (0..if extras.two_routers { 2 } else { 1 })
+        .map(|_| Ok(format!("tcp/127.0.0.1:{}", free_port()?)))
+        .collect::<Result<Vec<String>>>()?;
+    let routers = (0..endpoints.len())
+        .map(|i| start_router(&exe, &endpoints, i, &logs))
+        .collect::<Result<Vec<Proc>>>()?;
     let relay = if extras.relay {
-        let upstream = endpoint.trim_start_matches("tcp/").parse()?;
+        let upstream = endpoints[0].trim_start_matches("tcp/").parse()?;
         Some(Relay::start(upstream).await?)
     } else {
         None
@@ -804,7 +858,7 @@ pub(crate) async fn wall_clock_run(
     let fleet = Fleet::new(&format!("formation/{tag}/{}", controller.as_str()))?;
     let fleet_name = fleet.name().to_string();
     let mut plan = FleetPlan::new(fleet, args, controller, seed);
-    plan.hub = Hub::Router(endpoint.clone());
+    plan.hub = Hub::Router(endpoints.clone());
     plan.launch = Launch::Processes {
         exe: exe.clone(),
         logs: logs.clone(),
@@ -821,13 +875,13 @@ pub(crate) async fn wall_clock_run(
     let s = live.scenario().clone();
     let mut rig = Rig {
         live,
-        router,
+        routers,
         relay,
         recorder: None,
         recordings: Vec::new(),
         fleet: fleet_name,
         exe,
-        endpoint,
+        endpoints,
         logs,
         dir: dir.clone(),
     };
@@ -884,7 +938,7 @@ pub(crate) async fn wall_clock_run(
     // The sim ends the run; the others follow it.
     let Rig {
         live,
-        router,
+        routers,
         relay,
         recorder,
         recordings,
@@ -897,11 +951,15 @@ pub(crate) async fn wall_clock_run(
         recorder.signal(Signal::SIGTERM)?;
         recorder.wait_exit(Duration::from_secs(20))?;
     }
-    drop((router, relay));
+    let router_logs: Vec<PathBuf> = routers
+        .iter()
+        .filter_map(|r| r.log().map(Path::to_path_buf))
+        .collect();
+    drop((routers, relay));
     let panics = finished
         .logs
         .iter()
-        .chain([&dir.join("router.log")])
+        .chain(&router_logs)
         .map(|p| {
             std::fs::read_to_string(p).map_or(0, |text| text.matches("panicked at").count() as u64)
         })
@@ -933,6 +991,7 @@ async fn process_case(
         standby: case.fault.has_standby(),
         relay: matches!(case.fault, Fault::PartitionLeader),
         recorder: matches!(case.fault, Fault::KillRecorder),
+        two_routers: matches!(case.fault, Fault::KillOneOfTwoRouters),
         loss: match case.fault {
             Fault::RealtimeLoss { loss } => Some(loss),
             _ => None,
@@ -965,6 +1024,7 @@ async fn process_case(
         &o.stops,
         s.followers(),
     );
+    o.followers_lost = finished.followers_lost();
     o.recovery_ms = timeline
         .repair
         .and_then(|(at, _)| recovery(&finished.monitor, s, at));
@@ -1109,7 +1169,9 @@ fn table(outcomes: &[Outcome]) -> String {
                     .unwrap_or(0)
             ),
         };
-        let standby = if o.fault.has_standby() {
+        let standby = if matches!(o.fault, Fault::KillOneOfTwoRouters) {
+            format!("longest gap in commands {:.0} ms", o.command_gap_ms)
+        } else if o.fault.has_standby() {
             format!(
                 "took over in {} ms; longest gap in commands {:.0} ms; {} refused for an old term",
                 ms(o.takeover_ms),

@@ -1,8 +1,8 @@
 //! `formation chaos --soak MINUTES`: run after run of the paper's fleet on
 //! the wall clock, each under one to three of the campaign's process faults
-//! drawn at random (at one instant or at several), with a hot standby and the
-//! leader behind a relay in every run; after each run the fleet's invariants
-//! are checked, and the table says which held.
+//! drawn at random (at one instant or at several), with a hot standby, the
+//! leader behind a relay and two routers in every run; after each run the
+//! fleet's invariants are checked, and the table says which held.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -82,20 +82,27 @@ fn kinds(followers: usize) -> Vec<Fault> {
             Fault::PartitionLeader,
             Fault::PauseSim,
             Fault::RestartRouter,
+            Fault::KillOneOfTwoRouters,
             Fault::KillRecorder,
         ])
         .collect()
 }
 
 /// One to three distinct faults, at most one of them the leader's (its
-/// standby covers one loss), all at one instant or each at its own.
+/// standby covers one loss) and one the first router's, all at one instant
+/// or each at its own.
 fn draw(rng: &mut ChaCha8Rng, followers: usize) -> Vec<(f64, Fault)> {
     let mut pool = kinds(followers);
     pool.shuffle(rng);
     let n = rng.random_range(1..=3);
     let mut chosen: Vec<Fault> = Vec::new();
     for fault in pool {
-        if chosen.len() < n && !(fault.has_standby() && chosen.iter().any(Fault::has_standby)) {
+        let exclusive = [Fault::has_standby, Fault::is_the_first_routers];
+        if chosen.len() < n
+            && !exclusive
+                .iter()
+                .any(|of| of(&fault) && chosen.iter().any(of))
+        {
             chosen.push(fault);
         }
     }
@@ -123,6 +130,7 @@ fn name(fault: &Fault) -> String {
         Fault::PartitionLeader => "leader cut off".into(),
         Fault::PauseSim => "sim paused".into(),
         Fault::RestartRouter => "router restarted".into(),
+        Fault::KillOneOfTwoRouters => "router killed".into(),
         Fault::KillRecorder => "recorder killed".into(),
         other => format!("{other:?}"),
     }
@@ -171,6 +179,7 @@ pub fn soak(
             relay: true,
             loss: None,
             recorder: true,
+            two_routers: true,
         };
         let dir = logs.join(format!("soak{index:03}"));
         let run = runtime
@@ -400,7 +409,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn draws_are_repeatable_and_lose_the_leader_at_most_once() {
+    fn draws_are_repeatable_and_lose_the_leader_and_the_first_router_at_most_once() {
         let mut a = ChaCha8Rng::seed_from_u64(7);
         let mut b = ChaCha8Rng::seed_from_u64(7);
         let mut sizes = [0usize; 4];
@@ -409,7 +418,8 @@ mod tests {
             assert_eq!(format!("{d:?}"), format!("{:?}", draw(&mut b, 2)));
             sizes[d.len()] += 1;
             let leader = d.iter().filter(|(_, f)| f.has_standby()).count();
-            assert!(leader <= 1, "{d:?}");
+            let router = d.iter().filter(|(_, f)| f.is_the_first_routers()).count();
+            assert!(leader <= 1 && router <= 1, "{d:?}");
             assert!(d.iter().all(|(t, _)| (STRIKE_S.0..=STRIKE_S.1).contains(t)));
             assert!(d.windows(2).all(|w| w[0].0 <= w[1].0), "in time order");
         }

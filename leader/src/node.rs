@@ -7,8 +7,9 @@
 //! has not seen leave has been heard), overtaken by a later tick (realtime),
 //! or past its deadline, and publishes that tick's commands and estimate. It
 //! drops stale, duplicate, mismatched and unknown views under their reason, applies injected loss and duplication of views in lockstep,
-//! follows the followers' presence (a follower that leaves is not waited for
-//! nor commanded; one that comes back restarts from the triangle), and ends on
+//! follows the followers' presence (a follower that leaves, its token gone
+//! for longer than a grace on the wall clock, is not waited for nor
+//! commanded; one that comes back restarts from the triangle), and ends on
 //! the sim's end clock or when the sim has been gone for long.
 //!
 //! A node started as a standby runs no tick: it follows the leader's
@@ -26,8 +27,8 @@ use formation_wire::geometry::Twist;
 use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Command, Estimate, RobotId, Tick, ViewAngles};
 use formation_wire::protocol::{
-    DropReason, Input, Node, Notice, Outbox, Output, Payload, Publication, SIM_GONE_ENDS_THE_RUN,
-    Silence, Subscription,
+    Departures, DropReason, Input, Node, Notice, Outbox, Output, PRESENCE_GRACE, Payload,
+    Publication, SIM_GONE_ENDS_THE_RUN, Silence, Subscription,
 };
 
 use crate::leader::{Leader, LeaderConfig, LeaderOutput};
@@ -122,6 +123,8 @@ pub struct LeaderNode {
     /// starts once it sees every robot, and its token may reach the leader
     /// later than the robot's first view does.
     gone: BTreeSet<RobotId>,
+    /// Robots whose tokens went, gone unless back within the grace.
+    departures: Departures,
     /// Robots whose views stopped though their tokens stayed: gone as well.
     silence: Silence,
     /// The next tick to run.
@@ -160,6 +163,12 @@ impl LeaderNode {
             pending: BTreeMap::new(),
             spare: Vec::new(),
             gone: BTreeSet::new(),
+            // On the wall clock a token may flicker (a router failover).
+            departures: Departures::new(if cfg.realtime {
+                PRESENCE_GRACE
+            } else {
+                Duration::ZERO
+            }),
             silence: Silence::new(if cfg.realtime {
                 0
             } else {
@@ -301,11 +310,23 @@ impl LeaderNode {
             return;
         };
         if up {
+            self.departures.came_back(&who);
             self.gone.remove(&robot);
-        } else {
+            self.presence_changed(robot);
+        } else if self.departures.went(now, &who) {
             self.gone.insert(robot);
+            self.presence_changed(robot);
         }
-        self.presence_changed(robot);
+    }
+
+    /// The robots whose tokens stayed gone through the grace are gone.
+    fn leave_after_grace(&mut self, now: Instant) {
+        for who in self.departures.due(now) {
+            if let Ok(robot) = RobotId::try_from(who.id) {
+                self.gone.insert(robot);
+                self.presence_changed(robot);
+            }
+        }
     }
 
     /// Another leader's estimate for this parent: a standby keeps the newest
@@ -619,6 +640,7 @@ impl Node for LeaderNode {
 
     fn handle_timeout(&mut self, now: Instant) {
         if !self.done {
+            self.leave_after_grace(now);
             self.run_ready_ticks(now);
         }
     }
@@ -634,7 +656,7 @@ impl Node for LeaderNode {
             .next()
             .filter(|_| self.standby.is_none())
             .map(|p| p.first + self.deadline);
-        [deadline, self.ending, self.sim_gone]
+        [deadline, self.ending, self.sim_gone, self.departures.next()]
             .into_iter()
             .flatten()
             .min()
@@ -852,6 +874,36 @@ mod tests {
         assert_eq!(commands(&mut n).len(), 3);
         let back = n.leader().presence().find(|(id, _)| *id == 2).unwrap();
         assert!(back.1);
+    }
+
+    #[test]
+    fn a_token_back_within_the_grace_is_no_leave_and_one_that_stays_gone_is() {
+        let t0 = Instant::now();
+        let mut n = node(true);
+        n.departures = Departures::new(Duration::from_millis(250));
+        n.start(t0);
+        let notices = |n: &mut LeaderNode| -> Vec<Notice> {
+            std::iter::from_fn(|| n.poll_output())
+                .filter_map(|o| match o {
+                    Output::Notice(notice) => Some(notice),
+                    _ => None,
+                })
+                .collect()
+        };
+        notices(&mut n);
+        // A failover: the token goes and is back 30 ms later.
+        presence(&mut n, t0, Who::robot(2), false);
+        assert_eq!(n.poll_timeout(), Some(ms(t0, 250)));
+        presence(&mut n, ms(t0, 30), Who::robot(2), true);
+        n.handle_timeout(ms(t0, 300));
+        assert!(notices(&mut n).is_empty(), "robot 2 never left");
+        assert_eq!(n.poll_timeout(), None);
+        // A leave: the token stays gone through the grace.
+        presence(&mut n, ms(t0, 400), Who::robot(1), false);
+        n.handle_timeout(ms(t0, 649));
+        assert!(notices(&mut n).is_empty(), "not gone before its grace");
+        n.handle_timeout(ms(t0, 650));
+        assert_eq!(notices(&mut n), [Notice::FollowerGone(1)]);
     }
 
     #[test]

@@ -85,8 +85,9 @@ pub struct HostAgent<'a> {
 }
 
 impl HostAgent<'_> {
-    /// Runs every node until the end of the run: the sim's figures and the robots'.
-    pub async fn run(&self) -> Result<(SimStats, RobotOutcome)> {
+    /// Runs every node until the end of the run: the sim's figures, the
+    /// robots', and how many times the leader nodes held a follower for gone.
+    pub async fn run(&self) -> Result<(SimStats, RobotOutcome, u32)> {
         let nodes = std::iter::once(FleetNode::Sim(Box::new(self.sim.node())))
             .chain(
                 self.leader
@@ -112,6 +113,10 @@ impl HostAgent<'_> {
                 FleetNode::Leader(_) => {}
             }
         }
-        Ok((sim, RobotOutcome::of(&notices, robots)))
+        Ok((
+            sim,
+            RobotOutcome::of(&notices, robots),
+            crate::leader::followers_lost(&notices),
+        ))
     }
 }

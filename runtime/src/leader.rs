@@ -9,10 +9,11 @@ use formation_leader::{ControllerKind, LeaderNode};
 use formation_sim::Scenario;
 use formation_sim::node::leader_config;
 use formation_wire::nodeset::NodeSet;
+use formation_wire::protocol::Notice;
 
 use crate::ClockMode;
 use crate::bus::Bus;
-use crate::driver::drive;
+use crate::driver::{Stamped, drive};
 use crate::error::Result;
 
 /// The leader agent: every parent's leader node on a session.
@@ -57,10 +58,19 @@ impl LeaderAgent<'_> {
             .collect()
     }
 
-    /// Runs the nodes until the end of the run.
-    pub async fn run(&self) -> Result<()> {
+    /// Runs the nodes until the end of the run; how many times they held a
+    /// follower for gone ([`followers_lost`]).
+    pub async fn run(&self) -> Result<u32> {
         let mut set = NodeSet::new(self.nodes());
-        drive(self.bus, &mut set).await?;
-        Ok(())
+        let notices = drive(self.bus, &mut set).await?;
+        Ok(followers_lost(&notices))
     }
+}
+
+/// How many times leader nodes held a follower for gone, among `notices`.
+pub fn followers_lost(notices: &[Stamped]) -> u32 {
+    notices
+        .iter()
+        .filter(|(n, _)| matches!(n, Notice::FollowerGone(_)))
+        .count() as u32
 }

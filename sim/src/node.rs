@@ -18,8 +18,8 @@ use formation_robot::node::RobotNodeConfig;
 use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Clock, Tick, ViewAngles, Wheels};
 use formation_wire::protocol::{
-    Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
-    Publication, Silence, Subscription,
+    Alive, Departures, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output,
+    PRESENCE_GRACE, Payload, Publication, Silence, Subscription,
 };
 use serde::Serialize;
 
@@ -110,6 +110,8 @@ pub struct SimNode {
     world: World,
     robots: usize,
     alive: Alive,
+    /// Robots whose tokens went: halted only once gone for the grace.
+    departures: Departures,
     silence: Silence,
     phase: Phase,
     /// Tick k is due at base + k Tc (realtime); `base` moves on after a stall.
@@ -146,6 +148,12 @@ impl SimNode {
             world,
             robots,
             alive: Alive::default(),
+            // On the wall clock a token may flicker (a router failover).
+            departures: Departures::new(if cfg.realtime {
+                PRESENCE_GRACE
+            } else {
+                Duration::ZERO
+            }),
             silence: Silence::new(if cfg.realtime {
                 // Realtime waits for no one: nothing to give up on.
                 0
@@ -396,6 +404,15 @@ impl SimNode {
         self.leave_if_alone(now);
     }
 
+    /// `who` came or went, its grace run out.
+    fn presence_changed(&mut self, now: Instant, who: &Who, up: bool) {
+        self.alive.set(who, up);
+        self.start_if_everyone_is_up(now);
+        self.count_waiting();
+        self.close_if_complete(now);
+        self.leave_if_alone(now);
+    }
+
     fn leave_if_alone(&mut self, now: Instant) {
         let Phase::Ending(deadline) = self.phase else {
             return;
@@ -483,16 +500,23 @@ impl Node for SimNode {
             } => self.on_wheels(now, key, w),
             Input::Sample { .. } => {}
             Input::Presence { who, up } => {
-                self.alive.set(&who, up);
-                self.start_if_everyone_is_up(now);
-                self.count_waiting();
-                self.close_if_complete(now);
-                self.leave_if_alone(now);
+                let changed = if up {
+                    self.departures.came_back(&who);
+                    true
+                } else {
+                    self.departures.went(now, &who)
+                };
+                if changed {
+                    self.presence_changed(now, &who, up);
+                }
             }
         }
     }
 
     fn handle_timeout(&mut self, now: Instant) {
+        for who in self.departures.due(now) {
+            self.presence_changed(now, &who, false);
+        }
         match self.phase {
             Phase::Waiting(deadline) if now >= deadline => {
                 let mut everyone = self.agents();
@@ -521,12 +545,13 @@ impl Node for SimNode {
     }
 
     fn poll_timeout(&self) -> Option<Instant> {
-        match &self.phase {
+        let phase = match &self.phase {
             Phase::Waiting(t) | Phase::Ending(t) => Some(*t),
             Phase::Between { at, .. } => Some(*at),
             Phase::Open(open) => Some(open.close),
             Phase::Idle | Phase::Done => None,
-        }
+        };
+        [phase, self.departures.next()].into_iter().flatten().min()
     }
 
     fn poll_output(&mut self) -> Option<Output> {

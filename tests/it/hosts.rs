@@ -89,7 +89,9 @@ fn every_deploy_config_loads() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy");
     for name in [
         "router.json5",
+        "router2.json5",
         "client.json5",
+        "client2.json5",
         "peer.json5",
         "zenohd.json5",
         "secure/router.json5",

@@ -496,6 +496,64 @@ impl Alive {
     }
 }
 
+/// The grace of [`Departures`] on the wall clock: longer than a client's
+/// failover from a dead router to another (measured in RELIABILITY.md),
+/// short beside an agent's restart.
+pub const PRESENCE_GRACE: Duration = Duration::from_millis(250);
+
+/// Tokens that went, each a leave only once it has stayed gone for a grace:
+/// a client failing over from a dead router to another drops its tokens,
+/// and everyone else's as it sees them, for a moment. With no grace every
+/// token that goes is a leave at once.
+#[derive(Clone, Debug, Default)]
+pub struct Departures {
+    grace: Duration,
+    leaving: std::collections::BTreeMap<Who, Instant>,
+}
+
+impl Departures {
+    /// A token gone for `grace` is a leave.
+    pub fn new(grace: Duration) -> Departures {
+        Departures {
+            grace,
+            leaving: Default::default(),
+        }
+    }
+
+    /// `who`'s token went at `now`: whether that is a leave already (no grace).
+    pub fn went(&mut self, now: Instant, who: &Who) -> bool {
+        if self.grace.is_zero() {
+            return true;
+        }
+        self.leaving.entry(who.clone()).or_insert(now + self.grace);
+        false
+    }
+
+    /// `who`'s token is back: whether it came within its grace, so that it never left.
+    pub fn came_back(&mut self, who: &Who) -> bool {
+        self.leaving.remove(who).is_some()
+    }
+
+    /// Those whose grace ran out by `now`: they left.
+    pub fn due(&mut self, now: Instant) -> Vec<Who> {
+        let due: Vec<Who> = self
+            .leaving
+            .iter()
+            .filter(|(_, at)| now >= **at)
+            .map(|(who, _)| who.clone())
+            .collect();
+        for who in &due {
+            self.leaving.remove(who);
+        }
+        due
+    }
+
+    /// When the next grace runs out.
+    pub fn next(&self) -> Option<Instant> {
+        self.leaving.values().min().copied()
+    }
+}
+
 /// Presence from data as well as tokens (lockstep): a robot whose token is up
 /// but that missed `limit` deadlines in a row is silent, treated as gone and
 /// not waited for, until it answers again. A token alone (a hung agent, or one

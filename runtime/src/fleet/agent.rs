@@ -395,6 +395,10 @@ pub struct AgentReport {
     /// A robot's: how many times the term of its commands changed (takeovers).
     #[serde(default)]
     pub term_changes: u32,
+    /// A leader's: how many times it held a follower for gone (and stopped
+    /// commanding it) and so restarted its filter when it came back.
+    #[serde(default)]
+    pub followers_lost: u32,
     /// The agent's peak resident memory (kB; Linux only).
     #[serde(default)]
     pub peak_rss_kb: Option<u64>,
@@ -504,7 +508,7 @@ pub async fn run_agent(
     };
     let result = match role {
         AgentRole::Sim => sim().run().await.map(|o| report.add_sim(o)),
-        AgentRole::Leader => leader().run().await,
+        AgentRole::Leader => leader().run().await.map(|n| report.followers_lost = n),
         AgentRole::Robot => robots().run().await.map(|o| report.add_robots(o)),
         AgentRole::Host => HostAgent {
             sim: sim(),
@@ -513,9 +517,10 @@ pub async fn run_agent(
         }
         .run()
         .await
-        .map(|(sim, robots)| {
+        .map(|(sim, robots, lost)| {
             report.add_sim(sim);
             report.add_robots(robots);
+            report.followers_lost = lost;
         }),
         AgentRole::Monitor => {
             let (_stop, never) = watch::channel(false);

@@ -69,9 +69,33 @@ pub enum Hub {
         /// Endpoints for the monitor's session to connect to.
         connect: Vec<String>,
     },
-    /// An outside router (`formation router`, zenohd) that the monitor and
-    /// every agent join as clients.
-    Router(String),
+    /// Outside routers (`formation router`, zenohd), linked to each other,
+    /// that the monitor and every agent join as clients of one, failing over
+    /// to the next when it goes ([`Hub::primary`] says which comes first).
+    Router(Vec<String>),
+}
+
+impl Hub {
+    /// Which of several routers an agent joins first: the leader, the sim and
+    /// the even robots the first, the standby and the odd robots the second,
+    /// so that traffic crosses between routers and the loss of either one
+    /// leaves a leader on the other.
+    pub fn primary(part: &Part) -> usize {
+        match part.role {
+            AgentRole::Leader => usize::from(part.standby),
+            AgentRole::Robot => usize::from(part.ids.first()) % 2,
+            _ => 0,
+        }
+    }
+}
+
+/// `endpoints` starting at `first` (modulo their count), the others after it in order.
+fn rotated(endpoints: &[String], first: usize) -> Vec<String> {
+    let mut v = endpoints.to_vec();
+    if !endpoints.is_empty() {
+        v.rotate_left(first % endpoints.len());
+    }
+    v
 }
 
 /// What runs the agents.
@@ -357,11 +381,16 @@ impl LiveFleet {
                     mode: Some(monitor_mode),
                     ..NetArgs::default()
                 };
-                (monitor, client_of(hub, agent_mode))
+                (monitor, client_of(vec![hub], agent_mode))
             }
-            Hub::Router(endpoint) => (
-                client_of(endpoint.clone(), SessionMode::Client),
-                client_of(endpoint.clone(), SessionMode::Client),
+            Hub::Router(endpoints) => (
+                // The monitor watches from the last router: it observes a
+                // fault of the first, it does not take part in it.
+                client_of(
+                    rotated(endpoints, endpoints.len().saturating_sub(1)),
+                    SessionMode::Client,
+                ),
+                client_of(endpoints.clone(), SessionMode::Client),
             ),
         };
         let monitor_bus = Bus::open(
@@ -446,6 +475,9 @@ impl LiveFleet {
             standby,
         };
         let mut net = self.agent_net.clone();
+        if let Hub::Router(endpoints) = &self.plan.hub {
+            net.connect = rotated(endpoints, Hub::primary(&part));
+        }
         if role == AgentRole::Leader {
             net.lease_ms = self.plan.leader_lease_ms.or(net.lease_ms);
             if let (false, Some(relay)) = (standby, &self.plan.leader_connect) {
@@ -601,9 +633,9 @@ impl Drop for LiveFleet {
     }
 }
 
-fn client_of(endpoint: String, mode: SessionMode) -> NetArgs {
+fn client_of(connect: Vec<String>, mode: SessionMode) -> NetArgs {
     NetArgs {
-        connect: vec![endpoint],
+        connect,
         mode: Some(mode),
         ..NetArgs::default()
     }
@@ -672,6 +704,11 @@ impl Finished {
     /// per robot per takeover, if no replaced leader ever commands again.
     pub fn term_changes(&self) -> u32 {
         self.reports.iter().map(|r| r.term_changes).sum()
+    }
+
+    /// Times the leaders held a follower for gone, over all leaders.
+    pub fn followers_lost(&self) -> u32 {
+        self.reports.iter().map(|r| r.followers_lost).sum()
     }
 
     /// The longest wall time any robot went between two commands it took (ms).

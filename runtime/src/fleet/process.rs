@@ -99,8 +99,14 @@ impl Proc {
         Ok(p)
     }
 
-    /// Starts `formation router --listen <endpoint> [extra]` and waits until it listens.
-    pub fn router(exe: &Path, endpoint: &str, extra: &[&str], logs: &Logs) -> Result<Proc> {
+    /// Starts `formation router --listen <endpoint> [extra]`, logged as `name`, and waits until it listens.
+    pub fn router(
+        exe: &Path,
+        name: &str,
+        endpoint: &str,
+        extra: &[&str],
+        logs: &Logs,
+    ) -> Result<Proc> {
         let port: u16 = endpoint
             .rsplit(':')
             .next()
@@ -110,7 +116,7 @@ impl Proc {
         cmd.args(["router", "--listen", endpoint])
             .args(extra)
             .stdout(Stdio::null());
-        let mut router = Proc::logged(cmd, "router", logs)?;
+        let mut router = Proc::logged(cmd, name, logs)?;
         if let Err(e) = wait_listening(port, Duration::from_secs(20)) {
             let exited = router.try_exit()?;
             bail!(
