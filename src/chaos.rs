@@ -101,9 +101,10 @@ pub(crate) enum Fault {
     /// on a new file: the first file must be readable up to the kill.
     KillRecorder,
     /// With two routers linked to each other and the agents spread over them
-    /// ([`Hub::primary`]), the first (the leader's and the sim's) gets SIGKILL
-    /// and stays dead: its clients fail over to the second, and no robot stops.
-    KillOneOfTwoRouters,
+    /// ([`Hub::primary`]), router `router` (0: the leader's and the sim's, 1:
+    /// the standby's, the monitor's and robot 1's) gets SIGKILL and stays
+    /// dead: its clients fail over to the other, and no robot stops.
+    KillRouter { router: usize },
 }
 
 /// When a process fault strikes: on the straight tract (14, 20] s, in active mode.
@@ -150,13 +151,13 @@ impl Fault {
     fn robots_must_go_on(&self) -> bool {
         matches!(
             self,
-            Fault::KillLeaderWithStandby | Fault::KillRecorder | Fault::KillOneOfTwoRouters
+            Fault::KillLeaderWithStandby | Fault::KillRecorder | Fault::KillRouter { .. }
         )
     }
 
-    /// It acts on the first router.
-    pub(crate) fn is_the_first_routers(&self) -> bool {
-        matches!(self, Fault::RestartRouter | Fault::KillOneOfTwoRouters)
+    /// It acts on a router.
+    pub(crate) fn is_a_routers(&self) -> bool {
+        matches!(self, Fault::RestartRouter | Fault::KillRouter { .. })
     }
 
     /// The leader is lost (killed or cut off) with a hot standby beside it.
@@ -202,10 +203,12 @@ fn cases() -> Vec<Case> {
     v.push(case("leader killed".into(), Fault::KillLeader));
     v.push(case("sim paused 1 s".into(), Fault::PauseSim));
     v.push(case("router restarted".into(), Fault::RestartRouter));
-    v.push(case(
-        "one of two routers killed".into(),
-        Fault::KillOneOfTwoRouters,
-    ));
+    for (router, whose) in ["the leader's", "the monitor's"].into_iter().enumerate() {
+        v.push(case(
+            format!("router {} of 2 killed ({whose})", router + 1),
+            Fault::KillRouter { router },
+        ));
+    }
     v.push(case(
         "leader killed, standby takes over".into(),
         Fault::KillLeaderWithStandby,
@@ -501,7 +504,7 @@ impl Outcome {
                 other => fail(format!("{} recordings, not two", other.len())),
             }
         }
-        if matches!(self.fault, Fault::KillOneOfTwoRouters) && self.followers_lost > 0 {
+        if matches!(self.fault, Fault::KillRouter { .. }) && self.followers_lost > 0 {
             fail(format!(
                 "the leader held a follower for gone {} times: a failover is no leave",
                 self.followers_lost
@@ -520,7 +523,7 @@ impl Outcome {
                 | Fault::RestartRouter
                 | Fault::KillLeaderWithStandby
                 | Fault::PartitionLeader
-                | Fault::KillOneOfTwoRouters
+                | Fault::KillRouter { .. }
         );
         if repaired && self.recovery_ms.is_none() {
             fail(format!(
@@ -711,7 +714,7 @@ impl Fault {
             Fault::PartitionLeader => Some(PARTITION),
             // The standby, or the other router, is the repair: the formation
             // is judged from the kill.
-            Fault::KillLeaderWithStandby | Fault::KillOneOfTwoRouters => Some(Duration::ZERO),
+            Fault::KillLeaderWithStandby | Fault::KillRouter { .. } => Some(Duration::ZERO),
             Fault::KillLeader
             | Fault::Network { .. }
             | Fault::Realtime
@@ -750,6 +753,15 @@ impl Rig {
         Ok(())
     }
 
+    fn kill_router(&mut self, i: usize) -> Result<()> {
+        let router = self
+            .routers
+            .get_mut(i)
+            .with_context(|| format!("no router {}", i + 1))?;
+        router.signal(Signal::SIGKILL)?;
+        router.wait_exit(Duration::from_secs(5)).map(drop)
+    }
+
     async fn strike(&mut self, fault: Fault) -> Result<()> {
         match fault {
             Fault::KillFollower { robot } => {
@@ -759,10 +771,8 @@ impl Rig {
                 self.live.signal("leader", Signal::SIGKILL)
             }
             Fault::PauseSim => self.live.signal("sim", Signal::SIGSTOP),
-            Fault::RestartRouter | Fault::KillOneOfTwoRouters => {
-                self.routers[0].signal(Signal::SIGKILL)?;
-                self.routers[0].wait_exit(Duration::from_secs(5)).map(drop)
-            }
+            Fault::RestartRouter => self.kill_router(0),
+            Fault::KillRouter { router } => self.kill_router(router),
             Fault::PartitionLeader => {
                 self.relay.as_ref().context("no relay to cut")?.cut();
                 Ok(())
@@ -991,7 +1001,7 @@ async fn process_case(
         standby: case.fault.has_standby(),
         relay: matches!(case.fault, Fault::PartitionLeader),
         recorder: matches!(case.fault, Fault::KillRecorder),
-        two_routers: matches!(case.fault, Fault::KillOneOfTwoRouters),
+        two_routers: matches!(case.fault, Fault::KillRouter { .. }),
         loss: match case.fault {
             Fault::RealtimeLoss { loss } => Some(loss),
             _ => None,
@@ -1169,7 +1179,7 @@ fn table(outcomes: &[Outcome]) -> String {
                     .unwrap_or(0)
             ),
         };
-        let standby = if matches!(o.fault, Fault::KillOneOfTwoRouters) {
+        let standby = if matches!(o.fault, Fault::KillRouter { .. }) {
             format!("longest gap in commands {:.0} ms", o.command_gap_ms)
         } else if o.fault.has_standby() {
             format!(

@@ -17,6 +17,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tokio::time::Instant;
 
+use formation_runtime::monitor::Monitor;
+use formation_wire::msg::RobotId;
+
 use crate::chaos::{Extras, Fault, RecordingFile, settled, unexplained_stops, wall_clock_run};
 
 /// Each run's length (s): the paper's whole scenario.
@@ -48,6 +51,9 @@ struct SoakRun {
     refused_old_term: u64,
     robot_stops: usize,
     min_separation: f64,
+    /// Where the two closest robots were closest, as the monitor saw the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    closest: Option<Closest>,
     /// From the last repair to every estimate back inside 2 sigma (ms).
     back_in_2_sigma_ms: Option<f64>,
     /// The largest peak resident memory of the run's agents (MiB).
@@ -57,6 +63,38 @@ struct SoakRun {
     /// The invariants that did not hold; empty if all did.
     failures: Vec<String>,
     logs: PathBuf,
+}
+
+/// The closest approach of two robots in a run.
+#[derive(Debug, Serialize)]
+struct Closest {
+    /// Simulation time (s).
+    t: f64,
+    robots: (RobotId, RobotId),
+    distance: f64,
+}
+
+impl Closest {
+    /// Over every tick the monitor kept with its truth.
+    fn of(monitor: &Monitor) -> Option<Closest> {
+        let mut best: Option<Closest> = None;
+        for truth in monitor.ticks().filter_map(|(_, _, t)| t) {
+            let poses = &truth.poses;
+            for (a, p) in poses.iter().enumerate() {
+                for (b, q) in poses.iter().enumerate().skip(a + 1) {
+                    let distance = (p.x - q.x).hypot(p.y - q.y);
+                    if best.as_ref().is_none_or(|c| distance < c.distance) {
+                        best = Some(Closest {
+                            t: truth.time,
+                            robots: (a as RobotId, b as RobotId),
+                            distance,
+                        });
+                    }
+                }
+            }
+        }
+        best
+    }
 }
 
 /// What a soak gave.
@@ -82,14 +120,15 @@ fn kinds(followers: usize) -> Vec<Fault> {
             Fault::PartitionLeader,
             Fault::PauseSim,
             Fault::RestartRouter,
-            Fault::KillOneOfTwoRouters,
+            Fault::KillRouter { router: 0 },
+            Fault::KillRouter { router: 1 },
             Fault::KillRecorder,
         ])
         .collect()
 }
 
 /// One to three distinct faults, at most one of them the leader's (its
-/// standby covers one loss) and one the first router's, all at one instant
+/// standby covers one loss) and one a router's, all at one instant
 /// or each at its own.
 fn draw(rng: &mut ChaCha8Rng, followers: usize) -> Vec<(f64, Fault)> {
     let mut pool = kinds(followers);
@@ -97,7 +136,7 @@ fn draw(rng: &mut ChaCha8Rng, followers: usize) -> Vec<(f64, Fault)> {
     let n = rng.random_range(1..=3);
     let mut chosen: Vec<Fault> = Vec::new();
     for fault in pool {
-        let exclusive = [Fault::has_standby, Fault::is_the_first_routers];
+        let exclusive = [Fault::has_standby, Fault::is_a_routers];
         if chosen.len() < n
             && !exclusive
                 .iter()
@@ -130,7 +169,7 @@ fn name(fault: &Fault) -> String {
         Fault::PartitionLeader => "leader cut off".into(),
         Fault::PauseSim => "sim paused".into(),
         Fault::RestartRouter => "router restarted".into(),
-        Fault::KillOneOfTwoRouters => "router killed".into(),
+        Fault::KillRouter { router } => format!("router {} of 2 killed", router + 1),
         Fault::KillRecorder => "recorder killed".into(),
         other => format!("{other:?}"),
     }
@@ -271,14 +310,21 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
     let takeovers = f.monitor.takeovers().len();
     let term_changes = f.term_changes();
     let robots = run.scenario.followers() as u32 + 1;
+    let closest = Closest::of(&f.monitor);
     let mut failures = Vec::new();
     if run.panics > 0 {
         failures.push(format!("{} panics", run.panics));
     }
     failures.extend(f.errors.iter().map(|e| format!("agent failed: {e}")));
     if metrics.min_separation < CONTACT_M {
+        let near = closest.as_ref().map_or(String::new(), |c| {
+            format!(
+                ", robots {} and {} at t = {:.2} s",
+                c.robots.0, c.robots.1, c.t
+            )
+        });
         failures.push(format!(
-            "two robots came within {:.3} m (collision below {CONTACT_M} m)",
+            "two robots came within {:.3} m (collision below {CONTACT_M} m){near}",
             metrics.min_separation
         ));
     }
@@ -343,6 +389,7 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
         refused_old_term: f.dropped().get("old_term").copied().unwrap_or(0),
         robot_stops: stops.len(),
         min_separation: metrics.min_separation,
+        closest,
         back_in_2_sigma_ms: back,
         agent_peak_rss_mib: agent_peak,
         campaign_rss_mib: peak_rss_kb().unwrap_or(0) as f64 / 1024.0,
@@ -355,7 +402,7 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
 fn table(soak: &Soak) -> String {
     let mut t = String::from(
         "| run | faults (time struck) | ticks | takeovers | term changes | refused, old term | \
-         robot stops | min separation [m] | back in 2σ [ms] | agents' peak RSS [MiB] | invariants |\n\
+         robot stops | min separation [m] (robots, t [s]) | back in 2σ [ms] | agents' peak RSS [MiB] | invariants |\n\
          |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &soak.runs {
@@ -365,7 +412,7 @@ fn table(soak: &Soak) -> String {
             .map(|(at, f)| format!("{} ({at} s)", name(f)))
             .collect();
         t += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.3} | {} | {:.0} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.3}{} | {} | {:.0} | {} |\n",
             r.run + 1,
             faults.join(", "),
             r.ticks,
@@ -374,6 +421,10 @@ fn table(soak: &Soak) -> String {
             r.refused_old_term,
             r.robot_stops,
             r.min_separation,
+            r.closest.as_ref().map_or(String::new(), |c| format!(
+                " ({}–{}, {:.2})",
+                c.robots.0, c.robots.1, c.t
+            )),
             r.back_in_2_sigma_ms
                 .map_or("–".to_string(), |ms| format!("{ms:.0}")),
             r.agent_peak_rss_mib,
@@ -418,7 +469,7 @@ mod tests {
             assert_eq!(format!("{d:?}"), format!("{:?}", draw(&mut b, 2)));
             sizes[d.len()] += 1;
             let leader = d.iter().filter(|(_, f)| f.has_standby()).count();
-            let router = d.iter().filter(|(_, f)| f.is_the_first_routers()).count();
+            let router = d.iter().filter(|(_, f)| f.is_a_routers()).count();
             assert!(leader <= 1 && router <= 1, "{d:?}");
             assert!(d.iter().all(|(t, _)| (STRIKE_S.0..=STRIKE_S.1).contains(t)));
             assert!(d.windows(2).all(|w| w[0].0 <= w[1].0), "in time order");

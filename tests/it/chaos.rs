@@ -14,7 +14,7 @@ fn the_quick_chaos_campaign_passes_without_panics() {
             .find(|c| c["case"] == name)
             .unwrap_or_else(|| panic!("no case {name:?}"))
     };
-    assert_eq!(cases.len(), 21, "every fault of the issues");
+    assert_eq!(cases.len(), 22, "every fault of the issues");
     for c in cases {
         assert_eq!(c["panics"], 0, "{}", c["case"]);
         assert_eq!(c["failures"], serde_json::json!([]), "{}", c["case"]);
@@ -69,14 +69,20 @@ fn the_quick_chaos_campaign_passes_without_panics() {
     );
     assert_eq!(files[1]["complete"], true, "{r}");
     assert_eq!(r["stops"], serde_json::json!([]), "{r}");
-    // Of two routers, the first dies: its clients (the leader, the sim,
-    // robots 0 and 2) fail over to the second before any robot's command
-    // timeout, and the formation holds without a leader's notice of a leave.
-    let t = case("one of two routers killed");
-    assert_eq!(t["stops"], serde_json::json!([]), "{t}");
-    assert!(t["command_gap_ms"].as_f64().unwrap() < 50.0, "{t}");
-    assert_eq!(t["takeovers"], 0, "{t}");
-    assert_eq!(t["followers_lost"], 0, "{t}");
+    // Of two routers, either dies: its clients (the leader, the sim and
+    // robots 0 and 2; or robot 1 and the monitor) fail over to the other
+    // before any robot's command timeout, and the formation holds without a
+    // leader's notice of a leave.
+    for name in [
+        "router 1 of 2 killed (the leader's)",
+        "router 2 of 2 killed (the monitor's)",
+    ] {
+        let t = case(name);
+        assert_eq!(t["stops"], serde_json::json!([]), "{t}");
+        assert!(t["command_gap_ms"].as_f64().unwrap() < 50.0, "{t}");
+        assert_eq!(t["takeovers"], 0, "{t}");
+        assert_eq!(t["followers_lost"], 0, "{t}");
+    }
     // A killed follower is held for gone (once its token has stayed away
     // for the grace), as is every follower when the only router restarts.
     assert_eq!(case("follower 1 killed, restarted")["followers_lost"], 1);
