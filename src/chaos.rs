@@ -957,7 +957,10 @@ pub(crate) async fn wall_clock_run(
     } = rig;
     let finished = live.finish().await?;
     // SIGTERM: the recorder writes its summary and ends the file cleanly.
-    if let Some(mut recorder) = recorder {
+    // One that ended early is judged by its file, which is then not whole.
+    if let Some(mut recorder) = recorder
+        && recorder.try_exit()?.is_none()
+    {
         recorder.signal(Signal::SIGTERM)?;
         recorder.wait_exit(Duration::from_secs(20))?;
     }

@@ -175,8 +175,14 @@ impl NetArgs {
     }
 
     /// A Zenoh session with this configuration; a failure is one plain sentence.
+    /// A client of several routers starts on one that answers (see
+    /// [`answering_first`]).
     pub async fn open(&self) -> Result<zenoh::Session> {
-        zenoh::open(self.config()?)
+        let mut net = self.clone();
+        if self.mode == Some(SessionMode::Client) && self.connect.len() > 1 {
+            net.connect = answering_first(&self.connect).await;
+        }
+        zenoh::open(net.config()?)
             .await
             .map_err(|e| RuntimeError::Open(zenoh_message(&e)))
     }
@@ -323,6 +329,40 @@ fn set(config: &mut zenoh::Config, key: &str, json5: &str) -> Result<()> {
             zenoh_message(&e)
         ))
     })
+}
+
+/// `endpoints` with those whose TCP port accepts a connection first, each
+/// group in its order. A Zenoh client opens on the first endpoint of its list
+/// and keeps retrying that one alone (Zenoh's `oneOf` groups are not built
+/// yet), so an agent started while its first router is down would wait for it
+/// rather than join the second; once open, a client that loses its router
+/// tries every endpoint at once. Endpoints other than `tcp/` keep their place.
+async fn answering_first(endpoints: &[String]) -> Vec<String> {
+    const PROBE: Duration = Duration::from_millis(300);
+    let mut probes = tokio::task::JoinSet::new();
+    for (i, endpoint) in endpoints.iter().enumerate() {
+        let address = endpoint
+            .strip_prefix("tcp/")
+            .map(|a| a.split('#').next().unwrap_or(a).to_string());
+        probes.spawn(async move {
+            let up = match address {
+                Some(address) => matches!(
+                    tokio::time::timeout(PROBE, tokio::net::TcpStream::connect(address)).await,
+                    Ok(Ok(_))
+                ),
+                None => true,
+            };
+            (i, up)
+        });
+    }
+    let mut up = vec![false; endpoints.len()];
+    while let Some(Ok((i, answered))) = probes.join_next().await {
+        up[i] = answered;
+    }
+    let mut ordered: Vec<(bool, &String)> = up.into_iter().zip(endpoints).collect();
+    // Stable: the answering ones, then the others, each in the given order.
+    ordered.sort_by_key(|(up, _)| !up);
+    ordered.into_iter().map(|(_, e)| e.clone()).collect()
 }
 
 /// The transports this build has (see the zenoh features in Cargo.toml).
@@ -680,6 +720,20 @@ impl Bus {
 mod tests {
     use super::*;
     use std::os::unix::fs::PermissionsExt;
+
+    #[tokio::test]
+    async fn a_client_of_several_routers_starts_on_one_that_answers() {
+        let open = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let up = format!("tcp/{}", open.local_addr().unwrap());
+        // A port just freed: nobody listens there.
+        let closed = {
+            let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+            format!("tcp/{}", l.local_addr().unwrap())
+        };
+        let other = "udp/127.0.0.1:9".to_string();
+        let ordered = answering_first(&[closed.clone(), other.clone(), up.clone()]).await;
+        assert_eq!(ordered, [other, up, closed]);
+    }
 
     #[test]
     fn a_credentials_file_is_read_only_when_private_and_well_formed() {
