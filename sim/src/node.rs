@@ -112,6 +112,8 @@ pub struct SimNode {
     alive: Alive,
     /// Robots whose tokens went: halted only once gone for the grace.
     departures: Departures,
+    /// Realtime: ticks in a row each robot sent no wheel report.
+    unreported: Vec<u64>,
     silence: Silence,
     phase: Phase,
     /// Tick k is due at base + k Tc (realtime); `base` moves on after a stall.
@@ -154,6 +156,7 @@ impl SimNode {
             } else {
                 Duration::ZERO
             }),
+            unreported: vec![0; robots],
             silence: Silence::new(if cfg.realtime {
                 // Realtime waits for no one: nothing to give up on.
                 0
@@ -359,12 +362,22 @@ impl SimNode {
         } else {
             open.got.iter().filter(|g| g.is_none()).count() as u64
         };
-        // A robot whose agent is gone (or silent) is a robot whose controller died.
+        // A robot whose agent is gone (or silent) is a robot whose controller
+        // died; on the wall clock, so is one whose wheels heard nothing for
+        // its command timeout, as its own watchdog would stop it, whatever
+        // its token says (a token must stay away a grace to count as gone).
+        for (missed, got) in self.unreported.iter_mut().zip(&open.got) {
+            *missed = if got.is_some() { 0 } else { *missed + 1 };
+        }
+        let (unreported, timeout) = (&self.unreported, self.cfg.scenario.robot.timeout_ticks);
+        let dead = |i: usize| !waited(i) || (self.cfg.realtime && unreported[i] >= timeout);
         let mut actuations = std::mem::take(&mut self.spare.actuations);
         actuations.clear();
-        actuations.extend(open.got.iter().enumerate().filter_map(|(i, a)| {
-            a.or_else(|| (!waited(i)).then(|| Actuation::halted(i as RobotId)))
-        }));
+        actuations.extend(
+            open.got.iter().enumerate().filter_map(|(i, a)| {
+                a.or_else(|| dead(i).then(|| Actuation::halted(i as RobotId)))
+            }),
+        );
         // A live robot that missed this tick's deadline: K in a row and it is silent.
         for (i, got) in open.got.iter().enumerate() {
             let id = i as RobotId;
