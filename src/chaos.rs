@@ -739,9 +739,8 @@ impl Rig {
         ]
         .map(String::from)
         .to_vec();
-        // From the last router, as the monitor: an observer of the first's faults.
-        for endpoint in self.endpoints.iter().rev() {
-            args.extend(["--connect".to_string(), endpoint.clone()]);
+        for endpoint in formation_runtime::fleet::observing(&self.endpoints) {
+            args.extend(["--connect".to_string(), endpoint]);
         }
         self.recorder = Some(Proc::formation(
             &self.exe,

@@ -460,7 +460,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn draws_are_repeatable_and_lose_the_leader_and_the_first_router_at_most_once() {
+    fn draws_are_repeatable_and_lose_the_leader_and_a_router_at_most_once() {
         let mut a = ChaCha8Rng::seed_from_u64(7);
         let mut b = ChaCha8Rng::seed_from_u64(7);
         let mut sizes = [0usize; 4];

@@ -89,6 +89,13 @@ impl Hub {
     }
 }
 
+/// The routers' endpoints as an observer (the monitor, a recorder) lists
+/// them: from the last, so that it watches a fault of the first rather than
+/// taking part in it.
+pub fn observing(endpoints: &[String]) -> Vec<String> {
+    rotated(endpoints, endpoints.len().saturating_sub(1))
+}
+
 /// `endpoints` starting at `first` (modulo their count), the others after it in order.
 fn rotated(endpoints: &[String], first: usize) -> Vec<String> {
     let mut v = endpoints.to_vec();
@@ -384,12 +391,7 @@ impl LiveFleet {
                 (monitor, client_of(vec![hub], agent_mode))
             }
             Hub::Router(endpoints) => (
-                // The monitor watches from the last router: it observes a
-                // fault of the first, it does not take part in it.
-                client_of(
-                    rotated(endpoints, endpoints.len().saturating_sub(1)),
-                    SessionMode::Client,
-                ),
+                client_of(observing(endpoints), SessionMode::Client),
                 client_of(endpoints.clone(), SessionMode::Client),
             ),
         };
