@@ -185,6 +185,11 @@ struct SimulateArgs {
     /// Print the metrics as one JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// Past four followers the table gives the fleet's summary (each metric's
+    /// mean, worst and worst follower, and the errors by depth in a tree); this
+    /// prints every follower's table instead. `--json` and `--out` keep every follower.
+    #[arg(long)]
+    per_follower: bool,
     /// Write per-tick CSV for each controller and follower, and metrics.json, here.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -374,7 +379,8 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     if args.json {
         println!("{json}");
     } else {
-        print!("{}\n{}", report.table(), report.summary());
+        let table = report.table_for(&scenario, args.per_follower);
+        print!("{table}\n{}", report.summary());
     }
     Ok(())
 }

@@ -22,7 +22,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
 use formation_sim::Scenario;
-use formation_viz::{Frame, Viewer};
+use formation_viz::{Frame, Viewer, raw};
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
 use tokio::sync::mpsc;
@@ -32,10 +32,6 @@ use zenoh::qos::CongestionControl;
 
 use formation_runtime::bus::{NetArgs, format_of};
 
-/// The metadata of a raw channel: the sample's key and encoding, as received.
-const META_KEY: &str = "zenoh.key";
-const META_ENCODING: &str = "zenoh.encoding";
-const RAW_ENCODING: &str = "zenoh";
 /// Samples held between the network and the disk (about 10 s of a
 /// 100-follower fleet); beyond it they are dropped and counted by key.
 const QUEUE: usize = 65_536;
@@ -83,6 +79,8 @@ fn nanos(t: SystemTime) -> u64 {
 struct Sink {
     writer: mcap::Writer<BufWriter<File>>,
     raw: HashMap<(String, String), u16>,
+    /// The schema of the raw channels, once one is made.
+    raw_schema: Option<u16>,
     /// The view's channels by topic.
     views: HashMap<String, u16>,
     schemas: HashMap<(String, String), u16>,
@@ -114,6 +112,7 @@ impl Sink {
         Ok(Sink {
             writer,
             raw: HashMap::new(),
+            raw_schema: None,
             views: HashMap::new(),
             schemas: HashMap::new(),
             viewer,
@@ -170,18 +169,27 @@ impl Sink {
         let raw = match self.raw.get(&raw_key) {
             Some(id) => *id,
             None => {
-                let meta = BTreeMap::from([
-                    (META_KEY.to_string(), r.key.clone()),
-                    (META_ENCODING.to_string(), r.encoding.clone()),
-                ]);
-                let id =
-                    self.writer
-                        .add_channel(0, &format!("raw/{}", r.key), RAW_ENCODING, &meta)?;
+                let schema = raw::schema();
+                let schema = match self.raw_schema {
+                    Some(id) => id,
+                    None => *self.raw_schema.insert(self.writer.add_schema(
+                        &schema.name,
+                        &schema.encoding,
+                        &schema.data,
+                    )?),
+                };
+                let meta = raw::metadata(&r.key, &r.encoding);
+                let id = self.writer.add_channel(
+                    schema,
+                    &format!("raw/{}", r.key),
+                    raw::ENCODING,
+                    &meta,
+                )?;
                 self.raw.insert(raw_key, id);
                 id
             }
         };
-        self.put(raw, r.log_time, r.publish_time, &r.payload)?;
+        self.put(raw, r.log_time, r.publish_time, &raw::wrap(&r.payload))?;
         // The live view's channels too, stamped with the receive time like the raw ones.
         if let Some((fleet, key)) = Key::split(&r.key)
             && let Some(Ok(payload)) = Payload::decode(&key, &r.payload, format_of(&r.encoding))
@@ -413,12 +421,14 @@ pub fn read_raw(path: &Path) -> Result<(Vec<Recorded>, Option<String>)> {
     let mut out = Vec::new();
     let truncated = formation_viz::playback::each_message(path, |m| {
         let meta = &m.channel.metadata;
-        if let (Some(key), Some(encoding)) = (meta.get(META_KEY), meta.get(META_ENCODING)) {
+        if raw::is_raw(meta)
+            && let Some(payload) = raw::payload(&m.channel.message_encoding, &m.data)
+        {
             out.push(Recorded {
-                key: key.clone(),
-                encoding: encoding.clone(),
+                key: meta[raw::META_KEY].clone(),
+                encoding: meta[raw::META_ENCODING].clone(),
                 log_time: m.log_time,
-                payload: m.data.into_owned(),
+                payload,
             });
         }
     })?;

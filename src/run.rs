@@ -25,6 +25,11 @@ pub struct RunArgs {
     /// Print the metrics as one JSON object (as `simulate --json`); runtime figures go to stderr.
     #[arg(long)]
     json: bool,
+    /// Past four followers the table gives the fleet's summary (each metric's
+    /// mean, worst and worst follower, and the errors by depth in a tree); this
+    /// prints every follower's table instead. `--json` and `--out` keep every follower.
+    #[arg(long)]
+    per_follower: bool,
     /// Write per-tick CSV, metrics.json and runtime.json here.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -240,7 +245,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         println!("{json}");
         eprint!("{runtime_table}");
     } else {
-        print!("{}", report.table());
+        print!("{}", report.table_for(&s, args.per_follower));
         print!("\n{runtime_table}\n{}", report.summary());
     }
     Ok(())

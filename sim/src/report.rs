@@ -234,6 +234,13 @@ impl Report {
             }
         }
         t.push('\n');
+        t += &self.runtime_lines();
+        t.lines().map(|l| format!("{}\n", l.trim_end())).collect()
+    }
+
+    /// A line per controller: the run's counters, separation and collisions.
+    fn runtime_lines(&self) -> String {
+        let mut t = String::new();
         for (c, runs) in &self.controllers {
             let (sep, _) = separation(runs);
             let parts: Vec<String> = counter_stats(runs)
@@ -250,7 +257,124 @@ impl Report {
                 parts.join(", ")
             );
         }
+        t
+    }
+
+    /// The table a person reads: per follower for a few followers, else
+    /// [`Report::fleet_table`] (`per_follower` asks for the tables per follower
+    /// whatever the size); `s` is the scenario run, for the depths in its tree.
+    pub fn table_for(&self, s: &Scenario, per_follower: bool) -> String {
+        if per_follower || self.followers() <= PER_FOLLOWER_UP_TO {
+            self.table()
+        } else {
+            let tree = s.tree();
+            let depth: Vec<usize> = (1..=s.followers()).map(|i| tree.depth(i as u16)).collect();
+            self.fleet_table(&depth)
+        }
+    }
+
+    /// The fleet at a glance: each metric's mean over the followers, the worst
+    /// and whose it is, over the run and over its straight tracts; then the
+    /// estimate and tracking errors by depth in the tree, for a tree.
+    pub fn fleet_table(&self, depth: &[usize]) -> String {
+        let seeds = match self.seeds.as_slice() {
+            [one] => format!("seed {one}"),
+            many => format!("means over seeds {}..={}", many[0], many[many.len() - 1]),
+        };
+        let q = self.followers();
+        let mut t = String::new();
+        let _ = writeln!(
+            t,
+            "scenario {}, {seeds}: {q} followers (each follower's table: --per-follower)",
+            self.scenario
+        );
+        for (c, runs) in &self.controllers {
+            let stats: Vec<Vec<(Pair, Pair)>> = (0..q).map(|f| follower_stats(runs, f)).collect();
+            let _ = writeln!(
+                t,
+                "\n{:<26} {:^29} {:^29}",
+                format!("{} law", c.as_str()),
+                "all",
+                "straight"
+            );
+            let _ = writeln!(
+                t,
+                "{:<26} {:>10} {:>10} {:>7}  {:>10} {:>10} {:>7}",
+                "", "mean", "worst", "whose", "mean", "worst", "whose"
+            );
+            for (m, name) in FollowerMetrics::NAMES.iter().enumerate() {
+                let _ = write!(t, "{:<26}", label(name));
+                for pick in [|p: Pair| p.all, |p: Pair| p.straight] {
+                    let xs: Vec<f64> = stats.iter().map(|s| pick(s[m].0)).collect();
+                    let (mean, worst, whose) = mean_and_worst(&xs, lower_is_worse(name));
+                    let whose = whose.map_or("-".to_string(), |f| format!("F{}", f + 1));
+                    let _ = write!(t, " {mean:>10.5} {worst:>10.5} {whose:>7} ");
+                }
+                t.push('\n');
+            }
+            let height = depth.iter().copied().max().unwrap_or(0);
+            if height > 1 {
+                let (err, track) = (metric_index("est_err_rms"), metric_index("track_rho_rms"));
+                let _ = writeln!(
+                    t,
+                    "\n{:<26} {:>9} {:>21} {:>21}",
+                    "by depth (mean, all)",
+                    "followers",
+                    label("est_err_rms"),
+                    label("track_rho_rms")
+                );
+                for d in 1..=height {
+                    let at: Vec<&Vec<(Pair, Pair)>> = (0..q)
+                        .filter(|f| depth.get(*f) == Some(&d))
+                        .map(|f| &stats[f])
+                        .collect();
+                    let mean =
+                        |m: usize| mean_sd(&at.iter().map(|s| s[m].0.all).collect::<Vec<_>>()).0;
+                    let _ = writeln!(
+                        t,
+                        "{:<26} {:>9} {:>21.5} {:>21.5}",
+                        format!("depth {d}"),
+                        at.len(),
+                        mean(err),
+                        mean(track)
+                    );
+                }
+            }
+        }
+        t.push('\n');
+        t += &self.runtime_lines();
         t.lines().map(|l| format!("{}\n", l.trim_end())).collect()
+    }
+}
+
+/// Up to this many followers a table shows each of them.
+pub const PER_FOLLOWER_UP_TO: usize = 4;
+
+/// Metrics for which less is worse (a share inside 2 sigma, an index).
+fn lower_is_worse(name: &str) -> bool {
+    matches!(name, "within_2sigma" | "detj_mean_abs" | "detj_above")
+}
+
+/// The mean of `xs` (NaN ones left out), the worst of them and its index
+/// (none where all are alike: no follower is worse than another).
+fn mean_and_worst(xs: &[f64], lower_is_worse: bool) -> (f64, f64, Option<usize>) {
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if let Some(first) = finite.first()
+        && finite.iter().all(|x| x == first)
+    {
+        return (*first, *first, None);
+    }
+    let worst = xs
+        .iter()
+        .enumerate()
+        .filter(|(_, x)| x.is_finite())
+        .max_by(|(_, a), (_, b)| {
+            let o = a.total_cmp(b);
+            if lower_is_worse { o.reverse() } else { o }
+        });
+    match worst {
+        Some((i, w)) => (mean_sd(&finite).0, *w, Some(i)),
+        None => (f64::NAN, f64::NAN, None),
     }
 }
 
@@ -434,6 +558,54 @@ mod tests {
 
         let one = run_batch(&s, &controllers[..1], &[1], None, &|| {});
         assert!(one.summary().contains("--controller all"));
+    }
+
+    #[test]
+    fn a_fleet_table_names_the_worst_follower_and_each_depth() {
+        let s = crate::formations::wedge(6)
+            .retimed(Some(4.0), None)
+            .unwrap();
+        let depth: Vec<usize> = (1..=6).map(|i| s.tree().depth(i)).collect();
+        let report = run_batch(&s, &[ControllerKind::Standard], &[3], None, &|| {});
+        assert_eq!(report.table_for(&s, true), report.table());
+        let t = report.table_for(&s, false);
+        assert!(t.contains("6 followers"), "{t}");
+        let json = report.to_json();
+        let errs: Vec<f64> = json["controllers"]["standard"]["followers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["est_err_rms"]["all"].as_f64().unwrap())
+            .collect();
+        let (worst, at) = errs
+            .iter()
+            .enumerate()
+            .map(|(i, e)| (*e, i))
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap();
+        let row = t
+            .lines()
+            .find(|l| l.starts_with("rho-rho_hat RMS"))
+            .unwrap();
+        let cells: Vec<&str> = row.split_whitespace().collect();
+        let mean = errs.iter().sum::<f64>() / 6.0;
+        assert_eq!(
+            cells[3..6],
+            [
+                format!("{mean:.5}"),
+                format!("{worst:.5}"),
+                format!("F{}", at + 1)
+            ]
+        );
+        for d in 1..=*depth.iter().max().unwrap() {
+            assert!(t.contains(&format!("depth {d} ")), "{t}");
+        }
+        assert!(t.lines().count() < 30, "{t}");
+        // A share inside 2 sigma is worst where it is least.
+        assert_eq!(
+            mean_and_worst(&[0.9, 0.5, f64::NAN], true),
+            (0.7, 0.5, Some(1))
+        );
     }
 
     #[test]

@@ -14,6 +14,7 @@ use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::{Message, http::HeaderValue};
 
+use crate::app_rules::{Refused, check_channel, check_message, listed, refused_in_recording};
 use crate::cli::Scratch;
 use crate::zenoh::runtime;
 
@@ -181,9 +182,49 @@ fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_reco
     ] {
         assert_eq!(schemas.get(topic), Some(&schema), "{topic}: {schemas:?}");
     }
+    // The app opens every channel, and every JSON message is what its schema says.
+    let mut refused = Vec::new();
     for c in seen.channels.values() {
-        assert!(!c["schema"].as_str().unwrap().is_empty(), "{c}");
+        let (topic, schema) = (c["topic"].as_str().unwrap(), c["schema"].as_str().unwrap());
+        assert!(!schema.is_empty(), "{c}");
+        let schema_encoding = c["schemaEncoding"].as_str().unwrap_or_default();
+        let data = if schema_encoding == "protobuf" {
+            use base64::Engine as _;
+            base64::engine::general_purpose::STANDARD
+                .decode(schema)
+                .unwrap()
+        } else {
+            schema.as_bytes().to_vec()
+        };
+        let name = c["schemaName"].as_str().unwrap();
+        let encoding = c["encoding"].as_str().unwrap();
+        if let Err(r) = check_channel(topic, encoding, name, schema_encoding, &data) {
+            refused.push(r);
+            continue;
+        }
+        if encoding == "json" {
+            let schema: Value = serde_json::from_slice(&data).unwrap();
+            let first_bad = seen
+                .messages
+                .get(topic)
+                .into_iter()
+                .flatten()
+                .find_map(|m| check_message(&schema, m, "").err());
+            if let Some(why) = first_bad {
+                refused.push(Refused {
+                    topic: topic.to_string(),
+                    why,
+                });
+            }
+        }
     }
+    assert!(
+        refused.is_empty(),
+        "the app refuses {} of {} channels:{}",
+        refused.len(),
+        seen.channels.len(),
+        listed(&refused)
+    );
     // Messages of every channel, each decoded.
     for topic in schemas.keys() {
         assert!(seen.messages.contains_key(*topic), "nothing on {topic}");
@@ -229,6 +270,13 @@ fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_reco
         .signal(formation_runtime::fleet::process::Signal::SIGINT)
         .unwrap();
     recorder.wait_exit(Duration::from_secs(20)).unwrap();
+    let (channels, refused) = refused_in_recording(&mcap);
+    assert!(channels > 20, "{channels} channels in the recording");
+    assert!(
+        refused.is_empty(),
+        "the app refuses in the recording:{}",
+        listed(&refused)
+    );
 
     // The recording, found with no flags, served to the same client.
     let replay_addr = format!("127.0.0.1:{}", free_port().unwrap());

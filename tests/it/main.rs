@@ -1,6 +1,7 @@
 //! The workspace's one integration-test binary (one binary: linking is the slow
 //! part on small machines). Each module is one capability.
 
+mod app_rules;
 mod bench;
 mod chaos;
 mod cli;

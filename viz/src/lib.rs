@@ -6,6 +6,8 @@
 //! - [`live`]: the WebSocket server a Foxglove app connects to, fed with frames.
 //! - [`playback`]: a recording of `formation record` served to Foxglove, with
 //!   play, pause, speed and seek from the app.
+//! - [`schema`]: the JSON channels' schemas and messages in the form the app parses.
+//! - [`raw`]: how a recording holds the raw samples, in a channel the app opens.
 //! - [`logs`]: this process's `tracing` events, for the view's log panel.
 //!
 //! No Zenoh here: the runtime feeds the view from the fleet.
@@ -14,7 +16,9 @@ pub mod follow;
 pub mod live;
 pub mod logs;
 pub mod playback;
+pub mod raw;
 pub mod scene;
+pub mod schema;
 
 pub use follow::Viewer;
 pub use live::{LiveServer, VizError};

@@ -45,8 +45,11 @@ pub fn read(path: &Path) -> Result<(Vec<Frame>, Option<String>), VizError> {
     let mut schemas: HashMap<u16, Arc<foxglove::Schema>> = HashMap::new();
     let truncated = each_message(path, |m| {
         let Some(schema) = m.channel.schema.as_ref() else {
-            return; // a raw Zenoh sample, for `formation replay`
+            return; // no view channel
         };
+        if crate::raw::is_raw(&m.channel.metadata) {
+            return; // a raw Zenoh sample, for `formation replay`
+        }
         let schema = schemas.entry(m.channel.id).or_insert_with(|| {
             Arc::new(foxglove::Schema::new(
                 schema.name.clone(),

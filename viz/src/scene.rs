@@ -28,6 +28,8 @@ use foxglove::messages::{
     Timestamp, Vector3, line_primitive, log, scene_entity_deletion,
 };
 
+use crate::schema::{app_json, app_schema};
+
 /// One message for one Foxglove channel.
 #[derive(Clone, Debug)]
 pub struct Frame {
@@ -178,14 +180,11 @@ fn schema_of<T: 'static>(make: impl FnOnce() -> foxglove::Schema) -> Arc<foxglov
     schema.clone()
 }
 
-/// A draft-07 JSON Schema of `T` named `formation.<name>`, every definition
-/// inlined, as Foxglove reads them.
+/// The JSON Schema of `T` named `formation.<name>`, in the form the Foxglove
+/// app parses ([`crate::schema`]).
 fn json_schema<T: schemars::JsonSchema + 'static>(name: &str) -> Arc<foxglove::Schema> {
     schema_of::<T>(|| {
-        let mut settings = schemars::generate::SchemaSettings::draft07();
-        settings.inline_subschemas = true;
-        let schema = settings.into_generator().into_root_schema_for::<T>();
-        let data = serde_json::to_vec(&schema).expect("a schema serialises");
+        let data = serde_json::to_vec(&app_schema::<T>()).expect("a schema serialises");
         foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
     })
 }
@@ -193,10 +192,7 @@ fn json_schema<T: schemars::JsonSchema + 'static>(name: &str) -> Arc<foxglove::S
 /// The JSON frame of one formation payload, with its type's schema.
 fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
     fn typed<T: Message + 'static>(m: &T) -> (Vec<u8>, Arc<foxglove::Schema>) {
-        (
-            serde_json::to_vec(m).expect("wire types serialise"),
-            json_schema::<T>(T::NAME),
-        )
+        (app_json(m), json_schema::<T>(T::NAME))
     }
     let (data, schema) = match payload {
         Payload::Clock(m) => typed(m),
@@ -374,7 +370,7 @@ impl FleetView {
             topic: self.topic(&format!("follower/{}", f.robot)),
             schema: json_schema::<FollowerPlot>("FollowerPlot"),
             encoding: "json",
-            data: serde_json::to_vec(&plot).expect("a plot serialises"),
+            data: app_json(&plot),
             time_ns,
         });
         if f.switched {
