@@ -72,7 +72,8 @@ pub struct RunArgs {
     record: Option<PathBuf>,
     /// Serve a live view to the Foxglove app on this address (default
     /// 127.0.0.1:8765; open the app, "Open connection", ws://ADDR, and load
-    /// docs/foxglove-layout.json).
+    /// docs/foxglove-layout.json, or the layout `formation view --layout`
+    /// writes for a larger fleet).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
     foxglove: Option<String>,
 }

@@ -1,9 +1,10 @@
 //! `formation view`: a live view of a running fleet in the Foxglove app (the
 //! view is [`formation_viz`], its Zenoh side [`formation_runtime::view`]).
 
+use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use formation_runtime::bus::NetArgs;
 use formation_runtime::view::{self, Running};
 use formation_sim::Scenario;
@@ -25,6 +26,11 @@ pub struct ViewArgs {
     /// Stop after this many seconds (default: at Ctrl-C).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Write the Foxglove layout for a fleet running --scenario to FILE and
+    /// exit: plots of each follower up to four, of the fleet's worst and mean
+    /// and its deepest follower beyond (import it in the app: Layout, Import).
+    #[arg(long, value_name = "FILE")]
+    layout: Option<PathBuf>,
     #[command(flatten)]
     net: NetArgs,
 }
@@ -51,10 +57,22 @@ pub async fn start(
 ) -> Result<Running> {
     let running = view::start(addr, s, fleet, session).await?;
     eprintln!(
-        "Foxglove: open the app, \"Open connection\", ws://{}; the layout is docs/foxglove-layout.json",
-        running.addr()
+        "Foxglove: open the app, \"Open connection\", ws://{}; load the layout {}",
+        running.addr(),
+        layout_hint(s)
     );
     Ok(running)
+}
+
+/// Which layout to load for a view of `s`.
+fn layout_hint(s: &Scenario) -> String {
+    match s.name.as_str() {
+        "paper" | "paper-text" => "docs/foxglove-layout.json".to_string(),
+        "wedge-100" => "docs/foxglove-layout-fleet.json".to_string(),
+        name => {
+            format!("that `formation view --layout FILE --scenario {name}` writes for this fleet")
+        }
+    }
 }
 
 /// Stops a view; a line on what it did.
@@ -69,6 +87,17 @@ pub async fn stop(running: Running) -> Result<String> {
 
 pub async fn view(args: ViewArgs) -> Result<()> {
     let s = Scenario::load(&args.scenario)?;
+    if let Some(file) = &args.layout {
+        std::fs::write(file, formation_viz::layout::layout_file(&s))
+            .with_context(|| format!("cannot write {}", file.display()))?;
+        eprintln!(
+            "wrote {}: the layout for {} ({} followers); in the app: Layout, Import from file",
+            file.display(),
+            s.name,
+            s.followers()
+        );
+        return Ok(());
+    }
     let fleet = args.fleet.as_deref().map(Fleet::new).transpose()?;
     let shown = fleet
         .as_ref()

@@ -479,16 +479,73 @@ pub struct Drops {
     logged: Mutex<HashMap<String, Instant>>,
 }
 
+/// Samples dropped for a routine reason ([`DropReason::is_routine`]) by every
+/// agent of this process since the last summary, and when that was.
+struct Routine {
+    since: Option<Instant>,
+    counts: BTreeMap<(&'static str, String), u64>,
+}
+
+static ROUTINE: Mutex<Routine> = Mutex::new(Routine {
+    since: None,
+    counts: BTreeMap::new(),
+});
+
+impl Routine {
+    /// Counts a routine drop at `now`; once a second at most, the line that
+    /// says what was dropped since the last, by reason and agent.
+    fn add(&mut self, agent: &str, reason: DropReason, now: Instant) -> Option<String> {
+        *self
+            .counts
+            .entry((reason.as_str(), agent.to_string()))
+            .or_default() += 1;
+        let since = *self.since.get_or_insert(now);
+        let window = now.duration_since(since);
+        if window < Duration::from_secs(1) {
+            return None;
+        }
+        self.since = Some(now);
+        let mut by_reason: BTreeMap<&str, (u64, Vec<String>)> = BTreeMap::new();
+        for ((reason, agent), n) in std::mem::take(&mut self.counts) {
+            let e = by_reason.entry(reason).or_default();
+            e.0 += n;
+            e.1.push(format!("{agent} {n}"));
+        }
+        let parts: Vec<String> = by_reason
+            .into_iter()
+            .map(|(reason, (n, agents))| format!("{reason} {n} ({})", agents.join(", ")))
+            .collect();
+        Some(format!(
+            "normal in real time, dropped in the last {:.1} s: {}",
+            window.as_secs_f64(),
+            parts.join("; ")
+        ))
+    }
+}
+
 impl Drops {
-    /// Counts a sample refused for `reason`, logging it at most once a second per reason.
+    /// Counts a sample refused for `reason`, logging it at most once a second
+    /// per reason, or in the process's summary of routine drops.
     pub fn count(&self, agent: &str, reason: DropReason, detail: &dyn std::fmt::Display) {
-        let reason = reason.as_str();
+        let routine_drop = reason.is_routine();
+        let reason_label = reason.as_str();
         *self
             .counts
             .lock()
             .expect("not poisoned")
-            .entry(reason.to_string())
+            .entry(reason_label.to_string())
             .or_default() += 1;
+        if routine_drop {
+            let line = ROUTINE
+                .lock()
+                .expect("not poisoned")
+                .add(agent, reason, Instant::now());
+            if let Some(line) = line {
+                tracing::info!("{line}");
+            }
+            return;
+        }
+        let reason = reason_label;
         let mut logged = self.logged.lock().expect("not poisoned");
         let now = Instant::now();
         if logged
@@ -733,6 +790,30 @@ mod tests {
         let other = "udp/127.0.0.1:9".to_string();
         let ordered = answering_first(&[closed.clone(), other.clone(), up.clone()]).await;
         assert_eq!(ordered, [other, up, closed]);
+    }
+
+    #[test]
+    fn routine_drops_make_one_line_a_second_for_every_agent() {
+        let mut r = Routine {
+            since: None,
+            counts: BTreeMap::new(),
+        };
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        assert_eq!(r.add("robot 1", DropReason::Superseded, at(0)), None);
+        assert_eq!(r.add("robot 2", DropReason::Superseded, at(400)), None);
+        assert_eq!(r.add("robot 1", DropReason::Stale, at(900)), None);
+        let line = r.add("robot 1", DropReason::Superseded, at(1000)).unwrap();
+        assert_eq!(
+            line,
+            "normal in real time, dropped in the last 1.0 s: stale 1 (robot 1 1); \
+             superseded 3 (robot 1 2, robot 2 1)"
+        );
+        // The next window starts empty.
+        assert_eq!(r.add("robot 2", DropReason::Stale, at(1500)), None);
+        let line = r.add("robot 2", DropReason::Stale, at(2100)).unwrap();
+        assert!(line.ends_with("1.1 s: stale 2 (robot 2 2)"), "{line}");
+        assert!(!DropReason::Malformed.is_routine());
     }
 
     #[test]

@@ -33,7 +33,7 @@ struct Seen {
 /// A Foxglove message as JSON: JSON channels as they are, Foxglove's own
 /// protobuf types through their generated structs.
 fn decode(schema: &str, data: &[u8]) -> Value {
-    use foxglove::messages::{Log, PosesInFrame, SceneUpdate};
+    use foxglove::messages::{FrameTransforms, Log, PosesInFrame, SceneUpdate};
     match schema {
         "foxglove.SceneUpdate" => {
             let s = SceneUpdate::decode(data).expect("a SceneUpdate");
@@ -44,6 +44,10 @@ fn decode(schema: &str, data: &[u8]) -> Value {
             json!({"poses": PosesInFrame::decode(data).expect("poses").poses.len()})
         }
         "foxglove.Log" => json!({"message": Log::decode(data).expect("a Log").message}),
+        "foxglove.FrameTransforms" => {
+            let tf = FrameTransforms::decode(data).expect("transforms");
+            json!({"children": tf.transforms.iter().map(|t| t.child_frame_id.clone()).collect::<Vec<_>>()})
+        }
         _ => serde_json::from_slice(data).expect("a JSON message"),
     }
 }
@@ -175,6 +179,8 @@ fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_reco
         ("/scene", "foxglove.SceneUpdate"),
         ("/poses", "foxglove.PosesInFrame"),
         ("/log", "foxglove.Log"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/fleet", "formation.FleetPlot"),
         ("/follower/1", "formation.FollowerPlot"),
         ("/follower/2", "formation.FollowerPlot"),
         (&format!("{fleet}/sim/truth"), "formation.Truth"),
@@ -238,6 +244,15 @@ fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_reco
         .filter_map(|e| e.as_str().filter(|id| id.starts_with("robot/")))
         .collect();
     assert_eq!(robots, BTreeSet::from(["robot/0", "robot/1", "robot/2"]));
+    // The frames a 3D panel follows: the fleet's centre and every robot's.
+    let tf = seen.messages["/tf"].last().unwrap();
+    assert_eq!(
+        tf["children"],
+        json!(["fleet", "robot_0", "robot_1", "robot_2"])
+    );
+    let fleet_plot = seen.messages["/fleet"].last().unwrap();
+    assert_eq!(fleet_plot["followers"], 2, "{fleet_plot}");
+    assert!(fleet_plot["min_separation"].as_f64().unwrap() > 0.0);
     let plot = seen.messages["/follower/1"].last().unwrap();
     for field in [
         "rho_err",

@@ -6,6 +6,7 @@
 //! - [`live`]: the WebSocket server a Foxglove app connects to, fed with frames.
 //! - [`playback`]: a recording of `formation record` served to Foxglove, with
 //!   play, pause, speed and seek from the app.
+//! - [`layout`]: the app's layout for a view of a fleet, made for its size.
 //! - [`schema`]: the JSON channels' schemas and messages in the form the app parses.
 //! - [`raw`]: how a recording holds the raw samples, in a channel the app opens.
 //! - [`logs`]: this process's `tracing` events, for the view's log panel.
@@ -13,6 +14,7 @@
 //! No Zenoh here: the runtime feeds the view from the fleet.
 
 pub mod follow;
+pub mod layout;
 pub mod live;
 pub mod logs;
 pub mod playback;

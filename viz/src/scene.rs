@@ -9,7 +9,10 @@
 //!   position of each follower, the bearings each camera sees, and each follower's
 //!   estimated position with its 2-sigma range along its parent's line of sight;
 //! - `/poses`: `foxglove.PosesInFrame` of the true poses;
+//! - `/tf`: `foxglove.FrameTransforms`, `world` to `robot_<i>` for every robot
+//!   and to `fleet` at the fleet's centre, which a 3D panel can follow;
 //! - `/follower/<i>`: `formation.FollowerPlot`, the numbers a person plots;
+//! - `/fleet`: `formation.FleetPlot`, the same for a fleet of any size at once;
 //! - `/log`: `foxglove.Log`, presence changes, mode switches and agents' logs.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -23,9 +26,10 @@ use formation_wire::protocol::Payload;
 use formation_wire::{Polar, Tick};
 use foxglove::Encode;
 use foxglove::messages::{
-    ArrowPrimitive, Color, CubePrimitive, LinePrimitive, Log, Point3, Pose as FgPose, PosesInFrame,
-    Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate, SpherePrimitive, TextPrimitive,
-    Timestamp, Vector3, line_primitive, log, scene_entity_deletion,
+    ArrowPrimitive, Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Log,
+    Point3, Pose as FgPose, PosesInFrame, Quaternion, SceneEntity, SceneEntityDeletion,
+    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive, log,
+    scene_entity_deletion,
 };
 
 use crate::schema::{app_json, app_schema};
@@ -84,6 +88,50 @@ pub struct FollowerPlot {
     pub present: bool,
 }
 
+/// What a person plots of the whole fleet at one tick (`/fleet`): the numbers
+/// that say at a glance whether a fleet of any size is well, and who is not.
+#[derive(serde::Serialize, schemars::JsonSchema)]
+pub struct FleetPlot {
+    /// Simulation time (s).
+    pub time: f64,
+    /// Followers the view has an estimate of.
+    pub followers: u32,
+    /// Of them, those whose agent is up.
+    pub present: u32,
+    /// Of them, those driven by the active law.
+    pub active: u32,
+    /// RMS over the present followers of rho - rho_hat (m), paired with the
+    /// truth of each estimate's tick.
+    pub rho_err_rms: Option<f64>,
+    /// The largest |rho - rho_hat| (m).
+    pub rho_err_max: Option<f64>,
+    /// Whose it is.
+    pub rho_err_worst: Option<RobotId>,
+    /// Share of the present followers whose |rho - rho_hat| is within 2 sigma.
+    pub within_2sigma: Option<f64>,
+    /// The largest 2 sigma of rho (m).
+    pub two_sigma_max: f64,
+    /// The smallest |det J| over the present followers.
+    pub abs_det_j_min: f64,
+    /// The switching threshold of the scenario.
+    pub threshold: f64,
+    /// The closest two robots' centres (m), where there are two.
+    pub min_separation: Option<f64>,
+    /// Twice the robots' radius: closer than this, two robots touch (m).
+    pub contact: f64,
+}
+
+/// The frame every pose and entity of the view is in.
+pub const WORLD_FRAME: &str = "world";
+/// A frame at the centre of the fleet's robots, heading as the world: a 3D
+/// panel that follows it keeps the whole fleet in the middle at any scale.
+pub const FLEET_FRAME: &str = "fleet";
+
+/// The frame of robot `i`, at its centre, x along its heading.
+pub fn robot_frame(i: usize) -> String {
+    format!("robot_{i}")
+}
+
 /// How many past positions a trail keeps.
 const TRAIL: usize = 80;
 /// How many ticks of truth are kept to pair with later estimates.
@@ -100,7 +148,8 @@ pub struct FleetView {
     nominal: Vec<Option<(RobotId, f64, f64)>>,
     truths: BTreeMap<Tick, Truth>,
     views: HashMap<RobotId, ViewAngles>,
-    estimates: BTreeMap<RobotId, FollowerEstimate>,
+    /// The latest estimate of each follower, with its tick.
+    estimates: BTreeMap<RobotId, (Tick, FollowerEstimate)>,
     trails: Vec<VecDeque<(f64, f64)>>,
     /// Whether each agent heard of is up.
     presence: HashMap<Who, bool>,
@@ -178,6 +227,41 @@ fn schema_of<T: 'static>(make: impl FnOnce() -> foxglove::Schema) -> Arc<foxglov
         .entry(std::any::type_name::<T>())
         .or_insert_with(|| Arc::new(make()));
     schema.clone()
+}
+
+/// `world` to every robot's frame and to the fleet's centre.
+fn frames(poses: &[Pose], time_ns: u64) -> FrameTransforms {
+    let at = |child: String, x: f64, y: f64, th: f64| {
+        let pose = pose_at(x, y, 0.0, th).expect("a pose");
+        FrameTransform {
+            timestamp: Some(timestamp(time_ns)),
+            parent_frame_id: WORLD_FRAME.into(),
+            child_frame_id: child,
+            translation: pose.position,
+            rotation: pose.orientation,
+        }
+    };
+    let n = poses.len().max(1) as f64;
+    let (cx, cy) = poses
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p.x, y + p.y));
+    let mut transforms = Vec::with_capacity(poses.len() + 1);
+    transforms.push(at(FLEET_FRAME.into(), cx / n, cy / n, 0.0));
+    for (i, p) in poses.iter().enumerate() {
+        transforms.push(at(robot_frame(i), p.x, p.y, p.th));
+    }
+    FrameTransforms { transforms }
+}
+
+/// The smallest distance between two robots' centres, where there are two.
+fn min_separation(poses: &[Pose]) -> Option<f64> {
+    let mut min = f64::INFINITY;
+    for (i, a) in poses.iter().enumerate() {
+        for b in &poses[i + 1..] {
+            min = min.min((a.x - b.x).hypot(a.y - b.y));
+        }
+    }
+    min.is_finite().then_some(min)
 }
 
 /// The JSON Schema of `T` named `formation.<name>`, in the form the Foxglove
@@ -384,7 +468,7 @@ impl FleetView {
             );
             self.log(log::Level::Info, "supervisor", &text, out);
         }
-        self.estimates.insert(f.robot, *f);
+        self.estimates.insert(f.robot, (tick, *f));
     }
 
     fn truth(&mut self, truth: Truth, time_ns: u64, out: &mut Vec<Frame>) {
@@ -407,7 +491,7 @@ impl FleetView {
         }
         let poses = PosesInFrame {
             timestamp: Some(timestamp(time_ns)),
-            frame_id: "world".into(),
+            frame_id: WORLD_FRAME.into(),
             poses: truth
                 .poses
                 .iter()
@@ -415,18 +499,81 @@ impl FleetView {
                 .collect(),
         };
         out.push(protobuf(self.topic("poses"), &poses, time_ns));
+        out.push(protobuf(
+            self.topic("tf"),
+            &frames(&truth.poses, time_ns),
+            time_ns,
+        ));
         let scene = self.scene(&truth.poses, time_ns);
         out.push(protobuf(self.topic("scene"), &scene, time_ns));
+        let time = truth.time;
+        let min_separation = min_separation(&truth.poses);
         self.truths.insert(truth.tick, truth);
         while self.truths.len() > KEEP_TRUTHS {
             self.truths.pop_first();
         }
+        let fleet = self.fleet_plot(time, min_separation);
+        out.push(Frame {
+            topic: self.topic("fleet"),
+            schema: json_schema::<FleetPlot>("FleetPlot"),
+            encoding: "json",
+            data: app_json(&fleet),
+            time_ns,
+        });
+    }
+
+    /// The fleet's numbers from each follower's latest estimate, set against
+    /// the truth of that estimate's tick.
+    fn fleet_plot(&self, time: f64, min_separation: Option<f64>) -> FleetPlot {
+        let mut plot = FleetPlot {
+            time,
+            followers: self.estimates.len() as u32,
+            present: 0,
+            active: 0,
+            rho_err_rms: None,
+            rho_err_max: None,
+            rho_err_worst: None,
+            within_2sigma: None,
+            two_sigma_max: 0.0,
+            abs_det_j_min: f64::INFINITY,
+            threshold: self.threshold,
+            min_separation,
+            contact: 2.0 * self.size,
+        };
+        let (mut sum2, mut paired, mut inside) = (0.0, 0u32, 0u32);
+        for (tick, f) in self.estimates.values().filter(|(_, f)| f.present) {
+            plot.present += 1;
+            plot.active += u32::from(f.mode == Mode::Active);
+            let two_sigma = 2.0 * f.p[0][0].max(0.0).sqrt();
+            plot.two_sigma_max = plot.two_sigma_max.max(two_sigma);
+            plot.abs_det_j_min = plot.abs_det_j_min.min(f.det_j.abs());
+            let truth = self.truths.get(tick);
+            let Some(rho) = truth.and_then(|t| t.polar.get(usize::from(f.robot) - 1)) else {
+                continue;
+            };
+            let err = (rho.rho - f.s_hat.rho).abs();
+            sum2 += err * err;
+            paired += 1;
+            inside += u32::from(err <= two_sigma);
+            if plot.rho_err_max.is_none_or(|m| err > m) {
+                plot.rho_err_max = Some(err);
+                plot.rho_err_worst = Some(f.robot);
+            }
+        }
+        if paired > 0 {
+            plot.rho_err_rms = Some((sum2 / f64::from(paired)).sqrt());
+            plot.within_2sigma = Some(f64::from(inside) / f64::from(paired));
+        }
+        if !plot.abs_det_j_min.is_finite() {
+            plot.abs_det_j_min = 0.0;
+        }
+        plot
     }
 
     fn entity(&self, id: String, time_ns: u64) -> SceneEntity {
         SceneEntity {
             timestamp: Some(timestamp(time_ns)),
-            frame_id: "world".into(),
+            frame_id: WORLD_FRAME.into(),
             id,
             ..SceneEntity::default()
         }
@@ -573,7 +720,7 @@ impl FleetView {
     /// Follower `i`'s estimated marker position from its parent's true pose, and
     /// its 2-sigma range of rho along the parent's line of sight.
     fn estimate_entity(&self, i: usize, poses: &[Pose], time_ns: u64) -> Option<SceneEntity> {
-        let f = self.estimates.get(&(i as RobotId))?;
+        let (_, f) = self.estimates.get(&(i as RobotId))?;
         let (parent, _, _) = (*self.nominal.get(i)?)?;
         let lp = poses.get(usize::from(parent))?;
         let two_sigma = 2.0 * f.p[0][0].max(0.0).sqrt();
@@ -644,11 +791,36 @@ mod tests {
         let t = truth(&s, 7);
         view.sample(&Key::Truth, &Payload::Truth(t.clone()), &mut out);
         let topics: Vec<&str> = out.iter().map(|f| f.topic.as_str()).collect();
-        assert_eq!(topics, ["/formation/default/sim/truth", "/poses", "/scene"]);
+        assert_eq!(
+            topics,
+            [
+                "/formation/default/sim/truth",
+                "/poses",
+                "/tf",
+                "/scene",
+                "/fleet"
+            ]
+        );
         assert!(out.iter().all(|f| f.time_ns == secs_to_ns(7.0 * s.tc)));
         assert!(out[0].time_ns > 0);
-        let scene = SceneUpdate::decode(out[2].data.as_slice()).unwrap();
-        assert_eq!(out[2].schema.name, "foxglove.SceneUpdate");
+        let scene = SceneUpdate::decode(out[3].data.as_slice()).unwrap();
+        assert_eq!(out[3].schema.name, "foxglove.SceneUpdate");
+        // Every robot's frame is at its pose; the fleet's at their centre.
+        let tf = FrameTransforms::decode(out[2].data.as_slice()).unwrap();
+        assert_eq!(tf.transforms.len(), t.poses.len() + 1);
+        let n = t.poses.len() as f64;
+        let centre = t.poses.iter().map(|p| p.x).sum::<f64>() / n;
+        assert_eq!(tf.transforms[0].child_frame_id, FLEET_FRAME);
+        assert!((tf.transforms[0].translation.unwrap().x - centre).abs() < 1e-12);
+        for (i, p) in t.poses.iter().enumerate() {
+            let f = &tf.transforms[i + 1];
+            assert_eq!(
+                (f.parent_frame_id.as_str(), &f.child_frame_id[..]),
+                (WORLD_FRAME, &robot_frame(i)[..])
+            );
+            let q = f.rotation.unwrap();
+            assert!((2.0 * q.z.atan2(q.w) - p.th).abs() < 1e-12);
+        }
         for (i, p) in t.poses.iter().enumerate() {
             let robot = scene
                 .entities
@@ -707,7 +879,30 @@ mod tests {
 
         out.clear();
         view.sample(&Key::Truth, &Payload::Truth(truth(&s, 4)), &mut out);
-        let scene = SceneUpdate::decode(out[2].data.as_slice()).unwrap();
+        let scene = SceneUpdate::decode(out[3].data.as_slice()).unwrap();
+        // The fleet's plot pairs the estimate with the truth of its tick.
+        let fleet = out
+            .iter()
+            .find(|f| f.topic == "/fleet")
+            .and_then(frame_json)
+            .unwrap();
+        assert_eq!(
+            (fleet["followers"].as_u64(), fleet["present"].as_u64()),
+            (Some(1), Some(1))
+        );
+        assert!(
+            (fleet["rho_err_max"].as_f64().unwrap() - 0.1).abs() < 1e-9,
+            "{fleet}"
+        );
+        assert_eq!(fleet["rho_err_worst"], 1);
+        let (err, two_sigma) = (
+            fleet["rho_err_max"].as_f64(),
+            fleet["two_sigma_max"].as_f64(),
+        );
+        assert!((two_sigma.unwrap() - 0.1).abs() < 1e-12);
+        let inside = if err <= two_sigma { 1.0 } else { 0.0 };
+        assert_eq!(fleet["within_2sigma"], inside);
+        assert_eq!(fleet["active"], 1);
         let est = scene
             .entities
             .iter()

@@ -135,6 +135,15 @@ impl DropReason {
         DropReason::INJECTED.contains(&self)
     }
 
+    /// The reasons a realtime run meets in its normal course: a frame
+    /// overtaken by a newer one, a sample for a tick already gone.
+    const ROUTINE: [DropReason; 2] = [DropReason::Superseded, DropReason::Stale];
+
+    /// Normal in real time: counted and summarised, not worth a warning each.
+    pub fn is_routine(self) -> bool {
+        DropReason::ROUTINE.contains(&self)
+    }
+
     /// Whether the label `reason` (as counted in a report) is an injected one.
     pub fn label_is_injected(reason: &str) -> bool {
         DropReason::INJECTED.iter().any(|r| r.as_str() == reason)
