@@ -70,7 +70,13 @@ pub fn layout(s: &Scenario) -> Value {
             "lichtblickPanelTitle": "the fleet",
             "followTf": FLEET_FRAME,
             "followMode": "follow-position",
-            "scene": {"enableStats": false},
+            // A frame's axes the size of a robot, unlabelled and with no
+            // line to the world's origin: a fleet's labels and lines would
+            // cover the robots.
+            "scene": {
+                "enableStats": false,
+                "transforms": {"showLabel": false, "axisScale": 0.15, "lineWidth": 0}
+            },
             "cameraState": {
                 "distance": camera_distance(s),
                 "perspective": false,

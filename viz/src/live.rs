@@ -48,6 +48,8 @@ pub struct LiveServer {
     handle: Option<foxglove::WebSocketServerHandle>,
     channels: HashMap<String, Arc<RawChannel>>,
     addr: String,
+    /// The last time told to the viewers.
+    time_sent: Option<u64>,
 }
 
 /// HOST:PORT split, with a clear error.
@@ -99,6 +101,7 @@ impl LiveServer {
             handle: Some(handle),
             channels: HashMap::new(),
             addr,
+            time_sent: None,
         })
     }
 
@@ -142,8 +145,15 @@ impl LiveServer {
         Ok(())
     }
 
-    /// Tells the viewers the time now (ns): the app's timeline follows it.
-    pub fn set_time(&self, ns: u64) {
+    /// Tells the viewers the time now (ns), if it moved: the app's timeline
+    /// follows it. A time goes to every client's control queue, which the SDK
+    /// holds to [`BACKLOG`] and disconnects a client over: one a frame of a
+    /// large fleet (hundreds a tick) filled a browser's in a second.
+    pub fn set_time(&mut self, ns: u64) {
+        if self.time_sent == Some(ns) {
+            return;
+        }
+        self.time_sent = Some(ns);
         if let Some(h) = &self.handle {
             h.broadcast_time(ns);
         }

@@ -918,6 +918,40 @@ mod tests {
     }
 
     #[test]
+    fn every_ray_ends_at_what_its_camera_saw() {
+        let (mut view, s) = paper_view();
+        let mut world = formation_sim::world::World::new(&s, 1);
+        let mut frames = Vec::new();
+        world.cameras(&mut frames);
+        let truth = world.truth();
+        let mut out = Vec::new();
+        for f in frames {
+            let key = Key::View(f.robot);
+            view.sample(&key, &Payload::ViewAngles(f), &mut out);
+        }
+        out.clear();
+        view.sample(&Key::Truth, &Payload::Truth(truth.clone()), &mut out);
+        let scene = SceneUpdate::decode(out[3].data.as_slice()).unwrap();
+        for i in 0..truth.poses.len() {
+            let rays = scene
+                .entities
+                .iter()
+                .find(|e| e.id == format!("rays/{i}"))
+                .unwrap();
+            for pair in rays.lines[0].points.chunks(2) {
+                let end = pair[1];
+                // The nearest robot to where the ray ends is within the bearing noise.
+                let miss = truth
+                    .poses
+                    .iter()
+                    .map(|p| (p.x - end.x).hypot(p.y - end.y))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(miss < 0.02, "robot {i}'s ray ends {miss} m from any robot");
+            }
+        }
+    }
+
+    #[test]
     fn presence_is_logged_once_per_change() {
         let (mut view, _) = paper_view();
         let mut out = Vec::new();
