@@ -124,6 +124,35 @@ fn leader_cost_ns(q: usize, ticks: u64) -> f64 {
     spent.as_secs_f64() * 1e9 / (ticks as f64 * q as f64)
 }
 
+/// The mean cost of filtering one command among 8 neighbours (ns), over
+/// `n` commands: neighbours in a ring, the command heading into two of them.
+fn safety_filter_ns(n: u32) -> f64 {
+    use formation_robot::safety::{Margins, Neighbour, SafetyConfig, filter};
+    let margins = Margins {
+        tc: 0.01,
+        age_periods: 1.0,
+        range_sigma: 0.002,
+    };
+    let limits = formation_robot::Limits {
+        v_max: 1.5,
+        w_max: 12.0,
+    };
+    let cfg = SafetyConfig::new(0.06, 0.04, 100.0, limits, margins);
+    let ring: Vec<Neighbour> = (0..8)
+        .map(|k| {
+            let b = f64::from(k) * std::f64::consts::TAU / 8.0 + 0.1;
+            Neighbour::seen(cfg.safety_distance + 0.02 + 0.01 * f64::from(k), b, b)
+        })
+        .collect();
+    let t = Instant::now();
+    for i in 0..n {
+        let w = f64::from(i % 100) / 10.0 - 5.0;
+        let nominal = formation_robot::Twist::new(1.0, w);
+        std::hint::black_box(filter(&cfg, std::hint::black_box(nominal), &ring));
+    }
+    t.elapsed().as_secs_f64() * 1e9 / f64::from(n)
+}
+
 /// A camera frame of the paper scenario, as the sim publishes it to robot 0.
 fn camera_frame() -> Vec<u8> {
     let frame = ViewAngles {
@@ -340,6 +369,17 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         "x",
         scaling,
         None,
+    ));
+
+    progress("safety filter");
+    figures.push(Figure::of(
+        "safety.filter_ns",
+        "robot: safety filter of one command, 8 neighbours",
+        "ns",
+        (0..if quick { 3 } else { 10 })
+            .map(|_| safety_filter_ns(200_000))
+            .collect(),
+        Some(1000.0),
     ));
 
     progress("leader cost against q");
