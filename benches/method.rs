@@ -103,12 +103,12 @@ fn method(c: &mut Criterion) {
         let mut world = World::new(&s, 1);
         let mut frames = Vec::new();
         world.cameras(&mut frames);
-        let robots: Vec<Robot> = (0..=q)
+        let mut robots: Vec<Robot> = (0..=q)
             .map(|id| Robot::new(id as RobotId, 5, Limits::NONE))
             .collect();
         let views: Vec<ViewAngles> = frames
             .iter()
-            .zip(&robots)
+            .zip(&mut robots)
             .map(|(f, r)| r.view(f.clone()))
             .collect();
         let mut leader = Leader::new(s.leader_config(ControllerKind::Switching, 0));

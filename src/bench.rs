@@ -165,6 +165,7 @@ fn camera_frame() -> Vec<u8> {
                 marker: Some(-0.987_654_321),
             })
             .collect(),
+        proximity: Default::default(),
     };
     codec::encode(&frame).expect("a frame encodes")
 }

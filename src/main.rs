@@ -182,6 +182,10 @@ struct SimulateArgs {
     /// Cut the scenario to this many seconds (its schedule is kept), as `run --duration`.
     #[arg(long, value_parser = formation_runtime::fleet::agent::parse_duration_s)]
     duration: Option<f64>,
+    /// The robots' safety filter, where the scenario gives them a radius and
+    /// a proximity sensor (default: the scenario's `[safety] enabled`).
+    #[arg(long, value_enum)]
+    safety: Option<formation_runtime::fleet::agent::SafetySwitch>,
     /// Print the metrics as one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -345,6 +349,7 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     if let Some(q) = args.followers {
         scenario = scenario.with_generated_followers(q as usize);
     }
+    formation_runtime::fleet::agent::SafetySwitch::apply(args.safety, &mut scenario);
     let controllers = controllers(args.controller);
     let seeds = seeds(args.seed, args.runs);
     let bar = if seeds.len() > 1 {

@@ -633,6 +633,7 @@ pub(crate) mod tests {
                 },
             ]
             .into(),
+            proximity: Default::default(),
         };
         let eta = |robot| ViewAngles {
             tick,
@@ -643,6 +644,7 @@ pub(crate) mod tests {
                 marker: None,
             }]
             .into(),
+            proximity: Default::default(),
         };
         vec![leader, eta(1), eta(2)]
     }

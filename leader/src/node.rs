@@ -713,6 +713,7 @@ mod tests {
                 tick,
                 robot,
                 sightings: sightings.into(),
+                proximity: Default::default(),
             }),
         )
     }
@@ -978,6 +979,7 @@ mod tests {
                     tick: 0,
                     robot,
                     sightings: sightings.into(),
+                    proximity: Default::default(),
                 }),
             )
         };

@@ -1,8 +1,12 @@
 //! The robot state machine: forwards its camera's view-angles, applies the
 //! commands it receives within its velocity limits, stops itself when commands
-//! time out, and reports the velocity it applies. It is the same code in the offline runner and on Zenoh.
+//! time out, and reports the velocity it applies. Where it has a safety
+//! filter, every command goes through it against the neighbours of the
+//! latest proximity frame, and without a frame of this tick it holds still.
+//! It is the same code in the offline runner and on Zenoh.
 
 use crate::kinematics::Limits;
+use crate::safety::{Neighbour, SafetyConfig, filter};
 use formation_wire::Twist;
 use formation_wire::msg::{Command, RobotId, Tick, ViewAngles, Wheels};
 
@@ -39,6 +43,22 @@ pub struct Robot {
     last: Option<Arrival>,
     /// The highest leader term heard; a stop does not forget it.
     term: u64,
+    /// The safety filter, and the neighbours of the latest proximity frame
+    /// with its tick.
+    safety: Option<SafetyConfig>,
+    neighbours: Vec<Neighbour>,
+    proximity_tick: Option<Tick>,
+}
+
+/// What the safety filter did to a tick's wheels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Safety {
+    /// The filter changed the command.
+    pub changed: bool,
+    /// No proximity frame of the tick: the robot held still.
+    pub held: bool,
+    /// The robot was inside a neighbour's safety distance.
+    pub inside: bool,
 }
 
 impl Robot {
@@ -50,7 +70,16 @@ impl Robot {
             limits,
             last: None,
             term: 0,
+            safety: None,
+            neighbours: Vec::new(),
+            proximity_tick: None,
         }
+    }
+
+    /// The robot with a safety filter between its commands and its wheels.
+    pub fn with_safety(mut self, safety: Option<SafetyConfig>) -> Robot {
+        self.safety = safety;
+        self
     }
 
     /// Its id.
@@ -60,7 +89,19 @@ impl Robot {
 
     /// The view-angles to publish for a camera frame. A real robot would extract
     /// them from an image; here the camera already gives bearings.
-    pub fn view(&self, camera: ViewAngles) -> ViewAngles {
+    /// Its proximity frame stays with the robot, for its filter: the view
+    /// the leader gets holds bearings only.
+    pub fn view(&mut self, mut camera: ViewAngles) -> ViewAngles {
+        let proximity = std::mem::take(&mut camera.proximity);
+        if self.safety.is_some() {
+            self.neighbours.clear();
+            self.neighbours.extend(
+                proximity
+                    .iter()
+                    .map(|e| Neighbour::seen(e.range, e.bearing, e.heading)),
+            );
+            self.proximity_tick = Some(camera.tick);
+        }
         ViewAngles {
             robot: self.id,
             ..camera
@@ -109,16 +150,44 @@ impl Robot {
     /// What the robot applies over tick `tick`: the last command, or a stop if
     /// none came within the timeout.
     pub fn wheels(&self, tick: Tick) -> Wheels {
+        self.wheels_and_safety(tick).0
+    }
+
+    /// [`Robot::wheels`], and what the safety filter did to them.
+    pub fn wheels_and_safety(&self, tick: Tick) -> (Wheels, Safety) {
         let fresh = self
             .last
             .filter(|a| tick.saturating_sub(a.tick) < self.timeout_ticks);
-        Wheels {
+        let nominal = fresh.map_or(Twist::ZERO, |a| a.twist);
+        let (twist, safety) = match &self.safety {
+            None => (nominal, Safety::default()),
+            // Fail closed: no frame of this tick, no motion.
+            Some(_) if self.proximity_tick != Some(tick) => (
+                Twist::ZERO,
+                Safety {
+                    changed: nominal != Twist::ZERO,
+                    held: true,
+                    inside: false,
+                },
+            ),
+            Some(cfg) => {
+                let f = filter(cfg, nominal, &self.neighbours);
+                let safety = Safety {
+                    changed: f.changed,
+                    held: false,
+                    inside: f.inside,
+                };
+                (f.twist, safety)
+            }
+        };
+        let wheels = Wheels {
             tick,
             robot: self.id,
-            twist: fresh.map_or(Twist::ZERO, |a| a.twist),
+            twist,
             stopped: fresh.is_none(),
             from_substep: fresh.filter(|a| a.tick == tick).map_or(0, |a| a.substep),
-        }
+        };
+        (wheels, safety)
     }
 }
 

@@ -15,6 +15,7 @@ use crate::Limits;
 use crate::agent::{CommandRejected, Robot};
 use crate::link::CommandLink;
 use crate::netem::{Fate, NetChannel};
+use crate::safety::SafetyConfig;
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::msg::{Clock, Command, RobotId, Tick, ViewAngles};
 use formation_wire::protocol::{
@@ -50,6 +51,8 @@ pub struct RobotNodeConfig {
     /// Lockstep: the injected impairment of this robot's command key, applied
     /// in simulation time.
     pub command_net: Option<NetChannel>,
+    /// The safety filter between its commands and its wheels, if it runs one.
+    pub safety: Option<SafetyConfig>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -76,6 +79,12 @@ pub struct RobotStats {
     pub term: u64,
     /// Times the term of the commands it took changed: one per takeover.
     pub term_changes: u32,
+    /// Wheel reports whose command the safety filter changed.
+    pub safety_changed: u64,
+    /// Of them, those it held still for want of a proximity frame of the tick.
+    pub safety_held: u64,
+    /// Wheel reports made inside a neighbour's safety distance.
+    pub safety_inside: u64,
 }
 
 /// A robot's node (see the module doc).
@@ -100,7 +109,7 @@ pub struct RobotNode {
 impl RobotNode {
     /// A node that has not started.
     pub fn new(cfg: RobotNodeConfig) -> RobotNode {
-        let robot = Robot::new(cfg.id, cfg.timeout_ticks, cfg.limits);
+        let robot = Robot::new(cfg.id, cfg.timeout_ticks, cfg.limits).with_safety(cfg.safety);
         let link = CommandLink::new(cfg.command_delay_substeps, cfg.substeps);
         RobotNode {
             stats: RobotStats::default(),
@@ -248,7 +257,10 @@ impl RobotNode {
 
     /// Publishes what the wheels do over `tick`, and says when that is a stop.
     fn report(&mut self, now: Instant, tick: Tick) {
-        let w = self.robot.wheels(tick);
+        let (w, safety) = self.robot.wheels_and_safety(tick);
+        self.stats.safety_changed += u64::from(safety.changed);
+        self.stats.safety_held += u64::from(safety.held && safety.changed);
+        self.stats.safety_inside += u64::from(safety.inside);
         if w.stopped && !self.stopped {
             self.out.notice(Notice::Stopped(StopEvent {
                 robot: self.cfg.id,
@@ -426,6 +438,7 @@ mod tests {
             startup: Duration::from_secs(1),
             leaders: vec![Who::leader()],
             command_net: None,
+            safety: None,
         }
     }
 
@@ -445,6 +458,7 @@ mod tests {
                     marker: None,
                 }]
                 .into(),
+                proximity: Default::default(),
             }),
         )
     }
@@ -533,6 +547,72 @@ mod tests {
         assert_eq!((w[0].tick, w[0].twist), (0, Twist::new(0.2, 0.1)));
         let l = &node.stats().latency_us;
         assert_eq!((l.count(), l.max()), (1, 1000));
+    }
+
+    #[test]
+    fn a_filtered_robot_holds_without_a_frame_of_the_tick_and_slows_for_a_neighbour() {
+        use crate::safety::{Margins, SafetyConfig};
+        use formation_wire::msg::Echo;
+        let t0 = Instant::now();
+        let limits = Limits {
+            v_max: 1.5,
+            w_max: 12.0,
+        };
+        let margins = Margins {
+            tc: 0.01,
+            age_periods: 1.0,
+            range_sigma: 0.0,
+        };
+        let safety = SafetyConfig::new(0.06, 0.04, 100.0, limits, margins);
+        let mut node = RobotNode::new(RobotNodeConfig {
+            safety: Some(safety),
+            limits,
+            ..config(false)
+        });
+        node.start(t0);
+        let leader = Input::Presence {
+            who: Who::leader(),
+            up: true,
+        };
+        node.handle(t0, leader);
+        outputs(&mut node);
+        // Nobody near: the command goes through.
+        node.handle(t0, frame(0, 1));
+        node.handle(t0, cmd(0, 1, 1));
+        assert_eq!(wheels(&outputs(&mut node))[0].twist, Twist::new(0.2, 0.1));
+        // A command for a tick whose frame has not come: no motion.
+        node.handle(t0, cmd(1, 2, 1));
+        outputs(&mut node);
+        assert_eq!(node.robot.wheels(1).twist, Twist::ZERO);
+        // A neighbour just ahead: the robot slows to almost nothing, and the
+        // view the leader gets carries no proximity.
+        let mut near = frame(1, 1);
+        if let Input::Sample {
+            payload: Payload::ViewAngles(v),
+            ..
+        } = &mut near
+        {
+            v.proximity.push(Echo {
+                range: safety.safety_distance + 0.005,
+                bearing: 0.0,
+                heading: 0.0,
+            });
+        }
+        node.handle(t0, near);
+        let outs = outputs(&mut node);
+        let view = outs.iter().find_map(|o| match o {
+            Output::Publish {
+                payload: Payload::ViewAngles(v),
+                ..
+            } => Some(v),
+            _ => None,
+        });
+        assert!(view.unwrap().proximity.is_empty());
+        node.handle(t0, cmd(1, 3, 1));
+        let w = wheels(&outputs(&mut node))[0];
+        assert!(w.twist.v.abs() < 0.01 && !w.stopped, "{w:?}");
+        assert_eq!(node.stats().safety_changed, 1);
+        assert_eq!(node.stats().safety_held, 0);
     }
 
     #[test]

@@ -20,6 +20,10 @@ pub const MIN_START_GAP: f64 = 0.3;
 /// Closer than twice it is a collision.
 pub const RADIUS: f64 = 0.06;
 
+/// The reach of the robots' short-range sensor in these formations (m): a
+/// neighbour's slot is 0.3 m off, so the sensor sees the next ring of robots.
+pub const PROXIMITY_RADIUS: f64 = 0.6;
+
 /// The leader's turn rate on the turns (rad/s). A wedge of 100 is 5.2 m deep
 /// and at most 7 m wide: turning about a centre 2 m to its side, its farthest
 /// robot's path asks about 1.1 m/s, inside the 1.5 m/s limit (seed 1, switching
@@ -141,6 +145,7 @@ fn formation(name: &str, description: &str, slots: &[(RobotId, f64, f64)]) -> Sc
     .into();
     s.switching.threshold = THRESHOLD;
     s.robot.radius = Some(RADIUS);
+    s.robot.proximity_radius = Some(PROXIMITY_RADIUS);
     s.control.frame_tau = FRAME_TAU;
     s.ekf.rho_scale = RHO_SCALE;
     // Desired poses all head +x; the start is off them by a few centimetres

@@ -605,6 +605,7 @@ pub fn robot_config(
         startup,
         leaders: robot_leaders(s, id),
         command_net,
+        safety: s.safety(id),
     }
 }
 

@@ -13,6 +13,8 @@ pub enum Source {
     Camera(RobotId),
     /// Wheel slip of robot `id`.
     Slip(RobotId),
+    /// Range noise of robot `id`'s proximity sensor.
+    Proximity(RobotId),
 }
 
 impl Source {
@@ -20,6 +22,7 @@ impl Source {
         match self {
             Source::Camera(id) => u64::from(id) << 8,
             Source::Slip(id) => (u64::from(id) << 8) | 1,
+            Source::Proximity(id) => (u64::from(id) << 8) | 2,
         }
     }
 }
@@ -41,6 +44,7 @@ mod tests {
         let a: u64 = stream(7, Source::Camera(1)).random();
         assert_eq!(a, stream(7, Source::Camera(1)).random::<u64>());
         assert_ne!(a, stream(7, Source::Slip(1)).random::<u64>());
+        assert_ne!(a, stream(7, Source::Proximity(1)).random::<u64>());
         assert_ne!(a, stream(7, Source::Camera(2)).random::<u64>());
         assert_ne!(a, stream(8, Source::Camera(1)).random::<u64>());
     }

@@ -683,7 +683,7 @@ mod tests {
         let s = Scenario::paper();
         for controller in [ControllerKind::Switching, ControllerKind::Gramian] {
             let mut world = World::new(&s, 3);
-            let robots: Vec<Robot> = (0..=s.followers())
+            let mut robots: Vec<Robot> = (0..=s.followers())
                 .map(|id| Robot::new(id as RobotId, 5, formation_robot::Limits::NONE))
                 .collect();
             let mut old = Leader::new(s.leader_config(controller, 0));
@@ -694,7 +694,7 @@ mod tests {
                 world.cameras(&mut frames);
                 let views: Vec<_> = frames
                     .iter()
-                    .zip(&robots)
+                    .zip(&mut robots)
                     .map(|(f, r)| r.view(f.clone()))
                     .collect();
                 old.step(tick, Twist::ZERO, &views, &mut out);
@@ -796,6 +796,38 @@ mod tests {
         // The counter counts (this binary's allocator is the counting one).
         let one = allocation_counter::measure(|| drop(std::hint::black_box(vec![0u8; 8])));
         assert_eq!(one.count_total, 1);
+    }
+
+    #[test]
+    fn the_safety_filter_keeps_every_pair_of_a_wedge_of_100_apart() {
+        let mut s = Scenario::load("wedge-100").unwrap();
+        let laws = [ControllerKind::Standard, ControllerKind::Switching];
+        let seeds: Vec<u64> = (1..=10).collect();
+        let contacts = |s: &Scenario| {
+            let report = crate::report::run_batch(s, &laws, &seeds, None, &|| {});
+            report
+                .controllers
+                .iter()
+                .map(|(c, runs)| {
+                    let n: u64 = runs.iter().map(|r| r.collisions.unwrap()).sum();
+                    let closest = runs
+                        .iter()
+                        .map(|r| r.min_separation)
+                        .fold(f64::INFINITY, f64::min);
+                    (*c, n, closest)
+                })
+                .collect::<Vec<_>>()
+        };
+        s.safety.enabled = true;
+        let contact = 2.0 * s.robot.radius.unwrap();
+        for (c, n, closest) in contacts(&s) {
+            assert_eq!(n, 0, "{} law: {n} contacts with the filter", c.as_str());
+            assert!(closest > contact, "{} law: {closest} m", c.as_str());
+        }
+        // Without it the same seeds touch: the filter is what keeps them apart.
+        s.safety.enabled = false;
+        let off = contacts(&s);
+        assert!(off[0].1 > 0, "{off:?}");
     }
 
     #[test]

@@ -14,6 +14,7 @@ use formation_leader::{
     SwitchRule,
 };
 pub use formation_robot::camera::View;
+use formation_robot::safety::{Margins, SafetyConfig};
 use formation_robot::{Limits, Polar, PolarGeometry, Pose, RobotId, Tick, Twist};
 use formation_wire::tree::Tree;
 use serde::{Deserialize, Serialize};
@@ -223,6 +224,71 @@ pub struct RobotSpec {
     /// the cameras. Off by default: the paper's robots are points.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub occludes: bool,
+    /// The reach of every robot's short-range sensor (m): each camera frame
+    /// carries the range, bearing and heading of every robot body within it,
+    /// for the safety filter only (the formation estimate stays bearing-only).
+    /// Without it, and a `radius`, there is nothing to keep apart.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub proximity_radius: Option<f64>,
+    /// The standard deviation of a proximity range (m), drawn from a stream
+    /// of its own so that no other draw of a seed moves.
+    #[serde(default = "RobotSpec::default_proximity_sigma")]
+    pub proximity_sigma: f64,
+}
+
+/// The safety filter every robot runs where robots have a `radius` and a
+/// `proximity_radius` (`formation_robot::safety`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySpec {
+    /// Off by default for now (`--safety on`): it keeps every pair apart,
+    /// but the leader's filters predict with the commands they sent, not with
+    /// what the safety filter made of them, and lose distance where it acts
+    /// often (docs/beyond.md, "A safety filter for every robot").
+    #[serde(default = "SafetySpec::default_enabled")]
+    pub enabled: bool,
+    /// l, the point ahead of the axle the filter moves (m).
+    #[serde(default = "SafetySpec::default_lookahead")]
+    pub lookahead: f64,
+    /// gamma of the barrier h' >= -gamma h^3.
+    #[serde(default = "SafetySpec::default_gamma")]
+    pub gamma: f64,
+    /// The oldest proximity frame a robot moves on, in periods; older, it
+    /// holds still.
+    #[serde(default = "SafetySpec::default_age_periods")]
+    pub age_periods: f64,
+}
+
+impl SafetySpec {
+    fn default_enabled() -> bool {
+        false
+    }
+    /// The Robotarium's 0.03 to 0.05 m.
+    fn default_lookahead() -> f64 {
+        0.04
+    }
+    /// Far above the Robotarium's 100 to 150: with h in m^2 and neighbours
+    /// 0.3 m apart, 100 lets two robots close in by 9 mm/s at most and the
+    /// filter acts on every jitter of a formation (docs/beyond.md).
+    fn default_gamma() -> f64 {
+        10_000.0
+    }
+    /// A frame of this tick, applied from when it and its command came: a
+    /// quarter of a period covers the p99 latency of a realtime run on one host.
+    fn default_age_periods() -> f64 {
+        0.25
+    }
+}
+
+impl Default for SafetySpec {
+    fn default() -> Self {
+        SafetySpec {
+            enabled: SafetySpec::default_enabled(),
+            lookahead: SafetySpec::default_lookahead(),
+            gamma: SafetySpec::default_gamma(),
+            age_periods: SafetySpec::default_age_periods(),
+        }
+    }
 }
 
 /// One robot's camera, where it is not the paper's panoramic one: how wide it
@@ -254,6 +320,11 @@ impl RobotSpec {
 
     fn default_w_max() -> f64 {
         12.0
+    }
+
+    /// A small time-of-flight sensor's 2 mm.
+    fn default_proximity_sigma() -> f64 {
+        0.002
     }
 
     /// These limits.
@@ -322,6 +393,9 @@ pub struct Scenario {
     /// camera sees all around.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub camera: Vec<CameraSpec>,
+    /// The safety filter, where robots have a size and a proximity sensor.
+    #[serde(default)]
+    pub safety: SafetySpec,
 }
 
 impl Scenario {
@@ -590,6 +664,21 @@ impl Scenario {
         if self.robot.radius.is_some_and(|r| r <= 0.0) {
             return bad("robot.radius", "must be > 0");
         }
+        if self.robot.proximity_radius.is_some_and(|r| r <= 0.0) {
+            return bad("robot.proximity_radius", "must be > 0");
+        }
+        if self.robot.proximity_sigma < 0.0 {
+            return bad("robot.proximity_sigma", "must be >= 0");
+        }
+        for (field, x) in [
+            ("safety.lookahead", self.safety.lookahead),
+            ("safety.gamma", self.safety.gamma),
+            ("safety.age_periods", self.safety.age_periods),
+        ] {
+            if x.is_nan() || x <= 0.0 {
+                return bad(field, "must be > 0");
+            }
+        }
         // The leader's path is the reference: its own body must be able to drive it.
         for (i, seg) in self.leader.iter().enumerate() {
             if seg.v.abs() > self.robot.v_max {
@@ -703,6 +792,27 @@ impl Scenario {
             .checked_sub(1)
             .and_then(|i| self.follower.get(i))
             .map_or(self.robot.limits(), |f| f.limits(&self.robot))
+    }
+
+    /// Robot `id`'s safety filter: where robots have a radius and a proximity
+    /// sensor and the filter is on.
+    pub fn safety(&self, id: RobotId) -> Option<SafetyConfig> {
+        let radius = self.robot.radius?;
+        self.robot.proximity_radius?;
+        self.safety.enabled.then(|| {
+            let margins = Margins {
+                tc: self.tc,
+                age_periods: self.safety.age_periods,
+                range_sigma: self.robot.proximity_sigma,
+            };
+            SafetyConfig::new(
+                radius,
+                self.safety.lookahead,
+                self.safety.gamma,
+                self.limits(id),
+                margins,
+            )
+        })
     }
 
     /// The true initial poses: the leader at the origin heading +x, each follower

@@ -6,7 +6,7 @@
 
 use formation_robot::camera::{follower_view, leader_view};
 use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Tick, Twist, Unicycle};
-use formation_wire::msg::{Sighting, Truth, ViewAngles, Wheels};
+use formation_wire::msg::{Echo, Sighting, Truth, ViewAngles, Wheels};
 use formation_wire::pool::PooledVec;
 use formation_wire::tree::Tree;
 use rand_chacha::ChaCha8Rng;
@@ -117,6 +117,12 @@ pub struct World {
     occluder: Option<f64>,
     /// Bearings the cameras did not see so far.
     hidden: u64,
+    /// What the proximity sensors reach: (centre distance, range sigma).
+    proximity: Option<(f64, f64)>,
+    proximity_rngs: Vec<ChaCha8Rng>,
+    /// Scratch space of the proximity sweep: robots by x, those near one.
+    by_x: Vec<(f64, usize)>,
+    near_ids: Vec<usize>,
     /// Scratch space of `advance`, kept to spare an allocation per tick.
     slip_now: Vec<Twist>,
     stopped_now: Vec<bool>,
@@ -205,6 +211,18 @@ impl World {
                 .collect(),
             occluder: s.robot.radius.filter(|_| s.robot.occludes),
             hidden: 0,
+            // Sensed where the robots filter on it; a body within the reach
+            // is a centre at most a radius farther.
+            proximity: s
+                .robot
+                .proximity_radius
+                .filter(|_| s.safety(0).is_some())
+                .map(|r| (r + s.robot.radius.unwrap_or(0.0), s.robot.proximity_sigma)),
+            proximity_rngs: (0..poses.len() as RobotId)
+                .map(|id| stream(seed, Source::Proximity(id)))
+                .collect(),
+            by_x: Vec::new(),
+            near_ids: Vec::new(),
             slip_now: Vec::new(),
             stopped_now: Vec::new(),
             changes: Vec::new(),
@@ -307,7 +325,62 @@ impl World {
                 tick: self.tick,
                 robot: i as RobotId,
                 sightings,
+                proximity: PooledVec::new(),
             });
+        }
+        self.proximity_frames(frames);
+    }
+
+    /// Each frame's proximity: every robot whose centre is within reach of the
+    /// frame's robot, as it was when the frame was taken, ranges with noise.
+    fn proximity_frames(&mut self, frames: &mut [ViewAngles]) {
+        let Some((reach, sigma)) = self.proximity else {
+            return;
+        };
+        let present = self.history.ago(0);
+        self.by_x.clear();
+        self.by_x
+            .extend(present.iter().enumerate().map(|(i, p)| (p.x, i)));
+        self.by_x.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        for frame in frames.iter_mut() {
+            let i = frame.robot as usize;
+            let lag = self.camera_lag[i];
+            let seen = self.history.ago(lag);
+            let me = seen[i];
+            let rng = &mut self.proximity_rngs[i];
+            let mut echo = |j: usize, out: &mut PooledVec<Echo>| {
+                let p = &seen[j];
+                let (dx, dy) = (p.x - me.x, p.y - me.y);
+                let range = dx.hypot(dy);
+                if j == i || range > reach {
+                    return;
+                }
+                out.push(Echo {
+                    range: (range + gaussian(rng, sigma * sigma)).max(0.0),
+                    bearing: formation_robot::wrap(dy.atan2(dx) - me.th),
+                    heading: formation_robot::wrap(p.th - me.th),
+                });
+            };
+            if lag == 0 {
+                // Those within reach in x, by the sweep, then in id order.
+                let from = self.by_x.partition_point(|(x, _)| *x < me.x - reach);
+                self.near_ids.clear();
+                for &(x, j) in &self.by_x[from..] {
+                    if x > me.x + reach {
+                        break;
+                    }
+                    self.near_ids.push(j);
+                }
+                self.near_ids.sort_unstable();
+                for &j in &self.near_ids {
+                    echo(j, &mut frame.proximity);
+                }
+            } else {
+                // A late frame sees the world of then: every robot, in id order.
+                for j in 0..seen.len() {
+                    echo(j, &mut frame.proximity);
+                }
+            }
         }
     }
 

@@ -108,6 +108,7 @@ fn camera_frame(tick: u64) -> ViewAngles {
             marker: None,
         }]
         .into(),
+        proximity: Default::default(),
     }
 }
 

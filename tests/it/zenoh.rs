@@ -218,6 +218,7 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             marker: None,
         }]
         .into(),
+        proximity: Default::default(),
     };
     let mut out = vec![
         (Vec::new(), Encoding::APPLICATION_OCTET_STREAM),
@@ -291,6 +292,7 @@ fn stale_for(key: &Key) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
             tick: 1,
             robot,
             sightings: vec![].into(),
+            proximity: Default::default(),
         };
         return Some((
             codec::encode(&v).unwrap(),

@@ -124,6 +124,7 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
             },
         ]
         .into(),
+        proximity: Default::default(),
     };
     let cmd = Command {
         tick: 7,

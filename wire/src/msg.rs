@@ -29,7 +29,7 @@ fn first_bad(fields: &[(&'static str, f64)]) -> Option<&'static str> {
 }
 
 // The lists the messages carry: their buffers are reused from tick to tick.
-pooled!(Sighting, FollowerEstimate, Pose, Polar);
+pooled!(Sighting, Echo, FollowerEstimate, Pose, Polar);
 
 /// `<fleet>/sim/clock`: the sim announces tick k.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -59,8 +59,22 @@ pub struct Sighting {
     pub marker: Option<f64>,
 }
 
-/// `<fleet>/robot/<id>/camera` (sim -> robot, raw bearings) and
-/// `<fleet>/robot/<id>/view` (robot -> leader, the view-angles it publishes).
+/// One robot body a robot's short-range sensor finds near it, in the sensing
+/// robot's frame: what keeps robots apart, never what the formation estimates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Echo {
+    /// From the sensing robot's centre to the other's (m).
+    pub range: f64,
+    /// Of the other's centre, counter-clockwise from the sensing robot's heading (rad).
+    pub bearing: f64,
+    /// The other's heading less the sensing robot's (rad): a body and the marker
+    /// it carries ahead tell it.
+    pub heading: f64,
+}
+
+/// `<fleet>/robot/<id>/camera` (sim -> robot, raw bearings and the proximity
+/// frame) and `<fleet>/robot/<id>/view` (robot -> leader, the view-angles it
+/// publishes: the bearings only).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ViewAngles {
     /// The tick of the frame.
@@ -69,14 +83,40 @@ pub struct ViewAngles {
     pub robot: RobotId,
     /// Every robot the camera sees.
     pub sightings: PooledVec<Sighting>,
+    /// Every robot body within the proximity sensor's radius, at the same tick
+    /// (camera frames of a scenario with `[robot] proximity_radius`; empty in
+    /// a view: the leader's estimate stays bearing-only).
+    pub proximity: PooledVec<Echo>,
+}
+
+impl ViewAngles {
+    /// A frame of `robot`'s camera at `tick` with these sightings and nothing near.
+    pub fn bearings(tick: Tick, robot: RobotId, sightings: PooledVec<Sighting>) -> ViewAngles {
+        ViewAngles {
+            tick,
+            robot,
+            sightings,
+            proximity: PooledVec::new(),
+        }
+    }
 }
 
 impl Message for ViewAngles {
     const NAME: &'static str = "ViewAngles";
     fn non_finite(&self) -> Option<&'static str> {
-        self.sightings
+        let sighting = self
+            .sightings
             .iter()
-            .find_map(|s| first_bad(&[("centre", s.centre), ("marker", s.marker.unwrap_or(0.0))]))
+            .find_map(|s| first_bad(&[("centre", s.centre), ("marker", s.marker.unwrap_or(0.0))]));
+        sighting.or_else(|| {
+            self.proximity.iter().find_map(|e| {
+                first_bad(&[
+                    ("proximity.range", e.range),
+                    ("proximity.bearing", e.bearing),
+                    ("proximity.heading", e.heading),
+                ])
+            })
+        })
     }
 }
 

@@ -68,6 +68,24 @@ pub fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
         .map(|name| ControllerKind::parse(&name).expect("one of the possible values"))
 }
 
+/// `--safety on|off`: the robots' safety filter, over the scenario's choice.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SafetySwitch {
+    /// Every robot filters its commands (where robots have a size and a sensor).
+    On,
+    /// No robot does.
+    Off,
+}
+
+impl SafetySwitch {
+    /// Sets `s`'s filter as `switch` says, or leaves it.
+    pub fn apply(switch: Option<SafetySwitch>, s: &mut Scenario) {
+        if let Some(switch) = switch {
+            s.safety.enabled = switch == SafetySwitch::On;
+        }
+    }
+}
+
 /// What every agent of a fleet must agree on.
 #[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
 pub struct FleetArgs {
@@ -96,6 +114,10 @@ pub struct FleetArgs {
     /// Cut the scenario to this many seconds (its schedule is kept).
     #[arg(long, value_parser = parse_duration_s)]
     pub duration: Option<f64>,
+    /// The robots' safety filter, where the scenario gives them a radius and
+    /// a proximity sensor (default: the scenario's `[safety] enabled`).
+    #[arg(long, value_enum)]
+    pub safety: Option<SafetySwitch>,
     /// Run the scenario at this control period Tc (s) instead of its own: a
     /// fleet too large for its period keeps a longer one (the schedule is
     /// kept in seconds; the laws and the filter run at the new period).
@@ -128,6 +150,7 @@ impl FleetArgs {
             deadline_ms: 5000,
             gone_after_misses: 3,
             duration: None,
+            safety: None,
             tc: None,
             startup_s: 30,
             netem: NetemArgs::default(),
@@ -139,10 +162,12 @@ impl FleetArgs {
     /// The scenario, cut, at its period and with generated followers as asked.
     pub fn scenario(&self) -> Result<Scenario> {
         let s = Scenario::load(&self.scenario)?.retimed(self.duration, self.tc)?;
-        Ok(match self.followers {
+        let mut s = match self.followers {
             Some(q) => s.with_generated_followers(q as usize),
             None => s,
-        })
+        };
+        SafetySwitch::apply(self.safety, &mut s);
+        Ok(s)
     }
 
     fn deadline(&self) -> Duration {
