@@ -166,6 +166,7 @@ fn camera_frame() -> Vec<u8> {
             })
             .collect(),
         proximity: Default::default(),
+        applied: None,
     };
     codec::encode(&frame).expect("a frame encodes")
 }

@@ -153,6 +153,9 @@ struct Slot {
     planner: Planner,
     /// (uF, uL) of the previous tick.
     last: Option<(Twist, Twist)>,
+    /// The filter before the previous tick's prediction: redone with what the
+    /// wheels applied where that was not (uF, uL).
+    before_predict: Option<Ekf>,
 }
 
 /// The leader state machine: per tick, each follower's filter, index, mode and command.
@@ -228,6 +231,11 @@ impl ViewIndex {
         }
     }
 
+    /// What member `slot`'s wheels applied over the tick before, if its view tells.
+    fn applied(&self, slot: usize, views: &[ViewAngles]) -> Option<Twist> {
+        views[self.by_member[slot]?].applied
+    }
+
     /// (psi, xi, eta) of the child in member slot `slot`, if this tick brought all three.
     fn bearings(
         &self,
@@ -259,6 +267,7 @@ impl Slot {
         self.law = ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc);
         self.planner = Planner::new(cfg.gramian);
         self.last = None;
+        self.before_predict = None;
         self.restart = false;
     }
 }
@@ -278,6 +287,7 @@ impl Leader {
                 law: ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc),
                 planner: Planner::new(cfg.gramian),
                 last: None,
+                before_predict: None,
             })
             .collect();
         let index = ViewIndex::new(cfg.parent, cfg.followers.iter().map(|f| f.robot));
@@ -402,6 +412,23 @@ impl Leader {
                 (bearings.is_some() && finite.is_none()).then_some(EkfError::NonFinite {
                     what: "measurement",
                 });
+            // The last prediction again, with what the wheels applied, where
+            // that was not the command (a safety filter, a late command) or
+            // the parent's velocity assumed: else the filter would believe a
+            // motion that did not happen.
+            if let (Some(before), Some((uf, ul))) = (slot.before_predict.take(), slot.last) {
+                let applied = (
+                    self.index.applied(child + 1, views).unwrap_or(uf),
+                    self.index.applied(0, views).unwrap_or(ul),
+                );
+                if applied != (uf, ul) {
+                    slot.ekf = before;
+                    if let Err(e) = slot.ekf.predict(applied.0, applied.1, cfg.d, cfg.tc) {
+                        filter_error.get_or_insert(e);
+                    }
+                    slot.last = Some(applied);
+                }
+            }
             if let (true, Some((psi, xi, eta))) = (slot.restart, finite) {
                 slot.restart_from(psi, xi, eta, cfg);
             }
@@ -475,6 +502,7 @@ impl Leader {
             slot.supervisor.save(&mut resume);
             slot.law.save(&mut resume);
             slot.planner.save(&mut resume);
+            slot.before_predict = Some(slot.ekf.clone());
             if let Err(e) = slot.ekf.predict(uf, ul, cfg.d, cfg.tc) {
                 filter_error.get_or_insert(e);
             }
@@ -548,6 +576,7 @@ impl Leader {
                     slot.planner.skip(e, cfg.gains.k2, cfg.tc);
                 }
                 // A refused prediction keeps the state, as in a tick.
+                slot.before_predict = Some(slot.ekf.clone());
                 let _ = slot.ekf.predict(f.command, ul, cfg.d, cfg.tc);
                 slot.last = Some((f.command, ul));
             }
@@ -634,6 +663,7 @@ pub(crate) mod tests {
             ]
             .into(),
             proximity: Default::default(),
+            applied: None,
         };
         let eta = |robot| ViewAngles {
             tick,
@@ -645,6 +675,7 @@ pub(crate) mod tests {
             }]
             .into(),
             proximity: Default::default(),
+            applied: None,
         };
         vec![leader, eta(1), eta(2)]
     }
@@ -673,6 +704,35 @@ pub(crate) mod tests {
 
     /// A non-finite bearing counts as an error and otherwise as no measurement:
     /// the filter (and a pending restart) goes on exactly as without one.
+    #[test]
+    fn a_tick_is_predicted_again_with_what_the_wheels_applied() {
+        // Tick 0 alike; at tick 1 the views say what the wheels did over tick 0.
+        let run = |applied: fn(Twist) -> Option<Twist>| {
+            let mut l = Leader::new(config());
+            let mut out = LeaderOutput::default();
+            l.step(0, Twist::ZERO, &views(0), &mut out);
+            let sent: Vec<Twist> = out.commands.iter().map(|c| c.twist).collect();
+            let mut v = views(1);
+            for (view, twist) in v.iter_mut().zip(&sent) {
+                view.applied = applied(*twist);
+            }
+            l.step(1, Twist::ZERO, &v, &mut out);
+            out.estimate
+                .followers
+                .iter()
+                .map(|f| f.s_hat)
+                .collect::<Vec<_>>()
+        };
+        let unsaid = run(|_| None);
+        // Wheels that did what they were told change nothing, to the bit.
+        assert_eq!(run(Some), unsaid);
+        // Wheels that stood still (a safety filter held them) do.
+        let held = run(|_| Some(Twist::ZERO));
+        for (h, u) in held.iter().zip(&unsaid) {
+            assert!((h.rho - u.rho).abs() > 1e-6, "{h:?} {u:?}");
+        }
+    }
+
     #[test]
     fn non_finite_bearings_are_refused_counted_and_never_reach_a_command() {
         let mut fed = Leader::new(bounded(LIMITS));

@@ -714,6 +714,7 @@ mod tests {
                 robot,
                 sightings: sightings.into(),
                 proximity: Default::default(),
+                applied: None,
             }),
         )
     }
@@ -980,6 +981,7 @@ mod tests {
                     robot,
                     sightings: sightings.into(),
                     proximity: Default::default(),
+                    applied: None,
                 }),
             )
         };

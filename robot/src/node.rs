@@ -16,6 +16,7 @@ use crate::agent::{CommandRejected, Robot};
 use crate::link::CommandLink;
 use crate::netem::{Fate, NetChannel};
 use crate::safety::SafetyConfig;
+use formation_wire::Twist;
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::msg::{Clock, Command, RobotId, Tick, ViewAngles};
 use formation_wire::protocol::{
@@ -101,6 +102,8 @@ pub struct RobotNode {
     /// When and at which tick the last command taken arrived.
     last_command: Option<(Instant, Tick)>,
     stopped: bool,
+    /// The tick and velocity of the last wheel report: the next view tells it.
+    applied: Option<(Tick, Twist)>,
     sim_gone: Option<Instant>,
     stats: RobotStats,
     out: Outbox,
@@ -122,6 +125,7 @@ impl RobotNode {
             frame_at: None,
             last_command: None,
             stopped: true,
+            applied: None,
             sim_gone: None,
             out: Outbox::default(),
         }
@@ -168,7 +172,11 @@ impl RobotNode {
         let tick = frame.tick;
         self.now_tick = Some(tick);
         self.frame_at = Some((tick, now));
-        let view = self.robot.view(frame);
+        let mut view = self.robot.view(frame);
+        view.applied = self
+            .applied
+            .filter(|(t, _)| t + 1 == tick)
+            .map(|(_, twist)| twist);
         self.out.publish(Key::View(id), Payload::ViewAngles(view));
         if self.cfg.realtime {
             // Zero-order hold: report every period, so a timeout's stop reaches the sim.
@@ -278,6 +286,7 @@ impl RobotNode {
             });
         }
         self.stopped = w.stopped;
+        self.applied = Some((tick, w.twist));
         self.out
             .publish(Key::Wheels(self.cfg.id), Payload::Wheels(w));
     }
@@ -459,6 +468,7 @@ mod tests {
                 }]
                 .into(),
                 proximity: Default::default(),
+                applied: None,
             }),
         )
     }

@@ -803,6 +803,8 @@ mod tests {
         let mut s = Scenario::load("wedge-100").unwrap();
         let laws = [ControllerKind::Standard, ControllerKind::Switching];
         let seeds: Vec<u64> = (1..=10).collect();
+        // Per law: contacts over the seeds, the closest centres, and the mean
+        // estimate error over followers and seeds.
         let contacts = |s: &Scenario| {
             let report = crate::report::run_batch(s, &laws, &seeds, None, &|| {});
             report
@@ -814,20 +816,35 @@ mod tests {
                         .iter()
                         .map(|r| r.min_separation)
                         .fold(f64::INFINITY, f64::min);
-                    (*c, n, closest)
+                    let errs: Vec<f64> = runs
+                        .iter()
+                        .flat_map(|r| r.followers.iter().map(|f| f.est_err_rms.all))
+                        .collect();
+                    (*c, n, closest, errs.iter().sum::<f64>() / errs.len() as f64)
                 })
                 .collect::<Vec<_>>()
         };
         s.safety.enabled = true;
+        let on = contacts(&s);
         let contact = 2.0 * s.robot.radius.unwrap();
-        for (c, n, closest) in contacts(&s) {
-            assert_eq!(n, 0, "{} law: {n} contacts with the filter", c.as_str());
-            assert!(closest > contact, "{} law: {closest} m", c.as_str());
+        for (c, n, closest, _) in &on {
+            assert_eq!(*n, 0, "{} law: {n} contacts with the filter", c.as_str());
+            assert!(*closest > contact, "{} law: {closest} m", c.as_str());
         }
         // Without it the same seeds touch: the filter is what keeps them apart.
         s.safety.enabled = false;
         let off = contacts(&s);
         assert!(off[0].1 > 0, "{off:?}");
+        // And the leaders, predicting with what the wheels applied, estimate
+        // as well as without it (they lost 2 to 4 times the error predicting
+        // with the commands they sent).
+        for (on, off) in on.iter().zip(&off) {
+            assert!(
+                on.3 < 1.1 * off.3,
+                "{} law: {on:?} against {off:?}",
+                on.0.as_str()
+            );
+        }
     }
 
     #[test]

@@ -241,10 +241,9 @@ pub struct RobotSpec {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetySpec {
-    /// Off by default for now (`--safety on`): it keeps every pair apart,
-    /// but the leader's filters predict with the commands they sent, not with
-    /// what the safety filter made of them, and lose distance where it acts
-    /// often (docs/beyond.md, "A safety filter for every robot").
+    /// Off by default for now (`--safety on`) until the rest of it lands:
+    /// a rejoin that keeps clear, its scenarios and soak (docs/beyond.md,
+    /// "A safety filter for every robot").
     #[serde(default = "SafetySpec::default_enabled")]
     pub enabled: bool,
     /// l, the point ahead of the axle the filter moves (m).

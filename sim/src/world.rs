@@ -326,6 +326,7 @@ impl World {
                 robot: i as RobotId,
                 sightings,
                 proximity: PooledVec::new(),
+                applied: None,
             });
         }
         self.proximity_frames(frames);

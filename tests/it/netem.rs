@@ -109,6 +109,7 @@ fn camera_frame(tick: u64) -> ViewAngles {
         }]
         .into(),
         proximity: Default::default(),
+        applied: None,
     }
 }
 

@@ -219,6 +219,7 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
         }]
         .into(),
         proximity: Default::default(),
+        applied: None,
     };
     let mut out = vec![
         (Vec::new(), Encoding::APPLICATION_OCTET_STREAM),
@@ -293,6 +294,7 @@ fn stale_for(key: &Key) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
             robot,
             sightings: vec![].into(),
             proximity: Default::default(),
+            applied: None,
         };
         return Some((
             codec::encode(&v).unwrap(),

@@ -125,6 +125,7 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
         ]
         .into(),
         proximity: Default::default(),
+        applied: None,
     };
     let cmd = Command {
         tick: 7,

@@ -87,6 +87,10 @@ pub struct ViewAngles {
     /// (camera frames of a scenario with `[robot] proximity_radius`; empty in
     /// a view: the leader's estimate stays bearing-only).
     pub proximity: PooledVec<Echo>,
+    /// In a view: the velocity the robot's wheels applied over the tick before
+    /// (its last report of it), which its leader predicts with where it is not
+    /// the command it sent (a safety filter changed it, a command was late).
+    pub applied: Option<Twist>,
 }
 
 impl ViewAngles {
@@ -97,6 +101,7 @@ impl ViewAngles {
             robot,
             sightings,
             proximity: PooledVec::new(),
+            applied: None,
         }
     }
 }
@@ -108,15 +113,17 @@ impl Message for ViewAngles {
             .sightings
             .iter()
             .find_map(|s| first_bad(&[("centre", s.centre), ("marker", s.marker.unwrap_or(0.0))]));
-        sighting.or_else(|| {
-            self.proximity.iter().find_map(|e| {
-                first_bad(&[
-                    ("proximity.range", e.range),
-                    ("proximity.bearing", e.bearing),
-                    ("proximity.heading", e.heading),
-                ])
+        sighting
+            .or_else(|| {
+                self.proximity.iter().find_map(|e| {
+                    first_bad(&[
+                        ("proximity.range", e.range),
+                        ("proximity.bearing", e.bearing),
+                        ("proximity.heading", e.heading),
+                    ])
+                })
             })
-        })
+            .or_else(|| self.applied.filter(|t| !t.is_finite()).map(|_| "applied"))
     }
 }
 
