@@ -125,19 +125,15 @@ fn leader_cost_ns(q: usize, ticks: u64) -> f64 {
 }
 
 /// The mean cost of filtering one command among 8 neighbours (ns), over
-/// `n` commands: neighbours in a ring, the command heading into two of them.
+/// `n` commands: the filter of a `wedge-100` robot, neighbours in a ring
+/// just outside its safety distance, the command turning through them.
 fn safety_filter_ns(n: u32) -> f64 {
-    use formation_robot::safety::{Margins, Neighbour, SafetyConfig, filter};
-    let margins = Margins {
-        tc: 0.01,
-        age_periods: 1.0,
-        range_sigma: 0.002,
-    };
-    let limits = formation_robot::Limits {
-        v_max: 1.5,
-        w_max: 12.0,
-    };
-    let cfg = SafetyConfig::new(0.06, 0.04, 100.0, limits, margins);
+    use formation_robot::safety::{Neighbour, filter};
+    let mut wedge = formation_sim::formations::wedge(100);
+    wedge.safety.enabled = true;
+    let cfg = wedge
+        .safety(1)
+        .expect("a wedge's robots have a size and a sensor");
     let ring: Vec<Neighbour> = (0..8)
         .map(|k| {
             let b = f64::from(k) * std::f64::consts::TAU / 8.0 + 0.1;

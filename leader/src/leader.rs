@@ -412,9 +412,9 @@ impl Leader {
                 (bearings.is_some() && finite.is_none()).then_some(EkfError::NonFinite {
                     what: "measurement",
                 });
-            // The last prediction again, with what the wheels applied, where
-            // that was not the command (a safety filter, a late command) or
-            // the parent's velocity assumed: else the filter would believe a
+            // The last prediction again, with what the wheels applied, where a
+            // safety filter made that something else than the command or the
+            // parent's velocity assumed: else the filter would believe a
             // motion that did not happen.
             if let (Some(before), Some((uf, ul))) = (slot.before_predict.take(), slot.last) {
                 let applied = (

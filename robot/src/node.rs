@@ -102,7 +102,8 @@ pub struct RobotNode {
     /// When and at which tick the last command taken arrived.
     last_command: Option<(Instant, Tick)>,
     stopped: bool,
-    /// The tick and velocity of the last wheel report: the next view tells it.
+    /// The tick and velocity of the last wheel report, where the safety
+    /// filter changed the command: the next view tells it.
     applied: Option<(Tick, Twist)>,
     sim_gone: Option<Instant>,
     stats: RobotStats,
@@ -286,7 +287,10 @@ impl RobotNode {
             });
         }
         self.stopped = w.stopped;
-        self.applied = Some((tick, w.twist));
+        // Only a velocity its own filter chose is news to the leader, which
+        // predicts with its commands (a late command is the link's delay,
+        // which the leader's model of the run leaves as it is).
+        self.applied = safety.changed.then_some((tick, w.twist));
         self.out
             .publish(Key::Wheels(self.cfg.id), Payload::Wheels(w));
     }
@@ -561,22 +565,12 @@ mod tests {
 
     #[test]
     fn a_filtered_robot_holds_without_a_frame_of_the_tick_and_slows_for_a_neighbour() {
-        use crate::safety::{Margins, SafetyConfig};
         use formation_wire::msg::Echo;
         let t0 = Instant::now();
-        let limits = Limits {
-            v_max: 1.5,
-            w_max: 12.0,
-        };
-        let margins = Margins {
-            tc: 0.01,
-            age_periods: 1.0,
-            range_sigma: 0.0,
-        };
-        let safety = SafetyConfig::new(0.06, 0.04, 100.0, limits, margins);
+        let safety = crate::safety::test_config();
         let mut node = RobotNode::new(RobotNodeConfig {
             safety: Some(safety),
-            limits,
+            limits: safety.limits,
             ..config(false)
         });
         node.start(t0);

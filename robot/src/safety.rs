@@ -250,22 +250,29 @@ pub fn filter(cfg: &SafetyConfig, nominal: Twist, neighbours: &[Neighbour]) -> F
     }
 }
 
+/// A filter for the tests: robots of 6 cm with the default limits, a frame
+/// of one period, 2 mm of range noise.
+#[cfg(test)]
+pub(crate) fn test_config() -> SafetyConfig {
+    let limits = Limits {
+        v_max: 1.5,
+        w_max: 12.0,
+    };
+    let margins = Margins {
+        tc: 0.01,
+        age_periods: 1.0,
+        range_sigma: 0.002,
+    };
+    SafetyConfig::new(0.06, 0.04, 100.0, limits, margins)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
 
     fn cfg() -> SafetyConfig {
-        let limits = Limits {
-            v_max: 1.5,
-            w_max: 12.0,
-        };
-        let margins = Margins {
-            tc: 0.01,
-            age_periods: 1.0,
-            range_sigma: 0.002,
-        };
-        SafetyConfig::new(0.06, 0.04, 100.0, limits, margins)
+        test_config()
     }
 
     /// Every constraint the filter must meet, as (a, b) with a^T u <= b.

@@ -116,6 +116,10 @@ fn lockstep_trees_over_zenoh_equal_simulate() {
     assert_run_equals_simulate(&[], &wedge, "5", "standard");
     // Every node of the fleet on one session, talking inside the process.
     assert_run_equals_simulate(&["--one-session"], &wedge, "6", "switching");
+    // With the robots' safety filter, their proximity frames and the leaders'
+    // predictions of what the wheels applied.
+    let safe = [&wedge[..2], &["--duration", "3", "--safety", "on"]].concat();
+    assert_run_equals_simulate(&["--one-session"], &safe, "8", "standard");
     assert_run_equals_simulate(
         &["--one-session", "--processes"],
         &["--scenario", "chain-10", "--duration", "4"],

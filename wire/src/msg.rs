@@ -88,8 +88,8 @@ pub struct ViewAngles {
     /// a view: the leader's estimate stays bearing-only).
     pub proximity: PooledVec<Echo>,
     /// In a view: the velocity the robot's wheels applied over the tick before
-    /// (its last report of it), which its leader predicts with where it is not
-    /// the command it sent (a safety filter changed it, a command was late).
+    /// where its safety filter changed the command (its last report of it),
+    /// which its leader then predicts with instead of the command it sent.
     pub applied: Option<Twist>,
 }
 
