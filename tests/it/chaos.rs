@@ -3,10 +3,68 @@
 
 use crate::common::*;
 
+/// `formation chaos --quick --json`, where a wall-clock case that failed only
+/// because robots stopped for want of commands is run once more on its own:
+/// beside this binary's other tests a loaded machine can hold a wall-clock
+/// agent past a robot's 50 ms command timeout (seen on 2026-12-18: the
+/// standby case failed so in 3 of 5 full runs and never alone; the campaign
+/// of the commit before that day's changes failed so too, beside two busy loops).
+/// Making the first run hold on a loaded machine is issue 29; a case that
+/// fails again fails the test.
+fn quick_campaign() -> serde_json::Value {
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_formation"))
+            .args(args)
+            .output()
+            .expect("the formation binary runs");
+        let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+            panic!(
+                "formation {args:?}: no JSON ({e}): {}",
+                String::from_utf8_lossy(&o.stderr)
+            )
+        });
+        (
+            o.status.success(),
+            json,
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let (ok, mut json, stderr) = run(&["chaos", "--quick", "--json"]);
+    if ok {
+        return json;
+    }
+    for c in json["cases"].as_array_mut().expect("cases") {
+        let failures = c["failures"].as_array().cloned().unwrap_or_default();
+        let only_stops = !failures.is_empty()
+            && failures
+                .iter()
+                .all(|f| f.as_str().is_some_and(|f| f.contains("robot stops")));
+        if failures.is_empty() || c["clock"] != "realtime" || !only_stops {
+            continue;
+        }
+        let name = c["case"].as_str().unwrap().to_string();
+        eprintln!("chaos: {name} failed on a loaded machine ({failures:?}); once more on its own");
+        let (_, again, _) = run(&["chaos", "--quick", "--only", &name, "--json"]);
+        *c = again["cases"]
+            .as_array()
+            .and_then(|cs| cs.iter().find(|a| a["case"] == name.as_str()))
+            .cloned()
+            .unwrap_or_else(|| panic!("no case {name:?} in its rerun: {again}"));
+    }
+    assert!(
+        json["cases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["failures"] == serde_json::json!([])),
+        "formation chaos --quick: {stderr}"
+    );
+    json
+}
+
 #[test]
 fn the_quick_chaos_campaign_passes_without_panics() {
-    let out = formation_ok(&["chaos", "--quick", "--json"]);
-    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    let json = quick_campaign();
     let cases = json["cases"].as_array().expect("cases");
     let case = |name: &str| {
         cases
