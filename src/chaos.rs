@@ -1,6 +1,6 @@
 //! `formation chaos`: the fault campaign of RELIABILITY.md. Each case runs the
 //! paper scenario over Zenoh under one fault and says whether anything
-//! panicked, the SPEC.md metrics, how long the fleet took to notice the fault
+//! panicked, the metrics of docs/method.md, how long the fleet took to notice the fault
 //! and to recover from it, and whether the robots stopped when they should.
 //!
 //! Network faults (loss, delay with jitter, duplication, reordering) run in

@@ -1,4 +1,4 @@
-//! One 3-state filter per follower on s = [rho, psi, beta] (SPEC.md §3): the
+//! One 3-state filter per follower on s = [rho, psi, beta] (docs/method.md §3): the
 //! EKF, and three variants of it ([`EstimatorKind`]) for the estimator study.
 //!
 //! The measurement y = [psi, beta] picks rows 2 and 3 of s; innovations are
@@ -112,7 +112,7 @@ fn measurement_matrix() -> Matrix2x3<f64> {
     Matrix2x3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 }
 
-/// The filter of one follower's polar state (SPEC.md §4), of its configured kind.
+/// The filter of one follower's polar state (docs/method.md §4), of its configured kind.
 #[derive(Clone, Debug)]
 pub struct Ekf {
     cfg: EkfConfig,

@@ -1,11 +1,11 @@
 //! The leader state machine: view-angles of tick k in, commands of tick k out.
 //!
-//! Per tick, in SPEC.md §3's order: measure -> EKF update -> index and mode ->
+//! Per tick, in docs/method.md §3's order: measure -> EKF update -> index and mode ->
 //! control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
 //! supervisor and active law per follower, so the cost is O(q) per tick.
 //!
 //! One state machine serves the children of one parent of the formation tree
-//! (SPEC.md §8a): robot 0, whose velocity is the schedule, or a follower, whose
+//! (docs/method.md §8a): robot 0, whose velocity is the schedule, or a follower, whose
 //! velocity is the command its own parent's machine sent it for the tick.
 
 use formation_robot::Polar;

@@ -1,4 +1,4 @@
-//! The leader-follower polar model (SPEC.md §2): s' = H(s) uF + G_L(s) uL for
+//! The leader-follower polar model (docs/method.md §2): s' = H(s) uF + G_L(s) uL for
 //! s_r = [rho, psi], beta' = wL - wF, with its Jacobians and the one-period
 //! discretisation (RK4 with its exact Jacobian) that the EKF predicts with.
 
@@ -142,7 +142,7 @@ pub fn input_matrix(x: &State, d: f64) -> Matrix3x2<f64> {
     Matrix3x2::new(cg, d * sg, -sg / rho, d * cg / rho, 0.0, -1.0)
 }
 
-/// H(s) of eq. (8) as corrected in SPEC.md §2.
+/// H(s) of eq. (8) as corrected in docs/method.md §2.
 pub fn h_matrix(s: &Polar, d: f64) -> Matrix2<f64> {
     let (sg, cg) = s.gamma().sin_cos();
     Matrix2::new(cg, d * sg, -sg / s.rho, d * cg / s.rho)

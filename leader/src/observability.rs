@@ -1,5 +1,5 @@
 //! The observability index of eq. (6), det J = (psi' + wL) / rho, evaluated in
-//! the model form of SPEC.md §4 so that no noisy bearing is differentiated:
+//! the model form of docs/method.md §4 so that no noisy bearing is differentiated:
 //! psi' + wL = (-vF sin g + d wF cos g + vL sin psi) / rho.
 
 use formation_robot::{Polar, Twist};

@@ -1,4 +1,4 @@
-//! The switching supervisor of Sect. IV-C, made chatter-free (SPEC.md §5).
+//! The switching supervisor of Sect. IV-C, made chatter-free (docs/method.md §5).
 //!
 //! Rule: standard law while observable. Enter the active law when both the
 //! nominal index |wL + psi_des'| / rho_hat and the measured |det J| have stayed
@@ -12,7 +12,7 @@ use formation_robot::Tick;
 use formation_wire::msg::{Mode, Resume};
 use serde::{Deserialize, Serialize};
 
-/// The no-chatter switching rule (SPEC.md §6).
+/// The no-chatter switching rule (docs/method.md §6).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SwitchRule {

@@ -1,4 +1,4 @@
-//! Omnidirectional camera geometry and the leader-follower polar state (SPEC.md §1).
+//! Omnidirectional camera geometry and the leader-follower polar state (docs/method.md §1).
 //!
 //! The leader's camera sees, per follower, psi (bearing of the marker P) and xi
 //! (bearing of the follower's centre); a follower's camera sees eta (bearing of the
@@ -62,7 +62,7 @@ pub fn rho_from_triangle(d: f64, psi: f64, xi: f64, eta: f64) -> Option<f64> {
     (s > 1e-6).then(|| d * eta.sin().abs() / s)
 }
 
-/// The polar state of SPEC.md §1 as the geometry of two poses.
+/// The polar state of docs/method.md §1 as the geometry of two poses.
 pub trait PolarGeometry: Sized {
     /// The polar state of `follower` (marker at `d`) seen from `leader`.
     fn of(leader: &Pose, follower: &Pose, d: f64) -> Self;

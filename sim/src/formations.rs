@@ -1,5 +1,5 @@
 //! Built-in formations of any size, made of the paper's leader-follower pairs
-//! (SPEC.md §8a): `chain-N`, a zigzag column in which each robot follows the
+//! (docs/method.md §8a): `chain-N`, a zigzag column in which each robot follows the
 //! one ahead, and `wedge-N`, a filled wedge whose robots each follow a robot
 //! of the row ahead. `chain-10` and `wedge-100` are the named built-ins; any
 //! N works. Both are laid out as a real fleet could stand: every two robots

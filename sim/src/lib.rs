@@ -5,7 +5,7 @@
 //! ([`formations`]), the sim's node: the world's protocol, sans IO, and
 //! the configuration of every node of a run ([`node`]), the offline simulator:
 //! the same nodes the agents run, on an in-process bus ([`runner`]), the metrics of
-//! SPEC.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
+//! docs/method.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
 //! and what the scenario fuzz target checks ([`fuzz`]).
 #![warn(missing_docs)]
 

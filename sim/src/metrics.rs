@@ -1,4 +1,4 @@
-//! The metrics of SPEC.md §7, one definition used by the tests, the CLI and the
+//! The metrics of docs/method.md §7, one definition used by the tests, the CLI and the
 //! studies: per follower, over the whole run and over the straight tracts.
 
 use formation_robot::wrap;
@@ -15,7 +15,7 @@ pub struct Pair {
     pub straight: f64,
 }
 
-/// The SPEC.md metrics of one follower.
+/// The metrics of docs/method.md of one follower.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FollowerMetrics {
     /// RMS of rho - rho_hat (m).

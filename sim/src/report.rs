@@ -1,4 +1,4 @@
-//! Reports of a set of runs: the `--json` object of SPEC.md §7 (mean and spread
+//! Reports of a set of runs: the `--json` object of docs/method.md §7 (mean and spread
 //! over seeds when there are several), the readable side-by-side table, and the
 //! per-tick CSV of a trace. Only text is produced here; the caller does the IO.
 
@@ -132,7 +132,7 @@ impl Report {
             .map_or(0, |(_, r)| r.first().map_or(0, |m| m.followers.len()))
     }
 
-    /// The SPEC.md §7 object. With several seeds, `controllers` holds the means
+    /// The docs/method.md §7 object. With several seeds, `controllers` holds the means
     /// and `spread` the standard deviations, in the same shape.
     pub fn to_json(&self) -> Value {
         let shape = |pick: fn((Pair, Pair)) -> Pair, counter: fn((f64, f64)) -> f64| {

@@ -1,6 +1,6 @@
-//! Scenarios: what a run is made of, as TOML (SPEC.md §6), with the built-ins
+//! Scenarios: what a run is made of, as TOML (docs/method.md §6), with the built-ins
 //! compiled in from the shipped files, validation that names the offending
-//! field, the formation tree (SPEC.md §8a), and the mapping to the
+//! field, the formation tree (docs/method.md §8a), and the mapping to the
 //! configuration of each parent's leader.
 
 use std::f64::consts::PI;
@@ -348,7 +348,7 @@ pub struct Link {
     pub eta_delay: f64,
 }
 
-/// A run's whole description: the world, the fleet, the method's parameters (SPEC.md §7).
+/// A run's whole description: the world, the fleet, the method's parameters (docs/method.md §7).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
@@ -944,7 +944,7 @@ mod tests {
             0.0,
             "[6,9] s is straight in paper-text"
         );
-        // Slip as SPEC.md §6 sizes it.
+        // Slip as docs/method.md §6 sizes it.
         assert!((p.slip.sigma_v - 0.1 * 3e-5f64.sqrt() / 0.01).abs() < 1e-12);
         assert!((p.slip.sigma_w - 0.1 * 0.9187e-4f64.sqrt() / 0.01).abs() < 1e-12);
         assert_eq!(p.noise.xi_var + p.noise.eta_var, p.ekf.r[1]);

@@ -1,6 +1,6 @@
 //! Monte Carlo studies: a set of scenario variants, each run with several
 //! controllers over many seeds, summarised per (variant, controller) with the
-//! SPEC.md §7 metrics averaged over the followers. The delay study behind
+//! docs/method.md §7 metrics averaged over the followers. The delay study behind
 //! fig. 11, the ablations that go past the paper and the study of error
 //! against depth in a formation tree are built here.
 

@@ -93,7 +93,7 @@ impl From<&Wheels> for Actuation {
     }
 }
 
-/// The ground truth: every robot's pose, the cameras, the slip (SPEC.md §3).
+/// The ground truth: every robot's pose, the cameras, the slip (docs/method.md §3).
 pub struct World {
     tree: Tree,
     d: f64,

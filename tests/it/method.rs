@@ -172,7 +172,7 @@ fn active_law_keeps_the_straight_tract_observable() {
     assert!(worst <= bound, "|psi - psi_des| reached {worst} > {bound}");
 }
 
-/// SPEC.md §5: the paper's pure law (no feedback in c) has no psi restoring
+/// docs/method.md §5: the paper's pure law (no feedback in c) has no psi restoring
 /// term, so its bearing error keeps growing on a long straight tract.
 #[test]
 fn pure_active_law_lets_the_bearing_drift() {

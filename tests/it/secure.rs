@@ -605,7 +605,7 @@ fn tokens() -> Vec<String> {
         .collect()
 }
 
-/// What the design lets `user` do with `key` (SPEC.md §8's roles, written
+/// What the design lets `user` do with `key` (docs/method.md §8's roles, written
 /// out here by hand, not derived from the generator that is under test).
 fn designed(user: &str, what: Try, key: &str) -> bool {
     let robot = user.strip_prefix("robot");

@@ -1,4 +1,4 @@
-//! The plain values of the world frame (SPEC.md §1) that messages are made of:
+//! The plain values of the world frame (docs/method.md §1) that messages are made of:
 //! a pose, a unicycle velocity and the polar state of a follower. The math that
 //! moves them (exact integration, camera geometry) is the robot's.
 

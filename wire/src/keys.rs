@@ -1,4 +1,4 @@
-//! Every key expression of a fleet (SPEC.md §8), built and parsed in one place.
+//! Every key expression of a fleet (docs/method.md §8), built and parsed in one place.
 //!
 //! | key | from -> to | payload |
 //! |---|---|---|

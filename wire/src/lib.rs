@@ -1,6 +1,6 @@
 //! The wire contract of `formation`: what crosses between crates and agents.
 //!
-//! Owns the conventions of SPEC.md §1 that every message relies on: the angle
+//! Owns the conventions of docs/method.md §1 that every message relies on: the angle
 //! wrap ([`angle`]) and the plain values poses, velocities and polar states are
 //! made of ([`geometry`]); the messages, one type per key ([`msg`]), whose lists reuse their buffers ([`pool`]); every key
 //! expression, built and parsed in one place ([`keys`]); the versioned codec

@@ -1,4 +1,4 @@
-//! Every payload that crosses between agents (SPEC.md §8), one type per key.
+//! Every payload that crosses between agents (docs/method.md §8), one type per key.
 //!
 //! Wire types are plain serde structs; [`crate::codec`] encodes them. Each type
 //! names itself and says which of its numbers must be finite, so that a decoder

@@ -1,4 +1,4 @@
-//! The vocabulary every node speaks (SPEC.md §8). A node is a synchronous state
+//! The vocabulary every node speaks (docs/method.md §8). A node is a synchronous state
 //! machine in the manner of str0m and quinn-proto: it is handed samples and
 //! presence changes ([`Input`]) and timeouts, each with the time `now`, and asks
 //! for what should happen ([`Output`]): publish, drop, declare itself, end. It
@@ -445,7 +445,7 @@ pub struct Publication {
 }
 
 /// A sans-IO node: one role's protocol, driven by a driver that owns sockets,
-/// timers and the clock (SPEC.md §8).
+/// timers and the clock (docs/method.md §8).
 pub trait Node {
     /// What the node reads.
     fn subscriptions(&self) -> Vec<Subscription>;

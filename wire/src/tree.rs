@@ -1,4 +1,4 @@
-//! The formation tree (SPEC.md §8a): each follower's parent, robot 0 (the
+//! The formation tree (docs/method.md §8a): each follower's parent, robot 0 (the
 //! leader's body) at the root. Every pair (parent, child) is the paper's pair;
 //! this type owns the shape, checked once, and the orders every crate walks it in.
 

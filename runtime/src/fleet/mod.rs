@@ -729,7 +729,7 @@ impl Finished {
             .collect()
     }
 
-    /// The SPEC.md metrics of `trace` (this run's [`Finished::trace`], built
+    /// The metrics of docs/method.md of `trace` (this run's [`Finished::trace`], built
     /// once by the caller), with the runtime's counters.
     pub fn metrics(&self, trace: &Trace) -> RunMetrics {
         let mut m = RunMetrics::of(trace);
