@@ -548,7 +548,7 @@ impl Trace {
 /// two), and into `touching` every pair closer than `contact`: a sweep along
 /// x, so a large fleet costs about O(q log q), not O(q^2). `by_x` is
 /// scratch space.
-fn sweep(
+pub fn sweep(
     poses: &[Pose],
     contact: Option<f64>,
     by_x: &mut Vec<(f64, f64, RobotId)>,

@@ -157,6 +157,9 @@ pub struct FleetView {
     /// Added to every simulation time (see [`FleetView::after`]).
     offset_ns: u64,
     warned_size: bool,
+    /// Scratch space of the closest-pair sweep.
+    by_x: Vec<(f64, f64, RobotId)>,
+    touching: Vec<(RobotId, RobotId)>,
 }
 
 fn secs_to_ns(t: f64) -> u64 {
@@ -253,17 +256,6 @@ fn frames(poses: &[Pose], time_ns: u64) -> FrameTransforms {
     FrameTransforms { transforms }
 }
 
-/// The smallest distance between two robots' centres, where there are two.
-fn min_separation(poses: &[Pose]) -> Option<f64> {
-    let mut min = f64::INFINITY;
-    for (i, a) in poses.iter().enumerate() {
-        for b in &poses[i + 1..] {
-            min = min.min((a.x - b.x).hypot(a.y - b.y));
-        }
-    }
-    min.is_finite().then_some(min)
-}
-
 /// The JSON Schema of `T` named `formation.<name>`, in the form the Foxglove
 /// app parses ([`crate::schema`]).
 fn json_schema<T: schemars::JsonSchema + 'static>(name: &str) -> Arc<foxglove::Schema> {
@@ -330,6 +322,8 @@ impl FleetView {
             time_ns: 0,
             offset_ns: 0,
             warned_size: false,
+            by_x: Vec::new(),
+            touching: Vec::new(),
         }
     }
 
@@ -507,7 +501,10 @@ impl FleetView {
         let scene = self.scene(&truth.poses, time_ns);
         out.push(protobuf(self.topic("scene"), &scene, time_ns));
         let time = truth.time;
-        let min_separation = min_separation(&truth.poses);
+        // The closest pair by the trace's own sweep; no contact list wanted.
+        let closest =
+            formation_sim::runner::sweep(&truth.poses, None, &mut self.by_x, &mut self.touching);
+        let min_separation = closest.is_finite().then_some(closest);
         self.truths.insert(truth.tick, truth);
         while self.truths.len() > KEEP_TRUTHS {
             self.truths.pop_first();
