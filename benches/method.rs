@@ -16,7 +16,7 @@ use formation_robot::{Limits, Polar, RobotId, Twist};
 use formation_sim::Scenario;
 use formation_sim::world::{Actuation, World};
 use formation_wire::codec::{self, Format};
-use formation_wire::msg::{Clock, Estimate, Message, ViewAngles, Wheels};
+use formation_wire::msg::{Clock, Estimate, Guard, Message, ViewAngles, Wheels};
 
 fn method(c: &mut Criterion) {
     let s = Scenario::paper();
@@ -135,6 +135,7 @@ fn method(c: &mut Criterion) {
                     twist: Twist::new(0.3, 0.2),
                     stopped: false,
                     from_substep: 0,
+                    guard: Guard::Clear,
                 })
                 .collect();
             b.iter(|| {
@@ -169,6 +170,7 @@ fn method(c: &mut Criterion) {
             twist: uf,
             stopped: false,
             from_substep: 3,
+            guard: Guard::Clear,
         },
     );
     codec_bench::<Estimate>(c, "Estimate", &out.estimate);

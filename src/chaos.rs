@@ -29,7 +29,7 @@ use formation_runtime::fleet::relay::Relay;
 use formation_runtime::fleet::{Finished, FleetPlan, FleetRun, Hub, Launch, LiveFleet};
 use formation_runtime::monitor::Monitor;
 use formation_runtime::netem::NetRules;
-use formation_sim::{RunMetrics, Scenario};
+use formation_sim::{GuardCounts, RunMetrics, Scenario};
 use formation_wire::keys::{Fleet, Key, Selector};
 use formation_wire::msg::{FollowerEstimate, RobotId};
 use formation_wire::protocol::{Payload, StopEvent};
@@ -246,6 +246,9 @@ struct Outcome {
     /// Where the scenario gives robots a radius.
     #[serde(skip_serializing_if = "Option::is_none")]
     collisions: Option<u64>,
+    /// What the robots' safety filters did, where the scenario runs them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    safety: Option<GuardCounts>,
     deadline_misses: u64,
     messages_dropped: u64,
     /// Every agent's drops by reason, those injected on purpose included.
@@ -427,6 +430,7 @@ impl Outcome {
             saturated: mean(|f| f.saturated.all),
             min_separation: metrics.min_separation,
             collisions: metrics.collisions,
+            safety: metrics.safety,
             deadline_misses: metrics.deadline_misses,
             messages_dropped: metrics.messages_dropped,
             dropped_by_reason: BTreeMap::new(),
@@ -1224,7 +1228,12 @@ fn table(outcomes: &[Outcome]) -> String {
             o.detj_above_straight,
             o.min_separation,
             o.collisions
-                .map_or(String::new(), |c| format!(" ({c} collisions)")),
+                .map_or(String::new(), |c| format!(" ({c} collisions)"))
+                + &o.safety.map_or(String::new(), |g| format!(
+                    "; filter changed {} robot-ticks, held {}",
+                    g.interventions(),
+                    g.held
+                )),
             o.saturated,
             o.deadline_misses,
             o.messages_dropped,

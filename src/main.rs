@@ -164,7 +164,8 @@ pub(crate) fn controllers_parser() -> impl TypedValueParser<Value = Controllers>
 
 #[derive(clap::Args)]
 struct SimulateArgs {
-    /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file.
+    /// A built-in scenario (paper, paper-text, chain-N, wedge-N; circle-N and
+    /// swap-2, robots that drive to goals with no leader) or a TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// The controller to run; by default standard and switching side by side.
@@ -345,6 +346,9 @@ fn study(args: StudyArgs) -> Result<()> {
 }
 
 fn simulate(args: SimulateArgs) -> Result<()> {
+    if let Some(goals) = formation_sim::goals::by_name(&args.scenario) {
+        return simulate_goals(goals, &args);
+    }
     let mut scenario = Scenario::load(&args.scenario)?.retimed(args.duration, None)?;
     if let Some(q) = args.followers {
         scenario = scenario.with_generated_followers(q as usize);
@@ -386,6 +390,38 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     } else {
         let table = report.table_for(&scenario, args.per_follower);
         print!("{table}\n{}", report.summary());
+    }
+    Ok(())
+}
+
+/// `simulate` of robots that drive to goals (`circle-N`, `swap-2`): no leader,
+/// so no law to choose, no estimate and no followers to print.
+fn simulate_goals(mut goals: formation_sim::goals::Goals, args: &SimulateArgs) -> Result<()> {
+    if args.controller.is_some() || args.followers.is_some() || args.out.is_some() {
+        anyhow::bail!(
+            "{} has no leader: --controller, --followers and --out do not apply",
+            args.scenario
+        );
+    }
+    if let Some(d) = args.duration {
+        goals.scenario.duration = d;
+    }
+    formation_runtime::fleet::agent::SafetySwitch::apply(args.safety, &mut goals.scenario);
+    let seeds = seeds(args.seed, args.runs);
+    let bar = if seeds.len() > 1 {
+        progress_bar(seeds.len() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    let runs = formation_sim::goals::run_seeds(&goals, &seeds, &|| bar.inc(1));
+    bar.finish_and_clear();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&runs).expect("the runs serialise")
+        );
+    } else {
+        print!("{}", formation_sim::goals::table(&goals, &runs));
     }
     Ok(())
 }

@@ -11,6 +11,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use formation_leader::ControllerKind;
 use formation_runtime::fleet::peak_rss_kb;
+use formation_sim::GuardCounts;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -27,10 +28,6 @@ const RUN_S: f64 = 40.0;
 /// Faults strike between these times (s), while the formation is in motion
 /// and leaves time to recover before the end.
 const STRIKE_S: (f64, f64) = (8.0, 24.0);
-/// Two robots' centres closer than this collide (m). The paper gives its
-/// robots no size; this is the diameter of a small wheeled robot, and the
-/// formation keeps them 0.3 m apart or more.
-const CONTACT_M: f64 = 0.1;
 /// After the last repair, every follower's estimate must be back inside its
 /// 2-sigma bound (for `SETTLED_TICKS` ticks in a row) within this (s).
 const BACK_IN_2_SIGMA_S: f64 = 5.0;
@@ -54,6 +51,9 @@ struct SoakRun {
     /// Where the two closest robots were closest, as the monitor saw the truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     closest: Option<Closest>,
+    /// What the robots' safety filters did, where the scenario runs them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    safety: Option<GuardCounts>,
     /// From the last repair to every estimate back inside 2 sigma (ms).
     back_in_2_sigma_ms: Option<f64>,
     /// The largest peak resident memory of the run's agents (MiB).
@@ -316,7 +316,8 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
         failures.push(format!("{} panics", run.panics));
     }
     failures.extend(f.errors.iter().map(|e| format!("agent failed: {e}")));
-    if metrics.min_separation < CONTACT_M {
+    // Two robots' centres closer than twice the scenario's radius collide.
+    if let Some(contact) = trace.contact.filter(|c| metrics.min_separation < *c) {
         let near = closest.as_ref().map_or(String::new(), |c| {
             format!(
                 ", robots {} and {} at t = {:.2} s",
@@ -324,7 +325,7 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
             )
         });
         failures.push(format!(
-            "two robots came within {:.3} m (collision below {CONTACT_M} m){near}",
+            "two robots came within {:.3} m (collision below {contact} m){near}",
             metrics.min_separation
         ));
     }
@@ -390,6 +391,7 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
         robot_stops: stops.len(),
         min_separation: metrics.min_separation,
         closest,
+        safety: metrics.safety,
         back_in_2_sigma_ms: back,
         agent_peak_rss_mib: agent_peak,
         campaign_rss_mib: peak_rss_kb().unwrap_or(0) as f64 / 1024.0,
@@ -402,8 +404,9 @@ fn check(index: usize, faults: Vec<(f64, Fault)>, run: &crate::chaos::WallRun) -
 fn table(soak: &Soak) -> String {
     let mut t = String::from(
         "| run | faults (time struck) | ticks | takeovers | term changes | refused, old term | \
-         robot stops | min separation [m] (robots, t [s]) | back in 2σ [ms] | agents' peak RSS [MiB] | invariants |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+         robot stops | min separation [m] (robots, t [s]) | filter changed, held [robot-ticks] | back in 2σ [ms] | \
+         agents' peak RSS [MiB] | invariants |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &soak.runs {
         let faults: Vec<String> = r
@@ -412,7 +415,7 @@ fn table(soak: &Soak) -> String {
             .map(|(at, f)| format!("{} ({at} s)", name(f)))
             .collect();
         t += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.3}{} | {} | {:.0} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.3}{} | {} | {} | {:.0} | {} |\n",
             r.run + 1,
             faults.join(", "),
             r.ticks,
@@ -424,6 +427,11 @@ fn table(soak: &Soak) -> String {
             r.closest.as_ref().map_or(String::new(), |c| format!(
                 " ({}–{}, {:.2})",
                 c.robots.0, c.robots.1, c.t
+            )),
+            r.safety.map_or("off".to_string(), |g| format!(
+                "{}, {}",
+                g.interventions(),
+                g.held
             )),
             r.back_in_2_sigma_ms
                 .map_or("–".to_string(), |ms| format!("{ms:.0}")),

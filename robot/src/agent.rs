@@ -8,7 +8,7 @@
 use crate::kinematics::Limits;
 use crate::safety::{Neighbour, SafetyConfig, filter};
 use formation_wire::Twist;
-use formation_wire::msg::{Command, RobotId, Tick, ViewAngles, Wheels};
+use formation_wire::msg::{Command, Guard, RobotId, Tick, ViewAngles, Wheels};
 
 /// Why a command was not taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -50,17 +50,6 @@ pub struct Robot {
     proximity_tick: Option<Tick>,
 }
 
-/// What the safety filter did to a tick's wheels.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Safety {
-    /// The filter changed the command.
-    pub changed: bool,
-    /// No proximity frame of the tick: the robot held still.
-    pub held: bool,
-    /// The robot was inside a neighbour's safety distance.
-    pub inside: bool,
-}
-
 impl Robot {
     /// Robot `id`, stopping after `timeout_ticks` without a command.
     pub fn new(id: RobotId, timeout_ticks: u64, limits: Limits) -> Robot {
@@ -79,6 +68,11 @@ impl Robot {
     /// The robot with a safety filter between its commands and its wheels.
     pub fn with_safety(mut self, safety: Option<SafetyConfig>) -> Robot {
         self.safety = safety;
+        // Bodies within a sensor's reach, a few dozen where a formation packs
+        // them densest: reserved once, so that a denser frame later does not
+        // allocate in the loop.
+        self.neighbours
+            .reserve(if safety.is_some() { 64 } else { 0 });
         self
     }
 
@@ -148,46 +142,42 @@ impl Robot {
     }
 
     /// What the robot applies over tick `tick`: the last command, or a stop if
-    /// none came within the timeout.
+    /// none came within the timeout, through the safety filter if it runs one
+    /// ([`Wheels::guard`] says what the filter did).
     pub fn wheels(&self, tick: Tick) -> Wheels {
-        self.wheels_and_safety(tick).0
-    }
-
-    /// [`Robot::wheels`], and what the safety filter did to them.
-    pub fn wheels_and_safety(&self, tick: Tick) -> (Wheels, Safety) {
         let fresh = self
             .last
             .filter(|a| tick.saturating_sub(a.tick) < self.timeout_ticks);
         let nominal = fresh.map_or(Twist::ZERO, |a| a.twist);
-        let (twist, safety) = match &self.safety {
-            None => (nominal, Safety::default()),
+        let (twist, guard) = match &self.safety {
+            None => (nominal, Guard::Clear),
             // Fail closed: no frame of this tick, no motion.
-            Some(_) if self.proximity_tick != Some(tick) => (
-                Twist::ZERO,
-                Safety {
-                    changed: nominal != Twist::ZERO,
-                    held: true,
-                    inside: false,
-                },
-            ),
+            Some(_) if self.proximity_tick != Some(tick) => {
+                let guard = if nominal == Twist::ZERO {
+                    Guard::Clear
+                } else {
+                    Guard::Held
+                };
+                (Twist::ZERO, guard)
+            }
             Some(cfg) => {
                 let f = filter(cfg, nominal, &self.neighbours);
-                let safety = Safety {
-                    changed: f.changed,
-                    held: false,
-                    inside: f.inside,
+                let guard = match (f.changed, f.inside) {
+                    (false, _) => Guard::Clear,
+                    (true, false) => Guard::Limited,
+                    (true, true) => Guard::BackingOut,
                 };
-                (f.twist, safety)
+                (f.twist, guard)
             }
         };
-        let wheels = Wheels {
+        Wheels {
             tick,
             robot: self.id,
             twist,
             stopped: fresh.is_none(),
             from_substep: fresh.filter(|a| a.tick == tick).map_or(0, |a| a.substep),
-        };
-        (wheels, safety)
+            guard,
+        }
     }
 }
 

@@ -80,12 +80,6 @@ pub struct RobotStats {
     pub term: u64,
     /// Times the term of the commands it took changed: one per takeover.
     pub term_changes: u32,
-    /// Wheel reports whose command the safety filter changed.
-    pub safety_changed: u64,
-    /// Of them, those it held still for want of a proximity frame of the tick.
-    pub safety_held: u64,
-    /// Wheel reports made inside a neighbour's safety distance.
-    pub safety_inside: u64,
 }
 
 /// A robot's node (see the module doc).
@@ -266,10 +260,7 @@ impl RobotNode {
 
     /// Publishes what the wheels do over `tick`, and says when that is a stop.
     fn report(&mut self, now: Instant, tick: Tick) {
-        let (w, safety) = self.robot.wheels_and_safety(tick);
-        self.stats.safety_changed += u64::from(safety.changed);
-        self.stats.safety_held += u64::from(safety.held && safety.changed);
-        self.stats.safety_inside += u64::from(safety.inside);
+        let w = self.robot.wheels(tick);
         if w.stopped && !self.stopped {
             self.out.notice(Notice::Stopped(StopEvent {
                 robot: self.cfg.id,
@@ -290,7 +281,7 @@ impl RobotNode {
         // Only a velocity its own filter chose is news to the leader, which
         // predicts with its commands (a late command is the link's delay,
         // which the leader's model of the run leaves as it is).
-        self.applied = safety.changed.then_some((tick, w.twist));
+        self.applied = w.guard.intervened().then_some((tick, w.twist));
         self.out
             .publish(Key::Wheels(self.cfg.id), Payload::Wheels(w));
     }
@@ -436,7 +427,7 @@ impl Node for RobotNode {
 mod tests {
     use super::*;
     use formation_wire::Twist;
-    use formation_wire::msg::{Sighting, Wheels};
+    use formation_wire::msg::{Guard, Sighting, Wheels};
 
     fn config(realtime: bool) -> RobotNodeConfig {
         RobotNodeConfig {
@@ -583,11 +574,13 @@ mod tests {
         // Nobody near: the command goes through.
         node.handle(t0, frame(0, 1));
         node.handle(t0, cmd(0, 1, 1));
-        assert_eq!(wheels(&outputs(&mut node))[0].twist, Twist::new(0.2, 0.1));
+        let w = wheels(&outputs(&mut node))[0];
+        assert_eq!((w.twist, w.guard), (Twist::new(0.2, 0.1), Guard::Clear));
         // A command for a tick whose frame has not come: no motion.
         node.handle(t0, cmd(1, 2, 1));
         outputs(&mut node);
-        assert_eq!(node.robot.wheels(1).twist, Twist::ZERO);
+        let w = node.robot.wheels(1);
+        assert_eq!((w.twist, w.guard), (Twist::ZERO, Guard::Held));
         // A neighbour just ahead: the robot slows to almost nothing, and the
         // view the leader gets carries no proximity.
         let mut near = frame(1, 1);
@@ -615,8 +608,7 @@ mod tests {
         node.handle(t0, cmd(1, 3, 1));
         let w = wheels(&outputs(&mut node))[0];
         assert!(w.twist.v.abs() < 0.01 && !w.stopped, "{w:?}");
-        assert_eq!(node.stats().safety_changed, 1);
-        assert_eq!(node.stats().safety_held, 0);
+        assert_eq!(w.guard, Guard::Limited);
     }
 
     #[test]

@@ -11,6 +11,7 @@
 
 pub mod formations;
 pub mod fuzz;
+pub mod goals;
 pub mod metrics;
 pub mod node;
 pub mod report;
@@ -20,7 +21,7 @@ pub mod scenario;
 pub mod study;
 pub mod world;
 
-pub use metrics::{FollowerMetrics, FollowerSums, Pair, RunMetrics};
+pub use metrics::{FollowerMetrics, FollowerSums, GuardCounts, Pair, RunMetrics};
 pub use node::{SimNode, SimNodeConfig, SimStats};
 pub use report::{Report, run_batch, write_csv};
 pub use runner::{Lockstep, Sample, TickRecord, Trace, run, run_hung, run_metrics};

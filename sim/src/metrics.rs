@@ -2,6 +2,7 @@
 //! studies: per follower, over the whole run and over the straight tracts.
 
 use formation_robot::wrap;
+use formation_wire::msg::Guard;
 use serde::Serialize;
 
 use crate::runner::{Sample, Trace};
@@ -237,6 +238,35 @@ pub fn optional_count(
     counts.map(|c| mean_sd(&c))
 }
 
+/// What the robots' safety filters did over a run, in robot-ticks (where
+/// the scenario runs the filter).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct GuardCounts {
+    /// Commands changed to keep every neighbour's barrier.
+    pub limited: u64,
+    /// Robot-ticks held still for want of a proximity frame of the tick.
+    pub held: u64,
+    /// Robot-ticks backing out from inside a neighbour's safety distance.
+    pub backing_out: u64,
+}
+
+impl GuardCounts {
+    /// Counts one robot-tick.
+    pub fn add(&mut self, guard: Guard) {
+        match guard {
+            Guard::Clear => {}
+            Guard::Limited => self.limited += 1,
+            Guard::Held => self.held += 1,
+            Guard::BackingOut => self.backing_out += 1,
+        }
+    }
+
+    /// Robot-ticks whose command the filter changed.
+    pub fn interventions(&self) -> u64 {
+        self.limited + self.held + self.backing_out
+    }
+}
+
 /// The metrics of one run of one controller.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunMetrics {
@@ -258,6 +288,9 @@ pub struct RunMetrics {
     /// miss a bearing (a field of view under 360 degrees, bodies that hide).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unmeasured: Option<u64>,
+    /// What the safety filters did, when the scenario runs them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub safety: Option<GuardCounts>,
 }
 
 impl RunMetrics {
@@ -280,6 +313,7 @@ impl RunMetrics {
             min_separation: trace.min_separation,
             collisions: trace.contact.map(|_| trace.collisions),
             unmeasured: trace.unmeasured,
+            safety: trace.guards,
         }
     }
 }

@@ -659,6 +659,7 @@ pub fn leader_config(
 mod tests {
     use super::*;
     use formation_robot::Twist;
+    use formation_wire::msg::Guard;
 
     fn node(realtime: bool) -> SimNode {
         let mut s = Scenario::paper();
@@ -732,6 +733,7 @@ mod tests {
                 twist: Twist::new(0.1, 0.0),
                 stopped: false,
                 from_substep: 0,
+                guard: Guard::Clear,
             }),
         )
     }

@@ -9,7 +9,7 @@ use formation_leader::ControllerKind;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
-use crate::metrics::{FollowerMetrics, Pair, RunMetrics, mean_sd, optional_count};
+use crate::metrics::{FollowerMetrics, GuardCounts, Pair, RunMetrics, mean_sd, optional_count};
 use crate::runner::{Trace, run, run_metrics};
 use crate::scenario::Scenario;
 
@@ -120,6 +120,22 @@ fn unmeasured(runs: &[RunMetrics]) -> Option<(f64, f64)> {
     optional_count(runs, |r| r.unmeasured)
 }
 
+/// (name, mean, sd) of each count of what the safety filters did, where
+/// the scenario runs them.
+fn guard_stats(runs: &[RunMetrics]) -> Option<[(&'static str, f64, f64); 3]> {
+    let counts: Option<Vec<_>> = runs.iter().map(|r| r.safety).collect();
+    let counts = counts?;
+    let stat = |name, pick: fn(&GuardCounts) -> u64| {
+        let (m, sd) = mean_sd(&counts.iter().map(|c| pick(c) as f64).collect::<Vec<_>>());
+        (name, m, sd)
+    };
+    Some([
+        stat("safety_limited", |c| c.limited),
+        stat("safety_held", |c| c.held),
+        stat("safety_backing_out", |c| c.backing_out),
+    ])
+}
+
 /// (mean, sd) of the minimum separation over the runs.
 fn separation(runs: &[RunMetrics]) -> (f64, f64) {
     mean_sd(&runs.iter().map(|r| r.min_separation).collect::<Vec<_>>())
@@ -160,6 +176,9 @@ impl Report {
                 }
                 if let Some(u) = unmeasured(runs) {
                     obj.insert("unmeasured".into(), json!(counter(u)));
+                }
+                for (name, m, sd) in guard_stats(runs).into_iter().flatten() {
+                    obj.insert(name.into(), json!(counter((m, sd))));
                 }
                 ctrls.insert(c.as_str().into(), Value::Object(obj));
             }
@@ -249,6 +268,12 @@ impl Report {
                 .chain([format!("min_separation {sep:.4} m")])
                 .chain(collisions(runs).map(|(m, _)| format!("collisions {m}")))
                 .chain(unmeasured(runs).map(|(m, _)| format!("unmeasured {m}")))
+                .chain(
+                    guard_stats(runs)
+                        .into_iter()
+                        .flatten()
+                        .map(|(name, m, _)| format!("{name} {m}")),
+                )
                 .collect();
             let _ = writeln!(
                 t,

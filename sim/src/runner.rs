@@ -20,7 +20,7 @@ use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Payload};
 use formation_wire::tree::Tree;
 
-use crate::metrics::{FollowerSums, RunMetrics};
+use crate::metrics::{FollowerSums, GuardCounts, RunMetrics};
 use crate::node::{SimNode, SimNodeConfig, leader_config, robot_config};
 use crate::scenario::Scenario;
 
@@ -405,6 +405,8 @@ pub struct Trace {
     /// Collisions so far: each time two robots came closer than `contact`
     /// (a pair that stays in contact counts once).
     pub collisions: u64,
+    /// What the robots' safety filters did so far, when the scenario runs them.
+    pub guards: Option<GuardCounts>,
     /// The pairs in contact at the last tick, (lower id, higher id) ascending.
     touching: Vec<(RobotId, RobotId)>,
     /// Scratch space of the sweep and of the true index, kept to spare
@@ -455,6 +457,7 @@ impl Trace {
             min_separation: f64::INFINITY,
             contact: s.robot.radius.map(|r| 2.0 * r),
             collisions: 0,
+            guards: s.safety(0).map(|_| GuardCounts::default()),
             touching: Vec::new(),
             touching_now: Vec::new(),
             by_x: Vec::new(),
@@ -487,6 +490,9 @@ impl Trace {
             .count();
         self.collisions += new as u64;
         std::mem::swap(&mut self.touching, &mut self.touching_now);
+        if let Some(counts) = &mut self.guards {
+            truth.guards.iter().for_each(|g| counts.add(*g));
+        }
         // The true index needs every parent's command of tick k-1: read them
         // all before this tick's samples go in.
         let mut det_j_true = std::mem::take(&mut self.det_j_true);
@@ -627,6 +633,7 @@ fn record(mut lockstep: Lockstep, mut trace: Trace, ticks: Tick) -> Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use formation_wire::msg::Guard;
     use proptest::prelude::*;
     /// The allocations of `ticks` ticks of a run of `s` for its metrics
     /// alone, after the first `warm` (the pools and scratch space fill).
@@ -736,6 +743,7 @@ mod tests {
                         twist: c.twist,
                         stopped: false,
                         from_substep: 0,
+                        guard: Guard::Clear,
                     })
                     .collect();
                 world.advance(&u);

@@ -32,9 +32,15 @@ pub const BUILT_IN: [&str; 4] = ["paper", "paper-text", "chain-10", "wedge-100"]
 pub enum ScenarioError {
     /// No built-in by that name and no such file.
     #[error(
-        "unknown scenario {0:?}: not a built-in (paper, paper-text, chain-N, wedge-N such as chain-10, wedge-100) and no such file"
+        "unknown scenario {0:?}: not a built-in (paper, paper-text, chain-N, wedge-N such as chain-10, wedge-100; circle-N, swap-2 for `simulate`) and no such file"
     )]
     Unknown(String),
+    /// A built-in of robots that drive to goals of their own (`circle-N`,
+    /// `swap-2`): no leader, no formation, so only `simulate` runs it.
+    #[error(
+        "scenario {0:?} has no leader: its robots drive to goals of their own; `formation simulate --scenario {0}` runs it (offline only)"
+    )]
+    GoalsOnly(String),
     /// The file could not be read.
     #[error("cannot read scenario file {path}: {source}")]
     Io {
@@ -241,9 +247,8 @@ pub struct RobotSpec {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetySpec {
-    /// Off by default for now (`--safety on`) until the rest of it lands:
-    /// a rejoin that keeps clear, its scenarios and soak (docs/beyond.md,
-    /// "A safety filter for every robot").
+    /// On by default (`--safety off` to compare; docs/beyond.md, "A safety
+    /// filter for every robot").
     #[serde(default = "SafetySpec::default_enabled")]
     pub enabled: bool,
     /// l, the point ahead of the axle the filter moves (m).
@@ -260,7 +265,7 @@ pub struct SafetySpec {
 
 impl SafetySpec {
     fn default_enabled() -> bool {
-        false
+        true
     }
     /// The Robotarium's 0.03 to 0.05 m.
     fn default_lookahead() -> f64 {
@@ -412,6 +417,9 @@ impl Scenario {
                         problem,
                     })?;
                 Ok(s)
+            }
+            other if crate::goals::by_name(other).is_some() => {
+                Err(ScenarioError::GoalsOnly(other.to_string()))
             }
             other if Path::new(other).is_file() => {
                 let text = std::fs::read_to_string(other).map_err(|source| ScenarioError::Io {
@@ -1034,7 +1042,9 @@ mod tests {
             assert!(err.contains(field), "error {err:?} does not name {field}");
         }
         let err = Scenario::parse(
-            &PAPER.replace("[robot]\n", "[robot]\noccludes = true\n"),
+            &PAPER
+                .replace("[robot]\n", "[robot]\noccludes = true\n")
+                .replace("radius = 0.06", "# no radius"),
             "t",
         )
         .unwrap_err()

@@ -6,7 +6,7 @@
 
 use formation_robot::camera::{follower_view, leader_view};
 use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Tick, Twist, Unicycle};
-use formation_wire::msg::{Echo, Sighting, Truth, ViewAngles, Wheels};
+use formation_wire::msg::{Echo, Guard, Sighting, Truth, ViewAngles, Wheels};
 use formation_wire::pool::PooledVec;
 use formation_wire::tree::Tree;
 use rand_chacha::ChaCha8Rng;
@@ -27,6 +27,8 @@ pub struct Actuation {
     /// The first sub-step at which `twist` is in force; before it the previous
     /// velocity holds. `substeps` or more: not within this period.
     pub from_substep: u32,
+    /// What the robot's safety filter did to `twist`.
+    pub guard: Guard,
 }
 
 impl Actuation {
@@ -38,6 +40,7 @@ impl Actuation {
             twist: Twist::ZERO,
             stopped: true,
             from_substep: 0,
+            guard: Guard::Clear,
         }
     }
 }
@@ -89,6 +92,7 @@ impl From<&Wheels> for Actuation {
             twist: w.twist,
             stopped: w.stopped,
             from_substep: w.from_substep,
+            guard: w.guard,
         }
     }
 }
@@ -105,6 +109,8 @@ pub struct World {
     poses: Vec<Pose>,
     /// Velocity in force per robot (before slip).
     applied: Vec<Twist>,
+    /// What each robot's safety filter did to the velocity last in force.
+    guards: Vec<Guard>,
     cameras: Vec<ChaCha8Rng>,
     slips: Vec<ChaCha8Rng>,
     /// Past poses, for cameras whose frames are late.
@@ -199,6 +205,7 @@ impl World {
             slip: s.slip,
             tick: 0,
             applied: vec![Twist::ZERO; poses.len()],
+            guards: vec![Guard::Clear; poses.len()],
             cameras: ids
                 .clone()
                 .map(|id| stream(seed, Source::Camera(id)))
@@ -222,7 +229,8 @@ impl World {
                 .map(|id| stream(seed, Source::Proximity(id)))
                 .collect(),
             by_x: Vec::new(),
-            near_ids: Vec::new(),
+            // At most every robot is near one: no growth on a later tick.
+            near_ids: Vec::with_capacity(poses.len()),
             slip_now: Vec::new(),
             stopped_now: Vec::new(),
             changes: Vec::new(),
@@ -265,6 +273,7 @@ impl World {
             time: self.tick as f64 * self.tc,
             poses: self.poses.iter().copied().collect(),
             polar: (1..self.poses.len()).map(|i| self.polar(i)).collect(),
+            guards: self.guards.iter().copied().collect(),
         }
     }
 
@@ -455,6 +464,7 @@ impl World {
                 match self.changes.get(next) {
                     Some(&(robot, _, order)) if robot == i => {
                         self.applied[i] = actuations[order].twist;
+                        self.guards[i] = actuations[order].guard;
                         next += 1;
                     }
                     _ => break,
@@ -576,6 +586,7 @@ mod tests {
             twist,
             stopped: false,
             from_substep,
+            guard: Guard::Clear,
         }
     }
 
@@ -702,6 +713,7 @@ mod tests {
                 twist: Twist::ZERO,
                 stopped,
                 from_substep: 0,
+                guard: Guard::Clear,
             };
             w.advance(&[a]);
             w.poses()[1]

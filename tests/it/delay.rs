@@ -6,6 +6,7 @@ use formation_leader::ControllerKind;
 use formation_robot::{RobotId, Twist};
 use formation_sim::world::{Actuation, World};
 use formation_sim::{Report, Scenario, Trace, run, run_batch};
+use formation_wire::msg::Guard;
 
 fn json(s: &Scenario, seed: u64) -> String {
     let report: Report = run_batch(
@@ -51,6 +52,7 @@ fn replay(
             twist: profile.at(k),
             stopped: false,
             from_substep: 0,
+            guard: Guard::Clear,
         }];
         for f in 0..q {
             // Which command arrives during period k, if any.
@@ -62,12 +64,14 @@ fn replay(
                     twist: trace.followers[f][j as usize].command,
                     stopped: false,
                     from_substep: arrival(j).1,
+                    guard: Guard::Clear,
                 }),
                 None if k < arrival(0).0 => acts.push(Actuation {
                     robot,
                     twist: Twist::ZERO,
                     stopped: true,
                     from_substep: 0,
+                    guard: Guard::Clear,
                 }),
                 None => {}
             }

@@ -71,7 +71,9 @@ fn a_follower_that_follows_itself_is_refused_with_its_field() {
 /// printed: in a wedge of 0.4 m rows its drift brings neighbours into contact.
 #[test]
 fn wedge_100_offline_switching_keeps_every_robot_apart_and_every_pair_observable() {
-    let s = Scenario::load("wedge-100").unwrap();
+    // The laws alone: the safety filter's own test is in the sim's runner.
+    let mut s = Scenario::load("wedge-100").unwrap();
+    s.safety.enabled = false;
     let contact = 2.0 * s.robot.radius.unwrap();
     for c in [ControllerKind::Standard, ControllerKind::Switching] {
         let m = RunMetrics::of(&run(&s, c, 1));

@@ -9,7 +9,7 @@ use formation_runtime::bus::{Bus, NetArgs, SessionMode};
 use formation_runtime::fleet::process::{Proc, free_port};
 use formation_wire::codec::{self, Format};
 use formation_wire::keys::{Fleet, Key, Selector};
-use formation_wire::msg::{Command as Cmd, Estimate, Sighting, ViewAngles, Wheels};
+use formation_wire::msg::{Command as Cmd, Estimate, Guard, Sighting, ViewAngles, Wheels};
 use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
@@ -252,6 +252,7 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             twist: Twist::new(9.0, 9.0),
             stopped: false,
             from_substep: 0,
+            guard: Guard::Clear,
         };
         for bad in [w(own, 1_000_000_000), w(own + 1, 1)] {
             out.push((
@@ -308,6 +309,7 @@ fn stale_for(key: &Key) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
             twist: Twist::new(1.0, 1.0),
             stopped: false,
             from_substep: 0,
+            guard: Guard::Clear,
         };
         return Some((
             codec::encode(&w).unwrap(),

@@ -166,10 +166,11 @@ fn fleet_plots(s: &Scenario) -> Vec<(String, Value)> {
         ),
         (
             "Plot!fleetconsistency",
-            "share inside 2 sigma, followers in the active law",
+            "share inside 2 sigma; followers in the active law, robots their safety filter changed",
             vec![
                 fleet("within_2sigma", "inside 2 sigma"),
                 fleet("active", &active),
+                fleet("guarded", "changed by the safety filter"),
             ],
         ),
         (

@@ -119,6 +119,8 @@ pub struct FleetPlot {
     pub min_separation: Option<f64>,
     /// Twice the robots' radius: closer than this, two robots touch (m).
     pub contact: f64,
+    /// Robots whose safety filter changed their command over the last period.
+    pub guarded: u32,
 }
 
 /// The frame every pose and entity of the view is in.
@@ -505,11 +507,12 @@ impl FleetView {
         let closest =
             formation_sim::runner::sweep(&truth.poses, None, &mut self.by_x, &mut self.touching);
         let min_separation = closest.is_finite().then_some(closest);
+        let guarded = truth.guards.iter().filter(|g| g.intervened()).count() as u32;
         self.truths.insert(truth.tick, truth);
         while self.truths.len() > KEEP_TRUTHS {
             self.truths.pop_first();
         }
-        let fleet = self.fleet_plot(time, min_separation);
+        let fleet = self.fleet_plot(time, min_separation, guarded);
         out.push(Frame {
             topic: self.topic("fleet"),
             schema: json_schema::<FleetPlot>("FleetPlot"),
@@ -521,7 +524,7 @@ impl FleetView {
 
     /// The fleet's numbers from each follower's latest estimate, set against
     /// the truth of that estimate's tick.
-    fn fleet_plot(&self, time: f64, min_separation: Option<f64>) -> FleetPlot {
+    fn fleet_plot(&self, time: f64, min_separation: Option<f64>, guarded: u32) -> FleetPlot {
         let mut plot = FleetPlot {
             time,
             followers: self.estimates.len() as u32,
@@ -536,6 +539,7 @@ impl FleetView {
             threshold: self.threshold,
             min_separation,
             contact: 2.0 * self.size,
+            guarded,
         };
         let (mut sum2, mut paired, mut inside) = (0.0, 0u32, 0u32);
         for (tick, f) in self.estimates.values().filter(|(_, f)| f.present) {
@@ -776,6 +780,7 @@ mod tests {
         Truth {
             tick,
             time: tick as f64 * s.tc,
+            guards: vec![Default::default(); poses.len()].into(),
             poses: poses.into(),
             polar,
         }

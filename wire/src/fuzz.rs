@@ -140,6 +140,7 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
         twist: Twist::new(0.3, -1.0),
         stopped: false,
         from_substep: 4,
+        guard: Guard::Limited,
     };
     let est = Estimate {
         tick: 7,
@@ -178,6 +179,7 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
         time: 0.07,
         poses: vec![Pose::new(0.0, 0.0, 0.0), Pose::new(-0.2, 0.2, 1.0)].into(),
         polar: vec![Polar::new(0.3, 2.3, 1.0)].into(),
+        guards: vec![Guard::Clear, Guard::BackingOut].into(),
     };
     let clock = Clock {
         tick: 7,

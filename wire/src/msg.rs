@@ -29,7 +29,7 @@ fn first_bad(fields: &[(&'static str, f64)]) -> Option<&'static str> {
 }
 
 // The lists the messages carry: their buffers are reused from tick to tick.
-pooled!(Sighting, Echo, FollowerEstimate, Pose, Polar);
+pooled!(Sighting, Echo, FollowerEstimate, Pose, Polar, Guard);
 
 /// `<fleet>/sim/clock`: the sim announces tick k.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -165,6 +165,30 @@ pub struct Wheels {
     /// The sub-step of the period from which `twist` is in force (a command that
     /// arrived part-way through it); the previous velocity holds before.
     pub from_substep: u32,
+    /// What the robot's safety filter did to the command.
+    pub guard: Guard,
+}
+
+/// What a robot's safety filter did to its command over a tick
+/// (`docs/beyond.md`, "A safety filter for every robot").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+pub enum Guard {
+    /// The command went to the wheels as it was (or the robot runs no filter).
+    #[default]
+    Clear,
+    /// Changed as little as keeps every neighbour's barrier.
+    Limited,
+    /// Held still: no proximity frame of the tick.
+    Held,
+    /// Inside a neighbour's safety distance: backing out.
+    BackingOut,
+}
+
+impl Guard {
+    /// The filter changed the command.
+    pub fn intervened(self) -> bool {
+        self != Guard::Clear
+    }
 }
 
 impl Message for Wheels {
@@ -348,6 +372,9 @@ pub struct Truth {
     pub poses: PooledVec<Pose>,
     /// Index i-1 = follower i.
     pub polar: PooledVec<Polar>,
+    /// What each robot's safety filter did to the wheels in force over the
+    /// period that ended at t_k (index = robot id; all clear at tick 0).
+    pub guards: PooledVec<Guard>,
 }
 
 impl Message for Truth {
