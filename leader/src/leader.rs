@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::barrier::{Motion, ViewBarrier, Views};
 use crate::control::{ActiveLaw, ActiveSignal, Desired, Gains, feedback_linearise, standard_p};
 use crate::ekf::{Ekf, EkfConfig, EkfError};
+use crate::governor::{GovernorConfig, Reference, centre};
 use crate::gramian::{GramianConfig, Planner, Plant};
 use crate::observability::{det_j, nominal_index};
 use crate::profile::Profile;
@@ -123,6 +124,10 @@ pub struct LeaderConfig {
     pub frame_tau: f64,
     /// The parent's children, in robot-id order.
     pub followers: Vec<FollowerConfig>,
+    /// What brings a follower that comes back mid-run to its slot clear of
+    /// the others (`None`: straight to its slot).
+    #[serde(default)]
+    pub governor: Option<GovernorConfig>,
 }
 
 impl LeaderConfig {
@@ -156,6 +161,8 @@ struct Slot {
     /// The filter before the previous tick's prediction: redone with what the
     /// wheels applied where that was not (uF, uL).
     before_predict: Option<Ekf>,
+    /// The reference of a rejoin, until it reaches the slot.
+    governed: Option<Reference>,
 }
 
 /// The leader state machine: per tick, each follower's filter, index, mode and command.
@@ -168,6 +175,9 @@ pub struct Leader {
     frame_offset: f64,
     /// This tick's views, indexed once so that a tick costs O(q), not O(q^2).
     index: ViewIndex,
+    /// The members' centres in the parent's frame (the parent's first), for a
+    /// rejoin's governor; an absent child's is at infinity.
+    bodies: Vec<[f64; 2]>,
 }
 
 /// Where each member's view of the tick is (the parent's and each child's),
@@ -182,6 +192,10 @@ struct ViewIndex {
     by_member: Vec<Option<usize>>,
     by_target: Vec<Option<usize>>,
 }
+
+/// A restart takes rho from the triangle leader / follower / marker only
+/// where the bearings' noise moves it by less than this share of it.
+const TRIANGLE_TRUST: f64 = 0.3;
 
 /// The slot of a robot the machine does not serve.
 const NOT_A_MEMBER: u32 = u32::MAX;
@@ -255,14 +269,25 @@ impl Slot {
     /// rho from the triangle leader / follower / marker (the desired distance
     /// where it degenerates), psi and beta as measured, P(0) as configured.
     fn restart_from(&mut self, psi: f64, xi: f64, eta: f64, cfg: &LeaderConfig) {
-        let rho =
-            rho_from_triangle(cfg.d, psi, xi, eta).filter(|r| r.is_finite() && *r > cfg.rho_min);
-        let s0 = Polar::new(
-            rho.unwrap_or(self.cfg.desired.rho),
-            psi,
-            beta_from_bearings(eta, xi),
-        );
-        self.ekf = Ekf::new(cfg.ekf, &s0, self.cfg.p0);
+        // The triangle's relative error, to first order in the bearings' noise
+        // (xi and eta each carry half of beta's variance): d rho / rho =
+        // cot(psi - xi) d(psi - xi) + cot(eta) d eta. Where it is large (the
+        // follower faces along the line of sight), a triangle of 1.4 m read
+        // 70 m: the filter then starts from the desired rho, as unsure of it
+        // as it is large.
+        let [r_psi, r_beta] = cfg.ekf.r;
+        let (a, b) = (wrap(psi - xi).tan(), eta.tan());
+        let rel_sd = ((r_psi + r_beta / 2.0) / (a * a) + (r_beta / 2.0) / (b * b)).sqrt();
+        let (rho, var) = match rho_from_triangle(cfg.d, psi, xi, eta) {
+            Some(r) if r.is_finite() && r > cfg.rho_min && rel_sd < TRIANGLE_TRUST => {
+                (r, (r * rel_sd).powi(2))
+            }
+            _ => (self.cfg.desired.rho, self.cfg.desired.rho.powi(2)),
+        };
+        let s0 = Polar::new(rho, psi, beta_from_bearings(eta, xi));
+        let mut p0 = self.cfg.p0;
+        p0[0] = p0[0].max(var);
+        self.ekf = Ekf::new(cfg.ekf, &s0, p0);
         self.supervisor = Supervisor::new(cfg.switching);
         self.law = ActiveLaw::new(cfg.gains, cfg.signal, cfg.tc);
         self.planner = Planner::new(cfg.gramian);
@@ -288,6 +313,7 @@ impl Leader {
                 planner: Planner::new(cfg.gramian),
                 last: None,
                 before_predict: None,
+                governed: None,
             })
             .collect();
         let index = ViewIndex::new(cfg.parent, cfg.followers.iter().map(|f| f.robot));
@@ -297,6 +323,7 @@ impl Leader {
             seq: 0,
             frame_offset: 0.0,
             index,
+            bodies: Vec::new(),
         }
     }
 
@@ -393,6 +420,18 @@ impl Leader {
         let frame_offset = self.frame_offset;
         let parent_id = cfg.parent;
         self.index.build(tick, views);
+        self.bodies.clear();
+        if self.slots.iter().any(|s| s.governed.is_some() || s.restart) {
+            let far = [f64::INFINITY; 2];
+            self.bodies.push([0.0; 2]);
+            self.bodies.extend(self.slots.iter().map(|s| {
+                if s.present {
+                    centre(&s.ekf.estimate(), cfg.d)
+                } else {
+                    far
+                }
+            }));
+        }
         for (child, slot) in self.slots.iter_mut().enumerate() {
             let robot = slot.cfg.robot;
             let bearings = self.index.bearings(parent_id, child + 1, views);
@@ -431,19 +470,51 @@ impl Leader {
             }
             if let (true, Some((psi, xi, eta))) = (slot.restart, finite) {
                 slot.restart_from(psi, xi, eta, cfg);
+                // It rejoins through a reference that starts where it is.
+                let s0 = slot.ekf.estimate();
+                slot.governed = cfg.governor.map(|_| Reference {
+                    rho: s0.rho,
+                    psi: wrap(s0.psi - frame_offset),
+                });
             }
             if let Some((psi, xi, eta)) = finite {
                 filter_error = slot.ekf.update(psi, beta_from_bearings(eta, xi)).err();
             }
             let s_hat = slot.ekf.estimate();
             let mut des = slot.cfg.desired;
+            if let (Some(g), Some(governor)) = (slot.governed, cfg.governor) {
+                let own = std::mem::replace(&mut self.bodies[child + 1], [f64::INFINITY; 2]);
+                let slot_at = (des.rho, des.psi);
+                let step = governor.step(
+                    g,
+                    slot_at,
+                    frame_offset,
+                    &s_hat,
+                    cfg.d,
+                    &self.bodies,
+                    cfg.tc,
+                );
+                self.bodies[child + 1] = own;
+                slot.governed = step.reference;
+                if let Some(r) = step.reference {
+                    des = Desired {
+                        rho: r.rho,
+                        psi: r.psi,
+                        rho_rate: step.rho_rate,
+                        psi_rate: step.psi_rate,
+                    };
+                }
+            }
             des.psi += frame_offset;
             des.psi_rate += frame_rate;
             let measured_index = slot
                 .last
                 .map(|(uf, ul)| det_j(&s_hat, uf, ul, cfg.d, cfg.rho_min));
             let nominal = nominal_index(s_hat.rho, ul, des.psi_rate, cfg.rho_min);
+            // A rejoin is the standard law's to make: the active laws' sweeps
+            // wait for the slot.
             let (mode, switched) = match cfg.controller {
+                _ if slot.governed.is_some() => (Mode::Standard, false),
                 ControllerKind::Standard => (Mode::Standard, false),
                 ControllerKind::Active => (Mode::Active, tick == 0),
                 ControllerKind::Switching | ControllerKind::Gramian => {
@@ -497,6 +568,7 @@ impl Leader {
                 restart: slot.restart,
                 ul,
                 commanded: true,
+                governed: slot.governed.map(|g| [g.rho, g.psi]),
                 ..Resume::default()
             };
             slot.supervisor.save(&mut resume);
@@ -561,6 +633,7 @@ impl Leader {
             slot.supervisor = Supervisor::restore(cfg.switching, f.mode, r);
             slot.law = ActiveLaw::restore(cfg.gains, cfg.signal, cfg.tc, r);
             slot.planner = Planner::restore(cfg.gramian, r);
+            slot.governed = r.governed.map(|[rho, psi]| Reference { rho, psi });
             slot.last = r.commanded.then_some((f.command, r.ul));
             // The prediction the old leader made after its tick, then one per
             // tick missed, robot 0's velocity from the schedule.
@@ -642,6 +715,7 @@ pub(crate) mod tests {
             parent: 0,
             frame_tau: 0.0,
             followers: vec![f(1, 2.3), f(2, -2.3)],
+            governor: None,
         }
     }
 
@@ -836,6 +910,41 @@ pub(crate) mod tests {
             back.det_j, 0.0,
             "a restarted filter has no previous command"
         );
+    }
+
+    /// A follower facing along the line of sight makes a triangle whose rho
+    /// the bearings' noise decides (1.4 m read as 70 m, seen in a rejoin):
+    /// the filter restarts from the desired rho, unsure of it, and with a
+    /// governor the follower rejoins through a reference from where it is.
+    #[test]
+    fn a_restart_trusts_the_triangle_only_where_the_noise_cannot_make_it() {
+        let mut cfg = config();
+        cfg.governor = Some(GovernorConfig {
+            clearance: 0.2,
+            gain: 5.0,
+            speed: 1.0,
+            influence: 0.15,
+        });
+        let mut leader = Leader::new(cfg);
+        let mut out = LeaderOutput::default();
+        leader.step(0, Twist::ZERO, &views(0), &mut out);
+        assert!(
+            out.estimate.followers[0].resume.governed.is_none(),
+            "not at the start"
+        );
+        leader.set_present(1, false);
+        leader.step(1, Twist::ZERO, &views(1), &mut out);
+        leader.set_present(1, true);
+        // psi - xi of 3 mrad, about the bearings' noise (10 mrad).
+        leader.step(2, Twist::ZERO, &views_with(2, 2.803, 2.8, -0.9), &mut out);
+        let back = out.estimate.followers[0];
+        assert!(rho_from_triangle(0.1, 2.803, 2.8, -0.9).unwrap() > 10.0);
+        assert!((back.s_hat.rho - 0.3).abs() < 1e-9, "{:?}", back.s_hat);
+        assert!(back.p[0][0] > 0.05, "{:?}", back.p);
+        let [rho, psi] = back.resume.governed.expect("a governed rejoin");
+        // From where it is, one period (1 cm at 1 m/s) towards its slot at psi 2.3.
+        assert!((rho - 0.3).abs() < 0.01, "{rho}");
+        assert!(psi < 2.803 && psi > 2.803 - 0.011 / 0.3, "{psi}");
     }
 
     /// The machine of a follower parent: its children's uL is the parent's

@@ -4,7 +4,7 @@
 //! Owns the polar model and its discretisation ([`model`]), the per-follower EKF
 //! ([`ekf`]), the observability index ([`observability`]), the standard and active
 //! control laws ([`control`]), the observability-optimal active law's planner
-//! ([`gramian`]), the barrier that keeps them inside limited views ([`barrier`]), the switching supervisor ([`supervisor`]), the
+//! ([`gramian`]), a rejoin's reference governor ([`governor`]), the barrier that keeps them inside limited views ([`barrier`]), the switching supervisor ([`supervisor`]), the
 //! leader's own velocity profile ([`profile`]) and the leader state machine that
 //! turns the view-angles of tick k into the commands of tick k ([`leader`]),
 //! and the leader's node: which views make a tick, deadlines, drops, presence
@@ -15,6 +15,7 @@
 pub mod barrier;
 pub mod control;
 pub mod ekf;
+pub mod governor;
 pub mod gramian;
 pub mod leader;
 pub mod model;

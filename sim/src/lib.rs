@@ -6,7 +6,8 @@
 //! the configuration of every node of a run ([`node`]), the offline simulator:
 //! the same nodes the agents run, on an in-process bus ([`runner`]), the metrics of
 //! docs/method.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
-//! and what the scenario fuzz target checks ([`fuzz`]).
+//! a follower killed and restarted ([`rejoin`]), robots with goals of their own
+//! ([`goals`]), and what the scenario fuzz target checks ([`fuzz`]).
 #![warn(missing_docs)]
 
 pub mod formations;
@@ -14,6 +15,7 @@ pub mod fuzz;
 pub mod goals;
 pub mod metrics;
 pub mod node;
+pub mod rejoin;
 pub mod report;
 pub mod rng;
 pub mod runner;

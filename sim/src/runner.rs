@@ -51,6 +51,12 @@ pub struct Lockstep {
     now: Instant,
     /// Robots that never answer (index = robot id).
     hung: Vec<bool>,
+    /// Robots whose agent is down ([`Lockstep::kill`]), until revived.
+    down: Vec<bool>,
+    /// What a robot's node is made from when it is revived.
+    scenario: Scenario,
+    /// Every agent of the run.
+    everyone: Vec<Who>,
 }
 
 /// The bus never waits: any deadline will do, none passes.
@@ -115,6 +121,9 @@ impl Lockstep {
             hung: (0..robots as RobotId)
                 .map(|id| hung.contains(&id))
                 .collect(),
+            down: vec![false; robots],
+            scenario: s.clone(),
+            everyone: Vec::new(),
         };
         bus.sim.start(now);
         bus.leader.start(now);
@@ -126,16 +135,50 @@ impl Lockstep {
             .chain(crate::node::leader_nodes(s))
             .chain((0..robots as RobotId).map(Who::robot))
             .collect();
-        for who in everyone {
-            let up = Input::Presence { who, up: true };
+        for who in &everyone {
+            let up = Input::Presence {
+                who: who.clone(),
+                up: true,
+            };
             bus.sim.handle(now, up.clone());
             bus.leader.handle(now, up.clone());
             for r in &mut bus.robots {
                 r.handle(now, up.clone());
             }
         }
+        bus.everyone = everyone;
         bus.collect_all();
         bus
+    }
+
+    /// Robot `id`'s agent dies between ticks: its token goes, nothing answers
+    /// for it, and the world halts its body where it is.
+    pub fn kill(&mut self, id: RobotId) {
+        self.down[id as usize] = true;
+        self.presence(Who::robot(id), false);
+    }
+
+    /// Robot `id`'s agent starts again between ticks, as a restarted process
+    /// does: a fresh node, with no command and no proximity frame yet, that
+    /// finds every other agent up and then declares itself.
+    pub fn revive(&mut self, id: RobotId) {
+        let mut node = RobotNode::new(robot_config(&self.scenario, id, false, NEVER, None));
+        node.start(self.now);
+        for who in self.everyone.iter().filter(|w| **w != Who::robot(id)) {
+            let up = Input::Presence {
+                who: who.clone(),
+                up: true,
+            };
+            node.handle(self.now, up);
+        }
+        self.robots[id as usize] = node;
+        self.down[id as usize] = false;
+        self.presence(Who::robot(id), true);
+    }
+
+    /// Robot `id` neither hung nor down: it gets what is sent to it.
+    fn answers(&self, id: usize) -> bool {
+        !self.hung[id] && !self.down[id]
     }
 
     /// One tick: cameras -> views -> leader -> commands (through each robot's
@@ -211,7 +254,7 @@ impl Lockstep {
                 // A follower's command also reaches the leader node of its
                 // children (their uL): the leader nodes' set delivers it itself.
                 Key::Camera(id) | Key::Cmd(id) => {
-                    if self.hung[id as usize] {
+                    if !self.answers(id as usize) {
                         continue;
                     }
                     self.robots[id as usize].handle(self.now, Input::sample(key, payload));
@@ -226,7 +269,7 @@ impl Lockstep {
                         .handle(self.now, Input::sample(Key::Clock, payload.clone()));
                     self.collect(Stage::Leader);
                     for id in 0..self.robots.len() {
-                        if self.hung[id] {
+                        if !self.answers(id) {
                             continue;
                         }
                         let clock = Input::sample(Key::Clock, payload.clone());
@@ -244,8 +287,10 @@ impl Lockstep {
         let input = Input::Presence { who, up };
         self.sim.handle(self.now, input.clone());
         self.leader.handle(self.now, input.clone());
-        for r in &mut self.robots {
-            r.handle(self.now, input.clone());
+        for (id, r) in self.robots.iter_mut().enumerate() {
+            if !self.down[id] {
+                r.handle(self.now, input.clone());
+            }
         }
         self.collect_all();
     }
@@ -853,6 +898,17 @@ mod tests {
                 on.0.as_str()
             );
         }
+    }
+
+    /// The largest fleet we run, under the law that made contact within 2 s
+    /// before the filter (about 26 s of a 2-core machine's time).
+    #[test]
+    fn the_safety_filter_keeps_every_pair_of_a_wedge_of_1000_apart() {
+        let s = Scenario::load("wedge-1000").unwrap();
+        let m = run_metrics(&s, ControllerKind::Standard, 1);
+        assert_eq!(m.collisions, Some(0), "{} m", m.min_separation);
+        assert!(m.min_separation > 2.0 * s.robot.radius.unwrap());
+        assert!(m.safety.unwrap().interventions() > 0);
     }
 
     #[test]

@@ -9,6 +9,7 @@ use std::path::Path;
 use formation_leader::barrier::{ViewBarrier, Views};
 use formation_leader::control::{ActiveSignal, Desired, Gains};
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
+use formation_leader::governor::GovernorConfig;
 use formation_leader::{
     ControllerKind, EkfConfig, FollowerConfig, GramianConfig, LeaderConfig, Profile, Segment,
     SwitchRule,
@@ -261,6 +262,20 @@ pub struct SafetySpec {
     /// holds still.
     #[serde(default = "SafetySpec::default_age_periods")]
     pub age_periods: f64,
+    /// A follower that comes back mid-run rejoins through a reference
+    /// governor (`formation_leader::governor`), which keeps its reference the
+    /// filter's safety distance clear of the bodies its leader estimates.
+    #[serde(default = "SafetySpec::default_enabled")]
+    pub rejoin: bool,
+    /// The rejoin reference's speed per metre of margin (1/s).
+    #[serde(default = "SafetySpec::default_rejoin_gain")]
+    pub rejoin_gain: f64,
+    /// The rejoin reference's top speed in its leader's frame (m/s).
+    #[serde(default = "SafetySpec::default_rejoin_speed")]
+    pub rejoin_speed: f64,
+    /// Bodies within this of the clearance push a rejoin's reference aside (m).
+    #[serde(default = "SafetySpec::default_rejoin_influence")]
+    pub rejoin_influence: f64,
 }
 
 impl SafetySpec {
@@ -282,6 +297,19 @@ impl SafetySpec {
     fn default_age_periods() -> f64 {
         0.25
     }
+    /// The laws' own k1 and k2: the reference moves as fast as the law closes on it.
+    fn default_rejoin_gain() -> f64 {
+        5.0
+    }
+    /// The paper's follower v_max (1.5 m/s) less its leader's speed (0.3),
+    /// rounded down: what a follower catching up can still add to it. At
+    /// 0.3 m/s, rejoins took 2 to 5 times as long (docs/beyond.md).
+    fn default_rejoin_speed() -> f64 {
+        1.0
+    }
+    fn default_rejoin_influence() -> f64 {
+        0.15
+    }
 }
 
 impl Default for SafetySpec {
@@ -291,6 +319,10 @@ impl Default for SafetySpec {
             lookahead: SafetySpec::default_lookahead(),
             gamma: SafetySpec::default_gamma(),
             age_periods: SafetySpec::default_age_periods(),
+            rejoin: SafetySpec::default_enabled(),
+            rejoin_gain: SafetySpec::default_rejoin_gain(),
+            rejoin_speed: SafetySpec::default_rejoin_speed(),
+            rejoin_influence: SafetySpec::default_rejoin_influence(),
         }
     }
 }
@@ -681,6 +713,9 @@ impl Scenario {
             ("safety.lookahead", self.safety.lookahead),
             ("safety.gamma", self.safety.gamma),
             ("safety.age_periods", self.safety.age_periods),
+            ("safety.rejoin_gain", self.safety.rejoin_gain),
+            ("safety.rejoin_speed", self.safety.rejoin_speed),
+            ("safety.rejoin_influence", self.safety.rejoin_influence),
         ] {
             if x.is_nan() || x <= 0.0 {
                 return bad(field, "must be > 0");
@@ -804,21 +839,37 @@ impl Scenario {
     /// Robot `id`'s safety filter: where robots have a radius and a proximity
     /// sensor and the filter is on.
     pub fn safety(&self, id: RobotId) -> Option<SafetyConfig> {
-        let radius = self.robot.radius?;
         self.robot.proximity_radius?;
-        self.safety.enabled.then(|| {
-            let margins = Margins {
-                tc: self.tc,
-                age_periods: self.safety.age_periods,
-                range_sigma: self.robot.proximity_sigma,
-            };
-            SafetyConfig::new(
-                radius,
-                self.safety.lookahead,
-                self.safety.gamma,
-                self.limits(id),
-                margins,
-            )
+        self.safety.enabled.then(|| self.filter(id)).flatten()
+    }
+
+    /// The filter robot `id` would run, where robots have a radius.
+    fn filter(&self, id: RobotId) -> Option<SafetyConfig> {
+        let margins = Margins {
+            tc: self.tc,
+            age_periods: self.safety.age_periods,
+            range_sigma: self.robot.proximity_sigma,
+        };
+        Some(SafetyConfig::new(
+            self.robot.radius?,
+            self.safety.lookahead,
+            self.safety.gamma,
+            self.limits(id),
+            margins,
+        ))
+    }
+
+    /// How `parent`'s followers rejoin: where robots have a radius and the
+    /// rejoin is on (with the filter or without), clear of the others by the
+    /// filter's safety distance.
+    pub fn governor(&self, parent: RobotId) -> Option<GovernorConfig> {
+        let child = *self.tree().children(parent).first()?;
+        let filter = self.filter(child)?;
+        self.safety.rejoin.then_some(GovernorConfig {
+            clearance: filter.safety_distance,
+            gain: self.safety.rejoin_gain,
+            speed: self.safety.rejoin_speed,
+            influence: self.safety.rejoin_influence,
         })
     }
 
@@ -886,6 +937,7 @@ impl Scenario {
                     },
                 })
                 .collect(),
+            governor: self.governor(parent),
         }
     }
 }

@@ -9,7 +9,7 @@ use thiserror::Error;
 use crate::msg::Message;
 
 /// Bumped whenever any wire type changes shape.
-pub const WIRE_VERSION: u8 = 3;
+pub const WIRE_VERSION: u8 = 4;
 
 /// Largest payload a decoder will allocate for; a garbage length prefix
 /// must not make an agent reserve gigabytes.
@@ -82,12 +82,12 @@ pub enum Format {
     Json,
 }
 
-/// The schema a sample of `T` carries in its encoding, e.g. `formation/ViewAngles;v3`.
+/// The schema a sample of `T` carries in its encoding, e.g. `formation/ViewAngles;v4`.
 pub fn encoding_name<T: Message>() -> String {
     schema(T::NAME)
 }
 
-/// The schema of the wire type named `name`, e.g. `formation/Clock;v3`.
+/// The schema of the wire type named `name`, e.g. `formation/Clock;v4`.
 pub fn schema(name: &str) -> String {
     format!("formation/{name};v{WIRE_VERSION}")
 }
@@ -185,7 +185,7 @@ mod tests {
         round_trip(&e);
         round_trip(&t);
         round_trip(&k);
-        assert_eq!(encoding_name::<Command>(), "formation/Command;v3");
+        assert_eq!(encoding_name::<Command>(), "formation/Command;v4");
     }
 
     #[test]

@@ -169,6 +169,7 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
                 eps: 0.012,
                 ul: Twist::new(0.3, 0.0),
                 commanded: true,
+                governed: Some([0.5, 2.0]),
                 ..Resume::default()
             },
         }]

@@ -286,6 +286,9 @@ pub struct Resume {
     pub ul: Twist,
     /// Whether `command` and `ul` of a previous tick exist (det J needs them).
     pub commanded: bool,
+    /// A rejoin's reference (rho, psi without the frame offset) until the
+    /// follower reaches its slot: it tracks that instead of its slot.
+    pub governed: Option<[f64; 2]>,
 }
 
 impl FollowerEstimate {

@@ -8,7 +8,7 @@
 //! offline simulator) calls [`reuse_buffers_on_this_thread`], and from then on
 //! reuses the same few buffers every tick: a run allocates nothing per tick
 //! once the pool holds a buffer per message in flight. The pool keeps at most
-//! [`POOL_BYTES`] of buffers per element type and thread (1 MiB). Other threads
+//! [`POOL_BYTES`] of buffers per element type and thread (2 MiB). Other threads
 //! free a dropped buffer as a `Vec` would: an agent drops what another thread
 //! decoded, and would only fill its pool.
 //!
@@ -23,10 +23,11 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The most a thread's pool of one element type keeps, in bytes of capacity:
-/// room for every buffer in flight at once in a tick of wedge-1000 (a quarter
-/// of this is not: sim's test `a_run_for_its_metrics_allocates_nothing_per_tick`),
-/// and a bound on what a thread that only drops can hold.
-pub const POOL_BYTES: usize = 1 << 20;
+/// room for every buffer in flight at once in a tick of wedge-1000 (half of
+/// this is not, since a follower's estimate carries a rejoin's reference:
+/// sim's test `a_run_for_its_metrics_allocates_nothing_per_tick`), and a
+/// bound on what a thread that only drops can hold.
+pub const POOL_BYTES: usize = 2 << 20;
 
 thread_local! {
     static REUSE: Cell<bool> = const { Cell::new(false) };
