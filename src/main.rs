@@ -89,6 +89,9 @@ enum StudyKind {
     /// The EKF, an inverse-distance EKF, a UKF and a first-estimates-Jacobian
     /// EKF, with the paper's Q and a slip-matched Q, under each law.
     Estimator,
+    /// The safety filter and the rejoin's governor on and off: wedge-100 under
+    /// both laws, circle-10, chaos's restart and a rejoin across the formation.
+    Safety,
 }
 
 #[derive(clap::Args)]
@@ -249,6 +252,9 @@ fn seeds(first: u64, runs: u64) -> Vec<u64> {
 
 fn study(args: StudyArgs) -> Result<()> {
     use formation_sim::study::*;
+    if args.kind == StudyKind::Safety {
+        return safety_study(&args);
+    }
     let scenario = args.scenario.clone().unwrap_or_else(|| {
         match args.kind {
             StudyKind::Depth => "chain-10",
@@ -275,6 +281,7 @@ fn study(args: StudyArgs) -> Result<()> {
             ("excitation", cases.collect())
         }
         StudyKind::Estimator => ("estimator", estimator_cases(&base)),
+        StudyKind::Safety => unreachable!("run by safety_study"),
     };
     if args.delays.is_some() && args.kind != StudyKind::Delay {
         anyhow::bail!("--delays applies to `study delay` only");
@@ -341,6 +348,42 @@ fn study(args: StudyArgs) -> Result<()> {
         print!("{}", result.table_of(&ESTIMATOR_TABLE));
     } else {
         print!("{}", result.table());
+    }
+    Ok(())
+}
+
+/// `study safety`: its own cases, each under the settings that matter to it.
+fn safety_study(args: &StudyArgs) -> Result<()> {
+    use formation_sim::safety_study::{cases, csv, jobs, run, table, to_json};
+    for (given, flag) in [
+        (args.scenario.is_some(), "--scenario"),
+        (args.delays.is_some(), "--delays"),
+        (args.runtime == Runtime::Zenoh, "--runtime zenoh"),
+    ] {
+        if given {
+            anyhow::bail!("`study safety` runs its own cases: {flag} does not apply");
+        }
+    }
+    let cases = cases();
+    let seeds = seeds(args.seed, args.runs);
+    let bar = progress_bar(jobs(&cases, &seeds) as u64);
+    let rows = run(&cases, &seeds, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let contact = 2.0 * Scenario::paper().robot.radius.unwrap_or(0.0);
+    let json = serde_json::to_string_pretty(&to_json(&rows)).expect("a study serialises");
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (ext, text) in [("csv", csv(&rows)), ("json", format!("{json}\n"))] {
+            let path = dir.join(format!("study-safety.{ext}"));
+            std::fs::write(&path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        figures::safety_figure(&rows, contact, dir)?;
+    }
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", table(&rows, contact));
     }
     Ok(())
 }

@@ -511,10 +511,11 @@ impl Leader {
                 .last
                 .map(|(uf, ul)| det_j(&s_hat, uf, ul, cfg.d, cfg.rho_min));
             let nominal = nominal_index(s_hat.rho, ul, des.psi_rate, cfg.rho_min);
-            // A rejoin is the standard law's to make: the active laws' sweeps
-            // wait for the slot.
+            // A rejoin keeps the supervisor: a follower restarted with a rho
+            // the bearings could not tell needs the active law's sweep on a
+            // straight tract to learn it (held to the standard law, rejoins
+            // took 3 times as long: docs/beyond.md).
             let (mode, switched) = match cfg.controller {
-                _ if slot.governed.is_some() => (Mode::Standard, false),
                 ControllerKind::Standard => (Mode::Standard, false),
                 ControllerKind::Active => (Mode::Active, tick == 0),
                 ControllerKind::Switching | ControllerKind::Gramian => {

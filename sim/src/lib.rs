@@ -7,7 +7,7 @@
 //! the same nodes the agents run, on an in-process bus ([`runner`]), the metrics of
 //! docs/method.md §7 ([`metrics`]) and their reports: JSON, table and CSV ([`report`]),
 //! a follower killed and restarted ([`rejoin`]), robots with goals of their own
-//! ([`goals`]), and what the scenario fuzz target checks ([`fuzz`]).
+//! ([`goals`]), the filter and the governor on and off ([`safety_study`]), and what the scenario fuzz target checks ([`fuzz`]).
 #![warn(missing_docs)]
 
 pub mod formations;
@@ -19,6 +19,7 @@ pub mod rejoin;
 pub mod report;
 pub mod rng;
 pub mod runner;
+pub mod safety_study;
 pub mod scenario;
 pub mod study;
 pub mod world;

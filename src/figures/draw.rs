@@ -243,6 +243,7 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
     let t = match &fig.kind {
         Kind::Sweep { x, .. } => c.get(x.0),
         Kind::Pareto { .. } => c.get("psi"),
+        Kind::Bars { .. } => c.get("case"),
         _ => c.get("t"),
     };
     let t_range = span([t]);
@@ -476,6 +477,12 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
             }
         }
         Kind::Pareto { notes } => pareto(&root, c, notes)?,
+        Kind::Bars {
+            cases,
+            settings,
+            contact,
+            panels,
+        } => bars(&root, c, cases, settings, *contact, panels)?,
     }
     root.present()
 }
@@ -568,6 +575,116 @@ fn pareto<DB: DrawingBackend>(
             }))?;
             legend(&mut ch, SeriesLabelPosition::LowerRight)?;
         }
+    }
+    Ok(())
+}
+
+const SETTING_COLORS: [RGBColor; 3] = [
+    RGBColor(20, 140, 60),
+    RGBColor(120, 160, 230),
+    RGBColor(200, 30, 30),
+];
+
+/// Grouped bars, one group per case and a bar per setting it ran, with
+/// +-sd; a panel per metric. The case names label the groups.
+fn bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    c: &super::series::Columns,
+    cases: &[String],
+    settings: &[(&str, &str)],
+    contact: f64,
+    panels: &[super::series::Panel],
+) -> Drawn<DB> {
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, panel) in areas.iter().zip(panels) {
+        let column = |key: &str, what: &str| c.get(&format!("{key}_{}_{what}", panel.metric));
+        // Each case's bars side by side, as many as settings it ran.
+        let ran = |i: usize| -> Vec<bool> {
+            settings
+                .iter()
+                .map(|(k, _)| column(k, "mean")[i].is_finite())
+                .collect()
+        };
+        let at = |i: usize, j: usize| {
+            let ran = ran(i);
+            let width = 0.8 / ran.iter().filter(|r| **r).count() as f64;
+            let rank = ran[..j].iter().filter(|r| **r).count();
+            (i as f64 - 0.4 + width * (rank as f64 + 0.5), width)
+        };
+        let hi = settings
+            .iter()
+            .flat_map(|(k, _)| {
+                let (m, s) = (column(k, "mean"), column(k, "sd"));
+                m.iter().zip(s).map(|(a, b)| a + b).collect::<Vec<_>>()
+            })
+            .filter(|v| v.is_finite())
+            .fold(
+                if panel.metric == "closest" {
+                    contact
+                } else {
+                    0.0
+                },
+                f64::max,
+            );
+        let mut ch = ChartBuilder::on(area)
+            .caption(panel.title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(75)
+            .build_cartesian_2d(-0.5..cases.len() as f64 - 0.5, 0.0..(hi * 1.15).max(1e-3))?;
+        ch.configure_mesh()
+            .disable_x_mesh()
+            .x_labels(cases.len())
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 {
+                    cases.get(i as usize).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc(panel.y_label)
+            .y_label_formatter(&tick_label)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+            .light_line_style(RGBColor(240, 240, 240))
+            .draw()?;
+        for (j, ((key, name), colour)) in settings.iter().zip(SETTING_COLORS).enumerate() {
+            let (m, s) = (column(key, "mean"), column(key, "sd"));
+            let shown: Vec<usize> = (0..cases.len()).filter(|&i| m[i].is_finite()).collect();
+            ch.draw_series(shown.iter().map(|&i| {
+                let (x, w) = at(i, j);
+                Rectangle::new([(x - w * 0.45, 0.0), (x + w * 0.45, m[i])], colour.filled())
+            }))?
+            .label(*name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], colour.filled()));
+            ch.draw_series(shown.iter().map(|&i| {
+                ErrorBar::new_vertical(
+                    at(i, j).0,
+                    (m[i] - s[i]).max(0.0),
+                    m[i],
+                    m[i] + s[i],
+                    BLACK.stroke_width(1),
+                    8,
+                )
+            }))?;
+        }
+        if panel.metric == "closest" {
+            polyline(
+                &mut ch,
+                &[-0.5, cases.len() as f64 - 0.5],
+                &[contact, contact],
+                BLACK.stroke_width(2),
+                true,
+                Some("contact: twice the radius"),
+            )?;
+        }
+        let corner = if panel.legend_right {
+            SeriesLabelPosition::UpperRight
+        } else {
+            SeriesLabelPosition::UpperLeft
+        };
+        legend(&mut ch, corner)?;
     }
     Ok(())
 }

@@ -19,7 +19,7 @@ use plotters::prelude::*;
 pub(crate) use draw::chart;
 use draw::draw;
 use formation_sim::study::Study;
-use series::{CONTROLLERS, Figure, depth, excitation, fig4, fig6, fig7, fig8, fig9, fig11};
+use series::{CONTROLLERS, Figure, depth, excitation, fig4, fig6, fig7, fig8, fig9, fig11, safety};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Format {
@@ -86,6 +86,16 @@ pub fn depth_figure(study: &Study, dir: &Path) -> Result<Vec<PathBuf>> {
 pub fn excitation_figure(study: &Study, base: &Scenario, dir: &Path) -> Result<Vec<PathBuf>> {
     register_font()?;
     render(&excitation(study, base), dir, Format::Png)
+}
+
+/// The safety study's figure, as PNG with its columns as CSV, into `dir`.
+pub fn safety_figure(
+    rows: &[formation_sim::safety_study::Row],
+    contact: f64,
+    dir: &Path,
+) -> Result<Vec<PathBuf>> {
+    register_font()?;
+    render(&safety(rows, contact), dir, Format::Png)
 }
 
 pub fn figures(args: FiguresArgs) -> Result<()> {

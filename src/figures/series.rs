@@ -4,6 +4,7 @@
 
 use formation_leader::ControllerKind;
 use formation_robot::Unicycle;
+use formation_sim::safety_study::{Row as SafetyRow, Setting};
 use formation_sim::scenario::LeaderSegment;
 use formation_sim::study::{ExcitationGroup, Study, excitation_cases};
 use formation_sim::{Sample, Scenario, Trace, run};
@@ -82,6 +83,16 @@ pub(super) enum Kind {
     Pareto {
         /// Each row's note beside its point (`A=0.4`, `b=0.07`).
         notes: Vec<String>,
+    },
+    /// `study safety`: one group of bars per case (x = the column `case`,
+    /// 0, 1, ...), a bar per setting that the case ran (columns
+    /// `<setting>_<metric>_mean` and `_sd`, NaN where it did not), a panel
+    /// per metric; a dashed line at `contact` on the closest approach.
+    Bars {
+        cases: Vec<String>,
+        settings: Vec<(&'static str, &'static str)>,
+        contact: f64,
+        panels: Vec<Panel>,
     },
 }
 
@@ -552,5 +563,71 @@ pub(super) fn excitation(study: &Study, base: &Scenario) -> Figure {
         ),
         data: cols,
         kind: Kind::Pareto { notes },
+    }
+}
+
+/// The figure of `study safety`: contacts, the closest approach and the
+/// commands the filter changed, per case and setting.
+pub(super) fn safety(rows: &[SafetyRow], contact: f64) -> Figure {
+    let mut cases: Vec<String> = Vec::new();
+    for r in rows {
+        if !cases.contains(&r.case) {
+            cases.push(r.case.clone());
+        }
+    }
+    let mut cols = Columns::default();
+    cols.push("case", (0..cases.len()).map(|i| i as f64).collect());
+    type Stat = fn(&SafetyRow) -> (f64, f64, usize);
+    let metrics: [(&str, Stat, f64); 3] = [
+        ("contacts", SafetyRow::contacts, 1.0),
+        ("closest", SafetyRow::closest, 1.0),
+        ("changed", SafetyRow::changed, 100.0),
+    ];
+    for setting in Setting::ALL {
+        for (metric, stat, scale) in &metrics {
+            let of = |case: &String| {
+                rows.iter()
+                    .find(|r| &r.case == case && r.setting == setting)
+                    .map(stat)
+            };
+            let (mean, sd): (Vec<f64>, Vec<f64>) = cases
+                .iter()
+                .map(|c| of(c).map_or((f64::NAN, f64::NAN), |(m, s, _)| (m * scale, s * scale)))
+                .unzip();
+            cols.push(format!("{}_{metric}_mean", setting.key()), mean);
+            cols.push(format!("{}_{metric}_sd", setting.key()), sd);
+        }
+    }
+    let runs = rows.first().map_or(0, |r| r.runs.len());
+    Figure {
+        name: "fig-safety",
+        size: (1400, 1300),
+        caption: format!("What keeps robots apart: mean +- sd over {runs} seeds a bar"),
+        data: cols,
+        kind: Kind::Bars {
+            cases,
+            settings: Setting::ALL.iter().map(|s| (s.key(), s.as_str())).collect(),
+            contact,
+            panels: vec![
+                Panel {
+                    metric: "contacts",
+                    title: "(a) contacts a run",
+                    y_label: "times two robots touched",
+                    legend_right: true,
+                },
+                Panel {
+                    metric: "closest",
+                    title: "(b) closest approach (a rejoin: the restarted follower's)",
+                    y_label: "distance between centres [m]",
+                    legend_right: false,
+                },
+                Panel {
+                    metric: "changed",
+                    title: "(c) commands the filter changed",
+                    y_label: "share of robot-ticks [%]",
+                    legend_right: true,
+                },
+            ],
+        },
     }
 }

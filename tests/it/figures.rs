@@ -237,3 +237,52 @@ fn ablation_studies_run() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("\"x\" is not a number"));
 }
+
+/// `study safety` (issue 28): its figure and files, rows that agree with the
+/// cases' own runs, and a clear refusal of what it does not take.
+#[test]
+fn the_safety_study_writes_its_figure_and_rows() {
+    let dir = Scratch::new("safety-study");
+    let out = dir.0.join("out");
+    let o = formation(&[
+        "study",
+        "safety",
+        "--runs",
+        "1",
+        "--seed",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("| circle-10 | neither |"), "{table}");
+    assert_eq!(png_size(&out.join("fig-safety.png")), (1400, 1300));
+    let bars = columns(&out.join("fig-safety.csv"));
+    assert_eq!(bars["case"].len(), 5, "{bars:?}");
+    // The circle's contacts are those of `simulate --scenario circle-10`.
+    let runs = columns(&out.join("study-safety.csv"));
+    let row = (0..runs["case"].len())
+        .find(|&i| runs["case"][i] == "circle-10" && runs["setting"][i] == "neither")
+        .unwrap();
+    let sim = formation(&[
+        "simulate",
+        "--scenario",
+        "circle-10",
+        "--seed",
+        "2",
+        "--safety",
+        "off",
+        "--json",
+    ]);
+    let json: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    let contacts = json[0]["collisions"]
+        .as_u64()
+        .expect("collisions in the JSON");
+    assert_eq!(runs["collisions"][row], contacts.to_string(), "{json}");
+    let bad = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["study", "safety", "--scenario", "paper"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--scenario does not apply"));
+}

@@ -62,8 +62,8 @@ def main():
         with lock:
             if not encoding.startswith("application/json"):
                 problems.append(f"{rel}: encoding {encoding}, not JSON")
-            if not encoding.endswith(f"formation/{type_name};v3"):
-                problems.append(f"{rel}: encoding {encoding} names no formation/{type_name};v3")
+            if not encoding.endswith(f"formation/{type_name};v4"):
+                problems.append(f"{rel}: encoding {encoding} names no formation/{type_name};v4")
             missing = fields - set(msg)
             if missing:
                 problems.append(f"{rel}: no {sorted(missing)} in {msg}")
