@@ -186,8 +186,9 @@ struct SimulateArgs {
     /// Cut the scenario to this many seconds (its schedule is kept), as `run --duration`.
     #[arg(long, value_parser = formation_runtime::fleet::agent::parse_duration_s)]
     duration: Option<f64>,
-    /// The robots' safety filter, where the scenario gives them a radius and
-    /// a proximity sensor (default: the scenario's `[safety] enabled`).
+    /// The robots' safety filter and a rejoin's governor, where the scenario
+    /// gives robots a radius and a proximity sensor (default: the scenario's
+    /// `[safety] enabled` and `rejoin`).
     #[arg(long, value_enum)]
     safety: Option<formation_runtime::fleet::agent::SafetySwitch>,
     /// Print the metrics as one JSON object instead of the table.

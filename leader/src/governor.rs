@@ -32,7 +32,8 @@ pub struct GovernorConfig {
     pub gain: f64,
     /// Its top speed in the leader's frame (m/s).
     pub speed: f64,
-    /// Bodies closer than this beyond the clearance push the reference away (m).
+    /// A body in the way turns the reference aside from this beyond the
+    /// clearance, wholly from half of it (m).
     pub influence: f64,
 }
 

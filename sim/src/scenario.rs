@@ -273,7 +273,8 @@ pub struct SafetySpec {
     /// The rejoin reference's top speed in its leader's frame (m/s).
     #[serde(default = "SafetySpec::default_rejoin_speed")]
     pub rejoin_speed: f64,
-    /// Bodies within this of the clearance push a rejoin's reference aside (m).
+    /// A body in a rejoin's way turns its reference aside from this beyond the
+    /// clearance, wholly from half of it (m).
     #[serde(default = "SafetySpec::default_rejoin_influence")]
     pub rejoin_influence: f64,
 }

@@ -68,20 +68,23 @@ pub fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
         .map(|name| ControllerKind::parse(&name).expect("one of the possible values"))
 }
 
-/// `--safety on|off`: the robots' safety filter, over the scenario's choice.
+/// `--safety on|off`: what keeps robots apart (the robots' safety filter and
+/// a rejoin's governor), over the scenario's choice.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum SafetySwitch {
-    /// Every robot filters its commands (where robots have a size and a sensor).
+    /// Every robot filters its commands (where robots have a size and a
+    /// sensor), and a follower that comes back rejoins through the governor.
     On,
-    /// No robot does.
+    /// Neither.
     Off,
 }
 
 impl SafetySwitch {
-    /// Sets `s`'s filter as `switch` says, or leaves it.
+    /// Sets `s`'s filter and governor as `switch` says, or leaves them.
     pub fn apply(switch: Option<SafetySwitch>, s: &mut Scenario) {
         if let Some(switch) = switch {
             s.safety.enabled = switch == SafetySwitch::On;
+            s.safety.rejoin = switch == SafetySwitch::On;
         }
     }
 }
@@ -114,8 +117,9 @@ pub struct FleetArgs {
     /// Cut the scenario to this many seconds (its schedule is kept).
     #[arg(long, value_parser = parse_duration_s)]
     pub duration: Option<f64>,
-    /// The robots' safety filter, where the scenario gives them a radius and
-    /// a proximity sensor (default: the scenario's `[safety] enabled`).
+    /// The robots' safety filter and a rejoin's governor, where the scenario
+    /// gives robots a radius and a proximity sensor (default: the scenario's
+    /// `[safety] enabled` and `rejoin`).
     #[arg(long, value_enum)]
     pub safety: Option<SafetySwitch>,
     /// Run the scenario at this control period Tc (s) instead of its own: a
