@@ -11,7 +11,11 @@
 //! `formation router`, and are made with real signals: SIGKILL, SIGSTOP and
 //! SIGCONT. The leader's cases with a hot standby kill the leader, or cut its
 //! link to the router in a relay ([`Relay`]) and heal it later: the standby
-//! must take over, and the leader cut off must never command again.
+//! must take over, and the leader cut off must never command again; one case
+//! kills the new leader after the heal, and the old one must take over again.
+//! `--load` runs busy threads beside the fleet; a thread that sleeps 1 ms at a
+//! time measures the stalls of the whole host ([`HostStalls`]), in which a
+//! robot's stop says nothing of the fault.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -63,6 +67,117 @@ pub struct ChaosArgs {
     /// checking the fleet's invariants after each (RELIABILITY.md).
     #[arg(long, value_name = "MINUTES", conflicts_with_all = ["quick", "only"])]
     soak: Option<f64>,
+    /// Run this many busy threads beside the fleet for the whole campaign, so
+    /// that the failovers are measured on a machine doing other work.
+    #[arg(long, value_name = "THREADS", default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=64))]
+    load: u32,
+    /// Run each selected case this many times (a campaign's rare failures).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    repeat: u32,
+}
+
+/// Busy threads beside the campaign, stopped and joined when dropped.
+struct Load {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Load {
+    fn start(threads: u32) -> Load {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..threads)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = 0u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            })
+            .collect();
+        Load { stop, threads }
+    }
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A thread that sleeps 1 ms at a time and notes every wake-up later than
+/// [`HOST_STALL_MS`]: when the whole host stood still (this machine's VM stalls
+/// about 30 ms, twice, every other minute, a Python loop alike), so that robot
+/// stops it caused are not taken for a fault's.
+struct HostStalls {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    seen: std::sync::Arc<std::sync::Mutex<Vec<Stall>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// A wake-up later than [`HOST_STALL_MS`]: from when (Unix ms) and for how long (ms).
+#[derive(Clone, Copy, Debug, Serialize)]
+struct Stall {
+    from_unix_ms: f64,
+    ms: f64,
+}
+
+/// A sleep of 1 ms that takes longer than this is a stall of the host.
+const HOST_STALL_MS: f64 = 15.0;
+
+impl HostStalls {
+    fn start() -> HostStalls {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let (stop2, seen2) = (stop.clone(), seen.clone());
+        let thread = std::thread::spawn(move || {
+            while !stop2.load(Ordering::Relaxed) {
+                let t0 = std::time::Instant::now();
+                std::thread::sleep(Duration::from_millis(1));
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                if ms > HOST_STALL_MS {
+                    let from_unix_ms = unix_ms() - ms;
+                    seen2
+                        .lock()
+                        .expect("not poisoned")
+                        .push(Stall { from_unix_ms, ms });
+                }
+            }
+        });
+        HostStalls {
+            stop,
+            seen,
+            thread: Some(thread),
+        }
+    }
+
+    /// The stalls seen so far.
+    fn seen(&self) -> Vec<Stall> {
+        self.seen.lock().expect("not poisoned").clone()
+    }
+}
+
+impl Drop for HostStalls {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Whether a host stall falls in the time `stop` went without a command.
+fn in_a_host_stall(stop: &StopEvent, stalls: &[Stall]) -> bool {
+    let without_from = stop.at_unix_ms - stop.ms_without_command;
+    stalls
+        .iter()
+        .any(|s| s.from_unix_ms <= stop.at_unix_ms && s.from_unix_ms + s.ms >= without_from)
 }
 
 /// The fault of one case.
@@ -94,9 +209,17 @@ pub(crate) enum Fault {
     /// standby takes over, and no robot stops.
     KillLeaderWithStandby,
     /// The leader's link to the router is cut for `PARTITION`, then healed,
-    /// with a hot standby beside it: the standby takes over once the leader's
-    /// lease runs out, and the healed leader's commands are all refused.
+    /// with a hot standby beside it: the standby takes over on the missing
+    /// estimates, before any robot stops, and the healed leader's commands
+    /// are all refused; it becomes the new leader's standby.
     PartitionLeader,
+    /// `PartitionLeader`, then `SECOND_FAULT_AFTER` after the heal the new
+    /// leader (the standby's process) gets SIGKILL: the old leader, its
+    /// standby since the heal, takes over again, and no robot stops.
+    PartitionThenKillNewLeader,
+    /// The standby's process (the leader since its takeover) gets SIGKILL:
+    /// the second fault of `PartitionThenKillNewLeader`.
+    KillNewLeader,
     /// `formation record` gets SIGKILL, and a new one starts `RESTART` later
     /// on a new file: the first file must be readable up to the kill.
     KillRecorder,
@@ -110,6 +233,10 @@ pub(crate) enum Fault {
 /// When a process fault strikes: on the straight tract (14, 20] s, in active mode.
 const FAULT_AT_S: f64 = 15.0;
 const RESTART: Duration = Duration::from_secs(1);
+/// The two faults of the leader in one run: the cut at this time (s), and
+/// the new leader killed this long after the heal.
+const SECOND_FAULT_FIRST_AT_S: f64 = 8.0;
+const SECOND_FAULT_AFTER: Duration = Duration::from_secs(3);
 const ROUTER_DOWN: Duration = Duration::from_millis(500);
 const PARTITION: Duration = Duration::from_secs(3);
 /// The leaders' session lease in the standby cases (ms): how long the router
@@ -151,7 +278,11 @@ impl Fault {
     fn robots_must_go_on(&self) -> bool {
         matches!(
             self,
-            Fault::KillLeaderWithStandby | Fault::KillRecorder | Fault::KillRouter { .. }
+            Fault::KillLeaderWithStandby
+                | Fault::PartitionLeader
+                | Fault::PartitionThenKillNewLeader
+                | Fault::KillRecorder
+                | Fault::KillRouter { .. }
         )
     }
 
@@ -162,10 +293,24 @@ impl Fault {
 
     /// The leader is lost (killed or cut off) with a hot standby beside it.
     pub(crate) fn has_standby(&self) -> bool {
-        matches!(self, Fault::KillLeaderWithStandby | Fault::PartitionLeader)
+        matches!(
+            self,
+            Fault::KillLeaderWithStandby
+                | Fault::PartitionLeader
+                | Fault::PartitionThenKillNewLeader
+        )
+    }
+
+    /// The takeovers the fault must cause.
+    fn takeovers(&self) -> u32 {
+        match self {
+            Fault::PartitionThenKillNewLeader => 2,
+            _ => u32::from(self.has_standby()),
+        }
     }
 }
 
+#[derive(Clone)]
 struct Case {
     name: String,
     fault: Fault,
@@ -224,6 +369,10 @@ fn cases() -> Vec<Case> {
         ),
         Fault::PartitionLeader,
     ));
+    v.push(case(
+        "leader cut off, healed, then the new leader killed".into(),
+        Fault::PartitionThenKillNewLeader,
+    ));
     v
 }
 
@@ -256,6 +405,10 @@ struct Outcome {
     ticks: usize,
     /// Every time a robot stopped itself.
     stops: Vec<StopEvent>,
+    /// The host's stalls during the case ([`HostStalls`]).
+    host_stalls: Vec<Stall>,
+    /// The robot stops that came in a host stall.
+    stops_in_host_stalls: usize,
     /// From the fault to the fleet noticing it (ms): the leader dropping the
     /// killed follower, or the last robot stopping.
     detection_ms: Option<f64>,
@@ -304,6 +457,11 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         Some(dir) => dir.clone(),
         None => std::env::temp_dir().join(format!("formation-chaos-{}", std::process::id())),
     };
+    let _load = Load::start(args.load);
+    let stalls = HostStalls::start();
+    if args.load > 0 {
+        eprintln!("{} busy threads beside the fleet", args.load);
+    }
     if let Some(minutes) = args.soak {
         return crate::soak::soak(
             minutes,
@@ -318,6 +476,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
     let selected: Vec<Case> = cases()
         .into_iter()
         .filter(|c| args.only.as_deref().is_none_or(|o| c.name.contains(o)))
+        .flat_map(|c| std::iter::repeat_n(c, args.repeat as usize))
         .collect();
     if selected.is_empty() {
         bail!(
@@ -356,6 +515,17 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         });
         let mut outcome = outcome.with_context(|| format!("chaos case {}", case.name))?;
         outcome.panics += PANICS.load(Ordering::SeqCst) - panics_before;
+        let since = unix_ms() - started.elapsed().as_secs_f64() * 1e3;
+        outcome.host_stalls = stalls
+            .seen()
+            .into_iter()
+            .filter(|s| s.from_unix_ms >= since)
+            .collect();
+        outcome.stops_in_host_stalls = outcome
+            .stops
+            .iter()
+            .filter(|stop| in_a_host_stall(stop, &outcome.host_stalls))
+            .count();
         outcome.judge();
         eprintln!(
             "  {} in {:.1} s{}",
@@ -377,6 +547,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         "scenario": "paper",
         "controller": controller.as_str(),
         "seed": args.seed,
+        "busy_threads": args.load,
         "wall_clock_duration_s": duration,
         "cases": outcomes,
     }))?;
@@ -436,6 +607,8 @@ impl Outcome {
             dropped_by_reason: BTreeMap::new(),
             ticks,
             stops: Vec::new(),
+            host_stalls: Vec::new(),
+            stops_in_host_stalls: 0,
             detection_ms: None,
             recovery_ms: None,
             followers_lost: 0,
@@ -481,14 +654,14 @@ impl Outcome {
             fail("the leader never noticed the killed follower".into());
         }
         if self.fault.has_standby() {
-            let robots = s.followers() as u32 + 1;
-            if self.takeovers != 1 {
-                fail(format!("{} takeovers, not one", self.takeovers));
+            let (robots, takeovers) = (s.followers() as u32 + 1, self.fault.takeovers());
+            if self.takeovers != takeovers as usize {
+                fail(format!("{} takeovers, not {takeovers}", self.takeovers));
             }
-            // Each robot went over to the new term once and never back.
-            if self.term_changes != robots {
+            // Each robot went over to each new term once and never back.
+            if self.term_changes != robots * takeovers {
                 fail(format!(
-                    "the robots' commands changed term {} times, not once per robot ({robots})",
+                    "the robots' commands changed term {} times, not {takeovers} per robot ({robots} robots)",
                     self.term_changes
                 ));
             }
@@ -514,11 +687,10 @@ impl Outcome {
                 self.followers_lost
             ));
         }
-        if self.fault.robots_must_go_on() && !self.stops.is_empty() {
-            fail(format!(
-                "{} robot stops: the fleet stalled",
-                self.stops.len()
-            ));
+        // A stop in a stall of the whole host says nothing of the fault.
+        let own = self.stops.len() - self.stops_in_host_stalls;
+        if self.fault.robots_must_go_on() && own > 0 {
+            fail(format!("{own} robot stops: the fleet stalled"));
         }
         let repaired = matches!(
             self.fault,
@@ -715,10 +887,12 @@ impl Fault {
         match self {
             Fault::KillFollower { .. } | Fault::PauseSim | Fault::KillRecorder => Some(RESTART),
             Fault::RestartRouter => Some(ROUTER_DOWN),
-            Fault::PartitionLeader => Some(PARTITION),
+            Fault::PartitionLeader | Fault::PartitionThenKillNewLeader => Some(PARTITION),
             // The standby, or the other router, is the repair: the formation
             // is judged from the kill.
-            Fault::KillLeaderWithStandby | Fault::KillRouter { .. } => Some(Duration::ZERO),
+            Fault::KillLeaderWithStandby | Fault::KillRouter { .. } | Fault::KillNewLeader => {
+                Some(Duration::ZERO)
+            }
             Fault::KillLeader
             | Fault::Network { .. }
             | Fault::Realtime
@@ -776,10 +950,11 @@ impl Rig {
             Fault::PauseSim => self.live.signal("sim", Signal::SIGSTOP),
             Fault::RestartRouter => self.kill_router(0),
             Fault::KillRouter { router } => self.kill_router(router),
-            Fault::PartitionLeader => {
+            Fault::PartitionLeader | Fault::PartitionThenKillNewLeader => {
                 self.relay.as_ref().context("no relay to cut")?.cut();
                 Ok(())
             }
+            Fault::KillNewLeader => self.live.signal("standby", Signal::SIGKILL),
             Fault::KillRecorder => self
                 .recorder
                 .as_mut()
@@ -801,7 +976,7 @@ impl Rig {
                 self.routers[0] = start_router(&self.exe, &self.endpoints, 0, &self.logs)?;
                 Ok(())
             }
-            Fault::PartitionLeader => {
+            Fault::PartitionLeader | Fault::PartitionThenKillNewLeader => {
                 self.relay.as_ref().context("no relay to heal")?.heal();
                 Ok(())
             }
@@ -1001,11 +1176,22 @@ async fn process_case(
 ) -> Result<Outcome> {
     let schedule = match case.fault {
         Fault::Realtime | Fault::RealtimeLoss { .. } => Vec::new(),
+        // Both within a quick run's 20 s.
+        Fault::PartitionThenKillNewLeader => vec![
+            (SECOND_FAULT_FIRST_AT_S, case.fault),
+            (
+                SECOND_FAULT_FIRST_AT_S + (PARTITION + SECOND_FAULT_AFTER).as_secs_f64(),
+                Fault::KillNewLeader,
+            ),
+        ],
         fault => vec![(FAULT_AT_S, fault)],
     };
     let extras = Extras {
         standby: case.fault.has_standby(),
-        relay: matches!(case.fault, Fault::PartitionLeader),
+        relay: matches!(
+            case.fault,
+            Fault::PartitionLeader | Fault::PartitionThenKillNewLeader
+        ),
         recorder: matches!(case.fault, Fault::KillRecorder),
         two_routers: matches!(case.fault, Fault::KillRouter { .. }),
         loss: match case.fault {
@@ -1174,7 +1360,17 @@ fn table(outcomes: &[Outcome]) -> String {
         let stops = match (o.stops.len(), o.clock) {
             (0, _) => "0".to_string(),
             (n, "realtime") => {
-                format!("{n} (≤ {:.0} ms without a command)", longest.unwrap_or(0.0))
+                let stalled = match o.stops_in_host_stalls {
+                    0 => String::new(),
+                    k => {
+                        let worst = o.host_stalls.iter().map(|s| s.ms).fold(0.0, f64::max);
+                        format!(", {k} in a stall of the whole host of up to {worst:.0} ms")
+                    }
+                };
+                format!(
+                    "{n} (≤ {:.0} ms without a command{stalled})",
+                    longest.unwrap_or(0.0)
+                )
             }
             (n, _) => format!(
                 "{n} (after {} ticks without a command)",

@@ -14,10 +14,13 @@
 //!
 //! A node started as a standby runs no tick: it follows the leader's
 //! estimates and collects the views of the ticks after the last one, and when
-//! the leader's liveliness token goes it takes over in the next term from that
-//! estimate ([`Leader::resume`]), running the collected ticks at once. A
-//! leader that hears an estimate of a higher term than its own steps down to
-//! standby, so a leader cut off and healed never commands again.
+//! the leader's liveliness token goes, or the views of
+//! [`SILENT_LEADER_TICKS`] ticks came with no estimate (a leader cut off keeps
+//! its token for its session's lease), it takes over in the next term from
+//! that estimate ([`Leader::resume`]), running the collected ticks at once. A
+//! leader that hears an estimate of a higher term than its own steps down: it
+//! withdraws its leader token and becomes the new leader's standby, so a
+//! leader cut off and healed never commands again unless the new one goes.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
@@ -61,6 +64,12 @@ pub struct LeaderNodeConfig {
 /// leader's to have run.
 const STANDBY_WINDOW: usize = 100;
 
+/// A standby takes over when it holds the views of this many ticks past the
+/// leader's last estimate and none came: the leader is cut off or stalled.
+/// Three periods, under the robots' command timeout of five, so the collected
+/// ticks it runs at once reach the robots before they stop.
+pub const SILENT_LEADER_TICKS: Tick = 3;
+
 /// A standby's view of the leader it may replace.
 #[derive(Default)]
 struct Standby {
@@ -68,6 +77,9 @@ struct Standby {
     last: Option<Estimate>,
     /// The leader's token was seen: its going means the leader went.
     leader_seen: bool,
+    /// When the leader's token went. It takes over once a view comes after
+    /// that: a standby whose own link failed sees every token go and no view.
+    gone_at: Option<Instant>,
 }
 
 /// The views received for one tick, who was heard (a view lost to an
@@ -134,6 +146,8 @@ pub struct LeaderNode {
     sim_gone: Option<Instant>,
     /// Some while it only follows the leader.
     standby: Option<Standby>,
+    /// When the last view came.
+    last_view: Option<Instant>,
     done: bool,
     out: Outbox,
 }
@@ -178,6 +192,7 @@ impl LeaderNode {
             ending: None,
             sim_gone: None,
             standby: cfg.standby.then(Standby::default),
+            last_view: None,
             done: false,
             out: Outbox::default(),
         }
@@ -223,6 +238,7 @@ impl LeaderNode {
     }
 
     fn on_view(&mut self, now: Instant, key: Key, v: ViewAngles) {
+        self.last_view = Some(now);
         let (robot, tick) = (v.robot, v.tick);
         if key != Key::View(robot) {
             self.out.drop(
@@ -298,8 +314,9 @@ impl LeaderNode {
         {
             if up {
                 standby.leader_seen = true;
+                standby.gone_at = None;
             } else if standby.leader_seen {
-                self.take_over();
+                standby.gone_at = Some(now);
             }
             return;
         }
@@ -364,10 +381,19 @@ impl LeaderNode {
                     term,
                     newer: e.term,
                 });
-                self.standby.insert(Standby {
+                // It is the new leader's standby now, under that token: when
+                // the new leader goes, it can take over again.
+                self.out.push(Output::Withdraw(self.leader_who()));
+                let standby = self.standby.insert(Standby {
                     last: None,
                     leader_seen: true,
-                })
+                    gone_at: None,
+                });
+                self.out.push(Output::Ready(Who::new(
+                    Role::Standby,
+                    u32::from(self.leader.parent()),
+                )));
+                standby
             }
         };
         if standby
@@ -403,9 +429,11 @@ impl LeaderNode {
     /// from the last estimate predicted forward (or from the start if there
     /// was none), and runs the ticks it collected.
     fn take_over(&mut self) {
+        let standby_who = self.who();
         let Some(standby) = self.standby.take() else {
             return;
         };
+        self.out.push(Output::Withdraw(standby_who));
         let mut cfg = self.leader.config().clone();
         let parent = cfg.parent;
         let last = standby.last.as_ref().map(|e| e.tick);
@@ -440,6 +468,34 @@ impl LeaderNode {
             last,
         });
         self.out.push(Output::Ready(self.who()));
+    }
+
+    /// A standby takes over when the leader's token went and a view came
+    /// since (its own link works), or, once the leader has commanded, when it
+    /// holds the views of [`SILENT_LEADER_TICKS`] ticks past the leader's last
+    /// estimate (cut off, its token stays up for its lease). A leader that was
+    /// only slow steps down when it hears the new term.
+    fn take_over_when_due(&mut self) {
+        let Some(standby) = &self.standby else {
+            return;
+        };
+        let gone = standby
+            .gone_at
+            .is_some_and(|at| self.last_view.is_some_and(|v| v >= at));
+        let last = standby.last.as_ref().map(|e| e.tick);
+        let silent = last.is_some() && self.pending.len() as Tick >= SILENT_LEADER_TICKS;
+        if !gone && silent {
+            let last = last.expect("silent");
+            let newest = self.pending.keys().next_back().copied().unwrap_or(last);
+            self.out.notice(Notice::LeaderSilent {
+                parent: self.leader.parent(),
+                last,
+                ticks: newest - last,
+            });
+        }
+        if gone || silent {
+            self.take_over();
+        }
     }
 
     /// The token of the leader of this node's parent.
@@ -490,6 +546,7 @@ impl LeaderNode {
     fn run_ready_ticks(&mut self, now: Instant) {
         if self.standby.is_some() {
             self.forget_run_ticks();
+            self.take_over_when_due();
         }
         while let Some((&tick, p)) = self.pending.iter().next()
             && self.standby.is_none()
@@ -1077,6 +1134,9 @@ mod tests {
         }
         let (old, _, _) = outputs(&mut lead);
         presence(&mut standby, ms(t0, 41), Who::leader(), false);
+        // It waits for a view after the token went: its own link works.
+        assert!(standby.is_standby());
+        standby.handle(ms(t0, 42), view(41, 0));
         let (new, e, notices) = outputs(&mut standby);
         assert_eq!(
             notices,
@@ -1118,6 +1178,184 @@ mod tests {
         stale.term = 1;
         standby.handle(ms(t0, 44), estimate(&stale));
         assert_eq!(drops(&mut standby), [DropReason::OldTerm]);
+    }
+
+    /// Every output, for the tokens among them.
+    fn all(node: &mut LeaderNode) -> Vec<Output> {
+        std::iter::from_fn(|| node.poll_output()).collect()
+    }
+
+    fn tokens(out: &[Output]) -> Vec<Output> {
+        out.iter()
+            .filter(|o| matches!(o, Output::Ready(_) | Output::Withdraw(_)))
+            .cloned()
+            .collect()
+    }
+
+    /// Issue 29: a leader cut off keeps its token for its session's lease;
+    /// the standby takes over on the missing estimates, before the robots'
+    /// timeout, and the old leader, healed, stands by for the new one and
+    /// takes over again when that one goes.
+    #[test]
+    fn a_standby_takes_over_from_a_silent_leader_and_the_old_one_stands_by_for_the_new() {
+        let t0 = Instant::now();
+        let (mut lead, mut standby) = (node(true), node(true));
+        standby.standby = Some(Standby::default());
+        lead.start(t0);
+        standby.start(t0);
+        all(&mut lead);
+        all(&mut standby);
+        presence(&mut standby, t0, Who::leader(), true);
+        let standby_who = Who::new(Role::Standby, 0);
+        let mut last = None;
+        for tick in 0..20 {
+            for robot in 0..3 {
+                lead.handle(ms(t0, 10 * tick), view(tick, robot));
+                standby.handle(ms(t0, 10 * tick), view(tick, robot));
+            }
+            let e = outputs(&mut lead).1.pop().unwrap();
+            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
+            last = Some(e);
+        }
+        // Cut off: the leader hears nothing and nothing of it is heard.
+        for tick in 20..22 {
+            for robot in 0..3 {
+                standby.handle(ms(t0, 10 * tick), view(tick, robot));
+            }
+            assert!(outputs(&mut standby).0.is_empty(), "tick {tick}: too soon");
+        }
+        for robot in 0..3 {
+            standby.handle(ms(t0, 220), view(22, robot));
+        }
+        let out = all(&mut standby);
+        assert_eq!(
+            tokens(&out),
+            [
+                Output::Withdraw(standby_who.clone()),
+                Output::Ready(Who::leader())
+            ]
+        );
+        let notices: Vec<&Notice> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::Notice(n) => Some(n),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            notices,
+            [
+                &Notice::LeaderSilent {
+                    parent: 0,
+                    last: 19,
+                    ticks: 3
+                },
+                &Notice::TookOver {
+                    parent: 0,
+                    term: 2,
+                    tick: 20,
+                    last: Some(19)
+                }
+            ]
+        );
+        let commands: Vec<(Tick, u64)> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::Publish {
+                    payload: Payload::Command(c),
+                    ..
+                } => Some((c.tick, c.term)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(commands.len(), 9, "ticks 20 to 22 at once: {commands:?}");
+        assert!(
+            commands
+                .iter()
+                .all(|(tick, term)| (20..=22).contains(tick) && *term == 2)
+        );
+        // Healed: the old leader hears term 2, withdraws its leader token and stands by.
+        let mut newest = None;
+        for tick in 23..30 {
+            for robot in 0..3 {
+                standby.handle(ms(t0, 10 * tick), view(tick, robot));
+                lead.handle(ms(t0, 10 * tick), view(tick, robot));
+            }
+            let e = outputs(&mut standby).1.pop().unwrap();
+            lead.handle(ms(t0, 10 * tick + 1), estimate(&e));
+            newest = Some(e);
+        }
+        assert!(lead.is_standby());
+        assert_eq!(lead.who(), standby_who);
+        // (Its outputs then: one stale tick's commands, the notice, the tokens.)
+        let lead_out = all(&mut lead);
+        assert_eq!(
+            tokens(&lead_out),
+            [
+                Output::Withdraw(Who::leader()),
+                Output::Ready(standby_who.clone())
+            ]
+        );
+        // The new leader goes: the old one takes over again, in term 3.
+        assert!(last.is_some() && newest.is_some());
+        presence(&mut lead, ms(t0, 300), Who::leader(), false);
+        lead.handle(ms(t0, 300), view(30, 0));
+        let out = all(&mut lead);
+        assert!(
+            out.iter().any(|o| matches!(
+                o,
+                Output::Notice(Notice::TookOver {
+                    term: 3,
+                    last: Some(29),
+                    ..
+                })
+            )),
+            "{out:?}"
+        );
+        assert!(!lead.is_standby());
+    }
+
+    /// A standby whose own link fails sees the leader's token go with every
+    /// other, and no view after it: it does not take over, and when its link
+    /// is back it follows the leader it finds.
+    #[test]
+    fn a_standby_cut_off_itself_does_not_take_over() {
+        let t0 = Instant::now();
+        let (mut lead, mut standby) = (node(true), node(true));
+        standby.standby = Some(Standby::default());
+        presence(&mut standby, t0, Who::leader(), true);
+        for tick in 0..10 {
+            for robot in 0..3 {
+                lead.handle(ms(t0, 10 * tick), view(tick, robot));
+                standby.handle(ms(t0, 10 * tick), view(tick, robot));
+            }
+            let e = outputs(&mut lead).1.pop().unwrap();
+            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
+        }
+        // Its lease runs out: every token goes, the leader's too.
+        for who in [
+            Who::leader(),
+            Who::sim(),
+            Who::robot(0),
+            Who::robot(1),
+            Who::robot(2),
+        ] {
+            presence(&mut standby, ms(t0, 1100), who, false);
+        }
+        standby.handle_timeout(ms(t0, 2000));
+        assert!(standby.is_standby(), "took over alone");
+        // Back: the tokens, then the views and the leader's estimates.
+        presence(&mut standby, ms(t0, 3000), Who::leader(), true);
+        for tick in 300..310 {
+            for robot in 0..3 {
+                lead.handle(ms(t0, 10 * tick), view(tick, robot));
+                standby.handle(ms(t0, 10 * tick), view(tick, robot));
+            }
+            let e = outputs(&mut lead).1.pop().unwrap();
+            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
+        }
+        assert!(standby.is_standby());
+        assert!(outputs(&mut standby).0.is_empty(), "a standby commanded");
     }
 
     #[test]

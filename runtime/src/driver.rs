@@ -190,7 +190,11 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                     }
                     notices.push((notice, unix_ms()));
                 }
-                Output::Ready(who) => tokens.push(bus.alive(&who).await?),
+                Output::Ready(who) => {
+                    let token = bus.alive(&who).await?;
+                    tokens.push((who, token));
+                }
+                Output::Withdraw(who) => tokens.retain(|(w, _)| *w != who),
                 Output::Done => break 'run,
                 Output::Failed(e) => return Err(e.into()),
             }

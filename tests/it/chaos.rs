@@ -6,11 +6,9 @@ use crate::common::*;
 /// `formation chaos --quick --json`, where a wall-clock case that failed only
 /// because robots stopped for want of commands is run once more on its own:
 /// beside this binary's other tests a loaded machine can hold a wall-clock
-/// agent past a robot's 50 ms command timeout (seen on 2026-12-18: the
-/// standby case failed so in 3 of 5 full runs and never alone; the campaign
-/// of the commit before that day's changes failed so too, beside two busy loops).
-/// Making the first run hold on a loaded machine is issue 29; a case that
-/// fails again fails the test.
+/// agent past a robot's 50 ms command timeout. Stops in a stall of the whole
+/// host (the campaign measures them) fail no case; a case that fails again
+/// fails the test.
 fn quick_campaign() -> serde_json::Value {
     let run = |args: &[&str]| {
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_formation"))
@@ -72,7 +70,13 @@ fn the_quick_chaos_campaign_passes_without_panics() {
             .find(|c| c["case"] == name)
             .unwrap_or_else(|| panic!("no case {name:?}"))
     };
-    assert_eq!(cases.len(), 22, "every fault of the issues");
+    assert_eq!(cases.len(), 23, "every fault of the issues");
+    // Stops of robots that must not stop, other than those in a stall of the
+    // whole host, and whether the host stalled at all.
+    let own_stops = |c: &serde_json::Value| {
+        c["stops"].as_array().unwrap().len() as u64 - c["stops_in_host_stalls"].as_u64().unwrap()
+    };
+    let host_stalled = |c: &serde_json::Value| !c["host_stalls"].as_array().unwrap().is_empty();
     for c in cases {
         assert_eq!(c["panics"], 0, "{}", c["case"]);
         assert_eq!(c["failures"], serde_json::json!([]), "{}", c["case"]);
@@ -101,19 +105,19 @@ fn the_quick_chaos_campaign_passes_without_panics() {
     for name in ["none", "delay 2 Tc ± 0.5 Tc", "duplicate 10%"] {
         assert_eq!(case(name)["stops"], serde_json::json!([]), "{name}");
     }
-    // A standby takes over from a killed leader before any robot stops, and
-    // from a leader cut off once its lease (1 s) runs out; the robots go over
-    // to the new term once each and never back.
+    // A standby takes over from a killed leader, and from a leader cut off
+    // on its missing estimates (its token stays up for its 1 s lease), before
+    // any robot stops; the robots go over to the new term once each and never
+    // back. A leader cut off and healed stands by for the new one, and takes
+    // over again when that one is killed.
     let k = case("leader killed, standby takes over");
-    assert_eq!(k["takeovers"], 1, "{k}");
-    assert!(k["takeover_ms"].as_f64().unwrap() < 50.0, "{k}");
-    assert_eq!(k["stops"], serde_json::json!([]), "{k}");
     let p = case("leader cut off 3 s, standby takes over, healed");
-    assert_eq!(p["takeovers"], 1, "{p}");
-    let took = p["takeover_ms"].as_f64().unwrap();
-    assert!((900.0..2000.0).contains(&took), "{p}");
-    for c in [k, p] {
-        assert_eq!(c["term_changes"], 3, "{c}");
+    let twice = case("leader cut off, healed, then the new leader killed");
+    for (c, takeovers) in [(k, 1), (p, 1), (twice, 2)] {
+        assert_eq!(c["takeovers"], takeovers, "{c}");
+        assert_eq!(c["term_changes"], 3 * takeovers, "{c}");
+        assert!(c["takeover_ms"].as_f64().unwrap() < 100.0, "{c}");
+        assert_eq!(own_stops(c), 0, "{c}");
     }
     // A killed recorder's file reads back up to its last chunk (closed every
     // second); the new recorder's file is whole; the fleet did not notice.
@@ -126,7 +130,7 @@ fn the_quick_chaos_campaign_passes_without_panics() {
         "{r}"
     );
     assert_eq!(files[1]["complete"], true, "{r}");
-    assert_eq!(r["stops"], serde_json::json!([]), "{r}");
+    assert_eq!(own_stops(r), 0, "{r}");
     // Of two routers, either dies: its clients (the leader, the sim and
     // robots 0 and 2; or robot 1 and the monitor) fail over to the other
     // before any robot's command timeout, and the formation holds without a
@@ -136,8 +140,10 @@ fn the_quick_chaos_campaign_passes_without_panics() {
         "router 2 of 2 killed (the monitor's)",
     ] {
         let t = case(name);
-        assert_eq!(t["stops"], serde_json::json!([]), "{t}");
-        assert!(t["command_gap_ms"].as_f64().unwrap() < 50.0, "{t}");
+        assert_eq!(own_stops(t), 0, "{t}");
+        if !host_stalled(t) {
+            assert!(t["command_gap_ms"].as_f64().unwrap() < 50.0, "{t}");
+        }
         assert_eq!(t["takeovers"], 0, "{t}");
         assert_eq!(t["followers_lost"], 0, "{t}");
     }

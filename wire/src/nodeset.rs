@@ -260,6 +260,16 @@ impl<N: Node> Node for NodeSet<N> {
                             };
                             self.looped.push_back((up, i));
                         }
+                        Output::Withdraw(who) => {
+                            if self.whos[i].as_ref() == Some(who) {
+                                self.whos[i] = None;
+                            }
+                            let down = Input::Presence {
+                                who: who.clone(),
+                                up: false,
+                            };
+                            self.looped.push_back((down, i));
+                        }
                         _ => {}
                     }
                     return Some(out);

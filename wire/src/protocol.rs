@@ -255,6 +255,18 @@ pub enum Notice {
         /// starts from the scenario's initial estimates).
         last: Option<Tick>,
     },
+    /// A standby heard views of this many ticks past the leader's last
+    /// estimate and none from the leader: it takes over without waiting for
+    /// the leader's token to go (a leader cut off keeps its token for its
+    /// session's lease).
+    LeaderSilent {
+        /// The parent.
+        parent: RobotId,
+        /// The tick of the leader's last estimate.
+        last: Tick,
+        /// Ticks of views since, none answered.
+        ticks: Tick,
+    },
     /// A leader heard a leader of a higher term and stopped commanding: it follows as a standby.
     SteppedDown {
         /// The parent.
@@ -342,6 +354,15 @@ impl fmt::Display for Notice {
                      taking over at tick {tick} in term {term}, from the initial estimates"
                 ),
             },
+            Notice::LeaderSilent {
+                parent,
+                last,
+                ticks,
+            } => write!(
+                f,
+                "the leader of parent {parent} has said nothing since tick {last} while the views \
+                 of {ticks} ticks came: taking over before its token goes"
+            ),
             Notice::SteppedDown {
                 parent,
                 term,
@@ -405,6 +426,9 @@ pub enum Output {
     Notice(Notice),
     /// Declare this liveliness token now: the node is ready.
     Ready(Who),
+    /// Undeclare this liveliness token now: the node is no longer that (a
+    /// leader that stepped down to standby, a standby that took over).
+    Withdraw(Who),
     /// The node is done: the driver closes.
     Done,
     /// The node cannot go on.
