@@ -12,11 +12,8 @@ use formation_sim::{Lockstep, Scenario, run_batch, run_metrics};
 use formation_wire::codec;
 use formation_wire::msg::{Sighting, ViewAngles};
 use serde::Serialize;
-use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
 
 use formation_runtime::ClockMode;
-use formation_runtime::bus::NetArgs;
 use formation_runtime::fleet::{FleetRun, RuntimeFigures};
 
 #[derive(clap::Args)]
@@ -165,82 +162,6 @@ fn camera_frame() -> Vec<u8> {
         applied: None,
     };
     codec::encode(&frame).expect("a frame encodes")
-}
-
-/// Zenoh's one-way latency (us) on loopback: half the round trip of a
-/// camera-frame-sized sample, with the agents' session config and QoS.
-async fn zenoh_one_way_us(samples: usize) -> Result<Vec<f64>> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let hub = format!("tcp/127.0.0.1:{port}");
-    let open = |net: NetArgs| async move { net.open().await };
-    let a = open(NetArgs {
-        listen: vec![hub.clone()],
-        ..NetArgs::default()
-    })
-    .await?;
-    let b = open(NetArgs {
-        connect: vec![hub],
-        ..NetArgs::default()
-    })
-    .await?;
-    let declare = |s: &zenoh::Session, key: &'static str| {
-        s.declare_publisher(key)
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
-            .map_err(|e| anyhow!("cannot declare {key}: {e}"))
-    };
-    let pong = declare(&b, "formation/bench/pong")?;
-    let _echo = b
-        .declare_subscriber("formation/bench/ping")
-        .callback(move |sample| {
-            let _ = pong.put(sample.payload().clone()).wait();
-        })
-        .await
-        .map_err(|e| anyhow!("cannot subscribe: {e}"))?;
-    let back = a
-        .declare_subscriber("formation/bench/pong")
-        .await
-        .map_err(|e| anyhow!("cannot subscribe: {e}"))?;
-    let ping = declare(&a, "formation/bench/ping")?;
-    let payload = camera_frame();
-    // Until the route is up both ways, then a warm-up, then the samples.
-    let start = Instant::now();
-    loop {
-        ping.put(payload.clone())
-            .await
-            .map_err(|e| anyhow!("ping: {e}"))?;
-        if tokio::time::timeout(Duration::from_millis(100), back.recv_async())
-            .await
-            .is_ok()
-        {
-            break;
-        }
-        if start.elapsed() > Duration::from_secs(10) {
-            return Err(anyhow!("no pong within 10 s"));
-        }
-    }
-    let mut out = Vec::with_capacity(samples);
-    for i in 0..samples + 100 {
-        let t = Instant::now();
-        ping.put(payload.clone())
-            .await
-            .map_err(|e| anyhow!("ping: {e}"))?;
-        tokio::time::timeout(Duration::from_secs(5), back.recv_async())
-            .await
-            .context("no pong within 5 s")?
-            .map_err(|e| anyhow!("pong: {e}"))?;
-        if i >= 100 {
-            out.push(t.elapsed().as_secs_f64() * 1e6 / 2.0);
-        }
-    }
-    drop(ping);
-    a.close().await.map_err(|e| anyhow!("{e}"))?;
-    b.close().await.map_err(|e| anyhow!("{e}"))?;
-    Ok(out)
 }
 
 /// The fleet of a figure with `followers` followers: up to 10 the paper's
@@ -418,7 +339,11 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         .build()
         .context("cannot start the async runtime")?;
     progress("Zenoh ping/pong");
-    let one_way = rt.block_on(zenoh_one_way_us(if quick { 500 } else { 5000 }))?;
+    let samples = if quick { 500 } else { 5000 };
+    let one_way = rt.block_on(formation_runtime::tools::one_way_latency_us(
+        samples,
+        camera_frame(),
+    ))?;
     let (p50, p99) = (percentile(&one_way, 0.5), percentile(&one_way, 0.99));
     figures.push(Figure::of(
         "zenoh.one_way_p50_us",

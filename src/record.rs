@@ -26,11 +26,9 @@ use formation_viz::{Frame, Viewer, raw};
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
 use tokio::sync::mpsc;
-use zenoh::bytes::Encoding;
-use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
-use zenoh::qos::CongestionControl;
 
 use formation_runtime::bus::{NetArgs, format_of};
+use formation_runtime::tools::{self, KeyFilter, Replayer};
 
 /// Samples held between the network and the disk (about 10 s of a
 /// 100-follower fleet); beyond it they are dropped and counted by key.
@@ -245,10 +243,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     } else {
         args.keys.clone()
     };
-    for k in &keys {
-        OwnedKeyExpr::autocanonize(k.clone())
-            .map_err(|e| anyhow!("`{k}` is not a key expression: {e}"))?;
-    }
+    KeyFilter::parse(&keys)?;
     // What is subscribed already says which fleets; the view follows them one at a time.
     let viewer = Viewer::new(
         Scenario::load(&args.scenario)?,
@@ -371,10 +366,8 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         }
     );
     // The file is complete: a slow goodbye to a fleet that is gone is only a warning.
-    match tokio::time::timeout(Duration::from_secs(5), session.close()).await {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => tracing::warn!("closing the Zenoh session: {e}"),
-        Err(_) => tracing::warn!("closing the Zenoh session took over 5 s"),
+    if let Err(e) = tools::close(session, Duration::from_secs(5)).await {
+        tracing::warn!("{e}");
     }
     Ok(())
 }
@@ -545,14 +538,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
     if let Some(addr) = &args.foxglove {
         return replay_to_foxglove(&args, addr).await;
     }
-    let filters: Vec<OwnedKeyExpr> = args
-        .keys
-        .iter()
-        .map(|k| {
-            OwnedKeyExpr::autocanonize(k.clone())
-                .map_err(|e| anyhow!("`{k}` is not a key expression: {e}"))
-        })
-        .collect::<Result<_>>()?;
+    let filter = KeyFilter::parse(&args.keys)?;
     let (samples, truncated) = read_raw(&args.file)?;
     if let Some(why) = &truncated {
         eprintln!(
@@ -563,10 +549,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
     }
     let samples: Vec<Recorded> = samples
         .into_iter()
-        .filter(|r| {
-            filters.is_empty()
-                || keyexpr::new(&r.key).is_ok_and(|k| filters.iter().any(|f| f.intersects(k)))
-        })
+        .filter(|r| filter.matches(&r.key))
         .collect();
     if samples.is_empty() {
         bail!("no recorded sample matches {}", args.keys.join(", "));
@@ -586,15 +569,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
     for who in &args.await_agents {
         let key = fleet.key(&Key::Alive(who.clone()));
         loop {
-            let replies = session
-                .liveliness()
-                .get(key.clone())
-                .await
-                .map_err(|e| anyhow!("cannot query {key}: {e}"))?;
-            let up = tokio::time::timeout(Duration::from_secs(1), replies.recv_async())
-                .await
-                .is_ok_and(|r| r.is_ok_and(|r| r.result().is_ok()));
-            if up {
+            if tools::token_is_up(&session, &key).await? {
                 break;
             }
             if tokio::time::Instant::now() >= deadline {
@@ -607,23 +582,11 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     }
-    // A publisher per key, declared before the first sample so none is lost to discovery.
-    let mut publishers = HashMap::new();
-    for r in &samples {
-        if !publishers.contains_key(&r.key) {
-            let p = session
-                .declare_publisher(r.key.clone())
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-                .await
-                .map_err(|e| anyhow!("cannot declare a publisher on {}: {e}", r.key))?;
-            publishers.insert(r.key.clone(), p);
-        }
-    }
+    let replayer = Replayer::declare(&session, samples.iter().map(|r| r.key.as_str())).await?;
     eprintln!(
         "replaying {} samples on {} keys at speed {}",
         samples.len(),
-        publishers.len(),
+        replayer.keys(),
         args.speed
     );
     let start = tokio::time::Instant::now();
@@ -633,17 +596,10 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
             let at = Duration::from_nanos(r.log_time - t0).div_f64(args.speed);
             tokio::time::sleep_until(start + at).await;
         }
-        publishers[&r.key]
-            .put(r.payload.clone())
-            .encoding(Encoding::from(r.encoding.clone()))
-            .await
-            .map_err(|e| anyhow!("cannot publish on {}: {e}", r.key))?;
+        replayer.put(&r.key, &r.encoding, r.payload.clone()).await?;
     }
-    drop(publishers);
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow!("closing the Zenoh session: {e}"))
+    drop(replayer);
+    Ok(tools::close(session, Duration::from_secs(5)).await?)
 }
 
 /// `replay --foxglove`: the recording's view channels to the Foxglove app.

@@ -53,7 +53,7 @@ pub async fn start(
     addr: &str,
     s: &Scenario,
     fleet: Option<Fleet>,
-    session: &zenoh::Session,
+    session: &formation_runtime::tools::Session,
 ) -> Result<Running> {
     let running = view::start(addr, s, fleet, session).await?;
     eprintln!(
@@ -123,8 +123,5 @@ pub async fn view(args: ViewArgs) -> Result<()> {
         _ = tokio::signal::ctrl_c() => {}
     }
     eprintln!("{}", stop(running).await?);
-    session
-        .close()
-        .await
-        .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))
+    Ok(formation_runtime::tools::close(session, Duration::from_secs(5)).await?)
 }

@@ -12,7 +12,9 @@
 //! and estimates into the offline simulator's trace ([`monitor`]); the one
 //! fleet orchestrator, agents as tasks or child processes ([`fleet`]); the
 //! typed errors of everything under the orchestrator ([`error`]); and
-//! what the fuzz targets check on what it parses ([`fuzz`]). No protocol
+//! what the fuzz targets check on what it parses ([`fuzz`]); and what the
+//! command line's tools do on Zenoh besides a fleet: key filters, a replay,
+//! Zenoh's own latency ([`tools`]). No protocol
 //! decision lives here: every one is a node's.
 #![warn(missing_docs)]
 
@@ -28,6 +30,7 @@ pub mod netem;
 pub mod robot;
 pub mod secure;
 pub mod sim;
+pub mod tools;
 pub mod view;
 
 use clap::ValueEnum;
