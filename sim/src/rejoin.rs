@@ -34,6 +34,20 @@ impl Outage {
     };
 }
 
+/// Follower 1 restarted at once, right of the leader with its slot behind on
+/// the left: the law's own way there passes follower 2's slot.
+pub fn across() -> (Scenario, Outage) {
+    let mut s = Scenario::paper();
+    s.follower[0].rho0 = 0.7;
+    s.follower[0].psi0 = 5.0;
+    let outage = Outage {
+        robot: 1,
+        at: 0.0,
+        down: s.tc,
+    };
+    (s, outage)
+}
+
 /// Back to the clean run: its error within this of the clean run's (m)...
 pub const RECOVERED_M: f64 = 0.01;
 /// ... for this long in a row (s).
@@ -180,14 +194,7 @@ mod tests {
     /// governor the filter is what keeps them apart.
     #[test]
     fn a_rejoin_across_the_formation_goes_round_the_others_by_plan() {
-        let mut s = Scenario::paper();
-        s.follower[0].rho0 = 0.7;
-        s.follower[0].psi0 = 5.0;
-        let at_once = Outage {
-            robot: 1,
-            at: 0.0,
-            down: s.tc,
-        };
+        let (mut s, at_once) = across();
         let runs = |s: &Scenario| -> Vec<Rejoin> {
             (1..=5)
                 .map(|seed| run(s, ControllerKind::Switching, seed, at_once))

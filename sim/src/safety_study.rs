@@ -80,21 +80,6 @@ pub struct Case {
     work: Work,
 }
 
-/// Follower 1 restarted right of the leader, its slot behind on the left: the
-/// law's own way there crosses follower 2's slot (the test
-/// `a_rejoin_across_the_formation_goes_round_the_others_by_plan`).
-pub fn rejoin_across() -> (Scenario, Outage) {
-    let mut s = Scenario::paper();
-    s.follower[0].rho0 = 0.7;
-    s.follower[0].psi0 = 5.0;
-    let outage = Outage {
-        robot: 1,
-        at: 0.0,
-        down: s.tc,
-    };
-    (s, outage)
-}
-
 /// The study's cases: wedge-100 under the standard and the switching law,
 /// circle-10, `formation chaos`'s restart and the rejoin across the formation.
 pub fn cases() -> Vec<Case> {
@@ -121,7 +106,7 @@ pub fn cases() -> Vec<Case> {
         settings: Setting::ALL.to_vec(),
         work: Work::Rejoin(Scenario::paper(), Outage::CHAOS),
     });
-    let (s, outage) = rejoin_across();
+    let (s, outage) = rejoin::across();
     v.push(Case {
         name: "rejoin across (paper)".into(),
         cost: "back to the clean run's error [s]",
