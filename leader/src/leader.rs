@@ -267,7 +267,8 @@ impl ViewIndex {
 impl Slot {
     /// A fresh filter, supervisor and active law for a follower that came back:
     /// rho from the triangle leader / follower / marker (the desired distance
-    /// where it degenerates), psi and beta as measured, P(0) as configured.
+    /// where the bearings' noise decides it), psi and beta as measured, P(0)
+    /// as configured with rho's variance at least the triangle's.
     fn restart_from(&mut self, psi: f64, xi: f64, eta: f64, cfg: &LeaderConfig) {
         // The triangle's relative error, to first order in the bearings' noise
         // (xi and eta each carry half of beta's variance): d rho / rho =
@@ -421,7 +422,7 @@ impl Leader {
         let parent_id = cfg.parent;
         self.index.build(tick, views);
         self.bodies.clear();
-        if self.slots.iter().any(|s| s.governed.is_some() || s.restart) {
+        if cfg.governor.is_some() && self.slots.iter().any(|s| s.governed.is_some() || s.restart) {
             let far = [f64::INFINITY; 2];
             self.bodies.push([0.0; 2]);
             self.bodies.extend(self.slots.iter().map(|s| {
