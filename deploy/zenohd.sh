@@ -24,8 +24,14 @@ root=${ZENOHD_ROOT:-${XDG_CACHE_HOME:-$HOME/.cache}/formation/zenohd}
 bin="$root/bin/zenohd"
 crates=(zenohd zenoh-plugin-rest zenoh-plugin-storage-manager)
 libs=(libzenoh_plugin_rest.so libzenoh_plugin_storage_manager.so)
+# The agents' fix of zenoh-link-tls goes into the router too; a build from
+# before the fix, or from another version of it, is built again.
+patch="$PWD/third_party/zenoh-link-tls"
+stamp="$root/patched"
+patch_sum=$(cat "$patch/Cargo.toml" "$patch/src/"*.rs | cksum)
 built() {
     [ -x "$bin" ] && "$bin" --version 2>/dev/null | grep -q "v$version" || return 1
+    [ "$(cat "$stamp" 2>/dev/null)" = "$patch_sum" ] || return 1
     for lib in "${libs[@]}"; do [ -f "$root/lib/$lib" ] || return 1; done
 }
 if built; then
@@ -56,11 +62,13 @@ for c in "${crates[@]}"; do
     members+=("\"$c-$version\"")
 done
 (IFS=,; printf '[workspace]\nmembers = [%s]\nresolver = "2"\n' "${members[*]}") > "$build/ws/Cargo.toml"
+printf '[patch.crates-io]\nzenoh-link-tls = { path = "%s" }\n' "$patch" >> "$build/ws/Cargo.toml"
 # zenohd's own lock pins what the router is built from; cargo adds the plugins' rest.
 cp "$build/ws/zenohd-$version/Cargo.lock" "$build/ws/Cargo.lock"
 CARGO_TARGET_DIR="$build/target" cargo build --release --manifest-path "$build/ws/Cargo.toml" >&2
 cp "$build/target/release/zenohd" "$bin"
 for lib in "${libs[@]}"; do cp "$build/target/release/$lib" "$root/lib/"; done
+echo "$patch_sum" > "$stamp"
 built || { echo "the build did not give zenohd $version and its plugins" >&2; exit 1; }
 rm -rf "$build/target"
 "$bin" --version >&2

@@ -1073,3 +1073,145 @@ fn a_generated_configuration_for_a_100_follower_fleet_lets_it_run() {
         String::from_utf8(offline.stdout).unwrap()
     );
 }
+
+/// A TLS link busy both ways at once stays up and loses nothing: zenoh-link-tls
+/// 1.10.2 let the reading and the writing task share the one rustls
+/// connection, and a write that met a read mid-record failed with "handshake
+/// not complete" and closed the link (third_party/zenoh-link-tls/PATCHED.md).
+/// Two peers each stream numbered samples to the other, reliable and
+/// blocking, for a few seconds; each counts the other's token going and any
+/// sample missing or out of order.
+#[test]
+fn a_tls_link_busy_both_ways_stays_up_and_loses_nothing() {
+    let port = free_port().unwrap();
+    let dir = secure_init(
+        "tls-race",
+        &["--tls", "--listen", &format!("tls/127.0.0.1:{port}")],
+    );
+    let file = |name: &str| serde_json::to_string(&dir.0.join(name).display().to_string()).unwrap();
+    let peer = |listen: bool| {
+        let mut c = zenoh::Config::default();
+        let set =
+            |c: &mut zenoh::Config, key: &str, value: &str| c.insert_json5(key, value).unwrap();
+        set(&mut c, "mode", "\"peer\"");
+        set(&mut c, "scouting/multicast/enabled", "false");
+        set(
+            &mut c,
+            "transport/link/tls/root_ca_certificate",
+            &file("ca.pem"),
+        );
+        if listen {
+            set(
+                &mut c,
+                "listen/endpoints",
+                &format!("[\"tls/localhost:{port}\"]"),
+            );
+            set(
+                &mut c,
+                "transport/link/tls/listen_certificate",
+                &file("router.pem"),
+            );
+            set(
+                &mut c,
+                "transport/link/tls/listen_private_key",
+                &file("router.key"),
+            );
+        } else {
+            set(
+                &mut c,
+                "connect/endpoints",
+                &format!("[\"tls/localhost:{port}\"]"),
+            );
+        }
+        c
+    };
+    // Per side: samples heard in order, faults (a gap, a sample out of
+    // order, the other's token gone).
+    type Tally = Arc<(AtomicU64, AtomicU64)>;
+    const SAMPLES: u64 = 20_000;
+    const PAYLOAD: usize = 4096;
+    let side = |s: zenoh::Session, me: &'static str, other: &'static str| async move {
+        let tally: Tally = Arc::default();
+        let t = tally.clone();
+        let sub = s
+            .declare_subscriber(format!("tls-race/{other}"))
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let n = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+                if t.0.fetch_add(1, Ordering::SeqCst) != n {
+                    t.1.fetch_add(1, Ordering::SeqCst);
+                }
+            })
+            .await
+            .unwrap();
+        let t = tally.clone();
+        let watch = s
+            .liveliness()
+            .declare_subscriber(format!("tls-race/alive/{other}"))
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Delete {
+                    t.1.fetch_add(1, Ordering::SeqCst);
+                }
+            })
+            .await
+            .unwrap();
+        let token = s
+            .liveliness()
+            .declare_token(format!("tls-race/alive/{me}"))
+            .await
+            .unwrap();
+        (s, sub, watch, token, tally)
+    };
+    runtime().block_on(async {
+        let open = |c| tokio::time::timeout(Duration::from_secs(20), zenoh::open(c));
+        let a = open(peer(true)).await.unwrap().unwrap();
+        let b = open(peer(false)).await.unwrap().unwrap();
+        let a = side(a, "a", "b").await;
+        let b = side(b, "b", "a").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let stream = |s: zenoh::Session, me: &'static str| async move {
+            let p = s
+                .declare_publisher(format!("tls-race/{me}"))
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .unwrap();
+            let mut payload = vec![0u8; PAYLOAD];
+            for n in 0..SAMPLES {
+                payload[..8].copy_from_slice(&n.to_le_bytes());
+                p.put(payload.clone()).await.unwrap();
+            }
+        };
+        let started = Instant::now();
+        let (ra, rb) = tokio::join!(
+            tokio::spawn(stream(a.0.clone(), "a")),
+            tokio::spawn(stream(b.0.clone(), "b"))
+        );
+        ra.unwrap();
+        rb.unwrap();
+        // Everything sent is heard unless the link closed under it.
+        let heard = |t: &Tally| t.0.load(Ordering::SeqCst);
+        while (heard(&a.4) < SAMPLES || heard(&b.4) < SAMPLES)
+            && started.elapsed() < Duration::from_secs(60)
+        {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        for (name, t) in [("a", &a.4), ("b", &b.4)] {
+            assert_eq!(
+                (heard(t), t.1.load(Ordering::SeqCst)),
+                (SAMPLES, 0),
+                "{name}: samples heard, faults (gaps, disorder, the other's token gone)"
+            );
+        }
+        eprintln!(
+            "{} samples of {PAYLOAD} bytes each way over TLS in {:.1} s",
+            SAMPLES,
+            started.elapsed().as_secs_f64()
+        );
+        for s in [a.0, b.0] {
+            tokio::time::timeout(Duration::from_secs(20), s.close())
+                .await
+                .unwrap()
+                .unwrap();
+        }
+    });
+}
