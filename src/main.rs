@@ -496,10 +496,22 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate(args),
         Command::Study(args) => study(args),
         Command::Figures(args) => figures::figures(args),
-        Command::Run(args) => tokio_main(run::run(args)),
-        Command::Agent(args) => tokio_main(formation_runtime::fleet::agent::agent(args)),
-        Command::Spawned => tokio_main(formation_runtime::fleet::agent::spawned()),
-        Command::Router(args) => tokio_main(router::router(args)),
+        Command::Run(args) => {
+            run::enter_sched(&args);
+            tokio_main(run::run(args))
+        }
+        Command::Agent(args) => {
+            args.enter_sched();
+            tokio_main(formation_runtime::fleet::agent::agent(args))
+        }
+        Command::Spawned => formation_runtime::fleet::agent::spawned().and_then(|args| {
+            args.enter_sched();
+            tokio_main(formation_runtime::fleet::agent::agent(args))
+        }),
+        Command::Router(args) => {
+            router::enter_sched(&args);
+            tokio_main(router::router(args))
+        }
         Command::Secure(args) => secure::secure(args),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),

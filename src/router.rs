@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, anyhow};
 
 use formation_runtime::bus::{NetArgs, SessionMode};
+use formation_runtime::sched::Sched;
 
 #[derive(clap::Args)]
 pub struct RouterArgs {
@@ -25,6 +26,16 @@ pub struct RouterArgs {
     tls_cert: Option<PathBuf>,
     #[arg(long, value_name = "PEM", requires = "tls_cert")]
     tls_key: Option<PathBuf>,
+    /// The router carries the control loops' samples: its threads take the
+    /// realtime class SCHED_RR where the host allows it, as a realtime
+    /// agent's do (docs/running.md); `normal` keeps the ordinary class.
+    #[arg(long, value_enum, default_value = "realtime")]
+    sched: Sched,
+}
+
+/// Enters the router's scheduling class: first in `main`, before any thread.
+pub fn enter_sched(args: &RouterArgs) {
+    formation_runtime::sched::enter_and_say(args.sched, true);
 }
 
 pub async fn router(args: RouterArgs) -> Result<()> {

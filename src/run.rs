@@ -78,6 +78,15 @@ pub struct RunArgs {
     foxglove: Option<String>,
 }
 
+/// Enters the agents' scheduling class where they are this process's tasks:
+/// first in `main`, before any thread is made ([`formation_runtime::sched`]).
+pub fn enter_sched(args: &RunArgs) {
+    if !args.processes {
+        let realtime = args.fleet_args.clock == ClockMode::Realtime;
+        formation_runtime::sched::enter_and_say(args.fleet_args.sched, realtime);
+    }
+}
+
 pub async fn run(args: RunArgs) -> Result<()> {
     let s = args.fleet_args.scenario()?;
     // A bad rules file is one error before any fleet starts.
@@ -98,7 +107,6 @@ pub async fn run(args: RunArgs) -> Result<()> {
         Some(addr) => {
             let net = NetArgs {
                 connect: vec![hub.endpoint.clone()],
-                quick_retry: true,
                 ..NetArgs::default()
             };
             let session = net.open().await?;

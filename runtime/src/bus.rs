@@ -80,11 +80,6 @@ pub struct NetArgs {
     #[arg(long, value_parser = clap::value_parser!(u64).range(200..=600_000))]
     #[serde(default)]
     pub lease_ms: Option<u64>,
-    /// Retry connecting every quarter second or so, not every few seconds: a
-    /// tool waiting for a fleet on this host ([`NetArgs::or_local`]).
-    #[arg(skip)]
-    #[serde(skip)]
-    pub quick_retry: bool,
 }
 
 /// The loopback port where `formation run` waits for tools on the same host
@@ -169,7 +164,6 @@ impl NetArgs {
         }
         Ok(NetArgs {
             connect: vec![local_endpoint()?],
-            quick_retry: true,
             ..self.clone()
         })
     }
@@ -276,12 +270,8 @@ impl NetArgs {
         if self.tls_client_cert.is_some() {
             set(&mut config, "transport/link/tls/enable_mtls", "true")?;
         }
-        if self.quick_retry {
-            set(
-                &mut config,
-                "connect/retry",
-                "{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }",
-            )?;
+        if self.zenoh_config.is_none() {
+            set(&mut config, "connect/retry", CONNECT_RETRY)?;
         }
         if self.no_multicast_scouting {
             set(&mut config, "scouting/multicast/enabled", "false")?;
@@ -293,6 +283,14 @@ impl NetArgs {
         Ok(config)
     }
 }
+
+/// How often a session tries an endpoint again, unless a Zenoh config file
+/// says otherwise: from a tenth of a second, doubling, to a second at most.
+/// Zenoh's default (1 s, to 4 s) left a robot whose router died without
+/// commands for 1.7 s on a loaded host, when its first try of the other
+/// router failed; a tool waiting for a fleet finds it as soon.
+const CONNECT_RETRY: &str =
+    "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }";
 
 /// The `user:password` of a credentials file. A file others may read is
 /// refused, as ssh refuses such a key: its password is no longer a secret.

@@ -14,7 +14,8 @@
 //! typed errors of everything under the orchestrator ([`error`]); and
 //! what the fuzz targets check on what it parses ([`fuzz`]); and what the
 //! command line's tools do on Zenoh besides a fleet: key filters, a replay,
-//! Zenoh's own latency ([`tools`]). No protocol
+//! Zenoh's own latency ([`tools`]); the scheduling class of a realtime
+//! agent ([`sched`]). No protocol
 //! decision lives here: every one is a node's.
 #![warn(missing_docs)]
 
@@ -28,6 +29,7 @@ pub mod leader;
 pub mod monitor;
 pub mod netem;
 pub mod robot;
+pub mod sched;
 pub mod secure;
 pub mod sim;
 pub mod tools;

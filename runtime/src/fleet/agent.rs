@@ -25,6 +25,7 @@ use crate::leader::LeaderAgent;
 use crate::monitor::Monitor;
 use crate::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::robot::{RobotAgent, RobotOutcome};
+use crate::sched::Sched;
 use crate::sim::SimAgent;
 
 /// What an agent process or task runs.
@@ -101,6 +102,13 @@ pub struct FleetArgs {
     /// How the fleet's time advances.
     #[arg(long, value_enum, default_value = "lockstep")]
     pub clock: ClockMode,
+    /// With the realtime clock, an agent process's threads take the realtime
+    /// class SCHED_RR (priority 10) where the host allows it (root,
+    /// CAP_SYS_NICE or an rtprio limit), so that other work on a busy machine
+    /// cannot hold a control loop past its period; `normal` keeps the ordinary class.
+    #[arg(long, value_enum, default_value = "realtime")]
+    #[serde(default)]
+    pub sched: Sched,
     /// Payload format of everything this agent publishes.
     #[arg(long, value_enum, default_value = "bincode")]
     pub encoding: WireFormat,
@@ -150,6 +158,7 @@ impl FleetArgs {
             scenario: scenario.to_string(),
             followers: None,
             clock: ClockMode::Lockstep,
+            sched: Sched::Realtime,
             encoding: WireFormat::Bincode,
             deadline_ms: 5000,
             gone_after_misses: 3,
@@ -365,6 +374,13 @@ impl AgentArgs {
             (AgentRole::Host, _) => format!("host{ids}"),
             (role, _) => role.as_str().to_string(),
         }
+    }
+
+    /// Enters the scheduling class the agent asks for: first in `main`, as
+    /// [`crate::sched::enter`] says.
+    pub fn enter_sched(&self) -> crate::sched::Entered {
+        let realtime = self.fleet_args.clock == ClockMode::Realtime;
+        crate::sched::enter_and_say(self.fleet_args.sched, realtime)
     }
 
     /// Who this agent is.
@@ -600,13 +616,12 @@ pub const AGENT_SPEC: &str = "FORMATION_AGENT_SPEC";
 /// `formation spawned`: the agent whose configuration a fleet put in the
 /// environment ([`AGENT_SPEC`]) as the JSON of [`AgentArgs`], not as an
 /// argument list rebuilt by hand, so it cannot drift from the flags.
-pub async fn spawned() -> Result<()> {
+pub fn spawned() -> Result<AgentArgs> {
     let json = std::env::var(AGENT_SPEC).with_context(|| {
         format!("{AGENT_SPEC} is not set: `formation spawned` is started by run and chaos")
     })?;
-    let args: AgentArgs = serde_json::from_str(&json)
-        .with_context(|| format!("{AGENT_SPEC} is not an agent's configuration"))?;
-    agent(args).await
+    serde_json::from_str(&json)
+        .with_context(|| format!("{AGENT_SPEC} is not an agent's configuration"))
 }
 
 #[cfg(test)]

@@ -1,0 +1,120 @@
+//! The scheduling class of a realtime agent's process. On a busy machine
+//! (a CI runner, a robot's computer doing other work) the ordinary class
+//! shares the cores fairly, so a control loop can wait tens of milliseconds
+//! behind unrelated work: past the robots' command timeout of five periods.
+//! Where the host allows it (root, CAP_SYS_NICE, or an rtprio limit), the
+//! process's first thread moves to the round-robin realtime class, SCHED_RR,
+//! at a low realtime priority, before it makes any other: every thread made
+//! after (the async runtime's, Zenoh's) inherits the class. The kernel still
+//! keeps 5 % of every second for the ordinary class, so a runaway thread
+//! cannot freeze the host.
+
+use clap::ValueEnum;
+use thread_priority::{
+    RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    set_thread_priority_and_policy, thread_native_id,
+};
+
+/// The realtime priority the agents take (1 to 99): above every ordinary
+/// thread, below the kernel's own realtime threads (threaded IRQs at 50).
+pub const PRIORITY: u8 = 10;
+
+/// How an agent's threads are scheduled.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Sched {
+    /// With the realtime clock, SCHED_RR where the host allows it; the
+    /// ordinary class otherwise (said once in the log).
+    #[default]
+    Realtime,
+    /// The ordinary class, whatever the clock.
+    Normal,
+}
+
+/// What [`enter`] did.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Entered {
+    /// This thread, and every thread it makes from now on, runs in SCHED_RR
+    /// at [`PRIORITY`].
+    Realtime,
+    /// The ordinary class, as asked or as the clock needs.
+    Ordinary,
+    /// The host refused the realtime class; the ordinary class it is.
+    Refused(String),
+}
+
+/// Moves the calling thread to SCHED_RR when `sched` asks for it and the
+/// clock is the wall clock (lockstep waits for every robot: nothing to gain).
+/// Call it first in `main`, before any other thread is made: those already
+/// running keep their class.
+pub fn enter(sched: Sched, realtime_clock: bool) -> Entered {
+    if sched == Sched::Normal || !realtime_clock {
+        return Entered::Ordinary;
+    }
+    match set_round_robin() {
+        Ok(()) => Entered::Realtime,
+        Err(why) => Entered::Refused(why),
+    }
+}
+
+/// [`enter`], told in the log.
+pub fn enter_and_say(sched: Sched, realtime_clock: bool) -> Entered {
+    let entered = enter(sched, realtime_clock);
+    match &entered {
+        Entered::Realtime => tracing::info!(
+            "this process's threads run in the realtime class (SCHED_RR, priority {PRIORITY}); --sched normal keeps the ordinary one"
+        ),
+        Entered::Refused(why) => tracing::info!(
+            "the ordinary scheduling class: the host refused SCHED_RR ({why}); as root, with CAP_SYS_NICE or an rtprio limit, its loops would not wait behind other work"
+        ),
+        Entered::Ordinary => {}
+    }
+    entered
+}
+
+fn set_round_robin() -> Result<(), String> {
+    let priority = ThreadPriorityValue::try_from(PRIORITY).map_err(|e| e.to_string())?;
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(priority),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::RoundRobin),
+    )
+    .map_err(|e| format!("{e:?}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use thread_priority::thread_schedule_policy;
+
+    #[test]
+    fn the_ordinary_class_is_kept_unless_asked_with_the_wall_clock() {
+        assert_eq!(enter(Sched::Normal, true), Entered::Ordinary);
+        assert_eq!(enter(Sched::Realtime, false), Entered::Ordinary);
+    }
+
+    /// In a thread of its own, so that the test harness's threads keep their
+    /// class: it enters the realtime class where the host allows it, or says
+    /// why not, and a thread it then makes is in that class too.
+    #[test]
+    fn a_thread_made_after_entering_inherits_the_class() {
+        let round_robin = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::RoundRobin);
+        std::thread::spawn(move || match enter(Sched::Realtime, true) {
+            Entered::Realtime => {
+                assert_eq!(thread_schedule_policy().unwrap(), round_robin);
+                let child = std::thread::spawn(thread_schedule_policy).join().unwrap();
+                assert_eq!(
+                    child.unwrap(),
+                    round_robin,
+                    "a new thread inherits SCHED_RR"
+                );
+            }
+            Entered::Refused(why) => eprintln!("SKIPPED: the host refuses SCHED_RR here ({why})"),
+            Entered::Ordinary => panic!("asked for the realtime class"),
+        })
+        .join()
+        .unwrap();
+    }
+}
