@@ -191,6 +191,16 @@ fn secure_init(name: &str, args: &[&str]) -> Scratch {
     dir
 }
 
+/// `formation secure init --tls` for a router on a free loopback port: the port and the files.
+fn tls_init(name: &str) -> (u16, Scratch) {
+    let port = free_port().unwrap();
+    let dir = secure_init(
+        name,
+        &["--tls", "--listen", &format!("tls/127.0.0.1:{port}")],
+    );
+    (port, dir)
+}
+
 /// `user`'s file of kind `ext` (txt, pem, key) that `secure init` wrote in `dir`.
 fn agent_file(dir: &std::path::Path, user: &str, ext: &str) -> String {
     dir.join(format!("agents/{user}.{ext}"))
@@ -897,11 +907,7 @@ fn a_token_without_data_no_longer_holds_the_fleet() {
 /// of the user it logs in as (the ACL asks for both names).
 #[test]
 fn mutual_tls_asks_for_the_certificate_of_the_user() {
-    let port = free_port().unwrap();
-    let dir = secure_init(
-        "mtls",
-        &["--tls", "--listen", &format!("tls/127.0.0.1:{port}")],
-    );
+    let (port, dir) = tls_init("mtls");
     let file = |name: &str| dir.0.join(name).display().to_string();
     let endpoint = format!("tls/localhost:{port}");
     let (ca, root) = (file("ca.pem"), dir.0.clone());
@@ -1078,16 +1084,12 @@ fn a_generated_configuration_for_a_100_follower_fleet_lets_it_run() {
 /// 1.10.2 let the reading and the writing task share the one rustls
 /// connection, and a write that met a read mid-record failed with "handshake
 /// not complete" and closed the link (third_party/zenoh-link-tls/PATCHED.md).
-/// Two peers each stream numbered samples to the other, reliable and
-/// blocking, for a few seconds; each counts the other's token going and any
-/// sample missing or out of order.
+/// Two peers each stream 20 000 numbered samples of 4 KiB to the other,
+/// reliable and blocking, at once; each counts the other's token going and
+/// any sample missing or out of order.
 #[test]
 fn a_tls_link_busy_both_ways_stays_up_and_loses_nothing() {
-    let port = free_port().unwrap();
-    let dir = secure_init(
-        "tls-race",
-        &["--tls", "--listen", &format!("tls/127.0.0.1:{port}")],
-    );
+    let (port, dir) = tls_init("tls-race");
     let file = |name: &str| serde_json::to_string(&dir.0.join(name).display().to_string()).unwrap();
     let peer = |listen: bool| {
         let mut c = zenoh::Config::default();
