@@ -76,33 +76,30 @@ pub struct ChaosArgs {
     repeat: u32,
 }
 
-/// Busy threads beside the campaign, stopped and joined when dropped.
-struct Load {
+/// Threads that each run a step over and over until dropped, then are joined.
+struct Looping {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     threads: Vec<std::thread::JoinHandle<()>>,
 }
 
-impl Load {
-    fn start(threads: u32) -> Load {
+impl Looping {
+    fn start(threads: u32, step: impl Fn() + Clone + Send + 'static) -> Looping {
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let threads = (0..threads)
             .map(|_| {
-                let stop = stop.clone();
+                let (stop, step) = (stop.clone(), step.clone());
                 std::thread::spawn(move || {
-                    let mut x = 0u64;
                     while !stop.load(Ordering::Relaxed) {
-                        x = std::hint::black_box(
-                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
-                        );
+                        step();
                     }
                 })
             })
             .collect();
-        Load { stop, threads }
+        Looping { stop, threads }
     }
 }
 
-impl Drop for Load {
+impl Drop for Looping {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         for t in self.threads.drain(..) {
@@ -111,14 +108,22 @@ impl Drop for Load {
     }
 }
 
+/// `threads` busy threads beside the campaign, until dropped.
+fn busy_load(threads: u32) -> Looping {
+    Looping::start(threads, || {
+        std::hint::black_box((0..1000u64).fold(1u64, |x, _| {
+            x.wrapping_mul(6364136223846793005).wrapping_add(1)
+        }));
+    })
+}
+
 /// A thread that sleeps 1 ms at a time and notes every wake-up later than
 /// [`HOST_STALL_MS`]: when the whole host stood still (this machine's VM stalls
 /// about 30 ms, twice, every other minute, a Python loop alike), so that robot
 /// stops it caused are not taken for a fault's.
 struct HostStalls {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     seen: std::sync::Arc<std::sync::Mutex<Vec<Stall>>>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    _probe: Looping,
 }
 
 /// A wake-up later than [`HOST_STALL_MS`]: from when (Unix ms) and for how long (ms).
@@ -133,42 +138,28 @@ const HOST_STALL_MS: f64 = 15.0;
 
 impl HostStalls {
     fn start() -> HostStalls {
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        let (stop2, seen2) = (stop.clone(), seen.clone());
-        let thread = std::thread::spawn(move || {
-            while !stop2.load(Ordering::Relaxed) {
-                let t0 = std::time::Instant::now();
-                std::thread::sleep(Duration::from_millis(1));
-                let ms = t0.elapsed().as_secs_f64() * 1e3;
-                if ms > HOST_STALL_MS {
-                    let from_unix_ms = unix_ms() - ms;
-                    seen2
-                        .lock()
-                        .expect("not poisoned")
-                        .push(Stall { from_unix_ms, ms });
-                }
+        let into = seen.clone();
+        let probe = Looping::start(1, move || {
+            let t0 = std::time::Instant::now();
+            std::thread::sleep(Duration::from_millis(1));
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            if ms > HOST_STALL_MS {
+                let from_unix_ms = unix_ms() - ms;
+                into.lock()
+                    .expect("not poisoned")
+                    .push(Stall { from_unix_ms, ms });
             }
         });
         HostStalls {
-            stop,
             seen,
-            thread: Some(thread),
+            _probe: probe,
         }
     }
 
     /// The stalls seen so far.
     fn seen(&self) -> Vec<Stall> {
         self.seen.lock().expect("not poisoned").clone()
-    }
-}
-
-impl Drop for HostStalls {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
@@ -457,7 +448,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         Some(dir) => dir.clone(),
         None => std::env::temp_dir().join(format!("formation-chaos-{}", std::process::id())),
     };
-    let _load = Load::start(args.load);
+    let _load = busy_load(args.load);
     let stalls = HostStalls::start();
     if args.load > 0 {
         eprintln!("{} busy threads beside the fleet", args.load);

@@ -1185,6 +1185,27 @@ mod tests {
         std::iter::from_fn(|| node.poll_output()).collect()
     }
 
+    /// Ticks `ticks`, 10 ms apart: `lead` and `standby` hear every robot's
+    /// views, and `lead`'s estimate reaches `standby` 1 ms later. The last one.
+    fn lead_and_follow(
+        lead: &mut LeaderNode,
+        standby: &mut LeaderNode,
+        t0: Instant,
+        ticks: std::ops::Range<Tick>,
+    ) -> Option<Estimate> {
+        let mut last = None;
+        for tick in ticks {
+            for robot in 0..3 {
+                lead.handle(ms(t0, 10 * tick), view(tick, robot));
+                standby.handle(ms(t0, 10 * tick), view(tick, robot));
+            }
+            let e = outputs(lead).1.pop().unwrap();
+            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
+            last = Some(e);
+        }
+        last
+    }
+
     fn tokens(out: &[Output]) -> Vec<Output> {
         out.iter()
             .filter(|o| matches!(o, Output::Ready(_) | Output::Withdraw(_)))
@@ -1207,16 +1228,7 @@ mod tests {
         all(&mut standby);
         presence(&mut standby, t0, Who::leader(), true);
         let standby_who = Who::new(Role::Standby, 0);
-        let mut last = None;
-        for tick in 0..20 {
-            for robot in 0..3 {
-                lead.handle(ms(t0, 10 * tick), view(tick, robot));
-                standby.handle(ms(t0, 10 * tick), view(tick, robot));
-            }
-            let e = outputs(&mut lead).1.pop().unwrap();
-            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
-            last = Some(e);
-        }
+        let last = lead_and_follow(&mut lead, &mut standby, t0, 0..20);
         // Cut off: the leader hears nothing and nothing of it is heard.
         for tick in 20..22 {
             for robot in 0..3 {
@@ -1275,16 +1287,7 @@ mod tests {
                 .all(|(tick, term)| (20..=22).contains(tick) && *term == 2)
         );
         // Healed: the old leader hears term 2, withdraws its leader token and stands by.
-        let mut newest = None;
-        for tick in 23..30 {
-            for robot in 0..3 {
-                standby.handle(ms(t0, 10 * tick), view(tick, robot));
-                lead.handle(ms(t0, 10 * tick), view(tick, robot));
-            }
-            let e = outputs(&mut standby).1.pop().unwrap();
-            lead.handle(ms(t0, 10 * tick + 1), estimate(&e));
-            newest = Some(e);
-        }
+        let newest = lead_and_follow(&mut standby, &mut lead, t0, 23..30);
         assert!(lead.is_standby());
         assert_eq!(lead.who(), standby_who);
         // (Its outputs then: one stale tick's commands, the notice, the tokens.)
@@ -1324,14 +1327,7 @@ mod tests {
         let (mut lead, mut standby) = (node(true), node(true));
         standby.standby = Some(Standby::default());
         presence(&mut standby, t0, Who::leader(), true);
-        for tick in 0..10 {
-            for robot in 0..3 {
-                lead.handle(ms(t0, 10 * tick), view(tick, robot));
-                standby.handle(ms(t0, 10 * tick), view(tick, robot));
-            }
-            let e = outputs(&mut lead).1.pop().unwrap();
-            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
-        }
+        lead_and_follow(&mut lead, &mut standby, t0, 0..10);
         // Its lease runs out: every token goes, the leader's too.
         for who in [
             Who::leader(),
@@ -1346,14 +1342,7 @@ mod tests {
         assert!(standby.is_standby(), "took over alone");
         // Back: the tokens, then the views and the leader's estimates.
         presence(&mut standby, ms(t0, 3000), Who::leader(), true);
-        for tick in 300..310 {
-            for robot in 0..3 {
-                lead.handle(ms(t0, 10 * tick), view(tick, robot));
-                standby.handle(ms(t0, 10 * tick), view(tick, robot));
-            }
-            let e = outputs(&mut lead).1.pop().unwrap();
-            standby.handle(ms(t0, 10 * tick + 1), estimate(&e));
-        }
+        lead_and_follow(&mut lead, &mut standby, t0, 300..310);
         assert!(standby.is_standby());
         assert!(outputs(&mut standby).0.is_empty(), "a standby commanded");
     }

@@ -690,11 +690,10 @@ impl Bus {
                 Locality::Any
             })
             .await
-            .map_err(|e| RuntimeError::Declare {
-                what: "declare a publisher on",
-                key: self.fleet.key(key),
-                reason: e.to_string(),
-            })?;
+            .map_err(RuntimeError::declare(
+                "declare a publisher on",
+                self.fleet.key(key),
+            ))?;
         Ok(publisher)
     }
 
@@ -706,11 +705,7 @@ impl Bus {
             .declare_subscriber(expr.clone())
             .await
             .map(Inbox)
-            .map_err(|e| RuntimeError::Declare {
-                what: "subscribe to",
-                key: expr,
-                reason: e.to_string(),
-            })
+            .map_err(RuntimeError::declare("subscribe to", expr))
     }
 
     /// Whether the driver impairs what this agent receives on the wall clock.
@@ -725,11 +720,7 @@ impl Bus {
             .liveliness()
             .declare_token(key.clone())
             .await
-            .map_err(|e| RuntimeError::Declare {
-                what: "declare",
-                key,
-                reason: e.to_string(),
-            })
+            .map_err(RuntimeError::declare("declare", key))
     }
 
     /// The sample as the type its key carries, or `None` after counting why

@@ -97,11 +97,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
             .declare_subscriber(expr.clone())
             .callback(callback)
             .await
-            .map_err(|e| RuntimeError::Declare {
-                what: "subscribe to",
-                key: expr.clone(),
-                reason: e.to_string(),
-            })?;
+            .map_err(RuntimeError::declare("subscribe to", expr.clone()))?;
         subscribers.push(subscriber);
     }
     let presence = {
@@ -135,11 +131,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                 }
             })
             .await
-            .map_err(|e| RuntimeError::Declare {
-                what: "watch",
-                key: expr.clone(),
-                reason: e.to_string(),
-            })?
+            .map_err(RuntimeError::declare("watch", expr.clone()))?
     };
     drop(tx);
     let mut publishers = HashMap::new();

@@ -52,5 +52,20 @@ pub enum RuntimeError {
     View(#[from] formation_viz::VizError),
 }
 
+impl RuntimeError {
+    /// For `map_err`: Zenoh refused to `what` (`subscribe to`, `watch`, ...) `key`.
+    pub(crate) fn declare(
+        what: &'static str,
+        key: impl Into<String>,
+    ) -> impl FnOnce(zenoh::Error) -> RuntimeError {
+        let key = key.into();
+        move |e| RuntimeError::Declare {
+            what,
+            key,
+            reason: e.to_string(),
+        }
+    }
+}
+
 /// A result with a [`RuntimeError`].
 pub type Result<T, E = RuntimeError> = std::result::Result<T, E>;

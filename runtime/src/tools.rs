@@ -62,11 +62,7 @@ impl Replayer {
                 .congestion_control(CongestionControl::Block)
                 .express(true)
                 .await
-                .map_err(|e| RuntimeError::Declare {
-                    what: "declare a publisher on",
-                    key: key.to_string(),
-                    reason: e.to_string(),
-                })?;
+                .map_err(RuntimeError::declare("declare a publisher on", key))?;
             publishers.insert(key.to_string(), p);
         }
         Ok(Replayer { publishers })
@@ -103,11 +99,7 @@ pub async fn token_is_up(session: &Session, key: &str) -> Result<bool> {
         .liveliness()
         .get(key)
         .await
-        .map_err(|e| RuntimeError::Declare {
-            what: "query",
-            key: key.to_string(),
-            reason: e.to_string(),
-        })?;
+        .map_err(RuntimeError::declare("query", key))?;
     Ok(
         tokio::time::timeout(Duration::from_secs(1), replies.recv_async())
             .await
@@ -147,21 +139,13 @@ pub async fn one_way_latency_us(samples: usize, payload: Vec<u8>) -> Result<Vec<
     }
     .open()
     .await?;
-    let failed = |what: &'static str, key: &str| {
-        let key = key.to_string();
-        move |e: zenoh::Error| RuntimeError::Declare {
-            what,
-            key,
-            reason: e.to_string(),
-        }
-    };
     let declare = |s: &Session, key: &'static str| {
         s.declare_publisher(key)
             .congestion_control(CongestionControl::Block)
             .priority(Priority::RealTime)
             .express(true)
             .wait()
-            .map_err(failed("declare a publisher on", key))
+            .map_err(RuntimeError::declare("declare a publisher on", key))
     };
     let pong = declare(&b, "formation/bench/pong")?;
     let _echo = b
@@ -170,11 +154,17 @@ pub async fn one_way_latency_us(samples: usize, payload: Vec<u8>) -> Result<Vec<
             let _ = pong.put(sample.payload().clone()).wait();
         })
         .await
-        .map_err(failed("subscribe to", "formation/bench/ping"))?;
-    let back = a
-        .declare_subscriber("formation/bench/pong")
-        .await
-        .map_err(failed("subscribe to", "formation/bench/pong"))?;
+        .map_err(RuntimeError::declare(
+            "subscribe to",
+            "formation/bench/ping",
+        ))?;
+    let back =
+        a.declare_subscriber("formation/bench/pong")
+            .await
+            .map_err(RuntimeError::declare(
+                "subscribe to",
+                "formation/bench/pong",
+            ))?;
     let ping = declare(&a, "formation/bench/ping")?;
     let put = || async {
         ping.put(payload.clone())

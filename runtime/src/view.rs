@@ -135,23 +135,18 @@ impl View {
                 }
             }
         };
-        let declare_error = |e: zenoh::Error| RuntimeError::Declare {
-            what: "watch",
-            key: expr.to_string(),
-            reason: e.to_string(),
-        };
         let samples = session
             .declare_subscriber(expr.to_string())
             .callback(enqueue(Heard::Sample))
             .await
-            .map_err(declare_error)?;
+            .map_err(RuntimeError::declare("watch", expr.to_string()))?;
         let presence = session
             .liveliness()
             .declare_subscriber(expr.to_string())
             .history(true)
             .callback(enqueue(Heard::Presence))
             .await
-            .map_err(declare_error)?;
+            .map_err(RuntimeError::declare("watch", expr.to_string()))?;
         drop(tx);
         let started = Instant::now();
         let mut frames = Vec::new();
