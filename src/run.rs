@@ -174,6 +174,8 @@ pub async fn run(args: RunArgs) -> Result<()> {
             if let Some(warning) = fig.overload(robots, finished.scenario.tc, args.one_session) {
                 eprintln!("{warning}");
             }
+        } else if let Some(warning) = fig.lockstep_drift(args.fleet_args.deadline_ms) {
+            eprintln!("{warning}");
         }
         let trace = finished.trace();
         metrics.push((c, vec![finished.metrics(trace)]));

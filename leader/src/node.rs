@@ -529,6 +529,13 @@ impl LeaderNode {
             .filter(|(id, heard)| !**heard && !self.is_gone(*id))
             .map(|(id, _)| id)
             .collect();
+        if !unheard.is_empty() {
+            self.out.notice(Notice::PastDeadline {
+                parent: self.leader.parent(),
+                tick,
+                unheard: unheard.len() as u32,
+            });
+        }
         for robot in unheard {
             if self.silence.missed(robot) {
                 self.out.notice(Notice::Silent {
@@ -818,7 +825,27 @@ mod tests {
         n.handle_timeout(ms(t0, 59));
         assert!(commands(&mut n).is_empty());
         n.handle_timeout(ms(t0, 60));
-        assert_eq!(commands(&mut n).len(), 3);
+        let outs: Vec<Output> = std::iter::from_fn(|| n.poll_output()).collect();
+        let commanded = outs
+            .iter()
+            .filter(|o| {
+                matches!(
+                    o,
+                    Output::Publish {
+                        payload: Payload::Command(_),
+                        ..
+                    }
+                )
+            })
+            .count();
+        assert_eq!(commanded, 3);
+        // A tick run short is said: the run no longer equals its offline run.
+        let late = Notice::PastDeadline {
+            parent: 0,
+            tick: 1,
+            unheard: 1,
+        };
+        assert!(outs.contains(&Output::Notice(late)), "{outs:?}");
     }
 
     #[test]

@@ -12,7 +12,7 @@ use formation_wire::protocol::{Input, Node, Output, Publication, Subscription};
 
 use crate::driver::drive;
 use crate::error::Result;
-use crate::leader::LeaderAgent;
+use crate::leader::{LeaderAgent, LeaderOutcome};
 use crate::robot::{RobotAgent, RobotOutcome};
 use crate::sim::SimAgent;
 
@@ -86,8 +86,8 @@ pub struct HostAgent<'a> {
 
 impl HostAgent<'_> {
     /// Runs every node until the end of the run: the sim's figures, the
-    /// robots', and how many times the leader nodes held a follower for gone.
-    pub async fn run(&self) -> Result<(SimStats, RobotOutcome, u32)> {
+    /// robots', and the leader nodes'.
+    pub async fn run(&self) -> Result<(SimStats, RobotOutcome, LeaderOutcome)> {
         let nodes = std::iter::once(FleetNode::Sim(Box::new(self.sim.node())))
             .chain(
                 self.leader
@@ -116,7 +116,7 @@ impl HostAgent<'_> {
         Ok((
             sim,
             RobotOutcome::of(&notices, robots),
-            crate::leader::followers_lost(&notices),
+            LeaderOutcome::of(&notices),
         ))
     }
 }

@@ -58,19 +58,30 @@ impl LeaderAgent<'_> {
             .collect()
     }
 
-    /// Runs the nodes until the end of the run; how many times they held a
-    /// follower for gone ([`followers_lost`]).
-    pub async fn run(&self) -> Result<u32> {
+    /// Runs the nodes until the end of the run; what they held and missed.
+    pub async fn run(&self) -> Result<LeaderOutcome> {
         let mut set = NodeSet::new(self.nodes());
         let notices = drive(self.bus, &mut set).await?;
-        Ok(followers_lost(&notices))
+        Ok(LeaderOutcome::of(&notices))
     }
 }
 
-/// How many times leader nodes held a follower for gone, among `notices`.
-pub fn followers_lost(notices: &[Stamped]) -> u32 {
-    notices
-        .iter()
-        .filter(|(n, _)| matches!(n, Notice::FollowerGone(_)))
-        .count() as u32
+/// What a run's leader nodes said of it, counted from their notices.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LeaderOutcome {
+    /// How many times they held a follower for gone.
+    pub followers_lost: u32,
+    /// Lockstep: ticks they ran at their deadline without every view.
+    pub late_ticks: u32,
+}
+
+impl LeaderOutcome {
+    /// The counts among `notices`.
+    pub fn of(notices: &[Stamped]) -> LeaderOutcome {
+        let count = |f: fn(&Notice) -> bool| notices.iter().filter(|(n, _)| f(n)).count() as u32;
+        LeaderOutcome {
+            followers_lost: count(|n| matches!(n, Notice::FollowerGone(_))),
+            late_ticks: count(|n| matches!(n, Notice::PastDeadline { .. })),
+        }
+    }
 }

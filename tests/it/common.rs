@@ -73,6 +73,10 @@ pub fn metric(
         })
 }
 
+/// For a lockstep run that must equal its offline run: waits (the sim's and
+/// the leader's) long enough that no stall of a loaded host cuts a tick short.
+pub const PATIENT: [&str; 2] = ["--deadline-ms", "120000"];
+
 /// `formation simulate --json` of one controller and seed: what a fleet's
 /// metrics must equal.
 pub fn simulate_json(controller: &str, seed: u64) -> String {

@@ -1052,6 +1052,7 @@ fn a_generated_configuration_for_a_100_follower_fleet_lets_it_run() {
         Box::new(move |user| {
             let mut args = credentials_in(&root, user);
             args.extend(["--scenario", "wedge-100", "--duration", "1"].map(String::from));
+            args.extend(crate::common::PATIENT.map(String::from));
             args
         }),
     );

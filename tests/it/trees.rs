@@ -11,7 +11,7 @@ use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
 use formation_sim::{RunMetrics, Scenario, run};
 
 use crate::cli::Scratch;
-use crate::common::formation_ok as formation;
+use crate::common::{PATIENT, formation_ok as formation};
 use crate::zenoh::{assert_run_equals_simulate, quiet};
 
 #[test]
@@ -150,6 +150,8 @@ fn a_host_agent_and_a_robot_agent_on_another_session_make_one_fleet() {
         "--seed",
         "3",
         "--no-multicast-scouting",
+        PATIENT[0],
+        PATIENT[1],
     ];
     let dir = Scratch::new("tree-hosts");
     let metrics = dir.0.join("monitor.json");

@@ -13,7 +13,7 @@ use formation_wire::msg::{Command as Cmd, Estimate, Guard, Sighting, ViewAngles,
 use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
-use crate::common::formation_ok as formation;
+use crate::common::{PATIENT, formation_ok as formation};
 
 const EXE: &str = env!("CARGO_BIN_EXE_formation");
 
@@ -81,7 +81,13 @@ pub(crate) fn runtime() -> tokio::runtime::Runtime {
 #[test]
 fn lockstep_over_zenoh_equals_simulate_for_two_seeds() {
     for seed in ["3", "4"] {
-        let run = formation(&["run", "--clock", "lockstep", "--seed", seed, "--json"]);
+        let run = formation(
+            &[
+                &["run", "--clock", "lockstep", "--seed", seed, "--json"][..],
+                &PATIENT,
+            ]
+            .concat(),
+        );
         let sim = formation(&["simulate", "--seed", seed, "--json"]);
         assert_eq!(
             String::from_utf8_lossy(&run.stdout),
@@ -91,10 +97,9 @@ fn lockstep_over_zenoh_equals_simulate_for_two_seeds() {
     }
 }
 
-/// `formation run ARGS` prints, byte for byte, what `formation simulate` does
-/// for the same seed and controller.
 /// `formation run` with `run_args` and `simulate`, both with `common` (the
-/// scenario), the seed and the controller, print the same JSON.
+/// scenario), the seed and the controller, print the same JSON; if not, the
+/// run's own account (its stderr) says why.
 pub(crate) fn assert_run_equals_simulate(
     run_args: &[&str],
     common: &[&str],
@@ -106,12 +111,23 @@ pub(crate) fn assert_run_equals_simulate(
         &["--seed", seed, "--json", "--controller", controller],
     ]
     .concat();
-    let run = formation(&[&["run"], run_args, &common[..]].concat());
+    let run = formation(&[&["run"], run_args, &PATIENT, &common[..]].concat());
     let sim = formation(&[&["simulate"], &common[..]].concat());
-    assert_eq!(
+    let (run_json, sim_json) = (
         String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&sim.stdout)
+        String::from_utf8_lossy(&sim.stdout),
     );
+    if run_json != sim_json {
+        let first = run_json
+            .lines()
+            .zip(sim_json.lines())
+            .position(|(a, b)| a != b);
+        panic!(
+            "formation run {run_args:?} {common:?} differs from simulate, first at line {first:?}:\n\
+             run's stderr:\n{}\nrun:\n{run_json}\nsimulate:\n{sim_json}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
 }
 
 #[test]
@@ -337,6 +353,7 @@ fn garbage_on_every_key_is_counted_and_changes_nothing() {
                 "--out",
                 out.to_str().unwrap(),
             ])
+            .args(PATIENT)
             .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
             .stdout(std::fs::File::create(&stdout).unwrap())
             .stderr(Stdio::null()),

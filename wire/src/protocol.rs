@@ -236,6 +236,17 @@ pub enum Notice {
         /// Misses in a row.
         misses: u32,
     },
+    /// Lockstep: a leader node ran a tick without the views of robots whose
+    /// tokens are up, its deadline past: the run is no longer its seed's
+    /// offline run.
+    PastDeadline {
+        /// The parent of the node's followers.
+        parent: RobotId,
+        /// The tick.
+        tick: Tick,
+        /// Members not heard.
+        unheard: u32,
+    },
     /// A silent robot answered again.
     Answering {
         /// The robot.
@@ -333,6 +344,16 @@ impl fmt::Display for Notice {
                 f,
                 "robot {robot} missed {misses} deadlines in a row (to tick {tick}) though its token is up: \
                  treated as gone until it answers"
+            ),
+            Notice::PastDeadline {
+                parent,
+                tick,
+                unheard,
+            } => write!(
+                f,
+                "the leader of parent {parent} ran tick {tick} at its deadline without the views of \
+                 {unheard} robots whose tokens are up (a busy host? a longer --deadline-ms): this \
+                 lockstep run is no longer its seed's offline run"
             ),
             Notice::Answering { robot, tick } => {
                 write!(f, "robot {robot} answers again at tick {tick}")

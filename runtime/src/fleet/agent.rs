@@ -21,7 +21,7 @@ use tokio::sync::watch;
 use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, WireFormat};
 use crate::host::HostAgent;
-use crate::leader::LeaderAgent;
+use crate::leader::{LeaderAgent, LeaderOutcome};
 use crate::monitor::Monitor;
 use crate::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::robot::{RobotAgent, RobotOutcome};
@@ -411,6 +411,11 @@ impl AgentReport {
         self.longest_gap_ms = o.longest_gap_ms;
         self.term_changes = o.term_changes;
     }
+
+    fn add_leader(&mut self, o: LeaderOutcome) {
+        self.followers_lost = o.followers_lost;
+        self.late_ticks = o.late_ticks;
+    }
 }
 
 /// One agent's figures, as `--report` prints them.
@@ -444,6 +449,10 @@ pub struct AgentReport {
     /// commanding it) and so restarted its filter when it came back.
     #[serde(default)]
     pub followers_lost: u32,
+    /// A leader's, in lockstep: ticks its nodes ran at their deadline
+    /// without every view (see [`formation_wire::protocol::Notice::PastDeadline`]).
+    #[serde(default)]
+    pub late_ticks: u32,
     /// The agent's peak resident memory (kB; Linux only).
     #[serde(default)]
     pub peak_rss_kb: Option<u64>,
@@ -553,7 +562,7 @@ pub async fn run_agent(
     };
     let result = match role {
         AgentRole::Sim => sim().run().await.map(|o| report.add_sim(o)),
-        AgentRole::Leader => leader().run().await.map(|n| report.followers_lost = n),
+        AgentRole::Leader => leader().run().await.map(|o| report.add_leader(o)),
         AgentRole::Robot => robots().run().await.map(|o| report.add_robots(o)),
         AgentRole::Host => HostAgent {
             sim: sim(),
@@ -562,10 +571,10 @@ pub async fn run_agent(
         }
         .run()
         .await
-        .map(|(sim, robots, lost)| {
+        .map(|(sim, robots, leader)| {
             report.add_sim(sim);
             report.add_robots(robots);
-            report.followers_lost = lost;
+            report.add_leader(leader);
         }),
         AgentRole::Monitor => {
             let (_stop, never) = watch::channel(false);

@@ -768,6 +768,7 @@ impl Finished {
                 .get(DropReason::OldTerm.as_str())
                 .copied()
                 .unwrap_or(0),
+            late_ticks: self.reports.iter().map(|r| r.late_ticks).sum(),
         }
     }
 }
@@ -777,6 +778,19 @@ impl Finished {
 pub const OVERLOADED_SHARE: f64 = 0.01;
 
 impl RuntimeFigures {
+    /// Lockstep only: a warning when a wait ran out, since the run then is
+    /// no longer its seed's offline run; `None` if none did.
+    pub fn lockstep_drift(&self, deadline_ms: u64) -> Option<String> {
+        (self.deadline_misses > 0 || self.late_ticks > 0).then(|| {
+            format!(
+                "warning: {} wheel reports missed the sim's deadline and the leader ran {} ticks \
+                 without every view (--deadline-ms {deadline_ms}): this lockstep run is no longer \
+                 its seed's offline run (formation simulate). On a busy host, give a longer --deadline-ms.",
+                self.deadline_misses, self.late_ticks
+            )
+        })
+    }
+
     /// Realtime only: one paragraph saying that the fleet did not keep its
     /// period, by how much, and what to change; `None` if it kept it.
     pub fn overload(&self, robots: usize, tc: f64, one_session: bool) -> Option<String> {
@@ -861,6 +875,8 @@ pub struct RuntimeFigures {
     pub command_gap_ms: f64,
     /// Commands and estimates refused for an old term.
     pub refused_old_term: u64,
+    /// Lockstep: ticks the leader nodes ran at their deadline without every view.
+    pub late_ticks: u32,
 }
 
 /// Percentiles of a latency sample (us).
@@ -968,7 +984,21 @@ mod tests {
             takeovers: 0,
             command_gap_ms: 0.0,
             refused_old_term: 0,
+            late_ticks: 0,
         }
+    }
+
+    #[test]
+    fn a_lockstep_run_that_waited_out_a_deadline_is_told_it_left_its_offline_run() {
+        assert_eq!(figures(100, 0, 1.0).lockstep_drift(5000), None);
+        let mut late = figures(100, 0, 1.0);
+        late.late_ticks = 2;
+        let told = late.lockstep_drift(5000).expect("a warning");
+        assert!(
+            told.contains("ran 2 ticks") && told.contains("--deadline-ms 5000"),
+            "{told}"
+        );
+        assert!(figures(100, 3, 1.0).lockstep_drift(5000).is_some());
     }
 
     #[test]
