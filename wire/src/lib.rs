@@ -6,7 +6,8 @@
 //! expression, built and parsed in one place ([`keys`]); the versioned codec
 //! ([`codec`]); the vocabulary every sans-IO node speaks: inputs, outputs,
 //! payloads by key, drop reasons ([`protocol`]); the latency histograms nodes
-//! report, whose size does not grow with the run ([`latency`]); many nodes driven as one
+//! report, whose size does not grow with the run ([`latency`]); the fleet as ROS 2 sees it
+//! over rmw_zenoh ([`ros2`]); many nodes driven as one
 //! ([`nodeset`]); the formation tree of leader-follower pairs ([`tree`]); and the decoder properties the
 //! fuzz targets check ([`fuzz`]). No IO, no clock, no math beyond the wrap.
 #![warn(missing_docs)]
@@ -21,6 +22,7 @@ pub mod msg;
 pub mod nodeset;
 pub mod pool;
 pub mod protocol;
+pub mod ros2;
 pub mod tree;
 
 pub use angle::wrap;
