@@ -10,6 +10,7 @@
 //! - [`schema`]: the JSON channels' schemas and messages in the form the app parses.
 //! - [`raw`]: how a recording holds the raw samples, in a channel the app opens.
 //! - [`logs`]: this process's `tracing` events, for the view's log panel.
+//! - [`ros2`]: sans-IO; decoded samples in, the ROS 2 messages of the fleet's ROS 2 face out.
 //!
 //! No Zenoh here: the runtime feeds the view from the fleet.
 
@@ -19,6 +20,7 @@ pub mod live;
 pub mod logs;
 pub mod playback;
 pub mod raw;
+pub mod ros2;
 pub mod scene;
 pub mod schema;
 

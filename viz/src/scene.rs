@@ -747,7 +747,7 @@ impl FleetView {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use formation_wire::msg::Estimate;
     use prost::Message as _;
@@ -764,7 +764,8 @@ mod tests {
         (FleetView::new(Fleet::default(), &s), s)
     }
 
-    fn truth(s: &Scenario, tick: Tick) -> Truth {
+    /// A truth of `s` at `tick`: every follower at its slot, beta 0.1.
+    pub(crate) fn truth(s: &Scenario, tick: Tick) -> Truth {
         let lead = Pose::new(0.0, 0.0, 0.3);
         let poses: Vec<Pose> = std::iter::once(lead)
             .chain(
