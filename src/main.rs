@@ -43,9 +43,9 @@ enum Command {
     /// Draw the paper's figures (4, 6, 7, 8, 9, 11) from the same runs `simulate` makes.
     Figures(figures::FiguresArgs),
     /// Run the scenario over Zenoh: sim, leader and robots as agents, then the metrics.
-    Run(run::RunArgs),
+    Run(Box<run::RunArgs>),
     /// One agent (sim, leader, a robot or the monitor) in this process, for several hosts.
-    Agent(formation_runtime::fleet::agent::AgentArgs),
+    Agent(Box<formation_runtime::fleet::agent::AgentArgs>),
     /// One agent that `run --processes` or `chaos` started, its configuration in
     /// the environment.
     #[command(hide = true)]
@@ -498,11 +498,11 @@ fn main() -> ExitCode {
         Command::Figures(args) => figures::figures(args),
         Command::Run(args) => {
             run::enter_sched(&args);
-            tokio_main(run::run(args))
+            tokio_main(run::run(*args))
         }
         Command::Agent(args) => {
             args.enter_sched();
-            tokio_main(formation_runtime::fleet::agent::agent(args))
+            tokio_main(formation_runtime::fleet::agent::agent(*args))
         }
         Command::Spawned => formation_runtime::fleet::agent::spawned().and_then(|args| {
             args.enter_sched();

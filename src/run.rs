@@ -76,6 +76,66 @@ pub struct RunArgs {
     /// writes for a larger fleet).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
     foxglove: Option<String>,
+    /// Show the fleet to ROS 2 (rmw_zenoh): each robot's pose, command and
+    /// estimate, /tf and rviz2 markers, on the graph of --ros2-connect
+    /// (docs/ros2.md). It only reads: a lockstep run stays its offline run.
+    #[arg(long)]
+    ros2: bool,
+}
+
+/// The sessions of the fleet's ROS 2 face: a peer of the hub (as the view
+/// is) and a session in the ROS 2 graph, for every controller's fleet.
+struct Ros2Face {
+    fleet: formation_runtime::tools::Session,
+    ros: formation_runtime::tools::Session,
+}
+
+impl Ros2Face {
+    async fn open(args: &formation_runtime::ros2::Ros2Args, hub: &str) -> Result<Ros2Face> {
+        let fleet = NetArgs {
+            connect: vec![hub.to_string()],
+            ..NetArgs::default()
+        }
+        .open()
+        .await?;
+        Ok(Ros2Face {
+            fleet,
+            ros: args.open().await?,
+        })
+    }
+
+    /// The face of `fleet`; where ROS 2 users find it, said.
+    async fn start(
+        &self,
+        s: &formation_sim::Scenario,
+        fleet: &formation_wire::keys::Fleet,
+        args: &formation_runtime::ros2::Ros2Args,
+    ) -> Result<formation_runtime::ros2::RunningFace> {
+        let face = formation_runtime::ros2::start_face(
+            &self.fleet,
+            &self.ros,
+            s,
+            Some(fleet.clone()),
+            args,
+        )
+        .await?;
+        eprintln!(
+            "ROS 2: node {} in domain {} with {} topics, via {} (ros2 topic list; docs/ros2.md)",
+            face.node(),
+            args.domain,
+            face.topics(),
+            args.connect.join(", ")
+        );
+        Ok(face)
+    }
+
+    async fn close(self) {
+        for session in [self.fleet, self.ros] {
+            if let Err(e) = session.close().await {
+                tracing::warn!("closing a session of the ROS 2 face: {e}");
+            }
+        }
+    }
 }
 
 /// Enters the agents' scheduling class where they are this process's tasks:
@@ -115,6 +175,10 @@ pub async fn run(args: RunArgs) -> Result<()> {
         }
         None => None,
     };
+    let ros2 = match args.ros2 {
+        true => Some(Ros2Face::open(&args.fleet_args.ros2, &hub.endpoint).await?),
+        false => None,
+    };
     let mut traces = Vec::new();
     let mut metrics = Vec::new();
     let mut figures = Vec::new();
@@ -133,6 +197,16 @@ pub async fn run(args: RunArgs) -> Result<()> {
         if recording.is_some() {
             fleet_args.await_roles.push("recorder".to_string());
         }
+        // The face hears the whole run: the sim waits for it.
+        let face = match &ros2 {
+            Some(r) => {
+                fleet_args
+                    .await_roles
+                    .push(formation_runtime::ros2::ROLE.to_string());
+                Some(r.start(&s, &fleet, &args.fleet_args.ros2).await?)
+            }
+            None => None,
+        };
         let fleet_name = fleet.name().to_string();
         let mut plan = FleetPlan::new(fleet, fleet_args, c, args.seed);
         plan.hub = Hub::Monitor {
@@ -161,6 +235,14 @@ pub async fn run(args: RunArgs) -> Result<()> {
             None => None,
         };
         let finished = live.finish().await?;
+        if let Some(face) = face {
+            let topics = face.topics();
+            let stats = face.stop().await?;
+            eprintln!(
+                "ROS 2: {} messages on {topics} topics from {} fleet samples ({} dropped)",
+                stats.published, stats.samples, stats.dropped
+            );
+        }
         if let (Some(path), Some(mut proc)) = (&recording, recorder.take()) {
             // SIGTERM: the recorder drains its queue and ends the file cleanly.
             proc.signal(Signal::SIGTERM)?;
@@ -189,6 +271,9 @@ pub async fn run(args: RunArgs) -> Result<()> {
         if let Err(e) = session.close().await {
             tracing::warn!("closing the view's session: {e}");
         }
+    }
+    if let Some(r) = ros2 {
+        r.close().await;
     }
     if let Err(e) = hub.session.close().await {
         tracing::warn!("closing the local hub: {e}");

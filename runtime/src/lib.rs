@@ -6,7 +6,8 @@
 //! any sans-IO node of the role crates on a session ([`driver`]); the agents,
 //! which are wiring: a node's configuration from the scenario, then the driver
 //! ([`sim`], [`leader`], [`robot`], and all of them on one session: [`host`]);
-//! the live Foxglove view of what a session hears ([`view`]); the
+//! the live Foxglove view of what a session hears ([`view`]); the fleet in a
+//! ROS 2 graph over rmw_zenoh ([`ros2`]); the
 //! least-privilege router configuration and credentials of a fleet ([`secure`]);
 //! and the monitor that collects a run's truth
 //! and estimates into the offline simulator's trace ([`monitor`]); the one
@@ -29,6 +30,7 @@ pub mod leader;
 pub mod monitor;
 pub mod netem;
 pub mod robot;
+pub mod ros2;
 pub mod sched;
 pub mod secure;
 pub mod sim;

@@ -15,6 +15,7 @@ mod method;
 mod netem;
 mod python;
 mod record;
+mod ros2;
 mod secure;
 mod trees;
 mod zenoh;

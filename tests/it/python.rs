@@ -13,7 +13,7 @@ const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/subscrib
 /// The zenoh crate's version, which the Python client must match.
 const ZENOH: &str = "1.10.2";
 
-fn python_zenoh() -> Result<(), String> {
+pub(crate) fn python_zenoh() -> Result<(), String> {
     let o = Command::new("python3")
         .args([
             "-c",

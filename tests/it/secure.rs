@@ -73,7 +73,7 @@ fn zenohd() -> Result<String, String> {
 }
 
 /// zenohd, or `None` after saying why `test` skips (a failure where CI requires it).
-fn zenohd_or_skip(test: &str) -> Option<String> {
+pub(crate) fn zenohd_or_skip(test: &str) -> Option<String> {
     match zenohd() {
         Ok(exe) => Some(exe),
         Err(why) => {

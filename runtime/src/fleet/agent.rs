@@ -43,6 +43,9 @@ pub enum AgentRole {
     /// The sim, the leader nodes and the robots of `--id` on one session: a
     /// fleet on one host, its nodes talking inside one process.
     Host,
+    /// The fleet's ROS 2 face: what it hears of the fleet as ROS 2 topics
+    /// (docs/ros2.md), until Ctrl-C.
+    Ros2,
 }
 
 impl AgentRole {
@@ -54,6 +57,7 @@ impl AgentRole {
             AgentRole::Robot => "robot",
             AgentRole::Monitor => "monitor",
             AgentRole::Host => "host",
+            AgentRole::Ros2 => "ros2",
         }
     }
 
@@ -145,6 +149,10 @@ pub struct FleetArgs {
     /// first tick, so that they miss nothing: `monitor`, `recorder`.
     #[arg(long = "await", value_name = "ROLE")]
     pub await_roles: Vec<String>,
+    /// How the fleet's ROS 2 face and ROS 2 bases join a ROS 2 graph.
+    #[command(flatten)]
+    #[serde(default)]
+    pub ros2: crate::ros2::Ros2Args,
     /// Rules set by a program (a study) instead of the flags; in-process agents only.
     #[arg(skip)]
     #[serde(skip)]
@@ -168,6 +176,7 @@ impl FleetArgs {
             startup_s: 30,
             netem: NetemArgs::default(),
             await_roles: Vec::new(),
+            ros2: crate::ros2::Ros2Args::default(),
             rules: None,
         }
     }
@@ -512,19 +521,12 @@ pub async fn run_agent(
             );
         }
     }
-    // The monitor observes: it is never impaired.
+    // The monitor and the ROS 2 face observe: they are never impaired, and
+    // as tools, with no flags they look for `formation run` on this host.
     let realtime = args.clock == ClockMode::Realtime;
-    let rules = if role == AgentRole::Monitor {
-        NetRules::none()
-    } else {
-        rules
-    };
-    // A monitor is a tool: with no flags it looks for `formation run` on this host.
-    let net = if role == AgentRole::Monitor {
-        net.or_local()?
-    } else {
-        net
-    };
+    let observer = matches!(role, AgentRole::Monitor | AgentRole::Ros2);
+    let rules = if observer { NetRules::none() } else { rules };
+    let net = if observer { net.or_local()? } else { net };
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
         .impaired(rules, realtime)
@@ -576,6 +578,7 @@ pub async fn run_agent(
             report.add_robots(robots);
             report.add_leader(leader);
         }),
+        AgentRole::Ros2 => ros2_face(&bus, &s, &args.ros2).await,
         AgentRole::Monitor => {
             let (_stop, never) = watch::channel(false);
             let run = (controller, seed);
@@ -604,6 +607,40 @@ pub async fn run_agent(
     }
     result?;
     Ok(report)
+}
+
+/// The ROS 2 face of the fleet `bus` hears, until Ctrl-C or SIGTERM.
+async fn ros2_face(
+    bus: &Bus,
+    s: &Scenario,
+    args: &crate::ros2::Ros2Args,
+) -> crate::error::Result<()> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let ros = args.open().await?;
+    let face =
+        crate::ros2::start_face(&bus.session, &ros, s, Some(bus.fleet.clone()), args).await?;
+    eprintln!(
+        "ROS 2: node {} in domain {}, {} topics, via {}; Ctrl-C ends it",
+        face.node(),
+        args.domain,
+        face.topics(),
+        args.connect.join(", ")
+    );
+    let mut term = signal(SignalKind::terminate())
+        .map_err(|e| crate::error::RuntimeError::Config(format!("cannot watch SIGTERM: {e}")))?;
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+    let stats = face.stop().await?;
+    eprintln!(
+        "ROS 2: {} messages published from {} fleet samples ({} dropped, {} undecodable)",
+        stats.published, stats.samples, stats.dropped, stats.undecodable
+    );
+    if let Err(e) = crate::tools::close(ros, Duration::from_secs(5)).await {
+        tracing::warn!("the ROS 2 session: {e}");
+    }
+    Ok(())
 }
 
 /// `formation agent`: one agent; its report as one JSON line with `--report`,

@@ -1,0 +1,392 @@
+//! ROS 2 over rmw_zenoh, the Zenoh side: a session in a ROS 2 graph (it
+//! joins rmw_zenoh's router, `ros2 run rmw_zenoh_cpp rmw_zenohd`, by
+//! default), a node and its publishers and subscriptions that ROS 2 tools
+//! see (their liveliness tokens), samples put with rmw_zenoh's attachment
+//! and taken only with one; and the fleet's ROS 2 face on top: what a
+//! session hears of the fleet through [`formation_viz::ros2::Ros2View`].
+//! The names and encodings are [`formation_wire::ros2`]'s.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use formation_sim::Scenario;
+use formation_viz::ros2::{Ros2View, RosTopic};
+use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
+use formation_wire::protocol::Payload;
+use formation_wire::ros2::graph::{Attachment, EntityKind, Qos, RosNode, gid, namespace};
+use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinHandle;
+use zenoh::Session;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
+
+use crate::bus::{NetArgs, SessionMode, format_of};
+use crate::error::{Result, RuntimeError};
+
+/// Where ROS 2 nodes on this host find each other: rmw_zenoh's router.
+pub const ROUTER: &str = "tcp/127.0.0.1:7447";
+
+/// How a fleet's agents join a ROS 2 graph.
+#[derive(clap::Args, Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Ros2Args {
+    /// The ROS 2 domain (ROS_DOMAIN_ID) of the topics.
+    #[arg(
+        id = "ros2_domain",
+        long = "domain",
+        env = "ROS_DOMAIN_ID",
+        default_value_t = 0
+    )]
+    pub domain: u32,
+    /// The ROS 2 namespace of the fleet's topics (default: the root);
+    /// `/tf` and `/clock` stay global.
+    #[arg(
+        id = "ros2_namespace",
+        long = "namespace",
+        value_name = "NS",
+        default_value = ""
+    )]
+    pub namespace: String,
+    /// Where the ROS 2 graph is: rmw_zenoh's router (or any of its peers).
+    #[arg(id = "ros2_connect", long = "ros2-connect", value_name = "ENDPOINT", default_value = ROUTER)]
+    pub connect: Vec<String>,
+}
+
+impl Default for Ros2Args {
+    fn default() -> Ros2Args {
+        Ros2Args {
+            domain: 0,
+            namespace: String::new(),
+            connect: vec![ROUTER.to_string()],
+        }
+    }
+}
+
+impl Ros2Args {
+    /// A peer session that links to the graph's router, as an rmw_zenoh node
+    /// does; it opens with the router down and links once it is up.
+    pub async fn open(&self) -> Result<Session> {
+        NetArgs {
+            mode: Some(SessionMode::Peer),
+            connect: self.connect.clone(),
+            ..NetArgs::default()
+        }
+        .open()
+        .await
+    }
+}
+
+/// A node of the ROS 2 graph on a Zenoh session: its token, and its
+/// endpoints' ids.
+pub struct RosGraphNode {
+    session: Session,
+    node: RosNode,
+    zid: [u8; 16],
+    next_entity: u32,
+    _token: LivelinessToken,
+}
+
+/// A publisher that ROS 2 sees: its token, and each sample with its attachment.
+pub struct RosPublisher {
+    publisher: Publisher<'static>,
+    key: String,
+    gid: [u8; 16],
+    sequence: i64,
+    _token: LivelinessToken,
+}
+
+/// A subscription that ROS 2 sees (so that a publisher matches it).
+pub struct RosSubscription<H> {
+    /// The Zenoh subscriber.
+    pub subscriber: Subscriber<H>,
+    _token: LivelinessToken,
+}
+
+fn unix_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+impl RosGraphNode {
+    /// Node `name` in `args`' domain and namespace, on `session`.
+    pub async fn declare(session: &Session, args: &Ros2Args, name: &str) -> Result<RosGraphNode> {
+        let zid = session.zid();
+        let node = RosNode {
+            domain: args.domain,
+            zid: zid.to_string(),
+            id: 0,
+            namespace: namespace(&args.namespace)
+                .map_err(|e| RuntimeError::Config(e.to_string()))?,
+            name: name.to_string(),
+        };
+        let token = declare_token(session, node.token()).await?;
+        Ok(RosGraphNode {
+            session: session.clone(),
+            zid: zid.to_le_bytes(),
+            node,
+            next_entity: 1,
+            _token: token,
+        })
+    }
+
+    /// Its fully qualified name, as `ros2 node list` prints it.
+    pub fn name(&self) -> String {
+        match self.node.namespace.as_str() {
+            "/" => format!("/{}", self.node.name),
+            ns => format!("{ns}/{}", self.node.name),
+        }
+    }
+
+    fn entity(&mut self) -> u32 {
+        self.next_entity += 1;
+        self.next_entity - 1
+    }
+
+    /// A publisher on `topic`: reliable, keep last 10. It waits for a slow
+    /// ROS 2 reader; the fleet does not, since the face reads it through a
+    /// queue of its own whose overflow is counted.
+    pub async fn publisher(&mut self, topic: &RosTopic) -> Result<RosPublisher> {
+        let entity = self.entity();
+        let token = self.node.endpoint_token(
+            entity,
+            EntityKind::Publisher,
+            &topic.name,
+            topic.ros_type,
+            topic.hash,
+            Qos::DEFAULT,
+        );
+        let publisher = self
+            .session
+            .declare_publisher(topic.key.clone())
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(RuntimeError::declare("declare a publisher on", &topic.key))?;
+        Ok(RosPublisher {
+            publisher,
+            key: topic.key.clone(),
+            gid: gid(self.zid, entity),
+            sequence: 0,
+            _token: declare_token(&self.session, token).await?,
+        })
+    }
+
+    /// A subscription's token on `topic` (fully qualified) of `ros_type`
+    /// with `hash`, and a subscriber to every type's data there
+    /// ([`formation_wire::ros2::graph::topic_selector`]) into `callback`.
+    pub async fn subscription<F>(
+        &mut self,
+        topic: &str,
+        types: &[(&str, &str)],
+        callback: F,
+    ) -> Result<RosSubscription<()>>
+    where
+        F: Fn(Sample) + Send + Sync + 'static,
+    {
+        let selector = formation_wire::ros2::graph::topic_selector(self.node.domain, topic);
+        let subscriber = self
+            .session
+            .declare_subscriber(selector.clone())
+            .callback(callback)
+            .await
+            .map_err(RuntimeError::declare("subscribe to", &selector))?;
+        // One token per type taken, as a node subscribed to each would have.
+        let mut token = None;
+        for (ros_type, hash) in types {
+            let entity = self.entity();
+            let t = self.node.endpoint_token(
+                entity,
+                EntityKind::Subscription,
+                topic,
+                ros_type,
+                hash,
+                Qos::DEFAULT,
+            );
+            token = Some(declare_token(&self.session, t).await?);
+        }
+        Ok(RosSubscription {
+            subscriber,
+            _token: token
+                .ok_or_else(|| RuntimeError::Config("a subscription takes a type".into()))?,
+        })
+    }
+}
+
+async fn declare_token(session: &Session, key: String) -> Result<LivelinessToken> {
+    session
+        .liveliness()
+        .declare_token(key.clone())
+        .await
+        .map_err(RuntimeError::declare("declare the ROS 2 token", &key))
+}
+
+impl RosPublisher {
+    /// Puts one message (CDR, [`formation_wire::ros2::msg::encode`]) with its
+    /// attachment: the next sequence number, the wall clock, the publisher's id.
+    pub async fn put(&mut self, payload: Vec<u8>) -> Result<()> {
+        self.sequence += 1;
+        let attachment = Attachment {
+            sequence_number: self.sequence,
+            source_timestamp: unix_ns(),
+            source_gid: self.gid,
+        };
+        self.publisher
+            .put(payload)
+            .attachment(attachment.encode().to_vec())
+            .await
+            .map_err(|e| RuntimeError::Publish {
+                key: self.key.clone(),
+                reason: e.to_string(),
+            })
+    }
+}
+
+/// What the face did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct FaceStats {
+    /// Fleet samples it read.
+    pub samples: u64,
+    /// ROS 2 messages it published.
+    pub published: u64,
+    /// Fleet samples dropped because its queue was full.
+    pub dropped: u64,
+    /// Fleet samples that were no formation payload.
+    pub undecodable: u64,
+}
+
+/// The fleet's ROS 2 face, running.
+pub struct RunningFace {
+    node: String,
+    stop: oneshot::Sender<()>,
+    task: JoinHandle<Result<FaceStats>>,
+    published: Arc<AtomicU64>,
+    topics: usize,
+}
+
+/// The face's role in a fleet's liveliness tokens, `<fleet>/alive/ros2/0`,
+/// which a sim started with `--await ros2` waits for.
+pub const ROLE: &str = "ros2";
+
+/// How many fleet samples wait for the face before new ones are dropped.
+pub const QUEUE: usize = 8192;
+
+/// Starts the ROS 2 face of `fleet`, or of the fleets under the default one
+/// (those of `formation run`), as `fleet_session` hears them: node
+/// `formation` with a publisher per topic of [`Ros2View`] on `ros_session`.
+pub async fn start_face(
+    fleet_session: &Session,
+    ros_session: &Session,
+    s: &Scenario,
+    fleet: Option<Fleet>,
+    args: &Ros2Args,
+) -> Result<RunningFace> {
+    let mut view = Ros2View::new(s, args.domain, &args.namespace)
+        .map_err(|e| RuntimeError::Config(format!("--namespace: {e}")))?;
+    let mut node = RosGraphNode::declare(ros_session, args, "formation").await?;
+    let mut publishers = Vec::with_capacity(view.topics().len());
+    for topic in view.topics() {
+        publishers.push(node.publisher(topic).await?);
+    }
+    let topics = publishers.len();
+    let node_name = node.name();
+    let expr = fleet
+        .clone()
+        .unwrap_or_else(|| Fleet::new(DEFAULT_FLEET).expect("the default fleet"))
+        .all();
+    let (tx, mut rx) = mpsc::channel::<Sample>(QUEUE);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let full = dropped.clone();
+    let subscriber = fleet_session
+        .declare_subscriber(expr.clone())
+        .callback(move |s| {
+            if tx.try_send(s).is_err() {
+                full.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .await
+        .map_err(RuntimeError::declare("subscribe to", &expr))?;
+    // Once it hears the fleet, its token: a sim that awaits `ros2` starts then.
+    let presence = match &fleet {
+        Some(f) => Some(
+            declare_token(
+                fleet_session,
+                f.key(&Key::Alive(Who::new(Role::parse(ROLE), 0))),
+            )
+            .await?,
+        ),
+        None => None,
+    };
+    let published = Arc::new(AtomicU64::new(0));
+    let count = published.clone();
+    let (stop, mut stopped) = oneshot::channel();
+    let task = tokio::spawn(async move {
+        let _node = node;
+        let mut stats = FaceStats::default();
+        let mut out = Vec::new();
+        loop {
+            let sample = tokio::select! {
+                s = rx.recv() => match s { Some(s) => s, None => break },
+                _ = &mut stopped => break,
+            };
+            let Some((_, key)) = Key::split(sample.key_expr().as_str()) else {
+                continue;
+            };
+            if !matches!(key, Key::Truth | Key::Cmd(_) | Key::Estimate(_)) {
+                continue;
+            }
+            let bytes = sample.payload().to_bytes();
+            let format = format_of(&sample.encoding().to_string());
+            match Payload::decode(&key, &bytes, format) {
+                Some(Ok(payload)) => {
+                    stats.samples += 1;
+                    view.sample(&key, &payload, &mut out);
+                }
+                _ => stats.undecodable += 1,
+            }
+            for m in out.drain(..) {
+                publishers[m.topic].put(m.payload).await?;
+                stats.published += 1;
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        drop(presence);
+        drop(subscriber);
+        stats.dropped = dropped.load(Ordering::Relaxed);
+        Ok(stats)
+    });
+    Ok(RunningFace {
+        node: node_name,
+        stop,
+        task,
+        published,
+        topics,
+    })
+}
+
+impl RunningFace {
+    /// The node's fully qualified name, e.g. `/formation`.
+    pub fn node(&self) -> &str {
+        &self.node
+    }
+
+    /// The topics it publishes on.
+    pub fn topics(&self) -> usize {
+        self.topics
+    }
+
+    /// ROS 2 messages published so far.
+    pub fn published(&self) -> u64 {
+        self.published.load(Ordering::Relaxed)
+    }
+
+    /// Stops the face (its tokens go with it); what it did.
+    pub async fn stop(self) -> Result<FaceStats> {
+        let _ = self.stop.send(());
+        self.task
+            .await
+            .map_err(|e| RuntimeError::Config(format!("the ROS 2 face's task failed: {e}")))?
+    }
+}

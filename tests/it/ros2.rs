@@ -1,0 +1,223 @@
+//! The fleet in a ROS 2 graph over rmw_zenoh, checked by a ROS 2 node that
+//! independent code makes (`tests/ros2/ros_node.py`: the Python Zenoh client
+//! and rosbags' Jazzy typestore) through zenohd in rmw_zenohd's place.
+//! `.ci/run` installs them (FORMATION_REQUIRE_PYTHON_ZENOH, FORMATION_ZENOHD);
+//! elsewhere a test says why it skips.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
+
+use crate::cli::Scratch;
+use crate::common::{PATIENT, formation_ok};
+
+const NODE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2/ros_node.py");
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2/fixtures.py");
+
+/// Python with the Zenoh client and rosbags, or why not.
+fn python_ros() -> Result<(), String> {
+    crate::python::python_zenoh()?;
+    let o = Command::new("python3")
+        .args(["-c", "import rosbags.typesys"])
+        .output()
+        .map_err(|e| e.to_string())?;
+    if !o.status.success() {
+        return Err("no rosbags (pip install rosbags)".to_string());
+    }
+    Ok(())
+}
+
+/// A router in rmw_zenohd's place on a free port, or `None` after saying why
+/// `test` skips (a failure where CI requires the tools).
+fn graph_or_skip(test: &str) -> Option<(Proc, String)> {
+    let zenohd = crate::secure::zenohd_or_skip(test)?;
+    if let Err(why) = python_ros() {
+        assert!(
+            std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
+            "required but unavailable: {why}"
+        );
+        eprintln!("SKIPPED {test}: {why}");
+        return None;
+    }
+    let port = free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let router = Proc::spawn(
+        Command::new(zenohd)
+            .args(["-l", &endpoint, "--no-multicast-scouting"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "zenohd",
+    )
+    .unwrap();
+    wait_listening(port, Duration::from_secs(30)).unwrap();
+    Some((router, endpoint))
+}
+
+/// `ros_node.py watch` on `topic`, once it says it is subscribed.
+fn watch(
+    endpoint: &str,
+    topic: &str,
+    count: usize,
+) -> (Proc, BufReader<std::process::ChildStdout>) {
+    let mut node = Proc::spawn(
+        Command::new("timeout")
+            .args(["150", "python3", NODE, "watch", endpoint, "--topic", topic])
+            .args(["--count", &count.to_string(), "--timeout", "120"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit()),
+        "ros_node",
+    )
+    .unwrap();
+    let mut out = BufReader::new(node.child().stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready", "the ROS 2 node did not start");
+    (node, out)
+}
+
+/// What `watch` printed at its end.
+fn watched(mut node: Proc, mut out: BufReader<std::process::ChildStdout>) -> serde_json::Value {
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    node.wait_exit(Duration::from_secs(150)).unwrap();
+    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"))
+}
+
+/// `v_cmd, w_cmd` of a follower's per-tick CSV, by tick.
+fn commands(csv: &std::path::Path) -> BTreeMap<u64, (f64, f64)> {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (tick, v, w) = (col("tick"), col("v_cmd"), col("w_cmd"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[tick].parse().unwrap(),
+                (f[v].parse().unwrap(), f[w].parse().unwrap()),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_fixtures_are_what_rosbags_and_zenoh_ext_make_now() {
+    if let Err(why) = python_ros() {
+        assert!(
+            std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
+            "required but unavailable: {why}"
+        );
+        eprintln!("SKIPPED the_fixtures_are_what_rosbags_and_zenoh_ext_make_now: {why}");
+        return;
+    }
+    let o = Command::new("python3").arg(FIXTURES).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let committed = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/wire/src/ros2/fixtures.json"
+    ))
+    .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout),
+        committed,
+        "regenerate: python3 tests/ros2/fixtures.py > wire/src/ros2/fixtures.json"
+    );
+}
+
+#[test]
+fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
+    let name = "a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent";
+    let Some((_router, endpoint)) = graph_or_skip(name) else {
+        return;
+    };
+    let (node, out) = watch(&endpoint, "/robot_1/command", 300);
+    let dir = Scratch::new("ros2-face");
+    let common = [
+        "--controller",
+        "switching",
+        "--seed",
+        "2",
+        "--duration",
+        "3",
+        "--json",
+    ];
+    let run = formation_ok(
+        &[
+            &["run", "--ros2", "--ros2-connect", &endpoint, "--out"][..],
+            &[dir.0.to_str().unwrap()],
+            &PATIENT,
+            &common,
+        ]
+        .concat(),
+    );
+    // The face only reads: the run is still its seed's offline run.
+    let sim = formation_ok(&[&["simulate"][..], &common].concat());
+    assert_eq!(
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&sim.stdout)
+    );
+    let seen = watched(node, out);
+    assert!(
+        seen["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n == "/formation"),
+        "{}",
+        seen["nodes"]
+    );
+    let mut want: BTreeMap<String, &str> = BTreeMap::new();
+    for i in 0..3 {
+        want.insert(format!("/robot_{i}/pose"), "geometry_msgs/msg/PoseStamped");
+        want.insert(
+            format!("/robot_{i}/command"),
+            "geometry_msgs/msg/TwistStamped",
+        );
+    }
+    for i in 1..3 {
+        want.insert(
+            format!("/robot_{i}/estimate"),
+            "geometry_msgs/msg/PoseWithCovarianceStamped",
+        );
+    }
+    want.insert("/tf".into(), "tf2_msgs/msg/TFMessage");
+    want.insert("/markers".into(), "visualization_msgs/msg/MarkerArray");
+    want.insert("/clock".into(), "rosgraph_msgs/msg/Clock");
+    for (topic, ty) in &want {
+        assert_eq!(
+            seen["topics"][topic],
+            serde_json::json!([ty]),
+            "{topic} in {}",
+            seen["topics"]
+        );
+    }
+    // Every command robot 1 took, in order, with the fleet's own numbers.
+    let fleet = commands(&dir.0.join("switching-follower1.csv"));
+    let samples = seen["samples"].as_array().unwrap();
+    assert_eq!(samples.len(), fleet.len(), "one TwistStamped per tick");
+    for (k, s) in samples.iter().enumerate() {
+        assert_eq!(s["seq"], k as u64 + 1, "sequence numbers from 1");
+        assert_eq!(s["gid"], samples[0]["gid"], "one publisher");
+        let m = &s["msg"];
+        assert_eq!(m["header"]["frame_id"], "robot_1");
+        let stamp = m["header"]["stamp"]["sec"].as_f64().unwrap()
+            + m["header"]["stamp"]["nanosec"].as_f64().unwrap() * 1e-9;
+        let tick = (stamp / 0.01).round() as u64;
+        let (v, w) = fleet[&tick];
+        assert_eq!(
+            m["twist"]["linear"]["x"].as_f64().unwrap(),
+            v,
+            "v at tick {tick}"
+        );
+        assert_eq!(
+            m["twist"]["angular"]["z"].as_f64().unwrap(),
+            w,
+            "w at tick {tick}"
+        );
+    }
+    assert_eq!(seen["refused"]["bad_attachment"], 0);
+}
