@@ -148,6 +148,12 @@ pub fn enter_sched(args: &RunArgs) {
 }
 
 pub async fn run(args: RunArgs) -> Result<()> {
+    if args.fleet_args.ros2.cmd_vel.is_some() {
+        anyhow::bail!(
+            "--ros2-cmd-vel drives one ROS 2 base with one robot's commands: run that robot \
+             as `formation agent robot --id I --ros2-cmd-vel TOPIC` beside the others"
+        );
+    }
     let s = args.fleet_args.scenario()?;
     // A bad rules file is one error before any fleet starts.
     args.fleet_args.net_rules(&s)?;

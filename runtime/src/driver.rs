@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use formation_robot::netem::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
-use formation_wire::protocol::{DropReason, Input, Node, Notice, Output};
+use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload};
 use tokio::sync::mpsc;
 use zenoh::sample::{Sample, SampleKind};
 
@@ -31,6 +31,7 @@ enum Event {
     /// The keep-newest slot of subscription `i` holds a sample.
     Newest(usize),
     Presence(Who, bool),
+    Side(Input),
 }
 
 /// A sample held back by an injected delay, in order of release.
@@ -61,8 +62,25 @@ fn overflow(drops: &Drops, agent: &str, what: &dyn std::fmt::Display) {
     drops.count(agent, DropReason::Overflow, what);
 }
 
+/// What a node exchanges with the world besides its fleet: a copy of each
+/// of its publications (a ROS 2 base takes the wheel commands), and inputs
+/// from elsewhere (a ROS 2 joystick's velocity for the leader's body).
+#[derive(Default)]
+pub struct Side {
+    /// Gets a copy of each publication; a full queue loses the copy, never
+    /// holds up the node.
+    pub tap: Option<mpsc::Sender<(Key, Payload)>>,
+    /// Handed to the node as they come.
+    pub inputs: Option<mpsc::Receiver<Input>>,
+}
+
 /// Runs `node` on `bus` until it is done; the notices it made, stamped.
 pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
+    drive_with(bus, node, Side::default()).await
+}
+
+/// [`drive`], with what `side` gives and takes.
+pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Result<Vec<Stamped>> {
     let (tx, mut rx) = mpsc::channel::<Event>(QUEUE);
     let mut subscribers = Vec::new();
     let mut slots: Vec<Arc<Mutex<Option<Sample>>>> = Vec::new();
@@ -164,6 +182,9 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                         });
                     };
                     let bytes = payload.encode(bus.format)?;
+                    if let Some(tap) = &side.tap {
+                        let _ = tap.try_send((key.clone(), payload));
+                    }
                     publisher
                         .put(bytes)
                         .await
@@ -202,6 +223,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
         let event = tokio::select! {
             biased;
             event = rx.recv() => event,
+            Some(input) = recv_side(&mut side.inputs) => Some(Event::Side(input)),
             _ = sleep_until(wake) => None,
         };
         let now = Instant::now();
@@ -246,6 +268,7 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
                 }
             }
             Some(Event::Presence(who, up)) => node.handle(now, Input::Presence { who, up }),
+            Some(Event::Side(input)) => node.handle(now, input),
             None => {}
         }
         // Serve what is due even while samples keep coming.
@@ -286,6 +309,20 @@ fn release_due<N: Node>(
 fn feed<N: Node>(bus: &Bus, node: &mut N, now: Instant, sample: &Sample) {
     if let Some((key, payload)) = bus.decode(sample) {
         node.handle(now, Input::Sample { key, payload });
+    }
+}
+
+/// The next side input; never, without a queue or once it closed.
+async fn recv_side(inputs: &mut Option<mpsc::Receiver<Input>>) -> Option<Input> {
+    match inputs {
+        Some(rx) => match rx.recv().await {
+            Some(input) => Some(input),
+            None => {
+                *inputs = None;
+                std::future::pending().await
+            }
+        },
+        None => std::future::pending().await,
     }
 }
 

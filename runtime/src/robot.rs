@@ -16,8 +16,8 @@ use formation_wire::protocol::{Notice, StopEvent};
 
 use crate::ClockMode;
 use crate::bus::Bus;
-use crate::driver::drive;
-use crate::error::Result;
+use crate::driver::{Side, drive, drive_with};
+use crate::error::{Result, RuntimeError};
 
 /// A robot agent: the nodes of some robots on one session.
 pub struct RobotAgent<'a> {
@@ -31,6 +31,8 @@ pub struct RobotAgent<'a> {
     pub clock: ClockMode,
     /// How long to wait for the leader.
     pub startup: Duration,
+    /// A ROS 2 base that takes the robot's commands (`--ros2-cmd-vel`).
+    pub ros2: Option<&'a crate::ros2::Ros2Args>,
 }
 
 /// What the robots saw of a run.
@@ -63,11 +65,46 @@ impl RobotAgent<'_> {
             .collect()
     }
 
-    /// Runs until the end clock (and the leader has left).
+    /// Runs until the end clock (and the leader has left); with a ROS 2
+    /// base, every command the robot applies goes to it too.
     pub async fn run(&self) -> Result<RobotOutcome> {
         let mut set = NodeSet::new(self.nodes());
-        let notices = drive(self.bus, &mut set).await?;
-        Ok(RobotOutcome::of(&notices, set.into_nodes()))
+        let Some(args) = self.ros2.filter(|a| a.cmd_vel.is_some()) else {
+            let notices = drive(self.bus, &mut set).await?;
+            return Ok(RobotOutcome::of(&notices, set.into_nodes()));
+        };
+        let &[robot] = self.ids.as_slice() else {
+            return Err(RuntimeError::Config(format!(
+                "--ros2-cmd-vel drives one ROS 2 base: give the agent one --id, not {}",
+                self.ids.len()
+            )));
+        };
+        let ros = args.open().await?;
+        let (tap, applied) = tokio::sync::mpsc::channel(1024);
+        let base = {
+            let (ros, args, tc) = (ros.clone(), args.clone(), self.scenario.tc);
+            tokio::spawn(
+                async move { crate::ros2::drive_base(&ros, &args, robot, tc, applied).await },
+            )
+        };
+        let side = Side {
+            tap: Some(tap),
+            inputs: None,
+        };
+        let notices = drive_with(self.bus, &mut set, side).await;
+        let sent = base
+            .await
+            .map_err(|e| RuntimeError::Config(format!("the ROS 2 base's task failed: {e}")))?;
+        if let Err(e) = ros.close().await {
+            tracing::warn!("closing the ROS 2 session: {e}");
+        }
+        let sent = sent?;
+        tracing::info!(
+            "ROS 2 base: {} commands sent, {} zeros from the watchdog and at the end",
+            sent.commands,
+            sent.zeros
+        );
+        Ok(RobotOutcome::of(&notices?, set.into_nodes()))
     }
 }
 

@@ -50,6 +50,18 @@ pub struct Ros2Args {
         default_value = ""
     )]
     pub namespace: String,
+    /// A robot agent (one --id): send every command the robot applies to
+    /// this ROS 2 base's velocity topic, e.g. `/cmd_vel`, as
+    /// geometry_msgs/TwistStamped (Jazzy's bases, a TurtleBot 4), zero when
+    /// the commands stop.
+    #[arg(id = "ros2_cmd_vel", long = "ros2-cmd-vel", value_name = "TOPIC")]
+    pub cmd_vel: Option<String>,
+    /// With --ros2-cmd-vel: geometry_msgs/Twist instead, for older bases.
+    #[arg(long, requires = "ros2_cmd_vel", conflicts_with = "twist_stamped")]
+    pub twist: bool,
+    /// With --ros2-cmd-vel: geometry_msgs/TwistStamped (the default).
+    #[arg(long, requires = "ros2_cmd_vel")]
+    pub twist_stamped: bool,
     /// Where the ROS 2 graph is: rmw_zenoh's router (or any of its peers).
     #[arg(id = "ros2_connect", long = "ros2-connect", value_name = "ENDPOINT", default_value = ROUTER)]
     pub connect: Vec<String>,
@@ -60,6 +72,9 @@ impl Default for Ros2Args {
         Ros2Args {
             domain: 0,
             namespace: String::new(),
+            cmd_vel: None,
+            twist: false,
+            twist_stamped: false,
             connect: vec![ROUTER.to_string()],
         }
     }
@@ -388,5 +403,185 @@ impl RunningFace {
         self.task
             .await
             .map_err(|e| RuntimeError::Config(format!("the ROS 2 face's task failed: {e}")))?
+    }
+}
+
+/// What a ROS 2 base was sent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BaseStats {
+    /// Commands the robot applied, sent on.
+    pub commands: u64,
+    /// Zeros the watchdog sent while the commands had stopped, and at the end.
+    pub zeros: u64,
+}
+
+/// How long a base may go without a command before it is sent zero: three
+/// control periods, at least a tenth of a second.
+pub fn watchdog(tc: f64) -> std::time::Duration {
+    std::time::Duration::from_secs_f64((3.0 * tc).max(0.1))
+}
+
+/// Sends every command robot `robot` applies (its [`Key::Wheels`]
+/// publications, from `applied`) to the ROS 2 base on `args.cmd_vel`, through
+/// node `formation_robot_<robot>` on `ros`; zero whenever [`watchdog`] passes
+/// without one (a base keeps its last command otherwise), and once more when
+/// `applied` closes (the robot's run is over).
+pub async fn drive_base(
+    ros: &Session,
+    args: &Ros2Args,
+    robot: formation_wire::RobotId,
+    tc: f64,
+    mut applied: mpsc::Receiver<(Key, Payload)>,
+) -> Result<BaseStats> {
+    use formation_wire::ros2::graph::qualify;
+    use formation_wire::ros2::msg::{self as ros2, Header, Time, Twist, TwistStamped};
+    let topic = args.cmd_vel.as_deref().unwrap_or("cmd_vel");
+    let name = qualify(&args.namespace, topic)
+        .map_err(|e| RuntimeError::Config(format!("--ros2-cmd-vel: {e}")))?;
+    let mut node = RosGraphNode::declare(ros, args, &format!("formation_robot_{robot}")).await?;
+    let stamped = !args.twist;
+    let of = |domain: u32| {
+        if stamped {
+            RosTopic::of::<TwistStamped>(domain, name.clone())
+        } else {
+            RosTopic::of::<Twist>(domain, name.clone())
+        }
+    };
+    let mut publisher = node.publisher(&of(args.domain)).await?;
+    let encode = |v: f64, w: f64| {
+        let twist = Twist::unicycle(v, w);
+        if stamped {
+            let ns = unix_ns();
+            let m = TwistStamped {
+                header: Header {
+                    stamp: Time {
+                        sec: (ns / 1_000_000_000) as i32,
+                        nanosec: (ns % 1_000_000_000) as u32,
+                    },
+                    frame_id: "base_link".to_string(),
+                },
+                twist,
+            };
+            ros2::encode(&m)
+        } else {
+            ros2::encode(&twist)
+        }
+    };
+    let period = watchdog(tc);
+    let mut stats = BaseStats::default();
+    let mut due = tokio::time::Instant::now() + period;
+    loop {
+        tokio::select! {
+            got = applied.recv() => match got {
+                Some((Key::Wheels(id), Payload::Wheels(w))) if id == robot => {
+                    publisher.put(encode(w.twist.v, w.twist.w)).await?;
+                    stats.commands += 1;
+                    due = tokio::time::Instant::now() + period;
+                }
+                Some(_) => {}
+                None => break,
+            },
+            _ = tokio::time::sleep_until(due) => {
+                publisher.put(encode(0.0, 0.0)).await?;
+                stats.zeros += 1;
+                due = tokio::time::Instant::now() + period;
+            }
+        }
+    }
+    publisher.put(encode(0.0, 0.0)).await?;
+    stats.zeros += 1;
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use formation_wire::msg::{Guard, Wheels};
+    use formation_wire::ros2::graph::{Attachment, topic_key};
+    use formation_wire::ros2::msg::{Twist, TwistStamped, decode};
+    use std::time::Duration;
+
+    fn wheels(robot: u8, v: f64, w: f64) -> (Key, Payload) {
+        let w = Wheels {
+            tick: 0,
+            robot: robot.into(),
+            twist: formation_wire::Twist::new(v, w),
+            stopped: false,
+            from_substep: 0,
+            guard: Guard::default(),
+        };
+        (Key::Wheels(robot.into()), Payload::Wheels(w))
+    }
+
+    /// A base hears each applied command, zero from the watchdog while none
+    /// comes, and zero when the robot's run ends; another robot's are not its.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_base_is_sent_each_command_then_zero_when_they_stop_and_at_the_end() {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let listener = NetArgs {
+            mode: Some(SessionMode::Peer),
+            listen: vec![endpoint.clone()],
+            ..NetArgs::default()
+        }
+        .open()
+        .await
+        .unwrap();
+        let args = Ros2Args {
+            connect: vec![endpoint],
+            cmd_vel: Some("/cmd_vel".into()),
+            ..Ros2Args::default()
+        };
+        let (tx, got) = std::sync::mpsc::channel();
+        let _sub = listener
+            .declare_subscriber(topic_key::<TwistStamped>(0, "/cmd_vel"))
+            .callback(move |s| {
+                let att = Attachment::decode(&s.attachment().unwrap().to_bytes()).unwrap();
+                let m: TwistStamped = decode(&s.payload().to_bytes()).unwrap();
+                tx.send((att.sequence_number, m.twist)).unwrap();
+            })
+            .await
+            .unwrap();
+        let ros = args.open().await.unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let (applied, rx) = mpsc::channel(16);
+        let base = {
+            let (ros, args) = (ros.clone(), args.clone());
+            tokio::spawn(async move { drive_base(&ros, &args, 1, 0.01, rx).await })
+        };
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        applied.send(wheels(1, 0.4, 0.1)).await.unwrap();
+        applied.send(wheels(2, 9.0, 9.0)).await.unwrap();
+        // Silent for three watchdog periods, then the end.
+        tokio::time::sleep(3 * watchdog(0.01) + Duration::from_millis(50)).await;
+        drop(applied);
+        let stats = tokio::time::timeout(Duration::from_secs(10), base)
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let seen: Vec<(i64, Twist)> = got.try_iter().collect();
+        let cmd = seen
+            .iter()
+            .position(|(_, t)| *t == Twist::unicycle(0.4, 0.1))
+            .expect("the command");
+        let after: Vec<&Twist> = seen[cmd + 1..].iter().map(|(_, t)| t).collect();
+        assert!(
+            after.len() >= 3,
+            "zeros while silent and at the end: {seen:?}"
+        );
+        assert!(after.iter().all(|t| **t == Twist::default()), "{seen:?}");
+        assert!(seen.iter().all(|(_, t)| t.linear.x != 9.0), "robot 2's");
+        assert_eq!(stats.commands, 1);
+        assert_eq!(stats.zeros as usize, seen.len() - 1);
+        let seqs: Vec<i64> = seen.iter().map(|(s, _)| *s).collect();
+        assert_eq!(seqs, (1..=seen.len() as i64).collect::<Vec<_>>());
+        ros.close().await.unwrap();
+        listener.close().await.unwrap();
     }
 }

@@ -56,16 +56,18 @@ fn graph_or_skip(test: &str) -> Option<(Proc, String)> {
     Some((router, endpoint))
 }
 
-/// `ros_node.py watch` on `topic`, once it says it is subscribed.
+/// `ros_node.py watch` on `topic` with `more` of its flags, once it says it
+/// is subscribed.
 fn watch(
     endpoint: &str,
     topic: &str,
-    count: usize,
+    more: &[&str],
 ) -> (Proc, BufReader<std::process::ChildStdout>) {
     let mut node = Proc::spawn(
         Command::new("timeout")
             .args(["150", "python3", NODE, "watch", endpoint, "--topic", topic])
-            .args(["--count", &count.to_string(), "--timeout", "120"])
+            .args(["--timeout", "120"])
+            .args(more)
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit()),
         "ros_node",
@@ -134,7 +136,7 @@ fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
     let Some((_router, endpoint)) = graph_or_skip(name) else {
         return;
     };
-    let (node, out) = watch(&endpoint, "/robot_1/command", 300);
+    let (node, out) = watch(&endpoint, "/robot_1/command", &["--count", "300"]);
     let dir = Scratch::new("ros2-face");
     let common = [
         "--controller",
@@ -220,4 +222,115 @@ fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
         );
     }
     assert_eq!(seen["refused"]["bad_attachment"], 0);
+}
+
+/// A robot agent with a ROS 2 base: every command the robot applies reaches
+/// the base's `cmd_vel` as a TwistStamped, in order, and zero at the end (a
+/// base keeps its last command otherwise).
+#[test]
+fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
+    let name = "a_ros2_base_gets_every_command_its_robot_applies_then_zero";
+    let Some((_router, graph)) = graph_or_skip(name) else {
+        return;
+    };
+    let (node, out) = watch(
+        &graph,
+        "/base/cmd_vel",
+        &["--count", "100000", "--idle", "3"],
+    );
+    let port = free_port().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let common = [
+        "--controller",
+        "switching",
+        "--seed",
+        "4",
+        "--duration",
+        "2",
+        "--no-multicast-scouting",
+    ];
+    let mut monitor = Proc::spawn(
+        Command::new(env!("CARGO_BIN_EXE_formation"))
+            .args(["agent", "monitor", "--listen", &endpoint])
+            .args(common)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "monitor",
+    )
+    .unwrap();
+    wait_listening(port, Duration::from_secs(30)).unwrap();
+    let mut base = crate::zenoh::quiet(
+        &[
+            &["agent", "robot", "--id", "1", "--connect", &endpoint][..],
+            &["--ros2-cmd-vel", "/base/cmd_vel", "--ros2-connect", &graph],
+            &common,
+        ]
+        .concat(),
+    );
+    formation_ok(
+        &[
+            &["agent", "host", "--id", "0,2", "--await", "monitor"][..],
+            &["--connect", &endpoint],
+            &common,
+        ]
+        .concat(),
+    );
+    assert!(base.wait_exit(Duration::from_secs(60)).unwrap().success());
+    assert!(
+        monitor
+            .wait_exit(Duration::from_secs(60))
+            .unwrap()
+            .success()
+    );
+    let seen = watched(node, out);
+    assert!(
+        seen["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n == "/formation_robot_1"),
+        "{}",
+        seen["nodes"]
+    );
+    assert_eq!(
+        seen["topics"]["/base/cmd_vel"],
+        serde_json::json!(["geometry_msgs/msg/TwistStamped"])
+    );
+    let dir = Scratch::new("ros2-base");
+    formation_ok(
+        &[
+            &["simulate", "--out", dir.0.to_str().unwrap()][..],
+            &common[..6],
+        ]
+        .concat(),
+    );
+    let fleet: Vec<(f64, f64)> = commands(&dir.0.join("switching-follower1.csv"))
+        .into_values()
+        .collect();
+    let twists: Vec<(f64, f64)> = seen["samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            let t = &s["msg"]["twist"];
+            assert_eq!(s["msg"]["header"]["frame_id"], "base_link");
+            (
+                t["linear"]["x"].as_f64().unwrap(),
+                t["angular"]["z"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(twists.last(), Some(&(0.0, 0.0)), "zero at the end");
+    // Zeros only while the robot waits for its first command and after its last.
+    let moving: Vec<(f64, f64)> = twists
+        .iter()
+        .copied()
+        .skip_while(|t| *t == (0.0, 0.0))
+        .collect();
+    let last = moving.iter().rposition(|t| *t != (0.0, 0.0)).unwrap();
+    assert_eq!(
+        &moving[..=last],
+        &fleet[..],
+        "the base took every command, in order"
+    );
 }

@@ -3,7 +3,7 @@
 official Zenoh client and rosbags (its Jazzy typestore for CDR and type hashes):
 independent of formation's own encoders. Two verbs, each printing one JSON line.
 
-    ros_node.py watch ENDPOINT --topic /robot_1/command --count 50 [--timeout 60]
+    ros_node.py watch ENDPOINT --topic /robot_1/command --count 50 [--timeout 60] [--idle 3]
         Reads the ROS graph as `ros2 node list` and `ros2 topic list` do (the
         liveliness tokens under @ros2_lv/<domain>), and echoes --topic as
         `ros2 topic echo` would: decodes each sample with rosbags, refuses one
@@ -81,6 +81,7 @@ def watch(args):
     samples = []
     refused = {"no_attachment": 0, "bad_attachment": 0}
     done = threading.Event()
+    last = [None]  # when the last sample came
 
     def on_token(sample):
         entity = parse_token(str(sample.key_expr))
@@ -105,6 +106,7 @@ def watch(args):
                 return
             msg = TS.deserialize_cdr(sample.payload.to_bytes(), args.type)
             samples.append({"seq": seq, "source_ns": stamp, "gid": gid.hex(), "msg": as_json(msg)})
+            last[0] = time.time()
             if len(samples) >= args.count:
                 done.set()
 
@@ -117,7 +119,12 @@ def watch(args):
         )
         s.declare_subscriber(data_key(args.domain, args.topic, args.type), on_data)
         print("ready", flush=True)
-        done.wait(args.timeout)
+        start = time.time()
+        while not done.wait(0.1) and time.time() - start < args.timeout:
+            with lock:
+                quiet = last[0] is not None and time.time() - last[0] > args.idle
+            if quiet:
+                break
         with lock:
             entities = list(tokens.values())
             out = {
@@ -129,7 +136,7 @@ def watch(args):
         node.undeclare()
         sub_token.undeclare()
     print(json.dumps(out))
-    return 0 if len(out["samples"]) >= args.count else 1
+    return 0 if out["samples"] and (args.idle < 1e9 or len(out["samples"]) >= args.count) else 1
 
 
 def topic_list(entities):
@@ -201,6 +208,7 @@ def main():
     p.add_argument("--type", default="geometry_msgs/msg/TwistStamped")
     p.add_argument("--count", type=int, default=20)
     p.add_argument("--timeout", type=float, default=60.0)
+    p.add_argument("--idle", type=float, default=1e9, help="end this long after the last sample")
     p.add_argument("--v", type=float, default=0.0)
     p.add_argument("--w", type=float, default=0.0)
     p.add_argument("--seconds", type=float, default=5.0)

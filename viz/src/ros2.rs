@@ -49,7 +49,8 @@ pub struct RosTopic {
 }
 
 impl RosTopic {
-    fn of<M: RosMessage>(domain: u32, name: String) -> RosTopic {
+    /// Topic `name` (fully qualified) of type `M` in `domain`.
+    pub fn of<M: RosMessage>(domain: u32, name: String) -> RosTopic {
         RosTopic {
             key: topic_key::<M>(domain, &name),
             name,

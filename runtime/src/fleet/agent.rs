@@ -503,6 +503,13 @@ pub async fn run_agent(
         );
     }
     let s = args.scenario()?;
+    if args.ros2.cmd_vel.is_some() && role != AgentRole::Robot {
+        bail!(
+            "--ros2-cmd-vel drives a ROS 2 base with a robot's commands: give it to \
+             `formation agent robot --id I`, not the {}",
+            role.as_str()
+        );
+    }
     let outside = ids.ids().iter().find(|id| **id as usize > s.followers());
     if let (AgentRole::Robot | AgentRole::Host, Some(id)) = (role, outside) {
         bail!(
@@ -561,6 +568,7 @@ pub async fn run_agent(
         ids: ids.ids().to_vec(),
         clock: args.clock,
         startup: args.startup(),
+        ros2: (role == AgentRole::Robot).then_some(&args.ros2),
     };
     let result = match role {
         AgentRole::Sim => sim().run().await.map(|o| report.add_sim(o)),
