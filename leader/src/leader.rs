@@ -178,6 +178,9 @@ pub struct Leader {
     /// The members' centres in the parent's frame (the parent's first), for a
     /// rejoin's governor; an absent child's is at infinity.
     bodies: Vec<[f64; 2]>,
+    /// Steered from outside ([`Leader::steer`]): robot 0's velocity, in the
+    /// schedule's place.
+    steer: Option<Twist>,
 }
 
 /// Where each member's view of the tick is (the parent's and each child's),
@@ -325,7 +328,16 @@ impl Leader {
             frame_offset: 0.0,
             index,
             bodies: Vec::new(),
+            steer: None,
         }
+    }
+
+    /// From now on robot 0 drives at `u` (a joystick's velocity), not the
+    /// schedule's: the parent-0 machine commands it so, and a machine of a
+    /// follower parent turns its smoothed frame with the parent it hears
+    /// rather than with a schedule nobody follows.
+    pub fn steer(&mut self, u: Twist) {
+        self.steer = Some(u);
     }
 
     /// What it was made with.
@@ -391,7 +403,11 @@ impl Leader {
         out.estimate.seq = self.seq;
         out.commands.clear();
         out.estimate.followers.clear();
-        let reference = cfg.profile.at(tick);
+        let reference = match self.steer {
+            Some(u) if cfg.parent == 0 => u,
+            Some(_) => parent,
+            None => cfg.profile.at(tick),
+        };
         let ul = if cfg.parent == 0 {
             out.commands.push(Command {
                 tick,

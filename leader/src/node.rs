@@ -25,6 +25,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
+use formation_robot::Limits;
 use formation_robot::netem::{Fate, NetChannel};
 use formation_wire::geometry::Twist;
 use formation_wire::keys::{Key, Role, Selector, Who};
@@ -57,6 +58,18 @@ pub struct LeaderNodeConfig {
     pub view_nets: Vec<Option<NetChannel>>,
     /// Start as a hot standby of the leader of the same parent.
     pub standby: bool,
+    /// Robot 0 steered from outside ([`Input::Drive`]) instead of by the
+    /// schedule (wall clock only).
+    pub steered: Option<Steered>,
+}
+
+/// How the leader's body is steered from outside (a ROS 2 joystick).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Steered {
+    /// Robot 0's limits: every velocity is clipped to them.
+    pub limits: Limits,
+    /// Robot 0 stops when no velocity came for this long (and before the first).
+    pub timeout: Duration,
 }
 
 /// Ticks of views a standby keeps beyond the leader's last estimate: what it
@@ -148,6 +161,9 @@ pub struct LeaderNode {
     standby: Option<Standby>,
     /// When the last view came.
     last_view: Option<Instant>,
+    steered: Option<Steered>,
+    /// The last velocity from outside, clipped, and when it came.
+    drive: Option<(Twist, Instant)>,
     done: bool,
     out: Outbox,
 }
@@ -193,6 +209,8 @@ impl LeaderNode {
             sim_gone: None,
             standby: cfg.standby.then(Standby::default),
             last_view: None,
+            steered: cfg.steered,
+            drive: None,
             done: false,
             out: Outbox::default(),
         }
@@ -577,6 +595,12 @@ impl LeaderNode {
             if let Some(v) = p.parent_command {
                 self.parent_velocity = v;
             }
+            if let Some(s) = self.steered {
+                let fresh = self
+                    .drive
+                    .filter(|(_, at)| now.saturating_duration_since(*at) <= s.timeout);
+                self.leader.steer(fresh.map_or(Twist::ZERO, |(u, _)| u));
+            }
             self.leader
                 .step(tick, self.parent_velocity, &p.views, &mut self.step);
             for c in &self.step.commands {
@@ -698,6 +722,11 @@ impl Node for LeaderNode {
             }
             Input::Sample { .. } => {}
             Input::Presence { who, up } => self.on_presence(now, who, up),
+            Input::Drive(u) => {
+                if let Some(s) = self.steered {
+                    self.drive = Some((s.limits.saturate(u).0, now));
+                }
+            }
         }
         self.run_ready_ticks(now);
     }
@@ -747,6 +776,7 @@ mod tests {
             realtime,
             view_nets: Vec::new(),
             standby: false,
+            steered: None,
         })
     }
 
@@ -846,6 +876,47 @@ mod tests {
             unheard: 1,
         };
         assert!(outs.contains(&Output::Notice(late)), "{outs:?}");
+    }
+
+    #[test]
+    fn a_steered_leader_drives_its_body_at_the_joysticks_velocity_clipped_and_stops_without_it() {
+        let t0 = Instant::now();
+        let mut n = node(true);
+        n.steered = Some(Steered {
+            limits: Limits {
+                v_max: 0.5,
+                w_max: 1.0,
+            },
+            timeout: Duration::from_millis(100),
+        });
+        n.start(t0);
+        let body = |n: &mut LeaderNode, k: Tick, at: Instant| {
+            for robot in 0..3 {
+                n.handle(at, view(k, robot));
+            }
+            let c = commands(n);
+            c.iter()
+                .find(|c| c.robot == 0)
+                .expect("robot 0's command")
+                .twist
+        };
+        assert_eq!(body(&mut n, 0, ms(t0, 1)), Twist::ZERO, "nothing heard yet");
+        n.handle(ms(t0, 5), Input::Drive(Twist::new(2.0, -0.3)));
+        assert_eq!(
+            body(&mut n, 1, ms(t0, 10)),
+            Twist::new(0.5, -0.3),
+            "clipped"
+        );
+        assert_eq!(body(&mut n, 2, ms(t0, 105)), Twist::new(0.5, -0.3));
+        assert_eq!(body(&mut n, 3, ms(t0, 200)), Twist::ZERO, "timed out");
+        // A node not set up for it ignores a drive.
+        let mut plain = node(true);
+        plain.start(t0);
+        plain.handle(ms(t0, 5), Input::Drive(Twist::new(0.2, 0.0)));
+        assert_eq!(
+            body(&mut plain, 0, ms(t0, 10)),
+            plain.leader().config().profile.at(0)
+        );
     }
 
     #[test]
@@ -1041,6 +1112,7 @@ mod tests {
             realtime: false,
             view_nets: Vec::new(),
             standby: false,
+            steered: None,
         });
         let keys: Vec<Selector> = n.subscriptions().into_iter().map(|s| s.selector).collect();
         assert!(

@@ -380,6 +380,7 @@ impl Node for RobotNode {
                 }
                 self.leave_if_alone();
             }
+            Input::Drive(_) => {}
         }
     }
 

@@ -5,6 +5,7 @@
 
 use std::time::Duration;
 
+use formation_leader::node::Steered;
 use formation_leader::{ControllerKind, LeaderNode};
 use formation_sim::Scenario;
 use formation_sim::node::leader_config;
@@ -13,7 +14,7 @@ use formation_wire::protocol::Notice;
 
 use crate::ClockMode;
 use crate::bus::Bus;
-use crate::driver::{Stamped, drive};
+use crate::driver::{Side, Stamped, drive, drive_with};
 use crate::error::Result;
 
 /// The leader agent: every parent's leader node on a session.
@@ -32,6 +33,8 @@ pub struct LeaderAgent<'a> {
     pub gone_after_misses: u32,
     /// Start as the hot standby of the leader (see [`LeaderNode`]).
     pub standby: bool,
+    /// Steer robot 0 from a ROS 2 topic (`--leader-cmd-vel`).
+    pub ros2: Option<&'a crate::ros2::Ros2Args>,
 }
 
 impl LeaderAgent<'_> {
@@ -53,16 +56,41 @@ impl LeaderAgent<'_> {
                     view_nets.clone(),
                 );
                 cfg.standby = self.standby;
+                cfg.steered = self.steered().then(|| Steered {
+                    limits: s.limits(0),
+                    timeout: crate::ros2::DRIVE_TIMEOUT,
+                });
                 LeaderNode::new(cfg)
             })
             .collect()
     }
 
+    fn steered(&self) -> bool {
+        self.ros2.is_some_and(|a| a.leader_cmd_vel.is_some())
+    }
+
     /// Runs the nodes until the end of the run; what they held and missed.
+    /// Steered, robot 0 takes its velocity from the ROS 2 topic.
     pub async fn run(&self) -> Result<LeaderOutcome> {
         let mut set = NodeSet::new(self.nodes());
-        let notices = drive(self.bus, &mut set).await?;
-        Ok(LeaderOutcome::of(&notices))
+        let Some(args) = self.ros2.filter(|_| self.steered()) else {
+            let notices = drive(self.bus, &mut set).await?;
+            return Ok(LeaderOutcome::of(&notices));
+        };
+        let ros = args.open().await?;
+        let (to, inputs) = tokio::sync::mpsc::channel(256);
+        let (bus, agent) = (self.bus, self.bus.agent.clone());
+        let joystick = crate::ros2::leader_drive(&ros, args, to, bus.drops.clone(), agent).await?;
+        let side = Side {
+            tap: None,
+            inputs: Some(inputs),
+        };
+        let notices = drive_with(bus, &mut set, side).await;
+        drop(joystick);
+        if let Err(e) = ros.close().await {
+            tracing::warn!("closing the ROS 2 session: {e}");
+        }
+        Ok(LeaderOutcome::of(&notices?))
     }
 }
 

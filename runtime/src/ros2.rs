@@ -13,7 +13,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use formation_sim::Scenario;
 use formation_viz::ros2::{Ros2View, RosTopic};
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
-use formation_wire::protocol::Payload;
+use formation_wire::protocol::{DropReason, Input, Payload};
 use formation_wire::ros2::graph::{Attachment, EntityKind, Qos, RosNode, gid, namespace};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
@@ -62,6 +62,12 @@ pub struct Ros2Args {
     /// With --ros2-cmd-vel: geometry_msgs/TwistStamped (the default).
     #[arg(long, requires = "ros2_cmd_vel")]
     pub twist_stamped: bool,
+    /// The leader agent, on the wall clock: robot 0 takes its velocity from
+    /// this ROS 2 topic (geometry_msgs/Twist or TwistStamped, e.g. from
+    /// teleop_twist_keyboard) instead of the scenario's schedule, clipped to
+    /// its limits, and stops when none came for half a second.
+    #[arg(id = "leader_cmd_vel", long = "leader-cmd-vel", value_name = "TOPIC")]
+    pub leader_cmd_vel: Option<String>,
     /// Where the ROS 2 graph is: rmw_zenoh's router (or any of its peers).
     #[arg(id = "ros2_connect", long = "ros2-connect", value_name = "ENDPOINT", default_value = ROUTER)]
     pub connect: Vec<String>,
@@ -75,6 +81,7 @@ impl Default for Ros2Args {
             cmd_vel: None,
             twist: false,
             twist_stamped: false,
+            leader_cmd_vel: None,
             connect: vec![ROUTER.to_string()],
         }
     }
@@ -491,6 +498,64 @@ pub async fn drive_base(
     publisher.put(encode(0.0, 0.0)).await?;
     stats.zeros += 1;
     Ok(stats)
+}
+
+/// How long robot 0 keeps a joystick's velocity without another.
+pub const DRIVE_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// A subscription to the leader's velocity topic (`args.leader_cmd_vel`) on
+/// `ros`, as node `formation_leader`: each Twist or TwistStamped with an
+/// rmw_zenoh attachment becomes an [`Input::Drive`] on `to`; one without is
+/// refused and counted ([`DropReason::NoAttachment`]), as one that does not
+/// decode ([`DropReason::Malformed`]), in `drops` under `agent`.
+pub async fn leader_drive(
+    ros: &Session,
+    args: &Ros2Args,
+    to: mpsc::Sender<Input>,
+    drops: Arc<crate::bus::Drops>,
+    agent: String,
+) -> Result<(RosGraphNode, RosSubscription<()>)> {
+    use formation_wire::ros2::graph::{key_type, qualify};
+    use formation_wire::ros2::msg::{RosMessage, Twist, TwistStamped, decode};
+    let topic = args.leader_cmd_vel.as_deref().unwrap_or("cmd_vel");
+    let name = qualify(&args.namespace, topic)
+        .map_err(|e| RuntimeError::Config(format!("--leader-cmd-vel: {e}")))?;
+    let mut node = RosGraphNode::declare(ros, args, "formation_leader").await?;
+    let shown = name.clone();
+    let callback = move |sample: Sample| {
+        let refuse = |reason: DropReason, why: &dyn std::fmt::Display| {
+            drops.count(&agent, reason, &format!("{shown}: {why}"));
+        };
+        let attached = sample
+            .attachment()
+            .map(|a| Attachment::decode(&a.to_bytes()));
+        match attached {
+            None => return refuse(DropReason::NoAttachment, &"no attachment"),
+            Some(Err(e)) => return refuse(DropReason::NoAttachment, &e),
+            Some(Ok(_)) => {}
+        }
+        let bytes = sample.payload().to_bytes();
+        let twist = match key_type(sample.key_expr().as_str()).as_deref() {
+            Some(Twist::TYPE) => decode::<Twist>(&bytes),
+            Some(TwistStamped::TYPE) => decode::<TwistStamped>(&bytes).map(|m| m.twist),
+            _ => return refuse(DropReason::Schema, &"neither Twist nor TwistStamped"),
+        };
+        match twist {
+            Ok(t) => {
+                let u = formation_wire::Twist::new(t.linear.x, t.angular.z);
+                if to.try_send(Input::Drive(u)).is_err() {
+                    drops.count(&agent, DropReason::Overflow, &shown);
+                }
+            }
+            Err(e) => refuse(DropReason::Malformed, &e),
+        }
+    };
+    let types = [
+        (Twist::TYPE, Twist::HASH),
+        (TwistStamped::TYPE, TwistStamped::HASH),
+    ];
+    let sub = node.subscription(&name, &types, callback).await?;
+    Ok((node, sub))
 }
 
 #[cfg(test)]

@@ -511,7 +511,7 @@ impl Node for SimNode {
                 key,
                 payload: Payload::Wheels(w),
             } => self.on_wheels(now, key, w),
-            Input::Sample { .. } => {}
+            Input::Sample { .. } | Input::Drive(_) => {}
             Input::Presence { who, up } => {
                 let changed = if up {
                     self.departures.came_back(&who);
@@ -652,6 +652,7 @@ pub fn leader_config(
         realtime,
         view_nets,
         standby: false,
+        steered: None,
     }
 }
 

@@ -334,3 +334,112 @@ fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
         "the base took every command, in order"
     );
 }
+
+/// Robot 0 driven from ROS 2 (a teleop node's Twist on `--leader-cmd-vel`):
+/// it moves at that velocity rather than the schedule's, a sample without an
+/// attachment is refused and counted, and lockstep refuses the flag.
+#[test]
+fn a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused() {
+    let name = "a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused";
+    let lockstep = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["run", "--leader-cmd-vel", "/teleop/cmd_vel"])
+        .output()
+        .unwrap();
+    assert!(!lockstep.status.success());
+    assert!(
+        String::from_utf8_lossy(&lockstep.stderr).contains("--clock realtime"),
+        "{}",
+        String::from_utf8_lossy(&lockstep.stderr)
+    );
+    let Some((_router, graph)) = graph_or_skip(name) else {
+        return;
+    };
+    let (v, w) = (0.13, -0.21);
+    let mut teleop = Proc::spawn(
+        Command::new("timeout")
+            .args([
+                "60",
+                "python3",
+                NODE,
+                "drive",
+                &graph,
+                "--topic",
+                "/teleop/cmd_vel",
+            ])
+            .args(["--type", "geometry_msgs/msg/Twist", "--seconds", "12"])
+            .args([
+                "--v",
+                &v.to_string(),
+                "--w",
+                &w.to_string(),
+                "--bare-every",
+                "10",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+        "teleop",
+    )
+    .unwrap();
+    let dir = Scratch::new("ros2-teleop");
+    formation_ok(&[
+        "run",
+        "--clock",
+        "realtime",
+        "--duration",
+        "6",
+        "--controller",
+        "switching",
+        "--leader-cmd-vel",
+        "/teleop/cmd_vel",
+        "--ros2-connect",
+        &graph,
+        "--out",
+        dir.0.to_str().unwrap(),
+    ]);
+    teleop.wait_exit(Duration::from_secs(60)).unwrap();
+    // Robot 0's velocity, tick by tick, from its poses; the middle of the run.
+    let text = std::fs::read_to_string(dir.0.join("switching-follower1.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (x, y, th) = (col("leader_x"), col("leader_y"), col("leader_th"));
+    let poses: Vec<[f64; 3]> = lines
+        .map(|l| {
+            let f: Vec<f64> = l
+                .split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect();
+            [f[x], f[y], f[th]]
+        })
+        .collect();
+    let tc = 0.01;
+    let middle = &poses[100..poses.len() - 100];
+    let n = (middle.len() - 1) as f64;
+    let speed = middle
+        .windows(2)
+        .map(|p| (p[1][0] - p[0][0]).hypot(p[1][1] - p[0][1]) / tc)
+        .sum::<f64>()
+        / n;
+    let turn = middle
+        .windows(2)
+        .map(|p| formation_wire::wrap(p[1][2] - p[0][2]) / tc)
+        .sum::<f64>()
+        / n;
+    assert!(
+        (speed - v).abs() < 0.1 * v,
+        "robot 0 at {speed} m/s, not {v}"
+    );
+    assert!(
+        (turn - w).abs() < 0.1 * w.abs(),
+        "robot 0 at {turn} rad/s, not {w}"
+    );
+    let runtime: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.0.join("runtime.json")).unwrap())
+            .unwrap();
+    let refused = runtime[0]["dropped"]["no_attachment"].as_u64().unwrap_or(0);
+    assert!(
+        refused > 0,
+        "no bare sample refused: {}",
+        runtime[0]["dropped"]
+    );
+}

@@ -11,9 +11,9 @@ independent of formation's own encoders. Two verbs, each printing one JSON line.
         the nodes, the topics with their types, and the samples.
 
     ros_node.py drive ENDPOINT --topic /leader/cmd_vel --type geometry_msgs/msg/Twist
-                      --v 0.2 --w -0.1 --seconds 6 [--bare 5]
+                      --v 0.2 --w -0.1 --seconds 6 [--bare-every 10]
         Publishes --type on --topic at 20 Hz as a teleop node would (node and
-        publisher tokens, the attachment), after --bare samples without one.
+        publisher tokens, the attachment), every --bare-every-th without one.
 """
 
 import argparse
@@ -184,7 +184,7 @@ def drive(args):
             else:
                 msg = twist
             payload = bytes(TS.serialize_cdr(msg, args.type))
-            if sent["bare"] < args.bare:
+            if args.bare_every and (sent["bare"] + sent["with_attachment"]) % args.bare_every == 0:
                 pub.put(payload)
                 sent["bare"] += 1
             else:
@@ -212,7 +212,7 @@ def main():
     p.add_argument("--v", type=float, default=0.0)
     p.add_argument("--w", type=float, default=0.0)
     p.add_argument("--seconds", type=float, default=5.0)
-    p.add_argument("--bare", type=int, default=0)
+    p.add_argument("--bare-every", type=int, default=0, help="every Nth sample without an attachment")
     args = p.parse_args()
     return watch(args) if args.verb == "watch" else drive(args)
 

@@ -149,7 +149,7 @@ impl<N: Node> NodeSet<N> {
                 to.sort_unstable();
                 to.dedup();
             }
-            Input::Presence { .. } => to.extend(0..self.nodes.len()),
+            Input::Presence { .. } | Input::Drive(_) => to.extend(0..self.nodes.len()),
         }
         to.retain(|i| !self.done[*i]);
     }

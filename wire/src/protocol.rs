@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 
 use crate::codec::{self, CodecError, Format};
+use crate::geometry::Twist;
 use crate::keys::{Key, Selector, Who};
 use crate::msg::{Clock, Command, Estimate, RobotId, Tick, Truth, ViewAngles, Wheels};
 
@@ -101,6 +102,8 @@ pub enum DropReason {
     InjectedLoss,
     /// Duplicated on purpose; the copy is counted, the sample still used.
     InjectedDuplicate,
+    /// A ROS 2 sample without rmw_zenoh's attachment (rmw_zenoh drops those too).
+    NoAttachment,
 }
 
 impl DropReason {
@@ -124,6 +127,7 @@ impl DropReason {
             DropReason::Overflow => "overflow",
             DropReason::InjectedLoss => "injected_loss",
             DropReason::InjectedDuplicate => "injected_duplicate",
+            DropReason::NoAttachment => "no_attachment",
         }
     }
 
@@ -185,6 +189,10 @@ pub enum Input {
         /// Declared (true) or gone (false).
         up: bool,
     },
+    /// A velocity for the leader's body from outside the fleet (a ROS 2
+    /// joystick, `--leader-cmd-vel`), in the leader's stead of the schedule;
+    /// only a leader node set up for it takes it, others ignore it.
+    Drive(Twist),
 }
 
 impl Input {

@@ -183,6 +183,12 @@ impl FleetArgs {
 
     /// The scenario, cut, at its period and with generated followers as asked.
     pub fn scenario(&self) -> Result<Scenario> {
+        if self.ros2.leader_cmd_vel.is_some() && self.clock == ClockMode::Lockstep {
+            bail!(
+                "--leader-cmd-vel steers robot 0 from outside the fleet, which is no function \
+                 of the seed: a lockstep run cannot take it; add --clock realtime"
+            );
+        }
         let s = Scenario::load(&self.scenario)?.retimed(self.duration, self.tc)?;
         let mut s = match self.followers {
             Some(q) => s.with_generated_followers(q as usize),
@@ -503,6 +509,12 @@ pub async fn run_agent(
         );
     }
     let s = args.scenario()?;
+    if args.ros2.leader_cmd_vel.is_some() && role == AgentRole::Host {
+        bail!(
+            "--leader-cmd-vel steers the leader agent's robot 0: run the leader as its own \
+             agent (not in a host agent or with --one-session)"
+        );
+    }
     if args.ros2.cmd_vel.is_some() && role != AgentRole::Robot {
         bail!(
             "--ros2-cmd-vel drives a ROS 2 base with a robot's commands: give it to \
@@ -561,6 +573,7 @@ pub async fn run_agent(
         deadline: args.deadline(),
         gone_after_misses: args.gone_after_misses,
         standby,
+        ros2: (role == AgentRole::Leader).then_some(&args.ros2),
     };
     let robots = || RobotAgent {
         bus: &bus,
