@@ -496,6 +496,9 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         ));
     }
 
+    progress("the ROS 2 face");
+    figures.extend(ros2_face(&rt, quick)?);
+
     progress("peak memory of formation run");
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let dir = std::env::temp_dir().join(format!("formation-bench-{}", std::process::id()));
@@ -551,6 +554,103 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         print!("{}", table(&figures, quick));
     }
     Ok(())
+}
+
+/// What `formation run --ros2` costs: a lockstep paper run (switching) with
+/// the face, its ROS 2 messages read by a subscriber on loopback, against the
+/// same run without; runs of the two alternate so that the host's load falls
+/// on both alike. The face's messages per second of the run, too.
+fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let exe = std::env::current_exe().context("cannot find the formation executable")?;
+    let port = formation_runtime::fleet::process::free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let heard = Arc::new(AtomicU64::new(0));
+    let (reader, _sub) = rt.block_on(async {
+        let reader = formation_runtime::bus::NetArgs {
+            mode: Some(formation_runtime::bus::SessionMode::Peer),
+            listen: vec![endpoint.clone()],
+            ..Default::default()
+        }
+        .open()
+        .await?;
+        let count = heard.clone();
+        let sub = reader
+            .declare_subscriber("0/**")
+            .callback(move |_| {
+                count.fetch_add(1, Ordering::Relaxed);
+            })
+            .await
+            .map_err(|e| anyhow!("cannot subscribe to the face's topics: {e}"))?;
+        anyhow::Ok((reader, sub))
+    })?;
+    let duration = if quick { "10" } else { "40" };
+    let run = |ros2: bool| -> Result<(f64, u64)> {
+        let mut c = std::process::Command::new(&exe);
+        c.args([
+            "run",
+            "--controller",
+            "switching",
+            "--json",
+            "--duration",
+            duration,
+        ]);
+        if ros2 {
+            c.args(["--ros2", "--ros2-connect", &endpoint]);
+        }
+        let t = Instant::now();
+        let o = c.output().context("cannot run formation run")?;
+        let wall = t.elapsed().as_secs_f64() * 1e3;
+        if !o.status.success() {
+            return Err(anyhow!(
+                "formation run failed: {}",
+                String::from_utf8_lossy(&o.stderr)
+            ));
+        }
+        let published = String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .find_map(|l| l.strip_prefix("ROS 2: ")?.split(' ').next()?.parse().ok())
+            .unwrap_or(0);
+        Ok((wall, published))
+    };
+    let (mut ratios, mut rates, mut with_ms) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..if quick { 2 } else { 5 } {
+        let (without, _) = run(false)?;
+        let (with, published) = run(true)?;
+        ratios.push(with / without);
+        rates.push(published as f64 / (with / 1e3));
+        with_ms.push(with);
+    }
+    let heard = heard.load(Ordering::Relaxed);
+    rt.block_on(async { reader.close().await })
+        .map_err(|e| anyhow!("closing the reader: {e}"))?;
+    if heard == 0 {
+        return Err(anyhow!("the ROS 2 reader heard nothing of the face"));
+    }
+    Ok(vec![
+        Figure::of(
+            "ros2.run_ms",
+            format!("ros2: formation run --ros2, lockstep {duration} s (switching)"),
+            "ms",
+            with_ms,
+            None,
+        ),
+        Figure::of(
+            "ros2.run_ratio",
+            "ros2: formation run --ros2 over the same run without",
+            "x",
+            ratios,
+            None,
+        ),
+        Figure::of(
+            "ros2.messages_per_s",
+            "ros2: messages the face published per second of run",
+            "1/s",
+            rates,
+            None,
+        ),
+    ])
 }
 
 /// The leader's tick (us) against q, and the line q times the q = 2 per-follower cost.
