@@ -284,7 +284,6 @@ pub struct RunningFace {
     node: String,
     stop: oneshot::Sender<()>,
     task: JoinHandle<Result<FaceStats>>,
-    published: Arc<AtomicU64>,
     topics: usize,
 }
 
@@ -341,8 +340,6 @@ pub async fn start_face(
         ),
         None => None,
     };
-    let published = Arc::new(AtomicU64::new(0));
-    let count = published.clone();
     let (stop, mut stopped) = oneshot::channel();
     let task = tokio::spawn(async move {
         let _node = node;
@@ -371,7 +368,6 @@ pub async fn start_face(
             for m in out.drain(..) {
                 publishers[m.topic].put(m.payload).await?;
                 stats.published += 1;
-                count.fetch_add(1, Ordering::Relaxed);
             }
         }
         drop(presence);
@@ -383,7 +379,6 @@ pub async fn start_face(
         node: node_name,
         stop,
         task,
-        published,
         topics,
     })
 }
@@ -397,11 +392,6 @@ impl RunningFace {
     /// The topics it publishes on.
     pub fn topics(&self) -> usize {
         self.topics
-    }
-
-    /// ROS 2 messages published so far.
-    pub fn published(&self) -> u64 {
-        self.published.load(Ordering::Relaxed)
     }
 
     /// Stops the face (its tokens go with it); what it did.

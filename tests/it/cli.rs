@@ -387,7 +387,8 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
             stdout(&formation(&a))
         })
         .collect();
-    // The flags of cargo and rustfmt, which the pages name in build commands.
+    // The flags of cargo and rustfmt, which the pages name in build commands,
+    // and of ros2, in the ROS 2 side's commands (docs/ros2.md).
     let cargo = [
         "--release",
         "--bin",
@@ -396,6 +397,7 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
         "--all-targets",
         "--test",
         "--bench",
+        "--ros-args",
     ];
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let mut pages = vec![root.join("README.md"), root.join("SECURITY.md")];

@@ -39,14 +39,26 @@ pub(crate) fn python_zenoh() -> Result<(), String> {
     Ok(())
 }
 
+/// Whether `test` can run with the Python tools `ready` says of: a failure
+/// where CI requires them (FORMATION_REQUIRE_PYTHON_ZENOH), else why it skips.
+pub(crate) fn python_ready(test: &str, ready: Result<(), String>) -> bool {
+    match ready {
+        Ok(()) => true,
+        Err(why) => {
+            assert!(
+                std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
+                "required but unavailable: {why}"
+            );
+            eprintln!("SKIPPED {test}: {why}");
+            false
+        }
+    }
+}
+
 #[test]
 fn the_python_client_decodes_every_documented_key() {
-    if let Err(why) = python_zenoh() {
-        assert!(
-            std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
-            "required but unavailable: {why}"
-        );
-        eprintln!("SKIPPED the_python_client_decodes_every_documented_key: {why}");
+    let test = "the_python_client_decodes_every_documented_key";
+    if !python_ready(test, python_zenoh()) {
         return;
     }
     let port = free_port().unwrap();

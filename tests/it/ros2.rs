@@ -9,10 +9,11 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
+use formation_runtime::fleet::process::{Proc, Signal, free_port, wait_listening};
 
 use crate::cli::Scratch;
 use crate::common::{PATIENT, formation_ok};
+use crate::python::python_ready;
 
 const NODE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2/ros_node.py");
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2/fixtures.py");
@@ -34,12 +35,7 @@ fn python_ros() -> Result<(), String> {
 /// `test` skips (a failure where CI requires the tools).
 fn graph_or_skip(test: &str) -> Option<(Proc, String)> {
     let zenohd = crate::secure::zenohd_or_skip(test)?;
-    if let Err(why) = python_ros() {
-        assert!(
-            std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
-            "required but unavailable: {why}"
-        );
-        eprintln!("SKIPPED {test}: {why}");
+    if !python_ready(test, python_ros()) {
         return None;
     }
     let port = free_port().unwrap();
@@ -88,6 +84,12 @@ fn watched(mut node: Proc, mut out: BufReader<std::process::ChildStdout>) -> ser
     serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"))
 }
 
+/// `watch` listed node `name` (fully qualified), as `ros2 node list` would.
+fn assert_node(seen: &serde_json::Value, name: &str) {
+    let nodes = seen["nodes"].as_array().unwrap();
+    assert!(nodes.iter().any(|n| n == name), "{name} not in {nodes:?}");
+}
+
 /// `v_cmd, w_cmd` of a follower's per-tick CSV, by tick.
 fn commands(csv: &std::path::Path) -> BTreeMap<u64, (f64, f64)> {
     let text = std::fs::read_to_string(csv).unwrap();
@@ -108,12 +110,8 @@ fn commands(csv: &std::path::Path) -> BTreeMap<u64, (f64, f64)> {
 
 #[test]
 fn the_fixtures_are_what_rosbags_and_zenoh_ext_make_now() {
-    if let Err(why) = python_ros() {
-        assert!(
-            std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
-            "required but unavailable: {why}"
-        );
-        eprintln!("SKIPPED the_fixtures_are_what_rosbags_and_zenoh_ext_make_now: {why}");
+    let test = "the_fixtures_are_what_rosbags_and_zenoh_ext_make_now";
+    if !python_ready(test, python_ros()) {
         return;
     }
     let o = Command::new("python3").arg(FIXTURES).output().unwrap();
@@ -163,15 +161,7 @@ fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
         String::from_utf8_lossy(&sim.stdout)
     );
     let seen = watched(node, out);
-    assert!(
-        seen["nodes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|n| n == "/formation"),
-        "{}",
-        seen["nodes"]
-    );
+    assert_node(&seen, "/formation");
     let mut want: BTreeMap<String, &str> = BTreeMap::new();
     for i in 0..3 {
         want.insert(format!("/robot_{i}/pose"), "geometry_msgs/msg/PoseStamped");
@@ -226,7 +216,8 @@ fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
 
 /// A robot agent with a ROS 2 base: every command the robot applies reaches
 /// the base's `cmd_vel` as a TwistStamped, in order, and zero at the end (a
-/// base keeps its last command otherwise).
+/// base keeps its last command otherwise). The fleet's face runs beside it as
+/// `formation agent ros2`, which the sim awaits, until Ctrl-C.
 #[test]
 fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
     let name = "a_ros2_base_gets_every_command_its_robot_applies_then_zero";
@@ -267,14 +258,25 @@ fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
         ]
         .concat(),
     );
-    formation_ok(
+    // The fleet's face as an agent of its own, which the sim waits for.
+    let mut face = crate::zenoh::quiet(
         &[
-            &["agent", "host", "--id", "0,2", "--await", "monitor"][..],
-            &["--connect", &endpoint],
+            &["agent", "ros2", "--connect", &endpoint][..],
+            &["--ros2-connect", &graph],
             &common,
         ]
         .concat(),
     );
+    formation_ok(
+        &[
+            &["agent", "host", "--id", "0,2", "--await", "monitor"][..],
+            &["--await", "ros2", "--connect", &endpoint],
+            &common,
+        ]
+        .concat(),
+    );
+    face.signal(Signal::SIGINT).unwrap();
+    assert!(face.wait_exit(Duration::from_secs(30)).unwrap().success());
     assert!(base.wait_exit(Duration::from_secs(60)).unwrap().success());
     assert!(
         monitor
@@ -283,15 +285,8 @@ fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
             .success()
     );
     let seen = watched(node, out);
-    assert!(
-        seen["nodes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|n| n == "/formation_robot_1"),
-        "{}",
-        seen["nodes"]
-    );
+    assert_node(&seen, "/formation_robot_1");
+    assert_node(&seen, "/formation");
     assert_eq!(
         seen["topics"]["/base/cmd_vel"],
         serde_json::json!(["geometry_msgs/msg/TwistStamped"])
