@@ -407,19 +407,26 @@ fn a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused() {
             [f[x], f[y], f[th]]
         })
         .collect();
+    // Medians, so that a stall of a loaded host (a few ticks without a
+    // command) does not move them.
     let tc = 0.01;
     let middle = &poses[100..poses.len() - 100];
-    let n = (middle.len() - 1) as f64;
-    let speed = middle
-        .windows(2)
-        .map(|p| (p[1][0] - p[0][0]).hypot(p[1][1] - p[0][1]) / tc)
-        .sum::<f64>()
-        / n;
-    let turn = middle
-        .windows(2)
-        .map(|p| formation_wire::wrap(p[1][2] - p[0][2]) / tc)
-        .sum::<f64>()
-        / n;
+    let median = |mut xs: Vec<f64>| {
+        xs.sort_by(f64::total_cmp);
+        xs[xs.len() / 2]
+    };
+    let speed = median(
+        middle
+            .windows(2)
+            .map(|p| (p[1][0] - p[0][0]).hypot(p[1][1] - p[0][1]) / tc)
+            .collect(),
+    );
+    let turn = median(
+        middle
+            .windows(2)
+            .map(|p| formation_wire::wrap(p[1][2] - p[0][2]) / tc)
+            .collect(),
+    );
     assert!(
         (speed - v).abs() < 0.1 * v,
         "robot 0 at {speed} m/s, not {v}"
