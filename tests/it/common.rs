@@ -73,6 +73,23 @@ pub fn metric(
         })
 }
 
+/// What `ready` holds (an outside tool a test needs), or `None` after saying
+/// why `test` skips; a failure instead where CI requires the tool (the
+/// environment variable `required` is set).
+pub fn ready_or_skip<T>(test: &str, ready: Result<T, String>, required: &str) -> Option<T> {
+    match ready {
+        Ok(tool) => Some(tool),
+        Err(why) => {
+            assert!(
+                std::env::var_os(required).is_none(),
+                "required but unavailable: {why}"
+            );
+            eprintln!("SKIPPED {test}: {why}");
+            None
+        }
+    }
+}
+
 /// For a lockstep run that must equal its offline run: waits (the sim's and
 /// the leader's) long enough that no stall of a loaded host cuts a tick short.
 pub const PATIENT: [&str; 2] = ["--deadline-ms", "120000"];

@@ -42,17 +42,7 @@ pub(crate) fn python_zenoh() -> Result<(), String> {
 /// Whether `test` can run with the Python tools `ready` says of: a failure
 /// where CI requires them (FORMATION_REQUIRE_PYTHON_ZENOH), else why it skips.
 pub(crate) fn python_ready(test: &str, ready: Result<(), String>) -> bool {
-    match ready {
-        Ok(()) => true,
-        Err(why) => {
-            assert!(
-                std::env::var_os("FORMATION_REQUIRE_PYTHON_ZENOH").is_none(),
-                "required but unavailable: {why}"
-            );
-            eprintln!("SKIPPED {test}: {why}");
-            false
-        }
-    }
+    crate::common::ready_or_skip(test, ready, "FORMATION_REQUIRE_PYTHON_ZENOH").is_some()
 }
 
 #[test]

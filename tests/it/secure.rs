@@ -74,17 +74,7 @@ fn zenohd() -> Result<String, String> {
 
 /// zenohd, or `None` after saying why `test` skips (a failure where CI requires it).
 pub(crate) fn zenohd_or_skip(test: &str) -> Option<String> {
-    match zenohd() {
-        Ok(exe) => Some(exe),
-        Err(why) => {
-            assert!(
-                std::env::var_os("FORMATION_ZENOHD").is_none(),
-                "required but unavailable: {why}"
-            );
-            eprintln!("SKIPPED {test}: {why}");
-            None
-        }
-    }
+    crate::common::ready_or_skip(test, zenohd(), "FORMATION_ZENOHD")
 }
 
 /// A router and the agents of a fleet, as client processes of it.
