@@ -586,7 +586,7 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
         anyhow::Ok((reader, sub))
     })?;
     let duration = if quick { "10" } else { "40" };
-    let run = |ros2: bool| -> Result<(f64, u64)> {
+    let run = |ros2: bool| -> Result<f64> {
         let mut c = std::process::Command::new(&exe);
         c.args([
             "run",
@@ -608,26 +608,24 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
                 String::from_utf8_lossy(&o.stderr)
             ));
         }
-        let published = String::from_utf8_lossy(&o.stderr)
-            .lines()
-            .find_map(|l| l.strip_prefix("ROS 2: ")?.split(' ').next()?.parse().ok())
-            .unwrap_or(0);
-        Ok((wall, published))
+        Ok(wall)
     };
     let (mut ratios, mut rates, mut with_ms) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..if quick { 2 } else { 5 } {
-        let (without, _) = run(false)?;
-        let (with, published) = run(true)?;
+        let without = run(false)?;
+        let before = heard.load(Ordering::Relaxed);
+        let with = run(true)?;
+        // What the reader got, not what the face says it sent.
+        let got = heard.load(Ordering::Relaxed) - before;
+        if got == 0 {
+            return Err(anyhow!("the ROS 2 reader heard nothing of the face"));
+        }
         ratios.push(with / without);
-        rates.push(published as f64 / (with / 1e3));
+        rates.push(got as f64 / (with / 1e3));
         with_ms.push(with);
     }
-    let heard = heard.load(Ordering::Relaxed);
     rt.block_on(async { reader.close().await })
         .map_err(|e| anyhow!("closing the reader: {e}"))?;
-    if heard == 0 {
-        return Err(anyhow!("the ROS 2 reader heard nothing of the face"));
-    }
     Ok(vec![
         Figure::of(
             "ros2.run_ms",
@@ -645,7 +643,7 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
         ),
         Figure::of(
             "ros2.messages_per_s",
-            "ros2: messages the face published per second of run",
+            "ros2: messages a ROS 2 reader got from the face per second of run",
             "1/s",
             rates,
             None,

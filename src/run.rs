@@ -83,59 +83,24 @@ pub struct RunArgs {
     ros2: bool,
 }
 
-/// The sessions of the fleet's ROS 2 face: a peer of the hub (as the view
-/// is) and a session in the ROS 2 graph, for every controller's fleet.
-struct Ros2Face {
-    fleet: formation_runtime::tools::Session,
-    ros: formation_runtime::tools::Session,
-}
-
-impl Ros2Face {
-    async fn open(args: &formation_runtime::ros2::Ros2Args, hub: &str) -> Result<Ros2Face> {
-        let fleet = NetArgs {
-            connect: vec![hub.to_string()],
-            ..NetArgs::default()
-        }
-        .open()
-        .await?;
-        Ok(Ros2Face {
-            fleet,
-            ros: args.open().await?,
-        })
-    }
-
-    /// The face of `fleet`; where ROS 2 users find it, said.
-    async fn start(
-        &self,
-        s: &formation_sim::Scenario,
-        fleet: &formation_wire::keys::Fleet,
-        args: &formation_runtime::ros2::Ros2Args,
-    ) -> Result<formation_runtime::ros2::RunningFace> {
-        let face = formation_runtime::ros2::start_face(
-            &self.fleet,
-            &self.ros,
-            s,
-            Some(fleet.clone()),
-            args,
-        )
-        .await?;
-        eprintln!(
-            "ROS 2: node {} in domain {} with {} topics, via {} (ros2 topic list; docs/ros2.md)",
-            face.node(),
-            args.domain,
-            face.topics(),
-            args.connect.join(", ")
-        );
-        Ok(face)
-    }
-
-    async fn close(self) {
-        for session in [self.fleet, self.ros] {
-            if let Err(e) = session.close().await {
-                tracing::warn!("closing a session of the ROS 2 face: {e}");
-            }
-        }
-    }
+/// The ROS 2 face of `fleet`, on the tools' peer of the hub and the ROS 2
+/// graph's session; where ROS 2 users find it, said.
+async fn start_face(
+    sessions: &[formation_runtime::tools::Session; 2],
+    s: &formation_sim::Scenario,
+    fleet: &formation_wire::keys::Fleet,
+    args: &formation_runtime::ros2::Ros2Args,
+) -> Result<formation_runtime::ros2::RunningFace> {
+    let [tools, ros] = sessions;
+    let face = formation_runtime::ros2::start_face(tools, ros, s, fleet, args).await?;
+    eprintln!(
+        "ROS 2: node {} in domain {} with {} topics, via {} (ros2 topic list; docs/ros2.md)",
+        face.node(),
+        args.domain,
+        face.topics(),
+        args.connect.join(", ")
+    );
+    Ok(face)
 }
 
 /// Enters the agents' scheduling class where they are this process's tasks:
@@ -167,23 +132,27 @@ pub async fn run(args: RunArgs) -> Result<()> {
     };
     let hub = LocalHub::open().await?;
     let mut notice = Some(hub.notice());
-    // The view joins the hub as a tool would: a peer, which links to the
-    // fleet's peers itself (the hub routes only what routers and clients send).
-    let view = match &args.foxglove {
-        Some(addr) => {
-            let net = NetArgs {
+    // The view and the ROS 2 face join the hub as a tool would, on one peer
+    // session, which links to the fleet's peers itself (the hub routes only
+    // what routers and clients send).
+    let tools = match args.foxglove.is_some() || args.ros2 {
+        true => Some(
+            NetArgs {
                 connect: vec![hub.endpoint.clone()],
                 ..NetArgs::default()
-            };
-            let session = net.open().await?;
-            let running = crate::view::start(addr, &s, None, &session).await?;
-            Some((running, session))
-        }
-        None => None,
-    };
-    let ros2 = match args.ros2 {
-        true => Some(Ros2Face::open(&args.fleet_args.ros2, &hub.endpoint).await?),
+            }
+            .open()
+            .await?,
+        ),
         false => None,
+    };
+    let view = match (&args.foxglove, &tools) {
+        (Some(addr), Some(session)) => Some(crate::view::start(addr, &s, None, session).await?),
+        _ => None,
+    };
+    let ros2 = match (args.ros2, &tools) {
+        (true, Some(tools)) => Some([tools.clone(), args.fleet_args.ros2.open().await?]),
+        _ => None,
     };
     let mut traces = Vec::new();
     let mut metrics = Vec::new();
@@ -209,7 +178,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 fleet_args
                     .await_roles
                     .push(formation_runtime::ros2::ROLE.to_string());
-                Some(r.start(&s, &fleet, &args.fleet_args.ros2).await?)
+                Some(start_face(r, &s, &fleet, &args.fleet_args.ros2).await?)
             }
             None => None,
         };
@@ -272,14 +241,14 @@ pub async fn run(args: RunArgs) -> Result<()> {
         }
         figures.push(fig);
     }
-    if let Some((view, session)) = view {
+    if let Some(view) = view {
         eprintln!("{}", crate::view::stop(view).await?);
-        if let Err(e) = session.close().await {
-            tracing::warn!("closing the view's session: {e}");
-        }
     }
-    if let Some(r) = ros2 {
-        r.close().await;
+    let ros = ros2.map(|[_, ros]| ros);
+    for session in [tools, ros].into_iter().flatten() {
+        if let Err(e) = session.close().await {
+            tracing::warn!("closing the view's or the ROS 2 face's session: {e}");
+        }
     }
     if let Err(e) = hub.session.close().await {
         tracing::warn!("closing the local hub: {e}");

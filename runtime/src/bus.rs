@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use clap::ValueEnum;
-use formation_wire::codec::{self, Format};
+use formation_wire::codec::{self, CodecError, Format};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Payload};
 
@@ -618,6 +618,13 @@ pub fn format_of(encoding: &str) -> Format {
     }
 }
 
+/// The payload of `sample` as the type `key` carries, in the format its
+/// encoding names: `None` for a key with no payload, else the codec's verdict.
+pub fn payload_of(key: &Key, sample: &Sample) -> Option<std::result::Result<Payload, CodecError>> {
+    let format = format_of(&sample.encoding().to_string());
+    Payload::decode(key, &sample.payload().to_bytes(), format)
+}
+
 impl Bus {
     /// A session configured by `net`, for `agent` on `fleet`, publishing in `format`.
     pub async fn open(
@@ -732,14 +739,13 @@ impl Bus {
             return None;
         };
         let enc = sample.encoding().to_string();
-        let format = format_of(&enc);
         let schema = key.message_name().map(codec::schema)?;
         if enc.contains("formation/") && !enc.ends_with(schema.as_str()) {
             let detail = format!("{key_expr} carries {enc}, expected {schema}");
             self.drop(DropReason::Schema, &detail);
             return None;
         }
-        match Payload::decode(&key, &sample.payload().to_bytes(), format)? {
+        match payload_of(&key, sample)? {
             Ok(payload) => Some((key, payload)),
             Err(e) => {
                 self.drop(DropReason::from(&e), &format!("{key_expr}: {e}"));

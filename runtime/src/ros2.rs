@@ -12,7 +12,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use formation_sim::Scenario;
 use formation_viz::ros2::{Ros2View, RosTopic};
-use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
+use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::protocol::{DropReason, Input, Payload};
 use formation_wire::ros2::graph::{Attachment, EntityKind, Qos, RosNode, gid, namespace};
 use tokio::sync::{mpsc, oneshot};
@@ -23,7 +23,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
-use crate::bus::{NetArgs, SessionMode, format_of};
+use crate::bus::{NetArgs, SessionMode, payload_of};
 use crate::error::{Result, RuntimeError};
 
 /// Where ROS 2 nodes on this host find each other: rmw_zenoh's router.
@@ -120,11 +120,11 @@ pub struct RosPublisher {
     _token: LivelinessToken,
 }
 
-/// A subscription that ROS 2 sees (so that a publisher matches it).
-pub struct RosSubscription<H> {
-    /// The Zenoh subscriber.
-    pub subscriber: Subscriber<H>,
-    _token: LivelinessToken,
+/// A subscription that ROS 2 sees (so that a publisher matches it): its
+/// subscriber and a token per type it takes, held while it lives.
+pub struct RosSubscription {
+    _subscriber: Subscriber<()>,
+    _tokens: Vec<LivelinessToken>,
 }
 
 fn unix_ns() -> i64 {
@@ -204,7 +204,7 @@ impl RosGraphNode {
         topic: &str,
         types: &[(&str, &str)],
         callback: F,
-    ) -> Result<RosSubscription<()>>
+    ) -> Result<RosSubscription>
     where
         F: Fn(Sample) + Send + Sync + 'static,
     {
@@ -216,7 +216,7 @@ impl RosGraphNode {
             .await
             .map_err(RuntimeError::declare("subscribe to", &selector))?;
         // One token per type taken, as a node subscribed to each would have.
-        let mut token = None;
+        let mut tokens = Vec::with_capacity(types.len());
         for (ros_type, hash) in types {
             let entity = self.entity();
             let t = self.node.endpoint_token(
@@ -227,12 +227,11 @@ impl RosGraphNode {
                 hash,
                 Qos::DEFAULT,
             );
-            token = Some(declare_token(&self.session, t).await?);
+            tokens.push(declare_token(&self.session, t).await?);
         }
         Ok(RosSubscription {
-            subscriber,
-            _token: token
-                .ok_or_else(|| RuntimeError::Config("a subscription takes a type".into()))?,
+            _subscriber: subscriber,
+            _tokens: tokens,
         })
     }
 }
@@ -294,14 +293,14 @@ pub const ROLE: &str = "ros2";
 /// How many fleet samples wait for the face before new ones are dropped.
 pub const QUEUE: usize = 8192;
 
-/// Starts the ROS 2 face of `fleet`, or of the fleets under the default one
-/// (those of `formation run`), as `fleet_session` hears them: node
-/// `formation` with a publisher per topic of [`Ros2View`] on `ros_session`.
+/// Starts the ROS 2 face of `fleet` as `fleet_session` hears it: node
+/// `formation` with a publisher per topic of [`Ros2View`] on `ros_session`,
+/// reading only what it maps (the truth, the commands, the estimates).
 pub async fn start_face(
     fleet_session: &Session,
     ros_session: &Session,
     s: &Scenario,
-    fleet: Option<Fleet>,
+    fleet: &Fleet,
     args: &Ros2Args,
 ) -> Result<RunningFace> {
     let mut view = Ros2View::new(s, args.domain, &args.namespace)
@@ -313,33 +312,35 @@ pub async fn start_face(
     }
     let topics = publishers.len();
     let node_name = node.name();
-    let expr = fleet
-        .clone()
-        .unwrap_or_else(|| Fleet::new(DEFAULT_FLEET).expect("the default fleet"))
-        .all();
     let (tx, mut rx) = mpsc::channel::<Sample>(QUEUE);
     let dropped = Arc::new(AtomicU64::new(0));
-    let full = dropped.clone();
-    let subscriber = fleet_session
-        .declare_subscriber(expr.clone())
-        .callback(move |s| {
-            if tx.try_send(s).is_err() {
-                full.fetch_add(1, Ordering::Relaxed);
-            }
-        })
-        .await
-        .map_err(RuntimeError::declare("subscribe to", &expr))?;
+    let mut subscribers = Vec::new();
+    for selector in [
+        Selector::Key(Key::Truth),
+        Selector::Commands,
+        Selector::Estimates,
+    ] {
+        let expr = fleet.select(&selector);
+        let (tx, full) = (tx.clone(), dropped.clone());
+        let subscriber = fleet_session
+            .declare_subscriber(expr.clone())
+            .callback(move |s| {
+                if tx.try_send(s).is_err() {
+                    full.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(RuntimeError::declare("subscribe to", &expr))?;
+        subscribers.push(subscriber);
+    }
+    drop(tx);
     // Once it hears the fleet, its token: a sim that awaits `ros2` starts then.
-    let presence = match &fleet {
-        Some(f) => Some(
-            declare_token(
-                fleet_session,
-                f.key(&Key::Alive(Who::new(Role::parse(ROLE), 0))),
-            )
-            .await?,
-        ),
-        None => None,
-    };
+    let presence = declare_token(
+        fleet_session,
+        fleet.key(&Key::Alive(Who::new(Role::parse(ROLE), 0))),
+    )
+    .await?;
+    let fleet = fleet.clone();
     let (stop, mut stopped) = oneshot::channel();
     let task = tokio::spawn(async move {
         let _node = node;
@@ -350,15 +351,11 @@ pub async fn start_face(
                 s = rx.recv() => match s { Some(s) => s, None => break },
                 _ = &mut stopped => break,
             };
-            let Some((_, key)) = Key::split(sample.key_expr().as_str()) else {
+            let Some(key) = fleet.parse(sample.key_expr().as_str()) else {
+                stats.undecodable += 1;
                 continue;
             };
-            if !matches!(key, Key::Truth | Key::Cmd(_) | Key::Estimate(_)) {
-                continue;
-            }
-            let bytes = sample.payload().to_bytes();
-            let format = format_of(&sample.encoding().to_string());
-            match Payload::decode(&key, &bytes, format) {
+            match payload_of(&key, &sample) {
                 Some(Ok(payload)) => {
                     stats.samples += 1;
                     view.sample(&key, &payload, &mut out);
@@ -371,7 +368,7 @@ pub async fn start_face(
             }
         }
         drop(presence);
-        drop(subscriber);
+        drop(subscribers);
         stats.dropped = dropped.load(Ordering::Relaxed);
         Ok(stats)
     });
@@ -448,13 +445,9 @@ pub async fn drive_base(
     let encode = |v: f64, w: f64| {
         let twist = Twist::unicycle(v, w);
         if stamped {
-            let ns = unix_ns();
             let m = TwistStamped {
                 header: Header {
-                    stamp: Time {
-                        sec: (ns / 1_000_000_000) as i32,
-                        nanosec: (ns % 1_000_000_000) as u32,
-                    },
+                    stamp: Time::from_nanos(unix_ns()),
                     frame_id: "base_link".to_string(),
                 },
                 twist,
@@ -504,7 +497,7 @@ pub async fn leader_drive(
     to: mpsc::Sender<Input>,
     drops: Arc<crate::bus::Drops>,
     agent: String,
-) -> Result<(RosGraphNode, RosSubscription<()>)> {
+) -> Result<(RosGraphNode, RosSubscription)> {
     use formation_wire::ros2::graph::{key_type, qualify};
     use formation_wire::ros2::msg::{RosMessage, Twist, TwistStamped, decode};
     let topic = args.leader_cmd_vel.as_deref().unwrap_or("cmd_vel");

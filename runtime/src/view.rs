@@ -10,13 +10,12 @@ use formation_sim::Scenario;
 use formation_viz::logs::LogLine;
 use formation_viz::{Frame, LiveServer, Viewer};
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
-use formation_wire::protocol::Payload;
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 use zenoh::Session;
 use zenoh::sample::{Sample, SampleKind};
 
-use crate::bus::format_of;
+use crate::bus::payload_of;
 use crate::error::{Result, RuntimeError};
 
 /// How many samples wait for the view before new ones are dropped.
@@ -182,9 +181,7 @@ impl View {
                     self.stats.undecodable += 1;
                     return;
                 };
-                let bytes = s.payload().to_bytes();
-                let format = format_of(&s.encoding().to_string());
-                match Payload::decode(&key, &bytes, format) {
+                match payload_of(&key, &s) {
                     Some(Ok(payload)) => {
                         self.stats.samples += 1;
                         self.heard.fetch_add(1, Ordering::Relaxed);

@@ -638,8 +638,7 @@ async fn ros2_face(
 ) -> crate::error::Result<()> {
     use tokio::signal::unix::{SignalKind, signal};
     let ros = args.open().await?;
-    let face =
-        crate::ros2::start_face(&bus.session, &ros, s, Some(bus.fleet.clone()), args).await?;
+    let face = crate::ros2::start_face(&bus.session, &ros, s, &bus.fleet, args).await?;
     eprintln!(
         "ROS 2: node {} in domain {}, {} topics, via {}; Ctrl-C ends it",
         face.node(),

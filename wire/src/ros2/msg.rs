@@ -60,7 +60,12 @@ pub struct Time {
 impl Time {
     /// `t` seconds (non-negative; rounded to the nanosecond).
     pub fn from_secs(t: f64) -> Time {
-        let ns = (t.max(0.0) * 1e9).round() as u64;
+        Time::from_nanos((t.max(0.0) * 1e9).round() as i64)
+    }
+
+    /// `ns` nanoseconds (non-negative), e.g. since the Unix epoch.
+    pub fn from_nanos(ns: i64) -> Time {
+        let ns = ns.max(0);
         Time {
             sec: (ns / 1_000_000_000) as i32,
             nanosec: (ns % 1_000_000_000) as u32,
