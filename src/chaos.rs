@@ -798,7 +798,7 @@ impl RecordingFile {
             lost_before_kill_s: None,
             error: None,
         };
-        match crate::record::read_raw(path) {
+        match formation_viz::playback::raw_samples(path) {
             Ok((samples, truncated)) => {
                 file.samples = samples.len();
                 file.complete = truncated.is_none();

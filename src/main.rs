@@ -66,38 +66,25 @@ enum Command {
     Chaos(chaos::ChaosArgs),
 }
 
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum StudyKind {
-    /// Formation tracking against communication delay (fig. 11).
-    Delay,
-    /// (a) c(t) shapes and amplitude.
-    Signal,
-    /// (b) the restoring term on psi - psi_des in c(t) against the paper's pure law.
-    Feedback,
-    /// (c) the paper's Q against a Q matched to the simulated slip.
-    Noise,
-    /// (d) the schedules `paper` and `paper-text`.
-    Schedule,
-    /// Error and observability against depth in a formation tree (default chain-10).
-    Depth,
-    /// Error against the cameras' field of view: 360, 180, 120, 100 and 90 degrees,
-    /// the active laws with and without the view barrier.
-    Fov,
-    /// The paper's c(t) against the `gramian` law: the Pareto front of
-    /// estimate error against bearing excursion, with the effort.
-    Excitation,
-    /// The EKF, an inverse-distance EKF, a UKF and a first-estimates-Jacobian
-    /// EKF, with the paper's Q and a slip-matched Q, under each law.
-    Estimator,
-    /// The safety filter and the rejoin's governor on and off: wedge-100 under
-    /// both laws, circle-10, chaos's restart and a rejoin across the formation.
-    Safety,
+/// `study KIND`: an offline study of the sim's ([`formation_sim::study::Kind`],
+/// its help from there), or `None` for `safety`, which has cases of its own.
+#[derive(Clone, Copy)]
+struct StudyName(Option<formation_sim::study::Kind>);
+
+fn study_kinds() -> impl TypedValueParser<Value = StudyName> {
+    use formation_sim::study::Kind;
+    let kinds = Kind::ALL.map(|k| PossibleValue::new(k.as_str()).help(k.about()));
+    let safety = PossibleValue::new("safety").help(
+        "The safety filter and the rejoin's governor on and off: wedge-100 under both laws, circle-10, chaos's restart and a rejoin across the formation.",
+    );
+    PossibleValuesParser::new(kinds.into_iter().chain([safety]))
+        .map(|name| StudyName(Kind::parse(&name).ok()))
 }
 
 #[derive(clap::Args)]
 struct StudyArgs {
-    #[arg(value_enum)]
-    kind: StudyKind,
+    #[arg(value_parser = study_kinds())]
+    kind: StudyName,
     /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file
     /// (not used by `schedule`); default paper, chain-10 for `depth`.
     #[arg(long)]
@@ -253,60 +240,24 @@ fn seeds(first: u64, runs: u64) -> Vec<u64> {
 
 fn study(args: StudyArgs) -> Result<()> {
     use formation_sim::study::*;
-    if args.kind == StudyKind::Safety {
-        return safety_study(&args);
-    }
-    let scenario = args.scenario.clone().unwrap_or_else(|| {
-        match args.kind {
-            StudyKind::Depth => "chain-10",
-            _ => "paper",
-        }
-        .to_string()
-    });
+    let kind = match args.kind.0 {
+        Some(kind) => kind,
+        None => return safety_study(&args),
+    };
+    let scenario = (args.scenario.as_deref())
+        .unwrap_or(kind.default_scenario())
+        .to_string();
     let base = Scenario::load(&scenario)?;
     let both = [ControllerKind::Standard, ControllerKind::Switching];
-    let switching = [ControllerKind::Switching];
-    let (name, cases) = match args.kind {
-        StudyKind::Depth => ("depth", Vec::new()),
-        StudyKind::Delay => {
-            let delays = args.delays.clone().unwrap_or_else(default_delays);
-            ("delay", cases(&delay_variants(&base, &delays), &both))
-        }
-        StudyKind::Signal => ("signal", cases(&signal_variants(&base), &switching)),
-        StudyKind::Feedback => ("feedback", cases(&feedback_variants(&base), &switching)),
-        StudyKind::Noise => ("noise", cases(&noise_variants(&base), &both)),
-        StudyKind::Schedule => ("schedule", cases(&schedule_variants(), &both)),
-        StudyKind::Fov => ("fov", fov_cases(&base, &FIELDS_OF_VIEW)),
-        StudyKind::Excitation => {
-            let cases = excitation_cases(&base).into_iter().map(|(c, _)| c);
-            ("excitation", cases.collect())
-        }
-        StudyKind::Estimator => ("estimator", estimator_cases(&base)),
-        StudyKind::Safety => unreachable!("run by safety_study"),
-    };
-    if args.delays.is_some() && args.kind != StudyKind::Delay {
-        anyhow::bail!("--delays applies to `study delay` only");
-    }
-    if args.runtime == Runtime::Zenoh && args.kind != StudyKind::Delay {
+    if args.runtime == Runtime::Zenoh && kind != Kind::Delay {
         anyhow::bail!("--runtime zenoh applies to `study delay` only");
     }
-    if args.kind == StudyKind::Depth && base.tree().height() < 2 {
-        anyhow::bail!(
-            "scenario {} is a formation of depth one: `study depth` needs a tree (chain-N, wedge-N, or followers with a `parent`)",
-            base.name
-        );
-    }
+    let cases = kind.cases(&base, args.delays.as_deref())?;
+    let name = kind.as_str();
     let seeds = seeds(args.seed, args.runs);
-    let runs = match args.kind {
-        StudyKind::Depth => both.len() * seeds.len(),
-        _ => cases.len() * seeds.len(),
-    };
-    let bar = progress_bar(runs as u64);
+    let bar = progress_bar(kind.runs(&cases, &seeds) as u64);
     let result = match args.runtime {
-        Runtime::Offline if args.kind == StudyKind::Depth => {
-            depth_study(&base, &both, &seeds, &|| bar.inc(1))
-        }
-        Runtime::Offline => run_study(name, &cases, &seeds, &|| bar.inc(1)),
+        Runtime::Offline => run(kind, &base, &cases, &seeds, &|| bar.inc(1)),
         Runtime::Zenoh => {
             let z = formation_runtime::fleet::study::ZenohStudy {
                 scenario,
@@ -331,21 +282,21 @@ fn study(args: StudyArgs) -> Result<()> {
             std::fs::write(&path, text)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
-        match args.kind {
-            StudyKind::Depth => drop(figures::depth_figure(&result, dir)?),
-            StudyKind::Excitation => drop(figures::excitation_figure(&result, &base, dir)?),
+        match kind {
+            Kind::Depth => drop(figures::depth_figure(&result, dir)?),
+            Kind::Excitation => drop(figures::excitation_figure(&result, &base, dir)?),
             _ => {}
         }
     }
     if args.json {
         println!("{json}");
-    } else if args.kind == StudyKind::Excitation {
+    } else if kind == Kind::Excitation {
         print!(
             "{}\n{}",
             result.table_of(&EXCITATION_TABLE),
             excitation_comparison(&result)
         );
-    } else if args.kind == StudyKind::Estimator {
+    } else if kind == Kind::Estimator {
         print!("{}", result.table_of(&ESTIMATOR_TABLE));
     } else {
         print!("{}", result.table());

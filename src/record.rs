@@ -22,19 +22,19 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, anyhow, bail};
 use formation_sim::Scenario;
+use formation_viz::playback::Recorded;
 use formation_viz::{Frame, Viewer, raw};
+use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
 use tokio::sync::mpsc;
 
-use formation_runtime::bus::{NetArgs, format_of};
+use formation_runtime::bus::NetArgs;
 use formation_runtime::tools::{self, KeyFilter, Replayer};
 
 /// Samples held between the network and the disk (about 10 s of a
 /// 100-follower fleet); beyond it they are dropped and counted by key.
 const QUEUE: usize = 65_536;
-/// The metadata record of what was recorded and lost.
-const META_RECORDER: &str = "formation.recorder";
 
 #[derive(clap::Args)]
 pub struct RecordArgs {
@@ -190,7 +190,8 @@ impl Sink {
         self.put(raw, r.log_time, r.publish_time, &raw::wrap(&r.payload))?;
         // The live view's channels too, stamped with the receive time like the raw ones.
         if let Some((fleet, key)) = Key::split(&r.key)
-            && let Some(Ok(payload)) = Payload::decode(&key, &r.payload, format_of(&r.encoding))
+            && let Some(Ok(payload)) =
+                Payload::decode(&key, &r.payload, Format::of_encoding(&r.encoding))
         {
             let mut frames = Vec::new();
             self.viewer
@@ -222,7 +223,7 @@ impl Sink {
             metadata.insert(format!("lost/{key}"), n.to_string());
         }
         self.writer.write_metadata(&mcap::records::Metadata {
-            name: META_RECORDER.to_string(),
+            name: formation_viz::playback::RECORDER_METADATA.to_string(),
             metadata,
         })?;
         Ok(())
@@ -400,49 +401,13 @@ pub struct ReplayArgs {
     net: NetArgs,
 }
 
-/// One raw sample of a recording.
-pub struct Recorded {
-    pub key: String,
-    pub encoding: String,
-    pub log_time: u64,
-    pub payload: Vec<u8>,
-}
-
-/// The raw samples of a recording in time order, and whether the file ended
-/// early (a recorder that was killed): what was written before is still read.
-pub fn read_raw(path: &Path) -> Result<(Vec<Recorded>, Option<String>)> {
-    let mut out = Vec::new();
-    let truncated = formation_viz::playback::each_message(path, |m| {
-        let meta = &m.channel.metadata;
-        if raw::is_raw(meta)
-            && let Some(payload) = raw::payload(&m.channel.message_encoding, &m.data)
-        {
-            out.push(Recorded {
-                key: meta[raw::META_KEY].clone(),
-                encoding: meta[raw::META_ENCODING].clone(),
-                log_time: m.log_time,
-                payload,
-            });
-        }
-    })?;
-    if out.is_empty() && truncated.is_some() {
-        bail!(
-            "{} holds no readable sample: {}",
-            path.display(),
-            truncated.unwrap_or_default()
-        );
-    }
-    out.sort_by_key(|r| r.log_time);
-    Ok((out, truncated))
-}
-
 /// The fleets of the recorded keys.
 /// Samples of `fleet` in recordings, by key relative to the fleet: what
 /// each file reads back, a killed recorder's up to its last chunk.
 pub fn count_by_key(paths: &[PathBuf], fleet: &str) -> Result<BTreeMap<String, u64>> {
     let mut counts = BTreeMap::new();
     for path in paths {
-        let (samples, _) = read_raw(path)?;
+        let (samples, _) = formation_viz::playback::raw_samples(path)?;
         for r in samples {
             if let Some((f, key)) = Key::split(&r.key)
                 && f == fleet
@@ -539,7 +504,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
         return replay_to_foxglove(&args, addr).await;
     }
     let filter = KeyFilter::parse(&args.keys)?;
-    let (samples, truncated) = read_raw(&args.file)?;
+    let (samples, truncated) = formation_viz::playback::raw_samples(&args.file)?;
     if let Some(why) = &truncated {
         eprintln!(
             "warning: {} ends early ({why}); replaying the {} samples before that",

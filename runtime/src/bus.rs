@@ -596,7 +596,7 @@ impl Inbox {
 }
 
 /// The encoding a sample on `key` carries in `format`: the payload's layout,
-/// and the schema of the key's type.
+/// and the schema of the key's type; [`Format::of_encoding`] reads it back.
 pub fn encoding_of(key: &Key, format: Format) -> Encoding {
     let base = match format {
         Format::Bincode => Encoding::APPLICATION_OCTET_STREAM,
@@ -608,20 +608,10 @@ pub fn encoding_of(key: &Key, format: Format) -> Encoding {
     }
 }
 
-/// The payload format a sample's encoding (as text) says it is in: JSON, or
-/// else bincode; the inverse of [`encoding_of`].
-pub fn format_of(encoding: &str) -> Format {
-    if encoding.starts_with("application/json") {
-        Format::Json
-    } else {
-        Format::Bincode
-    }
-}
-
 /// The payload of `sample` as the type `key` carries, in the format its
 /// encoding names: `None` for a key with no payload, else the codec's verdict.
 pub fn payload_of(key: &Key, sample: &Sample) -> Option<std::result::Result<Payload, CodecError>> {
-    let format = format_of(&sample.encoding().to_string());
+    let format = Format::of_encoding(&sample.encoding().to_string());
     Payload::decode(key, &sample.payload().to_bytes(), format)
 }
 

@@ -527,6 +527,48 @@ impl Scenario {
         Ok(s)
     }
 
+    /// A scenario given as a TOML value (a table, as a program builds it
+    /// rather than a file: the Python package's dicts), checked as
+    /// [`Scenario::parse`] checks a file; errors name the field by its path.
+    pub fn from_value(value: toml::Value, origin: &str) -> Result<Scenario, ScenarioError> {
+        let invalid = |field: String, problem: String| ScenarioError::Invalid {
+            origin: origin.to_string(),
+            field,
+            problem,
+        };
+        if let Some(field) = non_finite_field(&value, "") {
+            return Err(invalid(field, "is not a finite number".into()));
+        }
+        let s: Scenario = serde_path_to_error::deserialize(value).map_err(|e| {
+            let field = e.path().to_string();
+            let message = e.into_inner().message().to_string();
+            // A missing or unknown field is named by the message, at its table's path.
+            match field.as_str() {
+                "." => ScenarioError::Parse {
+                    origin: origin.to_string(),
+                    message,
+                },
+                _ => invalid(field, message),
+            }
+        })?;
+        s.validate()
+            .map_err(|(field, problem)| invalid(field, problem))?;
+        Ok(s)
+    }
+
+    /// This scenario as a TOML value: what [`Scenario::from_value`] takes
+    /// back, field for field (a file's tables, nothing left at a default).
+    pub fn to_value(&self) -> toml::Value {
+        toml::Value::try_from(self).expect("a scenario is a TOML table")
+    }
+
+    /// Turns the robots' safety filter and a rejoin's governor on or off
+    /// together (`--safety on|off`).
+    pub fn set_safety(&mut self, on: bool) {
+        self.safety.enabled = on;
+        self.safety.rejoin = on;
+    }
+
     fn validate(&self) -> Result<(), (String, String)> {
         let bad = |field: &str, problem: &str| Err((field.to_string(), problem.to_string()));
         if self.tc <= 0.0 {
@@ -988,6 +1030,45 @@ fn non_finite_field(v: &toml::Value, path: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_scenario_comes_back_from_its_value_unchanged() {
+        for name in ["paper", "paper-text", "chain-10", "wedge-100"] {
+            let s = Scenario::load(name).unwrap();
+            assert_eq!(
+                Scenario::from_value(s.to_value(), name).unwrap(),
+                s,
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_bad_value_names_its_field() {
+        let mut v = Scenario::paper().to_value();
+        v["noise"]["psi_var"] = toml::Value::String("wide".into());
+        let e = Scenario::from_value(v, "dict").unwrap_err().to_string();
+        assert!(
+            e.contains("`noise.psi_var`") && e.contains("invalid type"),
+            "{e}"
+        );
+        let mut v = Scenario::paper().to_value();
+        v["tc"] = toml::Value::Float(-1.0);
+        let e = Scenario::from_value(v, "dict").unwrap_err().to_string();
+        assert_eq!(e, "scenario dict: field `tc` must be > 0");
+        let mut v = Scenario::paper().to_value();
+        v["slip"]["sigma_v"] = toml::Value::Float(f64::NAN);
+        let e = Scenario::from_value(v, "dict").unwrap_err().to_string();
+        assert!(e.contains("`slip.sigma_v` is not a finite number"), "{e}");
+        let mut v = Scenario::paper().to_value();
+        v.as_table_mut().unwrap().insert("speed".into(), 1.into());
+        let e = Scenario::from_value(v, "dict").unwrap_err().to_string();
+        assert!(e.contains("unknown field `speed`"), "{e}");
+        let mut v = Scenario::paper().to_value();
+        v["ekf"].as_table_mut().unwrap().remove("rho_floor");
+        let e = Scenario::from_value(v, "dict").unwrap_err().to_string();
+        assert!(e.contains("missing field") && e.contains("ekf"), "{e}");
+    }
 
     #[test]
     fn built_ins_match_the_paper() {

@@ -106,6 +106,171 @@ pub fn run_study(name: &str, cases: &[Case], seeds: &[u64], progress: &(dyn Fn()
     Study::assemble(name, cases, seeds, metrics)
 }
 
+/// The studies of [`run`]: what `formation study KIND` runs offline
+/// (the safety study has cases of its own: [`crate::safety_study`]);
+/// [`Kind::about`] says what each compares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[allow(missing_docs)] // Kind::about
+pub enum Kind {
+    Delay,
+    Signal,
+    Feedback,
+    Noise,
+    Schedule,
+    Depth,
+    Fov,
+    Excitation,
+    Estimator,
+}
+
+/// Why a study cannot run as asked.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    /// No study by that name.
+    #[error("unknown study {0:?}: one of {names}", names = Kind::NAMES.join(", "))]
+    Unknown(String),
+    /// Delays given to a study that sweeps something else.
+    #[error("delays apply to the delay study only")]
+    DelaysElsewhere,
+    /// The depth study of a formation one pair deep.
+    #[error(
+        "scenario {0} is a formation of depth one: the depth study needs a tree (chain-N, wedge-N, or followers with a `parent`)"
+    )]
+    Shallow(String),
+}
+
+impl Kind {
+    /// Every kind, in the order of [`Kind::NAMES`].
+    pub const ALL: [Kind; 9] = [
+        Kind::Delay,
+        Kind::Signal,
+        Kind::Feedback,
+        Kind::Noise,
+        Kind::Schedule,
+        Kind::Depth,
+        Kind::Fov,
+        Kind::Excitation,
+        Kind::Estimator,
+    ];
+    /// The names of the kinds, as the CLI and the study's output spell them.
+    pub const NAMES: [&str; 9] = [
+        "delay",
+        "signal",
+        "feedback",
+        "noise",
+        "schedule",
+        "depth",
+        "fov",
+        "excitation",
+        "estimator",
+    ];
+
+    /// What the study compares, in a sentence (the CLI's help).
+    pub fn about(self) -> &'static str {
+        match self {
+            Kind::Delay => "Formation tracking against communication delay (fig. 11).",
+            Kind::Signal => "(a) c(t) shapes and amplitude.",
+            Kind::Feedback => {
+                "(b) the restoring term on psi - psi_des in c(t) against the paper's pure law."
+            }
+            Kind::Noise => "(c) the paper's Q against a Q matched to the simulated slip.",
+            Kind::Schedule => "(d) the schedules `paper` and `paper-text`.",
+            Kind::Depth => {
+                "Error and observability against depth in a formation tree (default chain-10)."
+            }
+            Kind::Fov => {
+                "Error against the cameras' field of view: 360, 180, 120, 100 and 90 degrees, the active laws with and without the view barrier."
+            }
+            Kind::Excitation => {
+                "The paper's c(t) against the `gramian` law: the Pareto front of estimate error against bearing excursion, with the effort."
+            }
+            Kind::Estimator => {
+                "The EKF, an inverse-distance EKF, a UKF and a first-estimates-Jacobian EKF, with the paper's Q and a slip-matched Q, under each law."
+            }
+        }
+    }
+
+    /// The kind's name.
+    pub fn as_str(self) -> &'static str {
+        Kind::NAMES[Kind::ALL.iter().position(|k| *k == self).expect("listed")]
+    }
+
+    /// The kind called `name`.
+    pub fn parse(name: &str) -> Result<Kind, StudyError> {
+        Kind::NAMES
+            .iter()
+            .position(|n| *n == name)
+            .map(|i| Kind::ALL[i])
+            .ok_or_else(|| StudyError::Unknown(name.to_string()))
+    }
+
+    /// The scenario the study runs when none is given.
+    pub fn default_scenario(self) -> &'static str {
+        match self {
+            Kind::Depth => "chain-10",
+            _ => "paper",
+        }
+    }
+
+    /// The laws each variant runs under (`fov`, `excitation` and
+    /// `estimator` pick theirs case by case).
+    pub fn controllers(self) -> &'static [ControllerKind] {
+        match self {
+            Kind::Signal | Kind::Feedback => &[ControllerKind::Switching],
+            _ => &[ControllerKind::Standard, ControllerKind::Switching],
+        }
+    }
+
+    /// Its rows' cases on `base` (none for `depth`, whose rows are depths);
+    /// `delays` for `delay` only (default [`default_delays`]).
+    pub fn cases(self, base: &Scenario, delays: Option<&[f64]>) -> Result<Vec<Case>, StudyError> {
+        if delays.is_some() && self != Kind::Delay {
+            return Err(StudyError::DelaysElsewhere);
+        }
+        let laws = self.controllers();
+        Ok(match self {
+            Kind::Depth if base.tree().height() < 2 => {
+                return Err(StudyError::Shallow(base.name.clone()));
+            }
+            Kind::Depth => Vec::new(),
+            Kind::Delay => {
+                let delays = delays.map_or_else(default_delays, <[f64]>::to_vec);
+                cases(&delay_variants(base, &delays), laws)
+            }
+            Kind::Signal => cases(&signal_variants(base), laws),
+            Kind::Feedback => cases(&feedback_variants(base), laws),
+            Kind::Noise => cases(&noise_variants(base), laws),
+            Kind::Schedule => cases(&schedule_variants(), laws),
+            Kind::Fov => fov_cases(base, &FIELDS_OF_VIEW),
+            Kind::Excitation => excitation_cases(base).into_iter().map(|(c, _)| c).collect(),
+            Kind::Estimator => estimator_cases(base),
+        })
+    }
+
+    /// How many runs [`run`] makes.
+    pub fn runs(self, cases: &[Case], seeds: &[u64]) -> usize {
+        match self {
+            Kind::Depth => self.controllers().len() * seeds.len(),
+            _ => cases.len() * seeds.len(),
+        }
+    }
+}
+
+/// Study `kind` of `base` offline over `seeds` (cases from [`Kind::cases`]);
+/// `progress` once per run.
+pub fn run(
+    kind: Kind,
+    base: &Scenario,
+    cases: &[Case],
+    seeds: &[u64],
+    progress: &(dyn Fn() + Sync),
+) -> Study {
+    match kind {
+        Kind::Depth => depth_study(base, kind.controllers(), seeds, progress),
+        _ => run_study(kind.as_str(), cases, seeds, progress),
+    }
+}
+
 /// Error against depth in the formation tree of `base`: each (controller,
 /// seed) runs once, and row (depth d, controller) holds, per seed, the
 /// metrics of the followers d pairs below robot 0. Does the error grow down

@@ -388,8 +388,10 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
         })
         .collect();
     // The flags of cargo and rustfmt, which the pages name in build commands,
-    // and of ros2, in the ROS 2 side's commands (docs/ros2.md).
+    // of ros2, in the ROS 2 side's commands (docs/ros2.md), and of the Python
+    // package's benchmark (docs/python.md).
     let cargo = [
+        "--cli",
         "--release",
         "--bin",
         "--workspace",

@@ -2,7 +2,7 @@
 //! (everything but the raw Zenoh samples) at their recorded times, with the
 //! app's play, pause, speed and seek.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -35,6 +35,66 @@ pub fn each_message(
         }
     }
     Ok(None)
+}
+
+/// The metadata record in which the recorder accounts for itself: samples
+/// recorded and lost by key (`recorded/<key>`, `lost/<key>`), and its queue.
+pub const RECORDER_METADATA: &str = "formation.recorder";
+
+/// One raw sample of a recording: the key and encoding it was published
+/// with, when it was received (ns since the epoch) and its bytes.
+pub struct Recorded {
+    /// The sample's full Zenoh key.
+    pub key: String,
+    /// Its Zenoh encoding, as text.
+    pub encoding: String,
+    /// Its receive time (ns).
+    pub log_time: u64,
+    /// Its payload, exactly as published.
+    pub payload: Vec<u8>,
+}
+
+/// The raw samples of a recording in time order, and why the file ended
+/// early if it did (a recorder that was killed): what was written before is still read.
+pub fn raw_samples(path: &Path) -> Result<(Vec<Recorded>, Option<String>), VizError> {
+    let mut out = Vec::new();
+    let truncated = each_message(path, |m| {
+        let meta = &m.channel.metadata;
+        if crate::raw::is_raw(meta)
+            && let Some(payload) = crate::raw::payload(&m.channel.message_encoding, &m.data)
+        {
+            out.push(Recorded {
+                key: meta[crate::raw::META_KEY].clone(),
+                encoding: meta[crate::raw::META_ENCODING].clone(),
+                log_time: m.log_time,
+                payload,
+            });
+        }
+    })?;
+    if let (true, Some(why)) = (out.is_empty(), &truncated) {
+        return Err(VizError::Recording(format!(
+            "{} holds no readable sample: {why}",
+            path.display()
+        )));
+    }
+    out.sort_by_key(|r| r.log_time);
+    Ok((out, truncated))
+}
+
+/// The recorder's account of a recording ([`RECORDER_METADATA`]); `None`
+/// when the recorder did not end the file (it was killed).
+pub fn recorder_account(path: &Path) -> Result<Option<BTreeMap<String, String>>, VizError> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| VizError::Recording(format!("cannot read {}: {e}", path.display())))?;
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    let records = mcap::read::LinearReader::new_with_options(&bytes, options).map_err(|e| {
+        VizError::Recording(format!("{} is not an MCAP recording: {e}", path.display()))
+    })?;
+    // A cut file ends in an error where the cut is: no account lies past it.
+    Ok(records.map_while(Result::ok).find_map(|r| match r {
+        mcap::records::Record::Metadata(m) if m.name == RECORDER_METADATA => Some(m.metadata),
+        _ => None,
+    }))
 }
 
 /// The view messages of a recording in time order (each stamped with its

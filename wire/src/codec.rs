@@ -82,6 +82,18 @@ pub enum Format {
     Json,
 }
 
+impl Format {
+    /// The format a sample's Zenoh encoding (as text, e.g.
+    /// `application/json;formation/Clock;v4`) says it is in: JSON, or else bincode.
+    pub fn of_encoding(encoding: &str) -> Format {
+        if encoding.starts_with("application/json") {
+            Format::Json
+        } else {
+            Format::Bincode
+        }
+    }
+}
+
 /// The schema a sample of `T` carries in its encoding, e.g. `formation/ViewAngles;v4`.
 pub fn encoding_name<T: Message>() -> String {
     schema(T::NAME)

@@ -88,8 +88,7 @@ impl SafetySwitch {
     /// Sets `s`'s filter and governor as `switch` says, or leaves them.
     pub fn apply(switch: Option<SafetySwitch>, s: &mut Scenario) {
         if let Some(switch) = switch {
-            s.safety.enabled = switch == SafetySwitch::On;
-            s.safety.rejoin = switch == SafetySwitch::On;
+            s.set_safety(switch == SafetySwitch::On);
         }
     }
 }
