@@ -201,28 +201,29 @@ def test_a_recording_reads_back_every_sample_the_recorder_wrote(tmp_path):
 
 
 def test_a_batch_releases_the_gil():
-    ticks = 0
+    seen = []  # when the other thread ran
     done = threading.Event()
 
     def count():
-        nonlocal ticks
         while not done.is_set():
-            ticks += 1
+            for _ in range(1000):
+                pass
+            seen.append(time.perf_counter())
 
     thread = threading.Thread(target=count)
     thread.start()
     try:
         time.sleep(0.05)
-        before = ticks
         started = time.perf_counter()
         formation.simulate(controller="all", runs=30)
         took = time.perf_counter() - started
-        during = ticks - before
     finally:
         done.set()
         thread.join()
-    # Holding the GIL for the whole batch would leave the counter where it was.
-    assert took > 0.05 and during > 10_000, (took, during)
+    # Holding the GIL through the batch would stop the other thread from just
+    # after the call began to just before it ended: it must run in the middle.
+    middle = [t for t in seen if started + 0.25 * took < t < started + 0.75 * took]
+    assert took > 0.05 and len(middle) > 100, (took, len(middle))
 
 
 def test_the_docs_example_draws_fig9(tmp_path):
