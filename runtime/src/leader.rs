@@ -6,9 +6,9 @@
 use std::time::Duration;
 
 use formation_leader::node::Steered;
-use formation_leader::{ControllerKind, LeaderNode};
+use formation_leader::{ControllerKind, LeaderNode, LeaderNodeConfig};
 use formation_sim::Scenario;
-use formation_sim::node::leader_config;
+use formation_sim::node::{leader_deadline, leader_node_config};
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::Notice;
 
@@ -46,21 +46,18 @@ impl LeaderAgent<'_> {
         let tree = s.tree();
         tree.parents()
             .map(|parent| {
-                let mut cfg = leader_config(
-                    s,
-                    parent,
-                    self.controller,
+                LeaderNode::new(LeaderNodeConfig {
                     realtime,
-                    self.deadline,
-                    self.gone_after_misses,
-                    view_nets.clone(),
-                );
-                cfg.standby = self.standby;
-                cfg.steered = self.steered().then(|| Steered {
-                    limits: s.limits(0),
-                    timeout: crate::ros2::DRIVE_TIMEOUT,
-                });
-                LeaderNode::new(cfg)
+                    deadline: leader_deadline(self.deadline),
+                    gone_after_misses: self.gone_after_misses,
+                    view_nets: view_nets.clone(),
+                    standby: self.standby,
+                    steered: self.steered().then(|| Steered {
+                        limits: s.limits(0),
+                        timeout: crate::ros2::DRIVE_TIMEOUT,
+                    }),
+                    ..leader_node_config(s, parent, self.controller)
+                })
             })
             .collect()
     }

@@ -7,9 +7,9 @@ use formation_wire::latency::Latencies;
 use std::time::Duration;
 
 use formation_robot::RobotId;
-use formation_robot::node::RobotNode;
+use formation_robot::node::{RobotNode, RobotNodeConfig};
 use formation_sim::Scenario;
-use formation_sim::node::robot_config;
+use formation_sim::node::robot_node_config;
 use formation_wire::keys::Key;
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Notice, StopEvent};
@@ -60,7 +60,12 @@ impl RobotAgent<'_> {
                     .net
                     .channel(&Key::Cmd(id).relative())
                     .filter(|_| !realtime);
-                RobotNode::new(robot_config(s, id, realtime, self.startup, net))
+                RobotNode::new(RobotNodeConfig {
+                    realtime,
+                    startup: self.startup,
+                    command_net: net,
+                    ..robot_node_config(s, id)
+                })
             })
             .collect()
     }

@@ -14,7 +14,7 @@ use std::time::Duration;
 use clap::Parser;
 use formation_leader::{ControllerKind, LeaderNode};
 use formation_robot::node::RobotNode;
-use formation_sim::node::{leader_config, robot_config};
+use formation_sim::node::{leader_node_config, robot_node_config};
 use formation_sim::{Scenario, SimNode, SimNodeConfig};
 use formation_wire::RobotId;
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
@@ -256,15 +256,8 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
         if matches!(role, AgentRole::Leader | AgentRole::Host) {
             leaders += 1;
             for parent in s.tree().parents() {
-                let node = LeaderNode::new(leader_config(
-                    s,
-                    parent,
-                    ControllerKind::Switching,
-                    false,
-                    never,
-                    0,
-                    Vec::new(),
-                ));
+                let node =
+                    LeaderNode::new(leader_node_config(s, parent, ControllerKind::Switching));
                 let who = node.who();
                 g.of_node(fleet, &node, who);
                 // The same user may run the leader's hot standby.
@@ -287,7 +280,7 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
                         g.user
                     )));
                 }
-                let node = RobotNode::new(robot_config(s, id, false, never, None));
+                let node = RobotNode::new(robot_node_config(s, id));
                 g.of_node(fleet, &node, Who::robot(id));
             }
         }

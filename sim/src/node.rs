@@ -585,14 +585,14 @@ fn live(alive: &Alive, silence: &Silence, id: RobotId) -> bool {
     alive.robot(id) && !silence.is_silent(id)
 }
 
-/// The configuration of robot `id`'s node in a run of `s`.
-pub fn robot_config(
-    s: &Scenario,
-    id: RobotId,
-    realtime: bool,
-    startup: Duration,
-    command_net: Option<NetChannel>,
-) -> RobotNodeConfig {
+/// How long an offline node waits on a peer: the in-process bus never
+/// makes it wait, so no deadline is ever reached.
+pub const OFFLINE_WAIT: Duration = Duration::from_secs(3600);
+
+/// The configuration of robot `id`'s node in a run of `s`, as an offline
+/// run has it (lockstep, no startup wait, no impairment); an agent sets the
+/// rest by name: `RobotNodeConfig { realtime, startup, ..robot_node_config(s, id) }`.
+pub fn robot_node_config(s: &Scenario, id: RobotId) -> RobotNodeConfig {
     RobotNodeConfig {
         id,
         timeout_ticks: s.robot.timeout_ticks,
@@ -601,10 +601,10 @@ pub fn robot_config(
         substeps: s.substeps,
         command_delay_substeps: s.delay_substeps(s.link.command_delay),
         ticks: s.ticks(),
-        realtime,
-        startup,
+        realtime: false,
+        startup: OFFLINE_WAIT,
         leaders: robot_leaders(s, id),
-        command_net,
+        command_net: None,
         safety: s.safety(id),
     }
 }
@@ -629,28 +629,31 @@ fn robot_leaders(s: &Scenario, id: RobotId) -> Vec<Who> {
     leaders
 }
 
-/// The configuration of the node of `parent`'s leader in a run of `s`.
-/// `deadline` is the sim's: the node waits half of it for the rest of a
-/// tick's views, so that the robots it then commands still answer within the
-/// sim's, and a tick short of a view is the same tick whatever the timing.
-/// The node leads; a standby sets `standby`.
-pub fn leader_config(
+/// How long a leader node waits for the rest of a tick's views after the
+/// first: half the sim's deadline, so that the robots it then commands still
+/// answer within the sim's, and a tick short of a view is the same tick
+/// whatever the timing (offline too, where the bus jumps to each deadline).
+pub fn leader_deadline(sim_deadline: Duration) -> Duration {
+    sim_deadline / 2
+}
+
+/// The configuration of the node of `parent`'s leader in a run of `s` under
+/// `controller`, as an offline run has it (lockstep, no deadline reached,
+/// tokens alone decide who is gone, no impairment); an agent sets the rest by
+/// name: `LeaderNodeConfig { realtime, deadline, ..leader_node_config(s, parent, c) }`.
+pub fn leader_node_config(
     s: &Scenario,
     parent: RobotId,
     controller: ControllerKind,
-    realtime: bool,
-    deadline: Duration,
-    gone_after_misses: u32,
-    view_nets: Vec<Option<NetChannel>>,
 ) -> LeaderNodeConfig {
     LeaderNodeConfig {
         leader: s.leader_config(controller, parent),
         robots: s.followers() + 1,
         ticks: s.ticks(),
-        deadline: deadline / 2,
-        gone_after_misses,
-        realtime,
-        view_nets,
+        deadline: leader_deadline(OFFLINE_WAIT),
+        gone_after_misses: 0,
+        realtime: false,
+        view_nets: Vec::new(),
         standby: false,
         steered: None,
     }

@@ -9,9 +9,9 @@
 //! deadline in turn, as the agents would wait for it over Zenoh.
 
 use std::collections::VecDeque;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use formation_leader::{ControllerKind, LeaderNode, Profile};
+use formation_leader::{ControllerKind, LeaderNode, LeaderNodeConfig, Profile};
 use formation_robot::node::RobotNode;
 use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
 use formation_wire::keys::{Key, Who};
@@ -21,7 +21,7 @@ use formation_wire::protocol::{Input, Node, Output, Payload};
 use formation_wire::tree::Tree;
 
 use crate::metrics::{FollowerSums, GuardCounts, RunMetrics};
-use crate::node::{SimNode, SimNodeConfig, leader_config, robot_config};
+use crate::node::{OFFLINE_WAIT, SimNode, SimNodeConfig, leader_node_config, robot_node_config};
 use crate::scenario::Scenario;
 
 /// What the bus saw of one tick: the sim's truth at t_k, the leader nodes'
@@ -59,9 +59,6 @@ pub struct Lockstep {
     everyone: Vec<Who>,
 }
 
-/// The bus never waits: any deadline will do, none passes.
-const NEVER: Duration = Duration::from_secs(3600);
-
 impl Lockstep {
     /// A run of `s` under `controller` and `seed`, at tick 0.
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
@@ -85,26 +82,21 @@ impl Lockstep {
             scenario: s.clone(),
             seed,
             realtime: false,
-            deadline: NEVER,
+            deadline: OFFLINE_WAIT,
             gone_after_misses,
-            startup: NEVER,
+            startup: OFFLINE_WAIT,
             awaited: Vec::new(),
             view_nets: Vec::new(),
         });
         let robot_nodes = (0..robots as RobotId)
-            .map(|id| RobotNode::new(robot_config(s, id, false, NEVER, None)))
+            .map(|id| RobotNode::new(robot_node_config(s, id)))
             .collect();
         let tree = s.tree();
         let leaders = tree.parents().map(|parent| {
-            LeaderNode::new(leader_config(
-                s,
-                parent,
-                controller,
-                false,
-                NEVER,
+            LeaderNode::new(LeaderNodeConfig {
                 gone_after_misses,
-                Vec::new(),
-            ))
+                ..leader_node_config(s, parent, controller)
+            })
         });
         let leader = NodeSet::new(leaders.collect());
         // The one reading of a clock offline: an epoch that is never compared
@@ -162,7 +154,7 @@ impl Lockstep {
     /// does: a fresh node, with no command and no proximity frame yet, that
     /// finds every other agent up and then declares itself.
     pub fn revive(&mut self, id: RobotId) {
-        let mut node = RobotNode::new(robot_config(&self.scenario, id, false, NEVER, None));
+        let mut node = RobotNode::new(robot_node_config(&self.scenario, id));
         node.start(self.now);
         for who in self.everyone.iter().filter(|w| **w != Who::robot(id)) {
             let up = Input::Presence {
