@@ -313,7 +313,9 @@ fn simulate<'py>(
 /// The names of the studies `study` runs.
 #[pyfunction]
 fn studies() -> Vec<&'static str> {
-    study::Kind::NAMES.into_iter().chain(["safety"]).collect()
+    (study::Kind::ALL.map(study::Kind::as_str).into_iter())
+        .chain(["safety"])
+        .collect()
 }
 
 /// `formation study KIND` offline: its rows as `--json` gives them.

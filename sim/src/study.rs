@@ -127,7 +127,7 @@ pub enum Kind {
 #[derive(Debug, thiserror::Error)]
 pub enum StudyError {
     /// No study by that name.
-    #[error("unknown study {0:?}: one of {names}", names = Kind::NAMES.join(", "))]
+    #[error("unknown study {0:?}: one of {names}", names = Kind::ALL.map(Kind::as_str).join(", "))]
     Unknown(String),
     /// Delays given to a study that sweeps something else.
     #[error("delays apply to the delay study only")]
@@ -140,7 +140,7 @@ pub enum StudyError {
 }
 
 impl Kind {
-    /// Every kind, in the order of [`Kind::NAMES`].
+    /// Every kind, in the CLI's order.
     pub const ALL: [Kind; 9] = [
         Kind::Delay,
         Kind::Signal,
@@ -151,18 +151,6 @@ impl Kind {
         Kind::Fov,
         Kind::Excitation,
         Kind::Estimator,
-    ];
-    /// The names of the kinds, as the CLI and the study's output spell them.
-    pub const NAMES: [&str; 9] = [
-        "delay",
-        "signal",
-        "feedback",
-        "noise",
-        "schedule",
-        "depth",
-        "fov",
-        "excitation",
-        "estimator",
     ];
 
     /// What the study compares, in a sentence (the CLI's help).
@@ -190,17 +178,26 @@ impl Kind {
         }
     }
 
-    /// The kind's name.
+    /// The kind's name, as the CLI and the study's output spell it.
     pub fn as_str(self) -> &'static str {
-        Kind::NAMES[Kind::ALL.iter().position(|k| *k == self).expect("listed")]
+        match self {
+            Kind::Delay => "delay",
+            Kind::Signal => "signal",
+            Kind::Feedback => "feedback",
+            Kind::Noise => "noise",
+            Kind::Schedule => "schedule",
+            Kind::Depth => "depth",
+            Kind::Fov => "fov",
+            Kind::Excitation => "excitation",
+            Kind::Estimator => "estimator",
+        }
     }
 
     /// The kind called `name`.
     pub fn parse(name: &str) -> Result<Kind, StudyError> {
-        Kind::NAMES
-            .iter()
-            .position(|n| *n == name)
-            .map(|i| Kind::ALL[i])
+        Kind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == name)
             .ok_or_else(|| StudyError::Unknown(name.to_string()))
     }
 
