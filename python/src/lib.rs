@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use formation_leader::ControllerKind;
 use formation_robot::{Polar, RobotId};
 use formation_sim::{Sample, Scenario, Trace, run_batch, safety_study, study};
+use formation_viz::playback::RecordingFile;
 use formation_wire::codec::Format;
 use formation_wire::keys::Key;
 use formation_wire::protocol::Payload;
@@ -367,11 +368,14 @@ fn run_study<'py>(
 /// not decode counted by key; the recorder's own account, if it ended the file.
 #[pyfunction]
 fn read_recording<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let (samples, truncated) = py
-        .detach(|| formation_viz::playback::raw_samples(&path))
-        .map_err(|e| PyOSError::new_err(e.to_string()))?;
-    let account = formation_viz::playback::recorder_account(&path)
-        .map_err(|e| PyOSError::new_err(e.to_string()))?;
+    let os_error = |e: formation_viz::VizError| PyOSError::new_err(e.to_string());
+    let (samples, truncated, account) = py
+        .detach(|| {
+            let file = RecordingFile::read(&path)?;
+            let (samples, truncated) = file.raw_samples()?;
+            Ok((samples, truncated, file.recorder_account()?))
+        })
+        .map_err(os_error)?;
     let mut times: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
     let by_key = PyDict::new(py);
     let mut undecoded: BTreeMap<&str, u64> = BTreeMap::new();

@@ -21,20 +21,15 @@ use crate::scene::Frame;
 /// before is still read.
 pub fn each_message(
     path: &Path,
-    mut f: impl FnMut(mcap::Message<'_>),
+    f: impl FnMut(mcap::Message<'_>),
 ) -> Result<Option<String>, VizError> {
-    let bytes = std::fs::read(path)
-        .map_err(|e| VizError::Recording(format!("cannot read {}: {e}", path.display())))?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| {
-        VizError::Recording(format!("{} is not an MCAP recording: {e}", path.display()))
-    })?;
-    for m in stream {
-        match m {
-            Ok(m) => f(m),
-            Err(e) => return Ok(Some(e.to_string())),
-        }
-    }
-    Ok(None)
+    RecordingFile::read(path)?.each_message(f)
+}
+
+/// The raw samples of a recording in time order, and why the file ended
+/// early if it did: [`RecordingFile::raw_samples`].
+pub fn raw_samples(path: &Path) -> Result<(Vec<Recorded>, Option<String>), VizError> {
+    RecordingFile::read(path)?.raw_samples()
 }
 
 /// The metadata record in which the recorder accounts for itself: samples
@@ -54,47 +49,84 @@ pub struct Recorded {
     pub payload: Vec<u8>,
 }
 
-/// The raw samples of a recording in time order, and why the file ended
-/// early if it did (a recorder that was killed): what was written before is still read.
-pub fn raw_samples(path: &Path) -> Result<(Vec<Recorded>, Option<String>), VizError> {
-    let mut out = Vec::new();
-    let truncated = each_message(path, |m| {
-        let meta = &m.channel.metadata;
-        if crate::raw::is_raw(meta)
-            && let Some(payload) = crate::raw::payload(&m.channel.message_encoding, &m.data)
-        {
-            out.push(Recorded {
-                key: meta[crate::raw::META_KEY].clone(),
-                encoding: meta[crate::raw::META_ENCODING].clone(),
-                log_time: m.log_time,
-                payload,
-            });
-        }
-    })?;
-    if let (true, Some(why)) = (out.is_empty(), &truncated) {
-        return Err(VizError::Recording(format!(
-            "{} holds no readable sample: {why}",
-            path.display()
-        )));
-    }
-    out.sort_by_key(|r| r.log_time);
-    Ok((out, truncated))
+/// A recording read into memory once, for all that is asked of it.
+pub struct RecordingFile {
+    path: std::path::PathBuf,
+    bytes: Vec<u8>,
 }
 
-/// The recorder's account of a recording ([`RECORDER_METADATA`]); `None`
-/// when the recorder did not end the file (it was killed).
-pub fn recorder_account(path: &Path) -> Result<Option<BTreeMap<String, String>>, VizError> {
-    let bytes = std::fs::read(path)
-        .map_err(|e| VizError::Recording(format!("cannot read {}: {e}", path.display())))?;
-    let options = mcap::read::Options::IgnoreEndMagic.into();
-    let records = mcap::read::LinearReader::new_with_options(&bytes, options).map_err(|e| {
-        VizError::Recording(format!("{} is not an MCAP recording: {e}", path.display()))
-    })?;
-    // A cut file ends in an error where the cut is: no account lies past it.
-    Ok(records.map_while(Result::ok).find_map(|r| match r {
-        mcap::records::Record::Metadata(m) if m.name == RECORDER_METADATA => Some(m.metadata),
-        _ => None,
-    }))
+impl RecordingFile {
+    /// The file at `path`.
+    pub fn read(path: &Path) -> Result<RecordingFile, VizError> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| VizError::Recording(format!("cannot read {}: {e}", path.display())))?;
+        Ok(RecordingFile {
+            path: path.to_path_buf(),
+            bytes,
+        })
+    }
+
+    fn not_mcap(&self, e: mcap::McapError) -> VizError {
+        VizError::Recording(format!(
+            "{} is not an MCAP recording: {e}",
+            self.path.display()
+        ))
+    }
+
+    /// Every message to `f`, in file order, and why the file ended early if it did.
+    pub fn each_message(
+        &self,
+        mut f: impl FnMut(mcap::Message<'_>),
+    ) -> Result<Option<String>, VizError> {
+        let stream = mcap::MessageStream::new(&self.bytes).map_err(|e| self.not_mcap(e))?;
+        for m in stream {
+            match m {
+                Ok(m) => f(m),
+                Err(e) => return Ok(Some(e.to_string())),
+            }
+        }
+        Ok(None)
+    }
+
+    /// The raw samples in time order, and why the file ended early if it
+    /// did (a recorder that was killed): what was written before is still read.
+    pub fn raw_samples(&self) -> Result<(Vec<Recorded>, Option<String>), VizError> {
+        let mut out = Vec::new();
+        let truncated = self.each_message(|m| {
+            let meta = &m.channel.metadata;
+            if crate::raw::is_raw(meta)
+                && let Some(payload) = crate::raw::payload(&m.channel.message_encoding, &m.data)
+            {
+                out.push(Recorded {
+                    key: meta[crate::raw::META_KEY].clone(),
+                    encoding: meta[crate::raw::META_ENCODING].clone(),
+                    log_time: m.log_time,
+                    payload,
+                });
+            }
+        })?;
+        if let (true, Some(why)) = (out.is_empty(), &truncated) {
+            return Err(VizError::Recording(format!(
+                "{} holds no readable sample: {why}",
+                self.path.display()
+            )));
+        }
+        out.sort_by_key(|r| r.log_time);
+        Ok((out, truncated))
+    }
+
+    /// The recorder's account ([`RECORDER_METADATA`]); `None` when the
+    /// recorder did not end the file (it was killed).
+    pub fn recorder_account(&self) -> Result<Option<BTreeMap<String, String>>, VizError> {
+        let options = mcap::read::Options::IgnoreEndMagic.into();
+        let records = mcap::read::LinearReader::new_with_options(&self.bytes, options)
+            .map_err(|e| self.not_mcap(e))?;
+        // A cut file ends in an error where the cut is: no account lies past it.
+        Ok(records.map_while(Result::ok).find_map(|r| match r {
+            mcap::records::Record::Metadata(m) if m.name == RECORDER_METADATA => Some(m.metadata),
+            _ => None,
+        }))
+    }
 }
 
 /// The view messages of a recording in time order (each stamped with its
