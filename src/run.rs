@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::record::Account;
+use formation_viz::playback::{Account, count_by_key};
 
 use anyhow::{Context, Result};
 use formation_runtime::ClockMode;
@@ -222,7 +222,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             // SIGTERM: the recorder drains its queue and ends the file cleanly.
             proc.signal(Signal::SIGTERM)?;
             proc.wait_exit(Duration::from_secs(60))?;
-            let recorded = crate::record::count_by_key(std::slice::from_ref(path), &fleet_name)?;
+            let recorded = count_by_key(std::slice::from_ref(path), &fleet_name)?;
             accounts.push((c, path.clone(), Account::of(&finished.sent(), &recorded)));
         }
         let fig = finished.figures();

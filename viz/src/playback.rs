@@ -1,12 +1,14 @@
-//! A recording of `formation record` served to Foxglove: its view channels
-//! (everything but the raw Zenoh samples) at their recorded times, with the
-//! app's play, pause, speed and seek.
+//! Recordings of `formation record`: read back (the raw samples, the
+//! recorder's account of itself, what they hold of what was published), and
+//! served to Foxglove: their view channels (everything but the raw Zenoh
+//! samples) at their recorded times, with the app's play, pause, speed and seek.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use formation_wire::keys::Key;
 use foxglove::websocket::{
     Capability, ChannelView, Client, PlaybackCommand, PlaybackControlRequest, PlaybackState,
     PlaybackStatus, ServerListener,
@@ -126,6 +128,89 @@ impl RecordingFile {
             mcap::records::Record::Metadata(m) if m.name == RECORDER_METADATA => Some(m.metadata),
             _ => None,
         }))
+    }
+}
+
+/// Samples of `fleet` in recordings, by key relative to the fleet: what
+/// each file reads back, a killed recorder's up to its last chunk.
+pub fn count_by_key(paths: &[PathBuf], fleet: &str) -> Result<BTreeMap<String, u64>, VizError> {
+    let mut counts = BTreeMap::new();
+    for path in paths {
+        let (samples, _) = raw_samples(path)?;
+        for r in samples {
+            if let Some((f, key)) = Key::split(&r.key)
+                && f == fleet
+            {
+                *counts.entry(key.relative()).or_default() += 1;
+            }
+        }
+    }
+    Ok(counts)
+}
+
+/// What a recording holds of what the publishers sent, by key.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Account {
+    /// Samples published on the recorded keys.
+    pub published: u64,
+    /// Samples the recording holds of them.
+    pub recorded: u64,
+    /// Keys with fewer samples recorded than published, and how many fewer.
+    pub lost: BTreeMap<String, u64>,
+    /// Keys with more recorded than published (a publisher that did not
+    /// report, as one killed), and how many more.
+    pub unaccounted: BTreeMap<String, u64>,
+}
+
+impl Account {
+    /// `recorded` against `sent`, key by key.
+    pub fn of(sent: &BTreeMap<String, u64>, recorded: &BTreeMap<String, u64>) -> Account {
+        let mut a = Account::default();
+        for key in sent.keys().chain(recorded.keys()) {
+            if a.lost.contains_key(key) || a.unaccounted.contains_key(key) {
+                continue;
+            }
+            let (s, r) = (
+                sent.get(key).copied().unwrap_or(0),
+                recorded.get(key).copied().unwrap_or(0),
+            );
+            if s > r {
+                a.lost.insert(key.clone(), s - r);
+            } else if r > s {
+                a.unaccounted.insert(key.clone(), r - s);
+            }
+        }
+        a.published = sent.values().sum();
+        a.recorded = recorded.values().sum();
+        a
+    }
+
+    /// One line: how much of what was published the recording holds, and what it lost.
+    pub fn line(&self) -> String {
+        let list = |m: &BTreeMap<String, u64>| {
+            let mut v: Vec<String> = m.iter().map(|(k, n)| format!("{k} {n}")).collect();
+            if v.len() > 8 {
+                let more = v.len() - 8;
+                v.truncate(8);
+                v.push(format!("and {more} more keys"));
+            }
+            v.join(", ")
+        };
+        let lost: u64 = self.lost.values().sum();
+        let mut line = format!(
+            "{} of {} samples published; lost {}",
+            self.recorded,
+            self.published,
+            if lost == 0 {
+                "none".to_string()
+            } else {
+                format!("{lost}: {}", list(&self.lost))
+            }
+        );
+        if !self.unaccounted.is_empty() {
+            line += &format!("; more than published: {}", list(&self.unaccounted));
+        }
+        line
     }
 }
 

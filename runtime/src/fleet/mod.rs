@@ -10,6 +10,7 @@
 //! `anyhow` context; the layers under it have typed errors ([`crate::error`]).
 
 pub mod agent;
+pub mod faults;
 pub mod process;
 pub mod relay;
 pub mod study;
