@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use formation_runtime::ClockMode;
 use formation_runtime::fleet::{FleetRun, RuntimeFigures};
+use formation_runtime::tap::Tap;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
@@ -561,13 +562,10 @@ pub fn bench(args: BenchArgs) -> Result<()> {
 /// same run without; runs of the two alternate so that the host's load falls
 /// on both alike. The face's messages per second of the run, too.
 fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicU64, Ordering};
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let port = formation_runtime::fleet::process::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let heard = Arc::new(AtomicU64::new(0));
-    let (reader, _sub) = rt.block_on(async {
+    let (reader, tap) = rt.block_on(async {
         let reader = formation_runtime::bus::NetArgs {
             mode: Some(formation_runtime::bus::SessionMode::Peer),
             listen: vec![endpoint.clone()],
@@ -575,15 +573,9 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
         }
         .open()
         .await?;
-        let count = heard.clone();
-        let sub = reader
-            .declare_subscriber("0/**")
-            .callback(move |_| {
-                count.fetch_add(1, Ordering::Relaxed);
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to the face's topics: {e}"))?;
-        anyhow::Ok((reader, sub))
+        // Only counted, never read: a queue of one.
+        let tap = Tap::new(1).with_samples(&reader, "0/**").await?;
+        anyhow::Ok((reader, tap))
     })?;
     let duration = if quick { "10" } else { "40" };
     let run = |ros2: bool| -> Result<f64> {
@@ -613,10 +605,10 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
     let (mut ratios, mut rates, mut with_ms) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..if quick { 2 } else { 5 } {
         let without = run(false)?;
-        let before = heard.load(Ordering::Relaxed);
+        let before = tap.heard();
         let with = run(true)?;
         // What the reader got, not what the face says it sent.
-        let got = heard.load(Ordering::Relaxed) - before;
+        let got = tap.heard() - before;
         if got == 0 {
             return Err(anyhow!("the ROS 2 reader heard nothing of the face"));
         }
@@ -624,8 +616,11 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
         rates.push(got as f64 / (with / 1e3));
         with_ms.push(with);
     }
-    rt.block_on(async { reader.close().await })
-        .map_err(|e| anyhow!("closing the reader: {e}"))?;
+    drop(tap);
+    rt.block_on(formation_runtime::tools::close(
+        reader,
+        Duration::from_secs(5),
+    ))?;
     Ok(vec![
         Figure::of(
             "ros2.run_ms",

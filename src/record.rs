@@ -7,7 +7,8 @@
 //! every second, so a recorder that dies leaves a file readable up to its last
 //! chunk; Ctrl-C (or SIGTERM) writes the summary and ends the file cleanly.
 //!
-//! Between the network and the disk sits a bounded queue: a recorder that
+//! Between the network and the disk sits the runtime's bounded queue (a
+//! `tap`): a recorder that
 //! cannot keep up drops samples and counts them by key rather than push back
 //! on the fleet's publishers. What it recorded and lost by key goes into the
 //! file's metadata (`formation.recorder`) and the last line it prints.
@@ -16,20 +17,18 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
 use formation_sim::Scenario;
 use formation_viz::playback::Recorded;
 use formation_viz::{Frame, Viewer, raw};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
-use tokio::sync::mpsc;
 
 use formation_runtime::bus::NetArgs;
+use formation_runtime::tap::{Heard, Tap};
 use formation_runtime::tools::{self, KeyFilter, Replayer};
 
 /// Samples held between the network and the disk (about 10 s of a
@@ -59,20 +58,6 @@ pub struct RecordArgs {
     net: NetArgs,
 }
 
-/// The raw sample as received, with its receive time.
-struct Received {
-    key: String,
-    encoding: String,
-    payload: Vec<u8>,
-    log_time: u64,
-    publish_time: u64,
-}
-
-fn nanos(t: SystemTime) -> u64 {
-    t.duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
 /// The MCAP file being written: channels are made as keys first appear.
 struct Sink {
     writer: mcap::Writer<BufWriter<File>>,
@@ -87,14 +72,6 @@ struct Sink {
     samples: u64,
     /// Samples written, by key.
     per_key: BTreeMap<String, u64>,
-}
-
-/// What the receiving side saw: samples lost to a full queue, by key, and the
-/// queue's longest.
-#[derive(Default)]
-struct Intake {
-    lost: Mutex<BTreeMap<String, u64>>,
-    peak: AtomicUsize,
 }
 
 impl Sink {
@@ -162,7 +139,7 @@ impl Sink {
         Ok(self.writer.write_to_known_channel(&header, data)?)
     }
 
-    fn write(&mut self, r: &Received) -> Result<()> {
+    fn write(&mut self, r: &Heard) -> Result<()> {
         let raw_key = (r.key.clone(), r.encoding.clone());
         let raw = match self.raw.get(&raw_key) {
             Some(id) => *id,
@@ -187,7 +164,7 @@ impl Sink {
                 id
             }
         };
-        self.put(raw, r.log_time, r.publish_time, &raw::wrap(&r.payload))?;
+        self.put(raw, r.received_ns, r.published_ns, &raw::wrap(&r.payload))?;
         // The live view's channels too, stamped with the receive time like the raw ones.
         if let Some((fleet, key)) = Key::split(&r.key)
             && let Some(Ok(payload)) =
@@ -195,10 +172,10 @@ impl Sink {
         {
             let mut frames = Vec::new();
             self.viewer
-                .sample(fleet, &key, &payload, r.log_time, &mut frames);
+                .sample(fleet, &key, &payload, r.received_ns, &mut frames);
             for f in &frames {
                 let id = self.view_channel(f)?;
-                self.put(id, r.log_time, r.publish_time, &f.data)?;
+                self.put(id, r.received_ns, r.published_ns, &f.data)?;
             }
         }
         self.samples += 1;
@@ -207,19 +184,16 @@ impl Sink {
     }
 
     /// The file's account of itself: samples recorded and lost by key, and the queue.
-    fn write_account(&mut self, intake: &Intake) -> Result<()> {
+    fn write_account(&mut self, tap: &Tap) -> Result<()> {
         let mut metadata = BTreeMap::from([
             ("samples".to_string(), self.samples.to_string()),
-            ("queue_capacity".to_string(), QUEUE.to_string()),
-            (
-                "queue_peak".to_string(),
-                intake.peak.load(Ordering::Relaxed).to_string(),
-            ),
+            ("queue_capacity".to_string(), tap.capacity().to_string()),
+            ("queue_peak".to_string(), tap.peak().to_string()),
         ]);
         for (key, n) in &self.per_key {
             metadata.insert(format!("recorded/{key}"), n.to_string());
         }
-        for (key, n) in intake.lost.lock().expect("not poisoned").iter() {
+        for (key, n) in &tap.lost() {
             metadata.insert(format!("lost/{key}"), n.to_string());
         }
         self.writer.write_metadata(&mcap::records::Metadata {
@@ -253,57 +227,14 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     );
     let mut sink = Sink::create(&args.out, viewer)?;
     let session = args.net.or_local()?.open().await?;
-    let (tx, mut rx) = mpsc::channel::<Received>(QUEUE);
-    let intake = Arc::new(Intake::default());
-    let mut subscribers = Vec::new();
+    let mut tap = Tap::new(QUEUE);
     for k in &keys {
-        let (tx, intake) = (tx.clone(), intake.clone());
-        let sub = session
-            .declare_subscriber(k.clone())
-            .callback(move |sample| {
-                let log_time = nanos(SystemTime::now());
-                let publish_time = sample
-                    .timestamp()
-                    .map_or(log_time, |t| nanos(t.get_time().to_system_time()));
-                let received = Received {
-                    key: sample.key_expr().to_string(),
-                    encoding: sample.encoding().to_string(),
-                    payload: sample.payload().to_bytes().into_owned(),
-                    log_time,
-                    publish_time,
-                };
-                // Never wait in Zenoh's callback: a full queue loses the sample, counted.
-                match tx.try_send(received) {
-                    Ok(()) => {
-                        let held = QUEUE - tx.capacity();
-                        intake.peak.fetch_max(held, Ordering::Relaxed);
-                    }
-                    Err(mpsc::error::TrySendError::Full(r)) => {
-                        *intake
-                            .lost
-                            .lock()
-                            .expect("not poisoned")
-                            .entry(r.key)
-                            .or_default() += 1;
-                    }
-                    Err(mpsc::error::TrySendError::Closed(_)) => {}
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to {k}: {e}"))?;
-        subscribers.push(sub);
+        tap = tap.with_samples(&session, k).await?;
     }
-    drop(tx);
     let mut tokens = Vec::new();
     for f in &fleets {
         let key = f.key(&Key::Alive(Who::new(Role::Recorder, 0)));
-        tokens.push(
-            session
-                .liveliness()
-                .declare_token(key.clone())
-                .await
-                .map_err(|e| anyhow!("cannot declare {key}: {e}"))?,
-        );
+        tokens.push(tools::alive(&session, &key).await?);
     }
     eprintln!("recording {} to {}", keys.join(", "), args.out.display());
     let started = tokio::time::Instant::now();
@@ -320,7 +251,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     let mut interrupt = signal(SignalKind::interrupt()).context("cannot watch Ctrl-C")?;
     loop {
         tokio::select! {
-            r = rx.recv() => match r {
+            r = tap.recv() => match r {
                 Some(r) => sink.write(&r)?,
                 None => break,
             },
@@ -338,17 +269,17 @@ pub async fn record(args: RecordArgs) -> Result<()> {
             _ = async { match until { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } } => break,
         }
     }
-    drop(subscribers);
+    tap.close();
     drop(tokens);
-    while let Ok(r) = rx.try_recv() {
+    while let Some(r) = tap.try_recv() {
         sink.write(&r)?;
     }
-    sink.write_account(&intake)?;
+    sink.write_account(&tap)?;
     sink.writer
         .finish()
         .context("cannot finish the MCAP file")?;
     let size = std::fs::metadata(&args.out).map_or(0, |m| m.len());
-    let lost = intake.lost.lock().expect("not poisoned").clone();
+    let lost = tap.lost();
     eprintln!(
         "recorded {} samples on {} keys in {:.1} s: {} ({:.1} MB); queue peak {} of {QUEUE}; lost to a full queue: {}",
         sink.samples,
@@ -356,7 +287,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         started.elapsed().as_secs_f64(),
         args.out.display(),
         size as f64 / 1e6,
-        intake.peak.load(Ordering::Relaxed),
+        tap.peak(),
         if lost.is_empty() {
             "none".to_string()
         } else {

@@ -14,6 +14,7 @@ use formation_runtime::fleet::agent::FleetArgs;
 use formation_runtime::fleet::process::{Logs, Proc, Signal};
 use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, LocalHub, Topology, fleet_of};
 use formation_sim::Report;
+use formation_wire::keys::Role;
 
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -170,14 +171,12 @@ pub async fn run(args: RunArgs) -> Result<()> {
             }
         });
         if recording.is_some() {
-            fleet_args.await_roles.push("recorder".to_string());
+            fleet_args.await_roles.push(Role::Recorder);
         }
         // The face hears the whole run: the sim waits for it.
         let face = match &ros2 {
             Some(r) => {
-                fleet_args
-                    .await_roles
-                    .push(formation_runtime::ros2::ROLE.to_string());
+                fleet_args.await_roles.push(Role::Ros2);
                 Some(start_face(r, &s, &fleet, &args.fleet_args.ros2).await?)
             }
             None => None,
@@ -350,5 +349,5 @@ fn start_recorder(path: &std::path::Path, fleet: &str, hub: &str) -> Result<Proc
         hub,
     ]
     .map(String::from);
-    Proc::formation(&exe, &args, "recorder", &Logs::Inherit)
+    Proc::formation(&exe, &args, Role::Recorder.as_str(), &Logs::Inherit)
 }

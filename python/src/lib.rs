@@ -160,7 +160,7 @@ impl Series {
             .collect();
         let straight: Vec<bool> = (0..ticks).map(|k| t.followers[0][k].straight).collect();
         let modes: Vec<u8> = (0..ticks)
-            .flat_map(|k| t.followers.iter().map(move |s| s[k].mode as u8))
+            .flat_map(|k| t.followers.iter().map(move |s| s[k].estimate.mode as u8))
             .collect();
         let f = vec![followers];
         let f3 = vec![followers, 3];
@@ -181,35 +181,46 @@ impl Series {
             ),
             (
                 "estimate",
-                Column::F64(each(&|s, o| polar(&s.s_hat, o)), f3.clone()),
+                Column::F64(each(&|s, o| polar(&s.estimate.s_hat, o)), f3.clone()),
             ),
             (
                 "variance",
                 Column::F64(
-                    each(&|s, o| o.extend([s.p[0][0], s.p[1][1], s.p[2][2]])),
+                    each(&|s, o| {
+                        o.extend([s.estimate.p[0][0], s.estimate.p[1][1], s.estimate.p[2][2]])
+                    }),
                     f3,
                 ),
             ),
             (
                 "det_j",
-                Column::F64(each(&|s, o| o.push(s.det_j)), f.clone()),
+                Column::F64(each(&|s, o| o.push(s.estimate.det_j)), f.clone()),
             ),
             (
                 "det_j_true",
                 Column::F64(each(&|s, o| o.push(s.det_j_true)), f.clone()),
             ),
             ("mode", Column::U8(modes, f.clone())),
-            ("switched", Column::Bool(flag(&|s| s.switched), f.clone())),
+            (
+                "switched",
+                Column::Bool(flag(&|s| s.estimate.switched), f.clone()),
+            ),
             (
                 "command",
                 Column::F64(
-                    each(&|s, o| o.extend([s.command.v, s.command.w])),
+                    each(&|s, o| o.extend([s.estimate.command.v, s.estimate.command.w])),
                     vec![followers, 2],
                 ),
             ),
-            ("saturated", Column::Bool(flag(&|s| s.saturated), f.clone())),
-            ("c", Column::F64(each(&|s, o| o.push(s.c)), f.clone())),
-            ("measured", Column::Bool(flag(&|s| s.measured), f)),
+            (
+                "saturated",
+                Column::Bool(flag(&|s| s.estimate.saturated), f.clone()),
+            ),
+            (
+                "c",
+                Column::F64(each(&|s, o| o.push(s.estimate.c)), f.clone()),
+            ),
+            ("measured", Column::Bool(flag(&|s| s.estimate.measured), f)),
         ];
         Series {
             controller: t.controller,

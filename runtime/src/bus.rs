@@ -15,10 +15,10 @@ use formation_wire::protocol::{DropReason, Payload};
 
 use crate::error::{Result, RuntimeError};
 use crate::netem::NetRules;
+use crate::tap::{Heard, Tap};
 use zenoh::Session;
 use zenoh::bytes::Encoding;
-use zenoh::handlers::FifoChannelHandler;
-use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Locality, Sample};
 
@@ -585,16 +585,6 @@ pub struct Bus {
     batched: bool,
 }
 
-/// The samples of a collector's subscription.
-pub struct Inbox(Subscriber<FifoChannelHandler<Sample>>);
-
-impl Inbox {
-    /// The next sample; `None` once the session is closed.
-    pub async fn recv(&mut self) -> Option<Sample> {
-        self.0.recv_async().await.ok()
-    }
-}
-
 /// The encoding a sample on `key` carries in `format`: the payload's layout,
 /// and the schema of the key's type; [`Format::of_encoding`] reads it back.
 pub fn encoding_of(key: &Key, format: Format) -> Encoding {
@@ -694,15 +684,16 @@ impl Bus {
         Ok(publisher)
     }
 
-    /// A plain subscription to `selector`, for collectors (the monitor) that
-    /// are no node; nodes get theirs from the driver.
-    pub async fn subscribe(&self, selector: &Selector) -> Result<Inbox> {
-        let expr = self.fleet.select(selector);
-        self.session
-            .declare_subscriber(expr.clone())
-            .await
-            .map(Inbox)
-            .map_err(RuntimeError::declare("subscribe to", expr))
+    /// A [`Tap`] of `capacity` samples on everything under `selectors`, for
+    /// collectors (the monitor) that are no node; nodes get theirs from the driver.
+    pub async fn tap(&self, selectors: &[Selector], capacity: usize) -> Result<Tap> {
+        let mut tap = Tap::new(capacity);
+        for selector in selectors {
+            tap = tap
+                .with_samples(&self.session, &self.fleet.select(selector))
+                .await?;
+        }
+        Ok(tap)
     }
 
     /// Whether the driver impairs what this agent receives on the wall clock.
@@ -723,19 +714,31 @@ impl Bus {
     /// The sample as the type its key carries, or `None` after counting why
     /// not: the one decoding path of the agents, the driver and the collectors.
     pub fn decode(&self, sample: &Sample) -> Option<(Key, Payload)> {
-        let key_expr = sample.key_expr().as_str();
+        let payload = sample.payload().to_bytes();
+        self.decode_parts(
+            sample.key_expr().as_str(),
+            &sample.encoding().to_string(),
+            &payload,
+        )
+    }
+
+    /// [`Bus::decode`] of a sample a [`Tap`] heard.
+    pub fn decode_heard(&self, heard: &Heard) -> Option<(Key, Payload)> {
+        self.decode_parts(&heard.key, &heard.encoding, &heard.payload)
+    }
+
+    fn decode_parts(&self, key_expr: &str, enc: &str, bytes: &[u8]) -> Option<(Key, Payload)> {
         let Some(key) = self.fleet.parse(key_expr) else {
             self.drop(DropReason::KeyMismatch, &format!("no such key: {key_expr}"));
             return None;
         };
-        let enc = sample.encoding().to_string();
         let schema = key.message_name().map(codec::schema)?;
         if enc.contains("formation/") && !enc.ends_with(schema.as_str()) {
             let detail = format!("{key_expr} carries {enc}, expected {schema}");
             self.drop(DropReason::Schema, &detail);
             return None;
         }
-        match payload_of(&key, sample)? {
+        match Payload::decode(&key, bytes, Format::of_encoding(enc))? {
             Ok(payload) => Some((key, payload)),
             Err(e) => {
                 self.drop(DropReason::from(&e), &format!("{key_expr}: {e}"));

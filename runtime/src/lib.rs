@@ -15,8 +15,9 @@
 //! typed errors of everything under the orchestrator ([`error`]); and
 //! what the fuzz targets check on what it parses ([`fuzz`]); and what the
 //! command line's tools do on Zenoh besides a fleet: key filters, a replay,
-//! Zenoh's own latency ([`tools`]); the scheduling class of a realtime
-//! agent ([`sched`]). No protocol
+//! Zenoh's own latency ([`tools`]); the one bounded, counted intake of
+//! whoever only listens: the recorder, the view, the monitor ([`tap`]); the
+//! scheduling class of a realtime agent ([`sched`]). No protocol
 //! decision lives here: every one is a node's.
 #![warn(missing_docs)]
 
@@ -34,6 +35,7 @@ pub mod ros2;
 pub mod sched;
 pub mod secure;
 pub mod sim;
+pub mod tap;
 pub mod tools;
 pub mod view;
 

@@ -11,13 +11,18 @@ use formation_sim::{Scenario, Trace};
 use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Estimate, RobotId, Tick, Truth};
 use formation_wire::pool::PooledVec;
-use formation_wire::protocol::Payload;
+use formation_wire::protocol::{DropReason, Payload};
 use formation_wire::tree::Tree;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
 use crate::bus::Bus;
 use crate::error::Result;
+
+/// How many samples wait for the monitor before new ones are lost (counted
+/// as [`DropReason::Overflow`]): lockstep holds a few ticks at most, a
+/// tick is the truth, an estimate per leader node and the clock.
+const QUEUE: usize = 65_536;
 
 /// How long a monitor waits, after the sim's end-of-run clock, for the last
 /// ticks' estimates. It ends as soon as every tick is in, so the wait costs
@@ -107,10 +112,7 @@ impl Monitor {
         status: bool,
         mut stop: watch::Receiver<bool>,
     ) -> Result<Monitor> {
-        let [truth, estimate, clock] = &Monitor::READS;
-        let mut truth = bus.subscribe(truth).await?;
-        let mut estimate = bus.subscribe(estimate).await?;
-        let mut clock = bus.subscribe(clock).await?;
+        let mut tap = bus.tap(&Monitor::READS, QUEUE).await?;
         let _alive = bus.alive(&Who::new(Role::Monitor, 0)).await?;
         let mut m = Monitor::new(s, run, keep);
         let ticks = s.ticks();
@@ -120,26 +122,21 @@ impl Monitor {
         loop {
             let wake = ended.map(|t| t + grace);
             tokio::select! {
-                sample = truth.recv() => {
-                    let Some(sample) = sample else { break };
-                    if let Some((_, Payload::Truth(t))) = bus.decode(&sample) {
-                        m.add_truth(t);
-                    }
-                }
-                sample = estimate.recv() => {
-                    let Some(sample) = sample else { break };
-                    if let Some((_, Payload::Estimate(e))) = bus.decode(&sample) {
-                        if status && last_status.elapsed() > Duration::from_millis(200) {
-                            last_status = Instant::now();
-                            m.status_line(&e, s);
+                heard = tap.recv() => {
+                    let Some(heard) = heard else { break };
+                    match bus.decode_heard(&heard) {
+                        Some((_, Payload::Truth(t))) => m.add_truth(t),
+                        Some((_, Payload::Estimate(e))) => {
+                            if status && last_status.elapsed() > Duration::from_millis(200) {
+                                last_status = Instant::now();
+                                m.status_line(&e, s);
+                            }
+                            m.add_estimate(e);
                         }
-                        m.add_estimate(e);
-                    }
-                }
-                sample = clock.recv() => {
-                    let Some(sample) = sample else { break };
-                    if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= ticks) {
-                        ended.get_or_insert_with(Instant::now);
+                        Some((_, Payload::Clock(c))) if c.tick >= ticks => {
+                            ended.get_or_insert_with(Instant::now);
+                        }
+                        _ => {}
                     }
                 }
                 _ = async { match wake { Some(w) => tokio::time::sleep_until(w).await, None => std::future::pending().await } } => break,
@@ -153,6 +150,14 @@ impl Monitor {
         }
         if status {
             eprint!("\r{:100}\r", "");
+        }
+        for (key, n) in tap.lost() {
+            for _ in 0..n {
+                bus.drop(
+                    DropReason::Overflow,
+                    &format!("the monitor's queue was full: {key}"),
+                );
+            }
         }
         m.record_the_rest();
         Ok(m)

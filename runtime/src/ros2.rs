@@ -286,10 +286,6 @@ pub struct RunningFace {
     topics: usize,
 }
 
-/// The face's role in a fleet's liveliness tokens, `<fleet>/alive/ros2/0`,
-/// which a sim started with `--await ros2` waits for.
-pub const ROLE: &str = "ros2";
-
 /// How many fleet samples wait for the face before new ones are dropped.
 pub const QUEUE: usize = 8192;
 
@@ -337,7 +333,7 @@ pub async fn start_face(
     // Once it hears the fleet, its token: a sim that awaits `ros2` starts then.
     let presence = declare_token(
         fleet_session,
-        fleet.key(&Key::Alive(Who::new(Role::parse(ROLE), 0))),
+        fleet.key(&Key::Alive(Who::new(Role::Ros2, 0))),
     )
     .await?;
     let fleet = fleet.clone();

@@ -25,7 +25,7 @@ use rand::rngs::OsRng;
 use serde_json::json;
 use thiserror::Error;
 
-use crate::fleet::agent::{AgentArgs, AgentRole, RobotIds};
+use crate::fleet::agent::{AgentArgs, RobotIds};
 use crate::monitor::Monitor;
 
 /// Why a security configuration could not be made.
@@ -71,47 +71,45 @@ pub enum SecureError {
 /// A result with a [`SecureError`].
 pub type Result<T, E = SecureError> = std::result::Result<T, E>;
 
-/// Who logs in to the router: an agent of the fleet or a read-only tool.
+/// Who logs in to the router: an agent of the fleet (`formation agent <role>
+/// --id <ids>`), or a read-only tool: the recorder (reads everything,
+/// declares `alive/recorder/0`), the viewer (reads everything, declares nothing).
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Member {
-    /// `formation agent <role> --id <ids>`.
-    Agent {
-        /// Its role.
-        role: AgentRole,
-        /// Its robots (`0` for the other roles).
-        ids: RobotIds,
-    },
-    /// `formation record`: reads everything, declares `alive/recorder/0`.
-    Recorder,
-    /// `formation view`: reads everything, declares nothing.
-    Viewer,
+pub struct Member {
+    /// Its role.
+    pub role: Role,
+    /// Its robots (`0` for the other roles).
+    pub ids: RobotIds,
 }
 
 impl Member {
+    /// `role`, with robot 0 only.
+    pub fn of(role: Role) -> Member {
+        Member {
+            role,
+            ids: RobotIds::one(0),
+        }
+    }
+
     /// The user name it logs in with: the agent's name in logs and reports
     /// (`sim`, `leader`, `robot1`, `robots1-50`, `host0-2`, `monitor`), or the tool's.
     pub fn user(&self) -> String {
-        match self {
-            Member::Agent { role, ids } => AgentArgs::named(*role, ids.clone()),
-            Member::Recorder => "recorder".to_string(),
-            Member::Viewer => "viewer".to_string(),
-        }
+        AgentArgs::named(&self.role, &self.ids)
     }
 }
 
 /// The members of a fleet of `s` with one agent per robot (as `formation
 /// run --processes` starts it), its monitor, a recorder and a viewer.
 pub fn members_of_scenario(s: &Scenario) -> Vec<Member> {
-    let agent = |role, ids| Member::Agent { role, ids };
-    [
-        agent(AgentRole::Sim, RobotIds::one(0)),
-        agent(AgentRole::Leader, RobotIds::one(0)),
-        agent(AgentRole::Monitor, RobotIds::one(0)),
-    ]
-    .into_iter()
-    .chain((0..=s.followers() as RobotId).map(|id| agent(AgentRole::Robot, RobotIds::one(id))))
-    .chain([Member::Recorder, Member::Viewer])
-    .collect()
+    [Role::Sim, Role::Leader, Role::Monitor]
+        .map(Member::of)
+        .into_iter()
+        .chain((0..=s.followers() as RobotId).map(|id| Member {
+            role: Role::Robot,
+            ids: RobotIds::one(id),
+        }))
+        .chain([Role::Recorder, Role::Viewer].map(Member::of))
+        .collect()
 }
 
 /// One line of a host file, parsed as `formation` would parse it.
@@ -154,12 +152,12 @@ pub fn members_of_hosts(file: &Path, text: &str) -> Result<Vec<Member>> {
             _ => &words[..],
         };
         let member = match HostCommand::try_parse_from(words) {
-            Ok(HostCommand::Agent(a)) => Member::Agent {
+            Ok(HostCommand::Agent(a)) => Member {
                 role: a.role,
                 ids: a.ids,
             },
-            Ok(HostCommand::Record) => Member::Recorder,
-            Ok(HostCommand::View) => Member::Viewer,
+            Ok(HostCommand::Record) => Member::of(Role::Recorder),
+            Ok(HostCommand::View) => Member::of(Role::Viewer),
             Ok(HostCommand::Router) => continue,
             Err(e) => {
                 let text = e.to_string();
@@ -236,24 +234,22 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
             user: m.user(),
             ..Grant::default()
         };
-        let (role, ids) = match m {
-            Member::Agent { role, ids } => (*role, ids.ids()),
-            Member::Recorder | Member::Viewer => {
-                g.read(fleet, Selector::All);
-                if *m == Member::Recorder {
-                    g.tokens
-                        .insert(fleet.key(&Key::Alive(Who::new(Role::Recorder, 0))));
-                }
-                out.push(g);
-                continue;
+        let (role, ids) = (&m.role, m.ids.ids());
+        if matches!(role, Role::Recorder | Role::Viewer) {
+            g.read(fleet, Selector::All);
+            if *role == Role::Recorder {
+                g.tokens
+                    .insert(fleet.key(&Key::Alive(Who::new(Role::Recorder, 0))));
             }
-        };
+            out.push(g);
+            continue;
+        }
         if role.has_sim() {
             sims += 1;
             let node = sim();
             g.of_node(fleet, &node, node.who());
         }
-        if matches!(role, AgentRole::Leader | AgentRole::Host) {
+        if matches!(role, Role::Leader | Role::Host) {
             leaders += 1;
             for parent in s.tree().parents() {
                 let node =
@@ -265,7 +261,7 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
                     .insert(fleet.key(&Key::Alive(Who::new(Role::Standby, u32::from(parent)))));
             }
         }
-        if matches!(role, AgentRole::Robot | AgentRole::Host) {
+        if matches!(role, Role::Robot | Role::Host) {
             for &id in ids {
                 if id as usize >= robots {
                     return Err(SecureError::Layout(format!(
@@ -284,7 +280,7 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
                 g.of_node(fleet, &node, Who::robot(id));
             }
         }
-        if role == AgentRole::Monitor {
+        if *role == Role::Monitor {
             for selector in Monitor::READS {
                 g.read(fleet, selector);
             }
@@ -649,20 +645,11 @@ mod tests {
     #[test]
     fn a_layout_that_misses_or_repeats_a_robot_is_refused() {
         let s = Scenario::paper();
-        let robot = |ids: &str| Member::Agent {
-            role: AgentRole::Robot,
+        let robot = |ids: &str| Member {
+            role: Role::Robot,
             ids: RobotIds::parse(ids).unwrap(),
         };
-        let base = [
-            Member::Agent {
-                role: AgentRole::Sim,
-                ids: RobotIds::one(0),
-            },
-            Member::Agent {
-                role: AgentRole::Leader,
-                ids: RobotIds::one(0),
-            },
-        ];
+        let base = [Member::of(Role::Sim), Member::of(Role::Leader)];
         let with = |robots: &[&str]| {
             let mut m = base.to_vec();
             m.extend(robots.iter().map(|r| robot(r)));

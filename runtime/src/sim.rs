@@ -29,7 +29,7 @@ pub struct SimAgent<'a> {
     /// How long to wait for every agent to come up.
     pub startup: Duration,
     /// Roles to wait for too, e.g. a monitor or a recorder on another host.
-    pub await_roles: Vec<String>,
+    pub await_roles: Vec<Role>,
 }
 
 impl SimAgent<'_> {
@@ -48,7 +48,7 @@ impl SimAgent<'_> {
             awaited: self
                 .await_roles
                 .iter()
-                .map(|r| Who::new(Role::parse(r), 0))
+                .map(|r| Who::new(r.clone(), 0))
                 .collect(),
             view_nets,
         })

@@ -1,6 +1,6 @@
 //! What the command line's tools do on Zenoh besides running a fleet: the
 //! key expressions a user gives to filter on, a recording replayed on its
-//! keys, waiting for an agent's token, closing a session, and the loopback
+//! keys, a tool's token, waiting for an agent's token, closing a session, and the loopback
 //! ping-pong that `formation bench` measures Zenoh's own latency with.
 
 use std::collections::HashMap;
@@ -105,6 +105,16 @@ pub async fn token_is_up(session: &Session, key: &str) -> Result<bool> {
             .await
             .is_ok_and(|r| r.is_ok_and(|r| r.result().is_ok())),
     )
+}
+
+/// Declares a liveliness token on `key` until dropped: a tool's presence
+/// in a fleet (`formation record`'s `alive/recorder/0`).
+pub async fn alive(session: &Session, key: &str) -> Result<zenoh::liveliness::LivelinessToken> {
+    session
+        .liveliness()
+        .declare_token(key.to_string())
+        .await
+        .map_err(RuntimeError::declare("declare", key.to_string()))
 }
 
 /// Closes `session`, within `within`.

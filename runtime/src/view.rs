@@ -1,5 +1,5 @@
 //! The live Foxglove view over Zenoh: every sample and presence change under a
-//! key expression, through a bounded queue (a slow viewer drops samples, counted,
+//! key expression, through a [`Tap`] (a slow viewer drops samples, counted,
 //! and never holds up the fleet), into a [`Viewer`] and its Foxglove server.
 
 use std::sync::Arc;
@@ -9,14 +9,15 @@ use std::time::{Duration, Instant};
 use formation_sim::Scenario;
 use formation_viz::logs::LogLine;
 use formation_viz::{Frame, LiveServer, Viewer};
+use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
+use formation_wire::protocol::Payload;
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 use zenoh::Session;
-use zenoh::sample::{Sample, SampleKind};
 
-use crate::bus::payload_of;
 use crate::error::{Result, RuntimeError};
+use crate::tap::{Heard, Tap};
 
 /// How many samples wait for the view before new ones are dropped.
 pub const QUEUE: usize = 8192;
@@ -110,11 +111,6 @@ struct View {
     heard: Arc<AtomicU64>,
 }
 
-enum Heard {
-    Sample(Sample),
-    Presence(Sample),
-}
-
 impl View {
     /// Shows what `session` hears under `expr`, and `logs`, until `stop`.
     async fn watch(
@@ -124,34 +120,16 @@ impl View {
         mut logs: mpsc::Receiver<LogLine>,
         mut stop: oneshot::Receiver<()>,
     ) -> Result<ViewStats> {
-        let (tx, mut rx) = mpsc::channel::<Heard>(QUEUE);
-        let dropped = Arc::new(AtomicU64::new(0));
-        let enqueue = |wrap: fn(Sample) -> Heard| {
-            let (tx, dropped) = (tx.clone(), dropped.clone());
-            move |s: Sample| {
-                if tx.try_send(wrap(s)).is_err() {
-                    dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        };
-        let samples = session
-            .declare_subscriber(expr.to_string())
-            .callback(enqueue(Heard::Sample))
-            .await
-            .map_err(RuntimeError::declare("watch", expr.to_string()))?;
-        let presence = session
-            .liveliness()
-            .declare_subscriber(expr.to_string())
-            .history(true)
-            .callback(enqueue(Heard::Presence))
-            .await
-            .map_err(RuntimeError::declare("watch", expr.to_string()))?;
-        drop(tx);
+        let mut tap = Tap::new(QUEUE)
+            .with_samples(session, expr)
+            .await?
+            .with_presence(session, expr)
+            .await?;
         let started = Instant::now();
         let mut frames = Vec::new();
         loop {
             tokio::select! {
-                heard = rx.recv() => match heard {
+                heard = tap.recv() => match heard {
                     Some(heard) => self.heard(heard, started.elapsed(), &mut frames),
                     None => break,
                 },
@@ -166,36 +144,32 @@ impl View {
             }
             self.server.set_time(self.viewer.time_ns());
         }
-        drop(samples);
-        drop(presence);
-        self.stats.dropped += dropped.load(Ordering::Relaxed);
+        tap.close();
+        self.stats.dropped += tap.lost().values().sum::<u64>();
         self.server.stop().await;
         Ok(self.stats)
     }
 
     fn heard(&mut self, heard: Heard, now: Duration, out: &mut Vec<Frame>) {
         let now = now.as_nanos() as u64;
-        match heard {
-            Heard::Sample(s) => {
-                let Some((fleet, key)) = Key::split(s.key_expr().as_str()) else {
-                    self.stats.undecodable += 1;
-                    return;
-                };
-                match payload_of(&key, &s) {
-                    Some(Ok(payload)) => {
-                        self.stats.samples += 1;
-                        self.heard.fetch_add(1, Ordering::Relaxed);
-                        self.viewer.sample(fleet, &key, &payload, now, out);
-                    }
-                    _ => self.stats.undecodable += 1,
-                }
+        if let Some(up) = heard.presence {
+            if let Some((fleet, Key::Alive(who))) = Key::split(&heard.key) {
+                self.viewer.presence(fleet, &who, up, out);
             }
-            Heard::Presence(s) => {
-                if let Some((fleet, Key::Alive(who))) = Key::split(s.key_expr().as_str()) {
-                    let up = s.kind() == SampleKind::Put;
-                    self.viewer.presence(fleet, &who, up, out);
-                }
+            return;
+        }
+        let Some((fleet, key)) = Key::split(&heard.key) else {
+            self.stats.undecodable += 1;
+            return;
+        };
+        let format = Format::of_encoding(&heard.encoding);
+        match Payload::decode(&key, &heard.payload, format) {
+            Some(Ok(payload)) => {
+                self.stats.samples += 1;
+                self.heard.fetch_add(1, Ordering::Relaxed);
+                self.viewer.sample(fleet, &key, &payload, now, out);
             }
+            _ => self.stats.undecodable += 1,
         }
     }
 }

@@ -119,10 +119,10 @@ impl Terms {
             nees: s.nees(),
             track_rho: s.truth.rho - rho_des,
             track_psi: wrap(s.truth.psi - psi_des),
-            detj_abs: s.det_j.abs(),
-            switched: s.switched,
-            saturated: s.saturated,
-            w_cmd: s.command.w,
+            detj_abs: s.estimate.det_j.abs(),
+            switched: s.estimate.switched,
+            saturated: s.estimate.saturated,
+            w_cmd: s.estimate.command.w,
         }
     }
 }

@@ -517,7 +517,7 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
          rho_2sigma,psi_2sigma,beta_2sigma,nees,det_j,det_j_true,nominal_index,mode,v_cmd,w_cmd,c,eps,saturated,measured"
     )?;
     for (s, l) in trace.followers[f].iter().zip(&trace.leader) {
-        let two_sigma = |i: usize| 2.0 * s.p[i][i].sqrt();
+        let two_sigma = |i: usize| 2.0 * s.estimate.p[i][i].sqrt();
         writeln!(
             w,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -533,23 +533,23 @@ pub fn write_csv(trace: &Trace, f: usize, w: &mut impl Write) -> io::Result<()> 
             s.truth.rho,
             s.truth.psi,
             s.truth.beta,
-            s.s_hat.rho,
-            s.s_hat.psi,
-            s.s_hat.beta,
+            s.estimate.s_hat.rho,
+            s.estimate.s_hat.psi,
+            s.estimate.s_hat.beta,
             two_sigma(0),
             two_sigma(1),
             two_sigma(2),
             s.nees(),
-            s.det_j,
+            s.estimate.det_j,
             s.det_j_true,
-            s.nominal_index,
-            s.mode.as_str(),
-            s.command.v,
-            s.command.w,
-            s.c,
-            s.eps,
-            u8::from(s.saturated),
-            u8::from(s.measured)
+            s.estimate.nominal_index,
+            s.estimate.mode.as_str(),
+            s.estimate.command.v,
+            s.estimate.command.w,
+            s.estimate.c,
+            s.estimate.eps,
+            u8::from(s.estimate.saturated),
+            u8::from(s.estimate.measured)
         )?;
     }
     Ok(())

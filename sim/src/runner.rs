@@ -13,9 +13,9 @@ use std::time::Instant;
 
 use formation_leader::{ControllerKind, LeaderNode, LeaderNodeConfig, Profile};
 use formation_robot::node::RobotNode;
-use formation_robot::{Polar, Pose, RobotId, Tick, Twist};
+use formation_robot::{Polar, Pose, RobotId, Tick};
 use formation_wire::keys::{Key, Who};
-use formation_wire::msg::{Command, Estimate, Mode, Truth};
+use formation_wire::msg::{Command, Estimate, FollowerEstimate, Truth};
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Payload};
 use formation_wire::tree::Tree;
@@ -341,7 +341,7 @@ enum Stage {
     Robot(RobotId),
 }
 
-/// One follower at one tick: truth, belief and what the leader did.
+/// One follower at one tick: the truth beside what the leader said of it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
     /// Tick k.
@@ -352,46 +352,27 @@ pub struct Sample {
     pub truth: Polar,
     /// The follower's true pose.
     pub pose: Pose,
-    /// The leader's estimate s_hat(k|k).
-    pub s_hat: Polar,
-    /// Its covariance P(k|k).
-    pub p: [[f64; 3]; 3],
-    /// The leader's index (estimate, commands of tick k-1).
-    pub det_j: f64,
-    /// The same index on the true state.
+    /// The leader's index on the true state (commands of tick k-1).
     pub det_j_true: f64,
-    /// What the supervisor switches on: |wL + psi_des'| / rho_hat.
-    pub nominal_index: f64,
-    /// The law in force.
-    pub mode: Mode,
-    /// The mode changed at this tick.
-    pub switched: bool,
-    /// The command sent, within the limits.
-    pub command: Twist,
-    /// The law asked for more than the limits allow.
-    pub saturated: bool,
-    /// c(t) of the active law.
-    pub c: f64,
-    /// eps of the active law.
-    pub eps: f64,
-    /// This tick brought the leader a whole measurement (psi, xi and eta).
-    pub measured: bool,
+    /// The leader's estimate of the follower, its index, law and command at tick k.
+    pub estimate: FollowerEstimate,
 }
 
 impl Sample {
     /// rho - rho_hat.
     pub fn rho_err(&self) -> f64 {
-        self.truth.rho - self.s_hat.rho
+        self.truth.rho - self.estimate.s_hat.rho
     }
 
     /// |rho - rho_hat| <= 2 sigma.
     pub fn inside_2sigma(&self) -> bool {
-        self.rho_err().abs() <= 2.0 * self.p[0][0].sqrt()
+        self.rho_err().abs() <= 2.0 * self.estimate.p[0][0].sqrt()
     }
 
     /// NEES of the 3-state estimate.
     pub fn nees(&self) -> f64 {
-        formation_leader::ekf::nees(&self.truth, &self.s_hat, &nalgebra::Matrix3::from(self.p))
+        let e = &self.estimate;
+        formation_leader::ekf::nees(&self.truth, &e.s_hat, &nalgebra::Matrix3::from(e.p))
     }
 }
 
@@ -539,9 +520,9 @@ impl Trace {
             let parent = self.tree.parent(e.robot) as usize;
             let ul = match parent {
                 0 => Some(ul_prev),
-                p => self.last[p - 1].map(|s| s.command),
+                p => self.last[p - 1].map(|s| s.estimate.command),
             };
-            let prev = self.last[i].map(|s| s.command);
+            let prev = self.last[i].map(|s| s.estimate.command);
             det_j_true.push(match (prev, ul) {
                 (Some(uf), Some(ul)) => formation_leader::observability::det_j(
                     &truth.polar[i],
@@ -564,18 +545,8 @@ impl Trace {
                 straight: self.profile.is_straight(tick),
                 truth: truth.polar[i],
                 pose: truth.poses[i + 1],
-                s_hat: e.s_hat,
-                p: e.p,
-                det_j: e.det_j,
                 det_j_true,
-                nominal_index: e.nominal_index,
-                mode: e.mode,
-                switched: e.switched,
-                command: e.command,
-                saturated: e.saturated,
-                c: e.c,
-                eps: e.eps,
-                measured: e.measured,
+                estimate: *e,
             };
             self.sums[i].add(&sample);
             self.last[i] = Some(sample);
@@ -670,7 +641,8 @@ fn record(mut lockstep: Lockstep, mut trace: Trace, ticks: Tick) -> Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_wire::msg::Guard;
+    use formation_robot::Twist;
+    use formation_wire::msg::{Guard, Mode};
     use proptest::prelude::*;
     /// The allocations of `ticks` ticks of a run of `s` for its metrics
     /// alone, after the first `warm` (the pools and scratch space fill).
@@ -809,8 +781,8 @@ mod tests {
         let unmeasured = t.unmeasured.expect("counted where cameras are limited");
         assert!(unmeasured >= ticks * 9 / 10, "{unmeasured} of {ticks}");
         // The filter predicts without correction: its covariance grows.
-        let var = |k: usize| blind[k].p[0][0];
-        let seeing = t.followers[1][399].p[0][0];
+        let var = |k: usize| blind[k].estimate.p[0][0];
+        let seeing = t.followers[1][399].estimate.p[0][0];
         assert!(var(399) > 2.0 * var(10), "{} then {}", var(10), var(399));
         assert!(
             var(399) > 3.0 * seeing,

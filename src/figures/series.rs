@@ -195,7 +195,7 @@ pub(super) fn fig4(base: &Scenario, seed: u64) -> Figure {
         marker_paths(&t, f, s.d, &mut cols, "", true);
         cols.push(
             format!("f{}_det_j", f + 1),
-            t.followers[f].iter().map(|x| x.det_j).collect(),
+            t.followers[f].iter().map(|x| x.estimate.det_j).collect(),
         );
         cols.push(
             format!("f{}_det_j_true", f + 1),
@@ -214,7 +214,7 @@ pub(super) fn fig4(base: &Scenario, seed: u64) -> Figure {
             let window = k.saturating_sub(half)..(k + half + 1).min(t.leader.len());
             t.followers.iter().all(|f| {
                 let w = &f[window.clone()];
-                w.iter().map(|x| x.det_j.abs()).sum::<f64>() / (w.len() as f64) < thr
+                w.iter().map(|x| x.estimate.det_j.abs()).sum::<f64>() / (w.len() as f64) < thr
             })
         })
         .collect();
@@ -319,7 +319,7 @@ pub(super) fn fig7(s: &Scenario, traces: &[Trace]) -> Figure {
     let mut cols = time_columns(traces);
     per_follower(&mut cols, traces, "err", |x, _, _| x.rho_err());
     per_follower(&mut cols, traces, "2sigma", |x, _, _| {
-        2.0 * x.p[0][0].sqrt()
+        2.0 * x.estimate.p[0][0].sqrt()
     });
     let straight = intervals(&straight_mask(&traces[0]), s.tc, 0.0);
     let kind = Kind::Fig7 {
@@ -364,7 +364,7 @@ pub(super) fn fig9(s: &Scenario, traces: &[Trace]) -> Figure {
     for t in traces {
         cols.push(
             format!("{}_det_j", t.controller.as_str()),
-            t.followers[0].iter().map(|x| x.det_j).collect(),
+            t.followers[0].iter().map(|x| x.estimate.det_j).collect(),
         );
     }
     let switching = traces
@@ -373,7 +373,7 @@ pub(super) fn fig9(s: &Scenario, traces: &[Trace]) -> Figure {
         .expect("a switching run");
     let active: Vec<bool> = switching.followers[0]
         .iter()
-        .map(|x| x.mode == Mode::Active)
+        .map(|x| x.estimate.mode == Mode::Active)
         .collect();
     cols.push(
         "switching_active",

@@ -61,7 +61,7 @@ fn replay(
             match due {
                 Some(j) => acts.push(Actuation {
                     robot,
-                    twist: trace.followers[f][j as usize].command,
+                    twist: trace.followers[f][j as usize].estimate.command,
                     stopped: false,
                     from_substep: arrival(j).1,
                     guard: Guard::Clear,

@@ -91,9 +91,9 @@ fn straight_tract_is_unobservable_under_the_standard_law() {
     let thr = s.switching.threshold;
     for t in runs(&s, ControllerKind::Standard, 1..11) {
         for (f, samples) in t.followers.iter().enumerate() {
-            let settled = mean(after(samples, s.tc, 3.0).map(|x| x.det_j.abs()));
+            let settled = mean(after(samples, s.tc, 3.0).map(|x| x.estimate.det_j.abs()));
             let true_settled = mean(after(samples, s.tc, 3.0).map(|x| x.det_j_true.abs()));
-            let two_sigma = |t: f64| 2.0 * samples[(t / s.tc) as usize].p[0][0].sqrt();
+            let two_sigma = |t: f64| 2.0 * samples[(t / s.tc) as usize].estimate.p[0][0].sqrt();
             assert!(
                 settled < 0.5 * thr,
                 "seed {} follower {f}: mean |det J| {settled} after 3 s",
@@ -129,7 +129,7 @@ fn worst_psi_error(traces: &[formation_sim::Trace], tc: f64, until: f64) -> f64 
         .flat_map(|(samples, des)| {
             samples
                 .iter()
-                .filter(move |x| x.mode == Mode::Active && x.tick as f64 * tc < until)
+                .filter(move |x| x.estimate.mode == Mode::Active && x.tick as f64 * tc < until)
                 .map(move |x| wrap(x.truth.psi - des.1).abs())
         })
         .fold(0.0, f64::max)
@@ -147,7 +147,7 @@ fn active_law_keeps_the_straight_tract_observable() {
         for (f, samples) in t.followers.iter().enumerate() {
             let first = samples
                 .iter()
-                .find(|x| x.mode == Mode::Active)
+                .find(|x| x.estimate.mode == Mode::Active)
                 .expect("the switching law went active");
             let first = first.tick as f64 * s.tc;
             assert!(first < 3.0, "went active only at {first} s");
@@ -197,7 +197,8 @@ fn leader_index_tracks_the_true_index() {
     let s = Scenario::paper();
     for t in runs(&s, ControllerKind::Switching, 1..6) {
         for samples in &t.followers {
-            let err = mean(after(samples, s.tc, 2.0).map(|x| (x.det_j - x.det_j_true).abs()));
+            let err =
+                mean(after(samples, s.tc, 2.0).map(|x| (x.estimate.det_j - x.det_j_true).abs()));
             let scale = mean(after(samples, s.tc, 2.0).map(|x| x.det_j_true.abs()));
             assert!(
                 err < 0.2 * scale,
@@ -250,7 +251,7 @@ fn switching_beats_standard_on_straight_tracts() {
                 for (a, b) in straight_tracts(samples) {
                     let n = samples
                         .iter()
-                        .filter(|x| x.switched && x.tick >= a && x.tick <= b + 1)
+                        .filter(|x| x.estimate.switched && x.tick >= a && x.tick <= b + 1)
                         .count();
                     assert!(
                         n <= 2,
@@ -262,7 +263,7 @@ fn switching_beats_standard_on_straight_tracts() {
                         assert!(!profile.is_straight(turn));
                         let off = samples[turn as usize..]
                             .iter()
-                            .find(|x| x.mode == Mode::Standard)
+                            .find(|x| x.estimate.mode == Mode::Standard)
                             .unwrap()
                             .tick;
                         assert!(
@@ -304,11 +305,11 @@ fn the_laws_keep_working_under_saturation() {
         for (m, t) in &ms {
             for x in t.followers.iter().flatten() {
                 assert!(
-                    x.command.v.abs() <= 0.5 && x.command.w.abs() <= 2.0,
+                    x.estimate.command.v.abs() <= 0.5 && x.estimate.command.w.abs() <= 2.0,
                     "{c:?} seed {} tick {}: command {:?} beyond the limits",
                     t.seed,
                     x.tick,
-                    x.command
+                    x.estimate.command
                 );
             }
             assert!(
@@ -363,7 +364,7 @@ fn gramian_law_keeps_rho_observable_within_its_bearing_bound() {
             );
             let active = samples
                 .iter()
-                .filter(|x| x.straight && x.mode == Mode::Active);
+                .filter(|x| x.straight && x.estimate.mode == Mode::Active);
             let above = mean(active.map(|x| f64::from(u8::from(x.det_j_true.abs() > thr))));
             assert!(
                 above > 0.95,
@@ -401,7 +402,7 @@ fn the_view_barrier_keeps_the_active_laws_in_sight() {
         traces
             .iter()
             .flat_map(|t| t.followers.iter().flatten())
-            .filter(|x| x.mode == mode && !x.measured)
+            .filter(|x| x.estimate.mode == mode && !x.estimate.measured)
             .count()
     };
     for law in [ControllerKind::Switching, ControllerKind::Gramian] {

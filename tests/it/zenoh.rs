@@ -51,11 +51,11 @@ pub(crate) async fn watch(
     selector: Selector,
     mut seen: impl FnMut(Key, Payload) + Send + 'static,
 ) -> tokio::task::JoinHandle<()> {
-    let mut inbox = bus.subscribe(&selector).await.unwrap();
+    let mut tap = bus.tap(&[selector], 65_536).await.unwrap();
     let bus = bus.clone();
     tokio::spawn(async move {
-        while let Some(sample) = inbox.recv().await {
-            if let Some((key, payload)) = bus.decode(&sample) {
+        while let Some(heard) = tap.recv().await {
+            if let Some((key, payload)) = bus.decode_heard(&heard) {
                 seen(key, payload);
             }
         }

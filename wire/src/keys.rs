@@ -21,7 +21,11 @@ use thiserror::Error;
 
 use crate::msg::RobotId;
 
-/// The role of a liveliness token, `<fleet>/alive/<role>/<id>`.
+/// A part of a fleet, in every layer alike: the role of a liveliness token
+/// (`<fleet>/alive/<role>/<id>`), of `formation agent <role>`, of a role the
+/// sim awaits (`--await recorder`), of a router's user and of a fault's
+/// target. [`Role::static_name`] is the one place its names are spelled;
+/// [`fmt::Display`] and [`std::str::FromStr`] go through it.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Role {
     /// The world: clock, truth, camera frames.
@@ -32,45 +36,113 @@ pub enum Role {
     Standby,
     /// A robot: views and wheel reports.
     Robot,
-    /// The monitor of `formation run`.
+    /// The monitor of `formation run`: collects truth and estimates into the
+    /// run's metrics.
     Monitor,
     /// `formation record`.
     Recorder,
+    /// `formation view`: reads everything, declares nothing.
+    Viewer,
+    /// The sim, the leader nodes and some robots on one session: a fleet on
+    /// one host, its nodes talking inside one process.
+    Host,
+    /// The fleet's ROS 2 face: what it hears of the fleet as ROS 2 topics.
+    Ros2,
     /// A role another tool declares (e.g. `python`).
     Other(String),
 }
 
+/// A role's name that cannot be one: empty, or not one chunk of a key.
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+#[error("`{0}` is no role: a role is one chunk of a key, not empty, without / * $ ? #")]
+pub struct RoleError(pub String);
+
 impl Role {
-    /// The role's name in keys and on the command line.
-    pub fn as_str(&self) -> &str {
-        match self {
+    /// Every role with a name of its own, in the order of [`Role::AGENTS`] first.
+    const NAMED: [Role; 9] = [
+        Role::Sim,
+        Role::Leader,
+        Role::Robot,
+        Role::Monitor,
+        Role::Host,
+        Role::Ros2,
+        Role::Standby,
+        Role::Recorder,
+        Role::Viewer,
+    ];
+
+    /// What `formation agent <role>` runs.
+    pub const AGENTS: [Role; 6] = [
+        Role::Sim,
+        Role::Leader,
+        Role::Robot,
+        Role::Monitor,
+        Role::Host,
+        Role::Ros2,
+    ];
+
+    /// Its name, for every role but [`Role::Other`] (whose name is its own).
+    pub fn static_name(&self) -> Option<&'static str> {
+        Some(match self {
             Role::Sim => "sim",
             Role::Leader => "leader",
             Role::Standby => "standby",
             Role::Robot => "robot",
             Role::Monitor => "monitor",
             Role::Recorder => "recorder",
+            Role::Viewer => "viewer",
+            Role::Host => "host",
+            Role::Ros2 => "ros2",
+            Role::Other(_) => return None,
+        })
+    }
+
+    /// Its name, in keys, on the command line and in reports.
+    pub fn as_str(&self) -> &str {
+        match self {
             Role::Other(name) => name,
+            named => named.static_name().expect("a role with a name"),
         }
     }
 
-    /// The role called `name`; any other name is [`Role::Other`].
-    pub fn parse(name: &str) -> Role {
-        match name {
-            "sim" => Role::Sim,
-            "leader" => Role::Leader,
-            "standby" => Role::Standby,
-            "robot" => Role::Robot,
-            "monitor" => Role::Monitor,
-            "recorder" => Role::Recorder,
-            other => Role::Other(other.to_string()),
-        }
+    /// The sim is in it: its end is the run's end.
+    pub fn has_sim(&self) -> bool {
+        matches!(self, Role::Sim | Role::Host)
     }
 }
 
 impl fmt::Display for Role {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Role {
+    type Err = RoleError;
+
+    /// The role called `name`; any other name that can be a key's chunk is
+    /// [`Role::Other`].
+    fn from_str(name: &str) -> Result<Role, RoleError> {
+        if name.is_empty() || name.contains(['/', '*', '$', '?', '#']) {
+            return Err(RoleError(name.to_string()));
+        }
+        Ok(Role::NAMED
+            .into_iter()
+            .find(|r| r.static_name() == Some(name))
+            .unwrap_or_else(|| Role::Other(name.to_string())))
+    }
+}
+
+impl serde::Serialize for Role {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Role {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Role, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -107,8 +179,7 @@ impl Who {
     /// Parses `role/id`, as a user writes it (`--await robot/1`).
     pub fn parse(text: &str) -> Option<Who> {
         let (role, id) = text.split_once('/')?;
-        (!role.is_empty()).then_some(())?;
-        Some(Who::new(Role::parse(role), id.parse().ok()?))
+        Some(Who::new(role.parse().ok()?, id.parse().ok()?))
     }
 
     /// `robot 1, leader 0`, for messages.
@@ -341,9 +412,7 @@ impl Key {
                     _ => return None,
                 }
             }
-            ["alive", role, id] if !role.is_empty() => {
-                Key::Alive(Who::new(Role::parse(role), canonical(id)?))
-            }
+            ["alive", role, id] => Key::Alive(Who::new(role.parse().ok()?, canonical(id)?)),
             _ => return None,
         })
     }
@@ -364,6 +433,26 @@ impl Default for Fleet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_role_reads_back_from_its_name() {
+        for role in Role::NAMED
+            .into_iter()
+            .chain([Role::Other("python".into())])
+        {
+            let name = role.to_string();
+            assert_eq!(name.parse::<Role>(), Ok(role.clone()), "{name}");
+            let json = serde_json::to_string(&role).unwrap();
+            assert_eq!(json, format!("\"{name}\""));
+            assert_eq!(serde_json::from_str::<Role>(&json).unwrap(), role);
+        }
+        assert!(Role::AGENTS.iter().all(|r| Role::NAMED.contains(r)));
+        for bad in ["", "a/b", "*", "x$", "who?", "#"] {
+            assert_eq!(bad.parse::<Role>(), Err(RoleError(bad.to_string())));
+        }
+        assert_eq!(Who::parse("recorder/0"), Some(Who::new(Role::Recorder, 0)));
+        assert_eq!(Who::parse("/0"), None);
+    }
 
     #[test]
     fn build_and_parse_every_key() {

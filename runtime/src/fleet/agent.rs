@@ -8,12 +8,11 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use clap::ValueEnum;
-use clap::builder::{PossibleValuesParser, TypedValueParser};
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use formation_leader::ControllerKind;
 use formation_sim::{Report, RunMetrics, Scenario, SimStats};
 use formation_wire::RobotId;
-use formation_wire::keys::{DEFAULT_FLEET, Fleet};
+use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
 use formation_wire::protocol::StopEvent;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
@@ -28,43 +27,27 @@ use crate::robot::{RobotAgent, RobotOutcome};
 use crate::sched::Sched;
 use crate::sim::SimAgent;
 
-/// What an agent process or task runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum AgentRole {
-    /// The world.
-    Sim,
-    /// The leader: estimates and commands.
-    Leader,
-    /// A robot, the leader's body (id 0) or a follower.
-    Robot,
-    /// Collects truth and estimates and prints the run's metrics as `simulate --json`.
-    Monitor,
-    /// The sim, the leader nodes and the robots of `--id` on one session: a
-    /// fleet on one host, its nodes talking inside one process.
-    Host,
-    /// The fleet's ROS 2 face: what it hears of the fleet as ROS 2 topics
-    /// (docs/ros2.md), until Ctrl-C.
-    Ros2,
-}
-
-impl AgentRole {
-    /// The role's name on the command line and in reports.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            AgentRole::Sim => "sim",
-            AgentRole::Leader => "leader",
-            AgentRole::Robot => "robot",
-            AgentRole::Monitor => "monitor",
-            AgentRole::Host => "host",
-            AgentRole::Ros2 => "ros2",
+/// `formation agent ROLE`, one of [`Role::AGENTS`].
+pub fn agent_role_parser() -> impl TypedValueParser<Value = Role> {
+    let about = |role: &Role| match role {
+        Role::Sim => "The world",
+        Role::Leader => "The leader: estimates and commands",
+        Role::Robot => "A robot, the leader's body (id 0) or a follower",
+        Role::Monitor => {
+            "Collects truth and estimates and prints the run's metrics as `simulate --json`"
         }
-    }
-
-    /// The sim is in it: its end is the run's end.
-    pub fn has_sim(self) -> bool {
-        matches!(self, AgentRole::Sim | AgentRole::Host)
-    }
+        Role::Host => {
+            "The sim, the leader nodes and the robots of `--id` on one session: a fleet on one host, its nodes talking inside one process"
+        }
+        Role::Ros2 => {
+            "The fleet's ROS 2 face: what it hears of the fleet as ROS 2 topics (docs/ros2.md), until Ctrl-C"
+        }
+        _ => "",
+    };
+    let values = Role::AGENTS.map(|r| {
+        PossibleValue::new(r.static_name().expect("an agent's role has a name")).help(about(&r))
+    });
+    PossibleValuesParser::new(values).map(|name| name.parse().expect("one of the possible values"))
 }
 
 /// `--controller LAW`, one of [`ControllerKind::ALL`].
@@ -147,7 +130,7 @@ pub struct FleetArgs {
     /// The sim also waits for these roles (`<fleet>/alive/<role>/0`) before the
     /// first tick, so that they miss nothing: `monitor`, `recorder`.
     #[arg(long = "await", value_name = "ROLE")]
-    pub await_roles: Vec<String>,
+    pub await_roles: Vec<Role>,
     /// How the fleet's ROS 2 face and ROS 2 bases join a ROS 2 graph.
     #[command(flatten)]
     #[serde(default)]
@@ -320,7 +303,7 @@ impl std::fmt::Display for RobotIds {
 #[derive(Clone, Debug)]
 pub struct Part {
     /// What it runs.
-    pub role: AgentRole,
+    pub role: Role,
     /// A robot agent's robots (`0` for the other roles).
     pub ids: RobotIds,
     /// The leader's law (the monitor reports under it too).
@@ -336,9 +319,19 @@ impl Part {
     /// the agent's name in logs and reports.
     pub fn name(&self) -> String {
         if self.standby {
-            return "standby".to_string();
+            return Role::Standby.to_string();
         }
-        AgentArgs::named(self.role, self.ids.clone())
+        AgentArgs::named(&self.role, &self.ids)
+    }
+
+    /// Whether it is `who`: a standby leader is [`Role::Standby`], a robot
+    /// agent robot `who.id` only when that is its one robot.
+    pub fn is(&self, who: &Who) -> bool {
+        match &who.role {
+            Role::Standby => self.standby,
+            Role::Robot => self.role == Role::Robot && self.ids.ids() == [who.id as RobotId],
+            role => !self.standby && self.role == *role,
+        }
     }
 }
 
@@ -347,8 +340,8 @@ impl Part {
 #[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
 pub struct AgentArgs {
     /// What the agent runs.
-    #[arg(value_enum)]
-    pub role: AgentRole,
+    #[arg(value_parser = agent_role_parser())]
+    pub role: Role,
     /// The robot's id (0 is the leader's body, followers are 1..=q), or several
     /// robots on one session: `1-50`, `0,2,5-9`.
     #[arg(long = "id", value_name = "IDS", value_parser = RobotIds::parse, default_value = "0")]
@@ -381,11 +374,11 @@ pub struct AgentArgs {
 impl AgentArgs {
     /// The name of the agent of `role` running `ids`: `sim`, `leader`,
     /// `monitor`, `robot<id>`, `robots<ids>` or `host<ids>`.
-    pub fn named(role: AgentRole, ids: RobotIds) -> String {
+    pub fn named(role: &Role, ids: &RobotIds) -> String {
         match (role, ids.ids()) {
-            (AgentRole::Robot, [id]) => format!("robot{id}"),
-            (AgentRole::Robot, _) => format!("robots{ids}"),
-            (AgentRole::Host, _) => format!("host{ids}"),
+            (Role::Robot, [id]) => format!("robot{id}"),
+            (Role::Robot, _) => format!("robots{ids}"),
+            (Role::Host, _) => format!("host{ids}"),
             (role, _) => role.as_str().to_string(),
         }
     }
@@ -400,7 +393,7 @@ impl AgentArgs {
     /// Who this agent is.
     pub fn part(&self) -> Part {
         Part {
-            role: self.role,
+            role: self.role.clone(),
             ids: self.ids.clone(),
             controller: self.controller,
             seed: self.seed,
@@ -435,7 +428,7 @@ impl AgentReport {
 /// One agent's figures, as `--report` prints them.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct AgentReport {
-    /// `sim`, `leader`, `robot`, `monitor` or `host`.
+    /// Its role's name ([`Role`]: `sim`, `leader`, `robot`, `monitor` or `host`).
     pub role: String,
     /// A robot agent's first robot.
     pub id: RobotId,
@@ -495,26 +488,32 @@ pub async fn run_agent(
     net: NetArgs,
 ) -> Result<AgentReport> {
     let Part {
-        role,
+        ref role,
         ref ids,
         controller,
         seed,
         standby,
     } = part;
-    if standby && role != AgentRole::Leader {
+    if !Role::AGENTS.contains(role) {
+        bail!(
+            "`{role}` is no agent's role: an agent is one of {:?}",
+            Role::AGENTS.map(|r| r.to_string())
+        );
+    }
+    if standby && *role != Role::Leader {
         bail!(
             "--standby is for the leader agent, not the {}",
             role.as_str()
         );
     }
     let s = args.scenario()?;
-    if args.ros2.leader_cmd_vel.is_some() && role == AgentRole::Host {
+    if args.ros2.leader_cmd_vel.is_some() && *role == Role::Host {
         bail!(
             "--leader-cmd-vel steers the leader agent's robot 0: run the leader as its own \
              agent (not in a host agent or with --one-session)"
         );
     }
-    if args.ros2.cmd_vel.is_some() && role != AgentRole::Robot {
+    if args.ros2.cmd_vel.is_some() && *role != Role::Robot {
         bail!(
             "--ros2-cmd-vel drives a ROS 2 base with a robot's commands: give it to \
              `formation agent robot --id I`, not the {}",
@@ -522,7 +521,7 @@ pub async fn run_agent(
         );
     }
     let outside = ids.ids().iter().find(|id| **id as usize > s.followers());
-    if let (AgentRole::Robot | AgentRole::Host, Some(id)) = (role, outside) {
+    if let (Role::Robot | Role::Host, Some(id)) = (role, outside) {
         bail!(
             "robot {id} is not in the scenario: it has robots 0 to {}",
             s.followers()
@@ -542,7 +541,7 @@ pub async fn run_agent(
     // The monitor and the ROS 2 face observe: they are never impaired, and
     // as tools, with no flags they look for `formation run` on this host.
     let realtime = args.clock == ClockMode::Realtime;
-    let observer = matches!(role, AgentRole::Monitor | AgentRole::Ros2);
+    let observer = matches!(role, Role::Monitor | Role::Ros2);
     let rules = if observer { NetRules::none() } else { rules };
     let net = if observer { net.or_local()? } else { net };
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
@@ -550,7 +549,7 @@ pub async fn run_agent(
         .impaired(rules, realtime)
         .batched(realtime);
     let mut report = AgentReport {
-        role: role.as_str().to_string(),
+        role: role.to_string(),
         id: ids.first(),
         ..AgentReport::default()
     };
@@ -572,7 +571,7 @@ pub async fn run_agent(
         deadline: args.deadline(),
         gone_after_misses: args.gone_after_misses,
         standby,
-        ros2: (role == AgentRole::Leader).then_some(&args.ros2),
+        ros2: (*role == Role::Leader).then_some(&args.ros2),
     };
     let robots = || RobotAgent {
         bus: &bus,
@@ -580,13 +579,13 @@ pub async fn run_agent(
         ids: ids.ids().to_vec(),
         clock: args.clock,
         startup: args.startup(),
-        ros2: (role == AgentRole::Robot).then_some(&args.ros2),
+        ros2: (*role == Role::Robot).then_some(&args.ros2),
     };
     let result = match role {
-        AgentRole::Sim => sim().run().await.map(|o| report.add_sim(o)),
-        AgentRole::Leader => leader().run().await.map(|o| report.add_leader(o)),
-        AgentRole::Robot => robots().run().await.map(|o| report.add_robots(o)),
-        AgentRole::Host => HostAgent {
+        Role::Sim => sim().run().await.map(|o| report.add_sim(o)),
+        Role::Leader => leader().run().await.map(|o| report.add_leader(o)),
+        Role::Robot => robots().run().await.map(|o| report.add_robots(o)),
+        Role::Host => HostAgent {
             sim: sim(),
             leader: leader(),
             robots: robots(),
@@ -598,8 +597,8 @@ pub async fn run_agent(
             report.add_robots(robots);
             report.add_leader(leader);
         }),
-        AgentRole::Ros2 => ros2_face(&bus, &s, &args.ros2).await,
-        AgentRole::Monitor => {
+        Role::Ros2 => ros2_face(&bus, &s, &args.ros2).await,
+        Role::Monitor => {
             let (_stop, never) = watch::channel(false);
             let run = (controller, seed);
             Monitor::collect(&bus, &s, run, false, crate::monitor::GRACE, false, never)
@@ -617,6 +616,7 @@ pub async fn run_agent(
                     report.ticks = trace.ticks;
                 })
         }
+        other => unreachable!("checked first: {other} is an agent's role"),
     };
     report.dropped = bus.drops.snapshot();
     report.peak_rss_kb = super::peak_rss_kb();
@@ -708,7 +708,7 @@ mod tests {
         assert_eq!(json, "[0,2,5,6,7,8,9]");
         assert!(serde_json::from_str::<RobotIds>("[1,1]").is_err());
         let part = Part {
-            role: AgentRole::Robot,
+            role: Role::Robot,
             ids,
             controller: ControllerKind::Switching,
             seed: 1,

@@ -25,7 +25,7 @@ use clap::ValueEnum;
 use formation_leader::ControllerKind;
 use formation_sim::{RunMetrics, Scenario, Trace};
 use formation_wire::RobotId;
-use formation_wire::keys::{DEFAULT_FLEET, Fleet};
+use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
 use formation_wire::protocol::{DropReason, StopEvent};
 use serde::Serialize;
 use tokio::sync::watch;
@@ -36,7 +36,7 @@ use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, SessionMode};
 use crate::monitor::Monitor;
 use crate::netem::NetRules;
-use agent::{AgentArgs, AgentReport, AgentRole, FleetArgs, Part, RobotIds, run_agent};
+use agent::{AgentArgs, AgentReport, FleetArgs, Part, RobotIds, run_agent};
 use process::{Logs, Proc, Signal, free_port};
 
 /// How long the agents have to finish once the sim is done: they drain what is
@@ -83,8 +83,8 @@ impl Hub {
     /// leaves a leader on the other.
     pub fn primary(part: &Part) -> usize {
         match part.role {
-            AgentRole::Leader => usize::from(part.standby),
-            AgentRole::Robot => usize::from(part.ids.first()) % 2,
+            Role::Leader => usize::from(part.standby),
+            Role::Robot => usize::from(part.ids.first()) % 2,
             _ => 0,
         }
     }
@@ -151,7 +151,7 @@ pub struct FleetPlan {
     /// 1 is a session per robot, as on separate hosts.
     pub robots_per_session: usize,
     /// Every node (sim, leader nodes, robots) on one session, one host agent
-    /// ([`AgentRole::Host`]): they talk inside one process, and Zenoh carries
+    /// ([`Role::Host`]): they talk inside one process, and Zenoh carries
     /// only what other sessions read. Overrides `robots_per_session`.
     pub one_session: bool,
     /// A hot-standby leader agent beside the leader: it takes over when the
@@ -400,7 +400,7 @@ impl LiveFleet {
             &monitor_net,
             plan.fleet.clone(),
             plan.args.encoding.into(),
-            "monitor",
+            Role::Monitor.to_string(),
         )
         .await?;
         if let Hub::Monitor { connect, .. } = &plan.hub
@@ -422,7 +422,7 @@ impl LiveFleet {
             })
         };
         let mut args = plan.args.clone();
-        args.await_roles.push("monitor".to_string());
+        args.await_roles.push(Role::Monitor);
         let mut live = LiveFleet {
             plan,
             scenario,
@@ -437,19 +437,19 @@ impl LiveFleet {
         let robots: Vec<RobotId> = (0..=live.scenario.followers() as RobotId).collect();
         if live.plan.one_session {
             let all = RobotIds::new(robots).expect("distinct ids");
-            live.start_agent(AgentRole::Host, all)?;
+            live.start_agent(Role::Host, all)?;
             return Ok(live);
         }
         let zero = RobotIds::one(0);
-        live.start_agent(AgentRole::Leader, zero.clone())?;
+        live.start_agent(Role::Leader, zero.clone())?;
         if live.plan.standby_leader {
-            live.start_part(AgentRole::Leader, zero.clone(), true)?;
+            live.start_part(Role::Leader, zero.clone(), true)?;
         }
         for group in robots.chunks(live.plan.robots_per_session.max(1)) {
             let ids = RobotIds::new(group.to_vec()).expect("distinct ids");
-            live.start_agent(AgentRole::Robot, ids)?;
+            live.start_agent(Role::Robot, ids)?;
         }
-        live.start_agent(AgentRole::Sim, zero)?;
+        live.start_agent(Role::Sim, zero)?;
         Ok(live)
     }
 
@@ -464,12 +464,13 @@ impl LiveFleet {
     }
 
     /// Starts one more agent (a robot again, after it was killed).
-    pub fn start_agent(&mut self, role: AgentRole, ids: RobotIds) -> Result<()> {
+    pub fn start_agent(&mut self, role: Role, ids: RobotIds) -> Result<()> {
         self.start_part(role, ids, false)
     }
 
     /// Starts one more agent, a standby leader if `standby`.
-    pub fn start_part(&mut self, role: AgentRole, ids: RobotIds, standby: bool) -> Result<()> {
+    pub fn start_part(&mut self, role: Role, ids: RobotIds, standby: bool) -> Result<()> {
+        let leader = role == Role::Leader;
         let part = Part {
             role,
             ids,
@@ -481,7 +482,7 @@ impl LiveFleet {
         if let Hub::Router(endpoints) = &self.plan.hub {
             net.connect = rotated(endpoints, Hub::primary(&part));
         }
-        if role == AgentRole::Leader {
+        if leader {
             net.lease_ms = self.plan.leader_lease_ms.or(net.lease_ms);
             if let (false, Some(relay)) = (standby, &self.plan.leader_connect) {
                 net.connect = vec![relay.clone()];
@@ -496,7 +497,7 @@ impl LiveFleet {
             ))),
             Launch::Processes { exe, logs } => {
                 let spec = AgentArgs {
-                    role,
+                    role: part.role.clone(),
                     ids: part.ids.clone(),
                     fleet: self.plan.fleet.name().to_string(),
                     controller: part.controller,
@@ -517,18 +518,18 @@ impl LiveFleet {
         Ok(())
     }
 
-    /// Signals the newest agent called `name` (`sim`, `leader`, `robot<id>`);
-    /// child processes only.
-    pub fn signal(&mut self, name: &str, signal: Signal) -> Result<()> {
+    /// Signals the newest agent that is `who` ([`Part::is`]: the sim, the
+    /// leader, its standby, robot `id`'s agent); child processes only.
+    pub fn signal(&mut self, who: &Who, signal: Signal) -> Result<()> {
         let member = self
             .members
             .iter_mut()
             .rev()
-            .find(|m| m.part.name() == name)
-            .ok_or_else(|| anyhow!("no agent called {name} in this fleet"))?;
+            .find(|m| m.part.is(who))
+            .ok_or_else(|| anyhow!("no agent is {who} in this fleet"))?;
         match &mut member.runner {
             Runner::Proc(p) => p.signal(signal),
-            Runner::Task(_) => bail!("{name} is a task: only child processes take signals"),
+            Runner::Task(_) => bail!("{who} is a task: only child processes take signals"),
         }
     }
 
@@ -602,8 +603,8 @@ impl LiveFleet {
         // In the order the agents were started, whatever order they ended in.
         reports.sort_by_key(|(part, _)| {
             (
-                part.role != AgentRole::Leader,
-                part.role == AgentRole::Sim,
+                part.role != Role::Leader,
+                part.role == Role::Sim,
                 part.ids.first(),
             )
         });
@@ -667,11 +668,9 @@ pub struct Finished {
 impl Finished {
     /// The sim's report, if it ended well.
     pub fn sim(&self) -> Option<&AgentReport> {
-        self.reports.iter().find(|r| {
-            [AgentRole::Sim, AgentRole::Host]
-                .map(AgentRole::as_str)
-                .contains(&r.role.as_str())
-        })
+        self.reports
+            .iter()
+            .find(|r| r.role.parse::<Role>().is_ok_and(|role| role.has_sim()))
     }
 
     /// The ticks the monitor saw, as the offline simulator records them.

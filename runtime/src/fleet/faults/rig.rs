@@ -9,14 +9,14 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use formation_leader::ControllerKind;
 use formation_sim::Scenario;
-use formation_wire::keys::{Fleet, Key, Selector};
+use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::protocol::Payload;
 use tokio::time::Instant;
 
 use super::{Fault, LEADER_LEASE_MS};
 use crate::ClockMode;
 use crate::driver::unix_ms;
-use crate::fleet::agent::{AgentRole, FleetArgs, RobotIds};
+use crate::fleet::agent::{FleetArgs, RobotIds};
 use crate::fleet::process::{Logs, Proc, Signal, free_port};
 use crate::fleet::relay::Relay;
 use crate::fleet::{Finished, FleetPlan, Hub, Launch, LiveFleet, observing};
@@ -134,7 +134,7 @@ impl WallClockRun {
             ..FleetArgs::of("paper")
         };
         if extras.recorder {
-            args.await_roles.push("recorder".to_string());
+            args.await_roles.push(Role::Recorder);
         }
         if let Some(loss) = extras.loss {
             args.netem.net_loss = Some(loss);
@@ -231,20 +231,20 @@ impl Rig {
 
     fn strike(&mut self, fault: Fault) -> Result<()> {
         match fault {
-            Fault::KillFollower { robot } => {
-                self.live.signal(&format!("robot{robot}"), Signal::SIGKILL)
-            }
+            Fault::KillFollower { robot } => self.live.signal(&Who::robot(robot), Signal::SIGKILL),
             Fault::KillLeader | Fault::KillLeaderWithStandby => {
-                self.live.signal("leader", Signal::SIGKILL)
+                self.live.signal(&Who::leader(), Signal::SIGKILL)
             }
-            Fault::PauseSim => self.live.signal("sim", Signal::SIGSTOP),
+            Fault::PauseSim => self.live.signal(&Who::sim(), Signal::SIGSTOP),
             Fault::RestartRouter => self.kill_router(0),
             Fault::KillRouter { router } => self.kill_router(router),
             Fault::PartitionLeader | Fault::PartitionThenKillNewLeader => {
                 self.relay.as_ref().context("no relay to cut")?.cut();
                 Ok(())
             }
-            Fault::KillNewLeader => self.live.signal("standby", Signal::SIGKILL),
+            Fault::KillNewLeader => self
+                .live
+                .signal(&Who::new(Role::Standby, 0), Signal::SIGKILL),
             Fault::KillRecorder => self
                 .recorder
                 .as_mut()
@@ -258,10 +258,10 @@ impl Rig {
 
     fn repair(&mut self, fault: Fault) -> Result<()> {
         match fault {
-            Fault::KillFollower { robot } => self
-                .live
-                .start_agent(AgentRole::Robot, RobotIds::one(robot)),
-            Fault::PauseSim => self.live.signal("sim", Signal::SIGCONT),
+            Fault::KillFollower { robot } => {
+                self.live.start_agent(Role::Robot, RobotIds::one(robot))
+            }
+            Fault::PauseSim => self.live.signal(&Who::sim(), Signal::SIGCONT),
             Fault::RestartRouter => {
                 self.routers[0] = start_router(&self.exe, &self.endpoints, 0, &self.logs)?;
                 Ok(())
@@ -275,16 +275,14 @@ impl Rig {
         }
     }
 
-    /// Waits for the sim's clock to pass scenario time `at` (s). The
-    /// subscription goes on return: unread, its queue would fill and stall
-    /// the session's delivery.
+    /// Waits for the sim's clock to pass scenario time `at` (s).
     async fn reach(&self, at: f64, s: &Scenario) -> Result<()> {
         let bus = self.live.bus().clone();
-        let mut clock = bus.subscribe(&Selector::Key(Key::Clock)).await?;
+        let mut clock = bus.tap(&[Selector::Key(Key::Clock)], 1024).await?;
         let tick = (at / s.tc).round() as u64;
         let reached = tokio::time::timeout(Duration::from_secs(120), async {
-            while let Some(sample) = clock.recv().await {
-                if matches!(bus.decode(&sample), Some((_, Payload::Clock(c))) if c.tick >= tick) {
+            while let Some(heard) = clock.recv().await {
+                if matches!(bus.decode_heard(&heard), Some((_, Payload::Clock(c))) if c.tick >= tick) {
                     return true;
                 }
             }
