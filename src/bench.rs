@@ -218,17 +218,63 @@ async fn fleet(
     Ok(run.run(ControllerKind::Switching, tag).await?.figures())
 }
 
+/// The fleets' sizes of the Zenoh figures: --quick leaves out the large
+/// fleets, as a smoke test should not load the machine that much (its other
+/// tests share it).
+fn fleet_sizes(quick: bool) -> &'static [u64] {
+    if quick { &[2, 10] } else { &[2, 10, 100, 1000] }
+}
+
+/// Repetitions of each fleet's run.
+fn fleet_reps(quick: bool) -> usize {
+    if quick { 1 } else { 3 }
+}
+
 pub fn bench(args: BenchArgs) -> Result<()> {
     let quick = args.quick;
-    let paper = Scenario::paper();
     let progress = |what: &str| {
         if !args.json {
             eprintln!("bench: {what}");
         }
     };
     let mut figures = Vec::new();
-
     progress("offline runs");
+    figures.extend(offline_figures(quick)?);
+    progress("safety filter");
+    figures.push(safety_figure(quick));
+    progress("leader cost against q");
+    figures.extend(leader_figures(quick, args.plot.as_deref())?);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    progress("Zenoh ping/pong");
+    let (zenoh, p50) = zenoh_figures(&rt, quick)?;
+    figures.extend(zenoh);
+    for &q in fleet_sizes(quick) {
+        progress(&format!("lockstep fleet, q = {q}"));
+        figures.extend(lockstep_figures(&rt, quick, q, p50)?);
+    }
+    for &q in fleet_sizes(quick) {
+        progress(&format!("realtime fleet, q = {q}"));
+        figures.extend(realtime_figures(&rt, quick, q, p50)?);
+    }
+    progress("the ROS 2 face");
+    figures.extend(ros2_face(&rt, quick)?);
+    progress("peak memory of formation run");
+    figures.push(memory_figure(quick)?);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&figures)?);
+    } else {
+        print!("{}", table(&figures, quick));
+    }
+    Ok(())
+}
+
+/// One paper run and a batch of 30 seeds, offline.
+fn offline_figures(quick: bool) -> Result<Vec<Figure>> {
+    let paper = Scenario::paper();
+    let mut figures = Vec::new();
     let reps = if quick { 10 } else { 100 };
     // What `simulate` does without --out: the metrics, no per-tick series.
     let single = time_ms(reps, || {
@@ -291,8 +337,12 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         None,
     ));
 
-    progress("safety filter");
-    figures.push(Figure::of(
+    Ok(figures)
+}
+
+/// The safety filter of one command.
+fn safety_figure(quick: bool) -> Figure {
+    Figure::of(
         "safety.filter_ns",
         "robot: safety filter of one command, 8 neighbours",
         "ns",
@@ -300,9 +350,12 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             .map(|_| safety_filter_ns(200_000))
             .collect(),
         Some(1000.0),
-    ));
+    )
+}
 
-    progress("leader cost against q");
+/// The leader's tick against q, per follower, and how far from linear.
+fn leader_figures(quick: bool, plot: Option<&std::path::Path>) -> Result<Vec<Figure>> {
+    let mut figures = Vec::new();
     let qs: &[usize] = &[2, 10, 100, 1000];
     let mut per_follower = Vec::new();
     for &q in qs {
@@ -324,8 +377,8 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         per_follower.push(f.median);
         figures.push(f);
     }
-    if let Some(path) = &args.plot {
-        plot_scaling(path, qs, &per_follower)?;
+    if let Some(path) = plot {
+        crate::figures::plot_scaling(path, qs, &per_follower)?;
     }
     figures.push(Figure::of(
         "leader.linearity",
@@ -335,176 +388,192 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         Some(1.5),
     ));
 
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    progress("Zenoh ping/pong");
+    Ok(figures)
+}
+
+/// Zenoh's own one-way latency: its figures and the p50 (us) the others are
+/// counted in.
+fn zenoh_figures(rt: &tokio::runtime::Runtime, quick: bool) -> Result<(Vec<Figure>, f64)> {
     let samples = if quick { 500 } else { 5000 };
     let one_way = rt.block_on(formation_runtime::tools::one_way_latency_us(
         samples,
         camera_frame(),
     ))?;
     let (p50, p99) = (percentile(&one_way, 0.5), percentile(&one_way, 0.99));
-    figures.push(Figure::of(
-        "zenoh.one_way_p50_us",
-        "zenoh: one-way latency p50 (ping/pong, loopback)",
-        "us",
-        vec![p50],
-        None,
-    ));
-    figures.push(Figure::of(
-        "zenoh.one_way_p99_us",
-        "zenoh: one-way latency p99",
-        "us",
-        vec![p99],
-        None,
-    ));
-
-    let reps = if quick { 1 } else { 3 };
-    // --quick leaves out the large fleets: a smoke test should not load the
-    // machine that much (its other tests share it).
-    let fleet_sizes: &[u64] = if quick { &[2, 10] } else { &[2, 10, 100, 1000] };
-    for &q in fleet_sizes {
-        progress(&format!("lockstep fleet, q = {q}"));
-        let seconds = match (quick, q) {
-            (true, _) => 1.0,
-            (false, 1000) => 2.0,
-            (false, _) => 10.0,
-        };
-        let mut tick_us = Vec::new();
-        let mut rtf = Vec::new();
-        for r in 0..reps {
-            let fig = rt.block_on(fleet(
-                q,
-                ClockMode::Lockstep,
-                seconds,
-                &format!("bench-l{q}-{r}"),
-            ))?;
-            tick_us.push(fig.loop_s * 1e6 / fig.ticks as f64);
-            rtf.push(seconds / fig.loop_s);
-        }
-        // A lockstep tick is a chain of four hops: camera, view, command, wheels.
-        figures.push(
-            Figure::of(
-                format!("lockstep.q{q}.tick_us"),
-                format!("lockstep over Zenoh: one tick, q = {q}{}", sessions(q)),
-                "us",
-                tick_us,
-                // q = 2: a tick is its four hops; q = 1000: real time, a tick within Tc.
-                match q {
-                    2 => Some(1.5 * 4.0 * p50),
-                    1000 => Some(10_000.0),
-                    _ => None,
-                },
-            )
-            .in_hops(p50, 1.0),
-        );
-        if q == 2 {
-            let tick = figures.last().expect("just pushed").median;
-            figures.push(Figure::of(
-                "lockstep.q2.hops",
-                "lockstep over Zenoh: one tick at q = 2 in Zenoh one-way hops (4 is the chain)",
-                "hops",
-                vec![tick / p50],
-                Some(6.0),
-            ));
-        }
-        figures.push(Figure::of(
-            format!("lockstep.q{q}.rtf"),
-            format!(
-                "lockstep over Zenoh: real-time factor, q = {q}{}",
-                sessions(q)
-            ),
-            "x",
-            rtf,
+    let figures = vec![
+        Figure::of(
+            "zenoh.one_way_p50_us",
+            "zenoh: one-way latency p50 (ping/pong, loopback)",
+            "us",
+            vec![p50],
             None,
+        ),
+        Figure::of(
+            "zenoh.one_way_p99_us",
+            "zenoh: one-way latency p99",
+            "us",
+            vec![p99],
+            None,
+        ),
+    ];
+    Ok((figures, p50))
+}
+
+/// A lockstep fleet of q followers over Zenoh: its tick, in hops too, and its real-time factor.
+fn lockstep_figures(
+    rt: &tokio::runtime::Runtime,
+    quick: bool,
+    q: u64,
+    p50: f64,
+) -> Result<Vec<Figure>> {
+    let mut figures = Vec::new();
+    let reps = fleet_reps(quick);
+    let seconds = match (quick, q) {
+        (true, _) => 1.0,
+        (false, 1000) => 2.0,
+        (false, _) => 10.0,
+    };
+    let mut tick_us = Vec::new();
+    let mut rtf = Vec::new();
+    for r in 0..reps {
+        let fig = rt.block_on(fleet(
+            q,
+            ClockMode::Lockstep,
+            seconds,
+            &format!("bench-l{q}-{r}"),
+        ))?;
+        tick_us.push(fig.loop_s * 1e6 / fig.ticks as f64);
+        rtf.push(seconds / fig.loop_s);
+    }
+    // A lockstep tick is a chain of four hops: camera, view, command, wheels.
+    figures.push(
+        Figure::of(
+            format!("lockstep.q{q}.tick_us"),
+            format!("lockstep over Zenoh: one tick, q = {q}{}", sessions(q)),
+            "us",
+            tick_us,
+            // q = 2: a tick is its four hops; q = 1000: real time, a tick within Tc.
+            match q {
+                2 => Some(1.5 * 4.0 * p50),
+                1000 => Some(10_000.0),
+                _ => None,
+            },
+        )
+        .in_hops(p50, 1.0),
+    );
+    if q == 2 {
+        let tick = figures.last().expect("just pushed").median;
+        figures.push(Figure::of(
+            "lockstep.q2.hops",
+            "lockstep over Zenoh: one tick at q = 2 in Zenoh one-way hops (4 is the chain)",
+            "hops",
+            vec![tick / p50],
+            Some(6.0),
         ));
     }
-    for &q in fleet_sizes {
-        progress(&format!("realtime fleet, q = {q}"));
-        // 500 ticks at Tc = 10 ms, 200 at 100 ms.
-        let seconds = match (quick, q) {
-            (true, _) => 1.0,
-            (false, 1000) => 20.0,
-            (false, _) => 5.0,
-        };
-        let tc = period_ms(q);
-        let (mut p50s, mut p99s, mut maxs, mut misses) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for r in 0..reps {
-            let fig = rt.block_on(fleet(
-                q,
-                ClockMode::Realtime,
-                seconds,
-                &format!("bench-r{q}-{r}"),
-            ))?;
-            let l = fig.command_latency_us;
-            // No command reached its own tick: no latency to speak of (shown as none).
-            let some = |x: u64| if l.count == 0 { f64::NAN } else { x as f64 };
-            p50s.push(some(l.p50));
-            p99s.push(some(l.p99));
-            maxs.push(some(l.max));
-            misses.push(fig.deadline_misses as f64 / (fig.ticks as f64 * (q + 1) as f64));
-        }
-        // Camera frame -> view -> leader -> command: two hops and the leader.
-        let goal = (q == 2).then_some(1.5 * 2.0 * p50);
-        figures.push(
-            Figure::of(
-                format!("realtime.q{q}.p50_us"),
-                format!(
-                    "realtime Tc = {tc} ms: camera-to-command p50, q = {q}{}",
-                    sessions(q)
-                ),
-                "us",
-                p50s,
-                goal,
-            )
-            .in_hops(p50, 1.0),
-        );
-        figures.push(
-            Figure::of(
-                format!("realtime.q{q}.p99_us"),
-                format!(
-                    "realtime Tc = {tc} ms: camera-to-command p99, q = {q}{}",
-                    sessions(q)
-                ),
-                "us",
-                p99s,
-                Some(if q == 100 { 3000.0 } else { tc * 1000.0 }),
-            )
-            .in_hops(p50, 1.0),
-        );
-        figures.push(Figure::of(
-            format!("realtime.q{q}.max_us"),
+    figures.push(Figure::of(
+        format!("lockstep.q{q}.rtf"),
+        format!(
+            "lockstep over Zenoh: real-time factor, q = {q}{}",
+            sessions(q)
+        ),
+        "x",
+        rtf,
+        None,
+    ));
+    Ok(figures)
+}
+
+/// A realtime fleet of q followers over Zenoh: camera-to-command latency and deadline misses.
+fn realtime_figures(
+    rt: &tokio::runtime::Runtime,
+    quick: bool,
+    q: u64,
+    p50: f64,
+) -> Result<Vec<Figure>> {
+    let mut figures = Vec::new();
+    let reps = fleet_reps(quick);
+    // 500 ticks at Tc = 10 ms, 200 at 100 ms.
+    let seconds = match (quick, q) {
+        (true, _) => 1.0,
+        (false, 1000) => 20.0,
+        (false, _) => 5.0,
+    };
+    let tc = period_ms(q);
+    let (mut p50s, mut p99s, mut maxs, mut misses) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for r in 0..reps {
+        let fig = rt.block_on(fleet(
+            q,
+            ClockMode::Realtime,
+            seconds,
+            &format!("bench-r{q}-{r}"),
+        ))?;
+        let l = fig.command_latency_us;
+        // No command reached its own tick: no latency to speak of (shown as none).
+        let some = |x: u64| if l.count == 0 { f64::NAN } else { x as f64 };
+        p50s.push(some(l.p50));
+        p99s.push(some(l.p99));
+        maxs.push(some(l.max));
+        misses.push(fig.deadline_misses as f64 / (fig.ticks as f64 * (q + 1) as f64));
+    }
+    // Camera frame -> view -> leader -> command: two hops and the leader.
+    let goal = (q == 2).then_some(1.5 * 2.0 * p50);
+    figures.push(
+        Figure::of(
+            format!("realtime.q{q}.p50_us"),
             format!(
-                "realtime Tc = {tc} ms: camera-to-command max, q = {q}{}",
+                "realtime Tc = {tc} ms: camera-to-command p50, q = {q}{}",
                 sessions(q)
             ),
             "us",
-            maxs,
-            None,
-        ));
-        figures.push(Figure::of(
-            format!("realtime.q{q}.misses"),
+            p50s,
+            goal,
+        )
+        .in_hops(p50, 1.0),
+    );
+    figures.push(
+        Figure::of(
+            format!("realtime.q{q}.p99_us"),
             format!(
-                "realtime Tc = {tc} ms: deadline misses per robot-tick, q = {q}{}",
+                "realtime Tc = {tc} ms: camera-to-command p99, q = {q}{}",
                 sessions(q)
             ),
-            "share",
-            misses,
-            Some(0.001),
-        ));
-    }
+            "us",
+            p99s,
+            Some(if q == 100 { 3000.0 } else { tc * 1000.0 }),
+        )
+        .in_hops(p50, 1.0),
+    );
+    figures.push(Figure::of(
+        format!("realtime.q{q}.max_us"),
+        format!(
+            "realtime Tc = {tc} ms: camera-to-command max, q = {q}{}",
+            sessions(q)
+        ),
+        "us",
+        maxs,
+        None,
+    ));
+    figures.push(Figure::of(
+        format!("realtime.q{q}.misses"),
+        format!(
+            "realtime Tc = {tc} ms: deadline misses per robot-tick, q = {q}{}",
+            sessions(q)
+        ),
+        "share",
+        misses,
+        Some(0.001),
+    ));
+    Ok(figures)
+}
 
-    progress("the ROS 2 face");
-    figures.extend(ros2_face(&rt, quick)?);
-
-    progress("peak memory of formation run");
+/// The peak memory of `formation run`.
+fn memory_figure(quick: bool) -> Result<Figure> {
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let dir = std::env::temp_dir().join(format!("formation-bench-{}", std::process::id()));
     let mut rss = Vec::new();
-    for _ in 0..reps {
+    for _ in 0..fleet_reps(quick) {
         let o = std::process::Command::new(&exe)
             .args(["run", "--json", "--out"])
             .arg(&dir)
@@ -541,20 +610,13 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     } else {
         "formation run (paper, 2 controllers)"
     };
-    figures.push(Figure::of(
+    Ok(Figure::of(
         "memory.peak_rss_mib",
         format!("peak RSS of {what}"),
         "MiB",
         rss,
         None,
-    ));
-
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&figures)?);
-    } else {
-        print!("{}", table(&figures, quick));
-    }
-    Ok(())
+    ))
 }
 
 /// What `formation run --ros2` costs: a lockstep paper run (switching) with
@@ -644,55 +706,6 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
             None,
         ),
     ])
-}
-
-/// The leader's tick (us) against q, and the line q times the q = 2 per-follower cost.
-fn plot_scaling(path: &std::path::Path, qs: &[usize], per_follower_ns: &[f64]) -> Result<()> {
-    use plotters::prelude::*;
-    crate::figures::register_font()?;
-    let tick_us: Vec<(f64, f64)> = qs
-        .iter()
-        .zip(per_follower_ns)
-        .map(|(q, ns)| (*q as f64, *q as f64 * ns / 1e3))
-        .collect();
-    let q_max = *qs.last().unwrap_or(&1) as f64;
-    let y_max = tick_us.iter().map(|p| p.1).fold(0.0, f64::max) * 1.15;
-    let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
-    let draw = || -> std::result::Result<(), Box<dyn std::error::Error + '_>> {
-        root.fill(&WHITE)?;
-        let mut chart = crate::figures::chart(
-            &root,
-            "leader tick against the number of followers q (one 3-state EKF each)",
-            0.0..q_max * 1.05,
-            0.0..y_max,
-            ("followers q", "leader tick [us]"),
-        )?;
-        let slope = per_follower_ns[0] / 1e3;
-        chart
-            .draw_series(LineSeries::new(
-                [(0.0, 0.0), (q_max, q_max * slope)],
-                BLUE.stroke_width(2),
-            ))?
-            .label(format!(
-                "linear: q x {:.0} ns (the q = 2 cost per follower)",
-                per_follower_ns[0]
-            ))
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        chart
-            .draw_series(tick_us.iter().map(|p| Circle::new(*p, 7, RED.filled())))?
-            .label("measured (formation bench)")
-            .legend(|(x, y)| Circle::new((x + 10, y), 6, RED.filled()));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 18))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
-        root.present()?;
-        Ok(())
-    };
-    draw().map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))
 }
 
 fn table(figures: &[Figure], quick: bool) -> String {

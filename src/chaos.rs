@@ -150,22 +150,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         );
     }
     let duration = if args.quick { 20.0 } else { 40.0 };
-    let selected: Vec<Case> = cases()
-        .into_iter()
-        .filter(|c| args.only.as_deref().is_none_or(|o| c.name.contains(o)))
-        .flat_map(|c| std::iter::repeat_n(c, args.repeat as usize))
-        .collect();
-    if selected.is_empty() {
-        bail!(
-            "no case matches --only {:?}; the cases are: {}",
-            args.only.unwrap_or_default(),
-            cases()
-                .iter()
-                .map(|c| c.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
+    let selected = selected(&args)?;
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -183,8 +168,6 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
                 ClockMode::Realtime => "wall clock, agent processes",
             }
         );
-        let started = std::time::Instant::now();
-        let panics_before = PANICS.load(Ordering::SeqCst);
         let on = CaseRun {
             exe: &exe,
             controller,
@@ -193,33 +176,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
             logs: &logs,
             index: i,
         };
-        let outcome = runtime.block_on(case.run(&on));
-        let mut outcome = outcome.with_context(|| format!("chaos case {}", case.name))?;
-        outcome.panics += PANICS.load(Ordering::SeqCst) - panics_before;
-        let since = unix_ms() - started.elapsed().as_secs_f64() * 1e3;
-        outcome.in_host_stalls(
-            stalls
-                .seen()
-                .into_iter()
-                .filter(|s| s.from_unix_ms >= since)
-                .collect(),
-        );
-        outcome.judge();
-        eprintln!(
-            "  {} in {:.1} s{}",
-            if outcome.failures.is_empty() {
-                "passed"
-            } else {
-                "FAILED"
-            },
-            started.elapsed().as_secs_f64(),
-            outcome
-                .failures
-                .iter()
-                .map(|f| format!("\n  - {f}"))
-                .collect::<String>()
-        );
-        outcomes.push(outcome);
+        outcomes.push(run_case(&runtime, case, &on, &stalls)?);
     }
     let json = serde_json::to_string_pretty(&serde_json::json!({
         "scenario": "paper",
@@ -231,12 +188,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
     }))?;
     let table = table(&outcomes);
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (name, text) in [("chaos.json", &json), ("chaos.md", &table)] {
-            let path = dir.join(name);
-            std::fs::write(&path, text)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
+        crate::write_files(dir, &[("chaos.json", &json), ("chaos.md", &table)])?;
     }
     if args.json {
         println!("{json}");
@@ -257,6 +209,66 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The cases `--only` and `--repeat` select, in order.
+fn selected(args: &ChaosArgs) -> Result<Vec<Case>> {
+    let selected: Vec<Case> = cases()
+        .into_iter()
+        .filter(|c| args.only.as_deref().is_none_or(|o| c.name.contains(o)))
+        .flat_map(|c| std::iter::repeat_n(c, args.repeat as usize))
+        .collect();
+    if selected.is_empty() {
+        bail!(
+            "no case matches --only {:?}; the cases are: {}",
+            args.only.clone().unwrap_or_default(),
+            cases()
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(selected)
+}
+
+/// One case run and judged, with this process's panics and the host's
+/// stalls during it; its verdict said.
+fn run_case(
+    runtime: &tokio::runtime::Runtime,
+    case: &Case,
+    on: &CaseRun<'_>,
+    stalls: &HostStalls,
+) -> Result<Outcome> {
+    let started = std::time::Instant::now();
+    let panics_before = PANICS.load(Ordering::SeqCst);
+    let outcome = runtime.block_on(case.run(on));
+    let mut outcome = outcome.with_context(|| format!("chaos case {}", case.name))?;
+    outcome.panics += PANICS.load(Ordering::SeqCst) - panics_before;
+    let since = unix_ms() - started.elapsed().as_secs_f64() * 1e3;
+    outcome.in_host_stalls(
+        stalls
+            .seen()
+            .into_iter()
+            .filter(|s| s.from_unix_ms >= since)
+            .collect(),
+    );
+    outcome.judge();
+    eprintln!(
+        "  {} in {:.1} s{}",
+        if outcome.failures.is_empty() {
+            "passed"
+        } else {
+            "FAILED"
+        },
+        started.elapsed().as_secs_f64(),
+        outcome
+            .failures
+            .iter()
+            .map(|f| format!("\n  - {f}"))
+            .collect::<String>()
+    );
+    Ok(outcome)
 }
 
 /// The outcomes as the Markdown table of RELIABILITY.md.

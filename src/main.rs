@@ -223,6 +223,16 @@ pub(crate) fn write_traces(dir: &Path, trace: &Trace, per_seed: bool) -> Result<
 }
 
 /// A progress bar on stderr for `n` runs (hidden when stderr is not a terminal).
+/// Writes each `(name, text)` into `dir`, which is made first if need be.
+pub(crate) fn write_files(dir: &Path, files: &[(&str, &str)]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for (name, text) in files {
+        let path = dir.join(name);
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
 fn progress_bar(n: u64) -> ProgressBar {
     let bar = ProgressBar::new(n);
     bar.set_style(
@@ -276,12 +286,13 @@ fn study(args: StudyArgs) -> Result<()> {
     bar.finish_and_clear();
     let json = serde_json::to_string_pretty(&result.to_json()).expect("a study serialises");
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (ext, text) in [("csv", result.csv()), ("json", format!("{json}\n"))] {
-            let path = dir.join(format!("study-{name}.{ext}"));
-            std::fs::write(&path, text)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
+        write_files(
+            dir,
+            &[
+                (&format!("study-{name}.csv"), &result.csv()),
+                (&format!("study-{name}.json"), &format!("{json}\n")),
+            ],
+        )?;
         match kind {
             Kind::Depth => drop(figures::depth_figure(&result, dir)?),
             Kind::Excitation => drop(figures::excitation_figure(&result, &base, dir)?),
@@ -324,12 +335,13 @@ fn safety_study(args: &StudyArgs) -> Result<()> {
     let contact = 2.0 * Scenario::paper().robot.radius.unwrap_or(0.0);
     let json = serde_json::to_string_pretty(&to_json(&rows)).expect("a study serialises");
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (ext, text) in [("csv", csv(&rows)), ("json", format!("{json}\n"))] {
-            let path = dir.join(format!("study-safety.{ext}"));
-            std::fs::write(&path, text)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
+        write_files(
+            dir,
+            &[
+                ("study-safety.csv", &csv(&rows)),
+                ("study-safety.json", &format!("{json}\n")),
+            ],
+        )?;
         figures::safety_figure(&rows, contact, dir)?;
     }
     if args.json {

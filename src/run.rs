@@ -8,11 +8,14 @@ use std::time::Duration;
 use formation_viz::playback::{Account, count_by_key};
 
 use anyhow::{Context, Result};
+use formation_leader::ControllerKind;
 use formation_runtime::ClockMode;
 use formation_runtime::bus::NetArgs;
 use formation_runtime::fleet::agent::FleetArgs;
 use formation_runtime::fleet::process::{Logs, Proc, Signal};
-use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, LocalHub, Topology, fleet_of};
+use formation_runtime::fleet::{
+    Finished, FleetPlan, Hub, Launch, LiveFleet, LocalHub, RuntimeFigures, Topology, fleet_of,
+};
 use formation_sim::Report;
 use formation_wire::keys::Role;
 
@@ -161,8 +164,6 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut accounts = Vec::new();
     let controllers = crate::controllers(args.controller);
     for c in controllers.iter().copied() {
-        let fleet = fleet_of(c, "")?;
-        let mut fleet_args = args.fleet_args.clone();
         let recording = args.record.as_ref().map(|path| {
             if controllers.len() > 1 {
                 suffixed(path, c.as_str())
@@ -170,69 +171,14 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 path.clone()
             }
         });
-        if recording.is_some() {
-            fleet_args.await_roles.push(Role::Recorder);
-        }
-        // The face hears the whole run: the sim waits for it.
-        let face = match &ros2 {
-            Some(r) => {
-                fleet_args.await_roles.push(Role::Ros2);
-                Some(start_face(r, &s, &fleet, &args.fleet_args.ros2).await?)
-            }
-            None => None,
+        let on = OneLaw {
+            hub: &hub.endpoint,
+            launch: &launch,
+            ros2: ros2.as_ref(),
+            recording,
         };
-        let fleet_name = fleet.name().to_string();
-        let mut plan = FleetPlan::new(fleet, fleet_args, c, args.seed);
-        plan.hub = Hub::Monitor {
-            topology: args.topology,
-            listen: args.listen.clone(),
-            connect: args
-                .connect
-                .iter()
-                .cloned()
-                .chain([hub.endpoint.clone()])
-                .collect(),
-        };
-        plan.launch = launch.clone();
-        plan.robots_per_session = args.robots_per_session as usize;
-        plan.one_session = args.one_session;
-        plan.standby_leader = args.standby_leader;
-        plan.status = true;
-        plan.keep_series = args.out.is_some();
-        let live = LiveFleet::start(plan).await?;
-        // Said once the fleet is up: a run that cannot start says only why.
-        if let Some(n) = notice.take() {
-            eprintln!("{n}");
-        }
-        let mut recorder = match &recording {
-            Some(path) => Some(start_recorder(path, &fleet_name, &hub.endpoint)?),
-            None => None,
-        };
-        let finished = live.finish().await?;
-        if let Some(face) = face {
-            let topics = face.topics();
-            let stats = face.stop().await?;
-            eprintln!(
-                "ROS 2: {} messages on {topics} topics from {} fleet samples ({} dropped)",
-                stats.published, stats.samples, stats.dropped
-            );
-        }
-        if let (Some(path), Some(mut proc)) = (&recording, recorder.take()) {
-            // SIGTERM: the recorder drains its queue and ends the file cleanly.
-            proc.signal(Signal::SIGTERM)?;
-            proc.wait_exit(Duration::from_secs(60))?;
-            let recorded = count_by_key(std::slice::from_ref(path), &fleet_name)?;
-            accounts.push((c, path.clone(), Account::of(&finished.sent(), &recorded)));
-        }
-        let fig = finished.figures();
-        if args.fleet_args.clock == ClockMode::Realtime {
-            let robots = finished.scenario.followers() + 1;
-            if let Some(warning) = fig.overload(robots, finished.scenario.tc, args.one_session) {
-                eprintln!("{warning}");
-            }
-        } else if let Some(warning) = fig.lockstep_drift(args.fleet_args.deadline_ms) {
-            eprintln!("{warning}");
-        }
+        let (finished, fig, account) = run_law(&args, &s, c, on, &mut notice).await?;
+        accounts.extend(account);
         let trace = finished.trace();
         metrics.push((c, vec![finished.metrics(trace)]));
         if args.out.is_some() {
@@ -263,14 +209,120 @@ pub async fn run(args: RunArgs) -> Result<()> {
         for t in &traces {
             crate::write_traces(dir, t, false)?;
         }
-        for (name, text) in [("metrics.json", &json), ("runtime.json", &runtime)] {
-            let path = dir.join(name);
-            std::fs::write(&path, format!("{text}\n"))
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
+        crate::write_files(
+            dir,
+            &[
+                ("metrics.json", &format!("{json}\n")),
+                ("runtime.json", &format!("{runtime}\n")),
+            ],
+        )?;
     }
+    let runtime_table = runtime_table(&figures, &accounts);
+    if args.json {
+        println!("{json}");
+        eprint!("{runtime_table}");
+    } else {
+        print!("{}", report.table_for(&s, args.per_follower));
+        print!("\n{runtime_table}\n{}", report.summary());
+    }
+    Ok(())
+}
+
+/// A law's recording: where, and what it holds of what the fleet sent.
+type Recorded = (ControllerKind, PathBuf, Account);
+
+/// Where one law's fleet of `formation run` starts: the local hub, how the
+/// agents launch, the ROS 2 face's sessions, the recording.
+struct OneLaw<'a> {
+    hub: &'a str,
+    launch: &'a Launch,
+    ros2: Option<&'a [formation_runtime::tools::Session; 2]>,
+    recording: Option<PathBuf>,
+}
+
+/// One law's fleet, from its start to its end, with its face and its
+/// recorder: what it gave, and what its recording holds of what was sent.
+async fn run_law(
+    args: &RunArgs,
+    s: &formation_sim::Scenario,
+    c: ControllerKind,
+    on: OneLaw<'_>,
+    notice: &mut Option<String>,
+) -> Result<(Finished, RuntimeFigures, Option<Recorded>)> {
+    let recording = on.recording;
+    let fleet = fleet_of(c, "")?;
+    let mut fleet_args = args.fleet_args.clone();
+    if recording.is_some() {
+        fleet_args.await_roles.push(Role::Recorder);
+    }
+    // The face hears the whole run: the sim waits for it.
+    let face = match on.ros2 {
+        Some(r) => {
+            fleet_args.await_roles.push(Role::Ros2);
+            Some(start_face(r, s, &fleet, &args.fleet_args.ros2).await?)
+        }
+        None => None,
+    };
+    let fleet_name = fleet.name().to_string();
+    let mut plan = FleetPlan::new(fleet, fleet_args, c, args.seed);
+    plan.hub = Hub::Monitor {
+        topology: args.topology,
+        listen: args.listen.clone(),
+        connect: args
+            .connect
+            .iter()
+            .cloned()
+            .chain([on.hub.to_string()])
+            .collect(),
+    };
+    plan.launch = on.launch.clone();
+    plan.robots_per_session = args.robots_per_session as usize;
+    plan.one_session = args.one_session;
+    plan.standby_leader = args.standby_leader;
+    plan.status = true;
+    plan.keep_series = args.out.is_some();
+    let live = LiveFleet::start(plan).await?;
+    // Said once the fleet is up: a run that cannot start says only why.
+    if let Some(n) = notice.take() {
+        eprintln!("{n}");
+    }
+    let mut recorder = match &recording {
+        Some(path) => Some(start_recorder(path, &fleet_name, on.hub)?),
+        None => None,
+    };
+    let finished = live.finish().await?;
+    if let Some(face) = face {
+        let topics = face.topics();
+        let stats = face.stop().await?;
+        eprintln!(
+            "ROS 2: {} messages on {topics} topics from {} fleet samples ({} dropped)",
+            stats.published, stats.samples, stats.dropped
+        );
+    }
+    let mut account = None;
+    if let (Some(path), Some(mut proc)) = (&recording, recorder.take()) {
+        // SIGTERM: the recorder drains its queue and ends the file cleanly.
+        proc.signal(Signal::SIGTERM)?;
+        proc.wait_exit(Duration::from_secs(60))?;
+        let recorded = count_by_key(std::slice::from_ref(path), &fleet_name)?;
+        account = Some((c, path.clone(), Account::of(&finished.sent(), &recorded)));
+    }
+    let fig = finished.figures();
+    if args.fleet_args.clock == ClockMode::Realtime {
+        let robots = finished.scenario.followers() + 1;
+        if let Some(warning) = fig.overload(robots, finished.scenario.tc, args.one_session) {
+            eprintln!("{warning}");
+        }
+    } else if let Some(warning) = fig.lockstep_drift(args.fleet_args.deadline_ms) {
+        eprintln!("{warning}");
+    }
+    Ok((finished, fig, account))
+}
+
+/// The runtime's figures of each law, and what each recording holds.
+fn runtime_table(figures: &[RuntimeFigures], accounts: &[Recorded]) -> String {
     let mut runtime_table = String::from("runtime over Zenoh\n");
-    for f in &figures {
+    for f in figures {
         runtime_table += &format!(
             "  {:<10} ticks {} in {:.2} s, deadline misses {}, dropped {:?}, camera-to-wheels latency p50 {} us, p99 {} us, max {} us, peak RSS {}\n",
             f.controller,
@@ -303,7 +355,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             );
         }
     }
-    for (c, path, account) in &accounts {
+    for (c, path, account) in accounts {
         runtime_table += &format!(
             "  {:<10} recording {}: {}\n",
             c.as_str(),
@@ -311,14 +363,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             account.line()
         );
     }
-    if args.json {
-        println!("{json}");
-        eprint!("{runtime_table}");
-    } else {
-        print!("{}", report.table_for(&s, args.per_follower));
-        print!("\n{runtime_table}\n{}", report.summary());
-    }
-    Ok(())
+    runtime_table
 }
 
 /// `path` with `-<tag>` before its extension: `run.mcap` -> `run-switching.mcap`.

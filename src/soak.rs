@@ -132,12 +132,7 @@ pub fn soak(
     let text = serde_json::to_string_pretty(&soak)?;
     let table = table(&soak);
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (file, body) in [("soak.json", &text), ("soak.md", &table)] {
-            let path = dir.join(file);
-            std::fs::write(&path, body)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-        }
+        crate::write_files(dir, &[("soak.json", &text), ("soak.md", &table)])?;
     }
     if json {
         println!("{text}");

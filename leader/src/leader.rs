@@ -14,6 +14,7 @@ use formation_robot::{Limits, Twist, wrap};
 use formation_wire::msg::{
     Command, Estimate, FollowerEstimate, Mode, Resume, RobotId, Tick, ViewAngles,
 };
+use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::barrier::{Motion, ViewBarrier, Views};
@@ -267,7 +268,217 @@ impl ViewIndex {
     }
 }
 
+/// What every follower's part of a tick shares: the tick, its time, the
+/// parent's velocity, the smoothed frame's offset and rate.
+struct TickInputs {
+    tick: Tick,
+    t: f64,
+    ul: Twist,
+    frame_offset: f64,
+    frame_rate: f64,
+}
+
 impl Slot {
+    /// This follower's part of a tick, on its bearings (if the tick brought
+    /// all three) and what its wheels and its parent's applied the tick
+    /// before: the filter, the reference, the law, the command and the
+    /// prediction, told as its estimate. `(member, bodies)`: its place among
+    /// the members' centres, for a rejoin's governor.
+    fn tick(
+        &mut self,
+        cfg: &LeaderConfig,
+        at: &TickInputs,
+        bearings: Option<(f64, f64, f64)>,
+        applied: impl Fn() -> (Option<Twist>, Option<Twist>),
+        (member, bodies): (usize, &mut [[f64; 2]]),
+    ) -> FollowerEstimate {
+        let (finite, mut filter_error) = self.measure(cfg, at, bearings, applied);
+        let s_hat = self.ekf.estimate();
+        let des = self.desired(cfg, at, &s_hat, (member, bodies));
+        let measured_index = self
+            .last
+            .map(|(uf, ul)| det_j(&s_hat, uf, ul, cfg.d, cfg.rho_min));
+        let nominal = nominal_index(s_hat.rho, at.ul, des.psi_rate, cfg.rho_min);
+        // A rejoin keeps the supervisor: a follower restarted with a rho
+        // the bearings could not tell needs the active law's sweep on a
+        // straight tract to learn it (held to the standard law, rejoins
+        // took 3 times as long: docs/beyond.md).
+        let (mode, switched) = match cfg.controller {
+            ControllerKind::Standard => (Mode::Standard, false),
+            ControllerKind::Active => (Mode::Active, at.tick == 0),
+            ControllerKind::Switching | ControllerKind::Gramian => {
+                self.supervisor.step(at.tick, nominal, measured_index)
+            }
+        };
+        if switched && mode == Mode::Active {
+            self.law.start(at.t);
+            self.planner.start(&s_hat, &des);
+        }
+        let (p, c, eps) = self.law_output(cfg, at, mode, &s_hat, &des);
+        let (uf, saturated) =
+            self.cfg
+                .limits
+                .saturate(feedback_linearise(&s_hat, p, at.ul, cfg.d, cfg.rho_min));
+        // P is symmetric, so nalgebra's column-major array is also row-major.
+        let posterior: [[f64; 3]; 3] = (*self.ekf.covariance()).into();
+        let mut resume = Resume {
+            prior: self.ekf.prior(),
+            restart: self.restart,
+            ul: at.ul,
+            commanded: true,
+            governed: self.governed.map(|g| [g.rho, g.psi]),
+            ..Resume::default()
+        };
+        self.supervisor.save(&mut resume);
+        self.law.save(&mut resume);
+        self.planner.save(&mut resume);
+        self.before_predict = Some(self.ekf.clone());
+        if let Err(e) = self.ekf.predict(uf, at.ul, cfg.d, cfg.tc) {
+            filter_error.get_or_insert(e);
+        }
+        self.last = Some((uf, at.ul));
+        FollowerEstimate {
+            robot: self.cfg.robot,
+            present: true,
+            measured: finite.is_some(),
+            s_hat,
+            p: posterior,
+            det_j: measured_index.unwrap_or(0.0),
+            nominal_index: nominal,
+            mode,
+            switched,
+            command: uf,
+            saturated,
+            c,
+            eps,
+            filter_error: filter_error.is_some(),
+            resume,
+        }
+    }
+
+    /// The filter brought up to this tick's measurement: the bearings if
+    /// finite, a restart where one is due, and the previous prediction
+    /// redone where the wheels applied something else. The finite bearings,
+    /// and what the filter refused.
+    fn measure(
+        &mut self,
+        cfg: &LeaderConfig,
+        at: &TickInputs,
+        bearings: Option<(f64, f64, f64)>,
+        applied: impl Fn() -> (Option<Twist>, Option<Twist>),
+    ) -> (Option<(f64, f64, f64)>, Option<EkfError>) {
+        // A non-finite bearing is refused (and counted) before it can reach
+        // the filter, a restart or a command.
+        let finite =
+            bearings.filter(|(psi, xi, eta)| psi.is_finite() && xi.is_finite() && eta.is_finite());
+        let mut filter_error =
+            (bearings.is_some() && finite.is_none()).then_some(EkfError::NonFinite {
+                what: "measurement",
+            });
+        // The last prediction again, with what the wheels applied, where a
+        // safety filter made that something else than the command or the
+        // parent's velocity assumed: else the filter would believe a
+        // motion that did not happen.
+        if let (Some(before), Some((uf, ul))) = (self.before_predict.take(), self.last) {
+            let (f, l) = applied();
+            let applied = (f.unwrap_or(uf), l.unwrap_or(ul));
+            if applied != (uf, ul) {
+                self.ekf = before;
+                if let Err(e) = self.ekf.predict(applied.0, applied.1, cfg.d, cfg.tc) {
+                    filter_error.get_or_insert(e);
+                }
+                self.last = Some(applied);
+            }
+        }
+        if let (true, Some((psi, xi, eta))) = (self.restart, finite) {
+            self.restart_from(psi, xi, eta, cfg);
+            // It rejoins through a reference that starts where it is.
+            let s0 = self.ekf.estimate();
+            self.governed = cfg.governor.map(|_| Reference {
+                rho: s0.rho,
+                psi: wrap(s0.psi - at.frame_offset),
+            });
+        }
+        if let Some((psi, xi, eta)) = finite {
+            filter_error = self.ekf.update(psi, beta_from_bearings(eta, xi)).err();
+        }
+        (finite, filter_error)
+    }
+
+    /// The reference this tick: the slot's, or a rejoin's on its way there
+    /// (its governor keeps it clear of the other members' centres), in the
+    /// smoothed frame.
+    fn desired(
+        &mut self,
+        cfg: &LeaderConfig,
+        at: &TickInputs,
+        s_hat: &Polar,
+        (member, bodies): (usize, &mut [[f64; 2]]),
+    ) -> Desired {
+        let mut des = self.cfg.desired;
+        if let (Some(g), Some(governor)) = (self.governed, cfg.governor) {
+            let own = std::mem::replace(&mut bodies[member], [f64::INFINITY; 2]);
+            let slot_at = (des.rho, des.psi);
+            let step = governor.step(g, slot_at, at.frame_offset, s_hat, cfg.d, bodies, cfg.tc);
+            bodies[member] = own;
+            self.governed = step.reference;
+            if let Some(r) = step.reference {
+                des = Desired {
+                    rho: r.rho,
+                    psi: r.psi,
+                    rho_rate: step.rho_rate,
+                    psi_rate: step.psi_rate,
+                };
+            }
+        }
+        des.psi += at.frame_offset;
+        des.psi_rate += at.frame_rate;
+        des
+    }
+
+    /// The law's output in `mode`: p, and the active law's c and eps (0 in standard mode).
+    fn law_output(
+        &mut self,
+        cfg: &LeaderConfig,
+        at: &TickInputs,
+        mode: Mode,
+        s_hat: &Polar,
+        des: &Desired,
+    ) -> (Vector2<f64>, f64, f64) {
+        match (mode, cfg.controller) {
+            (Mode::Standard, _) => (standard_p(s_hat, des, cfg.gains), 0.0, 0.0),
+            (Mode::Active, controller) => {
+                let c = if controller == ControllerKind::Gramian {
+                    let plant = Plant {
+                        desired: *des,
+                        ul: at.ul,
+                        gains: cfg.gains,
+                        d: cfg.d,
+                        tc: cfg.tc,
+                        rho_min: cfg.rho_min,
+                        limits: self.cfg.limits,
+                    };
+                    self.planner.c(&self.ekf, &plant)
+                } else {
+                    self.law.c(at.t, s_hat, des)
+                };
+                let motion = Motion {
+                    s_hat,
+                    desired: des,
+                    ul: at.ul,
+                    gains: cfg.gains,
+                    d: cfg.d,
+                    rho_min: cfg.rho_min,
+                };
+                let c = cfg
+                    .barrier
+                    .map_or(c, |b| b.clip(c, &self.cfg.views, &motion));
+                let a = self.law.step_with(c, s_hat, des, at.ul);
+                (a.p, a.c, a.eps)
+            }
+        }
+    }
+
     /// A fresh filter, supervisor and active law for a follower that came back:
     /// rho from the triangle leader / follower / marker (the desired distance
     /// where the bearings' noise decides it), psi and beta as measured, P(0)
@@ -449,6 +660,13 @@ impl Leader {
                 }
             }));
         }
+        let at = TickInputs {
+            tick,
+            t,
+            ul,
+            frame_offset,
+            frame_rate,
+        };
         for (child, slot) in self.slots.iter_mut().enumerate() {
             let robot = slot.cfg.robot;
             let bearings = self.index.bearings(parent_id, child + 1, views);
@@ -460,167 +678,21 @@ impl Leader {
                 ));
                 continue;
             }
-            // A non-finite bearing is refused (and counted) before it can reach
-            // the filter, a restart or a command.
-            let finite = bearings
-                .filter(|(psi, xi, eta)| psi.is_finite() && xi.is_finite() && eta.is_finite());
-            let mut filter_error =
-                (bearings.is_some() && finite.is_none()).then_some(EkfError::NonFinite {
-                    what: "measurement",
-                });
-            // The last prediction again, with what the wheels applied, where a
-            // safety filter made that something else than the command or the
-            // parent's velocity assumed: else the filter would believe a
-            // motion that did not happen.
-            if let (Some(before), Some((uf, ul))) = (slot.before_predict.take(), slot.last) {
-                let applied = (
-                    self.index.applied(child + 1, views).unwrap_or(uf),
-                    self.index.applied(0, views).unwrap_or(ul),
-                );
-                if applied != (uf, ul) {
-                    slot.ekf = before;
-                    if let Err(e) = slot.ekf.predict(applied.0, applied.1, cfg.d, cfg.tc) {
-                        filter_error.get_or_insert(e);
-                    }
-                    slot.last = Some(applied);
-                }
-            }
-            if let (true, Some((psi, xi, eta))) = (slot.restart, finite) {
-                slot.restart_from(psi, xi, eta, cfg);
-                // It rejoins through a reference that starts where it is.
-                let s0 = slot.ekf.estimate();
-                slot.governed = cfg.governor.map(|_| Reference {
-                    rho: s0.rho,
-                    psi: wrap(s0.psi - frame_offset),
-                });
-            }
-            if let Some((psi, xi, eta)) = finite {
-                filter_error = slot.ekf.update(psi, beta_from_bearings(eta, xi)).err();
-            }
-            let s_hat = slot.ekf.estimate();
-            let mut des = slot.cfg.desired;
-            if let (Some(g), Some(governor)) = (slot.governed, cfg.governor) {
-                let own = std::mem::replace(&mut self.bodies[child + 1], [f64::INFINITY; 2]);
-                let slot_at = (des.rho, des.psi);
-                let step = governor.step(
-                    g,
-                    slot_at,
-                    frame_offset,
-                    &s_hat,
-                    cfg.d,
-                    &self.bodies,
-                    cfg.tc,
-                );
-                self.bodies[child + 1] = own;
-                slot.governed = step.reference;
-                if let Some(r) = step.reference {
-                    des = Desired {
-                        rho: r.rho,
-                        psi: r.psi,
-                        rho_rate: step.rho_rate,
-                        psi_rate: step.psi_rate,
-                    };
-                }
-            }
-            des.psi += frame_offset;
-            des.psi_rate += frame_rate;
-            let measured_index = slot
-                .last
-                .map(|(uf, ul)| det_j(&s_hat, uf, ul, cfg.d, cfg.rho_min));
-            let nominal = nominal_index(s_hat.rho, ul, des.psi_rate, cfg.rho_min);
-            // A rejoin keeps the supervisor: a follower restarted with a rho
-            // the bearings could not tell needs the active law's sweep on a
-            // straight tract to learn it (held to the standard law, rejoins
-            // took 3 times as long: docs/beyond.md).
-            let (mode, switched) = match cfg.controller {
-                ControllerKind::Standard => (Mode::Standard, false),
-                ControllerKind::Active => (Mode::Active, tick == 0),
-                ControllerKind::Switching | ControllerKind::Gramian => {
-                    slot.supervisor.step(tick, nominal, measured_index)
-                }
+            let applied = || {
+                (
+                    self.index.applied(child + 1, views),
+                    self.index.applied(0, views),
+                )
             };
-            if switched && mode == Mode::Active {
-                slot.law.start(t);
-                slot.planner.start(&s_hat, &des);
-            }
-            let (p, c, eps) = match (mode, cfg.controller) {
-                (Mode::Standard, _) => (standard_p(&s_hat, &des, cfg.gains), 0.0, 0.0),
-                (Mode::Active, controller) => {
-                    let c = if controller == ControllerKind::Gramian {
-                        let plant = Plant {
-                            desired: des,
-                            ul,
-                            gains: cfg.gains,
-                            d: cfg.d,
-                            tc: cfg.tc,
-                            rho_min: cfg.rho_min,
-                            limits: slot.cfg.limits,
-                        };
-                        slot.planner.c(&slot.ekf, &plant)
-                    } else {
-                        slot.law.c(t, &s_hat, &des)
-                    };
-                    let motion = Motion {
-                        s_hat: &s_hat,
-                        desired: &des,
-                        ul,
-                        gains: cfg.gains,
-                        d: cfg.d,
-                        rho_min: cfg.rho_min,
-                    };
-                    let c = cfg
-                        .barrier
-                        .map_or(c, |b| b.clip(c, &slot.cfg.views, &motion));
-                    let a = slot.law.step_with(c, &s_hat, &des, ul);
-                    (a.p, a.c, a.eps)
-                }
-            };
-            let (uf, saturated) =
-                slot.cfg
-                    .limits
-                    .saturate(feedback_linearise(&s_hat, p, ul, cfg.d, cfg.rho_min));
-            // P is symmetric, so nalgebra's column-major array is also row-major.
-            let posterior: [[f64; 3]; 3] = (*slot.ekf.covariance()).into();
-            let mut resume = Resume {
-                prior: slot.ekf.prior(),
-                restart: slot.restart,
-                ul,
-                commanded: true,
-                governed: slot.governed.map(|g| [g.rho, g.psi]),
-                ..Resume::default()
-            };
-            slot.supervisor.save(&mut resume);
-            slot.law.save(&mut resume);
-            slot.planner.save(&mut resume);
-            slot.before_predict = Some(slot.ekf.clone());
-            if let Err(e) = slot.ekf.predict(uf, ul, cfg.d, cfg.tc) {
-                filter_error.get_or_insert(e);
-            }
-            slot.last = Some((uf, ul));
+            let e = slot.tick(cfg, &at, bearings, applied, (child + 1, &mut self.bodies));
             out.commands.push(Command {
                 tick,
                 seq: self.seq,
                 robot,
-                twist: uf,
+                twist: e.command,
                 term: cfg.term,
             });
-            out.estimate.followers.push(FollowerEstimate {
-                robot,
-                present: true,
-                measured: finite.is_some(),
-                s_hat,
-                p: posterior,
-                det_j: measured_index.unwrap_or(0.0),
-                nominal_index: nominal,
-                mode,
-                switched,
-                command: uf,
-                saturated,
-                c,
-                eps,
-                filter_error: filter_error.is_some(),
-                resume,
-            });
+            out.estimate.followers.push(e);
         }
         out.estimate.frame_offset = self.frame_offset;
     }

@@ -81,51 +81,141 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
 
 /// [`drive`], with what `side` gives and takes.
 pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Result<Vec<Stamped>> {
-    let (tx, mut rx) = mpsc::channel::<Event>(QUEUE);
-    let mut subscribers = Vec::new();
-    let mut slots: Vec<Arc<Mutex<Option<Sample>>>> = Vec::new();
-    for (i, sub) in node.subscriptions().into_iter().enumerate() {
-        let expr = bus.fleet.select(&sub.selector);
-        let (tx, drops, agent) = (tx.clone(), bus.drops.clone(), bus.agent.clone());
-        let slot: Arc<Mutex<Option<Sample>>> = Arc::default();
-        slots.push(slot.clone());
-        let newest_only = sub.newest_only;
-        let callback = move |sample: Sample| {
-            if newest_only {
-                let mut held = slot.lock().expect("not poisoned");
-                if held.replace(sample).is_some() {
-                    let what = format!(
-                        "older sample on {}",
-                        held.as_ref().map_or("", |s| s.key_expr().as_str())
-                    );
-                    drops.count(&agent, DropReason::Superseded, &what);
-                } else if tx.try_send(Event::Newest(i)).is_err() {
-                    overflow(&drops, &agent, &"a keep-newest wake-up");
+    let mut intake = Intake::declare(bus, node).await?;
+    let mut publishers = Publishers::declare(bus, node).await?;
+    let mut notices = Vec::new();
+    let mut tokens = Vec::new();
+    let mut delayed = Delayed::default();
+    node.start(Instant::now());
+    'run: loop {
+        while let Some(out) = node.poll_output() {
+            match out {
+                Output::Publish { key, payload } => {
+                    publishers.put(bus, &side, key, payload).await?
                 }
-            } else if let Err(e) = tx.try_send(Event::Sample(sample)) {
-                let key = match &e {
-                    mpsc::error::TrySendError::Full(Event::Sample(s)) => s.key_expr().to_string(),
-                    _ => String::new(),
-                };
-                overflow(&drops, &agent, &key);
+                Output::Drop { reason, detail } => bus.drop(reason, &detail),
+                Output::Notice(notice) => {
+                    if notice.is_warning() {
+                        tracing::warn!(agent = bus.agent, "{notice}");
+                    } else {
+                        tracing::info!(agent = bus.agent, "{notice}");
+                    }
+                    notices.push((notice, unix_ms()));
+                }
+                Output::Ready(who) => {
+                    let token = bus.alive(&who).await?;
+                    tokens.push((who, token));
+                }
+                Output::Withdraw(who) => tokens.retain(|(w, _)| *w != who),
+                Output::Done => break 'run,
+                Output::Failed(e) => return Err(e.into()),
             }
+        }
+        // What is due runs at once: a timer set for now would round up to the
+        // timer wheel's next millisecond, a millisecond per lockstep tick.
+        let now = Instant::now();
+        if release_due(bus, node, now, &mut delayed.held) {
+            continue;
+        }
+        let release = delayed.held.peek().map(|Reverse(h)| h.at);
+        let wake = [node.poll_timeout(), release].into_iter().flatten().min();
+        let event = tokio::select! {
+            biased;
+            event = intake.rx.recv() => event,
+            Some(input) = recv_side(&mut side.inputs) => Some(Event::Side(input)),
+            _ = sleep_until(wake) => None,
         };
-        let subscriber = bus
-            .session
-            .declare_subscriber(expr.clone())
-            .callback(callback)
-            .await
-            .map_err(RuntimeError::declare("subscribe to", expr.clone()))?;
-        subscribers.push(subscriber);
+        let now = Instant::now();
+        match event {
+            Some(Event::Sample(sample)) if bus.impaired_inbound() => {
+                if let Some(sample) = delayed.hold(bus, now, sample) {
+                    feed(bus, node, now, &sample);
+                }
+            }
+            Some(Event::Sample(sample)) => feed(bus, node, now, &sample),
+            Some(Event::Newest(i)) => {
+                let sample = intake.slots[i].lock().expect("not poisoned").take();
+                if let Some(sample) = sample {
+                    feed(bus, node, now, &sample);
+                }
+            }
+            Some(Event::Presence(who, up)) => node.handle(now, Input::Presence { who, up }),
+            Some(Event::Side(input)) => node.handle(now, input),
+            None => {}
+        }
+        // Serve what is due even while samples keep coming.
+        release_due(bus, node, now, &mut delayed.held);
     }
-    let presence = {
+    drop(tokens);
+    drop(intake);
+    publishers.count_sent(bus);
+    Ok(notices)
+}
+
+/// A node's way in: its subscriptions and its fleet's presence, each sample
+/// into one bounded queue (or a keep-newest slot that wakes the queue).
+/// Its fields drop in order: the subscriptions before the queue they fill.
+struct Intake {
+    _presence: zenoh::pubsub::Subscriber<()>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    rx: mpsc::Receiver<Event>,
+    slots: Vec<Arc<Mutex<Option<Sample>>>>,
+}
+
+impl Intake {
+    async fn declare<N: Node>(bus: &Bus, node: &N) -> Result<Intake> {
+        let (tx, rx) = mpsc::channel::<Event>(QUEUE);
+        let mut subscribers = Vec::new();
+        let mut slots: Vec<Arc<Mutex<Option<Sample>>>> = Vec::new();
+        for (i, sub) in node.subscriptions().into_iter().enumerate() {
+            let expr = bus.fleet.select(&sub.selector);
+            let (tx, drops, agent) = (tx.clone(), bus.drops.clone(), bus.agent.clone());
+            let slot: Arc<Mutex<Option<Sample>>> = Arc::default();
+            slots.push(slot.clone());
+            let newest_only = sub.newest_only;
+            let callback = move |sample: Sample| {
+                if newest_only {
+                    let mut held = slot.lock().expect("not poisoned");
+                    if held.replace(sample).is_some() {
+                        let what = format!(
+                            "older sample on {}",
+                            held.as_ref().map_or("", |s| s.key_expr().as_str())
+                        );
+                        drops.count(&agent, DropReason::Superseded, &what);
+                    } else if tx.try_send(Event::Newest(i)).is_err() {
+                        overflow(&drops, &agent, &"a keep-newest wake-up");
+                    }
+                } else if let Err(e) = tx.try_send(Event::Sample(sample)) {
+                    let key = match &e {
+                        mpsc::error::TrySendError::Full(Event::Sample(s)) => {
+                            s.key_expr().to_string()
+                        }
+                        _ => String::new(),
+                    };
+                    overflow(&drops, &agent, &key);
+                }
+            };
+            let subscriber = bus
+                .session
+                .declare_subscriber(expr.clone())
+                .callback(callback)
+                .await
+                .map_err(RuntimeError::declare("subscribe to", expr.clone()))?;
+            subscribers.push(subscriber);
+        }
+        let presence = Intake::presence(bus, tx).await?;
+        Ok(Intake {
+            _presence: presence,
+            _subscribers: subscribers,
+            rx,
+            slots,
+        })
+    }
+
+    /// Every change of a token of the fleet, each once.
+    async fn presence(bus: &Bus, tx: mpsc::Sender<Event>) -> Result<zenoh::pubsub::Subscriber<()>> {
         let expr = bus.fleet.select(&Selector::Alive);
-        let (tx, fleet, drops, agent) = (
-            tx.clone(),
-            bus.fleet.clone(),
-            bus.drops.clone(),
-            bus.agent.clone(),
-        );
+        let (fleet, drops, agent) = (bus.fleet.clone(), bus.drops.clone(), bus.agent.clone());
         let seen: Mutex<HashSet<Who>> = Mutex::default();
         bus.session
             .liveliness()
@@ -149,139 +239,104 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
                 }
             })
             .await
-            .map_err(RuntimeError::declare("watch", expr.clone()))?
-    };
-    drop(tx);
-    let mut publishers = HashMap::new();
-    for p in node.publications() {
-        let publisher = bus
-            .publisher(
-                &p.key,
-                encoding_of(&p.key, bus.format),
-                p.must_arrive,
-                p.looped_back,
-            )
-            .await?;
-        publishers.insert(p.key, (publisher, 0u64));
+            .map_err(RuntimeError::declare("watch", expr))
+    }
+}
+
+/// A node's publishers, each with the samples it put.
+struct Publishers(HashMap<Key, (zenoh::pubsub::Publisher<'static>, u64)>);
+
+impl Publishers {
+    async fn declare<N: Node>(bus: &Bus, node: &N) -> Result<Publishers> {
+        let mut publishers = HashMap::new();
+        for p in node.publications() {
+            let publisher = bus
+                .publisher(
+                    &p.key,
+                    encoding_of(&p.key, bus.format),
+                    p.must_arrive,
+                    p.looped_back,
+                )
+                .await?;
+            publishers.insert(p.key, (publisher, 0u64));
+        }
+        Ok(Publishers(publishers))
     }
 
-    let mut notices = Vec::new();
-    let mut tokens = Vec::new();
-    let mut held: BinaryHeap<Reverse<Held>> = BinaryHeap::new();
-    let mut channels: HashMap<String, Option<NetChannel>> = HashMap::new();
-    let mut seq = 0u64;
-    node.start(Instant::now());
-    'run: loop {
-        while let Some(out) = node.poll_output() {
-            match out {
-                Output::Publish { key, payload } => {
-                    let Some((publisher, sent)) = publishers.get_mut(&key) else {
-                        return Err(RuntimeError::Publish {
-                            key: key.relative(),
-                            reason: "the node never declared it".to_string(),
-                        });
-                    };
-                    let bytes = payload.encode(bus.format)?;
-                    if let Some(tap) = &side.tap {
-                        let _ = tap.try_send((key.clone(), payload));
-                    }
-                    publisher
-                        .put(bytes)
-                        .await
-                        .map_err(|e| RuntimeError::Publish {
-                            key: publisher.key_expr().to_string(),
-                            reason: e.to_string(),
-                        })?;
-                    *sent += 1;
-                }
-                Output::Drop { reason, detail } => bus.drop(reason, &detail),
-                Output::Notice(notice) => {
-                    if notice.is_warning() {
-                        tracing::warn!(agent = bus.agent, "{notice}");
-                    } else {
-                        tracing::info!(agent = bus.agent, "{notice}");
-                    }
-                    notices.push((notice, unix_ms()));
-                }
-                Output::Ready(who) => {
-                    let token = bus.alive(&who).await?;
-                    tokens.push((who, token));
-                }
-                Output::Withdraw(who) => tokens.retain(|(w, _)| *w != who),
-                Output::Done => break 'run,
-                Output::Failed(e) => return Err(e.into()),
-            }
-        }
-        // What is due runs at once: a timer set for now would round up to the
-        // timer wheel's next millisecond, a millisecond per lockstep tick.
-        let now = Instant::now();
-        if release_due(bus, node, now, &mut held) {
-            continue;
-        }
-        let release = held.peek().map(|Reverse(h)| h.at);
-        let wake = [node.poll_timeout(), release].into_iter().flatten().min();
-        let event = tokio::select! {
-            biased;
-            event = rx.recv() => event,
-            Some(input) = recv_side(&mut side.inputs) => Some(Event::Side(input)),
-            _ = sleep_until(wake) => None,
+    /// Puts `payload` on `key`, a copy to `side`'s tap.
+    async fn put(&mut self, bus: &Bus, side: &Side, key: Key, payload: Payload) -> Result<()> {
+        let Some((publisher, sent)) = self.0.get_mut(&key) else {
+            return Err(RuntimeError::Publish {
+                key: key.relative(),
+                reason: "the node never declared it".to_string(),
+            });
         };
-        let now = Instant::now();
-        match event {
-            Some(Event::Sample(sample)) => {
-                if !bus.impaired_inbound() {
-                    feed(bus, node, now, &sample);
-                    continue;
-                }
-                // Realtime impairment: each copy after its drawn delay.
-                let relative = bus
-                    .fleet
-                    .relative(sample.key_expr().as_str())
-                    .unwrap_or_default()
-                    .to_string();
-                let channel = channels
-                    .entry(relative.clone())
-                    .or_insert_with(|| bus.net.channel(&relative));
-                let Some(fate) = channel.as_mut().map(NetChannel::fate) else {
-                    feed(bus, node, now, &sample);
-                    continue;
-                };
-                match fate {
-                    Fate::Lost => bus.drop(DropReason::InjectedLoss, &relative),
-                    Fate::Twice(..) => bus.drop(DropReason::InjectedDuplicate, &relative),
-                    Fate::Once(_) => {}
-                }
-                for delay in fate.delays() {
-                    seq += 1;
-                    let at = now + std::time::Duration::from_secs_f64(delay);
-                    held.push(Reverse(Held {
-                        at,
-                        seq,
-                        sample: sample.clone(),
-                    }));
-                }
-            }
-            Some(Event::Newest(i)) => {
-                let sample = slots[i].lock().expect("not poisoned").take();
-                if let Some(sample) = sample {
-                    feed(bus, node, now, &sample);
-                }
-            }
-            Some(Event::Presence(who, up)) => node.handle(now, Input::Presence { who, up }),
-            Some(Event::Side(input)) => node.handle(now, input),
-            None => {}
+        let bytes = payload.encode(bus.format)?;
+        if let Some(tap) = &side.tap {
+            let _ = tap.try_send((key, payload));
         }
-        // Serve what is due even while samples keep coming.
-        release_due(bus, node, now, &mut held);
+        publisher
+            .put(bytes)
+            .await
+            .map_err(|e| RuntimeError::Publish {
+                key: publisher.key_expr().to_string(),
+                reason: e.to_string(),
+            })?;
+        *sent += 1;
+        Ok(())
     }
-    drop(tokens);
-    drop(presence);
-    drop(subscribers);
-    let mut counts = bus.sent.lock().expect("not poisoned");
-    for (key, (_, n)) in publishers.into_iter().filter(|(_, (_, n))| *n > 0) {
-        *counts.entry(key.relative()).or_default() += n;
+
+    /// Adds what each put to the bus's count, by key.
+    fn count_sent(self, bus: &Bus) {
+        let mut counts = bus.sent.lock().expect("not poisoned");
+        for (key, (_, n)) in self.0.into_iter().filter(|(_, (_, n))| *n > 0) {
+            *counts.entry(key.relative()).or_default() += n;
+        }
     }
-    Ok(notices)
+}
+
+/// Realtime impairment of what a node receives: each key's drawn fates, and
+/// the copies held back until their delay is up.
+#[derive(Default)]
+struct Delayed {
+    held: BinaryHeap<Reverse<Held>>,
+    channels: HashMap<String, Option<NetChannel>>,
+    seq: u64,
+}
+
+impl Delayed {
+    /// Holds each copy of `sample` after its drawn delay (a loss or a
+    /// duplicate counted); the sample back, for at once, when its key is
+    /// not impaired.
+    fn hold(&mut self, bus: &Bus, now: Instant, sample: Sample) -> Option<Sample> {
+        let relative = bus
+            .fleet
+            .relative(sample.key_expr().as_str())
+            .unwrap_or_default()
+            .to_string();
+        let channel = self
+            .channels
+            .entry(relative.clone())
+            .or_insert_with(|| bus.net.channel(&relative));
+        let Some(fate) = channel.as_mut().map(NetChannel::fate) else {
+            return Some(sample);
+        };
+        match fate {
+            Fate::Lost => bus.drop(DropReason::InjectedLoss, &relative),
+            Fate::Twice(..) => bus.drop(DropReason::InjectedDuplicate, &relative),
+            Fate::Once(_) => {}
+        }
+        for delay in fate.delays() {
+            self.seq += 1;
+            let at = now + std::time::Duration::from_secs_f64(delay);
+            self.held.push(Reverse(Held {
+                at,
+                seq: self.seq,
+                sample: sample.clone(),
+            }));
+        }
+        None
+    }
 }
 
 /// Hands `node` the held samples and the timeout that are due by `now`;

@@ -252,230 +252,18 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
             followers,
             threshold,
             drift,
-        } => {
-            let (top, bottom) = root.split_vertically(560);
-            trajectories(
-                &top,
-                fig,
-                "(a) marker paths drift from the nominal ones",
-                *followers,
-                &[(
-                    "",
-                    color(ControllerKind::Standard),
-                    "followers' markers (standard law)",
-                )],
-            )?;
-            let series: Vec<&[f64]> = (1..=*followers)
-                .map(|f| c.get(&format!("f{f}_det_j")))
-                .collect();
-            let mut y = span(series.iter().copied());
-            y = y.start.min(-1.5 * threshold)..y.end.max(1.5 * threshold);
-            let mut ch = chart(
-                &bottom,
-                "(b) det J drops to zero; unobservable interval shaded",
-                0.0..t_range.end,
-                y,
-                ("t [s]", "det J [1/(m s)]"),
-            )?;
-            shade(&mut ch, drift, SHADE)?;
-            let palette = [RGBColor(200, 30, 30), RGBColor(230, 130, 20)];
-            for f in 1..=*followers {
-                let col = palette[(f - 1) % palette.len()];
-                line(
-                    &mut ch,
-                    t,
-                    c.get(&format!("f{f}_det_j")),
-                    col.stroke_width(1),
-                    Some(&format!("follower {f}")),
-                )?;
-            }
-            thresholds(
-                &mut ch,
-                *threshold,
-                &(0.0..t_range.end),
-                1,
-                "switching threshold",
-            )?;
-            legend(&mut ch, SeriesLabelPosition::UpperRight)?;
-        }
-        Kind::Fig6 { followers } => {
-            let prefixes: Vec<(String, RGBColor, String)> = CONTROLLERS
-                .iter()
-                .map(|k| {
-                    (
-                        format!("{}_", k.as_str()),
-                        color(*k),
-                        format!("followers' markers, {}", k.as_str()),
-                    )
-                })
-                .collect();
-            let refs: Vec<(&str, RGBColor, &str)> = prefixes
-                .iter()
-                .map(|(a, b, c)| (a.as_str(), *b, c.as_str()))
-                .collect();
-            trajectories(
-                &root,
-                fig,
-                "leader, followers' markers and their nominal paths",
-                *followers,
-                &refs,
-            )?;
-        }
+        } => fig4(&root, fig, (t, &t_range), followers, threshold, drift)?,
+        Kind::Fig6 { followers } => fig6(&root, fig, followers)?,
         Kind::Fig7 {
             followers,
             straight,
-        } => {
-            let areas = root.split_evenly((*followers, CONTROLLERS.len()));
-            let all: Vec<&[f64]> = c
-                .names
-                .iter()
-                .filter(|n| n.ends_with("_2sigma"))
-                .map(|n| c.get(n))
-                .collect();
-            let bound = all
-                .iter()
-                .flat_map(|s| s.iter())
-                .fold(0.0f64, |m, v| m.max(*v))
-                .min(0.5);
-            let errs = span(
-                c.names
-                    .iter()
-                    .filter(|n| n.ends_with("_err"))
-                    .map(|n| c.get(n)),
-            );
-            let y = (errs.start.min(-bound) * 1.05)..(errs.end.max(bound) * 1.05);
-            for (i, area) in areas.iter().enumerate() {
-                let (f, k) = (
-                    i / CONTROLLERS.len() + 1,
-                    CONTROLLERS[i % CONTROLLERS.len()],
-                );
-                let title = format!("follower {f}, {}", k.as_str());
-                let mut ch = chart(
-                    area,
-                    &title,
-                    t_range.clone(),
-                    y.clone(),
-                    ("t [s]", "rho - rho_hat [m]"),
-                )?;
-                shade(&mut ch, straight, SHADE)?;
-                let two_sigma = c.get(&format!("{}_f{f}_2sigma", k.as_str()));
-                let neg: Vec<f64> = two_sigma.iter().map(|v| -v).collect();
-                line(
-                    &mut ch,
-                    t,
-                    two_sigma,
-                    BLACK.stroke_width(1),
-                    Some("+-2 sigma"),
-                )?;
-                line(&mut ch, t, &neg, BLACK.stroke_width(1), None)?;
-                line(
-                    &mut ch,
-                    t,
-                    c.get(&format!("{}_f{f}_err", k.as_str())),
-                    color(k).stroke_width(2),
-                    Some("rho - rho_hat"),
-                )?;
-                legend(&mut ch, SeriesLabelPosition::LowerRight)?;
-            }
-        }
+        } => fig7(&root, fig, (t, &t_range), followers, straight)?,
         Kind::Fig8 {
             followers,
             straight,
-        } => {
-            let areas = root.split_evenly((*followers, 1));
-            let y = 0.0..span(
-                c.names
-                    .iter()
-                    .filter(|n| n.ends_with("_abs_err"))
-                    .map(|n| c.get(n)),
-            )
-            .end;
-            for (i, area) in areas.iter().enumerate() {
-                let f = i + 1;
-                let mut ch = chart(
-                    area,
-                    &format!("follower {f}"),
-                    t_range.clone(),
-                    y.clone(),
-                    ("t [s]", "|rho - rho_des| [m]"),
-                )?;
-                shade(&mut ch, straight, SHADE)?;
-                for k in CONTROLLERS {
-                    line(
-                        &mut ch,
-                        t,
-                        c.get(&format!("{}_f{f}_abs_err", k.as_str())),
-                        color(k).stroke_width(2),
-                        Some(k.as_str()),
-                    )?;
-                }
-                legend(&mut ch, SeriesLabelPosition::UpperRight)?;
-            }
-        }
-        Kind::Fig9 { threshold, active } => {
-            let y = span(
-                CONTROLLERS
-                    .iter()
-                    .map(|k| c.get(&format!("{}_det_j", k.as_str()))),
-            );
-            let title = "det J, follower 1; active law intervals shaded";
-            let mut ch = chart(
-                &root,
-                title,
-                t_range.clone(),
-                y,
-                ("t [s]", "det J [1/(m s)]"),
-            )?;
-            shade(&mut ch, active, RGBColor(215, 225, 245))?;
-            for k in CONTROLLERS {
-                line(
-                    &mut ch,
-                    t,
-                    c.get(&format!("{}_det_j", k.as_str())),
-                    color(k).stroke_width(1),
-                    Some(k.as_str()),
-                )?;
-            }
-            thresholds(&mut ch, *threshold, &t_range, 2, "+-switching threshold")?;
-            legend(&mut ch, SeriesLabelPosition::LowerRight)?;
-        }
-        Kind::Sweep { runs, x, panels } => {
-            let areas = root.split_evenly((panels.len(), 1));
-            for (area, panel) in areas.iter().zip(panels) {
-                let hi = CONTROLLERS
-                    .iter()
-                    .flat_map(|k| {
-                        let m = c.get(&format!("{}_{}_mean", k.as_str(), panel.metric));
-                        let s = c.get(&format!("{}_{}_sd", k.as_str(), panel.metric));
-                        m.iter().zip(s).map(|(a, b)| a + b).collect::<Vec<_>>()
-                    })
-                    .fold(0.0f64, f64::max);
-                let title = format!("{}, mean +- sd over {runs} runs", panel.title);
-                let pad = 0.05 * (t_range.end - t_range.start).max(1.0);
-                let mut ch = chart(
-                    area,
-                    &title,
-                    (t_range.start - pad)..(t_range.end + pad),
-                    0.0..hi * 1.1,
-                    (x.1, panel.y_label),
-                )?;
-                for k in CONTROLLERS {
-                    let m = c.get(&format!("{}_{}_mean", k.as_str(), panel.metric));
-                    let s = c.get(&format!("{}_{}_sd", k.as_str(), panel.metric));
-                    let style = color(k).stroke_width(2);
-                    ch.draw_series(t.iter().zip(m).zip(s).map(|((x, m), s)| {
-                        ErrorBar::new_vertical(*x, m - s, *m, m + s, style, 10)
-                    }))?;
-                    line(&mut ch, t, m, style, Some(k.as_str()))?;
-                }
-                let corner = if panel.legend_right {
-                    SeriesLabelPosition::UpperRight
-                } else {
-                    SeriesLabelPosition::UpperLeft
-                };
-                legend(&mut ch, corner)?;
-            }
-        }
+        } => fig8(&root, fig, (t, &t_range), followers, straight)?,
+        Kind::Fig9 { threshold, active } => fig9(&root, fig, (t, &t_range), threshold, active)?,
+        Kind::Sweep { runs, x, panels } => sweep(&root, fig, (t, &t_range), runs, x, panels)?,
         Kind::Pareto { notes } => pareto(&root, c, notes)?,
         Kind::Bars {
             cases,
@@ -485,6 +273,286 @@ pub(super) fn draw<DB: DrawingBackend>(fig: &Figure, root: &DrawingArea<DB, Shif
         } => bars(&root, c, cases, settings, *contact, panels)?,
     }
     root.present()
+}
+
+/// Fig. 4: the straight run's trajectories above, det J below, the drift shaded.
+fn fig4<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    (t, t_range): (&[f64], &Range<f64>),
+    followers: &usize,
+    threshold: &f64,
+    drift: &[(f64, f64)],
+) -> Drawn<DB> {
+    let c = &fig.data;
+    let (top, bottom) = root.split_vertically(560);
+    trajectories(
+        &top,
+        fig,
+        "(a) marker paths drift from the nominal ones",
+        *followers,
+        &[(
+            "",
+            color(ControllerKind::Standard),
+            "followers' markers (standard law)",
+        )],
+    )?;
+    let series: Vec<&[f64]> = (1..=*followers)
+        .map(|f| c.get(&format!("f{f}_det_j")))
+        .collect();
+    let mut y = span(series.iter().copied());
+    y = y.start.min(-1.5 * threshold)..y.end.max(1.5 * threshold);
+    let mut ch = chart(
+        &bottom,
+        "(b) det J drops to zero; unobservable interval shaded",
+        0.0..t_range.end,
+        y,
+        ("t [s]", "det J [1/(m s)]"),
+    )?;
+    shade(&mut ch, drift, SHADE)?;
+    let palette = [RGBColor(200, 30, 30), RGBColor(230, 130, 20)];
+    for f in 1..=*followers {
+        let col = palette[(f - 1) % palette.len()];
+        line(
+            &mut ch,
+            t,
+            c.get(&format!("f{f}_det_j")),
+            col.stroke_width(1),
+            Some(&format!("follower {f}")),
+        )?;
+    }
+    thresholds(
+        &mut ch,
+        *threshold,
+        &(0.0..t_range.end),
+        1,
+        "switching threshold",
+    )?;
+    legend(&mut ch, SeriesLabelPosition::UpperRight)?;
+    Ok(())
+}
+
+/// Fig. 6: trajectories of both laws with the nominal paths.
+fn fig6<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    followers: &usize,
+) -> Drawn<DB> {
+    let prefixes: Vec<(String, RGBColor, String)> = CONTROLLERS
+        .iter()
+        .map(|k| {
+            (
+                format!("{}_", k.as_str()),
+                color(*k),
+                format!("followers' markers, {}", k.as_str()),
+            )
+        })
+        .collect();
+    let refs: Vec<(&str, RGBColor, &str)> = prefixes
+        .iter()
+        .map(|(a, b, c)| (a.as_str(), *b, c.as_str()))
+        .collect();
+    trajectories(
+        root,
+        fig,
+        "leader, followers' markers and their nominal paths",
+        *followers,
+        &refs,
+    )?;
+    Ok(())
+}
+
+/// Fig. 7: rho - rho_hat within +-2 sigma, a panel per follower and law.
+fn fig7<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    (t, t_range): (&[f64], &Range<f64>),
+    followers: &usize,
+    straight: &[(f64, f64)],
+) -> Drawn<DB> {
+    let c = &fig.data;
+    let areas = root.split_evenly((*followers, CONTROLLERS.len()));
+    let all: Vec<&[f64]> = c
+        .names
+        .iter()
+        .filter(|n| n.ends_with("_2sigma"))
+        .map(|n| c.get(n))
+        .collect();
+    let bound = all
+        .iter()
+        .flat_map(|s| s.iter())
+        .fold(0.0f64, |m, v| m.max(*v))
+        .min(0.5);
+    let errs = span(
+        c.names
+            .iter()
+            .filter(|n| n.ends_with("_err"))
+            .map(|n| c.get(n)),
+    );
+    let y = (errs.start.min(-bound) * 1.05)..(errs.end.max(bound) * 1.05);
+    for (i, area) in areas.iter().enumerate() {
+        let (f, k) = (
+            i / CONTROLLERS.len() + 1,
+            CONTROLLERS[i % CONTROLLERS.len()],
+        );
+        let title = format!("follower {f}, {}", k.as_str());
+        let mut ch = chart(
+            area,
+            &title,
+            t_range.clone(),
+            y.clone(),
+            ("t [s]", "rho - rho_hat [m]"),
+        )?;
+        shade(&mut ch, straight, SHADE)?;
+        let two_sigma = c.get(&format!("{}_f{f}_2sigma", k.as_str()));
+        let neg: Vec<f64> = two_sigma.iter().map(|v| -v).collect();
+        line(
+            &mut ch,
+            t,
+            two_sigma,
+            BLACK.stroke_width(1),
+            Some("+-2 sigma"),
+        )?;
+        line(&mut ch, t, &neg, BLACK.stroke_width(1), None)?;
+        line(
+            &mut ch,
+            t,
+            c.get(&format!("{}_f{f}_err", k.as_str())),
+            color(k).stroke_width(2),
+            Some("rho - rho_hat"),
+        )?;
+        legend(&mut ch, SeriesLabelPosition::LowerRight)?;
+    }
+    Ok(())
+}
+
+/// Fig. 8: |rho - rho_des|, a panel per follower, both laws.
+fn fig8<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    (t, t_range): (&[f64], &Range<f64>),
+    followers: &usize,
+    straight: &[(f64, f64)],
+) -> Drawn<DB> {
+    let c = &fig.data;
+    let areas = root.split_evenly((*followers, 1));
+    let y = 0.0..span(
+        c.names
+            .iter()
+            .filter(|n| n.ends_with("_abs_err"))
+            .map(|n| c.get(n)),
+    )
+    .end;
+    for (i, area) in areas.iter().enumerate() {
+        let f = i + 1;
+        let mut ch = chart(
+            area,
+            &format!("follower {f}"),
+            t_range.clone(),
+            y.clone(),
+            ("t [s]", "|rho - rho_des| [m]"),
+        )?;
+        shade(&mut ch, straight, SHADE)?;
+        for k in CONTROLLERS {
+            line(
+                &mut ch,
+                t,
+                c.get(&format!("{}_f{f}_abs_err", k.as_str())),
+                color(k).stroke_width(2),
+                Some(k.as_str()),
+            )?;
+        }
+        legend(&mut ch, SeriesLabelPosition::UpperRight)?;
+    }
+    Ok(())
+}
+
+/// Fig. 9: det J of follower 1 under both laws, the threshold, the active intervals shaded.
+fn fig9<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    (t, t_range): (&[f64], &Range<f64>),
+    threshold: &f64,
+    active: &[(f64, f64)],
+) -> Drawn<DB> {
+    let c = &fig.data;
+    let y = span(
+        CONTROLLERS
+            .iter()
+            .map(|k| c.get(&format!("{}_det_j", k.as_str()))),
+    );
+    let title = "det J, follower 1; active law intervals shaded";
+    let mut ch = chart(
+        root,
+        title,
+        t_range.clone(),
+        y,
+        ("t [s]", "det J [1/(m s)]"),
+    )?;
+    shade(&mut ch, active, RGBColor(215, 225, 245))?;
+    for k in CONTROLLERS {
+        line(
+            &mut ch,
+            t,
+            c.get(&format!("{}_det_j", k.as_str())),
+            color(k).stroke_width(1),
+            Some(k.as_str()),
+        )?;
+    }
+    thresholds(&mut ch, *threshold, t_range, 2, "+-switching threshold")?;
+    legend(&mut ch, SeriesLabelPosition::LowerRight)?;
+    Ok(())
+}
+
+/// A sweep: a panel per metric, mean +- sd against the swept value.
+fn sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    (t, t_range): (&[f64], &Range<f64>),
+    runs: &usize,
+    x: &(&str, &str),
+    panels: &[super::series::Panel],
+) -> Drawn<DB> {
+    let c = &fig.data;
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, panel) in areas.iter().zip(panels) {
+        let hi = CONTROLLERS
+            .iter()
+            .flat_map(|k| {
+                let m = c.get(&format!("{}_{}_mean", k.as_str(), panel.metric));
+                let s = c.get(&format!("{}_{}_sd", k.as_str(), panel.metric));
+                m.iter().zip(s).map(|(a, b)| a + b).collect::<Vec<_>>()
+            })
+            .fold(0.0f64, f64::max);
+        let title = format!("{}, mean +- sd over {runs} runs", panel.title);
+        let pad = 0.05 * (t_range.end - t_range.start).max(1.0);
+        let mut ch = chart(
+            area,
+            &title,
+            (t_range.start - pad)..(t_range.end + pad),
+            0.0..hi * 1.1,
+            (x.1, panel.y_label),
+        )?;
+        for k in CONTROLLERS {
+            let m = c.get(&format!("{}_{}_mean", k.as_str(), panel.metric));
+            let s = c.get(&format!("{}_{}_sd", k.as_str(), panel.metric));
+            let style = color(k).stroke_width(2);
+            ch.draw_series(
+                t.iter()
+                    .zip(m)
+                    .zip(s)
+                    .map(|((x, m), s)| ErrorBar::new_vertical(*x, m - s, *m, m + s, style, 10)),
+            )?;
+            line(&mut ch, t, m, style, Some(k.as_str()))?;
+        }
+        let corner = if panel.legend_right {
+            SeriesLabelPosition::UpperRight
+        } else {
+            SeriesLabelPosition::UpperLeft
+        };
+        legend(&mut ch, corner)?;
+    }
+    Ok(())
 }
 
 const GRAMIAN: RGBColor = RGBColor(20, 140, 60);

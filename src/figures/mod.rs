@@ -3,7 +3,8 @@
 //! that `simulate` and `study delay` use. Each figure's plotted series are built
 //! first as named columns ([`series`], no drawing), drawn from those columns
 //! ([`draw`], trajectories thinned to every fifth point) and written whole
-//! beside the image as CSV.
+//! beside the image as CSV. The bench's plot of the leader's cost against q is
+//! here too ([`plot_scaling`]).
 
 mod draw;
 mod series;
@@ -124,4 +125,57 @@ pub fn figures(args: FiguresArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The leader's tick (us) against q, and the line q times the q = 2 per-follower cost.
+pub(crate) fn plot_scaling(
+    path: &std::path::Path,
+    qs: &[usize],
+    per_follower_ns: &[f64],
+) -> Result<()> {
+    use plotters::prelude::*;
+    register_font()?;
+    let tick_us: Vec<(f64, f64)> = qs
+        .iter()
+        .zip(per_follower_ns)
+        .map(|(q, ns)| (*q as f64, *q as f64 * ns / 1e3))
+        .collect();
+    let q_max = *qs.last().unwrap_or(&1) as f64;
+    let y_max = tick_us.iter().map(|p| p.1).fold(0.0, f64::max) * 1.15;
+    let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
+    let draw = || -> std::result::Result<(), Box<dyn std::error::Error + '_>> {
+        root.fill(&WHITE)?;
+        let mut chart = crate::figures::chart(
+            &root,
+            "leader tick against the number of followers q (one 3-state EKF each)",
+            0.0..q_max * 1.05,
+            0.0..y_max,
+            ("followers q", "leader tick [us]"),
+        )?;
+        let slope = per_follower_ns[0] / 1e3;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 0.0), (q_max, q_max * slope)],
+                BLUE.stroke_width(2),
+            ))?
+            .label(format!(
+                "linear: q x {:.0} ns (the q = 2 cost per follower)",
+                per_follower_ns[0]
+            ))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        chart
+            .draw_series(tick_us.iter().map(|p| Circle::new(*p, 7, RED.filled())))?
+            .label("measured (formation bench)")
+            .legend(|(x, y)| Circle::new((x + 10, y), 6, RED.filled()));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 18))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))
 }

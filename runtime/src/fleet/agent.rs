@@ -480,20 +480,11 @@ pub struct AgentReport {
     pub metrics: Option<serde_json::Value>,
 }
 
-/// Runs one agent on a session of its own until its role's end of the run.
-pub async fn run_agent(
-    part: Part,
-    fleet: Fleet,
-    args: FleetArgs,
-    net: NetArgs,
-) -> Result<AgentReport> {
-    let Part {
-        ref role,
-        ref ids,
-        controller,
-        seed,
-        standby,
-    } = part;
+/// What a part cannot run with, said before its session opens: a role no
+/// agent has, flags for another role, robots the scenario does not have. The
+/// injected impairments' rules, the unapplied ones warned of.
+fn check_part(part: &Part, args: &FleetArgs, s: &Scenario) -> Result<NetRules> {
+    let (role, ids, standby) = (&part.role, &part.ids, part.standby);
     if !Role::AGENTS.contains(role) {
         bail!(
             "`{role}` is no agent's role: an agent is one of {:?}",
@@ -506,7 +497,6 @@ pub async fn run_agent(
             role.as_str()
         );
     }
-    let s = args.scenario()?;
     if args.ros2.leader_cmd_vel.is_some() && *role == Role::Host {
         bail!(
             "--leader-cmd-vel steers the leader agent's robot 0: run the leader as its own \
@@ -527,7 +517,7 @@ pub async fn run_agent(
             s.followers()
         );
     }
-    let rules = args.net_rules(&s)?;
+    let rules = args.net_rules(s)?;
     if role.has_sim() && args.clock == ClockMode::Lockstep {
         let unapplied = lockstep_unapplied(&rules, s.followers() + 1);
         if !unapplied.is_empty() {
@@ -538,6 +528,25 @@ pub async fn run_agent(
             );
         }
     }
+    Ok(rules)
+}
+
+/// Runs one agent on a session of its own until its role's end of the run.
+pub async fn run_agent(
+    part: Part,
+    fleet: Fleet,
+    args: FleetArgs,
+    net: NetArgs,
+) -> Result<AgentReport> {
+    let Part {
+        ref role,
+        ref ids,
+        controller,
+        seed,
+        standby,
+    } = part;
+    let s = args.scenario()?;
+    let rules = check_part(&part, &args, &s)?;
     // The monitor and the ROS 2 face observe: they are never impaired, and
     // as tools, with no flags they look for `formation run` on this host.
     let realtime = args.clock == ClockMode::Realtime;
