@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use clap::ValueEnum;
-use formation_wire::codec::{self, CodecError, Format};
+use formation_wire::codec::{self, Format};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Payload};
 
@@ -596,13 +596,6 @@ pub fn encoding_of(key: &Key, format: Format) -> Encoding {
         Some(name) => base.with_schema(codec::schema(name)),
         None => base,
     }
-}
-
-/// The payload of `sample` as the type `key` carries, in the format its
-/// encoding names: `None` for a key with no payload, else the codec's verdict.
-pub fn payload_of(key: &Key, sample: &Sample) -> Option<std::result::Result<Payload, CodecError>> {
-    let format = Format::of_encoding(&sample.encoding().to_string());
-    Payload::decode(key, &sample.payload().to_bytes(), format)
 }
 
 impl Bus {

@@ -16,7 +16,8 @@
 //! what the fuzz targets check on what it parses ([`fuzz`]); and what the
 //! command line's tools do on Zenoh besides a fleet: key filters, a replay,
 //! Zenoh's own latency ([`tools`]); the one bounded, counted intake of
-//! whoever only listens: the recorder, the view, the monitor ([`tap`]); the
+//! whoever only listens: the recorder, the view, the monitor, the ROS 2
+//! face ([`tap`]); the
 //! scheduling class of a realtime agent ([`sched`]). No protocol
 //! decision lives here: every one is a node's.
 #![warn(missing_docs)]

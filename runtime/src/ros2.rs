@@ -7,11 +7,11 @@
 //! The names and encodings are [`formation_wire::ros2`]'s.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use formation_sim::Scenario;
 use formation_viz::ros2::{Ros2View, RosTopic};
+use formation_wire::codec::Format;
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::protocol::{DropReason, Input, Payload};
 use formation_wire::ros2::graph::{Attachment, EntityKind, Qos, RosNode, gid, namespace};
@@ -23,8 +23,9 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
-use crate::bus::{NetArgs, SessionMode, payload_of};
+use crate::bus::{NetArgs, SessionMode};
 use crate::error::{Result, RuntimeError};
+use crate::tap::Tap;
 
 /// Where ROS 2 nodes on this host find each other: rmw_zenoh's router.
 pub const ROUTER: &str = "tcp/127.0.0.1:7447";
@@ -308,28 +309,16 @@ pub async fn start_face(
     }
     let topics = publishers.len();
     let node_name = node.name();
-    let (tx, mut rx) = mpsc::channel::<Sample>(QUEUE);
-    let dropped = Arc::new(AtomicU64::new(0));
-    let mut subscribers = Vec::new();
+    let mut tap = Tap::new(QUEUE);
     for selector in [
         Selector::Key(Key::Truth),
         Selector::Commands,
         Selector::Estimates,
     ] {
-        let expr = fleet.select(&selector);
-        let (tx, full) = (tx.clone(), dropped.clone());
-        let subscriber = fleet_session
-            .declare_subscriber(expr.clone())
-            .callback(move |s| {
-                if tx.try_send(s).is_err() {
-                    full.fetch_add(1, Ordering::Relaxed);
-                }
-            })
-            .await
-            .map_err(RuntimeError::declare("subscribe to", &expr))?;
-        subscribers.push(subscriber);
+        tap = tap
+            .with_samples(fleet_session, &fleet.select(&selector))
+            .await?;
     }
-    drop(tx);
     // Once it hears the fleet, its token: a sim that awaits `ros2` starts then.
     let presence = declare_token(
         fleet_session,
@@ -343,15 +332,16 @@ pub async fn start_face(
         let mut stats = FaceStats::default();
         let mut out = Vec::new();
         loop {
-            let sample = tokio::select! {
-                s = rx.recv() => match s { Some(s) => s, None => break },
+            let heard = tokio::select! {
+                h = tap.recv() => match h { Some(h) => h, None => break },
                 _ = &mut stopped => break,
             };
-            let Some(key) = fleet.parse(sample.key_expr().as_str()) else {
+            let Some(key) = fleet.parse(&heard.key) else {
                 stats.undecodable += 1;
                 continue;
             };
-            match payload_of(&key, &sample) {
+            let format = Format::of_encoding(&heard.encoding);
+            match Payload::decode(&key, &heard.payload, format) {
                 Some(Ok(payload)) => {
                     stats.samples += 1;
                     view.sample(&key, &payload, &mut out);
@@ -364,8 +354,8 @@ pub async fn start_face(
             }
         }
         drop(presence);
-        drop(subscribers);
-        stats.dropped = dropped.load(Ordering::Relaxed);
+        tap.close();
+        stats.dropped = tap.lost().values().sum();
         Ok(stats)
     });
     Ok(RunningFace {

@@ -1,5 +1,5 @@
 //! One way in for whoever only listens (the recorder, the live view, the
-//! monitor, the fault rig's wait for a tick): every sample under some key
+//! monitor, the ROS 2 face, the fault rig's wait for a tick): every sample under some key
 //! expressions, and with [`Tap::with_presence`] every change of the tokens
 //! under them, through one bounded queue. Zenoh's callback never waits on a
 //! listener: a full queue loses the sample, counted by key, and the queue's

@@ -1,6 +1,6 @@
 """The official Python Zenoh client on a running fleet (`formation run --encoding json`).
 
-Subscribes to <fleet>/**, decodes one sample of every documented key (SPEC.md §8) as
+Subscribes to <fleet>/**, decodes one sample of every documented key (docs/method.md §8) as
 JSON, checks its encoding and fields, lists the liveliness tokens, and prints a JSON
 summary. Declares <fleet>/alive/python/0, so that a sim started with `--await python`
 waits for it. Exits 1, saying what is missing, if a key or a field never came.

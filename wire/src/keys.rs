@@ -58,19 +58,6 @@ pub enum Role {
 pub struct RoleError(pub String);
 
 impl Role {
-    /// Every role with a name of its own, in the order of [`Role::AGENTS`] first.
-    const NAMED: [Role; 9] = [
-        Role::Sim,
-        Role::Leader,
-        Role::Robot,
-        Role::Monitor,
-        Role::Host,
-        Role::Ros2,
-        Role::Standby,
-        Role::Recorder,
-        Role::Viewer,
-    ];
-
     /// What `formation agent <role>` runs.
     pub const AGENTS: [Role; 6] = [
         Role::Sim,
@@ -80,6 +67,13 @@ impl Role {
         Role::Host,
         Role::Ros2,
     ];
+
+    /// Every role with a name of its own: the agents', then the others'.
+    fn named() -> impl Iterator<Item = Role> {
+        Role::AGENTS
+            .into_iter()
+            .chain([Role::Standby, Role::Recorder, Role::Viewer])
+    }
 
     /// Its name, for every role but [`Role::Other`] (whose name is its own).
     pub fn static_name(&self) -> Option<&'static str> {
@@ -126,8 +120,7 @@ impl std::str::FromStr for Role {
         if name.is_empty() || name.contains(['/', '*', '$', '?', '#']) {
             return Err(RoleError(name.to_string()));
         }
-        Ok(Role::NAMED
-            .into_iter()
+        Ok(Role::named()
             .find(|r| r.static_name() == Some(name))
             .unwrap_or_else(|| Role::Other(name.to_string())))
     }
@@ -436,17 +429,14 @@ mod tests {
 
     #[test]
     fn every_role_reads_back_from_its_name() {
-        for role in Role::NAMED
-            .into_iter()
-            .chain([Role::Other("python".into())])
-        {
+        for role in Role::named().chain([Role::Other("python".into())]) {
             let name = role.to_string();
             assert_eq!(name.parse::<Role>(), Ok(role.clone()), "{name}");
             let json = serde_json::to_string(&role).unwrap();
             assert_eq!(json, format!("\"{name}\""));
             assert_eq!(serde_json::from_str::<Role>(&json).unwrap(), role);
         }
-        assert!(Role::AGENTS.iter().all(|r| Role::NAMED.contains(r)));
+        assert_eq!(Role::named().count(), 9, "every variant but Other");
         for bad in ["", "a/b", "*", "x$", "who?", "#"] {
             assert_eq!(bad.parse::<Role>(), Err(RoleError(bad.to_string())));
         }
