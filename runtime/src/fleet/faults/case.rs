@@ -55,7 +55,7 @@ pub struct Outcome {
     pub detj_above_straight: f64,
     /// Follower mean of the share of ticks with a saturated command.
     pub saturated: f64,
-    /// The closest two robots came (m).
+    /// The smallest distance between the centres of any two robots (m).
     pub min_separation: f64,
     /// Where the scenario gives robots a radius.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -63,9 +63,9 @@ pub struct Outcome {
     /// What the robots' safety filters did, where the scenario runs them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub safety: Option<GuardCounts>,
-    /// Lockstep deadlines the sim missed waiting for the robots.
+    /// Lockstep ticks on which a robot's answer did not come in time.
     pub deadline_misses: u64,
-    /// Samples the agents dropped.
+    /// Messages dropped, all reasons.
     pub messages_dropped: u64,
     /// Every agent's drops by reason, those injected on purpose included.
     pub dropped_by_reason: BTreeMap<String, u64>,
