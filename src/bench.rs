@@ -50,6 +50,13 @@ pub struct Figure {
     pub ratio: Option<f64>,
     /// The figure as a multiple of Zenoh's one-way latency, for runtime figures.
     pub zenoh_hops: Option<f64>,
+    /// The one-way latency (us) it is counted in: Zenoh's p50 measured just
+    /// before this figure's own runs, so that a slow day for Zenoh shows
+    /// as such and not as a slower fleet.
+    pub hop_us: Option<f64>,
+    /// The figure as a multiple of this bench's offline tick (`offline.tick_ns`),
+    /// for figures of time: what the machine's speed today does to them.
+    pub offline_ticks: Option<f64>,
 }
 
 impl Figure {
@@ -81,12 +88,26 @@ impl Figure {
             goal,
             ratio: goal.map(|g| median / g),
             zenoh_hops: None,
+            hop_us: None,
+            offline_ticks: None,
         }
     }
 
     fn in_hops(mut self, one_way_us: f64, unit_us: f64) -> Figure {
         self.zenoh_hops = Some(self.median * unit_us / one_way_us);
+        self.hop_us = Some(one_way_us);
         self
+    }
+
+    /// Its median in ns, for a figure of time.
+    fn median_ns(&self) -> Option<f64> {
+        let per = match self.unit {
+            "ns" => 1.0,
+            "us" => 1e3,
+            "ms" => 1e6,
+            _ => return None,
+        };
+        Some(self.median * per)
     }
 }
 
@@ -249,20 +270,22 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         .build()
         .context("cannot start the async runtime")?;
     progress("Zenoh ping/pong");
-    let (zenoh, p50) = zenoh_figures(&rt, quick)?;
-    figures.extend(zenoh);
+    figures.extend(zenoh_figures(&rt, quick)?);
     for &q in fleet_sizes(quick) {
         progress(&format!("lockstep fleet, q = {q}"));
-        figures.extend(lockstep_figures(&rt, quick, q, p50)?);
+        let hop = hop_now(&rt)?;
+        figures.extend(lockstep_figures(&rt, quick, q, hop)?);
     }
     for &q in fleet_sizes(quick) {
         progress(&format!("realtime fleet, q = {q}"));
-        figures.extend(realtime_figures(&rt, quick, q, p50)?);
+        let hop = hop_now(&rt)?;
+        figures.extend(realtime_figures(&rt, quick, q, hop)?);
     }
     progress("the ROS 2 face");
     figures.extend(ros2_face(&rt, quick)?);
     progress("peak memory of formation run");
     figures.push(memory_figure(quick)?);
+    in_offline_ticks(&mut figures);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&figures)?);
     } else {
@@ -391,9 +414,33 @@ fn leader_figures(quick: bool, plot: Option<&std::path::Path>) -> Result<Vec<Fig
     Ok(figures)
 }
 
-/// Zenoh's own one-way latency: its figures and the p50 (us) the others are
-/// counted in.
-fn zenoh_figures(rt: &tokio::runtime::Runtime, quick: bool) -> Result<(Vec<Figure>, f64)> {
+/// Every figure of time but the offline ones as a multiple of this bench's
+/// offline tick.
+fn in_offline_ticks(figures: &mut [Figure]) {
+    let Some(tick_ns) = figures
+        .iter()
+        .find(|f| f.id == "offline.tick_ns")
+        .map(|f| f.median)
+    else {
+        return;
+    };
+    for f in figures.iter_mut().filter(|f| !f.id.starts_with("offline.")) {
+        f.offline_ticks = f.median_ns().map(|ns| ns / tick_ns);
+    }
+}
+
+/// Zenoh's one-way latency p50 (us) now, from a short ping/pong: the hop
+/// that the next fleet's figures are counted in.
+fn hop_now(rt: &tokio::runtime::Runtime) -> Result<f64> {
+    let one_way = rt.block_on(formation_runtime::tools::one_way_latency_us(
+        300,
+        camera_frame(),
+    ))?;
+    Ok(percentile(&one_way, 0.5))
+}
+
+/// Zenoh's own one-way latency over the bench's longest ping/pong.
+fn zenoh_figures(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
     let samples = if quick { 500 } else { 5000 };
     let one_way = rt.block_on(formation_runtime::tools::one_way_latency_us(
         samples,
@@ -416,7 +463,7 @@ fn zenoh_figures(rt: &tokio::runtime::Runtime, quick: bool) -> Result<(Vec<Figur
             None,
         ),
     ];
-    Ok((figures, p50))
+    Ok(figures)
 }
 
 /// A lockstep fleet of q followers over Zenoh: its tick, in hops too, and its real-time factor.
@@ -424,7 +471,7 @@ fn lockstep_figures(
     rt: &tokio::runtime::Runtime,
     quick: bool,
     q: u64,
-    p50: f64,
+    hop_us: f64,
 ) -> Result<Vec<Figure>> {
     let mut figures = Vec::new();
     let reps = fleet_reps(quick);
@@ -454,12 +501,12 @@ fn lockstep_figures(
             tick_us,
             // q = 2: a tick is its four hops; q = 1000: real time, a tick within Tc.
             match q {
-                2 => Some(1.5 * 4.0 * p50),
+                2 => Some(1.5 * 4.0 * hop_us),
                 1000 => Some(10_000.0),
                 _ => None,
             },
         )
-        .in_hops(p50, 1.0),
+        .in_hops(hop_us, 1.0),
     );
     if q == 2 {
         let tick = figures.last().expect("just pushed").median;
@@ -467,7 +514,7 @@ fn lockstep_figures(
             "lockstep.q2.hops",
             "lockstep over Zenoh: one tick at q = 2 in Zenoh one-way hops (4 is the chain)",
             "hops",
-            vec![tick / p50],
+            vec![tick / hop_us],
             Some(6.0),
         ));
     }
@@ -489,7 +536,7 @@ fn realtime_figures(
     rt: &tokio::runtime::Runtime,
     quick: bool,
     q: u64,
-    p50: f64,
+    hop_us: f64,
 ) -> Result<Vec<Figure>> {
     let mut figures = Vec::new();
     let reps = fleet_reps(quick);
@@ -518,7 +565,7 @@ fn realtime_figures(
         misses.push(fig.deadline_misses as f64 / (fig.ticks as f64 * (q + 1) as f64));
     }
     // Camera frame -> view -> leader -> command: two hops and the leader.
-    let goal = (q == 2).then_some(1.5 * 2.0 * p50);
+    let goal = (q == 2).then_some(1.5 * 2.0 * hop_us);
     figures.push(
         Figure::of(
             format!("realtime.q{q}.p50_us"),
@@ -530,7 +577,7 @@ fn realtime_figures(
             p50s,
             goal,
         )
-        .in_hops(p50, 1.0),
+        .in_hops(hop_us, 1.0),
     );
     figures.push(
         Figure::of(
@@ -543,7 +590,7 @@ fn realtime_figures(
             p99s,
             Some(if q == 100 { 3000.0 } else { tc * 1000.0 }),
         )
-        .in_hops(p50, 1.0),
+        .in_hops(hop_us, 1.0),
     );
     figures.push(Figure::of(
         format!("realtime.q{q}.max_us"),
@@ -710,12 +757,12 @@ fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec<Figure>> {
 
 fn table(figures: &[Figure], quick: bool) -> String {
     let mut t = format!(
-        "formation bench{}: median [min, max] over the runs; ratio = median / goal (<= 1 is met); hops = multiples of Zenoh's one-way p50\n",
+        "formation bench{}: median [min, max] over the runs; ratio = median / goal (<= 1 is met); hops = multiples of Zenoh's one-way p50 measured just before the figure's runs (hop, us); ticks = multiples of this bench's offline tick\n",
         if quick { " --quick" } else { "" }
     );
     t += &format!(
-        "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7}\n",
-        "id", "figure", "value", "goal", "ratio", "hops"
+        "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7} {:>7} {:>9}\n",
+        "id", "figure", "value", "goal", "ratio", "hops", "hop", "ticks"
     );
     let num = |x: f64| {
         if x.is_nan() {
@@ -741,13 +788,15 @@ fn table(figures: &[Figure], quick: bool) -> String {
             format!("{} {}", num(f.median), f.unit)
         };
         t += &format!(
-            "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7}\n",
+            "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7} {:>7} {:>9}\n",
             f.id,
             f.name,
             value,
             f.goal.map_or(String::new(), num),
             f.ratio.map_or(String::new(), |r| format!("{r:.2}")),
             f.zenoh_hops.map_or(String::new(), |h| format!("{h:.1}")),
+            f.hop_us.map_or(String::new(), |h| format!("{h:.0}")),
+            f.offline_ticks.map_or(String::new(), num),
         );
     }
     t

@@ -84,4 +84,41 @@ fn bench_quick_reports_every_figure() {
         .find(|f| f["name"].as_str().unwrap().starts_with("offline: one 40 s"))
         .unwrap();
     assert!(single["median"].as_f64().unwrap() > 0.0);
+    // Each runtime figure is counted in the hop measured just before its own
+    // runs, and every figure of time in this bench's offline tick.
+    let by_id = |id: &str| figures.iter().find(|f| f["id"] == id).unwrap();
+    let tick_ns = by_id("offline.tick_ns")["median"].as_f64().unwrap();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+    for f in figures.iter().filter(|f| f["median"].is_number()) {
+        let m = f["median"].as_f64().unwrap();
+        if let Some(hops) = f["zenoh_hops"].as_f64() {
+            let hop = f["hop_us"]
+                .as_f64()
+                .unwrap_or_else(|| panic!("no hop: {f}"));
+            assert!(hop > 0.0 && close(hops, m / hop), "{f}");
+        }
+        let ns = match f["unit"].as_str().unwrap() {
+            "ns" => Some(1.0),
+            "us" => Some(1e3),
+            "ms" => Some(1e6),
+            _ => None,
+        };
+        match (ns, f["id"].as_str().unwrap().starts_with("offline.")) {
+            (Some(per), false) => {
+                let ticks = f["offline_ticks"].as_f64().unwrap();
+                assert!(close(ticks, m * per / tick_ns), "{f}");
+            }
+            _ => assert!(f["offline_ticks"].is_null(), "{f}"),
+        }
+    }
+    let q2 = by_id("lockstep.q2.tick_us");
+    let hops = by_id("lockstep.q2.hops")["median"].as_f64().unwrap();
+    let (tick, hop) = (
+        q2["median"].as_f64().unwrap(),
+        q2["hop_us"].as_f64().unwrap(),
+    );
+    assert!(
+        close(hops, tick / hop),
+        "{hops} hops of {tick} us at {hop} us"
+    );
 }

@@ -487,8 +487,8 @@ fn check_part(part: &Part, args: &FleetArgs, s: &Scenario) -> Result<NetRules> {
     let (role, ids, standby) = (&part.role, &part.ids, part.standby);
     if !Role::AGENTS.contains(role) {
         bail!(
-            "`{role}` is no agent's role: an agent is one of {:?}",
-            Role::AGENTS.map(|r| r.to_string())
+            "`{role}` is no agent's role: an agent is one of {}",
+            Role::AGENTS.map(|r| r.to_string()).join(", ")
         );
     }
     if standby && *role != Role::Leader {
@@ -724,5 +724,41 @@ mod tests {
             standby: false,
         };
         assert_eq!(part.name(), "robots0,2,5-9");
+    }
+
+    #[test]
+    fn a_part_is_who_it_names_and_only_an_agents_role_runs() {
+        let part = |role: Role, ids: &str, standby: bool| Part {
+            role,
+            ids: RobotIds::parse(ids).unwrap(),
+            controller: ControllerKind::Switching,
+            seed: 1,
+            standby,
+        };
+        let standby = Who::new(Role::Standby, 0);
+        assert!(part(Role::Robot, "2", false).is(&Who::robot(2)));
+        assert!(!part(Role::Robot, "2", false).is(&Who::robot(1)));
+        assert!(!part(Role::Robot, "1-2", false).is(&Who::robot(2)));
+        assert!(part(Role::Leader, "0", false).is(&Who::leader()));
+        assert!(!part(Role::Leader, "0", false).is(&standby));
+        assert!(part(Role::Leader, "0", true).is(&standby));
+        assert!(!part(Role::Leader, "0", true).is(&Who::leader()));
+        assert!(part(Role::Sim, "0", false).is(&Who::sim()));
+        assert_eq!(part(Role::Leader, "0", true).name(), "standby");
+
+        let s = Scenario::paper();
+        let args = FleetArgs::of("paper");
+        let err = check_part(&part(Role::Viewer, "0", false), &args, &s).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "`viewer` is no agent's role: an agent is one of sim, leader, robot, monitor, host, ros2"
+        );
+        assert!(check_part(&part(Role::Robot, "0-2", false), &args, &s).is_ok());
+        let outside = check_part(&part(Role::Robot, "3", false), &args, &s).unwrap_err();
+        assert!(
+            outside
+                .to_string()
+                .contains("robot 3 is not in the scenario")
+        );
     }
 }
