@@ -17,6 +17,8 @@ use formation_runtime::ClockMode;
 use formation_runtime::fleet::{FleetRun, RuntimeFigures};
 use formation_runtime::tap::Tap;
 
+mod acl;
+
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Fewer repetitions and shorter fleets: under a minute, for a smoke test.
@@ -70,13 +72,7 @@ impl Figure {
     ) -> Figure {
         let mut xs: Vec<f64> = xs.into_iter().filter(|x| !x.is_nan()).collect();
         xs.sort_by(f64::total_cmp);
-        let median = if xs.is_empty() {
-            f64::NAN
-        } else if xs.len() % 2 == 1 {
-            xs[xs.len() / 2]
-        } else {
-            (xs[xs.len() / 2 - 1] + xs[xs.len() / 2]) / 2.0
-        };
+        let median = median(&xs);
         Figure {
             id: id.into(),
             name: name.into(),
@@ -108,6 +104,17 @@ impl Figure {
             _ => return None,
         };
         Some(self.median * per)
+    }
+}
+
+/// The median of `xs` (sorted or not, NaN left out); NaN if nothing is left.
+fn median(xs: &[f64]) -> f64 {
+    let mut xs: Vec<f64> = xs.iter().copied().filter(|x| !x.is_nan()).collect();
+    xs.sort_by(f64::total_cmp);
+    match xs.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => xs[n / 2],
+        n => (xs[n / 2 - 1] + xs[n / 2]) / 2.0,
     }
 }
 
@@ -283,6 +290,8 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     progress("the ROS 2 face");
     figures.extend(ros2_face(&rt, quick)?);
+    progress("the price of least privilege");
+    figures.extend(acl::acl_figures(&rt, quick)?);
     progress("peak memory of formation run");
     figures.push(memory_figure(quick)?);
     in_offline_ticks(&mut figures);
@@ -761,7 +770,7 @@ fn table(figures: &[Figure], quick: bool) -> String {
         if quick { " --quick" } else { "" }
     );
     t += &format!(
-        "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7} {:>7} {:>9}\n",
+        "{:<36} {:<72} {:>24} {:>10} {:>7} {:>7} {:>7} {:>9}\n",
         "id", "figure", "value", "goal", "ratio", "hops", "hop", "ticks"
     );
     let num = |x: f64| {
@@ -788,7 +797,7 @@ fn table(figures: &[Figure], quick: bool) -> String {
             format!("{} {}", num(f.median), f.unit)
         };
         t += &format!(
-            "{:<26} {:<72} {:>24} {:>10} {:>7} {:>7} {:>7} {:>9}\n",
+            "{:<36} {:<72} {:>24} {:>10} {:>7} {:>7} {:>7} {:>9}\n",
             f.id,
             f.name,
             value,

@@ -25,6 +25,7 @@ use rand::rngs::OsRng;
 use serde_json::json;
 use thiserror::Error;
 
+use crate::bus::NetArgs;
 use crate::fleet::agent::{AgentArgs, RobotIds};
 use crate::monitor::Monitor;
 
@@ -349,6 +350,19 @@ pub const DICTIONARY: &str = "credentials.txt";
 /// The directory of the agents' own credentials (`<user>.txt`, and with TLS
 /// `<user>.pem` and `<user>.key`).
 pub const AGENTS: &str = "agents";
+
+/// Logs `net` in as `user` with the credentials `formation secure init`
+/// wrote in `dir`: its password, and with `tls` the fleet's CA and the
+/// user's own certificate (mutual TLS).
+pub fn login(net: &mut NetArgs, dir: &Path, user: &str, tls: bool) {
+    let own = |ext: &str| Some(dir.join(AGENTS).join(format!("{user}.{ext}")));
+    net.credentials = own("txt");
+    if tls {
+        net.tls_ca = Some(dir.join("ca.pem"));
+        net.tls_client_cert = own("pem");
+        net.tls_client_key = own("key");
+    }
+}
 
 impl Init<'_> {
     /// The router's configuration: authentication, the ACL (default deny,

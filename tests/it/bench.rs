@@ -59,6 +59,10 @@ fn bench_quick_reports_every_figure() {
         "realtime.q2.p99_us",
         "realtime.q10.misses",
         "memory.peak_rss_mib",
+        "secure.q2.lockstep.open_tick_us",
+        "secure.q2.lockstep.acl_tick_us",
+        "secure.q2.lockstep.acl_tls_tick_us",
+        "secure.q2.lockstep.acl_overhead",
     ] {
         assert!(ids.contains(&wanted), "no figure {wanted}: {ids:?}");
     }

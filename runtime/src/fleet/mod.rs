@@ -164,6 +164,10 @@ pub struct FleetPlan {
     /// The leader agents' session lease (see [`NetArgs::lease_ms`]): how soon
     /// a standby learns that a cut-off leader is gone.
     pub leader_lease_ms: Option<u64>,
+    /// Every agent and the monitor log in to the router as their own user
+    /// with the credentials `formation secure init` wrote in this directory,
+    /// over mutual TLS if the flag is set ([`crate::secure::login`]).
+    pub login: Option<(PathBuf, bool)>,
 }
 
 impl FleetPlan {
@@ -190,6 +194,7 @@ impl FleetPlan {
             standby_leader: false,
             leader_connect: None,
             leader_lease_ms: None,
+            login: None,
         }
     }
 }
@@ -397,6 +402,10 @@ impl LiveFleet {
                 client_of(endpoints.clone(), SessionMode::Client),
             ),
         };
+        let mut monitor_net = monitor_net;
+        if let Some((dir, tls)) = &plan.login {
+            crate::secure::login(&mut monitor_net, dir, Role::Monitor.as_str(), *tls);
+        }
         let monitor_bus = Bus::open(
             &monitor_net,
             plan.fleet.clone(),
@@ -482,6 +491,11 @@ impl LiveFleet {
         let mut net = self.agent_net.clone();
         if let Hub::Router(endpoints) = &self.plan.hub {
             net.connect = rotated(endpoints, Hub::primary(&part));
+        }
+        if let Some((dir, tls)) = &self.plan.login {
+            // A standby logs in as the leader: the same user may run it.
+            let user = AgentArgs::named(&part.role, &part.ids);
+            crate::secure::login(&mut net, dir, &user, *tls);
         }
         if leader {
             net.lease_ms = self.plan.leader_lease_ms.or(net.lease_ms);
