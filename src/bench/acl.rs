@@ -61,6 +61,12 @@ pub(super) fn acl_figures(rt: &tokio::runtime::Runtime, quick: bool) -> Result<V
         for rep in 0..reps {
             for (i, guard) in Guard::ALL.into_iter().enumerate() {
                 let tag = format!("bench-acl-{}-{rep}", guard.name());
+                // Realtime at Tc = 100 ms: twice the scenario's time, 100 ticks.
+                let seconds = if clock == ClockMode::Realtime && !quick {
+                    2.0 * seconds
+                } else {
+                    seconds
+                };
                 let fig =
                     rt.block_on(guarded_fleet(&exe, scenario, clock, seconds, guard, &tag))?;
                 values[i].push(match clock {
@@ -72,7 +78,7 @@ pub(super) fn acl_figures(rt: &tokio::runtime::Runtime, quick: bool) -> Result<V
         }
         let (what, unit_id) = match clock {
             ClockMode::Lockstep => ("lockstep tick", "tick_us"),
-            ClockMode::Realtime => ("realtime camera-to-command p99", "p99_us"),
+            ClockMode::Realtime => ("realtime (Tc = 100 ms) camera-to-command p99", "p99_us"),
         };
         let clock_id = match clock {
             ClockMode::Lockstep => "lockstep",
@@ -162,9 +168,12 @@ async fn guarded_fleet(
     }
     let _router = Proc::spawn(&mut router, "router")?;
     wait_listening(port, Duration::from_secs(30))?;
+    // An agent per robot: at 100 of them two cores keep Tc = 100 ms, not 10.
+    let slow = clock == ClockMode::Realtime && scenario != "paper";
     let args = FleetArgs {
         clock,
         duration: Some(seconds),
+        tc: slow.then_some(0.1),
         startup_s: 120,
         ..FleetArgs::of(scenario)
     };
