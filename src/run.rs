@@ -229,7 +229,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
 }
 
 /// A law's recording: where, and what it holds of what the fleet sent.
-type Recorded = (ControllerKind, PathBuf, Account);
+type LawRecording = (ControllerKind, PathBuf, Account);
 
 /// Where one law's fleet of `formation run` starts: the local hub, how the
 /// agents launch, the ROS 2 face's sessions, the recording.
@@ -248,7 +248,7 @@ async fn run_law(
     c: ControllerKind,
     on: OneLaw<'_>,
     notice: &mut Option<String>,
-) -> Result<(Finished, RuntimeFigures, Option<Recorded>)> {
+) -> Result<(Finished, RuntimeFigures, Option<LawRecording>)> {
     let recording = on.recording;
     let fleet = fleet_of(c, "")?;
     let mut fleet_args = args.fleet_args.clone();
@@ -320,7 +320,7 @@ async fn run_law(
 }
 
 /// The runtime's figures of each law, and what each recording holds.
-fn runtime_table(figures: &[RuntimeFigures], accounts: &[Recorded]) -> String {
+fn runtime_table(figures: &[RuntimeFigures], accounts: &[LawRecording]) -> String {
     let mut runtime_table = String::from("runtime over Zenoh\n");
     for f in figures {
         runtime_table += &format!(

@@ -19,7 +19,7 @@ use crate::driver::unix_ms;
 use crate::fleet::agent::{FleetArgs, RobotIds};
 use crate::fleet::process::{Logs, Proc, Signal, free_port};
 use crate::fleet::relay::Relay;
-use crate::fleet::{Finished, FleetPlan, Hub, Launch, LiveFleet, observing};
+use crate::fleet::{Finished, FleetPlan, Hub, Launch, LiveFleet, fleet_of, observing};
 
 /// When the fault struck and when it was repaired, on this process's clock and as Unix time.
 #[derive(Clone, Copy, Debug, Default)]
@@ -82,7 +82,7 @@ pub struct WallClockRun {
     pub duration: f64,
     /// Where the logs and recordings go.
     pub dir: PathBuf,
-    /// The fleet's name under `formation/`, with the law after it.
+    /// What tells its fleet from others' ([`fleet_of`]).
     pub tag: String,
 }
 
@@ -106,8 +106,7 @@ impl WallClockRun {
     }
 
     fn fleet(&self) -> Result<Fleet> {
-        let name = format!("formation/{}/{}", self.tag, self.controller.as_str());
-        Ok(Fleet::new(&name)?)
+        fleet_of(self.controller, &self.tag)
     }
 
     /// The routers, the relay, the fleet and its recorder, up.
