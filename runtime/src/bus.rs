@@ -574,6 +574,8 @@ pub struct Bus {
     pub drops: Arc<Drops>,
     /// What its nodes published, by key (relative to the fleet), once each has ended.
     pub sent: Arc<Mutex<BTreeMap<String, u64>>>,
+    /// What its nodes did not put because no one read the key then, by key.
+    pub unread: Arc<Mutex<BTreeMap<String, u64>>>,
     /// The agent's name, for the log.
     pub agent: String,
     /// The injected impairments this agent applies to what it receives.
@@ -613,6 +615,7 @@ impl Bus {
             format,
             drops: Arc::new(Drops::default()),
             sent: Arc::default(),
+            unread: Arc::default(),
             agent: agent.into(),
             net: Arc::new(NetRules::none()),
             delay_inbound: false,

@@ -109,6 +109,12 @@ pub struct SimNode {
     cfg: SimNodeConfig,
     world: World,
     robots: usize,
+    /// The robots and the leader nodes, then the awaited roles: whom a run
+    /// waits for. Kept, not rebuilt per presence change (a tree of 1000
+    /// robots took seconds to leave when each departure rebuilt it).
+    everyone: Vec<Who>,
+    /// How many of `everyone` are agents; the rest are awaited.
+    agents: usize,
     alive: Alive,
     /// Robots whose tokens went: halted only once gone for the grace.
     departures: Departures,
@@ -146,9 +152,17 @@ impl SimNode {
             .unwrap_or(0);
         let world = World::with_lag_depth(s, cfg.seed, depth);
         let robots = s.followers() + 1;
+        let mut everyone: Vec<Who> = (0..robots as RobotId)
+            .map(Who::robot)
+            .chain(leader_nodes(s))
+            .collect();
+        let agents = everyone.len();
+        everyone.extend(cfg.awaited.iter().cloned());
         SimNode {
             world,
             robots,
+            everyone,
+            agents,
             alive: Alive::default(),
             // On the wall clock a token may flicker (a router failover).
             departures: Departures::new(if cfg.realtime {
@@ -190,11 +204,8 @@ impl SimNode {
     }
 
     /// The robots and the leader nodes: whom a run waits for, and who must leave first.
-    fn agents(&self) -> Vec<Who> {
-        (0..self.robots as RobotId)
-            .map(Who::robot)
-            .chain(leader_nodes(&self.cfg.scenario))
-            .collect()
+    fn agents(&self) -> &[Who] {
+        &self.everyone[..self.agents]
     }
 
     fn begin_tick(&mut self, now: Instant, k: Tick) {
@@ -430,12 +441,14 @@ impl SimNode {
         let Phase::Ending(deadline) = self.phase else {
             return;
         };
-        let stayed: Vec<Who> = self
-            .agents()
-            .into_iter()
-            .filter(|w| self.alive.contains(w))
-            .collect();
-        if stayed.is_empty() || now >= deadline {
+        let alone = !self.agents().iter().any(|w| self.alive.contains(w));
+        if alone || now >= deadline {
+            let stayed: Vec<Who> = self
+                .agents()
+                .iter()
+                .filter(|w| self.alive.contains(w))
+                .cloned()
+                .collect();
             if !stayed.is_empty() {
                 self.out.notice(Notice::StillThere(stayed));
             }
@@ -451,9 +464,7 @@ impl SimNode {
         let Phase::Waiting(_) = self.phase else {
             return;
         };
-        let mut everyone = self.agents();
-        everyone.extend(self.cfg.awaited.iter().cloned());
-        if self.alive.missing(&everyone).is_empty() {
+        if self.everyone.iter().all(|w| self.alive.contains(w)) {
             self.out.notice(Notice::Started {
                 robots: self.robots,
                 ticks: self.cfg.scenario.ticks(),
@@ -532,9 +543,7 @@ impl Node for SimNode {
         }
         match self.phase {
             Phase::Waiting(deadline) if now >= deadline => {
-                let mut everyone = self.agents();
-                everyone.extend(self.cfg.awaited.iter().cloned());
-                let missing = self.alive.missing(&everyone);
+                let missing = self.alive.missing(&self.everyone);
                 self.phase = Phase::Done;
                 self.out.push(Output::Failed(NodeError::Missing {
                     missing,
@@ -696,7 +705,7 @@ mod tests {
     fn running(realtime: bool, t0: Instant) -> SimNode {
         let mut n = node(realtime);
         n.start(t0);
-        for who in n.agents() {
+        for who in n.agents().to_vec() {
             up(&mut n, t0, who);
         }
         assert!(
@@ -881,7 +890,7 @@ mod tests {
             }
         )));
         assert!(!outs.contains(&Output::Done), "left before the others");
-        for who in n.agents() {
+        for who in n.agents().to_vec() {
             n.handle(ms(t0, 1), Input::Presence { who, up: false });
         }
         assert_eq!(outputs(&mut n), vec![Output::Done]);

@@ -553,10 +553,15 @@ pub async fn run_agent(
     let observer = matches!(role, Role::Monitor | Role::Ros2);
     let rules = if observer { NetRules::none() } else { rules };
     let net = if observer { net.or_local()? } else { net };
+    // A host of the whole fleet hands a lockstep tick's samples round inside
+    // its node set; what it sends out (truth and estimates, some 960 samples a
+    // tick at wedge-1000) is for observers, on no tick's chain, so batching
+    // holds up no tick: 42 ms a tick there express, 17 ms batched (issue 32).
+    let whole_fleet = *role == Role::Host && ids.ids().len() == s.followers() + 1;
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
         .impaired(rules, realtime)
-        .batched(realtime);
+        .batched(realtime || whole_fleet);
     let mut report = AgentReport {
         role: role.to_string(),
         id: ids.first(),

@@ -4,7 +4,10 @@
 //! what it asks: publish, count a drop, log a notice, declare its token, end.
 //! Samples reach it through one bounded queue (overflow counted, never
 //! blocking Zenoh's threads); a realtime injected delay holds samples in a
-//! timer queue of the driver itself, not a task per sample.
+//! timer queue of the driver itself, not a task per sample. It publishes
+//! only what someone reads ([`publishers`]).
+
+mod publishers;
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap, HashSet};
@@ -17,8 +20,9 @@ use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload}
 use tokio::sync::mpsc;
 use zenoh::sample::{Sample, SampleKind};
 
-use crate::bus::{Bus, Drops, encoding_of};
+use crate::bus::{Bus, Drops};
 use crate::error::{Result, RuntimeError};
+use publishers::Publishers;
 
 /// How many samples may wait for a node before new ones are dropped as overflow.
 const QUEUE: usize = 1 << 14;
@@ -32,6 +36,8 @@ enum Event {
     Newest(usize),
     Presence(Who, bool),
     Side(Input),
+    /// A publisher's key gained a reader (see [`publishers`]).
+    Gained,
 }
 
 /// A sample held back by an injected delay, in order of release.
@@ -81,10 +87,14 @@ pub async fn drive<N: Node>(bus: &Bus, node: &mut N) -> Result<Vec<Stamped>> {
 
 /// [`drive`], with what `side` gives and takes.
 pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Result<Vec<Stamped>> {
-    let mut intake = Intake::declare(bus, node).await?;
-    let mut publishers = Publishers::declare(bus, node).await?;
+    let (tx, rx) = mpsc::channel::<Event>(QUEUE);
+    // Subscriptions first: Zenoh checks each declaration against every
+    // matching listener of the session, which at a thousand robots on one
+    // session is 4000 times 4000 key comparisons (16 s of start-up).
+    let mut intake = Intake::declare(bus, node, tx.clone(), rx).await?;
+    let mut publishers = Publishers::declare(bus, node, &tx).await?;
     let mut notices = Vec::new();
-    let mut tokens = Vec::new();
+    let mut tokens = Tokens::spawn(bus);
     let mut delayed = Delayed::default();
     node.start(Instant::now());
     'run: loop {
@@ -102,11 +112,8 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
                     }
                     notices.push((notice, unix_ms()));
                 }
-                Output::Ready(who) => {
-                    let token = bus.alive(&who).await?;
-                    tokens.push((who, token));
-                }
-                Output::Withdraw(who) => tokens.retain(|(w, _)| *w != who),
+                Output::Ready(who) => tokens.declare(who),
+                Output::Withdraw(who) => tokens.withdraw(who),
                 Output::Done => break 'run,
                 Output::Failed(e) => return Err(e.into()),
             }
@@ -139,17 +146,87 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
                     feed(bus, node, now, &sample);
                 }
             }
-            Some(Event::Presence(who, up)) => node.handle(now, Input::Presence { who, up }),
+            Some(Event::Presence(who, up)) => {
+                // Another agent's, not one of this node's own.
+                if up && !tokens.is_own(&who) {
+                    publishers.presence_up();
+                }
+                node.handle(now, Input::Presence { who, up })
+            }
             Some(Event::Side(input)) => node.handle(now, input),
-            None => {}
+            Some(Event::Gained) | None => {}
         }
+        publishers.put_gained(bus).await?;
         // Serve what is due even while samples keep coming.
         release_due(bus, node, now, &mut delayed.held);
     }
-    drop(tokens);
+    tokens.close().await?;
+    // The listeners before the subscriptions: Zenoh checks each subscription's
+    // end against every listener of the session.
+    publishers.count(bus);
     drop(intake);
-    publishers.count_sent(bus);
     Ok(notices)
+}
+
+/// A node's liveliness tokens, declared and withdrawn in the order asked by
+/// a task of their own, so that no input waits for them: at a thousand nodes
+/// on one session Zenoh takes milliseconds a declaration (it matches the key
+/// against every resource of its tables), which held up the first ticks of
+/// `wedge-1000` by 9 s. The tokens go when the driver ends.
+struct Tokens {
+    asks: mpsc::UnboundedSender<(Who, bool)>,
+    task: tokio::task::JoinHandle<Result<()>>,
+    own: HashSet<Who>,
+}
+
+impl Tokens {
+    fn spawn(bus: &Bus) -> Tokens {
+        let (asks, mut asked) = mpsc::unbounded_channel::<(Who, bool)>();
+        let bus = bus.clone();
+        let task = tokio::spawn(async move {
+            let mut held = HashMap::new();
+            while let Some((who, up)) = asked.recv().await {
+                if up {
+                    let token = bus.alive(&who).await?;
+                    held.insert(who, token);
+                } else {
+                    held.remove(&who);
+                }
+            }
+            Ok(())
+        });
+        Tokens {
+            asks,
+            task,
+            own: HashSet::new(),
+        }
+    }
+
+    fn declare(&mut self, who: Who) {
+        self.own.insert(who.clone());
+        // Closed only once the task failed, which `close` reports.
+        let _ = self.asks.send((who, true));
+    }
+
+    fn withdraw(&mut self, who: Who) {
+        self.own.remove(&who);
+        let _ = self.asks.send((who, false));
+    }
+
+    /// Whether `who` is one of this node's own.
+    fn is_own(&self, who: &Who) -> bool {
+        self.own.contains(who)
+    }
+
+    /// Withdraws every token; the first declaration that failed, if one did.
+    async fn close(self) -> Result<()> {
+        drop(self.asks);
+        self.task.await.map_err(|e| RuntimeError::Declare {
+            what: "declare",
+            key: "a token".to_string(),
+            reason: e.to_string(),
+        })?
+    }
 }
 
 /// A node's way in: its subscriptions and its fleet's presence, each sample
@@ -163,8 +240,12 @@ struct Intake {
 }
 
 impl Intake {
-    async fn declare<N: Node>(bus: &Bus, node: &N) -> Result<Intake> {
-        let (tx, rx) = mpsc::channel::<Event>(QUEUE);
+    async fn declare<N: Node>(
+        bus: &Bus,
+        node: &N,
+        tx: mpsc::Sender<Event>,
+        rx: mpsc::Receiver<Event>,
+    ) -> Result<Intake> {
         let mut subscribers = Vec::new();
         let mut slots: Vec<Arc<Mutex<Option<Sample>>>> = Vec::new();
         for (i, sub) in node.subscriptions().into_iter().enumerate() {
@@ -240,58 +321,6 @@ impl Intake {
             })
             .await
             .map_err(RuntimeError::declare("watch", expr))
-    }
-}
-
-/// A node's publishers, each with the samples it put.
-struct Publishers(HashMap<Key, (zenoh::pubsub::Publisher<'static>, u64)>);
-
-impl Publishers {
-    async fn declare<N: Node>(bus: &Bus, node: &N) -> Result<Publishers> {
-        let mut publishers = HashMap::new();
-        for p in node.publications() {
-            let publisher = bus
-                .publisher(
-                    &p.key,
-                    encoding_of(&p.key, bus.format),
-                    p.must_arrive,
-                    p.looped_back,
-                )
-                .await?;
-            publishers.insert(p.key, (publisher, 0u64));
-        }
-        Ok(Publishers(publishers))
-    }
-
-    /// Puts `payload` on `key`, a copy to `side`'s tap.
-    async fn put(&mut self, bus: &Bus, side: &Side, key: Key, payload: Payload) -> Result<()> {
-        let Some((publisher, sent)) = self.0.get_mut(&key) else {
-            return Err(RuntimeError::Publish {
-                key: key.relative(),
-                reason: "the node never declared it".to_string(),
-            });
-        };
-        let bytes = payload.encode(bus.format)?;
-        if let Some(tap) = &side.tap {
-            let _ = tap.try_send((key, payload));
-        }
-        publisher
-            .put(bytes)
-            .await
-            .map_err(|e| RuntimeError::Publish {
-                key: publisher.key_expr().to_string(),
-                reason: e.to_string(),
-            })?;
-        *sent += 1;
-        Ok(())
-    }
-
-    /// Adds what each put to the bus's count, by key.
-    fn count_sent(self, bus: &Bus) {
-        let mut counts = bus.sent.lock().expect("not poisoned");
-        for (key, (_, n)) in self.0.into_iter().filter(|(_, (_, n))| *n > 0) {
-            *counts.entry(key.relative()).or_default() += n;
-        }
     }
 }
 
