@@ -46,7 +46,7 @@ pub enum EstimatorKind {
     /// variables, Q mapped with it), the update made on the inverse distance,
     /// whose error is closer to Gaussian when the distance is poorly known.
     InverseDistance,
-    /// An unscented prediction: 7 sigma points through the RK4 model (alpha 1,
+    /// An unscented prediction: 7 sigma points through the exact discretisation (alpha 1,
     /// beta 2, kappa 0); the update is the EKF's, the measurement being linear.
     Ukf,
     /// First-estimates Jacobian (Huang, Mourikis, Roumeliotis, IJRR 2010): the
@@ -332,8 +332,8 @@ impl Forecast {
         self.p[(0, 0)]
     }
 
-    /// Moves on by `periods` periods of `tc` with `uf` and `ul` held: one RK4
-    /// step of the model over the whole span, the process noise of each period
+    /// Moves on by `periods` periods of `tc` with `uf` and `ul` held: the
+    /// exact discretisation over the whole span, the process noise of each period
     /// added, and the information of one measurement per period.
     pub fn step(&mut self, uf: Twist, ul: Twist, d: f64, tc: f64, periods: u32) {
         let m = f64::from(periods.max(1));

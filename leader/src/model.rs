@@ -1,6 +1,7 @@
 //! The leader-follower polar model (docs/method.md §2): s' = H(s) uF + G_L(s) uL for
 //! s_r = [rho, psi], beta' = wL - wF, with its Jacobians and the one-period
-//! discretisation (RK4 with its exact Jacobian) that the EKF predicts with.
+//! discretisation (exact under a zero-order hold, with its exact Jacobian) that
+//! the EKF predicts with.
 
 use formation_robot::{Polar, Twist, wrap};
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
@@ -35,21 +36,6 @@ impl Trig {
         Trig { sp, cp, sg, cg }
     }
 
-    /// The trigonometry at `to`, from this one at `from`, a state near it: an RK4
-    /// stage moves psi and gamma by a few hundredths of a radian, so each
-    /// angle turns by the addition formulas, on the sine and cosine of its
-    /// small increment, instead of a fresh `sin_cos`.
-    fn moved(&self, from: &State, to: &State) -> Trig {
-        let (sp, cp) = turn(self.sp, self.cp, to[1] - from[1], to[1]);
-        let (sg, cg) = turn(
-            self.sg,
-            self.cg,
-            (to[1] + to[2]) - (from[1] + from[2]),
-            to[1] + to[2],
-        );
-        Trig { sp, cp, sg, cg }
-    }
-
     /// (-vF sin g + d wF cos g) and with vL sin psi added: d(numerator)/dbeta and the numerator.
     fn numerator(&self, uf: Twist, ul: Twist, d: f64) -> (f64, f64) {
         let n_beta = -uf.v * self.sg + d * uf.w * self.cg;
@@ -57,34 +43,39 @@ impl Trig {
     }
 }
 
-/// Past this increment [`turn`] calls `sin_cos`: below it the series of
-/// [`small_sin_cos`] end under 1e-20, far below an ulp of the result.
+/// Past this turn over a period [`arc`] calls `sin_cos`: below it the series
+/// of [`small_arc`] end under 1e-20, far below an ulp of the result.
 const SMALL_TURN: f64 = 1.0 / 16.0;
 
-/// sin and cos of `angle` = a + `delta`, from s = sin a and c = cos a.
-fn turn(s: f64, c: f64, delta: f64, angle: f64) -> (f64, f64) {
-    if delta.abs() <= SMALL_TURN {
-        let (sd, cd) = small_sin_cos(delta);
-        (s * cd + c * sd, c * cd - s * sd)
-    } else {
-        // A large turn, or a NaN, which sin_cos passes on.
-        angle.sin_cos()
-    }
+/// sin x, cos x, sin x / x and (1 - cos x) / x for |x| <= 1/16 by their Taylor
+/// series to x^9 and x^10: the first terms left out are under (1/16)^11 / 11!
+/// = 1.4e-21 and (1/16)^12 / 12! = 7.4e-24, and the quotients keep every digit
+/// that `1 - cos x` would cancel.
+fn small_arc(x: f64) -> (f64, f64, f64, f64) {
+    let x2 = x * x;
+    let sinc = 1.0
+        + x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0))));
+    let versc = x
+        * (0.5
+            + x2 * (-1.0 / 24.0
+                + x2 * (1.0 / 720.0 + x2 * (-1.0 / 40_320.0 + x2 * (1.0 / 3_628_800.0)))));
+    (x * sinc, 1.0 - x * versc, sinc, versc)
 }
 
-/// sin and cos of |x| <= 1/16 by their Taylor series to x^9 and x^10: the
-/// first terms left out are under (1/16)^11 / 11! = 1.4e-21 and (1/16)^12 / 12! = 7.4e-24.
-fn small_sin_cos(x: f64) -> (f64, f64) {
-    let x2 = x * x;
-    let sin = x
-        * (1.0
-            + x2 * (-1.0 / 6.0
-                + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0)))));
-    let cos = 1.0
-        + x2 * (-0.5
-            + x2 * (1.0 / 24.0
-                + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40_320.0 + x2 * (-1.0 / 3_628_800.0)))));
-    (sin, cos)
+/// Where a unicycle starting at the origin along x is after `h` at `u` held:
+/// its position, and the sine and cosine of its turn. The same arc as
+/// [`formation_robot::Unicycle::step`], written so that a straight path is its limit.
+fn arc(u: Twist, h: f64) -> (Vector2<f64>, f64, f64) {
+    let turn = u.w * h;
+    let (s, c, sinc, versc) = if turn.abs() <= SMALL_TURN {
+        small_arc(turn)
+    } else {
+        // A large turn, or a NaN, which sin_cos passes on.
+        let (s, c) = turn.sin_cos();
+        (s, c, s / turn, (1.0 - c) / turn)
+    };
+    let length = u.v * h;
+    (Vector2::new(length * sinc, length * versc), s, c)
 }
 
 /// Numerator of psi' + wL: (-vF sin g + d wF cos g + vL sin psi), so that
@@ -130,11 +121,6 @@ fn jacobian_at(x: &State, t: &Trig, uf: Twist, ul: Twist, d: f64) -> Matrix3<f64
     )
 }
 
-/// f and A at `x`, on trigonometry `t` taken at `x`.
-fn stage(x: &State, t: &Trig, uf: Twist, ul: Twist, d: f64) -> (State, Matrix3<f64>) {
-    (derivative_at(x, t, uf, ul, d), jacobian_at(x, t, uf, ul, d))
-}
-
 /// B = df/duF: how the follower's own velocity moves the state.
 pub fn input_matrix(x: &State, d: f64) -> Matrix3x2<f64> {
     let (sg, cg) = (x[1] + x[2]).sin_cos();
@@ -160,24 +146,44 @@ pub fn leader_drive(s: &Polar, ul: Twist) -> Vector2<f64> {
 }
 
 /// The state one period `h` later with both inputs held, and the Jacobian of
-/// that map (RK4 differentiated stage by stage, so F is exact for the scheme).
+/// that map, both exact: under a zero-order hold each robot moves on an arc,
+/// so the follower's marker moves by a fixed vector in its own frame, and the
+/// new state is the geometry of where the two arcs end (docs/method.md §3).
+///
+/// In the leader's frame at the start, the marker is at rho (cos psi, sin psi)
+/// and the follower heads -beta; the marker moves by R(-beta) c, c = b + d
+/// (cos wF h - 1, sin wF h) with b the follower's arc, while the leader moves
+/// to its arc's end a and turns by wL h. With w the marker seen from there,
+/// rho' = |w|, psi' = atan2(w) - wL h and beta' = beta + (wL - wF) h.
 pub fn discretise(x: &State, uf: Twist, ul: Twist, d: f64, h: f64) -> (State, Matrix3<f64>) {
-    let i = Matrix3::identity();
-    // Two `sin_cos` for the four stages: the later ones turn the first's.
-    let t = Trig::of(x);
-    let (k1, j1) = stage(x, &t, uf, ul, d);
-    let x2 = x + k1 * (h / 2.0);
-    let (k2, a2) = stage(&x2, &t.moved(x, &x2), uf, ul, d);
-    let j2 = a2 * (i + j1 * (h / 2.0));
-    let x3 = x + k2 * (h / 2.0);
-    let (k3, a3) = stage(&x3, &t.moved(x, &x3), uf, ul, d);
-    let j3 = a3 * (i + j2 * (h / 2.0));
-    let x4 = x + k3 * h;
-    let (k4, a4) = stage(&x4, &t.moved(x, &x4), uf, ul, d);
-    let j4 = a4 * (i + j3 * h);
-    let next = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
-    let f = i + (j1 + j2 * 2.0 + j3 * 2.0 + j4) * (h / 6.0);
-    (State::new(next[0], wrap(next[1]), wrap(next[2])), f)
+    let (rho, psi, beta) = (x[0], x[1], x[2]);
+    let (sp, cp) = psi.sin_cos();
+    let (sb, cb) = beta.sin_cos();
+    let (a, _, _) = arc(ul, h);
+    let (b, sf, cf) = arc(uf, h);
+    let c = b + Vector2::new(cf - 1.0, sf) * d;
+    let g = Vector2::new(cb * c.x + sb * c.y, cb * c.y - sb * c.x);
+    let w = Vector2::new(rho * cp, rho * sp) + g - a;
+    let r2 = w.norm_squared();
+    let r = r2.sqrt();
+    let next = State::new(
+        r,
+        wrap(w.y.atan2(w.x) - ul.w * h),
+        wrap(beta + (ul.w - uf.w) * h),
+    );
+    // dw/d(rho, psi, beta); then d|w| = w.dw / |w| and d atan2(w) = (w x dw) / |w|^2.
+    let dw = [
+        Vector2::new(cp, sp),
+        Vector2::new(-rho * sp, rho * cp),
+        Vector2::new(g.y, -g.x),
+    ];
+    let mut f = Matrix3::zeros();
+    for (j, dwj) in dw.iter().enumerate() {
+        f[(0, j)] = w.dot(dwj) / r;
+        f[(1, j)] = (w.x * dwj.y - w.y * dwj.x) / r2;
+    }
+    f[(2, 2)] = 1.0;
+    (next, f)
 }
 
 #[cfg(test)]
@@ -247,17 +253,36 @@ mod tests {
             }
         }
 
-        // A turned angle's sine and cosine are the library's, to rounding.
+        // The series of a small turn are the library's quotients, to rounding.
         #[test]
-        fn a_turned_angle_is_the_angle(a in -7.0f64..7.0, delta in -0.2f64..0.2) {
-            // As a stage does: the increment is the difference of the two angles held.
-            let b = a + delta;
-            let (s, c) = a.sin_cos();
-            let (st, ct) = turn(s, c, b - a, b);
-            let (se, ce) = b.sin_cos();
+        fn a_small_arc_is_the_arc(x in -SMALL_TURN..SMALL_TURN) {
+            prop_assume!(x.abs() > 1e-3);
+            let (s, c, sinc, versc) = small_arc(x);
+            let (se, ce) = x.sin_cos();
             let tol = 3.0 * f64::EPSILON;
-            prop_assert!((st - se).abs() <= tol && (ct - ce).abs() <= tol,
-                "{st} {ct} against {se} {ce}");
+            prop_assert!((s - se).abs() <= tol && (c - ce).abs() <= tol, "{s} {c} against {se} {ce}");
+            prop_assert!((sinc - se / x).abs() <= tol, "{sinc} against {}", se / x);
+            // (1 - cos x) / x loses digits to cancellation: a looser bound.
+            prop_assert!((versc - (1.0 - ce) / x).abs() <= 1e-12, "{versc} against {}", (1.0 - ce) / x);
+        }
+
+        // Both arcs held over a period, the map is the geometry itself.
+        #[test]
+        fn discretisation_is_the_geometry(
+            rho in 0.1f64..3.0, psi in -PI..=PI, beta in -PI..=PI, lth in -PI..=PI,
+            vl in -1.0f64..1.0, wl in -4.0f64..4.0, vf in -1.0f64..1.0, wf in -10.0f64..10.0,
+            h in 0.001f64..0.1,
+        ) {
+            let l = Pose::new(0.5, -0.3, lth);
+            let s = Polar::new(rho, psi, beta);
+            let f = s.follower_pose(&l, D);
+            let (ul, uf) = (Twist::new(vl, wl), Twist::new(vf, wf));
+            let truth = polar_after(&l, &f, ul, uf, h);
+            prop_assume!(truth.rho > 0.05);
+            let (x, _) = discretise(&to_state(&s), uf, ul, D, h);
+            prop_assert!((x[0] - truth.rho).abs() < 1e-12, "rho {} vs {}", x[0], truth.rho);
+            prop_assert!(wrap(x[1] - truth.psi).abs() < 1e-11, "psi {} vs {}", x[1], truth.psi);
+            prop_assert!(wrap(x[2] - truth.beta).abs() < 1e-12, "beta {} vs {}", x[2], truth.beta);
         }
 
         #[test]
@@ -267,30 +292,5 @@ mod tests {
             prop_assert!((p - Matrix2::identity()).abs().max() < 1e-9);
             prop_assert!((h_matrix(&s, D).determinant() - D / rho).abs() < 1e-9 * (D / rho));
         }
-    }
-
-    #[test]
-    fn discretisation_tracks_the_world() {
-        // One Tc of RK4 against the exact unicycles, at the paper's initial state.
-        let l = Pose::new(0.0, 0.0, 0.0);
-        let s = Polar::new(0.261, 2.183, 1.047);
-        let f = s.follower_pose(&l, D);
-        let (ul, uf) = (Twist::new(0.3, 0.39), Twist::new(1.2, -8.0));
-        let (x, _) = discretise(&to_state(&s), uf, ul, D, 0.01);
-        let truth = polar_after(&l, &f, ul, uf, 0.01);
-        // RK4 over one period with wF = -8 rad/s: local error of order 1e-8.
-        assert!((x[0] - truth.rho).abs() < 1e-6, "{} vs {}", x[0], truth.rho);
-        assert!(
-            wrap(x[1] - truth.psi).abs() < 1e-6,
-            "psi {} vs {}",
-            x[1],
-            truth.psi
-        );
-        assert!(
-            wrap(x[2] - truth.beta).abs() < 1e-6,
-            "beta {} vs {}",
-            x[2],
-            truth.beta
-        );
     }
 }
