@@ -369,11 +369,7 @@ mod tests {
     /// wheels, unread, are never put.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_reader_that_joins_late_gets_the_tick_in_flight_and_every_one_after() {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = crate::fleet::process::free_port().unwrap();
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let fleet = Fleet::new("publishers-test").unwrap();
         let ticker = open(&fleet, &endpoint, true, "ticker").await;
