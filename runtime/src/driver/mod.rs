@@ -94,7 +94,7 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
     let mut intake = Intake::declare(bus, node, tx.clone(), rx).await?;
     let mut publishers = Publishers::declare(bus, node, &tx).await?;
     let mut notices = Vec::new();
-    let mut tokens = Tokens::spawn(bus);
+    let mut tokens = HashMap::new();
     let mut delayed = Delayed::default();
     node.start(Instant::now());
     'run: loop {
@@ -112,8 +112,13 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
                     }
                     notices.push((notice, unix_ms()));
                 }
-                Output::Ready(who) => tokens.declare(who),
-                Output::Withdraw(who) => tokens.withdraw(who),
+                Output::Ready(who) => {
+                    let token = bus.alive(&who).await?;
+                    tokens.insert(who, token);
+                }
+                Output::Withdraw(who) => {
+                    tokens.remove(&who);
+                }
                 Output::Done => break 'run,
                 Output::Failed(e) => return Err(e.into()),
             }
@@ -148,7 +153,7 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
             }
             Some(Event::Presence(who, up)) => {
                 // Another agent's, not one of this node's own.
-                if up && !tokens.is_own(&who) {
+                if up && !tokens.contains_key(&who) {
                     publishers.presence_up();
                 }
                 node.handle(now, Input::Presence { who, up })
@@ -160,73 +165,12 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
         // Serve what is due even while samples keep coming.
         release_due(bus, node, now, &mut delayed.held);
     }
-    tokens.close().await?;
+    drop(tokens);
     // The listeners before the subscriptions: Zenoh checks each subscription's
     // end against every listener of the session.
     publishers.count(bus);
     drop(intake);
     Ok(notices)
-}
-
-/// A node's liveliness tokens, declared and withdrawn in the order asked by
-/// a task of their own, so that no input waits for them: at a thousand nodes
-/// on one session Zenoh takes milliseconds a declaration (it matches the key
-/// against every resource of its tables), which held up the first ticks of
-/// `wedge-1000` by 9 s. The tokens go when the driver ends.
-struct Tokens {
-    asks: mpsc::UnboundedSender<(Who, bool)>,
-    task: tokio::task::JoinHandle<Result<()>>,
-    own: HashSet<Who>,
-}
-
-impl Tokens {
-    fn spawn(bus: &Bus) -> Tokens {
-        let (asks, mut asked) = mpsc::unbounded_channel::<(Who, bool)>();
-        let bus = bus.clone();
-        let task = tokio::spawn(async move {
-            let mut held = HashMap::new();
-            while let Some((who, up)) = asked.recv().await {
-                if up {
-                    let token = bus.alive(&who).await?;
-                    held.insert(who, token);
-                } else {
-                    held.remove(&who);
-                }
-            }
-            Ok(())
-        });
-        Tokens {
-            asks,
-            task,
-            own: HashSet::new(),
-        }
-    }
-
-    fn declare(&mut self, who: Who) {
-        self.own.insert(who.clone());
-        // Closed only once the task failed, which `close` reports.
-        let _ = self.asks.send((who, true));
-    }
-
-    fn withdraw(&mut self, who: Who) {
-        self.own.remove(&who);
-        let _ = self.asks.send((who, false));
-    }
-
-    /// Whether `who` is one of this node's own.
-    fn is_own(&self, who: &Who) -> bool {
-        self.own.contains(who)
-    }
-
-    /// Withdraws every token; the first declaration that failed, if one did.
-    async fn close(self) -> Result<()> {
-        drop(self.asks);
-        self.task.await.map_err(|e| RuntimeError::Declare {
-            what: "declare",
-            key: "a token".to_string(),
-            reason: e.to_string(),
-        })?
-    }
 }
 
 /// A node's way in: its subscriptions and its fleet's presence, each sample
