@@ -85,6 +85,13 @@ pub struct RunArgs {
     /// (docs/ros2.md). It only reads: a lockstep run stays its offline run.
     #[arg(long)]
     ros2: bool,
+    /// Trace every sample's way through the agents' drivers (when Zenoh had
+    /// it, on which thread, when the driver woke, when the node was done,
+    /// each put) to this file, one JSON object a line, and print where each
+    /// lockstep tick's time went, hop by hop and stage by stage. With several
+    /// controllers, one file each, as `--record`.
+    #[arg(long, value_name = "FILE", conflicts_with = "processes")]
+    trace_hops: Option<PathBuf>,
 }
 
 /// The ROS 2 face of `fleet`, on the tools' peer of the hub and the ROS 2
@@ -177,7 +184,17 @@ pub async fn run(args: RunArgs) -> Result<()> {
             ros2: ros2.as_ref(),
             recording,
         };
+        if args.trace_hops.is_some() {
+            formation_runtime::trace::start();
+        }
         let (finished, fig, account) = run_law(&args, &s, c, on, &mut notice).await?;
+        if let Some(path) = &args.trace_hops {
+            let path = match controllers.len() {
+                1 => path.clone(),
+                _ => suffixed(path, c.as_str()),
+            };
+            write_hops(&path, c, &formation_runtime::trace::stop())?;
+        }
         accounts.extend(account);
         let trace = finished.trace();
         metrics.push((c, vec![finished.metrics(trace)]));
@@ -367,6 +384,41 @@ fn runtime_table(figures: &[RuntimeFigures], accounts: &[LawRecording]) -> Strin
 }
 
 /// `path` with `-<tag>` before its extension: `run.mcap` -> `run-switching.mcap`.
+/// Writes `events` to `path` a line each; says on stderr where `c`'s
+/// lockstep ticks went by them.
+fn write_hops(
+    path: &std::path::Path,
+    c: ControllerKind,
+    events: &[formation_runtime::trace::Event],
+) -> Result<()> {
+    use std::io::Write as _;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    for e in events {
+        serde_json::to_writer(&mut out, e).expect("events serialise");
+        writeln!(out).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    out.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let chains = formation_runtime::trace::TickChains::of(events);
+    eprintln!(
+        "{}: {} driver events traced to {}",
+        c.as_str(),
+        events.len(),
+        path.display()
+    );
+    if chains.is_empty() {
+        eprintln!(
+            "no tick could be followed back to the one before: a realtime tick starts at \
+             the sim's timer, and nodes on one session hand their samples round themselves"
+        );
+    } else {
+        eprint!("{}", chains.table());
+    }
+    Ok(())
+}
+
 fn suffixed(path: &std::path::Path, tag: &str) -> PathBuf {
     let stem = path
         .file_stem()

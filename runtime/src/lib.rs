@@ -18,7 +18,8 @@
 //! Zenoh's own latency ([`tools`]); the one bounded, counted intake of
 //! whoever only listens: the recorder, the view, the monitor, the ROS 2
 //! face ([`tap`]); the
-//! scheduling class of a realtime agent ([`sched`]). No protocol
+//! scheduling class of a realtime agent ([`sched`]); the hop trace of this
+//! process's drivers and where a lockstep tick's time goes by it ([`trace`]). No protocol
 //! decision lives here: every one is a node's.
 #![warn(missing_docs)]
 
@@ -38,6 +39,7 @@ pub mod secure;
 pub mod sim;
 pub mod tap;
 pub mod tools;
+pub mod trace;
 pub mod view;
 
 use clap::ValueEnum;

@@ -235,15 +235,19 @@ impl SimNode {
         }
         self.world.cameras(&mut self.spare.frames);
         self.stats.hidden_bearings = self.world.hidden();
+        // The camera frames first: they start the tick's chain, while the
+        // clock and the truth are for observers, and a session's sends go
+        // out one after another (the trace of issue 32: the last robot's frame
+        // waited some 90 us behind them).
+        for f in self.spare.frames.drain(..) {
+            self.out
+                .publish(Key::Camera(f.robot), Payload::ViewAngles(f));
+        }
         let time = k as f64 * s.tc;
         self.out
             .publish(Key::Clock, Payload::Clock(Clock { tick: k, time }));
         self.out
             .publish(Key::Truth, Payload::Truth(self.world.truth()));
-        for f in self.spare.frames.drain(..) {
-            self.out
-                .publish(Key::Camera(f.robot), Payload::ViewAngles(f));
-        }
         let close = if self.cfg.realtime {
             period_start + tc
         } else {

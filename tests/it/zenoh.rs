@@ -639,3 +639,72 @@ fn a_client_joins_a_router_that_comes_up_late() {
 fn gramian_law_in_lockstep_equals_simulate() {
     assert_run_equals_simulate(&[], &[], "6", "gramian");
 }
+
+/// `run --trace-hops`: every sample of the agents' drivers is in the file,
+/// and each lockstep tick is followed back hop by hop (camera, view,
+/// command, wheels) with stages that add up to the tick.
+#[test]
+fn a_hop_trace_follows_each_lockstep_tick_through_its_four_hops() {
+    let dir = Scratch::new("trace-hops");
+    let file = dir.0.join("hops.jsonl");
+    let o = formation(&[
+        "run",
+        "--followers",
+        "2",
+        "--duration",
+        "1",
+        "--controller",
+        "switching",
+        "--trace-hops",
+        file.to_str().unwrap(),
+    ]);
+    let events: Vec<formation_runtime::trace::Event> = std::fs::read_to_string(&file)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("an event a line"))
+        .collect();
+    let puts = |key: &str| {
+        events
+            .iter()
+            .filter(|e| {
+                e.what == formation_runtime::trace::What::Put && e.key.as_deref() == Some(key)
+            })
+            .count()
+    };
+    // 100 ticks: each robot's view and wheels put once a tick.
+    for key in ["robot/1/view", "robot/2/wheels", "robot/0/cmd"] {
+        assert_eq!(puts(key), 100, "{key}");
+    }
+    let table = String::from_utf8_lossy(&o.stderr).to_string();
+    let followed: usize = table
+        .split("time goes: ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count of ticks followed in {table}"));
+    assert!(followed >= 99, "{followed} ticks followed: {table}");
+    for hop in [
+        "camera sim -> robot",
+        "view robot -> leader",
+        "cmd leader -> robot",
+        "wheels robot -> sim",
+    ] {
+        for stage in ["wire", "wake-up", "handle"] {
+            assert!(
+                table
+                    .lines()
+                    .any(|l| l.starts_with(hop) && l.contains(stage)),
+                "no {stage} of {hop} in {table}"
+            );
+        }
+    }
+    let medians = |what: &str| -> String {
+        let line = table.lines().find(|l| l.starts_with(what)).unwrap();
+        line[what.len()..].split_whitespace().take(2).collect()
+    };
+    assert_eq!(
+        medians("the chain's sum"),
+        medians("the tick (clock to clock)"),
+        "the stages add up to the tick: {table}"
+    );
+}

@@ -50,6 +50,18 @@ impl Payload {
         })
     }
 
+    /// The tick the payload is of.
+    pub fn tick(&self) -> Tick {
+        match self {
+            Payload::Clock(m) => m.tick,
+            Payload::ViewAngles(m) => m.tick,
+            Payload::Command(m) => m.tick,
+            Payload::Wheels(m) => m.tick,
+            Payload::Estimate(m) => m.tick,
+            Payload::Truth(m) => m.tick,
+        }
+    }
+
     /// The payload's bytes in `format`.
     pub fn encode(&self, format: Format) -> Result<Vec<u8>, CodecError> {
         match self {

@@ -22,6 +22,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::bus::{Bus, Drops};
 use crate::error::{Result, RuntimeError};
+use crate::trace::{self, Arrival, Recorder};
 use publishers::Publishers;
 
 /// How many samples may wait for a node before new ones are dropped as overflow.
@@ -31,7 +32,8 @@ const QUEUE: usize = 1 << 14;
 pub type Stamped = (Notice, f64);
 
 enum Event {
-    Sample(Sample),
+    /// With when Zenoh's callback had it, when tracing ([`crate::trace`]).
+    Sample(Sample, Option<Arrival>),
     /// The keep-newest slot of subscription `i` holds a sample.
     Newest(usize),
     Presence(Who, bool),
@@ -96,12 +98,13 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
     let mut notices = Vec::new();
     let mut tokens = HashMap::new();
     let mut delayed = Delayed::default();
+    let mut rec = Recorder::new(&bus.agent);
     node.start(Instant::now());
     'run: loop {
         while let Some(out) = node.poll_output() {
             match out {
                 Output::Publish { key, payload } => {
-                    publishers.put(bus, &side, key, payload).await?
+                    publishers.put(bus, &rec, &side, key, payload).await?
                 }
                 Output::Drop { reason, detail } => bus.drop(reason, &detail),
                 Output::Notice(notice) => {
@@ -126,7 +129,7 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
         // What is due runs at once: a timer set for now would round up to the
         // timer wheel's next millisecond, a millisecond per lockstep tick.
         let now = Instant::now();
-        if release_due(bus, node, now, &mut delayed.held) {
+        if release_due(bus, &rec, node, now, &mut delayed.held) {
             continue;
         }
         let release = delayed.held.peek().map(|Reverse(h)| h.at);
@@ -138,17 +141,20 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
             _ = sleep_until(wake) => None,
         };
         let now = Instant::now();
+        rec.woke();
         match event {
-            Some(Event::Sample(sample)) if bus.impaired_inbound() => {
+            Some(Event::Sample(sample, arrival)) if bus.impaired_inbound() => {
                 if let Some(sample) = delayed.hold(bus, now, sample) {
-                    feed(bus, node, now, &sample);
+                    feed(bus, &rec, node, now, &sample, arrival.as_ref());
                 }
             }
-            Some(Event::Sample(sample)) => feed(bus, node, now, &sample),
+            Some(Event::Sample(sample, arrival)) => {
+                feed(bus, &rec, node, now, &sample, arrival.as_ref())
+            }
             Some(Event::Newest(i)) => {
-                let sample = intake.slots[i].lock().expect("not poisoned").take();
-                if let Some(sample) = sample {
-                    feed(bus, node, now, &sample);
+                let held = intake.slots[i].lock().expect("not poisoned").take();
+                if let Some((sample, arrival)) = held {
+                    feed(bus, &rec, node, now, &sample, arrival.as_ref());
                 }
             }
             Some(Event::Presence(who, up)) => {
@@ -161,9 +167,9 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
             Some(Event::Side(input)) => node.handle(now, input),
             Some(Event::Gained) | None => {}
         }
-        publishers.put_gained(bus).await?;
+        publishers.put_gained(bus, &rec).await?;
         // Serve what is due even while samples keep coming.
-        release_due(bus, node, now, &mut delayed.held);
+        release_due(bus, &rec, node, now, &mut delayed.held);
     }
     drop(tokens);
     // The listeners before the subscriptions: Zenoh checks each subscription's
@@ -180,8 +186,11 @@ struct Intake {
     _presence: zenoh::pubsub::Subscriber<()>,
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     rx: mpsc::Receiver<Event>,
-    slots: Vec<Arc<Mutex<Option<Sample>>>>,
+    slots: Vec<Slot>,
 }
+
+/// A keep-newest subscription's newest sample, not yet handed over.
+type Slot = Arc<Mutex<Option<(Sample, Option<Arrival>)>>>;
 
 impl Intake {
     async fn declare<N: Node>(
@@ -191,28 +200,29 @@ impl Intake {
         rx: mpsc::Receiver<Event>,
     ) -> Result<Intake> {
         let mut subscribers = Vec::new();
-        let mut slots: Vec<Arc<Mutex<Option<Sample>>>> = Vec::new();
+        let mut slots: Vec<Slot> = Vec::new();
         for (i, sub) in node.subscriptions().into_iter().enumerate() {
             let expr = bus.fleet.select(&sub.selector);
             let (tx, drops, agent) = (tx.clone(), bus.drops.clone(), bus.agent.clone());
-            let slot: Arc<Mutex<Option<Sample>>> = Arc::default();
+            let slot: Slot = Arc::default();
             slots.push(slot.clone());
             let newest_only = sub.newest_only;
             let callback = move |sample: Sample| {
+                let arrival = Arrival::now();
                 if newest_only {
                     let mut held = slot.lock().expect("not poisoned");
-                    if held.replace(sample).is_some() {
+                    if held.replace((sample, arrival)).is_some() {
                         let what = format!(
                             "older sample on {}",
-                            held.as_ref().map_or("", |s| s.key_expr().as_str())
+                            held.as_ref().map_or("", |(s, _)| s.key_expr().as_str())
                         );
                         drops.count(&agent, DropReason::Superseded, &what);
                     } else if tx.try_send(Event::Newest(i)).is_err() {
                         overflow(&drops, &agent, &"a keep-newest wake-up");
                     }
-                } else if let Err(e) = tx.try_send(Event::Sample(sample)) {
+                } else if let Err(e) = tx.try_send(Event::Sample(sample, arrival)) {
                     let key = match &e {
-                        mpsc::error::TrySendError::Full(Event::Sample(s)) => {
+                        mpsc::error::TrySendError::Full(Event::Sample(s, _)) => {
                             s.key_expr().to_string()
                         }
                         _ => String::new(),
@@ -316,6 +326,7 @@ impl Delayed {
 /// whether there were any.
 fn release_due<N: Node>(
     bus: &Bus,
+    rec: &Recorder,
     node: &mut N,
     now: Instant,
     held: &mut BinaryHeap<Reverse<Held>>,
@@ -323,20 +334,33 @@ fn release_due<N: Node>(
     let mut any = false;
     while held.peek().is_some_and(|Reverse(h)| h.at <= now) {
         let Reverse(h) = held.pop().expect("peeked");
-        feed(bus, node, now, &h.sample);
+        feed(bus, rec, node, now, &h.sample, None);
         any = true;
     }
     if node.poll_timeout().is_some_and(|t| t <= now) {
         node.handle_timeout(now);
+        rec.timeout(now);
         any = true;
     }
     any
 }
 
-/// Decodes `sample` by its key and hands it to `node` (the bus counts why not).
-fn feed<N: Node>(bus: &Bus, node: &mut N, now: Instant, sample: &Sample) {
+/// Decodes `sample` by its key and hands it to `node` (the bus counts why
+/// not); traced as handed over by Zenoh at `arrival`.
+fn feed<N: Node>(
+    bus: &Bus,
+    rec: &Recorder,
+    node: &mut N,
+    now: Instant,
+    sample: &Sample,
+    arrival: Option<&Arrival>,
+) {
     if let Some((key, payload)) = bus.decode(sample) {
+        let tick = trace::on().then(|| (key.clone(), payload.tick()));
         node.handle(now, Input::Sample { key, payload });
+        if let Some((key, tick)) = tick {
+            rec.fed(&key, tick, arrival, now);
+        }
     }
 }
 

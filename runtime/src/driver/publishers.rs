@@ -34,9 +34,11 @@ use zenoh::pubsub::Publisher;
 use super::{Event, Side};
 use crate::bus::{Bus, encoding_of};
 use crate::error::{Result, RuntimeError};
+use crate::trace::{self, Recorder};
 
 /// One key's publisher and what it knows of its readers.
 struct Entry {
+    key: Key,
     /// Its matching listener lives as long as it does and sets `read`.
     publisher: Publisher<'static>,
     /// Some subscriber matches, as the listener (or a look at the tables) last said.
@@ -102,8 +104,9 @@ impl Publishers {
                     "listen for readers of",
                     publisher.key_expr().clone(),
                 ))?;
-            by_key.insert(p.key, entries.len());
+            by_key.insert(p.key.clone(), entries.len());
             entries.push(Entry {
+                key: p.key,
                 publisher,
                 read,
                 asked: 0,
@@ -132,6 +135,7 @@ impl Publishers {
     pub(super) async fn put(
         &mut self,
         bus: &Bus,
+        rec: &Recorder,
         side: &Side,
         key: Key,
         payload: Payload,
@@ -160,7 +164,7 @@ impl Publishers {
         }
         if entry.read.load(Ordering::Acquire) {
             entry.held = None;
-            entry.put(bus, &payload).await
+            entry.put(bus, rec, &payload).await
         } else {
             if entry.held.replace(payload).is_none() {
                 self.holding.push(i);
@@ -171,7 +175,7 @@ impl Publishers {
     }
 
     /// Puts the held samples of keys that gained a reader since the last call.
-    pub(super) async fn put_gained(&mut self, bus: &Bus) -> Result<()> {
+    pub(super) async fn put_gained(&mut self, bus: &Bus, rec: &Recorder) -> Result<()> {
         if !self.gained.swap(false, Ordering::AcqRel) {
             return Ok(());
         }
@@ -184,7 +188,7 @@ impl Publishers {
             }
             if let Some(payload) = entry.held.take() {
                 entry.skipped -= 1;
-                entry.put(bus, &payload).await?;
+                entry.put(bus, rec, &payload).await?;
             }
         }
         self.holding = still;
@@ -218,7 +222,8 @@ impl Publishers {
 }
 
 impl Entry {
-    async fn put(&mut self, bus: &Bus, payload: &Payload) -> Result<()> {
+    async fn put(&mut self, bus: &Bus, rec: &Recorder, payload: &Payload) -> Result<()> {
+        let begun = trace::begin();
         let bytes = payload.encode(bus.format)?;
         self.publisher
             .put(bytes)
@@ -228,6 +233,7 @@ impl Entry {
                 reason: e.to_string(),
             })?;
         self.sent += 1;
+        rec.put(&self.key, payload.tick(), begun);
         Ok(())
     }
 }
