@@ -286,7 +286,7 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     for &q in fleet_sizes(quick) {
         progress(&format!("realtime fleet, q = {q}"));
         let hop = hop_now(&rt)?;
-        figures.extend(realtime_figures(&rt, quick, q, hop)?);
+        figures.extend(realtime_figures(quick, q, hop)?);
     }
     progress("the ROS 2 face");
     figures.extend(ros2_face(&rt, quick)?);
@@ -540,13 +540,10 @@ fn lockstep_figures(
     Ok(figures)
 }
 
-/// A realtime fleet of q followers over Zenoh: camera-to-command latency and deadline misses.
-fn realtime_figures(
-    rt: &tokio::runtime::Runtime,
-    quick: bool,
-    q: u64,
-    hop_us: f64,
-) -> Result<Vec<Figure>> {
+/// A realtime fleet of q followers over Zenoh: camera-to-command latency
+/// and deadline misses, as `formation run` gives them ([`realtime_run`]); at
+/// q = 100 also in the ordinary scheduling class, to show what the class does.
+fn realtime_figures(quick: bool, q: u64, hop_us: f64) -> Result<Vec<Figure>> {
     let mut figures = Vec::new();
     let reps = fleet_reps(quick);
     // 500 ticks at Tc = 10 ms, 200 at 100 ms.
@@ -556,111 +553,166 @@ fn realtime_figures(
         (false, _) => 5.0,
     };
     let tc = period_ms(q);
-    let (mut p50s, mut p99s, mut maxs, mut misses) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for r in 0..reps {
-        let fig = rt.block_on(fleet(
-            q,
-            ClockMode::Realtime,
-            seconds,
-            &format!("bench-r{q}-{r}"),
-        ))?;
-        let l = fig.command_latency_us;
-        // No command reached its own tick: no latency to speak of (shown as none).
-        let some = |x: u64| if l.count == 0 { f64::NAN } else { x as f64 };
-        p50s.push(some(l.p50));
-        p99s.push(some(l.p99));
-        maxs.push(some(l.max));
-        misses.push(fig.deadline_misses as f64 / (fig.ticks as f64 * (q + 1) as f64));
+    let classes: &[&str] = if q == 100 && !quick {
+        &["realtime", "normal"]
+    } else {
+        &["realtime"]
+    };
+    for &sched in classes {
+        let (mut p50s, mut p99s, mut maxs, mut misses) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut class = String::new();
+        for _ in 0..reps {
+            let fig = realtime_run(q, seconds, sched)?;
+            let l = &fig["command_latency_us"];
+            let at = |what: &str| l[what].as_f64().unwrap_or(f64::NAN);
+            // No command reached its own tick: no latency to speak of (shown as none).
+            let some = |x: f64| if at("count") > 0.0 { x } else { f64::NAN };
+            p50s.push(some(at("p50")));
+            p99s.push(some(at("p99")));
+            maxs.push(some(at("max")));
+            let robot_ticks = fig["ticks"].as_f64().unwrap_or(0.0) * (q + 1) as f64;
+            misses.push(fig["deadline_misses"].as_f64().unwrap_or(f64::NAN) / robot_ticks);
+            class = fig["sched"].as_str().unwrap_or("unknown").to_string();
+        }
+        let of = |what: &str| {
+            format!(
+                "realtime Tc = {tc} ms: {what}, q = {q}{}, {class} class",
+                sessions(q)
+            )
+        };
+        if sched == "normal" {
+            figures.push(
+                Figure::of(
+                    format!("realtime.q{q}.ordinary_p99_us"),
+                    of("camera-to-command p99 (--sched normal)"),
+                    "us",
+                    p99s,
+                    None,
+                )
+                .in_hops(hop_us, 1.0),
+            );
+            continue;
+        }
+        // Camera frame -> view -> leader -> command: two hops and the leader.
+        let goal = (q == 2).then_some(1.5 * 2.0 * hop_us);
+        figures.push(
+            Figure::of(
+                format!("realtime.q{q}.p50_us"),
+                of("camera-to-command p50"),
+                "us",
+                p50s,
+                goal,
+            )
+            .in_hops(hop_us, 1.0),
+        );
+        figures.push(
+            Figure::of(
+                format!("realtime.q{q}.p99_us"),
+                of("camera-to-command p99"),
+                "us",
+                p99s,
+                Some(if q == 100 { 3000.0 } else { tc * 1000.0 }),
+            )
+            .in_hops(hop_us, 1.0),
+        );
+        figures.push(Figure::of(
+            format!("realtime.q{q}.max_us"),
+            of("camera-to-command max"),
+            "us",
+            maxs,
+            None,
+        ));
+        figures.push(Figure::of(
+            format!("realtime.q{q}.misses"),
+            of("deadline misses per robot-tick"),
+            "share",
+            misses,
+            Some(0.001),
+        ));
     }
-    // Camera frame -> view -> leader -> command: two hops and the leader.
-    let goal = (q == 2).then_some(1.5 * 2.0 * hop_us);
-    figures.push(
-        Figure::of(
-            format!("realtime.q{q}.p50_us"),
-            format!(
-                "realtime Tc = {tc} ms: camera-to-command p50, q = {q}{}",
-                sessions(q)
-            ),
-            "us",
-            p50s,
-            goal,
-        )
-        .in_hops(hop_us, 1.0),
-    );
-    figures.push(
-        Figure::of(
-            format!("realtime.q{q}.p99_us"),
-            format!(
-                "realtime Tc = {tc} ms: camera-to-command p99, q = {q}{}",
-                sessions(q)
-            ),
-            "us",
-            p99s,
-            Some(if q == 100 { 3000.0 } else { tc * 1000.0 }),
-        )
-        .in_hops(hop_us, 1.0),
-    );
-    figures.push(Figure::of(
-        format!("realtime.q{q}.max_us"),
-        format!(
-            "realtime Tc = {tc} ms: camera-to-command max, q = {q}{}",
-            sessions(q)
-        ),
-        "us",
-        maxs,
-        None,
-    ));
-    figures.push(Figure::of(
-        format!("realtime.q{q}.misses"),
-        format!(
-            "realtime Tc = {tc} ms: deadline misses per robot-tick, q = {q}{}",
-            sessions(q)
-        ),
-        "share",
-        misses,
-        Some(0.001),
-    ));
     Ok(figures)
+}
+
+/// A realtime fleet of q followers as a user runs it: `formation run` in a
+/// process of its own, whose threads take the scheduling class `sched`
+/// names (`realtime`, the default: SCHED_RR where the host allows it;
+/// `normal`: the ordinary class). Its runtime figures.
+fn realtime_run(q: u64, seconds: f64, sched: &str) -> Result<serde_json::Value> {
+    let run = fleet_run(q, ClockMode::Realtime, seconds);
+    let mut args: Vec<String> = [
+        "--clock",
+        "realtime",
+        "--controller",
+        "switching",
+        "--sched",
+        sched,
+        "--scenario",
+        &run.scenario,
+        "--duration",
+        &seconds.to_string(),
+    ]
+    .map(String::from)
+    .to_vec();
+    if let Some(f) = run.followers {
+        args.extend(["--followers".to_string(), f.to_string()]);
+    }
+    if let Some(tc) = run.tc {
+        args.extend(["--tc".to_string(), tc.to_string()]);
+    }
+    if run.one_session {
+        args.push("--one-session".to_string());
+    }
+    formation_run(&args)?
+        .into_iter()
+        .next()
+        .ok_or_else(|| anyhow!("formation run {} gave no figures", args.join(" ")))
+}
+
+/// `formation run ARGS --json --out DIR` in a process of its own: each
+/// law's runtime figures (`runtime.json`).
+fn formation_run(args: &[String]) -> Result<Vec<serde_json::Value>> {
+    let exe = std::env::current_exe().context("cannot find the formation executable")?;
+    let dir = std::env::temp_dir().join(format!("formation-bench-{}", std::process::id()));
+    let o = std::process::Command::new(&exe)
+        .arg("run")
+        .args(args)
+        .args(["--json", "--out"])
+        .arg(&dir)
+        .output()
+        .context("cannot run formation run")?;
+    if !o.status.success() {
+        return Err(anyhow!(
+            "formation run {} failed: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr)
+        ));
+    }
+    let text = std::fs::read_to_string(dir.join("runtime.json"))
+        .context("formation run wrote no runtime.json");
+    let _ = std::fs::remove_dir_all(&dir);
+    match serde_json::from_str(&text?)? {
+        serde_json::Value::Array(figures) => Ok(figures),
+        other => Err(anyhow!("runtime.json holds no list of figures: {other}")),
+    }
 }
 
 /// The peak memory of `formation run`.
 fn memory_figure(quick: bool) -> Result<Figure> {
-    let exe = std::env::current_exe().context("cannot find the formation executable")?;
-    let dir = std::env::temp_dir().join(format!("formation-bench-{}", std::process::id()));
     let mut rss = Vec::new();
     for _ in 0..fleet_reps(quick) {
-        let o = std::process::Command::new(&exe)
-            .args(["run", "--json", "--out"])
-            .arg(&dir)
-            .args(if quick {
-                vec!["--duration", "2"]
-            } else {
-                vec![]
-            })
-            .output()
-            .context("cannot run formation run")?;
-        if !o.status.success() {
-            return Err(anyhow!(
-                "formation run failed: {}",
-                String::from_utf8_lossy(&o.stderr)
-            ));
-        }
-        let runtime: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.join("runtime.json"))
-                .context("formation run wrote no runtime.json")?,
-        )?;
-        let kb = runtime
-            .as_array()
-            .and_then(|a| {
-                a.iter()
-                    .filter_map(|f| f["peak_rss_kb"].as_f64())
-                    .reduce(f64::max)
-            })
+        let args: Vec<String> = if quick {
+            vec!["--duration".to_string(), "2".to_string()]
+        } else {
+            Vec::new()
+        };
+        let kb = formation_run(&args)?
+            .iter()
+            .filter_map(|f| f["peak_rss_kb"].as_f64())
+            .reduce(f64::max)
             .ok_or_else(|| anyhow!("no peak_rss_kb in runtime.json"))?;
         rss.push(kb / 1024.0);
     }
-    let _ = std::fs::remove_dir_all(&dir);
     let what = if quick {
         "formation run --duration 2"
     } else {

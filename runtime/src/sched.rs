@@ -74,6 +74,19 @@ pub fn enter_and_say(sched: Sched, realtime_clock: bool) -> Entered {
     entered
 }
 
+/// The class the calling thread runs in, as a report names it:
+/// `round-robin` (SCHED_RR), `fifo` or `ordinary`.
+pub fn current() -> &'static str {
+    use thread_priority::thread_schedule_policy;
+    match thread_schedule_policy() {
+        Ok(ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::RoundRobin)) => {
+            "round-robin"
+        }
+        Ok(ThreadSchedulePolicy::Realtime(_)) => "fifo",
+        _ => "ordinary",
+    }
+}
+
 fn set_round_robin() -> Result<(), String> {
     let priority = ThreadPriorityValue::try_from(PRIORITY).map_err(|e| e.to_string())?;
     set_thread_priority_and_policy(
@@ -93,6 +106,7 @@ mod tests {
     fn the_ordinary_class_is_kept_unless_asked_with_the_wall_clock() {
         assert_eq!(enter(Sched::Normal, true), Entered::Ordinary);
         assert_eq!(enter(Sched::Realtime, false), Entered::Ordinary);
+        assert_eq!(current(), "ordinary");
     }
 
     /// In a thread of its own, so that the test harness's threads keep their
@@ -104,6 +118,7 @@ mod tests {
         std::thread::spawn(move || match enter(Sched::Realtime, true) {
             Entered::Realtime => {
                 assert_eq!(thread_schedule_policy().unwrap(), round_robin);
+                assert_eq!(current(), "round-robin");
                 let child = std::thread::spawn(thread_schedule_policy).join().unwrap();
                 assert_eq!(
                     child.unwrap(),

@@ -139,6 +139,7 @@ impl Finished {
                 .copied()
                 .unwrap_or(0),
             late_ticks: self.reports.iter().map(|r| r.late_ticks).sum(),
+            sched: crate::sched::current(),
         }
     }
 }
@@ -247,6 +248,9 @@ pub struct RuntimeFigures {
     pub refused_old_term: u64,
     /// Lockstep: ticks the leader nodes ran at their deadline without every view.
     pub late_ticks: u32,
+    /// The scheduling class of this process's threads ([`crate::sched::current`]):
+    /// the agents' when they are its tasks.
+    pub sched: &'static str,
 }
 
 /// Percentiles of a latency sample (us).
@@ -297,6 +301,7 @@ mod tests {
             command_gap_ms: 0.0,
             refused_old_term: 0,
             late_ticks: 0,
+            sched: "ordinary",
         }
     }
 
