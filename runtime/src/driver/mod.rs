@@ -5,7 +5,8 @@
 //! Samples reach it through one bounded queue (overflow counted, never
 //! blocking Zenoh's threads); a realtime injected delay holds samples in a
 //! timer queue of the driver itself, not a task per sample. It publishes
-//! only what someone reads ([`publishers`]).
+//! only what someone reads, and what may drop (an observer's sample) only
+//! once the node is quiet, after what may not ([`publishers`]).
 
 mod publishers;
 
@@ -122,7 +123,10 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
                 Output::Withdraw(who) => {
                     tokens.remove(&who);
                 }
-                Output::Done => break 'run,
+                Output::Done => {
+                    publishers.put_later(bus, &rec).await?;
+                    break 'run;
+                }
                 Output::Failed(e) => return Err(e.into()),
             }
         }
@@ -132,6 +136,8 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
         if release_due(bus, &rec, node, now, &mut delayed.held) {
             continue;
         }
+        // The node is quiet: what may drop goes now, after what may not.
+        publishers.put_later(bus, &rec).await?;
         let release = delayed.held.peek().map(|Reverse(h)| h.at);
         let wake = [node.poll_timeout(), release].into_iter().flatten().min();
         let event = tokio::select! {

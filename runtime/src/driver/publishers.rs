@@ -39,6 +39,8 @@ use crate::trace::{self, Recorder};
 /// One key's publisher and what it knows of its readers.
 struct Entry {
     key: Key,
+    /// It may drop (an observer's sample): put once the node is quiet.
+    later: bool,
     /// Its matching listener lives as long as it does and sets `read`.
     publisher: Publisher<'static>,
     /// Some subscriber matches, as the listener (or a look at the tables) last said.
@@ -61,6 +63,8 @@ pub(super) struct Publishers {
     presences: u64,
     /// Entries that hold a sample.
     holding: Vec<usize>,
+    /// Samples that may drop, to put once the node is quiet ([`Publishers::put_later`]).
+    later: Vec<(usize, Payload)>,
 }
 
 impl Publishers {
@@ -107,6 +111,7 @@ impl Publishers {
             by_key.insert(p.key.clone(), entries.len());
             entries.push(Entry {
                 key: p.key,
+                later: !p.must_arrive,
                 publisher,
                 read,
                 asked: 0,
@@ -121,6 +126,7 @@ impl Publishers {
             gained,
             presences: 0,
             holding: Vec::new(),
+            later: Vec::new(),
         })
     }
 
@@ -131,7 +137,8 @@ impl Publishers {
     }
 
     /// Puts `payload` on `key` if someone reads it, else holds it; a copy
-    /// to `side`'s tap either way.
+    /// to `side`'s tap either way. A sample that may drop waits for
+    /// [`Publishers::put_later`].
     pub(super) async fn put(
         &mut self,
         bus: &Bus,
@@ -149,6 +156,33 @@ impl Publishers {
         if let Some(tap) = &side.tap {
             let _ = tap.try_send((key, payload.clone()));
         }
+        if self.entries[i].later {
+            self.later.push((i, payload));
+            return Ok(());
+        }
+        self.put_now(bus, rec, i, payload).await
+    }
+
+    /// Puts the samples that may drop, kept since the node last went quiet:
+    /// in realtime the truth and the estimates, which only observers read,
+    /// so that a whole fleet's node set hands its robots their commands
+    /// before it encodes a hundred estimates (issue 32).
+    pub(super) async fn put_later(&mut self, bus: &Bus, rec: &Recorder) -> Result<()> {
+        let mut later = std::mem::take(&mut self.later);
+        for (i, payload) in later.drain(..) {
+            self.put_now(bus, rec, i, payload).await?;
+        }
+        self.later = later;
+        Ok(())
+    }
+
+    async fn put_now(
+        &mut self,
+        bus: &Bus,
+        rec: &Recorder,
+        i: usize,
+        payload: Payload,
+    ) -> Result<()> {
         let entry = &mut self.entries[i];
         if !entry.read.load(Ordering::Acquire) && entry.asked < self.presences {
             entry.asked = self.presences;
@@ -334,6 +368,101 @@ mod tests {
         }
         fn poll_output(&mut self) -> Option<Output> {
             self.out.pop_front()
+        }
+    }
+
+    /// Once a reader's token is up, says an estimate (which may drop) and a
+    /// clock (which may not), and its timer, due at once, another clock.
+    #[derive(Default)]
+    struct Cascade {
+        out: VecDeque<Output>,
+        due: Option<Instant>,
+    }
+
+    impl Node for Cascade {
+        fn subscriptions(&self) -> Vec<Subscription> {
+            Vec::new()
+        }
+        fn publications(&self) -> Vec<Publication> {
+            [(Key::Estimate(0), false), (Key::Clock, true)]
+                .map(|(key, must_arrive)| Publication {
+                    key,
+                    must_arrive,
+                    looped_back: false,
+                })
+                .into()
+        }
+        fn start(&mut self, _: Instant) {
+            self.out.push_back(Output::Ready(Who::new(Role::Sim, 0)));
+        }
+        fn handle(&mut self, now: Instant, input: Input) {
+            if let Input::Presence { who, up: true } = input
+                && who.role == Role::Monitor
+            {
+                self.out.push_back(Output::Publish {
+                    key: Key::Estimate(0),
+                    payload: Payload::Estimate(Default::default()),
+                });
+                self.out.push_back(Output::Publish {
+                    key: Key::Clock,
+                    payload: Payload::Clock(Clock { tick: 0, time: 0.0 }),
+                });
+                self.due = Some(now);
+            }
+        }
+        fn handle_timeout(&mut self, _: Instant) {
+            self.due = None;
+            self.out.push_back(Output::Publish {
+                key: Key::Clock,
+                payload: Payload::Clock(Clock { tick: 1, time: 1.0 }),
+            });
+            self.out.push_back(Output::Done);
+        }
+        fn poll_timeout(&self) -> Option<Instant> {
+            self.due
+        }
+        fn poll_output(&mut self) -> Option<Output> {
+            self.out.pop_front()
+        }
+    }
+
+    /// What may drop waits until the node is quiet: the estimate said first
+    /// is put after both clocks, the second of which came of a timer in the
+    /// same wake-up (the driver's trace says in which order the puts went).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn what_may_drop_is_put_after_what_may_not_once_the_node_is_quiet() {
+        let port = crate::fleet::process::free_port().unwrap();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let fleet = Fleet::new("later-test").unwrap();
+        let node = open(&fleet, &endpoint, true, "cascade").await;
+        let reader = open(&fleet, &endpoint, false, "reader").await;
+        let _all = reader
+            .session
+            .declare_subscriber(reader.fleet.select(&Selector::All))
+            .await
+            .unwrap();
+        crate::trace::start();
+        let run = {
+            let bus = node.clone();
+            tokio::spawn(async move { drive(&bus, &mut Cascade::default()).await })
+        };
+        // Its subscription first, then its token: the node's tables have the reader.
+        let _token = reader.alive(&Who::new(Role::Monitor, 0)).await.unwrap();
+        tokio::time::timeout(Duration::from_secs(10), run)
+            .await
+            .expect("the node ends")
+            .unwrap()
+            .unwrap();
+        let puts: Vec<(String, Option<u64>)> = crate::trace::stop()
+            .into_iter()
+            .filter(|e| e.agent == "cascade" && e.what == crate::trace::What::Put)
+            .map(|e| (e.key.unwrap_or_default(), e.tick))
+            .collect();
+        let expected = [("sim/clock", 0), ("sim/clock", 1), ("leader/estimate", 0)]
+            .map(|(k, t)| (k.to_string(), Some(t)));
+        assert_eq!(puts, expected);
+        for bus in [node, reader] {
+            bus.session.close().await.unwrap();
         }
     }
 
