@@ -198,3 +198,39 @@ fn a_host_agent_and_a_robot_agent_on_another_session_make_one_fleet() {
     let parse = |b: &[u8]| serde_json::from_slice::<serde_json::Value>(b).unwrap();
     assert_eq!(parse(&std::fs::read(&metrics).unwrap()), parse(&sim.stdout));
 }
+
+/// Every node on one session: the camera frames, views, commands and wheels
+/// go round inside the process, so none is put on Zenoh, and runtime.json
+/// counts each as unread; the truth, which the monitor reads, is not.
+#[test]
+fn a_fleet_on_one_session_counts_what_no_other_session_read() {
+    let dir = crate::cli::Scratch::new("unread");
+    let out = dir.0.join("out");
+    crate::common::formation_ok(&[
+        "run",
+        "--scenario",
+        "chain-10",
+        "--duration",
+        "1",
+        "--controller",
+        "switching",
+        "--one-session",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let runtime: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("runtime.json")).unwrap()).unwrap();
+    let unread = &runtime[0]["unread"];
+    // 100 ticks of 1 s at Tc = 10 ms.
+    for key in [
+        "robot/0/camera",
+        "robot/10/camera",
+        "robot/3/view",
+        "robot/3/cmd",
+        "robot/10/wheels",
+    ] {
+        assert_eq!(unread[key], 100, "{key}: {unread}");
+    }
+    assert!(unread.get("sim/truth").is_none(), "{unread}");
+    assert!(runtime[0]["sched"].is_string(), "{runtime}");
+}

@@ -466,6 +466,9 @@ pub struct AgentReport {
     /// Samples it published, by key relative to the fleet.
     #[serde(default)]
     pub sent: BTreeMap<String, u64>,
+    /// Samples it did not put because no other session read the key then, by key.
+    #[serde(default)]
+    pub unread: BTreeMap<String, u64>,
     /// The sim's: wall time of the tick loop (s).
     #[serde(default)]
     pub loop_s: f64,
@@ -635,6 +638,7 @@ pub async fn run_agent(
     report.dropped = bus.drops.snapshot();
     report.peak_rss_kb = super::peak_rss_kb();
     report.sent = bus.sent.lock().expect("not poisoned").clone();
+    report.unread = bus.unread.lock().expect("not poisoned").clone();
     // The run is over: a slow goodbye (many sessions closing at once) is not a failure.
     if let Err(e) = bus.close().await {
         tracing::warn!("{e:#}");

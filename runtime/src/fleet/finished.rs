@@ -140,6 +140,7 @@ impl Finished {
                 .unwrap_or(0),
             late_ticks: self.reports.iter().map(|r| r.late_ticks).sum(),
             sched: crate::sched::current(),
+            unread: self.summed(|r| &r.unread),
         }
     }
 }
@@ -251,6 +252,9 @@ pub struct RuntimeFigures {
     /// The scheduling class of this process's threads ([`crate::sched::current`]):
     /// the agents' when they are its tasks.
     pub sched: &'static str,
+    /// Samples the agents did not put as no other session read the key then,
+    /// by key relative to the fleet (`runtime::driver`'s publishers).
+    pub unread: BTreeMap<String, u64>,
 }
 
 /// Percentiles of a latency sample (us).
@@ -302,6 +306,7 @@ mod tests {
             refused_old_term: 0,
             late_ticks: 0,
             sched: "ordinary",
+            unread: BTreeMap::new(),
         }
     }
 
