@@ -576,12 +576,19 @@ impl LeaderNode {
         while let Some((&tick, p)) = self.pending.iter().next()
             && self.standby.is_none()
         {
-            let gone_unheard = self
-                .leader
-                .member_ids()
-                .zip(&p.heard)
-                .filter(|(id, heard)| !**heard && self.is_gone(*id))
-                .count();
+            // Who among the unheard is gone matters only once as many could be
+            // gone as are still to be heard: counted over every member at each
+            // view, a tick of q views took O(q^2) (issue 32).
+            let unheard = self.leader.members() - p.heard_count;
+            let gone_unheard = if unheard > self.gone.len() + self.silence.silent() {
+                0
+            } else {
+                self.leader
+                    .member_ids()
+                    .zip(&p.heard)
+                    .filter(|(id, heard)| !**heard && self.is_gone(*id))
+                    .count()
+            };
             let parent_heard = p.parent_command.is_some()
                 || self
                     .commanded_parent

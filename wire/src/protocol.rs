@@ -636,6 +636,8 @@ impl Departures {
 pub struct Silence {
     limit: u32,
     misses: Vec<u32>,
+    /// How many robots are silent now.
+    silent: usize,
 }
 
 impl Silence {
@@ -644,6 +646,7 @@ impl Silence {
         Silence {
             limit,
             misses: Vec::new(),
+            silent: 0,
         }
     }
 
@@ -663,7 +666,9 @@ impl Silence {
             return false;
         }
         *misses += 1;
-        *misses == limit
+        let now_silent = *misses == limit;
+        self.silent += usize::from(now_silent);
+        now_silent
     }
 
     /// Robot `id` answered: whether it was silent.
@@ -673,7 +678,13 @@ impl Silence {
         if limit > 0 {
             *self.slot(id) = 0;
         }
+        self.silent -= usize::from(was);
         was
+    }
+
+    /// How many robots are silent.
+    pub fn silent(&self) -> usize {
+        self.silent
     }
 
     /// Whether robot `id` is silent.
@@ -746,8 +757,14 @@ mod tests {
         assert!(!s.missed(2) && !s.missed(2) && s.missed(2));
         assert!(s.is_silent(2) && !s.is_silent(1));
         assert!(!s.missed(2), "silent once, said once");
+        assert_eq!(s.silent(), 1);
+        assert!(!s.missed(1) && !s.missed(1) && s.missed(1));
+        assert_eq!(s.silent(), 2, "robots 1 and 2");
         assert!(s.answered(2) && !s.is_silent(2));
+        assert!(!s.answered(2), "an answer to a robot not silent");
+        assert_eq!(s.silent(), 1, "robot 1");
         let mut never = super::Silence::new(0);
         assert!((0..100).all(|_| !never.missed(1)) && !never.is_silent(1));
+        assert_eq!(never.silent(), 0);
     }
 }
