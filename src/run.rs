@@ -395,12 +395,12 @@ fn write_hops(
     let file =
         std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut out = std::io::BufWriter::new(file);
+    let cannot = || format!("cannot write {}", path.display());
     for e in events {
-        serde_json::to_writer(&mut out, e).expect("events serialise");
-        writeln!(out).with_context(|| format!("cannot write {}", path.display()))?;
+        serde_json::to_writer(&mut out, e).with_context(cannot)?;
+        writeln!(out).with_context(cannot)?;
     }
-    out.flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    out.flush().with_context(cannot)?;
     let chains = formation_runtime::trace::TickChains::of(events);
     eprintln!(
         "{}: {} driver events traced to {}",

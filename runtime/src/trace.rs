@@ -259,8 +259,9 @@ impl TickChains {
                 puts.entry((key, tick)).or_default().push(e);
             }
         }
+        // A driver's wake-ups follow one another: each one's events lie together.
         for list in by_agent.values_mut() {
-            list.sort_by_key(|e| (e.start_ns, e.end_ns));
+            list.sort_by_key(|e| (e.wake, e.start_ns, e.end_ns));
         }
         let mut clocks: Vec<&Event> = events
             .iter()
@@ -275,8 +276,8 @@ impl TickChains {
             // A tick from the first put of its wake-up (the clock need not be it).
             let sim = &by_agent[pair[0].agent.as_str()];
             let (before, end) = (
-                first_put_of_wake(sim, pair[0]),
-                first_put_of_wake(sim, pair[1]),
+                first_put_of_wake(wake_of(sim, pair[0].wake), pair[0]),
+                first_put_of_wake(wake_of(sim, pair[1].wake), pair[1]),
             );
             if let Some(chain) = chain(end, &by_agent, &puts) {
                 out.ticks.push(end.start_ns - before.start_ns);
@@ -342,23 +343,19 @@ impl TickChains {
                 v.len()
             );
         }
-        let mut ticks = self.ticks.clone();
-        let _ = writeln!(
-            s,
-            "{:<26} {:<13} {:>9.1} {:>9.1}",
-            "the chain's sum",
-            "",
-            quantile(&mut sums, 0.5) / 1e3,
-            quantile(&mut sums, 0.9) / 1e3
-        );
-        let _ = writeln!(
-            s,
-            "{:<26} {:<13} {:>9.1} {:>9.1}",
-            "the tick (clock to clock)",
-            "",
-            quantile(&mut ticks, 0.5) / 1e3,
-            quantile(&mut ticks, 0.9) / 1e3
-        );
+        for (what, mut v) in [
+            ("the chain's sum", sums),
+            ("the tick (clock to clock)", self.ticks.clone()),
+        ] {
+            let (p50, p90) = (quantile(&mut v, 0.5), quantile(&mut v, 0.9));
+            let _ = writeln!(
+                s,
+                "{what:<26} {:<13} {:>9.1} {:>9.1}",
+                "",
+                p50 / 1e3,
+                p90 / 1e3
+            );
+        }
         let mut hops: Vec<_> = threads.into_iter().collect();
         hops.sort_by_key(|(hop, _)| order.get(hop).copied());
         for (hop, pairs) in hops {
@@ -405,8 +402,8 @@ fn chain<'a>(
     let mut put = end;
     // A tick is a few hops; a chain that does not come back is cut.
     for _ in 0..32 {
-        let mine = by_agent.get(put.agent.as_str())?;
-        let first = first_put_of_wake(mine, put);
+        let wake = wake_of(by_agent.get(put.agent.as_str())?, put.wake);
+        let first = first_put_of_wake(wake, put);
         steps.push(Step {
             hop: hop_of(put, None),
             stage: Stage::EarlierPuts,
@@ -417,10 +414,10 @@ fn chain<'a>(
             steps.reverse();
             return Some(steps);
         }
-        let cause = mine
+        let cause = wake
             .iter()
             .rev()
-            .find(|e| e.what == What::Fed && e.wake == put.wake && e.end_ns <= first.start_ns)?;
+            .find(|e| e.what == What::Fed && e.end_ns <= first.start_ns)?;
         steps.push(Step {
             hop: hop_of(put, None),
             stage: Stage::Node,
@@ -457,10 +454,17 @@ fn chain<'a>(
     None
 }
 
-/// The first put of `put`'s wake-up (`put` itself if it was the first).
-fn first_put_of_wake<'a>(mine: &[&'a Event], put: &'a Event) -> &'a Event {
-    mine.iter()
-        .find(|e| e.what == What::Put && e.wake == put.wake)
+/// The events of wake-up `wake` among a driver's, sorted by wake-up.
+fn wake_of<'s, 'a>(mine: &'s [&'a Event], wake: u64) -> &'s [&'a Event] {
+    let from = mine.partition_point(|e| e.wake < wake);
+    let to = mine.partition_point(|e| e.wake <= wake);
+    &mine[from..to]
+}
+
+/// The first put of `put`'s wake-up, given its events (`put` itself if it was the first).
+fn first_put_of_wake<'a>(wake: &[&'a Event], put: &'a Event) -> &'a Event {
+    wake.iter()
+        .find(|e| e.what == What::Put)
         .copied()
         .unwrap_or(put)
 }
