@@ -110,9 +110,10 @@ mod tests {
     }
 
     /// In a thread of its own, so that the test harness's threads keep their
-    /// class: it enters the realtime class where the host allows it, or says
-    /// why not, and a thread it then makes is in that class too.
+    /// class: it enters the realtime class (ignored where the host cannot), and
+    /// a thread it then makes is in that class too.
     #[test]
+    #[ignore = "needs root, CAP_SYS_NICE or an rtprio limit, for SCHED_RR"]
     fn a_thread_made_after_entering_inherits_the_class() {
         let round_robin = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::RoundRobin);
         std::thread::spawn(move || match enter(Sched::Realtime, true) {
@@ -126,7 +127,9 @@ mod tests {
                     "a new thread inherits SCHED_RR"
                 );
             }
-            Entered::Refused(why) => eprintln!("SKIPPED: the host refuses SCHED_RR here ({why})"),
+            Entered::Refused(why) => {
+                panic!("this test needs SCHED_RR, which the host refuses: {why}")
+            }
             Entered::Ordinary => panic!("asked for the realtime class"),
         })
         .join()

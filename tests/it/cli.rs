@@ -387,7 +387,7 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
             stdout(&formation(&a))
         })
         .collect();
-    // The flags of cargo and rustfmt, which the pages name in build commands,
+    // The flags of cargo, libtest and rustfmt, which the pages name in build commands,
     // of ros2, in the ROS 2 side's commands (docs/ros2.md), and of the Python
     // package's benchmark (docs/python.md).
     let cargo = [
@@ -400,6 +400,7 @@ fn every_flag_the_documentation_names_is_one_clap_knows() {
         "--test",
         "--bench",
         "--ros-args",
+        "--ignored",
     ];
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let mut pages = vec![root.join("README.md"), root.join("SECURITY.md")];

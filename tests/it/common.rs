@@ -1,9 +1,9 @@
 //! Scenario builders and trace helpers shared by the integration tests.
 
 use formation_leader::ControllerKind;
-use formation_robot::Twist;
 use formation_sim::scenario::LeaderSegment;
 use formation_sim::{Sample, Scenario, Trace, run};
+use formation_wire::geometry::Twist;
 use rayon::prelude::*;
 
 pub const SEEDS: std::ops::Range<u64> = 1..31;
@@ -73,21 +73,11 @@ pub fn metric(
         })
 }
 
-/// What `ready` holds (an outside tool a test needs), or `None` after saying
-/// why `test` skips; a failure instead where CI requires the tool (the
-/// environment variable `required` is set).
-pub fn ready_or_skip<T>(test: &str, ready: Result<T, String>, required: &str) -> Option<T> {
-    match ready {
-        Ok(tool) => Some(tool),
-        Err(why) => {
-            assert!(
-                std::env::var_os(required).is_none(),
-                "required but unavailable: {why}"
-            );
-            eprintln!("SKIPPED {test}: {why}");
-            None
-        }
-    }
+/// What `ready` holds (an outside tool a test needs); a failure saying why it
+/// is missing otherwise. Such tests are `#[ignore]`d with what they need, so
+/// that `cargo test` counts them, and `bash .ci/run` installs it and runs them.
+pub fn require<T>(ready: Result<T, String>) -> T {
+    ready.unwrap_or_else(|why| panic!("this test needs what is missing: {why}"))
 }
 
 /// For a lockstep run that must equal its offline run: waits (the sim's and

@@ -1,7 +1,7 @@
 //! A fleet across hosts (issue 5): the router, the sim, the leader, the robots
 //! and the monitor each in its own network namespace (deploy/netns.sh), in
 //! lockstep through the router, give the metrics of `formation simulate`.
-//! Skipped, with the reason printed, where namespaces cannot be made.
+//! Ignored unless asked for (it needs root); it fails where namespaces cannot be made.
 
 use std::process::Command;
 
@@ -54,10 +54,10 @@ impl Drop for Hosts {
 }
 
 #[test]
+#[ignore = "needs root (or CAP_NET_ADMIN) and the ip command, for network namespaces"]
 fn a_fleet_in_network_namespaces_gives_the_offline_metrics() {
     if let Some(why) = unavailable() {
-        eprintln!("SKIPPED a_fleet_in_network_namespaces_gives_the_offline_metrics: {why}");
-        return;
+        panic!("this test needs network namespaces: {why}");
     }
     let _hosts = Hosts;
     for _ in 0..2 {

@@ -1,7 +1,7 @@
 //! The official Python Zenoh client (eclipse-zenoh, the Rust crate's version)
 //! reads a running fleet's JSON samples on every documented key (issue 5).
-//! `.ci/run` installs it and sets FORMATION_REQUIRE_PYTHON_ZENOH=1, so there
-//! a missing client fails the test; elsewhere the test says why it skips.
+//! The test is ignored unless asked for and fails without the client; `.ci/run`
+//! installs it and runs it.
 
 use std::process::{Command, Stdio};
 
@@ -39,18 +39,10 @@ pub(crate) fn python_zenoh() -> Result<(), String> {
     Ok(())
 }
 
-/// Whether `test` can run with the Python tools `ready` says of: a failure
-/// where CI requires them (FORMATION_REQUIRE_PYTHON_ZENOH), else why it skips.
-pub(crate) fn python_ready(test: &str, ready: Result<(), String>) -> bool {
-    crate::common::ready_or_skip(test, ready, "FORMATION_REQUIRE_PYTHON_ZENOH").is_some()
-}
-
 #[test]
+#[ignore = "needs Python's eclipse-zenoh 1.10.2 (pip install eclipse-zenoh==1.10.2)"]
 fn the_python_client_decodes_every_documented_key() {
-    let test = "the_python_client_decodes_every_documented_key";
-    if !python_ready(test, python_zenoh()) {
-        return;
-    }
+    crate::common::require(python_zenoh());
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     // The sim waits for the Python client's liveliness token: it misses nothing.

@@ -1,8 +1,8 @@
 //! The fleet in a ROS 2 graph over rmw_zenoh, checked by a ROS 2 node that
 //! independent code makes (`tests/ros2/ros_node.py`: the Python Zenoh client
 //! and rosbags' Jazzy typestore) through zenohd in rmw_zenohd's place.
-//! `.ci/run` installs them (FORMATION_REQUIRE_PYTHON_ZENOH, FORMATION_ZENOHD);
-//! elsewhere a test says why it skips.
+//! The tests are ignored unless asked for (`cargo test -- --ignored`), and fail
+//! without the tools; `.ci/run` installs them and runs them.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -12,8 +12,7 @@ use std::time::Duration;
 use formation_runtime::fleet::process::{Proc, Signal, free_port, wait_listening};
 
 use crate::cli::Scratch;
-use crate::common::{PATIENT, formation_ok};
-use crate::python::python_ready;
+use crate::common::{PATIENT, formation_ok, require};
 
 const NODE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2/ros_node.py");
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2/fixtures.py");
@@ -31,13 +30,11 @@ fn python_ros() -> Result<(), String> {
     Ok(())
 }
 
-/// A router in rmw_zenohd's place on a free port, or `None` after saying why
-/// `test` skips (a failure where CI requires the tools).
-fn graph_or_skip(test: &str) -> Option<(Proc, String)> {
-    let zenohd = crate::secure::zenohd_or_skip(test)?;
-    if !python_ready(test, python_ros()) {
-        return None;
-    }
+/// A router in rmw_zenohd's place on a free port; a failure without zenohd,
+/// Python's Zenoh or rosbags.
+fn graph() -> (Proc, String) {
+    let zenohd = crate::secure::require_zenohd();
+    require(python_ros());
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let router = Proc::spawn(
@@ -49,7 +46,7 @@ fn graph_or_skip(test: &str) -> Option<(Proc, String)> {
     )
     .unwrap();
     wait_listening(port, Duration::from_secs(30)).unwrap();
-    Some((router, endpoint))
+    (router, endpoint)
 }
 
 /// `ros_node.py watch` on `topic` with `more` of its flags, once it says it
@@ -109,11 +106,9 @@ fn commands(csv: &std::path::Path) -> BTreeMap<u64, (f64, f64)> {
 }
 
 #[test]
+#[ignore = "needs Python's eclipse-zenoh and rosbags (see .ci/run)"]
 fn the_fixtures_are_what_rosbags_and_zenoh_ext_make_now() {
-    let test = "the_fixtures_are_what_rosbags_and_zenoh_ext_make_now";
-    if !python_ready(test, python_ros()) {
-        return;
-    }
+    require(python_ros());
     let o = Command::new("python3").arg(FIXTURES).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let committed = std::fs::read_to_string(concat!(
@@ -129,11 +124,9 @@ fn the_fixtures_are_what_rosbags_and_zenoh_ext_make_now() {
 }
 
 #[test]
+#[ignore = "needs zenohd (deploy/zenohd.sh) and Python's eclipse-zenoh and rosbags (see .ci/run)"]
 fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
-    let name = "a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent";
-    let Some((_router, endpoint)) = graph_or_skip(name) else {
-        return;
-    };
+    let (_router, endpoint) = graph();
     let (node, out) = watch(&endpoint, "/robot_1/command", &["--count", "300"]);
     let dir = Scratch::new("ros2-face");
     let common = [
@@ -219,11 +212,9 @@ fn a_ros2_node_lists_the_fleets_topics_and_echoes_every_command_it_sent() {
 /// base keeps its last command otherwise). The fleet's face runs beside it as
 /// `formation agent ros2`, which the sim awaits, until Ctrl-C.
 #[test]
+#[ignore = "needs zenohd (deploy/zenohd.sh) and Python's eclipse-zenoh and rosbags (see .ci/run)"]
 fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
-    let name = "a_ros2_base_gets_every_command_its_robot_applies_then_zero";
-    let Some((_router, graph)) = graph_or_skip(name) else {
-        return;
-    };
+    let (_router, graph) = graph();
     let (node, out) = watch(
         &graph,
         "/base/cmd_vel",
@@ -334,8 +325,8 @@ fn a_ros2_base_gets_every_command_its_robot_applies_then_zero() {
 /// it moves at that velocity rather than the schedule's, a sample without an
 /// attachment is refused and counted, and lockstep refuses the flag.
 #[test]
+#[ignore = "needs zenohd (deploy/zenohd.sh) and Python's eclipse-zenoh and rosbags (see .ci/run)"]
 fn a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused() {
-    let name = "a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused";
     let lockstep = Command::new(env!("CARGO_BIN_EXE_formation"))
         .args(["run", "--leader-cmd-vel", "/teleop/cmd_vel"])
         .output()
@@ -346,9 +337,7 @@ fn a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused() {
         "{}",
         String::from_utf8_lossy(&lockstep.stderr)
     );
-    let Some((_router, graph)) = graph_or_skip(name) else {
-        return;
-    };
+    let (_router, graph) = graph();
     let (v, w) = (0.13, -0.21);
     let mut teleop = Proc::spawn(
         Command::new("timeout")
@@ -424,7 +413,7 @@ fn a_ros2_teleop_drives_the_leader_and_bare_samples_are_refused() {
     let turn = median(
         middle
             .windows(2)
-            .map(|p| formation_wire::wrap(p[1][2] - p[0][2]) / tc)
+            .map(|p| formation_wire::angle::wrap(p[1][2] - p[0][2]) / tc)
             .collect(),
     );
     assert!(

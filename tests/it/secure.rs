@@ -5,16 +5,16 @@
 //! does change them (the control: it is the ACL that stops the rogue).
 //!
 //! The same configs under the official router, zenohd (issue 13): `.ci/run`
-//! installs it with deploy/zenohd.sh and sets FORMATION_ZENOHD, so there a
-//! missing zenohd fails the tests; elsewhere they say why they skip.
+//! installs it with deploy/zenohd.sh and sets FORMATION_ZENOHD; those tests are
+//! ignored unless asked for, and fail without it.
 
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use formation_robot::Twist;
 use formation_wire::codec;
+use formation_wire::geometry::Twist;
 use formation_wire::msg::Command as Cmd;
 
 use crate::cli::Scratch;
@@ -72,9 +72,9 @@ fn zenohd() -> Result<String, String> {
     Ok(exe)
 }
 
-/// zenohd, or `None` after saying why `test` skips (a failure where CI requires it).
-pub(crate) fn zenohd_or_skip(test: &str) -> Option<String> {
-    crate::common::ready_or_skip(test, zenohd(), "FORMATION_ZENOHD")
+/// zenohd: a test that calls it is ignored unless asked for, and fails without it.
+pub(crate) fn require_zenohd() -> String {
+    crate::common::require(zenohd())
 }
 
 /// A router and the agents of a fleet, as client processes of it.
@@ -292,17 +292,15 @@ fn the_acl_refuses_a_rogue_command_and_lets_the_leader_through() {
 }
 
 #[test]
+#[ignore = "needs zenohd 1.10.2 (deploy/zenohd.sh, then FORMATION_ZENOHD)"]
 fn zenohd_with_the_secure_config_refuses_a_rogue_command() {
-    if let Some(exe) = zenohd_or_skip("zenohd_with_the_secure_config_refuses_a_rogue_command") {
-        assert_the_acl_holds(Router::Zenohd(&exe));
-    }
+    assert_the_acl_holds(Router::Zenohd(&require_zenohd()));
 }
 
 #[test]
+#[ignore = "needs zenohd 1.10.2 (deploy/zenohd.sh, then FORMATION_ZENOHD)"]
 fn a_fleet_through_zenohd_gives_the_offline_metrics() {
-    let Some(exe) = zenohd_or_skip("a_fleet_through_zenohd_gives_the_offline_metrics") else {
-        return;
-    };
+    let exe = require_zenohd();
     let port = free_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let fleet = RouterFleet::start(
@@ -320,22 +318,16 @@ fn a_fleet_through_zenohd_gives_the_offline_metrics() {
 }
 
 #[test]
+#[ignore = "needs zenohd 1.10.2 with its REST and storage plugins (deploy/zenohd.sh) and curl"]
 fn curl_reads_the_latest_estimate_from_zenohd_rest_and_storage() {
-    let test = "curl_reads_the_latest_estimate_from_zenohd_rest_and_storage";
-    let Some(exe) = zenohd_or_skip(test) else {
-        return;
-    };
+    let exe = require_zenohd();
     // deploy/zenohd.sh puts the plugins beside zenohd's bin/, in lib/.
     let plugins = std::path::Path::new(&exe).parent().unwrap().join("../lib");
-    if !plugins.join("libzenoh_plugin_rest.so").is_file() {
-        assert!(
-            std::env::var_os("FORMATION_ZENOHD").is_none(),
-            "required but unavailable: no REST plugin in {}",
-            plugins.display()
-        );
-        eprintln!("SKIPPED {test}: no REST plugin beside {exe}");
-        return;
-    }
+    assert!(
+        plugins.join("libzenoh_plugin_rest.so").is_file(),
+        "this test needs zenohd's REST plugin in {} (deploy/zenohd.sh builds it)",
+        plugins.display()
+    );
     let port = free_port().unwrap();
     let http = free_port().unwrap();
     let fleet = RouterFleet::start(
@@ -498,12 +490,10 @@ fn certificates(dir: &std::path::Path) -> Result<(), String> {
 }
 
 #[test]
+#[ignore = "needs the openssl command, to make the certificates"]
 fn a_fleet_over_tls_gives_the_offline_metrics() {
     let dir = Scratch::new("tls");
-    if let Err(why) = certificates(&dir.0) {
-        eprintln!("SKIPPED a_fleet_over_tls_gives_the_offline_metrics: {why}");
-        return;
-    }
+    crate::common::require(certificates(&dir.0));
     let file = |name: &str| dir.0.join(name).to_str().unwrap().to_string();
     let port = free_port().unwrap();
     let endpoint = format!("tls/localhost:{port}");
@@ -817,10 +807,9 @@ fn every_user_may_do_what_it_was_designed_for_and_nothing_else() {
 }
 
 #[test]
+#[ignore = "needs zenohd 1.10.2 (deploy/zenohd.sh, then FORMATION_ZENOHD)"]
 fn zenohd_enforces_the_same_least_privilege() {
-    if let Some(exe) = zenohd_or_skip("zenohd_enforces_the_same_least_privilege") {
-        assert_least_privilege(Router::Zenohd(&exe));
-    }
+    assert_least_privilege(Router::Zenohd(&require_zenohd()));
 }
 
 /// Issue 16's spoofed token: robot 2's agent is not running, but a client

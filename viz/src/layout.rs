@@ -19,8 +19,14 @@ fn path(value: String, label: String) -> Value {
     json!({"value": value, "label": label, "enabled": true, "timestampMethod": "receiveTime"})
 }
 
-/// A plot panel's config, titled under the key of each app.
+/// Height of one line of a plot's legend in the app (px), with its margins.
+const LEGEND_ROW_PX: usize = 28;
+
+/// A plot panel's config, titled under the key of each app. The legend stands
+/// above the plot, one row a line, so that it hides none of the data (floating,
+/// it covers the first seconds).
 fn plot(title: &str, lines: Vec<Value>) -> Value {
+    let legend_px = LEGEND_ROW_PX * lines.len().max(1) + 8;
     json!({
         "foxglovePanelTitle": title,
         "lichtblickPanelTitle": title,
@@ -28,11 +34,11 @@ fn plot(title: &str, lines: Vec<Value>) -> Value {
         "showXAxisLabels": true,
         "showYAxisLabels": true,
         "showLegend": true,
-        "legendDisplay": "floating",
+        "legendDisplay": "top",
         "showPlotValuesInLegend": false,
         "isSynced": true,
         "xAxisVal": "timestamp",
-        "sidebarDimension": 240
+        "sidebarDimension": legend_px
     })
 }
 
@@ -285,6 +291,14 @@ mod tests {
             if p.starts_with("Plot!") {
                 let title = c["foxglovePanelTitle"].as_str().unwrap();
                 assert_eq!(c["lichtblickPanelTitle"], title);
+                // A floating legend covers the plot's first seconds.
+                assert_eq!(c["legendDisplay"], "top", "{title}");
+                let rows = c["paths"].as_array().unwrap().len();
+                let height = c["sidebarDimension"].as_u64().unwrap() as usize;
+                assert!(
+                    height >= rows * super::LEGEND_ROW_PX,
+                    "{title}: {height} px"
+                );
                 for line in c["paths"].as_array().unwrap() {
                     assert!(!line["label"].as_str().unwrap().is_empty());
                     let value = line["value"].as_str().unwrap();
