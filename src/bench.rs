@@ -196,7 +196,7 @@ fn camera_frame() -> Vec<u8> {
 /// The fleet of a figure with `followers` followers: up to 10 the paper's
 /// scenario with generated followers, one session per robot; from 100 on the
 /// formation tree wedge-N with every node on one session (`run
-/// --one-session`), at Tc = 100 ms in realtime from 1000 on (issue 12's table).
+/// --one-session`), at Tc = 100 ms in realtime from 1000 on (BENCHMARKS.md's table).
 fn fleet_run(followers: u64, clock: ClockMode, seconds: f64) -> FleetRun {
     let tree = followers >= 100;
     FleetRun {

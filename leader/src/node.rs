@@ -578,7 +578,7 @@ impl LeaderNode {
         {
             // Who among the unheard is gone matters only once as many could be
             // gone as are still to be heard: counted over every member at each
-            // view, a tick of q views took O(q^2) (issue 32).
+            // view, a tick of q views took O(q^2).
             let unheard = self.leader.members() - p.heard_count;
             let gone_unheard = if unheard > self.gone.len() + self.silence.silent() {
                 0
@@ -1319,7 +1319,7 @@ mod tests {
             .collect()
     }
 
-    /// Issue 29: a leader cut off keeps its token for its session's lease;
+    /// A leader cut off keeps its token for its session's lease;
     /// the standby takes over on the missing estimates, before the robots'
     /// timeout, and the old leader, healed, stands by for the new one and
     /// takes over again when that one goes.

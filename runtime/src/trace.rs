@@ -1,4 +1,4 @@
-//! The hop trace of this process's drivers (issue 32), and where a lockstep
+//! The hop trace of this process's drivers, and where a lockstep
 //! tick's time goes by it.
 //!
 //! Off unless [`start`]ed; then every driver records, for each sample it

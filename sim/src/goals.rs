@@ -344,7 +344,7 @@ mod tests {
         assert!((pose.x - 1.0).hypot(pose.y + 0.5) < 0.01, "{pose:?}");
     }
 
-    /// The goals of issue 28: over ten seeds, circle-10 and swap-2 with the
+    /// The goals of docs/beyond.md's safety filter: over ten seeds, circle-10 and swap-2 with the
     /// filter keep every pair apart and bring every robot to its goal in the
     /// scenario's time; without it, the same seeds make contact.
     #[test]

@@ -237,7 +237,7 @@ impl SimNode {
         self.stats.hidden_bearings = self.world.hidden();
         // The camera frames first: they start the tick's chain, while the
         // clock and the truth are for observers, and a session's sends go
-        // out one after another (the trace of issue 32: the last robot's frame
+        // out one after another (in `run --trace-hops` the last robot's frame
         // waited some 90 us behind them).
         for f in self.spare.frames.drain(..) {
             self.out

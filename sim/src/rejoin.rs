@@ -173,7 +173,7 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64, outage: Outage) 
 mod tests {
     use super::*;
 
-    /// Issue 28's goal: a follower killed and restarted waits, rejoins clear of
+    /// A follower killed and restarted waits, rejoins clear of
     /// the others, and the formation's error returns to the clean run's.
     #[test]
     fn a_restarted_follower_waits_rejoins_clear_and_the_error_returns() {

@@ -687,7 +687,7 @@ mod tests {
         assert!(!json(&a).contains("unmeasured"));
     }
 
-    /// Issue 15: a leader resumed from another's estimate of tick k sends, from
+    /// A leader resumed from another's estimate of tick k sends, from
     /// tick k + 1, the commands the other would have sent, bit for bit, under
     /// a higher term; resumed a tick late, close to them (the filter predicted
     /// the missed tick with the command held).

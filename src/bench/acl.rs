@@ -1,4 +1,4 @@
-//! What least privilege costs the router (issue 32): the same fleet, an
+//! What least privilege costs the router: the same fleet, an
 //! agent per robot, through a `formation router` with no ACL, with the
 //! configuration `formation secure init` generates for it (every agent its
 //! own user and rules), and with that over mutual TLS; the three runs in

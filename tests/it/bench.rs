@@ -1,4 +1,4 @@
-//! `formation bench --quick` as a smoke test (issue 6): every figure of
+//! `formation bench --quick` as a smoke test: every figure of
 //! BENCHMARKS.md comes out with its goal and ratio. No timing is asserted:
 //! these machines are shared and noisy.
 

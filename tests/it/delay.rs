@@ -1,4 +1,4 @@
-//! The communication delay of the offline simulator (issue 3): zero delay is the
+//! The communication delay of the offline simulator: zero delay is the
 //! undelayed simulator exactly; a full period is a one-tick shift of the command
 //! stream; a fraction of a period switches the command part-way through it.
 

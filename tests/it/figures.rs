@@ -1,4 +1,4 @@
-//! `formation figures` and `formation study` (issue 3): every figure file is a
+//! `formation figures` and `formation study`: every figure file is a
 //! valid image of the stated size, and its data series are those of the same
 //! runs `simulate` and `study delay` make for that seed.
 
@@ -238,7 +238,7 @@ fn ablation_studies_run() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("\"x\" is not a number"));
 }
 
-/// `study safety` (issue 28): its figure and files, rows that agree with the
+/// `study safety`: its figure and files, rows that agree with the
 /// cases' own runs, and a clear refusal of what it does not take.
 #[test]
 fn the_safety_study_writes_its_figure_and_rows() {

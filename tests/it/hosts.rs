@@ -1,4 +1,4 @@
-//! A fleet across hosts (issue 5): the router, the sim, the leader, the robots
+//! A fleet across hosts: the router, the sim, the leader, the robots
 //! and the monitor each in its own network namespace (deploy/netns.sh), in
 //! lockstep through the router, give the metrics of `formation simulate`.
 //! Ignored unless asked for (it needs root); it fails where namespaces cannot be made.

@@ -1,4 +1,4 @@
-//! Memory in long runs (issue 17): `formation run` keeps no per-tick series
+//! Memory in long runs: `formation run` keeps no per-tick series
 //! unless asked (`--out`), so its peak resident memory does not grow with
 //! the run's length. Its latencies are histograms, its metrics sums.
 

@@ -1,5 +1,5 @@
 //! The method's claims, tested on the offline simulator with fixed seeds
-//! (issue tests 3-6, and the index against its true value).
+//! (docs/method.md's tests, and the index against its true value).
 
 use std::f64::consts::FRAC_PI_8;
 
@@ -21,7 +21,7 @@ fn consistent_turning() -> Scenario {
     s
 }
 
-/// Issue 14: every estimator kind, the same claims.
+/// Every estimator kind, the same claims.
 #[test]
 fn ekf_is_consistent_where_observable() {
     for kind in EstimatorKind::ALL {
@@ -344,7 +344,7 @@ fn the_laws_keep_working_under_saturation() {
     }
 }
 
-/// The `gramian` law (issue 14): on `paper` the estimate stays inside 2 sigma,
+/// The `gramian` law: on `paper` the estimate stays inside 2 sigma,
 /// |det J| is above the threshold on most straight ticks once it is active,
 /// one entry per straight tract and no chatter; and on a straight tract five
 /// times the paper's, |psi - psi_des| stays within its documented bound:
@@ -386,7 +386,7 @@ fn gramian_law_keeps_rho_observable_within_its_bearing_bound() {
     assert!(worst <= bound, "|psi - psi_des| reached {worst} > {bound}");
 }
 
-/// Issue 14: the active laws must not sweep a bearing out of a camera's view.
+/// The active laws must not sweep a bearing out of a camera's view.
 /// At 100 degrees the paper's followers are to be 5 degrees inside the edges
 /// of the leader's view, less than the sweep of either active law: without the
 /// view barrier active ticks go unmeasured, with it none do (the only misses

@@ -1,4 +1,4 @@
-//! Injected network delay, jitter, loss and duplication (issue 5): in lockstep
+//! Injected network delay, jitter, loss and duplication: in lockstep
 //! they act in simulation time and reproduce the offline delay study; in
 //! realtime they act on the wall clock without blocking the agents.
 

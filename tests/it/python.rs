@@ -1,5 +1,5 @@
 //! The official Python Zenoh client (eclipse-zenoh, the Rust crate's version)
-//! reads a running fleet's JSON samples on every documented key (issue 5).
+//! reads a running fleet's JSON samples on every documented key.
 //! The test is ignored unless asked for and fails without the client; `.ci/run`
 //! installs it and runs it.
 

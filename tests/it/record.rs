@@ -1,4 +1,4 @@
-//! Recording and replay (issue 5): `formation record` writes MCAP that other
+//! Recording and replay: `formation record` writes MCAP that other
 //! readers open, with raw payloads, decoded JSON with schemas and Foxglove
 //! poses; `formation replay` of the sim's outputs into a fresh leader and fresh
 //! robots gives the recorded estimates and commands byte for byte; a recorder

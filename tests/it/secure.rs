@@ -1,10 +1,10 @@
-//! Access control (issue 5): with deploy/secure/router.json5, agents join the
+//! Access control: with deploy/secure/router.json5, agents join the
 //! router as clients with their credentials; a rogue client that publishes on a
 //! robot's command key is refused, so the run's metrics are those of
 //! `formation simulate`, while the same client with the leader's credentials
 //! does change them (the control: it is the ACL that stops the rogue).
 //!
-//! The same configs under the official router, zenohd (issue 13): `.ci/run`
+//! The same configs under the official router, zenohd: `.ci/run`
 //! installs it with deploy/zenohd.sh and sets FORMATION_ZENOHD; those tests are
 //! ignored unless asked for, and fail without it.
 
@@ -812,7 +812,7 @@ fn zenohd_enforces_the_same_least_privilege() {
     assert_least_privilege(Router::Zenohd(&require_zenohd()));
 }
 
-/// Issue 16's spoofed token: robot 2's agent is not running, but a client
+/// A spoofed token: robot 2's agent is not running, but a client
 /// holding robot 2's credentials declares its token. The sim starts (it sees
 /// every token), robot 2 misses three deadlines, and the fleet goes on
 /// without it: the metrics are those of the offline run with robot 2 hung

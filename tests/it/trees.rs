@@ -1,4 +1,4 @@
-//! Formation trees (issue 12): the paper as a tree file, the built-in large
+//! Formation trees: the paper as a tree file, the built-in large
 //! formations offline, and lockstep over Zenoh equal to `simulate` with one
 //! session per robot, with every robot on one session, and with every node
 //! of the fleet on one session.

@@ -1,4 +1,4 @@
-//! The agents over Zenoh (issue 4), on loopback only, each test on its own
+//! The agents over Zenoh, on loopback only, each test on its own
 //! ports, every await under a timeout, every child process killed on drop.
 
 use std::process::{Command, Stdio};

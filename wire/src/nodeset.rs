@@ -1,5 +1,5 @@
-//! Many nodes behind one driver and one session (issue 12: a 100-robot fleet
-//! is then a handful of sessions, not a hundred). A [`NodeSet`] is itself a
+//! Many nodes behind one driver and one session (a 100-robot fleet is then
+//! a handful of sessions, not a hundred). A [`NodeSet`] is itself a
 //! [`Node`]: its subscriptions and publications are the union of its nodes',
 //! a sample goes to the nodes that subscribed to its key, presence to every
 //! node, timeouts to the nodes that are due, and it is done once every node is.

@@ -1,5 +1,5 @@
-//! A node's publishers, each of which puts only while someone reads its key
-//! (issue 32): Zenoh's matching listener keeps, per publisher, whether a
+//! A node's publishers, each of which puts only while someone reads its key:
+//! Zenoh's matching listener keeps, per publisher, whether a
 //! subscriber matches, by callback rather than a question per put. At a
 //! thousand robots on one session that spares the encoding and the routing
 //! of some 4000 samples a tick that no other session reads.
@@ -166,7 +166,7 @@ impl Publishers {
     /// Puts the samples that may drop, kept since the node last went quiet:
     /// in realtime the truth and the estimates, which only observers read,
     /// so that a whole fleet's node set hands its robots their commands
-    /// before it encodes a hundred estimates (issue 32).
+    /// before it encodes a hundred estimates (BENCHMARKS.md).
     pub(super) async fn put_later(&mut self, bus: &Bus, rec: &Recorder) -> Result<()> {
         let mut later = std::mem::take(&mut self.later);
         for (i, payload) in later.drain(..) {

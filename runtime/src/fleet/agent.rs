@@ -559,7 +559,7 @@ pub async fn run_agent(
     // A host of the whole fleet hands a lockstep tick's samples round inside
     // its node set; what it sends out (truth and estimates, some 960 samples a
     // tick at wedge-1000) is for observers, on no tick's chain, so batching
-    // holds up no tick: 42 ms a tick there express, 17 ms batched (issue 32).
+    // holds up no tick: 42 ms a tick there express, 17 ms batched (BENCHMARKS.md).
     let whole_fleet = *role == Role::Host && ids.ids().len() == s.followers() + 1;
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
