@@ -10,17 +10,19 @@ use formation_leader::control::{ActiveLaw, feedback_linearise, standard_p};
 use formation_leader::ekf::{Ekf, EkfConfig, EstimatorKind};
 use formation_leader::gramian::{GramianConfig, Planner, Plant};
 use formation_leader::observability::{det_j, nominal_index};
-use formation_leader::{ControllerKind, Leader, LeaderOutput};
-use formation_robot::agent::Robot;
-use formation_robot::{Limits, Polar, RobotId, Twist};
+use formation_leader::{ControllerKind, Pairs, PairsOutput};
+use formation_robot::Limits;
+use formation_robot::body::Robot;
 use formation_sim::Scenario;
 use formation_sim::world::{Actuation, World};
 use formation_wire::codec::{self, Format};
-use formation_wire::msg::{Clock, Estimate, Guard, Message, ViewAngles, Wheels};
+use formation_wire::geometry::{Polar, Twist};
+use formation_wire::msg::RobotId;
+use formation_wire::msg::{Clock, Estimate, Guard, Message, View, Wheels};
 
 fn method(c: &mut Criterion) {
     let s = Scenario::paper();
-    let cfg = s.leader_config(ControllerKind::Switching, 0);
+    let cfg = s.pairs_config(ControllerKind::Switching, 0);
     let f = cfg.followers[0].clone();
     let (uf, ul) = (Twist::new(0.3, 0.1), Twist::new(0.3, 0.39));
     let s_hat = Polar {
@@ -106,13 +108,13 @@ fn method(c: &mut Criterion) {
         let mut robots: Vec<Robot> = (0..=q)
             .map(|id| Robot::new(id as RobotId, 5, Limits::NONE))
             .collect();
-        let views: Vec<ViewAngles> = frames
+        let views: Vec<View> = frames
             .iter()
             .zip(&mut robots)
             .map(|(f, r)| r.view(f.clone()))
             .collect();
-        let mut leader = Leader::new(s.leader_config(ControllerKind::Switching, 0));
-        let mut out = LeaderOutput::default();
+        let mut leader = Pairs::new(s.pairs_config(ControllerKind::Switching, 0));
+        let mut out = PairsOutput::default();
         let mut tick = 0;
         group.throughput(Throughput::Elements(q as u64));
         group.bench_with_input(BenchmarkId::from_parameter(q), &q, |b, _| {
@@ -148,9 +150,13 @@ fn method(c: &mut Criterion) {
     let mut world = World::new(&s, 1);
     let mut frames = Vec::new();
     world.cameras(&mut frames);
-    let mut leader = Leader::new(cfg.clone());
-    let mut out = LeaderOutput::default();
-    leader.step(0, Twist::ZERO, &frames, &mut out);
+    let views: Vec<View> = frames
+        .iter()
+        .map(|f| Robot::new(f.robot, 5, Limits::NONE).view(f.clone()))
+        .collect();
+    let mut leader = Pairs::new(cfg.clone());
+    let mut out = PairsOutput::default();
+    leader.step(0, Twist::ZERO, &views, &mut out);
     codec_bench(
         c,
         "Clock",
@@ -159,7 +165,8 @@ fn method(c: &mut Criterion) {
             time: 0.07,
         },
     );
-    codec_bench(c, "ViewAngles", &frames[0]);
+    codec_bench(c, "CameraFrame", &frames[0]);
+    codec_bench(c, "View", &views[0]);
     codec_bench(c, "Command", &out.commands[1]);
     codec_bench(
         c,

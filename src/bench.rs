@@ -8,9 +8,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
 use formation_leader::ControllerKind;
-use formation_sim::{Lockstep, Scenario, run_batch, run_metrics};
+use formation_sim::{OfflineBus, Scenario, run_batch, run_metrics};
 use formation_wire::codec;
-use formation_wire::msg::{Sighting, ViewAngles};
+use formation_wire::msg::{CameraFrame, Sighting};
 use serde::Serialize;
 
 use formation_runtime::ClockMode;
@@ -135,7 +135,7 @@ fn leader_cost_ns(q: usize, ticks: u64) -> f64 {
     // Every timed tick inside the run (past its end a step does nothing), the
     // schedule's last segment held.
     s.duration = s.duration.max((ticks + 1) as f64 * s.tc);
-    let mut lockstep = Lockstep::new(&s, ControllerKind::Switching, 1);
+    let mut lockstep = OfflineBus::new(&s, ControllerKind::Switching, 1);
     let mut spent = Duration::ZERO;
     for _ in 0..ticks {
         lockstep.step_wrapping_leader(
@@ -169,7 +169,7 @@ fn safety_filter_ns(n: u32) -> f64 {
     let t = Instant::now();
     for i in 0..n {
         let w = f64::from(i % 100) / 10.0 - 5.0;
-        let nominal = formation_robot::Twist::new(1.0, w);
+        let nominal = formation_wire::geometry::Twist::new(1.0, w);
         std::hint::black_box(filter(&cfg, std::hint::black_box(nominal), &ring));
     }
     t.elapsed().as_secs_f64() * 1e9 / f64::from(n)
@@ -177,7 +177,7 @@ fn safety_filter_ns(n: u32) -> f64 {
 
 /// A camera frame of the paper scenario, as the sim publishes it to robot 0.
 fn camera_frame() -> Vec<u8> {
-    let frame = ViewAngles {
+    let frame = CameraFrame {
         tick: 1234,
         robot: 0,
         sightings: (1..=2)
@@ -188,7 +188,6 @@ fn camera_frame() -> Vec<u8> {
             })
             .collect(),
         proximity: Default::default(),
-        applied: None,
     };
     codec::encode(&frame).expect("a frame encodes")
 }

@@ -9,7 +9,7 @@ mod router;
 mod run;
 mod secure;
 mod soak;
-mod view;
+mod watch;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -59,7 +59,7 @@ enum Command {
     /// Republish a recording with its original timing (or serve it to Foxglove).
     Replay(record::ReplayArgs),
     /// Watch a running fleet live in the Foxglove app (on this host with no flags).
-    View(view::ViewArgs),
+    Watch(watch::WatchArgs),
     /// Measure every figure of BENCHMARKS.md against its goal.
     Bench(bench::BenchArgs),
     /// The fault campaign of RELIABILITY.md: loss, delay, duplication, kills, a pause, a router restart.
@@ -478,7 +478,7 @@ fn main() -> ExitCode {
         Command::Secure(args) => secure::secure(args),
         Command::Record(args) => tokio_main(record::record(args)),
         Command::Replay(args) => tokio_main(record::replay(args)),
-        Command::View(args) => tokio_main(view::view(args)),
+        Command::Watch(args) => tokio_main(watch::watch(args)),
         Command::Bench(args) => bench::bench(args),
         Command::Chaos(args) => chaos::chaos(args),
     };

@@ -22,7 +22,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use formation_sim::Scenario;
 use formation_viz::playback::Recorded;
-use formation_viz::{Frame, Viewer, raw};
+use formation_viz::{ChannelMessage, Watch, raw};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
@@ -50,7 +50,7 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: at Ctrl-C).
     #[arg(long)]
     duration_s: Option<f64>,
-    /// The scenario the fleet runs, for the view channels' nominal positions
+    /// The scenario the fleet runs, for the watch channels' nominal positions
     /// and threshold.
     #[arg(long, default_value = "paper")]
     scenario: String,
@@ -64,10 +64,10 @@ struct Sink {
     raw: HashMap<(String, String), u16>,
     /// The schema of the raw channels, once one is made.
     raw_schema: Option<u16>,
-    /// The view's channels by topic.
+    /// The watch's channels by topic.
     views: HashMap<String, u16>,
     schemas: HashMap<(String, String), u16>,
-    viewer: Viewer,
+    viewer: Watch,
     sequence: u32,
     samples: u64,
     /// Samples written, by key.
@@ -75,7 +75,7 @@ struct Sink {
 }
 
 impl Sink {
-    fn create(path: &Path, viewer: Viewer) -> Result<Sink> {
+    fn create(path: &Path, viewer: Watch) -> Result<Sink> {
         let file =
             File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         let writer = mcap::WriteOptions::new()
@@ -97,8 +97,8 @@ impl Sink {
         })
     }
 
-    /// The channel of a view frame's topic, made with its schema the first time.
-    fn view_channel(&mut self, frame: &Frame) -> Result<u16> {
+    /// The channel of a watch message's topic, made with its schema the first time.
+    fn view_channel(&mut self, frame: &ChannelMessage) -> Result<u16> {
         if let Some(id) = self.views.get(&frame.topic) {
             return Ok(*id);
         }
@@ -165,7 +165,7 @@ impl Sink {
             }
         };
         self.put(raw, r.received_ns, r.published_ns, &raw::wrap(&r.payload))?;
-        // The live view's channels too, stamped with the receive time like the raw ones.
+        // The live watch's channels too, stamped with the receive time like the raw ones.
         if let Some((fleet, key)) = Key::split(&r.key)
             && let Some(Ok(payload)) =
                 Payload::decode(&key, &r.payload, Format::of_encoding(&r.encoding))
@@ -219,8 +219,8 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         args.keys.clone()
     };
     KeyFilter::parse(&keys)?;
-    // What is subscribed already says which fleets; the view follows them one at a time.
-    let viewer = Viewer::new(
+    // What is subscribed already says which fleets; the watch follows them one at a time.
+    let viewer = Watch::new(
         Scenario::load(&args.scenario)?,
         None,
         Duration::from_secs(1),
@@ -242,7 +242,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         .duration_s
         .map(|s| started + Duration::from_secs_f64(s.max(0.0)));
     let mut flush = tokio::time::interval(Duration::from_secs(1));
-    let silence = tokio::time::sleep(crate::view::SILENCE);
+    let silence = tokio::time::sleep(crate::watch::SILENCE);
     tokio::pin!(silence);
     let mut hinted = false;
     // Registered once, before the loop: a signal between two turns is kept, not lost.
@@ -261,7 +261,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
                 hinted = true;
                 if sink.samples == 0 {
                     let names: Vec<&str> = fleets.iter().map(Fleet::name).collect();
-                    eprintln!("{}", crate::view::silence_hint("the recorder", &names.join(", ")));
+                    eprintln!("{}", crate::watch::silence_hint("the recorder", &names.join(", ")));
                 }
             }
             _ = interrupt.recv() => break,
@@ -323,7 +323,7 @@ pub struct ReplayArgs {
     /// How long to wait for them (s).
     #[arg(long, default_value_t = 30.0)]
     startup_s: f64,
-    /// Serve the recording's view channels to the Foxglove app on this
+    /// Serve the recording's watch channels to the Foxglove app on this
     /// address (default 127.0.0.1:8765) instead of republishing on Zenoh; the
     /// app's play, pause, speed and seek work. Ends at Ctrl-C.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
@@ -414,7 +414,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
     Ok(tools::close(session, Duration::from_secs(5)).await?)
 }
 
-/// `replay --foxglove`: the recording's view channels to the Foxglove app.
+/// `replay --foxglove`: the recording's watch channels to the Foxglove app.
 async fn replay_to_foxglove(args: &ReplayArgs, addr: &str) -> Result<()> {
     if args.speed == 0.0 {
         bail!("--foxglove plays at a speed > 0 (the app can change it)");

@@ -74,9 +74,9 @@ pub struct RunArgs {
     /// each: FILE's name with `-<controller>` before its extension.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
-    /// Serve a live view to the Foxglove app on this address (default
+    /// Serve a live watch to the Foxglove app on this address (default
     /// 127.0.0.1:8765; open the app, "Open connection", ws://ADDR, and load
-    /// docs/foxglove-layout.json, or the layout `formation view --layout`
+    /// docs/foxglove-layout.json, or the layout `formation watch --layout`
     /// writes for a larger fleet).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
     foxglove: Option<String>,
@@ -143,7 +143,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     };
     let hub = LocalHub::open().await?;
     let mut notice = Some(hub.notice());
-    // The view and the ROS 2 face join the hub as a tool would, on one peer
+    // The watch and the ROS 2 face join the hub as a tool would, on one peer
     // session, which links to the fleet's peers itself (the hub routes only
     // what routers and clients send).
     let tools = match args.foxglove.is_some() || args.ros2 {
@@ -158,7 +158,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         false => None,
     };
     let view = match (&args.foxglove, &tools) {
-        (Some(addr), Some(session)) => Some(crate::view::start(addr, &s, None, session).await?),
+        (Some(addr), Some(session)) => Some(crate::watch::start(addr, &s, None, session).await?),
         _ => None,
     };
     let ros2 = match (args.ros2, &tools) {
@@ -185,7 +185,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
             recording,
         };
         if args.trace_hops.is_some() {
-            formation_runtime::trace::start();
+            formation_runtime::hops::start();
         }
         let (finished, fig, account) = run_law(&args, &s, c, on, &mut notice).await?;
         if let Some(path) = &args.trace_hops {
@@ -193,7 +193,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
                 1 => path.clone(),
                 _ => suffixed(path, c.as_str()),
             };
-            write_hops(&path, c, &formation_runtime::trace::stop())?;
+            write_hops(&path, c, &formation_runtime::hops::stop())?;
         }
         accounts.extend(account);
         let trace = finished.trace();
@@ -204,7 +204,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
         figures.push(fig);
     }
     if let Some(view) = view {
-        eprintln!("{}", crate::view::stop(view).await?);
+        eprintln!("{}", crate::watch::stop(view).await?);
     }
     let ros = ros2.map(|[_, ros]| ros);
     for session in [tools, ros].into_iter().flatten() {
@@ -389,7 +389,7 @@ fn runtime_table(figures: &[RuntimeFigures], accounts: &[LawRecording]) -> Strin
 fn write_hops(
     path: &std::path::Path,
     c: ControllerKind,
-    events: &[formation_runtime::trace::Event],
+    events: &[formation_runtime::hops::Event],
 ) -> Result<()> {
     use std::io::Write as _;
     let file =
@@ -401,7 +401,7 @@ fn write_hops(
         writeln!(out).with_context(cannot)?;
     }
     out.flush().with_context(cannot)?;
-    let chains = formation_runtime::trace::TickChains::of(events);
+    let chains = formation_runtime::hops::TickChains::of(events);
     eprintln!(
         "{}: {} driver events traced to {}",
         c.as_str(),

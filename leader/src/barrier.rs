@@ -11,7 +11,8 @@
 //! exponentially, and a bearing already past it is pushed back.
 
 use formation_robot::camera::View;
-use formation_robot::{Polar, Twist, wrap};
+use formation_wire::angle::wrap;
+use formation_wire::geometry::{Polar, Twist};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -126,8 +127,9 @@ impl ViewBarrier {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use formation_robot::PolarGeometry;
     use formation_robot::camera::{beta_from_bearings, follower_view, leader_view};
-    use formation_robot::{PolarGeometry, Pose};
+    use formation_wire::geometry::Pose;
     use proptest::prelude::*;
     use std::f64::consts::PI;
 

@@ -5,7 +5,9 @@
 //! they differ only in p. Under the active law the psi row of p is exactly
 //! c(t) - wL (eps cancels), so psi' + wL = c(t) and det J = c(t) / rho.
 
-use formation_robot::{Polar, Twist, wrap};
+use formation_wire::geometry::{Polar, Twist};
+
+use formation_wire::angle::wrap;
 use formation_wire::msg::Resume;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};

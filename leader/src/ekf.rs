@@ -9,7 +9,9 @@
 //! the first-estimates Jacobian) and in the coordinates of rho (inverse
 //! distance). State and covariance are kept in [rho, psi, beta] for all.
 
-use formation_robot::{Polar, Twist, wrap};
+use formation_wire::geometry::{Polar, Twist};
+
+use formation_wire::angle::wrap;
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

@@ -18,7 +18,9 @@
 //! that lies in the way (the part of the way into the body turned along it),
 //! so it never rests in front of one.
 
-use formation_robot::{Polar, wrap};
+use formation_wire::geometry::Polar;
+
+use formation_wire::angle::wrap;
 use serde::{Deserialize, Serialize};
 
 /// How a rejoin's reference moves.

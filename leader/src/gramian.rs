@@ -21,7 +21,11 @@
 //! feedback, so that no excitation is spent while rho is known well enough.
 //! docs/beyond.md has the derivation and the cost.
 
-use formation_robot::{Limits, Polar, Twist, wrap};
+use formation_robot::Limits;
+
+use formation_wire::geometry::{Polar, Twist};
+
+use formation_wire::angle::wrap;
 use formation_wire::msg::Resume;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};

@@ -3,7 +3,9 @@
 //! discretisation (exact under a zero-order hold, with its exact Jacobian) that
 //! the EKF predicts with.
 
-use formation_robot::{Polar, Twist, wrap};
+use formation_wire::geometry::{Polar, Twist};
+
+use formation_wire::angle::wrap;
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
 
 /// [rho, psi, beta] as a vector.
@@ -189,7 +191,8 @@ pub fn discretise(x: &State, uf: Twist, ul: Twist, d: f64, h: f64) -> (State, Ma
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::{PolarGeometry, Pose, Unicycle};
+    use formation_robot::{PolarGeometry, Unicycle};
+    use formation_wire::geometry::Pose;
     use proptest::prelude::*;
     use std::f64::consts::PI;
 

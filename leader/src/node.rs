@@ -17,7 +17,7 @@
 //! the leader's liveliness token goes, or the views of
 //! [`SILENT_LEADER_TICKS`] ticks came with no estimate (a leader cut off keeps
 //! its token for its session's lease), it takes over in the next term from
-//! that estimate ([`Leader::resume`]), running the collected ticks at once. A
+//! that estimate ([`Pairs::resume`]), running the collected ticks at once. A
 //! leader that hears an estimate of a higher term than its own steps down: it
 //! withdraws its leader token and becomes the new leader's standby, so a
 //! leader cut off and healed never commands again unless the new one goes.
@@ -26,22 +26,22 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
 use formation_robot::Limits;
-use formation_robot::netem::{Fate, NetChannel};
 use formation_wire::geometry::Twist;
+use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Command, Estimate, RobotId, Tick, ViewAngles};
+use formation_wire::msg::{Command, Estimate, RobotId, Tick, View};
 use formation_wire::protocol::{
     Departures, DropReason, Input, Node, Notice, Outbox, Output, PRESENCE_GRACE, Payload,
     Publication, SIM_GONE_ENDS_THE_RUN, Silence, Subscription,
 };
 
-use crate::leader::{Leader, LeaderConfig, LeaderOutput};
+use crate::pairs::{Pairs, PairsConfig, PairsOutput};
 
 /// What the leader node needs to know of the run.
 #[derive(Clone, Debug)]
 pub struct LeaderNodeConfig {
     /// The leader state machine's configuration.
-    pub leader: LeaderConfig,
+    pub pairs: PairsConfig,
     /// Robots of the fleet, the leader's body included.
     pub robots: usize,
     /// The tick count that marks the end of the run.
@@ -99,7 +99,7 @@ struct Standby {
 /// injected impairment is heard but not used), the parent's command when
 /// the parent is a follower, and when the first of them came.
 struct Pending {
-    views: Vec<ViewAngles>,
+    views: Vec<View>,
     /// Index = member slot: a lookup, not a search, so a tick costs O(children).
     heard: Vec<bool>,
     heard_count: usize,
@@ -129,7 +129,7 @@ impl ViewLink {
 
 /// The leader's node (see the module doc).
 pub struct LeaderNode {
-    leader: Leader,
+    pairs: Pairs,
     robots: usize,
     ticks: Tick,
     deadline: Duration,
@@ -140,7 +140,7 @@ pub struct LeaderNode {
     commanded_parent: Option<RobotId>,
     /// The parent's last command, held through a tick that brought none.
     parent_velocity: Twist,
-    step: LeaderOutput,
+    step: PairsOutput,
     pending: BTreeMap<Tick, Pending>,
     /// The entries of ticks run, emptied, for the next ticks: a tick allocates nothing.
     spare: Vec<Pending>,
@@ -178,9 +178,9 @@ impl LeaderNode {
             .chain(std::iter::repeat_with(|| None))
             .take(cfg.robots)
             .collect();
-        let commanded_parent = (cfg.leader.parent != 0).then_some(cfg.leader.parent);
+        let commanded_parent = (cfg.pairs.parent != 0).then_some(cfg.pairs.parent);
         LeaderNode {
-            leader: Leader::new(cfg.leader),
+            pairs: Pairs::new(cfg.pairs),
             commanded_parent,
             parent_velocity: Twist::ZERO,
             robots: cfg.robots,
@@ -189,7 +189,7 @@ impl LeaderNode {
             gone_after_misses: cfg.gone_after_misses,
             realtime: cfg.realtime,
             links,
-            step: LeaderOutput::default(),
+            step: PairsOutput::default(),
             pending: BTreeMap::new(),
             spare: Vec::new(),
             gone: BTreeSet::new(),
@@ -217,8 +217,8 @@ impl LeaderNode {
     }
 
     /// The state machine inside.
-    pub fn leader(&self) -> &Leader {
-        &self.leader
+    pub fn pairs(&self) -> &Pairs {
+        &self.pairs
     }
 
     /// Makes the entry of `tick` when its first sample comes; false (and the
@@ -231,7 +231,7 @@ impl LeaderNode {
             );
             return false;
         }
-        let members = self.leader.members();
+        let members = self.pairs.members();
         let spare = &mut self.spare;
         self.pending
             .entry(tick)
@@ -255,7 +255,7 @@ impl LeaderNode {
         true
     }
 
-    fn on_view(&mut self, now: Instant, key: Key, v: ViewAngles) {
+    fn on_view(&mut self, now: Instant, key: Key, v: View) {
         self.last_view = Some(now);
         let (robot, tick) = (v.robot, v.tick);
         if key != Key::View(robot) {
@@ -265,7 +265,7 @@ impl LeaderNode {
             );
             return;
         }
-        let Some(slot) = self.leader.member(robot) else {
+        let Some(slot) = self.pairs.member(robot) else {
             self.out
                 .drop(DropReason::UnknownRobot, format!("view of robot {robot}"));
             return;
@@ -367,8 +367,8 @@ impl LeaderNode {
     /// Another leader's estimate for this parent: a standby keeps the newest
     /// of the highest term; a leader of a lower term steps down to standby.
     fn on_estimate(&mut self, key: Key, e: Estimate) {
-        let term = self.leader.config().term;
-        if key != Key::Estimate(self.leader.parent()) {
+        let term = self.pairs.config().term;
+        if key != Key::Estimate(self.pairs.parent()) {
             self.out.drop(
                 DropReason::KeyMismatch,
                 format!("estimate on {}", key.relative()),
@@ -395,7 +395,7 @@ impl LeaderNode {
             None if e.term == term => return,
             None => {
                 self.out.notice(Notice::SteppedDown {
-                    parent: self.leader.parent(),
+                    parent: self.pairs.parent(),
                     term,
                     newer: e.term,
                 });
@@ -409,7 +409,7 @@ impl LeaderNode {
                 });
                 self.out.push(Output::Ready(Who::new(
                     Role::Standby,
-                    u32::from(self.leader.parent()),
+                    u32::from(self.pairs.parent()),
                 )));
                 standby
             }
@@ -452,36 +452,36 @@ impl LeaderNode {
             return;
         };
         self.out.push(Output::Withdraw(standby_who));
-        let mut cfg = self.leader.config().clone();
+        let mut cfg = self.pairs.config().clone();
         let parent = cfg.parent;
         let last = standby.last.as_ref().map(|e| e.tick);
-        self.leader = match &standby.last {
+        self.pairs = match &standby.last {
             Some(e) => {
                 // The parent's velocity the old leader last used, held.
                 if let Some(f) = e.followers.first() {
                     self.parent_velocity = f.resume.ul;
                 }
-                Leader::resume(cfg, e, e.tick + 1)
+                Pairs::resume(cfg, e, e.tick + 1)
             }
             None => {
                 cfg.term += 1;
-                Leader::new(cfg)
+                Pairs::new(cfg)
             }
         };
         // The robots' presence as this node has followed it.
         for robot in self
-            .leader
+            .pairs
             .member_ids()
             .filter(|&r| r > 0)
             .collect::<Vec<_>>()
         {
             let up = !self.is_gone(robot);
-            self.leader.set_present(robot, up);
+            self.pairs.set_present(robot, up);
         }
         self.forget_run_ticks();
         self.out.notice(Notice::TookOver {
             parent,
-            term: self.leader.config().term,
+            term: self.pairs.config().term,
             tick: self.next,
             last,
         });
@@ -506,7 +506,7 @@ impl LeaderNode {
             let last = last.expect("silent");
             let newest = self.pending.keys().next_back().copied().unwrap_or(last);
             self.out.notice(Notice::LeaderSilent {
-                parent: self.leader.parent(),
+                parent: self.pairs.parent(),
                 last,
                 ticks: newest - last,
             });
@@ -518,7 +518,7 @@ impl LeaderNode {
 
     /// The token of the leader of this node's parent.
     fn leader_who(&self) -> Who {
-        Who::new(Role::Leader, u32::from(self.leader.parent()))
+        Who::new(Role::Leader, u32::from(self.pairs.parent()))
     }
 
     /// Gone by its token or by silence: not waited for nor commanded.
@@ -529,7 +529,7 @@ impl LeaderNode {
     /// Tells the state machine whether `robot` is there, if that changed.
     fn presence_changed(&mut self, robot: RobotId) {
         let up = !self.is_gone(robot);
-        if robot > 0 && self.leader.set_present(robot, up) {
+        if robot > 0 && self.pairs.set_present(robot, up) {
             self.out.notice(if up {
                 Notice::FollowerBack(robot)
             } else {
@@ -541,7 +541,7 @@ impl LeaderNode {
     /// A tick run past its deadline: each member not heard, not gone, missed it.
     fn count_misses(&mut self, tick: Tick, heard: &[bool]) {
         let unheard: Vec<RobotId> = self
-            .leader
+            .pairs
             .member_ids()
             .zip(heard)
             .filter(|(id, heard)| !**heard && !self.is_gone(*id))
@@ -549,7 +549,7 @@ impl LeaderNode {
             .collect();
         if !unheard.is_empty() {
             self.out.notice(Notice::PastDeadline {
-                parent: self.leader.parent(),
+                parent: self.pairs.parent(),
                 tick,
                 unheard: unheard.len() as u32,
             });
@@ -579,11 +579,11 @@ impl LeaderNode {
             // Who among the unheard is gone matters only once as many could be
             // gone as are still to be heard: counted over every member at each
             // view, a tick of q views took O(q^2).
-            let unheard = self.leader.members() - p.heard_count;
+            let unheard = self.pairs.members() - p.heard_count;
             let gone_unheard = if unheard > self.gone.len() + self.silence.silent() {
                 0
             } else {
-                self.leader
+                self.pairs
                     .member_ids()
                     .zip(&p.heard)
                     .filter(|(id, heard)| !**heard && self.is_gone(*id))
@@ -593,7 +593,7 @@ impl LeaderNode {
                 || self
                     .commanded_parent
                     .is_none_or(|parent| self.gone.contains(&parent));
-            let complete = p.heard_count + gone_unheard >= self.leader.members() && parent_heard;
+            let complete = p.heard_count + gone_unheard >= self.pairs.members() && parent_heard;
             let overtaken = self.realtime && self.pending.len() > 1;
             if !(complete || overtaken || now >= p.first + self.deadline) {
                 break;
@@ -606,15 +606,15 @@ impl LeaderNode {
                 let fresh = self
                     .drive
                     .filter(|(_, at)| now.saturating_duration_since(*at) <= s.timeout);
-                self.leader.steer(fresh.map_or(Twist::ZERO, |(u, _)| u));
+                self.pairs.steer(fresh.map_or(Twist::ZERO, |(u, _)| u));
             }
-            self.leader
+            self.pairs
                 .step(tick, self.parent_velocity, &p.views, &mut self.step);
             for c in &self.step.commands {
                 self.out.publish(Key::Cmd(c.robot), Payload::Command(*c));
             }
             self.out.publish(
-                Key::Estimate(self.leader.parent()),
+                Key::Estimate(self.pairs.parent()),
                 Payload::Estimate(self.step.estimate.clone()),
             );
             self.next = tick + 1;
@@ -641,7 +641,7 @@ impl LeaderNode {
     /// `standby/<parent>` while a standby.
     pub fn who(&self) -> Who {
         match self.standby {
-            Some(_) => Who::new(Role::Standby, u32::from(self.leader.parent())),
+            Some(_) => Who::new(Role::Standby, u32::from(self.pairs.parent())),
             None => self.leader_who(),
         }
     }
@@ -656,10 +656,10 @@ impl Node for LeaderNode {
     fn subscriptions(&self) -> Vec<Subscription> {
         // A node that serves the whole fleet (the paper's) takes every view
         // with one wildcard; the others name their members' views.
-        let views: Vec<Selector> = if self.leader.members() >= self.robots {
+        let views: Vec<Selector> = if self.pairs.members() >= self.robots {
             vec![Selector::Views]
         } else {
-            self.leader
+            self.pairs
                 .member_ids()
                 .map(|id| Selector::Key(Key::View(id)))
                 .collect()
@@ -670,7 +670,7 @@ impl Node for LeaderNode {
             // Another leader's estimates: a standby follows them, a leader
             // steps down on one of a higher term.
             .chain([
-                Selector::Key(Key::Estimate(self.leader.parent())),
+                Selector::Key(Key::Estimate(self.pairs.parent())),
                 Selector::Key(Key::Clock),
             ])
             .map(|selector| Subscription {
@@ -683,14 +683,14 @@ impl Node for LeaderNode {
     fn publications(&self) -> Vec<Publication> {
         let root = self.commanded_parent.is_none().then_some(0);
         root.into_iter()
-            .chain(self.leader.config().followers.iter().map(|f| f.robot))
+            .chain(self.pairs.config().followers.iter().map(|f| f.robot))
             .map(|id| Publication {
                 key: Key::Cmd(id),
                 must_arrive: true,
                 looped_back: false,
             })
             .chain([Publication {
-                key: Key::Estimate(self.leader.parent()),
+                key: Key::Estimate(self.pairs.parent()),
                 // A lockstep run's metrics need every estimate; in realtime it may drop.
                 must_arrive: !self.realtime,
                 looped_back: false,
@@ -709,7 +709,7 @@ impl Node for LeaderNode {
         match input {
             Input::Sample {
                 key,
-                payload: Payload::ViewAngles(v),
+                payload: Payload::View(v),
             } => self.on_view(now, key, v),
             Input::Sample {
                 key,
@@ -770,12 +770,12 @@ impl Node for LeaderNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::leader::tests::config;
+    use crate::pairs::tests::config;
     use formation_wire::msg::{Clock, Command, Sighting};
 
     fn node(realtime: bool) -> LeaderNode {
         LeaderNode::new(LeaderNodeConfig {
-            leader: config(),
+            pairs: config(),
             robots: 3,
             ticks: 100,
             deadline: Duration::from_millis(50),
@@ -810,11 +810,10 @@ mod tests {
         };
         Input::sample(
             Key::View(robot),
-            Payload::ViewAngles(ViewAngles {
+            Payload::View(View {
                 tick,
                 robot,
                 sightings: sightings.into(),
-                proximity: Default::default(),
                 applied: None,
             }),
         )
@@ -922,7 +921,7 @@ mod tests {
         plain.handle(ms(t0, 5), Input::Drive(Twist::new(0.2, 0.0)));
         assert_eq!(
             body(&mut plain, 0, ms(t0, 10)),
-            plain.leader().config().profile.at(0)
+            plain.pairs().config().profile.at(0)
         );
     }
 
@@ -1036,7 +1035,7 @@ mod tests {
             n.handle(t0, view(1, r));
         }
         assert_eq!(commands(&mut n).len(), 3);
-        let back = n.leader().presence().find(|(id, _)| *id == 2).unwrap();
+        let back = n.pairs().presence().find(|(id, _)| *id == 2).unwrap();
         assert!(back.1);
     }
 
@@ -1106,12 +1105,12 @@ mod tests {
     /// commands the children only.
     #[test]
     fn a_follower_parents_node_waits_for_the_parents_command() {
-        let mut leader = config();
-        leader.parent = 1;
-        leader.followers[0].robot = 2;
-        leader.followers[1].robot = 3;
+        let mut pairs = config();
+        pairs.parent = 1;
+        pairs.followers[0].robot = 2;
+        pairs.followers[1].robot = 3;
         let mut n = LeaderNode::new(LeaderNodeConfig {
-            leader,
+            pairs,
             robots: 4,
             ticks: 100,
             deadline: Duration::from_millis(50),
@@ -1139,11 +1138,10 @@ mod tests {
         let view = |robot: RobotId, sightings: Vec<Sighting>| {
             Input::sample(
                 Key::View(robot),
-                Payload::ViewAngles(ViewAngles {
+                Payload::View(View {
                     tick: 0,
                     robot,
                     sightings: sightings.into(),
-                    proximity: Default::default(),
                     applied: None,
                 }),
             )

@@ -2,7 +2,7 @@
 //! the model form of docs/method.md §4 so that no noisy bearing is differentiated:
 //! psi' + wL = (-vF sin g + d wF cos g + vL sin psi) / rho.
 
-use formation_robot::{Polar, Twist};
+use formation_wire::geometry::{Polar, Twist};
 
 use crate::model::{self};
 

@@ -1,7 +1,9 @@
 //! The leader's own velocity profile: piecewise-constant segments indexed by
 //! integer tick (never by comparing float times).
 
-use formation_robot::{Tick, Twist};
+use formation_wire::msg::Tick;
+
+use formation_wire::geometry::Twist;
 use serde::{Deserialize, Serialize};
 
 /// Holds `twist` on every tick up to and including `until`.

@@ -8,7 +8,7 @@
 //! index is useless for that, since the active law itself keeps it away from
 //! zero. Every mode is held for at least `min_dwell_ticks`.
 
-use formation_robot::Tick;
+use formation_wire::msg::Tick;
 use formation_wire::msg::{Mode, Resume};
 use serde::{Deserialize, Serialize};
 

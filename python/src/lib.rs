@@ -11,11 +11,12 @@ use std::fmt::Display;
 use std::path::PathBuf;
 
 use formation_leader::ControllerKind;
-use formation_robot::{Polar, RobotId};
 use formation_sim::{Sample, Scenario, Trace, run_batch, safety_study, study};
 use formation_viz::playback::RecordingFile;
 use formation_wire::codec::Format;
+use formation_wire::geometry::Polar;
 use formation_wire::keys::Key;
+use formation_wire::msg::RobotId;
 use formation_wire::protocol::Payload;
 use numpy::PyArray;
 use numpy::ndarray::{Array, IxDyn};
@@ -431,7 +432,8 @@ fn read_recording<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, Py
 fn payload_to_py<'py>(py: Python<'py>, p: &Payload) -> PyResult<Bound<'py, PyAny>> {
     let v = match p {
         Payload::Clock(m) => pythonize(py, m),
-        Payload::ViewAngles(m) => pythonize(py, m),
+        Payload::CameraFrame(m) => pythonize(py, m),
+        Payload::View(m) => pythonize(py, m),
         Payload::Command(m) => pythonize(py, m),
         Payload::Wheels(m) => pythonize(py, m),
         Payload::Estimate(m) => pythonize(py, m),

@@ -7,7 +7,9 @@
 
 use std::f64::consts::PI;
 
-use formation_wire::{Polar, Pose, wrap};
+use formation_wire::geometry::{Polar, Pose};
+
+use formation_wire::angle::wrap;
 use serde::{Deserialize, Serialize};
 
 use crate::kinematics::Unicycle;

@@ -4,7 +4,7 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use formation_wire::{Pose, Twist};
+use formation_wire::geometry::{Pose, Twist};
 
 /// A robot's velocity limits: |v| <= `v_max`, |w| <= `w_max`, each clipped on its own.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -69,7 +69,7 @@ impl Unicycle for Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_wire::wrap;
+    use formation_wire::angle::wrap;
     use proptest::prelude::*;
 
     fn euler(p: Pose, u: Twist, h: f64, n: usize) -> Pose {

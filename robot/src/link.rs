@@ -58,7 +58,7 @@ impl CommandLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_wire::Twist;
+    use formation_wire::geometry::Twist;
 
     fn cmd(robot: u16, tick: Tick) -> Command {
         Command {

@@ -12,13 +12,13 @@ use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
 use crate::Limits;
-use crate::agent::{CommandRejected, Robot};
+use crate::body::{CommandRejected, Robot};
 use crate::link::CommandLink;
-use crate::netem::{Fate, NetChannel};
 use crate::safety::SafetyConfig;
-use formation_wire::Twist;
+use formation_wire::geometry::Twist;
+use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
-use formation_wire::msg::{Clock, Command, RobotId, Tick, ViewAngles};
+use formation_wire::msg::{CameraFrame, Clock, Command, RobotId, Tick};
 use formation_wire::protocol::{
     Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
     Publication, SIM_GONE_ENDS_THE_RUN, StopEvent, Subscription,
@@ -148,7 +148,7 @@ impl RobotNode {
             .map(|(t, _)| t + timeout)
     }
 
-    fn on_camera(&mut self, now: Instant, frame: ViewAngles) {
+    fn on_camera(&mut self, now: Instant, frame: CameraFrame) {
         let id = self.cfg.id;
         if frame.robot != id {
             self.out.drop(
@@ -172,7 +172,7 @@ impl RobotNode {
             .applied
             .filter(|(t, _)| t + 1 == tick)
             .map(|(_, twist)| twist);
-        self.out.publish(Key::View(id), Payload::ViewAngles(view));
+        self.out.publish(Key::View(id), Payload::View(view));
         if self.cfg.realtime {
             // Zero-order hold: report every period, so a timeout's stop reaches the sim.
             self.report(now, tick);
@@ -354,7 +354,7 @@ impl Node for RobotNode {
                     return;
                 }
                 match (key, payload) {
-                    (Key::Camera(_), Payload::ViewAngles(frame)) => self.on_camera(now, frame),
+                    (Key::Camera(_), Payload::CameraFrame(frame)) => self.on_camera(now, frame),
                     (Key::Cmd(_), Payload::Command(cmd)) => self.on_command(now, cmd),
                     (Key::Clock, Payload::Clock(Clock { tick, .. })) if tick >= self.cfg.ticks => {
                         self.end(now)
@@ -427,7 +427,7 @@ impl Node for RobotNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_wire::Twist;
+    use formation_wire::geometry::Twist;
     use formation_wire::msg::{Guard, Sighting, Wheels};
 
     fn config(realtime: bool) -> RobotNodeConfig {
@@ -454,7 +454,7 @@ mod tests {
     fn frame(tick: Tick, robot: RobotId) -> Input {
         Input::sample(
             Key::Camera(1),
-            Payload::ViewAngles(ViewAngles {
+            Payload::CameraFrame(CameraFrame {
                 tick,
                 robot,
                 sightings: vec![Sighting {
@@ -464,7 +464,6 @@ mod tests {
                 }]
                 .into(),
                 proximity: Default::default(),
-                applied: None,
             }),
         )
     }
@@ -586,7 +585,7 @@ mod tests {
         // view the leader gets carries no proximity.
         let mut near = frame(1, 1);
         if let Input::Sample {
-            payload: Payload::ViewAngles(v),
+            payload: Payload::CameraFrame(v),
             ..
         } = &mut near
         {
@@ -600,12 +599,13 @@ mod tests {
         let outs = outputs(&mut node);
         let view = outs.iter().find_map(|o| match o {
             Output::Publish {
-                payload: Payload::ViewAngles(v),
+                payload: Payload::View(v),
                 ..
             } => Some(v),
             _ => None,
         });
-        assert!(view.unwrap().proximity.is_empty());
+        // A view has no proximity to carry: the frame's bearings, and only them.
+        assert_eq!(view.unwrap().sightings.len(), 1);
         node.handle(t0, cmd(1, 3, 1));
         let w = wheels(&outputs(&mut node))[0];
         assert!(w.twist.v.abs() < 0.01 && !w.stopped, "{w:?}");

@@ -21,7 +21,7 @@
 //! (Seidel; RVO2's `linearProgram2`): when the optimum so far breaks the next
 //! one, the new optimum lies on its line, a 1-D problem over the earlier ones.
 
-use formation_wire::Twist;
+use formation_wire::geometry::Twist;
 
 use crate::kinematics::Limits;
 

@@ -14,7 +14,7 @@ use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Payload};
 
 use crate::error::{Result, RuntimeError};
-use crate::netem::NetRules;
+use crate::impair::NetRules;
 use crate::tap::{Heard, Tap};
 use zenoh::Session;
 use zenoh::bytes::Encoding;

@@ -7,7 +7,7 @@
 use formation_wire::keys::Key;
 
 use crate::bus::check_endpoint;
-use crate::netem::NetRules;
+use crate::impair::NetRules;
 
 /// The fuzz targets of this crate.
 pub const TARGETS: [&str; 2] = ["net_rules", "endpoint"];

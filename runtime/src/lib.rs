@@ -1,26 +1,9 @@
-//! The runtime of `formation`: the only crate that speaks Zenoh.
-//!
-//! Owns the session configuration, publishers and subscribers, decoding with
-//! every bad sample counted by reason, and liveliness tokens ([`bus`]); the
-//! injected impairments' flags and rules ([`netem`]); the one driver that runs
-//! any sans-IO node of the role crates on a session ([`driver`]); the agents,
-//! which are wiring: a node's configuration from the scenario, then the driver
-//! ([`sim`], [`leader`], [`robot`], and all of them on one session: [`host`]);
-//! the live Foxglove view of what a session hears ([`view`]); the fleet in a
-//! ROS 2 graph over rmw_zenoh ([`ros2`]); the
-//! least-privilege router configuration and credentials of a fleet ([`secure`]);
-//! and the monitor that collects a run's truth
-//! and estimates into the offline simulator's trace ([`monitor`]); the one
-//! fleet orchestrator, agents as tasks or child processes ([`fleet`]); the
-//! typed errors of everything under the orchestrator ([`error`]); and
-//! what the fuzz targets check on what it parses ([`fuzz`]); and what the
-//! command line's tools do on Zenoh besides a fleet: key filters, a replay,
-//! Zenoh's own latency ([`tools`]); the one bounded, counted intake of
-//! whoever only listens: the recorder, the view, the monitor, the ROS 2
-//! face ([`tap`]); the
-//! scheduling class of a realtime agent ([`sched`]); the hop trace of this
-//! process's drivers and where a lockstep tick's time goes by it ([`trace`]). No protocol
-//! decision lives here: every one is a node's.
+//! The only crate that speaks Zenoh: sessions, typed publishers and subscribers
+//! ([`bus`]), impairment rules ([`impair`]), the one driver that runs any node
+//! ([`driver`]), the agents as wiring ([`sim`], [`leader`], [`robot`], [`host`]),
+//! the listeners' intake ([`tap`]), the monitor, the watch, the ROS 2 face, least
+//! privilege, the fleet orchestrator ([`fleet`]) and the hop trace ([`hops`]).
+//! No protocol decision lives here: every one is a node's.
 #![warn(missing_docs)]
 
 pub mod bus;
@@ -28,10 +11,11 @@ pub mod driver;
 pub mod error;
 pub mod fleet;
 pub mod fuzz;
+pub mod hops;
 pub mod host;
+pub mod impair;
 pub mod leader;
 pub mod monitor;
-pub mod netem;
 pub mod robot;
 pub mod ros2;
 pub mod sched;
@@ -39,8 +23,7 @@ pub mod secure;
 pub mod sim;
 pub mod tap;
 pub mod tools;
-pub mod trace;
-pub mod view;
+pub mod watch;
 
 use clap::ValueEnum;
 
@@ -65,11 +48,11 @@ fn lockstep_view_nets(
     bus: &bus::Bus,
     robots: usize,
     clock: ClockMode,
-) -> Vec<Option<formation_robot::netem::NetChannel>> {
+) -> Vec<Option<formation_wire::impair::NetChannel>> {
     if clock == ClockMode::Realtime {
         return Vec::new();
     }
-    (0..robots as formation_wire::RobotId)
+    (0..robots as formation_wire::msg::RobotId)
         .map(|id| {
             bus.net
                 .channel(&formation_wire::keys::Key::View(id).relative())

@@ -337,12 +337,12 @@ impl Monitor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_sim::{Lockstep, RunMetrics};
+    use formation_sim::{OfflineBus, RunMetrics};
 
     /// A chain's ticks as the offline bus publishes them: truth and one
     /// estimate per leader node.
     fn ticks(s: &Scenario) -> Vec<(Truth, Vec<Estimate>)> {
-        let mut bus = Lockstep::new(s, ControllerKind::Switching, 2);
+        let mut bus = OfflineBus::new(s, ControllerKind::Switching, 2);
         (0..s.ticks())
             .map(|_| {
                 let mut tick = None;

@@ -3,14 +3,14 @@
 //! default), a node and its publishers and subscriptions that ROS 2 tools
 //! see (their liveliness tokens), samples put with rmw_zenoh's attachment
 //! and taken only with one; and the fleet's ROS 2 face on top: what a
-//! session hears of the fleet through [`formation_viz::ros2::Ros2View`].
+//! session hears of the fleet through [`formation_viz::ros2::Ros2Face`].
 //! The names and encodings are [`formation_wire::ros2`]'s.
 
 use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use formation_sim::Scenario;
-use formation_viz::ros2::{Ros2View, RosTopic};
+use formation_viz::ros2::{Ros2Face, RosTopic};
 use formation_wire::codec::Format;
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::protocol::{DropReason, Input, Payload};
@@ -291,7 +291,7 @@ pub struct RunningFace {
 pub const QUEUE: usize = 8192;
 
 /// Starts the ROS 2 face of `fleet` as `fleet_session` hears it: node
-/// `formation` with a publisher per topic of [`Ros2View`] on `ros_session`,
+/// `formation` with a publisher per topic of [`Ros2Face`] on `ros_session`,
 /// reading only what it maps (the truth, the commands, the estimates).
 pub async fn start_face(
     fleet_session: &Session,
@@ -300,7 +300,7 @@ pub async fn start_face(
     fleet: &Fleet,
     args: &Ros2Args,
 ) -> Result<RunningFace> {
-    let mut view = Ros2View::new(s, args.domain, &args.namespace)
+    let mut view = Ros2Face::new(s, args.domain, &args.namespace)
         .map_err(|e| RuntimeError::Config(format!("--namespace: {e}")))?;
     let mut node = RosGraphNode::declare(ros_session, args, "formation").await?;
     let mut publishers = Vec::with_capacity(view.topics().len());
@@ -409,7 +409,7 @@ pub fn watchdog(tc: f64) -> std::time::Duration {
 pub async fn drive_base(
     ros: &Session,
     args: &Ros2Args,
-    robot: formation_wire::RobotId,
+    robot: formation_wire::msg::RobotId,
     tc: f64,
     mut applied: mpsc::Receiver<(Key, Payload)>,
 ) -> Result<BaseStats> {
@@ -511,7 +511,7 @@ pub async fn leader_drive(
         };
         match twist {
             Ok(t) => {
-                let u = formation_wire::Twist::new(t.linear.x, t.angular.z);
+                let u = formation_wire::geometry::Twist::new(t.linear.x, t.angular.z);
                 if to.try_send(Input::Drive(u)).is_err() {
                     drops.count(&agent, DropReason::Overflow, &shown);
                 }
@@ -539,7 +539,7 @@ mod tests {
         let w = Wheels {
             tick: 0,
             robot: robot.into(),
-            twist: formation_wire::Twist::new(v, w),
+            twist: formation_wire::geometry::Twist::new(v, w),
             stopped: false,
             from_substep: 0,
             guard: Guard::default(),

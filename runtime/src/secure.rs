@@ -16,8 +16,8 @@ use formation_leader::{ControllerKind, LeaderNode};
 use formation_robot::node::RobotNode;
 use formation_sim::node::{leader_node_config, robot_node_config};
 use formation_sim::{Scenario, SimNode, SimNodeConfig};
-use formation_wire::RobotId;
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
+use formation_wire::msg::RobotId;
 use formation_wire::protocol::Node;
 use rand::TryRngCore;
 use rand::distr::{Alphanumeric, Distribution};
@@ -109,7 +109,7 @@ pub fn members_of_scenario(s: &Scenario) -> Vec<Member> {
             role: Role::Robot,
             ids: RobotIds::one(id),
         }))
-        .chain([Role::Recorder, Role::Viewer].map(Member::of))
+        .chain([Role::Recorder, Role::Watcher].map(Member::of))
         .collect()
 }
 
@@ -119,7 +119,7 @@ pub fn members_of_scenario(s: &Scenario) -> Vec<Member> {
 enum HostCommand {
     Agent(Box<AgentArgs>),
     Record,
-    View,
+    Watch,
     Router,
 }
 
@@ -149,7 +149,7 @@ pub fn members_of_hosts(file: &Path, text: &str) -> Result<Vec<Member>> {
         // Only the command and its own flags say who it is: a tool's other
         // flags do not matter here.
         let words = match first {
-            "record" | "view" | "router" => &words[..1],
+            "record" | "watch" | "router" => &words[..1],
             _ => &words[..],
         };
         let member = match HostCommand::try_parse_from(words) {
@@ -158,7 +158,7 @@ pub fn members_of_hosts(file: &Path, text: &str) -> Result<Vec<Member>> {
                 ids: a.ids,
             },
             Ok(HostCommand::Record) => Member::of(Role::Recorder),
-            Ok(HostCommand::View) => Member::of(Role::Viewer),
+            Ok(HostCommand::Watch) => Member::of(Role::Watcher),
             Ok(HostCommand::Router) => continue,
             Err(e) => {
                 let text = e.to_string();
@@ -236,7 +236,7 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
             ..Grant::default()
         };
         let (role, ids) = (&m.role, m.ids.ids());
-        if matches!(role, Role::Recorder | Role::Viewer) {
+        if matches!(role, Role::Recorder | Role::Watcher) {
             g.read(fleet, Selector::All);
             if *role == Role::Recorder {
                 g.tokens
@@ -650,10 +650,10 @@ mod tests {
         let sim = grant(&g, "sim");
         assert!(sim.publishes.contains("formation/default/sim/truth"));
         assert_eq!(sim.reads, set(&["robot/*/wheels"]));
-        for tool in ["monitor", "recorder", "viewer"] {
+        for tool in ["monitor", "recorder", "watcher"] {
             assert!(grant(&g, tool).publishes.is_empty(), "{tool} publishes");
         }
-        assert!(grant(&g, "viewer").tokens.is_empty());
+        assert!(grant(&g, "watcher").tokens.is_empty());
     }
 
     #[test]

@@ -8,7 +8,11 @@
 
 use std::f64::consts::PI;
 
-use formation_robot::{Polar, PolarGeometry, Pose, RobotId};
+use formation_robot::PolarGeometry;
+
+use formation_wire::geometry::{Polar, Pose};
+
+use formation_wire::msg::RobotId;
 
 use crate::scenario::{FollowerSpec, LeaderSegment, Scenario};
 

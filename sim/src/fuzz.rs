@@ -5,7 +5,7 @@
 
 use formation_leader::ControllerKind;
 
-use crate::runner::Lockstep;
+use crate::offline::OfflineBus;
 use crate::scenario::Scenario;
 
 /// Ticks of each controller an accepted scenario must survive.
@@ -18,7 +18,7 @@ pub fn scenario_text(text: &str) {
     };
     s.duration = s.duration.min(TICKS as f64 * s.tc);
     for controller in ControllerKind::ALL {
-        let mut run = Lockstep::new(&s, controller, 1);
+        let mut run = OfflineBus::new(&s, controller, 1);
         for _ in 0..s.ticks() {
             run.step(|tick| {
                 for c in &tick.commands {

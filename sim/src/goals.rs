@@ -5,14 +5,16 @@
 //! [`Robot`]); what commands a robot is a go-to-goal law on its tracked pose, as
 //! the Robotarium's position controller does, where a leader would be.
 
-use formation_robot::agent::Robot;
-use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Twist};
+use formation_robot::PolarGeometry;
+use formation_robot::body::Robot;
+use formation_wire::geometry::{Polar, Pose, Twist};
 use formation_wire::msg::Command;
+use formation_wire::msg::RobotId;
 use serde::Serialize;
 
 use crate::formations::{PROXIMITY_RADIUS, RADIUS};
 use crate::metrics::{GuardCounts, mean_sd};
-use crate::runner::Trace;
+use crate::offline::Trace;
 use crate::scenario::{FollowerSpec, Scenario};
 use crate::world::{Actuation, World};
 

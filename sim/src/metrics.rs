@@ -1,11 +1,11 @@
 //! The metrics of docs/method.md §7, one definition used by the tests, the CLI and the
 //! studies: per follower, over the whole run and over the straight tracts.
 
-use formation_robot::wrap;
+use formation_wire::angle::wrap;
 use formation_wire::msg::Guard;
 use serde::Serialize;
 
-use crate::runner::{Sample, Trace};
+use crate::offline::{Sample, Trace};
 
 /// A metric over all ticks and over the straight tracts (wL = 0) only.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]

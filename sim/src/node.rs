@@ -12,11 +12,11 @@ use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
 use formation_leader::{ControllerKind, LeaderNodeConfig};
-use formation_robot::RobotId;
-use formation_robot::netem::NetChannel;
 use formation_robot::node::RobotNodeConfig;
+use formation_wire::impair::NetChannel;
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Clock, Tick, ViewAngles, Wheels};
+use formation_wire::msg::RobotId;
+use formation_wire::msg::{CameraFrame, Clock, Tick, Wheels};
 use formation_wire::protocol::{
     Alive, Departures, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output,
     PRESENCE_GRACE, Payload, Publication, Silence, Subscription,
@@ -133,7 +133,7 @@ pub struct SimNode {
 /// The buffers of one tick, kept for the next: a tick allocates nothing.
 #[derive(Default)]
 struct Spare {
-    frames: Vec<ViewAngles>,
+    frames: Vec<CameraFrame>,
     got: Vec<Option<Actuation>>,
     answered: Vec<bool>,
     actuations: Vec<Actuation>,
@@ -241,7 +241,7 @@ impl SimNode {
         // waited some 90 us behind them).
         for f in self.spare.frames.drain(..) {
             self.out
-                .publish(Key::Camera(f.robot), Payload::ViewAngles(f));
+                .publish(Key::Camera(f.robot), Payload::CameraFrame(f));
         }
         let time = k as f64 * s.tc;
         self.out
@@ -660,7 +660,7 @@ pub fn leader_node_config(
     controller: ControllerKind,
 ) -> LeaderNodeConfig {
     LeaderNodeConfig {
-        leader: s.leader_config(controller, parent),
+        pairs: s.pairs_config(controller, parent),
         robots: s.followers() + 1,
         ticks: s.ticks(),
         deadline: leader_deadline(OFFLINE_WAIT),
@@ -675,7 +675,7 @@ pub fn leader_node_config(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::Twist;
+    use formation_wire::geometry::Twist;
     use formation_wire::msg::Guard;
 
     fn node(realtime: bool) -> SimNode {

@@ -1,16 +1,17 @@
-//! A follower killed and restarted mid-run, offline ([`Lockstep::kill`],
-//! [`Lockstep::revive`]): the very nodes a restarted agent runs, so what this
+//! A follower killed and restarted mid-run, offline ([`OfflineBus::kill`],
+//! [`OfflineBus::revive`]): the very nodes a restarted agent runs, so what this
 //! measures is what `formation chaos` sees over Zenoh, with no clock in it.
 //! How close the robots came, whether the follower waited for a fresh frame,
 //! when its reference governor handed it its slot, and when the formation's
 //! error was back to that of the same seed's run without the fault.
 
 use formation_leader::ControllerKind;
-use formation_robot::{Polar, RobotId, Tick};
+use formation_wire::geometry::Polar;
+use formation_wire::msg::{RobotId, Tick};
 use serde::Serialize;
 
 use crate::metrics::GuardCounts;
-use crate::runner::{Lockstep, Trace};
+use crate::offline::{OfflineBus, Trace};
 use crate::scenario::Scenario;
 
 /// The fault: which follower goes down, when, and for how long.
@@ -93,7 +94,7 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64, outage: Outage) 
     let slot = (s.follower[follower].rho_des, s.follower[follower].psi_des);
     let ticks = s.ticks();
     let clean = {
-        let mut bus = Lockstep::new(s, controller, seed);
+        let mut bus = OfflineBus::new(s, controller, seed);
         let mut off = Vec::with_capacity(ticks as usize);
         for _ in 0..ticks {
             bus.step(|t| off.extend(t.truth.as_ref().map(|t| off_slot(&t.polar[follower], slot))));
@@ -103,7 +104,7 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64, outage: Outage) 
     let down_at = (outage.at / s.tc).round() as Tick;
     let back_at = ((outage.at + outage.down) / s.tc).round() as Tick;
     let governor = s.governor(s.tree().parent(outage.robot)).is_some();
-    let mut bus = Lockstep::new(s, controller, seed);
+    let mut bus = OfflineBus::new(s, controller, seed);
     let mut trace = Trace::streaming(s, controller, seed);
     let mut after = s.safety(outage.robot).map(|_| GuardCounts::default());
     let (mut closest_after, mut worst_after) = (f64::INFINITY, 0.0f64);

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, GuardCounts, Pair, RunMetrics, mean_sd, optional_count};
-use crate::runner::{Trace, run, run_metrics};
+use crate::offline::{Trace, run, run_metrics};
 use crate::scenario::Scenario;
 
 /// The metrics of every (controller, seed) of a batch.

@@ -2,7 +2,7 @@
 //! run is a pure function of (scenario, seed) and adding a source never shifts
 //! the draws of another.
 
-use formation_robot::RobotId;
+use formation_wire::msg::RobotId;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

@@ -15,8 +15,8 @@ use serde_json::{Value, json};
 
 use crate::goals::{self, Goals};
 use crate::metrics::mean_sd;
+use crate::offline::run_metrics;
 use crate::rejoin::{self, Outage};
-use crate::runner::run_metrics;
 use crate::scenario::Scenario;
 
 /// What keeps robots apart in a row.

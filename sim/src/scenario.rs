@@ -11,12 +11,14 @@ use formation_leader::control::{ActiveSignal, Desired, Gains};
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
 use formation_leader::governor::GovernorConfig;
 use formation_leader::{
-    ControllerKind, EkfConfig, FollowerConfig, GramianConfig, LeaderConfig, Profile, Segment,
+    ControllerKind, EkfConfig, FollowerConfig, GramianConfig, PairsConfig, Profile, Segment,
     SwitchRule,
 };
 pub use formation_robot::camera::View;
 use formation_robot::safety::{Margins, SafetyConfig};
-use formation_robot::{Limits, Polar, PolarGeometry, Pose, RobotId, Tick, Twist};
+use formation_robot::{Limits, PolarGeometry};
+use formation_wire::geometry::{Polar, Pose, Twist};
+use formation_wire::msg::{RobotId, Tick};
 use formation_wire::tree::Tree;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -719,9 +721,9 @@ impl Scenario {
 
     /// The configuration of the state machine of `parent`'s leader, which
     /// serves `parent`'s children, under `controller`.
-    pub fn leader_config(&self, controller: ControllerKind, parent: RobotId) -> LeaderConfig {
+    pub fn pairs_config(&self, controller: ControllerKind, parent: RobotId) -> PairsConfig {
         let tree = self.tree();
-        LeaderConfig {
+        PairsConfig {
             d: self.d,
             tc: self.tc,
             gains: Gains {
@@ -866,8 +868,8 @@ mod tests {
         for (i, f) in p.follower.iter().enumerate() {
             let s = Polar::of(&poses[0], &poses[i + 1], p.d);
             assert!((s.rho - f.rho0).abs() < 1e-12);
-            assert!(formation_robot::wrap(s.psi - f.psi0).abs() < 1e-12);
-            assert!(formation_robot::wrap(s.beta - f.beta0).abs() < 1e-12);
+            assert!(formation_wire::angle::wrap(s.psi - f.psi0).abs() < 1e-12);
+            assert!(formation_wire::angle::wrap(s.beta - f.beta0).abs() < 1e-12);
         }
     }
 

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, RunMetrics, mean_sd, optional_count};
-use crate::runner::run_metrics;
+use crate::offline::run_metrics;
 use crate::scenario::Scenario;
 
 mod variants;
@@ -291,7 +291,7 @@ pub fn depth_study(
             .followers
             .iter()
             .enumerate()
-            .filter(|(i, _)| tree.depth((i + 1) as formation_robot::RobotId) == d)
+            .filter(|(i, _)| tree.depth((i + 1) as formation_wire::msg::RobotId) == d)
             .map(|(_, f)| *f)
             .collect(),
         ..m.clone()
@@ -563,8 +563,8 @@ mod tests {
             leader.axis
         );
         let f1 = narrow.view_of(1).unwrap();
-        let want = formation_robot::wrap(base.follower[0].psi_des - std::f64::consts::PI);
-        assert!((formation_robot::wrap(f1.axis - want)).abs() < 1e-9);
+        let want = formation_wire::angle::wrap(base.follower[0].psi_des - std::f64::consts::PI);
+        assert!((formation_wire::angle::wrap(f1.axis - want)).abs() < 1e-9);
         // 360 degrees is the paper's camera; 90 degrees misses bearings.
         let mut short = base.clone();
         short.duration = 5.0;

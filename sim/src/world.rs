@@ -5,8 +5,10 @@
 //! part-way through a period (the delay studies use this).
 
 use formation_robot::camera::{follower_view, leader_view};
-use formation_robot::{Polar, PolarGeometry, Pose, RobotId, Tick, Twist, Unicycle};
-use formation_wire::msg::{Echo, Guard, Sighting, Truth, ViewAngles, Wheels};
+use formation_robot::{PolarGeometry, Unicycle};
+use formation_wire::geometry::{Polar, Pose, Twist};
+use formation_wire::msg::{CameraFrame, Echo, Guard, Sighting, Truth, Wheels};
+use formation_wire::msg::{RobotId, Tick};
 use formation_wire::pool::PooledVec;
 use formation_wire::tree::Tree;
 use rand_chacha::ChaCha8Rng;
@@ -129,6 +131,10 @@ pub struct World {
     /// Scratch space of the proximity sweep: robots by x, those near one.
     by_x: Vec<(f64, usize)>,
     near_ids: Vec<usize>,
+    /// The most bodies one proximity frame has held: every frame's buffer gets
+    /// room for as many, so that buffers going round the pool, whichever robot
+    /// they come back to, need not grow.
+    most_echoes: usize,
     /// Scratch space of `advance`, kept to spare an allocation per tick.
     slip_now: Vec<Twist>,
     stopped_now: Vec<bool>,
@@ -231,6 +237,7 @@ impl World {
             by_x: Vec::new(),
             // At most every robot is near one: no growth on a later tick.
             near_ids: Vec::with_capacity(poses.len()),
+            most_echoes: 0,
             slip_now: Vec::new(),
             stopped_now: Vec::new(),
             changes: Vec::new(),
@@ -283,7 +290,7 @@ impl World {
     /// formation the leader sees every follower and each follower the leader.
     /// A frame that is late (eta delay, [`World::set_camera_lag`]) shows the
     /// world as it was that long ago.
-    pub fn cameras(&mut self, frames: &mut Vec<ViewAngles>) {
+    pub fn cameras(&mut self, frames: &mut Vec<CameraFrame>) {
         frames.clear();
         let n = self.noise;
         for i in 0..self.poses.len() {
@@ -305,7 +312,7 @@ impl World {
                 if sight(parent, eta, (seen[parent].x, seen[parent].y)) {
                     sightings.push(Sighting {
                         target: parent as RobotId,
-                        centre: formation_robot::wrap(eta + noise),
+                        centre: formation_wire::angle::wrap(eta + noise),
                         marker: None,
                     });
                 } else {
@@ -326,16 +333,15 @@ impl World {
                 self.hidden += u64::from(!marker);
                 sightings.push(Sighting {
                     target: child,
-                    marker: marker.then(|| formation_robot::wrap(psi + psi_noise)),
-                    centre: formation_robot::wrap(xi + xi_noise),
+                    marker: marker.then(|| formation_wire::angle::wrap(psi + psi_noise)),
+                    centre: formation_wire::angle::wrap(xi + xi_noise),
                 });
             }
-            frames.push(ViewAngles {
+            frames.push(CameraFrame {
                 tick: self.tick,
                 robot: i as RobotId,
                 sightings,
-                proximity: PooledVec::new(),
-                applied: None,
+                proximity: PooledVec::with_capacity(self.most_echoes),
             });
         }
         self.proximity_frames(frames);
@@ -343,7 +349,7 @@ impl World {
 
     /// Each frame's proximity: every robot whose centre is within reach of the
     /// frame's robot, as it was when the frame was taken, ranges with noise.
-    fn proximity_frames(&mut self, frames: &mut [ViewAngles]) {
+    fn proximity_frames(&mut self, frames: &mut [CameraFrame]) {
         let Some((reach, sigma)) = self.proximity else {
             return;
         };
@@ -367,8 +373,8 @@ impl World {
                 }
                 out.push(Echo {
                     range: (range + gaussian(rng, sigma * sigma)).max(0.0),
-                    bearing: formation_robot::wrap(dy.atan2(dx) - me.th),
-                    heading: formation_robot::wrap(p.th - me.th),
+                    bearing: formation_wire::angle::wrap(dy.atan2(dx) - me.th),
+                    heading: formation_wire::angle::wrap(p.th - me.th),
                 });
             };
             if lag == 0 {
@@ -391,6 +397,7 @@ impl World {
                     echo(j, &mut frame.proximity);
                 }
             }
+            self.most_echoes = self.most_echoes.max(frame.proximity.len());
         }
     }
 
@@ -487,7 +494,7 @@ impl World {
 mod tests {
     use super::*;
 
-    fn frames(s: &Scenario, ticks: usize) -> (Vec<ViewAngles>, u64) {
+    fn frames(s: &Scenario, ticks: usize) -> (Vec<CameraFrame>, u64) {
         let mut w = World::new(s, 3);
         let mut all = Vec::new();
         for _ in 0..ticks {
@@ -598,10 +605,10 @@ mod tests {
         w.cameras(&mut frames);
         for (i, f) in s.follower.iter().enumerate() {
             let seen = frames[0].sightings[i];
-            assert!(formation_robot::wrap(seen.marker.unwrap() - f.psi0).abs() < 1e-12);
+            assert!(formation_wire::angle::wrap(seen.marker.unwrap() - f.psi0).abs() < 1e-12);
             let eta = frames[i + 1].sightings[0].centre;
             let beta = formation_robot::camera::beta_from_bearings(eta, seen.centre);
-            assert!(formation_robot::wrap(beta - f.beta0).abs() < 1e-12);
+            assert!(formation_wire::angle::wrap(beta - f.beta0).abs() < 1e-12);
         }
     }
 

@@ -158,7 +158,7 @@ fn marker_paths(t: &Trace, f: usize, d: f64, cols: &mut Columns, prefix: &str, n
         samples.iter().map(|s| s.pose.marker(d).1).collect(),
     );
     if nominal {
-        let at = |l: &formation_robot::Pose| {
+        let at = |l: &formation_wire::geometry::Pose| {
             let a = l.th + psi_des;
             (l.x + rho_des * a.cos(), l.y + rho_des * a.sin())
         };

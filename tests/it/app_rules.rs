@@ -243,7 +243,7 @@ fn the_rules_refuse_what_the_app_refused() {
         let schema = settings.into_generator().into_root_schema_for::<T>();
         serde_json::to_vec(&schema).unwrap()
     }
-    use formation_wire::msg::{Estimate, ViewAngles};
+    use formation_wire::msg::{Estimate, View};
     let why = |name: &str, schema: Vec<u8>| {
         check_channel("/t", "json", name, "jsonschema", &schema)
             .unwrap_err()
@@ -251,7 +251,7 @@ fn the_rules_refuse_what_the_app_refused() {
     };
     let plot = why("FollowerPlot", raw::<formation_viz::scene::FollowerPlot>());
     assert!(plot.contains("for rho"), "{plot}");
-    let view = why("ViewAngles", raw::<ViewAngles>());
+    let view = why("View", raw::<View>());
     assert!(view.contains("sightings.marker"), "{view}");
     let estimate = why("Estimate", raw::<Estimate>());
     assert!(estimate.contains("followers"), "{estimate}");

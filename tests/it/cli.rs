@@ -252,7 +252,11 @@ fn user_errors_are_one_sentence_and_a_non_zero_exit() {
         b"[[rule]]\nkey = \"robot/1/cmd\"\nloss = 2.0\n",
     );
     let not_mcap = file("not.mcap", b"hello");
-    let recording = file("one.mcap", &one_sample_recording());
+    let recording = file(
+        "one.mcap",
+        &one_sample_recording(formation_wire::codec::WIRE_VERSION),
+    );
+    let old = file("old.mcap", &one_sample_recording(4));
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (
             vec!["simulate", "--scenario", "nope"],
@@ -291,6 +295,10 @@ fn user_errors_are_one_sentence_and_a_non_zero_exit() {
         ),
         (vec!["replay", "/no/such.mcap"], "cannot read /no/such.mcap"),
         (vec!["replay", &not_mcap], "holds no readable sample"),
+        (
+            vec!["replay", &old],
+            "was recorded in wire version 4, and this formation reads version 5 only",
+        ),
         (
             vec![
                 "replay",
@@ -332,8 +340,9 @@ fn user_errors_are_one_sentence_and_a_non_zero_exit() {
     }
 }
 
-/// A valid MCAP with one raw clock sample of `formation/default/switching`.
-fn one_sample_recording() -> Vec<u8> {
+/// A valid MCAP with one raw clock sample of `formation/default/switching`,
+/// in wire `version`.
+fn one_sample_recording(version: u8) -> Vec<u8> {
     let mut out = std::io::Cursor::new(Vec::new());
     let mut w = mcap::Writer::new(&mut out).unwrap();
     let key = "formation/default/switching/sim/clock";
@@ -354,7 +363,7 @@ fn one_sample_recording() -> Vec<u8> {
             log_time: 1,
             publish_time: 1,
         },
-        &[1, 0, 0],
+        &[version, 0, 0],
     )
     .unwrap();
     w.finish().unwrap();

@@ -3,10 +3,11 @@
 //! stream; a fraction of a period switches the command part-way through it.
 
 use formation_leader::ControllerKind;
-use formation_robot::{RobotId, Twist};
 use formation_sim::world::{Actuation, World};
 use formation_sim::{Report, Scenario, Trace, run, run_batch};
+use formation_wire::geometry::Twist;
 use formation_wire::msg::Guard;
+use formation_wire::msg::RobotId;
 
 fn json(s: &Scenario, seed: u64) -> String {
     let report: Report = run_batch(
@@ -40,7 +41,7 @@ fn replay(
     s: &Scenario,
     trace: &Trace,
     arrival: impl Fn(u64) -> (u64, u32),
-) -> Vec<Vec<formation_robot::Pose>> {
+) -> Vec<Vec<formation_wire::geometry::Pose>> {
     let mut world = World::new(s, trace.seed);
     let profile = s.profile();
     let mut poses = Vec::new();
@@ -81,7 +82,7 @@ fn replay(
     poses
 }
 
-fn assert_same_world(trace: &Trace, replayed: &[Vec<formation_robot::Pose>]) {
+fn assert_same_world(trace: &Trace, replayed: &[Vec<formation_wire::geometry::Pose>]) {
     for (k, poses) in replayed.iter().enumerate() {
         for (f, samples) in trace.followers.iter().enumerate() {
             assert_eq!(

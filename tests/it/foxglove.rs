@@ -1,4 +1,4 @@
-//! The live view through an independent client: a few lines of the
+//! The live watch through an independent client: a few lines of the
 //! Foxglove WebSocket protocol on tokio-tungstenite, not the server's code,
 //! decoding Foxglove's protobuf types with their generated structs. And tools
 //! that find a run on this host with no flags, in either start order.

@@ -5,8 +5,9 @@ use std::f64::consts::FRAC_PI_8;
 
 use formation_leader::ControllerKind;
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
-use formation_robot::{Twist, wrap};
 use formation_sim::{RunMetrics, Scenario};
+use formation_wire::angle::wrap;
+use formation_wire::geometry::Twist;
 use formation_wire::msg::Mode;
 
 use crate::common::*;

@@ -576,7 +576,7 @@ enum Try {
 
 /// Paper's users, as `secure init` names them.
 const USERS: [&str; 8] = [
-    "sim", "leader", "monitor", "robot0", "robot1", "robot2", "recorder", "viewer",
+    "sim", "leader", "monitor", "robot0", "robot1", "robot2", "recorder", "watcher",
 ];
 
 /// The keys of paper's fleet, relative to it.
@@ -588,7 +588,7 @@ fn data_keys() -> Vec<String> {
 
 /// Every kind of token a user might declare.
 fn tokens() -> Vec<String> {
-    ["sim", "leader", "monitor", "recorder", "viewer"]
+    ["sim", "leader", "monitor", "recorder", "watcher"]
         .iter()
         .map(|r| format!("alive/{r}/0"))
         .chain((0..3).map(|i| format!("alive/robot/{i}")))
@@ -611,11 +611,11 @@ fn designed(user: &str, what: Try, key: &str) -> bool {
             // Its own estimate key too: a standby follows it, a leader steps down on a newer term.
             "leader" => key.ends_with("/view") || key == "sim/clock" || key == "leader/estimate",
             "monitor" => ["sim/truth", "leader/estimate", "sim/clock"].contains(&key),
-            "recorder" | "viewer" => true,
+            "recorder" | "watcher" => true,
             _ => own("camera") || own("cmd") || key == "sim/clock",
         },
         Try::Token => match (user, robot) {
-            ("viewer", _) => false,
+            ("watcher", _) => false,
             ("leader", None) => key == "alive/leader/0" || key == "alive/standby/0",
             (_, Some(i)) => key == format!("alive/robot/{i}"),
             (role, None) => key == format!("alive/{role}/0"),

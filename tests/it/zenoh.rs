@@ -4,12 +4,12 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use formation_robot::Twist;
 use formation_runtime::bus::{Bus, NetArgs, SessionMode};
 use formation_runtime::fleet::process::{Proc, free_port};
 use formation_wire::codec::{self, Format};
+use formation_wire::geometry::Twist;
 use formation_wire::keys::{Fleet, Key, Selector};
-use formation_wire::msg::{Command as Cmd, Estimate, Guard, Sighting, ViewAngles, Wheels};
+use formation_wire::msg::{Command as Cmd, Estimate, Guard, Sighting, View, Wheels};
 use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
@@ -225,7 +225,7 @@ fn realtime_converges_and_reports_misses_and_latency() {
 fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
     use zenoh::bytes::Encoding;
     let bin = |schema: &str| Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
-    let nan_view = ViewAngles {
+    let nan_view = View {
         tick: 1,
         robot: 0,
         sightings: vec![Sighting {
@@ -234,7 +234,6 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
             marker: None,
         }]
         .into(),
-        proximity: Default::default(),
         applied: None,
     };
     let mut out = vec![
@@ -247,7 +246,7 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
         (b"{not json".to_vec(), Encoding::APPLICATION_JSON),
         (
             codec::encode(&nan_view).unwrap(),
-            bin(&codec::encoding_name::<ViewAngles>()),
+            bin(&codec::encoding_name::<View>()),
         ),
         (
             codec::encode(&Cmd {
@@ -306,16 +305,15 @@ fn garbage_for(key: &Key) -> Vec<(Vec<u8>, zenoh::bytes::Encoding)> {
 fn stale_for(key: &Key) -> Option<(Vec<u8>, zenoh::bytes::Encoding)> {
     let enc = |schema: String| zenoh::bytes::Encoding::APPLICATION_OCTET_STREAM.with_schema(schema);
     if let Key::View(robot) = *key {
-        let v = ViewAngles {
+        let v = View {
             tick: 1,
             robot,
             sightings: vec![].into(),
-            proximity: Default::default(),
             applied: None,
         };
         return Some((
             codec::encode(&v).unwrap(),
-            enc(codec::encoding_name::<ViewAngles>()),
+            enc(codec::encoding_name::<View>()),
         ));
     }
     if let Key::Wheels(robot) = *key {
@@ -658,7 +656,7 @@ fn a_hop_trace_follows_each_lockstep_tick_through_its_four_hops() {
         "--trace-hops",
         file.to_str().unwrap(),
     ]);
-    let events: Vec<formation_runtime::trace::Event> = std::fs::read_to_string(&file)
+    let events: Vec<formation_runtime::hops::Event> = std::fs::read_to_string(&file)
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).expect("an event a line"))
@@ -667,7 +665,7 @@ fn a_hop_trace_follows_each_lockstep_tick_through_its_four_hops() {
         events
             .iter()
             .filter(|e| {
-                e.what == formation_runtime::trace::What::Put && e.key.as_deref() == Some(key)
+                e.what == formation_runtime::hops::What::Put && e.key.as_deref() == Some(key)
             })
             .count()
     };

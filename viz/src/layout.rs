@@ -1,4 +1,4 @@
-//! The Foxglove layout of a view, made for the fleet it shows: a 3D panel that
+//! The Foxglove layout of a watch, made for the fleet it shows: a 3D panel that
 //! follows the fleet's centre at a distance that fits the formation, the log,
 //! and plots with a title and a legend label on every line. Up to
 //! [`PER_FOLLOWER_UP_TO`] followers each has its lines; a larger fleet is
@@ -65,7 +65,7 @@ fn camera_distance(s: &Scenario) -> f64 {
     (3.0 * reach.max(nominal) + 1.0).round()
 }
 
-/// The layout of a view of a fleet running `s`.
+/// The layout of a watch of a fleet running `s`.
 pub fn layout(s: &Scenario) -> Value {
     let q = s.followers();
     let mut config = serde_json::Map::new();
@@ -267,7 +267,7 @@ mod tests {
     use super::*;
 
     /// Every panel the tree names is configured, and every plot line names a
-    /// field the view publishes.
+    /// field the watch publishes.
     fn check(layout: &Value) -> Vec<String> {
         fn leaves(v: &Value, out: &mut Vec<String>) {
             match v {
@@ -365,7 +365,7 @@ mod tests {
             let made = layout_file(&Scenario::load(scenario).unwrap());
             assert!(
                 text == made,
-                "{file} is not the layout of {scenario}: `formation view --layout {file} --scenario {scenario}`"
+                "{file} is not the layout of {scenario}: `formation watch --layout {file} --scenario {scenario}`"
             );
         }
     }

@@ -1,20 +1,9 @@
-//! The Foxglove view of a formation fleet.
-//!
-//! - [`scene`]: sans-IO; decoded samples and presence in, Foxglove frames out
-//!   (the scene, the plots, the logs), the same for a live view and a recording.
-//! - [`follow`]: which fleet a view shows when it hears several.
-//! - [`live`]: the WebSocket server a Foxglove app connects to, fed with frames.
-//! - [`playback`]: a recording of `formation record` served to Foxglove, with
-//!   play, pause, speed and seek from the app.
-//! - [`layout`]: the app's layout for a view of a fleet, made for its size.
-//! - [`schema`]: the JSON channels' schemas and messages in the form the app parses.
-//! - [`raw`]: how a recording holds the raw samples, in a channel the app opens.
-//! - [`logs`]: this process's `tracing` events, for the view's log panel.
-//! - [`ros2`]: sans-IO; decoded samples in, the ROS 2 messages of the fleet's ROS 2 face out.
-//!
-//! No Zenoh here: the runtime feeds the view from the fleet.
+//! What a person watches of a fleet in Foxglove, no Zenoh: the scene and plots
+//! from decoded samples ([`scene`]), which fleet a watch shows ([`watch`]), the
+//! WebSocket server ([`live`]), recordings with the app's playback ([`playback`]),
+//! the layouts ([`layout`]), the app's JSON schemas ([`schema`]), raw samples in a
+//! recording ([`raw`]), the log panel ([`logs`]) and the ROS 2 face ([`ros2`]).
 
-pub mod follow;
 pub mod layout;
 pub mod live;
 pub mod logs;
@@ -23,10 +12,11 @@ pub mod raw;
 pub mod ros2;
 pub mod scene;
 pub mod schema;
+pub mod watch;
 
-pub use follow::Viewer;
 pub use live::{LiveServer, VizError};
-pub use scene::{FleetView, Frame};
+pub use scene::{ChannelMessage, FleetScene};
+pub use watch::Watch;
 
 /// Where the Foxglove server listens unless told otherwise (the app's default).
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";

@@ -1,4 +1,4 @@
-//! The Foxglove WebSocket server of a live view: channels made as their first
+//! The Foxglove WebSocket server of a live watch: channels made as their first
 //! frame comes, messages stamped and the server's time set to simulation time.
 //!
 //! A slow viewer never holds the caller up: the SDK queues each client's
@@ -10,7 +10,7 @@ use std::sync::Arc;
 use foxglove::websocket::{Capability, ServerListener};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, WebSocketServer};
 
-use crate::scene::Frame;
+use crate::scene::ChannelMessage;
 
 /// Errors of the Foxglove view.
 #[derive(Debug, thiserror::Error)]
@@ -139,7 +139,7 @@ impl LiveServer {
     }
 
     /// Sends a frame, stamped with its time.
-    pub fn publish(&mut self, frame: &Frame) -> Result<(), VizError> {
+    pub fn publish(&mut self, frame: &ChannelMessage) -> Result<(), VizError> {
         let channel = self.channel(&frame.topic, &frame.schema, frame.encoding)?;
         channel.log_with_meta(&frame.data, PartialMetadata::with_log_time(frame.time_ns));
         Ok(())

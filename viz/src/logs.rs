@@ -1,4 +1,4 @@
-//! This process's `tracing` events for the view's log panel: a layer that is
+//! This process's `tracing` events for the watch's log panel: a layer that is
 //! always installed and costs one check while no view listens.
 
 use std::fmt::Write as _;

@@ -1,6 +1,6 @@
 //! Recordings of `formation record`: read back (the raw samples, the
 //! recorder's account of itself, what they hold of what was published), and
-//! served to Foxglove: their view channels (everything but the raw Zenoh
+//! served to Foxglove: their watch channels (everything but the raw Zenoh
 //! samples) at their recorded times, with the app's play, pause, speed and seek.
 
 use std::collections::{BTreeMap, HashMap};
@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use formation_wire::codec::{WIRE_VERSION, version_of};
 use formation_wire::keys::Key;
 use foxglove::websocket::{
     Capability, ChannelView, Client, PlaybackCommand, PlaybackControlRequest, PlaybackState,
@@ -16,7 +17,7 @@ use foxglove::websocket::{
 use tokio::time::Instant;
 
 use crate::live::{LiveServer, VizError};
-use crate::scene::Frame;
+use crate::scene::ChannelMessage;
 
 /// Every message of an MCAP recording to `f`, in file order, and why the
 /// file ended early if it did (a recorder that was killed): what was written
@@ -110,6 +111,16 @@ impl RecordingFile {
         if let (true, Some(why)) = (out.is_empty(), &truncated) {
             return Err(VizError::Recording(format!(
                 "{} holds no readable sample: {why}",
+                self.path.display()
+            )));
+        }
+        let other = out
+            .iter()
+            .find_map(|r| version_of(&r.encoding, &r.payload).filter(|v| *v != WIRE_VERSION));
+        if let Some(version) = other {
+            return Err(VizError::Recording(format!(
+                "{} was recorded in wire version {version}, and this formation reads version \
+                 {WIRE_VERSION} only: replay it with the formation that recorded it",
                 self.path.display()
             )));
         }
@@ -214,9 +225,9 @@ impl Account {
     }
 }
 
-/// The view messages of a recording in time order (each stamped with its
+/// The watch messages of a recording in time order (each stamped with its
 /// record time), and why it ended early if it did.
-pub fn read(path: &Path) -> Result<(Vec<Frame>, Option<String>), VizError> {
+pub fn read(path: &Path) -> Result<(Vec<ChannelMessage>, Option<String>), VizError> {
     let mut out = Vec::new();
     // One schema per channel, shared by its messages.
     let mut schemas: HashMap<u16, Arc<foxglove::Schema>> = HashMap::new();
@@ -234,7 +245,7 @@ pub fn read(path: &Path) -> Result<(Vec<Frame>, Option<String>), VizError> {
                 schema.data.to_vec(),
             ))
         });
-        out.push(Frame {
+        out.push(ChannelMessage {
             topic: m.channel.topic.clone(),
             schema: schema.clone(),
             encoding: if m.channel.message_encoding == "protobuf" {
@@ -310,7 +321,7 @@ pub struct PlaybackStats {
 /// subscribe, then plays at `speed` (the app may pause, seek and change speed);
 /// at the end it holds, and a seek plays again. `ready` hears the address.
 pub async fn serve(
-    messages: &[Frame],
+    messages: &[ChannelMessage],
     addr: &str,
     speed: f32,
     ready: impl FnOnce(&str),

@@ -19,10 +19,14 @@
 
 use std::collections::BTreeMap;
 
-use formation_robot::{PolarGeometry, Pose, RobotId};
+use formation_robot::PolarGeometry;
+
+use formation_wire::geometry::Pose;
+
 use formation_sim::Scenario;
-use formation_wire::Polar;
+use formation_wire::geometry::Polar;
 use formation_wire::keys::Key;
+use formation_wire::msg::RobotId;
 use formation_wire::msg::{Estimate, FollowerEstimate, Truth};
 use formation_wire::protocol::Payload;
 use formation_wire::ros2::Ros2Error;
@@ -35,7 +39,7 @@ use formation_wire::ros2::msg::{
 
 use crate::scene::{WORLD_FRAME, robot_frame};
 
-/// One topic the view publishes on.
+/// One topic the face publishes on.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RosTopic {
     /// Its fully qualified name, e.g. `/robot_1/pose`.
@@ -60,10 +64,10 @@ impl RosTopic {
     }
 }
 
-/// One message for one topic of [`Ros2View::topics`].
+/// One message for one topic of [`Ros2Face::topics`].
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RosSample {
-    /// Which topic (an index into [`Ros2View::topics`]).
+    /// Which topic (an index into [`Ros2Face::topics`]).
     pub topic: usize,
     /// The message, CDR as rmw_zenoh carries it.
     pub payload: Vec<u8>,
@@ -78,7 +82,7 @@ struct RobotTopics {
 }
 
 /// The fleet's ROS 2 face: fleet samples in, ROS 2 messages out.
-pub struct Ros2View {
+pub struct Ros2Face {
     topics: Vec<RosTopic>,
     robots: Vec<RobotTopics>,
     tf: usize,
@@ -91,10 +95,10 @@ pub struct Ros2View {
     estimates: BTreeMap<RobotId, FollowerEstimate>,
 }
 
-impl Ros2View {
-    /// The view of a fleet running `s`, its topics in ROS domain `domain`
+impl Ros2Face {
+    /// The ROS 2 face of a fleet running `s`, its topics in ROS domain `domain`
     /// under `namespace` (`""` or `/` for the root).
-    pub fn new(s: &Scenario, domain: u32, namespace: &str) -> Result<Ros2View, Ros2Error> {
+    pub fn new(s: &Scenario, domain: u32, namespace: &str) -> Result<Ros2Face, Ros2Error> {
         let mut topics = Vec::new();
         let mut add = |t: RosTopic| {
             topics.push(t);
@@ -125,7 +129,7 @@ impl Ros2View {
         ));
         let tf = add(RosTopic::of::<TfMessage>(domain, "/tf".to_string()));
         let clock = add(RosTopic::of::<Clock>(domain, "/clock".to_string()));
-        Ok(Ros2View {
+        Ok(Ros2Face {
             topics,
             robots,
             tf,
@@ -364,7 +368,7 @@ mod tests {
     use formation_wire::ros2::msg::decode;
 
     /// The message `view` gave for topic `name` among `out`.
-    fn payload(view: &Ros2View, out: &[RosSample], name: &str) -> Vec<u8> {
+    fn payload(view: &Ros2Face, out: &[RosSample], name: &str) -> Vec<u8> {
         out.iter()
             .find(|o| view.topics()[o.topic].name == name)
             .unwrap_or_else(|| panic!("nothing for {name}"))
@@ -372,9 +376,9 @@ mod tests {
             .clone()
     }
 
-    fn paper() -> (Ros2View, Scenario) {
+    fn paper() -> (Ros2Face, Scenario) {
         let s = Scenario::paper();
-        (Ros2View::new(&s, 0, "").unwrap(), s)
+        (Ros2Face::new(&s, 0, "").unwrap(), s)
     }
 
     #[test]
@@ -400,7 +404,7 @@ mod tests {
         for t in view.topics() {
             assert_eq!(key_type(&t.key).as_deref(), Some(t.ros_type));
         }
-        let spaced = Ros2View::new(&s, 7, "fleet_a").unwrap();
+        let spaced = Ros2Face::new(&s, 7, "fleet_a").unwrap();
         assert_eq!(spaced.topics()[0].name, "/fleet_a/robot_0/pose");
         assert!(
             spaced.topics()[0]
@@ -411,7 +415,7 @@ mod tests {
             spaced.topics().iter().any(|t| t.name == "/tf"),
             "tf is global"
         );
-        assert!(Ros2View::new(&s, 0, "bad name").is_err());
+        assert!(Ros2Face::new(&s, 0, "bad name").is_err());
     }
 
     #[test]
@@ -422,7 +426,7 @@ mod tests {
             tick: 40,
             seq: 1,
             robot: 1,
-            twist: formation_wire::Twist::new(0.3, -0.2),
+            twist: formation_wire::geometry::Twist::new(0.3, -0.2),
             term: 0,
         };
         view.sample(&Key::Cmd(1), &Payload::Command(c), &mut out);

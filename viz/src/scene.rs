@@ -1,7 +1,7 @@
 //! What a viewer sees of a fleet, made from its samples: a sans-IO state that
 //! takes decoded samples and presence changes and gives Foxglove frames.
 //!
-//! A view shows one fleet. Its frames are the same for a live view and a
+//! A watch shows one fleet. Its messages are the same for a live watch and a
 //! recording, and its own topics do not name the fleet, so one layout
 //! (`docs/foxglove-layout.json`) serves every fleet, live or recorded:
 //! - `/<fleet>/<key>`: every sample as JSON, schema `formation.<Type>`;
@@ -18,12 +18,17 @@
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::{Arc, LazyLock, Mutex};
 
-use formation_robot::{PolarGeometry, Pose, RobotId, Unicycle};
+use formation_robot::{PolarGeometry, Unicycle};
+
+use formation_wire::geometry::Pose;
+
 use formation_sim::Scenario;
+use formation_wire::geometry::Polar;
 use formation_wire::keys::{Fleet, Key, Role, Who};
-use formation_wire::msg::{FollowerEstimate, Message, Mode, Truth, ViewAngles};
+use formation_wire::msg::RobotId;
+use formation_wire::msg::Tick;
+use formation_wire::msg::{FollowerEstimate, Message, Mode, Truth, View};
 use formation_wire::protocol::Payload;
-use formation_wire::{Polar, Tick};
 use foxglove::Encode;
 use foxglove::messages::{
     ArrowPrimitive, Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Log,
@@ -36,7 +41,7 @@ use crate::schema::{app_json, app_schema};
 
 /// One message for one Foxglove channel.
 #[derive(Clone, Debug)]
-pub struct Frame {
+pub struct ChannelMessage {
     /// The channel's topic, e.g. `/formation/default/scene`.
     pub topic: String,
     /// The schema of the channel's messages (one per type, shared).
@@ -45,7 +50,7 @@ pub struct Frame {
     pub encoding: &'static str,
     /// The encoded message.
     pub data: Vec<u8>,
-    /// Its time (ns): simulation time from a view, record time from a recording.
+    /// Its time (ns): simulation time from a watch, record time from a recording.
     pub time_ns: u64,
 }
 
@@ -94,7 +99,7 @@ pub struct FollowerPlot {
 pub struct FleetPlot {
     /// Simulation time (s).
     pub time: f64,
-    /// Followers the view has an estimate of.
+    /// Followers the watch has an estimate of.
     pub followers: u32,
     /// Of them, those whose agent is up.
     pub present: u32,
@@ -123,7 +128,7 @@ pub struct FleetPlot {
     pub guarded: u32,
 }
 
-/// The frame every pose and entity of the view is in.
+/// The frame every pose and entity of the watch is in.
 pub const WORLD_FRAME: &str = "world";
 /// A frame at the centre of the fleet's robots, heading as the world: a 3D
 /// panel that follows it keeps the whole fleet in the middle at any scale.
@@ -139,8 +144,8 @@ const TRAIL: usize = 80;
 /// How many ticks of truth are kept to pair with later estimates.
 const KEEP_TRUTHS: usize = 64;
 
-/// The view of one fleet.
-pub struct FleetView {
+/// The watch of one fleet.
+pub struct FleetScene {
     fleet: Fleet,
     tc: f64,
     d: f64,
@@ -149,14 +154,14 @@ pub struct FleetView {
     /// Parent and nominal (rho_des, psi_des) of each follower, by robot id.
     nominal: Vec<Option<(RobotId, f64, f64)>>,
     truths: BTreeMap<Tick, Truth>,
-    views: HashMap<RobotId, ViewAngles>,
+    views: HashMap<RobotId, View>,
     /// The latest estimate of each follower, with its tick.
     estimates: BTreeMap<RobotId, (Tick, FollowerEstimate)>,
     trails: Vec<VecDeque<(f64, f64)>>,
     /// Whether each agent heard of is up.
     presence: HashMap<Who, bool>,
     time_ns: u64,
-    /// Added to every simulation time (see [`FleetView::after`]).
+    /// Added to every simulation time (see [`FleetScene::after`]).
     offset_ns: u64,
     warned_size: bool,
     /// Scratch space of the closest-pair sweep.
@@ -268,7 +273,7 @@ fn json_schema<T: schemars::JsonSchema + 'static>(name: &str) -> Arc<foxglove::S
 }
 
 /// The JSON frame of one formation payload, with its type's schema.
-fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
+fn decoded(topic: String, payload: &Payload, time_ns: u64) -> ChannelMessage {
     fn typed<T: Message + 'static>(m: &T) -> (Vec<u8>, Arc<foxglove::Schema>) {
         (app_json(m), json_schema::<T>(T::NAME))
     }
@@ -276,11 +281,12 @@ fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
         Payload::Clock(m) => typed(m),
         Payload::Truth(m) => typed(m),
         Payload::Estimate(m) => typed(m),
-        Payload::ViewAngles(m) => typed(m),
+        Payload::CameraFrame(m) => typed(m),
+        Payload::View(m) => typed(m),
         Payload::Command(m) => typed(m),
         Payload::Wheels(m) => typed(m),
     };
-    Frame {
+    ChannelMessage {
         topic,
         schema,
         encoding: "json",
@@ -289,11 +295,11 @@ fn decoded(topic: String, payload: &Payload, time_ns: u64) -> Frame {
     }
 }
 
-fn protobuf<T: Encode + 'static>(topic: String, msg: &T, time_ns: u64) -> Frame {
+fn protobuf<T: Encode + 'static>(topic: String, msg: &T, time_ns: u64) -> ChannelMessage {
     let mut data = Vec::new();
     msg.encode(&mut data)
         .expect("a Foxglove message encodes into a growing buffer");
-    Frame {
+    ChannelMessage {
         topic,
         schema: schema_of::<T>(|| T::get_schema().expect("Foxglove's own types have a schema")),
         encoding: "protobuf",
@@ -302,14 +308,14 @@ fn protobuf<T: Encode + 'static>(topic: String, msg: &T, time_ns: u64) -> Frame 
     }
 }
 
-impl FleetView {
-    /// The view of `fleet` running `s`.
-    pub fn new(fleet: Fleet, s: &Scenario) -> FleetView {
+impl FleetScene {
+    /// The watch of `fleet` running `s`.
+    pub fn new(fleet: Fleet, s: &Scenario) -> FleetScene {
         let mut nominal = vec![None; s.followers() + 1];
         for (i, f) in s.follower.iter().enumerate() {
             nominal[i + 1] = Some((f.parent, f.rho_des, f.psi_des));
         }
-        FleetView {
+        FleetScene {
             fleet,
             tc: s.tc,
             d: s.d,
@@ -329,7 +335,7 @@ impl FleetView {
         }
     }
 
-    /// The topic of one of the view's own channels, e.g. `/scene`.
+    /// The topic of one of the watch's own channels, e.g. `/scene`.
     pub fn topic(&self, name: &str) -> String {
         format!("/{name}")
     }
@@ -339,16 +345,16 @@ impl FleetView {
         self.fleet.name()
     }
 
-    /// Shifts every time of this view by `ns`, so that a view that follows
+    /// Shifts every time of this watch by `ns`, so that a watch that follows
     /// another on the same server keeps its timeline going forward.
-    pub fn after(mut self, ns: u64) -> FleetView {
+    pub fn after(mut self, ns: u64) -> FleetScene {
         self.offset_ns = ns;
         self.time_ns = ns;
         self
     }
 
-    /// What tells the viewers that this view starts: the scene cleared, a log line.
-    pub fn opening(&self, out: &mut Vec<Frame>) {
+    /// What tells the viewers that this watch starts: the scene cleared, a log line.
+    pub fn opening(&self, out: &mut Vec<ChannelMessage>) {
         let clear = SceneUpdate {
             deletions: vec![SceneEntityDeletion {
                 timestamp: Some(timestamp(self.time_ns)),
@@ -359,7 +365,7 @@ impl FleetView {
         };
         out.push(protobuf(self.topic("scene"), &clear, self.time_ns));
         let text = format!("showing fleet {}", self.fleet.name());
-        self.log(log::Level::Info, "view", &text, out);
+        self.log(log::Level::Info, "watch", &text, out);
     }
 
     /// The simulation time of the latest sample (ns).
@@ -368,13 +374,14 @@ impl FleetView {
     }
 
     /// One sample of the fleet on `key`; the frames it makes go to `out`.
-    pub fn sample(&mut self, key: &Key, payload: &Payload, out: &mut Vec<Frame>) {
+    pub fn sample(&mut self, key: &Key, payload: &Payload, out: &mut Vec<ChannelMessage>) {
         let tick_time = |tick: Tick| tick as f64 * self.tc;
         let time = match payload {
             Payload::Clock(c) => c.time,
             Payload::Truth(t) => t.time,
             Payload::Estimate(e) => tick_time(e.tick),
-            Payload::ViewAngles(v) => tick_time(v.tick),
+            Payload::CameraFrame(f) => tick_time(f.tick),
+            Payload::View(v) => tick_time(v.tick),
             Payload::Command(c) => tick_time(c.tick),
             Payload::Wheels(w) => tick_time(w.tick),
         };
@@ -386,7 +393,7 @@ impl FleetView {
             time_ns,
         ));
         match (key, payload) {
-            (Key::View(id), Payload::ViewAngles(v)) => {
+            (Key::View(id), Payload::View(v)) => {
                 self.views.insert(*id, v.clone());
             }
             (Key::Estimate(_), Payload::Estimate(e)) => {
@@ -400,7 +407,7 @@ impl FleetView {
     }
 
     /// An agent came up or went away.
-    pub fn presence(&mut self, who: &Who, up: bool, out: &mut Vec<Frame>) {
+    pub fn presence(&mut self, who: &Who, up: bool, out: &mut Vec<ChannelMessage>) {
         // A change is news, and so is the first word of an agent; a repeat is not.
         if self.presence.insert(who.clone(), up) != Some(up) {
             let state = if up { "up" } else { "gone" };
@@ -409,7 +416,7 @@ impl FleetView {
     }
 
     /// A line of an agent's log, stamped with the latest simulation time.
-    pub fn log(&self, level: log::Level, name: &str, message: &str, out: &mut Vec<Frame>) {
+    pub fn log(&self, level: log::Level, name: &str, message: &str, out: &mut Vec<ChannelMessage>) {
         let msg = Log {
             timestamp: Some(timestamp(self.time_ns)),
             level: level as i32,
@@ -421,7 +428,13 @@ impl FleetView {
         out.push(protobuf(self.topic("log"), &msg, self.time_ns));
     }
 
-    fn follower(&mut self, tick: Tick, f: &FollowerEstimate, time_ns: u64, out: &mut Vec<Frame>) {
+    fn follower(
+        &mut self,
+        tick: Tick,
+        f: &FollowerEstimate,
+        time_ns: u64,
+        out: &mut Vec<ChannelMessage>,
+    ) {
         let rho = self
             .truths
             .get(&tick)
@@ -446,7 +459,7 @@ impl FleetView {
             saturated: f.saturated,
             present: f.present,
         };
-        out.push(Frame {
+        out.push(ChannelMessage {
             topic: self.topic(&format!("follower/{}", f.robot)),
             schema: json_schema::<FollowerPlot>("FollowerPlot"),
             encoding: "json",
@@ -467,7 +480,7 @@ impl FleetView {
         self.estimates.insert(f.robot, (tick, *f));
     }
 
-    fn truth(&mut self, truth: Truth, time_ns: u64, out: &mut Vec<Frame>) {
+    fn truth(&mut self, truth: Truth, time_ns: u64, out: &mut Vec<ChannelMessage>) {
         if truth.poses.len() != self.nominal.len() && !self.warned_size {
             self.warned_size = true;
             let text = format!(
@@ -476,7 +489,7 @@ impl FleetView {
                 truth.poses.len(),
                 self.nominal.len()
             );
-            self.log(log::Level::Warning, "view", &text, out);
+            self.log(log::Level::Warning, "watch", &text, out);
         }
         self.trails.resize_with(truth.poses.len(), VecDeque::new);
         for (trail, p) in self.trails.iter_mut().zip(&truth.poses) {
@@ -505,7 +518,7 @@ impl FleetView {
         let time = truth.time;
         // The closest pair by the trace's own sweep; no contact list wanted.
         let closest =
-            formation_sim::runner::sweep(&truth.poses, None, &mut self.by_x, &mut self.touching);
+            formation_sim::offline::sweep(&truth.poses, None, &mut self.by_x, &mut self.touching);
         let min_separation = closest.is_finite().then_some(closest);
         let guarded = truth.guards.iter().filter(|g| g.intervened()).count() as u32;
         self.truths.insert(truth.tick, truth);
@@ -513,7 +526,7 @@ impl FleetView {
             self.truths.pop_first();
         }
         let fleet = self.fleet_plot(time, min_separation, guarded);
-        out.push(Frame {
+        out.push(ChannelMessage {
             topic: self.topic("fleet"),
             schema: json_schema::<FleetPlot>("FleetPlot"),
             encoding: "json",
@@ -753,15 +766,15 @@ pub(crate) mod tests {
     use prost::Message as _;
 
     /// The JSON of a frame that is JSON; `None` for protobuf frames.
-    fn frame_json(frame: &Frame) -> Option<serde_json::Value> {
+    fn frame_json(frame: &ChannelMessage) -> Option<serde_json::Value> {
         (frame.encoding == "json")
             .then(|| serde_json::from_slice(&frame.data).ok())
             .flatten()
     }
 
-    fn paper_view() -> (FleetView, Scenario) {
+    fn paper_view() -> (FleetScene, Scenario) {
         let s = Scenario::paper();
-        (FleetView::new(Fleet::default(), &s), s)
+        (FleetScene::new(Fleet::default(), &s), s)
     }
 
     /// A truth of `s` at `tick`: every follower at its slot, beta 0.1.
@@ -930,7 +943,13 @@ pub(crate) mod tests {
         let mut out = Vec::new();
         for f in frames {
             let key = Key::View(f.robot);
-            view.sample(&key, &Payload::ViewAngles(f), &mut out);
+            let seen = View {
+                tick: f.tick,
+                robot: f.robot,
+                sightings: f.sightings,
+                applied: None,
+            };
+            view.sample(&key, &Payload::View(seen), &mut out);
         }
         out.clear();
         view.sample(&Key::Truth, &Payload::Truth(truth.clone()), &mut out);

@@ -1,4 +1,4 @@
-//! The JSON channels of a view in the form the Foxglove app parses: a schema and
+//! The JSON channels of a watch in the form the Foxglove app parses: a schema and
 //! the messages that follow it.
 //!
 //! The app (Foxglove and its open fork Lichtblick, `parseJsonSchema.ts`) takes a
@@ -165,7 +165,7 @@ fn array(field: &mut Map<String, Value>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_wire::msg::{Estimate, FollowerEstimate, ViewAngles};
+    use formation_wire::msg::{Estimate, FollowerEstimate, View};
     use serde_json::json;
 
     #[test]
@@ -183,7 +183,7 @@ mod tests {
 
     #[test]
     fn an_option_is_one_type_and_an_absent_field() {
-        let schema = app_schema::<ViewAngles>();
+        let schema = app_schema::<View>();
         let marker = &schema["properties"]["sightings"]["items"]["properties"]["marker"];
         assert_eq!(marker["type"], "number", "{marker}");
         let mut v = json!({"sightings": [{"target": 0, "centre": 0.5, "marker": null}]});

@@ -9,7 +9,7 @@ use thiserror::Error;
 use crate::msg::Message;
 
 /// Bumped whenever any wire type changes shape.
-pub const WIRE_VERSION: u8 = 4;
+pub const WIRE_VERSION: u8 = 5;
 
 /// Largest payload a decoder will allocate for; a garbage length prefix
 /// must not make an agent reserve gigabytes.
@@ -84,7 +84,7 @@ pub enum Format {
 
 impl Format {
     /// The format a sample's Zenoh encoding (as text, e.g.
-    /// `application/json;formation/Clock;v4`) says it is in: JSON, or else bincode.
+    /// `application/json;formation/Clock;v5`) says it is in: JSON, or else bincode.
     pub fn of_encoding(encoding: &str) -> Format {
         if encoding.starts_with("application/json") {
             Format::Json
@@ -94,12 +94,21 @@ impl Format {
     }
 }
 
-/// The schema a sample of `T` carries in its encoding, e.g. `formation/ViewAngles;v4`.
+/// The wire version a sample was written in: its first byte in bincode, the
+/// `;v<N>` of its encoding's schema in JSON; `None` where neither says.
+pub fn version_of(encoding: &str, payload: &[u8]) -> Option<u8> {
+    match Format::of_encoding(encoding) {
+        Format::Bincode => payload.first().copied(),
+        Format::Json => encoding.rsplit_once(";v")?.1.parse().ok(),
+    }
+}
+
+/// The schema a sample of `T` carries in its encoding, e.g. `formation/View;v5`.
 pub fn encoding_name<T: Message>() -> String {
     schema(T::NAME)
 }
 
-/// The schema of the wire type named `name`, e.g. `formation/Clock;v4`.
+/// The schema of the wire type named `name`, e.g. `formation/Clock;v5`.
 pub fn schema(name: &str) -> String {
     format!("formation/{name};v{WIRE_VERSION}")
 }
@@ -190,25 +199,29 @@ mod tests {
 
     #[test]
     fn every_message_round_trips() {
-        let (v, c, w, e, t, k) = samples();
-        round_trip(&v);
+        let s = samples();
+        round_trip(&s.frame);
+        round_trip(&s.view);
+        let (c, w, e, t, k) = (s.cmd, s.wheels, s.est, s.truth, s.clock);
         round_trip(&c);
         round_trip(&w);
         round_trip(&e);
         round_trip(&t);
         round_trip(&k);
-        assert_eq!(encoding_name::<Command>(), "formation/Command;v4");
+        assert_eq!(encoding_name::<Command>(), "formation/Command;v5");
     }
 
     #[test]
     fn json_round_trips_exactly_and_is_checked() {
-        let (v, c, w, e, t, k) = samples();
+        let s = samples();
+        let (c, w, e, t, k) = (s.cmd, s.wheels, s.est, s.truth, s.clock);
         fn rt<T: Message + PartialEq + std::fmt::Debug>(m: &T) {
             let bytes = encode_as(m, Format::Json).unwrap();
             assert!(std::str::from_utf8(&bytes).is_ok());
             assert_eq!(&decode_as::<T>(&bytes, Format::Json).unwrap(), m);
         }
-        rt(&v);
+        rt(&s.frame);
+        rt(&s.view);
         rt(&c);
         rt(&w);
         rt(&e);
@@ -239,8 +252,25 @@ mod tests {
     }
 
     #[test]
+    fn a_samples_version_is_its_first_byte_or_its_schemas() {
+        let c = samples().cmd;
+        assert_eq!(
+            version_of("application/octet-stream", &encode(&c).unwrap()),
+            Some(WIRE_VERSION)
+        );
+        let json = format!("application/json;{}", encoding_name::<Command>());
+        assert_eq!(version_of(&json, b"{}"), Some(WIRE_VERSION));
+        assert_eq!(
+            version_of("application/json;formation/View;v4", b"{}"),
+            Some(4)
+        );
+        assert_eq!(version_of("application/json", b"{}"), None);
+        assert_eq!(version_of("application/octet-stream", &[]), None);
+    }
+
+    #[test]
     fn typed_errors() {
-        let (_, c, ..) = samples();
+        let c = samples().cmd;
         let good = encode(&c).unwrap();
         assert_eq!(decode::<Command>(&[]), Err(CodecError::Empty));
         let mut wrong = good.clone();
@@ -294,9 +324,6 @@ mod tests {
             255,
             255,
         ];
-        assert_eq!(
-            decode::<ViewAngles>(&bytes).unwrap_err().reason(),
-            "malformed"
-        );
+        assert_eq!(decode::<View>(&bytes).unwrap_err().reason(), "malformed");
     }
 }

@@ -14,11 +14,12 @@ use crate::geometry::{Pose, Twist};
 use crate::msg::*;
 
 /// The fuzz target of each message type, by name.
-pub const TARGETS: [&str; 8] = [
+pub const TARGETS: [&str; 9] = [
     "key",
     "sample",
     "decode_clock",
-    "decode_view_angles",
+    "decode_camera_frame",
+    "decode_view",
     "decode_command",
     "decode_wheels",
     "decode_estimate",
@@ -97,7 +98,8 @@ pub fn target(target: &str, bytes: &[u8]) {
         "key" => key(&String::from_utf8_lossy(bytes)),
         "sample" => sample(bytes),
         "decode_clock" => decoder::<Clock>(bytes),
-        "decode_view_angles" => decoder::<ViewAngles>(bytes),
+        "decode_camera_frame" => decoder::<CameraFrame>(bytes),
+        "decode_view" => decoder::<View>(bytes),
         "decode_command" => decoder::<Command>(bytes),
         "decode_wheels" => decoder::<Wheels>(bytes),
         "decode_estimate" => decoder::<Estimate>(bytes),
@@ -106,12 +108,28 @@ pub fn target(target: &str, bytes: &[u8]) {
     }
 }
 
+/// One message of every type, as the agents send them.
+pub struct Samples {
+    /// A camera frame.
+    pub frame: CameraFrame,
+    /// A view.
+    pub view: View,
+    /// A command.
+    pub cmd: Command,
+    /// A wheel report.
+    pub wheels: Wheels,
+    /// An estimate.
+    pub est: Estimate,
+    /// The truth.
+    pub truth: Truth,
+    /// A clock.
+    pub clock: Clock,
+}
+
 /// One message of every type, every field set, as the agents send them.
-pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
-    let view = ViewAngles {
-        tick: 7,
-        robot: 0,
-        sightings: vec![
+pub fn samples() -> Samples {
+    let sightings = || {
+        vec![
             Sighting {
                 target: 1,
                 centre: 2.0,
@@ -123,9 +141,23 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
                 marker: None,
             },
         ]
+    };
+    let frame = CameraFrame {
+        tick: 7,
+        robot: 0,
+        sightings: sightings().into(),
+        proximity: vec![Echo {
+            range: 0.4,
+            bearing: 1.0,
+            heading: -0.5,
+        }]
         .into(),
-        proximity: Default::default(),
-        applied: None,
+    };
+    let view = View {
+        tick: 7,
+        robot: 0,
+        sightings: sightings().into(),
+        applied: Some(Twist::new(0.1, -0.2)),
     };
     let cmd = Command {
         tick: 7,
@@ -186,7 +218,15 @@ pub fn samples() -> (ViewAngles, Command, Wheels, Estimate, Truth, Clock) {
         tick: 7,
         time: 0.07,
     };
-    (view, cmd, wheels, est, truth, clock)
+    Samples {
+        frame,
+        view,
+        cmd,
+        wheels,
+        est,
+        truth,
+        clock,
+    }
 }
 
 /// The seed corpus: (target, file name, payload) for each sample in each format.
@@ -200,7 +240,7 @@ pub fn seed_corpus() -> Vec<(&'static str, String, Vec<u8>)> {
             })
             .collect()
     }
-    let (view, cmd, wheels, est, truth, clock) = samples();
+    let s = samples();
     let keys = crate::keys::Key::data_keys(3).map(|k| {
         (
             "key",
@@ -213,22 +253,23 @@ pub fn seed_corpus() -> Vec<(&'static str, String, Vec<u8>)> {
     let frames = vec![
         on_key(
             3,
-            encode_as(&view, Format::Bincode).expect("the samples encode"),
+            encode_as(&s.frame, Format::Bincode).expect("the samples encode"),
         ),
         on_key(
             0x80 | 5,
-            encode_as(&cmd, Format::Json).expect("the samples encode"),
+            encode_as(&s.cmd, Format::Json).expect("the samples encode"),
         ),
     ];
     [
         keys.collect(),
         frames,
-        both("decode_clock", &clock),
-        both("decode_view_angles", &view),
-        both("decode_command", &cmd),
-        both("decode_wheels", &wheels),
-        both("decode_estimate", &est),
-        both("decode_truth", &truth),
+        both("decode_clock", &s.clock),
+        both("decode_camera_frame", &s.frame),
+        both("decode_view", &s.view),
+        both("decode_command", &s.cmd),
+        both("decode_wheels", &s.wheels),
+        both("decode_estimate", &s.est),
+        both("decode_truth", &s.truth),
     ]
     .concat()
 }

@@ -3,8 +3,8 @@
 //! | key | from -> to | payload |
 //! |---|---|---|
 //! | `<fleet>/sim/clock` | sim -> all | [`crate::msg::Clock`] |
-//! | `<fleet>/robot/<id>/camera` | sim -> robot id | [`crate::msg::ViewAngles`] (raw bearings) |
-//! | `<fleet>/robot/<id>/view` | robot id -> leader | [`crate::msg::ViewAngles`] |
+//! | `<fleet>/robot/<id>/camera` | sim -> robot id | [`crate::msg::CameraFrame`] (raw bearings, proximity) |
+//! | `<fleet>/robot/<id>/view` | robot id -> leader | [`crate::msg::View`] (view angles) |
 //! | `<fleet>/robot/<id>/cmd` | leader -> robot id | [`crate::msg::Command`] |
 //! | `<fleet>/robot/<id>/wheels` | robot id -> sim | [`crate::msg::Wheels`] |
 //! | `<fleet>/leader/estimate` | leader node of robot 0 -> anyone | [`crate::msg::Estimate`] |
@@ -41,8 +41,8 @@ pub enum Role {
     Monitor,
     /// `formation record`.
     Recorder,
-    /// `formation view`: reads everything, declares nothing.
-    Viewer,
+    /// `formation watch`: reads everything, declares nothing.
+    Watcher,
     /// The sim, the leader nodes and some robots on one session: a fleet on
     /// one host, its nodes talking inside one process.
     Host,
@@ -72,7 +72,7 @@ impl Role {
     fn named() -> impl Iterator<Item = Role> {
         Role::AGENTS
             .into_iter()
-            .chain([Role::Standby, Role::Recorder, Role::Viewer])
+            .chain([Role::Standby, Role::Recorder, Role::Watcher])
     }
 
     /// Its name, for every role but [`Role::Other`] (whose name is its own).
@@ -84,7 +84,7 @@ impl Role {
             Role::Robot => "robot",
             Role::Monitor => "monitor",
             Role::Recorder => "recorder",
-            Role::Viewer => "viewer",
+            Role::Watcher => "watcher",
             Role::Host => "host",
             Role::Ros2 => "ros2",
             Role::Other(_) => return None,
@@ -282,10 +282,11 @@ impl Key {
     /// The name of the wire type the key carries (see [`crate::msg`]); none
     /// for a liveliness token.
     pub fn message_name(&self) -> Option<&'static str> {
-        use crate::msg::{Clock, Command, Estimate, Message, Truth, ViewAngles, Wheels};
+        use crate::msg::{CameraFrame, Clock, Command, Estimate, Message, Truth, View, Wheels};
         Some(match self {
             Key::Clock => Clock::NAME,
-            Key::Camera(_) | Key::View(_) => ViewAngles::NAME,
+            Key::Camera(_) => CameraFrame::NAME,
+            Key::View(_) => View::NAME,
             Key::Cmd(_) => Command::NAME,
             Key::Wheels(_) => Wheels::NAME,
             Key::Estimate(_) => Estimate::NAME,

@@ -72,11 +72,10 @@ pub struct Echo {
     pub heading: f64,
 }
 
-/// `<fleet>/robot/<id>/camera` (sim -> robot, raw bearings and the proximity
-/// frame) and `<fleet>/robot/<id>/view` (robot -> leader, the view-angles it
-/// publishes: the bearings only).
+/// `<fleet>/robot/<id>/camera` (sim -> robot): robot `robot`'s camera frame of
+/// tick k, the bearings its camera sees and the bodies its proximity sensor finds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct ViewAngles {
+pub struct CameraFrame {
     /// The tick of the frame.
     pub tick: Tick,
     /// The robot whose camera it is.
@@ -84,45 +83,64 @@ pub struct ViewAngles {
     /// Every robot the camera sees.
     pub sightings: PooledVec<Sighting>,
     /// Every robot body within the proximity sensor's radius, at the same tick
-    /// (camera frames of a scenario with `[robot] proximity_radius`; empty in
-    /// a view: the leader's estimate stays bearing-only).
+    /// (a scenario with `[robot] proximity_radius`; empty otherwise).
     pub proximity: PooledVec<Echo>,
-    /// In a view: the velocity the robot's wheels applied over the tick before
-    /// where its safety filter changed the command (its last report of it),
-    /// which its leader then predicts with instead of the command it sent.
-    pub applied: Option<Twist>,
 }
 
-impl ViewAngles {
+impl CameraFrame {
     /// A frame of `robot`'s camera at `tick` with these sightings and nothing near.
-    pub fn bearings(tick: Tick, robot: RobotId, sightings: PooledVec<Sighting>) -> ViewAngles {
-        ViewAngles {
+    pub fn bearings(tick: Tick, robot: RobotId, sightings: PooledVec<Sighting>) -> CameraFrame {
+        CameraFrame {
             tick,
             robot,
             sightings,
             proximity: PooledVec::new(),
-            applied: None,
         }
     }
 }
 
-impl Message for ViewAngles {
-    const NAME: &'static str = "ViewAngles";
+fn first_bad_sighting(sightings: &[Sighting]) -> Option<&'static str> {
+    sightings
+        .iter()
+        .find_map(|s| first_bad(&[("centre", s.centre), ("marker", s.marker.unwrap_or(0.0))]))
+}
+
+impl Message for CameraFrame {
+    const NAME: &'static str = "CameraFrame";
     fn non_finite(&self) -> Option<&'static str> {
-        let sighting = self
-            .sightings
-            .iter()
-            .find_map(|s| first_bad(&[("centre", s.centre), ("marker", s.marker.unwrap_or(0.0))]));
-        sighting
-            .or_else(|| {
-                self.proximity.iter().find_map(|e| {
-                    first_bad(&[
-                        ("proximity.range", e.range),
-                        ("proximity.bearing", e.bearing),
-                        ("proximity.heading", e.heading),
-                    ])
-                })
+        first_bad_sighting(&self.sightings).or_else(|| {
+            self.proximity.iter().find_map(|e| {
+                first_bad(&[
+                    ("proximity.range", e.range),
+                    ("proximity.bearing", e.bearing),
+                    ("proximity.heading", e.heading),
+                ])
             })
+        })
+    }
+}
+
+/// `<fleet>/robot/<id>/view` (robot -> leader): the view angles robot `robot`
+/// publishes for tick k, the bearings of its camera frame only: the leader's
+/// estimate stays bearing-only.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct View {
+    /// The tick of the camera frame it comes from.
+    pub tick: Tick,
+    /// The robot whose camera it is.
+    pub robot: RobotId,
+    /// Every robot the camera sees.
+    pub sightings: PooledVec<Sighting>,
+    /// The velocity the robot's wheels applied over the tick before where its
+    /// safety filter changed the command (its last report of it), which its
+    /// leader then predicts with instead of the command it sent.
+    pub applied: Option<Twist>,
+}
+
+impl Message for View {
+    const NAME: &'static str = "View";
+    fn non_finite(&self) -> Option<&'static str> {
+        first_bad_sighting(&self.sightings)
             .or_else(|| self.applied.filter(|t| !t.is_finite()).map(|_| "applied"))
     }
 }

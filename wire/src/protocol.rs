@@ -15,15 +15,17 @@ use thiserror::Error;
 use crate::codec::{self, CodecError, Format};
 use crate::geometry::Twist;
 use crate::keys::{Key, Selector, Who};
-use crate::msg::{Clock, Command, Estimate, RobotId, Tick, Truth, ViewAngles, Wheels};
+use crate::msg::{CameraFrame, Clock, Command, Estimate, RobotId, Tick, Truth, View, Wheels};
 
 /// A decoded sample, by wire type; its [`Key`] says what it means.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Payload {
     /// `sim/clock`.
     Clock(Clock),
-    /// `robot/<id>/camera` or `robot/<id>/view`.
-    ViewAngles(ViewAngles),
+    /// `robot/<id>/camera`.
+    CameraFrame(CameraFrame),
+    /// `robot/<id>/view`.
+    View(View),
     /// `robot/<id>/cmd`.
     Command(Command),
     /// `robot/<id>/wheels`.
@@ -39,9 +41,8 @@ impl Payload {
     pub fn decode(key: &Key, bytes: &[u8], format: Format) -> Option<Result<Payload, CodecError>> {
         Some(match key {
             Key::Clock => codec::decode_as(bytes, format).map(Payload::Clock),
-            Key::Camera(_) | Key::View(_) => {
-                codec::decode_as(bytes, format).map(Payload::ViewAngles)
-            }
+            Key::Camera(_) => codec::decode_as(bytes, format).map(Payload::CameraFrame),
+            Key::View(_) => codec::decode_as(bytes, format).map(Payload::View),
             Key::Cmd(_) => codec::decode_as(bytes, format).map(Payload::Command),
             Key::Wheels(_) => codec::decode_as(bytes, format).map(Payload::Wheels),
             Key::Estimate(_) => codec::decode_as(bytes, format).map(Payload::Estimate),
@@ -54,7 +55,8 @@ impl Payload {
     pub fn tick(&self) -> Tick {
         match self {
             Payload::Clock(m) => m.tick,
-            Payload::ViewAngles(m) => m.tick,
+            Payload::CameraFrame(m) => m.tick,
+            Payload::View(m) => m.tick,
             Payload::Command(m) => m.tick,
             Payload::Wheels(m) => m.tick,
             Payload::Estimate(m) => m.tick,
@@ -66,7 +68,8 @@ impl Payload {
     pub fn encode(&self, format: Format) -> Result<Vec<u8>, CodecError> {
         match self {
             Payload::Clock(m) => codec::encode_as(m, format),
-            Payload::ViewAngles(m) => codec::encode_as(m, format),
+            Payload::CameraFrame(m) => codec::encode_as(m, format),
+            Payload::View(m) => codec::encode_as(m, format),
             Payload::Command(m) => codec::encode_as(m, format),
             Payload::Wheels(m) => codec::encode_as(m, format),
             Payload::Estimate(m) => codec::encode_as(m, format),

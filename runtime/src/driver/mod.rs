@@ -15,7 +15,7 @@ use std::collections::{BinaryHeap, HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use formation_robot::netem::{Fate, NetChannel};
+use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload};
 use tokio::sync::mpsc;
@@ -23,7 +23,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::bus::{Bus, Drops};
 use crate::error::{Result, RuntimeError};
-use crate::trace::{self, Arrival, Recorder};
+use crate::hops::{self, Arrival, Recorder};
 use publishers::Publishers;
 
 /// How many samples may wait for a node before new ones are dropped as overflow.
@@ -33,7 +33,7 @@ const QUEUE: usize = 1 << 14;
 pub type Stamped = (Notice, f64);
 
 enum Event {
-    /// With when Zenoh's callback had it, when tracing ([`crate::trace`]).
+    /// With when Zenoh's callback had it, when tracing ([`crate::hops`]).
     Sample(Sample, Option<Arrival>),
     /// The keep-newest slot of subscription `i` holds a sample.
     Newest(usize),
@@ -362,7 +362,7 @@ fn feed<N: Node>(
     arrival: Option<&Arrival>,
 ) {
     if let Some((key, payload)) = bus.decode(sample) {
-        let tick = trace::on().then(|| (key.clone(), payload.tick()));
+        let tick = hops::on().then(|| (key.clone(), payload.tick()));
         node.handle(now, Input::Sample { key, payload });
         if let Some((key, tick)) = tick {
             rec.fed(&key, tick, arrival, now);

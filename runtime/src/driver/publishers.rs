@@ -34,7 +34,7 @@ use zenoh::pubsub::Publisher;
 use super::{Event, Side};
 use crate::bus::{Bus, encoding_of};
 use crate::error::{Result, RuntimeError};
-use crate::trace::{self, Recorder};
+use crate::hops::{self, Recorder};
 
 /// One key's publisher and what it knows of its readers.
 struct Entry {
@@ -257,7 +257,7 @@ impl Publishers {
 
 impl Entry {
     async fn put(&mut self, bus: &Bus, rec: &Recorder, payload: &Payload) -> Result<()> {
-        let begun = trace::begin();
+        let begun = hops::begin();
         let bytes = payload.encode(bus.format)?;
         self.publisher
             .put(bytes)
@@ -277,8 +277,8 @@ mod tests {
     use std::collections::VecDeque;
     use std::time::{Duration, Instant};
 
-    use formation_wire::Twist;
     use formation_wire::codec::Format;
+    use formation_wire::geometry::Twist;
     use formation_wire::keys::{Fleet, Role, Selector, Who};
     use formation_wire::msg::{Clock, Wheels};
     use formation_wire::protocol::{Input, Output, Publication, Subscription};
@@ -441,7 +441,7 @@ mod tests {
             .declare_subscriber(reader.fleet.select(&Selector::All))
             .await
             .unwrap();
-        crate::trace::start();
+        crate::hops::start();
         let run = {
             let bus = node.clone();
             tokio::spawn(async move { drive(&bus, &mut Cascade::default()).await })
@@ -453,9 +453,9 @@ mod tests {
             .expect("the node ends")
             .unwrap()
             .unwrap();
-        let puts: Vec<(String, Option<u64>)> = crate::trace::stop()
+        let puts: Vec<(String, Option<u64>)> = crate::hops::stop()
             .into_iter()
-            .filter(|e| e.agent == "cascade" && e.what == crate::trace::What::Put)
+            .filter(|e| e.agent == "cascade" && e.what == crate::hops::What::Put)
             .map(|e| (e.key.unwrap_or_default(), e.tick))
             .collect();
         let expected = [("sim/clock", 0), ("sim/clock", 1), ("leader/estimate", 0)]

@@ -11,8 +11,8 @@ use anyhow::{Context, Result, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use formation_leader::ControllerKind;
 use formation_sim::{Report, RunMetrics, Scenario, SimStats};
-use formation_wire::RobotId;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
+use formation_wire::msg::RobotId;
 use formation_wire::protocol::StopEvent;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
@@ -20,9 +20,9 @@ use tokio::sync::watch;
 use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, WireFormat};
 use crate::host::HostAgent;
+use crate::impair::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::leader::{LeaderAgent, LeaderOutcome};
 use crate::monitor::Monitor;
-use crate::netem::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::robot::{RobotAgent, RobotOutcome};
 use crate::sched::Sched;
 use crate::sim::SimAgent;
@@ -757,10 +757,10 @@ mod tests {
 
         let s = Scenario::paper();
         let args = FleetArgs::of("paper");
-        let err = check_part(&part(Role::Viewer, "0", false), &args, &s).unwrap_err();
+        let err = check_part(&part(Role::Watcher, "0", false), &args, &s).unwrap_err();
         assert_eq!(
             err.to_string(),
-            "`viewer` is no agent's role: an agent is one of sim, leader, robot, monitor, host, ros2"
+            "`watcher` is no agent's role: an agent is one of sim, leader, robot, monitor, host, ros2"
         );
         assert!(check_part(&part(Role::Robot, "0-2", false), &args, &s).is_ok());
         let outside = check_part(&part(Role::Robot, "3", false), &args, &s).unwrap_err();

@@ -23,16 +23,16 @@ use anyhow::{Context, Result, anyhow, bail};
 use clap::ValueEnum;
 use formation_leader::ControllerKind;
 use formation_sim::Scenario;
-use formation_wire::RobotId;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
+use formation_wire::msg::RobotId;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, SessionMode};
+use crate::impair::NetRules;
 use crate::monitor::Monitor;
-use crate::netem::NetRules;
 use agent::{AgentArgs, AgentReport, FleetArgs, Part, RobotIds, run_agent};
 use process::{Logs, Proc, Signal, free_port};
 

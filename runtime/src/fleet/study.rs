@@ -5,15 +5,15 @@
 
 use anyhow::{Context, Result, anyhow};
 use formation_leader::ControllerKind;
-use formation_robot::netem::Impairment;
 use formation_sim::Scenario;
 use formation_sim::study::{Study, cases, delay_variants, jobs};
-use formation_wire::RobotId;
+use formation_wire::impair::Impairment;
 use formation_wire::keys::Key;
+use formation_wire::msg::RobotId;
 
 use super::FleetRun;
 use crate::ClockMode;
-use crate::netem::NetRules;
+use crate::impair::NetRules;
 
 /// How `study delay` runs over Zenoh.
 pub struct ZenohStudy {

@@ -1,7 +1,7 @@
 //! A scenario's check, field by field: each problem named by the field's
 //! path (`follower[1].rho0`, `noise.psi_var`), and where a text said it.
 
-use formation_robot::RobotId;
+use formation_wire::msg::RobotId;
 
 use formation_leader::ekf::ProcessNoise;
 

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use formation_leader::ControllerKind;
 use formation_leader::control::{ActiveSignal, Shape};
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
-use formation_robot::RobotId;
+use formation_wire::msg::RobotId;
 
 use super::{Case, Column, Stat, Study, Variant, cases};
 use crate::scenario::{CameraSpec, Scenario};

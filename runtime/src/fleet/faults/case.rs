@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use formation_leader::ControllerKind;
-use formation_robot::netem::Impairment;
 use formation_sim::{GuardCounts, RunMetrics, Scenario};
 use formation_viz::playback::{Account, count_by_key};
+use formation_wire::impair::Impairment;
 use formation_wire::keys::Selector;
 use formation_wire::protocol::StopEvent;
 use serde::Serialize;
@@ -23,7 +23,7 @@ use super::{
 };
 use crate::ClockMode;
 use crate::fleet::FleetRun;
-use crate::netem::NetRules;
+use crate::impair::NetRules;
 
 /// A case of the campaign: a fault under a name.
 #[derive(Clone, Debug)]

@@ -1,4 +1,4 @@
-//! The leader state machine: view-angles of tick k in, commands of tick k out.
+//! One parent's pairs: the views of tick k in, its children's commands of tick k out.
 //!
 //! Per tick, in docs/method.md §3's order: measure -> EKF update -> index and mode ->
 //! control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
@@ -8,12 +8,12 @@
 //! (docs/method.md §8a): robot 0, whose velocity is the schedule, or a follower, whose
 //! velocity is the command its own parent's machine sent it for the tick.
 
-use formation_robot::Polar;
+use formation_robot::Limits;
 use formation_robot::camera::{beta_from_bearings, rho_from_triangle};
-use formation_robot::{Limits, Twist, wrap};
-use formation_wire::msg::{
-    Command, Estimate, FollowerEstimate, Mode, Resume, RobotId, Tick, ViewAngles,
-};
+use formation_wire::angle::wrap;
+use formation_wire::geometry::Polar;
+use formation_wire::geometry::Twist;
+use formation_wire::msg::{Command, Estimate, FollowerEstimate, Mode, Resume, RobotId, Tick, View};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -87,7 +87,7 @@ pub struct FollowerConfig {
 
 /// Everything the leader state machine needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LeaderConfig {
+pub struct PairsConfig {
     /// Offset d of the marker P from the follower's centre (m).
     pub d: f64,
     /// The control period Tc (s).
@@ -110,7 +110,7 @@ pub struct LeaderConfig {
     /// Which law drives the followers.
     pub controller: ControllerKind,
     /// The leader's term, which its commands carry (1 unless it took over).
-    #[serde(default = "LeaderConfig::first_term")]
+    #[serde(default = "PairsConfig::first_term")]
     pub term: u64,
     /// The leader's schedule: robot 0's velocity, and the turn rate of the
     /// formation that a follower parent's smoothed frame follows.
@@ -131,7 +131,7 @@ pub struct LeaderConfig {
     pub governor: Option<GovernorConfig>,
 }
 
-impl LeaderConfig {
+impl PairsConfig {
     fn first_term() -> u64 {
         1
     }
@@ -139,7 +139,7 @@ impl LeaderConfig {
 
 /// The result of one tick; reused across ticks so the hot path does not allocate.
 #[derive(Clone, Debug, Default)]
-pub struct LeaderOutput {
+pub struct PairsOutput {
     /// Robot 0 first when it is the parent, then each child in configuration order.
     pub commands: Vec<Command>,
     /// The `leader/estimate` message of this tick.
@@ -168,8 +168,8 @@ struct Slot {
 
 /// The leader state machine: per tick, each follower's filter, index, mode and command.
 #[derive(Clone, Debug)]
-pub struct Leader {
-    cfg: LeaderConfig,
+pub struct Pairs {
+    cfg: PairsConfig,
     slots: Vec<Slot>,
     seq: u64,
     /// The smoothed frame's heading less the parent's.
@@ -179,7 +179,7 @@ pub struct Leader {
     /// The members' centres in the parent's frame (the parent's first), for a
     /// rejoin's governor; an absent child's is at infinity.
     bodies: Vec<[f64; 2]>,
-    /// Steered from outside ([`Leader::steer`]): robot 0's velocity, in the
+    /// Steered from outside ([`Pairs::steer`]): robot 0's velocity, in the
     /// schedule's place.
     steer: Option<Twist>,
 }
@@ -228,7 +228,7 @@ impl ViewIndex {
             .map(|s| *s as usize)
     }
 
-    fn build(&mut self, tick: Tick, views: &[ViewAngles]) {
+    fn build(&mut self, tick: Tick, views: &[View]) {
         fn first(slots: &mut [Option<usize>], slot: Option<usize>, at: usize) {
             if let Some(slot @ None) = slot.and_then(|s| slots.get_mut(s)) {
                 *slot = Some(at);
@@ -250,17 +250,12 @@ impl ViewIndex {
     }
 
     /// What member `slot`'s wheels applied over the tick before, if its view tells.
-    fn applied(&self, slot: usize, views: &[ViewAngles]) -> Option<Twist> {
+    fn applied(&self, slot: usize, views: &[View]) -> Option<Twist> {
         views[self.by_member[slot]?].applied
     }
 
     /// (psi, xi, eta) of the child in member slot `slot`, if this tick brought all three.
-    fn bearings(
-        &self,
-        parent: RobotId,
-        slot: usize,
-        views: &[ViewAngles],
-    ) -> Option<(f64, f64, f64)> {
+    fn bearings(&self, parent: RobotId, slot: usize, views: &[View]) -> Option<(f64, f64, f64)> {
         let seen = views[self.by_member[0]?].sightings[self.by_target[slot]?];
         let own = &views[self.by_member[slot]?];
         let eta = own.sightings.iter().find(|s| s.target == parent)?.centre;
@@ -286,7 +281,7 @@ impl Slot {
     /// the members' centres, for a rejoin's governor.
     fn tick(
         &mut self,
-        cfg: &LeaderConfig,
+        cfg: &PairsConfig,
         at: &TickInputs,
         bearings: Option<(f64, f64, f64)>,
         applied: impl Fn() -> (Option<Twist>, Option<Twist>),
@@ -362,7 +357,7 @@ impl Slot {
     /// and what the filter refused.
     fn measure(
         &mut self,
-        cfg: &LeaderConfig,
+        cfg: &PairsConfig,
         at: &TickInputs,
         bearings: Option<(f64, f64, f64)>,
         applied: impl Fn() -> (Option<Twist>, Option<Twist>),
@@ -410,7 +405,7 @@ impl Slot {
     /// smoothed frame.
     fn desired(
         &mut self,
-        cfg: &LeaderConfig,
+        cfg: &PairsConfig,
         at: &TickInputs,
         s_hat: &Polar,
         (member, bodies): (usize, &mut [[f64; 2]]),
@@ -439,7 +434,7 @@ impl Slot {
     /// The law's output in `mode`: p, and the active law's c and eps (0 in standard mode).
     fn law_output(
         &mut self,
-        cfg: &LeaderConfig,
+        cfg: &PairsConfig,
         at: &TickInputs,
         mode: Mode,
         s_hat: &Polar,
@@ -483,7 +478,7 @@ impl Slot {
     /// rho from the triangle leader / follower / marker (the desired distance
     /// where the bearings' noise decides it), psi and beta as measured, P(0)
     /// as configured with rho's variance at least the triangle's.
-    fn restart_from(&mut self, psi: f64, xi: f64, eta: f64, cfg: &LeaderConfig) {
+    fn restart_from(&mut self, psi: f64, xi: f64, eta: f64, cfg: &PairsConfig) {
         // The triangle's relative error, to first order in the bearings' noise
         // (xi and eta each carry half of beta's variance): d rho / rho =
         // cot(psi - xi) d(psi - xi) + cot(eta) d eta. Where it is large (the
@@ -512,9 +507,9 @@ impl Slot {
     }
 }
 
-impl Leader {
+impl Pairs {
     /// The leader at tick 0.
-    pub fn new(cfg: LeaderConfig) -> Leader {
+    pub fn new(cfg: PairsConfig) -> Pairs {
         let slots = cfg
             .followers
             .iter()
@@ -532,7 +527,7 @@ impl Leader {
             })
             .collect();
         let index = ViewIndex::new(cfg.parent, cfg.followers.iter().map(|f| f.robot));
-        Leader {
+        Pairs {
             cfg,
             slots,
             seq: 0,
@@ -552,7 +547,7 @@ impl Leader {
     }
 
     /// What it was made with.
-    pub fn config(&self) -> &LeaderConfig {
+    pub fn config(&self) -> &PairsConfig {
         &self.cfg
     }
 
@@ -599,13 +594,7 @@ impl Leader {
     /// other ticks are ignored) and writes the commands and the estimate into
     /// `out`. `parent` is the parent's velocity over the tick when it is a
     /// follower (its command); robot 0's is the schedule, and this ignores it.
-    pub fn step(
-        &mut self,
-        tick: Tick,
-        parent: Twist,
-        views: &[ViewAngles],
-        out: &mut LeaderOutput,
-    ) {
+    pub fn step(&mut self, tick: Tick, parent: Twist, views: &[View], out: &mut PairsOutput) {
         let cfg = &self.cfg;
         let t = tick as f64 * cfg.tc;
         self.seq += 1;
@@ -640,7 +629,7 @@ impl Leader {
         // parent's. Turning with the schedule, it does not lag on the turns.
         let frame_rate = if cfg.parent != 0 && cfg.frame_tau > 0.0 {
             let rate = reference.w - ul.w - self.frame_offset / cfg.frame_tau;
-            self.frame_offset = formation_wire::wrap(self.frame_offset + rate * cfg.tc);
+            self.frame_offset = formation_wire::angle::wrap(self.frame_offset + rate * cfg.tc);
             rate
         } else {
             0.0
@@ -703,9 +692,9 @@ impl Leader {
     /// left them, the filter predicted over the ticks since with the last
     /// command held (exact when `tick` is the next one). Its term is above
     /// `last`'s, so the robots take its commands and refuse the old leader's.
-    pub fn resume(mut cfg: LeaderConfig, last: &Estimate, tick: Tick) -> Leader {
+    pub fn resume(mut cfg: PairsConfig, last: &Estimate, tick: Tick) -> Pairs {
         cfg.term = cfg.term.max(last.term + 1);
-        let mut leader = Leader::new(cfg);
+        let mut leader = Pairs::new(cfg);
         leader.seq = last.seq;
         leader.frame_offset = last.frame_offset;
         let cfg = &leader.cfg;
@@ -756,7 +745,7 @@ pub(crate) mod tests {
     use crate::profile::Profile;
     use formation_wire::msg::Sighting;
 
-    pub(crate) fn config() -> LeaderConfig {
+    pub(crate) fn config() -> PairsConfig {
         let f = |robot, psi| FollowerConfig {
             robot,
             desired: Desired {
@@ -770,7 +759,7 @@ pub(crate) mod tests {
             limits: Limits::NONE,
             views: Views::default(),
         };
-        LeaderConfig {
+        PairsConfig {
             d: 0.1,
             tc: 0.01,
             gains: Gains { k1: 5.0, k2: 5.0 },
@@ -809,8 +798,8 @@ pub(crate) mod tests {
         }
     }
 
-    fn views(tick: Tick) -> Vec<ViewAngles> {
-        let leader = ViewAngles {
+    fn views(tick: Tick) -> Vec<View> {
+        let leader = View {
             tick,
             robot: 0,
             sightings: vec![
@@ -826,10 +815,9 @@ pub(crate) mod tests {
                 },
             ]
             .into(),
-            proximity: Default::default(),
             applied: None,
         };
-        let eta = |robot| ViewAngles {
+        let eta = |robot| View {
             tick,
             robot,
             sightings: vec![Sighting {
@@ -838,14 +826,13 @@ pub(crate) mod tests {
                 marker: None,
             }]
             .into(),
-            proximity: Default::default(),
             applied: None,
         };
         vec![leader, eta(1), eta(2)]
     }
 
     /// Views of tick `tick` with follower 1's bearings replaced.
-    fn views_with(tick: Tick, psi: f64, xi: f64, eta: f64) -> Vec<ViewAngles> {
+    fn views_with(tick: Tick, psi: f64, xi: f64, eta: f64) -> Vec<View> {
         let mut v = views(tick);
         v[0].sightings[0].marker = Some(psi);
         v[0].sightings[0].centre = xi;
@@ -853,7 +840,7 @@ pub(crate) mod tests {
         v
     }
 
-    fn bounded(limits: Limits) -> LeaderConfig {
+    fn bounded(limits: Limits) -> PairsConfig {
         let mut cfg = config();
         for f in &mut cfg.followers {
             f.limits = limits;
@@ -872,8 +859,8 @@ pub(crate) mod tests {
     fn a_tick_is_predicted_again_with_what_the_wheels_applied() {
         // Tick 0 alike; at tick 1 the views say what the wheels did over tick 0.
         let run = |applied: fn(Twist) -> Option<Twist>| {
-            let mut l = Leader::new(config());
-            let mut out = LeaderOutput::default();
+            let mut l = Pairs::new(config());
+            let mut out = PairsOutput::default();
             l.step(0, Twist::ZERO, &views(0), &mut out);
             let sent: Vec<Twist> = out.commands.iter().map(|c| c.twist).collect();
             let mut v = views(1);
@@ -899,9 +886,9 @@ pub(crate) mod tests {
 
     #[test]
     fn non_finite_bearings_are_refused_counted_and_never_reach_a_command() {
-        let mut fed = Leader::new(bounded(LIMITS));
-        let mut unseen = Leader::new(bounded(LIMITS));
-        let (mut out, mut reference) = (LeaderOutput::default(), LeaderOutput::default());
+        let mut fed = Pairs::new(bounded(LIMITS));
+        let mut unseen = Pairs::new(bounded(LIMITS));
+        let (mut out, mut reference) = (PairsOutput::default(), PairsOutput::default());
         fed.step(0, Twist::ZERO, &views(0), &mut out);
         unseen.step(0, Twist::ZERO, &views(0), &mut reference);
         for l in [&mut fed, &mut unseen] {
@@ -951,8 +938,8 @@ pub(crate) mod tests {
             cfg.controller = ControllerKind::ALL[law];
             cfg.profile = Profile::constant(Twist::new(vl, wl));
             cfg.followers[0].s0_hat = Polar::new(rho, psi, beta);
-            let mut leader = Leader::new(cfg);
-            let mut out = LeaderOutput::default();
+            let mut leader = Pairs::new(cfg);
+            let mut out = PairsOutput::default();
             for (tick, (p, x, e)) in bearings.into_iter().enumerate() {
                 leader.step(tick as Tick, Twist::ZERO, &views_with(tick as Tick, p, x, e), &mut out);
                 for c in &out.commands[1..] {
@@ -969,8 +956,8 @@ pub(crate) mod tests {
 
     #[test]
     fn an_absent_follower_is_not_commanded_and_restarts_from_its_measurement() {
-        let mut leader = Leader::new(config());
-        let mut out = LeaderOutput::default();
+        let mut leader = Pairs::new(config());
+        let mut out = PairsOutput::default();
         leader.step(0, Twist::ZERO, &views(0), &mut out);
         assert_eq!(
             out.commands.iter().map(|c| c.robot).collect::<Vec<_>>(),
@@ -1015,8 +1002,8 @@ pub(crate) mod tests {
             speed: 1.0,
             influence: 0.15,
         });
-        let mut leader = Leader::new(cfg);
-        let mut out = LeaderOutput::default();
+        let mut leader = Pairs::new(cfg);
+        let mut out = PairsOutput::default();
         leader.step(0, Twist::ZERO, &views(0), &mut out);
         assert!(
             out.estimate.followers[0].resume.governed.is_none(),
@@ -1047,10 +1034,10 @@ pub(crate) mod tests {
         cfg.frame_tau = 0.0;
         cfg.followers[0].robot = 7;
         cfg.followers[1].robot = 8;
-        let mut tree = Leader::new(cfg);
-        let mut star = Leader::new(config());
+        let mut tree = Pairs::new(cfg);
+        let mut star = Pairs::new(config());
         let ul = Twist::new(0.3, 0.2);
-        let renumber = |v: Vec<ViewAngles>| -> Vec<ViewAngles> {
+        let renumber = |v: Vec<View>| -> Vec<View> {
             let id = |r: RobotId| [5, 7, 8][r as usize];
             v.into_iter()
                 .map(|mut v| {
@@ -1062,7 +1049,7 @@ pub(crate) mod tests {
                 })
                 .collect()
         };
-        let (mut a, mut b) = (LeaderOutput::default(), LeaderOutput::default());
+        let (mut a, mut b) = (PairsOutput::default(), PairsOutput::default());
         for tick in 0..5 {
             let mut seen = renumber(views(tick));
             // The parent also sees its own parent, and reports it first.

@@ -1,13 +1,11 @@
-//! Injected network delay, jitter, loss and duplication for the agents: the
-//! `--net-*` flags and the TOML rules file that sets them per key expression,
-//! and, in realtime, the receive queue that holds each sample for its drawn
-//! delay without ever blocking the agent's loop. In lockstep the agents apply
-//! the same draws in simulation time instead (see `robot.rs`, `leader.rs` and
-//! `sim.rs`), through the world's sub-steps as the offline delay study does.
+//! Injected delay, jitter, loss and duplication for the agents: the `--net-*`
+//! flags, the TOML rules per key expression, and in realtime the receive queue
+//! that holds each sample for its drawn delay without blocking the agent's loop.
+//! The draws are [`formation_wire::impair`]'s; lockstep applies them in sim time.
 
 use std::path::{Path, PathBuf};
 
-use formation_robot::netem::{Impairment, NetChannel};
+use formation_wire::impair::{Impairment, NetChannel};
 use formation_wire::keys::Key;
 use serde::Deserialize;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};

@@ -4,11 +4,11 @@
 
 use std::time::{Duration, Instant};
 
-use formation_robot::Twist;
 use formation_runtime::fleet::process::free_port;
 use formation_wire::codec;
+use formation_wire::geometry::Twist;
 use formation_wire::keys::{Key, Role, Selector, Who};
-use formation_wire::msg::{Command as Cmd, Sighting, ViewAngles, Wheels};
+use formation_wire::msg::{CameraFrame, Command as Cmd, Sighting, Wheels};
 use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
@@ -98,8 +98,8 @@ fn lockstep_impairments_are_seeded_counted_and_survived() {
     }
 }
 
-fn camera_frame(tick: u64) -> ViewAngles {
-    ViewAngles {
+fn camera_frame(tick: u64) -> CameraFrame {
+    CameraFrame {
         tick,
         robot: 1,
         sightings: vec![Sighting {
@@ -109,7 +109,6 @@ fn camera_frame(tick: u64) -> ViewAngles {
         }]
         .into(),
         proximity: Default::default(),
-        applied: None,
     }
 }
 

@@ -4,7 +4,7 @@
 //! order it was published, so tick k is processed as a complete set in
 //! robot-id order, and its commands flow down the tree parent before child. Its time stands still: no
 //! deadline ever passes, and a run is a pure function of (scenario, seed).
-//! Unless a robot is hung ([`Lockstep::with_hung`]: its agent is up, its
+//! Unless a robot is hung ([`OfflineBus::with_hung`]: its agent is up, its
 //! token too, but it never answers): then the bus jumps to each next
 //! deadline in turn, as the agents would wait for it over Zenoh.
 
@@ -13,9 +13,10 @@ use std::time::Instant;
 
 use formation_leader::{ControllerKind, LeaderNode, LeaderNodeConfig, Profile};
 use formation_robot::node::RobotNode;
-use formation_robot::{Polar, Pose, RobotId, Tick};
+use formation_wire::geometry::{Polar, Pose};
 use formation_wire::keys::{Key, Who};
 use formation_wire::msg::{Command, Estimate, FollowerEstimate, Truth};
+use formation_wire::msg::{RobotId, Tick};
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Payload};
 use formation_wire::tree::Tree;
@@ -38,7 +39,7 @@ pub struct TickRecord {
 
 /// The sim, robots and leader nodes of one run on the in-process bus,
 /// advanced one tick at a time.
-pub struct Lockstep {
+pub struct OfflineBus {
     sim: SimNode,
     robots: Vec<RobotNode>,
     leader: NodeSet<LeaderNode>,
@@ -51,7 +52,7 @@ pub struct Lockstep {
     now: Instant,
     /// Robots that never answer (index = robot id).
     hung: Vec<bool>,
-    /// Robots whose agent is down ([`Lockstep::kill`]), until revived.
+    /// Robots whose agent is down ([`OfflineBus::kill`]), until revived.
     down: Vec<bool>,
     /// What a robot's node is made from when it is revived.
     scenario: Scenario,
@@ -59,13 +60,13 @@ pub struct Lockstep {
     everyone: Vec<Who>,
 }
 
-impl Lockstep {
+impl OfflineBus {
     /// A run of `s` under `controller` and `seed`, at tick 0.
-    pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Lockstep {
-        Lockstep::with_hung(s, controller, seed, &[], 0)
+    pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> OfflineBus {
+        OfflineBus::with_hung(s, controller, seed, &[], 0)
     }
 
-    /// As [`Lockstep::new`], with the robots `hung` up but never answering:
+    /// As [`OfflineBus::new`], with the robots `hung` up but never answering:
     /// the others wait for them to each deadline, and treat them as gone
     /// after `gone_after_misses` in a row (0: they wait every tick).
     pub fn with_hung(
@@ -74,7 +75,7 @@ impl Lockstep {
         seed: u64,
         hung: &[RobotId],
         gone_after_misses: u32,
-    ) -> Lockstep {
+    ) -> OfflineBus {
         // The whole fleet runs on this thread: its messages' buffers go round.
         formation_wire::pool::reuse_buffers_on_this_thread();
         let robots = s.followers() + 1;
@@ -102,7 +103,7 @@ impl Lockstep {
         // The one reading of a clock offline: an epoch that is never compared
         // with the wall clock, because time does not pass on this bus.
         let now = Instant::now();
-        let mut bus = Lockstep {
+        let mut bus = OfflineBus {
             sim,
             robots: robot_nodes,
             leader,
@@ -179,7 +180,7 @@ impl Lockstep {
         self.step_wrapping_leader(observe, |deliver| deliver());
     }
 
-    /// As [`Lockstep::step`], with each batch of views delivered to the
+    /// As [`OfflineBus::step`], with each batch of views delivered to the
     /// leader nodes run inside `wrap` (a benchmark times them there); `wrap`
     /// must call it exactly once. Deeper nodes of a tree run when the set
     /// hands them their parents' commands, outside `wrap`.
@@ -598,7 +599,7 @@ pub fn sweep(
 /// Runs a whole scenario offline and records every tick.
 pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
     record(
-        Lockstep::new(s, controller, seed),
+        OfflineBus::new(s, controller, seed),
         Trace::new(s, controller, seed),
         s.ticks(),
     )
@@ -608,13 +609,13 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
 pub fn run_metrics(s: &Scenario, controller: ControllerKind, seed: u64) -> RunMetrics {
     let trace = Trace::streaming(s, controller, seed);
     RunMetrics::of(&record(
-        Lockstep::new(s, controller, seed),
+        OfflineBus::new(s, controller, seed),
         trace,
         s.ticks(),
     ))
 }
 
-/// As [`run`], with robots hung from the start (see [`Lockstep::with_hung`]).
+/// As [`run`], with robots hung from the start (see [`OfflineBus::with_hung`]).
 pub fn run_hung(
     s: &Scenario,
     controller: ControllerKind,
@@ -622,12 +623,12 @@ pub fn run_hung(
     hung: &[RobotId],
     gone_after_misses: u32,
 ) -> Trace {
-    let lockstep = Lockstep::with_hung(s, controller, seed, hung, gone_after_misses);
+    let lockstep = OfflineBus::with_hung(s, controller, seed, hung, gone_after_misses);
     record(lockstep, Trace::new(s, controller, seed), s.ticks())
 }
 
 /// Every tick of `lockstep` into `trace`.
-fn record(mut lockstep: Lockstep, mut trace: Trace, ticks: Tick) -> Trace {
+fn record(mut lockstep: OfflineBus, mut trace: Trace, ticks: Tick) -> Trace {
     for _ in 0..ticks {
         lockstep.step(|tick| {
             if let (Some(truth), false) = (&tick.truth, tick.estimates.is_empty()) {
@@ -641,15 +642,15 @@ fn record(mut lockstep: Lockstep, mut trace: Trace, ticks: Tick) -> Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::Twist;
+    use formation_wire::geometry::Twist;
     use formation_wire::msg::{Guard, Mode};
     use proptest::prelude::*;
     /// The allocations of `ticks` ticks of a run of `s` for its metrics
     /// alone, after the first `warm` (the pools and scratch space fill).
     fn allocations_per_stretch(s: &Scenario, warm: Tick, ticks: Tick) -> u64 {
-        let mut bus = Lockstep::new(s, ControllerKind::Switching, 5);
+        let mut bus = OfflineBus::new(s, ControllerKind::Switching, 5);
         let mut trace = Trace::streaming(s, ControllerKind::Switching, 5);
-        let mut step = |bus: &mut Lockstep| {
+        let mut step = |bus: &mut OfflineBus| {
             bus.step(|tick| {
                 if let Some(truth) = &tick.truth {
                     trace.record(truth, &tick.estimates);
@@ -694,16 +695,16 @@ mod tests {
     #[test]
     fn a_resumed_leader_sends_what_the_old_one_would_have() {
         use crate::world::{Actuation, World};
-        use formation_leader::{Leader, LeaderOutput};
-        use formation_robot::agent::Robot;
+        use formation_leader::{Pairs, PairsOutput};
+        use formation_robot::body::Robot;
         let s = Scenario::paper();
         for controller in [ControllerKind::Switching, ControllerKind::Gramian] {
             let mut world = World::new(&s, 3);
             let mut robots: Vec<Robot> = (0..=s.followers())
                 .map(|id| Robot::new(id as RobotId, 5, formation_robot::Limits::NONE))
                 .collect();
-            let mut old = Leader::new(s.leader_config(controller, 0));
-            let (mut out, mut frames) = (LeaderOutput::default(), Vec::new());
+            let mut old = Pairs::new(s.pairs_config(controller, 0));
+            let (mut out, mut frames) = (PairsOutput::default(), Vec::new());
             let (mut late, mut next, mut snapshot) = (None, None, None);
             // Ticks 0..=600: straight, active from 0.2 s; the hand-over at 3 s.
             for tick in 0..=600 {
@@ -716,8 +717,8 @@ mod tests {
                 old.step(tick, Twist::ZERO, &views, &mut out);
                 for (new, offset) in [(&mut next, 0u64), (&mut late, 1)] {
                     if let Some(new) = new.as_mut().filter(|_| tick > 300 + offset) {
-                        let mut theirs = LeaderOutput::default();
-                        Leader::step(new, tick, Twist::ZERO, &views, &mut theirs);
+                        let mut theirs = PairsOutput::default();
+                        Pairs::step(new, tick, Twist::ZERO, &views, &mut theirs);
                         for (a, b) in out.commands.iter().zip(&theirs.commands) {
                             assert_eq!(b.term, 2);
                             let gap = (a.twist.v - b.twist.v).abs() + (a.twist.w - b.twist.w).abs();
@@ -740,8 +741,8 @@ mod tests {
                 if tick == 300 {
                     let e: Estimate = out.estimate.clone();
                     assert!(e.followers.iter().all(|f| f.mode == Mode::Active));
-                    next = Some(Leader::resume(s.leader_config(controller, 0), &e, 301));
-                    late = Some(Leader::resume(s.leader_config(controller, 0), &e, 302));
+                    next = Some(Pairs::resume(s.pairs_config(controller, 0), &e, 301));
+                    late = Some(Pairs::resume(s.pairs_config(controller, 0), &e, 302));
                     snapshot = Some(e);
                 }
                 let u: Vec<Actuation> = out
@@ -879,7 +880,7 @@ mod tests {
     fn a_hung_robot_is_gone_after_its_misses_as_if_its_token_had_left_then() {
         let mut s = Scenario::paper();
         s.duration = 200.0 * s.tc;
-        let run = |mut bus: Lockstep, leave_at: Option<Tick>| {
+        let run = |mut bus: OfflineBus, leave_at: Option<Tick>| {
             let mut trace = Trace::new(&s, ControllerKind::Switching, 3);
             for k in 0..s.ticks() {
                 if leave_at == Some(k) {
@@ -893,7 +894,7 @@ mod tests {
             }
             (crate::RunMetrics::of(&trace), bus.sim.into_stats())
         };
-        let hung = |k| Lockstep::with_hung(&s, ControllerKind::Switching, 3, &[2], k);
+        let hung = |k| OfflineBus::with_hung(&s, ControllerKind::Switching, 3, &[2], k);
         let (silenced, stats) = run(hung(3), None);
         assert_eq!(stats.ticks, s.ticks(), "the fleet went on");
         assert_eq!(stats.silenced, 1);
@@ -903,7 +904,7 @@ mod tests {
         assert_eq!(silenced, left);
         assert_eq!(stats.deadline_misses, left_stats.deadline_misses);
         // Not a run where robot 2 was never hung.
-        let (whole, _) = run(Lockstep::new(&s, ControllerKind::Switching, 3), None);
+        let (whole, _) = run(OfflineBus::new(&s, ControllerKind::Switching, 3), None);
         assert_ne!(silenced, whole);
     }
 

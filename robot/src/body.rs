@@ -1,14 +1,14 @@
-//! The robot state machine: forwards its camera's view-angles, applies the
+//! A robot's body: turns its camera frames into views, applies the
 //! commands it receives within its velocity limits, stops itself when commands
 //! time out, and reports the velocity it applies. Where it has a safety
 //! filter, every command goes through it against the neighbours of the
 //! latest proximity frame, and without a frame of this tick it holds still.
-//! It is the same code in the offline runner and on Zenoh.
+//! It is the same code on the offline bus and on Zenoh.
 
 use crate::kinematics::Limits;
 use crate::safety::{Neighbour, SafetyConfig, filter};
-use formation_wire::Twist;
-use formation_wire::msg::{Command, Guard, RobotId, Tick, ViewAngles, Wheels};
+use formation_wire::geometry::Twist;
+use formation_wire::msg::{CameraFrame, Command, Guard, RobotId, Tick, View, Wheels};
 
 /// Why a command was not taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -81,24 +81,26 @@ impl Robot {
         self.id
     }
 
-    /// The view-angles to publish for a camera frame. A real robot would extract
-    /// them from an image; here the camera already gives bearings.
-    /// Its proximity frame stays with the robot, for its filter: the view
-    /// the leader gets holds bearings only.
-    pub fn view(&mut self, mut camera: ViewAngles) -> ViewAngles {
-        let proximity = std::mem::take(&mut camera.proximity);
+    /// The view to publish for a camera frame. A real robot would extract its
+    /// angles from an image; here the camera already gives bearings. The
+    /// frame's proximity stays with the robot, for its filter: a view holds
+    /// bearings only.
+    pub fn view(&mut self, camera: CameraFrame) -> View {
         if self.safety.is_some() {
             self.neighbours.clear();
             self.neighbours.extend(
-                proximity
+                camera
+                    .proximity
                     .iter()
                     .map(|e| Neighbour::seen(e.range, e.bearing, e.heading)),
             );
             self.proximity_tick = Some(camera.tick);
         }
-        ViewAngles {
+        View {
+            tick: camera.tick,
             robot: self.id,
-            ..camera
+            sightings: camera.sightings,
+            applied: None,
         }
     }
 

@@ -1,8 +1,7 @@
-//! Injected network impairments, as pure seeded draws: for each sample sent on
-//! a link, whether it is lost and after what delay each copy arrives. The agents
-//! apply the draws in wall-clock time (realtime) or in simulation time, through
-//! the world's sub-steps (lockstep); both draw from the same streams, so a seed
-//! gives the same drops and delays in either.
+//! Injected network impairments as pure seeded draws: for each sample on a link,
+//! whether it is lost and after what delay each copy arrives. Realtime applies
+//! them on the wall clock, lockstep in simulation time; both draw from the same
+//! streams, so a seed gives the same drops and delays in either.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

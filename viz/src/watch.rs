@@ -1,4 +1,4 @@
-//! Which fleet a view shows when it hears several (`formation run` runs one
+//! Which fleet a watch shows when it hears several (`formation run` runs one
 //! fleet per controller, one after the other): the one it heard first, until
 //! that one has been quiet a while; then the next one it hears.
 
@@ -8,24 +8,24 @@ use formation_sim::Scenario;
 use formation_wire::keys::{Fleet, Key, Who};
 use formation_wire::protocol::Payload;
 
-use crate::scene::{FleetView, Frame};
+use crate::scene::{ChannelMessage, FleetScene};
 
-/// A view that follows the fleets it hears, one at a time. Time (`now`, ns on
+/// A watch that follows the fleets it hears, one at a time. Time (`now`, ns on
 /// any clock that goes forward) is an input.
-pub struct Viewer {
+pub struct Watch {
     scenario: Scenario,
     only: Option<String>,
     quiet: u64,
-    view: Option<FleetView>,
+    view: Option<FleetScene>,
     last_heard: u64,
 }
 
-impl Viewer {
+impl Watch {
     /// Shows `only` if given, else whichever fleet it hears, switching after
     /// `quiet` of silence from the one shown; `scenario` gives the nominal
     /// positions and the threshold.
-    pub fn new(scenario: Scenario, only: Option<String>, quiet: Duration) -> Viewer {
-        Viewer {
+    pub fn new(scenario: Scenario, only: Option<String>, quiet: Duration) -> Watch {
+        Watch {
             scenario,
             only,
             quiet: quiet.as_nanos() as u64,
@@ -36,20 +36,20 @@ impl Viewer {
 
     /// The fleet shown, if any yet.
     pub fn fleet(&self) -> Option<&str> {
-        self.view.as_ref().map(FleetView::fleet)
+        self.view.as_ref().map(FleetScene::fleet)
     }
 
-    /// The simulation time of the view (ns), shifted past earlier fleets'.
+    /// The simulation time of the watch (ns), shifted past earlier fleets'.
     pub fn time_ns(&self) -> u64 {
-        self.view.as_ref().map_or(0, FleetView::time_ns)
+        self.view.as_ref().map_or(0, FleetScene::time_ns)
     }
 
     /// Whether samples of `fleet` heard at `now` are shown (starting its view if it is new).
-    fn shows(&mut self, fleet: &str, now: u64, out: &mut Vec<Frame>) -> bool {
+    fn shows(&mut self, fleet: &str, now: u64, out: &mut Vec<ChannelMessage>) -> bool {
         if self.only.as_deref().is_some_and(|o| o != fleet) {
             return false;
         }
-        let current = self.view.as_ref().map(FleetView::fleet);
+        let current = self.view.as_ref().map(FleetScene::fleet);
         if current == Some(fleet) {
             self.last_heard = now;
             return true;
@@ -61,12 +61,12 @@ impl Viewer {
         let Ok(fleet) = Fleet::new(fleet) else {
             return false;
         };
-        // A second past the last view's time: the timeline keeps going forward.
+        // A second past the last watch's time: the timeline keeps going forward.
         let after = self
             .view
             .as_ref()
             .map_or(0, |v| v.time_ns() + 1_000_000_000);
-        let view = FleetView::new(fleet, &self.scenario).after(after);
+        let view = FleetScene::new(fleet, &self.scenario).after(after);
         view.opening(out);
         self.view = Some(view);
         self.last_heard = now;
@@ -80,7 +80,7 @@ impl Viewer {
         key: &Key,
         payload: &Payload,
         now: u64,
-        out: &mut Vec<Frame>,
+        out: &mut Vec<ChannelMessage>,
     ) {
         if self.shows(fleet, now, out) {
             let view = self.view.as_mut().expect("shown");
@@ -89,19 +89,19 @@ impl Viewer {
     }
 
     /// A presence change in `fleet`.
-    pub fn presence(&mut self, fleet: &str, who: &Who, up: bool, out: &mut Vec<Frame>) {
+    pub fn presence(&mut self, fleet: &str, who: &Who, up: bool, out: &mut Vec<ChannelMessage>) {
         if let Some(view) = self.view.as_mut().filter(|v| v.fleet() == fleet) {
             view.presence(who, up, out);
         }
     }
 
-    /// A line of this process's log, into the view shown.
+    /// A line of this process's log, into the watch shown.
     pub fn log(
         &self,
         level: foxglove::messages::log::Level,
         name: &str,
         text: &str,
-        out: &mut Vec<Frame>,
+        out: &mut Vec<ChannelMessage>,
     ) {
         if let Some(view) = &self.view {
             view.log(level, name, text, out);
@@ -124,7 +124,7 @@ mod tests {
     #[test]
     fn it_follows_one_fleet_then_the_next_once_the_first_is_quiet() {
         let second = 1_000_000_000;
-        let mut v = Viewer::new(Scenario::paper(), None, Duration::from_secs(1));
+        let mut v = Watch::new(Scenario::paper(), None, Duration::from_secs(1));
         let mut out = Vec::new();
         v.sample("a", &Key::Clock, &clock(40), 0, &mut out);
         assert_eq!(v.fleet(), Some("a"));
@@ -141,7 +141,7 @@ mod tests {
         assert_eq!(v.time_ns(), 5 * second + second / 10);
         assert!(out.iter().any(|f| f.topic == "/log"));
 
-        let mut only = Viewer::new(Scenario::paper(), Some("b".into()), Duration::ZERO);
+        let mut only = Watch::new(Scenario::paper(), Some("b".into()), Duration::ZERO);
         only.sample("a", &Key::Clock, &clock(1), 0, &mut out);
         assert_eq!(only.fleet(), None);
     }

@@ -1,22 +1,22 @@
-//! `formation view`: a live view of a running fleet in the Foxglove app (the
-//! view is [`formation_viz`], its Zenoh side [`formation_runtime::view`]).
+//! `formation watch`: a running fleet live in the Foxglove app (what it shows
+//! is [`formation_viz`]'s, its Zenoh side [`formation_runtime::watch`]).
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use formation_runtime::bus::NetArgs;
-use formation_runtime::view::{self, Running};
+use formation_runtime::watch::{self, Running};
 use formation_sim::Scenario;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet};
 
 #[derive(clap::Args)]
-pub struct ViewArgs {
+pub struct WatchArgs {
     /// The fleet to show (default: any under formation/default, such as the
     /// fleets of `formation run`, one at a time).
     #[arg(long)]
     fleet: Option<String>,
-    /// The scenario the fleet runs: the view draws its nominal positions and
+    /// The scenario the fleet runs: the watch draws its nominal positions and
     /// threshold from it.
     #[arg(long, default_value = "paper")]
     scenario: String,
@@ -48,14 +48,14 @@ pub fn silence_hint(what: &str, fleet: &str) -> String {
     )
 }
 
-/// Starts a view and says where the app connects.
+/// Starts a watch and says where the app connects.
 pub async fn start(
     addr: &str,
     s: &Scenario,
     fleet: Option<Fleet>,
     session: &formation_runtime::tools::Session,
 ) -> Result<Running> {
-    let running = view::start(addr, s, fleet, session).await?;
+    let running = watch::start(addr, s, fleet, session).await?;
     eprintln!(
         "Foxglove: open the app, \"Open connection\", ws://{}; load the layout {}",
         running.addr(),
@@ -64,18 +64,18 @@ pub async fn start(
     Ok(running)
 }
 
-/// Which layout to load for a view of `s`.
+/// Which layout to load for a watch of `s`.
 fn layout_hint(s: &Scenario) -> String {
     match s.name.as_str() {
         "paper" | "paper-text" => "docs/foxglove-layout.json".to_string(),
         "wedge-100" => "docs/foxglove-layout-fleet.json".to_string(),
         name => {
-            format!("that `formation view --layout FILE --scenario {name}` writes for this fleet")
+            format!("that `formation watch --layout FILE --scenario {name}` writes for this fleet")
         }
     }
 }
 
-/// Stops a view; a line on what it did.
+/// Stops a watch; a line on what it did.
 pub async fn stop(running: Running) -> Result<String> {
     let addr = running.addr().to_string();
     let s = running.stop().await?;
@@ -85,7 +85,7 @@ pub async fn stop(running: Running) -> Result<String> {
     ))
 }
 
-pub async fn view(args: ViewArgs) -> Result<()> {
+pub async fn watch(args: WatchArgs) -> Result<()> {
     let s = Scenario::load(&args.scenario)?;
     if let Some(file) = &args.layout {
         std::fs::write(file, formation_viz::layout::layout_file(&s))

@@ -1,6 +1,6 @@
 //! The live Foxglove view over Zenoh: every sample and presence change under a
 //! key expression, through a [`Tap`] (a slow viewer drops samples, counted,
-//! and never holds up the fleet), into a [`Viewer`] and its Foxglove server.
+//! and never holds up the fleet), into a [`Watch`] and its Foxglove server.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use formation_sim::Scenario;
 use formation_viz::logs::LogLine;
-use formation_viz::{Frame, LiveServer, Viewer};
+use formation_viz::{ChannelMessage, LiveServer, Watch};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
 use formation_wire::protocol::Payload;
@@ -19,26 +19,26 @@ use zenoh::Session;
 use crate::error::{Result, RuntimeError};
 use crate::tap::{Heard, Tap};
 
-/// How many samples wait for the view before new ones are dropped.
+/// How many samples wait for the watch before new ones are dropped.
 pub const QUEUE: usize = 8192;
 
-/// What a view did.
+/// What a watch did.
 #[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct ViewStats {
+pub struct WatchStats {
     /// Samples shown.
     pub samples: u64,
     /// Frames sent to the viewers.
     pub frames: u64,
-    /// Samples dropped because the view's queue was full.
+    /// Samples dropped because the watch's queue was full.
     pub dropped: u64,
     /// Samples that were no formation payload.
     pub undecodable: u64,
 }
 
-/// A live view running on a session.
+/// A live watch running on a session.
 pub struct Running {
     stop: oneshot::Sender<()>,
-    task: JoinHandle<Result<ViewStats>>,
+    task: JoinHandle<Result<WatchStats>>,
     heard: Arc<AtomicU64>,
     addr: String,
 }
@@ -46,7 +46,7 @@ pub struct Running {
 /// Starts a Foxglove server on `addr` (HOST:PORT) showing `fleet`, or the
 /// fleets under the default one by turns (those of `formation run`), as
 /// `session` hears them; `s` gives the nominal positions and the threshold.
-/// The view's log panel gets this process's log too.
+/// The watch's log panel gets this process's log too.
 pub async fn start(
     addr: &str,
     s: &Scenario,
@@ -59,7 +59,7 @@ pub async fn start(
         Some(f) => f.all(),
         None => Fleet::new(DEFAULT_FLEET).expect("the default fleet").all(),
     };
-    let viewer = Viewer::new(
+    let viewer = Watch::new(
         s.clone(),
         fleet.map(|f| f.name().to_string()),
         Duration::from_secs(1),
@@ -68,7 +68,7 @@ pub async fn start(
     let view = View {
         viewer,
         server,
-        stats: ViewStats::default(),
+        stats: WatchStats::default(),
         heard: heard.clone(),
     };
     let logs = formation_viz::logs::listen(1024);
@@ -94,8 +94,8 @@ impl Running {
         self.heard.load(Ordering::Relaxed)
     }
 
-    /// Stops the view and its server.
-    pub async fn stop(self) -> Result<ViewStats> {
+    /// Stops the watch and its server.
+    pub async fn stop(self) -> Result<WatchStats> {
         let _ = self.stop.send(());
         self.task
             .await
@@ -105,9 +105,9 @@ impl Running {
 
 /// A Foxglove server and what it shows.
 struct View {
-    viewer: Viewer,
+    viewer: Watch,
     server: LiveServer,
-    stats: ViewStats,
+    stats: WatchStats,
     heard: Arc<AtomicU64>,
 }
 
@@ -119,7 +119,7 @@ impl View {
         expr: &str,
         mut logs: mpsc::Receiver<LogLine>,
         mut stop: oneshot::Receiver<()>,
-    ) -> Result<ViewStats> {
+    ) -> Result<WatchStats> {
         let mut tap = Tap::new(QUEUE)
             .with_samples(session, expr)
             .await?
@@ -150,7 +150,7 @@ impl View {
         Ok(self.stats)
     }
 
-    fn heard(&mut self, heard: Heard, now: Duration, out: &mut Vec<Frame>) {
+    fn heard(&mut self, heard: Heard, now: Duration, out: &mut Vec<ChannelMessage>) {
         let now = now.as_nanos() as u64;
         if let Some(up) = heard.presence {
             if let Some((fleet, Key::Alive(who))) = Key::split(&heard.key) {
