@@ -1,17 +1,13 @@
-//! `formation chaos`: the fault campaign of RELIABILITY.md. Each case runs the
-//! paper scenario over Zenoh under one fault and says whether anything
-//! panicked, the metrics of docs/method.md, how long the fleet took to notice the fault
-//! and to recover from it, and whether the robots stopped when they should.
-//!
-//! The machinery (the faults, the rig, the checks) is the runtime's
-//! `fleet::faults`; this is the campaign's list of cases, its flags and its
-//! table.
+//! `formation chaos`: the fault campaign of RELIABILITY.md, its list of cases,
+//! flags and table. Each case runs the paper scenario over Zenoh under one fault
+//! and says whether anything panicked, the metrics, how long the fleet took to
+//! notice and recover, and whether the robots stopped when they should.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::{Context, Result, bail};
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
 use formation_runtime::driver::unix_ms;
 use formation_runtime::fleet::agent::controller_parser;
@@ -188,7 +184,7 @@ pub fn chaos(args: ChaosArgs) -> Result<()> {
     }))?;
     let table = table(&outcomes);
     if let Some(dir) = &args.out {
-        crate::write_files(dir, &[("chaos.json", &json), ("chaos.md", &table)])?;
+        crate::output::write_files(dir, &[("chaos.json", &json), ("chaos.md", &table)])?;
     }
     if args.json {
         println!("{json}");

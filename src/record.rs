@@ -1,17 +1,7 @@
-//! `formation record` and `formation replay`: the fleet's traffic in MCAP.
-//!
-//! A recording holds, for every sample, a raw channel per (key, encoding) with
-//! the original payload bytes (for exact replay), a decoded JSON channel per key
-//! with a JSON Schema of its type (so that Foxglove plots every number), and the
-//! robots' poses as `foxglove.PosesInFrame` for its 3D panel. Chunks are closed
-//! every second, so a recorder that dies leaves a file readable up to its last
-//! chunk; Ctrl-C (or SIGTERM) writes the summary and ends the file cleanly.
-//!
-//! Between the network and the disk sits the runtime's bounded queue (a
-//! `tap`): a recorder that
-//! cannot keep up drops samples and counts them by key rather than push back
-//! on the fleet's publishers. What it recorded and lost by key goes into the
-//! file's metadata (`formation.recorder`) and the last line it prints.
+//! `formation record` and `formation replay`: the fleet's traffic in MCAP, a raw
+//! channel per (key, encoding) for exact replay, a decoded JSON channel per key
+//! and the robots' poses for Foxglove; chunks closed every second, and what a
+//! recorder could not keep up with dropped and counted by key.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -20,9 +10,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use formation_sim::Scenario;
 use formation_viz::playback::Recorded;
-use formation_viz::{ChannelMessage, Watch, raw};
+use formation_viz::{raw, scene::ChannelMessage, watch::Watch};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
@@ -35,6 +24,18 @@ use formation_runtime::tools::{self, KeyFilter, Replayer};
 /// 100-follower fleet); beyond it they are dropped and counted by key.
 const QUEUE: usize = 65_536;
 
+/// A recording holds, for every sample, a raw channel per (key, encoding) with
+/// the original payload bytes (for exact replay), a decoded JSON channel per key
+/// with a JSON Schema of its type (so that Foxglove plots every number), and the
+/// robots' poses as `foxglove.PosesInFrame` for its 3D panel. Chunks are closed
+/// every second, so a recorder that dies leaves a file readable up to its last
+/// chunk; Ctrl-C (or SIGTERM) writes the summary and ends the file cleanly.
+///
+/// Between the network and the disk sits the runtime's bounded queue (a
+/// `tap`): a recorder that
+/// cannot keep up drops samples and counts them by key rather than push back
+/// on the fleet's publishers. What it recorded and lost by key goes into the
+/// file's metadata (`formation.recorder`) and the last line it prints.
 #[derive(clap::Args)]
 pub struct RecordArgs {
     /// The MCAP file to write.
@@ -221,7 +222,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
     KeyFilter::parse(&keys)?;
     // What is subscribed already says which fleets; the watch follows them one at a time.
     let viewer = Watch::new(
-        Scenario::load(&args.scenario)?,
+        formation_sim::registry::load(&args.scenario)?,
         None,
         Duration::from_secs(1),
     );

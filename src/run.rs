@@ -5,10 +5,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use formation_viz::logs::LogTap;
+
+use crate::output::MetricsOutput;
 use formation_viz::playback::{Account, count_by_key};
 
 use anyhow::{Context, Result};
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
 use formation_runtime::bus::NetArgs;
 use formation_runtime::fleet::agent::FleetArgs;
@@ -16,27 +19,19 @@ use formation_runtime::fleet::process::{Logs, Proc, Signal};
 use formation_runtime::fleet::{
     Finished, FleetPlan, Hub, Launch, LiveFleet, LocalHub, RuntimeFigures, Topology, fleet_of,
 };
-use formation_sim::Report;
+use formation_runtime::hops::{Event, HopTrace, TickChains};
+use formation_sim::report::Report;
 use formation_wire::keys::Role;
 
 #[derive(clap::Args)]
 pub struct RunArgs {
     /// The controller to run; by default standard and switching, one after the other.
-    #[arg(long, value_parser = crate::controllers_parser())]
-    controller: Option<crate::Controllers>,
+    #[arg(long, value_parser = crate::output::controllers_parser())]
+    controller: Option<crate::output::Controllers>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Print the metrics as one JSON object (as `simulate --json`); runtime figures go to stderr.
-    #[arg(long)]
-    json: bool,
-    /// Past four followers the table gives the fleet's summary (each metric's
-    /// mean, worst and worst follower, and the errors by depth in a tree); this
-    /// prints every follower's table instead. `--json` and `--out` keep every follower.
-    #[arg(long)]
-    per_follower: bool,
-    /// Write per-tick CSV, metrics.json and runtime.json here.
-    #[arg(long)]
-    out: Option<PathBuf>,
+    #[command(flatten)]
+    output: MetricsOutput,
     /// Run each agent as a child process instead of a task.
     #[arg(long)]
     processes: bool,
@@ -98,7 +93,7 @@ pub struct RunArgs {
 /// graph's session; where ROS 2 users find it, said.
 async fn start_face(
     sessions: &[formation_runtime::tools::Session; 2],
-    s: &formation_sim::Scenario,
+    s: &formation_sim::scenario::Scenario,
     fleet: &formation_wire::keys::Fleet,
     args: &formation_runtime::ros2::Ros2Args,
 ) -> Result<formation_runtime::ros2::RunningFace> {
@@ -123,7 +118,7 @@ pub fn enter_sched(args: &RunArgs) {
     }
 }
 
-pub async fn run(args: RunArgs) -> Result<()> {
+pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
     if args.fleet_args.ros2.cmd_vel.is_some() {
         anyhow::bail!(
             "--ros2-cmd-vel drives one ROS 2 base with one robot's commands: run that robot \
@@ -158,7 +153,9 @@ pub async fn run(args: RunArgs) -> Result<()> {
         false => None,
     };
     let view = match (&args.foxglove, &tools) {
-        (Some(addr), Some(session)) => Some(crate::watch::start(addr, &s, None, session).await?),
+        (Some(addr), Some(session)) => {
+            Some(crate::watch::start(addr, &s, None, session, &logs).await?)
+        }
         _ => None,
     };
     let ros2 = match (args.ros2, &tools) {
@@ -169,7 +166,7 @@ pub async fn run(args: RunArgs) -> Result<()> {
     let mut metrics = Vec::new();
     let mut figures = Vec::new();
     let mut accounts = Vec::new();
-    let controllers = crate::controllers(args.controller);
+    let controllers = crate::output::controllers(args.controller);
     for c in controllers.iter().copied() {
         let recording = args.record.as_ref().map(|path| {
             if controllers.len() > 1 {
@@ -183,22 +180,21 @@ pub async fn run(args: RunArgs) -> Result<()> {
             launch: &launch,
             ros2: ros2.as_ref(),
             recording,
+            hops: args.trace_hops.as_ref().map(|_| HopTrace::new()),
         };
-        if args.trace_hops.is_some() {
-            formation_runtime::hops::start();
-        }
+        let hops = on.hops.clone();
         let (finished, fig, account) = run_law(&args, &s, c, on, &mut notice).await?;
-        if let Some(path) = &args.trace_hops {
+        if let (Some(path), Some(hops)) = (&args.trace_hops, hops) {
             let path = match controllers.len() {
                 1 => path.clone(),
                 _ => suffixed(path, c.as_str()),
             };
-            write_hops(&path, c, &formation_runtime::hops::stop())?;
+            write_hops(&path, c, &hops.take())?;
         }
         accounts.extend(account);
         let trace = finished.trace();
         metrics.push((c, vec![finished.metrics(trace)]));
-        if args.out.is_some() {
+        if args.output.out.is_some() {
             traces.push(trace.clone());
         }
         figures.push(fig);
@@ -222,11 +218,11 @@ pub async fn run(args: RunArgs) -> Result<()> {
     };
     let json = serde_json::to_string_pretty(&report.to_json()).expect("metrics serialise");
     let runtime = serde_json::to_string_pretty(&figures).expect("figures serialise");
-    if let Some(dir) = &args.out {
+    if let Some(dir) = &args.output.out {
         for t in &traces {
-            crate::write_traces(dir, t, false)?;
+            crate::output::write_traces(dir, t, false)?;
         }
-        crate::write_files(
+        crate::output::write_files(
             dir,
             &[
                 ("metrics.json", &format!("{json}\n")),
@@ -235,11 +231,11 @@ pub async fn run(args: RunArgs) -> Result<()> {
         )?;
     }
     let runtime_table = runtime_table(&figures, &accounts);
-    if args.json {
+    if args.output.json {
         println!("{json}");
         eprint!("{runtime_table}");
     } else {
-        print!("{}", report.table_for(&s, args.per_follower));
+        print!("{}", report.table_for(&s, args.output.per_follower));
         print!("\n{runtime_table}\n{}", report.summary());
     }
     Ok(())
@@ -255,13 +251,14 @@ struct OneLaw<'a> {
     launch: &'a Launch,
     ros2: Option<&'a [formation_runtime::tools::Session; 2]>,
     recording: Option<PathBuf>,
+    hops: Option<HopTrace>,
 }
 
 /// One law's fleet, from its start to its end, with its face and its
 /// recorder: what it gave, and what its recording holds of what was sent.
 async fn run_law(
     args: &RunArgs,
-    s: &formation_sim::Scenario,
+    s: &formation_sim::scenario::Scenario,
     c: ControllerKind,
     on: OneLaw<'_>,
     notice: &mut Option<String>,
@@ -297,7 +294,8 @@ async fn run_law(
     plan.one_session = args.one_session;
     plan.standby_leader = args.standby_leader;
     plan.status = true;
-    plan.keep_series = args.out.is_some();
+    plan.keep_series = args.output.out.is_some();
+    plan.hops = on.hops;
     let live = LiveFleet::start(plan).await?;
     // Said once the fleet is up: a run that cannot start says only why.
     if let Some(n) = notice.take() {
@@ -386,11 +384,7 @@ fn runtime_table(figures: &[RuntimeFigures], accounts: &[LawRecording]) -> Strin
 /// `path` with `-<tag>` before its extension: `run.mcap` -> `run-switching.mcap`.
 /// Writes `events` to `path` a line each; says on stderr where `c`'s
 /// lockstep ticks went by them.
-fn write_hops(
-    path: &std::path::Path,
-    c: ControllerKind,
-    events: &[formation_runtime::hops::Event],
-) -> Result<()> {
+fn write_hops(path: &std::path::Path, c: ControllerKind, events: &[Event]) -> Result<()> {
     use std::io::Write as _;
     let file =
         std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
@@ -401,7 +395,7 @@ fn write_hops(
         writeln!(out).with_context(cannot)?;
     }
     out.flush().with_context(cannot)?;
-    let chains = formation_runtime::hops::TickChains::of(events);
+    let chains = TickChains::of(events);
     eprintln!(
         "{}: {} driver events traced to {}",
         c.as_str(),

@@ -59,7 +59,7 @@ struct InitArgs {
 pub fn secure(args: SecureArgs) -> Result<()> {
     let SecureCommand::Init(args) = args.command;
     let fleet = Fleet::new(&args.fleet)?;
-    let mut s = formation_sim::Scenario::load(&args.scenario)?;
+    let mut s = formation_sim::registry::load(&args.scenario)?;
     if let Some(q) = args.followers {
         s = s.with_generated_followers(q as usize);
     }

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_runtime::fleet::faults::rig::WallClockRun;
 use formation_runtime::fleet::faults::soak::{
     CAMPAIGN_GROWTH_MIB, EXTRAS, RUN_S, SoakRun, check, draw,
@@ -51,7 +51,7 @@ pub fn soak(
         .context("cannot start the async runtime")?;
     let exe = std::env::current_exe().context("cannot find the formation executable")?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let followers = formation_sim::Scenario::paper().followers();
+    let followers = formation_sim::scenario::Scenario::paper().followers();
     let started = Instant::now();
     let until = started + Duration::from_secs_f64(minutes * 60.0);
     let mut runs = Vec::new();
@@ -132,7 +132,7 @@ pub fn soak(
     let text = serde_json::to_string_pretty(&soak)?;
     let table = table(&soak);
     if let Some(dir) = out {
-        crate::write_files(dir, &[("soak.json", &text), ("soak.md", &table)])?;
+        crate::output::write_files(dir, &[("soak.json", &text), ("soak.md", &table)])?;
     }
     if json {
         println!("{text}");

@@ -7,7 +7,8 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use formation_runtime::bus::NetArgs;
 use formation_runtime::watch::{self, Running};
-use formation_sim::Scenario;
+use formation_sim::scenario::Scenario;
+use formation_viz::logs::LogTap;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet};
 
 #[derive(clap::Args)]
@@ -54,8 +55,9 @@ pub async fn start(
     s: &Scenario,
     fleet: Option<Fleet>,
     session: &formation_runtime::tools::Session,
+    logs: &LogTap,
 ) -> Result<Running> {
-    let running = watch::start(addr, s, fleet, session).await?;
+    let running = watch::start(addr, s, fleet, session, logs).await?;
     eprintln!(
         "Foxglove: open the app, \"Open connection\", ws://{}; load the layout {}",
         running.addr(),
@@ -85,8 +87,9 @@ pub async fn stop(running: Running) -> Result<String> {
     ))
 }
 
-pub async fn watch(args: WatchArgs) -> Result<()> {
-    let s = Scenario::load(&args.scenario)?;
+/// `formation watch`; the log panel shows the events of `logs`.
+pub async fn watch(args: WatchArgs, logs: LogTap) -> Result<()> {
+    let s = formation_sim::registry::load(&args.scenario)?;
     if let Some(file) = &args.layout {
         std::fs::write(file, formation_viz::layout::layout_file(&s))
             .with_context(|| format!("cannot write {}", file.display()))?;
@@ -103,7 +106,7 @@ pub async fn watch(args: WatchArgs) -> Result<()> {
         .as_ref()
         .map_or(format!("{DEFAULT_FLEET}/**"), |f| f.name().to_string());
     let session = args.net.or_local()?.open().await?;
-    let running = start(&args.foxglove, &s, fleet, &session).await?;
+    let running = start(&args.foxglove, &s, fleet, &session, &logs).await?;
     let until = async {
         match args.duration_s {
             Some(t) => tokio::time::sleep(Duration::from_secs_f64(t.max(0.0))).await,

@@ -1,16 +1,8 @@
 //! The view barrier of the active laws: where cameras see less than 360
 //! degrees, c is clipped so that the parent keeps seeing the child's marker
 //! and centre (psi, xi) and the child keeps seeing the parent (eta).
-//!
-//! Each of the three bearings theta, in the camera that takes it, has the
-//! margin h = half - margin - |wrap(theta - axis)| to the edge of that
-//! camera's view. Under the active law s' is affine in c (the command is), so
-//! theta' = alpha c + beta0; the control barrier condition h' >= -gain h then
-//! bounds c on one side. c is clipped to the interval all three allow: the law
-//! may sweep the bearing up to the margin, approaching it no faster than
-//! exponentially, and a bearing already past it is pushed back.
 
-use formation_robot::camera::View;
+use formation_robot::camera::FieldOfView;
 use formation_wire::angle::wrap;
 use formation_wire::geometry::{Polar, Twist};
 use nalgebra::Vector2;
@@ -20,6 +12,14 @@ use crate::control::{Desired, Gains, feedback_linearise};
 use crate::model;
 
 /// The barrier's parameters.
+///
+/// Each of the three bearings theta, in the camera that takes it, has the
+/// margin h = half - margin - |wrap(theta - axis)| to the edge of that
+/// camera's view. Under the active law s' is affine in c (the command is), so
+/// theta' = alpha c + beta0; the control barrier condition h' >= -gain h then
+/// bounds c on one side. c is clipped to the interval all three allow: the law
+/// may sweep the bearing up to the margin, approaching it no faster than
+/// exponentially, and a bearing already past it is pushed back.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ViewBarrier {
@@ -34,9 +34,9 @@ pub struct ViewBarrier {
 pub struct Views {
     /// The parent's camera, which sees the child's marker (psi) and centre (xi);
     /// `None` sees all around.
-    pub parent: Option<View>,
+    pub parent: Option<FieldOfView>,
     /// The child's camera, which sees the parent (eta); `None` sees all around.
-    pub child: Option<View>,
+    pub child: Option<FieldOfView>,
 }
 
 impl Views {
@@ -127,7 +127,7 @@ impl ViewBarrier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::PolarGeometry;
+    use formation_robot::camera::PolarGeometry;
     use formation_robot::camera::{beta_from_bearings, follower_view, leader_view};
     use formation_wire::geometry::Pose;
     use proptest::prelude::*;
@@ -181,7 +181,7 @@ mod tests {
         let m = motion(&s, &desired);
         assert_eq!(barrier.clip(0.4, &Views::default(), &m), 0.4);
         // A wide view: the sweep goes through.
-        let wide = View {
+        let wide = FieldOfView {
             axis: PI,
             half: PI / 2.0,
         };
@@ -193,7 +193,7 @@ mod tests {
         // psi at the margin of the parent's view on the clockwise side (xi is
         // 0.19 rad counter-clockwise of it, inside): c may not push psi
         // further out, and may pull it back in.
-        let edge = View {
+        let edge = FieldOfView {
             axis: desired.psi + 0.15,
             half: 0.2,
         };

@@ -1,13 +1,5 @@
-//! One 3-state filter per follower on s = [rho, psi, beta] (docs/method.md §3): the
-//! EKF, and three variants of it ([`EstimatorKind`]) for the estimator study.
-//!
-//! The measurement y = [psi, beta] picks rows 2 and 3 of s; innovations are
-//! wrapped; the covariance update is Joseph form, symmetrised and checked
-//! positive definite, with a typed error instead of a panic when it is not.
-//! The measurement is linear, so an iterated EKF would be the EKF: the
-//! variants differ where the nonlinearity is, in the prediction (the UKF,
-//! the first-estimates Jacobian) and in the coordinates of rho (inverse
-//! distance). State and covariance are kept in [rho, psi, beta] for all.
+//! One 3-state filter per follower on s = [rho, psi, beta] (docs/method.md §3):
+//! the EKF, and three variants of it ([`EstimatorKind`]) for the estimator study.
 
 use formation_wire::geometry::{Polar, Twist};
 
@@ -115,6 +107,14 @@ fn measurement_matrix() -> Matrix2x3<f64> {
 }
 
 /// The filter of one follower's polar state (docs/method.md §4), of its configured kind.
+///
+/// The measurement y = [psi, beta] picks rows 2 and 3 of s; innovations are
+/// wrapped; the covariance update is Joseph form, symmetrised and checked
+/// positive definite, with a typed error instead of a panic when it is not.
+/// The measurement is linear, so an iterated EKF would be the EKF: the
+/// variants differ where the nonlinearity is, in the prediction (the UKF,
+/// the first-estimates Jacobian) and in the coordinates of rho (inverse
+/// distance). State and covariance are kept in [rho, psi, beta] for all.
 #[derive(Clone, Debug)]
 pub struct Ekf {
     cfg: EkfConfig,

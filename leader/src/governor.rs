@@ -1,22 +1,8 @@
 //! The reference governor of a rejoin (Nicotra and Garone, "The explicit
 //! reference governor", IEEE Control Systems 2018; docs/beyond.md, "A rejoin
-//! that keeps clear"): a follower that comes back mid-run does not track its
-//! slot at once, but a reference that starts where it is and moves towards
-//! the slot only while a safety margin to every body its leader knows of
-//! stays positive. The safety filter in the robot stays the backstop.
-//!
-//! Everything is in the leader's frame (x ahead, y to the left). The reference
-//! is a point for the follower's marker P; the follower's centre is d behind
-//! it along its heading. The margin is the distance from the reference's
-//! centre to the nearest body, less the clearance and less how far the
-//! follower may stray from its reference: under the standard law (unsaturated)
-//! rho and psi each close on a constant reference monotonically, so P stays in
-//! the polar box the errors span, whose points lie within
-//! |e_rho| + (rho_g + |e_rho|) |e_psi| of the reference.
-//! The reference moves along a navigation field, at `gain` times the margin:
-//! towards the slot, and round any body within `influence` of its clearance
-//! that lies in the way (the part of the way into the body turned along it),
-//! so it never rests in front of one.
+//! that keeps clear"): a follower that comes back mid-run tracks a reference
+//! that moves towards its slot only while a safety margin to every body its
+//! leader knows of stays positive. The safety filter in the robot stays the backstop.
 
 use formation_wire::geometry::Polar;
 
@@ -50,6 +36,19 @@ const PUSH_FLOOR_M: f64 = 0.02;
 
 /// A rejoin's reference for the marker of one follower, in the leader's frame
 /// (psi without the frame offset a follower parent's smoothed frame adds).
+///
+/// Everything is in the leader's frame (x ahead, y to the left). The reference
+/// is a point for the follower's marker P; the follower's centre is d behind
+/// it along its heading. The margin is the distance from the reference's
+/// centre to the nearest body, less the clearance and less how far the
+/// follower may stray from its reference: under the standard law (unsaturated)
+/// rho and psi each close on a constant reference monotonically, so P stays in
+/// the polar box the errors span, whose points lie within
+/// |e_rho| + (rho_g + |e_rho|) |e_psi| of the reference.
+/// The reference moves along a navigation field, at `gain` times the margin:
+/// towards the slot, and round any body within `influence` of its clearance
+/// that lies in the way (the part of the way into the body turned along it),
+/// so it never rests in front of one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Reference {
     /// rho of the reference (m).

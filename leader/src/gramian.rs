@@ -1,27 +1,9 @@
 //! The observability-optimal active law (`--controller gramian`): the active
 //! law of eqs. (11)-(15) with c chosen, over a receding horizon, by the
-//! information on rho it buys, instead of the paper's open-loop c(t).
-//!
-//! Under the active law psi' + wL = c exactly, and d psi' / d rho = -c / rho:
-//! a bearing that moves at rate c is what makes rho observable (det J = c / rho).
-//! So, within a bound b on |psi_hat - psi_des|, the most informative c of a
-//! given size a is bang-bang: +a or -a, reversed at the bound. The reversal
-//! is timed on the planned sweep (the integral of the planned c), which the
-//! bearing follows through a slow feedback, not on psi_hat itself: reversing
-//! where the noisy psi_hat first touches the bound cuts each sweep short
-//! (measured: 16% more estimate error at the same bearing excursion on
-//! `paper`). What remains is how large a must be, and that is what a plan
-//! decides. Every `replan_ticks` it carries the filter forward over `horizon`
-//! ([`Forecast`]: the model, its process noise and one measurement per
-//! period, so that the predicted P^-1 is the constructibility Gramian with the
-//! prior) for each amplitude a = c_max i / levels, i = 0..=levels, and takes
-//! the smallest whose predicted sigma_rho at the horizon's end is at most
-//! `target_sigma`, or else the one with the smallest sigma_rho. While the
-//! amplitude is 0, c = -k2 (psi_hat - psi_des): the standard law's bearing
-//! feedback, so that no excitation is spent while rho is known well enough.
-//! docs/beyond.md has the derivation and the cost.
+//! information on rho it buys, instead of the paper's open-loop c(t)
+//! (docs/beyond.md has the derivation and the cost).
 
-use formation_robot::Limits;
+use formation_robot::kinematics::Limits;
 
 use formation_wire::geometry::{Polar, Twist};
 
@@ -94,6 +76,25 @@ pub struct Plant {
 
 /// The planner of one follower: the amplitude in force, the planned sweep,
 /// and the periods until the next plan.
+///
+/// Under the active law psi' + wL = c exactly, and d psi' / d rho = -c / rho:
+/// a bearing that moves at rate c is what makes rho observable (det J = c / rho).
+/// So, within a bound b on |psi_hat - psi_des|, the most informative c of a
+/// given size a is bang-bang: +a or -a, reversed at the bound. The reversal
+/// is timed on the planned sweep (the integral of the planned c), which the
+/// bearing follows through a slow feedback, not on psi_hat itself: reversing
+/// where the noisy psi_hat first touches the bound cuts each sweep short
+/// (measured: 16% more estimate error at the same bearing excursion on
+/// `paper`). What remains is how large a must be, and that is what a plan
+/// decides. Every `replan_ticks` it carries the filter forward over `horizon`
+/// ([`Forecast`](crate::ekf::Forecast): the model, its process noise and one measurement per
+/// period, so that the predicted P^-1 is the constructibility Gramian with the
+/// prior) for each amplitude a = c_max i / levels, i = 0..=levels, and takes
+/// the smallest whose predicted sigma_rho at the horizon's end is at most
+/// `target_sigma`, or else the one with the smallest sigma_rho. While the
+/// amplitude is 0, c = -k2 (psi_hat - psi_des): the standard law's bearing
+/// feedback, so that no excitation is spent while rho is known well enough.
+/// docs/beyond.md has the derivation and the cost.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Planner {
     cfg: GramianConfig,

@@ -16,11 +16,3 @@ pub mod observability;
 pub mod pairs;
 pub mod profile;
 pub mod supervisor;
-
-pub use control::{ActiveSignal, Gains, Shape};
-pub use ekf::{Ekf, EkfConfig, EkfError, ProcessNoise};
-pub use gramian::GramianConfig;
-pub use node::{LeaderNode, LeaderNodeConfig};
-pub use pairs::{ControllerKind, FollowerConfig, Pairs, PairsConfig, PairsOutput};
-pub use profile::{Profile, Segment};
-pub use supervisor::{Supervisor, SwitchRule};

@@ -66,7 +66,7 @@ fn small_arc(x: f64) -> (f64, f64, f64, f64) {
 
 /// Where a unicycle starting at the origin along x is after `h` at `u` held:
 /// its position, and the sine and cosine of its turn. The same arc as
-/// [`formation_robot::Unicycle::step`], written so that a straight path is its limit.
+/// [`formation_robot::kinematics::Unicycle::step`], written so that a straight path is its limit.
 fn arc(u: Twist, h: f64) -> (Vector2<f64>, f64, f64) {
     let turn = u.w * h;
     let (s, c, sinc, versc) = if turn.abs() <= SMALL_TURN {
@@ -191,7 +191,7 @@ pub fn discretise(x: &State, uf: Twist, ul: Twist, d: f64, h: f64) -> (State, Ma
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::{PolarGeometry, Unicycle};
+    use formation_robot::{camera::PolarGeometry, kinematics::Unicycle};
     use formation_wire::geometry::Pose;
     use proptest::prelude::*;
     use std::f64::consts::PI;

@@ -1,31 +1,13 @@
-//! The leader node: the protocol of one parent's leader, sans IO. It serves
-//! the children of one parent of the formation tree (robot 0 in the paper's
-//! fleet, which is all of it). It assembles the views of each tick (the
-//! parent's and its children's) and, for a follower parent, the command its
-//! own parent's node sent it, which is the children's uL; it runs the
-//! [`Leader`] state machine on a tick once it is complete (every member it
-//! has not seen leave has been heard), overtaken by a later tick (realtime),
-//! or past its deadline, and publishes that tick's commands and estimate. It
-//! drops stale, duplicate, mismatched and unknown views under their reason, applies injected loss and duplication of views in lockstep,
-//! follows the followers' presence (a follower that leaves, its token gone
-//! for longer than a grace on the wall clock, is not waited for nor
-//! commanded; one that comes back restarts from the triangle), and ends on
-//! the sim's end clock or when the sim has been gone for long.
-//!
-//! A node started as a standby runs no tick: it follows the leader's
-//! estimates and collects the views of the ticks after the last one, and when
-//! the leader's liveliness token goes, or the views of
-//! [`SILENT_LEADER_TICKS`] ticks came with no estimate (a leader cut off keeps
-//! its token for its session's lease), it takes over in the next term from
-//! that estimate ([`Pairs::resume`]), running the collected ticks at once. A
-//! leader that hears an estimate of a higher term than its own steps down: it
-//! withdraws its leader token and becomes the new leader's standby, so a
-//! leader cut off and healed never commands again unless the new one goes.
+//! The leader node: the protocol of one parent's leader, sans IO. It assembles
+//! the views of each tick (and a follower parent's command, the children's uL),
+//! runs [`Pairs`] on a tick once it is complete, overtaken or past its deadline,
+//! and publishes its commands and estimate; it follows the followers' presence,
+//! and as a standby takes over from a leader that went.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
-use formation_robot::Limits;
+use formation_robot::kinematics::Limits;
 use formation_wire::geometry::Twist;
 use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Role, Selector, Who};
@@ -127,7 +109,23 @@ impl ViewLink {
     }
 }
 
-/// The leader's node (see the module doc).
+/// The leader's node. It runs a tick once every member it has not seen leave
+/// has been heard, once a later tick overtook it (realtime), or past its
+/// deadline. It drops stale, duplicate, mismatched and unknown views under
+/// their reason, and applies injected loss and duplication of views in
+/// lockstep. A follower whose token is gone for longer than a grace on the wall
+/// clock is not waited for nor commanded; one that comes back restarts from the
+/// triangle. It ends on the sim's end clock or when the sim has been gone for long.
+///
+/// A node started as a standby runs no tick: it follows the leader's
+/// estimates and collects the views of the ticks after the last one, and when
+/// the leader's liveliness token goes, or the views of
+/// [`SILENT_LEADER_TICKS`] ticks came with no estimate (a leader cut off keeps
+/// its token for its session's lease), it takes over in the next term from
+/// that estimate ([`Pairs::resume`]), running the collected ticks at once. A
+/// leader that hears an estimate of a higher term than its own steps down: it
+/// withdraws its leader token and becomes the new leader's standby, so a
+/// leader cut off and healed never commands again unless the new one goes.
 pub struct LeaderNode {
     pairs: Pairs,
     robots: usize,

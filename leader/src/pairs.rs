@@ -1,15 +1,10 @@
-//! One parent's pairs: the views of tick k in, its children's commands of tick k out.
-//!
-//! Per tick, in docs/method.md §3's order: measure -> EKF update -> index and mode ->
-//! control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
-//! supervisor and active law per follower, so the cost is O(q) per tick.
-//!
-//! One state machine serves the children of one parent of the formation tree
-//! (docs/method.md §8a): robot 0, whose velocity is the schedule, or a follower, whose
-//! velocity is the command its own parent's machine sent it for the tick.
+//! One parent's pairs: the views of tick k in, its children's commands of tick k
+//! out, in docs/method.md §3's order (measure, EKF update, index and mode,
+//! control, EKF predict); one filter, supervisor and active law per follower,
+//! so a tick costs O(q).
 
-use formation_robot::Limits;
 use formation_robot::camera::{beta_from_bearings, rho_from_triangle};
+use formation_robot::kinematics::Limits;
 use formation_wire::angle::wrap;
 use formation_wire::geometry::Polar;
 use formation_wire::geometry::Twist;
@@ -167,6 +162,14 @@ struct Slot {
 }
 
 /// The leader state machine: per tick, each follower's filter, index, mode and command.
+///
+/// Per tick, in docs/method.md §3's order: measure -> EKF update -> index and mode ->
+/// control from s_hat(k|k) -> EKF predict with the command. One 3-state filter,
+/// supervisor and active law per follower, so the cost is O(q) per tick.
+///
+/// One state machine serves the children of one parent of the formation tree
+/// (docs/method.md §8a): robot 0, whose velocity is the schedule, or a follower, whose
+/// velocity is the command its own parent's machine sent it for the tick.
 #[derive(Clone, Debug)]
 pub struct Pairs {
     cfg: PairsConfig,

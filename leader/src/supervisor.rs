@@ -1,12 +1,6 @@
-//! The switching supervisor of Sect. IV-C, made chatter-free (docs/method.md §5).
-//!
-//! Rule: standard law while observable. Enter the active law when both the
-//! nominal index |wL + psi_des'| / rho_hat and the measured |det J| have stayed
-//! below `threshold` for `enter_ticks` consecutive ticks (the straight motion has
-//! set in and the standard law's transient has died). Leave as soon as the
-//! nominal index reaches `threshold` (the leader starts turning): the measured
-//! index is useless for that, since the active law itself keeps it away from
-//! zero. Every mode is held for at least `min_dwell_ticks`.
+//! The switching supervisor of Sect. IV-C, made chatter-free (docs/method.md §5):
+//! the standard law while observable, the active law once both indices stayed
+//! low for a while, back as soon as the nominal one rises.
 
 use formation_wire::msg::Tick;
 use formation_wire::msg::{Mode, Resume};
@@ -25,6 +19,14 @@ pub struct SwitchRule {
 }
 
 /// Chooses each tick's mode by the rule.
+///
+/// Rule: standard law while observable. Enter the active law when both the
+/// nominal index |wL + psi_des'| / rho_hat and the measured |det J| have stayed
+/// below `threshold` for `enter_ticks` consecutive ticks (the straight motion has
+/// set in and the standard law's transient has died). Leave as soon as the
+/// nominal index reaches `threshold` (the leader starts turning): the measured
+/// index is useless for that, since the active law itself keeps it away from
+/// zero. Every mode is held for at least `min_dwell_ticks`.
 #[derive(Clone, Copy, Debug)]
 pub struct Supervisor {
     rule: SwitchRule,

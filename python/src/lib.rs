@@ -1,17 +1,16 @@
-//! `formation._formation`: the Rust half of the Python package `formation`.
-//! It owns the translation between Python and the library crates: a
-//! scenario given as a name, a path or a dict; the offline runs, with the GIL
-//! released while they run; a trace's per-tick series as NumPy arrays that
-//! take over the vectors Rust filled (no second copy); the studies; and a
-//! recording's samples. The package's `__init__.py` gives these their
-//! keyword defaults and docstrings. No math lives here.
+//! `formation._formation`: the Rust half of the Python package `formation`, the
+//! translation between Python and the library crates: a scenario from a name, a
+//! path or a dict, the offline runs with the GIL released, a trace's series as
+//! NumPy arrays over Rust's buffers, the studies, a recording's samples.
 
 use std::collections::BTreeMap;
 use std::fmt::Display;
 use std::path::PathBuf;
 
-use formation_leader::ControllerKind;
-use formation_sim::{Sample, Scenario, Trace, run_batch, safety_study, study};
+use formation_leader::pairs::ControllerKind;
+use formation_sim::{
+    metrics::Sample, report::run_batch, safety_study, scenario::Scenario, study, trace::Trace,
+};
 use formation_viz::playback::RecordingFile;
 use formation_wire::codec::Format;
 use formation_wire::geometry::Polar;
@@ -45,7 +44,7 @@ fn scenario_of(
 ) -> PyResult<Scenario> {
     let overrides = overrides.filter(|o| !o.is_empty());
     let (value, origin) = if let Ok(name) = arg.extract::<String>() {
-        let s = Scenario::load(&name).map_err(value_error)?;
+        let s = formation_sim::registry::load(&name).map_err(value_error)?;
         match overrides {
             None => return Ok(s),
             Some(_) => (s.to_value(), name),
@@ -77,7 +76,7 @@ fn scenario_of(
 /// given: change it and pass it to `simulate` or `study`.
 #[pyfunction]
 fn scenario<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
-    let s = Scenario::load(name).map_err(value_error)?;
+    let s = formation_sim::registry::load(name).map_err(value_error)?;
     pythonize(py, &s.to_value()).map_err(value_error)
 }
 
@@ -359,7 +358,7 @@ fn run_study<'py>(
     })?;
     let base = match scenario {
         Some(s) => scenario_of(s, None)?,
-        None => Scenario::load(kind.default_scenario()).map_err(value_error)?,
+        None => formation_sim::registry::load(kind.default_scenario()).map_err(value_error)?,
     };
     if let Some(d) = delays
         .iter()
@@ -380,7 +379,7 @@ fn run_study<'py>(
 /// not decode counted by key; the recorder's own account, if it ended the file.
 #[pyfunction]
 fn read_recording<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let os_error = |e: formation_viz::VizError| PyOSError::new_err(e.to_string());
+    let os_error = |e: formation_viz::live::VizError| PyOSError::new_err(e.to_string());
     let (samples, truncated, account) = py
         .detach(|| {
             let file = RecordingFile::read(&path)?;

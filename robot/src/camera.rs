@@ -3,7 +3,7 @@
 //! The leader's camera sees, per follower, psi (bearing of the marker P) and xi
 //! (bearing of the follower's centre); a follower's camera sees eta (bearing of the
 //! leader's centre). All bearings are in the observer's frame and wrapped. A
-//! camera narrower than the paper's sees only a [`View`].
+//! camera narrower than the paper's sees only a [`FieldOfView`].
 
 use std::f64::consts::PI;
 
@@ -18,14 +18,14 @@ use crate::kinematics::Unicycle;
 /// robot's frame.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct View {
+pub struct FieldOfView {
     /// The optical axis (rad).
     pub axis: f64,
     /// Half the field of view (rad).
     pub half: f64,
 }
 
-impl View {
+impl FieldOfView {
     /// Whether `bearing` (rad, robot frame) is in view.
     pub fn sees(&self, bearing: f64) -> bool {
         wrap(bearing - self.axis).abs() <= self.half

@@ -11,6 +11,3 @@ pub mod kinematics;
 pub mod link;
 pub mod node;
 pub mod safety;
-
-pub use camera::PolarGeometry;
-pub use kinematics::{Limits, Unicycle};

@@ -1,18 +1,13 @@
 //! The robot node: one robot's protocol, sans IO. It forwards each camera
-//! frame's view-angles to the leader, takes the commands addressed to it through
-//! its command link (the scenario's delay and, in lockstep, the injected one in
-//! simulation time), and reports the velocity it applies to the sim. It drops
-//! what it cannot use under a [`DropReason`], stops itself when commands time
-//! out (in ticks; in realtime also on a watchdog of wall time, so that it stops
-//! when the frames stop too), declares itself only once it sees its leader
-//! nodes (its parent's, and its own when it has followers), and leaves after
-//! them at the end of the run.
+//! frame's view angles to its leader node, takes its commands through its
+//! command link, reports the velocity it applies to the sim, and stops itself
+//! when commands time out.
 
 use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
-use crate::Limits;
 use crate::body::{CommandRejected, Robot};
+use crate::kinematics::Limits;
 use crate::link::CommandLink;
 use crate::safety::SafetyConfig;
 use formation_wire::geometry::Twist;
@@ -82,7 +77,12 @@ pub struct RobotStats {
     pub term_changes: u32,
 }
 
-/// A robot's node (see the module doc).
+/// A robot's node. Its command link carries the scenario's delay and, in
+/// lockstep, the injected one in simulation time. It drops what it cannot use
+/// under a [`DropReason`]; it stops itself when commands time out, in ticks, and
+/// in realtime also on a watchdog of wall time, so that it stops when the frames
+/// stop too. It declares itself only once it sees its leader nodes (its
+/// parent's, and its own when it has followers), and leaves after them.
 pub struct RobotNode {
     cfg: RobotNodeConfig,
     robot: Robot,

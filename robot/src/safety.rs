@@ -2,24 +2,6 @@
 //! possible so that every neighbour's barrier holds (Wang, Ames and Egerstedt,
 //! "Safety barrier certificates for collisions-free multirobot systems", IEEE
 //! T-RO 2017), the robot's speed and turn limits inside the constraint set.
-//!
-//! A unicycle is filtered through the point xi at `lookahead` l ahead of its
-//! axle, which moves as a single integrator: in the robot's frame xi' = (v, l w).
-//! For a neighbour j seen at xi_j (its centre and heading, from the proximity
-//! sensor), h = |xi - xi_j|^2 - Ds^2 and the robot keeps its half of
-//! -2 (xi - xi_j)^T (xi' - xi_j') <= gamma h^3, that is -2 (xi - xi_j)^T xi' <=
-//! gamma h^3 / 2: if every robot keeps its half, the pair keeps the whole, and a
-//! neighbour that stands still is kept clear by the half alone. |v| <= v_max and
-//! |w| <= w_max are the box |xi'_x| <= v_max, |xi'_y| <= l w_max. With every
-//! h >= 0, xi' = 0 meets every constraint, so there is always an answer; a robot
-//! already inside a neighbour's radius has a constraint that asks it to move
-//! out along the barrier's gradient (h < 0 makes the bound negative), and where
-//! that cannot be met with the rest it backs straight out.
-//!
-//! The problem is a 2-D quadratic program over a handful of half-planes, solved
-//! exactly and without allocating by adding the constraints one at a time
-//! (Seidel; RVO2's `linearProgram2`): when the optimum so far breaks the next
-//! one, the new optimum lies on its line, a 1-D problem over the earlier ones.
 
 use formation_wire::geometry::Twist;
 
@@ -168,6 +150,24 @@ fn solve(target: [f64; 2], planes: &[HalfPlane]) -> Option<[f64; 2]> {
 
 /// `nominal` changed as little as possible (in the lookahead point's velocity)
 /// so that every barrier of `neighbours` holds and the limits too.
+///
+/// A unicycle is filtered through the point xi at `lookahead` l ahead of its
+/// axle, which moves as a single integrator: in the robot's frame xi' = (v, l w).
+/// For a neighbour j seen at xi_j (its centre and heading, from the proximity
+/// sensor), h = |xi - xi_j|^2 - Ds^2 and the robot keeps its half of
+/// -2 (xi - xi_j)^T (xi' - xi_j') <= gamma h^3, that is -2 (xi - xi_j)^T xi' <=
+/// gamma h^3 / 2: if every robot keeps its half, the pair keeps the whole, and a
+/// neighbour that stands still is kept clear by the half alone. |v| <= v_max and
+/// |w| <= w_max are the box |xi'_x| <= v_max, |xi'_y| <= l w_max. With every
+/// h >= 0, xi' = 0 meets every constraint, so there is always an answer; a robot
+/// already inside a neighbour's radius has a constraint that asks it to move
+/// out along the barrier's gradient (h < 0 makes the bound negative), and where
+/// that cannot be met with the rest it backs straight out.
+///
+/// The problem is a 2-D quadratic program over a handful of half-planes, solved
+/// exactly and without allocating by adding the constraints one at a time
+/// (Seidel; RVO2's `linearProgram2`): when the optimum so far breaks the next
+/// one, the new optimum lies on its line, a 1-D problem over the earlier ones.
 pub fn filter(cfg: &SafetyConfig, nominal: Twist, neighbours: &[Neighbour]) -> Filtered {
     let l = cfg.lookahead;
     let (vmax, lw) = (cfg.limits.v_max, l * cfg.limits.w_max);

@@ -14,6 +14,7 @@ use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Payload};
 
 use crate::error::{Result, RuntimeError};
+use crate::hops::HopTrace;
 use crate::impair::NetRules;
 use crate::tap::{Heard, Tap};
 use zenoh::Session;
@@ -585,6 +586,8 @@ pub struct Bus {
     delay_inbound: bool,
     /// Publishers let Zenoh batch (see [`Bus::batched`]).
     batched: bool,
+    /// Where its drivers record their hops ([`Bus::traced`]), if anywhere.
+    pub(crate) hops: Option<HopTrace>,
 }
 
 /// The encoding a sample on `key` carries in `format`: the payload's layout,
@@ -620,6 +623,7 @@ impl Bus {
             net: Arc::new(NetRules::none()),
             delay_inbound: false,
             batched: false,
+            hops: None,
         })
     }
 
@@ -631,6 +635,12 @@ impl Bus {
     /// loop takes 8.0 s express and 3.0 to 3.4 s batched (see the issue-12 note).
     pub fn batched(mut self, batched: bool) -> Bus {
         self.batched = batched;
+        self
+    }
+
+    /// Records the hops of this session's drivers into `trace`, if given.
+    pub fn traced(mut self, trace: Option<HopTrace>) -> Bus {
+        self.hops = trace;
         self
     }
 

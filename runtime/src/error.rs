@@ -47,9 +47,9 @@ pub enum RuntimeError {
     /// The node gave up.
     #[error(transparent)]
     Node(#[from] NodeError),
-    /// The Foxglove view could not start or send.
+    /// The watch's Foxglove server could not start or send.
     #[error(transparent)]
-    View(#[from] formation_viz::VizError),
+    Watch(#[from] formation_viz::live::VizError),
 }
 
 impl RuntimeError {

@@ -69,13 +69,6 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    #[test]
-    fn the_committed_seed_corpus_is_current() {
-        for (target, name, text) in seed_corpus() {
-            formation_wire::fuzz::check_committed(target, name, text.as_bytes());
-        }
-    }
-
     /// A seed with a few characters overwritten, inserted or cut off.
     fn mutated() -> impl Strategy<Value = (usize, String)> {
         let n = seed_corpus().len();

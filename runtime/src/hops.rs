@@ -1,24 +1,13 @@
-//! The hop trace of this process's drivers, and where a lockstep
-//! tick's time goes by it.
+//! The hop trace of a fleet's drivers, and where a lockstep tick's time goes by it.
 //!
-//! Off unless [`start`]ed; then every driver records, for each sample it
-//! hands its node, when Zenoh's callback had it and on which thread, when the
-//! driver woke for it and when the node had handled it; for each put, when it
-//! began and returned; for each timeout, when it ran. Times are from one
-//! origin in this process, so the agents must be its tasks (`formation run`
-//! without `--processes`).
-//!
-//! [`TickChains`] follows each tick back from the sim's clock: a put's cause
-//! is the last sample its driver fed the node in the same wake-up, and that
-//! sample's own put is the step before, until the chain reaches the sim's
-//! previous tick. Each step splits into the node's work, the puts before it
-//! in the same wake-up, the wire (put to Zenoh's callback), the wake-up
-//! (callback to the driver awake) and the handling; their sum is the tick.
+//! A [`HopTrace`] handed to the drivers (one clock origin, so the agents must be
+//! tasks of one process) records when each sample was handed over, woken for and
+//! handled, each put and each timeout; [`TickChains`] follows each tick back from
+//! the sim's clock through those steps and splits its time among them.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use formation_wire::keys::Key;
@@ -28,25 +17,46 @@ use serde::{Deserialize, Serialize};
 /// Events kept at most (about 100 bytes each): past it, recording stops and says so.
 const CAP: usize = 2_000_000;
 
-static ON: AtomicBool = AtomicBool::new(false);
-static ORIGIN: OnceLock<Instant> = OnceLock::new();
-static EVENTS: Mutex<Vec<Event>> = Mutex::new(Vec::new());
-
-/// Starts recording every driver of this process.
-pub fn start() {
-    ORIGIN.get_or_init(Instant::now);
-    EVENTS.lock().expect("not poisoned").clear();
-    ON.store(true, Ordering::Release);
+/// What the drivers given it record: a handle, cloned into each driver's bus.
+#[derive(Clone, Debug)]
+pub struct HopTrace {
+    origin: Instant,
+    events: Arc<Mutex<Vec<Event>>>,
 }
 
-/// Stops recording; what was recorded since [`start`], in no set order.
-pub fn stop() -> Vec<Event> {
-    ON.store(false, Ordering::Release);
-    std::mem::take(&mut *EVENTS.lock().expect("not poisoned"))
+impl Default for HopTrace {
+    fn default() -> HopTrace {
+        HopTrace::new()
+    }
 }
 
-pub(crate) fn on() -> bool {
-    ON.load(Ordering::Relaxed)
+impl HopTrace {
+    /// An empty trace whose times count from now.
+    pub fn new() -> HopTrace {
+        HopTrace {
+            origin: Instant::now(),
+            events: Arc::default(),
+        }
+    }
+
+    /// What was recorded so far, in no set order; the trace is left empty.
+    pub fn take(&self) -> Vec<Event> {
+        std::mem::take(&mut *self.events.lock().expect("not poisoned"))
+    }
+
+    fn ns(&self, at: Instant) -> u64 {
+        at.saturating_duration_since(self.origin).as_nanos() as u64
+    }
+
+    fn record(&self, event: Event) {
+        let mut events = self.events.lock().expect("not poisoned");
+        if events.len() < CAP {
+            events.push(event);
+        } else if events.len() == CAP {
+            tracing::warn!("the hop trace holds {CAP} events: recording stops here");
+            events.push(event);
+        }
+    }
 }
 
 /// What a recorded event is.
@@ -61,7 +71,7 @@ pub enum What {
     Put,
 }
 
-/// One recorded event of a driver; times in ns from this process's origin.
+/// One recorded event of a driver; times in ns from its trace's origin.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Event {
     /// The agent whose driver it was.
@@ -94,18 +104,13 @@ pub(crate) struct Arrival {
 }
 
 impl Arrival {
-    /// Now and this thread, when recording.
-    pub(crate) fn now() -> Option<Arrival> {
-        on().then(|| Arrival {
+    /// Now and this thread, when `tracing`.
+    pub(crate) fn now(tracing: bool) -> Option<Arrival> {
+        tracing.then(|| Arrival {
             at: Instant::now(),
             thread: thread(),
         })
     }
-}
-
-fn ns(at: Instant) -> u64 {
-    let origin = *ORIGIN.get_or_init(Instant::now);
-    at.saturating_duration_since(origin).as_nanos() as u64
 }
 
 /// This thread's name and number: `rx-1#12`.
@@ -116,28 +121,26 @@ fn thread() -> String {
     format!("{}#{id}", t.name().unwrap_or("unnamed"))
 }
 
-fn record(event: Event) {
-    let mut events = EVENTS.lock().expect("not poisoned");
-    if events.len() < CAP {
-        events.push(event);
-    } else if events.len() == CAP {
-        tracing::warn!("the hop trace holds {CAP} events: recording stops here");
-        events.push(event);
-    }
-}
-
-/// One driver's recorder: its agent and its wake-ups.
+/// One driver's recorder: its agent, its wake-ups, and the trace it records
+/// into, if any.
 pub(crate) struct Recorder {
     agent: String,
     wake: u64,
+    trace: Option<HopTrace>,
 }
 
 impl Recorder {
-    pub(crate) fn new(agent: &str) -> Recorder {
+    pub(crate) fn new(agent: &str, trace: Option<HopTrace>) -> Recorder {
         Recorder {
             agent: agent.to_string(),
             wake: 0,
+            trace,
         }
+    }
+
+    /// Whether it records.
+    pub(crate) fn on(&self) -> bool {
+        self.trace.is_some()
     }
 
     /// The driver woke from a wait.
@@ -145,50 +148,52 @@ impl Recorder {
         self.wake += 1;
     }
 
-    fn event(&self, what: What, key: Option<&Key>, tick: Option<Tick>, start: Instant) -> Event {
-        Event {
-            agent: self.agent.clone(),
-            what,
-            key: key.map(Key::relative),
-            tick,
-            wake: self.wake,
-            arrived_ns: None,
-            arrived_on: None,
-            start_ns: ns(start),
-            end_ns: ns(Instant::now()),
-            thread: thread(),
+    fn record(
+        &self,
+        what: What,
+        key: Option<&Key>,
+        tick: Option<Tick>,
+        start: Instant,
+        arrival: Option<&Arrival>,
+    ) {
+        if let Some(trace) = &self.trace {
+            trace.record(Event {
+                agent: self.agent.clone(),
+                what,
+                key: key.map(Key::relative),
+                tick,
+                wake: self.wake,
+                arrived_ns: arrival.map(|a| trace.ns(a.at)),
+                arrived_on: arrival.map(|a| a.thread.clone()),
+                start_ns: trace.ns(start),
+                end_ns: trace.ns(Instant::now()),
+                thread: thread(),
+            });
         }
     }
 
     /// The node has just handled a sample of `key` at `tick`, which Zenoh
     /// handed over at `arrival`, since the driver woke at `woke`.
     pub(crate) fn fed(&self, key: &Key, tick: Tick, arrival: Option<&Arrival>, woke: Instant) {
-        if on() {
-            let mut e = self.event(What::Fed, Some(key), Some(tick), woke);
-            e.arrived_ns = arrival.map(|a| ns(a.at));
-            e.arrived_on = arrival.map(|a| a.thread.clone());
-            record(e);
-        }
+        self.record(What::Fed, Some(key), Some(tick), woke, arrival);
     }
 
     /// The node has just run its timeout, since `start`.
     pub(crate) fn timeout(&self, start: Instant) {
-        if on() {
-            record(self.event(What::Timeout, None, None, start));
-        }
+        self.record(What::Timeout, None, None, start, None);
     }
 
-    /// A put of `key` at `tick` has just returned, called at `begun` ([`begin`]).
+    /// A put of `key` at `tick` has just returned, called at `begun` ([`Recorder::begin`]).
     pub(crate) fn put(&self, key: &Key, tick: Tick, begun: Option<Instant>) {
-        if let Some(start) = begun.filter(|_| on()) {
-            record(self.event(What::Put, Some(key), Some(tick), start));
+        if let Some(start) = begun {
+            self.record(What::Put, Some(key), Some(tick), start, None);
         }
     }
-}
 
-/// Now, when recording: the start of a put to record.
-pub(crate) fn begin() -> Option<Instant> {
-    on().then(Instant::now)
+    /// Now, when recording: the start of a put to record.
+    pub(crate) fn begin(&self) -> Option<Instant> {
+        self.on().then(Instant::now)
+    }
 }
 
 /// One step of a tick's chain.

@@ -4,9 +4,9 @@
 //! tick costs what it costs offline; Zenoh carries each sample only to other
 //! sessions (the monitor, a recorder, tools), under the same keys.
 
-use formation_leader::LeaderNode;
+use formation_leader::node::LeaderNode;
 use formation_robot::node::RobotNode;
-use formation_sim::{SimNode, SimStats};
+use formation_sim::{node::SimNode, node::SimStats};
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Publication, Subscription};
 

@@ -1,4 +1,4 @@
-//! The leader agent: the leader nodes ([`formation_leader::LeaderNode`]), one
+//! The leader agent: the leader nodes ([`formation_leader::node::LeaderNode`]), one
 //! per parent of the formation tree, as one [`NodeSet`] on the driver. In
 //! lockstep each node applies the views' injected loss and duplication
 //! itself, in simulation time.
@@ -6,9 +6,9 @@
 use std::time::Duration;
 
 use formation_leader::node::Steered;
-use formation_leader::{ControllerKind, LeaderNode, LeaderNodeConfig};
-use formation_sim::Scenario;
-use formation_sim::node::{leader_deadline, leader_node_config};
+use formation_leader::{node::LeaderNode, node::LeaderNodeConfig, pairs::ControllerKind};
+use formation_sim::plan::{leader_deadline, leader_node_config};
+use formation_sim::scenario::Scenario;
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::Notice;
 

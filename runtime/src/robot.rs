@@ -7,8 +7,8 @@ use formation_wire::latency::Latencies;
 use std::time::Duration;
 
 use formation_robot::node::{RobotNode, RobotNodeConfig};
-use formation_sim::Scenario;
-use formation_sim::node::robot_node_config;
+use formation_sim::plan::robot_node_config;
+use formation_sim::scenario::Scenario;
 use formation_wire::keys::Key;
 use formation_wire::msg::RobotId;
 use formation_wire::nodeset::NodeSet;

@@ -1,15 +1,12 @@
-//! ROS 2 over rmw_zenoh, the Zenoh side: a session in a ROS 2 graph (it
-//! joins rmw_zenoh's router, `ros2 run rmw_zenoh_cpp rmw_zenohd`, by
-//! default), a node and its publishers and subscriptions that ROS 2 tools
-//! see (their liveliness tokens), samples put with rmw_zenoh's attachment
-//! and taken only with one; and the fleet's ROS 2 face on top: what a
-//! session hears of the fleet through [`formation_viz::ros2::Ros2Face`].
+//! ROS 2 over rmw_zenoh, the Zenoh side: a session in a ROS 2 graph, a node and
+//! its publishers and subscriptions as ROS 2 tools see them, samples with
+//! rmw_zenoh's attachment; and the fleet's face on top ([`formation_viz::ros2::Ros2Face`]).
 //! The names and encodings are [`formation_wire::ros2`]'s.
 
 use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use formation_sim::Scenario;
+use formation_sim::scenario::Scenario;
 use formation_viz::ros2::{Ros2Face, RosTopic};
 use formation_wire::codec::Format;
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};

@@ -1,13 +1,6 @@
-//! The scheduling class of a realtime agent's process. On a busy machine
-//! (a CI runner, a robot's computer doing other work) the ordinary class
-//! shares the cores fairly, so a control loop can wait tens of milliseconds
-//! behind unrelated work: past the robots' command timeout of five periods.
-//! Where the host allows it (root, CAP_SYS_NICE, or an rtprio limit), the
-//! process's first thread moves to the round-robin realtime class, SCHED_RR,
-//! at a low realtime priority, before it makes any other: every thread made
-//! after (the async runtime's, Zenoh's) inherits the class. The kernel still
-//! keeps 5 % of every second for the ordinary class, so a runaway thread
-//! cannot freeze the host.
+//! The scheduling class of a realtime agent's process: where the host allows it,
+//! the round-robin realtime class SCHED_RR at a low priority, so that a control
+//! loop does not wait behind unrelated work on a busy machine.
 
 use clap::ValueEnum;
 use thread_priority::{

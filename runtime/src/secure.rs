@@ -1,10 +1,7 @@
 //! Least privilege for a fleet of any size: who may do what on the router,
-//! derived from the very nodes each agent runs (their subscriptions,
-//! publications and liveliness tokens), never written by hand; the router's
-//! configuration (users and ACL) and a random password per agent, written
-//! by `formation secure init`; and, with [`Tls`], a certificate authority,
-//! the router's certificate and one client certificate per agent for mutual
-//! TLS, the ACL then asking for both the user and the certificate's name.
+//! derived from the very nodes each agent runs, never written by hand; the
+//! router's users and ACL and a password per agent (`formation secure init`),
+//! and with [`Tls`] a certificate authority and certificates for mutual TLS.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
@@ -12,10 +9,10 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use clap::Parser;
-use formation_leader::{ControllerKind, LeaderNode};
+use formation_leader::{node::LeaderNode, pairs::ControllerKind};
 use formation_robot::node::RobotNode;
-use formation_sim::node::{leader_node_config, robot_node_config};
-use formation_sim::{Scenario, SimNode, SimNodeConfig};
+use formation_sim::plan::{leader_node_config, robot_node_config};
+use formation_sim::{node::SimNode, node::SimNodeConfig, scenario::Scenario};
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::protocol::Node;

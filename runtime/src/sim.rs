@@ -1,10 +1,10 @@
-//! The sim agent: the world's node ([`formation_sim::SimNode`]) on the driver.
+//! The sim agent: the world's node ([`formation_sim::node::SimNode`]) on the driver.
 //! In lockstep an injected delay on a robot's view is a late camera frame, so
 //! the node gets the views' impairment streams.
 
 use std::time::Duration;
 
-use formation_sim::{Scenario, SimNode, SimNodeConfig, SimStats};
+use formation_sim::{node::SimNode, node::SimNodeConfig, node::SimStats, scenario::Scenario};
 use formation_wire::keys::{Role, Who};
 
 use crate::ClockMode;

@@ -1,10 +1,7 @@
-//! One way in for whoever only listens (the recorder, the live view, the
-//! monitor, the ROS 2 face, the fault rig's wait for a tick): every sample under some key
-//! expressions, and with [`Tap::with_presence`] every change of the tokens
-//! under them, through one bounded queue. Zenoh's callback never waits on a
-//! listener: a full queue loses the sample, counted by key, and the queue's
-//! peak is kept, so that a slow listener shows in its own account and never
-//! holds up the fleet. Nodes get their inputs from the driver instead.
+//! One way in for whoever only listens (the recorder, the watch, the monitor,
+//! the ROS 2 face, the fault rig): every sample under some key expressions, and
+//! their tokens' changes, through one bounded queue that loses and counts by key
+//! rather than hold up the fleet. Nodes get their inputs from the driver.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};

@@ -6,9 +6,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use formation_sim::Scenario;
-use formation_viz::logs::LogLine;
-use formation_viz::{ChannelMessage, LiveServer, Watch};
+use formation_sim::scenario::Scenario;
+use formation_viz::logs::{LogLine, LogTap};
+use formation_viz::{live::LiveServer, scene::ChannelMessage, watch::Watch};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
 use formation_wire::protocol::Payload;
@@ -46,12 +46,13 @@ pub struct Running {
 /// Starts a Foxglove server on `addr` (HOST:PORT) showing `fleet`, or the
 /// fleets under the default one by turns (those of `formation run`), as
 /// `session` hears them; `s` gives the nominal positions and the threshold.
-/// The watch's log panel gets this process's log too.
+/// The watch's log panel gets the events of `logs` too.
 pub async fn start(
     addr: &str,
     s: &Scenario,
     fleet: Option<Fleet>,
     session: &Session,
+    logs: &LogTap,
 ) -> Result<Running> {
     let server = LiveServer::start(addr, "formation", &[], None, None).await?;
     let addr = server.addr().to_string();
@@ -65,13 +66,13 @@ pub async fn start(
         Duration::from_secs(1),
     );
     let heard = Arc::new(AtomicU64::new(0));
-    let view = View {
+    let view = WatchServer {
         viewer,
         server,
         stats: WatchStats::default(),
         heard: heard.clone(),
     };
-    let logs = formation_viz::logs::listen(1024);
+    let logs = logs.listen(1024);
     let (stop, stopped) = oneshot::channel();
     let session = session.clone();
     let task = tokio::spawn(async move { view.watch(&session, &expr, logs, stopped).await });
@@ -104,14 +105,14 @@ impl Running {
 }
 
 /// A Foxglove server and what it shows.
-struct View {
+struct WatchServer {
     viewer: Watch,
     server: LiveServer,
     stats: WatchStats,
     heard: Arc<AtomicU64>,
 }
 
-impl View {
+impl WatchServer {
     /// Shows what `session` hears under `expr`, and `logs`, until `stop`.
     async fn watch(
         mut self,

@@ -1,14 +1,11 @@
-//! Built-in formations of any size, made of the paper's leader-follower pairs
-//! (docs/method.md §8a): `chain-N`, a zigzag column in which each robot follows the
-//! one ahead, and `wedge-N`, a filled wedge whose robots each follow a robot
-//! of the row ahead. `chain-10` and `wedge-100` are the named built-ins; any
-//! N works. Both are laid out as a real fleet could stand: every two robots
-//! at least [`MIN_START_GAP`] apart at the start, and a leader schedule whose
-//! turns the outermost robots follow well inside their velocity limits.
+//! Built-in formations of any size made of the paper's pairs (docs/method.md
+//! §8a): `chain-N`, a zigzag column, and `wedge-N`, a filled wedge, laid out as
+//! a real fleet could stand (every two robots at least [`MIN_START_GAP`] apart)
+//! with turns the outermost robots follow inside their limits.
 
 use std::f64::consts::PI;
 
-use formation_robot::PolarGeometry;
+use formation_robot::camera::PolarGeometry;
 
 use formation_wire::geometry::{Polar, Pose};
 

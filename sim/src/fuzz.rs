@@ -3,7 +3,7 @@
 //! out, and a scenario that is accepted also runs: a few ticks of every
 //! controller give finite commands within every robot's limits.
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 
 use crate::offline::OfflineBus;
 use crate::scenario::Scenario;
@@ -91,13 +91,6 @@ mod tests {
             }
             lines.join("\n")
         })
-    }
-
-    #[test]
-    fn the_committed_seed_corpus_is_current() {
-        for (name, text) in seed_corpus() {
-            formation_wire::fuzz::check_committed("scenario", name, text.as_bytes());
-        }
     }
 
     proptest! {

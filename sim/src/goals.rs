@@ -5,8 +5,8 @@
 //! [`Robot`]); what commands a robot is a go-to-goal law on its tracked pose, as
 //! the Robotarium's position controller does, where a leader would be.
 
-use formation_robot::PolarGeometry;
 use formation_robot::body::Robot;
+use formation_robot::camera::PolarGeometry;
 use formation_wire::geometry::{Polar, Pose, Twist};
 use formation_wire::msg::Command;
 use formation_wire::msg::RobotId;
@@ -14,8 +14,8 @@ use serde::Serialize;
 
 use crate::formations::{PROXIMITY_RADIUS, RADIUS};
 use crate::metrics::{GuardCounts, mean_sd};
-use crate::offline::Trace;
 use crate::scenario::{FollowerSpec, Scenario};
+use crate::trace::Trace;
 use crate::world::{Actuation, World};
 
 /// A robot is at its goal within this of it (m).
@@ -192,7 +192,7 @@ pub fn run(g: &Goals, seed: u64) -> GoalRun {
     let mut robots: Vec<Robot> = (0..n as RobotId)
         .map(|id| Robot::new(id, s.robot.timeout_ticks, s.limits(id)).with_safety(s.safety(id)))
         .collect();
-    let mut trace = Trace::streaming(s, formation_leader::ControllerKind::Standard, seed);
+    let mut trace = Trace::streaming(s, formation_leader::pairs::ControllerKind::Standard, seed);
     let (mut frames, mut actuations) = (Vec::new(), Vec::new());
     let mut all_there_s = None;
     // The last tick each robot's filter slowed it to under half its command.
@@ -321,7 +321,7 @@ pub fn table(g: &Goals, runs: &[GoalRun]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_robot::Unicycle;
+    use formation_robot::kinematics::Unicycle;
 
     #[test]
     fn the_names_and_the_places() {

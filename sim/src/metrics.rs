@@ -2,10 +2,44 @@
 //! studies: per follower, over the whole run and over the straight tracts.
 
 use formation_wire::angle::wrap;
-use formation_wire::msg::Guard;
+use formation_wire::geometry::{Polar, Pose};
+use formation_wire::msg::{FollowerEstimate, Guard, Tick};
 use serde::Serialize;
 
-use crate::offline::{Sample, Trace};
+/// One follower at one tick: the truth beside what the leader said of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// Tick k.
+    pub tick: Tick,
+    /// The leader does not turn at this tick.
+    pub straight: bool,
+    /// The true polar state.
+    pub truth: Polar,
+    /// The follower's true pose.
+    pub pose: Pose,
+    /// The leader's index on the true state (commands of tick k-1).
+    pub det_j_true: f64,
+    /// The leader's estimate of the follower, its index, law and command at tick k.
+    pub estimate: FollowerEstimate,
+}
+
+impl Sample {
+    /// rho - rho_hat.
+    pub fn rho_err(&self) -> f64 {
+        self.truth.rho - self.estimate.s_hat.rho
+    }
+
+    /// |rho - rho_hat| <= 2 sigma.
+    pub fn inside_2sigma(&self) -> bool {
+        self.rho_err().abs() <= 2.0 * self.estimate.p[0][0].sqrt()
+    }
+
+    /// NEES of the 3-state estimate.
+    pub fn nees(&self) -> f64 {
+        let e = &self.estimate;
+        formation_leader::ekf::nees(&self.truth, &e.s_hat, &nalgebra::Matrix3::from(e.p))
+    }
+}
 
 /// A metric over all ticks and over the straight tracts (wL = 0) only.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -301,19 +335,5 @@ impl RunMetrics {
             ("messages_dropped", self.messages_dropped),
             ("filter_errors", self.filter_errors),
         ]
-    }
-
-    /// The metrics of a run.
-    pub fn of(trace: &Trace) -> RunMetrics {
-        RunMetrics {
-            followers: trace.sums.iter().map(FollowerSums::metrics).collect(),
-            deadline_misses: 0,
-            messages_dropped: 0,
-            filter_errors: trace.filter_errors,
-            min_separation: trace.min_separation,
-            collisions: trace.contact.map(|_| trace.collisions),
-            unmeasured: trace.unmeasured,
-            safety: trace.guards,
-        }
     }
 }

@@ -1,20 +1,13 @@
 //! The sim node: the world's protocol, sans IO. Once every robot, the leader
 //! and any awaited role are up, it runs the ticks: each publishes the clock, the
 //! ground truth and every robot's camera frame, then collects the wheel reports
-//! and moves the world. In lockstep a tick closes when every live robot has
-//! answered or its deadline passed; in realtime at the end of its period, a
-//! report applying from the sub-step in which it arrived, and a sim found more
-//! than two periods late resumes from there (a stall, counted once). After the
-//! last tick it publishes the end clock and leaves once the others have. Also
-//! here: the configuration of every node of a run, derived from its scenario.
+//! and moves the world.
 
 use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
-use formation_leader::{ControllerKind, LeaderNodeConfig};
-use formation_robot::node::RobotNodeConfig;
 use formation_wire::impair::NetChannel;
-use formation_wire::keys::{Key, Role, Selector, Who};
+use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::msg::{CameraFrame, Clock, Tick, Wheels};
 use formation_wire::protocol::{
@@ -23,6 +16,7 @@ use formation_wire::protocol::{
 };
 use serde::Serialize;
 
+use crate::plan::leader_nodes;
 use crate::scenario::Scenario;
 use crate::world::{Actuation, World};
 
@@ -104,7 +98,11 @@ enum Phase {
     Done,
 }
 
-/// The world's node (see the module doc).
+/// The world's node. In lockstep a tick closes when every live robot has
+/// answered or its deadline passed; in realtime at the end of its period, a
+/// report applying from the sub-step in which it arrived, and a sim found more
+/// than two periods late resumes from there (a stall, counted once). After the
+/// last tick it publishes the end clock and leaves once the others have.
 pub struct SimNode {
     cfg: SimNodeConfig,
     world: World,
@@ -596,80 +594,6 @@ fn refill<T: Clone>(buf: &mut Vec<T>, n: usize, x: T) -> Vec<T> {
 /// Whether robot `id` is waited for: its token is up and it is not silent.
 fn live(alive: &Alive, silence: &Silence, id: RobotId) -> bool {
     alive.robot(id) && !silence.is_silent(id)
-}
-
-/// How long an offline node waits on a peer: the in-process bus never
-/// makes it wait, so no deadline is ever reached.
-pub const OFFLINE_WAIT: Duration = Duration::from_secs(3600);
-
-/// The configuration of robot `id`'s node in a run of `s`, as an offline
-/// run has it (lockstep, no startup wait, no impairment); an agent sets the
-/// rest by name: `RobotNodeConfig { realtime, startup, ..robot_node_config(s, id) }`.
-pub fn robot_node_config(s: &Scenario, id: RobotId) -> RobotNodeConfig {
-    RobotNodeConfig {
-        id,
-        timeout_ticks: s.robot.timeout_ticks,
-        limits: s.limits(id),
-        tc: s.tc,
-        substeps: s.substeps,
-        command_delay_substeps: s.delay_substeps(s.link.command_delay),
-        ticks: s.ticks(),
-        realtime: false,
-        startup: OFFLINE_WAIT,
-        leaders: robot_leaders(s, id),
-        command_net: None,
-        safety: s.safety(id),
-    }
-}
-
-/// The tokens of a run's leader nodes, one per parent of the formation tree.
-pub fn leader_nodes(s: &Scenario) -> Vec<Who> {
-    s.tree()
-        .parents()
-        .map(|p| Who::new(Role::Leader, u32::from(p)))
-        .collect()
-}
-
-/// The leader nodes robot `id` works with: its parent's, which commands it
-/// (robot 0 is commanded by its own), and its own when it has followers.
-fn robot_leaders(s: &Scenario, id: RobotId) -> Vec<Who> {
-    let tree = s.tree();
-    let leader = |p: RobotId| Who::new(Role::Leader, u32::from(p));
-    let mut leaders = vec![leader(tree.parent(id))];
-    if id > 0 && !tree.children(id).is_empty() {
-        leaders.push(leader(id));
-    }
-    leaders
-}
-
-/// How long a leader node waits for the rest of a tick's views after the
-/// first: half the sim's deadline, so that the robots it then commands still
-/// answer within the sim's, and a tick short of a view is the same tick
-/// whatever the timing (offline too, where the bus jumps to each deadline).
-pub fn leader_deadline(sim_deadline: Duration) -> Duration {
-    sim_deadline / 2
-}
-
-/// The configuration of the node of `parent`'s leader in a run of `s` under
-/// `controller`, as an offline run has it (lockstep, no deadline reached,
-/// tokens alone decide who is gone, no impairment); an agent sets the rest by
-/// name: `LeaderNodeConfig { realtime, deadline, ..leader_node_config(s, parent, c) }`.
-pub fn leader_node_config(
-    s: &Scenario,
-    parent: RobotId,
-    controller: ControllerKind,
-) -> LeaderNodeConfig {
-    LeaderNodeConfig {
-        pairs: s.pairs_config(controller, parent),
-        robots: s.followers() + 1,
-        ticks: s.ticks(),
-        deadline: leader_deadline(OFFLINE_WAIT),
-        gone_after_misses: 0,
-        realtime: false,
-        view_nets: Vec::new(),
-        standby: false,
-        steered: None,
-    }
 }
 
 #[cfg(test)]

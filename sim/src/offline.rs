@@ -1,29 +1,25 @@
-//! The offline simulator: the very nodes the agents run over Zenoh (the sim,
-//! one robot per robot, one leader node per parent of the formation tree),
-//! joined by an in-process bus that delivers every sample at once, in the
-//! order it was published, so tick k is processed as a complete set in
-//! robot-id order, and its commands flow down the tree parent before child. Its time stands still: no
-//! deadline ever passes, and a run is a pure function of (scenario, seed).
-//! Unless a robot is hung ([`OfflineBus::with_hung`]: its agent is up, its
-//! token too, but it never answers): then the bus jumps to each next
-//! deadline in turn, as the agents would wait for it over Zenoh.
+//! The offline simulator: the very nodes the agents run over Zenoh, joined by
+//! an in-process bus ([`OfflineBus`]) that delivers every sample at once, in the
+//! order it was published; its time stands still, so a run is a pure function
+//! of (scenario, seed), unless a robot is hung ([`OfflineBus::with_hung`]): then
+//! the bus jumps to each next deadline, as the agents would wait for it.
 
 use std::collections::VecDeque;
 use std::time::Instant;
 
-use formation_leader::{ControllerKind, LeaderNode, LeaderNodeConfig, Profile};
+use formation_leader::{node::LeaderNode, node::LeaderNodeConfig, pairs::ControllerKind};
 use formation_robot::node::RobotNode;
-use formation_wire::geometry::{Polar, Pose};
 use formation_wire::keys::{Key, Who};
-use formation_wire::msg::{Command, Estimate, FollowerEstimate, Truth};
+use formation_wire::msg::{Command, Estimate, Truth};
 use formation_wire::msg::{RobotId, Tick};
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Input, Node, Output, Payload};
-use formation_wire::tree::Tree;
 
-use crate::metrics::{FollowerSums, GuardCounts, RunMetrics};
-use crate::node::{OFFLINE_WAIT, SimNode, SimNodeConfig, leader_node_config, robot_node_config};
+use crate::metrics::RunMetrics;
+use crate::node::{SimNode, SimNodeConfig};
+use crate::plan::{OFFLINE_WAIT, leader_node_config, leader_nodes, robot_node_config};
 use crate::scenario::Scenario;
+use crate::trace::Trace;
 
 /// What the bus saw of one tick: the sim's truth at t_k, the leader nodes'
 /// estimates and commands of tick k.
@@ -125,7 +121,7 @@ impl OfflineBus {
         }
         // Everyone is present from the start.
         let everyone: Vec<Who> = std::iter::once(Who::sim())
-            .chain(crate::node::leader_nodes(s))
+            .chain(leader_nodes(s))
             .chain((0..robots as RobotId).map(Who::robot))
             .collect();
         for who in &everyone {
@@ -342,260 +338,6 @@ enum Stage {
     Robot(RobotId),
 }
 
-/// One follower at one tick: the truth beside what the leader said of it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Sample {
-    /// Tick k.
-    pub tick: Tick,
-    /// The leader does not turn at this tick.
-    pub straight: bool,
-    /// The true polar state.
-    pub truth: Polar,
-    /// The follower's true pose.
-    pub pose: Pose,
-    /// The leader's index on the true state (commands of tick k-1).
-    pub det_j_true: f64,
-    /// The leader's estimate of the follower, its index, law and command at tick k.
-    pub estimate: FollowerEstimate,
-}
-
-impl Sample {
-    /// rho - rho_hat.
-    pub fn rho_err(&self) -> f64 {
-        self.truth.rho - self.estimate.s_hat.rho
-    }
-
-    /// |rho - rho_hat| <= 2 sigma.
-    pub fn inside_2sigma(&self) -> bool {
-        self.rho_err().abs() <= 2.0 * self.estimate.p[0][0].sqrt()
-    }
-
-    /// NEES of the 3-state estimate.
-    pub fn nees(&self) -> f64 {
-        let e = &self.estimate;
-        formation_leader::ekf::nees(&self.truth, &e.s_hat, &nalgebra::Matrix3::from(e.p))
-    }
-}
-
-/// Everything one run produced.
-#[derive(Clone, Debug)]
-pub struct Trace {
-    /// The scenario's name.
-    pub scenario: String,
-    /// The law that ran.
-    pub controller: ControllerKind,
-    /// The seed of the run.
-    pub seed: u64,
-    /// The control period Tc (s).
-    pub tc: f64,
-    /// Offset d of the marker (m).
-    pub d: f64,
-    /// The floor of rho_hat (m).
-    pub rho_min: f64,
-    /// The switching threshold.
-    pub threshold: f64,
-    /// The leader's velocity per tick.
-    pub profile: Profile,
-    /// Who follows whom: each follower's truth and index are relative to its parent.
-    pub tree: Tree,
-    /// The leader's pose per tick (kept with the samples).
-    pub leader: Vec<Pose>,
-    /// Each follower's desired (rho, psi).
-    pub desired: Vec<(f64, f64)>,
-    /// Index i = follower i + 1: every tick's sample, when the trace keeps
-    /// them ([`Trace::new`]); empty in a [`Trace::streaming`] one.
-    pub followers: Vec<Vec<Sample>>,
-    /// Ticks recorded.
-    pub ticks: u64,
-    /// Each follower's metrics so far, index i = follower i + 1.
-    pub sums: Vec<FollowerSums>,
-    /// Each follower's last sample: its command is the next tick's uF, and its children's uL.
-    last: Vec<Option<Sample>>,
-    keep: bool,
-    /// Ticks at which the leader's filter reported an error, all followers.
-    pub filter_errors: u64,
-    /// Follower-ticks the filter only predicted, for want of a bearing, when
-    /// the scenario's cameras can miss one (`Scenario::views_are_limited`).
-    pub unmeasured: Option<u64>,
-    /// The smallest distance between any two robots' centres so far (m).
-    pub min_separation: f64,
-    /// Twice the robots' radius, if the scenario gives one: closer is a collision.
-    pub contact: Option<f64>,
-    /// Collisions so far: each time two robots came closer than `contact`
-    /// (a pair that stays in contact counts once).
-    pub collisions: u64,
-    /// What the robots' safety filters did so far, when the scenario runs them.
-    pub guards: Option<GuardCounts>,
-    /// The pairs in contact at the last tick, (lower id, higher id) ascending.
-    touching: Vec<(RobotId, RobotId)>,
-    /// Scratch space of the sweep and of the true index, kept to spare
-    /// allocations per tick.
-    touching_now: Vec<(RobotId, RobotId)>,
-    by_x: Vec<(f64, f64, RobotId)>,
-    det_j_true: Vec<f64>,
-}
-
-impl Trace {
-    /// An empty trace of `controller` on `s` with `seed`, to be filled tick
-    /// by tick, that keeps every sample (for figures and `--out`).
-    pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-        Trace::with_samples(s, controller, seed, true)
-    }
-
-    /// As [`Trace::new`], keeping only the metrics' sums: its memory does not
-    /// grow with the run.
-    pub fn streaming(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
-        Trace::with_samples(s, controller, seed, false)
-    }
-
-    fn with_samples(s: &Scenario, controller: ControllerKind, seed: u64, keep: bool) -> Trace {
-        let ticks = if keep { s.ticks() as usize } else { 0 };
-        Trace {
-            scenario: s.name.clone(),
-            controller,
-            seed,
-            tc: s.tc,
-            d: s.d,
-            rho_min: s.control.rho_min,
-            threshold: s.switching.threshold,
-            profile: s.profile(),
-            tree: s.tree(),
-            leader: Vec::with_capacity(ticks),
-            desired: s.follower.iter().map(|f| (f.rho_des, f.psi_des)).collect(),
-            followers: vec![Vec::with_capacity(ticks); s.followers()],
-            ticks: 0,
-            sums: s
-                .follower
-                .iter()
-                .map(|f| FollowerSums::new((f.rho_des, f.psi_des), s.switching.threshold))
-                .collect(),
-            last: vec![None; s.followers()],
-            keep,
-            filter_errors: 0,
-            unmeasured: s.views_are_limited().then_some(0),
-            min_separation: f64::INFINITY,
-            contact: s.robot.radius.map(|r| 2.0 * r),
-            collisions: 0,
-            guards: s.safety(0).map(|_| GuardCounts::default()),
-            touching: Vec::new(),
-            touching_now: Vec::new(),
-            by_x: Vec::new(),
-            det_j_true: Vec::new(),
-        }
-    }
-
-    /// Adds tick k from the messages the sim and the leader nodes publish for
-    /// it (their estimates in any order): the same path offline and over
-    /// Zenoh, so both give the same numbers.
-    pub fn record(&mut self, truth: &Truth, estimates: &[Estimate]) {
-        let tick = truth.tick;
-        let ul_prev = self.profile.at(tick.saturating_sub(1));
-        self.ticks += 1;
-        if self.keep {
-            self.leader.push(truth.poses[0]);
-        }
-        let closest = sweep(
-            &truth.poses,
-            self.contact,
-            &mut self.by_x,
-            &mut self.touching_now,
-        );
-        self.min_separation = self.min_separation.min(closest);
-        self.touching_now.sort_unstable();
-        let new = self
-            .touching_now
-            .iter()
-            .filter(|pair| self.touching.binary_search(pair).is_err())
-            .count();
-        self.collisions += new as u64;
-        std::mem::swap(&mut self.touching, &mut self.touching_now);
-        if let Some(counts) = &mut self.guards {
-            truth.guards.iter().for_each(|g| counts.add(*g));
-        }
-        // The true index needs every parent's command of tick k-1: read them
-        // all before this tick's samples go in.
-        let mut det_j_true = std::mem::take(&mut self.det_j_true);
-        det_j_true.clear();
-        for e in estimates.iter().flat_map(|e| &e.followers) {
-            let i = e.robot as usize - 1;
-            let parent = self.tree.parent(e.robot) as usize;
-            let ul = match parent {
-                0 => Some(ul_prev),
-                p => self.last[p - 1].map(|s| s.estimate.command),
-            };
-            let prev = self.last[i].map(|s| s.estimate.command);
-            det_j_true.push(match (prev, ul) {
-                (Some(uf), Some(ul)) => formation_leader::observability::det_j(
-                    &truth.polar[i],
-                    uf,
-                    ul,
-                    self.d,
-                    self.rho_min,
-                ),
-                _ => 0.0,
-            });
-        }
-        for (e, &det_j_true) in estimates.iter().flat_map(|e| &e.followers).zip(&det_j_true) {
-            let i = e.robot as usize - 1;
-            self.filter_errors += u64::from(e.filter_error);
-            if let Some(n) = &mut self.unmeasured {
-                *n += u64::from(e.present && !e.measured);
-            }
-            let sample = Sample {
-                tick,
-                straight: self.profile.is_straight(tick),
-                truth: truth.polar[i],
-                pose: truth.poses[i + 1],
-                det_j_true,
-                estimate: *e,
-            };
-            self.sums[i].add(&sample);
-            self.last[i] = Some(sample);
-            if self.keep {
-                self.followers[i].push(sample);
-            }
-        }
-        self.det_j_true = det_j_true;
-    }
-}
-
-/// The smallest distance between two of `poses` (infinite for fewer than
-/// two), and into `touching` every pair closer than `contact`: a sweep along
-/// x, so a large fleet costs about O(q log q), not O(q^2). `by_x` is
-/// scratch space.
-pub fn sweep(
-    poses: &[Pose],
-    contact: Option<f64>,
-    by_x: &mut Vec<(f64, f64, RobotId)>,
-    touching: &mut Vec<(RobotId, RobotId)>,
-) -> f64 {
-    touching.clear();
-    by_x.clear();
-    by_x.extend(
-        poses
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (p.x, p.y, i as RobotId)),
-    );
-    // Unstable: a stable sort of a large fleet allocates its scratch space.
-    by_x.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-    let mut best = f64::INFINITY;
-    for (i, a) in by_x.iter().enumerate() {
-        for b in &by_x[i + 1..] {
-            let reach = contact.map_or(best, |c| c.max(best));
-            if b.0 - a.0 >= reach {
-                break;
-            }
-            let dist = (b.0 - a.0).hypot(b.1 - a.1);
-            best = best.min(dist);
-            if contact.is_some_and(|c| dist < c) {
-                touching.push((a.2.min(b.2), a.2.max(b.2)));
-            }
-        }
-    }
-    best
-}
-
 /// Runs a whole scenario offline and records every tick.
 pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
     record(
@@ -608,11 +350,7 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
 /// Runs a whole scenario offline for its metrics alone: no per-tick series.
 pub fn run_metrics(s: &Scenario, controller: ControllerKind, seed: u64) -> RunMetrics {
     let trace = Trace::streaming(s, controller, seed);
-    RunMetrics::of(&record(
-        OfflineBus::new(s, controller, seed),
-        trace,
-        s.ticks(),
-    ))
+    record(OfflineBus::new(s, controller, seed), trace, s.ticks()).metrics()
 }
 
 /// As [`run`], with robots hung from the start (see [`OfflineBus::with_hung`]).
@@ -644,7 +382,6 @@ mod tests {
     use super::*;
     use formation_wire::geometry::Twist;
     use formation_wire::msg::{Guard, Mode};
-    use proptest::prelude::*;
     /// The allocations of `ticks` ticks of a run of `s` for its metrics
     /// alone, after the first `warm` (the pools and scratch space fill).
     fn allocations_per_stretch(s: &Scenario, warm: Tick, ticks: Tick) -> u64 {
@@ -683,7 +420,7 @@ mod tests {
             run(&wide, ControllerKind::Switching, 4),
         );
         assert_eq!(a.followers, b.followers);
-        let json = |t: &Trace| serde_json::to_string(&crate::RunMetrics::of(t)).unwrap();
+        let json = |t: &Trace| serde_json::to_string(&t.metrics()).unwrap();
         assert_eq!(json(&a), json(&b));
         assert!(!json(&a).contains("unmeasured"));
     }
@@ -695,13 +432,13 @@ mod tests {
     #[test]
     fn a_resumed_leader_sends_what_the_old_one_would_have() {
         use crate::world::{Actuation, World};
-        use formation_leader::{Pairs, PairsOutput};
+        use formation_leader::{pairs::Pairs, pairs::PairsOutput};
         use formation_robot::body::Robot;
         let s = Scenario::paper();
         for controller in [ControllerKind::Switching, ControllerKind::Gramian] {
             let mut world = World::new(&s, 3);
             let mut robots: Vec<Robot> = (0..=s.followers())
-                .map(|id| Robot::new(id as RobotId, 5, formation_robot::Limits::NONE))
+                .map(|id| Robot::new(id as RobotId, 5, formation_robot::kinematics::Limits::NONE))
                 .collect();
             let mut old = Pairs::new(s.pairs_config(controller, 0));
             let (mut out, mut frames) = (PairsOutput::default(), Vec::new());
@@ -790,7 +527,7 @@ mod tests {
             "{} against {seeing} with a view",
             var(399)
         );
-        let json = serde_json::to_string(&crate::RunMetrics::of(&t)).unwrap();
+        let json = serde_json::to_string(&t.metrics()).unwrap();
         assert!(
             json.contains(&format!("\"unmeasured\":{unmeasured}")),
             "{json}"
@@ -818,7 +555,7 @@ mod tests {
 
     #[test]
     fn the_safety_filter_keeps_every_pair_of_a_wedge_of_100_apart() {
-        let mut s = Scenario::load("wedge-100").unwrap();
+        let mut s = crate::registry::load("wedge-100").unwrap();
         let laws = [ControllerKind::Standard, ControllerKind::Switching];
         let seeds: Vec<u64> = (1..=10).collect();
         // Per law: contacts over the seeds, the closest centres, and the mean
@@ -869,7 +606,7 @@ mod tests {
     /// before the filter (about 26 s of a 2-core machine's time).
     #[test]
     fn the_safety_filter_keeps_every_pair_of_a_wedge_of_1000_apart() {
-        let s = Scenario::load("wedge-1000").unwrap();
+        let s = crate::registry::load("wedge-1000").unwrap();
         let m = run_metrics(&s, ControllerKind::Standard, 1);
         assert_eq!(m.collisions, Some(0), "{} m", m.min_separation);
         assert!(m.min_separation > 2.0 * s.robot.radius.unwrap());
@@ -892,7 +629,7 @@ mod tests {
                     }
                 });
             }
-            (crate::RunMetrics::of(&trace), bus.sim.into_stats())
+            (trace.metrics(), bus.sim.into_stats())
         };
         let hung = |k| OfflineBus::with_hung(&s, ControllerKind::Switching, 3, &[2], k);
         let (silenced, stats) = run(hung(3), None);
@@ -906,36 +643,5 @@ mod tests {
         // Not a run where robot 2 was never hung.
         let (whole, _) = run(OfflineBus::new(&s, ControllerKind::Switching, 3), None);
         assert_ne!(silenced, whole);
-    }
-
-    proptest! {
-        #[test]
-        fn the_sweep_is_the_brute_force_minimum_and_contacts(
-            xy in proptest::collection::vec((-5.0..5.0f64, -5.0..5.0f64), 0..40)
-        ) {
-            let poses: Vec<Pose> = xy.iter().map(|(x, y)| Pose::new(*x, *y, 0.0)).collect();
-            let mut brute = f64::INFINITY;
-            for (i, a) in poses.iter().enumerate() {
-                for b in &poses[i + 1..] {
-                    brute = brute.min((b.x - a.x).hypot(b.y - a.y));
-                }
-            }
-            let mut touching = Vec::new();
-            let mut by_x = Vec::new();
-            prop_assert_eq!(sweep(&poses, None, &mut by_x, &mut touching), brute);
-            prop_assert!(touching.is_empty());
-            // Every pair closer than 1 m, and only those.
-            sweep(&poses, Some(1.0), &mut by_x, &mut touching);
-            let mut close = Vec::new();
-            for (i, a) in poses.iter().enumerate() {
-                for (j, b) in poses.iter().enumerate().skip(i + 1) {
-                    if (b.x - a.x).hypot(b.y - a.y) < 1.0 {
-                        close.push((i as RobotId, j as RobotId));
-                    }
-                }
-            }
-            touching.sort_unstable();
-            prop_assert_eq!(touching, close);
-        }
     }
 }

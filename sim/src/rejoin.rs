@@ -5,14 +5,15 @@
 //! when its reference governor handed it its slot, and when the formation's
 //! error was back to that of the same seed's run without the fault.
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_wire::geometry::Polar;
 use formation_wire::msg::{RobotId, Tick};
 use serde::Serialize;
 
 use crate::metrics::GuardCounts;
-use crate::offline::{OfflineBus, Trace};
+use crate::offline::OfflineBus;
 use crate::scenario::Scenario;
+use crate::trace::Trace;
 
 /// The fault: which follower goes down, when, and for how long.
 #[derive(Clone, Copy, Debug, PartialEq)]

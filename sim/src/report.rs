@@ -5,13 +5,14 @@
 use std::fmt::Write as _;
 use std::io::{self, Write};
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, GuardCounts, Pair, RunMetrics, mean_sd, optional_count};
-use crate::offline::{Trace, run, run_metrics};
+use crate::offline::{run, run_metrics};
 use crate::scenario::Scenario;
+use crate::trace::Trace;
 
 /// The metrics of every (controller, seed) of a batch.
 #[derive(Clone, Debug)]
@@ -47,7 +48,7 @@ pub fn run_batch(
                 Some(keep) => {
                     let trace = run(s, *c, *seed);
                     (keep.lock().expect("a trace consumer panicked"))(&trace);
-                    RunMetrics::of(&trace)
+                    trace.metrics()
                 }
                 None => run_metrics(s, *c, *seed),
             };

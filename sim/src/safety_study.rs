@@ -1,14 +1,9 @@
 //! `formation study safety`: the safety filter and the rejoin's governor, on
-//! and off side by side where each has work to do. wedge-100 under both laws
-//! (a large formation's own jitter and turns), circle-10 (robots that must
-//! cross, with goals and no leader) and a rejoin across the formation
-//! (follower 1 restarted right of its leader, the way to its slot through
-//! follower 2's). Each row: contacts, the closest approach, the share of
-//! robot-ticks whose command the filter changed, and what keeping apart cost
-//! (the formation's tracking error, the time to the goals, the time back to
-//! the clean run's error).
+//! and off side by side where each has work to do (wedge-100 under both laws,
+//! circle-10, a rejoin across the formation): contacts, the closest approach,
+//! the commands the filter changed, and what keeping apart cost.
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -83,7 +78,7 @@ pub struct Case {
 /// The study's cases: wedge-100 under the standard and the switching law,
 /// circle-10, `formation chaos`'s restart and the rejoin across the formation.
 pub fn cases() -> Vec<Case> {
-    let wedge = Scenario::load("wedge-100").expect("a built-in scenario");
+    let wedge = crate::registry::load("wedge-100").expect("a built-in scenario");
     let on_off = vec![Setting::Both, Setting::Neither];
     let mut v: Vec<Case> = [ControllerKind::Standard, ControllerKind::Switching]
         .into_iter()

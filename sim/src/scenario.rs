@@ -4,30 +4,31 @@
 //! configuration of each parent's leader.
 
 use std::f64::consts::PI;
-use std::path::Path;
 
 use formation_leader::barrier::{ViewBarrier, Views};
 use formation_leader::control::{ActiveSignal, Desired, Gains};
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
 use formation_leader::governor::GovernorConfig;
 use formation_leader::{
-    ControllerKind, EkfConfig, FollowerConfig, GramianConfig, PairsConfig, Profile, Segment,
-    SwitchRule,
+    ekf::EkfConfig, gramian::GramianConfig, pairs::ControllerKind, pairs::FollowerConfig,
+    pairs::PairsConfig, profile::Profile, profile::Segment, supervisor::SwitchRule,
 };
-pub use formation_robot::camera::View;
+use formation_robot::camera::FieldOfView;
 use formation_robot::safety::{Margins, SafetyConfig};
-use formation_robot::{Limits, PolarGeometry};
+use formation_robot::{camera::PolarGeometry, kinematics::Limits};
 use formation_wire::geometry::{Polar, Pose, Twist};
 use formation_wire::msg::{RobotId, Tick};
 use formation_wire::tree::Tree;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+/// The paper's scenario, as shipped.
+const PAPER: &str = include_str!("../../scenarios/paper.toml");
+/// The paper's text taken literally.
+const PAPER_TEXT: &str = include_str!("../../scenarios/paper-text.toml");
+
 mod check;
 use check::{locate, non_finite_field};
-
-const PAPER: &str = include_str!("../../scenarios/paper.toml");
-const PAPER_TEXT: &str = include_str!("../../scenarios/paper-text.toml");
 
 /// The built-in scenarios, by name; `chain-N` and `wedge-N` take any size N
 /// (see [`crate::formations`]).
@@ -441,44 +442,15 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// A built-in by name, or else a TOML file at that path.
-    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
-        match name_or_path {
-            "paper" => Scenario::parse(PAPER, "paper"),
-            "paper-text" => Scenario::parse(PAPER_TEXT, "paper-text"),
-            other if crate::formations::by_name(other).is_some() => {
-                let s = crate::formations::by_name(other).expect("just matched");
-                s.validate()
-                    .map_err(|(field, problem)| ScenarioError::Invalid {
-                        origin: other.to_string(),
-                        field,
-                        problem,
-                    })?;
-                Ok(s)
-            }
-            other if crate::goals::by_name(other).is_some() => {
-                Err(ScenarioError::GoalsOnly(other.to_string()))
-            }
-            other if Path::new(other).is_file() => {
-                let text = std::fs::read_to_string(other).map_err(|source| ScenarioError::Io {
-                    path: other.to_string(),
-                    source,
-                })?;
-                Scenario::parse(&text, other)
-            }
-            other => Err(ScenarioError::Unknown(other.to_string())),
-        }
-    }
-
     /// What robot `id`'s camera sees; `None` for a panoramic one, which sees
     /// every bearing.
-    pub fn view_of(&self, id: RobotId) -> Option<View> {
+    pub fn view_of(&self, id: RobotId) -> Option<FieldOfView> {
         let spec = self
             .camera
             .iter()
             .find(|c| c.robot == Some(id))
             .or_else(|| self.camera.iter().find(|c| c.robot.is_none()))?;
-        (spec.fov_deg < 360.0).then(|| View {
+        (spec.fov_deg < 360.0).then(|| FieldOfView {
             axis: spec.axis_deg.to_radians(),
             half: (spec.fov_deg / 2.0).to_radians(),
         })
@@ -493,12 +465,13 @@ impl Scenario {
 
     /// The paper's scenario (`paper`).
     pub fn paper() -> Scenario {
-        Scenario::load("paper").expect("the built-in paper scenario is valid")
+        Scenario::parse(PAPER, "paper").expect("the built-in paper scenario is valid")
     }
 
     /// The paper's text taken literally (`paper-text`).
     pub fn paper_text() -> Scenario {
-        Scenario::load("paper-text").expect("the built-in paper-text scenario is valid")
+        Scenario::parse(PAPER_TEXT, "paper-text")
+            .expect("the built-in paper-text scenario is valid")
     }
 
     /// Parses and validates TOML; `origin` names the source in errors.
@@ -523,13 +496,19 @@ impl Scenario {
             });
         }
         let s: Scenario = toml::from_str(text).map_err(parse_err)?;
-        s.validate()
+        s.validated(origin)
+    }
+
+    /// Itself if every field is in its range and of the others' reach, else
+    /// the first that is not; `origin` names the source in the error.
+    pub fn validated(self, origin: &str) -> Result<Scenario, ScenarioError> {
+        self.validate()
             .map_err(|(field, problem)| ScenarioError::Invalid {
                 origin: origin.to_string(),
                 field,
                 problem,
             })?;
-        Ok(s)
+        Ok(self)
     }
 
     /// A scenario given as a TOML value (a table, as a program builds it
@@ -780,18 +759,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_scenario_comes_back_from_its_value_unchanged() {
-        for name in ["paper", "paper-text", "chain-10", "wedge-100"] {
-            let s = Scenario::load(name).unwrap();
-            assert_eq!(
-                Scenario::from_value(s.to_value(), name).unwrap(),
-                s,
-                "{name}"
-            );
-        }
-    }
-
-    #[test]
     fn a_bad_value_names_its_field() {
         let mut v = Scenario::paper().to_value();
         v["noise"]["psi_var"] = toml::Value::String("wide".into());
@@ -901,10 +868,6 @@ mod tests {
             assert!(err.contains(field), "error {err:?} does not name {field}");
             assert!(err.starts_with("scenario test.toml"), "{err}");
         }
-        assert!(matches!(
-            Scenario::load("no-such-scenario"),
-            Err(ScenarioError::Unknown(_))
-        ));
     }
 
     #[test]

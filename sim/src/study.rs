@@ -6,7 +6,7 @@
 
 use std::fmt::Write as _;
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
@@ -570,7 +570,12 @@ mod tests {
         short.duration = 5.0;
         let v = fov_variants(&short, &[360.0, 90.0]);
         let json = |s: &Scenario| {
-            serde_json::to_string(&crate::run_metrics(s, ControllerKind::Switching, 2)).unwrap()
+            serde_json::to_string(&crate::offline::run_metrics(
+                s,
+                ControllerKind::Switching,
+                2,
+            ))
+            .unwrap()
         };
         assert_eq!(json(&v[0].scenario), json(&short));
         let study = run_study(

@@ -5,7 +5,7 @@
 //! part-way through a period (the delay studies use this).
 
 use formation_robot::camera::{follower_view, leader_view};
-use formation_robot::{PolarGeometry, Unicycle};
+use formation_robot::{camera::PolarGeometry, kinematics::Unicycle};
 use formation_wire::geometry::{Polar, Pose, Twist};
 use formation_wire::msg::{CameraFrame, Echo, Guard, Sighting, Truth, Wheels};
 use formation_wire::msg::{RobotId, Tick};
@@ -15,7 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use crate::rng::{Source, stream};
-use crate::scenario::{Noise, Scenario, Slip, View};
+use formation_robot::camera::FieldOfView;
+
+use crate::scenario::{Noise, Scenario, Slip};
 
 /// What a robot applies over one period, and from which sub-step on.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -120,7 +122,7 @@ pub struct World {
     /// How many sub-steps late each robot's camera frame is.
     camera_lag: Vec<usize>,
     /// Each robot's camera, where it does not see all around.
-    views: Vec<Option<View>>,
+    views: Vec<Option<FieldOfView>>,
     /// The robots' radius, when their bodies hide what is behind them.
     occluder: Option<f64>,
     /// Bearings the cameras did not see so far.
@@ -147,7 +149,7 @@ pub struct World {
 /// where bodies of `occluder` radius hide, none of the other robots on the line
 /// of sight.
 fn in_sight(
-    view: Option<View>,
+    view: Option<FieldOfView>,
     occluder: Option<f64>,
     poses: &[Pose],
     from: usize,

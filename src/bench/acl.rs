@@ -9,7 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
 use formation_runtime::fleet::agent::FleetArgs;
 use formation_runtime::fleet::process::{Logs, Proc, free_port, wait_listening};

@@ -1,10 +1,7 @@
-//! `formation figures`: the paper's figures 4, 6, 7, 8, 9 and 11, drawn with
-//! plotters from the same runs (`formation_sim::run`) and the same delay study
-//! that `simulate` and `study delay` use. Each figure's plotted series are built
-//! first as named columns ([`series`], no drawing), drawn from those columns
-//! ([`draw`], trajectories thinned to every fifth point) and written whole
-//! beside the image as CSV. The bench's plot of the leader's cost against q is
-//! here too ([`plot_scaling`]).
+//! `formation figures`: the paper's figures 4, 6, 7, 8, 9 and 11 from the same
+//! runs and delay study as `simulate` and `study delay`: series as named columns
+//! ([`series`]), drawn from them ([`draw`]) and written beside each image as CSV;
+//! and the bench's plot of the leader's cost against q ([`plot_scaling`]).
 
 mod draw;
 mod series;
@@ -14,7 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, anyhow};
 use clap::ValueEnum;
 use formation_sim::study::{cases, default_delays, delay_variants, run_study};
-use formation_sim::{Scenario, Trace, run};
+use formation_sim::{offline::run, scenario::Scenario, trace::Trace};
 use plotters::prelude::*;
 
 pub(crate) use draw::chart;
@@ -100,14 +97,14 @@ pub fn safety_figure(
 }
 
 pub fn figures(args: FiguresArgs) -> Result<()> {
-    let s = Scenario::load(&args.scenario)?;
+    let s = formation_sim::registry::load(&args.scenario)?;
     register_font()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let traces: Vec<Trace> = CONTROLLERS.iter().map(|c| run(&s, *c, args.seed)).collect();
-    let seeds = crate::seeds(args.seed, args.runs);
+    let seeds = crate::output::seeds(args.seed, args.runs);
     let cases = cases(&delay_variants(&s, &default_delays()), &CONTROLLERS);
-    let bar = crate::progress_bar((cases.len() * seeds.len()) as u64);
+    let bar = crate::output::progress_bar((cases.len() * seeds.len()) as u64);
     bar.set_message("fig. 11 delay study");
     let study = run_study("delay", &cases, &seeds, &|| bar.inc(1));
     bar.finish_and_clear();

@@ -2,12 +2,12 @@
 //! what its drawing needs beyond them (thresholds, shaded intervals). No
 //! drawing here: [`super::draw`] reads these.
 
-use formation_leader::ControllerKind;
-use formation_robot::Unicycle;
+use formation_leader::pairs::ControllerKind;
+use formation_robot::kinematics::Unicycle;
 use formation_sim::safety_study::{Row as SafetyRow, Setting};
 use formation_sim::scenario::LeaderSegment;
 use formation_sim::study::{ExcitationGroup, Study, excitation_cases};
-use formation_sim::{Sample, Scenario, Trace, run};
+use formation_sim::{metrics::Sample, offline::run, scenario::Scenario, trace::Trace};
 use formation_wire::msg::Mode;
 
 /// Named columns of equal length: the data of one figure.

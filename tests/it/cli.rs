@@ -50,7 +50,7 @@ fn same_seed_same_bytes_other_seed_other_numbers() {
     assert_eq!(json["scenario"], "paper");
     assert_eq!(json["seed"], 7);
     let f = &json["controllers"]["switching"]["followers"][0];
-    for name in formation_sim::FollowerMetrics::NAMES {
+    for name in formation_sim::metrics::FollowerMetrics::NAMES {
         assert!(
             f[name]["all"].is_number() && f[name]["straight"].is_number(),
             "{name}: {}",

@@ -1,8 +1,8 @@
 //! Scenario builders and trace helpers shared by the integration tests.
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_sim::scenario::LeaderSegment;
-use formation_sim::{Sample, Scenario, Trace, run};
+use formation_sim::{metrics::Sample, offline::run, scenario::Scenario, trace::Trace};
 use formation_wire::geometry::Twist;
 use rayon::prelude::*;
 

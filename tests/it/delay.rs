@@ -2,9 +2,11 @@
 //! undelayed simulator exactly; a full period is a one-tick shift of the command
 //! stream; a fraction of a period switches the command part-way through it.
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_sim::world::{Actuation, World};
-use formation_sim::{Report, Scenario, Trace, run, run_batch};
+use formation_sim::{
+    offline::run, report::Report, report::run_batch, scenario::Scenario, trace::Trace,
+};
 use formation_wire::geometry::Twist;
 use formation_wire::msg::Guard;
 use formation_wire::msg::RobotId;
@@ -122,9 +124,7 @@ fn delay_degrades_tracking() {
         s.link.command_delay = delay;
         s.link.eta_delay = delay;
         let t = run(&s, ControllerKind::Standard, 9);
-        formation_sim::RunMetrics::of(&t).followers[0]
-            .track_psi_rms
-            .all
+        t.metrics().followers[0].track_psi_rms.all
     };
     assert!(
         track(3.0) > track(0.0),

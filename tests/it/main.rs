@@ -6,6 +6,7 @@ mod bench;
 mod chaos;
 mod cli;
 mod common;
+mod corpus;
 mod delay;
 mod figures;
 mod foxglove;

@@ -3,9 +3,9 @@
 
 use std::f64::consts::FRAC_PI_8;
 
-use formation_leader::ControllerKind;
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
-use formation_sim::{RunMetrics, Scenario};
+use formation_leader::pairs::ControllerKind;
+use formation_sim::{metrics::RunMetrics, scenario::Scenario};
 use formation_wire::angle::wrap;
 use formation_wire::geometry::Twist;
 use formation_wire::msg::Mode;
@@ -123,7 +123,7 @@ fn documented_psi_bound(s: &Scenario) -> f64 {
 }
 
 /// Worst |psi - psi_des| over the seeds and followers while active, before time `until`.
-fn worst_psi_error(traces: &[formation_sim::Trace], tc: f64, until: f64) -> f64 {
+fn worst_psi_error(traces: &[formation_sim::trace::Trace], tc: f64, until: f64) -> f64 {
     traces
         .iter()
         .flat_map(|t| t.followers.iter().zip(&t.desired))
@@ -215,13 +215,13 @@ fn switching_beats_standard_on_straight_tracts() {
     for s in [Scenario::paper(), Scenario::paper_text()] {
         let standard = runs(&s, ControllerKind::Standard, SEEDS);
         let switching = runs(&s, ControllerKind::Switching, SEEDS);
-        let m = |ts: &[formation_sim::Trace],
+        let m = |ts: &[formation_sim::trace::Trace],
                  f: usize,
-                 get: fn(&formation_sim::FollowerMetrics) -> f64| {
-            mean(ts.iter().map(|t| get(&RunMetrics::of(t).followers[f])))
+                 get: fn(&formation_sim::metrics::FollowerMetrics) -> f64| {
+            mean(ts.iter().map(|t| get(&t.metrics().followers[f])))
         };
         for f in 0..s.followers() {
-            let row = |name: &str, get: fn(&formation_sim::FollowerMetrics) -> f64| {
+            let row = |name: &str, get: fn(&formation_sim::metrics::FollowerMetrics) -> f64| {
                 let (a, b) = (m(&standard, f, get), m(&switching, f, get));
                 println!(
                     "{} follower {}: {name:<14} standard {a:.4} switching {b:.4}",
@@ -289,15 +289,15 @@ fn the_laws_keep_working_under_saturation() {
     s.robot.v_max = 0.5;
     s.robot.w_max = 2.0;
     let seeds = 1..11;
-    let metrics = |c| -> Vec<(RunMetrics, formation_sim::Trace)> {
+    let metrics = |c| -> Vec<(RunMetrics, formation_sim::trace::Trace)> {
         runs(&s, c, seeds.clone())
             .into_iter()
-            .map(|t| (RunMetrics::of(&t), t))
+            .map(|t| (t.metrics(), t))
             .collect()
     };
-    let per = |ms: &[(RunMetrics, formation_sim::Trace)],
+    let per = |ms: &[(RunMetrics, formation_sim::trace::Trace)],
                f: usize,
-               get: fn(&formation_sim::FollowerMetrics) -> f64| {
+               get: fn(&formation_sim::metrics::FollowerMetrics) -> f64| {
         mean(ms.iter().map(|(m, _)| get(&m.followers[f])))
     };
     let standard = metrics(ControllerKind::Standard);
@@ -355,7 +355,7 @@ fn gramian_law_keeps_rho_observable_within_its_bearing_bound() {
     let s = Scenario::paper();
     let thr = s.switching.threshold;
     for t in runs(&s, ControllerKind::Gramian, SEEDS) {
-        let m = RunMetrics::of(&t);
+        let m = t.metrics();
         for (f, (samples, fm)) in t.followers.iter().zip(&m.followers).enumerate() {
             assert!(
                 fm.within_2sigma.all > 0.999,
@@ -399,7 +399,7 @@ fn the_view_barrier_keeps_the_active_laws_in_sight() {
         .scenario;
     let mut off = fov.clone();
     off.control.view_barrier = false;
-    let lost = |traces: &[formation_sim::Trace], mode: Mode| {
+    let lost = |traces: &[formation_sim::trace::Trace], mode: Mode| {
         traces
             .iter()
             .flat_map(|t| t.followers.iter().flatten())

@@ -382,7 +382,7 @@ fn curl_reads_the_latest_estimate_from_zenohd_rest_and_storage() {
         }
         v => v.clone(),
     };
-    let last = formation_sim::Scenario::paper().ticks() - 1;
+    let last = formation_sim::scenario::Scenario::paper().ticks() - 1;
     assert_eq!(value["tick"], last, "{value}");
     assert_eq!(value["followers"].as_array().unwrap().len(), 2);
 }
@@ -819,16 +819,21 @@ fn zenohd_enforces_the_same_least_privilege() {
 /// (up, never answering), which equal a run whose robot 2 left after three ticks.
 #[test]
 fn a_token_without_data_no_longer_holds_the_fleet() {
-    use formation_sim::{Report, RunMetrics, Scenario};
+    use formation_sim::{report::Report, scenario::Scenario};
     let s = Scenario::paper();
-    let trace =
-        formation_sim::run_hung(&s, formation_leader::ControllerKind::Switching, 3, &[2], 3);
+    let trace = formation_sim::offline::run_hung(
+        &s,
+        formation_leader::pairs::ControllerKind::Switching,
+        3,
+        &[2],
+        3,
+    );
     let report = Report {
         scenario: s.name.clone(),
         seeds: vec![3],
         controllers: vec![(
-            formation_leader::ControllerKind::Switching,
-            vec![RunMetrics::of(&trace)],
+            formation_leader::pairs::ControllerKind::Switching,
+            vec![trace.metrics()],
         )],
     };
     let expected = format!(

@@ -6,9 +6,9 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use formation_leader::ControllerKind;
+use formation_leader::pairs::ControllerKind;
 use formation_runtime::fleet::process::{Proc, free_port, wait_listening};
-use formation_sim::{RunMetrics, Scenario, run};
+use formation_sim::offline::run;
 
 use crate::cli::Scratch;
 use crate::common::{PATIENT, formation_ok as formation};
@@ -72,11 +72,11 @@ fn a_follower_that_follows_itself_is_refused_with_its_field() {
 #[test]
 fn wedge_100_offline_switching_keeps_every_robot_apart_and_every_pair_observable() {
     // The laws alone: the safety filter's own test is in the sim's runner.
-    let mut s = Scenario::load("wedge-100").unwrap();
+    let mut s = formation_sim::registry::load("wedge-100").unwrap();
     s.safety.enabled = false;
     let contact = 2.0 * s.robot.radius.unwrap();
     for c in [ControllerKind::Standard, ControllerKind::Switching] {
-        let m = RunMetrics::of(&run(&s, c, 1));
+        let m = run(&s, c, 1).metrics();
         let above: Vec<f64> = m.followers.iter().map(|f| f.detj_above.straight).collect();
         let least = above.iter().copied().fold(f64::INFINITY, f64::min);
         let saturated: f64 = m.followers.iter().map(|f| f.saturated.all).sum();

@@ -1,12 +1,9 @@
 //! The Foxglove layout of a watch, made for the fleet it shows: a 3D panel that
-//! follows the fleet's centre at a distance that fits the formation, the log,
-//! and plots with a title and a legend label on every line. Up to
-//! [`PER_FOLLOWER_UP_TO`] followers each has its lines; a larger fleet is
-//! plotted through `/fleet` (the fleet's worst and mean at each tick) and its
-//! deepest follower. `docs/foxglove-layout.json` is this of `paper`,
-//! `docs/foxglove-layout-fleet.json` of `wedge-100`.
+//! follows the fleet's centre, the log, and plots with a title and a label on
+//! every line, per follower up to [`PER_FOLLOWER_UP_TO`], else through `/fleet`
+//! (`docs/foxglove-layout.json` is `paper`'s, `-fleet.json` `wedge-100`'s).
 
-use formation_sim::Scenario;
+use formation_sim::scenario::Scenario;
 use serde_json::{Value, json};
 
 use crate::scene::{FLEET_FRAME, WORLD_FRAME};
@@ -331,7 +328,7 @@ mod tests {
 
     #[test]
     fn a_large_fleet_is_plotted_through_its_worst_and_its_deepest_follower() {
-        let s = Scenario::load("wedge-100").unwrap();
+        let s = formation_sim::registry::load("wedge-100").unwrap();
         let values = check(&layout(&s));
         assert!(
             values
@@ -362,7 +359,7 @@ mod tests {
                 "wedge-100",
             ),
         ] {
-            let made = layout_file(&Scenario::load(scenario).unwrap());
+            let made = layout_file(&formation_sim::registry::load(scenario).unwrap());
             assert!(
                 text == made,
                 "{file} is not the layout of {scenario}: `formation watch --layout {file} --scenario {scenario}`"

@@ -14,9 +14,5 @@ pub mod scene;
 pub mod schema;
 pub mod watch;
 
-pub use live::{LiveServer, VizError};
-pub use scene::{ChannelMessage, FleetScene};
-pub use watch::Watch;
-
 /// Where the Foxglove server listens unless told otherwise (the app's default).
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";

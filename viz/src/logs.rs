@@ -1,8 +1,8 @@
 //! This process's `tracing` events for the watch's log panel: a layer that is
-//! always installed and costs one check while no view listens.
+//! always installed and costs one check while no watch listens.
 
 use std::fmt::Write as _;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use foxglove::messages::log::Level;
 use tokio::sync::mpsc;
@@ -20,17 +20,21 @@ pub struct LogLine {
     pub message: String,
 }
 
-static LISTENER: Mutex<Option<mpsc::Sender<LogLine>>> = Mutex::new(None);
+/// The layer to install in the process's subscriber; a clone kept by the
+/// caller hands its events to a listener.
+#[derive(Clone, Default)]
+pub struct LogTap {
+    listener: Arc<Mutex<Option<mpsc::Sender<LogLine>>>>,
+}
 
-/// The layer to install in the process's subscriber.
-pub struct LogTap;
-
-/// From now on, events go to the returned receiver as well (at most `capacity`
-/// waiting; more are dropped, never waited for).
-pub fn listen(capacity: usize) -> mpsc::Receiver<LogLine> {
-    let (tx, rx) = mpsc::channel(capacity);
-    *LISTENER.lock().expect("not poisoned") = Some(tx);
-    rx
+impl LogTap {
+    /// From now on, events go to the returned receiver as well (at most
+    /// `capacity` waiting; more are dropped, never waited for).
+    pub fn listen(&self, capacity: usize) -> mpsc::Receiver<LogLine> {
+        let (tx, rx) = mpsc::channel(capacity);
+        *self.listener.lock().expect("not poisoned") = Some(tx);
+        rx
+    }
 }
 
 struct Text(String);
@@ -54,7 +58,7 @@ impl Visit for Text {
 
 impl<S: tracing::Subscriber> Layer<S> for LogTap {
     fn on_event(&self, event: &tracing::Event<'_>, _ctx: Context<'_, S>) {
-        let guard = LISTENER.lock().expect("not poisoned");
+        let guard = self.listener.lock().expect("not poisoned");
         let Some(tx) = guard.as_ref() else { return };
         let level = match *event.metadata().level() {
             tracing::Level::ERROR => Level::Error,
@@ -79,8 +83,9 @@ mod tests {
 
     #[test]
     fn events_reach_a_listener_with_their_fields() {
-        let subscriber = tracing_subscriber::registry().with(LogTap);
-        let mut rx = listen(4);
+        let tap = LogTap::default();
+        let subscriber = tracing_subscriber::registry().with(tap.clone());
+        let mut rx = tap.listen(4);
         tracing::subscriber::with_default(subscriber, || {
             tracing::warn!(robot = 3, "no command");
         });

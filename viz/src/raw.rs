@@ -1,10 +1,7 @@
-//! How a recording holds the fleet's raw samples: each sample's bytes, exactly
-//! as published, in a protobuf message `formation.RawSample { bytes payload = 1; }`
-//! on a channel `raw/<key>` whose metadata names the key and the encoding.
-//!
-//! The wrapper costs two to four bytes a sample and makes the channel one the
-//! Foxglove app opens (it drops a channel of an encoding it does not know, as
-//! the plain `zenoh` encoding of older recordings). Both read back.
+//! How a recording holds the fleet's raw samples: each sample's bytes, exactly as
+//! published, in a protobuf `formation.RawSample { bytes payload = 1; }` on a
+//! channel `raw/<key>` whose metadata names the key and the encoding (two to
+//! four bytes a sample, and a channel the Foxglove app opens).
 
 use std::collections::BTreeMap;
 

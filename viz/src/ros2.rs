@@ -1,29 +1,15 @@
-//! The fleet as a ROS 2 user sees it: a sans-IO state that takes the
-//! fleet's samples and gives ROS 2 messages (`formation_wire::ros2`), each
-//! for one of a fixed set of topics, so that the runtime can declare every
-//! publisher before the first sample.
-//!
-//! Topics, under the namespace given (frames and units as REP 103 and 105
-//! have them: metres, radians, x forward, z up, `world` fixed):
-//! - `robot_<i>/pose`: `geometry_msgs/PoseStamped`, robot i's true pose in `world`;
-//! - `robot_<i>/command`: `geometry_msgs/TwistStamped`, the command its leader
-//!   sent it, in its own frame `robot_<i>`;
-//! - `robot_<i>/estimate` (followers): `geometry_msgs/PoseWithCovarianceStamped`,
-//!   where its leader believes it is, in the parent's frame `robot_<parent>`,
-//!   with the filter's covariance carried to x, y and yaw;
-//! - `markers`: `visualization_msgs/MarkerArray`, the robots, their names,
-//!   the leader-follower links and the estimates, for rviz2;
-//! - `/tf`: `tf2_msgs/TFMessage`, `world` to `robot_<i>`;
-//! - `/clock`: `rosgraph_msgs/Clock`, the simulation's time, since every stamp
-//!   is simulation time (ROS nodes that read the fleet run with `use_sim_time`).
+//! The fleet as a ROS 2 user sees it: a sans-IO state that takes the fleet's
+//! samples and gives ROS 2 messages (`formation_wire::ros2`), each for one of a
+//! fixed set of topics, so that the runtime can declare every publisher before
+//! the first sample.
 
 use std::collections::BTreeMap;
 
-use formation_robot::PolarGeometry;
+use formation_robot::camera::PolarGeometry;
 
 use formation_wire::geometry::Pose;
 
-use formation_sim::Scenario;
+use formation_sim::scenario::Scenario;
 use formation_wire::geometry::Polar;
 use formation_wire::keys::Key;
 use formation_wire::msg::RobotId;
@@ -82,6 +68,20 @@ struct RobotTopics {
 }
 
 /// The fleet's ROS 2 face: fleet samples in, ROS 2 messages out.
+///
+/// Topics, under the namespace given (frames and units as REP 103 and 105
+/// have them: metres, radians, x forward, z up, `world` fixed):
+/// - `robot_<i>/pose`: `geometry_msgs/PoseStamped`, robot i's true pose in `world`;
+/// - `robot_<i>/command`: `geometry_msgs/TwistStamped`, the command its leader
+///   sent it, in its own frame `robot_<i>`;
+/// - `robot_<i>/estimate` (followers): `geometry_msgs/PoseWithCovarianceStamped`,
+///   where its leader believes it is, in the parent's frame `robot_<parent>`,
+///   with the filter's covariance carried to x, y and yaw;
+/// - `markers`: `visualization_msgs/MarkerArray`, the robots, their names,
+///   the leader-follower links and the estimates, for rviz2;
+/// - `/tf`: `tf2_msgs/TFMessage`, `world` to `robot_<i>`;
+/// - `/clock`: `rosgraph_msgs/Clock`, the simulation's time, since every stamp
+///   is simulation time (ROS nodes that read the fleet run with `use_sim_time`).
 pub struct Ros2Face {
     topics: Vec<RosTopic>,
     robots: Vec<RobotTopics>,

@@ -1,28 +1,16 @@
-//! What a viewer sees of a fleet, made from its samples: a sans-IO state that
-//! takes decoded samples and presence changes and gives Foxglove frames.
-//!
-//! A watch shows one fleet. Its messages are the same for a live watch and a
-//! recording, and its own topics do not name the fleet, so one layout
-//! (`docs/foxglove-layout.json`) serves every fleet, live or recorded:
-//! - `/<fleet>/<key>`: every sample as JSON, schema `formation.<Type>`;
-//! - `/scene`: `foxglove.SceneUpdate`, the robots, their trails, the nominal
-//!   position of each follower, the bearings each camera sees, and each follower's
-//!   estimated position with its 2-sigma range along its parent's line of sight;
-//! - `/poses`: `foxglove.PosesInFrame` of the true poses;
-//! - `/tf`: `foxglove.FrameTransforms`, `world` to `robot_<i>` for every robot
-//!   and to `fleet` at the fleet's centre, which a 3D panel can follow;
-//! - `/follower/<i>`: `formation.FollowerPlot`, the numbers a person plots;
-//! - `/fleet`: `formation.FleetPlot`, the same for a fleet of any size at once;
-//! - `/log`: `foxglove.Log`, presence changes, mode switches and agents' logs.
+//! What a person sees of a fleet, made from its samples: a sans-IO state
+//! ([`FleetScene`]) that takes decoded samples and presence changes and gives
+//! Foxglove frames, the same for a live watch and a recording.
 
+use std::cell::RefCell;
 use std::collections::{BTreeMap, HashMap, VecDeque};
-use std::sync::{Arc, LazyLock, Mutex};
+use std::sync::Arc;
 
-use formation_robot::{PolarGeometry, Unicycle};
+use formation_robot::{camera::PolarGeometry, kinematics::Unicycle};
 
 use formation_wire::geometry::Pose;
 
-use formation_sim::Scenario;
+use formation_sim::scenario::Scenario;
 use formation_wire::geometry::Polar;
 use formation_wire::keys::{Fleet, Key, Role, Who};
 use formation_wire::msg::RobotId;
@@ -145,6 +133,20 @@ const TRAIL: usize = 80;
 const KEEP_TRUTHS: usize = 64;
 
 /// The watch of one fleet.
+///
+/// A watch shows one fleet. Its messages are the same for a live watch and a
+/// recording, and its own topics do not name the fleet, so one layout
+/// (`docs/foxglove-layout.json`) serves every fleet, live or recorded:
+/// - `/<fleet>/<key>`: every sample as JSON, schema `formation.<Type>`;
+/// - `/scene`: `foxglove.SceneUpdate`, the robots, their trails, the nominal
+///   position of each follower, the bearings each camera sees, and each follower's
+///   estimated position with its 2-sigma range along its parent's line of sight;
+/// - `/poses`: `foxglove.PosesInFrame` of the true poses;
+/// - `/tf`: `foxglove.FrameTransforms`, `world` to `robot_<i>` for every robot
+///   and to `fleet` at the fleet's centre, which a 3D panel can follow;
+/// - `/follower/<i>`: `formation.FollowerPlot`, the numbers a person plots;
+/// - `/fleet`: `formation.FleetPlot`, the same for a fleet of any size at once;
+/// - `/log`: `foxglove.Log`, presence changes, mode switches and agents' logs.
 pub struct FleetScene {
     fleet: Fleet,
     tc: f64,
@@ -167,6 +169,7 @@ pub struct FleetScene {
     /// Scratch space of the closest-pair sweep.
     by_x: Vec<(f64, f64, RobotId)>,
     touching: Vec<(RobotId, RobotId)>,
+    schemas: Schemas,
 }
 
 fn secs_to_ns(t: f64) -> u64 {
@@ -227,16 +230,71 @@ fn sphere(x: f64, y: f64, z: f64, diameter: f64, color: Color) -> SpherePrimitiv
     }
 }
 
-/// The schema of type `T`, made the first time it is asked for: making a
-/// JSON Schema costs far more than encoding the message it describes.
-fn schema_of<T: 'static>(make: impl FnOnce() -> foxglove::Schema) -> Arc<foxglove::Schema> {
-    static SCHEMAS: LazyLock<Mutex<HashMap<&'static str, Arc<foxglove::Schema>>>> =
-        LazyLock::new(Mutex::default);
-    let mut schemas = SCHEMAS.lock().expect("not poisoned");
-    let schema = schemas
-        .entry(std::any::type_name::<T>())
-        .or_insert_with(|| Arc::new(make()));
-    schema.clone()
+/// The schema of each type a scene has sent, made the first time it is asked
+/// for: making a JSON Schema costs far more than encoding the message it describes.
+#[derive(Default)]
+struct Schemas(RefCell<HashMap<&'static str, Arc<foxglove::Schema>>>);
+
+impl Schemas {
+    /// The schema of `T`, made by `make` if it is new.
+    fn of<T: 'static>(&self, make: impl FnOnce() -> foxglove::Schema) -> Arc<foxglove::Schema> {
+        self.0
+            .borrow_mut()
+            .entry(std::any::type_name::<T>())
+            .or_insert_with(|| Arc::new(make()))
+            .clone()
+    }
+
+    /// The JSON Schema of `T` named `formation.<name>`, in the form the Foxglove
+    /// app parses ([`crate::schema`]).
+    fn json<T: schemars::JsonSchema + 'static>(&self, name: &str) -> Arc<foxglove::Schema> {
+        self.of::<T>(|| {
+            let data = serde_json::to_vec(&app_schema::<T>()).expect("a schema serialises");
+            foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
+        })
+    }
+
+    /// The JSON frame of one formation payload, with its type's schema.
+    fn decoded(&self, topic: String, payload: &Payload, time_ns: u64) -> ChannelMessage {
+        fn typed<T: Message + 'static>(s: &Schemas, m: &T) -> (Vec<u8>, Arc<foxglove::Schema>) {
+            (app_json(m), s.json::<T>(T::NAME))
+        }
+        let (data, schema) = match payload {
+            Payload::Clock(m) => typed(self, m),
+            Payload::Truth(m) => typed(self, m),
+            Payload::Estimate(m) => typed(self, m),
+            Payload::CameraFrame(m) => typed(self, m),
+            Payload::View(m) => typed(self, m),
+            Payload::Command(m) => typed(self, m),
+            Payload::Wheels(m) => typed(self, m),
+        };
+        ChannelMessage {
+            topic,
+            schema,
+            encoding: "json",
+            data,
+            time_ns,
+        }
+    }
+
+    /// The protobuf frame of one of Foxglove's own messages.
+    fn protobuf<T: Encode + 'static>(
+        &self,
+        topic: String,
+        msg: &T,
+        time_ns: u64,
+    ) -> ChannelMessage {
+        let mut data = Vec::new();
+        msg.encode(&mut data)
+            .expect("a Foxglove message encodes into a growing buffer");
+        ChannelMessage {
+            topic,
+            schema: self.of::<T>(|| T::get_schema().expect("Foxglove's own types have a schema")),
+            encoding: "protobuf",
+            data,
+            time_ns,
+        }
+    }
 }
 
 /// `world` to every robot's frame and to the fleet's centre.
@@ -263,51 +321,6 @@ fn frames(poses: &[Pose], time_ns: u64) -> FrameTransforms {
     FrameTransforms { transforms }
 }
 
-/// The JSON Schema of `T` named `formation.<name>`, in the form the Foxglove
-/// app parses ([`crate::schema`]).
-fn json_schema<T: schemars::JsonSchema + 'static>(name: &str) -> Arc<foxglove::Schema> {
-    schema_of::<T>(|| {
-        let data = serde_json::to_vec(&app_schema::<T>()).expect("a schema serialises");
-        foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
-    })
-}
-
-/// The JSON frame of one formation payload, with its type's schema.
-fn decoded(topic: String, payload: &Payload, time_ns: u64) -> ChannelMessage {
-    fn typed<T: Message + 'static>(m: &T) -> (Vec<u8>, Arc<foxglove::Schema>) {
-        (app_json(m), json_schema::<T>(T::NAME))
-    }
-    let (data, schema) = match payload {
-        Payload::Clock(m) => typed(m),
-        Payload::Truth(m) => typed(m),
-        Payload::Estimate(m) => typed(m),
-        Payload::CameraFrame(m) => typed(m),
-        Payload::View(m) => typed(m),
-        Payload::Command(m) => typed(m),
-        Payload::Wheels(m) => typed(m),
-    };
-    ChannelMessage {
-        topic,
-        schema,
-        encoding: "json",
-        data,
-        time_ns,
-    }
-}
-
-fn protobuf<T: Encode + 'static>(topic: String, msg: &T, time_ns: u64) -> ChannelMessage {
-    let mut data = Vec::new();
-    msg.encode(&mut data)
-        .expect("a Foxglove message encodes into a growing buffer");
-    ChannelMessage {
-        topic,
-        schema: schema_of::<T>(|| T::get_schema().expect("Foxglove's own types have a schema")),
-        encoding: "protobuf",
-        data,
-        time_ns,
-    }
-}
-
 impl FleetScene {
     /// The watch of `fleet` running `s`.
     pub fn new(fleet: Fleet, s: &Scenario) -> FleetScene {
@@ -332,6 +345,7 @@ impl FleetScene {
             warned_size: false,
             by_x: Vec::new(),
             touching: Vec::new(),
+            schemas: Schemas::default(),
         }
     }
 
@@ -363,7 +377,10 @@ impl FleetScene {
             }],
             entities: Vec::new(),
         };
-        out.push(protobuf(self.topic("scene"), &clear, self.time_ns));
+        out.push(
+            self.schemas
+                .protobuf(self.topic("scene"), &clear, self.time_ns),
+        );
         let text = format!("showing fleet {}", self.fleet.name());
         self.log(log::Level::Info, "watch", &text, out);
     }
@@ -387,11 +404,10 @@ impl FleetScene {
         };
         let time_ns = self.offset_ns + secs_to_ns(time);
         self.time_ns = self.time_ns.max(time_ns);
-        out.push(decoded(
-            format!("/{}", self.fleet.key(key)),
-            payload,
-            time_ns,
-        ));
+        out.push(
+            self.schemas
+                .decoded(format!("/{}", self.fleet.key(key)), payload, time_ns),
+        );
         match (key, payload) {
             (Key::View(id), Payload::View(v)) => {
                 self.views.insert(*id, v.clone());
@@ -425,7 +441,7 @@ impl FleetScene {
             file: String::new(),
             line: 0,
         };
-        out.push(protobuf(self.topic("log"), &msg, self.time_ns));
+        out.push(self.schemas.protobuf(self.topic("log"), &msg, self.time_ns));
     }
 
     fn follower(
@@ -461,7 +477,7 @@ impl FleetScene {
         };
         out.push(ChannelMessage {
             topic: self.topic(&format!("follower/{}", f.robot)),
-            schema: json_schema::<FollowerPlot>("FollowerPlot"),
+            schema: self.schemas.json::<FollowerPlot>("FollowerPlot"),
             encoding: "json",
             data: app_json(&plot),
             time_ns,
@@ -507,18 +523,17 @@ impl FleetScene {
                 .map(|p| pose_at(p.x, p.y, 0.0, p.th).expect("a pose"))
                 .collect(),
         };
-        out.push(protobuf(self.topic("poses"), &poses, time_ns));
-        out.push(protobuf(
-            self.topic("tf"),
-            &frames(&truth.poses, time_ns),
-            time_ns,
-        ));
+        out.push(self.schemas.protobuf(self.topic("poses"), &poses, time_ns));
+        out.push(
+            self.schemas
+                .protobuf(self.topic("tf"), &frames(&truth.poses, time_ns), time_ns),
+        );
         let scene = self.scene(&truth.poses, time_ns);
-        out.push(protobuf(self.topic("scene"), &scene, time_ns));
+        out.push(self.schemas.protobuf(self.topic("scene"), &scene, time_ns));
         let time = truth.time;
         // The closest pair by the trace's own sweep; no contact list wanted.
         let closest =
-            formation_sim::offline::sweep(&truth.poses, None, &mut self.by_x, &mut self.touching);
+            formation_sim::trace::sweep(&truth.poses, None, &mut self.by_x, &mut self.touching);
         let min_separation = closest.is_finite().then_some(closest);
         let guarded = truth.guards.iter().filter(|g| g.intervened()).count() as u32;
         self.truths.insert(truth.tick, truth);
@@ -528,7 +543,7 @@ impl FleetScene {
         let fleet = self.fleet_plot(time, min_separation, guarded);
         out.push(ChannelMessage {
             topic: self.topic("fleet"),
-            schema: json_schema::<FleetPlot>("FleetPlot"),
+            schema: self.schemas.json::<FleetPlot>("FleetPlot"),
             encoding: "json",
             data: app_json(&fleet),
             time_ns,

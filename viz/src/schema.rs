@@ -1,18 +1,19 @@
-//! The JSON channels of a watch in the form the Foxglove app parses: a schema and
-//! the messages that follow it.
-//!
-//! The app (Foxglove and its open fork Lichtblick, `parseJsonSchema.ts`) takes a
-//! schema whose root is an object and whose every field has one `type`; arrays
-//! of scalars or of objects only; enumerations as numeric `oneOf` constants or
-//! as strings. It drops a channel whose schema breaks one of these. The wire
-//! types' own JSON keeps its shape (readers of `--format json` rely on it); here
-//! a schemars schema and a serde value are put in the app's form together:
-//! an `Option` is a field that may be absent (never `null`), a matrix a flat
-//! array in row-major order, an enumeration of names a string.
+//! The JSON channels of a watch in the form the Foxglove app parses: a schema
+//! and the messages that follow it, made together from a schemars schema and
+//! a serde value.
 
 use serde_json::{Map, Value};
 
 /// The draft-07 JSON Schema of `T` in the app's form, every definition inlined.
+///
+/// The app (Foxglove and its open fork Lichtblick, `parseJsonSchema.ts`) takes a
+/// schema whose root is an object and whose every field has one `type`; arrays
+/// of scalars or of objects only; enumerations as numeric `oneOf` constants or
+/// as strings. It drops a channel whose schema breaks one of these. The wire
+/// types' own JSON keeps its shape (readers of `--format json` rely on it); here
+/// a schemars schema and a serde value are put in the app's form together:
+/// an `Option` is a field that may be absent (never `null`), a matrix a flat
+/// array in row-major order, an enumeration of names a string.
 pub fn app_schema<T: schemars::JsonSchema>() -> Value {
     let mut settings = schemars::generate::SchemaSettings::draft07();
     settings.inline_subschemas = true;

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use formation_sim::Scenario;
+use formation_sim::scenario::Scenario;
 use formation_wire::keys::{Fleet, Key, Who};
 use formation_wire::protocol::Payload;
 

@@ -65,13 +65,6 @@ pub enum CodecError {
     },
 }
 
-impl CodecError {
-    /// The label a sample refused for this error is counted under.
-    pub fn reason(&self) -> &'static str {
-        crate::protocol::DropReason::from(self).as_str()
-    }
-}
-
 /// How a payload is laid out.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Format {
@@ -239,12 +232,10 @@ mod tests {
                 .to_bits(),
             x.time.to_bits()
         );
-        assert_eq!(
-            decode_as::<Command>(b"{", Format::Json)
-                .unwrap_err()
-                .reason(),
-            "malformed"
-        );
+        assert!(matches!(
+            decode_as::<Command>(b"{", Format::Json),
+            Err(CodecError::Malformed { .. })
+        ));
         assert_eq!(
             decode_as::<Command>(b"", Format::Json),
             Err(CodecError::Empty)
@@ -279,12 +270,10 @@ mod tests {
             decode::<Command>(&wrong),
             Err(CodecError::Version { got: 9 })
         );
-        assert_eq!(
-            decode::<Command>(&good[..good.len() - 3])
-                .unwrap_err()
-                .reason(),
-            "malformed"
-        );
+        assert!(matches!(
+            decode::<Command>(&good[..good.len() - 3]),
+            Err(CodecError::Malformed { .. })
+        ));
         let mut long = good.clone();
         long.push(0);
         assert_eq!(
@@ -324,6 +313,9 @@ mod tests {
             255,
             255,
         ];
-        assert_eq!(decode::<View>(&bytes).unwrap_err().reason(), "malformed");
+        assert!(matches!(
+            decode::<View>(&bytes),
+            Err(CodecError::Malformed { .. })
+        ));
     }
 }

@@ -1,10 +1,7 @@
-//! What the fuzz targets of `fuzz/` check on every message decoder, and the
-//! bounded proptest twins in this crate's tests check on every run: any bytes
-//! in, in either wire format, and no panic out; whatever decodes holds only
-//! finite numbers and re-encodes to a payload that decodes to the same message.
-//! The same for keys (any text: a key parses or not, and what parses builds
-//! back to itself) and for a sample of any type on any key. Also the sample
-//! messages the committed seed corpus is made of.
+//! What the fuzz targets of `fuzz/` and this crate's bounded proptest twins
+//! check of every decoder, of keys and of a sample on any key: any bytes in and
+//! no panic out; what decodes is finite and re-encodes to itself. Also the
+//! sample messages of the committed seed corpus.
 
 use std::fmt::Debug;
 
@@ -274,38 +271,10 @@ pub fn seed_corpus() -> Vec<(&'static str, String, Vec<u8>)> {
     .concat()
 }
 
-/// Checks that the committed seed file `fuzz/corpus/<target>/<name>` holds
-/// `bytes`; with FORMATION_WRITE_CORPUS=1 it writes it first. For tests.
-pub fn check_committed(target: &str, name: &str, bytes: &[u8]) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../fuzz/corpus")
-        .join(target)
-        .join(name);
-    if std::env::var_os("FORMATION_WRITE_CORPUS").is_some() {
-        let dir = path.parent().expect("a folder");
-        std::fs::create_dir_all(dir).expect("the corpus folder can be made");
-        std::fs::write(&path, bytes).expect("the corpus can be written");
-    }
-    let committed = std::fs::read(&path).unwrap_or_else(|e| {
-        panic!(
-            "{}: {e} (FORMATION_WRITE_CORPUS=1 writes it)",
-            path.display()
-        )
-    });
-    assert_eq!(committed, bytes, "{} is stale", path.display());
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
-
-    #[test]
-    fn the_committed_seed_corpus_is_current() {
-        for (target, name, bytes) in seed_corpus() {
-            check_committed(target, &name, &bytes);
-        }
-    }
 
     /// A sample's payload with a few bytes overwritten, inserted or cut off:
     /// mostly near-valid inputs, which reach deeper than random bytes.

@@ -1,19 +1,6 @@
-//! Every key expression of a fleet (docs/method.md §8), built and parsed in one place.
-//!
-//! | key | from -> to | payload |
-//! |---|---|---|
-//! | `<fleet>/sim/clock` | sim -> all | [`crate::msg::Clock`] |
-//! | `<fleet>/robot/<id>/camera` | sim -> robot id | [`crate::msg::CameraFrame`] (raw bearings, proximity) |
-//! | `<fleet>/robot/<id>/view` | robot id -> leader | [`crate::msg::View`] (view angles) |
-//! | `<fleet>/robot/<id>/cmd` | leader -> robot id | [`crate::msg::Command`] |
-//! | `<fleet>/robot/<id>/wheels` | robot id -> sim | [`crate::msg::Wheels`] |
-//! | `<fleet>/leader/estimate` | leader node of robot 0 -> anyone | [`crate::msg::Estimate`] |
-//! | `<fleet>/leader/<id>/estimate` | leader node of follower id's children -> anyone | [`crate::msg::Estimate`] |
-//! | `<fleet>/sim/truth` | sim -> recorders | [`crate::msg::Truth`] |
-//! | `<fleet>/alive/<role>/<id>` | liveliness tokens | none |
-//!
-//! No key string is formatted anywhere else: agents name keys as [`Key`],
-//! subscribe with [`Selector`]s and say who holds a token as [`Who`].
+//! Every key expression of a fleet (docs/method.md §8), built and parsed in one
+//! place: agents name keys as [`Key`], subscribe with [`Selector`]s and say who
+//! holds a token as [`Who`]; no key string is formatted anywhere else.
 
 use std::fmt;
 
@@ -242,6 +229,21 @@ impl Selector {
 pub const DEFAULT_FLEET: &str = "formation/default";
 
 /// A key of the fleet, without the fleet prefix.
+///
+/// | key | from -> to | payload |
+/// |---|---|---|
+/// | `<fleet>/sim/clock` | sim -> all | [`crate::msg::Clock`] |
+/// | `<fleet>/robot/<id>/camera` | sim -> robot id | [`crate::msg::CameraFrame`] (raw bearings, proximity) |
+/// | `<fleet>/robot/<id>/view` | robot id -> leader | [`crate::msg::View`] (view angles) |
+/// | `<fleet>/robot/<id>/cmd` | leader -> robot id | [`crate::msg::Command`] |
+/// | `<fleet>/robot/<id>/wheels` | robot id -> sim | [`crate::msg::Wheels`] |
+/// | `<fleet>/leader/estimate` | leader node of robot 0 -> anyone | [`crate::msg::Estimate`] |
+/// | `<fleet>/leader/<id>/estimate` | leader node of follower id's children -> anyone | [`crate::msg::Estimate`] |
+/// | `<fleet>/sim/truth` | sim -> recorders | [`crate::msg::Truth`] |
+/// | `<fleet>/alive/<role>/<id>` | liveliness tokens | none |
+///
+/// No key string is formatted anywhere else: agents name keys as [`Key`],
+/// subscribe with [`Selector`]s and say who holds a token as [`Who`].
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Key {
     /// `sim/clock`: the sim announces a tick.

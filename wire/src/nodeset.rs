@@ -1,17 +1,7 @@
-//! Many nodes behind one driver and one session (a 100-robot fleet is then
-//! a handful of sessions, not a hundred). A [`NodeSet`] is itself a
-//! [`Node`]: its subscriptions and publications are the union of its nodes',
-//! a sample goes to the nodes that subscribed to its key, presence to every
-//! node, timeouts to the nodes that are due, and it is done once every node is.
-//! What one node publishes and another reads (a leader node's command to a
-//! follower whose children another leader node serves) the set delivers
-//! itself instead of a round trip through the network: it is due at once
-//! (`poll_timeout`), and `handle_timeout` hands it over at the time the driver
-//! gives, so a tick's commands flow down a whole tree in a few turns of the
-//! driver's loop. Likewise a node's presence:
-//! the others hear it come up when it is ready and go when it is done, as
-//! they would hear its token (which the driver holds until the whole set is
-//! done). Keys and payloads stay per node, so the fleet looks the same from outside.
+//! Many nodes behind one driver and one session ([`NodeSet`], itself a
+//! [`Node`]), so that a 100-robot fleet is a handful of sessions, not a
+//! hundred; what one of its nodes publishes and another reads it hands over
+//! itself, and the fleet looks the same from outside.
 
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;

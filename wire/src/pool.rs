@@ -1,19 +1,6 @@
-//! The list a message carries, whose buffer goes back to its thread's pool
-//! when the message is dropped, and comes out of it for the next message.
-//!
-//! A tick's messages are made by one node and dropped by another (the sim's
-//! camera frames by the robots, their views by the leader): with plain `Vec`s
-//! every tick would allocate a buffer per frame, view, estimate and truth and
-//! free it a moment later. A thread that runs a whole fleet in process (the
-//! offline simulator) calls [`reuse_buffers_on_this_thread`], and from then on
-//! reuses the same few buffers every tick: a run allocates nothing per tick
-//! once the pool holds a buffer per message in flight. The pool keeps at most
-//! [`POOL_BYTES`] of buffers per element type and thread (2 MiB). Other threads
-//! free a dropped buffer as a `Vec` would: an agent drops what another thread
-//! decoded, and would only fill its pool.
-//!
-//! On the wire a [`PooledVec`] is its `Vec`: the same bytes in every format,
-//! the same schema.
+//! The list a message carries ([`PooledVec`]), whose buffer goes back to its
+//! thread's pool when the message is dropped and comes out of it for the next,
+//! so that a thread running a whole fleet allocates nothing per tick.
 
 use std::cell::{Cell, RefCell};
 use std::ops::{Deref, DerefMut};
@@ -91,6 +78,19 @@ pub(crate) use pooled;
     transparent,
     bound(serialize = "T: Serialize", deserialize = "T: Deserialize<'de>")
 )]
+/// A tick's messages are made by one node and dropped by another (the sim's
+/// camera frames by the robots, their views by the leader): with plain `Vec`s
+/// every tick would allocate a buffer per frame, view, estimate and truth and
+/// free it a moment later. A thread that runs a whole fleet in process (the
+/// offline simulator) calls [`reuse_buffers_on_this_thread`], and from then on
+/// reuses the same few buffers every tick: a run allocates nothing per tick
+/// once the pool holds a buffer per message in flight. The pool keeps at most
+/// [`POOL_BYTES`] of buffers per element type and thread (2 MiB). Other threads
+/// free a dropped buffer as a `Vec` would: an agent drops what another thread
+/// decoded, and would only fill its pool.
+///
+/// On the wire a [`PooledVec`] is its `Vec`: the same bytes in every format,
+/// the same schema.
 #[schemars(transparent)]
 pub struct PooledVec<T: Pooled>(Vec<T>);
 

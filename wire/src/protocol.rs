@@ -1,11 +1,7 @@
-//! The vocabulary every node speaks (docs/method.md §8). A node is a synchronous state
-//! machine in the manner of str0m and quinn-proto: it is handed samples and
-//! presence changes ([`Input`]) and timeouts, each with the time `now`, and asks
-//! for what should happen ([`Output`]): publish, drop, declare itself, end. It
-//! never reads a clock and never does IO, so a test drives it with a synthetic
-//! clock and the offline simulator with a frozen one. Also here: the payload of
-//! a sample by type ([`Payload`], dispatched from its [`Key`]) and why a sample
-//! was refused ([`DropReason`]).
+//! The vocabulary every node speaks (docs/method.md §8): the [`Node`] trait of a
+//! synchronous state machine in the manner of str0m and quinn-proto (inputs and
+//! timeouts with the time `now` in, [`Output`]s out, no clock and no IO), a
+//! sample's [`Payload`] by type, and why a sample was refused ([`DropReason`]).
 
 use std::fmt;
 use std::time::{Duration, Instant};

@@ -1,12 +1,8 @@
 //! The one driver: runs any sans-IO node on a Zenoh session. It declares the
 //! node's subscriptions and publishers, feeds it decoded samples and presence
-//! changes with the wall-clock time, wakes it at its timeouts, and carries out
-//! what it asks: publish, count a drop, log a notice, declare its token, end.
-//! Samples reach it through one bounded queue (overflow counted, never
-//! blocking Zenoh's threads); a realtime injected delay holds samples in a
-//! timer queue of the driver itself, not a task per sample. It publishes
-//! only what someone reads, and what may drop (an observer's sample) only
-//! once the node is quiet, after what may not ([`publishers`]).
+//! with the wall-clock time through one bounded queue, wakes it at its
+//! timeouts, and carries out what it asks: publish, count a drop, log a
+//! notice, declare its token, end.
 
 mod publishers;
 
@@ -23,7 +19,7 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::bus::{Bus, Drops};
 use crate::error::{Result, RuntimeError};
-use crate::hops::{self, Arrival, Recorder};
+use crate::hops::{Arrival, Recorder};
 use publishers::Publishers;
 
 /// How many samples may wait for a node before new ones are dropped as overflow.
@@ -99,7 +95,7 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
     let mut notices = Vec::new();
     let mut tokens = HashMap::new();
     let mut delayed = Delayed::default();
-    let mut rec = Recorder::new(&bus.agent);
+    let mut rec = Recorder::new(&bus.agent, bus.hops.clone());
     node.start(Instant::now());
     'run: loop {
         while let Some(out) = node.poll_output() {
@@ -210,11 +206,12 @@ impl Intake {
         for (i, sub) in node.subscriptions().into_iter().enumerate() {
             let expr = bus.fleet.select(&sub.selector);
             let (tx, drops, agent) = (tx.clone(), bus.drops.clone(), bus.agent.clone());
+            let tracing = bus.hops.is_some();
             let slot: Slot = Arc::default();
             slots.push(slot.clone());
             let newest_only = sub.newest_only;
             let callback = move |sample: Sample| {
-                let arrival = Arrival::now();
+                let arrival = Arrival::now(tracing);
                 if newest_only {
                     let mut held = slot.lock().expect("not poisoned");
                     if held.replace((sample, arrival)).is_some() {
@@ -362,7 +359,7 @@ fn feed<N: Node>(
     arrival: Option<&Arrival>,
 ) {
     if let Some((key, payload)) = bus.decode(sample) {
-        let tick = hops::on().then(|| (key.clone(), payload.tick()));
+        let tick = rec.on().then(|| (key.clone(), payload.tick()));
         node.handle(now, Input::Sample { key, payload });
         if let Some((key, tick)) = tick {
             rec.fed(&key, tick, arrival, now);

@@ -1,25 +1,7 @@
-//! A node's publishers, each of which puts only while someone reads its key:
-//! Zenoh's matching listener keeps, per publisher, whether a
-//! subscriber matches, by callback rather than a question per put. At a
-//! thousand robots on one session that spares the encoding and the routing
-//! of some 4000 samples a tick that no other session reads.
-//!
-//! Skipping must never cost a reader a sample it was owed, nor stall a
-//! lockstep fleet that waits for one. Zenoh updates a listener from a task it
-//! spawns after its routing tables change, so for a moment a new subscriber
-//! is routed to but not yet reported. Two rules close that window:
-//! - a skipped sample is held, the newest of its key; when the key gains a
-//!   reader the driver puts it then, so a reader that joins while a tick is in
-//!   flight gets that tick, and from its first sample on every later one;
-//! - when a token of the fleet comes up, each publisher not known to be read
-//!   asks the routing tables once, at its next put. An agent declares its
-//!   subscriptions before its token, and the two travel the same link in
-//!   order, so everyone a node waits for is read from the token on, with no
-//!   lag (the monitor gets a lockstep run's first tick).
-//!
-//! A listener may report a reader that has already left (Zenoh compares with
-//! its last report); then samples go out that no one reads, which costs time,
-//! never a sample.
+//! A node's publishers, each of which puts only while someone reads its key
+//! (Zenoh's matching listener), holding the newest skipped sample of a key for
+//! the reader that joins, so that skipping never costs a reader a sample it was
+//! owed nor stalls a lockstep fleet.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -34,7 +16,7 @@ use zenoh::pubsub::Publisher;
 use super::{Event, Side};
 use crate::bus::{Bus, encoding_of};
 use crate::error::{Result, RuntimeError};
-use crate::hops::{self, Recorder};
+use crate::hops::Recorder;
 
 /// One key's publisher and what it knows of its readers.
 struct Entry {
@@ -54,6 +36,23 @@ struct Entry {
 }
 
 /// A node's publishers, by key.
+///
+/// Skipping must never cost a reader a sample it was owed, nor stall a
+/// lockstep fleet that waits for one. Zenoh updates a listener from a task it
+/// spawns after its routing tables change, so for a moment a new subscriber
+/// is routed to but not yet reported. Two rules close that window:
+/// - a skipped sample is held, the newest of its key; when the key gains a
+///   reader the driver puts it then, so a reader that joins while a tick is in
+///   flight gets that tick, and from its first sample on every later one;
+/// - when a token of the fleet comes up, each publisher not known to be read
+///   asks the routing tables once, at its next put. An agent declares its
+///   subscriptions before its token, and the two travel the same link in
+///   order, so everyone a node waits for is read from the token on, with no
+///   lag (the monitor gets a lockstep run's first tick).
+///
+/// A listener may report a reader that has already left (Zenoh compares with
+/// its last report); then samples go out that no one reads, which costs time,
+/// never a sample.
 pub(super) struct Publishers {
     by_key: HashMap<Key, usize>,
     entries: Vec<Entry>,
@@ -257,7 +256,7 @@ impl Publishers {
 
 impl Entry {
     async fn put(&mut self, bus: &Bus, rec: &Recorder, payload: &Payload) -> Result<()> {
-        let begun = hops::begin();
+        let begun = rec.begin();
         let bytes = payload.encode(bus.format)?;
         self.publisher
             .put(bytes)
@@ -441,9 +440,9 @@ mod tests {
             .declare_subscriber(reader.fleet.select(&Selector::All))
             .await
             .unwrap();
-        crate::hops::start();
+        let trace = crate::hops::HopTrace::new();
         let run = {
-            let bus = node.clone();
+            let bus = node.clone().traced(Some(trace.clone()));
             tokio::spawn(async move { drive(&bus, &mut Cascade::default()).await })
         };
         // Its subscription first, then its token: the node's tables have the reader.
@@ -453,7 +452,8 @@ mod tests {
             .expect("the node ends")
             .unwrap()
             .unwrap();
-        let puts: Vec<(String, Option<u64>)> = crate::hops::stop()
+        let puts: Vec<(String, Option<u64>)> = trace
+            .take()
             .into_iter()
             .filter(|e| e.agent == "cascade" && e.what == crate::hops::What::Put)
             .map(|e| (e.key.unwrap_or_default(), e.tick))

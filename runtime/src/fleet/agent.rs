@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
-use formation_leader::ControllerKind;
-use formation_sim::{Report, RunMetrics, Scenario, SimStats};
+use formation_leader::pairs::ControllerKind;
+use formation_sim::{node::SimStats, report::Report, scenario::Scenario};
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::protocol::StopEvent;
@@ -19,6 +19,7 @@ use tokio::sync::watch;
 
 use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, WireFormat};
+use crate::hops::HopTrace;
 use crate::host::HostAgent;
 use crate::impair::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
 use crate::leader::{LeaderAgent, LeaderOutcome};
@@ -171,7 +172,7 @@ impl FleetArgs {
                  of the seed: a lockstep run cannot take it; add --clock realtime"
             );
         }
-        let s = Scenario::load(&self.scenario)?.retimed(self.duration, self.tc)?;
+        let s = formation_sim::registry::load(&self.scenario)?.retimed(self.duration, self.tc)?;
         let mut s = match self.followers {
             Some(q) => s.with_generated_followers(q as usize),
             None => s,
@@ -534,12 +535,14 @@ fn check_part(part: &Part, args: &FleetArgs, s: &Scenario) -> Result<NetRules> {
     Ok(rules)
 }
 
-/// Runs one agent on a session of its own until its role's end of the run.
+/// Runs one agent on a session of its own until its role's end of the run,
+/// its drivers' hops recorded into `hops` if given.
 pub async fn run_agent(
     part: Part,
     fleet: Fleet,
     args: FleetArgs,
     net: NetArgs,
+    hops: Option<HopTrace>,
 ) -> Result<AgentReport> {
     let Part {
         ref role,
@@ -564,7 +567,8 @@ pub async fn run_agent(
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
         .impaired(rules, realtime)
-        .batched(realtime || whole_fleet);
+        .batched(realtime || whole_fleet)
+        .traced(hops);
     let mut report = AgentReport {
         role: role.to_string(),
         id: ids.first(),
@@ -626,7 +630,7 @@ pub async fn run_agent(
                         Report {
                             scenario: s.name.clone(),
                             seeds: vec![seed],
-                            controllers: vec![(controller, vec![RunMetrics::of(trace)])],
+                            controllers: vec![(controller, vec![trace.metrics()])],
                         }
                         .to_json(),
                     );
@@ -684,7 +688,7 @@ async fn ros2_face(
 /// a monitor's metrics otherwise.
 pub async fn agent(args: AgentArgs) -> Result<()> {
     let fleet = Fleet::new(&args.fleet)?;
-    let report = run_agent(args.part(), fleet, args.fleet_args, args.net).await?;
+    let report = run_agent(args.part(), fleet, args.fleet_args, args.net, None).await?;
     if args.report {
         println!("{}", serde_json::to_string(&report)?);
     } else if let Some(metrics) = &report.metrics {

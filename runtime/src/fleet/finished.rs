@@ -5,15 +5,15 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use formation_leader::ControllerKind;
-use formation_sim::{RunMetrics, Scenario, Trace};
+use formation_leader::pairs::ControllerKind;
+use formation_sim::{metrics::RunMetrics, scenario::Scenario, trace::Trace};
 use formation_wire::keys::Role;
 use formation_wire::latency::Latencies;
 use formation_wire::protocol::{DropReason, StopEvent};
 use serde::Serialize;
 
 use super::agent::AgentReport;
-use crate::monitor::Monitor;
+use formation_sim::assembly::TickAssembly;
 
 /// A fleet that has ended: what each agent reported and what the monitor saw.
 pub struct Finished {
@@ -28,7 +28,7 @@ pub struct Finished {
     /// Every failure, when the plan did not fail fast.
     pub errors: Vec<String>,
     /// What the monitor saw.
-    pub monitor: Monitor,
+    pub monitor: TickAssembly,
     /// The child processes' logs.
     pub logs: Vec<PathBuf>,
     /// From the start to the end of the monitor (s).
@@ -102,7 +102,7 @@ impl Finished {
     /// The metrics of docs/method.md of `trace` (this run's [`Finished::trace`], built
     /// once by the caller), with the runtime's counters.
     pub fn metrics(&self, trace: &Trace) -> RunMetrics {
-        let mut m = RunMetrics::of(trace);
+        let mut m = trace.metrics();
         m.deadline_misses = self.sim().map_or(0, |s| s.deadline_misses);
         m.messages_dropped = real_drops(&self.dropped());
         m
@@ -219,7 +219,7 @@ pub struct RuntimeFigures {
     pub controller: String,
     /// Ticks the sim ran.
     pub ticks: u64,
-    /// See [`formation_sim::SimStats::deadline_misses`].
+    /// See [`formation_sim::node::SimStats::deadline_misses`].
     pub deadline_misses: u64,
     /// Every agent's refused samples, by reason.
     pub dropped: BTreeMap<String, u64>,

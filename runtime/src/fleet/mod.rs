@@ -1,13 +1,8 @@
-//! The one fleet orchestrator. [`LiveFleet::start`] brings up a monitor and
-//! every agent of a scenario (leader, robots, then the sim) as tasks of this
-//! process or as child processes, joined through the monitor's session or an
-//! outside router, the configuration handed to each as data;
-//! [`LiveFleet::finish`] waits for the sim, gives the others [`AFTER_THE_END`]
-//! to leave in order, stops the monitor, and returns every report with the
-//! monitor's trace ([`Finished`]). `run`, `chaos`, the benchmarks, the Zenoh
-//! delay study and the integration tests all start fleets here. Its errors
-//! are for a person (which agent failed, where its log is) and carry that as
-//! `anyhow` context; the layers under it have typed errors ([`crate::error`]).
+//! The one fleet orchestrator: [`LiveFleet::start`] brings up a monitor and
+//! every agent of a scenario as tasks or child processes, configured by data;
+//! [`LiveFleet::finish`] waits for the sim, lets the others leave in order and
+//! returns every report with the monitor's trace. `run`, `chaos`, the bench,
+//! the Zenoh study and the tests all start fleets here.
 
 pub mod agent;
 pub mod faults;
@@ -21,8 +16,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::ValueEnum;
-use formation_leader::ControllerKind;
-use formation_sim::Scenario;
+use formation_leader::pairs::ControllerKind;
+use formation_sim::scenario::Scenario;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
 use formation_wire::msg::RobotId;
 use tokio::sync::watch;
@@ -31,9 +26,11 @@ use tokio::time::Instant;
 
 use crate::ClockMode;
 use crate::bus::{Bus, NetArgs, SessionMode};
+use crate::hops::HopTrace;
 use crate::impair::NetRules;
 use crate::monitor::Monitor;
 use agent::{AgentArgs, AgentReport, FleetArgs, Part, RobotIds, run_agent};
+use formation_sim::assembly::TickAssembly;
 use process::{Logs, Proc, Signal, free_port};
 
 pub use finished::{
@@ -168,6 +165,9 @@ pub struct FleetPlan {
     /// with the credentials `formation secure init` wrote in this directory,
     /// over mutual TLS if the flag is set ([`crate::secure::login`]).
     pub login: Option<(PathBuf, bool)>,
+    /// Every agent's drivers record their hops here; agents as tasks only,
+    /// for one clock origin.
+    pub hops: Option<HopTrace>,
 }
 
 impl FleetPlan {
@@ -195,6 +195,7 @@ impl FleetPlan {
             leader_connect: None,
             leader_lease_ms: None,
             login: None,
+            hops: None,
         }
     }
 }
@@ -354,7 +355,7 @@ pub struct LiveFleet {
     agent_net: NetArgs,
     members: Vec<Member>,
     monitor_bus: Bus,
-    collector: Option<JoinHandle<Result<Monitor>>>,
+    collector: Option<JoinHandle<Result<TickAssembly>>>,
     stop_monitor: watch::Sender<bool>,
     started: Instant,
 }
@@ -509,6 +510,7 @@ impl LiveFleet {
                 self.plan.fleet.clone(),
                 self.args.clone(),
                 net,
+                self.plan.hops.clone(),
             ))),
             Launch::Processes { exe, logs } => {
                 let spec = AgentArgs {

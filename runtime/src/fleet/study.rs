@@ -4,8 +4,7 @@
 //! and in realtime on the wall clock.
 
 use anyhow::{Context, Result, anyhow};
-use formation_leader::ControllerKind;
-use formation_sim::Scenario;
+use formation_leader::pairs::ControllerKind;
 use formation_sim::study::{Study, cases, delay_variants, jobs};
 use formation_wire::impair::Impairment;
 use formation_wire::keys::Key;
@@ -33,7 +32,7 @@ pub fn delay_study(
     seeds: &[u64],
     progress: &(dyn Fn() + Sync),
 ) -> Result<Study> {
-    let base = Scenario::load(&z.scenario)?;
+    let base = formation_sim::registry::load(&z.scenario)?;
     let cases = cases(&delay_variants(&base, delays), controllers);
     let jobs = jobs(&cases, seeds);
     let runtime = tokio::runtime::Builder::new_multi_thread()

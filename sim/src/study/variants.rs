@@ -3,9 +3,9 @@
 
 use std::fmt::Write as _;
 
-use formation_leader::ControllerKind;
 use formation_leader::control::{ActiveSignal, Shape};
 use formation_leader::ekf::{EstimatorKind, ProcessNoise};
+use formation_leader::pairs::ControllerKind;
 use formation_wire::msg::RobotId;
 
 use super::{Case, Column, Stat, Study, Variant, cases};

@@ -1,12 +1,8 @@
 //! The fleet as ROS 2 sees it over rmw_zenoh: the messages in their CDR form
-//! ([`msg`]), and how rmw_zenoh names things on Zenoh: a topic's data key, the
-//! liveliness tokens that make nodes, publishers and subscriptions part of the
-//! ROS graph, and the attachment every sample carries ([`graph`]).
-//!
-//! The formats follow rmw_zenoh 0.2.4 and later on Jazzy, and its Kilted and
-//! Rolling releases (docs/ros2.md); the fixtures of the unit tests come from
-//! independent code (rosbags and the Zenoh client, `tests/ros2/fixtures.py`).
-//! No IO here: the runtime's `ros2` module puts and takes what this builds.
+//! ([`msg`]), and how rmw_zenoh names things on Zenoh: data keys, the graph's
+//! liveliness tokens and the attachment of every sample ([`graph`]). No IO: the
+//! runtime's `ros2` puts and takes what this builds (rmw_zenoh 0.2.4 and later
+//! on Jazzy, Kilted and Rolling; docs/ros2.md).
 
 pub mod graph;
 pub mod msg;

@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use formation_leader::ControllerKind;
-use formation_sim::{GuardCounts, RunMetrics, Scenario};
+use formation_leader::pairs::ControllerKind;
+use formation_sim::{metrics::GuardCounts, metrics::RunMetrics, scenario::Scenario};
 use formation_viz::playback::{Account, count_by_key};
 use formation_wire::impair::Impairment;
 use formation_wire::keys::Selector;
@@ -110,7 +110,7 @@ pub struct Outcome {
 
 impl Outcome {
     fn new(case: &Case, metrics: &RunMetrics, ticks: usize) -> Outcome {
-        let mean = |get: fn(&formation_sim::FollowerMetrics) -> f64| {
+        let mean = |get: fn(&formation_sim::metrics::FollowerMetrics) -> f64| {
             metrics.followers.iter().map(get).sum::<f64>() / metrics.followers.len() as f64
         };
         Outcome {
@@ -283,7 +283,7 @@ async fn network_case(case: &Case, on: &CaseRun<'_>) -> Result<Outcome> {
         Err(e) => {
             let mut o = Outcome::new(
                 case,
-                &RunMetrics::of(&formation_sim::Trace::new(&s, controller, seed)),
+                &formation_sim::trace::Trace::new(&s, controller, seed).metrics(),
                 0,
             );
             o.errors.push(format!("{e:#}"));
@@ -364,7 +364,7 @@ async fn process_case(case: &Case, on: &CaseRun<'_>) -> Result<Outcome> {
     o.takeover_ms = timeline
         .fault
         .zip(takeovers.first())
-        .map(|((at, _), t)| t.at.saturating_duration_since(at).as_secs_f64() * 1e3);
+        .map(|((at, _), t)| t.at.saturating_duration_since(at.into_std()).as_secs_f64() * 1e3);
     o.command_gap_ms = finished.command_gap_ms();
     o.term_changes = finished.term_changes();
     o.refused_old_term = o.dropped_by_reason.get("old_term").copied().unwrap_or(0);

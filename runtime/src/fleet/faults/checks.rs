@@ -4,7 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use formation_sim::Scenario;
+use formation_sim::assembly::TickAssembly;
+use formation_sim::scenario::Scenario;
 use formation_viz::playback::raw_samples;
 use formation_wire::msg::{FollowerEstimate, RobotId};
 use formation_wire::protocol::StopEvent;
@@ -13,7 +14,6 @@ use tokio::time::Instant;
 
 use super::rig::Timeline;
 use super::{Fault, SETTLED_TICKS, TOLERANCE_M};
-use crate::monitor::Monitor;
 
 /// What a recorder's file holds, read back as `formation replay` reads it.
 #[derive(Clone, Debug, Serialize)]
@@ -85,11 +85,12 @@ const RECORDING_LOSS_S: f64 = 1.5;
 pub fn detection(
     fault: Fault,
     timeline: &Timeline,
-    monitor: &Monitor,
+    monitor: &TickAssembly,
     stops: &[StopEvent],
     followers: usize,
 ) -> Option<f64> {
     let (at, at_unix) = timeline.fault?;
+    let at = at.into_std();
     match fault {
         Fault::KillFollower { robot } => monitor
             .ticks()
@@ -113,7 +114,7 @@ pub fn detection(
 
 /// From the repair to the first of `SETTLED_TICKS` ticks in a row on which
 /// every follower is present and within `TOLERANCE_M` in estimate and in rho (ms).
-pub fn recovery(monitor: &Monitor, s: &Scenario, repaired: Instant) -> Option<f64> {
+pub fn recovery(monitor: &TickAssembly, s: &Scenario, repaired: Instant) -> Option<f64> {
     settled(monitor, repaired, |f, rho| {
         (rho - f.s_hat.rho).abs() <= TOLERANCE_M
             && (rho - s.follower[f.robot as usize - 1].rho_des).abs() <= TOLERANCE_M
@@ -143,11 +144,12 @@ pub fn unexplained_stops(stops: &[StopEvent]) -> Vec<String> {
 /// From `after` to the first of `SETTLED_TICKS` ticks in a row on which every
 /// follower is present and `good` (given its estimate and its true rho) (ms).
 pub fn settled(
-    monitor: &Monitor,
+    monitor: &TickAssembly,
     after: Instant,
     good: impl Fn(&FollowerEstimate, f64) -> bool,
 ) -> Option<f64> {
-    let mut run: Option<(Instant, usize)> = None;
+    let after = after.into_std();
+    let mut run: Option<(std::time::Instant, usize)> = None;
     for (arrived, e, truth) in monitor.ticks().filter(|(a, _, _)| *a >= after) {
         let good = truth.is_some_and(|t| {
             e.followers

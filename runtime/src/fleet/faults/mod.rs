@@ -1,21 +1,8 @@
 //! The fault campaign's machinery (RELIABILITY.md): the faults as one enum
-//! ([`Fault`]), the rig that runs the paper's fleet on the wall clock under a
-//! schedule of them ([`rig`]), one case run and judged ([`case`]), the checks
-//! of what came of a run ([`checks`]), the host's own stalls and a load beside
-//! the fleet ([`host`]), and the soak's random draws and invariants ([`soak`]).
-//! `formation chaos` keeps its list of cases, its flags and its tables.
-//!
-//! Network faults (loss, delay with jitter, duplication, reordering) run in
-//! lockstep with in-process agents: they are injected in simulation time, so
-//! each case is deterministic. Process faults (a follower killed and
-//! restarted, the leader killed, the sim paused, the router restarted) run on
-//! the wall clock with every agent a child process joined through a
-//! `formation router`, and are made with real signals: SIGKILL, SIGSTOP and
-//! SIGCONT. The leader's cases with a hot standby kill the leader, or cut its
-//! link to the router in a relay ([`super::relay::Relay`]) and heal it later:
-//! the standby must take over, and the leader cut off must never command
-//! again; one case kills the new leader after the heal, and the old one must
-//! take over again.
+//! ([`Fault`]), the rig that runs the paper's fleet under a schedule of them
+//! ([`rig`]), one case run and judged ([`case`]), the checks of a run
+//! ([`checks`]), the host's stalls and load ([`host`]), and the soak's draws and
+//! invariants ([`soak`]). `formation chaos` keeps its cases, flags and tables.
 
 use std::time::Duration;
 
@@ -31,6 +18,18 @@ pub mod rig;
 pub mod soak;
 
 /// The fault of one case.
+///
+/// Network faults (loss, delay with jitter, duplication, reordering) run in
+/// lockstep with in-process agents: they are injected in simulation time, so
+/// each case is deterministic. Process faults (a follower killed and
+/// restarted, the leader killed, the sim paused, the router restarted) run on
+/// the wall clock with every agent a child process joined through a
+/// `formation router`, and are made with real signals: SIGKILL, SIGSTOP and
+/// SIGCONT. The leader's cases with a hot standby kill the leader, or cut its
+/// link to the router in a relay ([`super::relay::Relay`]) and heal it later:
+/// the standby must take over, and the leader cut off must never command
+/// again; one case kills the new leader after the heal, and the old one must
+/// take over again.
 #[derive(Clone, Copy, Debug, Serialize)]
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum Fault {

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use formation_leader::ControllerKind;
-use formation_sim::Scenario;
+use formation_leader::pairs::ControllerKind;
+use formation_sim::scenario::Scenario;
 use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::protocol::Payload;
 use tokio::time::Instant;

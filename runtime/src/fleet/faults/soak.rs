@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use formation_sim::GuardCounts;
+use formation_sim::metrics::GuardCounts;
 use formation_wire::msg::RobotId;
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -15,7 +15,7 @@ use super::Fault;
 use super::checks::{Recording, settled, unexplained_stops};
 use super::rig::{Extras, WallRun};
 use crate::fleet::peak_rss_kb;
-use crate::monitor::Monitor;
+use formation_sim::assembly::TickAssembly;
 
 /// Each run's length (s): the paper's whole scenario.
 pub const RUN_S: f64 = 40.0;
@@ -89,7 +89,7 @@ pub struct Closest {
 
 impl Closest {
     /// Over every tick the monitor kept with its truth.
-    pub fn of(monitor: &Monitor) -> Option<Closest> {
+    pub fn of(monitor: &TickAssembly) -> Option<Closest> {
         let mut best: Option<Closest> = None;
         for truth in monitor.ticks().filter_map(|(_, _, t)| t) {
             let poses = &truth.poses;
