@@ -75,6 +75,8 @@ pub struct RunArgs {
     /// writes for a larger fleet).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
     foxglove: Option<String>,
+    #[command(flatten)]
+    display: crate::watch::DisplayArgs,
     /// Show the fleet to ROS 2 (rmw_zenoh): each robot's pose, command and
     /// estimate, /tf and rviz2 markers, on the graph of --ros2-connect
     /// (docs/ros2.md). It only reads: a lockstep run stays its offline run.
@@ -126,6 +128,7 @@ pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
         );
     }
     let s = args.fleet_args.scenario()?;
+    args.display.pace()?;
     // A bad rules file is one error before any fleet starts.
     args.fleet_args.net_rules(&s)?;
     let launch = if args.processes {
@@ -154,7 +157,7 @@ pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
     };
     let view = match (&args.foxglove, &tools) {
         (Some(addr), Some(session)) => {
-            Some(crate::watch::start(addr, &s, None, session, &logs).await?)
+            Some(crate::watch::start(addr, &s, None, session, &logs, args.display).await?)
         }
         _ => None,
     };

@@ -9,6 +9,7 @@ use formation_runtime::bus::NetArgs;
 use formation_runtime::watch::{self, Running};
 use formation_sim::scenario::Scenario;
 use formation_viz::logs::LogTap;
+use formation_viz::pace::Pace;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet};
 
 #[derive(clap::Args)]
@@ -33,7 +34,27 @@ pub struct WatchArgs {
     #[arg(long, value_name = "FILE")]
     layout: Option<PathBuf>,
     #[command(flatten)]
+    display: DisplayArgs,
+    #[command(flatten)]
     net: NetArgs,
+}
+
+/// How often a live watch sends, the same flag for `watch` and `run`.
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct DisplayArgs {
+    /// Frames a second of each of the watch's channels (the scene, the
+    /// poses, every plot), in simulation time; each plot keeps, per frame,
+    /// its latest value and its worst error or closest pair. `formation
+    /// record` keeps every sample.
+    #[arg(long, value_name = "HZ", default_value_t = formation_viz::pace::DISPLAY_HZ)]
+    pub display_hz: f64,
+}
+
+impl DisplayArgs {
+    /// The pace it asks for, or why not.
+    pub fn pace(&self) -> Result<Pace> {
+        Ok(Pace::display(self.display_hz)?)
+    }
 }
 
 /// How long a tool waits before it says it has heard nothing, and why.
@@ -56,8 +77,9 @@ pub async fn start(
     fleet: Option<Fleet>,
     session: &formation_runtime::tools::Session,
     logs: &LogTap,
+    display: DisplayArgs,
 ) -> Result<Running> {
-    let running = watch::start(addr, s, fleet, session, logs).await?;
+    let running = watch::start(addr, s, fleet, session, logs, display.pace()?).await?;
     eprintln!(
         "Foxglove: open the app, \"Open connection\", ws://{}; load the layout {}",
         running.addr(),
@@ -101,12 +123,13 @@ pub async fn watch(args: WatchArgs, logs: LogTap) -> Result<()> {
         );
         return Ok(());
     }
+    args.display.pace()?;
     let fleet = args.fleet.as_deref().map(Fleet::new).transpose()?;
     let shown = fleet
         .as_ref()
         .map_or(format!("{DEFAULT_FLEET}/**"), |f| f.name().to_string());
     let session = args.net.or_local()?.open().await?;
-    let running = start(&args.foxglove, &s, fleet, &session, &logs).await?;
+    let running = start(&args.foxglove, &s, fleet, &session, &logs, args.display).await?;
     let until = async {
         match args.duration_s {
             Some(t) => tokio::time::sleep(Duration::from_secs_f64(t.max(0.0))).await,

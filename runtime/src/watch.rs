@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use formation_sim::scenario::Scenario;
 use formation_viz::logs::{LogLine, LogTap};
-use formation_viz::{live::LiveServer, scene::ChannelMessage, watch::Watch};
+use formation_viz::{live::LiveServer, pace::Pace, scene::ChannelMessage, watch::Watch};
 use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
 use formation_wire::protocol::Payload;
@@ -21,6 +21,10 @@ use crate::tap::{Heard, Tap};
 
 /// How many samples wait for the watch before new ones are dropped.
 pub const QUEUE: usize = 8192;
+
+/// How often a paced watch sends what it holds, on the wall clock, if no
+/// sample has made it send.
+const FLUSH: Duration = Duration::from_millis(250);
 
 /// What a watch did.
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -46,13 +50,14 @@ pub struct Running {
 /// Starts a Foxglove server on `addr` (HOST:PORT) showing `fleet`, or the
 /// fleets under the default one by turns (those of `formation run`), as
 /// `session` hears them; `s` gives the nominal positions and the threshold.
-/// The watch's log panel gets the events of `logs` too.
+/// The watch's log panel gets the events of `logs` too; it sends at `pace`.
 pub async fn start(
     addr: &str,
     s: &Scenario,
     fleet: Option<Fleet>,
     session: &Session,
     logs: &LogTap,
+    pace: Pace,
 ) -> Result<Running> {
     let server = LiveServer::start(addr, "formation", &[], None, None).await?;
     let addr = server.addr().to_string();
@@ -64,7 +69,8 @@ pub async fn start(
         s.clone(),
         fleet.map(|f| f.name().to_string()),
         Duration::from_secs(1),
-    );
+    )
+    .paced(pace);
     let heard = Arc::new(AtomicU64::new(0));
     let view = WatchServer {
         viewer,
@@ -128,6 +134,9 @@ impl WatchServer {
             .await?;
         let started = Instant::now();
         let mut frames = Vec::new();
+        // A paced watch holds the last period until the next sample: when
+        // the fleet pauses or ends, this sends it.
+        let mut flush = tokio::time::interval(FLUSH);
         loop {
             tokio::select! {
                 heard = tap.recv() => match heard {
@@ -137,7 +146,11 @@ impl WatchServer {
                 Some(line) = logs.recv() => {
                     self.viewer.log(line.level, &line.target, &line.message, &mut frames);
                 }
+                _ = flush.tick() => self.viewer.flush(&mut frames),
                 _ = &mut stop => break,
+            }
+            if frames.is_empty() {
+                continue;
             }
             for f in frames.drain(..) {
                 self.server.publish(&f)?;

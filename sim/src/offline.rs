@@ -31,6 +31,9 @@ pub struct TickRecord {
     pub estimates: Vec<Estimate>,
     /// The leader nodes' commands of tick k.
     pub commands: Vec<Command>,
+    /// Every sample published over tick k, in order, when the bus keeps
+    /// them ([`OfflineBus::keeping_samples`]): what a watch would hear.
+    pub samples: Vec<(Key, Payload)>,
 }
 
 /// The sim, robots and leader nodes of one run on the in-process bus,
@@ -54,12 +57,19 @@ pub struct OfflineBus {
     scenario: Scenario,
     /// Every agent of the run.
     everyone: Vec<Who>,
+    keep_samples: bool,
 }
 
 impl OfflineBus {
     /// A run of `s` under `controller` and `seed`, at tick 0.
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> OfflineBus {
         OfflineBus::with_hung(s, controller, seed, &[], 0)
+    }
+
+    /// Keeps every sample of a tick in its record, for what a watch hears.
+    pub fn keeping_samples(mut self) -> OfflineBus {
+        self.keep_samples = true;
+        self
     }
 
     /// As [`OfflineBus::new`], with the robots `hung` up but never answering:
@@ -113,6 +123,7 @@ impl OfflineBus {
             down: vec![false; robots],
             scenario: s.clone(),
             everyone: Vec::new(),
+            keep_samples: false,
         };
         bus.sim.start(now);
         bus.leader.start(now);
@@ -187,6 +198,7 @@ impl OfflineBus {
     ) {
         self.record.commands.clear();
         self.record.estimates.clear();
+        self.record.samples.clear();
         self.sim.handle_timeout(self.now);
         self.collect(Stage::Sim);
         loop {
@@ -317,6 +329,9 @@ impl OfflineBus {
                 // is dropped, and nobody notices anything.
                 continue;
             };
+            if self.keep_samples {
+                self.record.samples.push((key.clone(), payload.clone()));
+            }
             match payload {
                 Payload::Truth(t) => self.record.truth = Some(t),
                 Payload::Estimate(e) => self.record.estimates.push(e),

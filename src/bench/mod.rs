@@ -18,6 +18,7 @@ use offline::{leader_figures, offline_figures, safety_figure};
 mod acl;
 mod fleet;
 mod offline;
+mod view;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
@@ -31,7 +32,16 @@ pub struct BenchArgs {
     /// linear growth through the q = 2 cost.
     #[arg(long, value_name = "FILE.png")]
     plot: Option<std::path::PathBuf>,
+    /// Only the figures of this group: offline, safety, leader, zenoh,
+    /// lockstep, realtime, ros2, acl, memory or view.
+    #[arg(long, value_name = "GROUP", value_parser = clap::builder::PossibleValuesParser::new(GROUPS))]
+    only: Option<String>,
 }
+
+/// The bench's groups of figures, in the order they run.
+const GROUPS: [&str; 10] = [
+    "offline", "safety", "leader", "zenoh", "lockstep", "realtime", "ros2", "acl", "memory", "view",
+];
 
 /// One measured figure: the median and the spread of its repetitions.
 #[derive(Clone, Debug, Serialize)]
@@ -144,35 +154,54 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             eprintln!("bench: {what}");
         }
     };
+    let want = |group: &str| args.only.as_deref().is_none_or(|o| o == group);
     let mut figures = Vec::new();
-    progress("offline runs");
-    figures.extend(offline_figures(quick)?);
-    progress("safety filter");
-    figures.push(safety_figure(quick));
-    progress("leader cost against q");
-    figures.extend(leader_figures(quick, args.plot.as_deref())?);
+    if want("offline") {
+        progress("offline runs");
+        figures.extend(offline_figures(quick)?);
+    }
+    if want("safety") {
+        progress("safety filter");
+        figures.push(safety_figure(quick));
+    }
+    if want("leader") {
+        progress("leader cost against q");
+        figures.extend(leader_figures(quick, args.plot.as_deref())?);
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
-    progress("Zenoh ping/pong");
-    figures.extend(zenoh_figures(&rt, quick)?);
-    for &q in fleet_sizes(quick) {
+    if want("zenoh") {
+        progress("Zenoh ping/pong");
+        figures.extend(zenoh_figures(&rt, quick)?);
+    }
+    for &q in fleet_sizes(quick).iter().filter(|_| want("lockstep")) {
         progress(&format!("lockstep fleet, q = {q}"));
         let hop = hop_now(&rt)?;
         figures.extend(lockstep_figures(&rt, quick, q, hop)?);
     }
-    for &q in fleet_sizes(quick) {
+    for &q in fleet_sizes(quick).iter().filter(|_| want("realtime")) {
         progress(&format!("realtime fleet, q = {q}"));
         let hop = hop_now(&rt)?;
         figures.extend(realtime_figures(quick, q, hop)?);
     }
-    progress("the ROS 2 face");
-    figures.extend(ros2_face(&rt, quick)?);
-    progress("the price of least privilege");
-    figures.extend(acl::acl_figures(&rt, quick)?);
-    progress("peak memory of formation run");
-    figures.push(memory_figure(quick)?);
+    if want("ros2") {
+        progress("the ROS 2 face");
+        figures.extend(ros2_face(&rt, quick)?);
+    }
+    if want("acl") {
+        progress("the price of least privilege");
+        figures.extend(acl::acl_figures(&rt, quick)?);
+    }
+    if want("memory") {
+        progress("peak memory of formation run");
+        figures.push(memory_figure(quick)?);
+    }
+    if want("view") {
+        progress("a live watch of a large fleet");
+        figures.extend(view::view_figures(quick)?);
+    }
     in_offline_ticks(&mut figures);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&figures)?);

@@ -235,12 +235,10 @@ fn a_foxglove_client_sees_the_scene_plots_and_logs_of_a_live_run_and_of_its_reco
     for topic in schemas.keys() {
         assert!(seen.messages.contains_key(*topic), "nothing on {topic}");
     }
-    let scenes = &seen.messages["/scene"];
-    let last = scenes.last().unwrap();
-    let robots: BTreeSet<&str> = last["entities"]
-        .as_array()
-        .unwrap()
+    // Each body goes once, locked to its robot's frame, which /tf moves.
+    let robots: BTreeSet<&str> = seen.messages["/scene"]
         .iter()
+        .flat_map(|scene| scene["entities"].as_array().unwrap())
         .filter_map(|e| e.as_str().filter(|id| id.starts_with("robot/")))
         .collect();
     assert_eq!(robots, BTreeSet::from(["robot/0", "robot/1", "robot/2"]));

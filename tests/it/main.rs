@@ -14,6 +14,7 @@ mod hosts;
 mod impair;
 mod memory;
 mod method;
+mod pace;
 mod python;
 mod record;
 mod ros2;

@@ -4,6 +4,7 @@
 //! (`docs/foxglove-layout.json` is `paper`'s, `-fleet.json` `wedge-100`'s).
 
 use formation_sim::scenario::Scenario;
+use formation_wire::msg::RobotId;
 use serde_json::{Value, json};
 
 use crate::scene::{FLEET_FRAME, WORLD_FRAME};
@@ -145,12 +146,29 @@ fn follower_plots(q: usize) -> Vec<(String, Value)> {
     out
 }
 
+/// The followers whose `/follower/<i>` the layout plots: each of up to
+/// [`PER_FOLLOWER_UP_TO`], else the deepest.
+pub fn plotted_followers(s: &Scenario) -> Vec<RobotId> {
+    let q = s.followers();
+    if q <= PER_FOLLOWER_UP_TO {
+        (1..=q as RobotId).collect()
+    } else {
+        vec![deepest(s) as RobotId]
+    }
+}
+
+/// The follower farthest down the tree (the last of them).
+fn deepest(s: &Scenario) -> usize {
+    let tree = s.tree();
+    (1..=s.followers())
+        .max_by_key(|i| (tree.depth(*i as u16), *i))
+        .expect("a fleet with followers")
+}
+
 /// A large fleet's plots: its worst and mean at each tick, and its deepest follower.
 fn fleet_plots(s: &Scenario) -> Vec<(String, Value)> {
     let (q, tree) = (s.followers(), s.tree());
-    let deepest = (1..=q)
-        .max_by_key(|i| (tree.depth(*i as u16), *i))
-        .expect("a fleet with followers");
+    let deepest = deepest(s);
     let fleet = |field: &str, label: &str| path(format!("/fleet.{field}"), label.to_string());
     let active = format!("followers in the active law (of {q})");
     let deepest_title = format!(

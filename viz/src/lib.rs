@@ -2,11 +2,13 @@
 //! from decoded samples ([`scene`]), which fleet a watch shows ([`watch`]), the
 //! WebSocket server ([`live`]), recordings with the app's playback ([`playback`]),
 //! the layouts ([`layout`]), the app's JSON schemas ([`schema`]), raw samples in a
-//! recording ([`raw`]), the log panel ([`logs`]) and the ROS 2 face ([`ros2`]).
+//! recording ([`raw`]), the log panel ([`logs`]), the ROS 2 face ([`ros2`]) and
+//! how often a live watch sends ([`pace`]).
 
 pub mod layout;
 pub mod live;
 pub mod logs;
+pub mod pace;
 pub mod playback;
 pub mod raw;
 pub mod ros2;

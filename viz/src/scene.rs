@@ -3,7 +3,7 @@
 //! Foxglove frames, the same for a live watch and a recording.
 
 use std::cell::RefCell;
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::sync::Arc;
 
 use formation_robot::{camera::PolarGeometry, kinematics::Unicycle};
@@ -25,6 +25,7 @@ use foxglove::messages::{
     scene_entity_deletion,
 };
 
+use crate::pace::{Decimated, Pace};
 use crate::schema::{app_json, app_schema};
 
 /// One message for one Foxglove channel.
@@ -43,7 +44,7 @@ pub struct ChannelMessage {
 }
 
 /// What a person plots of one follower at one tick (`/<fleet>/follower/<i>`).
-#[derive(serde::Serialize, schemars::JsonSchema)]
+#[derive(Clone, serde::Serialize, schemars::JsonSchema)]
 pub struct FollowerPlot {
     /// Simulation time (s).
     pub time: f64,
@@ -83,7 +84,7 @@ pub struct FollowerPlot {
 
 /// What a person plots of the whole fleet at one tick (`/fleet`): the numbers
 /// that say at a glance whether a fleet of any size is well, and who is not.
-#[derive(serde::Serialize, schemars::JsonSchema)]
+#[derive(Clone, serde::Serialize, schemars::JsonSchema)]
 pub struct FleetPlot {
     /// Simulation time (s).
     pub time: f64,
@@ -170,6 +171,33 @@ pub struct FleetScene {
     by_x: Vec<(f64, f64, RobotId)>,
     touching: Vec<(RobotId, RobotId)>,
     schemas: Schemas,
+    pace: Pace,
+    paced: Paced,
+    /// The followers with a `/follower/<i>` channel, and with their raw
+    /// keys', their parents' and robot 0's (`None`: every one).
+    plotted: Option<BTreeSet<RobotId>>,
+}
+
+/// What a paced watch holds for its next frame.
+#[derive(Default)]
+struct Paced {
+    /// The simulation time (ns) from which the next frame goes.
+    next_frame_ns: u64,
+    /// From when the trails go with it.
+    next_trails_ns: u64,
+    /// The latest sample of each key, with its time.
+    samples: HashMap<Key, (Payload, u64)>,
+    /// The tick and time of the latest truth not drawn yet.
+    picture: Option<(Tick, u64)>,
+    /// Each follower's plots: the latest, and the largest |rho - rho_hat|.
+    followers: BTreeMap<RobotId, Decimated<FollowerPlot, 1>>,
+    /// The fleet's: the latest, the largest error and the closest pair.
+    fleet: Decimated<FleetPlot, 2>,
+    /// The colour each robot's body was last sent in (presence), if it was.
+    bodies: Vec<Option<bool>>,
+    /// The followers not shown in detail that switched, by the law they
+    /// switched to: one log line each a frame, not one a follower.
+    switches: BTreeMap<&'static str, Vec<RobotId>>,
 }
 
 fn secs_to_ns(t: f64) -> u64 {
@@ -252,6 +280,23 @@ impl Schemas {
             let data = serde_json::to_vec(&app_schema::<T>()).expect("a schema serialises");
             foxglove::Schema::new(format!("formation.{name}"), "jsonschema", data)
         })
+    }
+
+    /// One of our JSON messages, schema `formation.<name>`.
+    fn json_message<T: serde::Serialize + schemars::JsonSchema + 'static>(
+        &self,
+        topic: String,
+        name: &str,
+        msg: &T,
+        time_ns: u64,
+    ) -> ChannelMessage {
+        ChannelMessage {
+            topic,
+            schema: self.json::<T>(name),
+            encoding: "json",
+            data: app_json(msg),
+            time_ns,
+        }
     }
 
     /// The JSON frame of one formation payload, with its type's schema.
@@ -346,6 +391,33 @@ impl FleetScene {
             by_x: Vec::new(),
             touching: Vec::new(),
             schemas: Schemas::default(),
+            pace: Pace::Every,
+            paced: Paced::default(),
+            plotted: None,
+        }
+    }
+
+    /// Sends at `pace` instead of every sample at once.
+    pub fn paced(mut self, pace: Pace) -> FleetScene {
+        self.pace = pace;
+        self
+    }
+
+    /// Plots only `followers` on `/follower/<i>`, and sends the raw keys of
+    /// only them, their parents and robot 0 (the fleet's plots and the
+    /// scene keep every robot).
+    pub fn plotting(mut self, followers: impl IntoIterator<Item = RobotId>) -> FleetScene {
+        self.plotted = Some(followers.into_iter().collect());
+        self
+    }
+
+    /// Whether the raw channel of `key` is sent.
+    fn raw_shown(&self, key: &Key) -> bool {
+        match key {
+            Key::Camera(i) | Key::View(i) | Key::Cmd(i) | Key::Wheels(i) | Key::Estimate(i) => {
+                self.in_detail(*i)
+            }
+            Key::Clock | Key::Truth | Key::Alive(_) => true,
         }
     }
 
@@ -404,10 +476,19 @@ impl FleetScene {
         };
         let time_ns = self.offset_ns + secs_to_ns(time);
         self.time_ns = self.time_ns.max(time_ns);
-        out.push(
-            self.schemas
-                .decoded(format!("/{}", self.fleet.key(key)), payload, time_ns),
-        );
+        match self.pace {
+            Pace::Every => out.push(self.schemas.decoded(
+                format!("/{}", self.fleet.key(key)),
+                payload,
+                time_ns,
+            )),
+            Pace::Display { .. } if self.raw_shown(key) => {
+                self.paced
+                    .samples
+                    .insert(key.clone(), (payload.clone(), time_ns));
+            }
+            Pace::Display { .. } => {}
+        }
         match (key, payload) {
             (Key::View(id), Payload::View(v)) => {
                 self.views.insert(*id, v.clone());
@@ -420,6 +501,103 @@ impl FleetScene {
             (Key::Truth, Payload::Truth(t)) => self.truth(t.clone(), time_ns, out),
             _ => {}
         }
+        if let Pace::Display { period_ns } = self.pace
+            && self.time_ns >= self.paced.next_frame_ns
+        {
+            self.flush(out);
+            self.paced.next_frame_ns = self.time_ns + period_ns;
+        }
+    }
+
+    /// Sends what a paced watch holds: each key's latest sample, the latest
+    /// picture, and each plot's latest value and extremes since the last frame.
+    pub fn flush(&mut self, out: &mut Vec<ChannelMessage>) {
+        let mut samples: Vec<(String, Payload, u64)> = self
+            .paced
+            .samples
+            .drain()
+            .map(|(key, (payload, t))| (format!("/{}", self.fleet.key(&key)), payload, t))
+            .collect();
+        samples.sort_by(|a, b| (a.2, &a.0).cmp(&(b.2, &b.0)));
+        for (topic, payload, t) in samples {
+            out.push(self.schemas.decoded(topic, &payload, t));
+        }
+        if let Some((tick, t)) = self.paced.picture.take()
+            && let Some(truth) = self.truths.get(&tick)
+        {
+            let trails = t >= self.paced.next_trails_ns;
+            if trails {
+                self.paced.next_trails_ns = t + 1_000_000_000;
+            }
+            let poses = truth.poses.clone();
+            self.paced_picture(&poses, t, trails, out);
+        }
+        for (robot, plots) in &mut self.paced.followers {
+            for (t, plot) in plots.take() {
+                out.push(self.schemas.json_message(
+                    format!("/follower/{robot}"),
+                    "FollowerPlot",
+                    &plot,
+                    t,
+                ));
+            }
+        }
+        for (law, robots) in std::mem::take(&mut self.paced.switches) {
+            let named: Vec<String> = robots.iter().take(10).map(|i| format!("F{i}")).collect();
+            let more = if robots.len() > 10 { ", ..." } else { "" };
+            let text = format!(
+                "t {:.2} s: {} followers switch to the {law} law: {}{more}",
+                (self.time_ns - self.offset_ns) as f64 / 1e9,
+                robots.len(),
+                named.join(", ")
+            );
+            self.log(log::Level::Info, "supervisor", &text, out);
+        }
+        for (t, plot) in self.paced.fleet.take() {
+            out.push(
+                self.schemas
+                    .json_message(self.topic("fleet"), "FleetPlot", &plot, t),
+            );
+        }
+    }
+
+    /// The true poses, the frames and the scene at `time_ns`.
+    fn picture(&self, poses: &[Pose], time_ns: u64, out: &mut Vec<ChannelMessage>) {
+        self.frames_and_poses(poses, time_ns, out);
+        let scene = self.scene(poses, time_ns, true);
+        out.push(self.schemas.protobuf(self.topic("scene"), &scene, time_ns));
+    }
+
+    /// As [`FleetScene::picture`], paced ([`FleetScene::paced_scene`]).
+    fn paced_picture(
+        &mut self,
+        poses: &[Pose],
+        time_ns: u64,
+        trails: bool,
+        out: &mut Vec<ChannelMessage>,
+    ) {
+        self.frames_and_poses(poses, time_ns, out);
+        let scene = self.paced_scene(poses, time_ns, trails);
+        out.push(self.schemas.protobuf(self.topic("scene"), &scene, time_ns));
+    }
+
+    fn frames_and_poses(&self, poses: &[Pose], time_ns: u64, out: &mut Vec<ChannelMessage>) {
+        let in_frame = PosesInFrame {
+            timestamp: Some(timestamp(time_ns)),
+            frame_id: WORLD_FRAME.into(),
+            poses: poses
+                .iter()
+                .map(|p| pose_at(p.x, p.y, 0.0, p.th).expect("a pose"))
+                .collect(),
+        };
+        out.push(
+            self.schemas
+                .protobuf(self.topic("poses"), &in_frame, time_ns),
+        );
+        out.push(
+            self.schemas
+                .protobuf(self.topic("tf"), &frames(poses, time_ns), time_ns),
+        );
     }
 
     /// An agent came up or went away.
@@ -475,14 +653,11 @@ impl FleetScene {
             saturated: f.saturated,
             present: f.present,
         };
-        out.push(ChannelMessage {
-            topic: self.topic(&format!("follower/{}", f.robot)),
-            schema: self.schemas.json::<FollowerPlot>("FollowerPlot"),
-            encoding: "json",
-            data: app_json(&plot),
-            time_ns,
-        });
-        if f.switched {
+        let summed = self.pace != Pace::Every && !self.in_detail(f.robot);
+        if f.switched && summed {
+            let switched = &mut self.paced.switches;
+            switched.entry(f.mode.as_str()).or_default().push(f.robot);
+        } else if f.switched {
             let text = format!(
                 "t {:.2} s: follower {} switches to the {} law (index {:.3}, threshold {})",
                 plot.time,
@@ -494,6 +669,25 @@ impl FleetScene {
             self.log(log::Level::Info, "supervisor", &text, out);
         }
         self.estimates.insert(f.robot, (tick, *f));
+        if self.plotted.as_ref().is_some_and(|p| !p.contains(&f.robot)) {
+            return;
+        }
+        match self.pace {
+            Pace::Every => out.push(self.schemas.json_message(
+                self.topic(&format!("follower/{}", f.robot)),
+                "FollowerPlot",
+                &plot,
+                time_ns,
+            )),
+            Pace::Display { .. } => {
+                let err = plot.rho_err.map(f64::abs);
+                self.paced
+                    .followers
+                    .entry(f.robot)
+                    .or_default()
+                    .push(time_ns, plot, [err]);
+            }
+        }
     }
 
     fn truth(&mut self, truth: Truth, time_ns: u64, out: &mut Vec<ChannelMessage>) {
@@ -514,22 +708,10 @@ impl FleetScene {
             }
             trail.push_back((p.x, p.y));
         }
-        let poses = PosesInFrame {
-            timestamp: Some(timestamp(time_ns)),
-            frame_id: WORLD_FRAME.into(),
-            poses: truth
-                .poses
-                .iter()
-                .map(|p| pose_at(p.x, p.y, 0.0, p.th).expect("a pose"))
-                .collect(),
-        };
-        out.push(self.schemas.protobuf(self.topic("poses"), &poses, time_ns));
-        out.push(
-            self.schemas
-                .protobuf(self.topic("tf"), &frames(&truth.poses, time_ns), time_ns),
-        );
-        let scene = self.scene(&truth.poses, time_ns);
-        out.push(self.schemas.protobuf(self.topic("scene"), &scene, time_ns));
+        match self.pace {
+            Pace::Every => self.picture(&truth.poses, time_ns, out),
+            Pace::Display { .. } => self.paced.picture = Some((truth.tick, time_ns)),
+        }
         let time = truth.time;
         // The closest pair by the trace's own sweep; no contact list wanted.
         let closest =
@@ -541,13 +723,18 @@ impl FleetScene {
             self.truths.pop_first();
         }
         let fleet = self.fleet_plot(time, min_separation, guarded);
-        out.push(ChannelMessage {
-            topic: self.topic("fleet"),
-            schema: self.schemas.json::<FleetPlot>("FleetPlot"),
-            encoding: "json",
-            data: app_json(&fleet),
-            time_ns,
-        });
+        match self.pace {
+            Pace::Every => out.push(self.schemas.json_message(
+                self.topic("fleet"),
+                "FleetPlot",
+                &fleet,
+                time_ns,
+            )),
+            Pace::Display { .. } => {
+                let scores = [fleet.rho_err_max, fleet.min_separation.map(|d| -d)];
+                self.paced.fleet.push(time_ns, fleet, scores);
+            }
+        }
     }
 
     /// The fleet's numbers from each follower's latest estimate, set against
@@ -614,75 +801,144 @@ impl FleetScene {
     }
 
     /// The whole picture at one tick; each entity replaces the one of its id.
-    fn scene(&self, poses: &[Pose], time_ns: u64) -> SceneUpdate {
-        let r = self.size;
+    fn scene(&self, poses: &[Pose], time_ns: u64, trails: bool) -> SceneUpdate {
         let mut entities = Vec::with_capacity(4 * poses.len());
         for (i, p) in poses.iter().enumerate() {
-            let color = match (i, self.present(i)) {
-                (_, false) => rgba(0.5, 0.5, 0.5, 0.6),
-                (0, true) => rgba(0.85, 0.2, 0.2, 1.0),
-                _ => rgba(0.2, 0.45, 0.85, 1.0),
-            };
-            let mut robot = self.entity(format!("robot/{i}"), time_ns);
-            robot.cubes.push(CubePrimitive {
-                pose: pose_at(p.x, p.y, r / 2.0, p.th),
-                size: Some(Vector3 {
-                    x: 2.0 * r,
-                    y: 1.4 * r,
-                    z: r,
-                }),
-                color: Some(color),
-            });
-            robot.arrows.push(ArrowPrimitive {
-                pose: pose_at(p.x, p.y, r, p.th),
-                shaft_length: 1.5 * r,
-                shaft_diameter: 0.25 * r,
-                head_length: 0.8 * r,
-                head_diameter: 0.6 * r,
-                color: Some(rgba(1.0, 1.0, 1.0, 0.9)),
-            });
-            if i > 0 {
-                let (mx, my) = p.marker(self.d);
-                robot
-                    .spheres
-                    .push(sphere(mx, my, r, 0.5 * r, rgba(0.1, 0.1, 0.1, 1.0)));
-            }
-            robot.texts.push(TextPrimitive {
-                pose: pose_at(p.x, p.y, 2.5 * r, 0.0),
-                billboard: true,
-                font_size: 12.0,
-                scale_invariant: true,
-                color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
-                text: if i == 0 { "L".into() } else { format!("F{i}") },
-            });
-            entities.push(robot);
-
-            let trail = &self.trails[i];
-            if trail.len() > 1 {
-                let mut e = self.entity(format!("trail/{i}"), time_ns);
-                let points = trail.iter().map(|(x, y)| point(*x, *y, 0.01)).collect();
-                e.lines.push(line(
-                    line_primitive::Type::LineStrip,
-                    points,
-                    0.2 * r,
-                    Color { a: 0.4, ..color },
-                ));
-                entities.push(e);
-            }
-            if let Some(e) = self.nominal_entity(i, poses, time_ns) {
-                entities.push(e);
-            }
-            if let Some(e) = self.rays(i, poses, time_ns) {
-                entities.push(e);
-            }
-            if let Some(e) = self.estimate_entity(i, poses, time_ns) {
-                entities.push(e);
-            }
+            entities.push(self.body(i, p, WORLD_FRAME.into(), time_ns));
+            self.around(i, poses, time_ns, trails.then_some(1), true, &mut entities);
         }
         SceneUpdate {
             deletions: Vec::new(),
             entities,
         }
+    }
+
+    /// A paced watch's picture: each body once, in its robot's frame, where
+    /// `/tf` moves it (again when its colour changes); the trails when due,
+    /// thinned in a large fleet; the nominal positions, rays and estimates
+    /// of the robots shown in detail ([`FleetScene::in_detail`]).
+    fn paced_scene(&mut self, poses: &[Pose], time_ns: u64, trails: bool) -> SceneUpdate {
+        let large = poses.len() > crate::layout::PER_FOLLOWER_UP_TO + 1;
+        let step = trails.then_some(if large { 4 } else { 1 });
+        let mut bodies = std::mem::take(&mut self.paced.bodies);
+        bodies.resize(poses.len(), None);
+        let mut entities = Vec::new();
+        for (i, drawn) in bodies.iter_mut().enumerate() {
+            let present = self.present(i);
+            if *drawn != Some(present) {
+                *drawn = Some(present);
+                entities.push(self.body(i, &Pose::default(), robot_frame(i), time_ns));
+            }
+            let detail = self.in_detail(i as RobotId);
+            self.around(i, poses, time_ns, step, detail, &mut entities);
+        }
+        self.paced.bodies = bodies;
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+
+    /// Whether robot `i` is drawn and sent in full: every robot, or for a
+    /// watch plotting some followers, robot 0, those and their parents.
+    fn in_detail(&self, i: RobotId) -> bool {
+        let Some(plotted) = &self.plotted else {
+            return true;
+        };
+        let parent = |f: RobotId| self.nominal.get(usize::from(f)).copied().flatten();
+        i == 0
+            || plotted.contains(&i)
+            || plotted
+                .iter()
+                .any(|f| parent(*f).is_some_and(|(p, ..)| p == i))
+    }
+
+    fn colour(&self, i: usize) -> Color {
+        match (i, self.present(i)) {
+            (_, false) => rgba(0.5, 0.5, 0.5, 0.6),
+            (0, true) => rgba(0.85, 0.2, 0.2, 1.0),
+            _ => rgba(0.2, 0.45, 0.85, 1.0),
+        }
+    }
+
+    /// Robot `i`'s body at `p` in `frame_id`: the world, or its own frame,
+    /// to which the entity is then locked.
+    fn body(&self, i: usize, p: &Pose, frame_id: String, time_ns: u64) -> SceneEntity {
+        let (r, color) = (self.size, self.colour(i));
+        let mut robot = self.entity(format!("robot/{i}"), time_ns);
+        robot.frame_locked = frame_id != WORLD_FRAME;
+        robot.frame_id = frame_id;
+        robot.cubes.push(CubePrimitive {
+            pose: pose_at(p.x, p.y, r / 2.0, p.th),
+            size: Some(Vector3 {
+                x: 2.0 * r,
+                y: 1.4 * r,
+                z: r,
+            }),
+            color: Some(color),
+        });
+        robot.arrows.push(ArrowPrimitive {
+            pose: pose_at(p.x, p.y, r, p.th),
+            shaft_length: 1.5 * r,
+            shaft_diameter: 0.25 * r,
+            head_length: 0.8 * r,
+            head_diameter: 0.6 * r,
+            color: Some(rgba(1.0, 1.0, 1.0, 0.9)),
+        });
+        if i > 0 {
+            let (mx, my) = p.marker(self.d);
+            robot
+                .spheres
+                .push(sphere(mx, my, r, 0.5 * r, rgba(0.1, 0.1, 0.1, 1.0)));
+        }
+        robot.texts.push(TextPrimitive {
+            pose: pose_at(p.x, p.y, 2.5 * r, 0.0),
+            billboard: true,
+            font_size: 12.0,
+            scale_invariant: true,
+            color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
+            text: if i == 0 { "L".into() } else { format!("F{i}") },
+        });
+        robot
+    }
+
+    /// What is drawn around robot `i`: its trail (every `trail`-th point,
+    /// if asked) and, in `detail`, its nominal position, rays and estimate.
+    fn around(
+        &self,
+        i: usize,
+        poses: &[Pose],
+        time_ns: u64,
+        trail: Option<usize>,
+        detail: bool,
+        out: &mut Vec<SceneEntity>,
+    ) {
+        let points = &self.trails[i];
+        if let Some(step) = trail.filter(|_| points.len() > 1) {
+            let mut e = self.entity(format!("trail/{i}"), time_ns);
+            let points = points
+                .iter()
+                .rev()
+                .step_by(step)
+                .map(|(x, y)| point(*x, *y, 0.01))
+                .collect::<Vec<_>>();
+            e.lines.push(line(
+                line_primitive::Type::LineStrip,
+                points.into_iter().rev().collect(),
+                0.2 * self.size,
+                Color {
+                    a: 0.4,
+                    ..self.colour(i)
+                },
+            ));
+            out.push(e);
+        }
+        if !detail {
+            return;
+        }
+        out.extend(self.nominal_entity(i, poses, time_ns));
+        out.extend(self.rays(i, poses, time_ns));
+        out.extend(self.estimate_entity(i, poses, time_ns));
     }
 
     /// Where follower `i`'s marker would be at its desired (rho, psi) from its parent.
@@ -872,6 +1128,90 @@ pub(crate) mod tests {
             let (mx, my) = t.poses[i].marker(s.d);
             assert!((at.x - mx).abs() < 1e-9 && (at.y - my).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_paced_scene_sends_each_body_once_locked_to_its_frame_and_details_the_plotted() {
+        let s = Scenario::paper();
+        let mut view = FleetScene::new(Fleet::default(), &s)
+            .paced(Pace::display(10.0).unwrap())
+            .plotting([2]);
+        let mut out = Vec::new();
+        let scenes = |out: &[ChannelMessage]| -> Vec<SceneUpdate> {
+            out.iter()
+                .filter(|f| f.topic == "/scene")
+                .map(|f| SceneUpdate::decode(f.data.as_slice()).unwrap())
+                .collect()
+        };
+        // Ten ticks of 10 ms: one frame at the first, the next a period later.
+        for k in 0..10 {
+            view.sample(&Key::Truth, &Payload::Truth(truth(&s, k)), &mut out);
+        }
+        assert_eq!(scenes(&out).len(), 1, "one frame in a period");
+        view.sample(&Key::Truth, &Payload::Truth(truth(&s, 10)), &mut out);
+        let sent = scenes(&out);
+        assert_eq!(sent.len(), 2);
+        let ids =
+            |u: &SceneUpdate| -> Vec<String> { u.entities.iter().map(|e| e.id.clone()).collect() };
+        let first = &sent[0];
+        for i in 0..3 {
+            let body = first
+                .entities
+                .iter()
+                .find(|e| e.id == format!("robot/{i}"))
+                .unwrap();
+            assert!(
+                body.frame_locked && body.frame_id == robot_frame(i),
+                "{body:?}"
+            );
+            let at = body.cubes[0].pose.unwrap().position.unwrap();
+            assert!(at.x == 0.0 && at.y == 0.0, "at the origin of its frame");
+        }
+        // Robot 0 and follower 2 in detail (2's parent is 0), follower 1 not.
+        assert!(ids(first).contains(&"nominal/2".to_string()));
+        assert!(!ids(first).contains(&"nominal/1".to_string()));
+        // The bodies went once; the trails wait a second.
+        assert!(
+            !ids(&sent[1])
+                .iter()
+                .any(|id| id.starts_with("robot/") || id.starts_with("trail/"))
+        );
+        // A robot gone is drawn again, in grey.
+        view.presence(&Who::robot(1), false, &mut out);
+        view.sample(&Key::Truth, &Payload::Truth(truth(&s, 20)), &mut out);
+        let last = scenes(&out).pop().unwrap();
+        assert_eq!(
+            last.entities
+                .iter()
+                .filter(|e| e.id.starts_with("robot/"))
+                .map(|e| e.id.as_str())
+                .collect::<Vec<_>>(),
+            ["robot/1"]
+        );
+        // Raw keys of follower 1 are not sent; those of robot 0 are.
+        let wheels = |robot| {
+            Payload::Wheels(formation_wire::msg::Wheels {
+                tick: 20,
+                robot,
+                twist: formation_wire::geometry::Twist::ZERO,
+                stopped: false,
+                from_substep: 0,
+                guard: formation_wire::msg::Guard::Clear,
+            })
+        };
+        out.clear();
+        view.sample(&Key::Wheels(1), &wheels(1), &mut out);
+        view.sample(&Key::Wheels(0), &wheels(0), &mut out);
+        view.flush(&mut out);
+        let topics: Vec<&str> = out.iter().map(|f| f.topic.as_str()).collect();
+        assert!(
+            topics.contains(&"/formation/default/robot/0/wheels"),
+            "{topics:?}"
+        );
+        assert!(
+            !topics.contains(&"/formation/default/robot/1/wheels"),
+            "{topics:?}"
+        );
     }
 
     #[test]

@@ -8,6 +8,8 @@ use formation_sim::scenario::Scenario;
 use formation_wire::keys::{Fleet, Key, Who};
 use formation_wire::protocol::Payload;
 
+use crate::layout::plotted_followers;
+use crate::pace::Pace;
 use crate::scene::{ChannelMessage, FleetScene};
 
 /// A watch that follows the fleets it hears, one at a time. Time (`now`, ns on
@@ -18,6 +20,7 @@ pub struct Watch {
     quiet: u64,
     view: Option<FleetScene>,
     last_heard: u64,
+    pace: Pace,
 }
 
 impl Watch {
@@ -31,6 +34,21 @@ impl Watch {
             quiet: quiet.as_nanos() as u64,
             view: None,
             last_heard: 0,
+            pace: Pace::Every,
+        }
+    }
+
+    /// For a person: sends at `pace`, and plots only the followers the
+    /// scenario's layout plots ([`plotted_followers`]).
+    pub fn paced(mut self, pace: Pace) -> Watch {
+        self.pace = pace;
+        self
+    }
+
+    /// Sends what the fleet shown holds for its next frame.
+    pub fn flush(&mut self, out: &mut Vec<ChannelMessage>) {
+        if let Some(view) = &mut self.view {
+            view.flush(out);
         }
     }
 
@@ -66,7 +84,12 @@ impl Watch {
             .view
             .as_ref()
             .map_or(0, |v| v.time_ns() + 1_000_000_000);
-        let view = FleetScene::new(fleet, &self.scenario).after(after);
+        let mut view = FleetScene::new(fleet, &self.scenario).after(after);
+        if self.pace != Pace::Every {
+            view = view
+                .paced(self.pace)
+                .plotting(plotted_followers(&self.scenario));
+        }
         view.opening(out);
         self.view = Some(view);
         self.last_heard = now;
