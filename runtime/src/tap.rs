@@ -45,7 +45,11 @@ struct Counts {
 pub struct Tap {
     rx: mpsc::Receiver<Heard>,
     tx: Option<mpsc::Sender<Heard>>,
+    /// For subscribers added while it is read ([`Tap::hear`]).
+    weak: mpsc::WeakSender<Heard>,
     subscribers: Vec<Subscriber<()>>,
+    /// Those of [`Tap::hear`], by key expression.
+    hearing: BTreeMap<String, Subscriber<()>>,
     counts: Arc<Counts>,
     capacity: usize,
 }
@@ -62,8 +66,10 @@ impl Tap {
         let (tx, rx) = mpsc::channel(capacity.max(1));
         Tap {
             rx,
+            weak: tx.downgrade(),
             tx: Some(tx),
             subscribers: Vec::new(),
+            hearing: BTreeMap::new(),
             counts: Arc::new(Counts::default()),
             capacity: capacity.max(1),
         }
@@ -71,7 +77,12 @@ impl Tap {
 
     /// The callback that queues a sample, or counts it lost.
     fn enqueue(&self, presence: bool) -> impl Fn(Sample) + Send + Sync + 'static {
-        let tx = self.tx.clone().expect("open until closed");
+        // Read already, a tap lives while some subscriber does.
+        let tx = self
+            .tx
+            .clone()
+            .or_else(|| self.weak.upgrade())
+            .expect("open while a subscriber lives");
         let (counts, capacity) = (self.counts.clone(), self.capacity);
         move |sample: Sample| {
             counts.heard.fetch_add(1, Ordering::Relaxed);
@@ -128,6 +139,31 @@ impl Tap {
         Ok(self)
     }
 
+    /// Hears every sample under `expr` from now on, while it is read (a
+    /// watch follows what its clients read); nothing new if it does.
+    pub async fn hear(&mut self, session: &Session, expr: &str) -> Result<()> {
+        if self.hearing.contains_key(expr) || self.weak.strong_count() == 0 {
+            return Ok(());
+        }
+        let subscriber = session
+            .declare_subscriber(expr.to_string())
+            .callback(self.enqueue(false))
+            .await
+            .map_err(RuntimeError::declare("subscribe to", expr.to_string()))?;
+        self.hearing.insert(expr.to_string(), subscriber);
+        Ok(())
+    }
+
+    /// Stops hearing what [`Tap::hear`] added for `expr`.
+    pub fn unhear(&mut self, expr: &str) {
+        self.hearing.remove(expr);
+    }
+
+    /// The expressions [`Tap::hear`] hears.
+    pub fn hearing(&self) -> impl Iterator<Item = &str> {
+        self.hearing.keys().map(String::as_str)
+    }
+
     /// The next sample; `None` once the tap is closed and its queue drained.
     pub async fn recv(&mut self) -> Option<Heard> {
         // Its own sender only makes the callbacks: without it, the queue
@@ -144,6 +180,7 @@ impl Tap {
     /// Stops hearing: what is queued can still be read.
     pub fn close(&mut self) {
         self.subscribers.clear();
+        self.hearing.clear();
         self.tx = None;
     }
 

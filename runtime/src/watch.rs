@@ -23,7 +23,7 @@ use crate::tap::{Heard, Tap};
 pub const QUEUE: usize = 8192;
 
 /// How often a paced watch sends what it holds, on the wall clock, if no
-/// sample has made it send.
+/// sample has made it send, and looks at what its clients read.
 const FLUSH: Duration = Duration::from_millis(250);
 
 /// What a watch did.
@@ -61,13 +61,9 @@ pub async fn start(
 ) -> Result<Running> {
     let server = LiveServer::start(addr, "formation", &[], None, None).await?;
     let addr = server.addr().to_string();
-    let expr = match &fleet {
-        Some(f) => f.all(),
-        None => Fleet::new(DEFAULT_FLEET).expect("the default fleet").all(),
-    };
     let viewer = Watch::new(
         s.clone(),
-        fleet.map(|f| f.name().to_string()),
+        fleet.as_ref().map(|f| f.name().to_string()),
         Duration::from_secs(1),
     )
     .paced(pace);
@@ -77,6 +73,12 @@ pub async fn start(
         server,
         stats: WatchStats::default(),
         heard: heard.clone(),
+        fleet: fleet.clone(),
+        advertised: None,
+    };
+    let expr = match fleet {
+        Some(f) => f.all(),
+        None => Fleet::new(DEFAULT_FLEET).expect("the default fleet").all(),
     };
     let logs = logs.listen(1024);
     let (stop, stopped) = oneshot::channel();
@@ -116,9 +118,57 @@ struct WatchServer {
     server: LiveServer,
     stats: WatchStats,
     heard: Arc<AtomicU64>,
+    /// The fleet asked for, if one was.
+    fleet: Option<Fleet>,
+    /// The fleet whose channels were advertised last (`Some("")`: the
+    /// watch's own, before any fleet).
+    advertised: Option<String>,
 }
 
 impl WatchServer {
+    /// Tells the clients of every channel the watch may send on, once for
+    /// each fleet it shows: a client subscribes only to what it was told of.
+    fn advertise(&mut self) -> Result<()> {
+        let shown = self.viewer.fleet().map(str::to_string);
+        if self.advertised.is_some() && self.advertised == shown {
+            return Ok(());
+        }
+        for c in self.viewer.channels() {
+            self.server.channel(&c.topic, &c.schema, c.encoding)?;
+        }
+        self.advertised = Some(shown.unwrap_or_default());
+        Ok(())
+    }
+
+    /// Hears from Zenoh what the channels the clients read are made from,
+    /// and no more: a watch with no client hears the clock alone.
+    async fn follow(&mut self, session: &Session, tap: &mut Tap) -> Result<()> {
+        let server = &self.server;
+        let wanted: Vec<String> = self
+            .viewer
+            .wanted(&|topic| server.reads(topic))
+            .iter()
+            .map(|selector| match &self.fleet {
+                Some(f) => f.select(selector),
+                None => Fleet::new(DEFAULT_FLEET)
+                    .expect("the default fleet")
+                    .within(selector),
+            })
+            .collect();
+        let gone: Vec<String> = tap
+            .hearing()
+            .filter(|e| !wanted.iter().any(|w| w == e))
+            .map(str::to_string)
+            .collect();
+        for expr in gone {
+            tap.unhear(&expr);
+        }
+        for expr in &wanted {
+            tap.hear(session, expr).await?;
+        }
+        Ok(())
+    }
+
     /// Shows what `session` hears under `expr`, and `logs`, until `stop`.
     async fn watch(
         mut self,
@@ -127,11 +177,9 @@ impl WatchServer {
         mut logs: mpsc::Receiver<LogLine>,
         mut stop: oneshot::Receiver<()>,
     ) -> Result<WatchStats> {
-        let mut tap = Tap::new(QUEUE)
-            .with_samples(session, expr)
-            .await?
-            .with_presence(session, expr)
-            .await?;
+        let mut tap = Tap::new(QUEUE).with_presence(session, expr).await?;
+        self.advertise()?;
+        self.follow(session, &mut tap).await?;
         let started = Instant::now();
         let mut frames = Vec::new();
         // A paced watch holds the last period until the next sample: when
@@ -146,7 +194,11 @@ impl WatchServer {
                 Some(line) = logs.recv() => {
                     self.viewer.log(line.level, &line.target, &line.message, &mut frames);
                 }
-                _ = flush.tick() => self.viewer.flush(&mut frames),
+                _ = flush.tick() => {
+                    self.viewer.flush(&mut frames);
+                    self.advertise()?;
+                    self.follow(session, &mut tap).await?;
+                }
                 _ = &mut stop => break,
             }
             if frames.is_empty() {

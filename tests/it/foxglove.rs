@@ -55,6 +55,11 @@ fn decode(schema: &str, data: &[u8]) -> Value {
 /// Connects to ws://`addr` (retrying while the server comes up), subscribes
 /// to every channel it advertises and reads until the server goes or `limit`.
 async fn watch(addr: &str, limit: Duration) -> Seen {
+    watch_some(addr, limit, &|_| true).await
+}
+
+/// As [`watch`], subscribing only to the topics `wanted` says.
+async fn watch_some(addr: &str, limit: Duration, wanted: &dyn Fn(&str) -> bool) -> Seen {
     let mut request = format!("ws://{addr}").into_client_request().unwrap();
     request.headers_mut().insert(
         "Sec-WebSocket-Protocol",
@@ -85,10 +90,13 @@ async fn watch(addr: &str, limit: Duration) -> Seen {
                         let mut subs = Vec::new();
                         for c in v["channels"].as_array().unwrap() {
                             let id = c["id"].as_u64().unwrap();
+                            seen.channels.insert(id, c.clone());
+                            if !wanted(c["topic"].as_str().unwrap()) {
+                                continue;
+                            }
                             let sub = subscriptions.len() as u32 + 1;
                             subscriptions.insert(sub, id);
                             subs.push(json!({"id": sub, "channelId": id}));
-                            seen.channels.insert(id, c.clone());
                         }
                         let subscribe = json!({"op": "subscribe", "subscriptions": subs});
                         ws.send(Message::Text(subscribe.to_string().into()))
@@ -407,4 +415,67 @@ fn a_viewer_that_never_reads_does_not_change_a_lockstep_run() {
         "switching",
     );
     drop(stuck);
+}
+
+/// The samples a watch heard, from the line `formation run` ends with.
+fn samples_shown(stderr: &[u8]) -> u64 {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text
+        .lines()
+        .find(|l| l.contains("samples shown"))
+        .unwrap_or_else(|| panic!("no watch line in {text}"));
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let at = words.iter().position(|w| *w == "samples").unwrap();
+    words[at - 1].parse().unwrap()
+}
+
+/// `formation run` of 3 s in real time with a watch on `addr`, its stderr.
+fn run_with_watch(addr: &str) -> std::thread::JoinHandle<Vec<u8>> {
+    let args = [&realtime_run("3")[..], &["--foxglove", addr]].concat();
+    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    let local = free_port().unwrap().to_string();
+    std::thread::spawn(move || {
+        let out = Command::new(EXE)
+            .args(&args)
+            .env("FORMATION_LOCAL_PORT", local)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stderr
+    })
+}
+
+#[test]
+fn a_watch_hears_what_its_clients_read_and_takes_the_next_client() {
+    // No client: the clock alone, about 300 samples in 3 s.
+    let addr = format!("127.0.0.1:{}", free_port().unwrap());
+    let idle = samples_shown(&run_with_watch(&addr).join().unwrap());
+    assert!((1..=400).contains(&idle), "{idle} samples with no client");
+
+    // A client of the fleet's plot: the truth and the estimates too (some
+    // 900), not every camera frame, view, command and wheel report (some 4 500).
+    let addr = format!("127.0.0.1:{}", free_port().unwrap());
+    let run = run_with_watch(&addr);
+    let (first, second) = runtime().block_on(async {
+        let first = watch_some(&addr, Duration::from_millis(1500), &|t| t == "/fleet").await;
+        // It went away: the next one is taken, and sees every channel.
+        let second = watch(&addr, Duration::from_millis(1000)).await;
+        (first, second)
+    });
+    let plotted = samples_shown(&run.join().unwrap());
+    eprintln!(
+        "a watch of 3 s: {idle} samples heard with no client, {plotted} with a client of /fleet"
+    );
+    assert!(first.messages.get("/fleet").is_some_and(|m| m.len() > 5));
+    assert_eq!(first.messages.keys().collect::<Vec<_>>(), ["/fleet"]);
+    assert!(
+        (500..3000).contains(&plotted),
+        "{plotted} samples for a plot of the fleet (idle {idle})"
+    );
+    assert!(second.info.is_some(), "the second client was refused");
+    assert!(second.messages.get("/scene").is_some_and(|m| !m.is_empty()));
 }

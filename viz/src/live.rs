@@ -118,6 +118,11 @@ impl LiveServer {
         self.handle.as_ref().map_or(0, |h| h.client_count())
     }
 
+    /// Whether some client reads the channel of `topic`.
+    pub fn reads(&self, topic: &str) -> bool {
+        self.channels.get(topic).is_some_and(|c| c.has_sinks())
+    }
+
     /// The channel of `topic`, made with this schema and encoding the first time.
     pub fn channel(
         &mut self,

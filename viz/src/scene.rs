@@ -12,7 +12,7 @@ use formation_wire::geometry::Pose;
 
 use formation_sim::scenario::Scenario;
 use formation_wire::geometry::Polar;
-use formation_wire::keys::{Fleet, Key, Role, Who};
+use formation_wire::keys::{Fleet, Key, Role, Selector, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::msg::Tick;
 use formation_wire::msg::{FollowerEstimate, Message, Mode, Truth, View};
@@ -41,6 +41,18 @@ pub struct ChannelMessage {
     pub data: Vec<u8>,
     /// Its time (ns): simulation time from a watch, record time from a recording.
     pub time_ns: u64,
+}
+
+/// A channel a watch may send on, to advertise before its first message:
+/// a client can only subscribe to what it was told of.
+#[derive(Clone, Debug)]
+pub struct ChannelSpec {
+    /// Its topic.
+    pub topic: String,
+    /// Its messages' schema.
+    pub schema: Arc<foxglove::Schema>,
+    /// `protobuf` or `json`.
+    pub encoding: &'static str,
 }
 
 /// What a person plots of one follower at one tick (`/<fleet>/follower/<i>`).
@@ -299,6 +311,21 @@ impl Schemas {
         }
     }
 
+    /// The schema of the payloads of `key` (none for a token).
+    fn of_key(&self, key: &Key) -> Option<Arc<foxglove::Schema>> {
+        use formation_wire::msg::{CameraFrame, Clock, Command, Estimate, Wheels};
+        Some(match key {
+            Key::Clock => self.json::<Clock>(Clock::NAME),
+            Key::Truth => self.json::<Truth>(Truth::NAME),
+            Key::Estimate(_) => self.json::<Estimate>(Estimate::NAME),
+            Key::Camera(_) => self.json::<CameraFrame>(CameraFrame::NAME),
+            Key::View(_) => self.json::<View>(View::NAME),
+            Key::Cmd(_) => self.json::<Command>(Command::NAME),
+            Key::Wheels(_) => self.json::<Wheels>(Wheels::NAME),
+            Key::Alive(_) => return None,
+        })
+    }
+
     /// The JSON frame of one formation payload, with its type's schema.
     fn decoded(&self, topic: String, payload: &Payload, time_ns: u64) -> ChannelMessage {
         fn typed<T: Message + 'static>(s: &Schemas, m: &T) -> (Vec<u8>, Arc<foxglove::Schema>) {
@@ -322,6 +349,11 @@ impl Schemas {
         }
     }
 
+    /// The schema of one of Foxglove's own types.
+    fn foxglove<T: Encode + 'static>(&self) -> Arc<foxglove::Schema> {
+        self.of::<T>(|| T::get_schema().expect("Foxglove's own types have a schema"))
+    }
+
     /// The protobuf frame of one of Foxglove's own messages.
     fn protobuf<T: Encode + 'static>(
         &self,
@@ -334,7 +366,7 @@ impl Schemas {
             .expect("a Foxglove message encodes into a growing buffer");
         ChannelMessage {
             topic,
-            schema: self.of::<T>(|| T::get_schema().expect("Foxglove's own types have a schema")),
+            schema: self.foxglove::<T>(),
             encoding: "protobuf",
             data,
             time_ns,
@@ -409,6 +441,101 @@ impl FleetScene {
     pub fn plotting(mut self, followers: impl IntoIterator<Item = RobotId>) -> FleetScene {
         self.plotted = Some(followers.into_iter().collect());
         self
+    }
+
+    /// The channels of the watch's own, which do not name the fleet.
+    pub fn own_channels(&self) -> Vec<ChannelSpec> {
+        let s = &self.schemas;
+        let proto = |topic: &str, schema: Arc<foxglove::Schema>| ChannelSpec {
+            topic: topic.to_string(),
+            schema,
+            encoding: "protobuf",
+        };
+        let mut out = vec![
+            proto("/scene", s.foxglove::<SceneUpdate>()),
+            proto("/poses", s.foxglove::<PosesInFrame>()),
+            proto("/tf", s.foxglove::<FrameTransforms>()),
+            proto("/log", s.foxglove::<Log>()),
+            ChannelSpec {
+                topic: self.topic("fleet"),
+                schema: s.json::<FleetPlot>("FleetPlot"),
+                encoding: "json",
+            },
+        ];
+        let robots = self.nominal.len() as RobotId;
+        let followers = (1..robots).filter(|i| self.plotted.as_ref().is_none_or(|p| p.contains(i)));
+        out.extend(followers.map(|i| ChannelSpec {
+            topic: format!("/follower/{i}"),
+            schema: s.json::<FollowerPlot>("FollowerPlot"),
+            encoding: "json",
+        }));
+        out
+    }
+
+    /// Every channel this watch may send on: its own, and the raw channel of
+    /// each key it shows (every key of every robot and leader node when it
+    /// plots every follower).
+    pub fn channels(&self) -> Vec<ChannelSpec> {
+        let (s, robots) = (&self.schemas, self.nominal.len() as RobotId);
+        let mut out = self.own_channels();
+        let per_robot = (0..robots).flat_map(|i| {
+            [
+                Key::Camera(i),
+                Key::View(i),
+                Key::Cmd(i),
+                Key::Wheels(i),
+                Key::Estimate(i),
+            ]
+        });
+        let keys = [Key::Clock, Key::Truth].into_iter().chain(per_robot);
+        // A leader node's estimate only where a robot has followers.
+        let parents: BTreeSet<RobotId> = self.nominal.iter().flatten().map(|(p, ..)| *p).collect();
+        for key in keys.filter(|k| self.raw_shown(k)) {
+            if matches!(key, Key::Estimate(p) if !parents.contains(&p)) {
+                continue;
+            }
+            if let Some(schema) = s.of_key(&key) {
+                out.push(ChannelSpec {
+                    topic: format!("/{}", self.fleet.key(&key)),
+                    schema,
+                    encoding: "json",
+                });
+            }
+        }
+        out
+    }
+
+    /// What to hear for the channels `read` says a client reads: the
+    /// keys each of them is made from.
+    pub fn wanted(&self, read: &dyn Fn(&str) -> bool) -> Vec<Selector> {
+        let mut out = vec![Selector::Key(Key::Clock)];
+        let mut want = |s: Selector| {
+            if !out.contains(&s) {
+                out.push(s);
+            }
+        };
+        let plots = read(&self.topic("fleet"))
+            || read("/log")
+            || (1..self.nominal.len()).any(|i| read(&format!("/follower/{i}")));
+        if read("/scene") || read("/poses") || read("/tf") || plots {
+            want(Selector::Key(Key::Truth));
+        }
+        if read("/scene") || plots {
+            want(Selector::Estimates);
+        }
+        if read("/scene") {
+            for i in (0..self.nominal.len() as RobotId).filter(|i| self.in_detail(*i)) {
+                want(Selector::Key(Key::View(i)));
+            }
+        }
+        for c in self.channels() {
+            if let Some(key) = self.fleet.parse(&c.topic[1..])
+                && read(&c.topic)
+            {
+                want(Selector::Key(key));
+            }
+        }
+        out
     }
 
     /// Whether the raw channel of `key` is sent.

@@ -10,7 +10,8 @@ use formation_wire::protocol::Payload;
 
 use crate::layout::plotted_followers;
 use crate::pace::Pace;
-use crate::scene::{ChannelMessage, FleetScene};
+use crate::scene::{ChannelMessage, ChannelSpec, FleetScene};
+use formation_wire::keys::Selector;
 
 /// A watch that follows the fleets it hears, one at a time. Time (`now`, ns on
 /// any clock that goes forward) is an input.
@@ -43,6 +44,32 @@ impl Watch {
     pub fn paced(mut self, pace: Pace) -> Watch {
         self.pace = pace;
         self
+    }
+
+    /// The channels it may send on: the fleet's shown, or before any, its own.
+    pub fn channels(&self) -> Vec<ChannelSpec> {
+        match &self.view {
+            Some(view) => view.channels(),
+            None => self.scene(Fleet::default()).own_channels(),
+        }
+    }
+
+    /// What it must hear for the channels `read` says a client reads (the
+    /// clock alone before any fleet, to find one).
+    pub fn wanted(&self, read: &dyn Fn(&str) -> bool) -> Vec<Selector> {
+        match &self.view {
+            Some(view) => view.wanted(read),
+            None => vec![Selector::Key(Key::Clock)],
+        }
+    }
+
+    /// The scene of `fleet`, paced as this watch is.
+    fn scene(&self, fleet: Fleet) -> FleetScene {
+        let view = FleetScene::new(fleet, &self.scenario);
+        match self.pace {
+            Pace::Every => view,
+            pace => view.paced(pace).plotting(plotted_followers(&self.scenario)),
+        }
     }
 
     /// Sends what the fleet shown holds for its next frame.
@@ -84,12 +111,7 @@ impl Watch {
             .view
             .as_ref()
             .map_or(0, |v| v.time_ns() + 1_000_000_000);
-        let mut view = FleetScene::new(fleet, &self.scenario).after(after);
-        if self.pace != Pace::Every {
-            view = view
-                .paced(self.pace)
-                .plotting(plotted_followers(&self.scenario));
-        }
+        let view = self.scene(fleet).after(after);
         view.opening(out);
         self.view = Some(view);
         self.last_heard = now;

@@ -359,6 +359,13 @@ impl Fleet {
         format!("{}/{}", self.0, selector.relative())
     }
 
+    /// The key expression of `selector` in this fleet and in every fleet
+    /// under it (`formation/default/**/sim/truth`): what a watch that
+    /// follows the fleets of `formation run` by turns hears.
+    pub fn within(&self, selector: &Selector) -> String {
+        format!("{}/**/{}", self.0, selector.relative())
+    }
+
     /// The key of `key` relative to the fleet, if it is under it.
     pub fn relative<'a>(&self, key: &'a str) -> Option<&'a str> {
         key.strip_prefix(self.0.as_str())?.strip_prefix('/')
@@ -445,6 +452,19 @@ mod tests {
         }
         assert_eq!(Who::parse("recorder/0"), Some(Who::new(Role::Recorder, 0)));
         assert_eq!(Who::parse("/0"), None);
+    }
+
+    #[test]
+    fn a_selector_within_a_fleet_reaches_the_fleets_under_it() {
+        let truth = Selector::Key(Key::Truth);
+        assert_eq!(
+            Fleet::default().within(&truth),
+            "formation/default/**/sim/truth"
+        );
+        assert_eq!(
+            Fleet::default().select(&truth),
+            "formation/default/sim/truth"
+        );
     }
 
     #[test]
