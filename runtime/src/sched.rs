@@ -4,8 +4,8 @@
 
 use clap::ValueEnum;
 use thread_priority::{
-    RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
-    set_thread_priority_and_policy, thread_native_id,
+    NormalThreadSchedulePolicy, RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
+    ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
 };
 
 /// The realtime priority the agents take (1 to 99): above every ordinary
@@ -80,6 +80,20 @@ pub fn current() -> &'static str {
     }
 }
 
+/// Puts the calling thread (and the threads it makes) back in the ordinary
+/// class, behind every realtime loop: what watches a fleet must not delay it.
+pub fn leave_realtime() -> Result<(), String> {
+    if current() == "ordinary" {
+        return Ok(());
+    }
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Min,
+        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other),
+    )
+    .map_err(|e| format!("{e:?}"))
+}
+
 fn set_round_robin() -> Result<(), String> {
     let priority = ThreadPriorityValue::try_from(PRIORITY).map_err(|e| e.to_string())?;
     set_thread_priority_and_policy(
@@ -119,6 +133,12 @@ mod tests {
                     round_robin,
                     "a new thread inherits SCHED_RR"
                 );
+                // A watch's thread leaves it, and so do the threads it makes.
+                let left = std::thread::spawn(|| {
+                    leave_realtime().unwrap();
+                    (current(), std::thread::spawn(current).join().unwrap())
+                });
+                assert_eq!(left.join().unwrap(), ("ordinary", "ordinary"));
             }
             Entered::Refused(why) => {
                 panic!("this test needs SCHED_RR, which the host refuses: {why}")

@@ -13,7 +13,6 @@ use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key};
 use formation_wire::protocol::Payload;
 use tokio::sync::{mpsc, oneshot};
-use tokio::task::JoinHandle;
 use zenoh::Session;
 
 use crate::error::{Result, RuntimeError};
@@ -39,10 +38,10 @@ pub struct WatchStats {
     pub undecodable: u64,
 }
 
-/// A live watch running on a session.
+/// A live watch running on a session, on a thread of its own.
 pub struct Running {
     stop: oneshot::Sender<()>,
-    task: JoinHandle<Result<WatchStats>>,
+    done: oneshot::Receiver<Result<WatchStats>>,
     heard: Arc<AtomicU64>,
     addr: String,
 }
@@ -51,6 +50,8 @@ pub struct Running {
 /// fleets under the default one by turns (those of `formation run`), as
 /// `session` hears them; `s` gives the nominal positions and the threshold.
 /// The watch's log panel gets the events of `logs` too; it sends at `pace`.
+/// It runs on a thread of its own in the ordinary scheduling class, so that
+/// a fleet in the realtime class in this process never waits behind it.
 pub async fn start(
     addr: &str,
     s: &Scenario,
@@ -59,8 +60,6 @@ pub async fn start(
     logs: &LogTap,
     pace: Pace,
 ) -> Result<Running> {
-    let server = LiveServer::start(addr, "formation", &[], None, None).await?;
-    let addr = server.addr().to_string();
     let viewer = Watch::new(
         s.clone(),
         fleet.as_ref().map(|f| f.name().to_string()),
@@ -68,25 +67,60 @@ pub async fn start(
     )
     .paced(pace);
     let heard = Arc::new(AtomicU64::new(0));
-    let view = WatchServer {
-        viewer,
-        server,
-        stats: WatchStats::default(),
-        heard: heard.clone(),
-        fleet: fleet.clone(),
-        advertised: None,
-    };
-    let expr = match fleet {
+    let expr = match &fleet {
         Some(f) => f.all(),
         None => Fleet::new(DEFAULT_FLEET).expect("the default fleet").all(),
     };
-    let logs = logs.listen(1024);
+    let (logs, session, addr) = (logs.listen(1024), session.clone(), addr.to_string());
+    let (started_tx, started) = oneshot::channel();
     let (stop, stopped) = oneshot::channel();
-    let session = session.clone();
-    let task = tokio::spawn(async move { view.watch(&session, &expr, logs, stopped).await });
+    let (done_tx, done) = oneshot::channel();
+    let counter = heard.clone();
+    let thread = move || {
+        if let Err(why) = crate::sched::leave_realtime() {
+            tracing::warn!("the watch keeps the fleet's scheduling class: {why}");
+        }
+        let rt = match tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        {
+            Ok(rt) => rt,
+            Err(e) => {
+                let why = format!("cannot start the watch's runtime: {e}");
+                let _ = started_tx.send(Err(RuntimeError::Config(why)));
+                return;
+            }
+        };
+        rt.block_on(async move {
+            let server = match LiveServer::start(&addr, "formation", &[], None, None).await {
+                Ok(server) => server,
+                Err(e) => {
+                    let _ = started_tx.send(Err(e.into()));
+                    return;
+                }
+            };
+            let _ = started_tx.send(Ok(server.addr().to_string()));
+            let view = WatchServer {
+                viewer,
+                server,
+                stats: WatchStats::default(),
+                heard: counter,
+                fleet,
+                advertised: None,
+            };
+            let _ = done_tx.send(view.watch(&session, &expr, logs, stopped).await);
+        });
+    };
+    std::thread::Builder::new()
+        .name("watch".into())
+        .spawn(thread)
+        .map_err(|e| RuntimeError::Config(format!("cannot start the watch's thread: {e}")))?;
+    let addr = started
+        .await
+        .map_err(|_| RuntimeError::Config("the watch's thread ended at its start".into()))??;
     Ok(Running {
         stop,
-        task,
+        done,
         heard,
         addr,
     })
@@ -106,9 +140,9 @@ impl Running {
     /// Stops the watch and its server.
     pub async fn stop(self) -> Result<WatchStats> {
         let _ = self.stop.send(());
-        self.task
+        self.done
             .await
-            .map_err(|e| RuntimeError::Config(format!("the view's task failed: {e}")))?
+            .map_err(|_| RuntimeError::Config("the watch's thread failed".into()))?
     }
 }
 
