@@ -43,7 +43,7 @@ pub struct WatchArgs {
 #[derive(clap::Args, Clone, Copy, Debug)]
 pub struct DisplayArgs {
     /// Frames a second of each of the watch's channels (the scene, the
-    /// poses, every plot), in simulation time; each plot keeps, per frame,
+    /// poses, every plot), in simulation time; each plot keeps, per period,
     /// its latest value and its worst error or closest pair. `formation
     /// record` keeps every sample.
     #[arg(long, value_name = "HZ", default_value_t = formation_viz::pace::DISPLAY_HZ)]

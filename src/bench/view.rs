@@ -1,6 +1,6 @@
 //! What a live watch sends one client of a large fleet at a screen's rate:
 //! the fleet run offline, every sample it publishes into a paced watch,
-//! frames and bytes counted per second of simulation time.
+//! messages and bytes counted per second of simulation time.
 
 use anyhow::Result;
 use formation_leader::pairs::ControllerKind;
@@ -51,7 +51,7 @@ pub fn view_figures(quick: bool) -> Result<Vec<Figure>> {
             let tag = if i == 0 { "all" } else { "layout" };
             figures.push(Figure::of(
                 format!("view.q{q}.{tag}.frames_per_s"),
-                format!("frames a second to one client of {what}, q = {q}"),
+                format!("messages a second to one client of {what}, q = {q}"),
                 "1/s",
                 vec![frames[i] as f64 / seconds],
                 Some(2000.0),

@@ -11,7 +11,7 @@ use formation_viz::scene::ChannelMessage;
 use formation_viz::watch::Watch;
 use serde_json::Value;
 
-/// Every frame a watch at `pace` sends of `seconds` of wedge-20.
+/// Every message a watch at `pace` sends of `seconds` of wedge-20.
 fn frames(pace: Pace, seconds: f64) -> Vec<ChannelMessage> {
     let mut s = formation_sim::registry::load("wedge-20").unwrap();
     s.duration = seconds;
@@ -60,13 +60,13 @@ fn a_paced_watch_sends_a_screens_rate_and_keeps_every_extreme() {
     let bytes =
         |f: &[ChannelMessage]| f.iter().map(|m| m.data.len()).sum::<usize>() as f64 / seconds;
     eprintln!(
-        "wedge-20: {:.0} frames/s, {:.0} kB/s in full; {:.0} frames/s, {:.0} kB/s at 30 Hz",
+        "wedge-20: {:.0} messages/s, {:.0} kB/s in full; {:.0} messages/s, {:.0} kB/s at 30 Hz",
         per_second(&every),
         bytes(&every) / 1e3,
         per_second(&paced),
         bytes(&paced) / 1e3
     );
-    // A channel sends at most 30 frames a second, a plot up to three (its
+    // A channel sends at most 30 messages a second, a plot up to three (its
     // latest and two extremes); the trails once a second.
     let mut by_topic: BTreeMap<&str, usize> = BTreeMap::new();
     for f in &paced {
@@ -80,7 +80,7 @@ fn a_paced_watch_sends_a_screens_rate_and_keeps_every_extreme() {
             _ => 1.0,
         } * 31.0
             * seconds;
-        assert!((*n as f64) <= most, "{topic}: {n} frames in {seconds} s");
+        assert!((*n as f64) <= most, "{topic}: {n} messages in {seconds} s");
     }
     assert!(per_second(&paced) < per_second(&every) / 5.0);
     assert!(bytes(&paced) < bytes(&every) / 2.0);

@@ -7,9 +7,9 @@ use crate::live::VizError;
 /// How often a watch sends.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Pace {
-    /// Every sample makes its frames at once: a recording keeps them all.
+    /// Every sample makes its messages at once: a recording keeps them all.
     Every,
-    /// At most one frame per channel each `period_ns` of simulation time,
+    /// At most one message per channel each `period_ns` of simulation time,
     /// plus the plots' extremes of the period; trails once a second.
     Display {
         /// The period (ns of simulation time).
@@ -21,7 +21,7 @@ pub enum Pace {
 pub const DISPLAY_HZ: f64 = 30.0;
 
 impl Pace {
-    /// At most `hz` frames a second per channel; `hz` in (0, 1000].
+    /// At most `hz` messages a second per channel; `hz` in (0, 1000].
     pub fn display(hz: f64) -> Result<Pace, VizError> {
         if !(hz.is_finite() && hz > 0.0 && hz <= 1000.0) {
             return Err(VizError::Rate(hz));

@@ -190,11 +190,11 @@ pub struct FleetScene {
     plotted: Option<BTreeSet<RobotId>>,
 }
 
-/// What a paced watch holds for its next frame.
+/// What a paced watch holds for its next period's messages.
 #[derive(Default)]
 struct Paced {
-    /// The simulation time (ns) from which the next frame goes.
-    next_frame_ns: u64,
+    /// The simulation time (ns) from which the next period's messages go.
+    next_send_ns: u64,
     /// From when the trails go with it.
     next_trails_ns: u64,
     /// The latest sample of each key, with its time.
@@ -208,7 +208,7 @@ struct Paced {
     /// The colour each robot's body was last sent in (presence), if it was.
     bodies: Vec<Option<bool>>,
     /// The followers not shown in detail that switched, by the law they
-    /// switched to: one log line each a frame, not one a follower.
+    /// switched to: one log line a period, not one a follower.
     switches: BTreeMap<&'static str, Vec<RobotId>>,
 }
 
@@ -629,10 +629,10 @@ impl FleetScene {
             _ => {}
         }
         if let Pace::Display { period_ns } = self.pace
-            && self.time_ns >= self.paced.next_frame_ns
+            && self.time_ns >= self.paced.next_send_ns
         {
             self.flush(out);
-            self.paced.next_frame_ns = self.time_ns + period_ns;
+            self.paced.next_send_ns = self.time_ns + period_ns;
         }
     }
 
@@ -1270,11 +1270,11 @@ pub(crate) mod tests {
                 .map(|f| SceneUpdate::decode(f.data.as_slice()).unwrap())
                 .collect()
         };
-        // Ten ticks of 10 ms: one frame at the first, the next a period later.
+        // Ten ticks of 10 ms: one scene at the first, the next a period later.
         for k in 0..10 {
             view.sample(&Key::Truth, &Payload::Truth(truth(&s, k)), &mut out);
         }
-        assert_eq!(scenes(&out).len(), 1, "one frame in a period");
+        assert_eq!(scenes(&out).len(), 1, "one scene a period");
         view.sample(&Key::Truth, &Payload::Truth(truth(&s, 10)), &mut out);
         let sent = scenes(&out);
         assert_eq!(sent.len(), 2);

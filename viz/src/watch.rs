@@ -72,7 +72,7 @@ impl Watch {
         }
     }
 
-    /// Sends what the fleet shown holds for its next frame.
+    /// Sends what the fleet shown holds for its next period.
     pub fn flush(&mut self, out: &mut Vec<ChannelMessage>) {
         if let Some(view) = &mut self.view {
             view.flush(out);
