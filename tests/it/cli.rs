@@ -265,6 +265,10 @@ fn user_errors_are_one_sentence_and_a_non_zero_exit() {
         (vec!["simulate", "--scenario", &bad_scenario], "`tc`"),
         (vec!["run", "--scenario", &bad_scenario], "`tc`"),
         (
+            vec!["run", "--foxglove", "--display-hz", "0"],
+            "a display rate must be in (0, 1000] Hz, not 0",
+        ),
+        (
             vec!["agent", "sim", "--connect", "localhost"],
             "`localhost` is not an endpoint",
         ),
