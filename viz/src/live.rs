@@ -34,9 +34,6 @@ pub enum VizError {
         /// Why not.
         reason: String,
     },
-    /// A display rate out of range.
-    #[error("a display rate must be in (0, 1000] Hz, not {0}")]
-    Rate(f64),
     /// A recording could not be read.
     #[error("{0}")]
     Recording(String),

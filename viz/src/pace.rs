@@ -2,7 +2,10 @@
 //! person at a screen's rate, with plots decimated to each interval's latest
 //! value and its extremes, so that a spike or a contact is never dropped.
 
-use crate::live::VizError;
+/// A display rate out of range.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("a display rate must be in (0, 1000] Hz, not {0}")]
+pub struct RateError(pub f64);
 
 /// How often a watch sends.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -22,9 +25,9 @@ pub const DISPLAY_HZ: f64 = 30.0;
 
 impl Pace {
     /// At most `hz` messages a second per channel; `hz` in (0, 1000].
-    pub fn display(hz: f64) -> Result<Pace, VizError> {
+    pub fn display(hz: f64) -> Result<Pace, RateError> {
         if !(hz.is_finite() && hz > 0.0 && hz <= 1000.0) {
-            return Err(VizError::Rate(hz));
+            return Err(RateError(hz));
         }
         Ok(Pace::Display {
             period_ns: (1e9 / hz).round() as u64,

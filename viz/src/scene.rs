@@ -945,7 +945,11 @@ impl FleetScene {
     /// thinned in a large fleet; the nominal positions, rays and estimates
     /// of the robots shown in detail ([`FleetScene::in_detail`]).
     fn paced_scene(&mut self, poses: &[Pose], time_ns: u64, trails: bool) -> SceneUpdate {
-        let large = poses.len() > crate::layout::PER_FOLLOWER_UP_TO + 1;
+        // A large fleet is one whose layout does not plot every follower.
+        let large = self
+            .plotted
+            .as_ref()
+            .is_some_and(|p| p.len() + 1 < poses.len());
         let step = trails.then_some(if large { 4 } else { 1 });
         let mut bodies = std::mem::take(&mut self.paced.bodies);
         bodies.resize(poses.len(), None);
