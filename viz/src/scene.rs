@@ -473,36 +473,40 @@ impl FleetScene {
     }
 
     /// Every channel this watch may send on: its own, and the raw channel of
-    /// each key it shows (every key of every robot and leader node when it
-    /// plots every follower).
+    /// each of its [`FleetScene::raw_keys`].
     pub fn channels(&self) -> Vec<ChannelSpec> {
-        let (s, robots) = (&self.schemas, self.nominal.len() as RobotId);
         let mut out = self.own_channels();
-        let per_robot = (0..robots).flat_map(|i| {
-            [
-                Key::Camera(i),
-                Key::View(i),
-                Key::Cmd(i),
-                Key::Wheels(i),
-                Key::Estimate(i),
-            ]
-        });
-        let keys = [Key::Clock, Key::Truth].into_iter().chain(per_robot);
+        out.extend(self.raw_keys().filter_map(|key| {
+            Some(ChannelSpec {
+                schema: self.schemas.of_key(&key)?,
+                topic: self.raw_topic(&key),
+                encoding: "json",
+            })
+        }));
+        out
+    }
+
+    /// The keys whose samples it sends raw: every key of every robot and
+    /// leader node when it plots every follower, else those shown in detail.
+    fn raw_keys(&self) -> impl Iterator<Item = Key> + '_ {
+        let robots = self.nominal.len() as RobotId;
         // A leader node's estimate only where a robot has followers.
         let parents: BTreeSet<RobotId> = self.nominal.iter().flatten().map(|(p, ..)| *p).collect();
-        for key in keys.filter(|k| self.raw_shown(k)) {
-            if matches!(key, Key::Estimate(p) if !parents.contains(&p)) {
-                continue;
-            }
-            if let Some(schema) = s.of_key(&key) {
-                out.push(ChannelSpec {
-                    topic: format!("/{}", self.fleet.key(&key)),
-                    schema,
-                    encoding: "json",
-                });
-            }
-        }
-        out
+        let per_robot = (0..robots).flat_map(move |i| {
+            let estimate = parents.contains(&i).then_some(Key::Estimate(i));
+            [Key::Camera(i), Key::View(i), Key::Cmd(i), Key::Wheels(i)]
+                .into_iter()
+                .chain(estimate)
+        });
+        [Key::Clock, Key::Truth]
+            .into_iter()
+            .chain(per_robot)
+            .filter(|k| self.raw_shown(k))
+    }
+
+    /// The topic of `key`'s raw samples, e.g. `/formation/default/sim/truth`.
+    fn raw_topic(&self, key: &Key) -> String {
+        format!("/{}", self.fleet.key(key))
     }
 
     /// What to hear for the channels `read` says a client reads: the
@@ -528,12 +532,8 @@ impl FleetScene {
                 want(Selector::Key(Key::View(i)));
             }
         }
-        for c in self.channels() {
-            if let Some(key) = self.fleet.parse(&c.topic[1..])
-                && read(&c.topic)
-            {
-                want(Selector::Key(key));
-            }
+        for key in self.raw_keys().filter(|k| read(&self.raw_topic(k))) {
+            want(Selector::Key(key));
         }
         out
     }
@@ -604,11 +604,7 @@ impl FleetScene {
         let time_ns = self.offset_ns + secs_to_ns(time);
         self.time_ns = self.time_ns.max(time_ns);
         match self.pace {
-            Pace::Every => out.push(self.schemas.decoded(
-                format!("/{}", self.fleet.key(key)),
-                payload,
-                time_ns,
-            )),
+            Pace::Every => out.push(self.schemas.decoded(self.raw_topic(key), payload, time_ns)),
             Pace::Display { .. } if self.raw_shown(key) => {
                 self.paced
                     .samples
@@ -637,13 +633,12 @@ impl FleetScene {
     }
 
     /// Sends what a paced watch holds: each key's latest sample, the latest
-    /// picture, and each plot's latest value and extremes since the last frame.
+    /// picture, and each plot's latest value and extremes since the last period.
     pub fn flush(&mut self, out: &mut Vec<ChannelMessage>) {
-        let mut samples: Vec<(String, Payload, u64)> = self
-            .paced
-            .samples
-            .drain()
-            .map(|(key, (payload, t))| (format!("/{}", self.fleet.key(&key)), payload, t))
+        let held: Vec<(Key, (Payload, u64))> = self.paced.samples.drain().collect();
+        let mut samples: Vec<(String, Payload, u64)> = held
+            .into_iter()
+            .map(|(key, (payload, t))| (self.raw_topic(&key), payload, t))
             .collect();
         samples.sort_by(|a, b| (a.2, &a.0).cmp(&(b.2, &b.0)));
         for (topic, payload, t) in samples {
