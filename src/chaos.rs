@@ -6,11 +6,11 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use crate::flags::controller_parser;
 use anyhow::{Context, Result, bail};
 use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
 use formation_runtime::driver::unix_ms;
-use formation_runtime::fleet::agent::controller_parser;
 use formation_runtime::fleet::faults::case::{Case, CaseRun, Outcome};
 use formation_runtime::fleet::faults::host::{HostStalls, busy_load};
 use formation_runtime::fleet::faults::{Fault, PARTITION};

@@ -4,6 +4,7 @@
 mod bench;
 mod chaos;
 mod figures;
+mod flags;
 mod output;
 mod record;
 mod router;
@@ -42,7 +43,7 @@ enum Command {
     /// Run the scenario over Zenoh: sim, leader and robots as agents, then the metrics.
     Run(Box<run::RunArgs>),
     /// One agent (sim, leader, a robot or the monitor) in this process, for several hosts.
-    Agent(Box<formation_runtime::fleet::agent::AgentArgs>),
+    Agent(Box<flags::AgentFlags>),
     /// One agent that `run --processes` or `chaos` started, its configuration in
     /// the environment.
     #[command(hide = true)]
@@ -96,8 +97,9 @@ fn main() -> ExitCode {
             tokio_main(run::run(*args, logs))
         }
         Command::Agent(args) => {
+            let args: formation_runtime::fleet::agent::AgentConfig = (*args).into();
             args.enter_sched();
-            tokio_main(formation_runtime::fleet::agent::agent(*args))
+            tokio_main(formation_runtime::fleet::agent::agent(args))
         }
         Command::Spawned => formation_runtime::fleet::agent::spawned().and_then(|args| {
             args.enter_sched();

@@ -16,7 +16,9 @@ use formation_wire::codec::Format;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
 
-use formation_runtime::bus::NetArgs;
+use formation_runtime::bus::NetConfig;
+
+use crate::flags::NetFlags;
 use formation_runtime::tap::{Heard, Tap};
 use formation_runtime::tools::{self, KeyFilter, Replayer};
 
@@ -56,7 +58,7 @@ pub struct RecordArgs {
     #[arg(long, default_value = "paper")]
     scenario: String,
     #[command(flatten)]
-    net: NetArgs,
+    net: NetFlags,
 }
 
 /// The MCAP file being written: channels are made as keys first appear.
@@ -227,7 +229,7 @@ pub async fn record(args: RecordArgs) -> Result<()> {
         Duration::from_secs(1),
     );
     let mut sink = Sink::create(&args.out, viewer)?;
-    let session = args.net.or_local()?.open().await?;
+    let session = NetConfig::from(args.net.clone()).or_local()?.open().await?;
     let mut tap = Tap::new(QUEUE);
     for k in &keys {
         tap = tap.with_samples(&session, k).await?;
@@ -330,7 +332,7 @@ pub struct ReplayArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = formation_viz::DEFAULT_ADDR)]
     foxglove: Option<String>,
     #[command(flatten)]
-    net: NetArgs,
+    net: NetFlags,
 }
 
 fn recorded_fleets(samples: &[Recorded]) -> std::collections::BTreeSet<&str> {
@@ -377,7 +379,7 @@ pub async fn replay(args: ReplayArgs) -> Result<()> {
             recorded.into_iter().collect::<Vec<_>>().join(", ")
         );
     }
-    let session = args.net.open().await?;
+    let session = NetConfig::from(args.net).open().await?;
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(args.startup_s);
     for who in &args.await_agents {
         let key = fleet.key(&Key::Alive(who.clone()));

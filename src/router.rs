@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, anyhow};
 
-use formation_runtime::bus::{NetArgs, SessionMode};
+use formation_runtime::bus::{NetConfig, SessionMode};
 use formation_runtime::sched::Sched;
 
 #[derive(clap::Args)]
@@ -29,7 +29,7 @@ pub struct RouterArgs {
     /// The router carries the control loops' samples: its threads take the
     /// realtime class SCHED_RR where the host allows it, as a realtime
     /// agent's do (docs/running.md); `normal` keeps the ordinary class.
-    #[arg(long, value_enum, default_value = "realtime")]
+    #[arg(long, value_parser = crate::flags::choice::<Sched>(), default_value = "realtime")]
     sched: Sched,
 }
 
@@ -49,14 +49,14 @@ pub async fn router(args: RouterArgs) -> Result<()> {
     } else {
         listen.join(", ")
     };
-    let net = NetArgs {
+    let net = NetConfig {
         zenoh_config: args.config,
         mode: Some(SessionMode::Router),
         connect: args.connect,
         listen,
         tls_cert: args.tls_cert,
         tls_key: args.tls_key,
-        ..NetArgs::default()
+        ..NetConfig::default()
     };
     let session = net.open().await.context("cannot start the router")?;
     // One line on stdout, once listening, for scripts that wait for the router.

@@ -13,8 +13,10 @@ use formation_viz::playback::{Account, count_by_key};
 use anyhow::{Context, Result};
 use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
-use formation_runtime::bus::NetArgs;
-use formation_runtime::fleet::agent::FleetArgs;
+use formation_runtime::bus::NetConfig;
+use formation_runtime::fleet::agent::FleetConfig;
+
+use crate::flags::{FleetFlags, choice};
 use formation_runtime::fleet::process::{Logs, Proc, Signal};
 use formation_runtime::fleet::{
     Finished, FleetPlan, Hub, Launch, LiveFleet, LocalHub, RuntimeFigures, Topology, fleet_of,
@@ -42,11 +44,11 @@ pub struct RunArgs {
     #[arg(long)]
     connect: Vec<String>,
     #[command(flatten)]
-    fleet_args: FleetArgs,
+    fleet_flags: FleetFlags,
     /// How the agents' sessions link: mesh (peers, direct links), star (clients
     /// of the monitor's session as a router), or auto: star above 10 followers
     /// or when the sim awaits an outside agent (`--await`).
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_parser = choice::<Topology>(), default_value = "auto")]
     topology: Topology,
     /// Robots per agent session: 1 gives each robot its own session, as on
     /// separate hosts; more puts their nodes on one session (one process with
@@ -91,13 +93,20 @@ pub struct RunArgs {
     trace_hops: Option<PathBuf>,
 }
 
+impl RunArgs {
+    /// What every agent of the fleet agrees on, as the runtime takes it.
+    fn fleet_config(&self) -> FleetConfig {
+        self.fleet_flags.clone().into()
+    }
+}
+
 /// The ROS 2 face of `fleet`, on the tools' peer of the hub and the ROS 2
 /// graph's session; where ROS 2 users find it, said.
 async fn start_face(
     sessions: &[formation_runtime::tools::Session; 2],
     s: &formation_sim::scenario::Scenario,
     fleet: &formation_wire::keys::Fleet,
-    args: &formation_runtime::ros2::Ros2Args,
+    args: &formation_runtime::ros2::Ros2Config,
 ) -> Result<formation_runtime::ros2::RunningFace> {
     let [tools, ros] = sessions;
     let face = formation_runtime::ros2::start_face(tools, ros, s, fleet, args).await?;
@@ -115,22 +124,22 @@ async fn start_face(
 /// first in `main`, before any thread is made ([`formation_runtime::sched`]).
 pub fn enter_sched(args: &RunArgs) {
     if !args.processes {
-        let realtime = args.fleet_args.clock == ClockMode::Realtime;
-        formation_runtime::sched::enter_and_say(args.fleet_args.sched, realtime);
+        let realtime = args.fleet_config().clock == ClockMode::Realtime;
+        formation_runtime::sched::enter_and_say(args.fleet_config().sched, realtime);
     }
 }
 
 pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
-    if args.fleet_args.ros2.cmd_vel.is_some() {
+    if args.fleet_config().ros2.cmd_vel.is_some() {
         anyhow::bail!(
             "--ros2-cmd-vel drives one ROS 2 base with one robot's commands: run that robot \
              as `formation agent robot --id I --ros2-cmd-vel TOPIC` beside the others"
         );
     }
-    let s = args.fleet_args.scenario()?;
+    let s = args.fleet_config().scenario()?;
     args.display.pace()?;
     // A bad rules file is one error before any fleet starts.
-    args.fleet_args.net_rules(&s)?;
+    args.fleet_config().net_rules(&s)?;
     let launch = if args.processes {
         Launch::Processes {
             exe: std::env::current_exe().context("cannot find the formation executable")?,
@@ -146,9 +155,9 @@ pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
     // what routers and clients send).
     let tools = match args.foxglove.is_some() || args.ros2 {
         true => Some(
-            NetArgs {
+            NetConfig {
                 connect: vec![hub.endpoint.clone()],
-                ..NetArgs::default()
+                ..NetConfig::default()
             }
             .open()
             .await?,
@@ -162,7 +171,7 @@ pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
         _ => None,
     };
     let ros2 = match (args.ros2, &tools) {
-        (true, Some(tools)) => Some([tools.clone(), args.fleet_args.ros2.open().await?]),
+        (true, Some(tools)) => Some([tools.clone(), args.fleet_config().ros2.open().await?]),
         _ => None,
     };
     let mut traces = Vec::new();
@@ -268,20 +277,20 @@ async fn run_law(
 ) -> Result<(Finished, RuntimeFigures, Option<LawRecording>)> {
     let recording = on.recording;
     let fleet = fleet_of(c, "")?;
-    let mut fleet_args = args.fleet_args.clone();
+    let mut fleet_config = args.fleet_config();
     if recording.is_some() {
-        fleet_args.await_roles.push(Role::Recorder);
+        fleet_config.await_roles.push(Role::Recorder);
     }
     // The face hears the whole run: the sim waits for it.
     let face = match on.ros2 {
         Some(r) => {
-            fleet_args.await_roles.push(Role::Ros2);
-            Some(start_face(r, s, &fleet, &args.fleet_args.ros2).await?)
+            fleet_config.await_roles.push(Role::Ros2);
+            Some(start_face(r, s, &fleet, &args.fleet_config().ros2).await?)
         }
         None => None,
     };
     let fleet_name = fleet.name().to_string();
-    let mut plan = FleetPlan::new(fleet, fleet_args, c, args.seed);
+    let mut plan = FleetPlan::new(fleet, fleet_config, c, args.seed);
     plan.hub = Hub::Monitor {
         topology: args.topology,
         listen: args.listen.clone(),
@@ -326,12 +335,12 @@ async fn run_law(
         account = Some((c, path.clone(), Account::of(&finished.sent(), &recorded)));
     }
     let fig = finished.figures();
-    if args.fleet_args.clock == ClockMode::Realtime {
+    if args.fleet_config().clock == ClockMode::Realtime {
         let robots = finished.scenario.followers() + 1;
         if let Some(warning) = fig.overload(robots, finished.scenario.tc, args.one_session) {
             eprintln!("{warning}");
         }
-    } else if let Some(warning) = fig.lockstep_drift(args.fleet_args.deadline_ms) {
+    } else if let Some(warning) = fig.lockstep_drift(args.fleet_config().deadline_ms) {
         eprintln!("{warning}");
     }
     Ok((finished, fig, account))

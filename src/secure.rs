@@ -5,8 +5,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use formation_runtime::secure::{self, AGENTS, Init, Tls};
-use formation_wire::keys::{DEFAULT_FLEET, Fleet};
+use clap::Parser;
+use formation_runtime::secure::{self, AGENTS, Init, Member, Tls};
+use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role};
+
+use crate::flags::AgentFlags;
 
 #[derive(clap::Args)]
 pub struct SecureArgs {
@@ -67,7 +70,7 @@ pub fn secure(args: SecureArgs) -> Result<()> {
         Some(file) => {
             let text = std::fs::read_to_string(file)
                 .with_context(|| format!("cannot read {}", file.display()))?;
-            secure::members_of_hosts(file, &text)?
+            secure::members_of_hosts(file, &text, host_member)?
         }
         None => secure::members_of_scenario(&s),
     };
@@ -111,4 +114,53 @@ pub fn secure(args: SecureArgs) -> Result<()> {
         listen[0].replace("0.0.0.0", "<router>")
     );
     Ok(())
+}
+
+/// One line of a host file, parsed as `formation` would parse it.
+#[derive(Parser)]
+#[command(name = "formation", no_binary_name = true)]
+enum HostCommand {
+    Agent(Box<AgentFlags>),
+    Record,
+    Watch,
+    Router,
+}
+
+/// Who a host file's command runs: none for a router.
+fn host_member(words: &[&str]) -> Result<Option<Member>, String> {
+    match HostCommand::try_parse_from(words) {
+        Ok(HostCommand::Agent(a)) => Ok(Some(Member {
+            role: a.role,
+            ids: a.ids,
+        })),
+        Ok(HostCommand::Record) => Ok(Some(Member::of(Role::Recorder))),
+        Ok(HostCommand::Watch) => Ok(Some(Member::of(Role::Watcher))),
+        Ok(HostCommand::Router) => Ok(None),
+        Err(e) => Err(e.to_string().lines().next().unwrap_or("").to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    #[test]
+    fn the_host_file_of_deploy_names_every_agent() {
+        let file = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/fleet.conf"));
+        let text = std::fs::read_to_string(file).unwrap();
+        let users: Vec<String> = secure::members_of_hosts(file, &text, host_member)
+            .unwrap()
+            .iter()
+            .map(Member::user)
+            .collect();
+        assert_eq!(
+            users,
+            ["monitor", "leader", "robot0", "robot1", "robot2", "sim"]
+        );
+        let err = secure::members_of_hosts(Path::new("h"), "a 1.2.3.4 agent pilot\n", host_member)
+            .unwrap_err();
+        assert!(err.to_string().starts_with("h:1: "), "{err}");
+    }
 }

@@ -33,7 +33,7 @@ pub(crate) struct SimulateArgs {
     /// The robots' safety filter and a rejoin's governor, where the scenario
     /// gives robots a radius and a proximity sensor (default: the scenario's
     /// `[safety] enabled` and `rejoin`).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = crate::flags::choice::<formation_runtime::fleet::agent::SafetySwitch>())]
     safety: Option<formation_runtime::fleet::agent::SafetySwitch>,
     #[command(flatten)]
     output: MetricsOutput,

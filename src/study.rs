@@ -60,7 +60,7 @@ pub(crate) struct StudyArgs {
     runtime: Runtime,
     /// `--runtime zenoh`: lockstep (the offline numbers exactly) or realtime
     /// (wall-clock delay; every run takes the scenario's duration).
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_parser = crate::flags::choice::<ClockMode>(), default_value = "lockstep")]
     clock: ClockMode,
     /// `--runtime zenoh`: fleets at once (default 1 in lockstep, 4 in realtime).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]

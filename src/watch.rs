@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use formation_runtime::bus::NetArgs;
+use formation_runtime::bus::NetConfig;
+
+use crate::flags::NetFlags;
 use formation_runtime::watch::{self, Running};
 use formation_sim::scenario::Scenario;
 use formation_viz::logs::LogTap;
@@ -36,7 +38,7 @@ pub struct WatchArgs {
     #[command(flatten)]
     display: DisplayArgs,
     #[command(flatten)]
-    net: NetArgs,
+    net: NetFlags,
 }
 
 /// How often a live watch sends, the same flag for `watch` and `run`.
@@ -128,7 +130,7 @@ pub async fn watch(args: WatchArgs, logs: LogTap) -> Result<()> {
     let shown = fleet
         .as_ref()
         .map_or(format!("{DEFAULT_FLEET}/**"), |f| f.name().to_string());
-    let session = args.net.or_local()?.open().await?;
+    let session = NetConfig::from(args.net.clone()).or_local()?.open().await?;
     let running = start(&args.foxglove, &s, fleet, &session, &logs, args.display).await?;
     let until = async {
         match args.duration_s {

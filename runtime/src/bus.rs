@@ -8,7 +8,6 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use clap::ValueEnum;
 use formation_wire::codec::{self, Format};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Payload};
@@ -24,61 +23,42 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Locality, Sample};
 
 /// The Zenoh options every agent takes, after zenoh's own examples.
-#[derive(clap::Args, Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
-pub struct NetArgs {
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct NetConfig {
     /// A Zenoh JSON5 configuration file; the flags below override it.
-    #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
     /// Zenoh mode: peer (default, no router needed) or client (of a router, for
     /// fleets across hosts: with --connect tcp/<router>:7447).
-    #[arg(long, value_enum)]
     pub mode: Option<SessionMode>,
     /// Endpoints to connect to, e.g. tcp/192.168.1.2:7447.
-    #[arg(long)]
     pub connect: Vec<String>,
     /// Endpoints to listen on (default tcp/127.0.0.1:0, any free port on loopback).
-    #[arg(long)]
     pub listen: Vec<String>,
     /// Turn multicast scouting off (it is off unless a config file turns it on).
-    #[arg(long)]
     pub no_multicast_scouting: bool,
     /// User name for a router with user/password authentication (deploy/secure/).
-    #[arg(long, requires = "password")]
     pub user: Option<String>,
     /// Password of --user (or the environment variable, which `ps` does not show).
-    #[arg(
-        long,
-        env = "FORMATION_ZENOH_PASSWORD",
-        hide_env_values = true,
-        requires = "user"
-    )]
     pub password: Option<String>,
     /// A file of one `user:password` line (`formation secure init` writes one
     /// per agent, mode 0600), instead of --user and --password.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["user", "password"])]
     pub credentials: Option<PathBuf>,
     /// TLS (`tls/host:port` endpoints): the certificate authority that signed the
     /// router's certificate (PEM).
-    #[arg(long, value_name = "PEM")]
     pub tls_ca: Option<PathBuf>,
     /// TLS: this node's certificate (PEM), to listen on `tls/` endpoints.
-    #[arg(long, value_name = "PEM", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
     /// TLS: the private key of --tls-cert (PEM).
-    #[arg(long, value_name = "PEM", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
     /// Mutual TLS: this node's client certificate (PEM), which a router that
     /// asks for one checks (`formation secure init --tls`).
-    #[arg(long, value_name = "PEM", requires = "tls_client_key")]
     pub tls_client_cert: Option<PathBuf>,
     /// Mutual TLS: the private key of --tls-client-cert (PEM).
-    #[arg(long, value_name = "PEM", requires = "tls_client_cert")]
     pub tls_client_key: Option<PathBuf>,
     /// How long this session may go silent before the other end drops it,
     /// and its liveliness tokens with it (ms; Zenoh's default is 10 000). A
     /// standby leader takes over about this long after its leader is cut
     /// off; the session sends keep-alives four times as often.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(200..=600_000))]
     #[serde(default)]
     pub lease_ms: Option<u64>,
 }
@@ -104,7 +84,7 @@ pub fn local_endpoint() -> Result<String> {
 }
 
 /// How a session takes part in Zenoh's routing.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SessionMode {
     /// Links directly to other peers (no router needed).
@@ -125,9 +105,7 @@ impl SessionMode {
     }
 }
 
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 /// The payload format an agent publishes in.
 #[serde(rename_all = "lowercase")]
 pub enum WireFormat {
@@ -147,7 +125,7 @@ impl From<WireFormat> for Format {
     }
 }
 
-impl NetArgs {
+impl NetConfig {
     /// Whether no flag or file says where the fleet is.
     pub fn is_unset(&self) -> bool {
         self.connect.is_empty()
@@ -159,11 +137,11 @@ impl NetArgs {
     /// A tool's configuration: as given, or with nothing given, a peer that
     /// looks for `formation run` on this host at [`local_endpoint`] and keeps
     /// looking, so the tool and the run may start in either order.
-    pub fn or_local(&self) -> Result<NetArgs> {
+    pub fn or_local(&self) -> Result<NetConfig> {
         if !self.is_unset() {
             return Ok(self.clone());
         }
-        Ok(NetArgs {
+        Ok(NetConfig {
             connect: vec![local_endpoint()?],
             ..self.clone()
         })
@@ -606,7 +584,7 @@ pub fn encoding_of(key: &Key, format: Format) -> Encoding {
 impl Bus {
     /// A session configured by `net`, for `agent` on `fleet`, publishing in `format`.
     pub async fn open(
-        net: &NetArgs,
+        net: &NetConfig,
         fleet: Fleet,
         format: Format,
         agent: impl Into<String>,

@@ -14,26 +14,20 @@ use crate::error::{Result, RuntimeError};
 
 /// The impairment flags every agent takes; they apply to every key that no
 /// rule of `--net-rules` matches.
-#[derive(clap::Args, Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
-pub struct NetemArgs {
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct ImpairConfig {
     /// Delay every received sample by this much, e.g. 20ms or 0.05s.
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
     pub net_delay: Option<f64>,
     /// Add a uniform draw in [-jitter, +jitter] to each delay (clipped at 0).
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
     pub net_jitter: Option<f64>,
     /// Lose this share of samples: 0.05 or 5%.
-    #[arg(long, value_name = "P", value_parser = parse_probability)]
     pub net_loss: Option<f64>,
     /// Deliver this share of samples twice: 0.01 or 1%.
-    #[arg(long, value_name = "P", value_parser = parse_probability)]
     pub net_duplicate: Option<f64>,
     /// Seed of the impairment draws (one stream per key).
-    #[arg(long, value_name = "N")]
     pub net_seed: Option<u64>,
     /// A TOML file of per-key rules: `[[rule]] key = "robot/2/cmd"`, `delay = "30ms"`,
     /// `jitter`, `loss`, `duplicate`; the first rule whose key expression matches wins.
-    #[arg(long, value_name = "FILE")]
     pub net_rules: Option<PathBuf>,
 }
 
@@ -110,7 +104,7 @@ impl NetRules {
     }
 
     /// The rules of the flags: a rules file, then the flags' own for `**`.
-    pub fn from_args(args: &NetemArgs) -> Result<NetRules> {
+    pub fn from_args(args: &ImpairConfig) -> Result<NetRules> {
         let mut rules = match &args.net_rules {
             Some(path) => NetRules::load(path)?,
             None => NetRules::none(),
@@ -254,10 +248,10 @@ mod tests {
             "seed = 9\n[[rule]]\nkey = \"robot/2/cmd\"\ndelay = \"30ms\"\nloss = 0.1\n\n[[rule]]\nkey = \"robot/*/cmd\"\njitter = \"5ms\"\n",
         )
         .unwrap();
-        let args = NetemArgs {
+        let args = ImpairConfig {
             net_delay: Some(0.001),
             net_rules: Some(file.clone()),
-            ..NetemArgs::default()
+            ..ImpairConfig::default()
         };
         let rules = NetRules::from_args(&args).unwrap();
         assert_eq!(rules.seed, 9);
@@ -284,9 +278,9 @@ mod tests {
             "[[rule]]\nkey = \"formation/default/robot/1/cmd\"\ndelay = \"1ms\"\n",
         )
         .unwrap();
-        let rules = NetRules::from_args(&NetemArgs {
+        let rules = NetRules::from_args(&ImpairConfig {
             net_rules: Some(file),
-            ..NetemArgs::default()
+            ..ImpairConfig::default()
         })
         .unwrap();
         assert!(

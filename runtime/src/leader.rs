@@ -34,7 +34,7 @@ pub struct LeaderAgent<'a> {
     /// Start as the hot standby of the leader (see [`LeaderNode`]).
     pub standby: bool,
     /// Steer robot 0 from a ROS 2 topic (`--leader-cmd-vel`).
-    pub ros2: Option<&'a crate::ros2::Ros2Args>,
+    pub ros2: Option<&'a crate::ros2::Ros2Config>,
 }
 
 impl LeaderAgent<'_> {

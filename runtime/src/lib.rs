@@ -25,12 +25,8 @@ pub mod tap;
 pub mod tools;
 pub mod watch;
 
-use clap::ValueEnum;
-
 /// How the fleet's time advances.
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ClockMode {
     /// Tick k+1 only when every robot answered tick k (or a deadline passed):

@@ -32,7 +32,7 @@ pub struct RobotAgent<'a> {
     /// How long to wait for the leader.
     pub startup: Duration,
     /// A ROS 2 base that takes the robot's commands (`--ros2-cmd-vel`).
-    pub ros2: Option<&'a crate::ros2::Ros2Args>,
+    pub ros2: Option<&'a crate::ros2::Ros2Config>,
 }
 
 /// What the robots saw of a run.

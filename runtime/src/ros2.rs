@@ -20,7 +20,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
-use crate::bus::{NetArgs, SessionMode};
+use crate::bus::{NetConfig, SessionMode};
 use crate::error::{Result, RuntimeError};
 use crate::tap::Tap;
 
@@ -28,71 +28,47 @@ use crate::tap::Tap;
 pub const ROUTER: &str = "tcp/127.0.0.1:7447";
 
 /// How a fleet's agents join a ROS 2 graph.
-#[derive(clap::Args, Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
-pub struct Ros2Args {
+pub struct Ros2Config {
     /// The ROS 2 domain (ROS_DOMAIN_ID) of the topics.
-    #[arg(
-        id = "ros2_domain",
-        long = "domain",
-        env = "ROS_DOMAIN_ID",
-        default_value_t = 0
-    )]
     pub domain: u32,
-    /// The ROS 2 namespace of the fleet's topics (default: the root);
-    /// `/tf` and `/clock` stay global.
-    #[arg(
-        id = "ros2_namespace",
-        long = "namespace",
-        value_name = "NS",
-        default_value = ""
-    )]
+    /// The namespace of the fleet's topics ("": the root); `/tf` and
+    /// `/clock` stay global.
     pub namespace: String,
-    /// A robot agent (one --id): send every command the robot applies to
-    /// this ROS 2 base's velocity topic, e.g. `/cmd_vel`, as
-    /// geometry_msgs/TwistStamped (Jazzy's bases, a TurtleBot 4), zero when
-    /// the commands stop.
-    #[arg(id = "ros2_cmd_vel", long = "ros2-cmd-vel", value_name = "TOPIC")]
+    /// A robot agent of one robot: the ROS 2 base's velocity topic that
+    /// every command the robot applies goes to, zero when the commands stop.
     pub cmd_vel: Option<String>,
-    /// With --ros2-cmd-vel: geometry_msgs/Twist instead, for older bases.
-    #[arg(long, requires = "ros2_cmd_vel", conflicts_with = "twist_stamped")]
+    /// `cmd_vel` takes geometry_msgs/Twist (older bases) rather than TwistStamped.
     pub twist: bool,
-    /// With --ros2-cmd-vel: geometry_msgs/TwistStamped (the default).
-    #[arg(long, requires = "ros2_cmd_vel")]
-    pub twist_stamped: bool,
-    /// The leader agent, on the wall clock: robot 0 takes its velocity from
-    /// this ROS 2 topic (geometry_msgs/Twist or TwistStamped, e.g. from
-    /// teleop_twist_keyboard) instead of the scenario's schedule, clipped to
-    /// its limits, and stops when none came for half a second.
-    #[arg(id = "leader_cmd_vel", long = "leader-cmd-vel", value_name = "TOPIC")]
+    /// The leader agent, on the wall clock: the ROS 2 topic robot 0 takes its
+    /// velocity from instead of the schedule, stopping when none came for half a second.
     pub leader_cmd_vel: Option<String>,
     /// Where the ROS 2 graph is: rmw_zenoh's router (or any of its peers).
-    #[arg(id = "ros2_connect", long = "ros2-connect", value_name = "ENDPOINT", default_value = ROUTER)]
     pub connect: Vec<String>,
 }
 
-impl Default for Ros2Args {
-    fn default() -> Ros2Args {
-        Ros2Args {
+impl Default for Ros2Config {
+    fn default() -> Ros2Config {
+        Ros2Config {
             domain: 0,
             namespace: String::new(),
             cmd_vel: None,
             twist: false,
-            twist_stamped: false,
             leader_cmd_vel: None,
             connect: vec![ROUTER.to_string()],
         }
     }
 }
 
-impl Ros2Args {
+impl Ros2Config {
     /// A peer session that links to the graph's router, as an rmw_zenoh node
     /// does; it opens with the router down and links once it is up.
     pub async fn open(&self) -> Result<Session> {
-        NetArgs {
+        NetConfig {
             mode: Some(SessionMode::Peer),
             connect: self.connect.clone(),
-            ..NetArgs::default()
+            ..NetConfig::default()
         }
         .open()
         .await
@@ -133,7 +109,7 @@ fn unix_ns() -> i64 {
 
 impl RosGraphNode {
     /// Node `name` in `args`' domain and namespace, on `session`.
-    pub async fn declare(session: &Session, args: &Ros2Args, name: &str) -> Result<RosGraphNode> {
+    pub async fn declare(session: &Session, args: &Ros2Config, name: &str) -> Result<RosGraphNode> {
         let zid = session.zid();
         let node = RosNode {
             domain: args.domain,
@@ -295,7 +271,7 @@ pub async fn start_face(
     ros_session: &Session,
     s: &Scenario,
     fleet: &Fleet,
-    args: &Ros2Args,
+    args: &Ros2Config,
 ) -> Result<RunningFace> {
     let mut view = Ros2Face::new(s, args.domain, &args.namespace)
         .map_err(|e| RuntimeError::Config(format!("--namespace: {e}")))?;
@@ -405,7 +381,7 @@ pub fn watchdog(tc: f64) -> std::time::Duration {
 /// `applied` closes (the robot's run is over).
 pub async fn drive_base(
     ros: &Session,
-    args: &Ros2Args,
+    args: &Ros2Config,
     robot: formation_wire::msg::RobotId,
     tc: f64,
     mut applied: mpsc::Receiver<(Key, Payload)>,
@@ -476,7 +452,7 @@ pub const DRIVE_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(
 /// decode ([`DropReason::Malformed`]), in `drops` under `agent`.
 pub async fn leader_drive(
     ros: &Session,
-    args: &Ros2Args,
+    args: &Ros2Config,
     to: mpsc::Sender<Input>,
     drops: Arc<crate::bus::Drops>,
     agent: String,
@@ -554,18 +530,18 @@ mod tests {
             .unwrap()
             .port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let listener = NetArgs {
+        let listener = NetConfig {
             mode: Some(SessionMode::Peer),
             listen: vec![endpoint.clone()],
-            ..NetArgs::default()
+            ..NetConfig::default()
         }
         .open()
         .await
         .unwrap();
-        let args = Ros2Args {
+        let args = Ros2Config {
             connect: vec![endpoint],
             cmd_vel: Some("/cmd_vel".into()),
-            ..Ros2Args::default()
+            ..Ros2Config::default()
         };
         let (tx, got) = std::sync::mpsc::channel();
         let _sub = listener

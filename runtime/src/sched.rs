@@ -2,7 +2,6 @@
 //! the round-robin realtime class SCHED_RR at a low priority, so that a control
 //! loop does not wait behind unrelated work on a busy machine.
 
-use clap::ValueEnum;
 use thread_priority::{
     NormalThreadSchedulePolicy, RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
     ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
@@ -13,9 +12,7 @@ use thread_priority::{
 pub const PRIORITY: u8 = 10;
 
 /// How an agent's threads are scheduled.
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Sched {
     /// With the realtime clock, SCHED_RR where the host allows it; the

@@ -8,7 +8,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use clap::Parser;
 use formation_leader::{node::LeaderNode, pairs::ControllerKind};
 use formation_robot::node::RobotNode;
 use formation_sim::plan::{leader_node_config, robot_node_config};
@@ -22,8 +21,8 @@ use rand::rngs::OsRng;
 use serde_json::json;
 use thiserror::Error;
 
-use crate::bus::NetArgs;
-use crate::fleet::agent::{AgentArgs, RobotIds};
+use crate::bus::NetConfig;
+use crate::fleet::agent::{AgentConfig, RobotIds};
 use crate::monitor::Monitor;
 
 /// Why a security configuration could not be made.
@@ -92,7 +91,7 @@ impl Member {
     /// The user name it logs in with: the agent's name in logs and reports
     /// (`sim`, `leader`, `robot1`, `robots1-50`, `host0-2`, `monitor`), or the tool's.
     pub fn user(&self) -> String {
-        AgentArgs::named(&self.role, &self.ids)
+        AgentConfig::named(&self.role, &self.ids)
     }
 }
 
@@ -110,20 +109,15 @@ pub fn members_of_scenario(s: &Scenario) -> Vec<Member> {
         .collect()
 }
 
-/// One line of a host file, parsed as `formation` would parse it.
-#[derive(Parser)]
-#[command(name = "formation", no_binary_name = true)]
-enum HostCommand {
-    Agent(Box<AgentArgs>),
-    Record,
-    Watch,
-    Router,
-}
-
 /// The members named by a host file (the format of `deploy/fleet.conf`:
 /// `host address formation-arguments...`, `$ARGS` and `$ROUTER` standing for
-/// what every agent shares); router lines name no member.
-pub fn members_of_hosts(file: &Path, text: &str) -> Result<Vec<Member>> {
+/// what every agent shares). `command` reads one line's command as the CLI
+/// would: its member, none for a line that names none (a router), or why not.
+pub fn members_of_hosts(
+    file: &Path,
+    text: &str,
+    command: impl Fn(&[&str]) -> std::result::Result<Option<Member>, String>,
+) -> Result<Vec<Member>> {
     let mut members = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let bad = |why: String| SecureError::HostLine {
@@ -149,18 +143,10 @@ pub fn members_of_hosts(file: &Path, text: &str) -> Result<Vec<Member>> {
             "record" | "watch" | "router" => &words[..1],
             _ => &words[..],
         };
-        let member = match HostCommand::try_parse_from(words) {
-            Ok(HostCommand::Agent(a)) => Member {
-                role: a.role,
-                ids: a.ids,
-            },
-            Ok(HostCommand::Record) => Member::of(Role::Recorder),
-            Ok(HostCommand::Watch) => Member::of(Role::Watcher),
-            Ok(HostCommand::Router) => continue,
-            Err(e) => {
-                let text = e.to_string();
-                return Err(bad(text.lines().next().unwrap_or("").to_string()));
-            }
+        let member = match command(words) {
+            Ok(Some(member)) => member,
+            Ok(None) => continue,
+            Err(why) => return Err(bad(why)),
         };
         if members.contains(&member) {
             return Err(bad(format!("{} is named twice", member.user())));
@@ -351,7 +337,7 @@ pub const AGENTS: &str = "agents";
 /// Logs `net` in as `user` with the credentials `formation secure init`
 /// wrote in `dir`: its password, and with `tls` the fleet's CA and the
 /// user's own certificate (mutual TLS).
-pub fn login(net: &mut NetArgs, dir: &Path, user: &str, tls: bool) {
+pub fn login(net: &mut NetConfig, dir: &Path, user: &str, tls: bool) {
     let own = |ext: &str| Some(dir.join(AGENTS).join(format!("{user}.{ext}")));
     net.credentials = own("txt");
     if tls {
@@ -675,22 +661,5 @@ mod tests {
             Err("robot 1 is in both robots0-1 and robots1-2".to_string())
         );
         assert!(with(&["0-3"]).unwrap_err().contains("robot 3"));
-    }
-
-    #[test]
-    fn the_host_file_of_deploy_names_every_agent() {
-        let file = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/fleet.conf"));
-        let text = std::fs::read_to_string(file).unwrap();
-        let users: Vec<String> = members_of_hosts(file, &text)
-            .unwrap()
-            .iter()
-            .map(Member::user)
-            .collect();
-        assert_eq!(
-            users,
-            ["monitor", "leader", "robot0", "robot1", "robot2", "sim"]
-        );
-        let err = members_of_hosts(Path::new("h"), "a 1.2.3.4 agent pilot\n").unwrap_err();
-        assert!(err.to_string().starts_with("h:1: "), "{err}");
     }
 }

@@ -14,7 +14,7 @@ use zenoh::qos::{CongestionControl, Priority};
 
 pub use zenoh::Session;
 
-use crate::bus::NetArgs;
+use crate::bus::NetConfig;
 use crate::error::{Result, RuntimeError};
 
 /// Key expressions a user gave (`--keys`): a key matches when one of them
@@ -137,15 +137,15 @@ pub async fn one_way_latency_us(samples: usize, payload: Vec<u8>) -> Result<Vec<
         .map_err(|e| RuntimeError::Endpoint(format!("no free loopback port: {e}")))?
         .port();
     let hub = format!("tcp/127.0.0.1:{port}");
-    let a = NetArgs {
+    let a = NetConfig {
         listen: vec![hub.clone()],
-        ..NetArgs::default()
+        ..NetConfig::default()
     }
     .open()
     .await?;
-    let b = NetArgs {
+    let b = NetConfig {
         connect: vec![hub],
-        ..NetArgs::default()
+        ..NetConfig::default()
     }
     .open()
     .await?;

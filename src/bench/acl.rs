@@ -11,7 +11,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
-use formation_runtime::fleet::agent::FleetArgs;
+use formation_runtime::fleet::agent::FleetConfig;
 use formation_runtime::fleet::process::{Logs, Proc, free_port, wait_listening};
 use formation_runtime::fleet::{FleetPlan, Hub, Launch, LiveFleet, RuntimeFigures, fleet_of};
 
@@ -170,12 +170,12 @@ async fn guarded_fleet(
     wait_listening(port, Duration::from_secs(30))?;
     // An agent per robot: at 100 of them two cores keep Tc = 100 ms, not 10.
     let slow = clock == ClockMode::Realtime && scenario != "paper";
-    let args = FleetArgs {
+    let args = FleetConfig {
         clock,
         duration: Some(seconds),
         tc: slow.then_some(0.1),
         startup_s: 120,
-        ..FleetArgs::of(scenario)
+        ..FleetConfig::of(scenario)
     };
     let mut plan = FleetPlan::new(fleet, args, ControllerKind::Switching, 1);
     plan.hub = Hub::Router(vec![endpoint]);

@@ -386,7 +386,7 @@ pub(super) fn ros2_face(rt: &tokio::runtime::Runtime, quick: bool) -> Result<Vec
     let port = formation_runtime::fleet::process::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let (reader, tap) = rt.block_on(async {
-        let reader = formation_runtime::bus::NetArgs {
+        let reader = formation_runtime::bus::NetConfig {
             mode: Some(formation_runtime::bus::SessionMode::Peer),
             listen: vec![endpoint.clone()],
             ..Default::default()

@@ -4,7 +4,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use formation_runtime::bus::{Bus, NetArgs, SessionMode};
+use formation_runtime::bus::{Bus, NetConfig, SessionMode};
 use formation_runtime::fleet::process::{Proc, free_port};
 use formation_wire::codec::{self, Format};
 use formation_wire::geometry::Twist;
@@ -25,7 +25,7 @@ pub(crate) fn quiet<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Proc {
 /// The test's own session on `fleet`, through the runtime's bus: peer,
 /// loopback, no multicast, listening on `listen` (or any port), connecting to `connect`.
 pub(crate) async fn test_bus(fleet: &str, listen: Option<u16>, connect: Option<u16>) -> Bus {
-    let net = NetArgs {
+    let net = NetConfig {
         mode: Some(SessionMode::Peer),
         listen: vec![format!("tcp/127.0.0.1:{}", listen.unwrap_or(0))],
         connect: connect
@@ -33,7 +33,7 @@ pub(crate) async fn test_bus(fleet: &str, listen: Option<u16>, connect: Option<u
             .into_iter()
             .collect(),
         no_multicast_scouting: true,
-        ..NetArgs::default()
+        ..NetConfig::default()
     };
     let fleet = Fleet::new(fleet).unwrap();
     tokio::time::timeout(
@@ -602,18 +602,18 @@ fn a_client_joins_a_router_that_comes_up_late() {
     runtime().block_on(async {
         let port = free_port().unwrap();
         let endpoint = format!("tcp/127.0.0.1:{port}");
-        let client = NetArgs {
+        let client = NetConfig {
             mode: Some(SessionMode::Client),
             connect: vec![endpoint.clone()],
-            ..NetArgs::default()
+            ..NetConfig::default()
         };
         let joining = tokio::spawn(async move { client.open().await });
         tokio::time::sleep(Duration::from_millis(1500)).await;
         assert!(!joining.is_finished(), "the client gave up at once");
-        let router = NetArgs {
+        let router = NetConfig {
             mode: Some(SessionMode::Router),
             listen: vec![endpoint],
-            ..NetArgs::default()
+            ..NetConfig::default()
         };
         let router = tokio::time::timeout(Duration::from_secs(10), router.open())
             .await

@@ -285,7 +285,7 @@ mod tests {
     use zenoh::sample::Sample;
 
     use super::*;
-    use crate::bus::{NetArgs, SessionMode};
+    use crate::bus::{NetConfig, SessionMode};
     use crate::driver::drive;
 
     const LAST: u64 = 40;
@@ -472,12 +472,12 @@ mod tests {
         } else {
             (vec![], vec![endpoint.to_string()])
         };
-        let net = NetArgs {
+        let net = NetConfig {
             mode: Some(SessionMode::Peer),
             listen,
             connect,
             no_multicast_scouting: true,
-            ..NetArgs::default()
+            ..NetConfig::default()
         };
         Bus::open(&net, fleet.clone(), Format::Bincode, agent)
             .await

@@ -1,5 +1,5 @@
-//! One agent: what every agent of a fleet agrees on ([`FleetArgs`]), who it is
-//! ([`Part`]), its whole configuration as flags or as data ([`AgentArgs`],
+//! One agent: what every agent of a fleet agrees on ([`FleetConfig`]), who it is
+//! ([`Part`]), its whole configuration as flags or as data ([`AgentConfig`],
 //! serialised for a child process), running it on a session of its own
 //! ([`run_agent`]) and the figures it reports when it ends ([`AgentReport`]).
 
@@ -8,58 +8,28 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use formation_leader::pairs::ControllerKind;
 use formation_sim::{node::SimStats, report::Report, scenario::Scenario};
-use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
+use formation_wire::keys::{Fleet, Role, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::protocol::StopEvent;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
 use crate::ClockMode;
-use crate::bus::{Bus, NetArgs, WireFormat};
+use crate::bus::{Bus, NetConfig, WireFormat};
 use crate::hops::HopTrace;
 use crate::host::HostAgent;
-use crate::impair::{NetRules, NetemArgs, check_matches_something, lockstep_unapplied};
+use crate::impair::{ImpairConfig, NetRules, check_matches_something, lockstep_unapplied};
 use crate::leader::{LeaderAgent, LeaderOutcome};
 use crate::monitor::Monitor;
 use crate::robot::{RobotAgent, RobotOutcome};
 use crate::sched::Sched;
 use crate::sim::SimAgent;
 
-/// `formation agent ROLE`, one of [`Role::AGENTS`].
-pub fn agent_role_parser() -> impl TypedValueParser<Value = Role> {
-    let about = |role: &Role| match role {
-        Role::Sim => "The world",
-        Role::Leader => "The leader: estimates and commands",
-        Role::Robot => "A robot, the leader's body (id 0) or a follower",
-        Role::Monitor => {
-            "Collects truth and estimates and prints the run's metrics as `simulate --json`"
-        }
-        Role::Host => {
-            "The sim, the leader nodes and the robots of `--id` on one session: a fleet on one host, its nodes talking inside one process"
-        }
-        Role::Ros2 => {
-            "The fleet's ROS 2 face: what it hears of the fleet as ROS 2 topics (docs/ros2.md), until Ctrl-C"
-        }
-        _ => "",
-    };
-    let values = Role::AGENTS.map(|r| {
-        PossibleValue::new(r.static_name().expect("an agent's role has a name")).help(about(&r))
-    });
-    PossibleValuesParser::new(values).map(|name| name.parse().expect("one of the possible values"))
-}
-
-/// `--controller LAW`, one of [`ControllerKind::ALL`].
-pub fn controller_parser() -> impl TypedValueParser<Value = ControllerKind> {
-    PossibleValuesParser::new(ControllerKind::ALL.map(|c| c.as_str()))
-        .map(|name| ControllerKind::parse(&name).expect("one of the possible values"))
-}
-
 /// `--safety on|off`: what keeps robots apart (the robots' safety filter and
 /// a rejoin's governor), over the scenario's choice.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum SafetySwitch {
     /// Every robot filters its commands (where robots have a size and a
     /// sensor), and a follower that comes back rejoins through the governor.
@@ -78,74 +48,59 @@ impl SafetySwitch {
 }
 
 /// What every agent of a fleet must agree on.
-#[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
-pub struct FleetArgs {
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FleetConfig {
     /// A built-in scenario (paper, paper-text, chain-N, wedge-N) or a TOML file.
-    #[arg(long, default_value = "paper")]
     pub scenario: String,
     /// Replace the scenario's followers by Q generated ones (as `simulate --followers`).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub followers: Option<u64>,
     /// How the fleet's time advances.
-    #[arg(long, value_enum, default_value = "lockstep")]
     pub clock: ClockMode,
     /// With the realtime clock, an agent process's threads take the realtime
     /// class SCHED_RR (priority 10) where the host allows it (root,
     /// CAP_SYS_NICE or an rtprio limit), so that other work on a busy machine
     /// cannot hold a control loop past its period; `normal` keeps the ordinary class.
-    #[arg(long, value_enum, default_value = "realtime")]
     #[serde(default)]
     pub sched: Sched,
     /// Payload format of everything this agent publishes.
-    #[arg(long, value_enum, default_value = "bincode")]
     pub encoding: WireFormat,
     /// Lockstep: how long the sim waits for a robot (ms); the leader waits half
     /// of it for a tick's views. Agents that leave, or fall silent
     /// (--gone-after-misses), are not waited for, so this only bounds a stall.
-    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     pub deadline_ms: u64,
     /// Lockstep: a robot whose liveliness token is up but that misses this
     /// many deadlines in a row is treated as gone (not waited for, halted,
     /// counted) until it answers again; 0 trusts tokens alone.
-    #[arg(long, default_value_t = 3)]
     pub gone_after_misses: u32,
     /// Cut the scenario to this many seconds (its schedule is kept).
-    #[arg(long, value_parser = parse_duration_s)]
     pub duration: Option<f64>,
     /// The robots' safety filter and a rejoin's governor, where the scenario
     /// gives robots a radius and a proximity sensor (default: the scenario's
     /// `[safety] enabled` and `rejoin`).
-    #[arg(long, value_enum)]
     pub safety: Option<SafetySwitch>,
     /// Run the scenario at this control period Tc (s) instead of its own: a
     /// fleet too large for its period keeps a longer one (the schedule is
     /// kept in seconds; the laws and the filter run at the new period).
-    #[arg(long, value_parser = parse_duration_s)]
     pub tc: Option<f64>,
     /// How long to wait for the other agents to come up (s).
-    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
     pub startup_s: u64,
     /// Injected network impairments (what every agent receives).
-    #[command(flatten)]
-    pub netem: NetemArgs,
+    pub netem: ImpairConfig,
     /// The sim also waits for these roles (`<fleet>/alive/<role>/0`) before the
     /// first tick, so that they miss nothing: `monitor`, `recorder`.
-    #[arg(long = "await", value_name = "ROLE")]
     pub await_roles: Vec<Role>,
     /// How the fleet's ROS 2 face and ROS 2 bases join a ROS 2 graph.
-    #[command(flatten)]
     #[serde(default)]
-    pub ros2: crate::ros2::Ros2Args,
+    pub ros2: crate::ros2::Ros2Config,
     /// Rules set by a program (a study) instead of the flags; in-process agents only.
-    #[arg(skip)]
     #[serde(skip)]
     pub rules: Option<NetRules>,
 }
 
-impl FleetArgs {
+impl FleetConfig {
     /// The flags' defaults on `scenario`: what a program starts a fleet with.
-    pub fn of(scenario: &str) -> FleetArgs {
-        FleetArgs {
+    pub fn of(scenario: &str) -> FleetConfig {
+        FleetConfig {
             scenario: scenario.to_string(),
             followers: None,
             clock: ClockMode::Lockstep,
@@ -157,9 +112,9 @@ impl FleetArgs {
             safety: None,
             tc: None,
             startup_s: 30,
-            netem: NetemArgs::default(),
+            netem: ImpairConfig::default(),
             await_roles: Vec::new(),
-            ros2: crate::ros2::Ros2Args::default(),
+            ros2: crate::ros2::Ros2Config::default(),
             rules: None,
         }
     }
@@ -322,7 +277,7 @@ impl Part {
         if self.standby {
             return Role::Standby.to_string();
         }
-        AgentArgs::named(&self.role, &self.ids)
+        AgentConfig::named(&self.role, &self.ids)
     }
 
     /// Whether it is `who`: a standby leader is [`Role::Standby`], a robot
@@ -338,41 +293,32 @@ impl Part {
 
 /// One agent's whole configuration: `formation agent`'s flags, or the data a
 /// fleet hands a child process.
-#[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
-pub struct AgentArgs {
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct AgentConfig {
     /// What the agent runs.
-    #[arg(value_parser = agent_role_parser())]
     pub role: Role,
     /// The robot's id (0 is the leader's body, followers are 1..=q), or several
     /// robots on one session: `1-50`, `0,2,5-9`.
-    #[arg(long = "id", value_name = "IDS", value_parser = RobotIds::parse, default_value = "0")]
     pub ids: RobotIds,
     /// The fleet: every key is under this prefix.
-    #[arg(long, default_value = DEFAULT_FLEET)]
     pub fleet: String,
     /// The leader's control law.
-    #[arg(long, value_parser = controller_parser(), default_value = "switching")]
     pub controller: ControllerKind,
     /// The sim's seed.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// The leader starts as a hot standby: it follows the leader's estimates
     /// and takes over, in a higher term, when the leader's token goes.
-    #[arg(long)]
     #[serde(default)]
     pub standby: bool,
     /// Print this agent's figures as one JSON line on stdout when it ends.
-    #[arg(long)]
     pub report: bool,
     /// What every agent of the fleet agrees on.
-    #[command(flatten)]
-    pub fleet_args: FleetArgs,
+    pub fleet_config: FleetConfig,
     /// How this agent's session links.
-    #[command(flatten)]
-    pub net: NetArgs,
+    pub net: NetConfig,
 }
 
-impl AgentArgs {
+impl AgentConfig {
     /// The name of the agent of `role` running `ids`: `sim`, `leader`,
     /// `monitor`, `robot<id>`, `robots<ids>` or `host<ids>`.
     pub fn named(role: &Role, ids: &RobotIds) -> String {
@@ -387,8 +333,8 @@ impl AgentArgs {
     /// Enters the scheduling class the agent asks for: first in `main`, as
     /// [`crate::sched::enter`] says.
     pub fn enter_sched(&self) -> crate::sched::Entered {
-        let realtime = self.fleet_args.clock == ClockMode::Realtime;
-        crate::sched::enter_and_say(self.fleet_args.sched, realtime)
+        let realtime = self.fleet_config.clock == ClockMode::Realtime;
+        crate::sched::enter_and_say(self.fleet_config.sched, realtime)
     }
 
     /// Who this agent is.
@@ -487,7 +433,7 @@ pub struct AgentReport {
 /// What a part cannot run with, said before its session opens: a role no
 /// agent has, flags for another role, robots the scenario does not have. The
 /// injected impairments' rules, the unapplied ones warned of.
-fn check_part(part: &Part, args: &FleetArgs, s: &Scenario) -> Result<NetRules> {
+fn check_part(part: &Part, args: &FleetConfig, s: &Scenario) -> Result<NetRules> {
     let (role, ids, standby) = (&part.role, &part.ids, part.standby);
     if !Role::AGENTS.contains(role) {
         bail!(
@@ -540,8 +486,8 @@ fn check_part(part: &Part, args: &FleetArgs, s: &Scenario) -> Result<NetRules> {
 pub async fn run_agent(
     part: Part,
     fleet: Fleet,
-    args: FleetArgs,
-    net: NetArgs,
+    args: FleetConfig,
+    net: NetConfig,
     hops: Option<HopTrace>,
 ) -> Result<AgentReport> {
     let Part {
@@ -655,7 +601,7 @@ pub async fn run_agent(
 async fn ros2_face(
     bus: &Bus,
     s: &Scenario,
-    args: &crate::ros2::Ros2Args,
+    args: &crate::ros2::Ros2Config,
 ) -> crate::error::Result<()> {
     use tokio::signal::unix::{SignalKind, signal};
     let ros = args.open().await?;
@@ -686,9 +632,9 @@ async fn ros2_face(
 
 /// `formation agent`: one agent; its report as one JSON line with `--report`,
 /// a monitor's metrics otherwise.
-pub async fn agent(args: AgentArgs) -> Result<()> {
+pub async fn agent(args: AgentConfig) -> Result<()> {
     let fleet = Fleet::new(&args.fleet)?;
-    let report = run_agent(args.part(), fleet, args.fleet_args, args.net, None).await?;
+    let report = run_agent(args.part(), fleet, args.fleet_config, args.net, None).await?;
     if args.report {
         println!("{}", serde_json::to_string(&report)?);
     } else if let Some(metrics) = &report.metrics {
@@ -701,9 +647,9 @@ pub async fn agent(args: AgentArgs) -> Result<()> {
 pub const AGENT_SPEC: &str = "FORMATION_AGENT_SPEC";
 
 /// `formation spawned`: the agent whose configuration a fleet put in the
-/// environment ([`AGENT_SPEC`]) as the JSON of [`AgentArgs`], not as an
+/// environment ([`AGENT_SPEC`]) as the JSON of [`AgentConfig`], not as an
 /// argument list rebuilt by hand, so it cannot drift from the flags.
-pub fn spawned() -> Result<AgentArgs> {
+pub fn spawned() -> Result<AgentConfig> {
     let json = std::env::var(AGENT_SPEC).with_context(|| {
         format!("{AGENT_SPEC} is not set: `formation spawned` is started by run and chaos")
     })?;
@@ -760,7 +706,7 @@ mod tests {
         assert_eq!(part(Role::Leader, "0", true).name(), "standby");
 
         let s = Scenario::paper();
-        let args = FleetArgs::of("paper");
+        let args = FleetConfig::of("paper");
         let err = check_part(&part(Role::Watcher, "0", false), &args, &s).unwrap_err();
         assert_eq!(
             err.to_string(),

@@ -15,7 +15,6 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow, bail};
-use clap::ValueEnum;
 use formation_leader::pairs::ControllerKind;
 use formation_sim::scenario::Scenario;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet, Role, Who};
@@ -25,11 +24,11 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::ClockMode;
-use crate::bus::{Bus, NetArgs, SessionMode};
+use crate::bus::{Bus, NetConfig, SessionMode};
 use crate::hops::HopTrace;
 use crate::impair::NetRules;
 use crate::monitor::Monitor;
-use agent::{AgentArgs, AgentReport, FleetArgs, Part, RobotIds, run_agent};
+use agent::{AgentConfig, AgentReport, FleetConfig, Part, RobotIds, run_agent};
 use formation_sim::assembly::TickAssembly;
 use process::{Logs, Proc, Signal, free_port};
 
@@ -43,7 +42,7 @@ pub use finished::{
 pub const AFTER_THE_END: Duration = Duration::from_secs(30);
 
 /// How the agents' sessions link when the monitor is the hub.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Topology {
     /// Star above 10 followers or when the sim awaits an outside agent.
     Auto,
@@ -124,7 +123,7 @@ pub struct FleetPlan {
     /// The fleet's key prefix.
     pub fleet: Fleet,
     /// What every agent agrees on.
-    pub args: FleetArgs,
+    pub args: FleetConfig,
     /// The leader's law.
     pub controller: ControllerKind,
     /// The sim's seed.
@@ -158,7 +157,7 @@ pub struct FleetPlan {
     /// The leader agent (not its standby) connects here instead of the hub:
     /// a relay the fault campaign can cut ([`relay::Relay`]).
     pub leader_connect: Option<String>,
-    /// The leader agents' session lease (see [`NetArgs::lease_ms`]): how soon
+    /// The leader agents' session lease (see [`NetConfig::lease_ms`]): how soon
     /// a standby learns that a cut-off leader is gone.
     pub leader_lease_ms: Option<u64>,
     /// Every agent and the monitor log in to the router as their own user
@@ -172,7 +171,12 @@ pub struct FleetPlan {
 
 impl FleetPlan {
     /// Agents as tasks meeting at the monitor, failing fast, no status line.
-    pub fn new(fleet: Fleet, args: FleetArgs, controller: ControllerKind, seed: u64) -> FleetPlan {
+    pub fn new(
+        fleet: Fleet,
+        args: FleetConfig,
+        controller: ControllerKind,
+        seed: u64,
+    ) -> FleetPlan {
         FleetPlan {
             fleet,
             args,
@@ -220,10 +224,10 @@ impl LocalHub {
     /// Opens the hub.
     pub async fn open() -> Result<LocalHub> {
         let port = crate::bus::local_port()?;
-        let listen = |endpoint: &str| NetArgs {
+        let listen = |endpoint: &str| NetConfig {
             mode: Some(SessionMode::Router),
             listen: vec![endpoint.to_string()],
-            ..NetArgs::default()
+            ..NetConfig::default()
         };
         // A probe, not a promise: another run may take the port between the
         // probe and the router's bind (runs started together do).
@@ -351,8 +355,8 @@ pub struct LiveFleet {
     plan: FleetPlan,
     scenario: Scenario,
     /// What every agent is started with: the plan's, awaiting the monitor.
-    args: FleetArgs,
-    agent_net: NetArgs,
+    args: FleetConfig,
+    agent_net: NetConfig,
     members: Vec<Member>,
     monitor_bus: Bus,
     collector: Option<JoinHandle<Result<TickAssembly>>>,
@@ -387,14 +391,14 @@ impl LiveFleet {
                 } else {
                     (SessionMode::Peer, SessionMode::Peer)
                 };
-                let monitor = NetArgs {
+                let monitor = NetConfig {
                     listen: [hub.clone()]
                         .into_iter()
                         .chain(listen.iter().cloned())
                         .collect(),
                     connect: connect.clone(),
                     mode: Some(monitor_mode),
-                    ..NetArgs::default()
+                    ..NetConfig::default()
                 };
                 (monitor, client_of(vec![hub], agent_mode))
             }
@@ -495,7 +499,7 @@ impl LiveFleet {
         }
         if let Some((dir, tls)) = &self.plan.login {
             // A standby logs in as the leader: the same user may run it.
-            let user = AgentArgs::named(&part.role, &part.ids);
+            let user = AgentConfig::named(&part.role, &part.ids);
             crate::secure::login(&mut net, dir, &user, *tls);
         }
         if leader {
@@ -513,7 +517,7 @@ impl LiveFleet {
                 self.plan.hops.clone(),
             ))),
             Launch::Processes { exe, logs } => {
-                let spec = AgentArgs {
+                let spec = AgentConfig {
                     role: part.role.clone(),
                     ids: part.ids.clone(),
                     fleet: self.plan.fleet.name().to_string(),
@@ -521,7 +525,7 @@ impl LiveFleet {
                     seed: part.seed,
                     standby,
                     report: true,
-                    fleet_args: self.args.clone(),
+                    fleet_config: self.args.clone(),
                     net,
                 };
                 Runner::Proc(Proc::agent(exe, &spec, logs)?)
@@ -654,11 +658,11 @@ impl Drop for LiveFleet {
     }
 }
 
-fn client_of(connect: Vec<String>, mode: SessionMode) -> NetArgs {
-    NetArgs {
+fn client_of(connect: Vec<String>, mode: SessionMode) -> NetConfig {
+    NetConfig {
         connect,
         mode: Some(mode),
-        ..NetArgs::default()
+        ..NetConfig::default()
     }
 }
 
@@ -705,13 +709,13 @@ impl FleetRun {
     /// Runs every agent and the monitor on a fleet of its own (`tag` tells it
     /// from others running at the same time).
     pub async fn run(&self, controller: ControllerKind, tag: &str) -> Result<Finished> {
-        let args = FleetArgs {
+        let args = FleetConfig {
             followers: self.followers,
             clock: self.clock,
             duration: self.duration,
             tc: self.tc,
             rules: Some(self.rules.clone()),
-            ..FleetArgs::of(&self.scenario)
+            ..FleetConfig::of(&self.scenario)
         };
         let mut plan = FleetPlan::new(fleet_of(controller, tag)?, args, controller, self.seed);
         plan.robots_per_session = self.robots_per_session;

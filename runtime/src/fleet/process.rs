@@ -15,7 +15,7 @@ use nix::unistd::Pid;
 
 pub use nix::sys::signal::Signal;
 
-use super::agent::{AGENT_SPEC, AgentArgs, AgentReport};
+use super::agent::{AGENT_SPEC, AgentConfig, AgentReport};
 
 /// A free TCP port on loopback, for a hub or a router.
 pub fn free_port() -> Result<u16> {
@@ -80,8 +80,8 @@ impl Proc {
     }
 
     /// Starts `formation spawned` as the agent `spec`, which prints its report.
-    pub fn agent(exe: &Path, spec: &AgentArgs, logs: &Logs) -> Result<Proc> {
-        if spec.fleet_args.rules.is_some() {
+    pub fn agent(exe: &Path, spec: &AgentConfig, logs: &Logs) -> Result<Proc> {
+        if spec.fleet_config.rules.is_some() {
             bail!("impairment rules set by a program reach in-process agents only");
         }
         let mut cmd = Command::new(exe);

@@ -16,7 +16,7 @@ use tokio::time::Instant;
 use super::{Fault, LEADER_LEASE_MS};
 use crate::ClockMode;
 use crate::driver::unix_ms;
-use crate::fleet::agent::{FleetArgs, RobotIds};
+use crate::fleet::agent::{FleetConfig, RobotIds};
 use crate::fleet::process::{Logs, Proc, Signal, free_port};
 use crate::fleet::relay::Relay;
 use crate::fleet::{Finished, FleetPlan, Hub, Launch, LiveFleet, fleet_of, observing};
@@ -126,11 +126,11 @@ impl WallClockRun {
         } else {
             None
         };
-        let mut args = FleetArgs {
+        let mut args = FleetConfig {
             clock: ClockMode::Realtime,
             duration: Some(self.duration),
             startup_s: 60,
-            ..FleetArgs::of("paper")
+            ..FleetConfig::of("paper")
         };
         if extras.recorder {
             args.await_roles.push(Role::Recorder);
