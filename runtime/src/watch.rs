@@ -30,8 +30,8 @@ const FLUSH: Duration = Duration::from_millis(250);
 pub struct WatchStats {
     /// Samples shown.
     pub samples: u64,
-    /// Frames sent to the viewers.
-    pub frames: u64,
+    /// Messages sent to the viewers.
+    pub messages: u64,
     /// Samples dropped because the watch's queue was full.
     pub dropped: u64,
     /// Samples that were no formation payload.
@@ -215,32 +215,32 @@ impl WatchServer {
         self.advertise()?;
         self.follow(session, &mut tap).await?;
         let started = Instant::now();
-        let mut frames = Vec::new();
+        let mut messages = Vec::new();
         // A paced watch holds the last period until the next sample: when
         // the fleet pauses or ends, this sends it.
         let mut flush = tokio::time::interval(FLUSH);
         loop {
             tokio::select! {
                 heard = tap.recv() => match heard {
-                    Some(heard) => self.heard(heard, started.elapsed(), &mut frames),
+                    Some(heard) => self.heard(heard, started.elapsed(), &mut messages),
                     None => break,
                 },
                 Some(line) = logs.recv() => {
-                    self.viewer.log(line.level, &line.target, &line.message, &mut frames);
+                    self.viewer.log(line.level, &line.target, &line.message, &mut messages);
                 }
                 _ = flush.tick() => {
-                    self.viewer.flush(&mut frames);
+                    self.viewer.flush(&mut messages);
                     self.advertise()?;
                     self.follow(session, &mut tap).await?;
                 }
                 _ = &mut stop => break,
             }
-            if frames.is_empty() {
+            if messages.is_empty() {
                 continue;
             }
-            for f in frames.drain(..) {
-                self.server.publish(&f)?;
-                self.stats.frames += 1;
+            for m in messages.drain(..) {
+                self.server.publish(&m)?;
+                self.stats.messages += 1;
             }
             self.server.set_time(self.viewer.time_ns());
         }

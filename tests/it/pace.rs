@@ -12,7 +12,7 @@ use formation_viz::watch::Watch;
 use serde_json::Value;
 
 /// Every message a watch at `pace` sends of `seconds` of wedge-20.
-fn frames(pace: Pace, seconds: f64) -> Vec<ChannelMessage> {
+fn messages(pace: Pace, seconds: f64) -> Vec<ChannelMessage> {
     let mut s = formation_sim::registry::load("wedge-20").unwrap();
     s.duration = seconds;
     let mut bus = OfflineBus::new(&s, ControllerKind::Switching, 3).keeping_samples();
@@ -31,11 +31,11 @@ fn frames(pace: Pace, seconds: f64) -> Vec<ChannelMessage> {
 }
 
 /// The JSON messages of `topic`, with their times (ns).
-fn plots(frames: &[ChannelMessage], topic: &str) -> Vec<(u64, Value)> {
-    frames
+fn plots(messages: &[ChannelMessage], topic: &str) -> Vec<(u64, Value)> {
+    messages
         .iter()
-        .filter(|f| f.topic == topic)
-        .map(|f| (f.time_ns, serde_json::from_slice(&f.data).unwrap()))
+        .filter(|m| m.topic == topic)
+        .map(|m| (m.time_ns, serde_json::from_slice(&m.data).unwrap()))
         .collect()
 }
 
@@ -54,8 +54,8 @@ fn worst_per_second(plots: &[(u64, Value)], field: &str, sign: f64) -> BTreeMap<
 #[test]
 fn a_paced_watch_sends_a_screens_rate_and_keeps_every_extreme() {
     let seconds = 6.0;
-    let every = frames(Pace::Every, seconds);
-    let paced = frames(Pace::display(30.0).unwrap(), seconds);
+    let every = messages(Pace::Every, seconds);
+    let paced = messages(Pace::display(30.0).unwrap(), seconds);
     let per_second = |f: &[ChannelMessage]| f.len() as f64 / seconds;
     let bytes =
         |f: &[ChannelMessage]| f.iter().map(|m| m.data.len()).sum::<usize>() as f64 / seconds;

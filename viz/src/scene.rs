@@ -1,6 +1,6 @@
 //! What a person sees of a fleet, made from its samples: a sans-IO state
 //! ([`FleetScene`]) that takes decoded samples and presence changes and gives
-//! Foxglove frames, the same for a live watch and a recording.
+//! Foxglove messages, the same for a live watch and a recording.
 
 use std::cell::RefCell;
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
@@ -589,7 +589,7 @@ impl FleetScene {
         self.time_ns
     }
 
-    /// One sample of the fleet on `key`; the frames it makes go to `out`.
+    /// One sample of the fleet on `key`; the messages it makes go to `out`.
     pub fn sample(&mut self, key: &Key, payload: &Payload, out: &mut Vec<ChannelMessage>) {
         let tick_time = |tick: Tick| tick as f64 * self.tc;
         let time = match payload {
@@ -1162,7 +1162,7 @@ pub(crate) mod tests {
     use formation_wire::msg::Estimate;
     use prost::Message as _;
 
-    /// The JSON of a frame that is JSON; `None` for protobuf frames.
+    /// The JSON of a frame that is JSON; `None` for protobuf messages.
     fn frame_json(frame: &ChannelMessage) -> Option<serde_json::Value> {
         (frame.encoding == "json")
             .then(|| serde_json::from_slice(&frame.data).ok())
