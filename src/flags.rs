@@ -42,119 +42,64 @@ pub fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {
     })
 }
 
-impl Choice for ClockMode {
-    const ALL: &'static [Self] = &[ClockMode::Lockstep, ClockMode::Realtime];
-    fn name(self) -> &'static str {
-        match self {
-            ClockMode::Lockstep => "lockstep",
-            ClockMode::Realtime => "realtime",
-        }
-    }
-    fn help(self) -> &'static str {
-        match self {
-            ClockMode::Lockstep => {
-                "Tick k+1 only when every robot answered tick k (or a deadline passed): \
-                 deterministic, as fast as the machine allows"
+/// `Choice` for an enum: each value with its name and its help.
+macro_rules! choices {
+    ($t:ty { $($value:ident: $name:literal, $help:literal;)+ }) => {
+        impl Choice for $t {
+            const ALL: &'static [Self] = &[$(<$t>::$value),+];
+            fn name(self) -> &'static str {
+                match self {
+                    $(<$t>::$value => $name,)+
+                }
             }
-            ClockMode::Realtime => "Wall-clock ticks at Tc; commands apply when they arrive",
-        }
-    }
-}
-
-impl Choice for Sched {
-    const ALL: &'static [Self] = &[Sched::Realtime, Sched::Normal];
-    fn name(self) -> &'static str {
-        match self {
-            Sched::Realtime => "realtime",
-            Sched::Normal => "normal",
-        }
-    }
-    fn help(self) -> &'static str {
-        match self {
-            Sched::Realtime => {
-                "With the realtime clock, SCHED_RR where the host allows it; \
-                 the ordinary class otherwise (said once in the log)"
-            }
-            Sched::Normal => "The ordinary class, whatever the clock",
-        }
-    }
-}
-
-impl Choice for WireFormat {
-    const ALL: &'static [Self] = &[WireFormat::Bincode, WireFormat::Json];
-    fn name(self) -> &'static str {
-        match self {
-            WireFormat::Bincode => "bincode",
-            WireFormat::Json => "json",
-        }
-    }
-    fn help(self) -> &'static str {
-        match self {
-            WireFormat::Bincode => "Version byte + bincode 2 (compact, the default)",
-            WireFormat::Json => "Plain JSON, readable by generic Zenoh tools",
-        }
-    }
-}
-
-impl Choice for SessionMode {
-    const ALL: &'static [Self] = &[SessionMode::Peer, SessionMode::Client, SessionMode::Router];
-    fn name(self) -> &'static str {
-        match self {
-            SessionMode::Peer => "peer",
-            SessionMode::Client => "client",
-            SessionMode::Router => "router",
-        }
-    }
-    fn help(self) -> &'static str {
-        match self {
-            SessionMode::Peer => "Links directly to other peers (no router needed)",
-            SessionMode::Client => "Joins one router, which routes for it",
-            SessionMode::Router => "Routes for its clients and other routers",
-        }
-    }
-}
-
-impl Choice for SafetySwitch {
-    const ALL: &'static [Self] = &[SafetySwitch::On, SafetySwitch::Off];
-    fn name(self) -> &'static str {
-        match self {
-            SafetySwitch::On => "on",
-            SafetySwitch::Off => "off",
-        }
-    }
-    fn help(self) -> &'static str {
-        match self {
-            SafetySwitch::On => {
-                "Every robot filters its commands (where robots have a size and a sensor), \
-                 and a follower that comes back rejoins through the governor"
-            }
-            SafetySwitch::Off => "Neither",
-        }
-    }
-}
-
-impl Choice for Topology {
-    const ALL: &'static [Self] = &[Topology::Auto, Topology::Mesh, Topology::Star];
-    fn name(self) -> &'static str {
-        match self {
-            Topology::Auto => "auto",
-            Topology::Mesh => "mesh",
-            Topology::Star => "star",
-        }
-    }
-    fn help(self) -> &'static str {
-        match self {
-            Topology::Auto => "Star above 10 followers or when the sim awaits an outside agent",
-            Topology::Mesh => {
-                "Peers, linked directly after gossip: one hop less, but the links grow with \
-                 the square of the agents"
-            }
-            Topology::Star => {
-                "The monitor's session routes and every agent is its client, one link each"
+            fn help(self) -> &'static str {
+                match self {
+                    $(<$t>::$value => $help,)+
+                }
             }
         }
-    }
+    };
 }
+
+choices!(ClockMode {
+    Lockstep: "lockstep",
+        "Tick k+1 only when every robot answered tick k (or a deadline passed): \
+         deterministic, as fast as the machine allows";
+    Realtime: "realtime", "Wall-clock ticks at Tc; commands apply when they arrive";
+});
+
+choices!(Sched {
+    Realtime: "realtime",
+        "With the realtime clock, SCHED_RR where the host allows it; \
+         the ordinary class otherwise (said once in the log)";
+    Normal: "normal", "The ordinary class, whatever the clock";
+});
+
+choices!(WireFormat {
+    Bincode: "bincode", "Version byte + bincode 2 (compact, the default)";
+    Json: "json", "Plain JSON, readable by generic Zenoh tools";
+});
+
+choices!(SessionMode {
+    Peer: "peer", "Links directly to other peers (no router needed)";
+    Client: "client", "Joins one router, which routes for it";
+    Router: "router", "Routes for its clients and other routers";
+});
+
+choices!(SafetySwitch {
+    On: "on",
+        "Every robot filters its commands (where robots have a size and a sensor), \
+         and a follower that comes back rejoins through the governor";
+    Off: "off", "Neither";
+});
+
+choices!(Topology {
+    Auto: "auto", "Star above 10 followers or when the sim awaits an outside agent";
+    Mesh: "mesh",
+        "Peers, linked directly after gossip: one hop less, but the links grow with \
+         the square of the agents";
+    Star: "star", "The monitor's session routes and every agent is its client, one link each";
+});
 
 /// `formation agent ROLE`, one of [`Role::AGENTS`].
 pub fn agent_role_parser() -> impl TypedValueParser<Value = Role> {

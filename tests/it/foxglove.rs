@@ -24,6 +24,8 @@ const EXE: &str = env!("CARGO_BIN_EXE_formation");
 /// channel's messages (decoded to JSON), and the server times.
 #[derive(Default)]
 struct Seen {
+    /// The subprotocol the server answered with.
+    protocol: Option<String>,
     info: Option<Value>,
     channels: BTreeMap<u64, Value>,
     messages: BTreeMap<String, Vec<Value>>,
@@ -60,20 +62,36 @@ async fn watch(addr: &str, limit: Duration) -> Seen {
 
 /// As [`watch`], subscribing only to the topics `wanted` says.
 async fn watch_some(addr: &str, limit: Duration, wanted: &dyn Fn(&str) -> bool) -> Seen {
+    watch_as("foxglove.sdk.v1", addr, limit, wanted).await
+}
+
+/// As [`watch_some`], a client that offers only `subprotocol`.
+async fn watch_as(
+    subprotocol: &'static str,
+    addr: &str,
+    limit: Duration,
+    wanted: &dyn Fn(&str) -> bool,
+) -> Seen {
     let mut request = format!("ws://{addr}").into_client_request().unwrap();
     request.headers_mut().insert(
         "Sec-WebSocket-Protocol",
-        HeaderValue::from_static("foxglove.sdk.v1"),
+        HeaderValue::from_static(subprotocol),
     );
     let start = Instant::now();
-    let mut ws = loop {
+    let (mut ws, response) = loop {
         match tokio_tungstenite::connect_async(request.clone()).await {
-            Ok((ws, _)) => break ws,
+            Ok(connected) => break connected,
             Err(e) if start.elapsed() > Duration::from_secs(60) => panic!("no server: {e}"),
             Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
         }
     };
-    let mut seen = Seen::default();
+    let mut seen = Seen {
+        protocol: response
+            .headers()
+            .get("sec-websocket-protocol")
+            .map(|v| v.to_str().unwrap().to_string()),
+        ..Seen::default()
+    };
     let mut subscriptions: BTreeMap<u32, u64> = BTreeMap::new();
     let deadline = tokio::time::Instant::now() + limit;
     loop {
@@ -462,8 +480,10 @@ fn a_watch_hears_what_its_clients_read_and_takes_the_next_client() {
     let run = run_with_watch(&addr);
     let (first, second) = runtime().block_on(async {
         let first = watch_some(&addr, Duration::from_millis(1500), &|t| t == "/fleet").await;
-        // It went away: the next one is taken, and sees every channel.
-        let second = watch(&addr, Duration::from_millis(1000)).await;
+        // It went away: the next one is taken, and sees every channel, though
+        // it offers only the protocol's old name (Lichtblick up to 1.21).
+        let old = formation_viz::relay::OLD_NAME;
+        let second = watch_as(old, &addr, Duration::from_millis(1000), &|_| true).await;
         (first, second)
     });
     let plotted = samples_shown(&run.join().unwrap());
@@ -477,5 +497,10 @@ fn a_watch_hears_what_its_clients_read_and_takes_the_next_client() {
         "{plotted} samples for a plot of the fleet (idle {idle})"
     );
     assert!(second.info.is_some(), "the second client was refused");
+    assert_eq!(
+        second.protocol.as_deref(),
+        Some(formation_viz::relay::OLD_NAME)
+    );
+    assert_eq!(first.protocol.as_deref(), Some("foxglove.sdk.v1"));
     assert!(second.messages.get("/scene").is_some_and(|m| !m.is_empty()));
 }

@@ -11,6 +11,7 @@ pub mod logs;
 pub mod pace;
 pub mod playback;
 pub mod raw;
+pub mod relay;
 pub mod ros2;
 pub mod scene;
 pub mod schema;

@@ -3,6 +3,7 @@
 //!
 //! A slow viewer never holds the caller up: the SDK queues each client's
 //! messages (at most [`BACKLOG`]) and drops the oldest when the queue is full.
+//! Clients reach it through a [`Relay`], which older apps need.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -10,6 +11,7 @@ use std::sync::Arc;
 use foxglove::websocket::{Capability, ServerListener};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, WebSocketServer};
 
+use crate::relay::Relay;
 use crate::scene::ChannelMessage;
 
 /// Errors of the Foxglove view.
@@ -50,6 +52,8 @@ pub struct LiveServer {
     addr: String,
     /// The last time told to the viewers.
     time_sent: Option<u64>,
+    /// What clients connect to.
+    _relay: Relay,
 }
 
 /// HOST:PORT split, with a clear error.
@@ -78,10 +82,19 @@ impl LiveServer {
         range: Option<(u64, u64)>,
     ) -> Result<LiveServer, VizError> {
         let (host, port) = split_addr(addr)?;
+        let cannot = |e: &dyn std::fmt::Display| VizError::Start {
+            addr: addr.to_string(),
+            reason: e.to_string(),
+        };
+        let public = tokio::net::TcpListener::bind((host.as_str(), port))
+            .await
+            .map_err(|e| cannot(&e))?;
+        let port = public.local_addr().map_err(|e| cannot(&e))?.port();
         let ctx = Context::new();
+        // The SDK's own server, on loopback behind the relay.
         let mut server = WebSocketServer::new()
             .name(name)
-            .bind(host.clone(), port)
+            .bind("127.0.0.1", 0)
             .context(&ctx)
             .message_backlog_size(BACKLOG)
             .capabilities([Capability::Time].into_iter().chain(extra.iter().copied()));
@@ -91,17 +104,15 @@ impl LiveServer {
         if let Some((start, end)) = range {
             server = server.playback_time_range(start, end);
         }
-        let handle = server.start().await.map_err(|e| VizError::Start {
-            addr: addr.to_string(),
-            reason: e.to_string(),
-        })?;
-        let addr = format!("{host}:{}", handle.port());
+        let handle = server.start().await.map_err(|e| cannot(&e))?;
+        let relay = Relay::start(public, ([127, 0, 0, 1], handle.port()).into());
         Ok(LiveServer {
             ctx,
             handle: Some(handle),
             channels: HashMap::new(),
-            addr,
+            addr: format!("{host}:{port}"),
             time_sent: None,
+            _relay: relay,
         })
     }
 
