@@ -18,6 +18,9 @@ pub const NEW_NAME: &str = "foxglove.sdk.v1";
 /// The longest handshake head a relay reads before it gives up on a peer.
 const MAX_HEAD: usize = 16 * 1024;
 
+/// How long a peer has to send its handshake head.
+const HEAD_TIME: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// The header that names the subprotocols.
 const HEADER: &str = "sec-websocket-protocol";
 
@@ -86,8 +89,15 @@ impl Drop for Relay {
     }
 }
 
-/// Reads up to the end of an HTTP head: the head, and what came after it.
+/// Reads up to the end of an HTTP head within [`HEAD_TIME`]: the head, and
+/// what came after it.
 async fn read_head(s: &mut TcpStream) -> std::io::Result<(String, Vec<u8>)> {
+    tokio::time::timeout(HEAD_TIME, read_head_now(s))
+        .await
+        .map_err(|_| bad("no head within 10 s"))?
+}
+
+async fn read_head_now(s: &mut TcpStream) -> std::io::Result<(String, Vec<u8>)> {
     let mut buf = Vec::with_capacity(1024);
     let mut chunk = [0u8; 1024];
     loop {
