@@ -5,7 +5,7 @@ app shows, and at the end takes a screenshot. Needs Chromium and
 `pip install websockets`; the app is a directory of static files (Lichtblick's
 `yarn web:build:prod` writes web/.webpack).
 
-usage: app.py APP_DIR WS_URL LAYOUT.json SECONDS OUT_PREFIX
+usage: [GC=0] app.py APP_DIR WS_URL LAYOUT.json SECONDS OUT_PREFIX
 writes OUT_PREFIX.json (heap samples, alerts, panels), OUT_PREFIX.png (half
 way) and OUT_PREFIX.end.png (the problems list at the end)
 """
@@ -193,8 +193,10 @@ async def drive(app_url, layout, seconds, out):
             mid_shot = False
             while True:
                 t = time.time() - started
-                # What the tab holds, not the garbage it has yet to collect.
-                await tab.call("HeapProfiler.collectGarbage")
+                # What the tab holds, not the garbage it has yet to collect
+                # (GC=0 leaves the tab's collector alone).
+                if os.environ.get("GC", "1") != "0":
+                    await tab.call("HeapProfiler.collectGarbage")
                 metrics = {m["name"]: m["value"] for m in (await tab.call("Performance.getMetrics"))["metrics"]}
                 samples.append(
                     {

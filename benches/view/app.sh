@@ -1,10 +1,11 @@
 #!/bin/bash
-# A live watch in a real app: a live watch of SC (wedge-100 by default)
-# realtime on one session for DUR seconds (300) with Lichtblick's web build in
+# A live watch in a real app: SC (wedge-100 by default) in real time on one
+# session for DUR seconds (300) with Lichtblick's web build in
 # headless Chromium on the fleet layout the watch writes for SC (app.py). APP=
 # the built app's directory (Lichtblick: `yarn web:build:prod`, web/.webpack);
 # TC= a control period for the fleet; OUT= where the run, the app's samples and
-# its screenshot go. Needs Chromium and `pip install websockets`.
+# its screenshot go; GC=0 does not force the tab's garbage collection before each
+# heap reading. Needs Chromium and `pip install websockets`.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 B=${FORMATION:-$here/../../target/release/formation}
