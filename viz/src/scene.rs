@@ -935,8 +935,9 @@ impl FleetScene {
         }
     }
 
-    /// A paced watch's picture: each body once, in its robot's frame, where
-    /// `/tf` moves it (again when its colour changes); the trails when due,
+    /// A paced watch's picture: each body in its robot's frame, where `/tf`
+    /// moves it, when its colour changes and again with the trails, for a
+    /// client that came later (or subscribed again); the trails when due,
     /// thinned in a large fleet; the nominal positions, rays and estimates
     /// of the robots shown in detail ([`FleetScene::in_detail`]).
     fn paced_scene(&mut self, poses: &[Pose], time_ns: u64, trails: bool) -> SceneUpdate {
@@ -951,7 +952,7 @@ impl FleetScene {
         let mut entities = Vec::new();
         for (i, drawn) in bodies.iter_mut().enumerate() {
             let present = self.present(i);
-            if *drawn != Some(present) {
+            if *drawn != Some(present) || trails {
                 *drawn = Some(present);
                 entities.push(self.body(i, &Pose::default(), robot_frame(i), time_ns));
             }
@@ -1257,7 +1258,8 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_paced_scene_sends_each_body_once_locked_to_its_frame_and_details_the_plotted() {
+    fn a_paced_scene_sends_each_body_locked_to_its_frame_again_each_second_and_details_the_plotted()
+    {
         let s = Scenario::paper();
         let mut view = FleetScene::new(Fleet::default(), &s)
             .paced(Pace::display(10.0).unwrap())
@@ -1314,6 +1316,18 @@ pub(crate) mod tests {
                 .collect::<Vec<_>>(),
             ["robot/1"]
         );
+        // With the trails, a second on, every body again: a client that
+        // came since sees the robots.
+        for k in 21..=100 {
+            view.sample(&Key::Truth, &Payload::Truth(truth(&s, k)), &mut out);
+        }
+        let again = scenes(&out)
+            .into_iter()
+            .find(|u| ids(u).iter().any(|id| id.starts_with("trail/")))
+            .expect("the trails a second on");
+        for i in 0..3 {
+            assert!(ids(&again).contains(&format!("robot/{i}")), "robot {i}");
+        }
         // Raw keys of follower 1 are not sent; those of robot 0 are.
         let wheels = |robot| {
             Payload::Wheels(formation_wire::msg::Wheels {
