@@ -217,7 +217,7 @@ pub struct AgentFlags {
     pub report: bool,
     /// What every agent of the fleet agrees on.
     #[command(flatten)]
-    pub fleet_config: FleetFlags,
+    pub fleet_flags: FleetFlags,
     /// How this agent's session links.
     #[command(flatten)]
     pub net: NetFlags,
@@ -382,7 +382,7 @@ impl From<AgentFlags> for AgentConfig {
             seed: f.seed,
             standby: f.standby,
             report: f.report,
-            fleet_config: f.fleet_config.into(),
+            fleet_config: f.fleet_flags.into(),
             net: f.net.into(),
         }
     }

@@ -17,10 +17,10 @@ use formation_wire::keys::{DEFAULT_FLEET, Fleet, Key, Role, Who};
 use formation_wire::protocol::Payload;
 
 use formation_runtime::bus::NetConfig;
-
-use crate::flags::NetFlags;
 use formation_runtime::tap::{Heard, Tap};
 use formation_runtime::tools::{self, KeyFilter, Replayer};
+
+use crate::flags::NetFlags;
 
 /// Samples held between the network and the disk (about 10 s of a
 /// 100-follower fleet); beyond it they are dropped and counted by key.

@@ -15,8 +15,6 @@ use formation_leader::pairs::ControllerKind;
 use formation_runtime::ClockMode;
 use formation_runtime::bus::NetConfig;
 use formation_runtime::fleet::agent::FleetConfig;
-
-use crate::flags::{FleetFlags, choice};
 use formation_runtime::fleet::process::{Logs, Proc, Signal};
 use formation_runtime::fleet::{
     Finished, FleetPlan, Hub, Launch, LiveFleet, LocalHub, RuntimeFigures, Topology, fleet_of,
@@ -24,6 +22,8 @@ use formation_runtime::fleet::{
 use formation_runtime::hops::{Event, HopTrace, TickChains};
 use formation_sim::report::Report;
 use formation_wire::keys::Role;
+
+use crate::flags::{FleetFlags, choice};
 
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -124,22 +124,23 @@ async fn start_face(
 /// first in `main`, before any thread is made ([`formation_runtime::sched`]).
 pub fn enter_sched(args: &RunArgs) {
     if !args.processes {
-        let realtime = args.fleet_config().clock == ClockMode::Realtime;
-        formation_runtime::sched::enter_and_say(args.fleet_config().sched, realtime);
+        let realtime = args.fleet_flags.clock == ClockMode::Realtime;
+        formation_runtime::sched::enter_and_say(args.fleet_flags.sched, realtime);
     }
 }
 
 pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
-    if args.fleet_config().ros2.cmd_vel.is_some() {
+    let config = args.fleet_config();
+    if config.ros2.cmd_vel.is_some() {
         anyhow::bail!(
             "--ros2-cmd-vel drives one ROS 2 base with one robot's commands: run that robot \
              as `formation agent robot --id I --ros2-cmd-vel TOPIC` beside the others"
         );
     }
-    let s = args.fleet_config().scenario()?;
+    let s = config.scenario()?;
     args.display.pace()?;
     // A bad rules file is one error before any fleet starts.
-    args.fleet_config().net_rules(&s)?;
+    config.net_rules(&s)?;
     let launch = if args.processes {
         Launch::Processes {
             exe: std::env::current_exe().context("cannot find the formation executable")?,
@@ -171,7 +172,7 @@ pub async fn run(args: RunArgs, logs: LogTap) -> Result<()> {
         _ => None,
     };
     let ros2 = match (args.ros2, &tools) {
-        (true, Some(tools)) => Some([tools.clone(), args.fleet_config().ros2.open().await?]),
+        (true, Some(tools)) => Some([tools.clone(), config.ros2.open().await?]),
         _ => None,
     };
     let mut traces = Vec::new();
@@ -285,7 +286,7 @@ async fn run_law(
     let face = match on.ros2 {
         Some(r) => {
             fleet_config.await_roles.push(Role::Ros2);
-            Some(start_face(r, s, &fleet, &args.fleet_config().ros2).await?)
+            Some(start_face(r, s, &fleet, &fleet_config.ros2).await?)
         }
         None => None,
     };
@@ -335,12 +336,12 @@ async fn run_law(
         account = Some((c, path.clone(), Account::of(&finished.sent(), &recorded)));
     }
     let fig = finished.figures();
-    if args.fleet_config().clock == ClockMode::Realtime {
+    if args.fleet_flags.clock == ClockMode::Realtime {
         let robots = finished.scenario.followers() + 1;
         if let Some(warning) = fig.overload(robots, finished.scenario.tc, args.one_session) {
             eprintln!("{warning}");
         }
-    } else if let Some(warning) = fig.lockstep_drift(args.fleet_config().deadline_ms) {
+    } else if let Some(warning) = fig.lockstep_drift(args.fleet_flags.deadline_ms) {
         eprintln!("{warning}");
     }
     Ok((finished, fig, account))

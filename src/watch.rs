@@ -6,13 +6,13 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use formation_runtime::bus::NetConfig;
-
-use crate::flags::NetFlags;
 use formation_runtime::watch::{self, Running};
 use formation_sim::scenario::Scenario;
 use formation_viz::logs::LogTap;
 use formation_viz::pace::Pace;
 use formation_wire::keys::{DEFAULT_FLEET, Fleet};
+
+use crate::flags::NetFlags;
 
 #[derive(clap::Args)]
 pub struct WatchArgs {

@@ -123,7 +123,10 @@ fn bad(why: &str) -> std::io::Error {
 
 async fn relay(mut client: TcpStream, server: SocketAddr) -> std::io::Result<()> {
     client.set_nodelay(true)?;
-    let (request, early) = read_head(&mut client).await?;
+    let (request, early) = read_head(&mut client).await.inspect_err(|why| {
+        // A peer that is no WebSocket client: said, as the SDK's server says its refusals.
+        tracing::info!("refused a Foxglove connection: {why}");
+    })?;
     let (request, renamed) = rename_request(&request);
     let mut upstream = TcpStream::connect(server).await?;
     upstream.set_nodelay(true)?;
