@@ -179,7 +179,7 @@ pub struct FleetFlags {
     pub startup_s: u64,
     /// Injected network impairments (what every agent receives).
     #[command(flatten)]
-    pub netem: ImpairFlags,
+    pub impair: ImpairFlags,
     /// The sim also waits for these roles (`<fleet>/alive/<role>/0`) before the
     /// first tick, so that they miss nothing: `monitor`, `recorder`.
     #[arg(long = "await", value_name = "ROLE")]
@@ -364,7 +364,7 @@ impl From<FleetFlags> for FleetConfig {
             safety: f.safety,
             tc: f.tc,
             startup_s: f.startup_s,
-            netem: f.netem.into(),
+            impair: f.impair.into(),
             await_roles: f.await_roles,
             ros2: f.ros2.into(),
             rules: None,
@@ -518,7 +518,7 @@ mod tests {
             (ClockMode::Realtime, Sched::Normal, Some(SafetySwitch::Off))
         );
         assert_eq!(a.net.mode, Some(SessionMode::Client));
-        assert_eq!(f.netem.net_loss, Some(0.05));
+        assert_eq!(f.impair.net_loss, Some(0.05));
         assert_eq!(f.ros2.cmd_vel.as_deref(), Some("/cmd_vel"));
         assert!(f.ros2.twist);
     }

@@ -4,7 +4,9 @@
 use std::sync::Mutex;
 
 use anyhow::{Context, Result};
+use formation_runtime::impair::{NetRules, check_matches_something, lockstep_unapplied};
 use formation_sim::{report::run_batch, trace::Trace};
+use formation_wire::impair::Links;
 use indicatif::ProgressBar;
 
 use crate::output::{Controllers, MetricsOutput, controllers, progress_bar, seeds, write_traces};
@@ -35,6 +37,10 @@ pub(crate) struct SimulateArgs {
     /// `[safety] enabled` and `rejoin`).
     #[arg(long, value_parser = crate::flags::choice::<formation_runtime::fleet::agent::SafetySwitch>())]
     safety: Option<formation_runtime::fleet::agent::SafetySwitch>,
+    /// Impairments as the agents inject them, in simulation time as a
+    /// lockstep run has them: the same seed gives the same numbers as `run`.
+    #[command(flatten)]
+    impair: crate::flags::ImpairFlags,
     #[command(flatten)]
     output: MetricsOutput,
 }
@@ -50,6 +56,7 @@ pub(crate) fn simulate(args: SimulateArgs) -> Result<()> {
         scenario = scenario.with_generated_followers(q as usize);
     }
     formation_runtime::fleet::agent::SafetySwitch::apply(args.safety, &mut scenario);
+    let links = lockstep_links(&args.impair, scenario.followers() + 1)?;
     let controllers = controllers(args.controller);
     let seeds = seeds(args.seed, args.runs);
     let bar = if seeds.len() > 1 {
@@ -70,7 +77,9 @@ pub(crate) fn simulate(args: SimulateArgs) -> Result<()> {
         Some(_) => Some(&mut keep),
         None => None,
     };
-    let report = run_batch(&scenario, &controllers, &seeds, keep, &|| bar.inc(1));
+    let report = run_batch(&scenario, &controllers, &seeds, &links, keep, &|| {
+        bar.inc(1)
+    });
     bar.finish_and_clear();
     if let Some(e) = write_error.into_inner().expect("not poisoned") {
         return Err(e);
@@ -90,12 +99,32 @@ pub(crate) fn simulate(args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// The links `flags` impair in a lockstep fleet of `robots`, warning of
+/// those that lockstep leaves alone.
+fn lockstep_links(flags: &crate::flags::ImpairFlags, robots: usize) -> Result<Links> {
+    let rules = NetRules::from_args(&flags.clone().into())?;
+    check_matches_something(&rules, robots)?;
+    let unapplied = lockstep_unapplied(&rules, robots);
+    if let Some(first) = unapplied.first() {
+        tracing::warn!(
+            "simulate impairs commands and views only, as lockstep does; {} other keys stay unimpaired, e.g. {first}",
+            unapplied.len()
+        );
+    }
+    Ok(rules.links(robots, true))
+}
+
 /// `simulate` of robots that drive to goals (`circle-N`, `swap-2`): no leader,
 /// so no law to choose, no estimate and no followers to print.
 fn simulate_goals(mut goals: formation_sim::goals::Goals, args: &SimulateArgs) -> Result<()> {
-    if args.controller.is_some() || args.followers.is_some() || args.output.out.is_some() {
+    let impaired = !NetRules::from_args(&args.impair.clone().into())?.is_empty();
+    if args.controller.is_some()
+        || args.followers.is_some()
+        || args.output.out.is_some()
+        || impaired
+    {
         anyhow::bail!(
-            "{} has no leader: --controller, --followers and --out do not apply",
+            "{} has no leader: --controller, --followers, --out and --net-* do not apply",
             args.scenario
         );
     }

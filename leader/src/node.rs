@@ -9,11 +9,10 @@ use std::time::{Duration, Instant};
 
 use formation_robot::kinematics::Limits;
 use formation_wire::geometry::Twist;
-use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Role, Selector, Who};
 use formation_wire::msg::{Command, Estimate, RobotId, Tick, View};
 use formation_wire::protocol::{
-    Departures, DropReason, Input, Node, Notice, Outbox, Output, PRESENCE_GRACE, Payload,
+    Departures, DropReason, Input, Late, Node, Notice, Outbox, Output, PRESENCE_GRACE, Payload,
     Publication, SIM_GONE_ENDS_THE_RUN, Silence, Subscription,
 };
 
@@ -35,9 +34,6 @@ pub struct LeaderNodeConfig {
     pub gone_after_misses: u32,
     /// Wall-clock ticks: a tick overtaken by a later one is run at once.
     pub realtime: bool,
-    /// Lockstep: each robot's injected view impairment (index = robot id),
-    /// drawn once per tick from the stream the sim draws the view's delay from.
-    pub view_nets: Vec<Option<NetChannel>>,
     /// Start as a hot standby of the leader of the same parent.
     pub standby: bool,
     /// Robot 0 steered from outside ([`Input::Drive`]) instead of by the
@@ -77,43 +73,23 @@ struct Standby {
     gone_at: Option<Instant>,
 }
 
-/// The views received for one tick, who was heard (a view lost to an
-/// injected impairment is heard but not used), the parent's command when
+/// The views received for one tick, who was heard (a view that will never
+/// come, [`Late::Never`], is heard but not used), the parent's command when
 /// the parent is a follower, and when the first of them came.
 struct Pending {
     views: Vec<View>,
     /// Index = member slot: a lookup, not a search, so a tick costs O(children).
     heard: Vec<bool>,
     heard_count: usize,
+    parent_heard: bool,
     parent_command: Option<Twist>,
     first: Instant,
-}
-
-/// Lockstep: the injected loss and duplication of one robot's views.
-struct ViewLink {
-    channel: NetChannel,
-    next: Tick,
-}
-
-impl ViewLink {
-    /// The fate of the view of `tick`: one draw per tick, ticks without a view
-    /// included, so that the stream stays in step with the sim's.
-    fn fate(&mut self, tick: Tick) -> Fate {
-        let mut fate = self.channel.fate();
-        while self.next < tick {
-            fate = self.channel.fate();
-            self.next += 1;
-        }
-        self.next = tick + 1;
-        fate
-    }
 }
 
 /// The leader's node. It runs a tick once every member it has not seen leave
 /// has been heard, once a later tick overtook it (realtime), or past its
 /// deadline. It drops stale, duplicate, mismatched and unknown views under
-/// their reason, and applies injected loss and duplication of views in
-/// lockstep. A follower whose token is gone for longer than a grace on the wall
+/// their reason. A follower whose token is gone for longer than a grace on the wall
 /// clock is not waited for nor commanded; one that comes back restarts from the
 /// triangle. It ends on the sim's end clock or when the sim has been gone for long.
 ///
@@ -133,7 +109,6 @@ pub struct LeaderNode {
     deadline: Duration,
     gone_after_misses: u32,
     realtime: bool,
-    links: Vec<Option<ViewLink>>,
     /// The parent, when it is a follower: its commands are the children's uL.
     commanded_parent: Option<RobotId>,
     /// The parent's last command, held through a tick that brought none.
@@ -169,13 +144,6 @@ pub struct LeaderNode {
 impl LeaderNode {
     /// A node that has not started.
     pub fn new(cfg: LeaderNodeConfig) -> LeaderNode {
-        let links = cfg
-            .view_nets
-            .into_iter()
-            .map(|c| c.map(|channel| ViewLink { channel, next: 0 }))
-            .chain(std::iter::repeat_with(|| None))
-            .take(cfg.robots)
-            .collect();
         let commanded_parent = (cfg.pairs.parent != 0).then_some(cfg.pairs.parent);
         LeaderNode {
             pairs: Pairs::new(cfg.pairs),
@@ -186,7 +154,6 @@ impl LeaderNode {
             deadline: cfg.deadline,
             gone_after_misses: cfg.gone_after_misses,
             realtime: cfg.realtime,
-            links,
             step: PairsOutput::default(),
             pending: BTreeMap::new(),
             spare: Vec::new(),
@@ -238,6 +205,7 @@ impl LeaderNode {
                     p.heard.clear();
                     p.heard.resize(members, false);
                     p.heard_count = 0;
+                    p.parent_heard = false;
                     p.parent_command = None;
                     p.first = now;
                     p
@@ -246,6 +214,7 @@ impl LeaderNode {
                     views: Vec::with_capacity(members),
                     heard: vec![false; members],
                     heard_count: 0,
+                    parent_heard: false,
                     parent_command: None,
                     first: now,
                 },
@@ -253,7 +222,7 @@ impl LeaderNode {
         true
     }
 
-    fn on_view(&mut self, now: Instant, key: Key, v: View) {
+    fn on_view(&mut self, now: Instant, key: Key, v: View, late: Late) {
         self.last_view = Some(now);
         let (robot, tick) = (v.robot, v.tick);
         if key != Key::View(robot) {
@@ -285,20 +254,13 @@ impl LeaderNode {
             self.out.notice(Notice::Answering { robot, tick });
             self.presence_changed(robot);
         }
-        let p = self.pending.get_mut(&tick).expect("open");
-        let what = || format!("view of robot {robot} for tick {tick}");
-        match self.links[robot as usize].as_mut().map(|l| l.fate(tick)) {
-            Some(Fate::Lost) => self.out.drop(DropReason::InjectedLoss, what()),
-            Some(Fate::Twice(..)) => {
-                self.out.drop(DropReason::InjectedDuplicate, what());
-                p.views.push(v);
-            }
-            _ => p.views.push(v),
+        if late != Late::Never {
+            self.pending.get_mut(&tick).expect("open").views.push(v);
         }
     }
 
     /// The command of a follower parent: its children's uL for that tick.
-    fn on_parent_command(&mut self, now: Instant, key: Key, c: Command) {
+    fn on_parent_command(&mut self, now: Instant, key: Key, c: Command, late: Late) {
         if key != Key::Cmd(c.robot) || Some(c.robot) != self.commanded_parent {
             self.out.drop(
                 DropReason::KeyMismatch,
@@ -311,14 +273,15 @@ impl LeaderNode {
             return;
         }
         let p = self.pending.get_mut(&c.tick).expect("open");
-        if p.parent_command.is_some() {
+        if p.parent_heard {
             self.out.drop(
                 DropReason::Duplicate,
                 format!("second {} for tick {}", what(), c.tick),
             );
             return;
         }
-        p.parent_command = Some(c.twist);
+        p.parent_heard = true;
+        p.parent_command = (late != Late::Never).then_some(c.twist);
     }
 
     fn on_presence(&mut self, now: Instant, who: Who, up: bool) {
@@ -587,7 +550,7 @@ impl LeaderNode {
                     .filter(|(id, heard)| !**heard && self.is_gone(*id))
                     .count()
             };
-            let parent_heard = p.parent_command.is_some()
+            let parent_heard = p.parent_heard
                 || self
                     .commanded_parent
                     .is_none_or(|parent| self.gone.contains(&parent));
@@ -708,14 +671,17 @@ impl Node for LeaderNode {
             Input::Sample {
                 key,
                 payload: Payload::View(v),
-            } => self.on_view(now, key, v),
+                late,
+            } => self.on_view(now, key, v, late),
             Input::Sample {
                 key,
                 payload: Payload::Command(c),
-            } => self.on_parent_command(now, key, c),
+                late,
+            } => self.on_parent_command(now, key, c, late),
             Input::Sample {
                 key,
                 payload: Payload::Estimate(e),
+                ..
             } => self.on_estimate(key, e),
             Input::Sample {
                 payload: Payload::Clock(c),
@@ -779,7 +745,6 @@ mod tests {
             deadline: Duration::from_millis(50),
             gone_after_misses: 0,
             realtime,
-            view_nets: Vec::new(),
             standby: false,
             steered: None,
         })
@@ -1102,6 +1067,51 @@ mod tests {
     /// members' views and robot 1's command, waits for that command too, and
     /// commands the children only.
     #[test]
+    fn a_view_that_never_comes_is_heard_and_not_used() {
+        let t0 = Instant::now();
+        let run = |lost: bool| {
+            let mut n = node(false);
+            n.start(t0);
+            n.poll_output();
+            n.handle(t0, view(0, 0));
+            n.handle(t0, view(0, 1));
+            if lost {
+                let Input::Sample { key, payload, .. } = view(0, 2) else {
+                    unreachable!("a sample");
+                };
+                let late = Late::Never;
+                n.handle(t0, Input::Sample { key, payload, late });
+            } else {
+                n.handle_timeout(ms(t0, 50));
+            }
+            let outs: Vec<Output> = std::iter::from_fn(|| n.poll_output()).collect();
+            let past = outs
+                .iter()
+                .any(|o| matches!(o, Output::Notice(Notice::PastDeadline { .. })));
+            let commands: Vec<Output> = outs
+                .into_iter()
+                .filter(|o| {
+                    matches!(
+                        o,
+                        Output::Publish {
+                            payload: Payload::Command(_),
+                            ..
+                        }
+                    )
+                })
+                .collect();
+            (commands, past)
+        };
+        let (lost, on_time) = (run(true), run(false));
+        assert_eq!(lost.0.len(), 3, "the tick ran at once");
+        assert_eq!(lost.0, on_time.0, "as if at its deadline without the view");
+        assert!(
+            !lost.1 && on_time.1,
+            "no deadline passed for a view that was lost"
+        );
+    }
+
+    #[test]
     fn a_follower_parents_node_waits_for_the_parents_command() {
         let mut pairs = config();
         pairs.parent = 1;
@@ -1114,7 +1124,6 @@ mod tests {
             deadline: Duration::from_millis(50),
             gone_after_misses: 0,
             realtime: false,
-            view_nets: Vec::new(),
             standby: false,
             steered: None,
         });

@@ -302,7 +302,7 @@ fn simulate<'py>(
         let mut traces = Vec::new();
         let mut keep = |t: &Trace| traces.push(Series::of(t));
         let keep: Option<&mut (dyn FnMut(&Trace) + Send)> = trace.then_some(&mut keep);
-        let report = run_batch(&s, &controllers, &seeds, keep, &|| {});
+        let report = run_batch(&s, &controllers, &seeds, &Default::default(), keep, &|| {});
         (report, traces)
     });
     let out = json_to_py(py, &report.to_json())?;

@@ -11,11 +11,10 @@ use crate::kinematics::Limits;
 use crate::link::CommandLink;
 use crate::safety::SafetyConfig;
 use formation_wire::geometry::Twist;
-use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::msg::{CameraFrame, Clock, Command, RobotId, Tick};
 use formation_wire::protocol::{
-    Alive, DropReason, Input, LEAVE_GRACE, Node, NodeError, Notice, Outbox, Output, Payload,
+    Alive, DropReason, Input, LEAVE_GRACE, Late, Node, NodeError, Notice, Outbox, Output, Payload,
     Publication, SIM_GONE_ENDS_THE_RUN, StopEvent, Subscription,
 };
 
@@ -44,9 +43,6 @@ pub struct RobotNodeConfig {
     /// it, and its own when it has followers. It is ready once all are seen,
     /// and leaves after them.
     pub leaders: Vec<Who>,
-    /// Lockstep: the injected impairment of this robot's command key, applied
-    /// in simulation time.
-    pub command_net: Option<NetChannel>,
     /// The safety filter between its commands and its wheels, if it runs one.
     pub safety: Option<SafetyConfig>,
 }
@@ -78,7 +74,8 @@ pub struct RobotStats {
 }
 
 /// A robot's node. Its command link carries the scenario's delay and, in
-/// lockstep, the injected one in simulation time. It drops what it cannot use
+/// lockstep, how late a command came (applied from that sub-step on, or
+/// never). It drops what it cannot use
 /// under a [`DropReason`]; it stops itself when commands time out, in ticks, and
 /// in realtime also on a watchdog of wall time, so that it stops when the frames
 /// stop too. It declares itself only once it sees its leader nodes (its
@@ -99,6 +96,8 @@ pub struct RobotNode {
     /// The tick and velocity of the last wheel report, where the safety
     /// filter changed the command: the next view tells it.
     applied: Option<(Tick, Twist)>,
+    /// Lockstep: the last tick answered; a second copy of its command is not.
+    answered: Option<Tick>,
     sim_gone: Option<Instant>,
     stats: RobotStats,
     out: Outbox,
@@ -121,6 +120,7 @@ impl RobotNode {
             last_command: None,
             stopped: true,
             applied: None,
+            answered: None,
             sim_gone: None,
             out: Outbox::default(),
         }
@@ -179,7 +179,7 @@ impl RobotNode {
         }
     }
 
-    fn on_command(&mut self, now: Instant, cmd: Command) {
+    fn on_command(&mut self, now: Instant, cmd: Command, late: Late) {
         let id = self.cfg.id;
         if let Some((tick, at)) = self.frame_at
             && cmd.tick == tick
@@ -203,24 +203,14 @@ impl RobotNode {
             );
             return;
         }
-        match self.cfg.command_net.as_mut().map(NetChannel::fate) {
-            None => self.link.send(cmd, tick),
-            Some(fate) => {
-                let seq = cmd.seq;
-                match fate {
-                    Fate::Lost => self
-                        .out
-                        .drop(DropReason::InjectedLoss, format!("command seq {seq}")),
-                    Fate::Twice(..) => self
-                        .out
-                        .drop(DropReason::InjectedDuplicate, format!("command seq {seq}")),
-                    Fate::Once(_) => {}
-                }
-                for delay in fate.delays() {
-                    let substeps = (delay / self.cfg.tc * f64::from(self.cfg.substeps)).round();
-                    self.link.send_after(cmd, tick, substeps as u64);
-                }
+        match late {
+            Late::OnTime => self.link.send(cmd, tick),
+            Late::By(delay) => {
+                let substeps =
+                    (delay.as_secs_f64() / self.cfg.tc * f64::from(self.cfg.substeps)).round();
+                self.link.send_after(cmd, tick, substeps as u64);
             }
+            Late::Never => {}
         }
         while let Some((c, substep)) = self.link.arrival(tick) {
             match self.robot.on_command(&c, tick, substep) {
@@ -252,8 +242,11 @@ impl RobotNode {
                 }
             }
         }
-        // Lockstep: the answer to this tick. Realtime: apply at once.
-        if self.cfg.realtime || cmd.tick == tick {
+        // Lockstep: the answer to this tick, once. Realtime: apply at once.
+        if self.cfg.realtime {
+            self.report(now, tick);
+        } else if cmd.tick == tick && self.answered != Some(tick) {
+            self.answered = Some(tick);
             self.report(now, tick);
         }
     }
@@ -349,13 +342,13 @@ impl Node for RobotNode {
 
     fn handle(&mut self, now: Instant, input: Input) {
         match input {
-            Input::Sample { key, payload } => {
+            Input::Sample { key, payload, late } => {
                 if self.phase != Phase::Running {
                     return;
                 }
                 match (key, payload) {
                     (Key::Camera(_), Payload::CameraFrame(frame)) => self.on_camera(now, frame),
-                    (Key::Cmd(_), Payload::Command(cmd)) => self.on_command(now, cmd),
+                    (Key::Cmd(_), Payload::Command(cmd)) => self.on_command(now, cmd, late),
                     (Key::Clock, Payload::Clock(Clock { tick, .. })) if tick >= self.cfg.ticks => {
                         self.end(now)
                     }
@@ -442,7 +435,6 @@ mod tests {
             realtime,
             startup: Duration::from_secs(1),
             leaders: vec![Who::leader()],
-            command_net: None,
             safety: None,
         }
     }
@@ -552,6 +544,64 @@ mod tests {
         assert_eq!((w[0].tick, w[0].twist), (0, Twist::new(0.2, 0.1)));
         let l = &node.stats().latency_us;
         assert_eq!((l.count(), l.max()), (1, 1000));
+    }
+
+    fn late(input: Input, late: Late) -> Input {
+        let Input::Sample { key, payload, .. } = input else {
+            unreachable!("a sample");
+        };
+        Input::Sample { key, payload, late }
+    }
+
+    #[test]
+    fn a_late_command_applies_from_its_substep_a_lost_one_never_and_each_tick_is_answered_once() {
+        let t0 = Instant::now();
+        let mut node = running(false, t0);
+        // 3 ms of a 10 ms period of 10 sub-steps: from sub-step 3.
+        node.handle(t0, frame(0, 1));
+        outputs(&mut node);
+        node.handle(t0, late(cmd(0, 1, 1), Late::By(Duration::from_millis(3))));
+        node.handle(t0, late(cmd(0, 1, 1), Late::By(Duration::from_millis(5))));
+        let outs = outputs(&mut node);
+        let w = wheels(&outs);
+        assert_eq!(w.len(), 1, "the second copy answers nothing");
+        assert_eq!((w[0].twist, w[0].from_substep), (Twist::new(0.2, 0.1), 3));
+        assert_eq!(
+            drops(&outs),
+            [DropReason::Stale],
+            "the second copy is a stale one"
+        );
+        // Lost: the tick is answered, at the velocity held.
+        node.handle(t0, frame(1, 1));
+        outputs(&mut node);
+        let mut lost = cmd(1, 2, 1);
+        if let Input::Sample {
+            payload: Payload::Command(c),
+            ..
+        } = &mut lost
+        {
+            c.twist = Twist::new(0.5, 0.0);
+        }
+        node.handle(t0, late(lost, Late::Never));
+        let w = wheels(&outputs(&mut node));
+        assert_eq!(w.len(), 1);
+        assert_eq!((w[0].tick, w[0].twist), (1, Twist::new(0.2, 0.1)));
+        // Later than a period: it comes in the next tick, part-way through.
+        node.handle(t0, frame(2, 1));
+        outputs(&mut node);
+        node.handle(t0, late(cmd(2, 3, 1), Late::By(Duration::from_millis(14))));
+        let w = wheels(&outputs(&mut node));
+        assert_eq!(
+            (w[0].tick, w[0].twist),
+            (2, Twist::new(0.2, 0.1)),
+            "not yet"
+        );
+        node.handle(t0, frame(3, 1));
+        outputs(&mut node);
+        node.handle(t0, cmd(3, 4, 1));
+        let w = wheels(&outputs(&mut node));
+        assert_eq!(w.len(), 1);
+        assert_eq!(w[0].from_substep, 0, "the tick's own command came on time");
     }
 
     #[test]

@@ -9,8 +9,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use formation_wire::codec::{self, Format};
+use formation_wire::impair::{Impaired, Links};
 use formation_wire::keys::{Fleet, Key, Selector, Who};
-use formation_wire::protocol::{DropReason, Payload};
+use formation_wire::protocol::{DropReason, Input, Late, Node, Payload};
 
 use crate::error::{Result, RuntimeError};
 use crate::hops::HopTrace;
@@ -557,11 +558,10 @@ pub struct Bus {
     pub unread: Arc<Mutex<BTreeMap<String, u64>>>,
     /// The agent's name, for the log.
     pub agent: String,
-    /// The injected impairments this agent applies to what it receives.
-    pub net: Arc<NetRules>,
-    /// Wall-clock impairment (realtime); in lockstep the agents apply `net` in
-    /// simulation time themselves.
-    delay_inbound: bool,
+    /// The links whose impairment this agent applies to what it receives.
+    links: Links,
+    /// On the wall clock (realtime), else in simulation time.
+    realtime: bool,
     /// Publishers let Zenoh batch (see [`Bus::batched`]).
     batched: bool,
     /// Where its drivers record their hops ([`Bus::traced`]), if anywhere.
@@ -598,8 +598,8 @@ impl Bus {
             sent: Arc::default(),
             unread: Arc::default(),
             agent: agent.into(),
-            net: Arc::new(NetRules::none()),
-            delay_inbound: false,
+            links: Links::default(),
+            realtime: false,
             batched: false,
             hops: None,
         })
@@ -622,12 +622,17 @@ impl Bus {
         self
     }
 
-    /// Applies `net` to what this agent receives: on the wall clock if
-    /// `realtime`, else left to the agent in simulation time.
-    pub fn impaired(mut self, net: NetRules, realtime: bool) -> Bus {
-        self.delay_inbound = realtime && !net.is_empty();
-        self.net = Arc::new(net);
+    /// Applies `net` to what this agent's nodes receive in a fleet of
+    /// `robots`: on the wall clock if `realtime`, else in simulation time.
+    pub fn impaired(mut self, net: &NetRules, robots: usize, realtime: bool) -> Bus {
+        self.links = net.links(robots, !realtime);
+        self.realtime = realtime;
         self
+    }
+
+    /// `node` behind the impairment of what it reads ([`Bus::impaired`]).
+    pub fn behind<N: Node>(&self, node: N) -> Impaired<N> {
+        Impaired::new(node, &self.links, self.realtime)
     }
 
     /// A publisher on `key` of samples in `encoding`. `must_arrive` blocks
@@ -680,11 +685,6 @@ impl Bus {
         Ok(tap)
     }
 
-    /// Whether the driver impairs what this agent receives on the wall clock.
-    pub fn impaired_inbound(&self) -> bool {
-        self.delay_inbound
-    }
-
     /// Declares `who` alive under `<fleet>/alive/<role>/<id>` until dropped.
     pub async fn alive(&self, who: &Who) -> Result<zenoh::liveliness::LivelinessToken> {
         let key = self.fleet.key(&Key::Alive(who.clone()));
@@ -704,6 +704,24 @@ impl Bus {
             &sample.encoding().to_string(),
             &payload,
         )
+    }
+
+    /// The input a node is handed for `sample`: decoded, and as late as its
+    /// attachment says (lockstep); `None` after counting why not.
+    pub fn input(&self, sample: &Sample) -> Option<Input> {
+        let (key, payload) = self.decode(sample)?;
+        let late = match sample.attachment() {
+            None => Late::OnTime,
+            Some(bytes) => match Late::from_attachment(&bytes.to_bytes()) {
+                Some(late) => late,
+                None => {
+                    let detail = format!("{}: an attachment that says no lateness", key.relative());
+                    self.drop(DropReason::Malformed, &detail);
+                    return None;
+                }
+            },
+        };
+        Some(Input::Sample { key, payload, late })
     }
 
     /// [`Bus::decode`] of a sample a [`Tap`] heard.

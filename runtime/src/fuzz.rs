@@ -17,6 +17,7 @@ pub fn net_rules(text: &str) {
     let Ok(rules) = NetRules::parse(text, "fuzz.toml") else {
         return;
     };
+    let links = rules.links(4, false);
     for key in Key::data_keys(4) {
         let relative = key.relative();
         if let Some(imp) = rules.impairment(&relative) {
@@ -24,7 +25,7 @@ pub fn net_rules(text: &str) {
                 imp.validate().is_ok(),
                 "{relative}: an invalid {imp:?} accepted"
             );
-            assert!(rules.channel(&relative).is_some());
+            assert_eq!(links.impairment(&key), Some(imp), "{relative}");
         }
     }
 }

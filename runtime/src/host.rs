@@ -101,13 +101,14 @@ impl HostAgent<'_> {
                     .into_iter()
                     .map(|n| FleetNode::Robot(Box::new(n))),
             )
+            .map(|n| self.sim.bus.behind(n))
             .collect();
         let mut set = NodeSet::new(nodes);
         let notices = drive(self.sim.bus, &mut set).await?;
         let mut sim = SimStats::default();
         let mut robots = Vec::new();
         for node in set.into_nodes() {
-            match node {
+            match node.into_node() {
                 FleetNode::Sim(n) => sim = n.into_stats(),
                 FleetNode::Robot(n) => robots.push(*n),
                 FleetNode::Leader(_) => {}

@@ -1,11 +1,10 @@
 //! Injected delay, jitter, loss and duplication for the agents: the `--net-*`
-//! flags, the TOML rules per key expression, and in realtime the receive queue
-//! that holds each sample for its drawn delay without blocking the agent's loop.
-//! The draws are [`formation_wire::impair`]'s; lockstep applies them in sim time.
+//! flags and the TOML rules per key expression, made into the [`Links`] of a
+//! fleet that [`formation_wire::impair::Impaired`] applies in front of every node.
 
 use std::path::{Path, PathBuf};
 
-use formation_wire::impair::{Impairment, NetChannel};
+use formation_wire::impair::{Impairment, Links};
 use formation_wire::keys::Key;
 use serde::Deserialize;
 use zenoh::key_expr::{OwnedKeyExpr, keyexpr};
@@ -190,10 +189,18 @@ impl NetRules {
             .filter(|imp| !imp.is_none())
     }
 
-    /// The seeded channel of link `key` (relative to the fleet), if impaired.
-    pub fn channel(&self, key: &str) -> Option<NetChannel> {
-        self.impairment(key)
-            .map(|imp| NetChannel::new(imp, self.seed, key))
+    /// The impaired links of a fleet of `robots`. Lockstep impairs commands
+    /// and views alone: the nodes that read them know what a late one means
+    /// ([`lockstep_unapplied`] names the rest).
+    pub fn links(&self, robots: usize, lockstep: bool) -> Links {
+        Key::data_keys(robots)
+            .filter(|k| !lockstep || matches!(k, Key::Cmd(_) | Key::View(_)))
+            .fold(Links::new(self.seed), |links, key| {
+                match self.impairment(&key.relative()) {
+                    Some(imp) => links.with(key, imp),
+                    None => links,
+                }
+            })
     }
 }
 
@@ -240,7 +247,7 @@ mod tests {
 
     #[test]
     fn first_matching_rule_wins_then_the_flags() {
-        let dir = std::env::temp_dir().join(format!("formation-netem-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("formation-impair-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("rules.toml");
         std::fs::write(

@@ -40,9 +40,8 @@ pub struct LeaderAgent<'a> {
 impl LeaderAgent<'_> {
     /// The leader node of every parent of the formation tree.
     pub fn nodes(&self) -> Vec<LeaderNode> {
-        let (bus, s) = (self.bus, self.scenario);
+        let s = self.scenario;
         let realtime = self.clock == ClockMode::Realtime;
-        let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
         let tree = s.tree();
         tree.parents()
             .map(|parent| {
@@ -50,7 +49,6 @@ impl LeaderAgent<'_> {
                     realtime,
                     deadline: leader_deadline(self.deadline),
                     gone_after_misses: self.gone_after_misses,
-                    view_nets: view_nets.clone(),
                     standby: self.standby,
                     steered: self.steered().then(|| Steered {
                         limits: s.limits(0),
@@ -69,7 +67,8 @@ impl LeaderAgent<'_> {
     /// Runs the nodes until the end of the run; what they held and missed.
     /// Steered, robot 0 takes its velocity from the ROS 2 topic.
     pub async fn run(&self) -> Result<LeaderOutcome> {
-        let mut set = NodeSet::new(self.nodes());
+        let nodes = self.nodes().into_iter().map(|n| self.bus.behind(n));
+        let mut set = NodeSet::new(nodes.collect());
         let Some(args) = self.ros2.filter(|_| self.steered()) else {
             let notices = drive(self.bus, &mut set).await?;
             return Ok(LeaderOutcome::of(&notices));

@@ -36,22 +36,3 @@ pub enum ClockMode {
     /// Wall-clock ticks at Tc; commands apply when they arrive.
     Realtime,
 }
-
-/// Lockstep: each robot's injected view impairment (index = robot id), which
-/// the sim and the leader nodes apply in simulation time; none in realtime,
-/// where the driver applies every impairment on the wall clock.
-fn lockstep_view_nets(
-    bus: &bus::Bus,
-    robots: usize,
-    clock: ClockMode,
-) -> Vec<Option<formation_wire::impair::NetChannel>> {
-    if clock == ClockMode::Realtime {
-        return Vec::new();
-    }
-    (0..robots as formation_wire::msg::RobotId)
-        .map(|id| {
-            bus.net
-                .channel(&formation_wire::keys::Key::View(id).relative())
-        })
-        .collect()
-}

@@ -1,7 +1,6 @@
 //! A robot agent: the nodes ([`formation_robot::node::RobotNode`]) of one or
-//! more robots on the driver, as one [`NodeSet`] on one session. Robot 0 is
-//! the leader's body. In lockstep each node applies the injected impairment of
-//! its command key itself, in simulation time.
+//! more robots on the driver, each behind the bus's impairment, as one
+//! [`NodeSet`] on one session. Robot 0 is the leader's body.
 
 use formation_wire::latency::Latencies;
 use std::time::Duration;
@@ -9,7 +8,7 @@ use std::time::Duration;
 use formation_robot::node::{RobotNode, RobotNodeConfig};
 use formation_sim::plan::robot_node_config;
 use formation_sim::scenario::Scenario;
-use formation_wire::keys::Key;
+use formation_wire::impair::Impaired;
 use formation_wire::msg::RobotId;
 use formation_wire::nodeset::NodeSet;
 use formation_wire::protocol::{Notice, StopEvent};
@@ -51,20 +50,14 @@ pub struct RobotOutcome {
 impl RobotAgent<'_> {
     /// The nodes of its robots.
     pub fn nodes(&self) -> Vec<RobotNode> {
-        let (bus, s) = (self.bus, self.scenario);
         let realtime = self.clock == ClockMode::Realtime;
         self.ids
             .iter()
             .map(|&id| {
-                let net = bus
-                    .net
-                    .channel(&Key::Cmd(id).relative())
-                    .filter(|_| !realtime);
                 RobotNode::new(RobotNodeConfig {
                     realtime,
                     startup: self.startup,
-                    command_net: net,
-                    ..robot_node_config(s, id)
+                    ..robot_node_config(self.scenario, id)
                 })
             })
             .collect()
@@ -73,10 +66,11 @@ impl RobotAgent<'_> {
     /// Runs until the end clock (and the leader has left); with a ROS 2
     /// base, every command the robot applies goes to it too.
     pub async fn run(&self) -> Result<RobotOutcome> {
-        let mut set = NodeSet::new(self.nodes());
+        let nodes = self.nodes().into_iter().map(|n| self.bus.behind(n));
+        let mut set = NodeSet::new(nodes.collect());
         let Some(args) = self.ros2.filter(|a| a.cmd_vel.is_some()) else {
             let notices = drive(self.bus, &mut set).await?;
-            return Ok(RobotOutcome::of(&notices, set.into_nodes()));
+            return Ok(RobotOutcome::of(&notices, inner(set)));
         };
         let &[robot] = self.ids.as_slice() else {
             return Err(RuntimeError::Config(format!(
@@ -109,13 +103,16 @@ impl RobotAgent<'_> {
             sent.commands,
             sent.zeros
         );
-        Ok(RobotOutcome::of(&notices?, set.into_nodes()))
+        Ok(RobotOutcome::of(&notices?, inner(set)))
     }
 }
 
 impl RobotOutcome {
     /// What `robots` saw of a run, with their stops from the driver's notices.
-    pub fn of(notices: &[(Notice, f64)], robots: Vec<RobotNode>) -> RobotOutcome {
+    pub fn of(
+        notices: &[(Notice, f64)],
+        robots: impl IntoIterator<Item = RobotNode>,
+    ) -> RobotOutcome {
         let stops = notices
             .iter()
             .filter_map(|(notice, at_unix_ms)| match notice {
@@ -140,4 +137,9 @@ impl RobotOutcome {
         }
         outcome
     }
+}
+
+/// The robots' nodes out of their set and their impairment, for their figures.
+fn inner(set: NodeSet<Impaired<RobotNode>>) -> impl Iterator<Item = RobotNode> {
+    set.into_nodes().into_iter().map(Impaired::into_node)
 }

@@ -207,7 +207,6 @@ pub fn grants(s: &Scenario, fleet: &Fleet, members: &[Member]) -> Result<Vec<Gra
             gone_after_misses: 0,
             startup: never,
             awaited: Vec::new(),
-            view_nets: Vec::new(),
         })
     };
     let mut hosted: BTreeMap<RobotId, String> = BTreeMap::new();

@@ -35,9 +35,8 @@ pub struct SimAgent<'a> {
 impl SimAgent<'_> {
     /// The world's node of this run.
     pub fn node(&self) -> SimNode {
-        let (bus, s) = (self.bus, self.scenario);
+        let s = self.scenario;
         let realtime = self.clock == ClockMode::Realtime;
-        let view_nets = crate::lockstep_view_nets(bus, s.followers() + 1, self.clock);
         SimNode::new(SimNodeConfig {
             scenario: s.clone(),
             seed: self.seed,
@@ -50,14 +49,13 @@ impl SimAgent<'_> {
                 .iter()
                 .map(|r| Who::new(r.clone(), 0))
                 .collect(),
-            view_nets,
         })
     }
 
     /// Runs the node until the end of the run; its figures.
     pub async fn run(&self) -> Result<SimStats> {
-        let mut node = self.node();
+        let mut node = self.bus.behind(self.node());
         drive(self.bus, &mut node).await?;
-        Ok(node.into_stats())
+        Ok(node.into_node().into_stats())
     }
 }

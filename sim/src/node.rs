@@ -6,7 +6,6 @@
 use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
-use formation_wire::impair::NetChannel;
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::msg::{CameraFrame, Clock, Tick, Wheels};
@@ -39,10 +38,6 @@ pub struct SimNodeConfig {
     pub gone_after_misses: u32,
     /// Roles to wait for too, e.g. a monitor or a recorder on another host.
     pub awaited: Vec<Who>,
-    /// Lockstep: each robot's injected view delay (index = robot id), a camera
-    /// frame that shows the world as it was, drawn per tick from the stream
-    /// the leader draws the view's loss from.
-    pub view_nets: Vec<Option<NetChannel>>,
 }
 
 /// What the sim saw of a run.
@@ -141,14 +136,7 @@ impl SimNode {
     /// A node that has not started.
     pub fn new(cfg: SimNodeConfig) -> SimNode {
         let s = &cfg.scenario;
-        let depth = cfg
-            .view_nets
-            .iter()
-            .flatten()
-            .map(|c| s.delay_substeps(c.impairment().max_delay() / s.tc) as usize)
-            .max()
-            .unwrap_or(0);
-        let world = World::with_lag_depth(s, cfg.seed, depth);
+        let world = World::new(s, cfg.seed);
         let robots = s.followers() + 1;
         let mut everyone: Vec<Who> = (0..robots as RobotId)
             .map(Who::robot)
@@ -222,15 +210,6 @@ impl SimNode {
             }
             _ => now,
         };
-        for (id, link) in self.cfg.view_nets.iter_mut().enumerate() {
-            if let Some(delay) = link
-                .as_mut()
-                .map(|c| c.fate().delays().next().unwrap_or(0.0))
-            {
-                let lag = s.delay_substeps(delay / s.tc) as usize;
-                self.world.set_camera_lag(id as RobotId, lag);
-            }
-        }
         self.world.cameras(&mut self.spare.frames);
         self.stats.hidden_bearings = self.world.hidden();
         // The camera frames first: they start the tick's chain, while the
@@ -523,6 +502,7 @@ impl Node for SimNode {
             Input::Sample {
                 key,
                 payload: Payload::Wheels(w),
+                ..
             } => self.on_wheels(now, key, w),
             Input::Sample { .. } | Input::Drive(_) => {}
             Input::Presence { who, up } => {
@@ -613,7 +593,6 @@ mod tests {
             startup: Duration::from_secs(1),
             gone_after_misses: 0,
             awaited: vec![Who::new(formation_wire::keys::Role::Monitor, 0)],
-            view_nets: Vec::new(),
         })
     }
 

@@ -1,19 +1,21 @@
-//! The offline simulator: the very nodes the agents run over Zenoh, joined by
-//! an in-process bus ([`OfflineBus`]) that delivers every sample at once, in the
-//! order it was published; its time stands still, so a run is a pure function
-//! of (scenario, seed), unless a robot is hung ([`OfflineBus::with_hung`]): then
-//! the bus jumps to each next deadline, as the agents would wait for it.
+//! The offline simulator: the very nodes the agents run over Zenoh, each
+//! behind the same impairment stage, joined by an in-process bus
+//! ([`OfflineBus`]) that delivers every sample at once, in the order it was
+//! published; its time stands still, so a run is a pure function of (scenario,
+//! seed, links), unless a robot is hung ([`OfflineBus::with_hung`]): then the
+//! bus jumps to each next deadline, as the agents would wait for it.
 
 use std::collections::VecDeque;
 use std::time::Instant;
 
 use formation_leader::{node::LeaderNode, node::LeaderNodeConfig, pairs::ControllerKind};
 use formation_robot::node::RobotNode;
+use formation_wire::impair::{Impaired, Links};
 use formation_wire::keys::{Key, Who};
 use formation_wire::msg::{Command, Estimate, Truth};
 use formation_wire::msg::{RobotId, Tick};
 use formation_wire::nodeset::NodeSet;
-use formation_wire::protocol::{Input, Node, Output, Payload};
+use formation_wire::protocol::{Input, Late, Node, Output, Payload};
 
 use crate::metrics::RunMetrics;
 use crate::node::{SimNode, SimNodeConfig};
@@ -34,18 +36,24 @@ pub struct TickRecord {
     /// Every sample published over tick k, in order, when the bus keeps
     /// them ([`OfflineBus::keeping_samples`]): what a watch would hear.
     pub samples: Vec<(Key, Payload)>,
+    /// Samples the nodes refused over tick k, injected losses and duplicates
+    /// aside (a late command overtaken by the next, a duplicate's copy).
+    pub dropped: u64,
 }
+
+/// A published sample on its way: its key, what it carries, how late it went out.
+type Sent = (Key, Payload, Late);
 
 /// The sim, robots and leader nodes of one run on the in-process bus,
 /// advanced one tick at a time.
 pub struct OfflineBus {
-    sim: SimNode,
-    robots: Vec<RobotNode>,
-    leader: NodeSet<LeaderNode>,
+    sim: Impaired<SimNode>,
+    robots: Vec<Impaired<RobotNode>>,
+    leader: NodeSet<Impaired<LeaderNode>>,
     /// Published, not yet delivered.
-    queue: VecDeque<(Key, Payload)>,
+    queue: VecDeque<Sent>,
     /// This tick's views, delivered to the leader nodes together (kept, empty).
-    views: Vec<(Key, Payload)>,
+    views: Vec<Sent>,
     record: TickRecord,
     /// The bus's instant: offline, time does not pass, unless a robot is hung.
     now: Instant,
@@ -55,6 +63,8 @@ pub struct OfflineBus {
     down: Vec<bool>,
     /// What a robot's node is made from when it is revived.
     scenario: Scenario,
+    /// The impaired links, which a revived robot reads through too.
+    links: Links,
     /// Every agent of the run.
     everyone: Vec<Who>,
     keep_samples: bool,
@@ -64,6 +74,17 @@ impl OfflineBus {
     /// A run of `s` under `controller` and `seed`, at tick 0.
     pub fn new(s: &Scenario, controller: ControllerKind, seed: u64) -> OfflineBus {
         OfflineBus::with_hung(s, controller, seed, &[], 0)
+    }
+
+    /// As [`OfflineBus::new`], every node reading its impaired `links`
+    /// through the stage the agents use, in simulation time.
+    pub fn impaired(
+        s: &Scenario,
+        controller: ControllerKind,
+        seed: u64,
+        links: &Links,
+    ) -> OfflineBus {
+        OfflineBus::build(s, controller, seed, &[], 0, links)
     }
 
     /// Keeps every sample of a tick in its record, for what a watch hears.
@@ -82,6 +103,24 @@ impl OfflineBus {
         hung: &[RobotId],
         gone_after_misses: u32,
     ) -> OfflineBus {
+        OfflineBus::build(
+            s,
+            controller,
+            seed,
+            hung,
+            gone_after_misses,
+            &Links::default(),
+        )
+    }
+
+    fn build(
+        s: &Scenario,
+        controller: ControllerKind,
+        seed: u64,
+        hung: &[RobotId],
+        gone_after_misses: u32,
+        links: &Links,
+    ) -> OfflineBus {
         // The whole fleet runs on this thread: its messages' buffers go round.
         formation_wire::pool::reuse_buffers_on_this_thread();
         let robots = s.followers() + 1;
@@ -93,17 +132,18 @@ impl OfflineBus {
             gone_after_misses,
             startup: OFFLINE_WAIT,
             awaited: Vec::new(),
-            view_nets: Vec::new(),
         });
+        let sim = Impaired::new(sim, links, false);
         let robot_nodes = (0..robots as RobotId)
-            .map(|id| RobotNode::new(robot_node_config(s, id)))
+            .map(|id| Impaired::new(RobotNode::new(robot_node_config(s, id)), links, false))
             .collect();
         let tree = s.tree();
         let leaders = tree.parents().map(|parent| {
-            LeaderNode::new(LeaderNodeConfig {
+            let node = LeaderNode::new(LeaderNodeConfig {
                 gone_after_misses,
                 ..leader_node_config(s, parent, controller)
-            })
+            });
+            Impaired::new(node, links, false)
         });
         let leader = NodeSet::new(leaders.collect());
         // The one reading of a clock offline: an epoch that is never compared
@@ -122,6 +162,7 @@ impl OfflineBus {
                 .collect(),
             down: vec![false; robots],
             scenario: s.clone(),
+            links: links.clone(),
             everyone: Vec::new(),
             keep_samples: false,
         };
@@ -162,7 +203,8 @@ impl OfflineBus {
     /// does: a fresh node, with no command and no proximity frame yet, that
     /// finds every other agent up and then declares itself.
     pub fn revive(&mut self, id: RobotId) {
-        let mut node = RobotNode::new(robot_node_config(&self.scenario, id));
+        let node = RobotNode::new(robot_node_config(&self.scenario, id));
+        let mut node = Impaired::new(node, &self.links, false);
         node.start(self.now);
         for who in self.everyone.iter().filter(|w| **w != Who::robot(id)) {
             let up = Input::Presence {
@@ -199,6 +241,7 @@ impl OfflineBus {
         self.record.commands.clear();
         self.record.estimates.clear();
         self.record.samples.clear();
+        self.record.dropped = 0;
         self.sim.handle_timeout(self.now);
         self.collect(Stage::Sim);
         loop {
@@ -235,19 +278,20 @@ impl OfflineBus {
 
     /// Delivers everything queued, and what that publishes, until the bus is quiet.
     fn deliver(&mut self, wrap: &mut impl FnMut(&mut dyn FnMut())) {
-        while let Some((key, payload)) = self.queue.pop_front() {
+        while let Some((key, payload, late)) = self.queue.pop_front() {
+            let sample = |key, payload| Input::Sample { key, payload, late };
             match key {
                 Key::View(_) => {
                     // Deliver this tick's views (every one queued) in one batch.
                     let batch = &mut self.views;
-                    batch.push((key, payload));
-                    while let Some((Key::View(_), _)) = self.queue.front() {
+                    batch.push((key, payload, late));
+                    while let Some((Key::View(_), _, _)) = self.queue.front() {
                         batch.extend(self.queue.pop_front());
                     }
                     let (leader, now) = (&mut self.leader, self.now);
                     wrap(&mut || {
-                        for (key, payload) in batch.drain(..) {
-                            leader.handle(now, Input::sample(key, payload));
+                        for (key, payload, late) in batch.drain(..) {
+                            leader.handle(now, Input::Sample { key, payload, late });
                         }
                     });
                     self.collect(Stage::Leader);
@@ -258,22 +302,22 @@ impl OfflineBus {
                     if !self.answers(id as usize) {
                         continue;
                     }
-                    self.robots[id as usize].handle(self.now, Input::sample(key, payload));
+                    self.robots[id as usize].handle(self.now, sample(key, payload));
                     self.collect(Stage::Robot(id));
                 }
                 Key::Wheels(_) => {
-                    self.sim.handle(self.now, Input::sample(key, payload));
+                    self.sim.handle(self.now, sample(key, payload));
                     self.collect(Stage::Sim);
                 }
                 Key::Clock => {
                     self.leader
-                        .handle(self.now, Input::sample(Key::Clock, payload.clone()));
+                        .handle(self.now, sample(Key::Clock, payload.clone()));
                     self.collect(Stage::Leader);
                     for id in 0..self.robots.len() {
                         if !self.answers(id) {
                             continue;
                         }
-                        let clock = Input::sample(Key::Clock, payload.clone());
+                        let clock = sample(Key::Clock, payload.clone());
                         self.robots[id].handle(self.now, clock);
                         self.collect(Stage::Robot(id as RobotId));
                     }
@@ -324,10 +368,14 @@ impl OfflineBus {
                 }
                 return;
             };
-            let Output::Publish { key, payload } = out else {
-                // Offline, every sample is valid and everyone stays: nothing
-                // is dropped, and nobody notices anything.
-                continue;
+            let (key, payload, late) = match out {
+                Output::Publish { key, payload, late } => (key, payload, late),
+                Output::Drop { reason, .. } => {
+                    self.record.dropped += u64::from(!reason.is_injected());
+                    continue;
+                }
+                // Offline everyone stays: nobody notices anything.
+                _ => continue,
             };
             if self.keep_samples {
                 self.record.samples.push((key.clone(), payload.clone()));
@@ -337,9 +385,9 @@ impl OfflineBus {
                 Payload::Estimate(e) => self.record.estimates.push(e),
                 Payload::Command(c) => {
                     self.record.commands.push(c);
-                    self.queue.push_back((key, Payload::Command(c)));
+                    self.queue.push_back((key, Payload::Command(c), late));
                 }
-                payload => self.queue.push_back((key, payload)),
+                payload => self.queue.push_back((key, payload, late)),
             }
         }
     }
@@ -355,8 +403,13 @@ enum Stage {
 
 /// Runs a whole scenario offline and records every tick.
 pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
+    run_impaired(s, controller, seed, &Links::default())
+}
+
+/// As [`run`], with `links` impaired (see [`OfflineBus::impaired`]).
+pub fn run_impaired(s: &Scenario, controller: ControllerKind, seed: u64, links: &Links) -> Trace {
     record(
-        OfflineBus::new(s, controller, seed),
+        OfflineBus::impaired(s, controller, seed, links),
         Trace::new(s, controller, seed),
         s.ticks(),
     )
@@ -364,8 +417,19 @@ pub fn run(s: &Scenario, controller: ControllerKind, seed: u64) -> Trace {
 
 /// Runs a whole scenario offline for its metrics alone: no per-tick series.
 pub fn run_metrics(s: &Scenario, controller: ControllerKind, seed: u64) -> RunMetrics {
+    run_metrics_impaired(s, controller, seed, &Links::default())
+}
+
+/// As [`run_metrics`], with `links` impaired.
+pub fn run_metrics_impaired(
+    s: &Scenario,
+    controller: ControllerKind,
+    seed: u64,
+    links: &Links,
+) -> RunMetrics {
     let trace = Trace::streaming(s, controller, seed);
-    record(OfflineBus::new(s, controller, seed), trace, s.ticks()).metrics()
+    let bus = OfflineBus::impaired(s, controller, seed, links);
+    record(bus, trace, s.ticks()).metrics()
 }
 
 /// As [`run`], with robots hung from the start (see [`OfflineBus::with_hung`]).
@@ -387,6 +451,7 @@ fn record(mut lockstep: OfflineBus, mut trace: Trace, ticks: Tick) -> Trace {
             if let (Some(truth), false) = (&tick.truth, tick.estimates.is_empty()) {
                 trace.record(truth, &tick.estimates);
             }
+            trace.count_drops(tick.dropped);
         });
     }
     trace
@@ -576,7 +641,8 @@ mod tests {
         // Per law: contacts over the seeds, the closest centres, and the mean
         // estimate error over followers and seeds.
         let contacts = |s: &Scenario| {
-            let report = crate::report::run_batch(s, &laws, &seeds, None, &|| {});
+            let report =
+                crate::report::run_batch(s, &laws, &seeds, &Links::default(), None, &|| {});
             report
                 .controllers
                 .iter()
@@ -644,7 +710,7 @@ mod tests {
                     }
                 });
             }
-            (trace.metrics(), bus.sim.into_stats())
+            (trace.metrics(), bus.sim.into_node().into_stats())
         };
         let hung = |k| OfflineBus::with_hung(&s, ControllerKind::Switching, 3, &[2], k);
         let (silenced, stats) = run(hung(3), None);

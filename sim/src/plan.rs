@@ -16,7 +16,7 @@ use crate::scenario::Scenario;
 pub const OFFLINE_WAIT: Duration = Duration::from_secs(3600);
 
 /// The configuration of robot `id`'s node in a run of `s`, as an offline
-/// run has it (lockstep, no startup wait, no impairment); an agent sets the
+/// run has it (lockstep, no startup wait); an agent sets the
 /// rest by name: `RobotNodeConfig { realtime, startup, ..robot_node_config(s, id) }`.
 pub fn robot_node_config(s: &Scenario, id: RobotId) -> RobotNodeConfig {
     RobotNodeConfig {
@@ -30,7 +30,6 @@ pub fn robot_node_config(s: &Scenario, id: RobotId) -> RobotNodeConfig {
         realtime: false,
         startup: OFFLINE_WAIT,
         leaders: robot_leaders(s, id),
-        command_net: None,
         safety: s.safety(id),
     }
 }
@@ -65,7 +64,7 @@ pub fn leader_deadline(sim_deadline: Duration) -> Duration {
 
 /// The configuration of the node of `parent`'s leader in a run of `s` under
 /// `controller`, as an offline run has it (lockstep, no deadline reached,
-/// tokens alone decide who is gone, no impairment); an agent sets the rest by
+/// tokens alone decide who is gone); an agent sets the rest by
 /// name: `LeaderNodeConfig { realtime, deadline, ..leader_node_config(s, parent, c) }`.
 pub fn leader_node_config(
     s: &Scenario,
@@ -79,7 +78,6 @@ pub fn leader_node_config(
         deadline: leader_deadline(OFFLINE_WAIT),
         gone_after_misses: 0,
         realtime: false,
-        view_nets: Vec::new(),
         standby: false,
         steered: None,
     }

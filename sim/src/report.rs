@@ -6,11 +6,12 @@ use std::fmt::Write as _;
 use std::io::{self, Write};
 
 use formation_leader::pairs::ControllerKind;
+use formation_wire::impair::Links;
 use rayon::prelude::*;
 use serde_json::{Map, Value, json};
 
 use crate::metrics::{FollowerMetrics, GuardCounts, Pair, RunMetrics, mean_sd, optional_count};
-use crate::offline::{run, run_metrics};
+use crate::offline::{run_impaired, run_metrics_impaired};
 use crate::scenario::Scenario;
 use crate::trace::Trace;
 
@@ -28,11 +29,12 @@ pub struct Report {
 /// Runs every controller on every seed in parallel; `progress` is called once
 /// per finished run. The result does not depend on the order runs finish in.
 /// With `keep`, each run's whole trace is handed to it (`--out`); without,
-/// runs keep no per-tick series.
+/// runs keep no per-tick series. Every run reads `links` impaired.
 pub fn run_batch(
     s: &Scenario,
     controllers: &[ControllerKind],
     seeds: &[u64],
+    links: &Links,
     keep: Option<&mut (dyn FnMut(&Trace) + Send)>,
     progress: &(dyn Fn() + Sync),
 ) -> Report {
@@ -46,11 +48,11 @@ pub fn run_batch(
         .map(|(c, seed)| {
             let m = match &keep {
                 Some(keep) => {
-                    let trace = run(s, *c, *seed);
+                    let trace = run_impaired(s, *c, *seed, links);
                     (keep.lock().expect("a trace consumer panicked"))(&trace);
                     trace.metrics()
                 }
-                None => run_metrics(s, *c, *seed),
+                None => run_metrics_impaired(s, *c, *seed, links),
             };
             progress();
             m
@@ -564,7 +566,7 @@ mod tests {
     fn the_summary_quotes_the_straight_tract_errors_of_both_laws() {
         let s = Scenario::paper().retimed(Some(30.0), None).unwrap();
         let controllers = [ControllerKind::Standard, ControllerKind::Switching];
-        let report = run_batch(&s, &controllers, &[1], None, &|| {});
+        let report = run_batch(&s, &controllers, &[1], &Links::default(), None, &|| {});
         let json = report.to_json();
         let straight = |c: &str| {
             let fs = json["controllers"][c]["followers"].as_array().unwrap();
@@ -582,7 +584,7 @@ mod tests {
         assert!(text.contains("over the 2 followers"), "{text}");
         assert!(report.summary().lines().all(|l| l.len() <= 90), "{text}");
 
-        let one = run_batch(&s, &controllers[..1], &[1], None, &|| {});
+        let one = run_batch(&s, &controllers[..1], &[1], &Links::default(), None, &|| {});
         assert!(one.summary().contains("--controller all"));
     }
 
@@ -592,7 +594,14 @@ mod tests {
             .retimed(Some(4.0), None)
             .unwrap();
         let depth: Vec<usize> = (1..=6).map(|i| s.tree().depth(i)).collect();
-        let report = run_batch(&s, &[ControllerKind::Standard], &[3], None, &|| {});
+        let report = run_batch(
+            &s,
+            &[ControllerKind::Standard],
+            &[3],
+            &Links::default(),
+            None,
+            &|| {},
+        );
         assert_eq!(report.table_for(&s, true), report.table());
         let t = report.table_for(&s, false);
         assert!(t.contains("6 followers"), "{t}");

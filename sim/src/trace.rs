@@ -66,15 +66,22 @@ pub struct Trace {
     touching_now: Vec<(RobotId, RobotId)>,
     by_x: Vec<(f64, f64, RobotId)>,
     det_j_true: Vec<f64>,
+    /// Samples the nodes refused, injected losses and duplicates aside.
+    dropped: u64,
 }
 
 impl Trace {
+    /// Counts `n` samples the nodes refused (not those an impairment made).
+    pub fn count_drops(&mut self, n: u64) {
+        self.dropped += n;
+    }
+
     /// The metrics of the run so far.
     pub fn metrics(&self) -> RunMetrics {
         RunMetrics {
             followers: self.sums.iter().map(FollowerSums::metrics).collect(),
             deadline_misses: 0,
-            messages_dropped: 0,
+            messages_dropped: self.dropped,
             filter_errors: self.filter_errors,
             min_separation: self.min_separation,
             collisions: self.contact.map(|_| self.collisions),
@@ -128,6 +135,7 @@ impl Trace {
             touching_now: Vec::new(),
             by_x: Vec::new(),
             det_j_true: Vec::new(),
+            dropped: 0,
         }
     }
 

@@ -192,12 +192,6 @@ fn gaussian(rng: &mut ChaCha8Rng, var: f64) -> f64 {
 impl World {
     /// The world of `s` with seed `seed`; follower frames are `link.eta_delay` late.
     pub fn new(s: &Scenario, seed: u64) -> World {
-        World::with_lag_depth(s, seed, 0)
-    }
-
-    /// As [`World::new`], keeping `depth` sub-steps of past poses (at least the
-    /// eta delay) so that [`World::set_camera_lag`] can make any frame that late.
-    pub fn with_lag_depth(s: &Scenario, seed: u64, depth: usize) -> World {
         let poses = s.initial_poses();
         let eta_lag = s.delay_substeps(s.link.eta_delay) as usize;
         let camera_lag = (0..poses.len())
@@ -219,7 +213,7 @@ impl World {
                 .map(|id| stream(seed, Source::Camera(id)))
                 .collect(),
             slips: ids.map(|id| stream(seed, Source::Slip(id))).collect(),
-            history: PoseHistory::new(depth.max(eta_lag), &poses),
+            history: PoseHistory::new(eta_lag, &poses),
             camera_lag,
             views: (0..poses.len() as RobotId)
                 .map(|id| s.view_of(id))
@@ -246,17 +240,6 @@ impl World {
             substep_poses: Vec::new(),
             poses,
         }
-    }
-
-    /// From now on, robot `robot`'s camera frames show the world as it was
-    /// `substeps` sub-steps ago (at most the depth the world was made with).
-    pub fn set_camera_lag(&mut self, robot: RobotId, substeps: usize) {
-        self.camera_lag[robot as usize] = substeps.min(self.history.depth);
-    }
-
-    /// How many sub-steps back a camera can look.
-    pub fn lag_depth(&self) -> usize {
-        self.history.depth
     }
 
     /// The tick the world is at.
@@ -290,7 +273,7 @@ impl World {
     /// parent's centre (eta), then each robot sees each of its children's
     /// marker and centre (psi, xi), children in id order; in the paper's
     /// formation the leader sees every follower and each follower the leader.
-    /// A frame that is late (eta delay, [`World::set_camera_lag`]) shows the
+    /// A frame that is late (the eta delay) shows the
     /// world as it was that long ago.
     pub fn cameras(&mut self, frames: &mut Vec<CameraFrame>) {
         frames.clear();
@@ -682,34 +665,6 @@ mod tests {
             "{} vs {expected}",
             etas[4].0
         );
-    }
-
-    #[test]
-    fn a_set_camera_lag_is_the_eta_delay() {
-        let mut s = Scenario::paper();
-        let mut lagged = World::with_lag_depth(&s, 2, 20);
-        lagged.set_camera_lag(1, 13);
-        lagged.set_camera_lag(2, 13);
-        s.link.eta_delay = 1.3;
-        let mut eta = World::new(&s, 2);
-        let u = [
-            act(0, Twist::new(0.3, 0.4), 0),
-            act(1, Twist::new(0.2, -0.5), 0),
-        ];
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        for _ in 0..6 {
-            lagged.cameras(&mut a);
-            eta.cameras(&mut b);
-            assert_eq!(a, b);
-            lagged.advance(&u);
-            eta.advance(&u);
-        }
-        // The leader's own frame can be late too, and a lag is capped at the depth.
-        lagged.set_camera_lag(0, 99);
-        lagged.cameras(&mut a);
-        eta.cameras(&mut b);
-        assert_ne!(a[0], b[0]);
-        assert_eq!(lagged.lag_depth(), 20);
     }
 
     #[test]

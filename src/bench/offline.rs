@@ -86,7 +86,14 @@ pub(super) fn offline_figures(quick: bool) -> Result<Vec<Figure>> {
     let batch_reps = if quick { 2 } else { 10 };
     let batch = || {
         time_ms(batch_reps, || {
-            std::hint::black_box(run_batch(&paper, &controllers, &seeds, None, &|| {}));
+            std::hint::black_box(run_batch(
+                &paper,
+                &controllers,
+                &seeds,
+                &Default::default(),
+                None,
+                &|| {},
+            ));
         })
     };
     let on_all_cores = batch();

@@ -16,6 +16,7 @@ fn json(s: &Scenario, seed: u64) -> String {
         s,
         &[ControllerKind::Standard, ControllerKind::Switching],
         &[seed],
+        &Default::default(),
         None,
         &|| {},
     );

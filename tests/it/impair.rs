@@ -1,5 +1,5 @@
 //! Injected network delay, jitter, loss and duplication: in lockstep
-//! they act in simulation time and reproduce the offline delay study; in
+//! they act in simulation time, as the offline bus applies them; in
 //! realtime they act on the wall clock without blocking the agents.
 
 use std::time::{Duration, Instant};
@@ -13,7 +13,9 @@ use formation_wire::protocol::Payload;
 
 use crate::cli::Scratch;
 use crate::common::formation_ok as formation;
-use crate::zenoh::{close, quiet, runtime, short_scenario, test_bus, watch};
+use crate::zenoh::{
+    assert_run_equals_simulate, close, quiet, runtime, short_scenario, test_bus, watch,
+};
 
 #[test]
 fn zenoh_delay_study_in_lockstep_is_the_offline_study() {
@@ -36,13 +38,47 @@ fn zenoh_delay_study_in_lockstep_is_the_offline_study() {
     );
 }
 
+/// The impairment every impaired run here injects.
+const IMPAIRED: [&str; 10] = [
+    "--net-delay",
+    "15ms",
+    "--net-jitter",
+    "10ms",
+    "--net-loss",
+    "10%",
+    "--net-duplicate",
+    "5%",
+    "--net-seed",
+    "4",
+];
+
+#[test]
+fn an_impaired_lockstep_run_is_its_offline_run_on_any_topology() {
+    let dir = Scratch::new("impair-offline");
+    let scenario = short_scenario(&dir, 6.0);
+    let common = [&["--scenario", scenario.as_str()][..], &IMPAIRED].concat();
+    for topology in [&[][..], &["--one-session"]] {
+        assert_run_equals_simulate(topology, &common, "3", "switching");
+    }
+    // And the impairment is felt: the same run unimpaired is another.
+    let clean = |args: &[&str]| {
+        let o = formation(&[&["simulate", "--json", "--seed", "3"], args].concat());
+        String::from_utf8(o.stdout).unwrap()
+    };
+    assert_ne!(
+        clean(&["--scenario", scenario.as_str()]),
+        clean(&common),
+        "the impairment changed nothing"
+    );
+}
+
 fn impaired_run(
     dir: &Scratch,
     scenario: &str,
     seed: &str,
 ) -> (serde_json::Value, serde_json::Value) {
     let out = dir.0.join(format!("out-{seed}"));
-    let o = formation(&[
+    let run = [
         "run",
         "--scenario",
         scenario,
@@ -51,17 +87,8 @@ fn impaired_run(
         "--json",
         "--out",
         out.to_str().unwrap(),
-        "--net-delay",
-        "15ms",
-        "--net-jitter",
-        "10ms",
-        "--net-loss",
-        "10%",
-        "--net-duplicate",
-        "5%",
-        "--net-seed",
-        seed,
-    ]);
+    ];
+    let o = formation(&[&run[..], &IMPAIRED[..8], &["--net-seed", seed]].concat());
     let runtime: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("runtime.json")).unwrap()).unwrap();
     (serde_json::from_slice(&o.stdout).unwrap(), runtime)
@@ -69,7 +96,7 @@ fn impaired_run(
 
 #[test]
 fn lockstep_impairments_are_seeded_counted_and_survived() {
-    let dir = Scratch::new("netem-lockstep");
+    let dir = Scratch::new("impair-lockstep");
     let scenario = short_scenario(&dir, 10.0);
     let (a, ra) = impaired_run(&dir, &scenario, "4");
     let (b, _) = impaired_run(&dir, &scenario, "4");
@@ -114,7 +141,7 @@ fn camera_frame(tick: u64) -> CameraFrame {
 
 #[test]
 fn realtime_delay_is_wall_clock_and_never_blocks_the_robot() {
-    let dir = Scratch::new("netem-realtime");
+    let dir = Scratch::new("impair-realtime");
     let rules = dir.0.join("rules.toml");
     std::fs::write(
         &rules,

@@ -238,8 +238,12 @@ impl<N: Node> Node for NodeSet<N> {
                 }
                 Some(out) => {
                     match &out {
-                        Output::Publish { key, payload } if self.read_here(key) => {
-                            let sample = Input::sample(key.clone(), payload.clone());
+                        Output::Publish { key, payload, late } if self.read_here(key) => {
+                            let sample = Input::Sample {
+                                key: key.clone(),
+                                payload: payload.clone(),
+                                late: *late,
+                            };
                             self.looped.push_back((sample, i));
                         }
                         Output::Ready(who) => {
@@ -335,13 +339,13 @@ mod tests {
             self.out.push(Output::Ready(Who::robot(self.id)));
         }
         fn handle(&mut self, _: Instant, input: Input) {
-            if let Input::Sample { key, payload } = input {
+            if let Input::Sample { key, payload, .. } = input {
                 self.seen.push(key.clone());
                 if let (Key::Clock, Payload::Clock(c)) = (key, payload) {
-                    self.out.push(Output::Publish {
-                        key: self.says.clone(),
-                        payload: Payload::Clock(c.clone()),
-                    });
+                    self.out.push(Output::publish(
+                        self.says.clone(),
+                        Payload::Clock(c.clone()),
+                    ));
                     if c.tick >= self.until {
                         self.out.push(Output::Done);
                     }

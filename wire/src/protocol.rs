@@ -111,7 +111,7 @@ pub enum DropReason {
     Overflow,
     /// Lost on purpose (`--net-loss`, `--net-rules`).
     InjectedLoss,
-    /// Duplicated on purpose; the copy is counted, the sample still used.
+    /// Duplicated on purpose: counted once, and both copies delivered.
     InjectedDuplicate,
     /// A ROS 2 sample without rmw_zenoh's attachment (rmw_zenoh drops those too).
     NoAttachment,
@@ -192,6 +192,8 @@ pub enum Input {
         key: Key,
         /// What it carries.
         payload: Payload,
+        /// How late it came, in simulation time (lockstep only).
+        late: Late,
     },
     /// A liveliness token appeared (`up`) or went away.
     Presence {
@@ -207,9 +209,64 @@ pub enum Input {
 }
 
 impl Input {
-    /// A sample of `payload` on `key`.
+    /// A sample of `payload` on `key`, on time.
     pub fn sample(key: Key, payload: Payload) -> Input {
-        Input::Sample { key, payload }
+        Input::Sample {
+            key,
+            payload,
+            late: Late::OnTime,
+        }
+    }
+}
+
+/// How late a sample is in simulation time. A lockstep run cannot hold a
+/// sample back (the tick's handshake would wait for it), so an injected
+/// impairment ([`crate::impair::Impaired`]) hands it on at once and says how
+/// late it came; on the wall clock it is held instead, and comes on time.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Late {
+    /// When it was sent.
+    #[default]
+    OnTime,
+    /// This long after it was sent.
+    By(Duration),
+    /// Lost: it never comes, though the tick's handshake counts it as sent.
+    Never,
+}
+
+impl Late {
+    /// This, a further `delay` later.
+    pub fn after(self, delay: Duration) -> Late {
+        match self {
+            Late::Never => Late::Never,
+            _ if delay.is_zero() => self,
+            Late::OnTime => Late::By(delay),
+            Late::By(d) => Late::By(d + delay),
+        }
+    }
+
+    /// How it travels on the wire, as a sample's attachment: none on time,
+    /// else a tag byte (1: late by, 2: never) and the delay's nanoseconds, little-endian.
+    pub fn to_attachment(self) -> Option<[u8; 9]> {
+        let (tag, nanos) = match self {
+            Late::OnTime => return None,
+            Late::By(d) => (1, u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)),
+            Late::Never => (2, 0),
+        };
+        let mut bytes = [tag; 9];
+        bytes[1..].copy_from_slice(&nanos.to_le_bytes());
+        Some(bytes)
+    }
+
+    /// The lateness a sample's attachment says; `None` for bytes that are none.
+    pub fn from_attachment(bytes: &[u8]) -> Option<Late> {
+        let (&tag, nanos) = bytes.split_first()?;
+        let nanos = u64::from_le_bytes(nanos.try_into().ok()?);
+        match (tag, nanos) {
+            (1, n) => Some(Late::By(Duration::from_nanos(n))),
+            (2, 0) => Some(Late::Never),
+            _ => None,
+        }
     }
 }
 
@@ -454,6 +511,9 @@ pub enum Output {
         key: Key,
         /// What to publish.
         payload: Payload,
+        /// How late it goes out, in simulation time (lockstep only): the
+        /// latest of the node's inputs of the same tick.
+        late: Late,
     },
     /// A sample was refused: count it.
     Drop {
@@ -476,6 +536,15 @@ pub enum Output {
 }
 
 impl Output {
+    /// A publication of `payload` on `key`, on time.
+    pub fn publish(key: Key, payload: Payload) -> Output {
+        Output::Publish {
+            key,
+            payload,
+            late: Late::OnTime,
+        }
+    }
+
     /// The reason, if this is a drop.
     pub fn drop_reason(&self) -> Option<DropReason> {
         match self {
@@ -719,7 +788,7 @@ pub struct Outbox(std::collections::VecDeque<Output>);
 impl Outbox {
     /// Queues a publication.
     pub fn publish(&mut self, key: Key, payload: Payload) {
-        self.0.push_back(Output::Publish { key, payload });
+        self.0.push_back(Output::publish(key, payload));
     }
 
     /// Queues a drop.
@@ -748,6 +817,41 @@ impl Outbox {
 
 #[cfg(test)]
 mod tests {
+    use super::Late;
+    use std::time::Duration;
+
+    #[test]
+    fn a_lateness_travels_as_its_attachment_and_nothing_else_is_one() {
+        for late in [
+            Late::By(Duration::from_nanos(1)),
+            Late::By(Duration::from_millis(1300)),
+            Late::Never,
+        ] {
+            let bytes = late.to_attachment().expect("late");
+            assert_eq!(Late::from_attachment(&bytes), Some(late));
+        }
+        assert_eq!(Late::OnTime.to_attachment(), None);
+        for bad in [
+            &[][..],
+            &[1, 2, 3],
+            &[3; 9],
+            &[2, 1, 0, 0, 0, 0, 0, 0, 0],
+            &[1; 10],
+        ] {
+            assert_eq!(Late::from_attachment(bad), None, "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn lateness_adds_up_and_a_loss_stays_lost() {
+        let ms = Duration::from_millis;
+        assert_eq!(Late::OnTime.after(ms(0)), Late::OnTime);
+        assert_eq!(Late::OnTime.after(ms(3)), Late::By(ms(3)));
+        assert_eq!(Late::By(ms(2)).after(ms(3)), Late::By(ms(5)));
+        assert_eq!(Late::Never.after(ms(3)), Late::Never);
+        assert!(Late::OnTime < Late::By(ms(1)) && Late::By(ms(9)) < Late::Never);
+    }
+
     #[test]
     fn a_robot_is_silent_after_the_limit_of_misses_in_a_row_until_it_answers() {
         let mut s = super::Silence::new(3);

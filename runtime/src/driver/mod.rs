@@ -6,12 +6,10 @@
 
 mod publishers;
 
-use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashMap, HashSet};
+use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use formation_wire::impair::{Fate, NetChannel};
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::protocol::{DropReason, Input, Node, Notice, Output, Payload};
 use tokio::sync::mpsc;
@@ -37,30 +35,6 @@ enum Event {
     Side(Input),
     /// A publisher's key gained a reader (see [`publishers`]).
     Gained,
-}
-
-/// A sample held back by an injected delay, in order of release.
-struct Held {
-    at: Instant,
-    seq: u64,
-    sample: Sample,
-}
-
-impl PartialEq for Held {
-    fn eq(&self, other: &Self) -> bool {
-        (self.at, self.seq) == (other.at, other.seq)
-    }
-}
-impl Eq for Held {}
-impl PartialOrd for Held {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Held {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        (self.at, self.seq).cmp(&(other.at, other.seq))
-    }
 }
 
 fn overflow(drops: &Drops, agent: &str, what: &dyn std::fmt::Display) {
@@ -94,14 +68,13 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
     let mut publishers = Publishers::declare(bus, node, &tx).await?;
     let mut notices = Vec::new();
     let mut tokens = HashMap::new();
-    let mut delayed = Delayed::default();
     let mut rec = Recorder::new(&bus.agent, bus.hops.clone());
     node.start(Instant::now());
     'run: loop {
         while let Some(out) = node.poll_output() {
             match out {
-                Output::Publish { key, payload } => {
-                    publishers.put(bus, &rec, &side, key, payload).await?
+                Output::Publish { key, payload, late } => {
+                    publishers.put(bus, &rec, &side, key, payload, late).await?
                 }
                 Output::Drop { reason, detail } => bus.drop(reason, &detail),
                 Output::Notice(notice) => {
@@ -129,13 +102,12 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
         // What is due runs at once: a timer set for now would round up to the
         // timer wheel's next millisecond, a millisecond per lockstep tick.
         let now = Instant::now();
-        if release_due(bus, &rec, node, now, &mut delayed.held) {
+        if timeout_due(&rec, node, now) {
             continue;
         }
         // The node is quiet: what may drop goes now, after what may not.
         publishers.put_later(bus, &rec).await?;
-        let release = delayed.held.peek().map(|Reverse(h)| h.at);
-        let wake = [node.poll_timeout(), release].into_iter().flatten().min();
+        let wake = node.poll_timeout();
         let event = tokio::select! {
             biased;
             event = intake.rx.recv() => event,
@@ -145,11 +117,6 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
         let now = Instant::now();
         rec.woke();
         match event {
-            Some(Event::Sample(sample, arrival)) if bus.impaired_inbound() => {
-                if let Some(sample) = delayed.hold(bus, now, sample) {
-                    feed(bus, &rec, node, now, &sample, arrival.as_ref());
-                }
-            }
             Some(Event::Sample(sample, arrival)) => {
                 feed(bus, &rec, node, now, &sample, arrival.as_ref())
             }
@@ -171,7 +138,7 @@ pub async fn drive_with<N: Node>(bus: &Bus, node: &mut N, mut side: Side) -> Res
         }
         publishers.put_gained(bus, &rec).await?;
         // Serve what is due even while samples keep coming.
-        release_due(bus, &rec, node, now, &mut delayed.held);
+        timeout_due(&rec, node, now);
     }
     drop(tokens);
     // The listeners before the subscriptions: Zenoh checks each subscription's
@@ -281,71 +248,14 @@ impl Intake {
     }
 }
 
-/// Realtime impairment of what a node receives: each key's drawn fates, and
-/// the copies held back until their delay is up.
-#[derive(Default)]
-struct Delayed {
-    held: BinaryHeap<Reverse<Held>>,
-    channels: HashMap<String, Option<NetChannel>>,
-    seq: u64,
-}
-
-impl Delayed {
-    /// Holds each copy of `sample` after its drawn delay (a loss or a
-    /// duplicate counted); the sample back, for at once, when its key is
-    /// not impaired.
-    fn hold(&mut self, bus: &Bus, now: Instant, sample: Sample) -> Option<Sample> {
-        let relative = bus
-            .fleet
-            .relative(sample.key_expr().as_str())
-            .unwrap_or_default()
-            .to_string();
-        let channel = self
-            .channels
-            .entry(relative.clone())
-            .or_insert_with(|| bus.net.channel(&relative));
-        let Some(fate) = channel.as_mut().map(NetChannel::fate) else {
-            return Some(sample);
-        };
-        match fate {
-            Fate::Lost => bus.drop(DropReason::InjectedLoss, &relative),
-            Fate::Twice(..) => bus.drop(DropReason::InjectedDuplicate, &relative),
-            Fate::Once(_) => {}
-        }
-        for delay in fate.delays() {
-            self.seq += 1;
-            let at = now + std::time::Duration::from_secs_f64(delay);
-            self.held.push(Reverse(Held {
-                at,
-                seq: self.seq,
-                sample: sample.clone(),
-            }));
-        }
-        None
-    }
-}
-
-/// Hands `node` the held samples and the timeout that are due by `now`;
-/// whether there were any.
-fn release_due<N: Node>(
-    bus: &Bus,
-    rec: &Recorder,
-    node: &mut N,
-    now: Instant,
-    held: &mut BinaryHeap<Reverse<Held>>,
-) -> bool {
-    let mut any = false;
-    while held.peek().is_some_and(|Reverse(h)| h.at <= now) {
-        let Reverse(h) = held.pop().expect("peeked");
-        feed(bus, rec, node, now, &h.sample, None);
-        any = true;
-    }
+/// Runs the node's timeout if it is due by `now`; whether it was.
+fn timeout_due<N: Node>(rec: &Recorder, node: &mut N, now: Instant) -> bool {
     if node.poll_timeout().is_some_and(|t| t <= now) {
         node.handle_timeout(now);
         rec.timeout(now);
-        any = true;
+        return true;
     }
-    any
+    false
 }
 
 /// Decodes `sample` by its key and hands it to `node` (the bus counts why
@@ -358,9 +268,12 @@ fn feed<N: Node>(
     sample: &Sample,
     arrival: Option<&Arrival>,
 ) {
-    if let Some((key, payload)) = bus.decode(sample) {
-        let tick = rec.on().then(|| (key.clone(), payload.tick()));
-        node.handle(now, Input::Sample { key, payload });
+    if let Some(input) = bus.input(sample) {
+        let tick = match (&input, rec.on()) {
+            (Input::Sample { key, payload, .. }, true) => Some((key.clone(), payload.tick())),
+            _ => None,
+        };
+        node.handle(now, input);
         if let Some((key, tick)) = tick {
             rec.fed(&key, tick, arrival, now);
         }

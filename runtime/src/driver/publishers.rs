@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use formation_wire::keys::Key;
-use formation_wire::protocol::{Node, Payload};
+use formation_wire::protocol::{Late, Node, Payload};
 use tokio::sync::mpsc;
 use zenoh::matching::MatchingStatus;
 use zenoh::pubsub::Publisher;
@@ -30,7 +30,7 @@ struct Entry {
     /// The presence count at which the tables were last asked.
     asked: u64,
     /// The newest sample skipped since the last put, for a reader yet to come.
-    held: Option<Payload>,
+    held: Option<(Payload, Late)>,
     sent: u64,
     skipped: u64,
 }
@@ -63,7 +63,7 @@ pub(super) struct Publishers {
     /// Entries that hold a sample.
     holding: Vec<usize>,
     /// Samples that may drop, to put once the node is quiet ([`Publishers::put_later`]).
-    later: Vec<(usize, Payload)>,
+    later: Vec<(usize, Payload, Late)>,
 }
 
 impl Publishers {
@@ -145,6 +145,7 @@ impl Publishers {
         side: &Side,
         key: Key,
         payload: Payload,
+        late: Late,
     ) -> Result<()> {
         let Some(&i) = self.by_key.get(&key) else {
             return Err(RuntimeError::Publish {
@@ -156,10 +157,10 @@ impl Publishers {
             let _ = tap.try_send((key, payload.clone()));
         }
         if self.entries[i].later {
-            self.later.push((i, payload));
+            self.later.push((i, payload, late));
             return Ok(());
         }
-        self.put_now(bus, rec, i, payload).await
+        self.put_now(bus, rec, i, payload, late).await
     }
 
     /// Puts the samples that may drop, kept since the node last went quiet:
@@ -168,8 +169,8 @@ impl Publishers {
     /// before it encodes a hundred estimates (BENCHMARKS.md).
     pub(super) async fn put_later(&mut self, bus: &Bus, rec: &Recorder) -> Result<()> {
         let mut later = std::mem::take(&mut self.later);
-        for (i, payload) in later.drain(..) {
-            self.put_now(bus, rec, i, payload).await?;
+        for (i, payload, late) in later.drain(..) {
+            self.put_now(bus, rec, i, payload, late).await?;
         }
         self.later = later;
         Ok(())
@@ -181,6 +182,7 @@ impl Publishers {
         rec: &Recorder,
         i: usize,
         payload: Payload,
+        late: Late,
     ) -> Result<()> {
         let entry = &mut self.entries[i];
         if !entry.read.load(Ordering::Acquire) && entry.asked < self.presences {
@@ -197,9 +199,9 @@ impl Publishers {
         }
         if entry.read.load(Ordering::Acquire) {
             entry.held = None;
-            entry.put(bus, rec, &payload).await
+            entry.put(bus, rec, &payload, late).await
         } else {
-            if entry.held.replace(payload).is_none() {
+            if entry.held.replace((payload, late)).is_none() {
                 self.holding.push(i);
             }
             entry.skipped += 1;
@@ -219,9 +221,9 @@ impl Publishers {
                 still.push(i);
                 continue;
             }
-            if let Some(payload) = entry.held.take() {
+            if let Some((payload, late)) = entry.held.take() {
                 entry.skipped -= 1;
-                entry.put(bus, rec, &payload).await?;
+                entry.put(bus, rec, &payload, late).await?;
             }
         }
         self.holding = still;
@@ -255,11 +257,19 @@ impl Publishers {
 }
 
 impl Entry {
-    async fn put(&mut self, bus: &Bus, rec: &Recorder, payload: &Payload) -> Result<()> {
+    async fn put(
+        &mut self,
+        bus: &Bus,
+        rec: &Recorder,
+        payload: &Payload,
+        late: Late,
+    ) -> Result<()> {
         let begun = rec.begin();
         let bytes = payload.encode(bus.format)?;
+        let attachment = late.to_attachment().map(|a| a.to_vec());
         self.publisher
             .put(bytes)
+            .attachment(attachment)
             .await
             .map_err(|e| RuntimeError::Publish {
                 key: self.publisher.key_expr().to_string(),
@@ -304,14 +314,12 @@ mod tests {
                 tick: self.tick,
                 time: self.tick as f64,
             };
-            self.out.push_back(Output::Publish {
-                key: Key::Clock,
-                payload: Payload::Clock(clock),
-            });
-            self.out.push_back(Output::Publish {
-                key: Key::Wheels(2),
-                payload: Payload::Wheels(wheels(2, self.tick)),
-            });
+            self.out
+                .push_back(Output::publish(Key::Clock, Payload::Clock(clock)));
+            self.out.push_back(Output::publish(
+                Key::Wheels(2),
+                Payload::Wheels(wheels(2, self.tick)),
+            ));
         }
     }
 
@@ -398,23 +406,23 @@ mod tests {
             if let Input::Presence { who, up: true } = input
                 && who.role == Role::Monitor
             {
-                self.out.push_back(Output::Publish {
-                    key: Key::Estimate(0),
-                    payload: Payload::Estimate(Default::default()),
-                });
-                self.out.push_back(Output::Publish {
-                    key: Key::Clock,
-                    payload: Payload::Clock(Clock { tick: 0, time: 0.0 }),
-                });
+                self.out.push_back(Output::publish(
+                    Key::Estimate(0),
+                    Payload::Estimate(Default::default()),
+                ));
+                self.out.push_back(Output::publish(
+                    Key::Clock,
+                    Payload::Clock(Clock { tick: 0, time: 0.0 }),
+                ));
                 self.due = Some(now);
             }
         }
         fn handle_timeout(&mut self, _: Instant) {
             self.due = None;
-            self.out.push_back(Output::Publish {
-                key: Key::Clock,
-                payload: Payload::Clock(Clock { tick: 1, time: 1.0 }),
-            });
+            self.out.push_back(Output::publish(
+                Key::Clock,
+                Payload::Clock(Clock { tick: 1, time: 1.0 }),
+            ));
             self.out.push_back(Output::Done);
         }
         fn poll_timeout(&self) -> Option<Instant> {

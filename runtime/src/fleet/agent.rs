@@ -85,7 +85,7 @@ pub struct FleetConfig {
     /// How long to wait for the other agents to come up (s).
     pub startup_s: u64,
     /// Injected network impairments (what every agent receives).
-    pub netem: ImpairConfig,
+    pub impair: ImpairConfig,
     /// The sim also waits for these roles (`<fleet>/alive/<role>/0`) before the
     /// first tick, so that they miss nothing: `monitor`, `recorder`.
     pub await_roles: Vec<Role>,
@@ -112,7 +112,7 @@ impl FleetConfig {
             safety: None,
             tc: None,
             startup_s: 30,
-            netem: ImpairConfig::default(),
+            impair: ImpairConfig::default(),
             await_roles: Vec::new(),
             ros2: crate::ros2::Ros2Config::default(),
             rules: None,
@@ -148,7 +148,7 @@ impl FleetConfig {
     pub fn net_rules(&self, s: &Scenario) -> Result<NetRules> {
         let rules = match &self.rules {
             Some(rules) => rules.clone(),
-            None => NetRules::from_args(&self.netem)?,
+            None => NetRules::from_args(&self.impair)?,
         };
         check_matches_something(&rules, s.followers() + 1)?;
         Ok(rules)
@@ -512,7 +512,7 @@ pub async fn run_agent(
     let whole_fleet = *role == Role::Host && ids.ids().len() == s.followers() + 1;
     let bus = Bus::open(&net, fleet, args.encoding.into(), part.name())
         .await?
-        .impaired(rules, realtime)
+        .impaired(&rules, s.followers() + 1, realtime)
         .batched(realtime || whole_fleet)
         .traced(hops);
     let mut report = AgentReport {

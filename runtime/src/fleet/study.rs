@@ -1,10 +1,13 @@
-//! The delay study through the live agents: each delay, as a fraction of Tc,
-//! is injected on every follower's command and view keys, which in lockstep
-//! the agents apply in simulation time (the offline study's numbers exactly)
-//! and in realtime on the wall clock.
+//! The delay study through the live agents. In lockstep each delay is the
+//! study's own scenario variant (the offline study's numbers exactly); in
+//! realtime it is injected, as a fraction of Tc, on every follower's command
+//! and view keys and held on the wall clock.
 
 use anyhow::{Context, Result, anyhow};
 use formation_leader::pairs::ControllerKind;
+use std::path::PathBuf;
+
+use formation_sim::scenario::Scenario;
 use formation_sim::study::{Study, cases, delay_variants, jobs};
 use formation_wire::impair::Impairment;
 use formation_wire::keys::Key;
@@ -35,6 +38,7 @@ pub fn delay_study(
     let base = formation_sim::registry::load(&z.scenario)?;
     let cases = cases(&delay_variants(&base, delays), controllers);
     let jobs = jobs(&cases, seeds);
+    let variants = VariantFiles::new()?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -48,17 +52,15 @@ pub fn delay_study(
                 .variant
                 .value
                 .expect("a delay variant has its delay");
-            let mut rules = NetRules::none();
-            for f in 1..=base.followers() as RobotId {
-                let imp = Impairment {
-                    delay: delay * base.tc,
-                    ..Default::default()
-                };
-                rules.push(&Key::Cmd(f).relative(), imp)?;
-                rules.push(&Key::View(f).relative(), imp)?;
-            }
+            let (scenario, rules) = match z.clock {
+                ClockMode::Lockstep => (
+                    variants.file(c, &cases[c].variant.scenario)?,
+                    NetRules::none(),
+                ),
+                ClockMode::Realtime => (z.scenario.clone(), injected(&base, delay)?),
+            };
             let run = FleetRun {
-                scenario: z.scenario.clone(),
+                scenario,
                 clock: z.clock,
                 seed,
                 rules,
@@ -85,4 +87,54 @@ pub fn delay_study(
         )
     })?;
     Ok(Study::assemble("delay", &cases, seeds, metrics))
+}
+
+/// `delay` periods injected on every follower's command and view keys.
+fn injected(base: &Scenario, delay: f64) -> Result<NetRules> {
+    let mut rules = NetRules::none();
+    for f in 1..=base.followers() as RobotId {
+        let imp = Impairment {
+            delay: delay * base.tc,
+            ..Default::default()
+        };
+        rules.push(&Key::Cmd(f).relative(), imp)?;
+        rules.push(&Key::View(f).relative(), imp)?;
+    }
+    Ok(rules)
+}
+
+/// The study's scenario variants as files the agents load, in a directory
+/// of their own that goes with the study.
+struct VariantFiles(PathBuf);
+
+impl VariantFiles {
+    fn new() -> Result<VariantFiles> {
+        let dir = std::env::temp_dir().join(format!(
+            "formation-study-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap_or_default()
+                .as_nanos()
+        ));
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot make {}", dir.display()))?;
+        Ok(VariantFiles(dir))
+    }
+
+    /// Case `c`'s scenario, written once; its path.
+    fn file(&self, c: usize, s: &Scenario) -> Result<String> {
+        let path = self.0.join(format!("case-{c}.toml"));
+        if !path.exists() {
+            let text = toml::to_string(s).context("a scenario is a TOML table")?;
+            std::fs::write(&path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        Ok(path.display().to_string())
+    }
+}
+
+impl Drop for VariantFiles {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }

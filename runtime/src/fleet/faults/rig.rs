@@ -136,8 +136,8 @@ impl WallClockRun {
             args.await_roles.push(Role::Recorder);
         }
         if let Some(loss) = extras.loss {
-            args.netem.net_loss = Some(loss);
-            args.netem.net_seed = Some(self.seed);
+            args.impair.net_loss = Some(loss);
+            args.impair.net_seed = Some(self.seed);
         }
         let fleet = self.fleet()?;
         let fleet_name = fleet.name().to_string();

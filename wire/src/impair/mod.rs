@@ -1,11 +1,21 @@
-//! Injected network impairments as pure seeded draws: for each sample on a link,
-//! whether it is lost and after what delay each copy arrives. Realtime applies
-//! them on the wall clock, lockstep in simulation time; both draw from the same
-//! streams, so a seed gives the same drops and delays in either.
+//! Injected network impairments: the seeded draws of each link (whether a
+//! sample is lost, after what delay each copy arrives) and [`Impaired`], the
+//! stage in front of any node that applies them to what it reads: on the wall
+//! clock by holding samples back, in lockstep by saying how late they came.
+//! No node knows about links; the offline bus and the driver use the same stage.
+
+mod stage;
+
+use std::collections::HashMap;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+use crate::keys::Key;
+use crate::protocol::Subscription;
+
+pub use stage::Impaired;
 
 /// What one link does to every sample on it, after `tc netem`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -25,11 +35,6 @@ impl Impairment {
     /// No impairment at all.
     pub fn is_none(&self) -> bool {
         *self == Impairment::default()
-    }
-
-    /// The longest delay a copy can have (s).
-    pub fn max_delay(&self) -> f64 {
-        self.delay + self.jitter
     }
 
     /// Checks the ranges; the message names the offending field.
@@ -87,11 +92,6 @@ impl NetChannel {
         NetChannel { imp, rng }
     }
 
-    /// What it impairs by.
-    pub fn impairment(&self) -> Impairment {
-        self.imp
-    }
-
     /// Draws the fate of the next sample. Every sample takes the same number of
     /// draws, whatever happens to it, so one fate never shifts the next.
     pub fn fate(&mut self) -> Fate {
@@ -110,6 +110,55 @@ impl NetChannel {
     }
 }
 
+/// The impairment of each link a run impairs, by key, and the seed of their draws.
+#[derive(Clone, Debug, Default)]
+pub struct Links {
+    seed: u64,
+    of: Vec<(Key, Impairment)>,
+}
+
+impl Links {
+    /// No link impaired; draws from `seed` once some is.
+    pub fn new(seed: u64) -> Links {
+        Links {
+            seed,
+            of: Vec::new(),
+        }
+    }
+
+    /// These links, and `key` impaired by `imp` (left out if `imp` does nothing).
+    pub fn with(mut self, key: Key, imp: Impairment) -> Links {
+        if !imp.is_none() {
+            self.of.push((key, imp));
+        }
+        self
+    }
+
+    /// Whether no link is impaired.
+    pub fn is_empty(&self) -> bool {
+        self.of.is_empty()
+    }
+
+    /// The impairment of link `key`, if it is impaired.
+    pub fn impairment(&self, key: &Key) -> Option<Impairment> {
+        self.of.iter().find(|(k, _)| k == key).map(|(_, imp)| *imp)
+    }
+
+    /// The channel of each impaired link that one of `subscriptions` reads.
+    fn channels(&self, subscriptions: &[Subscription]) -> HashMap<Key, NetChannel> {
+        self.of
+            .iter()
+            .filter(|(key, _)| subscriptions.iter().any(|s| s.selector.matches(key)))
+            .map(|(key, imp)| {
+                (
+                    key.clone(),
+                    NetChannel::new(*imp, self.seed, &key.relative()),
+                )
+            })
+            .collect()
+    }
+}
+
 /// FNV-1a: a stable hash of a link's name, the same on every build and host.
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
@@ -120,7 +169,6 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
     fn fates(imp: Impairment, seed: u64, link: &str, n: usize) -> Vec<Fate> {
         let mut c = NetChannel::new(imp, seed, link);
         (0..n).map(|_| c.fate()).collect()
