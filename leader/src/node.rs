@@ -645,17 +645,12 @@ impl Node for LeaderNode {
         let root = self.commanded_parent.is_none().then_some(0);
         root.into_iter()
             .chain(self.pairs.config().followers.iter().map(|f| f.robot))
-            .map(|id| Publication {
-                key: Key::Cmd(id),
-                must_arrive: true,
-                looped_back: false,
-            })
-            .chain([Publication {
-                key: Key::Estimate(self.pairs.parent()),
-                // A lockstep run's metrics need every estimate; in realtime it may drop.
-                must_arrive: !self.realtime,
-                looped_back: false,
-            }])
+            .map(|id| Publication::of(Key::Cmd(id), true))
+            // A lockstep run's metrics need every estimate; in realtime it may drop.
+            .chain([Publication::of(
+                Key::Estimate(self.pairs.parent()),
+                !self.realtime,
+            )])
             .collect()
     }
 

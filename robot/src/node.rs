@@ -327,11 +327,7 @@ impl Node for RobotNode {
 
     fn publications(&self) -> Vec<Publication> {
         [Key::View(self.cfg.id), Key::Wheels(self.cfg.id)]
-            .map(|key| Publication {
-                key,
-                must_arrive: true,
-                looped_back: false,
-            })
+            .map(|key| Publication::of(key, true))
             .into()
     }
 

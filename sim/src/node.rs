@@ -477,17 +477,9 @@ impl Node for SimNode {
         [Key::Clock]
             .into_iter()
             .chain((0..self.robots as RobotId).map(Key::Camera))
-            .map(|key| Publication {
-                key,
-                must_arrive: true,
-                looped_back: false,
-            })
+            .map(|key| Publication::of(key, true))
             // Ground truth must arrive for a lockstep run's metrics; in realtime it may drop.
-            .chain([Publication {
-                key: Key::Truth,
-                must_arrive: lockstep,
-                looped_back: false,
-            }])
+            .chain([Publication::of(Key::Truth, lockstep)])
             .collect()
     }
 

@@ -329,11 +329,7 @@ mod tests {
                 .to_vec()
         }
         fn publications(&self) -> Vec<Publication> {
-            vec![Publication {
-                key: self.says.clone(),
-                must_arrive: false,
-                looped_back: false,
-            }]
+            vec![Publication::of(self.says.clone(), false)]
         }
         fn start(&mut self, _: Instant) {
             self.out.push(Output::Ready(Who::robot(self.id)));

@@ -577,6 +577,18 @@ pub struct Publication {
     pub looped_back: bool,
 }
 
+impl Publication {
+    /// `key`, blocking rather than dropping if `must_arrive`; whether it is
+    /// looped back is the node set's to say, not the node's.
+    pub fn of(key: Key, must_arrive: bool) -> Publication {
+        Publication {
+            key,
+            must_arrive,
+            looped_back: false,
+        }
+    }
+}
+
 /// A sans-IO node: one role's protocol, driven by a driver that owns sockets,
 /// timers and the clock (docs/method.md §8).
 pub trait Node {

@@ -343,11 +343,7 @@ mod tests {
         }
         fn publications(&self) -> Vec<Publication> {
             [Key::Clock, Key::Wheels(2)]
-                .map(|key| Publication {
-                    key,
-                    must_arrive: true,
-                    looped_back: false,
-                })
+                .map(|key| Publication::of(key, true))
                 .into()
         }
         fn start(&mut self, _: Instant) {
@@ -392,11 +388,7 @@ mod tests {
         }
         fn publications(&self) -> Vec<Publication> {
             [(Key::Estimate(0), false), (Key::Clock, true)]
-                .map(|(key, must_arrive)| Publication {
-                    key,
-                    must_arrive,
-                    looped_back: false,
-                })
+                .map(|(key, must_arrive)| Publication::of(key, must_arrive))
                 .into()
         }
         fn start(&mut self, _: Instant) {
