@@ -1,12 +1,9 @@
-//! Access control: with deploy/secure/router.json5, agents join the
-//! router as clients with their credentials; a rogue client that publishes on a
-//! robot's command key is refused, so the run's metrics are those of
-//! `formation simulate`, while the same client with the leader's credentials
-//! does change them (the control: it is the ACL that stops the rogue).
-//!
-//! The same configs under the official router, zenohd: `.ci/run`
-//! installs it with deploy/zenohd.sh and sets FORMATION_ZENOHD; those tests are
-//! ignored unless asked for, and fail without it.
+//! Access control: with deploy/secure/router.json5 agents join the router with
+//! their credentials; a rogue client on a robot's command key is refused, so the
+//! run's metrics are `formation simulate`'s, while the same client with the
+//! leader's credentials changes them (the control: the ACL stops the rogue).
+//! The same configs under zenohd (deploy/zenohd.sh, FORMATION_ZENOHD) are the
+//! ignored tests, which fail without it.
 
 use std::process::{Command, Stdio};
 use std::sync::Arc;
