@@ -106,8 +106,8 @@ pub async fn stop(running: Running) -> Result<String> {
     let addr = running.addr().to_string();
     let s = running.stop().await?;
     Ok(format!(
-        "view on ws://{addr}: {} samples shown in {} messages, {} dropped (queue full), {} undecodable",
-        s.samples, s.messages, s.dropped, s.undecodable
+        "view on ws://{addr}: {} samples shown in {} messages, {} dropped (queue full), {} not sent to slow clients, {} undecodable",
+        s.samples, s.messages, s.dropped, s.held_back, s.undecodable
     ))
 }
 

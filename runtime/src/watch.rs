@@ -34,6 +34,8 @@ pub struct WatchStats {
     pub messages: u64,
     /// Samples dropped because the watch's queue was full.
     pub dropped: u64,
+    /// Messages not sent to clients that read slower than the watch sent.
+    pub held_back: u64,
     /// Samples that were no formation payload.
     pub undecodable: u64,
 }
@@ -246,6 +248,7 @@ impl WatchServer {
         }
         tap.close();
         self.stats.dropped += tap.lost().values().sum::<u64>();
+        self.stats.held_back = self.server.held_back();
         self.server.stop().await;
         Ok(self.stats)
     }

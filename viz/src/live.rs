@@ -1,9 +1,9 @@
 //! The Foxglove WebSocket server of a live watch: channels made as their first
 //! frame comes, messages stamped and the server's time set to simulation time.
 //!
-//! A slow viewer never holds the caller up: the SDK queues each client's
-//! messages (at most [`BACKLOG`]) and drops the oldest when the queue is full.
-//! Clients reach it through a [`Relay`], which older apps need.
+//! A slow viewer never holds the caller up: clients reach the server through
+//! a [`Relay`], which queues each one's messages and drops its oldest message
+//! data, counted, when it falls behind ([`crate::relay::Backlog`]).
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -41,7 +41,8 @@ pub enum VizError {
     Recording(String),
 }
 
-/// How many messages a client's queue holds before the oldest go.
+/// How many messages the SDK's queue of a client holds; the relay, which
+/// reads it at once, keeps the client's own ([`crate::relay::BACKLOG`]).
 pub const BACKLOG: usize = 4096;
 
 /// A running Foxglove server.
@@ -53,7 +54,7 @@ pub struct LiveServer {
     /// The last time told to the viewers.
     time_sent: Option<u64>,
     /// What clients connect to.
-    _relay: Relay,
+    relay: Relay,
 }
 
 /// HOST:PORT split, with a clear error.
@@ -112,7 +113,7 @@ impl LiveServer {
             channels: HashMap::new(),
             addr: format!("{host}:{port}"),
             time_sent: None,
-            _relay: relay,
+            relay,
         })
     }
 
@@ -124,6 +125,11 @@ impl LiveServer {
     /// How many viewers are connected.
     pub fn viewers(&self) -> usize {
         self.handle.as_ref().map_or(0, |h| h.client_count())
+    }
+
+    /// Messages not sent to clients that read slower than the server sent.
+    pub fn held_back(&self) -> u64 {
+        self.relay.dropped()
     }
 
     /// Whether some client reads the channel of `topic`.
