@@ -63,10 +63,17 @@ pub fn key(text: &str) {
 
 /// The sample property: the first byte picks a data key and a format, the rest
 /// is the payload; decoding it as the key's type never panics, and what
-/// decodes re-encodes to the same message.
+/// decodes re-encodes to the same message. The same bytes read as a sample's
+/// lateness attachment never panic either, and what reads writes back as itself.
 pub fn sample(bytes: &[u8]) {
     use crate::keys::Key;
-    use crate::protocol::Payload;
+    use crate::protocol::{Late, Payload};
+    if let Some(late) = Late::from_attachment(bytes) {
+        let again = late
+            .to_attachment()
+            .expect("an attachment says some lateness");
+        assert_eq!(&again[..], bytes, "{late:?} does not round-trip");
+    }
     let Some((&pick, payload)) = bytes.split_first() else {
         return;
     };
@@ -323,6 +330,11 @@ mod tests {
             for t in TARGETS {
                 target(t, &bytes);
             }
+        }
+
+        #[test]
+        fn a_lateness_attachment_survives_any_tag_and_delay(tag in 0u8..4, nanos in any::<u64>()) {
+            target("sample", &[&[tag][..], &nanos.to_le_bytes()].concat());
         }
     }
 }
