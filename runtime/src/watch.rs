@@ -44,6 +44,7 @@ pub struct WatchStats {
 pub struct Running {
     stop: oneshot::Sender<()>,
     done: oneshot::Receiver<Result<WatchStats>>,
+    thread: std::thread::JoinHandle<()>,
     heard: Arc<AtomicU64>,
     addr: String,
 }
@@ -93,12 +94,12 @@ pub async fn start(
                 return;
             }
         };
-        rt.block_on(async move {
+        let watched = rt.block_on(async {
             let server = match LiveServer::start(&addr, "formation", &[], None, None).await {
                 Ok(server) => server,
                 Err(e) => {
                     let _ = started_tx.send(Err(e.into()));
-                    return;
+                    return None;
                 }
             };
             let _ = started_tx.send(Ok(server.addr().to_string()));
@@ -110,10 +111,17 @@ pub async fn start(
                 fleet,
                 advertised: None,
             };
-            let _ = done_tx.send(view.watch(&session, &expr, logs, stopped).await);
+            Some(view.watch(&session, &expr, logs, stopped).await)
         });
+        // If this is the session's last handle, dropping it closes the
+        // session, which Zenoh refuses to do inside a current-thread runtime:
+        // it goes first, outside, and then the watch says it is done.
+        drop(session);
+        if let Some(watched) = watched {
+            let _ = done_tx.send(watched);
+        }
     };
-    std::thread::Builder::new()
+    let thread = std::thread::Builder::new()
         .name("watch".into())
         .spawn(thread)
         .map_err(|e| RuntimeError::Config(format!("cannot start the watch's thread: {e}")))?;
@@ -123,6 +131,7 @@ pub async fn start(
     Ok(Running {
         stop,
         done,
+        thread,
         heard,
         addr,
     })
@@ -139,12 +148,18 @@ impl Running {
         self.heard.load(Ordering::Relaxed)
     }
 
-    /// Stops the watch and its server.
+    /// Stops the watch and its server, and waits for its thread to end.
     pub async fn stop(self) -> Result<WatchStats> {
         let _ = self.stop.send(());
-        self.done
+        let failed = || RuntimeError::Config("the watch's thread failed".into());
+        let stats = self.done.await.map_err(|_| failed())?;
+        // What the thread does after it reported (closing its session) may fail too.
+        let thread = self.thread;
+        tokio::task::spawn_blocking(move || thread.join())
             .await
-            .map_err(|_| RuntimeError::Config("the watch's thread failed".into()))?
+            .map_err(|_| failed())?
+            .map_err(|_| failed())?;
+        stats
     }
 }
 
@@ -274,5 +289,41 @@ impl WatchServer {
             }
             _ => self.stats.undecodable += 1,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::NetConfig;
+
+    /// The run that started the watch may close its own handle of the
+    /// session first: the watch's is then the last, and closes the session
+    /// off its current-thread runtime (inside it, Zenoh panics).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_watch_whose_session_handle_is_the_last_stops_cleanly() {
+        let net = NetConfig {
+            listen: vec!["tcp/127.0.0.1:0".into()],
+            no_multicast_scouting: true,
+            ..NetConfig::default()
+        };
+        let session = net.open().await.unwrap();
+        let logs = LogTap::default();
+        let watch = start(
+            "127.0.0.1:0",
+            &Scenario::paper(),
+            None,
+            &session,
+            &logs,
+            Pace::Every,
+        )
+        .await
+        .unwrap();
+        drop(session);
+        let stats = tokio::time::timeout(Duration::from_secs(20), watch.stop())
+            .await
+            .expect("the watch stops in time")
+            .expect("the watch's thread ends well");
+        assert_eq!(stats.undecodable, 0);
     }
 }

@@ -21,8 +21,8 @@ use foxglove::Encode;
 use foxglove::messages::{
     ArrowPrimitive, Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Log,
     Point3, Pose as FgPose, PosesInFrame, Quaternion, SceneEntity, SceneEntityDeletion,
-    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive, log,
-    scene_entity_deletion,
+    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, TriangleListPrimitive, Vector3,
+    line_primitive, log, scene_entity_deletion,
 };
 
 use crate::pace::{Decimated, Pace};
@@ -140,6 +140,22 @@ pub fn robot_frame(i: usize) -> String {
     format!("robot_{i}")
 }
 
+/// The id of the scene entity that draws a large fleet's robots not in detail.
+pub const CROWD: &str = "crowd";
+
+/// A robot's glyph in a crowd: a triangle on the floor, pointing where it
+/// heads, as long as its body.
+fn glyph(p: &Pose, size: f64, out: &mut Vec<Point3>) {
+    let at = |reach: f64, a: f64| {
+        point(
+            p.x + reach * (p.th + a).cos(),
+            p.y + reach * (p.th + a).sin(),
+            0.0,
+        )
+    };
+    out.extend([at(1.2 * size, 0.0), at(size, 2.5), at(size, -2.5)]);
+}
+
 /// How many past positions a trail keeps.
 const TRAIL: usize = 80;
 /// How many ticks of truth are kept to pair with later estimates.
@@ -156,7 +172,8 @@ const KEEP_TRUTHS: usize = 64;
 ///   estimated position with its 2-sigma range along its parent's line of sight;
 /// - `/poses`: `foxglove.PosesInFrame` of the true poses;
 /// - `/tf`: `foxglove.FrameTransforms`, `world` to `robot_<i>` for every robot
-///   and to `fleet` at the fleet's centre, which a 3D panel can follow;
+///   (in a large paced watch, those in detail) and to `fleet` at the fleet's
+///   centre, which a 3D panel can follow;
 /// - `/follower/<i>`: `formation.FollowerPlot`, the numbers a person plots;
 /// - `/fleet`: `formation.FleetPlot`, the same for a fleet of any size at once;
 /// - `/log`: `foxglove.Log`, presence changes, mode switches and agents' logs.
@@ -375,7 +392,9 @@ impl Schemas {
 }
 
 /// `world` to every robot's frame and to the fleet's centre.
-fn frames(poses: &[Pose], time_ns: u64) -> FrameTransforms {
+/// `world` to `fleet` at the fleet's centre, and to the frame of each robot
+/// that is `framed`.
+fn frames(poses: &[Pose], time_ns: u64, framed: &dyn Fn(usize) -> bool) -> FrameTransforms {
     let at = |child: String, x: f64, y: f64, th: f64| {
         let pose = pose_at(x, y, 0.0, th).expect("a pose");
         FrameTransform {
@@ -392,7 +411,7 @@ fn frames(poses: &[Pose], time_ns: u64) -> FrameTransforms {
         .fold((0.0, 0.0), |(x, y), p| (x + p.x, y + p.y));
     let mut transforms = Vec::with_capacity(poses.len() + 1);
     transforms.push(at(FLEET_FRAME.into(), cx / n, cy / n, 0.0));
-    for (i, p) in poses.iter().enumerate() {
+    for (i, p) in poses.iter().enumerate().filter(|(i, _)| framed(*i)) {
         transforms.push(at(robot_frame(i), p.x, p.y, p.th));
     }
     FrameTransforms { transforms }
@@ -703,7 +722,11 @@ impl FleetScene {
         out.push(self.schemas.protobuf(self.topic("scene"), &scene, time_ns));
     }
 
+    /// The true poses and the frames: of every robot, or in a large paced
+    /// watch of those in detail, since the app keeps each frame's history.
     fn frames_and_poses(&self, poses: &[Pose], time_ns: u64, out: &mut Vec<ChannelMessage>) {
+        let crowd = self.pace != Pace::Every && self.large(poses.len());
+        let framed = |i: usize| !crowd || self.in_detail(i as RobotId);
         let in_frame = PosesInFrame {
             timestamp: Some(timestamp(time_ns)),
             frame_id: WORLD_FRAME.into(),
@@ -716,10 +739,11 @@ impl FleetScene {
             self.schemas
                 .protobuf(self.topic("poses"), &in_frame, time_ns),
         );
-        out.push(
-            self.schemas
-                .protobuf(self.topic("tf"), &frames(poses, time_ns), time_ns),
-        );
+        out.push(self.schemas.protobuf(
+            self.topic("tf"),
+            &frames(poses, time_ns, &framed),
+            time_ns,
+        ));
     }
 
     /// An agent came up or went away.
@@ -937,27 +961,44 @@ impl FleetScene {
 
     /// A paced watch's picture: each body in its robot's frame, where `/tf`
     /// moves it, when its colour changes and again with the trails, for a
-    /// client that came later (or subscribed again); the trails when due,
-    /// thinned in a large fleet; the nominal positions, rays and estimates
-    /// of the robots shown in detail ([`FleetScene::in_detail`]).
+    /// client that came later (or subscribed again); in a large fleet, the
+    /// robots not in detail as one crowd of glyphs in the world frame, sent
+    /// every period, since the app keeps every transform of every frame it
+    /// is sent (10 000 a frame) and a thousand frames at a screen's rate
+    /// fill a tab; the trails when due, thinned in a large fleet; the nominal
+    /// positions, rays and estimates of the robots shown in detail
+    /// ([`FleetScene::in_detail`]).
     fn paced_scene(&mut self, poses: &[Pose], time_ns: u64, trails: bool) -> SceneUpdate {
-        // A large fleet is one whose layout does not plot every follower.
-        let large = self
-            .plotted
-            .as_ref()
-            .is_some_and(|p| p.len() + 1 < poses.len());
+        let large = self.large(poses.len());
         let step = trails.then_some(if large { 4 } else { 1 });
         let mut bodies = std::mem::take(&mut self.paced.bodies);
         bodies.resize(poses.len(), None);
         let mut entities = Vec::new();
+        let (mut here, mut gone) = (Vec::new(), Vec::new());
         for (i, drawn) in bodies.iter_mut().enumerate() {
             let present = self.present(i);
-            if *drawn != Some(present) || trails {
+            let detail = self.in_detail(i as RobotId);
+            if large && !detail {
+                let glyphs = if present { &mut here } else { &mut gone };
+                glyph(&poses[i], self.size, glyphs);
+            } else if *drawn != Some(present) || trails {
                 *drawn = Some(present);
                 entities.push(self.body(i, &Pose::default(), robot_frame(i), time_ns));
             }
-            let detail = self.in_detail(i as RobotId);
             self.around(i, poses, time_ns, step, detail, &mut entities);
+        }
+        if large {
+            let mut crowd = self.entity(CROWD.into(), time_ns);
+            for (points, present) in [(here, true), (gone, false)] {
+                if !points.is_empty() {
+                    crowd.triangles.push(TriangleListPrimitive {
+                        points,
+                        color: Some(self.colour_of(1, present)),
+                        ..TriangleListPrimitive::default()
+                    });
+                }
+            }
+            entities.push(crowd);
         }
         self.paced.bodies = bodies;
         SceneUpdate {
@@ -980,8 +1021,17 @@ impl FleetScene {
                 .any(|f| parent(*f).is_some_and(|(p, ..)| p == i))
     }
 
+    /// A large fleet is one whose layout does not plot every follower.
+    fn large(&self, robots: usize) -> bool {
+        self.plotted.as_ref().is_some_and(|p| p.len() + 1 < robots)
+    }
+
     fn colour(&self, i: usize) -> Color {
-        match (i, self.present(i)) {
+        self.colour_of(i, self.present(i))
+    }
+
+    fn colour_of(&self, i: usize, present: bool) -> Color {
+        match (i, present) {
             (_, false) => rgba(0.5, 0.5, 0.5, 0.6),
             (0, true) => rgba(0.85, 0.2, 0.2, 1.0),
             _ => rgba(0.2, 0.45, 0.85, 1.0),
@@ -1258,8 +1308,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_paced_scene_sends_each_body_locked_to_its_frame_again_each_second_and_details_the_plotted()
-    {
+    fn a_paced_scene_locks_the_detailed_bodies_to_their_frames_and_draws_the_rest_as_a_crowd() {
         let s = Scenario::paper();
         let mut view = FleetScene::new(Fleet::default(), &s)
             .paced(Pace::display(10.0).unwrap())
@@ -1282,7 +1331,9 @@ pub(crate) mod tests {
         let ids =
             |u: &SceneUpdate| -> Vec<String> { u.entities.iter().map(|e| e.id.clone()).collect() };
         let first = &sent[0];
-        for i in 0..3 {
+        // Robot 0 and follower 2 in detail (2's parent is 0), follower 1 not:
+        // a glyph in the crowd, in the world frame, and no frame of its own.
+        for i in [0, 2] {
             let body = first
                 .entities
                 .iter()
@@ -1295,27 +1346,42 @@ pub(crate) mod tests {
             let at = body.cubes[0].pose.unwrap().position.unwrap();
             assert!(at.x == 0.0 && at.y == 0.0, "at the origin of its frame");
         }
-        // Robot 0 and follower 2 in detail (2's parent is 0), follower 1 not.
         assert!(ids(first).contains(&"nominal/2".to_string()));
         assert!(!ids(first).contains(&"nominal/1".to_string()));
-        // The bodies went once; the trails wait a second.
+        assert!(!ids(first).contains(&"robot/1".to_string()));
+        let crowd = |u: &SceneUpdate| u.entities.iter().find(|e| e.id == CROWD).cloned().unwrap();
+        let glyphs = &crowd(first).triangles;
+        assert_eq!(glyphs.len(), 1);
+        assert_eq!(glyphs[0].points.len(), 3, "one triangle");
+        let t1 = truth(&s, 0).poses[1];
+        let nose = glyphs[0].points[0];
+        assert!((nose.x - (t1.x + 1.2 * view.size * t1.th.cos())).abs() < 1e-9);
+        let tf = out.iter().find(|f| f.topic == "/tf").unwrap();
+        let framed: Vec<String> = FrameTransforms::decode(tf.data.as_slice())
+            .unwrap()
+            .transforms
+            .into_iter()
+            .map(|t| t.child_frame_id)
+            .collect();
+        assert_eq!(
+            framed,
+            [FLEET_FRAME.to_string(), robot_frame(0), robot_frame(2)]
+        );
+        // The bodies went once, the crowd goes each period; the trails wait a second.
         assert!(
             !ids(&sent[1])
                 .iter()
                 .any(|id| id.starts_with("robot/") || id.starts_with("trail/"))
         );
-        // A robot gone is drawn again, in grey.
+        assert_eq!(crowd(&sent[1]).triangles[0].points.len(), 3);
+        // A robot gone is drawn in grey.
         view.presence(&Who::robot(1), false, &mut out);
         view.sample(&Key::Truth, &Payload::Truth(truth(&s, 20)), &mut out);
         let last = scenes(&out).pop().unwrap();
-        assert_eq!(
-            last.entities
-                .iter()
-                .filter(|e| e.id.starts_with("robot/"))
-                .map(|e| e.id.as_str())
-                .collect::<Vec<_>>(),
-            ["robot/1"]
-        );
+        assert!(!ids(&last).iter().any(|id| id.starts_with("robot/")));
+        let gone = &crowd(&last).triangles;
+        assert_eq!(gone.len(), 1);
+        assert_eq!(gone[0].color, Some(rgba(0.5, 0.5, 0.5, 0.6)));
         // With the trails, a second on, every body again: a client that
         // came since sees the robots.
         for k in 21..=100 {
@@ -1325,7 +1391,7 @@ pub(crate) mod tests {
             .into_iter()
             .find(|u| ids(u).iter().any(|id| id.starts_with("trail/")))
             .expect("the trails a second on");
-        for i in 0..3 {
+        for i in [0, 2] {
             assert!(ids(&again).contains(&format!("robot/{i}")), "robot {i}");
         }
         // Raw keys of follower 1 are not sent; those of robot 0 are.
