@@ -2,6 +2,7 @@
 //! call the library crates and report; no math lives here.
 
 mod bench;
+mod camera;
 mod chaos;
 mod figures;
 mod flags;
@@ -40,6 +41,8 @@ enum Command {
     Study(study::StudyArgs),
     /// Draw the paper's figures (4, 6, 7, 8, 9, 11) from the same runs `simulate` makes.
     Figures(figures::FiguresArgs),
+    /// What one robot's panoramic camera sees at one moment of a run: the image, its blobs, their bearings against the truth.
+    Camera(camera::CameraArgs),
     /// Run the scenario over Zenoh: sim, leader and robots as agents, then the metrics.
     Run(Box<run::RunArgs>),
     /// One agent (sim, leader, a robot or the monitor) in this process, for several hosts.
@@ -92,6 +95,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::simulate(args),
         Command::Study(args) => study::study(args),
         Command::Figures(args) => figures::figures(args),
+        Command::Camera(args) => camera::camera(args),
         Command::Run(args) => {
             run::enter_sched(&args);
             tokio_main(run::run(*args, logs))

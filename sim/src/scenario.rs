@@ -16,6 +16,7 @@ use formation_leader::{
 use formation_robot::camera::FieldOfView;
 use formation_robot::safety::{Margins, SafetyConfig};
 use formation_robot::{camera::PolarGeometry, kinematics::Limits};
+use formation_vision::config::VisionConfig;
 use formation_wire::geometry::{Polar, Pose, Twist};
 use formation_wire::msg::{RobotId, Tick};
 use formation_wire::tree::Tree;
@@ -439,6 +440,11 @@ pub struct Scenario {
     /// The safety filter, where robots have a size and a proximity sensor.
     #[serde(default)]
     pub safety: SafetySpec,
+    /// Every robot's panoramic camera, as its images are rendered and read
+    /// (`formation_vision`); without it, the defaults of
+    /// [`VisionConfig::default`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision: Option<VisionConfig>,
 }
 
 impl Scenario {
@@ -881,7 +887,13 @@ mod tests {
                 "camera[1].robot",
             ),
         ];
-        for (camera, field) in cases {
+        let vision = [
+            ("[vision]\nmodel = \"ring\"\nxi = 0.2\n", "vision.xi"),
+            ("[vision]\nwidth = 3\n", "vision.width"),
+            ("[vision]\nmarker_height = 0.1\n", "vision.marker_height"),
+            ("[vision]\nlens = 1\n", "lens"),
+        ];
+        for (camera, field) in cases.into_iter().chain(vision) {
             let text = format!("{PAPER}\n{camera}");
             let err = Scenario::parse(&text, "test.toml").unwrap_err().to_string();
             assert!(err.contains(field), "error {err:?} does not name {field}");
@@ -895,6 +907,19 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(err.contains("robot.occludes"), "{err}");
+        let ring = format!("{PAPER}\n[vision]\nmodel = \"ring\"\nwidth = 400\nheight = 400\n");
+        let s = Scenario::parse(&ring, "t").unwrap();
+        assert_eq!(s.vision.unwrap().width, 400);
+        let err = Scenario::parse(
+            &format!("{}\n[vision]\n", PAPER.replace("radius = 0.06", "# none")),
+            "t",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("vision") && err.contains("robot.radius"),
+            "{err}"
+        );
         // One robot's camera, and a default for the others.
         let text = format!(
             "{PAPER}\n[[camera]]\nrobot = 0\nfov_deg = 120.0\naxis_deg = 180.0\n\

@@ -19,6 +19,7 @@ mod acl;
 mod fleet;
 mod offline;
 mod view;
+mod vision;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
@@ -33,14 +34,15 @@ pub struct BenchArgs {
     #[arg(long, value_name = "FILE.png")]
     plot: Option<std::path::PathBuf>,
     /// Only the figures of this group: offline, safety, leader, zenoh,
-    /// lockstep, realtime, ros2, acl, memory or view.
+    /// lockstep, realtime, ros2, acl, memory, view or vision.
     #[arg(long, value_name = "GROUP", value_parser = clap::builder::PossibleValuesParser::new(GROUPS))]
     only: Option<String>,
 }
 
 /// The bench's groups of figures, in the order they run.
-const GROUPS: [&str; 10] = [
-    "offline", "safety", "leader", "zenoh", "lockstep", "realtime", "ros2", "acl", "memory", "view",
+const GROUPS: [&str; 11] = [
+    "offline", "safety", "leader", "zenoh", "lockstep", "realtime", "ros2", "acl", "memory",
+    "view", "vision",
 ];
 
 /// One measured figure: the median and the spread of its repetitions.
@@ -201,6 +203,10 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     if want("view") {
         progress("a live watch of a large fleet");
         figures.extend(view::view_figures(quick)?);
+    }
+    if want("vision") {
+        progress("the robots' vision");
+        figures.extend(vision::vision_figures(quick)?);
     }
     in_offline_ticks(&mut figures);
     if args.json {

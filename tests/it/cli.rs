@@ -379,8 +379,9 @@ fn one_sample_recording(version: u8) -> Vec<u8> {
 /// command's `--help` (that is, clap) knows, so they cannot drift from it.
 #[test]
 fn every_flag_the_documentation_names_is_one_clap_knows() {
-    let commands: [&[&str]; 11] = [
+    let commands: [&[&str]; 12] = [
         &["simulate"],
+        &["camera"],
         &["figures"],
         &["study", "delay"],
         &["run"],

@@ -20,4 +20,5 @@ mod record;
 mod ros2;
 mod secure;
 mod trees;
+mod vision;
 mod zenoh;

@@ -235,6 +235,14 @@ impl Scenario {
         if self.robot.proximity_sigma < 0.0 {
             return bad("robot.proximity_sigma", "must be >= 0");
         }
+        if let Some(vision) = &self.vision {
+            let Some(radius) = self.robot.radius else {
+                return bad("vision", "needs robot.radius: a body to draw needs a size");
+            };
+            vision
+                .check(radius, self.d)
+                .map_err(|(field, problem)| (format!("vision.{field}"), problem))?;
+        }
         for (field, x) in [
             ("safety.lookahead", self.safety.lookahead),
             ("safety.gamma", self.safety.gamma),
