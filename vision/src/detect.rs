@@ -264,44 +264,47 @@ impl Detector {
                 ..
             } = self;
             for span in &span_list[s0 as usize..s1 as usize] {
-                let mut open: Option<(usize, u8)> = None;
-                for u in span.0 as usize..=span.1 as usize {
-                    let k = if u < span.1 as usize {
-                        let i = v * w + u;
-                        let [r, g, b] = [data[3 * i], data[3 * i + 1], data[3 * i + 2]];
-                        let (max, min) = (r.max(g).max(b), r.min(g).min(b));
-                        // Most of an image is the world: grey, and not bright.
-                        let class = if max - min < MIN_CHROMA - 8 && min < MARKER_MIN - 8 {
-                            WORLD
-                        } else {
-                            classes[(usize::from(r >> 3) << 10)
-                                | (usize::from(g >> 3) << 5)
-                                | usize::from(b >> 3)]
-                        };
-                        pixel_class[i] = class;
-                        kind(class)
+                let (mut u, end) = (span.0 as usize, span.1 as usize);
+                let class_at = |u: usize| {
+                    let i = 3 * (v * w + u);
+                    let [r, g, b] = [data[i], data[i + 1], data[i + 2]];
+                    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+                    // Most of an image is the world: grey, and not bright.
+                    if max - min < MIN_CHROMA - 8 && min < MARKER_MIN - 8 {
+                        WORLD
                     } else {
-                        0
-                    };
-                    match open {
-                        Some((_, open_kind)) if open_kind == k => {}
-                        _ => {
-                            if let Some((start, open_kind)) = open.take() {
-                                let label = parent.len() as u32;
-                                parent.push(label);
-                                runs.push(Run {
-                                    v: v as u32,
-                                    u0: start as u32,
-                                    u1: u as u32,
-                                    kind: open_kind,
-                                    label,
-                                });
-                            }
-                            if k != 0 {
-                                open = Some((u, k));
-                            }
-                        }
+                        classes[(usize::from(r >> 3) << 10)
+                            | (usize::from(g >> 3) << 5)
+                            | usize::from(b >> 3)]
                     }
+                };
+                while u < end {
+                    let class = class_at(u);
+                    pixel_class[v * w + u] = class;
+                    let k = kind(class);
+                    if k == 0 {
+                        u += 1;
+                        continue;
+                    }
+                    let start = u;
+                    u += 1;
+                    while u < end {
+                        let class = class_at(u);
+                        if kind(class) != k {
+                            break;
+                        }
+                        pixel_class[v * w + u] = class;
+                        u += 1;
+                    }
+                    let label = parent.len() as u32;
+                    parent.push(label);
+                    runs.push(Run {
+                        v: v as u32,
+                        u0: start as u32,
+                        u1: u as u32,
+                        kind: k,
+                        label,
+                    });
                 }
             }
             for r in first..self.runs.len() {

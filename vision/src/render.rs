@@ -63,6 +63,9 @@ pub(crate) struct PixelRay {
     pub t: f32,
     pub db: f32,
     pub dt: f32,
+    /// 1 / db and 1 / dt.
+    pub idb: f32,
+    pub idt: f32,
 }
 
 impl PixelRay {
@@ -112,6 +115,8 @@ pub(crate) fn pixel_rays(camera: &Camera) -> Vec<PixelRay> {
                 t: e.tan() as f32,
                 db: db as f32,
                 dt: (de / (c * c)) as f32,
+                idb: (1.0 / db) as f32,
+                idt: (c * c / de) as f32,
             });
         }
     }
@@ -155,11 +160,20 @@ struct Region {
 }
 
 impl Region {
-    /// Its pixels' indices in an image `w` wide.
-    fn pixels(&self, w: i64) -> impl Iterator<Item = usize> + '_ {
+    /// Its pixels' bytes in an image `w` wide, a range per row and side of a
+    /// strip's seam.
+    fn rows(&self, w: i64) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
         let (u0, u1) = (self.u0, self.u1.min(self.u0 + w));
+        let sides = [
+            (u0.rem_euclid(w), (u0.rem_euclid(w) + u1 - u0).min(w)),
+            (0, (u0.rem_euclid(w) + u1 - u0 - w).max(0)),
+        ];
         (self.v0..self.v1).flat_map(move |v| {
-            (u0..u1).map(move |u| v as usize * w as usize + u.rem_euclid(w) as usize)
+            let row = v as usize * w as usize;
+            sides
+                .into_iter()
+                .filter(|(a, b)| a < b)
+                .map(move |(a, b)| 3 * (row + a as usize)..3 * (row + b as usize))
         })
     }
 }
@@ -178,10 +192,8 @@ pub struct Renderer {
     /// An edge's width (pixels): the pixel's own and the lens's blur.
     edge: f64,
     shapes: Vec<Shape>,
-    /// Per pixel, the frame (twice its count; plus one once noised) that
-    /// last drew it.
-    stamp: Vec<u32>,
-    frame: u32,
+    /// One row's spans of bytes to noise.
+    spans: Vec<std::ops::Range<usize>>,
     /// What this frame's shapes and the last frame's may cover.
     regions: Vec<Region>,
     last: Vec<Region>,
@@ -225,8 +237,7 @@ impl Renderer {
             // ramp of width w over 0.8 w.
             edge: (1.0 + (3.2 * look.blur).powi(2)).sqrt(),
             shapes: Vec::new(),
-            stamp: vec![0; camera.width as usize * camera.height as usize],
-            frame: 0,
+            spans: Vec::new(),
             regions: Vec::new(),
             last: Vec::new(),
         }
@@ -264,11 +275,10 @@ impl Renderer {
         }
         self.shapes
             .sort_unstable_by(|a, b| b.dist().total_cmp(&a.dist()));
-        // Only what shapes may cover changes: it starts clean, is drawn on and
-        // gets fresh noise; what they covered last time goes back to the still
-        // image (the empty one with a noise of its own, drawn once).
-        self.frame += 1;
-        let (dirty, noised) = (2 * self.frame, 2 * self.frame + 1);
+        // Only what shapes may cover changes: what they covered last time goes
+        // back to the still image (the empty one with a noise of its own,
+        // drawn once); what they may cover now starts clean, is drawn on and
+        // gets fresh noise, once a pixel where regions overlap.
         let w = i64::from(self.look.camera.width);
         self.regions.clear();
         for i in 0..self.shapes.len() {
@@ -277,18 +287,10 @@ impl Renderer {
             }
         }
         let image = self.image.data_mut();
-        for r in &self.regions {
-            for i in r.pixels(w) {
-                if self.stamp[i] < dirty {
-                    self.stamp[i] = dirty;
-                    image[3 * i..3 * i + 3].copy_from_slice(&self.clean.data()[3 * i..3 * i + 3]);
-                }
-            }
-        }
-        for r in &self.last {
-            for i in r.pixels(w) {
-                if self.stamp[i] < dirty {
-                    image[3 * i..3 * i + 3].copy_from_slice(&self.still.data()[3 * i..3 * i + 3]);
+        for (regions, from) in [(&self.last, &self.still), (&self.regions, &self.clean)] {
+            for r in regions {
+                for bytes in r.rows(w) {
+                    image[bytes.clone()].copy_from_slice(&from.data()[bytes]);
                 }
             }
         }
@@ -300,15 +302,28 @@ impl Renderer {
         }
         let start = rng.next_u32() as usize % NOISE_SPARE;
         let image = self.image.data_mut();
-        for r in &self.regions {
-            for i in r.pixels(w) {
-                if self.stamp[i] == dirty {
-                    self.stamp[i] = noised;
-                    let noise = &self.noise[start + 3 * i..start + 3 * i + 3];
-                    for (p, n) in image[3 * i..3 * i + 3].iter_mut().zip(noise) {
-                        *p = p.saturating_add_signed(*n);
-                    }
+        let rows = self.regions.iter().map(|r| r.v0).min().unwrap_or(0)
+            ..self.regions.iter().map(|r| r.v1).max().unwrap_or(0);
+        for v in rows {
+            self.spans.clear();
+            for r in self.regions.iter().filter(|r| (r.v0..r.v1).contains(&v)) {
+                self.spans.extend(
+                    r.rows(w)
+                        .filter(|b| b.start / (3 * w as usize) == v as usize),
+                );
+            }
+            self.spans.sort_unstable_by_key(|b| b.start);
+            let mut done = 0;
+            for span in &self.spans {
+                let from = span.start.max(done);
+                if from >= span.end {
+                    continue;
                 }
+                let noise = &self.noise[start + from..start + span.end];
+                for (p, n) in image[from..span.end].iter_mut().zip(noise) {
+                    *p = p.saturating_add_signed(*n);
+                }
+                done = span.end;
             }
         }
         std::mem::swap(&mut self.last, &mut self.regions);
@@ -382,6 +397,8 @@ impl Renderer {
     fn draw(&mut self, shape: &Shape, region: Region) {
         let w = i64::from(self.look.camera.width);
         let (h, b, edge) = (self.look.mount_height, self.look.bodies, self.edge);
+        let inv_edge = 1.0 / edge;
+        let (top_over_far, r2) = (h > b.height, b.radius * b.radius);
         let data = self.image.data_mut();
         for v in region.v0..region.v1 {
             for col in region.u0..region.u1 {
@@ -405,19 +422,22 @@ impl Renderer {
                             continue;
                         }
                         let across = b.radius - side.abs();
-                        let cb =
-                            (across / (ahead * f64::from(ray.db) * edge) + 0.5).clamp(0.0, 1.0);
+                        let inv_ahead = 1.0 / ahead;
+                        let cb = (across * inv_ahead * f64::from(ray.idb) * inv_edge + 0.5)
+                            .clamp(0.0, 1.0);
                         if cb == 0.0 {
                             continue;
                         }
-                        let depth = (b.radius * b.radius - side * side).max(0.0).sqrt();
+                        let depth = (r2 - side * side).max(0.0).sqrt();
                         let (near, far) = (ahead - depth, ahead + depth);
+                        let inv_near = 1.0 / near;
                         let t = f64::from(ray.t);
-                        let t_bot = -h / near;
-                        let t_top = (b.height - h) / if h > b.height { far } else { near };
-                        let dt = f64::from(ray.dt) * edge;
-                        let ce = ((t - t_bot) / dt + 0.5).clamp(0.0, 1.0)
-                            * ((t_top - t) / dt + 0.5).clamp(0.0, 1.0);
+                        let t_bot = -h * inv_near;
+                        let t_top =
+                            (b.height - h) * if top_over_far { 1.0 / far } else { inv_near };
+                        let idt = f64::from(ray.idt) * inv_edge;
+                        let ce = ((t - t_bot) * idt + 0.5).clamp(0.0, 1.0)
+                            * ((t_top - t) * idt + 0.5).clamp(0.0, 1.0);
                         let z = h + near * t;
                         let band = if z >= b.height {
                             0
@@ -443,10 +463,11 @@ impl Renderer {
                 if cover <= 0.0 {
                     continue;
                 }
+                let cover = (cover * 256.0) as i32;
                 let px = &mut data[3 * i..3 * i + 3];
                 for (p, c) in px.iter_mut().zip(colour) {
-                    let mixed = f64::from(*p) + cover * (f64::from(c) - f64::from(*p));
-                    *p = (mixed + 0.5) as u8;
+                    let p0 = i32::from(*p);
+                    *p = (p0 + (((i32::from(c) - p0) * cover + 128) >> 8)) as u8;
                 }
             }
         }
