@@ -7,8 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
 use formation_leader::pairs::ControllerKind;
+use formation_robot::camera::{bearing, leader_view};
 use formation_vision::camera::{Model, Ray, wrap};
 use formation_vision::code::Code;
+use formation_vision::config::VisionConfig;
 use formation_vision::detect::{Detector, Kind};
 use formation_vision::image::Image;
 use formation_vision::render::{Other, Renderer};
@@ -16,6 +18,8 @@ use formation_wire::geometry::Pose;
 use plotters::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+
+use crate::flags::Choice;
 
 #[derive(clap::Args)]
 pub(crate) struct CameraArgs {
@@ -33,8 +37,8 @@ pub(crate) struct CameraArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// The camera model, over the scenario's.
-    #[arg(long, value_parser = ["strip", "ring"])]
-    model: Option<String>,
+    #[arg(long, value_parser = crate::flags::choice::<Model>())]
+    model: Option<Model>,
     /// Where camera-<model>-r<ROBOT>.png goes.
     #[arg(long, default_value = ".")]
     out: PathBuf,
@@ -49,14 +53,10 @@ pub(crate) fn camera(args: CameraArgs) -> Result<()> {
         )
     })?;
     let mut vision = s.vision.unwrap_or_default();
-    if let Some(model) = &args.model {
-        vision.model = if model == "ring" {
-            Model::Ring
-        } else {
-            Model::Strip
-        };
-        if vision.model == Model::Ring && s.vision.is_none_or(|v| v.model != Model::Ring) {
-            (vision.width, vision.height) = (320, 320);
+    if let Some(model) = args.model {
+        if vision.model != model {
+            let sized = VisionConfig::of(model);
+            (vision.model, vision.width, vision.height) = (model, sized.width, sized.height);
         }
         vision
             .check(radius, s.d)
@@ -82,50 +82,46 @@ pub(crate) fn camera(args: CameraArgs) -> Result<()> {
         }
     };
     let me = pose(usize::from(args.robot));
-    let others: Vec<(u16, Other)> = (0..=s.followers())
+    // Each other robot as the camera's robot has it, from the geometry's own bearings.
+    let others: Vec<(u16, Pose, Other)> = (0..=s.followers())
         .filter(|i| *i != usize::from(args.robot))
         .map(|i| {
             let p = pose(i);
-            let (dx, dy) = (p.x - me.x, p.y - me.y);
-            let (c, sn) = (me.th.cos(), me.th.sin());
             let code = Code::of(i as u16)
                 .ok_or_else(|| anyhow!("robot {i} has no colour code (1 320 at most)"))?;
-            Ok((
-                i as u16,
-                Other {
-                    x: c * dx + sn * dy,
-                    y: -sn * dx + c * dy,
-                    heading: wrap(p.th - me.th),
-                    code,
-                    marker: i > 0,
-                },
-            ))
+            let (range, at) = ((p.x - me.x).hypot(p.y - me.y), bearing(&me, p.x, p.y));
+            let other = Other {
+                x: range * at.cos(),
+                y: range * at.sin(),
+                heading: wrap(p.th - me.th),
+                code,
+                marker: i > 0,
+            };
+            Ok((i as u16, p, other))
         })
         .collect::<Result<_>>()?;
     let look = vision.look(radius, s.d);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut renderer = Renderer::new(look, &mut rng);
-    let drawn: Vec<Other> = others.iter().map(|(_, o)| *o).collect();
+    let drawn: Vec<Other> = others.iter().map(|(_, _, o)| *o).collect();
     let image = renderer.render(&drawn, &mut rng).clone();
     let mut detector = Detector::new(look.camera);
     detector.blobs(&image).context("the rendered image")?;
+    let model = look.camera.model.name();
     println!(
-        "robot {}'s camera at t = {:.2} s ({} x {} {:?}), seed {}",
+        "robot {}'s camera at t = {:.2} s ({} x {} {model}), seed {}",
         args.robot,
         tick as f64 * s.tc,
         look.camera.width,
         look.camera.height,
-        look.camera.model,
         args.seed
     );
     println!(
         "{:>6} {:>8} {:>10} {:>10} {:>10} {:>10}",
         "robot", "range m", "centre", "seen", "marker", "seen"
     );
-    for (id, o) in &others {
-        let centre = o.y.atan2(o.x);
-        let (mx, my) = (o.x + s.d * o.heading.cos(), o.y + s.d * o.heading.sin());
-        let marker = my.atan2(mx);
+    for (id, p, o) in &others {
+        let (marker, centre) = leader_view(&me, p, s.d);
         let range = o.x.hypot(o.y);
         let (seen_c, seen_m) = match detector.find(o.code, o.marker, s.d, radius) {
             Ok(seen) => (
@@ -141,10 +137,6 @@ pub(crate) fn camera(args: CameraArgs) -> Result<()> {
         };
         println!("{id:>6} {range:>8.3} {centre:>+10.4} {seen_c:>10} {marker:>10} {seen_m:>10}");
     }
-    let model = match look.camera.model {
-        Model::Strip => "strip",
-        Model::Ring => "ring",
-    };
     let path = args.out.join(format!("camera-{model}-r{}.png", args.robot));
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;

@@ -16,6 +16,7 @@ use formation_runtime::fleet::agent::{
 use formation_runtime::impair::{ImpairConfig, parse_duration, parse_probability};
 use formation_runtime::ros2::{ROUTER, Ros2Config};
 use formation_runtime::sched::Sched;
+use formation_vision::camera::Model;
 use formation_wire::keys::{DEFAULT_FLEET, Role};
 
 /// A runtime enum as a flag's value: its name on the command line and the
@@ -99,6 +100,12 @@ choices!(Topology {
         "Peers, linked directly after gossip: one hop less, but the links grow with \
          the square of the agents";
     Star: "star", "The monitor's session routes and every agent is its client, one link each";
+});
+
+choices!(Model {
+    Strip: "strip", "Equirectangular: the column is the bearing";
+    Ring: "ring",
+        "Central catadioptric: the bearing is the angle around the image centre, whatever the mirror";
 });
 
 /// `formation agent ROLE`, one of [`Role::AGENTS`].

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::Figure;
+use crate::flags::Choice;
 
 /// The paper's psi noise, one standard deviation (rad): sqrt(0.9187e-4).
 const PAPER_SIGMA: f64 = 0.009585;
@@ -22,27 +23,12 @@ const PAPER_SIGMA: f64 = 0.009585;
 const RADIUS: f64 = 0.06;
 const D: f64 = 0.1;
 
-fn config(model: Model) -> VisionConfig {
-    match model {
-        Model::Strip => VisionConfig::default(),
-        Model::Ring => VisionConfig {
-            model,
-            width: 320,
-            height: 320,
-            ..VisionConfig::default()
-        },
-    }
-}
-
 pub fn vision_figures(quick: bool) -> Result<Vec<Figure>> {
     let renders = if quick { 250 } else { 2500 };
     let mut figures = Vec::new();
-    for model in [Model::Strip, Model::Ring] {
-        let name = match model {
-            Model::Strip => "strip",
-            Model::Ring => "ring",
-        };
-        let look = config(model).look(RADIUS, D);
+    for &model in Model::ALL {
+        let name = model.name();
+        let look = VisionConfig::of(model).look(RADIUS, D);
         for (i, range) in [0.3, 0.6, 1.2, 2.4].into_iter().enumerate() {
             let mut rng = ChaCha8Rng::seed_from_u64(1 + i as u64);
             let e = at_range(&look, range, renders, &mut rng);
@@ -97,7 +83,7 @@ pub fn vision_figures(quick: bool) -> Result<Vec<Figure>> {
 /// Render and detect the paper's view from the leader (two followers 0.3 m
 /// behind), per call, median of repeats.
 fn render_detect(model: Model, repeats: usize) -> [Figure; 2] {
-    let look = config(model).look(RADIUS, D);
+    let look = VisionConfig::of(model).look(RADIUS, D);
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     let mut renderer = Renderer::new(look, &mut rng);
     let mut detector = Detector::new(look.camera);
@@ -117,10 +103,7 @@ fn render_detect(model: Model, repeats: usize) -> [Figure; 2] {
         std::hint::black_box(found);
         us.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    let name = match model {
-        Model::Strip => "strip",
-        Model::Ring => "ring",
-    };
+    let name = model.name();
     let render = Figure::of(
         format!("vision.{name}.render_us"),
         format!("of which the render, {name}"),

@@ -1,5 +1,5 @@
 //! The committed seed corpus of the fuzz targets (`fuzz/corpus/`) is what the
-//! decoders', the scenario parser's and the runtime's parsers' seeds are now; `FORMATION_WRITE_CORPUS=1`
+//! decoders', the scenario parser's, the runtime's parsers' and the detector's seeds are now; `FORMATION_WRITE_CORPUS=1`
 //! rewrites it first.
 
 use std::path::Path;
@@ -43,5 +43,12 @@ fn the_scenario_seed_corpus_is_current() {
 fn the_runtime_seed_corpus_is_current() {
     for (target, name, text) in formation_runtime::fuzz::seed_corpus() {
         check_committed(target, name, text.as_bytes());
+    }
+}
+
+#[test]
+fn the_detectors_seed_corpus_is_current() {
+    for (name, bytes) in formation_vision::fuzz::seed_corpus() {
+        check_committed("detect", name, &bytes);
     }
 }

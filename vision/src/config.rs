@@ -60,6 +60,21 @@ impl Default for VisionConfig {
     }
 }
 
+impl VisionConfig {
+    /// The defaults for a camera of `model`: a ring's image is square, 320 x 320.
+    pub fn of(model: Model) -> VisionConfig {
+        match model {
+            Model::Strip => VisionConfig::default(),
+            Model::Ring => VisionConfig {
+                model,
+                width: 320,
+                height: 320,
+                ..VisionConfig::default()
+            },
+        }
+    }
+}
+
 /// A field's name and what is wrong with it.
 pub type Problem = (String, String);
 

@@ -93,7 +93,7 @@ pub enum DetectError {
 /// A blob as it is gathered.
 #[derive(Clone, Copy, Debug, Default)]
 struct Sums {
-    kind: u8,
+    kind: Option<Kind>,
     weight: f64,
     cos: f64,
     sin: f64,
@@ -132,16 +132,24 @@ struct Run {
     v: u32,
     u0: u32,
     u1: u32,
-    kind: u8,
+    kind: Kind,
     label: u32,
 }
 
-/// 1 a band's hue, 2 the marker, 0 the world.
-fn kind(class: u8) -> u8 {
+/// What a pixel of `class` is part of, if anything.
+fn kind(class: u8) -> Option<Kind> {
     match class {
-        WORLD => 0,
-        MARKER => 2,
-        _ => 1,
+        WORLD => None,
+        MARKER => Some(Kind::Marker),
+        _ => Some(Kind::Body),
+    }
+}
+
+/// Column `u` of an image `w` wide, if it is one: a strip's ends meet.
+fn column(model: Model, w: usize, u: i64) -> Option<usize> {
+    match model {
+        Model::Strip => Some(u.rem_euclid(w as i64) as usize),
+        Model::Ring => (0..w as i64).contains(&u).then_some(u as usize),
     }
 }
 
@@ -160,15 +168,9 @@ impl Detector {
     pub fn new(camera: Camera) -> Detector {
         let rays = pixel_rays(&camera);
         let (w, h) = (camera.width as usize, camera.height as usize);
-        let seen = |u: i64, v: i64| {
-            let wrapped = match camera.model {
-                Model::Strip => Some(u.rem_euclid(w as i64)),
-                Model::Ring => (0..w as i64).contains(&u).then_some(u),
-            };
-            match wrapped {
-                Some(u) if (0..h as i64).contains(&v) => rays[v as usize * w + u as usize].seen(),
-                _ => false,
-            }
+        let seen = |u: i64, v: i64| match column(camera.model, w, u) {
+            Some(u) if (0..h as i64).contains(&v) => rays[v as usize * w + u].seen(),
+            _ => false,
         };
         let mut edge = vec![false; w * h];
         for v in 0..h as i64 {
@@ -281,16 +283,15 @@ impl Detector {
                 while u < end {
                     let class = class_at(u);
                     pixel_class[v * w + u] = class;
-                    let k = kind(class);
-                    if k == 0 {
+                    let Some(k) = kind(class) else {
                         u += 1;
                         continue;
-                    }
+                    };
                     let start = u;
                     u += 1;
                     while u < end {
                         let class = class_at(u);
-                        if kind(class) != k {
+                        if kind(class) != Some(k) {
                             break;
                         }
                         pixel_class[v * w + u] = class;
@@ -328,13 +329,13 @@ impl Detector {
         // Each blob's sums, the world's pixels at a run's ends by their share of its colour.
         self.sums.clear();
         self.sums.resize(self.parent.len(), Sums::default());
-        let wrapping = self.camera.model == Model::Strip;
+        let model = self.camera.model;
         for r in 0..self.runs.len() {
             let run = self.runs[r];
             let root = self.root(run.label) as usize;
             let row = run.v as usize * w;
             let s = &mut self.sums[root];
-            s.kind = run.kind;
+            s.kind = Some(run.kind);
             for u in run.u0 as usize..run.u1 as usize {
                 let i = row + u;
                 s.cut |= self.edge[i];
@@ -346,13 +347,7 @@ impl Detector {
                     band.1 += f64::from(self.rays[i].t);
                 }
             }
-            let at = |u: i64| {
-                if wrapping {
-                    Some(u.rem_euclid(w as i64) as usize)
-                } else {
-                    (0..w as i64).contains(&u).then_some(u as usize)
-                }
-            };
+            let at = |u: i64| column(model, w, u);
             let (u0, u1) = (i64::from(run.u0), i64::from(run.u1));
             for (inside, n, far) in [(u0, u0 - 1, u0 - 2), (u1 - 1, u1, u1 + 1)] {
                 let (Some(inside), Some(n), Some(far)) = (at(inside), at(n), at(far)) else {
@@ -369,16 +364,15 @@ impl Detector {
         }
         self.blobs.clear();
         for (i, s) in self.sums.iter().enumerate() {
-            if self.parent[i] != i as u32 || s.weight <= 0.0 {
+            let Some(kind) = s
+                .kind
+                .filter(|_| self.parent[i] == i as u32 && s.weight > 0.0)
+            else {
                 continue;
-            }
-            let code = (s.kind == 1).then(|| read_code(&s.bands)).flatten();
+            };
+            let code = (kind == Kind::Body).then(|| read_code(&s.bands)).flatten();
             self.blobs.push(Blob {
-                kind: if s.kind == 2 {
-                    Kind::Marker
-                } else {
-                    Kind::Body
-                },
+                kind,
                 bearing: s.sin.atan2(s.cos),
                 half_width: 0.5 * (s.hi - s.lo),
                 weight: s.weight,
@@ -462,18 +456,21 @@ fn share(px: &[u8], inside: &[u8], beyond: &[u8]) -> f64 {
 /// read otherwise, or two bodies as one blob, read as no code.
 fn read_code(bands: &[(u32, f64); HUES as usize]) -> Option<Code> {
     let total: u32 = bands.iter().map(|b| b.0).sum();
-    let mut strong: Vec<(u8, u32, f64)> = bands
-        .iter()
-        .enumerate()
-        .filter(|(_, (n, _))| {
-            *n >= MIN_BAND_PIXELS && f64::from(*n) >= BAND_SHARE * f64::from(total)
-        })
-        .map(|(k, (n, t))| (k as u8, *n, t / f64::from(*n)))
-        .collect();
-    let held: u32 = strong.iter().map(|b| b.1).sum();
-    if strong.len() != BANDS || f64::from(held) < BANDS_HOLD * f64::from(total) {
+    // The three strong hues, each with its mean elevation's tangent.
+    let (mut strong, mut found, mut held) = ([(0u8, 0.0f64); BANDS], 0, 0u32);
+    for (k, (n, t)) in bands.iter().enumerate() {
+        if *n < MIN_BAND_PIXELS || f64::from(*n) < BAND_SHARE * f64::from(total) {
+            continue;
+        }
+        if found == BANDS {
+            return None;
+        }
+        strong[found] = (k as u8, t / f64::from(*n));
+        (found, held) = (found + 1, held + n);
+    }
+    if found != BANDS || f64::from(held) < BANDS_HOLD * f64::from(total) {
         return None;
     }
-    strong.sort_by(|a, b| b.2.total_cmp(&a.2));
-    Some(Code([strong[0].0, strong[1].0, strong[2].0]))
+    strong.sort_by(|a, b| b.1.total_cmp(&a.1));
+    Some(Code(strong.map(|(k, _)| k)))
 }

@@ -9,6 +9,7 @@
 //! pixel; the bands' borders stay sharp. Allocation-free once made.
 
 use rand::RngCore;
+use rand_distr::{Distribution, Normal};
 
 use crate::camera::{Camera, Model, Pixel, Ray, wrap};
 use crate::code::{BANDS, Code, FLOOR, MARKER, Rgb, WALLS};
@@ -151,7 +152,7 @@ impl Shape {
 }
 
 /// The pixels a shape may cover: columns (which may wrap round a strip) by rows.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 struct Region {
     u0: i64,
     u1: i64,
@@ -160,21 +161,20 @@ struct Region {
 }
 
 impl Region {
-    /// Its pixels' bytes in an image `w` wide, a range per row and side of a
+    /// Its bytes in row `v` of an image `w` wide: a range per side of a
     /// strip's seam.
+    fn row(&self, v: u32, w: i64) -> impl Iterator<Item = std::ops::Range<usize>> {
+        let (u0, len) = (self.u0.rem_euclid(w), (self.u1 - self.u0).min(w));
+        let row = v as usize * w as usize;
+        [(u0, (u0 + len).min(w)), (0, (u0 + len - w).max(0))]
+            .into_iter()
+            .filter(|(a, b)| a < b)
+            .map(move |(a, b)| 3 * (row + a as usize)..3 * (row + b as usize))
+    }
+
+    /// Its bytes in an image `w` wide, row by row.
     fn rows(&self, w: i64) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
-        let (u0, u1) = (self.u0, self.u1.min(self.u0 + w));
-        let sides = [
-            (u0.rem_euclid(w), (u0.rem_euclid(w) + u1 - u0).min(w)),
-            (0, (u0.rem_euclid(w) + u1 - u0 - w).max(0)),
-        ];
-        (self.v0..self.v1).flat_map(move |v| {
-            let row = v as usize * w as usize;
-            sides
-                .into_iter()
-                .filter(|(a, b)| a < b)
-                .map(move |(a, b)| 3 * (row + a as usize)..3 * (row + b as usize))
-        })
+        (self.v0..self.v1).flat_map(move |v| self.row(v, w))
     }
 }
 
@@ -191,12 +191,12 @@ pub struct Renderer {
     noise: Vec<i8>,
     /// An edge's width (pixels): the pixel's own and the lens's blur.
     edge: f64,
-    shapes: Vec<Shape>,
+    /// This frame's shapes, far to near, each with what it may cover.
+    shapes: Vec<(Shape, Region)>,
+    /// What the last frame's shapes may have covered.
+    last: Vec<Region>,
     /// One row's spans of bytes to noise.
     spans: Vec<std::ops::Range<usize>>,
-    /// What this frame's shapes and the last frame's may cover.
-    regions: Vec<Region>,
-    last: Vec<Region>,
 }
 
 /// How far into the noise an image may start.
@@ -237,9 +237,8 @@ impl Renderer {
             // ramp of width w over 0.8 w.
             edge: (1.0 + (3.2 * look.blur).powi(2)).sqrt(),
             shapes: Vec::new(),
-            spans: Vec::new(),
-            regions: Vec::new(),
             last: Vec::new(),
+            spans: Vec::new(),
         }
     }
 
@@ -249,8 +248,9 @@ impl Renderer {
         self.shapes.clear();
         for o in others {
             let dist = o.x.hypot(o.y);
+            let mut shapes = [None, None];
             if dist > b.radius {
-                self.shapes.push(Shape::Body {
+                shapes[0] = Some(Shape::Body {
                     dist,
                     cos: o.x / dist,
                     sin: o.y / dist,
@@ -265,52 +265,49 @@ impl Renderer {
                 let mz = b.marker_height - self.look.mount_height;
                 let reach = (mx * mx + my * my + mz * mz).sqrt();
                 if reach > b.marker_radius {
-                    self.shapes.push(Shape::Ball {
+                    shapes[1] = Some(Shape::Ball {
                         dist: mx.hypot(my),
                         dir: [mx / reach, my / reach, mz / reach],
                         radius: (b.marker_radius / reach).asin(),
                     });
                 }
             }
+            for shape in shapes.into_iter().flatten() {
+                if let Some(region) = self.region(&shape) {
+                    self.shapes.push((shape, region));
+                }
+            }
         }
         self.shapes
-            .sort_unstable_by(|a, b| b.dist().total_cmp(&a.dist()));
+            .sort_unstable_by(|a, b| b.0.dist().total_cmp(&a.0.dist()));
         // Only what shapes may cover changes: what they covered last time goes
         // back to the still image (the empty one with a noise of its own,
         // drawn once); what they may cover now starts clean, is drawn on and
         // gets fresh noise, once a pixel where regions overlap.
         let w = i64::from(self.look.camera.width);
-        self.regions.clear();
-        for i in 0..self.shapes.len() {
-            if let Some(region) = self.region(&self.shapes[i]) {
-                self.regions.push(region);
-            }
-        }
         let image = self.image.data_mut();
-        for (regions, from) in [(&self.last, &self.still), (&self.regions, &self.clean)] {
-            for r in regions {
-                for bytes in r.rows(w) {
-                    image[bytes.clone()].copy_from_slice(&from.data()[bytes]);
-                }
-            }
+        for bytes in self.last.iter().flat_map(|r| r.rows(w)) {
+            image[bytes.clone()].copy_from_slice(&self.still.data()[bytes]);
+        }
+        for bytes in self.shapes.iter().flat_map(|(_, r)| r.rows(w)) {
+            image[bytes.clone()].copy_from_slice(&self.clean.data()[bytes]);
         }
         for i in 0..self.shapes.len() {
-            let shape = self.shapes[i];
-            if let Some(region) = self.region(&shape) {
-                self.draw(&shape, region);
-            }
+            let (shape, region) = self.shapes[i];
+            self.draw(&shape, region);
         }
         let start = rng.next_u32() as usize % NOISE_SPARE;
         let image = self.image.data_mut();
-        let rows = self.regions.iter().map(|r| r.v0).min().unwrap_or(0)
-            ..self.regions.iter().map(|r| r.v1).max().unwrap_or(0);
+        let rows = self.shapes.iter().map(|(_, r)| r.v0).min().unwrap_or(0)
+            ..self.shapes.iter().map(|(_, r)| r.v1).max().unwrap_or(0);
         for v in rows {
             self.spans.clear();
-            for r in self.regions.iter().filter(|r| (r.v0..r.v1).contains(&v)) {
-                self.spans.extend(
-                    r.rows(w)
-                        .filter(|b| b.start / (3 * w as usize) == v as usize),
-                );
+            for (_, r) in self
+                .shapes
+                .iter()
+                .filter(|(_, r)| (r.v0..r.v1).contains(&v))
+            {
+                self.spans.extend(r.row(v, w));
             }
             self.spans.sort_unstable_by_key(|b| b.start);
             let mut done = 0;
@@ -326,7 +323,8 @@ impl Renderer {
                 done = span.end;
             }
         }
-        std::mem::swap(&mut self.last, &mut self.regions);
+        self.last.clear();
+        self.last.extend(self.shapes.iter().map(|(_, r)| *r));
         &self.image
     }
 
@@ -474,13 +472,10 @@ impl Renderer {
     }
 }
 
-/// One draw of N(0, sigma^2), rounded to a level (Box-Muller).
+/// One draw of N(0, sigma^2), rounded to a level.
 fn gaussian(rng: &mut dyn RngCore, sigma: f64) -> i8 {
-    if sigma <= 0.0 {
-        return 0;
+    match Normal::new(0.0, sigma) {
+        Ok(normal) if sigma > 0.0 => normal.sample(rng).round().clamp(-127.0, 127.0) as i8,
+        _ => 0,
     }
-    let u1 = (f64::from(rng.next_u32()) + 1.0) / (f64::from(u32::MAX) + 2.0);
-    let u2 = f64::from(rng.next_u32()) / (f64::from(u32::MAX) + 1.0);
-    let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-    (sigma * z).round().clamp(-127.0, 127.0) as i8
 }

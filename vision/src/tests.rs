@@ -5,42 +5,29 @@ use std::f64::consts::PI;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::camera::{Camera, Model, Pixel, wrap};
+use crate::camera::{Model, wrap};
 use crate::code::Code;
+use crate::config::VisionConfig;
 use crate::detect::{Detector, Missed};
-use crate::render::{Bodies, Look, Other, Renderer};
+use crate::render::{Look, Other, Renderer};
 
-const BODIES: Bodies = Bodies {
-    radius: 0.06,
-    height: 0.12,
-    marker_ahead: 0.1,
-    marker_height: 0.17,
-    marker_radius: 0.02,
-};
+/// The paper's robots: 6 cm bodies, the marker 10 cm ahead.
+const RADIUS: f64 = 0.06;
+const D: f64 = 0.1;
 
 fn look(model: Model) -> Look {
     let (width, height) = match model {
         Model::Strip => (720, 96),
         Model::Ring => (400, 400),
     };
-    Look {
-        camera: Camera {
-            model,
-            width,
-            height,
-            elevation: [-0.6, 0.6],
-            centre: Pixel {
-                u: f64::from(width) / 2.0,
-                v: f64::from(height) / 2.0,
-            },
-            xi: 0.9,
-            yaw: 0.0,
-        },
-        mount_height: 0.09,
-        bodies: BODIES,
-        noise: 3.0,
-        blur: 0.7,
-    }
+    let config = VisionConfig {
+        model,
+        width,
+        height,
+        elevation: [-0.6, 0.6],
+        ..VisionConfig::default()
+    };
+    config.look(RADIUS, D)
 }
 
 fn other(id: u16, range: f64, bearing: f64, heading: f64) -> Other {
@@ -55,10 +42,7 @@ fn other(id: u16, range: f64, bearing: f64, heading: f64) -> Other {
 
 /// The true bearings of `o`'s centre and marker.
 fn truth(o: &Other) -> (f64, f64) {
-    let (mx, my) = (
-        o.x + BODIES.marker_ahead * o.heading.cos(),
-        o.y + BODIES.marker_ahead * o.heading.sin(),
-    );
+    let (mx, my) = (o.x + D * o.heading.cos(), o.y + D * o.heading.sin());
     (o.y.atan2(o.x), my.atan2(mx))
 }
 
@@ -79,7 +63,7 @@ fn each_robot_seen_is_found_at_its_bearing_by_its_code() {
         detector.blobs(&image).unwrap();
         for o in &others {
             let seen = detector
-                .find(o.code, o.marker, BODIES.marker_ahead, BODIES.radius)
+                .find(o.code, o.marker, D, RADIUS)
                 .unwrap_or_else(|why| panic!("{model:?} {o:?}: {why:?} in {:?}", detector.last()));
             let (centre, marker) = truth(o);
             assert!(
@@ -157,26 +141,5 @@ fn a_black_or_a_saturated_frame_gives_no_sighting() {
                 "{colour:?} gave robot {id}"
             );
         }
-    }
-}
-
-proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
-    /// Any bytes of the right size: blobs with finite bearings, never a panic.
-    #[test]
-    fn any_image_is_read_without_a_panic(seed: u64, ring: bool, dense in 0.0f64..1.0) {
-        use rand::Rng;
-        let look = look(if ring { Model::Ring } else { Model::Strip });
-        let (w, h) = (look.camera.width, look.camera.height);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let data: Vec<u8> = (0..w as usize * h as usize * 3)
-            .map(|_| if rng.random_bool(dense) { rng.random() } else { 100 })
-            .collect();
-        let image = crate::image::Image::from_rgb(w, h, data).unwrap();
-        let mut detector = Detector::new(look.camera);
-        for blob in detector.blobs(&image).unwrap() {
-            proptest::prop_assert!(blob.bearing.is_finite() && blob.half_width.is_finite());
-        }
-        let _ = detector.find(Code::of(3).unwrap(), true, 0.1, 0.06);
     }
 }

@@ -993,6 +993,7 @@ impl FleetScene {
                 if !points.is_empty() {
                     crowd.triangles.push(TriangleListPrimitive {
                         points,
+                        // A follower's colour: robot 0 is always in detail.
                         color: Some(self.colour_of(1, present)),
                         ..TriangleListPrimitive::default()
                     });
