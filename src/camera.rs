@@ -105,7 +105,7 @@ pub(crate) fn camera(args: CameraArgs) -> Result<()> {
     let mut renderer = Renderer::new(look, &mut rng);
     let drawn: Vec<Other> = others.iter().map(|(_, _, o)| *o).collect();
     let image = renderer.render(&drawn, &mut rng).clone();
-    let mut detector = Detector::new(look.camera);
+    let mut detector = Detector::new(look);
     detector.blobs(&image).context("the rendered image")?;
     let model = look.camera.model.name();
     println!(
@@ -123,7 +123,7 @@ pub(crate) fn camera(args: CameraArgs) -> Result<()> {
     for (id, p, o) in &others {
         let (marker, centre) = leader_view(&me, p, s.d);
         let range = o.x.hypot(o.y);
-        let (seen_c, seen_m) = match detector.find(o.code, o.marker, s.d, radius) {
+        let (seen_c, seen_m) = match detector.find(o.code, o.marker) {
             Ok(seen) => (
                 format!("{:+.4}", seen.centre),
                 seen.marker.map_or("-".into(), |m| format!("{m:+.4}")),

@@ -17,6 +17,7 @@ use formation_runtime::impair::{ImpairConfig, parse_duration, parse_probability}
 use formation_runtime::ros2::{ROUTER, Ros2Config};
 use formation_runtime::sched::Sched;
 use formation_vision::camera::Model;
+use formation_vision::config::VisionMode;
 use formation_wire::keys::{DEFAULT_FLEET, Role};
 
 /// A runtime enum as a flag's value: its name on the command line and the
@@ -102,6 +103,12 @@ choices!(Topology {
     Star: "star", "The monitor's session routes and every agent is its client, one link each";
 });
 
+choices!(VisionMode {
+    Ideal: "ideal", "The geometry of the true poses plus the scenario's [noise]: the paper's simulation";
+    Rendered: "rendered",
+        "Each robot renders its camera's image of the others and finds them in it by their colours";
+});
+
 choices!(Model {
     Strip: "strip", "Equirectangular: the column is the bearing";
     Ring: "ring",
@@ -176,6 +183,10 @@ pub struct FleetFlags {
     /// `[safety] enabled` and `rejoin`).
     #[arg(long, value_parser = choice::<SafetySwitch>())]
     pub safety: Option<SafetySwitch>,
+    /// Where the bearings come from (default: the scenario's `[vision] mode`,
+    /// `ideal` in every built-in one).
+    #[arg(long, value_parser = choice::<VisionMode>())]
+    pub vision: Option<VisionMode>,
     /// Run the scenario at this control period Tc (s) instead of its own: a
     /// fleet too large for its period keeps a longer one (the schedule is
     /// kept in seconds; the laws and the filter run at the new period).
@@ -369,6 +380,7 @@ impl From<FleetFlags> for FleetConfig {
             gone_after_misses: f.gone_after_misses,
             duration: f.duration,
             safety: f.safety,
+            vision: f.vision,
             tc: f.tc,
             startup_s: f.startup_s,
             impair: f.impair.into(),
@@ -495,6 +507,8 @@ mod tests {
         check::<SessionMode>();
         check::<SafetySwitch>();
         check::<Topology>();
+        check::<VisionMode>();
+        check::<Model>();
     }
 
     #[test]
@@ -509,6 +523,8 @@ mod tests {
             "normal",
             "--safety",
             "off",
+            "--vision",
+            "rendered",
             "--mode",
             "client",
             "--net-loss",
@@ -524,6 +540,7 @@ mod tests {
             (f.clock, f.sched, f.safety),
             (ClockMode::Realtime, Sched::Normal, Some(SafetySwitch::Off))
         );
+        assert_eq!(f.vision, Some(VisionMode::Rendered));
         assert_eq!(a.net.mode, Some(SessionMode::Client));
         assert_eq!(f.impair.net_loss, Some(0.05));
         assert_eq!(f.ros2.cmd_vel.as_deref(), Some("/cmd_vel"));

@@ -37,6 +37,10 @@ pub(crate) struct SimulateArgs {
     /// `[safety] enabled` and `rejoin`).
     #[arg(long, value_parser = crate::flags::choice::<formation_runtime::fleet::agent::SafetySwitch>())]
     safety: Option<formation_runtime::fleet::agent::SafetySwitch>,
+    /// Where the bearings come from (default: the scenario's `[vision] mode`,
+    /// `ideal` in every built-in one).
+    #[arg(long, value_parser = crate::flags::choice::<formation_vision::config::VisionMode>())]
+    vision: Option<formation_vision::config::VisionMode>,
     /// Impairments as the agents inject them, in simulation time as a
     /// lockstep run has them: the same seed gives the same numbers as `run`.
     #[command(flatten)]
@@ -56,6 +60,7 @@ pub(crate) fn simulate(args: SimulateArgs) -> Result<()> {
         scenario = scenario.with_generated_followers(q as usize);
     }
     formation_runtime::fleet::agent::SafetySwitch::apply(args.safety, &mut scenario);
+    let scenario = scenario.with_vision(args.vision)?;
     let links = lockstep_links(&args.impair, scenario.followers() + 1)?;
     let controllers = controllers(args.controller);
     let seeds = seeds(args.seed, args.runs);

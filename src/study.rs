@@ -46,6 +46,10 @@ pub(crate) struct StudyArgs {
     /// Delays in periods Tc for `delay`, comma separated; default 0 to 1 in steps of 0.1.
     #[arg(long, value_delimiter = ',', value_parser = parse_delay)]
     delays: Option<Vec<f64>>,
+    /// Where the bearings come from (default: the scenario's `[vision] mode`,
+    /// `ideal` in every built-in one); offline only.
+    #[arg(long, value_parser = crate::flags::choice::<formation_vision::config::VisionMode>())]
+    vision: Option<formation_vision::config::VisionMode>,
     /// Print the study as JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -95,10 +99,15 @@ pub(crate) fn study(args: StudyArgs) -> Result<()> {
     let scenario = (args.scenario.as_deref())
         .unwrap_or(kind.default_scenario())
         .to_string();
-    let base = formation_sim::registry::load(&scenario)?;
+    let base = formation_sim::registry::load(&scenario)?.with_vision(args.vision)?;
     let both = [ControllerKind::Standard, ControllerKind::Switching];
     if args.runtime == Runtime::Zenoh && kind != Kind::Delay {
         anyhow::bail!("--runtime zenoh applies to `study delay` only");
+    }
+    if args.runtime == Runtime::Zenoh && args.vision.is_some() {
+        anyhow::bail!(
+            "--vision applies offline: the agents of `--runtime zenoh` take the scenario's [vision] mode"
+        );
     }
     let cases = kind.cases(&base, args.delays.as_deref())?;
     let name = kind.as_str();
@@ -160,6 +169,7 @@ fn safety_study(args: &StudyArgs) -> Result<()> {
         (args.scenario.is_some(), "--scenario"),
         (args.delays.is_some(), "--delays"),
         (args.runtime == Runtime::Zenoh, "--runtime zenoh"),
+        (args.vision.is_some(), "--vision"),
     ] {
         if given {
             anyhow::bail!("`study safety` runs its own cases: {flag} does not apply");

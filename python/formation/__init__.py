@@ -74,6 +74,7 @@ def simulate(
     duration: Optional[float] = None,
     followers: Optional[int] = None,
     safety: Union[None, bool, str] = None,
+    vision: Optional[str] = None,
     **overrides: Any,
 ) -> Dict[str, Any]:
     """Run a scenario offline, as ``formation simulate --json`` does.
@@ -91,6 +92,10 @@ def simulate(
             desired bearings, as ``--followers``.
         safety: the safety filter and rejoin governor on (``True``/``"on"``)
             or off, over the scenario's choice, as ``--safety``.
+        vision: where the bearings come from, ``"ideal"`` (the geometry plus
+            the scenario's noise) or ``"rendered"`` (each robot renders its
+            camera's image and finds the others in it), over the scenario's
+            ``[vision] mode``, as ``--vision``.
         **overrides: top-level fields of the scenario replaced before it is
             checked, e.g. ``tc=0.02`` or ``noise={...}``.
 
@@ -123,6 +128,7 @@ def simulate(
         duration=duration,
         followers=followers,
         safety=safety,
+        vision=vision,
         trace=trace,
         overrides=overrides or None,
     )

@@ -14,6 +14,7 @@ def simulate(
     duration: Optional[float] = None,
     followers: Optional[int] = None,
     safety: Optional[bool] = None,
+    vision: Optional[str] = None,
     trace: bool = False,
     overrides: Optional[Dict[str, Any]] = None,
 ) -> Dict[str, Any]: ...

@@ -9,7 +9,12 @@ use std::path::PathBuf;
 
 use formation_leader::pairs::ControllerKind;
 use formation_sim::{
-    metrics::Sample, report::run_batch, safety_study, scenario::Scenario, study, trace::Trace,
+    metrics::Sample,
+    report::run_batch,
+    safety_study,
+    scenario::{Scenario, VisionMode},
+    study,
+    trace::Trace,
 };
 use formation_viz::playback::RecordingFile;
 use formation_wire::codec::Format;
@@ -268,7 +273,7 @@ fn array<'py, T: numpy::Element>(
 /// in parallel, with the GIL released; the metrics as `--json` gives them,
 /// and with `trace` every run's series under `traces`.
 #[pyfunction]
-#[pyo3(signature = (scenario, controllers, seed, runs, duration=None, followers=None, safety=None, trace=false, overrides=None))]
+#[pyo3(signature = (scenario, controllers, seed, runs, duration=None, followers=None, safety=None, vision=None, trace=false, overrides=None))]
 #[allow(clippy::too_many_arguments)] // Python's keyword arguments, one each
 fn simulate<'py>(
     py: Python<'py>,
@@ -279,6 +284,7 @@ fn simulate<'py>(
     duration: Option<f64>,
     followers: Option<usize>,
     safety: Option<bool>,
+    vision: Option<String>,
     trace: bool,
     overrides: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
@@ -296,6 +302,17 @@ fn simulate<'py>(
     if let Some(on) = safety {
         s.set_safety(on);
     }
+    let vision = match vision.as_deref() {
+        None => None,
+        Some("ideal") => Some(VisionMode::Ideal),
+        Some("rendered") => Some(VisionMode::Rendered),
+        Some(other) => {
+            return Err(PyValueError::new_err(format!(
+                "vision: {other:?} is neither 'ideal' nor 'rendered'"
+            )));
+        }
+    };
+    let s = s.with_vision(vision).map_err(value_error)?;
     let controllers = controller_kinds(&controllers)?;
     let seeds = seeds(seed, runs)?;
     let (report, mut traces) = py.detach(|| {

@@ -68,6 +68,10 @@ def same_bits(a, b, path="$"):
             {"scenario": "chain-4", "controller": "standard", "followers": 3, "safety": "on"},
             ["--scenario", "chain-4", "--controller", "standard", "--followers", "3", "--safety", "on"],
         ),
+        (
+            {"vision": "rendered", "duration": 2.0, "seed": 4},
+            ["--controller", "switching", "--vision", "rendered", "--duration", "2", "--seed", "4"],
+        ),
     ],
 )
 def test_simulate_gives_the_metrics_of_the_cli_to_the_bit(kwargs, flags):
@@ -151,6 +155,7 @@ def test_a_scenario_is_a_dict_to_change_and_pass_back(tmp_path):
         (lambda: formation.simulate("no-such-scenario"), "no-such-scenario"),
         (lambda: formation.simulate(controller="fastest"), "fastest"),
         (lambda: formation.simulate(runs=0), "runs"),
+        (lambda: formation.simulate(vision="pixels"), "vision"),
         (lambda: formation.simulate(duration=0.001), "`duration`"),
         (lambda: formation.study("gains"), "gains"),
         (lambda: formation.study("signal", delays=[0.5]), "delay"),

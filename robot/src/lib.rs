@@ -7,6 +7,7 @@
 
 pub mod body;
 pub mod camera;
+pub mod eye;
 pub mod kinematics;
 pub mod link;
 pub mod node;

@@ -7,9 +7,11 @@ use formation_wire::latency::Latencies;
 use std::time::{Duration, Instant};
 
 use crate::body::{CommandRejected, Robot};
+use crate::eye::{Eye, EyeConfig};
 use crate::kinematics::Limits;
 use crate::link::CommandLink;
 use crate::safety::SafetyConfig;
+use formation_vision::detect::MissedCounts;
 use formation_wire::geometry::Twist;
 use formation_wire::keys::{Key, Selector, Who};
 use formation_wire::msg::{CameraFrame, Clock, Command, RobotId, Tick};
@@ -45,6 +47,9 @@ pub struct RobotNodeConfig {
     pub leaders: Vec<Who>,
     /// The safety filter between its commands and its wheels, if it runs one.
     pub safety: Option<SafetyConfig>,
+    /// Its camera, where it renders its images from the frames' scenes
+    /// (`--vision rendered`).
+    pub eye: Option<EyeConfig>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -71,6 +76,9 @@ pub struct RobotStats {
     pub term: u64,
     /// Times the term of the commands it took changed: one per takeover.
     pub term_changes: u32,
+    /// The robots its rendering camera looked for and did not find, by
+    /// reason, where it renders its images.
+    pub missed: Option<MissedCounts>,
 }
 
 /// A robot's node. Its command link carries the scenario's delay and, in
@@ -83,6 +91,7 @@ pub struct RobotStats {
 pub struct RobotNode {
     cfg: RobotNodeConfig,
     robot: Robot,
+    eye: Option<Eye>,
     link: CommandLink,
     phase: Phase,
     alive: Alive,
@@ -108,8 +117,13 @@ impl RobotNode {
     pub fn new(cfg: RobotNodeConfig) -> RobotNode {
         let robot = Robot::new(cfg.id, cfg.timeout_ticks, cfg.limits).with_safety(cfg.safety);
         let link = CommandLink::new(cfg.command_delay_substeps, cfg.substeps);
+        let eye = cfg.eye.clone().map(Eye::new);
         RobotNode {
-            stats: RobotStats::default(),
+            stats: RobotStats {
+                missed: eye.as_ref().map(|_| MissedCounts::default()),
+                ..RobotStats::default()
+            },
+            eye,
             cfg,
             robot,
             link,
@@ -148,7 +162,7 @@ impl RobotNode {
             .map(|(t, _)| t + timeout)
     }
 
-    fn on_camera(&mut self, now: Instant, frame: CameraFrame) {
+    fn on_camera(&mut self, now: Instant, mut frame: CameraFrame) {
         let id = self.cfg.id;
         if frame.robot != id {
             self.out.drop(
@@ -163,6 +177,17 @@ impl RobotNode {
                 format!("camera frame for tick {} after tick {t}", frame.tick),
             );
             return;
+        }
+        if let Some(scene) = frame.scene.take() {
+            let Some(eye) = &mut self.eye else {
+                self.out.drop(
+                    DropReason::Malformed,
+                    "a scene to render on a robot whose scenario's [vision] mode is ideal",
+                );
+                return;
+            };
+            eye.see(&scene, &mut frame.sightings);
+            self.stats.missed = Some(*eye.missed());
         }
         let tick = frame.tick;
         self.now_tick = Some(tick);
@@ -432,6 +457,7 @@ mod tests {
             startup: Duration::from_secs(1),
             leaders: vec![Who::leader()],
             safety: None,
+            eye: None,
         }
     }
 
@@ -452,6 +478,7 @@ mod tests {
                 }]
                 .into(),
                 proximity: Default::default(),
+                scene: None,
             }),
         )
     }
@@ -607,6 +634,7 @@ mod tests {
         let safety = crate::safety::test_config();
         let mut node = RobotNode::new(RobotNodeConfig {
             safety: Some(safety),
+            eye: None,
             limits: safety.limits,
             ..config(false)
         });

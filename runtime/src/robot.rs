@@ -2,6 +2,7 @@
 //! more robots on the driver, each behind the bus's impairment, as one
 //! [`NodeSet`] on one session. Robot 0 is the leader's body.
 
+use formation_vision::detect::MissedCounts;
 use formation_wire::latency::Latencies;
 use std::time::Duration;
 
@@ -45,6 +46,9 @@ pub struct RobotOutcome {
     pub longest_gap_ms: f64,
     /// Term changes of the commands they took, summed: one per robot per takeover.
     pub term_changes: u32,
+    /// The robots their rendering cameras did not find, by reason, where
+    /// they render their images.
+    pub missed: Option<MissedCounts>,
 }
 
 impl RobotAgent<'_> {
@@ -128,12 +132,16 @@ impl RobotOutcome {
             stops,
             longest_gap_ms: 0.0,
             term_changes: 0,
+            missed: None,
         };
         for node in robots {
             let stats = node.into_stats();
             outcome.latency_us.merge(&stats.latency_us);
             outcome.longest_gap_ms = outcome.longest_gap_ms.max(stats.longest_gap_ms);
             outcome.term_changes += stats.term_changes;
+            if let Some(m) = stats.missed {
+                outcome.missed.get_or_insert_default().merge(&m);
+            }
         }
         outcome
     }

@@ -1,6 +1,7 @@
 //! The metrics of docs/method.md §7, one definition used by the tests, the CLI and the
 //! studies: per follower, over the whole run and over the straight tracts.
 
+use formation_vision::detect::MissedCounts;
 use formation_wire::angle::wrap;
 use formation_wire::geometry::{Polar, Pose};
 use formation_wire::msg::{FollowerEstimate, Guard, Tick};
@@ -325,6 +326,23 @@ pub struct RunMetrics {
     /// What the safety filters did, when the scenario runs them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub safety: Option<GuardCounts>,
+    /// Robots the rendering cameras looked for and did not find, by reason,
+    /// where robots render their images (`--vision rendered`, offline).
+    #[serde(
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "missed_json"
+    )]
+    pub missed: Option<MissedCounts>,
+}
+
+fn missed_json<S: serde::Serializer>(m: &Option<MissedCounts>, s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let counts = m.iter().flat_map(|m| m.iter());
+    let mut map = s.serialize_map(None)?;
+    for (reason, n) in counts {
+        map.serialize_entry(reason.as_str(), &n)?;
+    }
+    map.end()
 }
 
 impl RunMetrics {

@@ -5,6 +5,7 @@
 //! seed, links), unless a robot is hung ([`OfflineBus::with_hung`]): then the
 //! bus jumps to each next deadline, as the agents would wait for it.
 
+use formation_vision::detect::MissedCounts;
 use std::collections::VecDeque;
 use std::time::Instant;
 
@@ -190,6 +191,17 @@ impl OfflineBus {
         bus.everyone = everyone;
         bus.collect_all();
         bus
+    }
+
+    /// What the robots' rendering cameras missed so far, by reason, where
+    /// robots render their images.
+    pub fn missed(&self) -> Option<MissedCounts> {
+        self.scenario.rendered()?;
+        let mut all = MissedCounts::default();
+        for r in &self.robots {
+            all.merge(&r.node().stats().missed.unwrap_or_default());
+        }
+        Some(all)
     }
 
     /// Robot `id`'s agent dies between ticks: its token goes, nothing answers
@@ -444,7 +456,7 @@ pub fn run_hung(
     record(lockstep, Trace::new(s, controller, seed), s.ticks())
 }
 
-/// Every tick of `lockstep` into `trace`.
+/// Every tick of `lockstep` into `trace`, and what its rendering cameras missed.
 fn record(mut lockstep: OfflineBus, mut trace: Trace, ticks: Tick) -> Trace {
     for _ in 0..ticks {
         lockstep.step(|tick| {
@@ -454,6 +466,7 @@ fn record(mut lockstep: OfflineBus, mut trace: Trace, ticks: Tick) -> Trace {
             trace.count_drops(tick.dropped);
         });
     }
+    trace.missed = lockstep.missed();
     trace
 }
 

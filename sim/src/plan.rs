@@ -31,6 +31,7 @@ pub fn robot_node_config(s: &Scenario, id: RobotId) -> RobotNodeConfig {
         startup: OFFLINE_WAIT,
         leaders: robot_leaders(s, id),
         safety: s.safety(id),
+        eye: s.eye(id),
     }
 }
 

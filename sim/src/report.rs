@@ -139,6 +139,19 @@ fn guard_stats(runs: &[RunMetrics]) -> Option<[(&'static str, f64, f64); 3]> {
     ])
 }
 
+/// (name, mean, sd) of each reason the rendering cameras missed a robot
+/// for, where robots render their images.
+fn missed_stats(runs: &[RunMetrics]) -> Option<Vec<(String, f64, f64)>> {
+    let counts: Option<Vec<_>> = runs.iter().map(|r| r.missed).collect();
+    let counts = counts?;
+    let stats = formation_vision::detect::Missed::ALL.map(|reason| {
+        let n: Vec<f64> = counts.iter().map(|c| c.get(reason) as f64).collect();
+        let (m, sd) = mean_sd(&n);
+        (format!("missed_{}", reason.as_str()), m, sd)
+    });
+    Some(stats.into())
+}
+
 /// (mean, sd) of the minimum separation over the runs.
 fn separation(runs: &[RunMetrics]) -> (f64, f64) {
     mean_sd(&runs.iter().map(|r| r.min_separation).collect::<Vec<_>>())
@@ -182,6 +195,9 @@ impl Report {
                 }
                 for (name, m, sd) in guard_stats(runs).into_iter().flatten() {
                     obj.insert(name.into(), json!(counter((m, sd))));
+                }
+                for (name, m, sd) in missed_stats(runs).into_iter().flatten() {
+                    obj.insert(name, json!(counter((m, sd))));
                 }
                 ctrls.insert(c.as_str().into(), Value::Object(obj));
             }
@@ -273,6 +289,12 @@ impl Report {
                 .chain(unmeasured(runs).map(|(m, _)| format!("unmeasured {m}")))
                 .chain(
                     guard_stats(runs)
+                        .into_iter()
+                        .flatten()
+                        .map(|(name, m, _)| format!("{name} {m}")),
+                )
+                .chain(
+                    missed_stats(runs)
                         .into_iter()
                         .flatten()
                         .map(|(name, m, _)| format!("{name} {m}")),

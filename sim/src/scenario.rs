@@ -14,9 +14,11 @@ use formation_leader::{
     pairs::PairsConfig, profile::Profile, profile::Segment, supervisor::SwitchRule,
 };
 use formation_robot::camera::FieldOfView;
+use formation_robot::eye::EyeConfig;
 use formation_robot::safety::{Margins, SafetyConfig};
 use formation_robot::{camera::PolarGeometry, kinematics::Limits};
 use formation_vision::config::VisionConfig;
+pub use formation_vision::config::VisionMode;
 use formation_wire::geometry::{Polar, Pose, Twist};
 use formation_wire::msg::{RobotId, Tick};
 use formation_wire::tree::Tree;
@@ -466,6 +468,7 @@ impl Scenario {
     /// or bodies that hide.
     pub fn views_are_limited(&self) -> bool {
         self.robot.occludes
+            || self.rendered().is_some()
             || (0..=self.follower.len() as RobotId).any(|id| self.view_of(id).is_some())
     }
 
@@ -604,6 +607,16 @@ impl Scenario {
         Ok(self)
     }
 
+    /// The scenario with its bearings from `mode` over its `[vision] mode`
+    /// (`--vision`), checked: rendered cameras need bodies of a size.
+    pub fn with_vision(mut self, mode: Option<VisionMode>) -> Result<Scenario, ScenarioError> {
+        let Some(mode) = mode else {
+            return Ok(self);
+        };
+        self.vision.get_or_insert_with(VisionConfig::default).mode = mode;
+        self.retimed(None, None)
+    }
+
     /// A delay in periods as whole sub-steps of the world's integration.
     pub fn delay_substeps(&self, periods: f64) -> u64 {
         (periods * f64::from(self.substeps)).round() as u64
@@ -659,6 +672,24 @@ impl Scenario {
     pub fn safety(&self, id: RobotId) -> Option<SafetyConfig> {
         self.robot.proximity_radius?;
         self.safety.enabled.then(|| self.filter(id)).flatten()
+    }
+
+    /// Every robot's camera where robots render their images
+    /// (`[vision] mode = "rendered"`, `--vision rendered`).
+    pub fn rendered(&self) -> Option<VisionConfig> {
+        self.vision.filter(|v| v.mode == VisionMode::Rendered)
+    }
+
+    /// Robot `id`'s rendering camera, looking for its parent and its
+    /// children, where robots render their images.
+    pub fn eye(&self, id: RobotId) -> Option<EyeConfig> {
+        let vision = self.rendered()?;
+        let tree = self.tree();
+        Some(EyeConfig {
+            look: vision.look(self.robot.radius?, self.d),
+            parent: (id > 0).then(|| tree.parent(id)),
+            children: tree.children(id).to_vec(),
+        })
     }
 
     /// The filter robot `id` would run, where robots have a radius.

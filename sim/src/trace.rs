@@ -3,6 +3,7 @@
 //! the leader nodes publish (the same path offline and over Zenoh).
 
 use formation_leader::{pairs::ControllerKind, profile::Profile};
+use formation_vision::detect::MissedCounts;
 use formation_wire::geometry::Pose;
 use formation_wire::msg::{Estimate, RobotId, Truth};
 use formation_wire::tree::Tree;
@@ -59,6 +60,9 @@ pub struct Trace {
     pub collisions: u64,
     /// What the robots' safety filters did so far, when the scenario runs them.
     pub guards: Option<GuardCounts>,
+    /// The robots the rendering cameras looked for and did not find, by
+    /// reason, where robots render their images and the counts are known.
+    pub missed: Option<MissedCounts>,
     /// The pairs in contact at the last tick, (lower id, higher id) ascending.
     touching: Vec<(RobotId, RobotId)>,
     /// Scratch space of the sweep and of the true index, kept to spare
@@ -87,6 +91,7 @@ impl Trace {
             collisions: self.contact.map(|_| self.collisions),
             unmeasured: self.unmeasured,
             safety: self.guards,
+            missed: self.missed,
         }
     }
 
@@ -131,6 +136,7 @@ impl Trace {
             contact: s.robot.radius.map(|r| 2.0 * r),
             collisions: 0,
             guards: s.safety(0).map(|_| GuardCounts::default()),
+            missed: None,
             touching: Vec::new(),
             touching_now: Vec::new(),
             by_x: Vec::new(),

@@ -7,10 +7,11 @@
 use formation_robot::camera::{follower_view, leader_view};
 use formation_robot::{camera::PolarGeometry, kinematics::Unicycle};
 use formation_wire::geometry::{Polar, Pose, Twist};
-use formation_wire::msg::{CameraFrame, Echo, Guard, Sighting, Truth, Wheels};
+use formation_wire::msg::{CameraFrame, Echo, Guard, Scene, SceneRobot, Sighting, Truth, Wheels};
 use formation_wire::msg::{RobotId, Tick};
 use formation_wire::pool::PooledVec;
 use formation_wire::tree::Tree;
+use rand::RngCore;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -125,6 +126,9 @@ pub struct World {
     views: Vec<Option<FieldOfView>>,
     /// The robots' radius, when their bodies hide what is behind them.
     occluder: Option<f64>,
+    /// Where robots render their images: how far a body shows (m). Each
+    /// frame then brings the scene, not bearings.
+    rendered: Option<f64>,
     /// Bearings the cameras did not see so far.
     hidden: u64,
     /// What the proximity sensors reach: (centre distance, range sigma).
@@ -219,6 +223,10 @@ impl World {
                 .map(|id| s.view_of(id))
                 .collect(),
             occluder: s.robot.radius.filter(|_| s.robot.occludes),
+            rendered: s
+                .rendered()
+                .zip(s.robot.radius)
+                .map(|(v, radius)| v.reach(radius)),
             hidden: 0,
             // Sensed where the robots filter on it; a body within the reach
             // is a centre at most a radius farther.
@@ -277,6 +285,11 @@ impl World {
     /// world as it was that long ago.
     pub fn cameras(&mut self, frames: &mut Vec<CameraFrame>) {
         frames.clear();
+        if let Some(reach) = self.rendered {
+            self.scenes(reach, frames);
+            self.proximity_frames(frames);
+            return;
+        }
         let n = self.noise;
         for i in 0..self.poses.len() {
             let seen = self.history.ago(self.camera_lag[i]);
@@ -327,9 +340,43 @@ impl World {
                 robot: i as RobotId,
                 sightings,
                 proximity: PooledVec::with_capacity(self.most_echoes),
+                scene: None,
             });
         }
         self.proximity_frames(frames);
+    }
+
+    /// Each frame's scene: every other robot within `reach` of the frame's
+    /// robot, as it was when the frame was taken, in its frame; and the seed
+    /// of the frame's pixel noise from its camera's stream.
+    fn scenes(&mut self, reach: f64, frames: &mut Vec<CameraFrame>) {
+        for i in 0..self.poses.len() {
+            let seen = self.history.ago(self.camera_lag[i]);
+            let me = seen[i];
+            let (cos, sin) = (me.th.cos(), me.th.sin());
+            let mut robots = PooledVec::with_capacity(seen.len() - 1);
+            for (j, p) in seen.iter().enumerate().filter(|(j, _)| *j != i) {
+                let (dx, dy) = (p.x - me.x, p.y - me.y);
+                if dx.hypot(dy) <= reach {
+                    robots.push(SceneRobot {
+                        robot: j as RobotId,
+                        x: cos * dx + sin * dy,
+                        y: cos * dy - sin * dx,
+                        heading: formation_wire::angle::wrap(p.th - me.th),
+                    });
+                }
+            }
+            frames.push(CameraFrame {
+                tick: self.tick,
+                robot: i as RobotId,
+                sightings: PooledVec::new(),
+                proximity: PooledVec::with_capacity(self.most_echoes),
+                scene: Some(Scene {
+                    noise_seed: self.cameras[i].next_u64(),
+                    robots,
+                }),
+            });
+        }
     }
 
     /// Each frame's proximity: every robot whose centre is within reach of the

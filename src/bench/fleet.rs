@@ -27,6 +27,7 @@ pub(super) fn camera_frame() -> Vec<u8> {
             })
             .collect(),
         proximity: Default::default(),
+        scene: None,
     };
     codec::encode(&frame).expect("a frame encodes")
 }

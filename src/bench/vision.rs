@@ -86,7 +86,7 @@ fn render_detect(model: Model, repeats: usize) -> [Figure; 2] {
     let look = VisionConfig::of(model).look(RADIUS, D);
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     let mut renderer = Renderer::new(look, &mut rng);
-    let mut detector = Detector::new(look.camera);
+    let mut detector = Detector::new(look);
     let others = [(1u16, 2.356), (2, 3.927)].map(|(id, psi): (u16, f64)| Other {
         x: 0.3 * psi.cos(),
         y: 0.3 * psi.sin(),

@@ -301,7 +301,7 @@ fn user_errors_are_one_sentence_and_a_non_zero_exit() {
         (vec!["replay", &not_mcap], "holds no readable sample"),
         (
             vec!["replay", &old],
-            "was recorded in wire version 4, and this formation reads version 5 only",
+            "was recorded in wire version 4, and this formation reads version 6 only",
         ),
         (
             vec![

@@ -136,6 +136,7 @@ fn camera_frame(tick: u64) -> CameraFrame {
         }]
         .into(),
         proximity: Default::default(),
+        scene: None,
     }
 }
 

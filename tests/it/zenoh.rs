@@ -151,6 +151,18 @@ fn lockstep_with_several_robots_per_session_equals_simulate() {
     );
 }
 
+#[test]
+fn lockstep_with_rendered_images_equals_simulate() {
+    // Each robot renders its camera's image from the scene its frame
+    // brings and detects its sightings in it, in its own process.
+    assert_run_equals_simulate(
+        &["--processes"],
+        &["--vision", "rendered", "--duration", "4"],
+        "6",
+        "switching",
+    );
+}
+
 pub(crate) fn short_scenario(dir: &Scratch, seconds: f64) -> String {
     let text = crate::common::paper_toml();
     let path = dir.0.join("short.toml");

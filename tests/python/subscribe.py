@@ -20,7 +20,7 @@ DOCUMENTED = {
     "sim/clock": ("Clock", {"tick", "time"}),
     "sim/truth": ("Truth", {"tick", "time", "poses", "polar"}),
     "leader/estimate": ("Estimate", {"tick", "term", "seq", "frame_offset", "followers"}),
-    "camera": ("CameraFrame", {"tick", "robot", "sightings", "proximity"}),
+    "camera": ("CameraFrame", {"tick", "robot", "sightings", "proximity", "scene"}),
     "view": ("View", {"tick", "robot", "sightings", "applied"}),
     "cmd": ("Command", {"tick", "seq", "robot", "twist", "term"}),
     "wheels": ("Wheels", {"tick", "robot", "twist", "stopped", "from_substep"}),
@@ -62,8 +62,8 @@ def main():
         with lock:
             if not encoding.startswith("application/json"):
                 problems.append(f"{rel}: encoding {encoding}, not JSON")
-            if not encoding.endswith(f"formation/{type_name};v5"):
-                problems.append(f"{rel}: encoding {encoding} names no formation/{type_name};v5")
+            if not encoding.endswith(f"formation/{type_name};v6"):
+                problems.append(f"{rel}: encoding {encoding} names no formation/{type_name};v6")
             missing = fields - set(msg)
             if missing:
                 problems.append(f"{rel}: no {sorted(missing)} in {msg}")

@@ -40,7 +40,7 @@ impl Errors {
 /// camera of `look`, each at a random bearing and heading.
 pub fn at_range(look: &Look, range: f64, n: usize, rng: &mut dyn RngCore) -> Errors {
     let mut renderer = Renderer::new(*look, rng);
-    let mut detector = Detector::new(look.camera);
+    let mut detector = Detector::new(*look);
     let b = look.bodies;
     let mut errors = Errors::default();
     for _ in 0..n {
@@ -61,7 +61,7 @@ pub fn at_range(look: &Look, range: f64, n: usize, rng: &mut dyn RngCore) -> Err
             .iter()
             .filter(|blob| blob.code.is_some_and(|c| c != code))
             .count() as u64;
-        match detector.find(code, true, b.marker_ahead, b.radius) {
+        match detector.find(code, true) {
             Ok(seen) => {
                 let (mx, my) = (
                     other.x + b.marker_ahead * heading.cos(),

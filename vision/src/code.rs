@@ -26,6 +26,9 @@ pub const WALLS: Rgb = [122, 122, 122];
 pub const MIN_CHROMA: u8 = 70;
 
 impl Code {
+    /// How many robots have a code: three distinct hues of twelve, in order.
+    pub const COUNT: usize = 12 * 11 * 10;
+
     /// Robot `id`'s code: the `id`-th three distinct hues in lexical order.
     /// `None` past the last.
     pub fn of(id: u16) -> Option<Code> {

@@ -7,10 +7,25 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Camera, Model, Pixel};
 use crate::render::{Bodies, Look};
 
+/// Where a run's bearings come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VisionMode {
+    /// The geometry of the true poses plus the scenario's `[noise]`: the
+    /// paper's own simulation.
+    #[default]
+    Ideal,
+    /// Each robot renders its camera's image of the others and finds them in
+    /// it by their colours: the paper's robots.
+    Rendered,
+}
+
 /// Every robot's camera (`[vision]`); each field has a default.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VisionConfig {
+    /// Where the bearings come from (`--vision`).
+    pub mode: VisionMode,
     /// `strip` (equirectangular) or `ring` (central catadioptric).
     pub model: Model,
     /// Image size (pixels).
@@ -43,6 +58,7 @@ pub struct VisionConfig {
 impl Default for VisionConfig {
     fn default() -> VisionConfig {
         VisionConfig {
+            mode: VisionMode::Ideal,
             model: Model::Strip,
             width: 720,
             height: 96,
@@ -145,6 +161,16 @@ impl VisionConfig {
             );
         }
         Ok(())
+    }
+
+    /// How far a body of `radius` shows: beyond, it is narrower than a pixel
+    /// of the image's widest circle of bearings (m).
+    pub fn reach(&self, radius: f64) -> f64 {
+        let columns = match self.model {
+            Model::Strip => f64::from(self.width),
+            Model::Ring => std::f64::consts::PI * f64::from(self.width.min(self.height)),
+        };
+        radius * columns / std::f64::consts::PI
     }
 
     /// The look of robots of `radius` with the marker `d` ahead.

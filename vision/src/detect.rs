@@ -8,7 +8,7 @@
 use crate::camera::{Camera, Model};
 use crate::code::{self, BANDS, Code, HUES, MIN_CHROMA, Rgb};
 use crate::image::Image;
-use crate::render::{PixelRay, pixel_rays};
+use crate::render::{Look, PixelRay, pixel_rays};
 
 /// A pixel's class: the world, a band's hue (1 + its index) or the marker.
 const WORLD: u8 = 0;
@@ -38,8 +38,14 @@ pub struct Blob {
     pub half_width: f64,
     /// Its pixels, edge pixels in part.
     pub weight: f64,
+    /// The mean tangent of its pixels' elevations.
+    pub tan: f64,
     /// A body's code as its bands read, top to bottom, if they read as one.
     pub code: Option<Code>,
+    /// How far apart a read body's top two bands' mean tangents are (0
+    /// otherwise): its distance, which no body in front of it changes (a
+    /// nearer body hides the whole height of a farther one).
+    pub pitch: f64,
     /// Whether it touches the edge of what the camera sees.
     pub cut: bool,
 }
@@ -60,6 +66,20 @@ pub enum Missed {
 }
 
 impl Missed {
+    /// Every reason, in the order counts list them.
+    pub const ALL: [Missed; 5] = [
+        Missed::NotFound,
+        Missed::Cut,
+        Missed::Ambiguous,
+        Missed::NoMarker,
+        Missed::AmbiguousMarker,
+    ];
+
+    /// The reason of this name ([`Missed::as_str`]).
+    pub fn named(name: &str) -> Option<Missed> {
+        Missed::ALL.into_iter().find(|m| m.as_str() == name)
+    }
+
     pub fn as_str(self) -> &'static str {
         match self {
             Missed::NotFound => "not_found",
@@ -67,6 +87,40 @@ impl Missed {
             Missed::Ambiguous => "ambiguous",
             Missed::NoMarker => "no_marker",
             Missed::AmbiguousMarker => "ambiguous_marker",
+        }
+    }
+}
+
+/// Sightings missed, by reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MissedCounts([u64; Missed::ALL.len()]);
+
+impl MissedCounts {
+    pub fn add(&mut self, reason: Missed) {
+        self.add_n(reason, 1);
+    }
+
+    pub fn add_n(&mut self, reason: Missed, n: u64) {
+        self.0[reason as usize] += n;
+    }
+
+    pub fn get(&self, reason: Missed) -> u64 {
+        self.0[reason as usize]
+    }
+
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+
+    /// Each reason with its count.
+    pub fn iter(&self) -> impl Iterator<Item = (Missed, u64)> + '_ {
+        Missed::ALL.into_iter().map(|m| (m, self.get(m)))
+    }
+
+    /// Adds `other`'s counts.
+    pub fn merge(&mut self, other: &MissedCounts) {
+        for (a, b) in self.0.iter_mut().zip(other.0) {
+            *a += b;
         }
     }
 }
@@ -101,6 +155,8 @@ struct Sums {
     first: Option<f32>,
     lo: f64,
     hi: f64,
+    /// The sum of its pixels' elevations' tangents, by weight.
+    tan: f64,
     cut: bool,
     /// Per hue: pixels and the sum of their elevations' tangents.
     bands: [(u32, f64); HUES as usize],
@@ -108,6 +164,7 @@ struct Sums {
 
 /// A detector for one camera; it keeps its buffers from image to image.
 pub struct Detector {
+    look: Look,
     camera: Camera,
     rays: Vec<PixelRay>,
     /// Whether the camera sees a pixel.
@@ -165,7 +222,9 @@ fn class_of(c: Rgb) -> u8 {
 }
 
 impl Detector {
-    pub fn new(camera: Camera) -> Detector {
+    /// A detector of the robots of `look` in its camera's images.
+    pub fn new(look: Look) -> Detector {
+        let camera = look.camera;
         let rays = pixel_rays(&camera);
         let (w, h) = (camera.width as usize, camera.height as usize);
         let seen = |u: i64, v: i64| match column(camera.model, w, u) {
@@ -204,6 +263,7 @@ impl Detector {
             spans.push((first, span_list.len() as u32));
         }
         Detector {
+            look,
             camera,
             seen,
             spans,
@@ -370,22 +430,26 @@ impl Detector {
             else {
                 continue;
             };
-            let code = (kind == Kind::Body).then(|| read_code(&s.bands)).flatten();
+            let read = (kind == Kind::Body).then(|| read_code(&s.bands)).flatten();
             self.blobs.push(Blob {
                 kind,
                 bearing: s.sin.atan2(s.cos),
                 half_width: 0.5 * (s.hi - s.lo),
                 weight: s.weight,
-                code,
+                tan: s.tan / s.weight,
+                code: read.map(|r| r.0),
+                pitch: read.map_or(0.0, |r| r.1),
                 cut: s.cut,
             });
         }
         Ok(&self.blobs)
     }
 
-    /// Robot `code`'s sighting in the blobs of the last image, `marker` if
-    /// it carries one `ahead` of its centre, its body of `radius`.
-    pub fn find(&self, code: Code, marker: bool, ahead: f64, radius: f64) -> Result<Seen, Missed> {
+    /// Robot `code`'s sighting in the blobs of the last image, with its
+    /// marker if it carries one. Of the marker blobs about its body's
+    /// bearing, those at the elevation a marker `marker_ahead` of it would
+    /// have: a marker on a robot farther away shows lower.
+    pub fn find(&self, code: Code, marker: bool) -> Result<Seen, Missed> {
         let mut of_code = self
             .blobs
             .iter()
@@ -403,11 +467,21 @@ impl Detector {
                 marker: None,
             });
         }
+        let b = self.look.bodies;
         // The marker is within `ahead` of the centre: at the body's distance,
         // `ahead / radius` of its half width, and a little more for the ball.
-        let reach = body.half_width * (ahead / radius) * 1.25 + 0.5 * body.half_width;
-        let mut near = self.blobs.iter().filter(|b| {
-            b.kind == Kind::Marker && crate::camera::wrap(b.bearing - body.bearing).abs() <= reach
+        let reach = body.half_width * (b.marker_ahead / b.radius) * 1.25 + 0.5 * body.half_width;
+        let distance = b.height / BANDS as f64 / body.pitch.max(1e-9);
+        let rise = b.marker_height - self.look.mount_height;
+        // The band means move by up to a row of rounding: a quarter of the
+        // distance either way, then the marker's reach.
+        let near = (0.75 * distance - b.marker_ahead).max(b.marker_radius);
+        let far = 1.25 * distance + b.marker_ahead;
+        let (lo, hi) = ((rise / far).min(rise / near), (rise / far).max(rise / near));
+        let mut near = self.blobs.iter().filter(|m| {
+            m.kind == Kind::Marker
+                && crate::camera::wrap(m.bearing - body.bearing).abs() <= reach
+                && (lo..=hi).contains(&m.tan)
         });
         let m = near.next().ok_or(Missed::NoMarker)?;
         if near.next().is_some() {
@@ -427,6 +501,7 @@ impl Detector {
 
 fn add(s: &mut Sums, ray: &PixelRay, w: f64) {
     s.weight += w;
+    s.tan += w * f64::from(ray.t);
     s.cos += w * f64::from(ray.cos);
     s.sin += w * f64::from(ray.sin);
     let first = *s.first.get_or_insert(ray.b);
@@ -454,7 +529,7 @@ fn share(px: &[u8], inside: &[u8], beyond: &[u8]) -> f64 {
 /// holds a fair share of the body (a third by design; blur and mixing at a
 /// border leave others a little) and the three nearly all of it: a body
 /// read otherwise, or two bodies as one blob, read as no code.
-fn read_code(bands: &[(u32, f64); HUES as usize]) -> Option<Code> {
+fn read_code(bands: &[(u32, f64); HUES as usize]) -> Option<(Code, f64)> {
     let total: u32 = bands.iter().map(|b| b.0).sum();
     // The three strong hues, each with its mean elevation's tangent.
     let (mut strong, mut found, mut held) = ([(0u8, 0.0f64); BANDS], 0, 0u32);
@@ -472,5 +547,5 @@ fn read_code(bands: &[(u32, f64); HUES as usize]) -> Option<Code> {
         return None;
     }
     strong.sort_by(|a, b| b.1.total_cmp(&a.1));
-    Some(Code(strong.map(|(k, _)| k)))
+    Some((Code(strong.map(|(k, _)| k)), strong[0].1 - strong[1].1))
 }

@@ -42,12 +42,13 @@ pub fn image(bytes: &[u8]) {
     let Some((first, pixels)) = bytes.split_first() else {
         return;
     };
-    let camera = look(model(*first)).camera;
+    let look = look(model(*first));
+    let camera = look.camera;
     let n = 3 * camera.width as usize * camera.height as usize;
     let data: Vec<u8> = pixels.iter().copied().cycle().take(n).collect();
     let data = if data.len() == n { data } else { vec![0; n] };
     let image = Image::from_rgb(camera.width, camera.height, data).expect("an image of its size");
-    let mut detector = Detector::new(camera);
+    let mut detector = Detector::new(look);
     for blob in detector.blobs(&image).expect("the camera's size") {
         assert!(
             blob.bearing.is_finite() && blob.half_width.is_finite() && blob.weight > 0.0,
@@ -57,7 +58,7 @@ pub fn image(bytes: &[u8]) {
     }
     for id in [0, 1, 1319] {
         let code = Code::of(id).expect("a code");
-        if let Ok(seen) = detector.find(code, id > 0, 0.1, 0.06) {
+        if let Ok(seen) = detector.find(code, id > 0) {
             assert!(seen.centre.is_finite() && seen.marker.is_none_or(f64::is_finite));
         }
     }
@@ -95,12 +96,13 @@ mod tests {
     fn the_seed_images_hold_and_their_followers_are_found() {
         for (_, bytes) in seed_corpus() {
             image(&bytes);
-            let camera = look(model(bytes[0])).camera;
+            let look = look(model(bytes[0]));
+            let camera = look.camera;
             let image = Image::from_rgb(camera.width, camera.height, bytes[1..].to_vec()).unwrap();
-            let mut detector = Detector::new(camera);
+            let mut detector = Detector::new(look);
             detector.blobs(&image).unwrap();
             for id in [1, 2] {
-                let found = detector.find(Code::of(id).unwrap(), true, 0.1, 0.06);
+                let found = detector.find(Code::of(id).unwrap(), true);
                 assert!(
                     found.is_ok(),
                     "{} {id}: {found:?} in {:?}",

@@ -52,7 +52,7 @@ fn each_robot_seen_is_found_at_its_bearing_by_its_code() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let look = look(model);
         let mut renderer = Renderer::new(look, &mut rng);
-        let mut detector = Detector::new(look.camera);
+        let mut detector = Detector::new(look);
         let others = [
             other(0, 0.5, 0.3, 1.0),
             other(5, 0.8, 2.4, -0.5),
@@ -63,7 +63,7 @@ fn each_robot_seen_is_found_at_its_bearing_by_its_code() {
         detector.blobs(&image).unwrap();
         for o in &others {
             let seen = detector
-                .find(o.code, o.marker, D, RADIUS)
+                .find(o.code, o.marker)
                 .unwrap_or_else(|why| panic!("{model:?} {o:?}: {why:?} in {:?}", detector.last()));
             let (centre, marker) = truth(o);
             assert!(
@@ -81,7 +81,7 @@ fn each_robot_seen_is_found_at_its_bearing_by_its_code() {
         }
         // Nobody else.
         assert_eq!(
-            detector.find(Code::of(6).unwrap(), true, 0.1, 0.06),
+            detector.find(Code::of(6).unwrap(), true),
             Err(Missed::NotFound)
         );
     }
@@ -92,22 +92,18 @@ fn a_robot_behind_another_is_not_seen_and_nobody_is_taken_for_it() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let look = look(Model::Strip);
     let mut renderer = Renderer::new(look, &mut rng);
-    let mut detector = Detector::new(look.camera);
+    let mut detector = Detector::new(look);
     // 3 is straight behind 2.
     let others = [other(2, 0.4, 0.5, 0.0), other(3, 1.2, 0.5, 0.0)];
     let image = renderer.render(&others, &mut rng).clone();
     detector.blobs(&image).unwrap();
-    assert!(
-        detector
-            .find(Code::of(3).unwrap(), true, 0.1, 0.06)
-            .is_err()
-    );
+    assert!(detector.find(Code::of(3).unwrap(), true).is_err());
 }
 
 #[test]
 fn a_wrong_size_is_an_error() {
     let look = look(Model::Strip);
-    let mut detector = Detector::new(look.camera);
+    let mut detector = Detector::new(look);
     let image = crate::image::Image::filled(10, 10, [0, 0, 0]);
     assert!(detector.blobs(&image).is_err());
 }
@@ -128,16 +124,14 @@ fn the_same_seed_renders_the_same_bytes() {
 #[test]
 fn a_black_or_a_saturated_frame_gives_no_sighting() {
     let look = look(Model::Strip);
-    let mut detector = Detector::new(look.camera);
+    let mut detector = Detector::new(look);
     let (w, h) = (look.camera.width, look.camera.height);
     for colour in [[0, 0, 0], [255, 255, 255], [255, 0, 0]] {
         let image = crate::image::Image::filled(w, h, colour);
         detector.blobs(&image).unwrap();
         for id in [0, 1, 500] {
             assert!(
-                detector
-                    .find(Code::of(id).unwrap(), id > 0, 0.1, 0.06)
-                    .is_err(),
+                detector.find(Code::of(id).unwrap(), id > 0).is_err(),
                 "{colour:?} gave robot {id}"
             );
         }

@@ -9,7 +9,7 @@ use thiserror::Error;
 use crate::msg::Message;
 
 /// Bumped whenever any wire type changes shape.
-pub const WIRE_VERSION: u8 = 5;
+pub const WIRE_VERSION: u8 = 6;
 
 /// Largest payload a decoder will allocate for; a garbage length prefix
 /// must not make an agent reserve gigabytes.
@@ -77,7 +77,7 @@ pub enum Format {
 
 impl Format {
     /// The format a sample's Zenoh encoding (as text, e.g.
-    /// `application/json;formation/Clock;v5`) says it is in: JSON, or else bincode.
+    /// `application/json;formation/Clock;v6`) says it is in: JSON, or else bincode.
     pub fn of_encoding(encoding: &str) -> Format {
         if encoding.starts_with("application/json") {
             Format::Json
@@ -96,12 +96,12 @@ pub fn version_of(encoding: &str, payload: &[u8]) -> Option<u8> {
     }
 }
 
-/// The schema a sample of `T` carries in its encoding, e.g. `formation/View;v5`.
+/// The schema a sample of `T` carries in its encoding, e.g. `formation/View;v6`.
 pub fn encoding_name<T: Message>() -> String {
     schema(T::NAME)
 }
 
-/// The schema of the wire type named `name`, e.g. `formation/Clock;v5`.
+/// The schema of the wire type named `name`, e.g. `formation/Clock;v6`.
 pub fn schema(name: &str) -> String {
     format!("formation/{name};v{WIRE_VERSION}")
 }
@@ -201,7 +201,7 @@ mod tests {
         round_trip(&e);
         round_trip(&t);
         round_trip(&k);
-        assert_eq!(encoding_name::<Command>(), "formation/Command;v5");
+        assert_eq!(encoding_name::<Command>(), "formation/Command;v6");
     }
 
     #[test]

@@ -156,6 +156,16 @@ pub fn samples() -> Samples {
             heading: -0.5,
         }]
         .into(),
+        scene: Some(Scene {
+            noise_seed: 9,
+            robots: vec![SceneRobot {
+                robot: 2,
+                x: 0.3,
+                y: -0.2,
+                heading: 1.5,
+            }]
+            .into(),
+        }),
     };
     let view = View {
         tick: 7,

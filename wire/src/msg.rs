@@ -29,7 +29,15 @@ fn first_bad(fields: &[(&'static str, f64)]) -> Option<&'static str> {
 }
 
 // The lists the messages carry: their buffers are reused from tick to tick.
-pooled!(Sighting, Echo, FollowerEstimate, Pose, Polar, Guard);
+pooled!(
+    Sighting,
+    Echo,
+    SceneRobot,
+    FollowerEstimate,
+    Pose,
+    Polar,
+    Guard
+);
 
 /// `<fleet>/sim/clock`: the sim announces tick k.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -72,8 +80,34 @@ pub struct Echo {
     pub heading: f64,
 }
 
+/// Another robot as a robot's camera has it before it, for the robot to
+/// render its own image (`--vision rendered`), as a simulator's camera plugin
+/// renders on the robot: the world sends poses, not pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneRobot {
+    /// The robot.
+    pub robot: RobotId,
+    /// Its centre in the camera robot's frame, ahead (m).
+    pub x: f64,
+    /// Its centre in the camera robot's frame, to the left (m).
+    pub y: f64,
+    /// Its heading less the camera robot's (rad).
+    pub heading: f64,
+}
+
+/// The world before a robot's camera, for the robot to render and read.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Scene {
+    /// Seeds the frame's pixel noise: a draw of the sim's stream of this
+    /// camera, so that the image is the same wherever the robot runs.
+    pub noise_seed: u64,
+    /// Every other robot near enough to show, in id order.
+    pub robots: PooledVec<SceneRobot>,
+}
+
 /// `<fleet>/robot/<id>/camera` (sim -> robot): robot `robot`'s camera frame of
-/// tick k, the bearings its camera sees and the bodies its proximity sensor finds.
+/// tick k, the bearings its camera sees (or the scene it renders them from)
+/// and the bodies its proximity sensor finds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CameraFrame {
     /// The tick of the frame.
@@ -85,6 +119,9 @@ pub struct CameraFrame {
     /// Every robot body within the proximity sensor's radius, at the same tick
     /// (a scenario with `[robot] proximity_radius`; empty otherwise).
     pub proximity: PooledVec<Echo>,
+    /// With `--vision rendered`, what the camera has before it: the robot
+    /// renders its image and finds its sightings in it (`sightings` empty).
+    pub scene: Option<Scene>,
 }
 
 impl CameraFrame {
@@ -95,6 +132,7 @@ impl CameraFrame {
             robot,
             sightings,
             proximity: PooledVec::new(),
+            scene: None,
         }
     }
 }
@@ -108,15 +146,26 @@ fn first_bad_sighting(sightings: &[Sighting]) -> Option<&'static str> {
 impl Message for CameraFrame {
     const NAME: &'static str = "CameraFrame";
     fn non_finite(&self) -> Option<&'static str> {
-        first_bad_sighting(&self.sightings).or_else(|| {
-            self.proximity.iter().find_map(|e| {
-                first_bad(&[
-                    ("proximity.range", e.range),
-                    ("proximity.bearing", e.bearing),
-                    ("proximity.heading", e.heading),
-                ])
+        first_bad_sighting(&self.sightings)
+            .or_else(|| {
+                self.proximity.iter().find_map(|e| {
+                    first_bad(&[
+                        ("proximity.range", e.range),
+                        ("proximity.bearing", e.bearing),
+                        ("proximity.heading", e.heading),
+                    ])
+                })
             })
-        })
+            .or_else(|| {
+                let mut robots = self.scene.iter().flat_map(|s| s.robots.iter());
+                robots.find_map(|b| {
+                    first_bad(&[
+                        ("scene.x", b.x),
+                        ("scene.y", b.y),
+                        ("scene.heading", b.heading),
+                    ])
+                })
+            })
     }
 }
 

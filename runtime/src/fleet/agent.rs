@@ -9,7 +9,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use formation_leader::pairs::ControllerKind;
-use formation_sim::{node::SimStats, report::Report, scenario::Scenario};
+use formation_sim::node::SimStats;
+use formation_sim::report::Report;
+use formation_sim::scenario::{Scenario, VisionMode};
 use formation_wire::keys::{Fleet, Role, Who};
 use formation_wire::msg::RobotId;
 use formation_wire::protocol::StopEvent;
@@ -78,6 +80,9 @@ pub struct FleetConfig {
     /// gives robots a radius and a proximity sensor (default: the scenario's
     /// `[safety] enabled` and `rejoin`).
     pub safety: Option<SafetySwitch>,
+    /// Where the bearings come from (default: the scenario's `[vision] mode`).
+    #[serde(default)]
+    pub vision: Option<VisionMode>,
     /// Run the scenario at this control period Tc (s) instead of its own: a
     /// fleet too large for its period keeps a longer one (the schedule is
     /// kept in seconds; the laws and the filter run at the new period).
@@ -110,6 +115,7 @@ impl FleetConfig {
             gone_after_misses: 3,
             duration: None,
             safety: None,
+            vision: None,
             tc: None,
             startup_s: 30,
             impair: ImpairConfig::default(),
@@ -133,7 +139,7 @@ impl FleetConfig {
             None => s,
         };
         SafetySwitch::apply(self.safety, &mut s);
-        Ok(s)
+        Ok(s.with_vision(self.vision)?)
     }
 
     fn deadline(&self) -> Duration {
@@ -364,6 +370,12 @@ impl AgentReport {
         self.stops = o.stops;
         self.longest_gap_ms = o.longest_gap_ms;
         self.term_changes = o.term_changes;
+        self.missed = o
+            .missed
+            .iter()
+            .flat_map(|m| m.iter())
+            .map(|(reason, n)| (reason.as_str().to_string(), n))
+            .collect();
     }
 
     fn add_leader(&mut self, o: LeaderOutcome) {
@@ -399,6 +411,10 @@ pub struct AgentReport {
     /// A robot's: how many times the term of its commands changed (takeovers).
     #[serde(default)]
     pub term_changes: u32,
+    /// A robot's, where it renders its images: the robots its camera did
+    /// not find, by reason.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub missed: BTreeMap<String, u64>,
     /// A leader's: how many times it held a follower for gone (and stopped
     /// commanding it) and so restarted its filter when it came back.
     #[serde(default)]

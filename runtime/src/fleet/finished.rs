@@ -2,6 +2,7 @@
 //! trace ([`Finished`]), the runtime's figures of a run ([`RuntimeFigures`]),
 //! and this process's peak memory.
 
+use formation_vision::detect::Missed;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -105,6 +106,12 @@ impl Finished {
         let mut m = trace.metrics();
         m.deadline_misses = self.sim().map_or(0, |s| s.deadline_misses);
         m.messages_dropped = real_drops(&self.dropped());
+        let rendering = self.reports.iter().filter(|r| !r.missed.is_empty());
+        for (name, n) in rendering.flat_map(|r| &r.missed) {
+            if let Some(reason) = Missed::named(name) {
+                m.missed.get_or_insert_default().add_n(reason, *n);
+            }
+        }
         m
     }
 

@@ -1,6 +1,7 @@
 //! A scenario's check, field by field: each problem named by the field's
 //! path (`follower[1].rho0`, `noise.psi_var`), and where a text said it.
 
+use formation_vision::code::Code;
 use formation_wire::msg::RobotId;
 
 use formation_leader::ekf::ProcessNoise;
@@ -242,6 +243,24 @@ impl Scenario {
             vision
                 .check(radius, self.d)
                 .map_err(|(field, problem)| (format!("vision.{field}"), problem))?;
+            if self.rendered().is_some() {
+                let robots = self.follower.len() + 1;
+                if robots > Code::COUNT {
+                    return bad(
+                        "vision.mode",
+                        &format!(
+                            "rendered cameras tell {} robots apart by their colours, not {robots}",
+                            Code::COUNT
+                        ),
+                    );
+                }
+                if let Some(i) = self.camera.iter().position(|c| c.fov_deg < 360.0) {
+                    return bad(
+                        &format!("camera[{i}].fov_deg"),
+                        "a rendered camera is panoramic ([vision] gives its field): 360 or no [[camera]]",
+                    );
+                }
+            }
         }
         for (field, x) in [
             ("safety.lookahead", self.safety.lookahead),
