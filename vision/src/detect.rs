@@ -210,6 +210,24 @@ fn column(model: Model, w: usize, u: i64) -> Option<usize> {
     }
 }
 
+/// Whether a pixel is surely the world's: grey, and not bright.
+fn grey(px: &[u8]) -> bool {
+    let (r, g, b) = (px[0], px[1], px[2]);
+    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+    max - min < MIN_CHROMA - 8 && min < MARKER_MIN - 8
+}
+
+/// A pixel's class, by the colour table where it is not surely grey.
+fn class(classes: &[u8], px: &[u8]) -> u8 {
+    if grey(px) {
+        WORLD
+    } else {
+        classes[(usize::from(px[0] >> 3) << 10)
+            | (usize::from(px[1] >> 3) << 5)
+            | usize::from(px[2] >> 3)]
+    }
+}
+
 fn class_of(c: Rgb) -> u8 {
     let (angle, chroma) = code::hue_angle(c);
     if chroma >= MIN_CHROMA {
@@ -311,6 +329,11 @@ impl Detector {
         let data = image.data();
         // Each pixel's class where the camera sees (elsewhere the world's,
         // from the start), and the runs of one kind along each row, one pass.
+        // The last image's runs go back to the world: only runs are classed.
+        for run in &self.runs {
+            let row = run.v as usize * w;
+            self.pixel_class[row + run.u0 as usize..row + run.u1 as usize].fill(WORLD);
+        }
         self.parent.clear();
         self.runs.clear();
         let mut above = 0..0;
@@ -325,28 +348,26 @@ impl Detector {
                 span_list,
                 ..
             } = self;
+            let row = &data[3 * v * w..3 * (v + 1) * w];
+            let class_row = &mut pixel_class[v * w..(v + 1) * w];
             for span in &span_list[s0 as usize..s1 as usize] {
                 let (mut u, end) = (span.0 as usize, span.1 as usize);
-                let class_at = |u: usize| {
-                    let i = 3 * (v * w + u);
-                    let [r, g, b] = [data[i], data[i + 1], data[i + 2]];
-                    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
-                    // Most of an image is the world: grey, and not bright.
-                    if max - min < MIN_CHROMA - 8 && min < MARKER_MIN - 8 {
-                        WORLD
-                    } else {
-                        classes[(usize::from(r >> 3) << 10)
-                            | (usize::from(g >> 3) << 5)
-                            | usize::from(b >> 3)]
-                    }
-                };
+                let class_at = |u: usize| class(classes, &row[3 * u..3 * u + 3]);
                 while u < end {
+                    // Most of an image is the world: passed over in a loop of its own.
+                    u += row[3 * u..3 * end]
+                        .chunks_exact(3)
+                        .position(|px| !grey(px))
+                        .unwrap_or(end - u);
+                    if u == end {
+                        break;
+                    }
                     let class = class_at(u);
-                    pixel_class[v * w + u] = class;
                     let Some(k) = kind(class) else {
                         u += 1;
                         continue;
                     };
+                    class_row[u] = class;
                     let start = u;
                     u += 1;
                     while u < end {
@@ -354,7 +375,7 @@ impl Detector {
                         if kind(class) != Some(k) {
                             break;
                         }
-                        pixel_class[v * w + u] = class;
+                        class_row[u] = class;
                         u += 1;
                     }
                     let label = parent.len() as u32;

@@ -391,16 +391,44 @@ impl Renderer {
         }
     }
 
+    /// Where a body at `dist` towards (`cos`, `sin`) lies across `ray`'s
+    /// bearing: how much of the ray's width it covers, and the near and far
+    /// side along it; `None` where it covers none of it. A strip's column
+    /// shares it.
+    fn across(&self, dist: f64, cos: f64, sin: f64, ray: &PixelRay) -> Option<Across> {
+        let b = self.look.bodies;
+        let (pc, ps) = (f64::from(ray.cos), f64::from(ray.sin));
+        let ahead = dist * (pc * cos + ps * sin);
+        let side = dist * (ps * cos - pc * sin);
+        if ahead <= 0.0 {
+            return None;
+        }
+        let across = b.radius - side.abs();
+        let cover =
+            (across * (1.0 / ahead) * f64::from(ray.idb) * (1.0 / self.edge) + 0.5).clamp(0.0, 1.0);
+        if cover == 0.0 {
+            return None;
+        }
+        let depth = (b.radius * b.radius - side * side).max(0.0).sqrt();
+        Some(Across {
+            cover,
+            near: ahead - depth,
+            far: ahead + depth,
+        })
+    }
+
     /// Draws `shape` over what is drawn, in `region`.
     fn draw(&mut self, shape: &Shape, region: Region) {
         let w = i64::from(self.look.camera.width);
+        let strip = self.look.camera.model == Model::Strip;
         let (h, b, edge) = (self.look.mount_height, self.look.bodies, self.edge);
         let inv_edge = 1.0 / edge;
-        let (top_over_far, r2) = (h > b.height, b.radius * b.radius);
-        let data = self.image.data_mut();
-        for v in region.v0..region.v1 {
-            for col in region.u0..region.u1 {
-                let u = col.rem_euclid(w) as usize;
+        let top_over_far = h > b.height;
+        for col in region.u0..region.u1 {
+            let u = col.rem_euclid(w) as usize;
+            // A strip's pixels of a column share their bearing.
+            let mut column: Option<Option<Across>> = None;
+            for v in region.v0..region.v1 {
                 let i = v as usize * w as usize + u;
                 let ray = self.rays[i];
                 if !ray.seen() {
@@ -413,37 +441,32 @@ impl Renderer {
                         sin,
                         colours,
                     } => {
-                        let (pc, ps) = (f64::from(ray.cos), f64::from(ray.sin));
-                        let ahead = dist * (pc * cos + ps * sin);
-                        let side = dist * (ps * cos - pc * sin);
-                        if ahead <= 0.0 {
-                            continue;
+                        let a = match column {
+                            Some(a) => a,
+                            None => self.across(dist, cos, sin, &ray),
+                        };
+                        if strip {
+                            column = Some(a);
                         }
-                        let across = b.radius - side.abs();
-                        let inv_ahead = 1.0 / ahead;
-                        let cb = (across * inv_ahead * f64::from(ray.idb) * inv_edge + 0.5)
-                            .clamp(0.0, 1.0);
-                        if cb == 0.0 {
+                        let Some(a) = a else {
                             continue;
-                        }
-                        let depth = (r2 - side * side).max(0.0).sqrt();
-                        let (near, far) = (ahead - depth, ahead + depth);
-                        let inv_near = 1.0 / near;
+                        };
+                        let inv_near = 1.0 / a.near;
                         let t = f64::from(ray.t);
                         let t_bot = -h * inv_near;
                         let t_top =
-                            (b.height - h) * if top_over_far { 1.0 / far } else { inv_near };
+                            (b.height - h) * if top_over_far { 1.0 / a.far } else { inv_near };
                         let idt = f64::from(ray.idt) * inv_edge;
                         let ce = ((t - t_bot) * idt + 0.5).clamp(0.0, 1.0)
                             * ((t_top - t) * idt + 0.5).clamp(0.0, 1.0);
-                        let z = h + near * t;
+                        let z = h + a.near * t;
                         let band = if z >= b.height {
                             0
                         } else {
                             let from_top = ((b.height - z) / b.height * BANDS as f64) as usize;
                             from_top.min(BANDS - 1)
                         };
-                        (cb * ce, colours[band])
+                        (a.cover * ce, colours[band])
                     }
                     Shape::Ball { dir, radius, .. } => {
                         let (pc, ps, t) =
@@ -462,7 +485,7 @@ impl Renderer {
                     continue;
                 }
                 let cover = (cover * 256.0) as i32;
-                let px = &mut data[3 * i..3 * i + 3];
+                let px = &mut self.image.data_mut()[3 * i..3 * i + 3];
                 for (p, c) in px.iter_mut().zip(colour) {
                     let p0 = i32::from(*p);
                     *p = (p0 + (((i32::from(c) - p0) * cover + 128) >> 8)) as u8;
@@ -470,6 +493,15 @@ impl Renderer {
             }
         }
     }
+}
+
+/// Where a body lies across one bearing: the share of the ray's width it
+/// covers, and its near and far side along the ray (m).
+#[derive(Clone, Copy, Debug)]
+struct Across {
+    cover: f64,
+    near: f64,
+    far: f64,
 }
 
 /// One draw of N(0, sigma^2), rounded to a level.
