@@ -53,9 +53,10 @@ pub(crate) struct StudyArgs {
     /// Print the study as JSON instead of the table.
     #[arg(long)]
     json: bool,
-    /// Write study-<kind>.csv and study-<kind>.json here, and for `depth` and
-    /// `excitation` their figure (fig-depth.png, fig-excitation.png) with the
-    /// plotted columns in a CSV beside it.
+    /// Write study-<kind>.csv and study-<kind>.json here, and for `depth`,
+    /// `excitation` and `vision` their figure (fig-depth.png,
+    /// fig-excitation.png, fig-vision.png) with the plotted columns in a CSV
+    /// beside it.
     #[arg(long)]
     out: Option<PathBuf>,
     /// `delay` only: run in-process (offline) or through the live agents over
@@ -142,6 +143,7 @@ pub(crate) fn study(args: StudyArgs) -> Result<()> {
         )?;
         match kind {
             Kind::Depth => drop(figures::depth_figure(&result, dir)?),
+            Kind::Vision => drop(figures::vision_figure(&result, dir)?),
             Kind::Excitation => drop(figures::excitation_figure(&result, &base, dir)?),
             _ => {}
         }

@@ -121,6 +121,7 @@ pub enum Kind {
     Fov,
     Excitation,
     Estimator,
+    Vision,
 }
 
 /// Why a study cannot run as asked.
@@ -132,6 +133,11 @@ pub enum StudyError {
     /// Delays given to a study that sweeps something else.
     #[error("delays apply to the delay study only")]
     DelaysElsewhere,
+    /// The vision study of robots with no size to draw.
+    #[error(
+        "scenario {0} gives its robots no size ([robot] radius): the vision study renders their bodies"
+    )]
+    NoBodies(String),
     /// The depth study of a formation one pair deep.
     #[error(
         "scenario {0} is a formation of depth one: the depth study needs a tree (chain-N, wedge-N, or followers with a `parent`)"
@@ -141,7 +147,7 @@ pub enum StudyError {
 
 impl Kind {
     /// Every kind, in the CLI's order.
-    pub const ALL: [Kind; 9] = [
+    pub const ALL: [Kind; 10] = [
         Kind::Delay,
         Kind::Signal,
         Kind::Feedback,
@@ -151,6 +157,7 @@ impl Kind {
         Kind::Fov,
         Kind::Excitation,
         Kind::Estimator,
+        Kind::Vision,
     ];
 
     /// What the study compares, in a sentence (the CLI's help).
@@ -175,6 +182,9 @@ impl Kind {
             Kind::Estimator => {
                 "The EKF, an inverse-distance EKF, a UKF and a first-estimates-Jacobian EKF, with the paper's Q and a slip-matched Q, under each law."
             }
+            Kind::Vision => {
+                "Error against the image of rendered cameras (--vision rendered): strips 180, 360 and 720 pixels wide."
+            }
         }
     }
 
@@ -190,6 +200,7 @@ impl Kind {
             Kind::Fov => "fov",
             Kind::Excitation => "excitation",
             Kind::Estimator => "estimator",
+            Kind::Vision => "vision",
         }
     }
 
@@ -241,6 +252,11 @@ impl Kind {
             Kind::Fov => fov_cases(base, &FIELDS_OF_VIEW),
             Kind::Excitation => excitation_cases(base).into_iter().map(|(c, _)| c).collect(),
             Kind::Estimator => estimator_cases(base),
+            Kind::Vision => cases(
+                &vision_variants(base, &VISION_WIDTHS)
+                    .ok_or_else(|| StudyError::NoBodies(base.name.clone()))?,
+                laws,
+            ),
         })
     }
 
@@ -549,6 +565,25 @@ impl Study {
 mod tests {
     use super::*;
     use formation_leader::ekf::{EstimatorKind, ProcessNoise};
+
+    #[test]
+    fn the_vision_study_renders_strips_of_its_widths_and_needs_bodies() {
+        let cases = Kind::Vision.cases(&Scenario::paper(), None).unwrap();
+        let strips: Vec<_> = cases
+            .iter()
+            .map(|c| {
+                let v = c.variant.scenario.rendered().expect("rendered");
+                (v.width, v.height, c.controller)
+            })
+            .collect();
+        assert_eq!(strips.len(), 6);
+        assert_eq!(strips[0], (180, 24, ControllerKind::Standard));
+        assert_eq!(strips[5], (720, 96, ControllerKind::Switching));
+        let mut bodiless = Scenario::paper();
+        bodiless.robot.radius = None;
+        let err = Kind::Vision.cases(&bodiless, None).unwrap_err();
+        assert!(err.to_string().contains("[robot] radius"), "{err}");
+    }
 
     #[test]
     fn each_camera_looks_where_what_it_watches_should_be() {

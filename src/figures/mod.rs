@@ -17,7 +17,9 @@ use plotters::prelude::*;
 pub(crate) use draw::chart;
 use draw::draw;
 use formation_sim::study::Study;
-use series::{CONTROLLERS, Figure, depth, excitation, fig4, fig6, fig7, fig8, fig9, fig11, safety};
+use series::{
+    CONTROLLERS, Figure, depth, excitation, fig4, fig6, fig7, fig8, fig9, fig11, safety, vision,
+};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Format {
@@ -78,6 +80,12 @@ pub(crate) fn register_font() -> Result<()> {
 pub fn depth_figure(study: &Study, dir: &Path) -> Result<Vec<PathBuf>> {
     register_font()?;
     render(&depth(study), dir, Format::Png)
+}
+
+/// The vision study's figure, as PNG with its columns as CSV, into `dir`.
+pub fn vision_figure(study: &Study, dir: &Path) -> Result<Vec<PathBuf>> {
+    register_font()?;
+    render(&vision(study), dir, Format::Png)
 }
 
 /// The excitation study's Pareto figure, as PNG with its columns as CSV, into `dir`.

@@ -101,7 +101,7 @@ pub(super) enum Kind {
 /// goes top right (where the curves fall) rather than top left (where they rise).
 pub(super) struct Panel {
     pub(super) metric: &'static str,
-    pub(super) title: &'static str,
+    pub(super) title: String,
     pub(super) y_label: &'static str,
     pub(super) legend_right: bool,
 }
@@ -428,84 +428,117 @@ fn sweep_columns(study: &Study, x: &str, metrics: &[(&str, &str, bool)]) -> Colu
     cols
 }
 
-pub(super) fn fig11(study: &Study) -> Figure {
-    let metrics = [
-        ("track_rho_rms", "track_rho_rms", false),
-        ("est_err_rms", "est_err_rms", false),
-    ];
+/// One panel of a sweep: the column it plots, the metric and whether on
+/// straight tracts only, its title and its y axis.
+type SweepPanel = (&'static str, &'static str, bool, &'static str, &'static str);
+
+const TRACK_RHO: SweepPanel = (
+    "track_rho_rms",
+    "track_rho_rms",
+    false,
+    "formation tracking error",
+    "RMS of rho - rho_des [m]",
+);
+const EST_ERR: SweepPanel = (
+    "est_err_rms",
+    "est_err_rms",
+    false,
+    "distance estimation error",
+    "RMS of rho - rho_hat [m]",
+);
+
+/// A study's errors against its swept value `x` (column, axis label), a
+/// panel each, a line per law; `caption` before the runs per point.
+fn sweep(
+    study: &Study,
+    name: &'static str,
+    caption: &str,
+    x: (&'static str, &'static str),
+    panels: &[SweepPanel],
+    legend_right: bool,
+) -> Figure {
+    let metrics: Vec<_> = panels.iter().map(|p| (p.0, p.1, p.2)).collect();
     Figure {
-        name: "fig11",
-        size: (1200, 900),
+        name,
+        size: (1200, 300 * panels.len() as u32 + 300),
         caption: format!(
-            "Fig. 11: error against delay, {} runs per point (scenario {}, seeds from {})",
+            "{caption}, {} runs per point (scenario {}, seeds from {})",
             study.seeds.len(),
             study.scenario,
             study.seeds[0]
         ),
         kind: Kind::Sweep {
             runs: study.seeds.len(),
-            x: ("delay", "delay [Tc]"),
-            panels: vec![
-                Panel {
-                    metric: "track_rho_rms",
-                    title: "(a) formation tracking error",
-                    y_label: "RMS of rho - rho_des [m]",
-                    legend_right: false,
-                },
-                Panel {
-                    metric: "est_err_rms",
-                    title: "(b) distance estimation error",
-                    y_label: "RMS of rho - rho_hat [m]",
-                    legend_right: false,
-                },
-            ],
+            x,
+            panels: panels
+                .iter()
+                .zip(["(a)", "(b)", "(c)", "(d)"])
+                .map(|(p, letter)| Panel {
+                    metric: p.0,
+                    title: format!("{letter} {}", p.3),
+                    y_label: p.4,
+                    legend_right,
+                })
+                .collect(),
         },
-        data: sweep_columns(study, "delay", &metrics),
+        data: sweep_columns(study, x.0, &metrics),
     }
+}
+
+pub(super) fn fig11(study: &Study) -> Figure {
+    let caption = "Fig. 11: error against delay";
+    let panels = [TRACK_RHO, EST_ERR];
+    sweep(
+        study,
+        "fig11",
+        caption,
+        ("delay", "delay [Tc]"),
+        &panels,
+        false,
+    )
+}
+
+/// The vision study: what the rendered cameras' image width does to the
+/// estimate and to the formation.
+pub(super) fn vision(study: &Study) -> Figure {
+    let psi = (
+        "track_psi_rms",
+        "track_psi_rms",
+        false,
+        "bearing tracking error",
+        "RMS of psi - psi_des [rad]",
+    );
+    let caption = "Error against the rendered strip's width";
+    let x = ("width", "image width [pixels]");
+    sweep(
+        study,
+        "fig-vision",
+        caption,
+        x,
+        &[EST_ERR, TRACK_RHO, psi],
+        true,
+    )
 }
 
 /// The depth study: does the error grow down the tree, and does each pair stay observable?
 pub(super) fn depth(study: &Study) -> Figure {
-    let metrics = [
-        ("est_err_rms", "est_err_rms", false),
-        ("track_rho_rms", "track_rho_rms", false),
-        ("detj_above_straight", "detj_above", true),
-    ];
-    Figure {
-        name: "fig-depth",
-        size: (1200, 1200),
-        caption: format!(
-            "Error against depth in the tree, {} runs per point (scenario {}, seeds from {})",
-            study.seeds.len(),
-            study.scenario,
-            study.seeds[0]
-        ),
-        kind: Kind::Sweep {
-            runs: study.seeds.len(),
-            x: ("depth", "depth [pairs below robot 0]"),
-            panels: vec![
-                Panel {
-                    metric: "est_err_rms",
-                    title: "(a) distance estimation error",
-                    y_label: "RMS of rho - rho_hat [m]",
-                    legend_right: true,
-                },
-                Panel {
-                    metric: "track_rho_rms",
-                    title: "(b) formation tracking error",
-                    y_label: "RMS of rho - rho_des [m]",
-                    legend_right: true,
-                },
-                Panel {
-                    metric: "detj_above_straight",
-                    title: "(c) observability on straight tracts",
-                    y_label: "share of ticks |det J| > threshold",
-                    legend_right: true,
-                },
-            ],
-        },
-        data: sweep_columns(study, "depth", &metrics),
-    }
+    let detj = (
+        "detj_above_straight",
+        "detj_above",
+        true,
+        "observability on straight tracts",
+        "share of ticks |det J| > threshold",
+    );
+    let caption = "Error against depth in the tree";
+    let x = ("depth", "depth [pairs below robot 0]");
+    sweep(
+        study,
+        "fig-depth",
+        caption,
+        x,
+        &[EST_ERR, TRACK_RHO, detj],
+        true,
+    )
 }
 
 /// The Pareto figure of `study excitation` on `base`: where each setting of
@@ -611,19 +644,19 @@ pub(super) fn safety(rows: &[SafetyRow], contact: f64) -> Figure {
             panels: vec![
                 Panel {
                     metric: "contacts",
-                    title: "(a) contacts a run",
+                    title: "(a) contacts a run".into(),
                     y_label: "times two robots touched",
                     legend_right: true,
                 },
                 Panel {
                     metric: "closest",
-                    title: "(b) closest approach (a rejoin: the restarted follower's)",
+                    title: "(b) closest approach (a rejoin: the restarted follower's)".into(),
                     y_label: "distance between centres [m]",
                     legend_right: false,
                 },
                 Panel {
                     metric: "changed",
-                    title: "(c) commands the filter changed",
+                    title: "(c) commands the filter changed".into(),
                     y_label: "share of robot-ticks [%]",
                     legend_right: true,
                 },

@@ -238,6 +238,66 @@ fn ablation_studies_run() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("\"x\" is not a number"));
 }
 
+/// `study vision`: a row per strip width and law, each of rendered runs
+/// (the 720-pixel row is `simulate --vision rendered`), and its figure.
+#[test]
+fn the_vision_study_renders_each_width_and_draws_its_figure() {
+    let dir = Scratch::new("vision-study");
+    let out = dir.0.join("out");
+    let o = formation(&[
+        "study",
+        "vision",
+        "--runs",
+        "1",
+        "--seed",
+        "3",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    let keys: Vec<(f64, &str)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["value"].as_f64().unwrap(),
+                r["controller"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    let expected: Vec<(f64, &str)> = [180.0, 360.0, 720.0]
+        .iter()
+        .flat_map(|w| ["standard", "switching"].map(|c| (*w, c)))
+        .collect();
+    assert_eq!(keys, expected);
+    let sim = formation(&[
+        "simulate",
+        "--vision",
+        "rendered",
+        "--seed",
+        "3",
+        "--controller",
+        "switching",
+        "--json",
+    ]);
+    let sim: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    let avg = (0..2)
+        .map(|f| metric(&sim, "controllers", "switching", f, "est_err_rms", "all"))
+        .sum::<f64>()
+        / 2.0;
+    let row = rows[5]["metrics"]["est_err_rms"]["all"]["mean"]
+        .as_f64()
+        .unwrap();
+    assert!((row - avg).abs() < 1e-12, "study {row} vs simulate {avg}");
+    assert_eq!(png_size(&out.join("fig-vision.png")), (1200, 1200));
+    let widths: Vec<f64> = columns(&out.join("fig-vision.csv"))["width"]
+        .iter()
+        .map(|w| w.parse().unwrap())
+        .collect();
+    assert_eq!(widths, [180.0, 360.0, 720.0]);
+}
+
 /// `study safety`: its figure and files, rows that agree with the
 /// cases' own runs, and a clear refusal of what it does not take.
 #[test]

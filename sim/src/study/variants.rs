@@ -1,5 +1,6 @@
 //! The studies' variants and cases: fields of view, delays, active signals,
-//! feedback, noise, excitation against its cost, estimators, schedules.
+//! feedback, noise, excitation against its cost, estimators, schedules,
+//! rendered cameras' image widths.
 
 use std::fmt::Write as _;
 
@@ -9,7 +10,9 @@ use formation_leader::pairs::ControllerKind;
 use formation_wire::msg::RobotId;
 
 use super::{Case, Column, Stat, Study, Variant, cases};
-use crate::scenario::{CameraSpec, Scenario};
+use crate::scenario::{CameraSpec, Scenario, VisionMode};
+use formation_vision::camera::Model;
+use formation_vision::config::VisionConfig;
 
 /// The fields of view of `study fov` (degrees): the paper's panoramic camera,
 /// then narrower ones; at 100 the desired bearings of the paper's followers are
@@ -80,6 +83,35 @@ pub fn fov_cases(base: &Scenario, fovs: &[f64]) -> Vec<Case> {
             with.into_iter().chain(without.into_iter().flatten())
         })
         .collect()
+}
+
+/// The strips' widths of `study vision` (pixels), each `width / 7.5` high
+/// as the default 720 x 96 is: a column from 30 mrad down to 8.7.
+pub const VISION_WIDTHS: [u32; 3] = [180, 360, 720];
+
+/// Error against the image of rendered cameras: every robot renders a strip
+/// `width` pixels wide (the rest of `base`'s `[vision]` or its defaults).
+/// `None` where `base`'s robots have no size to draw.
+pub fn vision_variants(base: &Scenario, widths: &[u32]) -> Option<Vec<Variant>> {
+    base.robot.radius?;
+    let vision = base.vision.unwrap_or_default();
+    let variants = widths.iter().map(|&width| {
+        let mut s = base.clone();
+        let height = (width * 2).div_ceil(15).max(8);
+        s.vision = Some(VisionConfig {
+            mode: VisionMode::Rendered,
+            model: Model::Strip,
+            width,
+            height,
+            ..vision
+        });
+        Variant {
+            label: format!("strip {width} x {height}"),
+            value: Some(f64::from(width)),
+            scenario: s,
+        }
+    });
+    Some(variants.collect())
 }
 
 /// The delays of fig. 11: 0 to 1 period in steps of 0.1.

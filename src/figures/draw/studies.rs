@@ -196,7 +196,7 @@ pub(super) fn bars<DB: DrawingBackend>(
                 f64::max,
             );
         let mut ch = ChartBuilder::on(area)
-            .caption(panel.title, ("sans-serif", 22))
+            .caption(&panel.title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(75)
