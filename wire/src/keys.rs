@@ -233,7 +233,7 @@ pub const DEFAULT_FLEET: &str = "formation/default";
 /// | key | from -> to | payload |
 /// |---|---|---|
 /// | `<fleet>/sim/clock` | sim -> all | [`crate::msg::Clock`] |
-/// | `<fleet>/robot/<id>/camera` | sim -> robot id | [`crate::msg::CameraFrame`] (raw bearings, proximity) |
+/// | `<fleet>/robot/<id>/camera` | sim -> robot id | [`crate::msg::CameraFrame`] (raw bearings or a scene, proximity) |
 /// | `<fleet>/robot/<id>/view` | robot id -> leader | [`crate::msg::View`] (view angles) |
 /// | `<fleet>/robot/<id>/cmd` | leader -> robot id | [`crate::msg::Command`] |
 /// | `<fleet>/robot/<id>/wheels` | robot id -> sim | [`crate::msg::Wheels`] |
