@@ -43,7 +43,6 @@ pub struct Eye {
     detector: Detector,
     others: Vec<Other>,
     missed: MissedCounts,
-    unreadable: u64,
 }
 
 impl Eye {
@@ -54,7 +53,6 @@ impl Eye {
             renderer: None,
             others: Vec::new(),
             missed: MissedCounts::default(),
-            unreadable: 0,
             cfg,
         }
     }
@@ -84,9 +82,8 @@ impl Eye {
             .renderer
             .get_or_insert_with(|| Renderer::new(look, &mut rng(scene.noise_seed, STILL_STREAM)));
         let image = renderer.render(&self.others, &mut rng(scene.noise_seed, FRAME_STREAM));
+        // The renderer draws the detector's own camera, whose size it has.
         if self.detector.blobs(image).is_err() {
-            // The renderer draws the detector's own camera: never here.
-            self.unreadable += 1;
             return;
         }
         let wanted = self.cfg.parent.map(|p| (p, false));

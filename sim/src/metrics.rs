@@ -327,7 +327,7 @@ pub struct RunMetrics {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub safety: Option<GuardCounts>,
     /// Robots the rendering cameras looked for and did not find, by reason,
-    /// where robots render their images (`--vision rendered`, offline).
+    /// where robots render their images (`--vision rendered`).
     #[serde(
         skip_serializing_if = "Option::is_none",
         serialize_with = "missed_json"

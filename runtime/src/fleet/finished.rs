@@ -106,8 +106,8 @@ impl Finished {
         let mut m = trace.metrics();
         m.deadline_misses = self.sim().map_or(0, |s| s.deadline_misses);
         m.messages_dropped = real_drops(&self.dropped());
-        let rendering = self.reports.iter().filter(|r| !r.missed.is_empty());
-        for (name, n) in rendering.flat_map(|r| &r.missed) {
+        // Only the robots of a rendered run report what they missed.
+        for (name, n) in self.reports.iter().flat_map(|r| &r.missed) {
             if let Some(reason) = Missed::named(name) {
                 m.missed.get_or_insert_default().add_n(reason, *n);
             }
